@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The whole test suite from a fresh clone: bootstrap .venv, lint, build with colcon, run pytest.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+bash scripts/bootstrap.sh
+source scripts/env.sh
+.venv/bin/ruff check src tests benchmarks scripts
+bash scripts/colcon_check.sh
+.venv/bin/python -m pytest -q tests "$@"
