@@ -1,0 +1,591 @@
+"""ROS-free numerics of the active controller: discretisation, validation, bumpless switching, supervision.
+
+Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
+
+Conventions are those of :mod:`hybrid_design.model`: the controller input ``y`` is the vector of measured
+signals in model order (``model.sensor_names``: floor displacements in m and velocities in m/s relative to
+the ground for SI models, normalised units otherwise); the controller output ``u`` is the vector of
+equivalent floor forces (N, or normalised) in ``model.input_names`` order.  Times are in seconds (one
+normalised time unit is one second, see docs/topic_contract.md).
+
+The continuous design ``K`` is ``xc' = Ac xc + Bc y``, ``u = Cc xc + Dc y``.  The digital controller runs the
+discrete system ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` obtained from ``K`` at the
+sample period ``T`` by zero-order hold (``'zoh'``) or by the Tustin / bilinear transform (``'tustin'``),
+method.md section 8.  The command ``u[k]`` answers sample ``y[k]`` and is held constant until the next one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ssig
+from hybrid_design.model import BuildingModel
+from hybrid_design.plant import Controller, StandardPlant, build_plant, closed_loop, standard_plant
+
+DISCRETISATIONS = ("zoh", "tustin")
+_SCIPY_METHOD = {"zoh": "zoh", "tustin": "bilinear"}
+
+RUNNING = "running"
+SAFE_HOLD = "safe_hold"
+
+# Reasons a sensor message is rejected (keys of ControlCore.counts, together with 'stale' and 'rejected_K').
+FAULT_WRONG_LENGTH = "wrong_length"
+FAULT_DUPLICATE_NAME = "duplicate_name"
+FAULT_UNKNOWN_NAME = "unknown_name"
+FAULT_MISSING_NAME = "missing_name"
+FAULT_NON_FINITE = "non_finite"
+FAULT_STAMP_BACKWARDS = "stamp_backwards"
+FAULT_REASONS = (FAULT_WRONG_LENGTH, FAULT_DUPLICATE_NAME, FAULT_UNKNOWN_NAME, FAULT_MISSING_NAME,
+                 FAULT_NON_FINITE, FAULT_STAMP_BACKWARDS)
+
+
+# ----------------------------------------------------------------------------------------------
+# Discretisation
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DiscreteSystem:
+    """Discrete controller ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` at period ``T`` (s).
+
+    ``method`` is ``'zoh'`` or ``'tustin'``; ``source`` is the continuous controller it came from.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Cd: np.ndarray
+    Dd: np.ndarray
+    T: float
+    method: str
+    source: Controller | None = None
+
+    @property
+    def n_states(self) -> int:
+        return int(self.Ad.shape[0])
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of measured signals ``y`` (controller inputs)."""
+        return int(self.Bd.shape[1])
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of floor forces ``u`` (controller outputs)."""
+        return int(self.Cd.shape[0])
+
+
+def _check_method(method: str) -> str:
+    m = str(method).lower()
+    if m not in DISCRETISATIONS:
+        raise ValueError(f"discretisation: must be one of {list(DISCRETISATIONS)}, got {method!r}")
+    return m
+
+
+def _check_period(T: float) -> float:
+    T = float(T)
+    if not math.isfinite(T) or T <= 0:
+        raise ValueError(f"sample period: must be a positive finite number of seconds, got {T!r}")
+    return T
+
+
+def discretise(K: Controller, T: float, method: str = "zoh") -> DiscreteSystem:
+    """Discretise the continuous controller ``K`` at sample period ``T`` (s).
+
+    * ``'zoh'``: zero-order hold on the controller input ``y`` (``Ad = expm(Ac T)``,
+      ``Bd = int_0^T expm(Ac s) ds Bc``, ``Cd = Cc``, ``Dd = Dc``), ``scipy.signal.cont2discrete(method='zoh')``.
+    * ``'tustin'``: bilinear transform ``s = (2/T)(z-1)/(z+1)`` (``scipy.signal.cont2discrete(method='bilinear')``):
+      ``Ad = (I - Ac T/2)^-1 (I + Ac T/2)``, ``Bd = (I - Ac T/2)^-1 Bc T``, ``Cd = Cc (I - Ac T/2)^-1``,
+      ``Dd = Dc + Cc (I - Ac T/2)^-1 Bc T/2``.
+    """
+    method = _check_method(method)
+    T = _check_period(T)
+    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (K.Ac, K.Bc, K.Cc, K.Dc))
+    nc, nu, ny = K.Ac.shape[0], K.Dc.shape[0], K.Dc.shape[1]
+    if nc == 0:
+        return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, ny)), np.zeros((nu, 0)), np.array(K.Dc, float),
+                              T, method, K)
+    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((Ac, Bc, Cc, Dc), T, method=_SCIPY_METHOD[method])
+    return DiscreteSystem(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), T, method, K)
+
+
+def zoh_plant(sp: StandardPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH discretisation ``(Phi, Gamma)`` of the plant ``x' = A x + Bu u`` at period ``T`` (s).
+
+    Uses the augmented-matrix exponential ``expm([[A, Bu], [0, 0]] T) = [[Phi, Gamma], [0, I]]``.
+    """
+    n, m = sp.Bu.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = sp.A
+    M[:n, n:] = sp.Bu
+    E = sla.expm(M * _check_period(T))
+    return E[:n, :n], E[:n, n:]
+
+
+def sampled_closed_loop(sp: StandardPlant, Kd: DiscreteSystem) -> np.ndarray:
+    """State matrix of the sampled closed loop: ZOH plant at ``Kd.T`` with the discrete controller ``Kd``.
+
+    Sample ``k`` measures ``y[k] = Cy x[k] + Dyu u(t_k-)`` and the command ``u[k]`` is held over
+    ``[t_k, t_{k+1})`` (the lock-step timing of docs/topic_contract.md).  State ``[x; xc]``; if ``Dyu != 0``
+    the held input ``u[k-1]`` is appended to the state.
+    """
+    Phi, Gam = zoh_plant(sp, Kd.T)
+    Ad, Bd, Cd, Dd = Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd
+    Cy, Dyu = sp.Cy, sp.Dyu
+    n, nc, m = Phi.shape[0], Ad.shape[0], Gam.shape[1]
+    if not Dyu.any():
+        return np.block([[Phi + Gam @ Dd @ Cy, Gam @ Cd],
+                         [Bd @ Cy, Ad]])
+    # u[k] = Dd Cy x + Cd xc + Dd Dyu u_prev
+    U = np.hstack([Dd @ Cy, Cd, Dd @ Dyu])
+    Acl = np.zeros((n + nc + m, n + nc + m))
+    Acl[:n] = np.hstack([Phi, np.zeros((n, nc)), np.zeros((n, m))]) + Gam @ U
+    Acl[n:n + nc] = np.hstack([Bd @ Cy, Ad, Bd @ Dyu])
+    Acl[n + nc:] = U
+    return Acl
+
+
+# ----------------------------------------------------------------------------------------------
+# Validation of a controller
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Outcome of :func:`validate_controller`: ``ok``, a human-readable ``reason`` and numeric ``info``.
+
+    ``info`` keys: ``continuous_cl_max_real`` (largest real part of the continuous closed-loop poles, 1/s),
+    ``sampled_cl_spectral_radius``, ``controller_stable`` (the controller's own ``Ac`` Hurwitz; information
+    only, an optimal controller may be unstable), ``controller_max_real`` (1/s), ``nyquist_ratio``
+    (fastest continuous closed-loop pole magnitude times ``T/pi``; close to or above 1 means the rate is
+    too slow for that pole).
+    """
+
+    ok: bool
+    reason: str
+    info: dict[str, Any] = field(default_factory=dict)
+    discrete: DiscreteSystem | None = None
+
+
+def _as_matrix(value: Any, name: str) -> np.ndarray:
+    try:
+        M = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: not a numeric matrix") from None
+    if M.ndim != 2:
+        raise ValueError(f"{name}: expected a 2-D matrix, got {M.ndim} dimension(s)")
+    return M
+
+
+def controller_from_flat(flat: dict[str, Sequence[float]], shapes: dict[str, Sequence[int]]) -> Controller:
+    """Controller from flattened (row-major) matrices ``{'Ac': [...], ...}`` and shapes ``{'Ac': [r, c], ...}``.
+
+    Raises ``ValueError`` naming the matrix when a shape is not two non-negative integers or does not match
+    the number of values.  Finiteness and consistency with the model are checked by :func:`validate_controller`.
+    """
+    mats = {}
+    for key in ("Ac", "Bc", "Cc", "Dc"):
+        shape = [int(s) for s in shapes.get(key, [])]
+        if len(shape) != 2 or min(shape) < 0:
+            raise ValueError(f"{key}_shape: expected two non-negative integers [rows, cols], got {shape}")
+        values = np.asarray(list(flat.get(key, [])), dtype=float)
+        if values.size != shape[0] * shape[1]:
+            raise ValueError(f"{key}: {values.size} values do not fill shape {shape} ({shape[0] * shape[1]} needed)")
+        mats[key] = values.reshape(shape)
+    return Controller(mats["Ac"], mats["Bc"], mats["Cc"], mats["Dc"])
+
+
+def controller_to_flat(K: Controller) -> tuple[dict[str, list[float]], dict[str, list[int]]]:
+    """Inverse of :func:`controller_from_flat` (row-major values and ``[rows, cols]`` shapes)."""
+    flat = {k: [float(v) for v in np.asarray(getattr(K, k), float).ravel()] for k in ("Ac", "Bc", "Cc", "Dc")}
+    shapes = {k: [int(s) for s in np.asarray(getattr(K, k)).shape] for k in ("Ac", "Bc", "Cc", "Dc")}
+    return flat, shapes
+
+
+class PlantContext:
+    """The model at the design's passive parameters ``p``: standard plant used to validate controllers."""
+
+    def __init__(self, model: BuildingModel, p: np.ndarray) -> None:
+        self.model = model
+        self.p = np.asarray(p, dtype=float)
+        self.sp = standard_plant(build_plant(model), self.p)
+
+    @property
+    def ny(self) -> int:
+        return len(self.model.sensor_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.model.input_names)
+
+
+def validate_controller(K: Controller, plant: PlantContext, T: float, method: str = "zoh",
+                        inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
+                        stability_margin: float = 0.0) -> Validation:
+    """Check a continuous controller ``K`` before it is run digitally at period ``T`` (s) with ``method``.
+
+    Hard checks (any failure gives ``ok=False`` and the reason): ``T`` and ``method`` valid; matrices 2-D
+    and finite; shapes ``Ac (nc, nc)``, ``Bc (nc, ny)``, ``Cc (nu, nc)``, ``Dc (nu, ny)`` with ``ny`` / ``nu``
+    the model's sensor / input counts; ``inputs`` / ``outputs`` (if given) equal the model's sensor and input
+    names; the continuous closed loop with the model at ``p`` is stable (``hybrid_design.plant.closed_loop``;
+    largest real part below ``-stability_margin``); the sampled closed loop (ZOH plant at ``T`` with the
+    discretised controller) has spectral radius < 1.  The controller's own stability is reported in ``info``
+    only (an optimal H2/H-infinity controller may itself be unstable).
+    """
+    info: dict[str, Any] = {}
+    try:
+        method = _check_method(method)
+        T = _check_period(T)
+    except ValueError as exc:
+        return Validation(False, str(exc), info)
+    model = plant.model
+    if inputs is not None and list(inputs) != model.sensor_names:
+        return Validation(False, f"controller inputs {list(inputs)} differ from the model's sensors "
+                                 f"{model.sensor_names}", info)
+    if outputs is not None and list(outputs) != model.input_names:
+        return Validation(False, f"controller outputs {list(outputs)} differ from the model's inputs "
+                                 f"{model.input_names}", info)
+    try:
+        Ac, Bc, Cc, Dc = (_as_matrix(getattr(K, k), k) for k in ("Ac", "Bc", "Cc", "Dc"))
+    except ValueError as exc:
+        return Validation(False, str(exc), info)
+    for name, M in (("Ac", Ac), ("Bc", Bc), ("Cc", Cc), ("Dc", Dc)):
+        if not np.all(np.isfinite(M)):
+            return Validation(False, f"{name}: contains NaN or inf", info)
+    ny, nu, nc = plant.ny, plant.nu, Ac.shape[0]
+    expected = {"Ac": (nc, nc), "Bc": (nc, ny), "Cc": (nu, nc), "Dc": (nu, ny)}
+    for name, M in (("Dc", Dc), ("Ac", Ac), ("Bc", Bc), ("Cc", Cc)):
+        if M.shape != expected[name]:
+            return Validation(False, f"{name}: shape {M.shape} but {expected[name]} expected "
+                                     f"(ny={ny} sensors {model.sensor_names}, nu={nu} inputs "
+                                     f"{model.input_names}, nc={nc} controller states)", info)
+    K = Controller(Ac, Bc, Cc, Dc)
+    ctrl_max_real = float(np.max(np.linalg.eigvals(Ac).real)) if nc else -math.inf
+    info["controller_stable"] = bool(ctrl_max_real < 0)
+    info["controller_max_real"] = ctrl_max_real
+    try:
+        cl = closed_loop(plant.sp, K)
+    except ValueError as exc:
+        return Validation(False, str(exc), info)
+    eig_c = np.linalg.eigvals(cl.A)
+    max_real = float(np.max(eig_c.real))
+    info["continuous_cl_max_real"] = max_real
+    info["nyquist_ratio"] = float(np.max(np.abs(eig_c)) * T / math.pi)
+    if not max_real < -stability_margin:
+        return Validation(False, f"continuous closed loop with the model at the design's p is unstable: largest "
+                                 f"pole real part {max_real:.6g} 1/s (must be < {-stability_margin:g})", info)
+    try:
+        Kd = discretise(K, T, method)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return Validation(False, f"discretisation ({method}, T={T:g} s) failed: {exc}", info)
+    if not all(np.all(np.isfinite(M)) for M in (Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd)):
+        return Validation(False, f"discretisation ({method}, T={T:g} s) gave non-finite matrices", info)
+    rho = float(np.max(np.abs(np.linalg.eigvals(sampled_closed_loop(plant.sp, Kd)))))
+    info["sampled_cl_spectral_radius"] = rho
+    if not rho < 1.0:
+        return Validation(False, f"sampled closed loop ({method}, T={T:g} s) is unstable: spectral radius "
+                                 f"{rho:.6g} >= 1 (sample faster or use another discretisation)", info, Kd)
+    stable_txt = "stable" if info["controller_stable"] else "unstable (allowed)"
+    return Validation(True, f"ok: continuous closed loop max Re {max_real:.4g} 1/s, sampled closed loop "
+                            f"spectral radius {rho:.6f}, controller itself {stable_txt}", info, Kd)
+
+
+# ----------------------------------------------------------------------------------------------
+# Discrete controller with bumpless initialisation
+# ----------------------------------------------------------------------------------------------
+
+
+class DiscreteController:
+    """Runs a :class:`DiscreteSystem`: ``u[k] = Cd xc[k] + Dd y[k]``, ``xc[k+1] = Ad xc[k] + Bd y[k]``.
+
+    ``y`` in the model's sensor units (m, m/s), ``u`` in the model's force units (N).  A bumpless start
+    (:meth:`initialise_bumpless`) may add a transfer offset that fades out linearly over ``blend_steps``
+    samples.
+    """
+
+    def __init__(self, system: DiscreteSystem) -> None:
+        self.system = system
+        self.xc = np.zeros(system.n_states)
+        self._offset = np.zeros(system.n_outputs)
+        self._blend_left = 0
+        self._blend_steps = 0
+
+    def reset(self) -> None:
+        """Zero the controller state and drop any transfer offset."""
+        self.xc = np.zeros(self.system.n_states)
+        self._offset = np.zeros(self.system.n_outputs)
+        self._blend_left = 0
+
+    def output(self, y: np.ndarray) -> np.ndarray:
+        """Command ``u[k]`` for sample ``y`` without advancing the state (includes any fading offset)."""
+        s = self.system
+        u = s.Cd @ self.xc + s.Dd @ np.asarray(y, dtype=float)
+        if self._blend_left > 0:
+            u = u + self._offset * (self._blend_left / self._blend_steps)
+        return u
+
+    def update(self, y: np.ndarray) -> np.ndarray:
+        """Command ``u[k]`` for sample ``y[k]``, then advance ``xc[k+1] = Ad xc[k] + Bd y[k]``."""
+        y = np.asarray(y, dtype=float)
+        u = self.output(y)
+        s = self.system
+        self.xc = s.Ad @ self.xc + s.Bd @ y
+        if self._blend_left > 0:
+            self._blend_left -= 1
+        return u
+
+    def initialise_bumpless(self, y: np.ndarray, u_target: np.ndarray, blend_steps: int = 50) -> float:
+        """Choose ``xc`` so that the next command for sample ``y`` equals ``u_target`` (bumpless transfer).
+
+        ``xc`` is the minimum-norm least-squares solution of ``Cd xc = u_target - Dd y``; whatever this
+        cannot match (``Cd`` without full row rank, e.g. a static gain) is added as an offset fading out
+        linearly over ``blend_steps`` samples, so the first command is ``u_target`` in every case.
+        Returns the norm of that residual offset.
+        """
+        s = self.system
+        y = np.asarray(y, dtype=float)
+        rhs = np.asarray(u_target, dtype=float) - s.Dd @ y
+        if s.n_states:
+            self.xc = np.linalg.lstsq(s.Cd, rhs, rcond=None)[0]
+        else:
+            self.xc = np.zeros(0)
+        residual = rhs - s.Cd @ self.xc
+        scale = max(1.0, float(np.linalg.norm(u_target)))
+        if np.linalg.norm(residual) > 1e-12 * scale and blend_steps > 0:
+            self._offset = residual
+            self._blend_steps = self._blend_left = int(blend_steps)
+        else:
+            self._offset = np.zeros(s.n_outputs)
+            self._blend_left = 0
+        return float(np.linalg.norm(residual))
+
+
+# ----------------------------------------------------------------------------------------------
+# Safety supervisor and the complete controller core
+# ----------------------------------------------------------------------------------------------
+
+
+class SampleError(ValueError):
+    """A malformed sensor sample; ``reason`` is one of :data:`FAULT_REASONS`."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+def parse_sample(names: Sequence[str], values: Sequence[float], expected: Sequence[str]) -> np.ndarray:
+    """Measurement vector ``y`` in ``expected`` order from a (names, values) pair, or raise :class:`SampleError`.
+
+    The names may come in any order but must be exactly the expected set, each once.
+    """
+    names = list(names)
+    values = np.asarray(list(values), dtype=float) if len(values) else np.zeros(0)
+    if len(values) != len(names):
+        raise SampleError(FAULT_WRONG_LENGTH, f"{len(names)} names but {len(values)} values")
+    if len(set(names)) != len(names):
+        dups = sorted({n for n in names if names.count(n) > 1})
+        raise SampleError(FAULT_DUPLICATE_NAME, f"names listed more than once: {dups}")
+    unknown = [n for n in names if n not in expected]
+    if unknown:
+        raise SampleError(FAULT_UNKNOWN_NAME, f"unknown signal names {unknown}; expected {list(expected)}")
+    missing = [n for n in expected if n not in names]
+    if missing:
+        raise SampleError(FAULT_MISSING_NAME, f"missing signal names {missing}")
+    if not np.all(np.isfinite(values)):
+        bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
+        raise SampleError(FAULT_NON_FINITE, f"NaN or inf in {bad}")
+    index = {n: i for i, n in enumerate(names)}
+    return values[[index[n] for n in expected]]
+
+
+ActuatorMap = Callable[[np.ndarray], Any]
+"""Maps floor forces ``u`` (N, model input order) to the actuator commands (saturated device forces)."""
+
+
+@dataclass
+class StepResult:
+    """Answer to one sensor sample.
+
+    ``ok`` is False for a rejected sample (``reason`` says why, ``u`` is zero = safe).  ``u`` are the floor
+    forces the controller requests (N, model input order), ``actuators`` whatever the actuator map returned
+    for ``u`` (None without a map), ``events`` human-readable notes (resumption, switch, ...).
+    """
+
+    ok: bool
+    u: np.ndarray
+    reason: str = ""
+    actuators: Any = None
+    events: list[str] = field(default_factory=list)
+
+
+class ControlCore:
+    """Digital controller with safety supervision, bumpless controller switching and the actuator map.
+
+    States: ``safe_hold`` (before the first valid sample and while sensors are stale: zero force) and
+    ``running``.  A malformed sample is answered with zero force, counted under its reason and never enters
+    the controller state.  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
+    (default 5 sample periods); on the next valid sample the controller state is reset to zero, because it
+    was not advanced with the measurements of the gap and would otherwise start from a state that does not
+    match the structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).
+
+    ``now`` arguments are the receiving clock (s); ``stamp`` is the sample time (s) from the message.
+    """
+
+    def __init__(self, plant: PlantContext, K: Controller, sample_period: float, method: str = "zoh",
+                 stale_timeout: float | None = None, design_id: str = "", actuator_map: ActuatorMap | None = None,
+                 blend_steps: int = 50, inputs: Sequence[str] | None = None,
+                 outputs: Sequence[str] | None = None) -> None:
+        v = validate_controller(K, plant, sample_period, method, inputs, outputs)
+        if not v.ok:
+            raise ValueError(f"controller {design_id!r} rejected: {v.reason}")
+        self.plant = plant
+        self.K = K
+        self.method = _check_method(method)
+        self.T = _check_period(sample_period)
+        self.stale_timeout = float(stale_timeout) if stale_timeout is not None else 5.0 * self.T
+        self.design_id = design_id
+        self.actuator_map = actuator_map
+        self.blend_steps = int(blend_steps)
+        self.validation = v
+        self.controller = DiscreteController(v.discrete)
+        self.state = SAFE_HOLD
+        self.hold_reason = "waiting for the first valid sensor sample"
+        self.counts: dict[str, int] = {r: 0 for r in FAULT_REASONS}
+        self.counts.update({"stale": 0, "rejected_K": 0, "valid": 0, "repeated_stamp": 0})
+        self.last_u = np.zeros(plant.nu)
+        self.last_stamp: float | None = None
+        self.last_valid_now: float | None = None
+        self.last_reason = ""
+        self._pending: tuple[DiscreteSystem, Controller, str] | None = None
+        self._period_ema: float | None = None
+        self._n_periods = 0
+
+    # --- controller changes -----------------------------------------------------------------
+
+    def propose(self, K: Controller, sample_period: float | None = None, method: str | None = None,
+                design_id: str | None = None) -> Validation:
+        """Validate a new controller (and/or rate, discretisation); on success switch bumplessly at the next sample.
+
+        On rejection the running controller is kept and ``counts['rejected_K']`` is incremented.
+        """
+        T = self.T if sample_period is None else sample_period
+        method = self.method if method is None else method
+        v = validate_controller(K, self.plant, T, method)
+        if not v.ok:
+            self.counts["rejected_K"] += 1
+            return v
+        self.K, self.T, self.method = K, float(T), str(method).lower()
+        if design_id is not None:
+            self.design_id = design_id
+        self.validation = v
+        self._pending = (v.discrete, K, self.design_id)
+        return v
+
+    def _apply_pending(self, y: np.ndarray, events: list[str]) -> None:
+        if self._pending is None:
+            return
+        system, _, did = self._pending
+        self._pending = None
+        new = DiscreteController(system)
+        if self.state == RUNNING:
+            res = new.initialise_bumpless(y, self.last_u, self.blend_steps)
+            events.append(f"switched to controller {did!r} ({system.method}, T={system.T:g} s) bumplessly"
+                          + (f" (residual {res:.3g} faded over {self.blend_steps} samples)" if res > 0 else ""))
+        else:
+            events.append(f"switched to controller {did!r} ({system.method}, T={system.T:g} s) from zero state")
+        self.controller = new
+
+    # --- samples ------------------------------------------------------------------------------
+
+    def _zero(self) -> np.ndarray:
+        return np.zeros(self.plant.nu)
+
+    def _map(self, u: np.ndarray) -> Any:
+        return self.actuator_map(u) if self.actuator_map is not None else None
+
+    def fault(self, reason: str, detail: str = "") -> StepResult:
+        """Count a fault and answer with zero force (the controller state is not touched)."""
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        self.last_reason = f"{reason}: {detail}" if detail else reason
+        u = self._zero()
+        return StepResult(False, u, self.last_reason, self._map(u))
+
+    def on_sample(self, names: Sequence[str], values: Sequence[float], stamp: float, now: float) -> StepResult:
+        """Answer one sensor sample (``stamp`` s) received at ``now`` (s)."""
+        try:
+            y = parse_sample(names, values, self.plant.model.sensor_names)
+        except SampleError as exc:
+            return self.fault(exc.reason, exc.detail)
+        stamp = float(stamp)
+        if not math.isfinite(stamp):
+            return self.fault(FAULT_NON_FINITE, f"stamp {stamp!r}")
+        events: list[str] = []
+        gap_stale = (self.state == RUNNING and self.last_valid_now is not None
+                     and now - self.last_valid_now > self.stale_timeout)
+        resuming = self.state == SAFE_HOLD and self.last_valid_now is not None
+        if self.last_stamp is not None and not resuming and not gap_stale:
+            if stamp < self.last_stamp:
+                return self.fault(FAULT_STAMP_BACKWARDS, f"stamp {stamp:.9f} s before previous {self.last_stamp:.9f} s")
+            if stamp == self.last_stamp:
+                # The same sample again (e.g. re-sent): answer with the command already given, no state update.
+                self.counts["repeated_stamp"] += 1
+                return StepResult(True, self.last_u.copy(), "", self._map(self.last_u), ["repeated stamp"])
+        if gap_stale:
+            self.counts["stale"] += 1
+        if resuming or gap_stale:
+            gap = now - self.last_valid_now
+            self.controller.reset()
+            events.append(f"sensors resumed after {gap:.3f} s without valid samples: controller state reset to "
+                          "zero (it was not advanced during the gap and would not match the structure)")
+            self._period_ema, self._n_periods = None, 0
+        elif self.last_stamp is not None:
+            dt = stamp - self.last_stamp
+            self._period_ema = dt if self._period_ema is None else 0.9 * self._period_ema + 0.1 * dt
+            self._n_periods += 1
+        if self.state == SAFE_HOLD and self.last_valid_now is None:
+            events.append("first valid sensor sample: running")
+        self._apply_pending(y, events)
+        self.state = RUNNING
+        self.hold_reason = ""
+        u = self.controller.update(y)
+        self.last_u = u
+        self.last_stamp = stamp
+        self.last_valid_now = now
+        self.counts["valid"] += 1
+        return StepResult(True, u, "", self._map(u), events)
+
+    def check_stale(self, now: float) -> bool:
+        """True (and state ``safe_hold``, zero force) if no valid sample arrived for ``stale_timeout`` s."""
+        if self.last_valid_now is None:
+            return True
+        if self.state == RUNNING and now - self.last_valid_now > self.stale_timeout:
+            self.state = SAFE_HOLD
+            self.hold_reason = (f"stale sensors: no valid sample for {now - self.last_valid_now:.3f} s "
+                                f"(> stale_timeout {self.stale_timeout:g} s)")
+            self.counts["stale"] += 1
+            self.last_u = self._zero()
+        return self.state == SAFE_HOLD
+
+    def zero_command(self) -> StepResult:
+        """The safe command: zero floor forces through the actuator map."""
+        u = self._zero()
+        return StepResult(True, u, "safe_hold", self._map(u))
+
+    def period_mismatch(self, tolerance: float = 0.2, min_samples: int = 20) -> str | None:
+        """A warning if the measured inter-sample period differs from ``T`` by more than ``tolerance``."""
+        if self._period_ema is None or self._n_periods < min_samples:
+            return None
+        if abs(self._period_ema - self.T) > tolerance * self.T:
+            return (f"measured sensor period {self._period_ema:.6g} s differs from the discretisation period "
+                    f"{self.T:.6g} s (sample_rate {1.0 / self.T:g} Hz) by more than {tolerance:.0%}")
+        return None
+
+    @property
+    def measured_period(self) -> float | None:
+        """Smoothed inter-sample period of the sensor stamps (s), None before two consecutive valid samples."""
+        return self._period_ema
