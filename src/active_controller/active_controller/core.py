@@ -338,19 +338,22 @@ class DiscreteController:
             self._blend_left -= 1
         return u
 
-    def initialise_bumpless(self, y: np.ndarray, u_target: np.ndarray, blend_steps: int = 50) -> float:
+    def initialise_bumpless(self, y: np.ndarray, u_target: np.ndarray, blend_steps: int = 50,
+                            rcond: float = 1e-4) -> float:
         """Choose ``xc`` so that the next command for sample ``y`` equals ``u_target`` (bumpless transfer).
 
-        ``xc`` is the minimum-norm least-squares solution of ``Cd xc = u_target - Dd y``; whatever this
-        cannot match (``Cd`` without full row rank, e.g. a static gain) is added as an offset fading out
-        linearly over ``blend_steps`` samples, so the first command is ``u_target`` in every case.
-        Returns the norm of that residual offset.
+        ``xc`` is the minimum-norm least-squares solution of ``Cd xc = u_target - Dd y`` over the directions
+        whose singular values of ``Cd`` exceed ``rcond`` times the largest (optimal controllers often have a
+        numerically rank-deficient ``Cd``; matching through the weak directions needs a huge ``xc`` whose free
+        response is a far larger bump later).  Whatever is not matched (also for a static gain, ``nc = 0``)
+        is added as an offset fading out linearly over ``blend_steps`` samples, so the first command is
+        ``u_target`` in every case.  Returns the norm of that residual offset (force units).
         """
         s = self.system
         y = np.asarray(y, dtype=float)
         rhs = np.asarray(u_target, dtype=float) - s.Dd @ y
         if s.n_states:
-            self.xc = np.linalg.lstsq(s.Cd, rhs, rcond=None)[0]
+            self.xc = np.linalg.lstsq(s.Cd, rhs, rcond=rcond)[0]
         else:
             self.xc = np.zeros(0)
         residual = rhs - s.Cd @ self.xc

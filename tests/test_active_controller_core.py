@@ -1,0 +1,384 @@
+"""Tests of the ROS-free active-controller core against independent computations.
+
+Independent references: ``scipy.linalg.expm`` of the augmented matrix (ZOH), the bilinear formulas written
+out (Tustin), python-control's ``c2d`` / ``forced_response`` / ``feedback`` (discrete responses and sampled
+closed loops), ``scipy.signal.dlsim`` (the new controller's own behaviour after a switch).
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg as sla
+import scipy.signal as ssig
+from active_controller.core import (
+    RUNNING,
+    SAFE_HOLD,
+    ControlCore,
+    DiscreteController,
+    PlantContext,
+    controller_from_flat,
+    controller_to_flat,
+    discretise,
+    validate_controller,
+)
+from hybrid_design.model import load_model
+from hybrid_design.plant import Controller
+from hybrid_design.synthesis import solve_step_a
+
+from active_controller import core
+
+T_SAMPLE = 0.01  # 100 samples per normalised time unit: closed-loop poles up to ~29 rad/s
+
+
+@pytest.fixture(scope="module")
+def plant() -> PlantContext:
+    return PlantContext(load_model("lu-skelton-5story"), np.zeros(10))
+
+
+@pytest.fixture(scope="module")
+def K10(plant: PlantContext) -> Controller:
+    return solve_step_a(plant.sp, 10.0).controller
+
+
+@pytest.fixture(scope="module")
+def K20(plant: PlantContext) -> Controller:
+    return solve_step_a(plant.sp, 20.0).controller
+
+
+def _random_controller(rng: np.random.Generator, nc: int = 3, ny: int = 2, nu: int = 2) -> Controller:
+    A = rng.standard_normal((nc, nc)) - 2.0 * np.eye(nc)
+    return Controller(A, rng.standard_normal((nc, ny)), rng.standard_normal((nu, nc)), rng.standard_normal((nu, ny)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Discretisation
+# ---------------------------------------------------------------------------------------------
+
+
+def test_zoh_matches_augmented_matrix_exponential(K10: Controller) -> None:
+    for K in (K10, _random_controller(np.random.default_rng(1))):
+        T = 0.05
+        nc, ny = K.Bc.shape
+        M = np.zeros((nc + ny, nc + ny))
+        M[:nc, :nc], M[:nc, nc:] = K.Ac, K.Bc
+        E = sla.expm(M * T)
+        d = discretise(K, T, "zoh")
+        np.testing.assert_allclose(d.Ad, E[:nc, :nc], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(d.Bd, E[:nc, nc:], rtol=1e-10, atol=1e-12)
+        np.testing.assert_array_equal(d.Cd, K.Cc)
+        np.testing.assert_array_equal(d.Dd, K.Dc)
+        assert d.T == T and d.method == "zoh"
+
+
+def test_tustin_matches_bilinear_formula(K10: Controller) -> None:
+    for K in (K10, _random_controller(np.random.default_rng(2))):
+        T = 0.05
+        nc = K.Ac.shape[0]
+        I = np.eye(nc)
+        inv = np.linalg.inv(I - K.Ac * T / 2)
+        d = discretise(K, T, "tustin")
+        np.testing.assert_allclose(d.Ad, inv @ (I + K.Ac * T / 2), rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(d.Bd, inv @ K.Bc * T, rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(d.Cd, K.Cc @ inv, rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(d.Dd, K.Dc + K.Cc @ inv @ K.Bc * T / 2, rtol=1e-9, atol=1e-11)
+        # The same transfer function: K(s) at s = (2/T)(z-1)/(z+1) for a point z on the unit circle.
+        z = np.exp(1j * 0.3)
+        s = 2 / T * (z - 1) / (z + 1)
+        Kc = K.Cc @ np.linalg.solve(s * I - K.Ac, K.Bc) + K.Dc
+        Kz = d.Cd @ np.linalg.solve(z * I - d.Ad, d.Bd) + d.Dd
+        np.testing.assert_allclose(Kz, Kc, rtol=1e-8, atol=1e-10)
+
+
+def test_discretise_static_gain_and_bad_arguments() -> None:
+    K = Controller.zero(2, 3)
+    K = Controller(K.Ac, K.Bc, K.Cc, np.arange(6.0).reshape(2, 3))
+    for method in ("zoh", "tustin"):
+        d = discretise(K, 0.1, method)
+        assert d.n_states == 0 and d.Ad.shape == (0, 0) and d.Bd.shape == (0, 3) and d.Cd.shape == (2, 0)
+        np.testing.assert_array_equal(d.Dd, K.Dc)
+    with pytest.raises(ValueError, match="discretisation"):
+        discretise(K, 0.1, "euler")
+    with pytest.raises(ValueError, match="sample period"):
+        discretise(K, 0.0, "zoh")
+
+
+@pytest.mark.parametrize("method", ["zoh", "tustin"])
+def test_discrete_controller_step_response_matches_python_control(K10: Controller, method: str) -> None:
+    T = T_SAMPLE
+    ny = K10.Bc.shape[1]
+    sysd = control.c2d(control.ss(K10.Ac, K10.Bc, K10.Cc, K10.Dc), T, method=method)
+    n = 400
+    U = np.zeros((ny, n))
+    U[0, :] = 1.0  # unit step on floor_1.position
+    U[6, 100:] = -0.5  # later step on floor_3.velocity
+    ref = control.forced_response(sysd, T=np.arange(n) * T, U=U).outputs
+    dc = DiscreteController(discretise(K10, T, method))
+    got = np.column_stack([dc.update(U[:, k]) for k in range(n)])
+    np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+    dc.reset()
+    assert np.all(dc.xc == 0)
+    np.testing.assert_allclose(dc.update(U[:, 0]), ref[:, 0], rtol=1e-10, atol=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed loops and validation
+# ---------------------------------------------------------------------------------------------
+
+
+def _independent_sampled_poles(plant: PlantContext, K: Controller, T: float, method: str) -> np.ndarray:
+    sp = plant.sp
+    Pd = control.c2d(control.ss(sp.A, sp.Bu, sp.Cy, sp.Dyu), T, method="zoh")
+    Kd = control.c2d(control.ss(K.Ac, K.Bc, K.Cc, K.Dc), T, method=method)
+    return control.poles(control.feedback(Pd, Kd, sign=+1))  # u = K y: positive feedback
+
+
+def test_lu_skelton_design_continuous_and_sampled_closed_loop_stable(plant: PlantContext, K10: Controller) -> None:
+    sp = plant.sp
+    cl_c = control.feedback(control.ss(sp.A, sp.Bu, sp.Cy, sp.Dyu), control.ss(K10.Ac, K10.Bc, K10.Cc, K10.Dc),
+                            sign=+1)
+    assert np.max(control.poles(cl_c).real) < 0
+    for method in ("zoh", "tustin"):
+        poles = _independent_sampled_poles(plant, K10, T_SAMPLE, method)
+        assert np.max(np.abs(poles)) < 1.0
+        v = validate_controller(K10, plant, T_SAMPLE, method)
+        assert v.ok, v.reason
+        assert v.info["sampled_cl_spectral_radius"] == pytest.approx(np.max(np.abs(poles)), abs=1e-9)
+        assert v.info["continuous_cl_max_real"] == pytest.approx(np.max(control.poles(cl_c).real), abs=1e-9)
+        assert v.info["controller_stable"] is True  # information only
+
+
+def test_too_slow_sampling_rejected(plant: PlantContext, K10: Controller) -> None:
+    T = 5.0
+    assert np.max(np.abs(_independent_sampled_poles(plant, K10, T, "zoh"))) > 1.0
+    v = validate_controller(K10, plant, T, "zoh")
+    assert not v.ok and "sampled closed loop" in v.reason and "unstable" in v.reason
+
+
+def test_rejects_nan_shapes_names_and_destabilising_gain(plant: PlantContext, K10: Controller) -> None:
+    Ac = K10.Ac.copy()
+    Ac[2, 3] = np.nan
+    v = validate_controller(Controller(Ac, K10.Bc, K10.Cc, K10.Dc), plant, T_SAMPLE)
+    assert not v.ok and "Ac" in v.reason and "NaN" in v.reason
+    v = validate_controller(Controller(K10.Ac, K10.Bc, K10.Cc, np.full_like(K10.Dc, np.inf)), plant, T_SAMPLE)
+    assert not v.ok and "Dc" in v.reason
+    v = validate_controller(Controller(K10.Ac, np.hstack([K10.Bc, K10.Bc[:, :1]]), K10.Cc,
+                                       np.hstack([K10.Dc, K10.Dc[:, :1]])), plant, T_SAMPLE)
+    assert not v.ok and "shape" in v.reason
+    v = validate_controller(Controller(K10.Ac, K10.Bc, K10.Cc[:4], K10.Dc), plant, T_SAMPLE)
+    assert not v.ok and "shape" in v.reason
+    v = validate_controller(K10, plant, T_SAMPLE, inputs=list(reversed(plant.model.sensor_names)))
+    assert not v.ok and "inputs" in v.reason
+    # Huge positive displacement feedback = a large negative stiffness: the structure becomes unstable.
+    D = np.zeros((5, 8))
+    D[:, :5] = 1e3 * np.eye(5)
+    bad = Controller(np.zeros((0, 0)), np.zeros((0, 8)), np.zeros((5, 0)), D)
+    assert np.max(np.linalg.eigvals(plant.sp.A + plant.sp.Bu @ D @ plant.sp.Cy).real) > 0  # independent
+    v = validate_controller(bad, plant, T_SAMPLE)
+    assert not v.ok and "continuous closed loop" in v.reason and "unstable" in v.reason
+    v = validate_controller(K10, plant, T_SAMPLE, "euler")
+    assert not v.ok and "discretisation" in v.reason
+
+
+def test_flat_round_trip_and_errors(K10: Controller) -> None:
+    flat, shapes = controller_to_flat(K10)
+    K = controller_from_flat(flat, shapes)
+    for k in ("Ac", "Bc", "Cc", "Dc"):
+        np.testing.assert_array_equal(getattr(K, k), getattr(K10, k))
+    shapes_bad = dict(shapes, Bc=[10, 7])
+    with pytest.raises(ValueError, match="Bc"):
+        controller_from_flat(flat, shapes_bad)
+    with pytest.raises(ValueError, match="Ac_shape"):
+        controller_from_flat(flat, dict(shapes, Ac=[10]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Bumpless switching
+# ---------------------------------------------------------------------------------------------
+
+
+def _signal(n: int, T: float) -> np.ndarray:
+    t = np.arange(n) * T
+    freqs = np.linspace(0.2, 1.2, 8)
+    return np.array([0.3 * np.sin(w * t + i) + 0.1 * np.cos(2.1 * w * t) for i, w in enumerate(freqs)])
+
+
+@pytest.mark.parametrize("method", ["zoh", "tustin"])
+def test_bumpless_switch_then_converges_to_new_controller(plant: PlantContext, K10: Controller, K20: Controller,
+                                                          method: str) -> None:
+    T, n_before, n_after = T_SAMPLE, 300, 6000
+    Y = _signal(n_before + n_after, T)
+    names = plant.model.sensor_names
+    c = ControlCore(plant, K10, T, method, stale_timeout=1.0, design_id="g10")
+    us = [c.on_sample(names, Y[:, k], k * T, k * T).u for k in range(n_before)]
+    v = c.propose(K20, design_id="g20")
+    assert v.ok, v.reason
+    after = []
+    for k in range(n_before, n_before + n_after):
+        r = c.on_sample(names, Y[:, k], k * T, k * T)
+        assert r.ok
+        after.append(r.u)
+        if k == n_before:
+            assert any("switched" in e for e in r.events)
+    after = np.array(after).T
+    scale = np.abs(np.array(us)).max()
+    # No bump: the first command with the new controller equals the last one with the old.
+    np.testing.assert_allclose(after[:, 0], us[-1], rtol=0, atol=1e-9 * scale)
+    assert c.design_id == "g20"
+    # Own behaviour of the new controller: it had run on the whole y history (scipy.signal.dlsim).
+    Kd = ssig.cont2discrete((K20.Ac, K20.Bc, K20.Cc, K20.Dc), T, method="zoh" if method == "zoh" else "bilinear")
+    _, own, _ = ssig.dlsim((Kd[0], Kd[1], Kd[2], Kd[3], T), Y.T)
+    own = own.T[:, n_before:]
+    err = np.abs(after - own).max(axis=0)
+    assert err[0] > 10 * err[-1]  # there was a difference at the switch, and it decays
+    assert err[-1] < 1e-3 * scale
+
+
+def test_bumpless_static_gain_blends(plant: PlantContext) -> None:
+    D = np.zeros((5, 8))
+    D[:, 5:] = -0.05 * np.array([[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 1]])  # velocity feedback
+    K = Controller(np.zeros((0, 0)), np.zeros((0, 8)), np.zeros((5, 0)), D)
+    dc = DiscreteController(discretise(K, T_SAMPLE, "zoh"))
+    y = np.linspace(-1, 1, 8)
+    u_last = np.array([0.1, -0.2, 0.3, 0.0, 0.05])
+    res = dc.initialise_bumpless(y, u_last, blend_steps=10)
+    assert res > 0
+    np.testing.assert_allclose(dc.update(y), u_last, atol=1e-14)
+    for _ in range(10):
+        u = dc.update(y)
+    np.testing.assert_allclose(u, D @ y, atol=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------
+# Supervisor
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def running_core(plant: PlantContext, K10: Controller) -> ControlCore:
+    c = ControlCore(plant, K10, T_SAMPLE, "zoh", stale_timeout=0.05, design_id="g10")
+    names = plant.model.sensor_names
+    for k in range(20):
+        assert c.on_sample(names, 0.01 * np.ones(8) * np.sin(k), k * T_SAMPLE, k * T_SAMPLE).ok
+    return c
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("nan", "non_finite"), ("inf", "non_finite"), ("short_values", "wrong_length"), ("unknown", "unknown_name"),
+    ("missing", "missing_name"), ("duplicate", "duplicate_name"), ("backwards", "stamp_backwards"),
+])
+def test_malformed_sample_zero_force_counted_state_untouched(running_core: ControlCore, case: str,
+                                                             reason: str) -> None:
+    c = running_core
+    names = list(c.plant.model.sensor_names)
+    values = [0.01] * 8
+    stamp = 20 * T_SAMPLE
+    if case == "nan":
+        values[3] = float("nan")
+    elif case == "inf":
+        values[0] = float("-inf")
+    elif case == "short_values":
+        values = values[:7]
+    elif case == "unknown":
+        names[2] = "floor_9.position"
+    elif case == "missing":
+        names, values = names[:7], values[:7]
+    elif case == "duplicate":
+        names[1] = names[0]
+    elif case == "backwards":
+        stamp = 5 * T_SAMPLE
+    xc = c.controller.xc.copy()
+    before = dict(c.counts)
+    r = c.on_sample(names, values, stamp, stamp)
+    assert not r.ok and r.reason.startswith(reason)
+    np.testing.assert_array_equal(r.u, np.zeros(5))
+    np.testing.assert_array_equal(c.controller.xc, xc)
+    assert c.counts[reason] == before[reason] + 1
+    assert sum(c.counts[k] for k in core.FAULT_REASONS) == sum(before[k] for k in core.FAULT_REASONS) + 1
+    assert c.state == RUNNING
+    # A good sample afterwards is processed normally from the untouched state.
+    good = c.on_sample(c.plant.model.sensor_names, [0.01] * 8, 20 * T_SAMPLE, 20 * T_SAMPLE)
+    sysd = c.controller.system
+    np.testing.assert_allclose(good.u, sysd.Cd @ xc + sysd.Dd @ np.full(8, 0.01), rtol=1e-12, atol=1e-15)
+
+
+def test_permuted_names_are_reordered(plant: PlantContext, K10: Controller) -> None:
+    names = plant.model.sensor_names
+    y = np.linspace(0.1, 0.8, 8)
+    a = ControlCore(plant, K10, T_SAMPLE)
+    b = ControlCore(plant, K10, T_SAMPLE)
+    perm = [3, 0, 7, 1, 6, 2, 5, 4]
+    ua = a.on_sample(names, y, 0.0, 0.0).u
+    ub = b.on_sample([names[i] for i in perm], y[perm], 0.0, 0.0).u
+    np.testing.assert_allclose(ub, ua, rtol=1e-14)
+    np.testing.assert_allclose(ua, K10.Dc @ y, rtol=1e-12)  # zero initial state: u = Dd y = Dc y (ZOH)
+
+
+def test_stale_then_resume_resets_state(running_core: ControlCore) -> None:
+    c = running_core
+    names = c.plant.model.sensor_names
+    t_last = 19 * T_SAMPLE
+    assert not c.check_stale(t_last + 0.04)
+    assert c.check_stale(t_last + 0.06)
+    assert c.state == SAFE_HOLD and "stale" in c.hold_reason and c.counts["stale"] == 1
+    np.testing.assert_array_equal(c.zero_command().u, np.zeros(5))
+    assert c.check_stale(t_last + 1.0) and c.counts["stale"] == 1  # one stale episode
+    assert np.any(c.controller.xc != 0)
+    y = np.full(8, 0.02)
+    r = c.on_sample(names, y, 0.5, 0.5)
+    assert r.ok and c.state == RUNNING
+    assert any("reset" in e for e in r.events)
+    np.testing.assert_allclose(r.u, c.controller.system.Dd @ y, rtol=1e-12)  # fresh (zero) state
+    # A gap noticed only by the next sample (timer did not run) also resets.
+    c.on_sample(names, y, 0.51, 0.51)
+    r = c.on_sample(names, y, 0.9, 0.9)
+    assert any("reset" in e for e in r.events) and c.counts["stale"] == 2
+
+
+def test_first_sample_leaves_safe_hold_and_repeated_stamp(plant: PlantContext, K10: Controller) -> None:
+    c = ControlCore(plant, K10, T_SAMPLE)
+    assert c.state == SAFE_HOLD and c.check_stale(0.0)
+    names = plant.model.sensor_names
+    r1 = c.on_sample(names, np.ones(8) * 0.1, 1.0, 1.0)
+    assert c.state == RUNNING
+    xc = c.controller.xc.copy()
+    r2 = c.on_sample(names, np.ones(8) * 0.3, 1.0, 1.001)
+    assert r2.ok and c.counts["repeated_stamp"] == 1
+    np.testing.assert_array_equal(r2.u, r1.u)
+    np.testing.assert_array_equal(c.controller.xc, xc)
+
+
+def test_rejected_proposal_keeps_old_controller(running_core: ControlCore, K10: Controller) -> None:
+    c = running_core
+    D = np.zeros((5, 8))
+    D[:, :5] = 1e3 * np.eye(5)
+    v = c.propose(Controller(np.zeros((0, 0)), np.zeros((0, 8)), np.zeros((5, 0)), D), design_id="bad")
+    assert not v.ok and c.counts["rejected_K"] == 1
+    assert c.K is K10 and c.design_id == "g10" and c.controller.system.n_states == 10
+    v = c.propose(K10, sample_period=5.0)
+    assert not v.ok and c.T == T_SAMPLE
+
+
+def test_period_mismatch_warning(plant: PlantContext, K10: Controller) -> None:
+    names = plant.model.sensor_names
+    c = ControlCore(plant, K10, T_SAMPLE, stale_timeout=1.0)
+    for k in range(40):
+        c.on_sample(names, np.zeros(8), k * T_SAMPLE, k * T_SAMPLE)
+    assert c.period_mismatch() is None
+    c2 = ControlCore(plant, K10, T_SAMPLE, stale_timeout=1.0)
+    for k in range(40):
+        c2.on_sample(names, np.zeros(8), k * 1.5 * T_SAMPLE, k * 1.5 * T_SAMPLE)
+    msg = c2.period_mismatch()
+    assert msg is not None and "differs" in msg
+    assert c2.measured_period == pytest.approx(1.5 * T_SAMPLE)
+
+
+def test_actuator_map_is_applied(plant: PlantContext, K10: Controller) -> None:
+    seen = []
+    c = ControlCore(plant, K10, T_SAMPLE, actuator_map=lambda u: seen.append(u.copy()) or "mapped")
+    r = c.on_sample(plant.model.sensor_names, np.ones(8), 0.0, 0.0)
+    assert r.actuators == "mapped"
+    np.testing.assert_array_equal(seen[-1], r.u)
+    r = c.on_sample(plant.model.sensor_names, [np.nan] * 8, 0.01, 0.01)
+    assert r.actuators == "mapped" and np.all(seen[-1] == 0)
