@@ -19,5 +19,5 @@ setup(
     maintainer_email="maintainers@hybrid-structural-control.invalid",
     description="Discretised dynamic output-feedback controller node commanding tendon or brace actuators.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["active-controller = active_controller.node:main"]},
 )

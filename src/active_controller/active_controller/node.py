@@ -1,0 +1,289 @@
+"""ROS 2 node ``active_controller``: runs the discretised design controller on every sensor sample.
+
+Thin translation layer over :mod:`active_controller.core` (all numerics there) and
+:class:`hybrid_design.actuation.ActuatorMap` (floor forces -> saturated story forces / tendon tensions).
+Topics, units and QoS follow docs/topic_contract.md:
+
+* subscribes ``/structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
+  ``position`` = values in m, m/s or normalised units);
+* publishes, per sample, ``/actuators/command`` (``effort`` = saturated story forces, N; stamp = the sensor
+  stamp), ``/actuators/tendon_tension`` (tendon models only, tensions in N) and ``/controller/floor_forces``
+  (the design's ``u``, N, before device mapping); ``/controller/status`` (``DiagnosticArray``) at 1 Hz.
+
+Parameters: ``design_file`` (path, required), ``model`` (optional built-in name or file overriding the design's
+embedded model; its names must match), ``design_id``, ``Ac``/``Bc``/``Cc``/``Dc`` (row-major flattened
+doubles) with ``Ac_shape``... (``[rows, cols]``), ``sample_rate`` (Hz; must equal the plant's sensor rate),
+``discretisation`` (``zoh`` | ``tustin``), ``stale_timeout`` (s, default 5 sample periods).  A new controller
+(set the eight matrix parameters together with ``set_parameters_atomically``), rate or discretisation is
+validated (continuous and sampled closed loop with the model at the design's ``p``) and either rejected with
+the reason, keeping the old one, or switched to bumplessly at the next sample.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from hybrid_design.actuation import ActuationError, ActuatorMap
+from hybrid_design.design_io import load_design
+from hybrid_design.model import ModelError, load_model
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+from active_controller.core import (
+    FAULT_REASONS,
+    RUNNING,
+    ControlCore,
+    PlantContext,
+    StepResult,
+    controller_from_flat,
+    controller_to_flat,
+)
+
+MATRICES = ("Ac", "Bc", "Cc", "Dc")
+SHAPES = tuple(f"{k}_shape" for k in MATRICES)
+K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
+
+
+class StartupError(RuntimeError):
+    """The node cannot start: missing/invalid design file, model mismatch or invalid initial parameters."""
+
+
+class ActiveControllerNode(Node):
+    """The controller node (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("active_controller")
+        design_file = self.declare_parameter("design_file", "").value
+        model_name = self.declare_parameter("model", "").value
+        if not design_file:
+            raise StartupError("parameter design_file: path of a design file is required")
+        try:
+            design = load_design(design_file)
+            model = design.model
+            if model_name:
+                model = load_model(model_name)
+                if model.sensor_names != design.inputs or model.input_names != design.outputs:
+                    raise StartupError(f"model {model_name!r}: sensors {model.sensor_names} / inputs "
+                                       f"{model.input_names} differ from the design's {design.inputs} / "
+                                       f"{design.outputs}")
+            p = model.p_from_dict(design.data.get("p", {}))
+            self.actuators = ActuatorMap(model)
+        except (OSError, ModelError, ActuationError, KeyError) as exc:
+            raise StartupError(f"design_file {design_file!r}: {exc}") from exc
+        self.model = model
+        self.declare_parameter("design_id", design.design_id)
+        rate = float(self.declare_parameter("sample_rate", 500.0).value)
+        if not math.isfinite(rate) or rate <= 0:
+            raise StartupError(f"sample_rate: must be a positive number of Hz, got {rate}")
+        self.declare_parameter("discretisation", "zoh")
+        self.declare_parameter("stale_timeout", 5.0 / rate)
+        flat, shapes = controller_to_flat(design.controller)
+        for k in MATRICES:
+            self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
+            self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
+        try:
+            K = controller_from_flat(self._flat(), self._shapes())
+            stale = float(self.get_parameter("stale_timeout").value)
+            if not math.isfinite(stale) or stale <= 0:
+                raise ValueError(f"stale_timeout: must be > 0 s, got {stale}")
+            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate,
+                                    str(self.get_parameter("discretisation").value), stale,
+                                    str(self.get_parameter("design_id").value), self.actuators.command)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        qos = QoSProfile(depth=10)
+        self.pub_cmd = self.create_publisher(JointState, "/actuators/command", qos)
+        self.pub_tension = self.create_publisher(JointState, "/actuators/tendon_tension", qos)
+        self.pub_u = self.create_publisher(JointState, "/controller/floor_forces", qos)
+        self.pub_status = self.create_publisher(DiagnosticArray, "/controller/status", qos)
+        self.create_subscription(JointState, "/structure/sensors", self._on_sensors, qos)
+        self._stale_timer = None
+        self._make_stale_timer()
+        self.create_timer(1.0, self._publish_status)
+        self._last_period_warning = -math.inf
+        self._last_fault_log = -math.inf
+        self.counts_internal = 0
+        v = self.core.validation
+        self.get_logger().info(
+            f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
+            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}")
+
+    # --- parameters -----------------------------------------------------------------------
+
+    def _declare_typed(self, name: str, typ: Any, default: list) -> None:
+        param = self.declare_parameter(name, typ)
+        if param.value is None:  # no override given: the design's value
+            self.set_parameters([Parameter(name, typ, list(default))])
+
+    def _flat(self, changes: dict[str, Any] | None = None) -> dict[str, list[float]]:
+        changes = changes or {}
+        return {k: list(changes.get(k, self.get_parameter(k).value) or []) for k in MATRICES}
+
+    def _shapes(self, changes: dict[str, Any] | None = None) -> dict[str, list[int]]:
+        changes = changes or {}
+        return {k: list(changes.get(f"{k}_shape", self.get_parameter(f"{k}_shape").value) or [])
+                for k in MATRICES}
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        try:
+            reason = self._apply_changes(changes)
+        except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
+            reason = f"rejected: {exc}"
+            self.core.counts["rejected_K"] += any(k in K_PARAMS for k in changes)
+        ok = not reason.startswith("rejected")
+        (self.get_logger().info if ok else self.get_logger().warning)(f"parameters {sorted(changes)}: {reason}")
+        return SetParametersResult(successful=ok, reason=reason)
+
+    def _apply_changes(self, changes: dict[str, Any]) -> str:
+        if "design_file" in changes or "model" in changes:
+            return "rejected: design_file and model are read at start-up only"
+        if "stale_timeout" in changes:
+            st = float(changes["stale_timeout"])
+            if not math.isfinite(st) or st <= 0:
+                return f"rejected: stale_timeout must be > 0 s, got {st}"
+        notes = []
+        if any(k in K_PARAMS for k in changes):
+            rate = float(changes.get("sample_rate", 1.0 / self.core.T))
+            if not math.isfinite(rate) or rate <= 0:
+                self.core.counts["rejected_K"] += 1
+                return f"rejected: sample_rate must be a positive number of Hz, got {rate}"
+            method = str(changes.get("discretisation", self.core.method))
+            try:
+                K = controller_from_flat(self._flat(changes), self._shapes(changes))
+            except ValueError as exc:
+                self.core.counts["rejected_K"] += 1
+                return f"rejected: {exc}"
+            v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"))
+            if not v.ok:
+                return f"rejected: {v.reason}"
+            notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
+        elif "design_id" in changes:
+            self.core.design_id = str(changes["design_id"])
+        if "stale_timeout" in changes:
+            self.core.stale_timeout = float(changes["stale_timeout"])
+            self._make_stale_timer()
+            notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
+        return "; ".join(notes) or "accepted"
+
+    # --- timers ---------------------------------------------------------------------------
+
+    def _make_stale_timer(self) -> None:
+        if self._stale_timer is not None:
+            self.destroy_timer(self._stale_timer)
+        self._stale_timer = self.create_timer(max(self.core.stale_timeout / 2.0, 0.005), self._check_stale)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _check_stale(self) -> None:
+        was = self.core.state
+        if self.core.check_stale(self._now()):
+            if was == RUNNING:
+                self.get_logger().warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
+            if self.core.last_valid_now is not None:
+                self._publish(self.core.zero_command(), self.get_clock().now().to_msg())
+
+    def _publish_status(self) -> None:
+        c = self.core
+        st = DiagnosticStatus()
+        st.name = "active_controller"
+        st.hardware_id = c.design_id
+        st.level = DiagnosticStatus.OK if c.state == RUNNING else DiagnosticStatus.WARN
+        st.message = c.state if c.state == RUNNING else f"{c.state}: {c.hold_reason}"
+        values = {"state": c.state, "design_id": c.design_id, "hold_reason": c.hold_reason,
+                  "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
+                  "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
+                  "last_fault": c.last_reason, "internal_errors": str(self.counts_internal),
+                  "malformed": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
+        values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [st]
+        self.pub_status.publish(msg)
+
+    # --- samples --------------------------------------------------------------------------
+
+    def _on_sensors(self, msg: JointState) -> None:
+        try:
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            r = self.core.on_sample(list(msg.name), list(msg.position), stamp, self._now())
+        except Exception as exc:  # noqa: BLE001 - never die on a message
+            self.counts_internal += 1
+            self.core.last_reason = f"internal error: {exc}"
+            self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
+            r = self.core.zero_command()
+        self._publish(r, msg.header.stamp)
+        if not r.ok:
+            now = self._now()
+            if now - self._last_fault_log > 1.0:
+                self._last_fault_log = now
+                self.get_logger().warning(f"malformed sensor sample ({r.reason}); zero force commanded")
+        for e in r.events:
+            self.get_logger().info(e)
+        warn = self.core.period_mismatch()
+        if warn is not None:
+            now = self._now()
+            if now - self._last_period_warning > 5.0:
+                self._last_period_warning = now
+                self.get_logger().warning(warn)
+
+    def _publish(self, r: StepResult, stamp: Any) -> None:
+        cmd = r.actuators
+        out = JointState()
+        out.header.stamp = stamp
+        out.header.frame_id = "ground"
+        out.name = list(self.actuators.names)
+        out.effort = [float(v) for v in cmd.achieved]
+        self.pub_cmd.publish(out)
+        if self.actuators.tendon_names:
+            t = JointState()
+            t.header = out.header
+            t.name = self.actuators.tendon_names
+            t.effort = [float(v) for v in cmd.tensions[self.actuators.is_tendon].ravel()]
+            self.pub_tension.publish(t)
+        f = JointState()
+        f.header = out.header
+        f.name = list(self.model.input_names)
+        f.effort = [float(v) for v in r.u]
+        self.pub_u.publish(f)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``active-controller``: spin the node on a SingleThreadedExecutor; exit 0 on SIGINT/SIGTERM."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    node = None
+    rc = 0
+    try:
+        node = ActiveControllerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as exc:
+        print(f"active_controller: cannot start: {exc}", file=sys.stderr)
+        rc = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
