@@ -1,0 +1,333 @@
+"""Design engine: active, passive, hybrid and sweep modes, each design verified independently of the SDP.
+
+* ``active``: Step A at fixed ``p``.
+* ``passive``: ``K = 0``; the smallest ``||T1||inf`` any ``p`` in the box reaches (``gamma1_passive_min``,
+  "when is control required") and the least device use that meets ``gamma1``.
+* ``hybrid``: the iteration of method.md section 6 with an accelerated step (see :func:`design_hybrid`).
+* ``sweep``: hybrid designs over a range of ``gamma1`` (the trade-off curve), in parallel processes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+from scipy import optimize
+
+from .model import BuildingModel, check_p_in_box
+from .norms import h2_norm_squared, hinf_norm, is_stable
+from .plant import Controller, DescriptorPlant, build_plant, closed_loop, standard_plant
+from .redesign import solve_step_b
+from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a
+
+MODES = ("active", "passive", "hybrid", "sweep")
+
+
+class DesignError(RuntimeError):
+    """A design could not be computed or failed its own verification."""
+
+
+class InfeasibleGammaError(DesignError):
+    """``gamma1`` is below what any controller reaches; ``gamma1_min`` says what is reachable."""
+
+    def __init__(self, message: str, gamma1_min: float) -> None:
+        super().__init__(message)
+        self.gamma1_min = gamma1_min
+
+
+@dataclass
+class Verification:
+    """Independent checks of a design (no SDP involved)."""
+
+    stable: bool
+    max_real_eig: float
+    hinf_true: float
+    hinf_peak_rad_s: float
+    energy_true: float
+    energy_bound: float | None
+    p_in_box: bool
+    meets_gamma1: bool
+    bound_above_true: bool
+
+    @property
+    def ok(self) -> bool:
+        return self.stable and self.p_in_box and self.meets_gamma1 and self.bound_above_true
+
+
+@dataclass
+class DesignResult:
+    """Outcome of one design run (all energies are squared H2 norms, ``||.||_2^2``)."""
+
+    model: BuildingModel
+    mode: str
+    gamma1: float
+    p: np.ndarray
+    controller: Controller
+    energy_bound: float | None
+    verification: Verification
+    iterations: int
+    converged: bool
+    wall_s: float
+    history: list[dict[str, Any]] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def verify_design(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, K: Controller, gamma1: float,
+                  energy_bound: float | None, rtol: float = 1e-6) -> Verification:
+    """Closed-loop stability, true ``||T1||inf`` (Hamiltonian), true ``||T2||2^2`` (Lyapunov), bound, box."""
+    try:
+        check_p_in_box(model, p)
+        in_box = True
+    except ValueError:
+        in_box = False
+    cl = closed_loop(standard_plant(plant, p), K)
+    eig = np.linalg.eigvals(cl.A)
+    max_re = float(eig.real.max())
+    stable = is_stable(cl.A)
+    if stable:
+        hinf, w = hinf_norm(cl.A, *cl.hinf)
+        energy = h2_norm_squared(cl.A, *cl.h2)
+    else:
+        hinf, w, energy = math.inf, float("nan"), math.inf
+    bound_ok = energy_bound is None or energy <= energy_bound * (1 + 1e-5) + 1e-9
+    return Verification(stable, max_re, float(hinf), float(w), float(energy), energy_bound, in_box,
+                        bool(hinf <= gamma1 * (1 + rtol)), bool(bound_ok))
+
+
+def _checked(v: Verification, what: str) -> Verification:
+    if not v.ok:
+        reasons = []
+        if not v.stable:
+            reasons.append(f"closed loop unstable (max Re eig {v.max_real_eig:.3g})")
+        if not v.meets_gamma1:
+            reasons.append(f"true ||T1||inf = {v.hinf_true:.6g} exceeds gamma1")
+        if not v.bound_above_true:
+            reasons.append(f"true energy {v.energy_true:.6g} above the bound {v.energy_bound:.6g}")
+        if not v.p_in_box:
+            reasons.append("p outside its box")
+        raise DesignError(f"{what} failed its own verification: " + "; ".join(reasons))
+    return v
+
+
+def min_reachable_gamma1(plant: DescriptorPlant, p: np.ndarray, solver: str = "CLARABEL") -> float:
+    """Smallest H-infinity level any controller reaches at ``p`` (one SDP: the H-inf LMI with ``t = gamma^2``)."""
+    sp = standard_plant(plant, p)
+    A, Bu, Cy = sp.A, sp.Bu, sp.Cy
+    n, m, ny = A.shape[0], Bu.shape[1], Cy.shape[0]
+    h = sp.hinf
+    X = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((n, n), symmetric=True)
+    Ah, Bh, Ch = cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((m, n))
+    Dh = cp.Variable((m, ny)) if sp.case == "A5" else np.zeros((m, ny))
+    t = cp.Variable()
+    Av = cp.bmat([[A @ Y + Bu @ Ch, A + Bu @ Dh @ Cy], [Ah, X @ A + Bh @ Cy]])
+    Bv = cp.vstack([h.Bw + Bu @ Dh @ h.Dyw, X @ h.Bw + Bh @ h.Dyw])
+    Cv = cp.hstack([h.Cz @ Y + h.Dzu @ Ch, h.Cz + h.Dzu @ Dh @ Cy])
+    Dv = h.Dzw + h.Dzu @ Dh @ h.Dyw
+    nw, nz = h.Bw.shape[1], h.Cz.shape[0]
+    L = cp.bmat([[Av + Av.T, Bv, Cv.T], [Bv.T, -np.eye(nw), Dv.T], [Cv, Dv, -t * np.eye(nz)]])
+    Xm = cp.bmat([[Y, np.eye(n)], [np.eye(n), X]])
+    prob = cp.Problem(cp.Minimize(t), [0.5 * (L + L.T) << -STRICT_MARGIN * np.eye(2 * n + nw + nz),
+                                       0.5 * (Xm + Xm.T) >> STRICT_MARGIN * np.eye(2 * n)])
+    prob.solve(solver=solver)
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise SynthesisError(f"min gamma1: solver {solver} returned status '{prob.status}'")
+    return float(np.sqrt(max(t.value, 0.0)))
+
+
+def _step_a_or_explain(plant: DescriptorPlant, p: np.ndarray, gamma1: float, solver: str):  # noqa: ANN202
+    try:
+        return solve_step_a(standard_plant(plant, p), gamma1, solver=solver)
+    except SynthesisError as exc:
+        try:
+            gmin = min_reachable_gamma1(plant, p, solver)
+        except SynthesisError:
+            raise exc from None
+        if gamma1 <= gmin * (1 + 1e-3):
+            raise InfeasibleGammaError(
+                f"gamma1 = {gamma1:g} is below what any controller reaches at this p: the smallest reachable "
+                f"value is {gmin:.6g} (choose gamma1 > {gmin:.4g})", gmin) from None
+        raise
+
+
+def design_active(model: BuildingModel, gamma1: float, p: np.ndarray | None = None,
+                  solver: str = "CLARABEL") -> DesignResult:
+    """Step A at fixed ``p`` (default: the bare structure ``p = 0`` clipped into the box)."""
+    t0 = time.perf_counter()
+    plant = build_plant(model)
+    p = _default_p(model) if p is None else np.asarray(p, dtype=float)
+    check_p_in_box(model, p)
+    a = _step_a_or_explain(plant, p, gamma1, solver)
+    v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "active design")
+    hist = [_hist_entry(0, p, a.h2_bound_sq, None, v, model, time.perf_counter() - t0, 1.0, True)]
+    return DesignResult(model, "active", gamma1, p, a.controller, a.h2_bound_sq, v, 1, True,
+                        time.perf_counter() - t0, hist)
+
+
+def _default_p(model: BuildingModel) -> np.ndarray:
+    return np.clip(np.zeros(len(model.devices)), model.p_lower, model.p_upper)
+
+
+def _hist_entry(k: int, p: np.ndarray, bound: float, gh: float | None, v: Verification, model: BuildingModel,
+                dt: float, alpha: float, accepted: bool) -> dict[str, Any]:
+    return {"iteration": k, "energy_bound": float(bound), "energy_bound_redesign": None if gh is None else float(gh),
+            "energy_true": v.energy_true, "hinf_true": v.hinf_true, "p": model.p_to_dict(p),
+            "step_scale": float(alpha), "accepted": bool(accepted), "time_s": float(dt)}
+
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = None, *,
+                  solver: str = "CLARABEL", max_iter: int = 200, accelerate: bool = True,
+                  rtol: float = 1e-4, window: int = 4, max_scale: float = 4096.0,
+                  progress: ProgressFn | None = None) -> DesignResult:
+    """The hybrid iteration (method.md section 6), accelerated.
+
+    Each iteration solves Step A at ``p^k`` and the Step B QP, which gives a direction ``dp`` and the
+    guaranteed value ``gamma_h^k`` of the plain step.  With ``accelerate`` the step ``p^k + s dp`` (projected
+    on the box) with a growing scale ``s`` is tried first and kept when Step A there beats ``gamma_h^k``;
+    otherwise the plain step ``s = 1`` is taken, whose bound never exceeds ``gamma_h^k``.  So the bound
+    decreases monotonically as in the plain iteration, only in far fewer SDPs.
+
+    Stopping rule: the relative decrease of the bound over the last ``window`` iterations is below
+    ``rtol`` and the QP's step (with scale 1) changes ``p`` by less than ``rtol`` of the box width, or the
+    QP finds no descent at all (``dp = 0``: a stationary point of the iteration).
+    """
+    t_start = time.perf_counter()
+    plant = build_plant(model)
+    lo, hi = model.p_lower, model.p_upper
+    width = np.where(hi > lo, hi - lo, 1.0)
+    p = _default_p(model) if p0 is None else np.asarray(p0, dtype=float)
+    check_p_in_box(model, p)
+    t_it = time.perf_counter()
+    a = _step_a_or_explain(plant, p, gamma1, solver)
+    history: list[dict[str, Any]] = []
+    scale = 2.0
+    converged = False
+    k = 0
+    bounds = [a.h2_bound_sq]
+    for k in range(max_iter):
+        b = solve_step_b(plant, p, a.controller, a.P, lo, hi, solver=solver)
+        v = verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq)
+        entry = _hist_entry(k, p, a.h2_bound_sq, b.h2_bound_sq, v, model, time.perf_counter() - t_it,
+                            scale if accelerate else 1.0, True)
+        history.append(entry)
+        if progress:
+            progress(entry)
+        t_it = time.perf_counter()
+        step_rel = float(np.max(np.abs(b.dp) / width))
+        gap = a.h2_bound_sq - b.h2_bound_sq
+        if step_rel <= 1e-9 or gap <= 1e-12 * max(1.0, a.h2_bound_sq):
+            converged = True
+            break
+        if len(bounds) > window:
+            old = bounds[-1 - window]
+            if (old - bounds[-1]) <= rtol * abs(old) and step_rel * scale <= rtol:
+                converged = True
+                break
+        accepted = None
+        if accelerate and scale > 1.0:
+            p_try = np.clip(p + scale * b.dp, lo, hi)
+            try:
+                a_try = solve_step_a(standard_plant(plant, p_try), gamma1, solver=solver)
+                if a_try.h2_bound_sq < b.h2_bound_sq:
+                    accepted = (p_try, a_try)
+                    scale = min(2.0 * scale, max_scale)
+            except SynthesisError:
+                pass
+            if accepted is None:
+                scale = max(1.0, scale / 4.0)
+        if accepted is None:
+            p_new = np.clip(p + b.dp, lo, hi)
+            accepted = (p_new, _step_a_or_explain(plant, p_new, gamma1, solver))
+            if accelerate and scale == 1.0:
+                scale = 2.0
+        p, a = accepted
+        bounds.append(a.h2_bound_sq)
+    v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "hybrid design")
+    if not history or history[-1]["p"] != model.p_to_dict(p):
+        entry = _hist_entry(len(history), p, a.h2_bound_sq, None, v, model, time.perf_counter() - t_it, scale,
+                            True)
+        history.append(entry)
+        if progress:
+            progress(entry)
+    return DesignResult(model, "hybrid", gamma1, p, a.controller, a.h2_bound_sq, v, len(history), converged,
+                        time.perf_counter() - t_start, history)
+
+
+def passive_hinf(plant: DescriptorPlant, p: np.ndarray) -> float:
+    """``||T1||inf`` of the passive design ``p`` (``K = 0``); inf when unstable."""
+    sp = standard_plant(plant, p)
+    A = sp.A
+    if not is_stable(A):
+        return math.inf
+    return hinf_norm(A, sp.hinf.Bw, sp.hinf.Cz, sp.hinf.Dzw)[0]
+
+
+def gamma1_passive_min(model: BuildingModel, starts: int = 6, seed: int = 0) -> tuple[float, np.ndarray]:
+    """Smallest ``||T1||inf`` over the box with ``K = 0`` (local search from several starts, best kept).
+
+    Bounded Powell search in box-normalised coordinates on ``log ||T1||inf``; the starts are the box
+    corners ``lo``/``hi``, its centre and seeded random points.  Returns ``(value, p)``.
+    """
+    plant = build_plant(model)
+    lo, hi = model.p_lower, model.p_upper
+    width = np.where(hi > lo, hi - lo, 1.0)
+    fixed = hi <= lo
+
+    def to_p(s: np.ndarray) -> np.ndarray:
+        return np.where(fixed, lo, lo + np.clip(s, 0.0, 1.0) * width)
+
+    def f(s: np.ndarray) -> float:
+        h = passive_hinf(plant, to_p(s))
+        return math.log(h) if np.isfinite(h) else 1e3
+
+    rng = np.random.default_rng(seed)
+    x0s = [np.ones(len(lo)), np.full(len(lo), 0.5), np.zeros(len(lo))]
+    x0s += [rng.uniform(size=len(lo)) for _ in range(max(0, starts - len(x0s)))]
+    best = (math.inf, to_p(x0s[0]))
+    bounds = [(0.0, 1.0)] * len(lo)
+    for x0 in x0s[:starts]:
+        r = optimize.minimize(f, x0, method="Powell", bounds=bounds, options={"xtol": 1e-4, "ftol": 1e-7,
+                                                                              "maxfev": 4000})
+        val = passive_hinf(plant, to_p(r.x))
+        if val < best[0]:
+            best = (val, to_p(r.x))
+    return best
+
+
+def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> DesignResult:
+    """Passive design (``K = 0``): ``gamma1_passive_min`` with its ``p``, and the least normalised device
+    use ``sum (p_i - lo_i) / (hi_i - lo_i)`` that meets ``gamma1`` (SLSQP from the minimiser).
+
+    When no ``p`` in the box meets ``gamma1`` the result carries ``meets_gamma1 = False`` and
+    ``control_required = True``; its ``p`` is the one that attains ``gamma1_passive_min``.
+    """
+    t0 = time.perf_counter()
+    plant = build_plant(model)
+    lo, hi = model.p_lower, model.p_upper
+    width = np.where(hi > lo, hi - lo, 1.0)
+    gmin, p_min = gamma1_passive_min(model, starts=starts)
+    p = p_min
+    if gmin <= gamma1:
+        s0 = (p_min - lo) / width
+        cons = [{"type": "ineq", "fun": lambda s: 1.0 - passive_hinf(plant, lo + s * width) / gamma1}]
+        r = optimize.minimize(lambda s: float(np.sum(s)), s0, method="SLSQP", bounds=[(0, 1)] * len(lo),
+                              constraints=cons, options={"maxiter": 200, "ftol": 1e-9})
+        cand = lo + np.clip(r.x, 0, 1) * width
+        if passive_hinf(plant, cand) <= gamma1 and np.sum((cand - lo) / width) < np.sum(s0):
+            p = cand
+    K = Controller.zero(len(model.control_floors), len(model.sensors))
+    v = verify_design(plant, model, p, K, gamma1, 0.0)
+    if not v.stable or not v.p_in_box:
+        raise DesignError("passive design failed its own verification (unstable or outside the box)")
+    extra = {"gamma1_passive_min": float(gmin), "p_at_gamma1_passive_min": model.p_to_dict(p_min),
+             "control_required": bool(gmin > gamma1)}
+    hist = [_hist_entry(0, p, 0.0, None, v, model, time.perf_counter() - t0, 1.0, True)]
+    return DesignResult(model, "passive", gamma1, p, K, 0.0, v, 1, True, time.perf_counter() - t0, hist, extra)
