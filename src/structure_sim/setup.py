@@ -19,5 +19,5 @@ setup(
     maintainer_email="maintainers@hybrid-structural-control.invalid",
     description="Simulated N-story shear building under ground motion, publishing sensors and applying actuator commands.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["structure-sim = structure_sim.node:main"]},
 )

@@ -1,0 +1,359 @@
+"""``structure_sim`` ROS 2 node: the simulated plant of ``docs/topic_contract.md``.
+
+Thin: it translates parameters and messages; numerics live in :mod:`structure_sim.simulation`,
+:mod:`structure_sim.ground_motion`, :mod:`structure_sim.plant_loop` and :mod:`hybrid_design.actuation`.
+
+Parameters (units of the model; SI: m, N, s):
+
+* ``model`` (name or path; default ``lu-skelton-5story`` unless ``design_file`` is set), ``design_file``
+  (p and model from a design file); ``p.<device>`` one double per device (default 0 or the design's value),
+  changeable at runtime, validated against the device box.
+* ``sample_rate`` (Hz; 0 = 500 for SI models, 20 for normalised models).
+* ``ground_motion``: ``el_centro`` | ``northridge`` | ``loma_prieta`` | ``san_fernando`` | ``kanai_tajimi`` |
+  ``sine`` | ``file`` | ``none``; ``component`` (``hor1``/``hor2``/``up``), ``ground_motion_file``, ``file_units``
+  (``m/s^2``/``g``), ``pga`` (model units; 0 = keep the record's amplitude), ``pga_g`` (SI only, in g),
+  ``time_scale`` (> 0, multiplies the record's time axis), ``duration`` (s; 0 = whole record, 20 s for synthetic
+  motions), ``seed``, ``sine_amplitude``, ``sine_frequency`` (Hz), ``kt_omega_g`` (rad/s), ``kt_zeta_g``,
+  ``kt_intensity`` (defaults from the model's ``ground_filter`` if present).
+* ``clock``: ``wall`` (stamps = ROS clock, wall timer) or ``sim`` (stamps = simulation time, ``/clock``
+  published); ``real_time_factor`` (sim clock, not lock-step: samples per wall second = factor x sample_rate);
+  ``lockstep`` (implies ``clock: sim``), ``lockstep_timeout`` (wall s).
+* ``wait_for_subscribers`` (int, default 1) subscribers on ``/structure/sensors`` before the run starts,
+  ``wait_timeout`` (wall s, default 10; the run then starts anyway with a warning).
+* ``exit_on_end`` (bool): shut down with exit code 0 when the record ends.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import AccelStamped
+from hybrid_design.design_io import load_design
+from hybrid_design.model import BuildingModel, ModelError, load_model
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .ground_motion import GroundMotionError, make_ground_motion
+from .plant_loop import PlantLoop
+
+G_STD = 9.80665  # m/s^2 per g
+
+
+class StartupError(ValueError):
+    """A parameter is invalid at start; the message names it and the allowed range."""
+
+
+def _stamp(t: float) -> tuple[int, int]:
+    ns = round(t * 1e9)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+_DYN = ParameterDescriptor(dynamic_typing=True)
+
+
+class StructureSimNode(Node):
+    """Publishes ``/structure/sensors``, ``/structure/ground_acceleration``, ``/structure/response`` (and
+    ``/clock`` in sim-clock mode); subscribes ``/actuators/command``."""
+
+    def __init__(self) -> None:
+        super().__init__("structure_sim")
+        self.exit_requested = False
+        self.model, p0, source = self._load_model()
+        self.prefix = "p."
+        p_values = []
+        for dev, v0 in zip(self.model.devices, p0):
+            v = self._dbl(self.prefix + dev.name, float(v0))
+            p_values.append(v)
+        p = np.array(p_values)
+        for dev, v in zip(self.model.devices, p):
+            reason = self._check_device(dev.name, v)
+            if reason:
+                raise StartupError(reason)
+
+        rate = self._dbl("sample_rate", 0.0)
+        if rate == 0.0:
+            rate = 500.0 if self.model.units == "SI" else 20.0
+        if not (math.isfinite(rate) and rate > 0):
+            raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
+        self.dt = 1.0 / rate
+        seed = int(self._param("seed", 0))
+        a_g = self._ground_motion(seed)
+        self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed)
+
+        self.clock_mode = str(self._param("clock", "wall"))
+        self.lockstep = bool(self._param("lockstep", False))
+        self.lockstep_timeout = self._dbl("lockstep_timeout", 1.0)
+        rtf = self._dbl("real_time_factor", 1.0)
+        self.exit_on_end = bool(self._param("exit_on_end", False))
+        self.wait_for = int(self._param("wait_for_subscribers", 1))
+        self.wait_timeout = self._dbl("wait_timeout", 10.0)
+        if self.clock_mode not in ("wall", "sim"):
+            raise StartupError(f"clock: must be 'wall' or 'sim', got {self.clock_mode!r}")
+        if self.lockstep and self.clock_mode != "sim":
+            self.get_logger().info("lockstep: true implies clock: sim")
+            self.clock_mode = "sim"
+        if not (math.isfinite(self.lockstep_timeout) and self.lockstep_timeout > 0):
+            raise StartupError(f"lockstep_timeout: must be > 0 wall seconds, got {self.lockstep_timeout}")
+        if not (math.isfinite(rtf) and rtf > 0):
+            raise StartupError(f"real_time_factor: must be > 0, got {rtf}")
+        if self.wait_for < 0:
+            raise StartupError(f"wait_for_subscribers: must be >= 0, got {self.wait_for}")
+
+        qos = QoSProfile(depth=10)
+        self.pub_sensors = self.create_publisher(JointState, "/structure/sensors", qos)
+        self.pub_ground = self.create_publisher(AccelStamped, "/structure/ground_acceleration", qos)
+        self.pub_response = self.create_publisher(JointState, "/structure/response", qos)
+        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if self.clock_mode == "sim" else None
+        self.sub_cmd = self.create_subscription(JointState, "/actuators/command", self._on_command, qos)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.sensor_names = self.model.sensor_names
+        self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
+        self.lockstep_timeouts = 0
+        self._stamp_k: tuple[int, int] = (0, 0)
+        self._waiting = False
+        self._running = False
+        self._wait_start = time.monotonic()
+        self._last_warn = 0.0
+        self._start_timer = self.create_timer(0.05, self._try_start)
+        period = self.dt if self.clock_mode == "wall" else self.dt / rtf
+        self._period = period
+        self._tick_timer = None
+        self._timeout_timer = None
+        self.get_logger().info(
+            f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
+            f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
+            f"(duration {(self.loop.n_samples - 1) * self.dt:g} s, PGA {np.abs(a_g).max():.4g}); clock "
+            f"{self.clock_mode}{', lockstep' if self.lockstep else ''}")
+
+    # -- parameters ------------------------------------------------------------------------------
+    def _param(self, name: str, default: Any) -> Any:
+        return self.declare_parameter(name, default).value
+
+    def _dbl(self, name: str, default: float) -> float:
+        v = self.declare_parameter(name, float(default), _DYN).value
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            raise StartupError(f"{name}: expected a number, got {v!r}") from None
+
+    def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
+        name = str(self._param("model", ""))
+        design_file = str(self._param("design_file", ""))
+        if design_file:
+            design = load_design(design_file)
+            if name and name != design.model.name:
+                self.get_logger().warning(f"model {name!r} ignored: the design file holds model {design.model.name!r}")
+            return design.model, design.p, f"design {design.design_id}"
+        model = load_model(name or "lu-skelton-5story")
+        return model, np.zeros(len(model.devices)), "parameters"
+
+    def _check_device(self, device: str, value: float) -> str | None:
+        dev = next(d for d in self.model.devices if d.name == device)
+        scale = max(1.0, abs(dev.upper))
+        if not math.isfinite(value) or value < dev.lower - 1e-9 * scale or value > dev.upper + 1e-9 * scale:
+            return f"{self.prefix}{device} = {float(value)!r} is outside its box [{dev.lower}, {dev.upper}]"
+        return None
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        p = self.loop.sim.p.copy()
+        names = self.model.device_names
+        for prm in params:
+            if not prm.name.startswith(self.prefix) or prm.name[len(self.prefix):] not in names:
+                if prm.name == "use_sim_time":
+                    continue
+                return SetParametersResult(successful=False, reason=f"{prm.name}: read only at start")
+            device = prm.name[len(self.prefix):]
+            if prm.type_ not in (Parameter.Type.DOUBLE, Parameter.Type.INTEGER):
+                return SetParametersResult(successful=False, reason=f"{prm.name}: expected a number")
+            v = float(prm.value)
+            reason = self._check_device(device, v)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            p[names.index(device)] = v
+        try:
+            self.loop.sim.set_p(p)
+        except ModelError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.get_logger().info(f"passive devices changed at t = {self.loop.t:g} s: {self.model.p_to_dict(p)}")
+        return SetParametersResult(successful=True)
+
+    def _ground_motion(self, seed: int) -> np.ndarray:
+        gf = self.model.ground_filter
+        kind = str(self._param("ground_motion", "el_centro"))
+        pga = self._dbl("pga", 0.0)
+        pga_g = self._dbl("pga_g", 0.0)
+        if pga < 0 or pga_g < 0:
+            raise StartupError(f"pga/pga_g: must be >= 0 (0 = keep the record's amplitude), got {pga}, {pga_g}")
+        if pga_g > 0:
+            if self.model.units != "SI":
+                raise StartupError("pga_g: only for SI models; give pga in the model's units instead")
+            if pga > 0:
+                raise StartupError("pga, pga_g: give one of them, not both")
+            pga = pga_g * G_STD
+        kw: dict[str, Any] = {
+            "dt": self.dt, "duration": self._dbl("duration", 0.0), "pga": pga if pga > 0 else None,
+            "time_scale": self._dbl("time_scale", 1.0), "component": str(self._param("component", "hor1")),
+            "seed": seed, "path": str(self._param("ground_motion_file", "")),
+            "file_units": str(self._param("file_units", "m/s^2")),
+            "sine_amplitude": self._dbl("sine_amplitude", 1.0), "sine_frequency": self._dbl("sine_frequency", 1.0),
+            "kt_omega_g": self._dbl("kt_omega_g", gf.omega_g if gf else 15.6),
+            "kt_zeta_g": self._dbl("kt_zeta_g", gf.zeta_g if gf else 0.6),
+            "kt_intensity": self._dbl("kt_intensity", gf.intensity if gf else 1.0),
+        }
+        gm, a_k = make_ground_motion(kind, **kw)
+        self.ground_name = gm.name
+        return a_k
+
+    # -- run control -----------------------------------------------------------------------------
+    def _try_start(self) -> None:
+        n_sub = self.pub_sensors.get_subscription_count()
+        ready = n_sub >= self.wait_for
+        if ready and self.lockstep and self.wait_for > 0:
+            ready = self.sub_cmd.get_publisher_count() > 0
+        waited = time.monotonic() - self._wait_start
+        if not ready and waited < self.wait_timeout:
+            return
+        if not ready:
+            self.get_logger().warning(
+                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on /structure/sensors"
+                + (" / no /actuators/command publisher" if self.lockstep else ""))
+        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)
+        self._running = True
+        self.get_logger().info("run started")
+        self._publish_sample()
+        if self.lockstep:
+            self._timeout_timer = self.create_timer(self.lockstep_timeout, self._on_lockstep_timeout)
+            self._waiting = True
+        else:
+            self._tick_timer = self.create_timer(self._period, self._on_tick)
+
+    def _now_stamp(self) -> tuple[int, int]:
+        if self.clock_mode == "sim":
+            return _stamp(self.loop.t)
+        ns = self.get_clock().now().nanoseconds
+        return ns // 1_000_000_000, ns % 1_000_000_000
+
+    def _publish_sample(self) -> None:
+        _t, y, ag = self.loop.sample()
+        self._stamp_k = self._now_stamp()
+        sec, nsec = self._stamp_k
+        if self.pub_clock is not None:
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            self.pub_clock.publish(c)
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+        msg.header.frame_id = "ground"
+        msg.name = self.sensor_names
+        msg.position = y.tolist()
+        self.pub_sensors.publish(msg)
+        g = AccelStamped()
+        g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
+        g.header.frame_id = "ground"
+        g.accel.linear.x = float(ag)
+        self.pub_ground.publish(g)
+
+    def _advance(self) -> None:
+        sec, nsec = self._stamp_k
+        _t, r = self.loop.advance()
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+        msg.header.frame_id = "ground"
+        msg.name = self.floor_names
+        msg.position, msg.velocity, msg.effort = r.q.tolist(), r.qdot.tolist(), r.abs_acc.tolist()
+        self.pub_response.publish(msg)
+        if self.loop.done:
+            self._finish()
+            return
+        self._publish_sample()
+
+    def _on_tick(self) -> None:
+        if self._running:
+            self._advance()
+
+    def _on_lockstep_timeout(self) -> None:
+        if self._running and self._waiting:
+            self.lockstep_timeouts += 1
+            self._warn(f"lockstep: no command for t = {self.loop.t:g} s within {self.lockstep_timeout:g} s; "
+                       f"holding the last force ({self.lockstep_timeouts} timeouts)")
+            self._step_lockstep()
+
+    def _step_lockstep(self) -> None:
+        self._advance()
+        if self._running and self._timeout_timer is not None:
+            self._timeout_timer.reset()
+
+    def _on_command(self, msg: JointState) -> None:
+        if not self._running:
+            return
+        reason = self.loop.set_command(list(msg.name), list(msg.effort))
+        if reason is not None:
+            self._warn(f"/actuators/command ignored (force set to zero, {self.loop.counters.malformed} malformed): "
+                       f"{reason}")
+            return
+        if self.lockstep and self._waiting and (msg.header.stamp.sec, msg.header.stamp.nanosec) == self._stamp_k:
+            self._step_lockstep()
+
+    def _warn(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_warn > 1.0:
+            self._last_warn = now
+            self.get_logger().warning(text)
+
+    def _finish(self) -> None:
+        self._running = False
+        self._waiting = False
+        for tm in (self._tick_timer, self._timeout_timer):
+            if tm is not None:
+                tm.cancel()
+        c = self.loop.counters
+        self.get_logger().info(
+            f"record finished: {self.loop.n_samples} samples, t_end = {self.loop.t:g} s; commands accepted "
+            f"{c.accepted}, malformed {c.malformed}, clipped {c.clipped}; lockstep timeouts {self.lockstep_timeouts}")
+        if self.exit_on_end:
+            self.exit_requested = True
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``structure-sim``; returns the process exit code (0 on SIGINT/SIGTERM or normal end)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = StructureSimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.exit_requested:
+            executor.spin_once(timeout_sec=0.1)
+        if node.exit_requested:  # let the last reliable messages go out
+            end = time.monotonic() + 0.3
+            while rclpy.ok() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (StartupError, ModelError, GroundMotionError, ValueError) as exc:  # bad parameters: clear message
+        print(f"structure_sim: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Sample-by-sample plant loop (ROS-free): command validation, zero-order hold and the record timeline.
+
+Timeline (``docs/topic_contract.md``, Timing): samples ``k = 0 .. K`` at ``t_k = k dt``, ``K + 1`` = number of
+resampled ground-acceleration values.  :meth:`PlantLoop.sample` gives the measurement of sample ``k``; commands
+received afterwards set the held actuator story forces; :meth:`PlantLoop.advance` returns the true response of
+sample ``k`` (absolute acceleration with the force applied over ``[t_k, t_{k+1})``), integrates that interval
+exactly (force ZOH, ground FOH) and moves to ``k + 1``.  After sample ``K`` the run is :attr:`PlantLoop.done`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from hybrid_design.actuation import ActuationError, ActuatorMap
+from hybrid_design.model import BuildingModel
+
+from .simulation import Response, StructureSimulator
+
+
+@dataclass
+class LoopCounters:
+    """Counts of received commands: ``accepted``, ``malformed`` (ignored, force set to zero) and ``clipped``
+    (accepted, but some story force beyond the physical limit was clipped)."""
+
+    accepted: int = 0
+    malformed: int = 0
+    clipped: int = 0
+
+
+class PlantLoop:
+    """The simulated plant's timeline.  ``ground_accel``: ``a_g`` at ``t_k = k dt`` (m/s^2 or model units)."""
+
+    def __init__(self, model: BuildingModel, dt: float, ground_accel: np.ndarray, p: np.ndarray | None = None,
+                 noise_std: float | None = None, seed: int = 0) -> None:
+        self.model = model
+        self.sim = StructureSimulator(model, dt, p, noise_std=noise_std, seed=seed)
+        self.ag = np.asarray(ground_accel, dtype=float).reshape(-1)
+        if self.ag.size < 1 or not np.all(np.isfinite(self.ag)):
+            raise ValueError("ground_accel: needs at least one finite sample")
+        try:
+            self.actuators: ActuatorMap | None = ActuatorMap(model)
+        except ActuationError:
+            self.actuators = None  # no usable actuators: every command is rejected
+        self.actuator_names: list[str] = [a.name for a in model.actuators]
+        self._index = {n: i for i, n in enumerate(self.actuator_names)}
+        self.story_forces = np.zeros(len(self.actuator_names))  # held command s (N)
+        self.counters = LoopCounters()
+        self.done = False
+
+    @property
+    def k(self) -> int:
+        return self.sim.k
+
+    @property
+    def dt(self) -> float:
+        return self.sim.dt
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.ag.size)
+
+    @property
+    def t(self) -> float:
+        """Time of the current sample (s)."""
+        return self.sim.t
+
+    @property
+    def floor_forces(self) -> np.ndarray:
+        """Forces (N) on all floors from the held story forces, ``f = T s``."""
+        if self.actuators is None:
+            return np.zeros(self.model.n_floors)
+        return self.actuators.floor_forces(self.story_forces)
+
+    def sample(self) -> tuple[float, np.ndarray, float]:
+        """``(t_k, y_k, a_g(t_k))``: sample time (s), measured signals (model.sensors order), ground acceleration."""
+        return self.sim.t, self.sim.measure(), float(self.ag[self.sim.k])
+
+    def set_command(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
+        """Validate and hold actuator story forces ``efforts`` (N) named ``names``.
+
+        Returns ``None`` when accepted, else the reason; a malformed command is counted and the held force is set
+        to **zero** (never keep pushing on a bad command).
+        """
+        reason = self._validate(names, efforts)
+        if reason is not None:
+            self.counters.malformed += 1
+            self.story_forces = np.zeros(len(self.actuator_names))
+            return reason
+        s = np.zeros(len(self.actuator_names))
+        for n, e in zip(names, efforts):
+            s[self._index[n]] = float(e)
+        s, clipped = self.actuators.clip_physical(s)
+        if clipped.any():
+            self.counters.clipped += 1
+        self.counters.accepted += 1
+        self.story_forces = s
+        return None
+
+    def _validate(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
+        if self.actuators is None:
+            return f"the model has no usable actuators ({self.actuator_names})"
+        names = list(names)
+        if len(names) != len(self.actuator_names):
+            return f"expected {len(self.actuator_names)} actuator names {self.actuator_names}, got {len(names)}"
+        if len(efforts) != len(names):
+            return f"effort has {len(efforts)} values for {len(names)} names"
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            return f"unknown actuator name(s) {unknown}; expected {self.actuator_names}"
+        if len(set(names)) != len(names):
+            return f"duplicate actuator names in {names}"
+        if not np.all(np.isfinite(np.asarray(efforts, dtype=float))):
+            return "effort contains NaN or inf"
+        return None
+
+    def advance(self) -> tuple[float, Response]:
+        """Response of the current sample with the held force, then integrate to the next sample.
+
+        Returns ``(t_k, response_k)``; after the last sample sets :attr:`done` (no integration past the record).
+        """
+        if self.done:
+            raise RuntimeError("the run is finished")
+        f = self.floor_forces
+        k, t = self.sim.k, self.sim.t
+        resp = self.sim.response(f)
+        if k + 1 < self.n_samples:
+            self.sim.step(f, self.ag[k], self.ag[k + 1])
+        else:
+            self.done = True
+        return t, resp
