@@ -212,6 +212,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     converged = False
     k = 0
     bounds = [a.h2_bound_sq]
+    best = (p, a)
     for k in range(max_iter):
         b = solve_step_b(plant, p, a.controller, a.P, lo, hi, solver=solver)
         v = verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq)
@@ -250,6 +251,10 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
                 scale = 2.0
         p, a = accepted
         bounds.append(a.h2_bound_sq)
+        if a.h2_bound_sq < best[1].h2_bound_sq:
+            best = (p, a)
+    # solver round-off can raise the bound by ~1e-6 relative near convergence: keep the best design seen
+    p, a = best if best[1].h2_bound_sq < a.h2_bound_sq else (p, a)
     v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "hybrid design")
     if not history or history[-1]["p"] != model.p_to_dict(p):
         entry = _hist_entry(len(history), p, a.h2_bound_sq, None, v, model, time.perf_counter() - t_it, scale,
@@ -296,9 +301,19 @@ def gamma1_passive_min(model: BuildingModel, starts: int = 6, seed: int = 0) -> 
     for x0 in x0s[:starts]:
         r = optimize.minimize(f, x0, method="Powell", bounds=bounds, options={"xtol": 1e-4, "ftol": 1e-7,
                                                                               "maxfev": 4000})
-        val = passive_hinf(plant, to_p(r.x))
+        x = np.clip(r.x, 0.0, 1.0)
+        val = passive_hinf(plant, to_p(x))
+        # snap coordinates that ended within the search tolerance of a bound onto it, when that is no worse
+        for i in range(len(x)):
+            for edge in (0.0, 1.0):
+                if 0 < abs(x[i] - edge) < 1e-3:
+                    xs = x.copy()
+                    xs[i] = edge
+                    vs = passive_hinf(plant, to_p(xs))
+                    if vs <= val:
+                        x, val = xs, vs
         if val < best[0]:
-            best = (val, to_p(r.x))
+            best = (val, to_p(x))
     return best
 
 
@@ -331,3 +346,53 @@ def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> D
              "control_required": bool(gmin > gamma1)}
     hist = [_hist_entry(0, p, 0.0, None, v, model, time.perf_counter() - t0, 1.0, True)]
     return DesignResult(model, "passive", gamma1, p, K, 0.0, v, 1, True, time.perf_counter() - t0, hist, extra)
+
+
+def _sweep_one(args: tuple[dict[str, Any], float, str, int]) -> dict[str, Any]:
+    """One point of the trade-off curve (runs in a worker process)."""
+    from .model import model_from_dict
+
+    model_data, gamma1, solver, max_iter = args
+    model = model_from_dict(model_data)
+    try:
+        r = design_hybrid(model, gamma1, solver=solver, max_iter=max_iter)
+    except DesignError as exc:
+        return {"gamma1": gamma1, "error": str(exc)}
+    v = r.verification
+    return {"gamma1": gamma1, "energy_bound": r.energy_bound, "energy_true": v.energy_true,
+            "hinf_true": v.hinf_true, "p": model.p_to_dict(r.p), "iterations": r.iterations,
+            "converged": r.converged, "wall_s": r.wall_s}
+
+
+def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points: int = 8,
+                 workers: int | None = None, solver: str = "CLARABEL", max_iter: int = 200,
+                 progress: ProgressFn | None = None) -> dict[str, Any]:
+    """Trade-off curve of control energy against ``gamma1`` (hybrid designs), in parallel processes.
+
+    Default range: from just above the tightest ``gamma1`` any controller reaches at ``p0`` (x 1.05) to the
+    passive threshold ``gamma1_passive_min``, log-spaced.
+    """
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    plant = build_plant(model)
+    p0 = _default_p(model)
+    g_ctrl = min_reachable_gamma1(plant, p0, solver)
+    g_pass, p_pass = gamma1_passive_min(model)
+    if gammas is None:
+        lo_g = 1.05 * g_ctrl
+        hi_g = max(g_pass, 1.5 * lo_g)
+        gammas = [float(g) for g in np.geomspace(lo_g, hi_g, points)]
+    for g in gammas:
+        if not np.isfinite(g) or g <= 0:
+            raise ValueError(f"gammas: every gamma1 must be a positive number, got {g!r}")
+    workers = workers or os.cpu_count() or 1
+    rows: list[dict[str, Any]] = []
+    jobs = [(model.to_dict(), float(g), solver, max_iter) for g in gammas]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        for row in pool.map(_sweep_one, jobs):
+            rows.append(row)
+            if progress:
+                progress(row)
+    return {"gamma1_min_reachable": g_ctrl, "gamma1_passive_min": g_pass,
+            "p_at_gamma1_passive_min": model.p_to_dict(p_pass), "points": rows}

@@ -1,0 +1,148 @@
+"""``hybrid-design``: command-line front end of the design engine.
+
+Exit codes: 0 design written; 2 bad input (the message names the field and allowed range); 3 ``gamma1``
+cannot be met (below what any controller reaches, or -- passive mode -- control is required); 4 solver or
+verification failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .design_io import save_design
+from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, \
+    sweep_gamma1
+from .model import ModelError, load_model
+from .report import energy_per_input, summary_dict, write_ros_params
+from .synthesis import SynthesisError
+
+
+def _parse_p(items: list[str] | None) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for it in items or []:
+        if "=" not in it:
+            raise ModelError(f"--p: expected NAME=VALUE (e.g. story_1.damping=0.1), got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise ModelError(f"--p {k}: value {v!r} is not a number") from None
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hybrid-design", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--model", default="lu-skelton-5story", help="built-in model name or YAML/JSON path")
+    ap.add_argument("--gamma1", type=float, default=10.0, help="H-infinity limit on ||T1||inf (drift/accel)")
+    ap.add_argument("--mode", choices=MODES, default="hybrid")
+    ap.add_argument("--p", nargs="*", metavar="NAME=VALUE",
+                    help="fixed p (active mode) or start p (hybrid); missing devices are 0")
+    ap.add_argument("--out", type=Path, help="design file (YAML) to write; plots and a ROS params file go beside it")
+    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout")
+    ap.add_argument("--solver", default="CLARABEL", help="cvxpy SDP solver (CLARABEL, SCS)")
+    ap.add_argument("--max-iter", type=int, default=200, help="hybrid: iteration limit")
+    ap.add_argument("--no-accelerate", action="store_true", help="hybrid: the plain iteration of the paper")
+    ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--gammas", type=float, nargs="*", help="sweep: explicit gamma1 values")
+    ap.add_argument("--points", type=int, default=8, help="sweep: number of gamma1 values")
+    ap.add_argument("--workers", type=int, default=None, help="sweep: worker processes (default: all cores)")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return ap
+
+
+def _progress(quiet: bool):  # noqa: ANN202
+    if quiet:
+        return None
+    from tqdm import tqdm
+
+    def show(e: dict[str, Any]) -> None:
+        if "iteration" in e:
+            p = " ".join(f"{k.split('.')[0].replace('story_', 's')}{k.split('.')[1][0]}={v:.4g}"
+                         for k, v in e["p"].items())
+            tqdm.write(f"it {e['iteration']:3d}  bound {e['energy_bound']:.6g}  energy {e['energy_true']:.6g}  "
+                       f"hinf {e['hinf_true']:.5g}  step x{e['step_scale']:g}  {e['time_s']:.2f}s  p: {p}",
+                       file=sys.stderr)
+        else:
+            tqdm.write(f"gamma1 {e['gamma1']:.5g}: energy {e.get('energy_true', float('nan')):.6g}  "
+                       f"({e.get('iterations', 0)} it, {e.get('wall_s', 0):.1f}s) {e.get('error', '')}",
+                       file=sys.stderr)
+    return show
+
+
+def run(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    if not np.isfinite(args.gamma1) or args.gamma1 <= 0:
+        raise ModelError(f"--gamma1: must be a positive number, got {args.gamma1}")
+    p_given = model.p_from_dict(_parse_p(args.p)) if args.p else None
+    progress = _progress(args.quiet)
+    if args.mode == "sweep":
+        if args.points < 2:
+            raise ModelError(f"--points: must be >= 2, got {args.points}")
+        res = sweep_gamma1(model, args.gammas, args.points, args.workers, args.solver, args.max_iter, progress)
+        res.update({"model": model.name, "mode": "sweep", "units": model.units})
+        if args.out:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            import yaml
+
+            args.out.write_text(yaml.safe_dump(res, sort_keys=False))
+            if not args.no_plots:
+                from .plots import plot_tradeoff
+
+                ok = [r for r in res["points"] if "error" not in r]
+                plot_tradeoff(ok, args.out.with_name(args.out.stem + "_tradeoff.png"), res["gamma1_passive_min"])
+        if args.json:
+            print(json.dumps(res))
+        return 0
+    if args.mode == "active":
+        result = design_active(model, args.gamma1, p_given, solver=args.solver)
+    elif args.mode == "passive":
+        result = design_passive(model, args.gamma1)
+    else:
+        result = design_hybrid(model, args.gamma1, p_given, solver=args.solver, max_iter=args.max_iter,
+                               accelerate=not args.no_accelerate, progress=progress)
+    summary = summary_dict(result)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        save_design(args.out, summary, model, result.history)
+        write_ros_params(args.out.with_name(args.out.stem + ".params.yaml"), summary, args.out)
+        if not args.no_plots:
+            from .plots import plot_all
+
+            plot_all(result, energy_per_input(result), args.out.with_name(args.out.stem))
+    if args.json:
+        print(json.dumps(summary))
+    elif not args.quiet:
+        print(f"{model.name} {result.mode} gamma1={result.gamma1:g}: energy bound {summary['energy_bound']:.6g}, "
+              f"true energy {summary['energy_true']:.6g}, ||T1||inf {summary['hinf_true']:.6g}, "
+              f"{summary['iterations']} iterations, {summary['wall_s']:.1f} s", file=sys.stderr)
+    if result.mode == "passive" and summary.get("control_required"):
+        print(f"control is required: no passive design in the box meets gamma1 = {args.gamma1:g}; the smallest "
+              f"gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except InfeasibleGammaError as exc:
+        print(f"hybrid-design: {exc}", file=sys.stderr)
+        return 3
+    except (ModelError, ValueError) as exc:
+        print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
+        return 2
+    except (SynthesisError, DesignError) as exc:
+        print(f"hybrid-design: {exc}", file=sys.stderr)
+        return 4
+
+
+if __name__ == "__main__":
+    sys.exit(main())
