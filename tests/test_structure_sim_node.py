@@ -195,6 +195,21 @@ def test_lockstep_closed_loop_matches_core_and_exits(tmp_path):
 
 
 @pytest.mark.timeout(30)
+def test_sigterm_exits_zero(tmp_path):
+    domain = random.randint(100, 130)
+    proc = start(tmp_path, domain, "model:=lu-skelton-5story", "sample_rate:=50.0", "wait_for_subscribers:=0",
+                 "ground_motion:=kanai_tajimi", "pga:=0.1", "time_scale:=10.0")
+    h = Harness(domain)
+    try:
+        assert h.spin_until(lambda: len(h.sensors) >= 20, 15.0), stop(proc)[1]
+        assert list(h.sensors[-1][1].name) == load_model("lu-skelton-5story").sensor_names
+    finally:
+        rc, out = stop(proc, signal.SIGTERM)
+        h.close()
+    assert rc == 0, out
+
+
+@pytest.mark.timeout(30)
 def test_bad_parameter_exits_with_message(tmp_path):
     proc = start(tmp_path, random.randint(100, 130), "ground_motion:=el_centro", "pga:=-1.0")
     out, _ = proc.communicate(timeout=20)

@@ -130,7 +130,10 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
         # remove round-off outside the box and in directions that must stay fixed
         p_new = np.clip(p + dp, p_lower, p_upper)
         snap = 1e-7 * np.maximum(p_upper - p_lower, 1e-300)
-        p_new = np.where(p_new - p_lower < snap, p_lower, np.where(p_upper - p_new < snap, p_upper, p_new))
+        # snap onto a bound only parameters that the equality constraint leaves individually free
+        free = np.array([not np.any(Ni) for Ni in mats["N"]])
+        snapped = np.where(p_new - p_lower < snap, p_lower, np.where(p_upper - p_new < snap, p_upper, p_new))
+        p_new = np.where(free, snapped, p_new)
         dp = p_new - p
         dp[np.abs(dp) < 1e-12 * np.maximum(1.0, p_upper - p_lower)] = 0.0
         if np.linalg.norm(Nhat @ dp) > 1e-9 * max(1.0, np.linalg.norm(Nhat)) * max(1.0, np.linalg.norm(dp)):

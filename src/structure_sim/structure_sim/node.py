@@ -8,7 +8,7 @@ Parameters (units of the model; SI: m, N, s):
 * ``model`` (name or path; default ``lu-skelton-5story`` unless ``design_file`` is set), ``design_file``
   (p and model from a design file); ``p.<device>`` one double per device (default 0 or the design's value),
   changeable at runtime, validated against the device box.
-* ``sample_rate`` (Hz; 0 = 500 for SI models, 20 for normalised models).
+* ``sample_rate`` (Hz; 0 = the contract default 500 Hz, also for normalised models; must equal the controller's).
 * ``ground_motion``: ``el_centro`` | ``northridge`` | ``loma_prieta`` | ``san_fernando`` | ``kanai_tajimi`` |
   ``sine`` | ``file`` | ``none``; ``component`` (``hor1``/``hor2``/``up``), ``ground_motion_file``, ``file_units``
   (``m/s^2``/``g``), ``pga`` (model units; 0 = keep the record's amplitude), ``pga_g`` (SI only, in g),
@@ -81,9 +81,9 @@ class StructureSimNode(Node):
             if reason:
                 raise StartupError(reason)
 
-        rate = self._dbl("sample_rate", 0.0)
+        rate = self._dbl("sample_rate", 500.0)
         if rate == 0.0:
-            rate = 500.0 if self.model.units == "SI" else 20.0
+            rate = 500.0
         if not (math.isfinite(rate) and rate > 0):
             raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
         self.dt = 1.0 / rate
