@@ -237,6 +237,7 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     only (an optimal H2/H-infinity controller may itself be unstable).
     """
     info: dict[str, Any] = {}
+    stability_margin = abs(float(stability_margin))
     try:
         method = _check_method(method)
         T = _check_period(T)
@@ -277,7 +278,7 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     info["nyquist_ratio"] = float(np.max(np.abs(eig_c)) * T / math.pi)
     if not max_real < -stability_margin:
         return Validation(False, f"continuous closed loop with the model at the design's p is unstable: largest "
-                                 f"pole real part {max_real:.6g} 1/s (must be < {-stability_margin:g})", info)
+                                 f"pole real part {max_real:.6g} 1/s (must be below {0.0 - stability_margin:g})", info)
     try:
         Kd = discretise(K, T, method)
     except (ValueError, np.linalg.LinAlgError) as exc:

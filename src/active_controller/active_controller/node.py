@@ -21,6 +21,7 @@ the reason, keeping the old one, or switched to bumplessly at the next sample.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -143,7 +144,12 @@ class ActiveControllerNode(Node):
             reason = f"rejected: {exc}"
             self.core.counts["rejected_K"] += any(k in K_PARAMS for k in changes)
         ok = not reason.startswith("rejected")
-        (self.get_logger().info if ok else self.get_logger().warning)(f"parameters {sorted(changes)}: {reason}")
+        with contextlib.suppress(Exception):  # logging must never take the node down
+            text = f"parameters {sorted(changes)}: {reason}"
+            if ok:
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
     def _apply_changes(self, changes: dict[str, Any]) -> str:
@@ -226,20 +232,24 @@ class ActiveControllerNode(Node):
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
-        self._publish(r, msg.header.stamp)
-        if not r.ok:
-            now = self._now()
-            if now - self._last_fault_log > 1.0:
-                self._last_fault_log = now
-                self.get_logger().warning(f"malformed sensor sample ({r.reason}); zero force commanded")
+        try:
+            self._publish(r, msg.header.stamp)
+            self._report(r)
+        except Exception as exc:  # noqa: BLE001 - never die on a message
+            self.counts_internal += 1
+            self.core.last_reason = f"internal error while publishing: {exc}"
+
+    def _report(self, r: StepResult) -> None:
+        now = self._now()
+        if not r.ok and now - self._last_fault_log > 1.0:
+            self._last_fault_log = now
+            self.get_logger().warning(f"malformed sensor sample ({r.reason}); zero force commanded")
         for e in r.events:
             self.get_logger().info(e)
         warn = self.core.period_mismatch()
-        if warn is not None:
-            now = self._now()
-            if now - self._last_period_warning > 5.0:
-                self._last_period_warning = now
-                self.get_logger().warning(warn)
+        if warn is not None and now - self._last_period_warning > 5.0:
+            self._last_period_warning = now
+            self.get_logger().warning(warn)
 
     def _publish(self, r: StepResult, stamp: Any) -> None:
         cmd = r.actuators

@@ -1,0 +1,331 @@
+"""Node-level tests: the ``active-controller`` process against a test node on a private ROS domain.
+
+Expected commands are computed independently of the core: the design is discretised with
+``scipy.signal.cont2discrete`` and stepped by hand; the story forces of the lu-skelton braces (angle 0, no
+limits) are the floor forces summed from the roof down (``s_i = u_i + s_{i+1}``).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.signal as ssig
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray
+from hybrid_design.design_io import controller_to_dict, save_design
+from hybrid_design.model import load_model
+from hybrid_design.plant import Controller, build_plant, standard_plant
+from hybrid_design.synthesis import solve_step_a
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+RATE = 100.0
+T = 1.0 / RATE
+MODEL = "lu-skelton-5story"
+
+
+@pytest.fixture(scope="module")
+def designs() -> dict[str, Controller]:
+    model = load_model(MODEL)
+    sp = standard_plant(build_plant(model), np.zeros(len(model.devices)))
+    return {"g10": solve_step_a(sp, 10.0).controller, "g20": solve_step_a(sp, 20.0).controller}
+
+
+@pytest.fixture(scope="module")
+def design_file(designs: dict[str, Controller], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    model = load_model(MODEL)
+    summary = {"model": MODEL, "mode": "active", "gamma1": 10.0, "design_id": "node-test-g10",
+               "p": model.p_to_dict(np.zeros(len(model.devices))),
+               "controller": controller_to_dict(designs["g10"], model.sensor_names, model.input_names)}
+    path = tmp_path_factory.mktemp("design") / "design.yaml"
+    save_design(path, summary, model)
+    return path
+
+
+class Reference:
+    """Independent discrete controller: ``scipy.signal.cont2discrete`` (ZOH) stepped by hand."""
+
+    def __init__(self, K: Controller) -> None:
+        self.Ad, self.Bd, self.Cd, self.Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), T, method="zoh")
+        self.x = np.zeros(K.Ac.shape[0])
+
+    def step(self, y: np.ndarray) -> np.ndarray:
+        u = self.Cd @ self.x + self.Dd @ y
+        self.x = self.Ad @ self.x + self.Bd @ y
+        return u
+
+
+def story_forces_braces(u: np.ndarray) -> np.ndarray:
+    """Story forces of one brace per story (angle 0): floor force u_j = s_j - s_{j+1} -> cumulative sum."""
+    return np.cumsum(u[::-1])[::-1]
+
+
+class Harness:
+    """The node under test as a subprocess, plus a test node (own context) publishing samples."""
+
+    def __init__(self, design_file: Path, tmp: Path, extra: list[str] | None = None) -> None:
+        self.domain = random.randint(131, 160)
+        env = dict(os.environ)
+        env.update(ROS_DOMAIN_ID=str(self.domain), ROS_LOG_DIR=str(tmp / "roslog"),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        args = ["active-controller", "--ros-args", "-p", f"design_file:={design_file}",
+                "-p", f"sample_rate:={RATE}", "-p", "stale_timeout:=1.0"] + (extra or [])
+        self.log = open(tmp / "node.log", "w")  # noqa: SIM115
+        self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain)
+        self.node = rclpy.create_node("active_controller_tester", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        qos = QoSProfile(depth=10)
+        self.pub = self.node.create_publisher(JointState, "/structure/sensors", qos)
+        self.commands: dict[tuple[int, int], JointState] = {}
+        self.forces: dict[tuple[int, int], JointState] = {}
+        self.status: list[DiagnosticArray] = []
+        key = self._key
+        self.node.create_subscription(JointState, "/actuators/command",
+                                      lambda m: self.commands.__setitem__(key(m), m), qos)
+        self.node.create_subscription(JointState, "/controller/floor_forces",
+                                      lambda m: self.forces.__setitem__(key(m), m), qos)
+        self.node.create_subscription(DiagnosticArray, "/controller/status", self.status.append, qos)
+        self.set_cli = self.node.create_client(SetParametersAtomically, "/active_controller/set_parameters_atomically")
+        self.get_cli = self.node.create_client(GetParameters, "/active_controller/get_parameters")
+        self.names = load_model(MODEL).sensor_names
+        self.k = 0
+        self.t0 = 1000
+        ok = self.spin_until(lambda: self.pub.get_subscription_count() > 0 and self.set_cli.service_is_ready()
+                             and all(self.node.count_publishers(t) > 0 for t in
+                                     ("/actuators/command", "/controller/floor_forces", "/controller/status")),
+                             20.0)
+        assert ok, f"node did not come up: {self.read_log()}"
+        time.sleep(0.3)  # let the reverse direction of discovery settle
+
+    @staticmethod
+    def _key(m: JointState) -> tuple[int, int]:
+        return (m.header.stamp.sec, m.header.stamp.nanosec)
+
+    def read_log(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.ex.spin_once(timeout_sec=0.01)
+        return cond()
+
+    def send(self, values: list[float], names: list[str] | None = None, timeout: float = 5.0) -> tuple:
+        """Publish one sample with the next stamp; return (command, floor_forces) answering it."""
+        msg = JointState()
+        ns = self.t0 * 10**9 + round(self.k * T * 1e9)
+        self.k += 1
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
+        msg.header.frame_id = "ground"
+        msg.name = list(self.names if names is None else names)
+        msg.position = [float(v) for v in values]
+        key = self._key(msg)
+        self.pub.publish(msg)
+        ok = self.spin_until(lambda: key in self.commands and key in self.forces, timeout)
+        assert ok, f"no answer to sample {key}: {self.read_log()}"
+        return self.commands[key], self.forces[key]
+
+    def call(self, cli: object, req: object, timeout: float = 10.0) -> object:
+        fut = cli.call_async(req)
+        assert self.spin_until(fut.done, timeout), "service call timed out"
+        return fut.result()
+
+    def last_status(self, cond: Callable[[dict[str, str]], bool], timeout: float = 4.0) -> dict[str, str]:
+        def values() -> dict[str, str]:
+            return {kv.key: kv.value for kv in self.status[-1].status[0].values} if self.status else {}
+        self.spin_until(lambda: bool(self.status) and cond(values()), timeout)
+        return values()
+
+    def close(self) -> int:
+        try:
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.ctx)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.send_signal(signal.SIGINT)
+            try:
+                rc = self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                rc = self.proc.wait()
+            self.log.close()
+        return rc
+
+
+@pytest.fixture()
+def harness(design_file: Path, tmp_path: Path) -> Iterator[Harness]:
+    h = Harness(design_file, tmp_path)
+    yield h
+    rc = h.close()
+    assert rc == 0, f"node exited with {rc}: {Path(tmp_path / 'node.log').read_text()}"
+
+
+def _samples(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return 0.05 * rng.standard_normal((n, 8))
+
+
+@pytest.mark.timeout(60)
+def test_commands_match_offline_discrete_controller(harness: Harness, designs: dict[str, Controller]) -> None:
+    ref = Reference(designs["g10"])
+    for y in _samples(60, 1):
+        cmd, forces = harness.send(list(y))
+        u = ref.step(y)
+        assert list(forces.name) == [f"floor_{j}.force" for j in range(1, 6)]
+        np.testing.assert_allclose(forces.effort, u, rtol=1e-9, atol=1e-12)
+        assert list(cmd.name) == [f"story_{i}.brace" for i in range(1, 6)]
+        np.testing.assert_allclose(cmd.effort, story_forces_braces(u), rtol=1e-9, atol=1e-12)
+        assert cmd.header.frame_id == "ground"
+    st = harness.last_status(lambda v: v.get("count.valid") == "60")
+    assert st["state"] == "running" and st["design_id"] == "node-test-g10" and st["count.valid"] == "60"
+
+
+@pytest.mark.timeout(60)
+def test_malformed_messages_zero_force_counted_and_node_survives(harness: Harness,
+                                                                 designs: dict[str, Controller]) -> None:
+    ref = Reference(designs["g10"])
+    ys = _samples(30, 2)
+    for y in ys[:10]:
+        harness.send(list(y))
+        ref.step(y)
+    bad = [list(ys[10]), list(ys[10]), list(ys[10][:7]), list(ys[10])]
+    bad[0][2] = float("nan")
+    bad[1][5] = float("inf")
+    names_bad = [None, None, None, harness.names[:7] + ["floor_9.velocity"]]
+    for values, names in zip(bad, names_bad):
+        cmd, forces = harness.send(values, names)
+        assert np.all(np.asarray(cmd.effort) == 0.0) and len(cmd.effort) == 5
+        assert np.all(np.asarray(forces.effort) == 0.0)
+    assert harness.proc.poll() is None
+    # Valid samples continue from the state the bad samples never touched.
+    for y in ys[11:20]:
+        _, forces = harness.send(list(y))
+        np.testing.assert_allclose(forces.effort, ref.step(y), rtol=1e-9, atol=1e-12)
+    st = harness.last_status(lambda v: v.get("count.valid") == "19")
+    assert st["count.non_finite"] == "2" and st["count.wrong_length"] == "1" and st["count.unknown_name"] == "1"
+    assert st["malformed"] == "4" and st["state"] == "running"
+
+
+def _k_params(K: Controller) -> list[Parameter]:
+    out = []
+    for k in ("Ac", "Bc", "Cc", "Dc"):
+        M = np.asarray(getattr(K, k), float)
+        out.append(Parameter(k, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in M.ravel()]))
+        out.append(Parameter(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, [int(s) for s in M.shape]))
+    return out
+
+
+def _set(h: Harness, params: list[Parameter]) -> object:
+    req = SetParametersAtomically.Request()
+    req.parameters = [p.to_parameter_msg() for p in params]
+    return h.call(h.set_cli, req).result
+
+
+@pytest.mark.timeout(60)
+def test_invalid_K_rejected_old_K_kept_then_valid_K_switches_bumplessly(harness: Harness,
+                                                                        designs: dict[str, Controller]) -> None:
+    K10, K20 = designs["g10"], designs["g20"]
+    ref = Reference(K10)
+    ys = _samples(40, 3)
+    for y in ys[:10]:
+        harness.send(list(y))
+        ref.step(y)
+    # Destabilising: a huge positive displacement feedback (negative stiffness).
+    Dbad = K10.Dc.copy()
+    Dbad[:, :5] += 1e3 * np.eye(5)
+    res = _set(harness, _k_params(Controller(K10.Ac, K10.Bc, K10.Cc, Dbad)))
+    assert not res.successful and "unstable" in res.reason
+    # NaN and inconsistent shapes.
+    Anan = K10.Ac.copy()
+    Anan[0, 0] = np.nan
+    res = _set(harness, _k_params(Controller(Anan, K10.Bc, K10.Cc, K10.Dc)))
+    assert not res.successful and "NaN" in res.reason
+    params = _k_params(K10)
+    params[3] = Parameter("Bc_shape", Parameter.Type.INTEGER_ARRAY, [8, 10])
+    res = _set(harness, params)
+    assert not res.successful and "Bc" in res.reason
+    res = _set(harness, [Parameter("sample_rate", Parameter.Type.DOUBLE, 0.2)])  # far too slow
+    assert not res.successful and "sampled closed loop" in res.reason
+    # Old K still in the parameters and still running.
+    req = GetParameters.Request()
+    req.names = ["Dc", "sample_rate"]
+    got = harness.call(harness.get_cli, req).values
+    np.testing.assert_array_equal(np.asarray(got[0].double_array_value).reshape(5, 8), K10.Dc)
+    assert got[1].double_value == RATE
+    last = None
+    for y in ys[10:20]:
+        _, forces = harness.send(list(y))
+        last = ref.step(y)
+        np.testing.assert_allclose(forces.effort, last, rtol=1e-9, atol=1e-12)
+    st = harness.last_status(lambda v: v.get("count.rejected_K") == "4")
+    assert st["count.rejected_K"] == "4" and st["design_id"] == "node-test-g10"
+    # A valid new K with a new id: accepted, first command after the switch equals the last one before it.
+    res = _set(harness, _k_params(K20) + [Parameter("design_id", Parameter.Type.STRING, "node-test-g20")])
+    assert res.successful, res.reason
+    _, forces = harness.send(list(ys[20]))
+    np.testing.assert_allclose(forces.effort, last, rtol=0, atol=1e-9 * np.abs(last).max())
+    st = harness.last_status(lambda v: v.get("design_id") == "node-test-g20")
+    assert st["design_id"] == "node-test-g20"
+    # Afterwards the outputs obey K20's difference equation (and not K10's) from some state, once the
+    # transfer offset (if any, at most 50 samples) has faded: fit the state, check the residual.
+    ys_after = _samples(70, 5)
+    us_after = [np.asarray(harness.send(list(y))[1].effort) for y in ys_after]
+    assert _fit_residual(Reference(K20), ys_after[55:], us_after[55:]) < 1e-7
+    assert _fit_residual(Reference(K10), ys_after[55:], us_after[55:]) > 1e-3
+
+
+def _fit_residual(ref: Reference, ys: np.ndarray, us: list[np.ndarray]) -> float:
+    """Relative residual of u[i] - Dd y[i] = Cd (Ad^i x0 + sum_l Ad^(i-1-l) Bd y[l]) fitted over x0."""
+    rows, rhs = [], []
+    forced = np.zeros(ref.Ad.shape[0])
+    P = np.eye(ref.Ad.shape[0])
+    for y, u in zip(ys, us):
+        rows.append(ref.Cd @ P)
+        rhs.append(u - ref.Dd @ y - ref.Cd @ forced)
+        forced = ref.Ad @ forced + ref.Bd @ y
+        P = ref.Ad @ P
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    return float(np.linalg.norm(A @ x - b) / np.linalg.norm(np.concatenate(us)))
+
+
+@pytest.mark.timeout(60)
+def test_stale_sensors_zero_force_then_resume(harness: Harness, designs: dict[str, Controller]) -> None:
+    ys = _samples(10, 4)
+    for y in ys[:5]:
+        harness.send(list(y))
+    n_before = len(harness.commands)
+    t_stop = time.monotonic()
+    # stale_timeout = 1 s: zero commands appear from the timer, with safe_hold in the status.
+    assert harness.spin_until(lambda: len(harness.commands) > n_before, 5.0)
+    assert time.monotonic() - t_stop > 0.9
+    zero = [m for m in list(harness.commands.values())[n_before:]]
+    assert zero and all(np.all(np.asarray(m.effort) == 0.0) for m in zero)
+    st = harness.last_status(lambda v: v.get("state") == "safe_hold")
+    assert st["state"] == "safe_hold" and st["count.stale"] == "1"
+    # Resumption: the controller state was reset, so the first command is Dd y (independent: ZOH Dd = Dc).
+    y = ys[5]
+    _, forces = harness.send(list(y))
+    np.testing.assert_allclose(forces.effort, designs["g10"].Dc @ y, rtol=1e-9, atol=1e-12)
+    st = harness.last_status(lambda v: v.get("state") == "running")
+    assert st["state"] == "running"
+    assert harness.spin_until(lambda: "controller state reset" in harness.read_log(), 3.0)
