@@ -57,8 +57,8 @@ def design_file(designs: dict[str, Controller], tmp_path_factory: pytest.TempPat
 class Reference:
     """Independent discrete controller: ``scipy.signal.cont2discrete`` (ZOH) stepped by hand."""
 
-    def __init__(self, K: Controller) -> None:
-        self.Ad, self.Bd, self.Cd, self.Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), T, method="zoh")
+    def __init__(self, K: Controller, period: float = T) -> None:
+        self.Ad, self.Bd, self.Cd, self.Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), period, method="zoh")
         self.x = np.zeros(K.Ac.shape[0])
 
     def step(self, y: np.ndarray) -> np.ndarray:
@@ -75,14 +75,15 @@ def story_forces_braces(u: np.ndarray) -> np.ndarray:
 class Harness:
     """The node under test as a subprocess, plus a test node (own context) publishing samples."""
 
-    def __init__(self, design_file: Path, tmp: Path, extra: list[str] | None = None) -> None:
+    def __init__(self, design_file: Path, tmp: Path, rate: float = RATE, model: str = MODEL) -> None:
         self.domain = random.randint(131, 160)
         env = dict(os.environ)
         env.update(ROS_DOMAIN_ID=str(self.domain), ROS_LOG_DIR=str(tmp / "roslog"),
                    ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         args = ["active-controller", "--ros-args", "-p", f"design_file:={design_file}",
-                "-p", f"sample_rate:={RATE}", "-p", "stale_timeout:=1.0"] + (extra or [])
+                "-p", f"sample_rate:={rate}", "-p", "stale_timeout:=1.0"]
+        self.period = 1.0 / rate
         self.log = open(tmp / "node.log", "w")  # noqa: SIM115
         self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         self.ctx = rclpy.Context()
@@ -101,9 +102,12 @@ class Harness:
         self.node.create_subscription(JointState, "/controller/floor_forces",
                                       lambda m: self.forces.__setitem__(key(m), m), qos)
         self.node.create_subscription(DiagnosticArray, "/controller/status", self.status.append, qos)
+        self.tensions: dict[tuple[int, int], JointState] = {}
+        self.node.create_subscription(JointState, "/actuators/tendon_tension",
+                                      lambda m: self.tensions.__setitem__(key(m), m), qos)
         self.set_cli = self.node.create_client(SetParametersAtomically, "/active_controller/set_parameters_atomically")
         self.get_cli = self.node.create_client(GetParameters, "/active_controller/get_parameters")
-        self.names = load_model(MODEL).sensor_names
+        self.names = load_model(model).sensor_names
         self.k = 0
         self.t0 = 1000
         ok = self.spin_until(lambda: self.pub.get_subscription_count() > 0 and self.set_cli.service_is_ready()
@@ -132,7 +136,7 @@ class Harness:
     def send(self, values: list[float], names: list[str] | None = None, timeout: float = 5.0) -> tuple:
         """Publish one sample with the next stamp; return (command, floor_forces) answering it."""
         msg = JointState()
-        ns = self.t0 * 10**9 + round(self.k * T * 1e9)
+        ns = self.t0 * 10**9 + round(self.k * self.period * 1e9)
         self.k += 1
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
         msg.header.frame_id = "ground"
@@ -155,13 +159,13 @@ class Harness:
         self.spin_until(lambda: bool(self.status) and cond(values()), timeout)
         return values()
 
-    def close(self) -> int:
+    def close(self, sig: int = signal.SIGINT) -> int:
         try:
             self.node.destroy_node()
             rclpy.try_shutdown(context=self.ctx)
         finally:
             if self.proc.poll() is None:
-                self.proc.send_signal(signal.SIGINT)
+                self.proc.send_signal(sig)
             try:
                 rc = self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
@@ -329,3 +333,42 @@ def test_stale_sensors_zero_force_then_resume(harness: Harness, designs: dict[st
     st = harness.last_status(lambda v: v.get("state") == "running")
     assert st["state"] == "running"
     assert harness.spin_until(lambda: "controller state reset" in harness.read_log(), 3.0)
+
+
+@pytest.mark.timeout(60)
+def test_si_tendon_model_saturation_and_tensions(tmp_path: Path) -> None:
+    """lab-5story-si: tendons at 30 deg, pretension 1 kN, limit 2 kN, 500 Hz; large requests saturate."""
+    model = load_model("lab-5story-si")
+    p = np.zeros(len(model.devices))
+    K = solve_step_a(standard_plant(build_plant(model), p), 50.0).controller
+    summary = {"model": model.name, "mode": "active", "gamma1": 50.0, "design_id": "si-g50", "p": model.p_to_dict(p),
+               "controller": controller_to_dict(K, model.sensor_names, model.input_names)}
+    path = tmp_path / "si.yaml"
+    save_design(path, summary, model)
+    rate = 500.0
+    ys = _samples(30, 6)
+    ys *= 5000.0 / np.abs(story_forces_braces(K.Dc @ ys[0])).max()  # first request: |s| up to 5 kN
+    h = Harness(path, tmp_path, rate=rate, model=model.name)
+    try:
+        ref = Reference(K, 1.0 / rate)
+        cos30 = np.cos(np.deg2rad(30.0))
+        saturated = 0
+        for y in ys:
+            cmd, forces = h.send(list(y))
+            u = ref.step(y)
+            np.testing.assert_allclose(forces.effort, u, rtol=1e-9, atol=1e-9)
+            s = story_forces_braces(u)  # one actuator per story: same incidence as braces
+            ta = np.clip(1000.0 + s / (2 * cos30), 0.0, 2000.0)
+            tb = np.clip(1000.0 - s / (2 * cos30), 0.0, 2000.0)
+            assert list(cmd.name) == [f"story_{i}.tendon" for i in range(1, 6)]
+            np.testing.assert_allclose(cmd.effort, (ta - tb) * cos30, rtol=1e-9, atol=1e-9)
+            key = (cmd.header.stamp.sec, cmd.header.stamp.nanosec)
+            assert h.spin_until(lambda key=key: key in h.tensions, 2.0)
+            ten = h.tensions[key]
+            assert list(ten.name) == [f"story_{i}.tendon_{ab}" for i in range(1, 6) for ab in "ab"]
+            np.testing.assert_allclose(ten.effort, np.column_stack([ta, tb]).ravel(), rtol=1e-9, atol=1e-9)
+            saturated += int(np.any(np.abs((ta - tb) * cos30 - s) > 1e-6))
+        assert saturated >= 1
+    finally:
+        rc = h.close(signal.SIGTERM)
+    assert rc == 0  # clean exit on SIGTERM too
