@@ -1,0 +1,121 @@
+"""Hybrid, passive and active designs of the paper's building, checked against the paper and independent
+computations; command-line summary and error handling."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from hybrid_design.engine import design_hybrid, design_passive, gamma1_passive_min, passive_hinf
+from hybrid_design.model import load_model
+from hybrid_design.norms import hinf_norm_sweep
+from hybrid_design.plant import build_plant, standard_plant
+
+D_MAX = 0.12726
+
+
+@pytest.fixture(scope="module")
+def lu():
+    return load_model("lu-skelton-5story")
+
+
+@pytest.mark.timeout(300)
+def test_hybrid_gamma10_beats_paper(lu):
+    r = design_hybrid(lu, 10.0)
+    p = lu.p_to_dict(r.p)
+    v = r.verification
+    assert v.energy_true <= 0.3729  # the paper's hybrid energy
+    assert v.hinf_true <= 10.0
+    assert all(p[f"story_{i}.damping"] == 0.0 for i in (2, 3, 4, 5))
+    assert p["story_1.stiffness"] < 1e-6
+    assert abs(p["story_1.damping"] - D_MAX) < 1e-6
+    assert r.converged
+    # the history's bound never increases by more than solver round-off
+    b = [e["energy_bound"] for e in r.history]
+    assert all(b2 <= b1 * (1 + 1e-5) for b1, b2 in zip(b, b[1:]))
+
+
+@pytest.mark.timeout(300)
+def test_hybrid_gamma1000_is_practically_passive(lu):
+    r = design_hybrid(lu, 1000.0)
+    assert r.verification.energy_true < 2e-4
+    assert r.verification.hinf_true <= 1000.0
+
+
+@pytest.mark.timeout(300)
+def test_passive_threshold_is_a_local_minimum_checked_by_sweep(lu):
+    g, p = gamma1_passive_min(lu, starts=3)
+    pl = build_plant(lu)
+    sp = standard_plant(pl, p)
+    swept, _ = hinf_norm_sweep(sp.A, sp.hinf.Bw, sp.hinf.Cz, sp.hinf.Dzw)
+    assert abs(swept - g) <= 1e-3 * g  # independent frequency sweep agrees with the Hamiltonian value
+    assert 20.0 < g < 500.0  # between the hybrid-feasible 10 and the paper's passive design's 497
+    # no random perturbation inside the box does better
+    rng = np.random.default_rng(0)
+    lo, hi = lu.p_lower, lu.p_upper
+    for _ in range(30):
+        q = np.clip(p + rng.normal(scale=0.02, size=p.size) * (hi - lo), lo, hi)
+        assert passive_hinf(pl, q) >= g * (1 - 1e-6)
+
+
+@pytest.mark.timeout(300)
+def test_passive_mode_says_when_control_is_required(lu):
+    g, _ = gamma1_passive_min(lu, starts=3)
+    low = design_passive(lu, 0.5 * g, starts=3)
+    assert low.extra["control_required"] is True
+    high = design_passive(lu, 2.0 * g, starts=3)
+    assert high.extra["control_required"] is False
+    assert high.verification.hinf_true <= 2.0 * g
+    assert not high.controller.Dc.any() and high.controller.Ac.size == 0
+
+
+def _cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "hybrid_design.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.timeout(300)
+def test_cli_active_json_summary_and_files(tmp_path):
+    out = tmp_path / "d.yaml"
+    r = _cli("--model", "lu-skelton-5story", "--gamma1", "10", "--mode", "active", "--out", str(out), "--json",
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    for key in ("model", "mode", "gamma1", "p", "energy_bound", "energy_true", "hinf_true", "iterations",
+                "converged", "wall_s", "controller"):
+        assert key in s
+    assert abs(s["energy_bound"] - 0.7263) < 0.0073
+    K = s["controller"]
+    assert np.array(K["Ac"]).shape == (10, 10) and np.array(K["Dc"]).shape == (5, 8)
+    assert K["inputs"][0] == "floor_1.position" and K["outputs"][-1] == "floor_5.force"
+    assert out.exists() and (tmp_path / "d.params.yaml").exists()
+    assert (tmp_path / "d_convergence.png").exists() and (tmp_path / "d_freqresp.png").exists()
+    params = yaml.safe_load((tmp_path / "d.params.yaml").read_text())
+    ctrl = params["active_controller"]["ros__parameters"]
+    assert ctrl["Ac_shape"] == [10, 10] and len(ctrl["Ac"]) == 100
+
+
+def test_cli_bad_input_exit_2_names_field(tmp_path):
+    r = _cli("--gamma1", "-3", "--quiet")
+    assert r.returncode == 2 and "--gamma1" in r.stderr
+    bad = load_model("lu-skelton-5story").to_dict()
+    bad["floors"][1]["mass"] = 0.0
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(bad))
+    r = _cli("--model", str(f), "--quiet")
+    assert r.returncode == 2 and "floors[2].mass" in r.stderr
+    r = _cli("--mode", "active", "--p", "story_1.damping=5", "--quiet")
+    assert r.returncode == 2 and "story_1.damping" in r.stderr
+
+
+@pytest.mark.timeout(300)
+def test_cli_unreachable_gamma1_reports_smallest_value():
+    # the acceleration feed-through F2 B1 (ones on 5 floors) alone has gain sqrt(5) ~ 2.236
+    r = _cli("--gamma1", "2.0", "--mode", "active", "--quiet")
+    assert r.returncode == 3
+    assert "smallest reachable value is" in r.stderr
+    gmin = float(r.stderr.split("smallest reachable value is")[1].split()[0])
+    assert gmin >= np.sqrt(5) - 1e-3
