@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 import yaml
-
 from hybrid_design.engine import design_hybrid, design_passive, gamma1_passive_min, passive_hinf
 from hybrid_design.model import load_model
 from hybrid_design.norms import hinf_norm_sweep

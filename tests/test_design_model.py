@@ -4,7 +4,6 @@ import copy
 
 import numpy as np
 import pytest
-
 from hybrid_design.model import ModelError, builtin_model_names, load_model, model_from_dict
 from hybrid_design.plant import build_plant, standard_plant
 

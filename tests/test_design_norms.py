@@ -1,11 +1,10 @@
 """H-infinity (Hamiltonian) and H2 (Lyapunov) norms against independent frequency-domain computations."""
 
 import numpy as np
-from scipy import integrate
-
 from hybrid_design.model import load_model
 from hybrid_design.norms import h2_norm_squared, hinf_norm, sigma_max
 from hybrid_design.plant import Controller, build_plant, closed_loop, standard_plant
+from scipy import integrate
 
 
 def _random_stable(rng, n=6, m=2, p=3):

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import scipy.linalg as sla
-
 from hybrid_design.model import load_model, model_from_dict
 from hybrid_design.norms import h2_norm_squared, hinf_norm, sigma_max
 from hybrid_design.plant import build_plant, closed_loop, standard_plant

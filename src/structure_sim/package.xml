@@ -3,7 +3,7 @@
 <package format="3">
   <name>structure_sim</name>
   <version>0.1.0</version>
-  <description>Simulated N-story shear building under ground motion, publishing sensors and applying actuator commands.</description>
+  <description>Simulated N-story shear building under ground motion: sensors out, actuator commands in.</description>
   <maintainer email="maintainers@hybrid-structural-control.invalid">Hybrid structural control maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>

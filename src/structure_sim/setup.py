@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="Hybrid structural control maintainers",
     maintainer_email="maintainers@hybrid-structural-control.invalid",
-    description="Simulated N-story shear building under ground motion, publishing sensors and applying actuator commands.",
+    description="Simulated N-story shear building under ground motion: sensors out, actuator commands in.",
     license="Apache-2.0",
     entry_points={"console_scripts": ["structure-sim = structure_sim.node:main"]},
 )

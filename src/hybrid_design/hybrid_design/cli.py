@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from .design_io import save_design
-from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, \
-    sweep_gamma1
+from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
 from .model import ModelError, load_model
 from .report import energy_per_input, summary_dict, write_ros_params
 from .synthesis import SynthesisError

@@ -4,7 +4,8 @@ Scherer, Gahinet & Chilali, "Multiobjective output-feedback control via LMI opti
 with ``Xcl = P^-1`` and the change of variables ``(X, Y, Ahat, Bhat, Chat, Dhat)`` both the H-infinity
 condition (in the ``-I``, ``-gamma^2 I`` form of method.md section 3, scaled by ``1/gamma``) and the H2
 bound ``trace(C2cl P C2cl') < trace(Z)`` with one common ``P`` become LMIs.  The controller is recovered
-from ``N M' = I - X Y`` (method.md's ``M N' = I - XY`` with the roles of X and Y swapped) split by SVD into balanced factors; the common Lyapunov matrix ``P`` is returned.
+from ``N M' = I - X Y`` (method.md's ``M N' = I - XY`` with the roles of X and Y swapped), split by
+SVD into balanced factors; the common Lyapunov matrix ``P`` is returned.
 """
 
 from __future__ import annotations
