@@ -19,5 +19,6 @@ setup(
     maintainer_email="maintainers@hybrid-structural-control.invalid",
     description="Optimal hybrid passive/active H2/Hinf design (Lu and Skelton 1998): design engine and design node.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["hybrid-design = hybrid_design.cli:main"]},
+    entry_points={"console_scripts": ["hybrid-design = hybrid_design.cli:main",
+                                      "hybrid-design-node = hybrid_design.node:main"]},
 )

@@ -1,0 +1,401 @@
+"""ROS 2 node ``hybrid_design``: serves one design and pushes it to the sim and controller nodes.
+
+Thin translation layer: the design comes from a design file (:func:`hybrid_design.design_io.load_design`) or is
+computed once at start-up by the engine (:mod:`hybrid_design.engine`); flattening for ROS parameters is
+:func:`hybrid_design.report.ros_params`, the same translation as the ``--params-file`` the CLI writes.
+
+Parameters (read at start-up):
+
+* ``design_file``: a design written by ``hybrid-design --out``; or ``model`` (built-in name or file), ``gamma1``
+  (> 0) and ``mode`` (``active`` | ``passive`` | ``hybrid``) to compute one (progress is logged).  With
+  ``design_file`` the other three are ignored (a warning when they disagree with the file).
+* ``out``: directory (or ``*.yaml`` path) for a computed design and its ``.params.yaml`` (default: a new temp dir).
+* ``params_file``: also write a ROS 2 ``--params-file`` YAML there, so the other nodes can start without this one.
+* ``push_to_sim`` (default ``/structure_sim``), ``push_to_controller`` (default ``/active_controller``): nodes
+  whose parameter services receive ``p.<device>`` and ``Ac``..``Dc_shape`` + ``design_id``
+  (``set_parameters_atomically``); ``''`` disables a push.  ``push_timeout`` (s, default 10) bounds the wait for
+  each service and for its answer; a node that is not running is a warning, not an error.
+
+Declared on this node after start-up, describing the design (changes are rejected): ``p.<device>``, ``Ac``,
+``Bc``, ``Cc``, ``Dc`` (row-major doubles), ``Ac_shape``.. (``[rows, cols]``), ``gamma1``, ``energy_bound``,
+``energy_true``, ``hinf_true`` (NaN when the file lacks them), ``design_id``, ``mode``, ``model``, ``inputs``,
+``outputs``, plus the start-up parameters above.
+
+Interfaces: ``~/push`` (``std_srvs/Trigger``) schedules a new push (e.g. after the sim restarted; the answer is
+immediate, the outcome is logged); ``/hybrid_design/design_id`` (``std_msgs/String``, reliable, transient
+local: latched).
+
+Service calls never block a callback: pushes run from ``main`` with ``call_async`` and
+``spin_once``/``spin_until_future_complete`` on the one ``SingleThreadedExecutor``.
+
+Exit codes (as ``hybrid-design``): 0 normal end, SIGINT or SIGTERM; 2 invalid parameter (the message names it and
+the allowed range); 3 ``gamma1`` cannot be met; 4 solver or verification failure.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from .design_io import Design, controller_to_dict, load_design, save_design
+from .engine import DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive
+from .model import ModelError, load_model
+from .report import ros_params, summary_dict, write_ros_params
+from .synthesis import SynthesisError
+
+NODE_MODES = ("active", "passive", "hybrid")
+MATRICES = ("Ac", "Bc", "Cc", "Dc")
+EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
+
+
+class StartupError(ValueError):
+    """Invalid start-up parameter: the message names it and the allowed range (exit code 2)."""
+
+
+class ControlRequiredError(DesignError):
+    """Passive mode: no passive design in the box meets ``gamma1`` (exit code 3)."""
+
+
+_DYN = ParameterDescriptor(dynamic_typing=True)
+
+
+def _value_msg(value: Any, typ: Parameter.Type) -> ParameterValue:
+    """``rcl_interfaces/ParameterValue`` with an explicit type (empty arrays keep their type)."""
+    msg = ParameterValue(type=typ.value)
+    field = {Parameter.Type.DOUBLE: "double_value", Parameter.Type.INTEGER: "integer_value",
+             Parameter.Type.STRING: "string_value", Parameter.Type.DOUBLE_ARRAY: "double_array_value",
+             Parameter.Type.INTEGER_ARRAY: "integer_array_value",
+             Parameter.Type.STRING_ARRAY: "string_array_value"}[typ]
+    setattr(msg, field, value)
+    return msg
+
+
+def _typed(name: str, value: Any) -> tuple[Any, Parameter.Type]:
+    """The ROS type of one design parameter (``p.*`` and scalars double, shapes integer arrays...)."""
+    if name.endswith("_shape"):
+        return [int(v) for v in value], Parameter.Type.INTEGER_ARRAY
+    if name in MATRICES:
+        return [float(v) for v in value], Parameter.Type.DOUBLE_ARRAY
+    if name in ("inputs", "outputs"):
+        return [str(v) for v in value], Parameter.Type.STRING_ARRAY
+    if isinstance(value, str):
+        return value, Parameter.Type.STRING
+    return float(value), Parameter.Type.DOUBLE
+
+
+def _number(value: Any, default: float = math.nan) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return default
+
+
+@dataclass
+class PushTarget:
+    """One node whose ``set_parameters_atomically`` service receives part of the design."""
+
+    what: str  # 'sim' or 'controller'
+    node_name: str
+    client: Any
+    params: dict[str, tuple[Any, Parameter.Type]]
+    outcome: str = ""
+    ok: bool = False
+
+    def request(self) -> SetParametersAtomically.Request:
+        req = SetParametersAtomically.Request()
+        req.parameters = [ParameterMsg(name=k, value=_value_msg(v, t)) for k, (v, t) in self.params.items()]
+        return req
+
+
+class HybridDesignNode(Node):
+    """The design node (see module docstring).  Construction loads or computes the design (blocking)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("hybrid_design", **kwargs)
+        self.design, self.design_path = self._obtain_design()
+        d = self.design
+        self.summary = self._summary(d)
+        self.ros = ros_params(self.summary, self.design_path)
+        params_file = str(self.get_parameter("params_file").value)
+        if params_file:
+            try:
+                Path(params_file).parent.mkdir(parents=True, exist_ok=True)
+                write_ros_params(params_file, self.summary, self.design_path)
+            except OSError as exc:
+                raise StartupError(f"params_file {params_file!r}: cannot write: {exc}") from None
+            self.get_logger().info(f"ROS 2 parameters file written: {params_file}")
+        self._declare_design_parameters()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.push_timeout = self._push_timeout()
+        sim_params = {k: _typed(k, v) for k, v in self.ros["structure_sim"]["ros__parameters"].items()
+                      if k.startswith("p.")}
+        ctrl_src = self.ros["active_controller"]["ros__parameters"]
+        ctrl_params = {k: _typed(k, ctrl_src[k]) for k in (*MATRICES, *(f"{m}_shape" for m in MATRICES))}
+        ctrl_params["design_id"] = (d.design_id, Parameter.Type.STRING)
+        self.targets: list[PushTarget] = []
+        for what, pname, params in (("sim", "push_to_sim", sim_params),
+                                    ("controller", "push_to_controller", ctrl_params)):
+            target = str(self.get_parameter(pname).value).strip()
+            if not target:
+                continue
+            srv = target.rstrip("/") + "/set_parameters_atomically"
+            try:
+                client = self.create_client(SetParametersAtomically, srv)
+            except NameValidationException as exc:
+                raise StartupError(f"{pname}: {target!r} is not a valid node name (e.g. '/structure_sim'; "
+                                   f"'' disables the push): {exc}") from None
+            self.targets.append(PushTarget(what, target, client, params))
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_id = self.create_publisher(String, "/hybrid_design/design_id", latched)
+        self.pub_id.publish(String(data=d.design_id))
+        self.push_requested = True  # the start-up push
+        self.last_push = "not pushed yet"
+        self.create_service(Trigger, "~/push", self._on_push)
+        s = self.summary
+        self.get_logger().info(
+            f"design {d.design_id} ({s.get('mode', '?')}, model {d.model.name}, gamma1 {d.gamma1:g}) from "
+            f"{self.design_path}: p {d.model.p_to_dict(d.p)}, {d.controller.Ac.shape[0]} controller states, "
+            f"energy {_number(s.get('energy_true')):.6g}, ||T1||inf {_number(s.get('hinf_true')):.6g}")
+
+    # --- obtaining the design ---------------------------------------------------------------------
+
+    def _obtain_design(self) -> tuple[Design, Path]:
+        design_file = str(self.declare_parameter("design_file", "").value)
+        model_name = str(self.declare_parameter("model", "").value)
+        gamma1_in = self.declare_parameter("gamma1", 10.0, _DYN).value
+        mode = str(self.declare_parameter("mode", "hybrid").value)
+        out = str(self.declare_parameter("out", "").value)
+        self.declare_parameter("params_file", "")
+        self.declare_parameter("push_to_sim", "/structure_sim")
+        self.declare_parameter("push_to_controller", "/active_controller")
+        self.declare_parameter("push_timeout", 10.0, _DYN)
+        self._push_timeout()  # fail early, before a long computation
+        if design_file:
+            try:
+                design = load_design(design_file)
+            except OSError as exc:
+                raise StartupError(f"design_file {design_file!r}: cannot read: {exc}") from None
+            except (KeyError, TypeError, ModelError) as exc:
+                raise StartupError(f"design_file {design_file!r}: not a valid design file: {exc}") from None
+            if model_name and model_name != design.model.name:
+                self.get_logger().warning(f"model {model_name!r} ignored: design_file holds model "
+                                          f"{design.model.name!r}")
+            return design, Path(design_file).resolve()
+        if not model_name:
+            raise StartupError("design_file or model: give a design file (from 'hybrid-design --out') or a model "
+                               "(built-in name or file) with gamma1 and mode to compute one")
+        if mode not in NODE_MODES:
+            raise StartupError(f"mode: must be one of {list(NODE_MODES)}, got {mode!r}")
+        gamma1 = _number(gamma1_in)
+        if isinstance(gamma1_in, bool) or not math.isfinite(gamma1) or gamma1 <= 0:
+            raise StartupError(f"gamma1: must be a positive finite number (H-infinity limit), got {gamma1_in!r}")
+        model = load_model(model_name)
+        path = Path(out) if out else Path(tempfile.mkdtemp(prefix="hybrid_design_"))
+        if path.suffix not in (".yaml", ".yml"):
+            path = path / f"{model.name}_{mode}_g{gamma1:g}.yaml"
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StartupError(f"out {out!r}: cannot create the directory: {exc}") from None
+        log = self.get_logger()
+        log.info(f"computing the {mode} design of {model.name} for gamma1 = {gamma1:g} ...")
+        if mode == "active":
+            result = design_active(model, gamma1)
+        elif mode == "passive":
+            result = design_passive(model, gamma1)
+        else:
+            result = design_hybrid(model, gamma1, progress=self._progress)
+        summary = summary_dict(result)
+        save_design(path, summary, model, result.history)
+        write_ros_params(path.with_name(path.stem + ".params.yaml"), summary, path)
+        log.info(f"design {summary['design_id']} computed in {result.wall_s:.1f} s "
+                 f"({result.iterations} iterations), written to {path}")
+        if summary.get("control_required"):
+            raise ControlRequiredError(
+                f"control is required: no passive design in the box meets gamma1 = {gamma1:g}; the smallest "
+                f"gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g} (written to {path})")
+        return load_design(path), path.resolve()
+
+    def _progress(self, e: dict[str, Any]) -> None:
+        self.get_logger().info(
+            f"iteration {e['iteration']}: bound {e['energy_bound']:.6g}, energy {e['energy_true']:.6g}, "
+            f"||T1||inf {e['hinf_true']:.5g}, {e['time_s']:.2f} s, p {e['p']}")
+
+    def _push_timeout(self) -> float:
+        v = self.get_parameter("push_timeout").value
+        t = _number(v)
+        if isinstance(v, bool) or not math.isfinite(t) or t <= 0:
+            raise StartupError(f"push_timeout: must be a positive number of seconds, got {v!r}")
+        return t
+
+    @staticmethod
+    def _summary(d: Design) -> dict[str, Any]:
+        """The design file's summary with the keys :func:`ros_params` needs (NaN where the file lacks them)."""
+        s = dict(d.data)
+        s.update(design_id=d.design_id, gamma1=d.gamma1, model=d.model.name, p=d.model.p_to_dict(d.p),
+                 controller=controller_to_dict(d.controller, d.inputs, d.outputs))
+        for key in ("energy_bound", "energy_true", "hinf_true"):
+            s[key] = _number(s.get(key))
+        s["mode"] = str(s.get("mode", ""))
+        return s
+
+    # --- parameters -------------------------------------------------------------------------------
+
+    def _declare_design_parameters(self) -> None:
+        d, s = self.design, self.summary
+        values: dict[str, Any] = dict(self.ros["structure_sim"]["ros__parameters"])
+        values.pop("design_file", None)
+        values.update({k: v for k, v in self.ros["active_controller"]["ros__parameters"].items()
+                       if k in MATRICES or k.endswith("_shape")})
+        values.update(energy_bound=s["energy_bound"], energy_true=s["energy_true"], hinf_true=s["hinf_true"],
+                      design_id=d.design_id, inputs=list(d.inputs), outputs=list(d.outputs))
+        ro = ParameterDescriptor(read_only=True, description="describes the loaded design")
+        for name, raw in values.items():
+            value, typ = _typed(name, raw)
+            if isinstance(value, list) and not value:  # an empty array: rclpy cannot infer (or keep) its type
+                self.declare_parameter(name, typ)
+                self.set_parameters([Parameter(name, typ, value)])
+            else:
+                self.declare_parameter(name, value, ro, ignore_override=True)
+        # start-up inputs that also describe the design: set to the design's values
+        self.set_parameters([Parameter("gamma1", Parameter.Type.DOUBLE, float(d.gamma1)),
+                             Parameter("mode", Parameter.Type.STRING, s["mode"]),
+                             Parameter("model", Parameter.Type.STRING, d.model.name),
+                             Parameter("design_file", Parameter.Type.STRING, str(self.design_path))])
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        names = [p.name for p in params if p.name != "use_sim_time"]
+        if names:
+            return SetParametersResult(successful=False, reason=f"{', '.join(names)}: read only (they describe the "
+                                       "loaded design; restart the node with another design_file to change it)")
+        return SetParametersResult(successful=True)
+
+    # --- pushing ----------------------------------------------------------------------------------
+
+    def _on_push(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.targets:
+            response.success, response.message = False, "nothing to push to (push_to_sim and push_to_controller empty)"
+            return response
+        self.push_requested = True
+        response.success = True
+        response.message = (f"push of design {self.design.design_id} to "
+                            f"{', '.join(t.node_name for t in self.targets)} scheduled (outcome in the log); "
+                            f"previous push: {self.last_push}")
+        return response
+
+    def push(self, executor: SingleThreadedExecutor) -> bool:
+        """Push to every target; call from ``main`` only (spins ``executor`` until answered or timed out)."""
+        self.push_requested = False
+        if not self.targets:
+            return True
+        log = self.get_logger()
+        for t in self.targets:
+            t.ok, t.outcome = False, ""
+        _spin_until(executor, lambda: all(t.client.service_is_ready() for t in self.targets), self.push_timeout)
+        pending = []
+        for t in self.targets:
+            if t.client.service_is_ready():
+                pending.append((t, t.client.call_async(t.request())))
+            else:
+                t.outcome = (f"{t.node_name}/set_parameters_atomically not available within {self.push_timeout:g} s "
+                             f"(is the {t.what} node running?)")
+        if pending:
+            futures = [f for _, f in pending]
+            _spin_until(executor, lambda: all(f.done() for f in futures), self.push_timeout)
+        for t, f in pending:
+            if not f.done():
+                t.client.remove_pending_request(f)
+                t.outcome = f"{t.node_name}: no answer within {self.push_timeout:g} s"
+                continue
+            res = f.result().result if f.result() is not None else None
+            if res is None:
+                t.outcome = f"{t.node_name}: the service call failed"
+            elif res.successful:
+                t.ok = True
+                t.outcome = f"{t.node_name}: accepted" + (f" ({res.reason})" if res.reason else "")
+            else:
+                t.outcome = f"{t.node_name}: rejected: {res.reason or '(no reason given)'}"
+        what = {"sim": "p", "controller": "K"}
+        for t in self.targets:
+            text = f"push of design {self.design.design_id} ({what[t.what]}) to {t.outcome}"
+            if t.ok:
+                log.info(text)
+            else:
+                log.warning(text)
+        self.last_push = "; ".join(t.outcome for t in self.targets)
+        return all(t.ok for t in self.targets)
+
+
+def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while not cond():
+        left = end - time.monotonic()
+        if left <= 0 or not executor.context.ok():
+            return cond()
+        executor.spin_once(timeout_sec=min(0.1, left))
+    return True
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = HybridDesignNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            if node.push_requested:
+                node.push(executor)
+            executor.spin_once(timeout_sec=0.2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InfeasibleGammaError as exc:
+        print(f"hybrid_design: {exc}", file=sys.stderr)
+        code = EXIT_INFEASIBLE
+    except ControlRequiredError as exc:
+        print(f"hybrid_design: {exc}", file=sys.stderr)
+        code = EXIT_INFEASIBLE
+    except (StartupError, ModelError, ParameterException, ValueError) as exc:
+        print(f"hybrid_design: invalid parameter: {exc}", file=sys.stderr)
+        code = EXIT_INVALID
+    except (SynthesisError, DesignError) as exc:
+        print(f"hybrid_design: {exc}", file=sys.stderr)
+        code = EXIT_SOLVER
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT/SIGTERM during the start-up computation: the context is gone, rclpy calls fail; a clean exit
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
