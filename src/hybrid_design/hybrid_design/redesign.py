@@ -101,8 +101,10 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
                  invariance_tol: float = 1e-8) -> StepBResult:
     """The system-equivalent QP from ``(p, K, P0)``; verifies that T1's closed loop is unchanged."""
     mats = step_b_matrices(plant, p, K)
+    # work in box-normalised increments ds = dp / width: stiffness and damping may differ by 1e3 in SI
+    width = np.where(p_upper > p_lower, p_upper - p_lower, 1.0)
     Nhat = np.column_stack([Ni.ravel() for Ni in mats["N"]]) if mats["N"] else np.zeros((0, 0))
-    Zb = null_space(Nhat)
+    Zb = width[:, None] * null_space(Nhat * width[None, :] if Nhat.size else Nhat)
     n_free = Zb.shape[1]
     W0 = mats["W0"]
     P0 = 0.5 * (P0 + P0.T)
@@ -116,9 +118,11 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
         G = np.column_stack([(Wi @ L).ravel() for Wi in mats["W"]]) @ Zb
         g0 = (W0 @ L).ravel()
         t = cp.Variable(n_free)
-        dp_expr = Zb @ t
-        obj = cp.Minimize(cp.sum_squares(g0 + G @ t))
-        cons = [p + dp_expr >= p_lower, p + dp_expr <= p_upper]
+        norm = 1.0 / np.sqrt(base) if base > 0 else 1.0  # objective scaled to O(1)
+        obj = cp.Minimize(cp.sum_squares(norm * g0 + (norm * G) @ t))
+        s_now = (p - p_lower) / width
+        ds_expr = (Zb / width[:, None]) @ t
+        cons = [s_now + ds_expr >= 0.0, s_now + ds_expr <= (p_upper - p_lower) / width]
         prob = cp.Problem(obj, cons)
         try:
             prob.solve(solver=solver)
@@ -136,8 +140,8 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
         p_new = np.where(free, snapped, p_new)
         dp = p_new - p
         dp[np.abs(dp) < 1e-12 * np.maximum(1.0, p_upper - p_lower)] = 0.0
-        if np.linalg.norm(Nhat @ dp) > 1e-9 * max(1.0, np.linalg.norm(Nhat)) * max(1.0, np.linalg.norm(dp)):
-            dp = Zb @ (Zb.T @ dp)
+        if Nhat.size and np.linalg.norm(Nhat @ dp) > 1e-9 * max(1.0, np.linalg.norm(Nhat)) * max(1.0, np.linalg.norm(dp)):
+            dp = Zb @ np.linalg.lstsq(Zb, dp, rcond=None)[0]
     K1 = redesigned_controller(plant, K, mats, dp)
     C2cl = mats["W0"] + sum((d * Wi for d, Wi in zip(dp, mats["W"])), np.zeros_like(W0))
     bound = float(np.trace(C2cl @ P0 @ C2cl.T))
