@@ -19,5 +19,9 @@ setup(
     maintainer_email="maintainers@hybrid-structural-control.invalid",
     description="Simulated N-story shear building under ground motion: sensors out, actuator commands in.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["structure-sim = structure_sim.node:main"]},
+    entry_points={"console_scripts": [
+        "structure-sim = structure_sim.node:main",
+        "testbed-bridge = structure_sim.bridge:main",
+        "fake-daq = structure_sim.fake_daq:main",
+    ]},
 )

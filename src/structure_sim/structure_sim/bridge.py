@@ -1,0 +1,335 @@
+"""``testbed_bridge`` ROS 2 node: a real (or fake) testbed DAQ behind the plant-side topic contract.
+
+On the ROS side it offers exactly what ``structure_sim`` offers (``docs/topic_contract.md``: same names, types,
+QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
+:mod:`structure_sim.daq_protocol` (``docs/daq_protocol.md``):
+
+* each new, intact sensor frame -> ``/structure/sensors``, ``/structure/ground_acceleration`` and, when the
+  channel map carries the true response, ``/structure/response`` (``/clock`` first in ``clock: sim`` mode);
+  lost, duplicated, late (reordered), corrupt or wrongly sized datagrams are counted and never published;
+* each ``/actuators/command`` -> one actuator frame: the command is validated like the simulator does
+  (:class:`structure_sim.plant_loop.PlantLoop`: malformed -> counted, **zero** force sent; story forces clipped
+  to the model's actuator limits, counted), scaled by the channel map, ``ref_seq``/timestamp of the sensor
+  frame whose stamp the command carries;
+* no sensor frame for ``stale_periods`` sample periods -> warning, counted, nothing published until the DAQ
+  delivers again (the controller then goes safe by its own staleness rule);
+* once ``wait_for_subscribers`` subscribers are on ``/structure/sensors`` (and, with ``lockstep``, a publisher
+  on ``/actuators/command``) the held force is re-sent every ``keepalive_period`` s when no command went out
+  meanwhile; the fake DAQ starts its record on the first such frame.
+
+Parameters: ``model`` / ``design_file`` (as ``structure_sim``), ``sample_rate`` (Hz, 0 = 500), ``daq_host``
+(default 127.0.0.1), ``daq_port`` (50001, where the DAQ listens for actuator frames), ``listen_host``
+(127.0.0.1), ``listen_port`` (50000, sensor frames), ``allow_remote`` (false: non-loopback addresses are
+refused unless true), ``channel_map`` (YAML path; '' = the model's default map), ``response_channels`` (default
+map with the true-response channels, default true), ``stale_periods`` (5), ``clock`` (``wall``: stamps = ROS
+time at receipt; ``sim``: stamps = DAQ timestamps, ``/clock`` published), ``lockstep`` (implies ``clock: sim``),
+``wait_for_subscribers`` (1), ``keepalive_period`` (0.1 s), ``poll_period`` (0.001 s).
+
+The UDP socket is non-blocking and polled from a timer of the (single-threaded) executor: no extra threads.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import sys
+import time
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import AccelStamped
+from hybrid_design.design_io import load_design
+from hybrid_design.model import BuildingModel, ModelError, load_model
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .daq_protocol import (
+    ACTUATOR_FRAME,
+    NO_REF,
+    SENSOR_FRAME,
+    SEQ_MOD,
+    ChannelMapError,
+    Receiver,
+    encode,
+    is_loopback,
+    load_channel_map,
+)
+from .plant_loop import PlantLoop
+
+DEFAULT_LISTEN_PORT = 50000
+DEFAULT_DAQ_PORT = 50001
+_DYN = ParameterDescriptor(dynamic_typing=True)
+
+
+class StartupError(ValueError):
+    """A parameter is invalid at start; the message names it and the allowed range."""
+
+
+def _stamp(t: float) -> tuple[int, int]:
+    ns = round(t * 1e9)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+class TestbedBridgeNode(Node):
+    """The bridge (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("testbed_bridge")
+        self.exit_requested = False
+        self.model = self._load_model()
+        rate = float(self._param("sample_rate", 500.0))
+        if rate == 0.0:
+            rate = 500.0
+        if not (math.isfinite(rate) and rate > 0):
+            raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
+        self.dt = 1.0 / rate
+        allow_remote = bool(self._param("allow_remote", False))
+        self.daq_addr = (str(self._param("daq_host", "127.0.0.1")), int(self._param("daq_port", DEFAULT_DAQ_PORT)))
+        listen = (str(self._param("listen_host", "127.0.0.1")), int(self._param("listen_port", DEFAULT_LISTEN_PORT)))
+        for what, (host, port) in (("daq", self.daq_addr), ("listen", listen)):
+            if not allow_remote and not is_loopback(host):
+                raise StartupError(f"{what}_host: {host!r} is not a loopback address; set allow_remote:=true "
+                                   "to talk to a DAQ on the network")
+            if not 0 < port < 65536 and not (what == "listen" and port == 0):
+                raise StartupError(f"{what}_port: must be in [1, 65535], got {port}")
+        self.cmap = load_channel_map(str(self._param("channel_map", "")), self.model,
+                                     with_response=bool(self._param("response_channels", True)))
+        stale_periods = float(self._param("stale_periods", 5))
+        if not (math.isfinite(stale_periods) and stale_periods > 0):
+            raise StartupError(f"stale_periods: must be > 0, got {stale_periods}")
+        self.stale_timeout = stale_periods * self.dt
+        self.clock_mode = str(self._param("clock", "wall"))
+        self.lockstep = bool(self._param("lockstep", False))
+        if self.clock_mode not in ("wall", "sim"):
+            raise StartupError(f"clock: must be 'wall' or 'sim', got {self.clock_mode!r}")
+        if self.lockstep:
+            self.clock_mode = "sim"
+        self.wait_for = int(self._param("wait_for_subscribers", 1))
+        if self.wait_for < 0:
+            raise StartupError(f"wait_for_subscribers: must be >= 0, got {self.wait_for}")
+        self.keepalive_period = float(self._param("keepalive_period", 0.1))
+        poll_period = float(self._param("poll_period", 0.001))
+        if not (self.keepalive_period > 0 and poll_period > 0):
+            raise StartupError("keepalive_period, poll_period: must be > 0 s")
+
+        # command validation, clipping and the held force: exactly the simulator's (no integration used)
+        self.loop = PlantLoop(self.model, self.dt, np.zeros(1))
+        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor)
+        self.sock = socket.socket(socket.AF_INET6 if ":" in listen[0] else socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(listen)
+        except OSError as exc:
+            self.sock.close()
+            raise StartupError(f"listen_host/listen_port {listen}: cannot bind: {exc}") from None
+        self.sock.setblocking(False)
+        self.listen_addr = self.sock.getsockname()[:2]
+
+        qos = QoSProfile(depth=10)
+        self.pub_sensors = self.create_publisher(JointState, "/structure/sensors", qos)
+        self.pub_ground = self.create_publisher(AccelStamped, "/structure/ground_acceleration", qos)
+        self.pub_response = (self.create_publisher(JointState, "/structure/response", qos)
+                             if self.cmap.has_response else None)
+        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if self.clock_mode == "sim" else None
+        self.sub_cmd = self.create_subscription(JointState, "/actuators/command", self._on_command, qos)
+
+        self.sensor_names = list(self.model.sensor_names)
+        self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
+        self.actuator_names = [a.name for a in self.model.actuators]
+        self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "send_errors": 0,
+                       "internal_errors": 0}
+        self.stale = False
+        self.ready = False
+        self.last_frame: float | None = None
+        self.last_daq_t = 0.0
+        self.tx_seq = 0
+        self._last_sent = -math.inf
+        self._recent: OrderedDict[tuple[int, int], tuple[int, float]] = OrderedDict()
+        self._last_warn: dict[str, float] = {}
+        self._seen_faults = 0
+        self.create_timer(poll_period, self._poll)
+        self.create_timer(self.keepalive_period, self._keepalive)
+        self.get_logger().info(
+            f"model {self.model.name} ({self.model.units}); sensor frames of {self.cmap.n_sensor} channels on "
+            f"udp {self.listen_addr[0]}:{self.listen_addr[1]}, actuator frames of {self.cmap.n_actuator} channels "
+            f"to {self.daq_addr[0]}:{self.daq_addr[1]}; {rate:g} Hz, stale after {self.stale_timeout:g} s; clock "
+            f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}")
+
+    # -- parameters ------------------------------------------------------------------------------
+    def _param(self, name: str, default: Any) -> Any:
+        numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
+        value = self.declare_parameter(name, default, _DYN if numeric else ParameterDescriptor()).value
+        if numeric:
+            try:
+                return type(default)(value)
+            except (TypeError, ValueError):
+                raise StartupError(f"{name}: expected a number, got {value!r}") from None
+        return value
+
+    def _load_model(self) -> BuildingModel:
+        name = str(self._param("model", ""))
+        design_file = str(self._param("design_file", ""))
+        if design_file:
+            design = load_design(design_file)
+            if name and name != design.model.name:
+                self.get_logger().warning(f"model {name!r} ignored: the design file holds model {design.model.name!r}")
+            return design.model
+        return load_model(name or "lu-skelton-5story")
+
+    def _warn(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -math.inf) > 1.0:
+            self._last_warn[key] = now
+            self.get_logger().warning(text)
+
+    # -- DAQ -> ROS ------------------------------------------------------------------------------
+    def _poll(self) -> None:
+        try:
+            for _ in range(1000):
+                try:
+                    data = self.sock.recv(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:  # e.g. ICMP port unreachable from an earlier send
+                    continue
+                frame = self.rx.feed(data)
+                if frame is None:
+                    continue
+                self._publish(frame.seq, frame.timestamp, frame.values)
+            faults = self.rx.counters.dropped
+            if faults != self._seen_faults:
+                self._seen_faults = faults
+                self._warn("faults", f"DAQ datagrams not used: {json.dumps(self.rx.counters.as_dict())} "
+                                     f"(last: {self.rx.last_error or 'duplicate/late'})")
+            now = time.monotonic()
+            if self.last_frame is not None and not self.stale and now - self.last_frame > self.stale_timeout:
+                self.stale = True
+                self.counts["stale"] += 1
+                self.get_logger().warning(
+                    f"DAQ stale: no sensor frame for {now - self.last_frame:.3f} s (> {self.stale_timeout:g} s); "
+                    f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
+        except Exception as exc:  # noqa: BLE001 - never die on a datagram
+            self.counts["internal_errors"] += 1
+            self._warn("internal", f"sensor frame handling failed: {exc!r}")
+
+    def _publish(self, seq: int, daq_t: float, values: tuple[float, ...]) -> None:
+        sample = self.cmap.sensors_from_raw(values)
+        if self.clock_mode == "sim":
+            sec, nsec = _stamp(daq_t)
+        else:
+            ns = self.get_clock().now().nanoseconds
+            sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
+        self._recent[(sec, nsec)] = (seq, daq_t)
+        while len(self._recent) > 64:
+            self._recent.popitem(last=False)
+        self.last_daq_t = daq_t
+        if self.stale:
+            self.stale = False
+            self.get_logger().info("DAQ delivering again: publishing resumed")
+        self.last_frame = time.monotonic()
+        if self.pub_clock is not None:
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            self.pub_clock.publish(c)
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+        msg.header.frame_id = "ground"
+        msg.name = self.sensor_names
+        msg.position = sample.y.tolist()
+        self.pub_sensors.publish(msg)
+        g = AccelStamped()
+        g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
+        g.header.frame_id = "ground"
+        g.accel.linear.x = float(sample.ground)
+        self.pub_ground.publish(g)
+        if self.pub_response is not None:
+            r = JointState()
+            r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
+            r.header.frame_id = "ground"
+            r.name = self.floor_names
+            r.position, r.velocity, r.effort = sample.q.tolist(), sample.qdot.tolist(), sample.abs_acc.tolist()
+            self.pub_response.publish(r)
+        self.counts["published"] += 1
+
+    # -- ROS -> DAQ ------------------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            reason = self.loop.set_command(list(msg.name), list(msg.effort))
+        except Exception as exc:  # noqa: BLE001 - a command never takes the bridge down
+            self.loop.counters.malformed += 1
+            self.loop.story_forces = np.zeros(len(self.actuator_names))
+            reason = f"cannot read the command: {exc!r}"
+        if reason is not None:
+            self._warn("malformed", f"/actuators/command ignored (zero force sent, {self.loop.counters.malformed} "
+                                    f"malformed): {reason}")
+        ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        self._send(ref)
+
+    def _send(self, ref: tuple[int, float] | None, keepalive: bool = False) -> None:
+        ref_seq, t = ref if ref is not None else (NO_REF, self.last_daq_t)
+        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(self.loop.story_forces), ref_seq)
+        self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
+        self._last_sent = time.monotonic()
+        try:
+            self.sock.sendto(data, self.daq_addr)
+        except OSError as exc:
+            self.counts["send_errors"] += 1
+            self._warn("send", f"cannot send the actuator frame to {self.daq_addr}: {exc}")
+            return
+        self.counts["keepalives" if keepalive else "actuator_frames"] += 1
+
+    def _keepalive(self) -> None:
+        if not self.ready:
+            n_sub = self.pub_sensors.get_subscription_count()
+            ok = n_sub >= self.wait_for and (not self.lockstep or self.sub_cmd.get_publisher_count() > 0)
+            if not ok:
+                return
+            self.ready = True
+            self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started")
+        if time.monotonic() - self._last_sent >= self.keepalive_period * 0.9:
+            self._send(None, keepalive=True)
+
+    def summary(self) -> dict[str, Any]:
+        c = self.loop.counters
+        return {"sensor_frames": self.rx.counters.as_dict(), "commands": {"accepted": c.accepted,
+                "malformed": c.malformed, "clipped": c.clipped}, **self.counts}
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``testbed-bridge``; exit code 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = TestbedBridgeNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.exit_requested:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (StartupError, ModelError, ChannelMapError, ValueError, OSError) as exc:
+        print(f"testbed_bridge: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,332 @@
+"""``fake-daq``: a simulated testbed behind the UDP DAQ protocol (plain Python, no ROS).
+
+The building is the ``structure_sim`` simulation core (:class:`~structure_sim.simulation.StructureSimulator`, exact
+ZOH force / FOH ground) under the ground motions of :mod:`structure_sim.ground_motion`.  Per sample ``k``
+(``t_k = k dt`` on the DAQ clock) it sends one sensor frame (measured signals, ``a_g(t_k)`` and the true response,
+scaled to raw DAQ units by the channel map), then applies the actuator frames received (story forces held, ZOH,
+clipped to the actuators' physical range) over ``[t_k, t_{k+1})``.
+
+* Real-time mode (default): one sample every ``dt / real_time_factor`` wall seconds.
+* ``--lockstep``: integrate ``[t_k, t_{k+1})`` only once the actuator frame answering sensor frame ``k``
+  (``ref_seq == seq_k``) arrived, or after ``--lockstep-timeout`` wall seconds (counted; the held force stays).
+* ``--wait-for-bridge`` (default): the record starts at the first actuator frame received (the bridge sends a
+  keep-alive frame once it has its subscribers), or after ``--wait-timeout`` (0 = wait forever).
+* After the record the ground is at rest and the DAQ keeps streaming, unless ``--exit-on-end``.
+* Fault injection on sensor frames, seeded (``--fault-seed``): ``--drop``, ``--duplicate``, ``--reorder`` (sent
+  after the next frame), ``--corrupt`` fractions; the last two frames of an ``--exit-on-end`` run are never
+  faulted.  ``--stats-file`` gets a JSON summary (sequence numbers of every injected fault) at exit.
+
+Loopback only: ``--host`` and ``--bridge-host`` must be loopback addresses.  Exit code 0 on SIGINT/SIGTERM or
+at the end of the record, 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import select
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hybrid_design.actuation import ActuationError, ActuatorMap
+from hybrid_design.model import ModelError, load_model
+
+from .daq_protocol import (
+    ACTUATOR_FRAME,
+    SENSOR_FRAME,
+    SEQ_MOD,
+    ChannelMapError,
+    Receiver,
+    encode,
+    is_loopback,
+    load_channel_map,
+)
+from .ground_motion import G, GroundMotionError, make_ground_motion
+from .simulation import StructureSimulator
+
+DEFAULT_DAQ_PORT = 50001  # the DAQ listens here for actuator frames
+DEFAULT_BRIDGE_PORT = 50000  # the bridge listens here for sensor frames
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="fake-daq", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", default="lu-skelton-5story", help="built-in model name or model file")
+    ap.add_argument("--p", action="append", default=[], metavar="DEVICE=VALUE",
+                    help="passive device value, e.g. story_2.stiffness=1e5 (repeatable; default 0)")
+    ap.add_argument("--sample-rate", type=float, default=500.0, help="Hz (0 = the contract default 500 Hz)")
+    ap.add_argument("--ground-motion", default="el_centro", help="record name, kanai_tajimi, sine, file or none")
+    ap.add_argument("--component", default="hor1")
+    ap.add_argument("--ground-motion-file", default="")
+    ap.add_argument("--file-units", default="m/s^2")
+    ap.add_argument("--pga", type=float, default=0.0, help="model units; 0 = keep the record's amplitude")
+    ap.add_argument("--pga-g", type=float, default=0.0, help="SI models only, in g")
+    ap.add_argument("--time-scale", type=float, default=1.0)
+    ap.add_argument("--duration", type=float, default=0.0, help="s; 0 = whole record (20 s for synthetic)")
+    ap.add_argument("--seed", type=int, default=0, help="ground-motion and sensor-noise seed")
+    ap.add_argument("--sine-amplitude", type=float, default=1.0)
+    ap.add_argument("--sine-frequency", type=float, default=1.0, help="Hz")
+    ap.add_argument("--kt-omega-g", type=float, default=None)
+    ap.add_argument("--kt-zeta-g", type=float, default=None)
+    ap.add_argument("--kt-intensity", type=float, default=None)
+    ap.add_argument("--channel-map", default="", help="YAML channel map (default: derived from the model)")
+    ap.add_argument("--no-response", action="store_true", help="default map without the true-response channels")
+    ap.add_argument("--host", default="127.0.0.1", help="loopback address to listen on")
+    ap.add_argument("--port", type=int, default=DEFAULT_DAQ_PORT, help="UDP port for actuator frames")
+    ap.add_argument("--bridge-host", default="127.0.0.1", help="loopback address of the bridge")
+    ap.add_argument("--bridge-port", type=int, default=DEFAULT_BRIDGE_PORT, help="UDP port for sensor frames")
+    ap.add_argument("--real-time-factor", type=float, default=1.0)
+    ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall s")
+    ap.add_argument("--wait-for-bridge", dest="wait_for_bridge", action="store_true", default=True)
+    ap.add_argument("--no-wait-for-bridge", dest="wait_for_bridge", action="store_false")
+    ap.add_argument("--wait-timeout", type=float, default=0.0, help="wall s; 0 = forever")
+    ap.add_argument("--exit-on-end", action="store_true")
+    for name in ("drop", "duplicate", "reorder", "corrupt"):
+        ap.add_argument(f"--{name}", type=float, default=0.0, help=f"fraction of sensor frames to {name}")
+    ap.add_argument("--fault-seed", type=int, default=0)
+    ap.add_argument("--stats-file", default="")
+    return ap
+
+
+class FakeDaq:
+    """The simulated DAQ (see module docstring).  Construct from parsed arguments, then :meth:`run`."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        for h in (args.host, args.bridge_host):
+            if not is_loopback(h):
+                raise ValueError(f"host {h!r}: the fake DAQ talks to loopback addresses only")
+        rate = args.sample_rate if args.sample_rate != 0 else 500.0
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"--sample-rate: must be > 0 Hz, got {rate}")
+        for name in ("drop", "duplicate", "reorder", "corrupt"):
+            v = getattr(args, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"--{name}: a fraction in [0, 1], got {v}")
+        if args.drop + args.duplicate + args.reorder + args.corrupt > 1.0:
+            raise ValueError("--drop + --duplicate + --reorder + --corrupt must be <= 1")
+        if not (args.lockstep_timeout > 0 and args.real_time_factor > 0):
+            raise ValueError("--lockstep-timeout and --real-time-factor must be > 0")
+        self.dt = 1.0 / rate
+        self.model = load_model(args.model)
+        p = {}
+        for item in args.p:
+            name, _, value = item.partition("=")
+            try:
+                p[name.strip()] = float(value)
+            except ValueError:
+                raise ValueError(f"--p {item!r}: expected DEVICE=VALUE") from None
+        self.sim = StructureSimulator(self.model, self.dt, self.model.p_from_dict(p), seed=args.seed)
+        self.ag = self._ground_motion()
+        self.cmap = load_channel_map(args.channel_map, self.model, with_response=not args.no_response)
+        try:
+            self.actuators: ActuatorMap | None = ActuatorMap(self.model)
+        except ActuationError:
+            self.actuators = None
+        self.story_forces = np.zeros(len(self.model.actuators))
+        self.receiver = Receiver(ACTUATOR_FRAME, self.cmap.n_actuator)
+        self.rng = np.random.default_rng([int(args.fault_seed), 7])
+        self.faults: dict[str, list[int]] = {"dropped": [], "duplicated": [], "reordered": [], "corrupted": []}
+        self._pending: tuple[int, bytes] | None = None
+        self.sent = 0
+        self.clipped = 0
+        self.lockstep_timeouts = 0
+        self.overruns = 0
+        self.k = 0
+        self._answered = -1
+        self.stop = False
+        self.sock = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((args.host, args.port))
+        self.sock.setblocking(False)
+        self.dest = (args.bridge_host, args.bridge_port)
+
+    def _ground_motion(self) -> np.ndarray:
+        a = self.args
+        gf = self.model.ground_filter
+        pga = a.pga
+        if a.pga_g > 0:
+            if self.model.units != "SI":
+                raise ValueError("--pga-g: only for SI models")
+            pga = a.pga_g * G
+        _gm, a_k = make_ground_motion(
+            a.ground_motion, dt=self.dt, duration=a.duration, pga=pga if pga > 0 else None,
+            time_scale=a.time_scale, component=a.component, seed=a.seed, path=a.ground_motion_file,
+            file_units=a.file_units, sine_amplitude=a.sine_amplitude, sine_frequency=a.sine_frequency,
+            kt_omega_g=a.kt_omega_g if a.kt_omega_g is not None else (gf.omega_g if gf else 15.6),
+            kt_zeta_g=a.kt_zeta_g if a.kt_zeta_g is not None else (gf.zeta_g if gf else 0.6),
+            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else 1.0))
+        return a_k
+
+    # -- receive ---------------------------------------------------------------------------------
+    def _drain(self) -> bool:
+        """Read all pending actuator frames; True if at least one valid frame arrived."""
+        got = False
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return got
+            except OSError:  # e.g. ICMP port unreachable reported on a connected-less socket
+                continue
+            frame = self.receiver.feed(data)
+            if frame is None:
+                continue
+            got = True
+            s = self.cmap.actuators_from_raw(frame.values)
+            if self.actuators is not None:
+                s, clipped = self.actuators.clip_physical(s)
+                self.clipped += bool(clipped.any())
+                self.story_forces = s
+            if frame.ref_seq == self.k % SEQ_MOD:
+                self._answered = self.k
+
+    def _wait(self, until: float, stop_when_answered: bool = False) -> bool:
+        """Process actuator frames until the wall time ``until`` (monotonic); True if answered first."""
+        while not self.stop:
+            if stop_when_answered and self._answered == self.k:
+                return True
+            left = until - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                ready, _, _ = select.select([self.sock], [], [], min(left, 0.05))
+            except InterruptedError:
+                continue
+            if ready:
+                self._drain()
+        return False
+
+    # -- send ------------------------------------------------------------------------------------
+    def _send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.dest)
+        except OSError:
+            pass  # nobody listening yet: a DAQ streams regardless
+        self.sent += 1
+
+    def _corrupt(self, data: bytes) -> bytes:
+        kind = int(self.rng.integers(4))
+        if kind == 0:  # flip one byte
+            b = bytearray(data)
+            b[int(self.rng.integers(len(b)))] ^= int(self.rng.integers(1, 256))
+            return bytes(b)
+        if kind == 1:  # truncated
+            return data[:int(self.rng.integers(len(data)))]
+        if kind == 2:  # one byte too many
+            return data + bytes([int(self.rng.integers(256))])
+        return self.rng.bytes(int(self.rng.integers(0, 2 * len(data))))  # garbage
+
+    def send_sensor_frame(self, protect: bool = False) -> None:
+        seq = self.k % SEQ_MOD
+        y = self.sim.measure()
+        ag = float(self.ag[self.k]) if self.k < self.ag.size else 0.0
+        f = self._floor_forces()
+        r = self.sim.response(f)
+        raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc)
+        data = encode(SENSOR_FRAME, seq, self.k * self.dt, raw)
+        if self._pending is not None:  # a held-back frame goes out after this one
+            self._send(data)
+            self._send(self._pending[1])
+            self.faults["reordered"].append(self._pending[0])
+            self._pending = None
+            return
+        a = self.args
+        u = float(self.rng.random()) if not protect else 2.0
+        if u < a.drop:
+            self.faults["dropped"].append(seq)
+        elif u < a.drop + a.duplicate:
+            self._send(data)
+            self._send(data)
+            self.faults["duplicated"].append(seq)
+        elif u < a.drop + a.duplicate + a.reorder:
+            self._pending = (seq, data)
+        elif u < a.drop + a.duplicate + a.reorder + a.corrupt:
+            self._send(self._corrupt(data))
+            self.faults["corrupted"].append(seq)
+        else:
+            self._send(data)
+
+    def _floor_forces(self) -> np.ndarray:
+        if self.actuators is None:
+            return np.zeros(self.model.n_floors)
+        return self.actuators.floor_forces(self.story_forces)
+
+    # -- run -------------------------------------------------------------------------------------
+    def run(self) -> None:
+        a = self.args
+        if a.wait_for_bridge:
+            end = time.monotonic() + (a.wait_timeout if a.wait_timeout > 0 else math.inf)
+            while not self.stop and time.monotonic() < end and self.receiver.counters.accepted == 0:
+                self._wait(min(end, time.monotonic() + 0.1))
+        n = self.ag.size
+        period = self.dt / a.real_time_factor
+        t0 = time.monotonic()
+        while not self.stop:
+            if a.exit_on_end and self.k >= n:
+                break
+            self.send_sensor_frame(protect=a.exit_on_end and self.k >= n - 2)
+            if a.lockstep:
+                if not self._wait(time.monotonic() + a.lockstep_timeout, stop_when_answered=True) and not self.stop:
+                    self.lockstep_timeouts += 1
+            else:
+                nxt = t0 + (self.k + 1) * period
+                if time.monotonic() > nxt + 5 * period:  # far behind (e.g. the process was stopped): resync
+                    self.overruns += 1
+                    t0 = time.monotonic() - (self.k + 1) * period
+                    nxt = t0 + (self.k + 1) * period
+                self._wait(nxt)
+            ag0 = float(self.ag[self.k]) if self.k < n else 0.0
+            ag1 = float(self.ag[self.k + 1]) if self.k + 1 < n else 0.0
+            self.sim.step(self._floor_forces(), ag0, ag1)
+            self.k += 1
+        if self._pending is not None:
+            self._send(self._pending[1])
+            self.faults["reordered"].append(self._pending[0])
+            self._pending = None
+
+    def summary(self) -> dict[str, Any]:
+        return {"samples": self.k, "sent": self.sent, "faults": self.faults,
+                "fault_counts": {k: len(v) for k, v in self.faults.items()},
+                "lockstep_timeouts": self.lockstep_timeouts, "overruns": self.overruns, "clipped": self.clipped,
+                "actuator_frames": self.receiver.counters.as_dict()}
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``fake-daq``."""
+    args = build_parser().parse_args(argv)
+    try:
+        daq = FakeDaq(args)
+    except (ValueError, ModelError, GroundMotionError, ChannelMapError, OSError) as exc:
+        print(f"fake_daq: {exc}", file=sys.stderr)
+        return 2
+
+    def _stop(_sig: int, _frame: Any) -> None:
+        daq.stop = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    print(f"fake_daq: model {daq.model.name}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor frames of "
+          f"{daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
+          f"{args.host}:{args.port}{', lockstep' if args.lockstep else ''}", flush=True)
+    try:
+        daq.run()
+    finally:
+        daq.close()
+        summary = daq.summary()
+        print("fake_daq summary: " + json.dumps({k: v for k, v in summary.items() if k != "faults"}), flush=True)
+        if args.stats_file:
+            Path(args.stats_file).write_text(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
