@@ -20,5 +20,6 @@ setup(
     description="Optimal hybrid passive/active H2/Hinf design (Lu and Skelton 1998): design engine and design node.",
     license="Apache-2.0",
     entry_points={"console_scripts": ["hybrid-design = hybrid_design.cli:main",
-                                      "hybrid-design-node = hybrid_design.node:main"]},
+                                      "hybrid-design-node = hybrid_design.node:main",
+                                      "hybrid-testbed = hybrid_design.launcher:main"]},
 )

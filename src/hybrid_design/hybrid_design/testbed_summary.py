@@ -1,0 +1,262 @@
+"""Summary numerics of a testbed run (ROS-free): response metrics, offline reference runs, recorded-run I/O.
+
+Used by ``hybrid-testbed`` (:mod:`hybrid_design.launcher`).  Conventions are those of :mod:`hybrid_design.model`:
+``q`` floor displacements relative to the ground (floor 1 first), story ``i`` drift ``q_i - q_{i-1}``
+(``q_0 = 0``), ``abs_acc`` absolute floor accelerations ``qddot + a_g``, ``story_forces`` the horizontal actuator
+story forces ``s`` after saturation (what acts on the structure), ``floor_forces`` the design's ``u``.
+
+Metrics (units of the model: SI m, m/s^2, N; normalised otherwise):
+
+* ``peak_drift``: ``max_{i,k} |d_i(t_k)|``; ``rms_drift``: ``max_i sqrt(mean_k d_i(t_k)^2)`` (worst story);
+* ``peak_abs_acc``: ``max_{j,k} |qddot_j + a_g|``;
+* ``peak_force``: ``max_{a,k} |s_a(t_k)|``; ``rms_force``: ``max_a sqrt(mean_k s_a(t_k)^2)`` (worst actuator).
+
+The uncontrolled (bare: the model without any added device) and passive-only (design ``p``, ``K = 0``) rows are
+simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .model import BuildingModel
+
+ROWS = ("uncontrolled", "passive", "hybrid")
+METRICS = ("peak_drift", "rms_drift", "peak_abs_acc", "peak_force", "rms_force")
+METRIC_LABELS = {
+    "peak_drift": "peak drift", "rms_drift": "RMS drift", "peak_abs_acc": "peak abs acc",
+    "peak_force": "peak force", "rms_force": "RMS force",
+}
+
+
+def story_drifts(q: np.ndarray) -> np.ndarray:
+    """Story drifts ``d_i = q_i - q_{i-1}`` (``q_0 = 0``) of floor displacements ``q`` of shape ``(K, N)``."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    return np.diff(np.hstack([np.zeros((q.shape[0], 1)), q]), axis=1)
+
+
+def _peak(x: np.ndarray) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.max(np.abs(x))) if x.size else 0.0
+
+
+def _rms_worst(x: np.ndarray) -> float:
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    if x.size == 0:
+        return 0.0
+    return float(np.max(np.sqrt(np.mean(x**2, axis=0))))
+
+
+def response_metrics(q: np.ndarray, abs_acc: np.ndarray, story_forces: np.ndarray | None = None) -> dict[str, float]:
+    """The metrics of the module docstring from ``q`` ``(K, N)``, ``abs_acc`` ``(K, N)``, ``story_forces`` ``(K, A)``."""
+    d = story_drifts(q)
+    s = np.zeros((d.shape[0], 0)) if story_forces is None else np.atleast_2d(np.asarray(story_forces, float))
+    out = {
+        "peak_drift": _peak(d), "rms_drift": _rms_worst(d), "peak_abs_acc": _peak(abs_acc),
+        "peak_force": _peak(s), "rms_force": _rms_worst(s),
+    }
+    out["peak_drift_story"] = int(np.unravel_index(np.argmax(np.abs(d)), d.shape)[1] + 1) if d.size else 0
+    return out
+
+
+def bare_model(model: BuildingModel) -> BuildingModel:
+    """The model without any designable device (the uncontrolled, bare structure)."""
+    return dataclasses.replace(model, devices=())
+
+
+def offline_open_loop(model: BuildingModel, ground_accel: np.ndarray, dt: float,
+                      p: np.ndarray | None) -> dict[str, np.ndarray]:
+    """Offline run with zero control force: ``p = None`` is the bare structure, else the passive design ``p``.
+
+    Uses the exact sampled core :func:`structure_sim.simulation.simulate` (force ZOH, ground FOH)."""
+    from structure_sim.simulation import simulate  # the simulator core; imported lazily (package dependency)
+
+    m = bare_model(model) if p is None else model
+    X, ACC = simulate(m, np.asarray(ground_accel, dtype=float), dt, None if p is None else np.asarray(p, float))
+    N = model.n_floors
+    return {"q": X[:, :N], "qdot": X[:, N:], "abs_acc": ACC}
+
+
+@dataclass
+class RecordedRun:
+    """A run recorded from the topics, aligned on the sensor-sample stamps ``t`` (s).
+
+    ``q``, ``qdot``, ``abs_acc`` from ``/structure/response``; ``ground_accel`` from
+    ``/structure/ground_acceleration``; ``story_forces`` (``/actuators/command`` effort, N, ``actuator_names``
+    order) and ``floor_forces`` (``/controller/floor_forces``, ``input_names`` order).  Samples missing on a
+    topic are NaN; ``missing`` counts them per topic.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    abs_acc: np.ndarray
+    ground_accel: np.ndarray
+    story_forces: np.ndarray
+    floor_forces: np.ndarray
+    floor_names: list[str] = field(default_factory=list)
+    actuator_names: list[str] = field(default_factory=list)
+    input_names: list[str] = field(default_factory=list)
+    missing: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+    def complete(self) -> bool:
+        return self.n > 0 and not any(self.missing.values())
+
+    def save(self, out_dir: str | Path, stem: str = "hybrid_run") -> tuple[Path, Path]:
+        """Write ``<stem>.npz`` (all arrays + names) and ``<stem>.csv`` (one row per sample)."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        npz = out / f"{stem}.npz"
+        np.savez(npz, t=self.t, q=self.q, qdot=self.qdot, abs_acc=self.abs_acc, ground_accel=self.ground_accel,
+                 story_forces=self.story_forces, floor_forces=self.floor_forces,
+                 floor_names=np.array(self.floor_names), actuator_names=np.array(self.actuator_names),
+                 input_names=np.array(self.input_names))
+        path = out / f"{stem}.csv"
+        header = (["t", "ground_accel"] + [f"{f}.position" for f in self.floor_names]
+                  + [f"{f}.velocity" for f in self.floor_names] + [f"{f}.abs_acceleration" for f in self.floor_names]
+                  + [f"{a}.force" for a in self.actuator_names] + list(self.input_names))
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            for k in range(self.n):
+                w.writerow([repr(float(v)) for v in np.concatenate([
+                    [self.t[k], self.ground_accel[k]], self.q[k], self.qdot[k], self.abs_acc[k],
+                    self.story_forces[k], self.floor_forces[k]])])
+        return npz, path
+
+
+def _stamp_key(t: float) -> int:
+    return int(round(t * 1e9))
+
+
+def assemble_run(stamps: list[float],
+                 response: dict[int, tuple[list[float], list[float], list[float]]],
+                 ground: dict[int, float],
+                 commands: dict[int, list[float]],
+                 floor_forces: dict[int, list[float]],
+                 n_floors: int, n_act: int, n_inputs: int,
+                 floor_names: list[str] | None = None, actuator_names: list[str] | None = None,
+                 input_names: list[str] | None = None) -> RecordedRun:
+    """Align per-topic dictionaries keyed by stamp in integer ns on the sorted sample ``stamps`` (s)."""
+    ts = np.array(sorted(set(stamps)), dtype=float)
+    keys = [_stamp_key(t) for t in ts]
+    K = len(keys)
+    q = np.full((K, n_floors), np.nan)
+    qd = np.full((K, n_floors), np.nan)
+    acc = np.full((K, n_floors), np.nan)
+    ag = np.full(K, np.nan)
+    s = np.full((K, n_act), np.nan)
+    u = np.full((K, n_inputs), np.nan)
+    missing = {"response": 0, "ground_acceleration": 0, "command": 0, "floor_forces": 0}
+    for i, k in enumerate(keys):
+        if k in response:
+            q[i], qd[i], acc[i] = response[k]
+        else:
+            missing["response"] += 1
+        if k in ground:
+            ag[i] = ground[k]
+        else:
+            missing["ground_acceleration"] += 1
+        if k in commands:
+            s[i] = commands[k]
+        else:
+            missing["command"] += 1
+        if k in floor_forces:
+            u[i] = floor_forces[k]
+        else:
+            missing["floor_forces"] += 1
+    return RecordedRun(ts, q, qd, acc, ag, s, u, list(floor_names or []), list(actuator_names or []),
+                       list(input_names or []), missing)
+
+
+def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, dt: float,
+                 recorded: RecordedRun | None) -> dict[str, dict[str, float]]:
+    """``{uncontrolled, passive, hybrid}`` metric rows; the hybrid row from ``recorded`` (omitted when None).
+
+    NaN samples of the recorded run (messages lost) are left out of its metrics."""
+    rows: dict[str, dict[str, float]] = {}
+    bare = offline_open_loop(model, ground_accel, dt, None)
+    rows["uncontrolled"] = response_metrics(bare["q"], bare["abs_acc"])
+    pas = offline_open_loop(model, ground_accel, dt, p)
+    rows["passive"] = response_metrics(pas["q"], pas["abs_acc"])
+    if recorded is not None and recorded.n:
+        ok_r = np.all(np.isfinite(recorded.q), axis=1) & np.all(np.isfinite(recorded.abs_acc), axis=1)
+        ok_s = np.all(np.isfinite(recorded.story_forces), axis=1)
+        hyb = response_metrics(recorded.q[ok_r], recorded.abs_acc[ok_r], recorded.story_forces[ok_s])
+        hyb["samples"] = int(ok_r.sum())
+        rows["hybrid"] = hyb
+    return rows
+
+
+def reductions(rows: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    """Per row, ``1 - metric / uncontrolled metric`` for the response metrics (positive = better)."""
+    base = rows.get("uncontrolled", {})
+    out: dict[str, dict[str, float]] = {}
+    for name, r in rows.items():
+        out[name] = {}
+        for m in ("peak_drift", "rms_drift", "peak_abs_acc"):
+            b = base.get(m, float("nan"))
+            out[name][m] = float(1.0 - r[m] / b) if b and math.isfinite(b) else float("nan")
+    return out
+
+
+def _fmt(v: float) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.4g}"
+
+
+def format_table(rows: dict[str, dict[str, float]], units: str = "SI") -> str:
+    """Plain-text table: one line per row with the five metrics and the drift reduction against uncontrolled."""
+    u = {"peak_drift": "m", "rms_drift": "m", "peak_abs_acc": "m/s^2", "peak_force": "N", "rms_force": "N"}
+    if units != "SI":
+        u = {k: "" for k in u}
+    heads = ["case"] + [METRIC_LABELS[m] + (f" [{u[m]}]" if u[m] else "") for m in METRICS] + ["drift vs bare"]
+    red = reductions(rows)
+    lines = []
+    for name in ROWS:
+        if name not in rows:
+            continue
+        r = rows[name]
+        vals = [_fmt(r[m]) for m in METRICS]
+        d = red[name]["peak_drift"]
+        vals.append("-" if name == "uncontrolled" or not math.isfinite(d) else f"{-100 * d:+.1f} %")
+        lines.append([name] + vals)
+    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(heads)]
+    fmt_line = lambda cells: "  ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
+                                       for i, (c, w) in enumerate(zip(cells, widths)))
+    out = [fmt_line(heads), fmt_line(["-" * w for w in widths])]
+    out += [fmt_line(line) for line in lines]
+    return "\n".join(out)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> None)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(to_jsonable(obj))
