@@ -102,10 +102,12 @@ class Ros:
         self.ex.add_node(self.node)
         self.clients: dict[tuple[Any, str], Any] = {}
 
-    def start(self, name: str, exe: str, *params: str) -> subprocess.Popen:
+    def start(self, name: str, exe: str, *params: str, remap: tuple[str, ...] | list[str] = ()) -> subprocess.Popen:
         args = [str(BIN / exe), "--ros-args"]
         for p in params:
             args += ["-p", p]
+        for r in remap:
+            args += ["-r", r]
         log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
         self.procs[name] = subprocess.Popen(args, env=self.env, stdout=log, stderr=subprocess.STDOUT)
         return self.procs[name]
@@ -246,6 +248,17 @@ def test_push_repush_rejection_and_sigint(designs: dict[str, tuple[Path, Design]
         after = ros.get("/active_controller", ["Dc", "design_id"])
         assert after["design_id"] == d20.design_id
         assert np.array_equal(np.asarray(after["Dc"]), np.asarray(K["Dc"]))
+
+        # a push the target rejects is logged with the reason (p pushed to the controller, which has no p.*)
+        ros.start("design_b", "hybrid-design-node", f"design_file:={f20}",
+                  "push_to_sim:=/active_controller", "push_to_controller:=''", "push_timeout:=30.0",
+                  remap=["__node:=hybrid_design_b"])
+        assert ros.spin_until(lambda: "rejected" in ros.log("design_b") or ros.procs["design_b"].poll() is not None,
+                              40.0), ros.log("design_b")
+        text = ros.log("design_b")
+        assert "push of design" in text and "/active_controller: rejected: " in text and "p.story" in text, text
+        assert ros.procs["design_b"].poll() is None
+        assert ros.get("/active_controller", ["design_id"])["design_id"] == d20.design_id
 
         # SIGINT: exit code 0
         design.send_signal(signal.SIGINT)

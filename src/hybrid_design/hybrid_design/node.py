@@ -239,6 +239,8 @@ class HybridDesignNode(Node):
         return load_design(path), path.resolve()
 
     def _progress(self, e: dict[str, Any]) -> None:
+        if not self.context.ok():  # SIGINT/SIGTERM during the hybrid iteration: stop at the next iteration
+            raise KeyboardInterrupt
         self.get_logger().info(
             f"iteration {e['iteration']}: bound {e['energy_bound']:.6g}, energy {e['energy_true']:.6g}, "
             f"||T1||inf {e['hinf_true']:.5g}, {e['time_s']:.2f} s, p {e['p']}")
@@ -313,17 +315,21 @@ class HybridDesignNode(Node):
         log = self.get_logger()
         for t in self.targets:
             t.ok, t.outcome = False, ""
-        _spin_until(executor, lambda: all(t.client.service_is_ready() for t in self.targets), self.push_timeout)
-        pending = []
+        pending: list[tuple[PushTarget, Any]] = []
+
+        def call_ready() -> bool:  # call each target as soon as its service is there
+            for t in self.targets:
+                if all(t is not c for c, _ in pending) and t.client.service_is_ready():
+                    pending.append((t, t.client.call_async(t.request())))
+            return len(pending) == len(self.targets)
+
+        _spin_until(executor, call_ready, self.push_timeout)
         for t in self.targets:
-            if t.client.service_is_ready():
-                pending.append((t, t.client.call_async(t.request())))
-            else:
+            if all(t is not c for c, _ in pending):
                 t.outcome = (f"{t.node_name}/set_parameters_atomically not available within {self.push_timeout:g} s "
                              f"(is the {t.what} node running?)")
         if pending:
-            futures = [f for _, f in pending]
-            _spin_until(executor, lambda: all(f.done() for f in futures), self.push_timeout)
+            _spin_until(executor, lambda: all(f.done() for _, f in pending), self.push_timeout)
         for t, f in pending:
             if not f.done():
                 t.client.remove_pending_request(f)
