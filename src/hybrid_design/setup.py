@@ -21,5 +21,7 @@ setup(
     license="Apache-2.0",
     entry_points={"console_scripts": ["hybrid-design = hybrid_design.cli:main",
                                       "hybrid-design-node = hybrid_design.node:main",
-                                      "hybrid-testbed = hybrid_design.launcher:main"]},
+                                      "hybrid-testbed = hybrid_design.launcher:main",
+                                      "hybrid-evaluate = hybrid_design.evaluate_cli:main",
+                                      "hybrid-record = hybrid_design.recorder_node:main"]},
 )
