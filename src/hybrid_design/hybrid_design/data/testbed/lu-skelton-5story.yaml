@@ -1,7 +1,7 @@
 # hybrid-testbed: the paper's building (Lu & Skelton 1998, normalised units) under El Centro 1940.
 # The model's first mode is 0.2 rad/s (period 31 time units), so the record's time axis is stretched by
 # time_scale = 10 (docs/topic_contract.md, "Normalised models and time"): its strong part then excites the
-# lower modes.  300 time units at 50 samples per unit = 15000 lock-step samples.
+# lower modes.  300 time units at 25 samples per unit = 7501 lock-step samples (~25 wall s on 2 cores).
 name: lu-skelton-5story
 model: lu-skelton-5story
 design:
@@ -13,7 +13,7 @@ ground_motion:
   pga: 1.0              # model units (normalised)
   time_scale: 10.0
   duration: 300.0       # time units (s of simulated time); 0 = whole record
-sample_rate: 50.0       # Hz (samples per normalised time unit)
+sample_rate: 25.0       # Hz (samples per normalised time unit; highest structural mode 1.4 rad/s)
 lockstep: true          # sim time, each step waits for the controller: deterministic, faster than real time
 lockstep_timeout: 2.0   # wall s
 discretisation: zoh

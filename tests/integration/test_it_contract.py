@@ -1,0 +1,106 @@
+"""docs/topic_contract.md at topic level: the running ``structure-sim`` and ``active-controller`` processes offer
+exactly the contract's topics, types, QoS, names and frame ids, and the sensors come at about the configured rate."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped
+from hybrid_design.model import load_model
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+RATE = 200.0
+CONTRACT = {  # topic: (type, publishing node)
+    "/structure/sensors": ("sensor_msgs/msg/JointState", "structure_sim"),
+    "/structure/ground_acceleration": ("geometry_msgs/msg/AccelStamped", "structure_sim"),
+    "/structure/response": ("sensor_msgs/msg/JointState", "structure_sim"),
+    "/actuators/command": ("sensor_msgs/msg/JointState", "active_controller"),
+    "/actuators/tendon_tension": ("sensor_msgs/msg/JointState", "active_controller"),
+    "/controller/floor_forces": ("sensor_msgs/msg/JointState", "active_controller"),
+    "/controller/status": ("diagnostic_msgs/msg/DiagnosticArray", "active_controller"),
+}
+SUBSCRIBED = {"/structure/sensors": "active_controller", "/actuators/command": "structure_sim"}
+
+
+def _ns(msg) -> int:  # noqa: ANN001
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+@pytest.mark.timeout(90)
+def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_active_design):
+    model = load_model("lab-5story-si")
+    node = observer.node
+    qos = QoSProfile(depth=10)
+    got: dict[str, list] = {t: [] for t in CONTRACT}
+    arrivals: list[float] = []
+
+    def rec(topic):  # noqa: ANN001, ANN202
+        def cb(msg):  # noqa: ANN001
+            got[topic].append(msg)
+            if topic == "/structure/sensors":
+                arrivals.append(time.monotonic())
+        return cb
+
+    types = {"sensor_msgs/msg/JointState": JointState, "geometry_msgs/msg/AccelStamped": AccelStamped,
+             "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray}
+    for topic, (typ, _) in CONTRACT.items():
+        node.create_subscription(types[typ], topic, rec(topic), qos)
+    sim = processes("structure-sim", {"design_file": str(lab_active_design), "sample_rate": RATE,
+                                      "ground_motion": "el_centro", "pga_g": 0.05, "wait_for_subscribers": 2})
+    ctrl = processes("active-controller", {"design_file": str(lab_active_design), "sample_rate": RATE})
+    assert observer.spin_until(lambda: len(got["/structure/sensors"]) >= 10, 40.0), sim.output() + ctrl.output()
+    observer.spin_for(3.0)
+    assert sim.alive() and ctrl.alive()
+
+    # graph: names, types, publishing/subscribing nodes, QoS reliable + volatile
+    names_types = dict(node.get_topic_names_and_types())
+    for topic, (typ, pub_node) in CONTRACT.items():
+        assert names_types.get(topic) == [typ], (topic, names_types.get(topic))
+        infos = [i for i in node.get_publishers_info_by_topic(topic) if i.node_name == pub_node]
+        assert len(infos) == 1, (topic, [i.node_name for i in node.get_publishers_info_by_topic(topic)])
+        assert infos[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE, topic
+        assert infos[0].qos_profile.durability == DurabilityPolicy.VOLATILE, topic
+    for topic, sub_node in SUBSCRIBED.items():
+        assert sub_node in {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}, topic
+    assert "/clock" not in names_types  # wall-clock mode: no /clock
+
+    # content
+    s = got["/structure/sensors"][-1]
+    assert list(s.name) == model.sensor_names and len(s.position) == len(model.sensor_names)
+    assert s.header.frame_id == "ground" and len(s.velocity) == 0 and len(s.effort) == 0
+    r = got["/structure/response"][-1]
+    floors = [f"floor_{i}" for i in range(1, 6)]
+    assert list(r.name) == floors and len(r.position) == len(r.velocity) == len(r.effort) == 5
+    g = got["/structure/ground_acceleration"][-1]
+    assert g.header.frame_id == "ground" and np.isfinite(g.accel.linear.x)
+    c = got["/actuators/command"][-1]
+    assert list(c.name) == [a.name for a in model.actuators] and len(c.effort) == 5
+    tt = got["/actuators/tendon_tension"][-1]
+    assert list(tt.name) == [f"story_{i}.tendon_{ab}" for i in range(1, 6) for ab in "ab"]
+    assert all(v >= 0 for v in tt.effort)
+    u = got["/controller/floor_forces"][-1]
+    assert list(u.name) == model.input_names and len(u.effort) == 5
+    # one command per sensor sample, stamped with the sample's stamp; response and ground share the stamps
+    sensor_stamps = {_ns(m) for m in got["/structure/sensors"]}
+    cmd_stamps = [_ns(m) for m in got["/actuators/command"]]
+    # any other command is a stale-sensor safe command (zero force, stamped with the controller's clock)
+    others = [m for m in got["/actuators/command"] if _ns(m) not in sensor_stamps]
+    assert all(not np.any(m.effort) for m in others), [list(m.effort) for m in others][:3]
+    assert len(set(cmd_stamps) & sensor_stamps) >= 0.9 * len(sensor_stamps)
+    assert {_ns(m) for m in got["/structure/ground_acceleration"]} <= sensor_stamps
+    st = got["/controller/status"]
+    assert 1 <= len(st) <= 6
+    kv = {k.key: k.value for k in st[-1].status[0].values}
+    assert kv["state"] == "running" and kv["design_id"], kv
+
+    # rate: arrival rate and stamp spacing about 200 Hz (tolerant: 2 shared cores)
+    arr = np.array(arrivals)
+    window = arr[arr > arr[-1] - 2.5]
+    rate = (len(window) - 1) / (window[-1] - window[0])
+    assert 0.7 * RATE < rate < 1.3 * RATE, rate
+    stamps = np.sort(np.array(sorted(sensor_stamps), float) * 1e-9)
+    assert abs(np.median(np.diff(stamps)) - 1 / RATE) < 0.3 / RATE

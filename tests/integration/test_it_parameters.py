@@ -1,0 +1,130 @@
+"""Parameters at topic/service level: the design node's p and K arrive in the running sim and controller; an
+invalid K is rejected with a reason and the old controller stays in force."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.signal as ssig
+from hybrid_design.design_io import load_design
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+BIN = Path(sys.executable).parent
+
+MATS = ("Ac", "Bc", "Cc", "Dc")
+
+
+def _get(observer, client, names):  # noqa: ANN001, ANN202
+    assert observer.spin_until(client.services_are_ready, 20.0), "parameter services not available"
+    res = observer.call(client.get_parameters(names))
+    return [parameter_value_to_python(v) for v in res.values]
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.skipif(not (BIN / "hybrid-design-node").is_file(), reason="hybrid-design-node not installed")
+def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, lab_hybrid_design, lab_active_design_b):
+    hyb = load_design(lab_hybrid_design)
+    assert np.any(hyb.p > 0)  # the hybrid design adds a damper: its arrival is visible
+    sim = processes("structure-sim", {"model": "lab-5story-si", "sample_rate": 50.0, "ground_motion": "none",
+                                      "duration": 600.0, "wait_for_subscribers": 0})
+    ctrl = processes("active-controller", {"design_file": str(lab_active_design_b), "sample_rate": 50.0})
+    ids: list[str] = []
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    observer.node.create_subscription(String, "/hybrid_design/design_id", lambda m: ids.append(m.data), latched)
+    sim_client = AsyncParameterClient(observer.node, "/structure_sim")
+    ctrl_client = AsyncParameterClient(observer.node, "/active_controller")
+    p_names = [f"p.{n}" for n in hyb.model.device_names]
+    assert np.allclose(_get(observer, sim_client, p_names), 0.0), sim.output()   # before: bare sim
+    assert _get(observer, ctrl_client, ["design_id"])[0] != hyb.design_id
+
+    dnode = processes("hybrid-design-node", {"design_file": str(lab_hybrid_design)})
+    assert observer.spin_until(lambda: hyb.design_id in ids, 40.0), dnode.output()
+
+    def arrived() -> bool:
+        p_now = np.array(_get(observer, sim_client, p_names), float)
+        return np.allclose(p_now, hyb.p, rtol=1e-12, atol=0)
+
+    assert observer.spin_until(arrived, 30.0), dnode.output() + sim.output()
+    want = {k: np.asarray(getattr(hyb.controller, k), float) for k in MATS}
+
+    def k_arrived() -> bool:
+        vals = _get(observer, ctrl_client, ["design_id", *MATS, *(f"{k}_shape" for k in MATS)])
+        if vals[0] != hyb.design_id:
+            return False
+        return all(list(vals[5 + i]) == list(want[k].shape) and np.allclose(vals[1 + i], want[k].ravel(), rtol=1e-12)
+                   for i, k in enumerate(MATS))
+
+    assert observer.spin_until(k_arrived, 30.0), dnode.output() + ctrl.output()
+    assert "accepted" in dnode.output()
+    assert sim.alive() and ctrl.alive() and dnode.alive()
+
+
+@pytest.mark.timeout(90)
+def test_invalid_K_rejected_with_reason_old_K_stays(processes, observer, lab_active_design):
+    design = load_design(lab_active_design)
+    K = design.controller
+    rate = 200.0
+    ctrl = processes("active-controller", {"design_file": str(lab_active_design), "sample_rate": rate,
+                                           "stale_timeout": 5.0})
+    client = AsyncParameterClient(observer.node, "/active_controller")
+    assert observer.spin_until(client.services_are_ready, 30.0), ctrl.output()
+    nc = K.Ac.shape[0]
+    bad_requests = [
+        # wrong length: Ac has one value too few for its declared shape
+        [Parameter("Ac", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in K.Ac.ravel()[:-1]])],
+        # shapes that do not fit the model (a 3-input controller for 8 sensors)
+        [Parameter("Bc", Parameter.Type.DOUBLE_ARRAY, [0.0] * (nc * 3)),
+         Parameter("Bc_shape", Parameter.Type.INTEGER_ARRAY, [nc, 3])],
+        # destabilising: a strongly unstable controller
+        [Parameter("Ac", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in (K.Ac + 1e3 * np.eye(nc)).ravel()])],
+        # NaN
+        [Parameter("Dc", Parameter.Type.DOUBLE_ARRAY, [float("nan")] * K.Dc.size)],
+    ]
+    for req in bad_requests:
+        res = observer.call(client.set_parameters_atomically(req))
+        assert not res.result.successful, [p.name for p in req]
+        assert res.result.reason.startswith("rejected") and len(res.result.reason) > 15, res.result.reason
+    # the parameters still hold the design's K
+    got = observer.call(client.get_parameters(list(MATS)))
+    for k, v in zip(MATS, got.values):
+        np.testing.assert_array_equal(np.array(v.double_array_value), np.asarray(getattr(K, k)).ravel())
+    assert ctrl.alive()
+
+    # ... and the design's K commands: answers to two samples equal the ZOH-discretised design controller
+    u_got: dict[int, list[float]] = {}
+    status: list = []
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    observer.node.create_subscription(JointState, "/controller/floor_forces",
+                                      lambda m: u_got.__setitem__(m.header.stamp.nanosec, list(m.effort)),
+                                      QoSProfile(depth=10))
+    observer.node.create_subscription(DiagnosticArray, "/controller/status", status.append, QoSProfile(depth=10))
+    pub = observer.node.create_publisher(JointState, "/structure/sensors", QoSProfile(depth=10))
+    assert observer.spin_until(lambda: pub.get_subscription_count() > 0, 20.0)
+    observer.spin_for(0.5)
+    rng = np.random.default_rng(3)
+    ys = [1e-3 * rng.standard_normal(8), 1e-3 * rng.standard_normal(8)]
+    for i, y in enumerate(ys):
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 5_000_000 * (i + 1)
+        msg.header.frame_id = "ground"
+        msg.name = design.model.sensor_names
+        msg.position = [float(v) for v in y]
+        pub.publish(msg)
+        observer.spin_for(0.05)
+    assert observer.spin_until(lambda: len(u_got) >= 2, 10.0), ctrl.output()
+    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), 1.0 / rate, method="zoh")
+    u1 = Dd @ ys[0]
+    u2 = Cd @ (Bd @ ys[0]) + Dd @ ys[1]
+    np.testing.assert_allclose(u_got[5_000_000], u1, rtol=1e-9, atol=1e-9 * np.abs(u1).max())
+    np.testing.assert_allclose(u_got[10_000_000], u2, rtol=1e-9, atol=1e-9 * np.abs(u2).max())
+    assert observer.spin_until(lambda: status and any(
+        kv.key == "count.rejected_K" and int(kv.value) >= len(bad_requests) for kv in status[-1].status[0].values), 5.0)
+    assert ctrl.alive()
