@@ -17,9 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 import scipy.signal as ssig
-
-rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_design.design_io import controller_to_dict, save_design
 from hybrid_design.model import load_model
