@@ -1,0 +1,284 @@
+"""MCAP recording: schema texts, CDR compatibility with rclpy, crash safety (SIGKILL), CSV export, and the
+``hybrid-record`` node on a private ROS domain (241-250)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hybrid_design.recording import (
+    McapRecorder,
+    RecordingError,
+    mcap_to_csv,
+    message_definition,
+    read_messages,
+)
+
+
+def _js(k: int, names=("floor_1.position", "floor_1.velocity")) -> dict:
+    return {"header": {"stamp": {"sec": 100 + k // 1000, "nanosec": (k % 1000) * 1_000_000}, "frame_id": "ground"},
+            "name": list(names), "position": [float(k), 0.5 * k], "velocity": [], "effort": []}
+
+
+def test_message_definitions_contain_dependencies() -> None:
+    js = message_definition("sensor_msgs/msg/JointState")
+    assert "float64[] position" in js and "MSG: std_msgs/Header" in js and "MSG: builtin_interfaces/Time" in js
+    acc = message_definition("geometry_msgs/AccelStamped")
+    for dep in ("std_msgs/Header", "geometry_msgs/Accel", "geometry_msgs/Vector3", "builtin_interfaces/Time"):
+        assert acc.count(f"MSG: {dep}\n") == 1
+    with pytest.raises(RecordingError, match="type"):
+        message_definition("nonsense")
+
+
+def test_cdr_bytes_match_rclpy(tmp_path: Path) -> None:
+    """What the recorder encodes rclpy decodes, and rclpy's bytes are what we store and decode back."""
+    from geometry_msgs.msg import AccelStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    rec = McapRecorder(tmp_path / "x.mcap")
+    data = rec.encode("sensor_msgs/msg/JointState", _js(7))
+    m = deserialize_message(data, JointState)
+    assert list(m.name) == ["floor_1.position", "floor_1.velocity"] and list(m.position) == [7.0, 3.5]
+    assert m.header.stamp.nanosec == 7_000_000 and m.header.frame_id == "ground"
+    a = AccelStamped()
+    a.header.stamp.sec, a.header.stamp.nanosec = 5, 25
+    a.accel.linear.x = -1.25
+    rec.write_raw("/structure/ground_acceleration", "geometry_msgs/msg/AccelStamped", serialize_message(a), 1)
+    rec.write_raw("/structure/sensors", "sensor_msgs/msg/JointState", serialize_message(m), 2)
+    rec.close()
+    res = read_messages(tmp_path / "x.mcap")
+    assert res.complete and [x.topic for x in res.messages] == ["/structure/ground_acceleration", "/structure/sensors"]
+    g = res.messages[0]
+    assert g.decoded.accel.linear.x == -1.25 and g.publish_time_ns == 5 * 10**9 + 25 and g.log_time_ns == 1
+    assert list(res.messages[1].decoded.position) == [7.0, 3.5]
+    # the standard indexed reader accepts the finished file too
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with (tmp_path / "x.mcap").open("rb") as fh:
+        r = make_reader(fh, decoder_factories=[DecoderFactory()])
+        assert r.get_summary().statistics.message_count == 2
+        assert r.get_header().profile == "ros2"
+
+
+def test_csv_export(tmp_path: Path) -> None:
+    with McapRecorder(tmp_path / "r.mcap", flush_every=3) as rec:
+        for k in range(10):
+            rec.write("/structure/sensors", "sensor_msgs/msg/JointState", _js(k), log_time_ns=10**9 + k)
+            rec.write("/structure/ground_acceleration", "geometry_msgs/msg/AccelStamped",
+                      {"header": _js(k)["header"], "accel": {"linear": {"x": 0.1 * k, "y": 0.0, "z": 0.0},
+                                                             "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}})
+    files = mcap_to_csv(tmp_path / "r.mcap", tmp_path / "csv")
+    assert set(files) == {"/structure/sensors", "/structure/ground_acceleration"}
+    rows = list(csv.DictReader(files["/structure/sensors"].open()))
+    assert len(rows) == 10
+    assert [float(r["floor_1.position.position"]) for r in rows] == [float(k) for k in range(10)]
+    assert float(rows[3]["stamp_s"]) == pytest.approx(100.003)
+    g = list(csv.DictReader(files["/structure/ground_acceleration"].open()))
+    assert float(g[4]["accel.linear.x"]) == pytest.approx(0.4)
+
+
+def test_bad_recorder_input(tmp_path: Path) -> None:
+    with pytest.raises(RecordingError, match="flush_every"):
+        McapRecorder(tmp_path / "a.mcap", flush_every=0)
+    with pytest.raises(RecordingError, match="compression"):
+        McapRecorder(tmp_path / "b.mcap", compression="gzip")
+    rec = McapRecorder(tmp_path / "c.mcap")
+    with pytest.raises(RecordingError, match="topic"):
+        rec.write("relative", "sensor_msgs/msg/JointState", _js(0))
+    rec.write("/structure/sensors", "sensor_msgs/msg/JointState", _js(0))
+    with pytest.raises(RecordingError, match="already recorded"):
+        rec.write("/structure/sensors", "geometry_msgs/msg/AccelStamped", {})
+    rec.close()
+
+
+WRITER = textwrap.dedent("""
+    import sys, time
+    from hybrid_design.recording import McapRecorder
+    rec = McapRecorder(sys.argv[1], flush_every=50, flush_interval=0.05)
+    last = -1
+    k = 0
+    while True:
+        rec.write("/structure/sensors", "sensor_msgs/msg/JointState",
+                  {"header": {"stamp": {"sec": k, "nanosec": 0}, "frame_id": "ground"}, "name": ["a", "b"],
+                   "position": [float(k), 2.0 * k], "velocity": [], "effort": []}, log_time_ns=k + 1)
+        if rec.flushed_count != last:
+            last = rec.flushed_count
+            print(last, flush=True)
+        k += 1
+        if k % 25 == 0:
+            time.sleep(0.002)
+""")
+
+
+@pytest.mark.timeout(60)
+def test_sigkill_loses_nothing_already_flushed(tmp_path: Path) -> None:
+    path = tmp_path / "crash.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+    flushed = 0
+    try:
+        end = time.monotonic() + 30
+        while flushed < 2000 and time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            flushed = int(line)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+    assert flushed >= 2000, "writer did not report progress"
+    res = read_messages(path)
+    assert not res.complete  # no footer: killed mid-run
+    n = len(res.messages)
+    assert n >= flushed
+    pos = np.array([list(m.decoded.position) for m in res.messages])
+    np.testing.assert_array_equal(pos[:, 0], np.arange(n))
+    np.testing.assert_array_equal(pos[:, 1], 2.0 * np.arange(n))
+    assert [m.log_time_ns for m in res.messages[:3]] == [1, 2, 3]
+    files = mcap_to_csv(path, tmp_path / "csv")  # the export works on the recovered part as well
+    assert sum(1 for _ in files["/structure/sensors"].open()) == n + 1
+
+
+# ----------------------------------------------------------------------------------------------
+# The hybrid_record node
+# ----------------------------------------------------------------------------------------------
+#
+# Domains 241-250 are above what Fast DDS's default port mapping allows (port base 7400 + 250 x domain > 65535
+# beyond domain 232), so every process of these tests loads a Fast DDS profile with domainIDGain 100 (domain 241
+# -> ports from 31500).  The test publisher runs as its own process too: the pytest process creates no DDS
+# participant (a participant on such a domain with the default mapping would fail).
+
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="hybrid_record_test_ports" is_default_profile="true">
+    <rtps><port><portBase>7400</portBase><domainIDGain>100</domainIDGain><participantIDGain>2</participantIDGain>
+    </port></rtps>
+  </participant>
+</profiles>
+"""
+
+PUBLISHER = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from geometry_msgs.msg import AccelStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+    n = int(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node("hybrid_record_tester")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    pj = node.create_publisher(JointState, "/structure/sensors", QoSProfile(depth=10))
+    pa = node.create_publisher(AccelStamped, "/structure/ground_acceleration", QoSProfile(depth=10))
+    end = time.monotonic() + 20
+    while (pj.get_subscription_count() == 0 or pa.get_subscription_count() == 0) and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    if pj.get_subscription_count() == 0:
+        print("no subscriber", flush=True)
+        sys.exit(3)
+    time.sleep(0.3)
+    for k in range(n):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = 1000, k * 1000
+        m.header.frame_id = "ground"
+        m.name = ["floor_1.position", "floor_2.position"]
+        m.position = [0.001 * k, -0.002 * k]
+        pj.publish(m)
+        a = AccelStamped()
+        a.header = m.header
+        a.accel.linear.x = 0.1 * k
+        pa.publish(a)
+        ex.spin_once(timeout_sec=0.005)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    print("published", n, flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+""")
+
+
+def _ros_env(tmp: Path) -> dict[str, str]:
+    prof = tmp / "fastdds_profile.xml"
+    prof.write_text(FASTDDS_PROFILE)
+    return dict(os.environ, ROS_DOMAIN_ID=str(random.randint(241, 250)), ROS_LOG_DIR=str(tmp / "roslog"),
+                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
+                FASTRTPS_DEFAULT_PROFILES_FILE=str(prof), FASTDDS_DEFAULT_PROFILES_FILE=str(prof))
+
+
+def _stop(proc: subprocess.Popen, sig: int) -> int:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, sig: int) -> None:
+    env = _ros_env(tmp_path)
+    out = tmp_path / "rec.mcap"
+    log = open(tmp_path / "node.log", "w")  # noqa: SIM115
+    rec = subprocess.Popen(["hybrid-record", "--ros-args", "-p", f"output:={out}", "-p", "flush_interval:=0.1"],
+                           env=env, stdout=log, stderr=subprocess.STDOUT)
+    pub = None
+    n = 40
+    try:
+        pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(n)], env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+        pub_out, _ = pub.communicate(timeout=40)
+        assert pub.returncode == 0 and f"published {n}" in pub_out, pub_out
+        end = time.monotonic() + 10
+        while time.monotonic() < end:  # flushed while still running: readable before any shutdown
+            if out.is_file() and len(read_messages(out, decode=False).messages) >= 2 * n:
+                break
+            time.sleep(0.05)
+        assert len(read_messages(out, decode=False).messages) == 2 * n
+        rc = _stop(rec, sig)
+    finally:
+        if pub is not None and pub.poll() is None:
+            pub.kill()
+            pub.wait()
+        if rec.poll() is None:
+            rec.kill()
+            rec.wait()
+        log.close()
+    node_log = (tmp_path / "node.log").read_text()
+    assert rc == 0, node_log
+    res = read_messages(out)
+    assert res.complete, res.error  # summary and footer written on SIGINT/SIGTERM
+    js = res.topic("/structure/sensors")
+    acc = res.topic("/structure/ground_acceleration")
+    assert len(js) == n and len(acc) == n
+    np.testing.assert_allclose([m.decoded.position[0] for m in js], 0.001 * np.arange(n))
+    np.testing.assert_allclose([m.decoded.accel.linear.x for m in acc], 0.1 * np.arange(n))
+    assert [m.publish_time_ns for m in js] == [1000 * 10**9 + k * 1000 for k in range(n)]
+
+
+@pytest.mark.timeout(60)
+def test_record_node_rejects_unknown_topic(tmp_path: Path) -> None:
+    proc = subprocess.Popen(["hybrid-record", "--ros-args", "-p", f"output:={tmp_path / 'x.mcap'}",
+                             "-p", "topics:=['/not/a/contract/topic']"], env=_ros_env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 2 and "topics" in out, out
