@@ -681,6 +681,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = apply_overrides(load_config(args.config_opt or args.config or DEFAULT_CONFIG), args)
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
+        from structure_sim.ground_motion import make_ground_motion
+
+        try:
+            gm, ag = make_ground_motion(str(cfg.ground_motion.get("kind", "el_centro")), **cfg.ground_kwargs())
+        except ValueError as exc:  # GroundMotionError: names the field
+            raise ConfigError(str(exc)) from None
         if args.out:
             workdir = args.out.resolve()
             workdir.mkdir(parents=True, exist_ok=True)
@@ -691,9 +697,6 @@ def main(argv: list[str] | None = None) -> int:
         design = load_design(design_path)
         if args.out and design_path.parent != workdir:
             shutil.copyfile(design_path, workdir / "design.yaml")
-        from structure_sim.ground_motion import make_ground_motion
-
-        gm, ag = make_ground_motion(str(cfg.ground_motion.get("kind", "el_centro")), **cfg.ground_kwargs())
         log(f"config {cfg.source}: model {design.model.name}, design {design.design_id} ({design.data.get('mode')}, "
             f"gamma1 {design.gamma1:g}), ground motion {gm.name} PGA {gm.pga:.4g}, {ag.size} samples at "
             f"{cfg.sample_rate:g} Hz, {'lock-step' if cfg.lockstep else 'free-running'}")

@@ -56,7 +56,7 @@ def _rms_worst(x: np.ndarray) -> float:
 
 
 def response_metrics(q: np.ndarray, abs_acc: np.ndarray, story_forces: np.ndarray | None = None) -> dict[str, float]:
-    """The metrics of the module docstring from ``q`` ``(K, N)``, ``abs_acc`` ``(K, N)``, ``story_forces`` ``(K, A)``."""
+    """The metrics of the module docstring from ``q``, ``abs_acc`` ``(K, N)`` and ``story_forces`` ``(K, A)``."""
     d = story_drifts(q)
     s = np.zeros((d.shape[0], 0)) if story_forces is None else np.atleast_2d(np.asarray(story_forces, float))
     out = {

@@ -1,0 +1,89 @@
+"""``hybrid-testbed`` process behaviour: Ctrl-C (SIGINT) and SIGTERM clean up every child and exit 0; a child that
+fails at start makes the launcher exit nonzero with its message; a bad config exits 2."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
+    text, end = "", time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        text += line
+        m = re.search(pattern, text)
+        if m:
+            return text, m
+    return text, None
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_interrupt_stops_children_and_exits_zero(tmp_path, ros_env, lab_active_design, sig):
+    proc = subprocess.Popen([EXE, "lab-5story-si", "--design", str(lab_active_design), "--duration", "30",
+                             "--sample-rate", "200", "--out", str(tmp_path / "run")], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    pids: list[int] = []
+    try:
+        text, m = _wait_for_line(proc, r"running \d+ samples", 60.0)
+        assert m, text
+        pids = [int(p) for p in re.findall(r"\(pid (\d+)\)", text)]
+        assert len(pids) >= 2, text
+        time.sleep(1.0)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=40)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    deadline = time.monotonic() + 5.0
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids), "children left running"
+
+
+@pytest.mark.timeout(90)
+def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
+    # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to start (exit 1)
+    r = subprocess.run([EXE, "lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "2",
+                        "--duration", "1"], env=ros_env, capture_output=True, text=True, timeout=80)
+    assert r.returncode == 1, r.stderr
+    assert "active_controller exited with code 1" in r.stderr and "cannot start" in r.stderr, r.stderr
+
+
+@pytest.mark.timeout(30)
+def test_bad_config_exits_2(tmp_path, ros_env):
+    r = subprocess.run([EXE, "lab-5story-si", "--sample-rate", "-5"], env=ros_env, capture_output=True, text=True,
+                       timeout=25)
+    assert r.returncode == 2 and "--sample-rate" in r.stderr, r.stderr
+    r = subprocess.run([EXE, "lab-5story-si", "--ground-motion", "no_such_quake"], env=ros_env, capture_output=True,
+                       text=True, timeout=25)
+    assert r.returncode == 2 and "no_such_quake" in r.stderr, r.stderr
+    r = subprocess.run([EXE, str(tmp_path / "missing.yaml")], env=ros_env, capture_output=True, text=True, timeout=25)
+    assert r.returncode == 2 and "does not exist" in r.stderr, r.stderr

@@ -1,0 +1,88 @@
+"""Unit tests of the ROS-free testbed summary numerics (hybrid_design.testbed_summary) and the testbed configs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hybrid_design.launcher import ConfigError, builtin_configs, load_config
+from hybrid_design.model import load_model
+from hybrid_design.plant import structural_matrices
+from scipy.integrate import solve_ivp
+
+from hybrid_design import testbed_summary as ts
+
+
+def test_drifts_and_metrics_by_hand():
+    q = np.array([[0.0, 0.0], [1.0, 3.0], [-2.0, -1.0]])
+    d = ts.story_drifts(q)
+    np.testing.assert_array_equal(d, [[0, 0], [1, 2], [-2, 1]])
+    acc = np.array([[0.0, 0.5], [-4.0, 1.0], [2.0, 0.0]])
+    s = np.array([[1.0, 0.0], [-3.0, 0.0], [1.0, 0.0]])
+    m = ts.response_metrics(q, acc, s)
+    assert m["peak_drift"] == 2.0 and m["peak_drift_story"] in (1, 2)
+    assert m["rms_drift"] == pytest.approx(np.sqrt(5 / 3))        # story 1: (0 + 1 + 4) / 3
+    assert m["peak_abs_acc"] == 4.0
+    assert m["peak_force"] == 3.0 and m["rms_force"] == pytest.approx(np.sqrt(11 / 3))
+    m0 = ts.response_metrics(q, acc)
+    assert m0["peak_force"] == 0.0 and m0["rms_force"] == 0.0
+
+
+def test_offline_rows_against_solve_ivp_and_passive_better_with_damping():
+    model = load_model("lab-5story-si")
+    dt = 0.002
+    t = np.arange(0, 2.0 + 1e-12, dt)
+    ag = 1.5 * np.sin(2 * np.pi * 1.5 * t)  # resonant
+    p = np.zeros(len(model.devices))
+    p[model.device_names.index("story_1.damping")] = 2097.0
+    rows = ts.summary_rows(model, p, ag, dt, None)
+    assert set(rows) == {"uncontrolled", "passive"}
+    # independent: the bare building integrated with solve_ivp (ground linear between samples)
+    M, D, K = structural_matrices(model)
+    Mi = np.linalg.inv(M)
+
+    def f(tt, x):  # noqa: ANN001, ANN202
+        a = np.interp(tt, t, ag)
+        return np.r_[x[5:], Mi @ (-D @ x[5:] - K @ x[:5]) - a]
+
+    sol = solve_ivp(f, (0, t[-1]), np.zeros(10), t_eval=t, rtol=1e-10, atol=1e-12, max_step=dt)
+    peak = np.max(np.abs(ts.story_drifts(sol.y[:5].T)))
+    assert rows["uncontrolled"]["peak_drift"] == pytest.approx(peak, rel=1e-4)
+    assert rows["passive"]["peak_drift"] < rows["uncontrolled"]["peak_drift"]
+    red = ts.reductions(rows)
+    assert red["uncontrolled"]["peak_drift"] == 0.0 and red["passive"]["peak_drift"] > 0
+
+
+def test_assemble_save_and_table(tmp_path):
+    stamps = [0.0, 0.01, 0.02]
+    resp = {ts._stamp_key(t): ([t, 2 * t], [0.0, 0.0], [1.0, 1.0]) for t in stamps}
+    ground = {ts._stamp_key(t): 0.1 for t in stamps}
+    cmds = {ts._stamp_key(t): [1.0, -1.0] for t in stamps[:2]}  # last command lost
+    u = {ts._stamp_key(t): [0.5, 0.5] for t in stamps}
+    run = ts.assemble_run(stamps, resp, ground, cmds, u, 2, 2, 2, ["floor_1", "floor_2"],
+                          ["story_1.brace", "story_2.brace"], ["floor_1.force", "floor_2.force"])
+    assert run.n == 3 and run.missing["command"] == 1 and not run.complete()
+    assert np.isnan(run.story_forces[2]).all()
+    npz, csv = run.save(tmp_path)
+    data = np.load(npz)
+    np.testing.assert_array_equal(data["q"][:, 1], [0.0, 0.02, 0.04])
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("t,ground_accel,floor_1.position") and len(lines) == 4
+    model = load_model("lab-5story-si")
+    rows = ts.summary_rows(model, np.zeros(10), np.zeros(3), 0.01, None)
+    rows["hybrid"] = ts.response_metrics(run.q, run.abs_acc, run.story_forces[:2])
+    table = ts.format_table(rows, "SI")
+    assert "uncontrolled" in table and "hybrid" in table and "peak drift [m]" in table
+    assert json.loads(ts.dumps({"x": np.float64("nan"), "y": np.arange(2)})) == {"x": None, "y": [0, 1]}
+
+
+def test_builtin_configs_load():
+    assert {"lu-skelton-5story", "lab-5story-si"} <= set(builtin_configs())
+    lu = load_config("lu-skelton-5story")
+    assert lu.model == "lu-skelton-5story" and lu.lockstep and lu.ground_motion["kind"] == "el_centro"
+    lab = load_config("lab-5story-si")
+    kw = lab.ground_kwargs()
+    assert kw["pga"] == pytest.approx(0.15 * 9.80665) and kw["dt"] == pytest.approx(1 / lab.sample_rate)
+    with pytest.raises(ConfigError):
+        load_config("no-such-config")
