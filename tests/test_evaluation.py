@@ -246,6 +246,13 @@ def test_serial_and_dask_local_cluster_are_bit_identical(lu, active) -> None:
         a, b = dict(a), dict(b)
         a.pop("wall_s"), b.pop("wall_s")
         assert a == b  # exact float equality, every key
+    # an existing scheduler, by address (what --scheduler ADDRESS does)
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        remote = run_jobs(jobs[:2], cluster.scheduler_address)
+    for a, b in zip(serial[:2], remote):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == {k: v for k, v in b.items() if k != "wall_s"}
 
 
 def test_cli_design_file_serial(tmp_path, lu, active) -> None:
