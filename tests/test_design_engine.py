@@ -108,6 +108,33 @@ def test_cli_bad_input_exit_2_names_field(tmp_path):
     assert r.returncode == 2 and "floors[2].mass" in r.stderr
     r = _cli("--mode", "active", "--p", "story_1.damping=5", "--quiet")
     assert r.returncode == 2 and "story_1.damping" in r.stderr
+    r = _cli("--mode", "active", "--solver", "NOPE", "--quiet")
+    assert r.returncode == 2 and "CLARABEL" in r.stderr
+
+
+@pytest.mark.timeout(300)
+def test_cli_active_with_scs_agrees_with_clarabel():
+    r = _cli("--mode", "active", "--gamma1", "10", "--solver", "SCS", "--json", "--quiet", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert abs(s["energy_bound"] - 0.7263) / 0.7263 < 0.01 and s["hinf_true"] <= 10.0
+
+
+@pytest.mark.timeout(400)
+def test_cli_sweep_trade_off_curve(tmp_path):
+    """Looser gamma1 never needs more control energy; every point meets its own gamma1."""
+    out = tmp_path / "sweep.yaml"
+    r = _cli("--mode", "sweep", "--gammas", "10", "40", "1000", "--workers", "2", "--out", str(out), "--json",
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    pts = s["points"]
+    assert [p["gamma1"] for p in pts] == [10.0, 40.0, 1000.0]
+    assert all(p["hinf_true"] <= p["gamma1"] for p in pts)
+    e = [p["energy_true"] for p in pts]
+    assert e[0] > e[1] > e[2] and e[2] < 2e-4
+    assert 20 < s["gamma1_passive_min"] < 500
+    assert (tmp_path / "sweep_tradeoff.png").exists()
 
 
 @pytest.mark.timeout(300)

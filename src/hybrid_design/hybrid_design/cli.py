@@ -77,6 +77,12 @@ def _progress(quiet: bool):  # noqa: ANN202
 
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
+    import cvxpy as cp
+
+    sdp_solvers = [s for s in ("CLARABEL", "SCS", "MOSEK", "CVXOPT", "COPT") if s in cp.installed_solvers()]
+    if args.solver.upper() not in sdp_solvers:
+        raise ModelError(f"--solver: {args.solver!r} is not an installed SDP solver; allowed: {sdp_solvers}")
+    args.solver = args.solver.upper()
     if not np.isfinite(args.gamma1) or args.gamma1 <= 0:
         raise ModelError(f"--gamma1: must be a positive number, got {args.gamma1}")
     p_given = model.p_from_dict(_parse_p(args.p)) if args.p else None

@@ -372,6 +372,7 @@ def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points
     Default range: from just above the tightest ``gamma1`` any controller reaches at ``p0`` (x 1.05) to the
     passive threshold ``gamma1_passive_min``, log-spaced.
     """
+    import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
 
@@ -389,7 +390,9 @@ def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points
     workers = workers or os.cpu_count() or 1
     rows: list[dict[str, Any]] = []
     jobs = [(model.to_dict(), float(g), solver, max_iter) for g in gammas]
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+    # spawn, not fork: forking a process whose BLAS/solver thread pools are initialised can deadlock
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
         for row in pool.map(_sweep_one, jobs):
             rows.append(row)
             if progress:

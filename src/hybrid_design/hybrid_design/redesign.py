@@ -140,7 +140,8 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
         p_new = np.where(free, snapped, p_new)
         dp = p_new - p
         dp[np.abs(dp) < 1e-12 * np.maximum(1.0, p_upper - p_lower)] = 0.0
-        if Nhat.size and np.linalg.norm(Nhat @ dp) > 1e-9 * max(1.0, np.linalg.norm(Nhat)) * max(1.0, np.linalg.norm(dp)):
+        tol = 1e-9 * max(1.0, np.linalg.norm(Nhat)) * max(1.0, np.linalg.norm(dp))
+        if Nhat.size and np.linalg.norm(Nhat @ dp) > tol:
             dp = Zb @ np.linalg.lstsq(Zb, dp, rcond=None)[0]
     K1 = redesigned_controller(plant, K, mats, dp)
     C2cl = mats["W0"] + sum((d * Wi for d, Wi in zip(dp, mats["W"])), np.zeros_like(W0))
