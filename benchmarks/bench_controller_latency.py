@@ -1,0 +1,188 @@
+"""Benchmark: active-controller latency (sensor message in -> command out) and CPU use at 200, 500, 1000 Hz.
+
+A benchmark node publishes ``/structure/sensors`` at the rate and times the round trip to the answering
+``/actuators/command`` (matched by stamp).  The same is done against a bare rclpy echo process (subscribe,
+publish a JointState with the same stamp) -- the transport + rclpy floor; the controller's own latency is
+estimated as controller round trip minus echo round trip (per percentile).  CPU use of the answering process is
+read from ``/proc/<pid>/stat`` (utime + stime) over the measurement window (100 % = one core).
+
+Usage: ``python benchmarks/bench_controller_latency.py [--rates 200 500 1000] [--seconds 5] [--domain 230]``.
+Prints figures; not a test.  Machine load from other processes shows up in the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BIN = Path(sys.executable).parent
+ECHO = r"""
+import sys, rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = Node("bench_echo")
+qos = QoSProfile(depth=10)
+pub = node.create_publisher(JointState, "/actuators/command", qos)
+names = [f"story_{i}.tendon" for i in range(1, 6)]
+def cb(msg):
+    out = JointState()
+    out.header.stamp = msg.header.stamp
+    out.name = names
+    out.effort = [0.0] * 5
+    pub.publish(out)
+node.create_subscription(JointState, "/structure/sensors", cb, qos)
+ex = SingleThreadedExecutor(); ex.add_node(node)
+try:
+    ex.spin()
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node(); rclpy.try_shutdown()
+"""
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
+
+
+def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, sensor_names: list[str]) -> dict:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("bench_latency", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    qos = QoSProfile(depth=10)
+    sent: dict[int, float] = {}
+    rtt: dict[int, float] = {}
+
+    def on_cmd(msg: JointState) -> None:
+        t = time.perf_counter()
+        k = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if k in sent and k not in rtt:
+            rtt[k] = t - sent[k]
+
+    node.create_subscription(JointState, "/actuators/command", on_cmd, qos)
+    pub = node.create_publisher(JointState, "/structure/sensors", qos)
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end and (pub.get_subscription_count() == 0 or
+                                          not node.get_publishers_info_by_topic("/actuators/command")):
+            ex.spin_once(timeout_sec=0.05)
+        t_end_warm = time.monotonic() + 1.0
+        while time.monotonic() < t_end_warm:
+            ex.spin_once(timeout_sec=0.02)
+        dt = 1.0 / rate
+        n_warm, n = int(warmup * rate), int(seconds * rate)
+        msg = JointState()
+        msg.header.frame_id = "ground"
+        msg.name = sensor_names
+        cpu0 = wall0 = None
+        t0 = time.perf_counter()
+        for k in range(n_warm + n):
+            if k == n_warm:
+                cpu0, wall0 = cpu_seconds(proc.pid), time.perf_counter()
+            ns = int(round((k + 1) * dt * 1e9))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+            msg.position = [1e-3 * np.sin(0.01 * k + i) for i in range(len(sensor_names))]
+            target = t0 + k * dt
+            while True:  # serve callbacks until the next send time
+                left = target - time.perf_counter()
+                if left <= 0:
+                    break
+                ex.spin_once(timeout_sec=min(left, 0.001))
+            sent[ns] = time.perf_counter()
+            pub.publish(msg)
+            ex.spin_once(timeout_sec=0)
+        cpu1, wall1 = cpu_seconds(proc.pid), time.perf_counter()
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    keys = sorted(sent)[n_warm:]
+    r = np.array([rtt[k] for k in keys if k in rtt]) * 1e6  # us
+    return {"rtt_p50": float(np.percentile(r, 50)), "rtt_p99": float(np.percentile(r, 99)), "rtt_max": float(r.max()),
+            "answered": len(r) / len(keys), "cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+            "send_rate": n / (wall1 - wall0)}
+
+
+def start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(argv, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rates", type=float, nargs="*", default=[200.0, 500.0, 1000.0])
+    ap.add_argument("--seconds", type=float, default=5.0, help="measured seconds per rate")
+    ap.add_argument("--warmup", type=float, default=1.0)
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "230") or 230))
+    ap.add_argument("--design", help="design file (default: lab-5story-si active, gamma1 5, computed)")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-latency-"))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=str(tmp / "ros_log"), PYTHONUNBUFFERED="1")
+    os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    design = args.design
+    if not design:
+        design = str(tmp / "design.yaml")
+        subprocess.run([str(BIN / "hybrid-design"), "--model", "lab-5story-si", "--mode", "active", "--gamma1", "5",
+                        "--out", design, "--no-plots", "--quiet"], check=True)
+    from hybrid_design.design_io import load_design
+
+    names = load_design(design).model.sensor_names
+    rows = []
+    for rate in args.rates:
+        res = {}
+        for what, argv in (
+            ("controller", [str(BIN / "active-controller"), "--ros-args", "-p", f"design_file:={design}",
+                            "-p", f"sample_rate:={float(rate)!r}"]),
+            ("echo", [sys.executable, "-c", ECHO]),
+        ):
+            proc = start(argv, env, tmp / f"{what}_{rate:g}.log")
+            try:
+                res[what] = measure(proc, rate, args.seconds, args.warmup, names)
+            finally:
+                stop(proc)
+        rows.append((rate, res))
+        c, e = res["controller"], res["echo"]
+        print(f"{rate:6g} Hz  controller rtt p50 {c['rtt_p50']:7.0f} p99 {c['rtt_p99']:7.0f} max {c['rtt_max']:7.0f} us"
+              f"  | bare echo p50 {e['rtt_p50']:6.0f} p99 {e['rtt_p99']:6.0f} max {e['rtt_max']:7.0f} us"
+              f"  | latency ~ p50 {c['rtt_p50'] - e['rtt_p50']:6.0f} p99 {c['rtt_p99'] - e['rtt_p99']:6.0f} us"
+              f"  | CPU controller {c['cpu_pct']:5.1f} % (echo {e['cpu_pct']:4.1f} %)"
+              f"  | answered {100 * c['answered']:.1f} %, sent at {c['send_rate']:.0f} Hz", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
