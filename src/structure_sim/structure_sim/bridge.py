@@ -322,6 +322,9 @@ def main(args: list[str] | None = None) -> int:
     except (StartupError, ModelError, ChannelMapError, ValueError, OSError) as exc:
         print(f"testbed_bridge: {exc}", file=sys.stderr)
         code = 2
+    except Exception:  # a signal that shut the context down between ok() and the wait set: a normal exit
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)
