@@ -249,14 +249,18 @@ def test_push_repush_rejection_and_sigint(designs: dict[str, tuple[Path, Design]
         assert after["design_id"] == d20.design_id
         assert np.array_equal(np.asarray(after["Dc"]), np.asarray(K["Dc"]))
 
-        # a push the target rejects is logged with the reason (p pushed to the controller, which has no p.*)
+        # the controller validates K against the pushed design's p, so it holds that p too
+        ctrl_p = ros.get("/active_controller", ["p.story_1.damping"])["p.story_1.damping"]
+        assert ctrl_p == pytest.approx(float(d20.p[d20.model.device_names.index("story_1.damping")]))
+
+        # a push the target rejects is logged with the reason (p pushed to a design node: all read only)
         ros.start("design_b", "hybrid-design-node", f"design_file:={f20}",
-                  "push_to_sim:=/active_controller", "push_to_controller:=''", "push_timeout:=30.0",
+                  "push_to_sim:=/hybrid_design", "push_to_controller:=''", "push_timeout:=30.0",
                   remap=["__node:=hybrid_design_b"])
         assert ros.spin_until(lambda: "rejected" in ros.log("design_b") or ros.procs["design_b"].poll() is not None,
                               40.0), ros.log("design_b")
         text = ros.log("design_b")
-        assert "push of design" in text and "/active_controller: rejected: " in text and "p.story" in text, text
+        assert "push of design" in text and "/hybrid_design: rejected: " in text, text
         assert ros.procs["design_b"].poll() is None
         assert ros.get("/active_controller", ["design_id"])["design_id"] == d20.design_id
 

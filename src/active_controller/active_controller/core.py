@@ -472,17 +472,21 @@ class ControlCore:
     # --- controller changes -----------------------------------------------------------------
 
     def propose(self, K: Controller, sample_period: float | None = None, method: str | None = None,
-                design_id: str | None = None) -> Validation:
-        """Validate a new controller (and/or rate, discretisation); on success switch bumplessly at the next sample.
+                design_id: str | None = None, plant: PlantContext | None = None) -> Validation:
+        """Validate a new controller (and/or rate, discretisation, plant ``p``); on success switch bumplessly
+        at the next sample.  ``plant`` (the model at a new design's ``p``) replaces the validation plant only
+        when the controller is accepted with it.
 
         On rejection the running controller is kept and ``counts['rejected_K']`` is incremented.
         """
         T = self.T if sample_period is None else sample_period
         method = self.method if method is None else method
-        v = validate_controller(K, self.plant, T, method)
+        ctx = self.plant if plant is None else plant
+        v = validate_controller(K, ctx, T, method)
         if not v.ok:
             self.counts["rejected_K"] += 1
             return v
+        self.plant = ctx
         self.K, self.T, self.method = K, float(T), str(method).lower()
         if design_id is not None:
             self.design_id = design_id

@@ -87,6 +87,13 @@ class ActiveControllerNode(Node):
             raise StartupError(f"sample_rate: must be a positive number of Hz, got {rate}")
         self.declare_parameter("discretisation", "zoh")
         self.declare_parameter("stale_timeout", 5.0 / rate)
+        # the passive parameters the controller is validated against (pushed with K by the design node)
+        for name, value in model.p_to_dict(p).items():
+            self.declare_parameter(f"p.{name}", float(value))
+        try:
+            p = model.p_from_dict({n: float(self.get_parameter(f"p.{n}").value) for n in model.device_names})
+        except (ModelError, TypeError, ValueError) as exc:
+            raise StartupError(f"parameter p.*: {exc}") from exc
         flat, shapes = controller_to_flat(design.controller)
         for k in MATRICES:
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
@@ -160,7 +167,18 @@ class ActiveControllerNode(Node):
             if not math.isfinite(st) or st <= 0:
                 return f"rejected: stale_timeout must be > 0 s, got {st}"
         notes = []
-        if any(k in K_PARAMS for k in changes):
+        plant = None
+        if any(k.startswith("p.") for k in changes):
+            current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
+            unknown = [k for k in changes if k.startswith("p.") and k[2:] not in current]
+            if unknown:
+                return f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
+            current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
+            try:
+                plant = PlantContext(self.model, self.model.p_from_dict(current))
+            except (ModelError, ValueError) as exc:
+                return f"rejected: {exc}"
+        if any(k in K_PARAMS for k in changes) or plant is not None:
             rate = float(changes.get("sample_rate", 1.0 / self.core.T))
             if not math.isfinite(rate) or rate <= 0:
                 self.core.counts["rejected_K"] += 1
@@ -171,7 +189,7 @@ class ActiveControllerNode(Node):
             except ValueError as exc:
                 self.core.counts["rejected_K"] += 1
                 return f"rejected: {exc}"
-            v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"))
+            v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"), plant=plant)
             if not v.ok:
                 return f"rejected: {v.reason}"
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")

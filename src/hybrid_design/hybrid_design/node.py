@@ -150,7 +150,8 @@ class HybridDesignNode(Node):
         sim_params = {k: _typed(k, v) for k, v in self.ros["structure_sim"]["ros__parameters"].items()
                       if k.startswith("p.")}
         ctrl_src = self.ros["active_controller"]["ros__parameters"]
-        ctrl_params = {k: _typed(k, ctrl_src[k]) for k in (*MATRICES, *(f"{m}_shape" for m in MATRICES))}
+        ctrl_keys = (*MATRICES, *(f"{m}_shape" for m in MATRICES), *(k for k in ctrl_src if k.startswith("p.")))
+        ctrl_params = {k: _typed(k, ctrl_src[k]) for k in ctrl_keys}
         ctrl_params["design_id"] = (d.design_id, Parameter.Type.STRING)
         self.targets: list[PushTarget] = []
         for what, pname, params in (("sim", "push_to_sim", sim_params),

@@ -75,8 +75,9 @@ def ros_params(summary: dict[str, Any], design_path: str | Path) -> dict[str, An
         flat[key] = [float(x) for x in M.ravel()]
         flat[f"{key}_shape"] = [int(M.shape[0]), int(M.shape[1])]
     common = {"design_file": str(Path(design_path).resolve()), "design_id": summary["design_id"]}
-    sim = dict(common, **{f"p.{k}": float(v) for k, v in summary["p"].items()})
-    ctrl = dict(common, **flat)
+    p_params = {f"p.{k}": float(v) for k, v in summary["p"].items()}
+    sim = dict(common, **p_params)
+    ctrl = dict(common, **flat, **p_params)
     design = dict(common, gamma1=summary["gamma1"], energy_bound=summary["energy_bound"] or 0.0,
                   energy_true=summary["energy_true"], hinf_true=summary["hinf_true"])
     return {"structure_sim": {"ros__parameters": sim}, "active_controller": {"ros__parameters": ctrl},
