@@ -32,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_design.actuation import ActuationError, ActuatorMap
 from hybrid_design.design_io import load_design
 from hybrid_design.model import ModelError, load_model
+from hybrid_design.ros_runtime import spin_until_shutdown
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -300,7 +301,7 @@ def main(args: list[str] | None = None) -> int:
         node = ActiveControllerNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:

@@ -87,6 +87,8 @@ def main(args: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    from .ros_runtime import spin_until_shutdown
+
     rclpy.init(args=args)
     node = None
     code = 0
@@ -94,8 +96,7 @@ def main(args: list[str] | None = None) -> int:
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RecordingError, ValueError) as exc:

@@ -44,6 +44,7 @@ import rclpy
 from geometry_msgs.msg import AccelStamped
 from hybrid_design.design_io import load_design
 from hybrid_design.model import BuildingModel, ModelError, load_model
+from hybrid_design.ros_runtime import spin_until_shutdown
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -315,16 +316,12 @@ def main(args: list[str] | None = None) -> int:
         node = TestbedBridgeNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not node.exit_requested:
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor, lambda: node.exit_requested)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (StartupError, ModelError, ChannelMapError, ValueError, OSError) as exc:
         print(f"testbed_bridge: {exc}", file=sys.stderr)
         code = 2
-    except Exception:  # a signal that shut the context down between ok() and the wait set: a normal exit
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)

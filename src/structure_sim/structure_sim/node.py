@@ -36,6 +36,7 @@ import rclpy
 from geometry_msgs.msg import AccelStamped
 from hybrid_design.design_io import load_design
 from hybrid_design.model import BuildingModel, ModelError, load_model
+from hybrid_design.ros_runtime import spin_until_shutdown
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -337,12 +338,10 @@ def main(args: list[str] | None = None) -> int:
         node = StructureSimNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not node.exit_requested:
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor, lambda: node.exit_requested)
         if node.exit_requested:  # let the last reliable messages go out
             end = time.monotonic() + 0.3
-            while rclpy.ok() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
+            spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (StartupError, ModelError, GroundMotionError, ValueError) as exc:  # bad parameters: clear message
