@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Create (or reuse) .venv with the pinned requirements and the three packages installed editable.
-# Idempotent: a second call only re-checks. Usage: source-free, `bash scripts/bootstrap.sh`.
+# Idempotent: when requirements.txt and the setup.py files are unchanged it only checks a stamp.
+# pip's output goes to .venv/bootstrap.log (its tail is shown when an install fails).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -10,8 +11,18 @@ want="$(cat requirements.txt src/*/setup.py | sha256sum | cut -d' ' -f1)"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
+echo "bootstrap: installing the pinned environment into .venv (log: .venv/bootstrap.log)" >&2
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -r requirements.txt
-.venv/bin/python -m pip install -q --no-deps -e src/hybrid_design -e src/structure_sim -e src/active_controller
+log=.venv/bootstrap.log
+run() {
+  if ! "$@" >>"$log" 2>&1; then
+    tail -n 40 "$log" >&2
+    echo "bootstrap: failed: $*" >&2
+    exit 1
+  fi
+}
+run .venv/bin/python -m pip install --upgrade pip
+run .venv/bin/python -m pip install -r requirements.txt
+run .venv/bin/python -m pip install --no-deps -e src/hybrid_design -e src/structure_sim -e src/active_controller
 echo "$want" > "$stamp"
+echo "bootstrap: done" >&2
