@@ -10,7 +10,9 @@ messages or ``flush_interval`` seconds, so a crash loses at most that much; SIGI
 Parameters: ``output`` (path; default ``hybrid_record_<UTC time>.mcap`` in the working directory),
 ``topics`` (string array; default the five contract topics below plus ``/actuators/tendon_tension``; each must
 be a contract topic), ``flush_every`` (int >= 1, default 200), ``flush_interval`` (s > 0, default 0.25),
-``time_source`` (``receive`` | ``header``), ``fsync`` (bool).
+``time_source`` (``receive`` | ``header``), ``fsync`` (bool), ``queue_depth`` (int >= 1, default 10: the contract's
+keep-last depth; a deeper reader history lets the middleware buffer while Python falls behind a fast run, e.g.
+``hybrid-testbed --record`` uses 2000; reliability and durability stay the contract's).
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ def make_node() -> Any:
             flush_interval = float(self.declare_parameter("flush_interval", 0.25).value)
             self.time_source = str(self.declare_parameter("time_source", "receive").value)
             fsync = bool(self.declare_parameter("fsync", False).value)
+            depth = self.declare_parameter("queue_depth", 10).value
+            if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
+                raise RecordingError(f"queue_depth: must be an integer >= 1, got {depth!r}")
             if self.time_source not in ("receive", "header"):
                 raise RecordingError(f"time_source: must be 'receive' or 'header', got {self.time_source!r}")
             if not output:
@@ -55,7 +60,7 @@ def make_node() -> Any:
                 raise RecordingError(f"topics: {unknown or topics} not recordable; allowed: {DEFAULT_TOPICS}")
             self.recorder = McapRecorder(output, flush_every=flush_every, flush_interval=flush_interval,
                                          fsync=fsync, metadata={"node": "hybrid_record", "topics": ",".join(topics)})
-            qos = QoSProfile(depth=10)
+            qos = QoSProfile(depth=depth)
             self.subs = []
             for topic in topics:
                 type_name = TOPIC_TYPES[topic]
