@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gammas", type=float, nargs="*", help="sweep: explicit gamma1 values")
     ap.add_argument("--points", type=int, default=8, help="sweep: number of gamma1 values")
     ap.add_argument("--workers", type=int, default=None, help="sweep: worker processes (default: all cores)")
+    ap.add_argument("--scheduler", default="local",
+                    help="sweep: 'local' (Dask LocalCluster), 'serial', or a Dask scheduler address")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return ap
 
@@ -90,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
     if args.mode == "sweep":
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
-        res = sweep_gamma1(model, args.gammas, args.points, args.workers, args.solver, args.max_iter, progress)
+        res = sweep_gamma1(model, args.gammas, args.points, args.workers, args.solver, args.max_iter, progress,
+                           args.scheduler)
         res.update({"model": model.name, "mode": "sweep", "units": model.units})
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -366,15 +366,14 @@ def _sweep_one(args: tuple[dict[str, Any], float, str, int]) -> dict[str, Any]:
 
 def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points: int = 8,
                  workers: int | None = None, solver: str = "CLARABEL", max_iter: int = 200,
-                 progress: ProgressFn | None = None) -> dict[str, Any]:
-    """Trade-off curve of control energy against ``gamma1`` (hybrid designs), in parallel processes.
+                 progress: ProgressFn | None = None, scheduler: str = "local") -> dict[str, Any]:
+    """Trade-off curve of control energy against ``gamma1`` (hybrid designs), one case per ``gamma1`` through
+    :func:`hybrid_design.parallel.parallel_map` (Dask ``LocalCluster`` by default, ``serial``, or an address).
 
     Default range: from just above the tightest ``gamma1`` any controller reaches at ``p0`` (x 1.05) to the
     passive threshold ``gamma1_passive_min``, log-spaced.
     """
-    import multiprocessing
-    import os
-    from concurrent.futures import ProcessPoolExecutor
+    from .parallel import parallel_map
 
     plant = build_plant(model)
     p0 = _default_p(model)
@@ -387,15 +386,8 @@ def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points
     for g in gammas:
         if not np.isfinite(g) or g <= 0:
             raise ValueError(f"gammas: every gamma1 must be a positive number, got {g!r}")
-    workers = workers or os.cpu_count() or 1
-    rows: list[dict[str, Any]] = []
     jobs = [(model.to_dict(), float(g), solver, max_iter) for g in gammas]
-    # spawn, not fork: forking a process whose BLAS/solver thread pools are initialised can deadlock
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        for row in pool.map(_sweep_one, jobs):
-            rows.append(row)
-            if progress:
-                progress(row)
+    rows = parallel_map(_sweep_one, jobs, scheduler, workers,
+                        None if progress is None else (lambda _i, _n, row: progress(row)))
     return {"gamma1_min_reachable": g_ctrl, "gamma1_passive_min": g_pass,
             "p_at_gamma1_passive_min": model.p_to_dict(p_pass), "points": rows}

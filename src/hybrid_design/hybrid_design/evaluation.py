@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -501,32 +500,10 @@ def run_jobs(jobs: list[dict[str, Any]], scheduler: str = "local", n_workers: in
     """Run cases ``serial``-ly, on a fresh ``LocalCluster`` (``local``: processes, ``n_workers`` = cores, one
     thread each) or on the Dask scheduler at ``scheduler`` (an address like ``tcp://host:8786``).  Results come
     back in job order."""
-    if scheduler == "serial":
-        out = []
-        for i, j in enumerate(jobs):
-            out.append(run_case(j))
-            if progress:
-                progress(i + 1, len(jobs))
-        return out
-    from dask.distributed import Client, LocalCluster, as_completed
+    from .parallel import parallel_map
 
-    cluster = None
-    if scheduler == "local":
-        n_workers = n_workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
-    try:
-        futures = client.map(run_case, jobs, pure=False)
-        if progress:
-            for i, _ in enumerate(as_completed(futures), start=1):
-                progress(i, len(jobs))
-        return client.gather(futures)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    return parallel_map(run_case, jobs, scheduler, n_workers,
+                        None if progress is None else (lambda i, n, _r: progress(i, n)))
 
 
 # ----------------------------------------------------------------------------------------------
