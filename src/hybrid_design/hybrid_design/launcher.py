@@ -5,16 +5,35 @@ From a testbed config (built-in ``lu-skelton-5story`` (default) or ``lab-5story-
 1. computes the design with the design engine (cached under ``$XDG_CACHE_HOME/hybrid-testbed``) or loads a
    design file;
 2. starts the nodes as child processes through their console scripts -- ``hybrid-design-node`` (when installed),
-   ``structure-sim``, ``active-controller`` -- with the caller's environment plus
-   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``--discovery-range SUBNET`` for a real testbed);
+   the plant, ``active-controller`` and, with ``--record FILE.mcap``, ``hybrid-record`` -- with the caller's
+   environment plus ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``--discovery-range SUBNET`` for a real testbed);
 3. waits with the graph API until every node, publisher and subscription of docs/topic_contract.md is there and
-   the recorder's subscriptions are matched, then opens the start gate (the sim waits for the recorder's
+   the recorder's subscriptions are matched, then opens the start gate (the plant waits for the recorder's
    ``/structure/sensors`` subscription);
 4. records ``/structure/response``, ``/structure/ground_acceleration``, ``/actuators/command`` and
-   ``/controller/floor_forces`` until the sim ends the record (``exit_on_end``);
+   ``/controller/floor_forces`` until the plant ends the record (``exit_on_end``);
 5. stops the children (SIGINT, wait, SIGKILL after a timeout) and prints the summary table: peak/RMS drift, peak
    absolute acceleration, peak/RMS actuator force for the bare building and the passive-only design (both offline,
    :mod:`hybrid_design.testbed_summary`) and the recorded hybrid run.
+
+The plant (``--plant``, config key ``plant``; the environment variable ``HYBRID_TESTBED_PLANT`` overrides the
+config, ``--plant`` overrides both):
+
+* ``sim`` (default): ``structure-sim`` (node ``structure_sim``); the design node pushes ``p`` to it.
+* ``bridge``: ``fake-daq`` (a simulated building behind the UDP DAQ protocol of docs/daq_protocol.md, same model,
+  design ``p``, ground motion, sample rate and duration as the sim would use; ``--lockstep`` when the run is
+  lock-step) and ``testbed-bridge`` (node ``testbed_bridge``) pointing at it over loopback UDP ports chosen free.
+  There is no ``/structure_sim`` node: the fake DAQ takes ``p`` from the design file at start and the design node
+  runs with ``push_to_sim:=''`` (it pushes K only).  The record ends when the fake DAQ exits (``--exit-on-end``).
+  As documented in docs/daq_protocol.md, ``/structure/response`` effort (absolute acceleration) at ``t_k`` is then
+  the one before that sample's command acts, so the hybrid row's peak acceleration can differ slightly from a
+  sim run; drifts, velocities and forces are the same.
+
+``--record FILE.mcap`` (config key ``record``): ``hybrid-record`` writes the run's contract topics (the five of
+docs/topic_contract.md plus ``/actuators/tendon_tension``) to a crash-safe MCAP file; the run starts only once its
+subscriptions are matched (the plant also waits for its ``/structure/sensors`` subscription), and it is stopped
+last, with SIGINT, so that it finishes the file.  The path is printed at the end (and is ``run.recording`` in the
+JSON summary).
 
 Exit codes: 0 run complete (also after Ctrl-C / SIGTERM, once everything is cleaned up); 1 a child failed or the
 run is incomplete; 2 invalid config or arguments; 3 ``gamma1`` infeasible; 4 design failure.
@@ -47,7 +66,11 @@ from .model import ModelError, load_model
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 NODE_SIM = "structure_sim"
+NODE_BRIDGE = "testbed_bridge"
 NODE_CTRL = "active_controller"
+NODE_RECORD = "hybrid_record"
+PLANTS = ("sim", "bridge")
+PLANT_ENV = "HYBRID_TESTBED_PLANT"
 G_STD = 9.80665
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 
@@ -87,6 +110,8 @@ class TestbedConfig:
     discretisation: str = "zoh"
     startup_timeout: float = 60.0
     run_timeout: float = 0.0  # wall s; 0 = automatic
+    plant: str = "sim"  # sim | bridge (fake DAQ behind testbed-bridge)
+    record: str = ""  # MCAP path written by hybrid-record; '' = no recording
     source: str = ""
 
     def ground_kwargs(self) -> dict[str, Any]:
@@ -166,7 +191,10 @@ def load_config(name_or_path: str) -> TestbedConfig:
         real_time_factor=_pos(data.get("real_time_factor", 1.0), "real_time_factor"),
         discretisation=str(data.get("discretisation", "zoh")),
         startup_timeout=_pos(data.get("startup_timeout", 60.0), "startup_timeout"),
-        run_timeout=_pos(data.get("run_timeout", 0.0), "run_timeout", allow_zero=True), source=src)
+        run_timeout=_pos(data.get("run_timeout", 0.0), "run_timeout", allow_zero=True),
+        plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""), source=src)
+    if cfg.record and not Path(cfg.record).is_absolute():
+        cfg.record = str(base / cfg.record)
     validate_config(cfg)
     return cfg
 
@@ -176,6 +204,13 @@ def validate_config(cfg: TestbedConfig) -> None:
         raise ConfigError(f"design.mode: must be active, passive or hybrid, got {cfg.design_mode!r}")
     if cfg.discretisation not in ("zoh", "tustin"):
         raise ConfigError(f"discretisation: must be zoh or tustin, got {cfg.discretisation!r}")
+    if cfg.plant not in PLANTS:
+        raise ConfigError(f"plant: must be sim or bridge, got {cfg.plant!r}")
+    if cfg.record:
+        if not cfg.record.endswith(".mcap"):
+            raise ConfigError(f"record: expected a FILE.mcap path, got {cfg.record!r}")
+        if Path(cfg.record).is_dir():
+            raise ConfigError(f"record: {cfg.record!r} is a directory, expected a FILE.mcap path")
     g = cfg.ground_motion
     for key in ("pga", "pga_g", "duration"):
         if key in g and g[key] is not None:
@@ -215,6 +250,15 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.lockstep = False
     if args.real_time_factor is not None:
         cfg.real_time_factor = _pos(args.real_time_factor, "--real-time-factor")
+    env_plant = os.environ.get(PLANT_ENV, "").strip()
+    if args.plant:
+        cfg.plant = args.plant
+    elif env_plant:
+        if env_plant not in PLANTS:
+            raise ConfigError(f"{PLANT_ENV}: must be sim or bridge, got {env_plant!r}")
+        cfg.plant = env_plant
+    if args.record:
+        cfg.record = str(Path(args.record).resolve())
     validate_config(cfg)
     return cfg
 
@@ -287,18 +331,23 @@ def _param_arg(key: str, value: Any) -> str:
     elif isinstance(value, int):
         v = str(value)
     else:
-        v = str(value)
+        v = str(value) or "''"  # an empty string in the override's YAML (a bare `key:=` does not parse)
     return f"{key}:={v}"
 
 
 class Child:
     """A node process started through its console script, output to a log file, in its own session."""
 
-    def __init__(self, name: str, exe: str, params: dict[str, Any], env: dict[str, str], log_dir: Path) -> None:
+    def __init__(self, name: str, exe: str, params: dict[str, Any], env: dict[str, str], log_dir: Path,
+                 argv: list[str] | None = None) -> None:
+        """``params``: ROS parameters (``--ros-args -p k:=v``); ``argv``: plain arguments instead (non-ROS tools)."""
         self.name = name
-        args = [exe, "--ros-args"]
-        for k, v in params.items():
-            args += ["-p", _param_arg(k, v)]
+        if argv is not None:
+            args = [exe, *argv]
+        else:
+            args = [exe, "--ros-args"]
+            for k, v in params.items():
+                args += ["-p", _param_arg(k, v)]
         self.args = args
         self.log_path = log_dir / f"{name}.log"
         self._log = self.log_path.open("w")
@@ -337,6 +386,45 @@ class Child:
             return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
         except OSError:
             return ""
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """``n`` distinct loopback UDP ports that were free a moment ago (bound to port 0, then released)."""
+    import socket
+
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port: int, bridge_port: int) -> list[str]:
+    """``fake-daq`` arguments for the run the sim would do: same model, design p, ground motion, rate, duration."""
+    g = cfg.sim_ground_params()
+    argv = ["--model", str(model_path), "--sample-rate", repr(float(cfg.sample_rate)),
+            "--ground-motion", g["ground_motion"], "--component", g["component"],
+            "--time-scale", repr(g["time_scale"]), "--duration", repr(g["duration"]), "--seed", str(g["seed"]),
+            "--host", "127.0.0.1", "--port", str(daq_port), "--bridge-host", "127.0.0.1",
+            "--bridge-port", str(bridge_port), "--exit-on-end", "--wait-for-bridge", "--wait-timeout", "0"]
+    if "pga_g" in g:
+        argv += ["--pga-g", repr(g["pga_g"])]
+    elif "pga" in g:
+        argv += ["--pga", repr(g["pga"])]
+    if "ground_motion_file" in g:
+        argv += ["--ground-motion-file", g["ground_motion_file"], "--file-units", g["file_units"]]
+    for name, value in design.model.p_to_dict(design.p).items():
+        argv += ["--p", f"{name}={float(value)!r}"]
+    if cfg.lockstep:
+        argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]
+    else:
+        argv += ["--real-time-factor", repr(float(cfg.real_time_factor))]
+    return argv
 
 
 def child_env(discovery_range: str) -> dict[str, str]:
@@ -416,24 +504,30 @@ def _make_recorder(n_floors: int):  # noqa: ANN202 - rclpy imported lazily
     return Recorder()
 
 
-def graph_ready(node: Any, need_design_node: bool = False) -> tuple[bool, str]:
-    """Every endpoint of the run is in the graph (publishers/subscriptions by node name); returns (ok, missing)."""
+def graph_ready(node: Any, need_design_node: bool = False, plant_node: str = NODE_SIM,
+                record_topics: tuple[str, ...] = ()) -> tuple[bool, str]:
+    """Every endpoint of the run is in the graph (publishers/subscriptions by node name); returns (ok, missing).
+    ``plant_node``: ``structure_sim`` or ``testbed_bridge``; ``record_topics``: topics ``hybrid_record`` must
+    subscribe, each with a publisher in the graph."""
     def pubs(topic: str) -> set[str]:
         return {i.node_name for i in node.get_publishers_info_by_topic(topic)}
 
     def subs(topic: str) -> set[str]:
         return {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
 
+    P = plant_node
     need = [
-        (NODE_SIM in pubs("/structure/sensors"), "structure_sim publisher /structure/sensors"),
-        (NODE_SIM in pubs("/structure/response"), "structure_sim publisher /structure/response"),
-        (NODE_SIM in pubs("/structure/ground_acceleration"), "structure_sim publisher /structure/ground_acceleration"),
-        (NODE_SIM in subs("/actuators/command"), "structure_sim subscription /actuators/command"),
+        (P in pubs("/structure/sensors"), f"{P} publisher /structure/sensors"),
+        (P in pubs("/structure/response"), f"{P} publisher /structure/response"),
+        (P in pubs("/structure/ground_acceleration"), f"{P} publisher /structure/ground_acceleration"),
+        (P in subs("/actuators/command"), f"{P} subscription /actuators/command"),
         (NODE_CTRL in subs("/structure/sensors"), "active_controller subscription /structure/sensors"),
         (NODE_CTRL in pubs("/actuators/command"), "active_controller publisher /actuators/command"),
         (NODE_CTRL in pubs("/controller/floor_forces"), "active_controller publisher /controller/floor_forces"),
         (node.matched(), "recorder subscriptions matched"),
     ]
+    for topic in record_topics:
+        need.append((NODE_RECORD in subs(topic) and bool(pubs(topic)), f"hybrid_record subscription {topic} matched"))
     missing = [what for ok, what in need if not ok]
     return not missing, ", ".join(missing)
 
@@ -442,6 +536,23 @@ def _spin_for(executor: Any, seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+
+def _bridge_log_facts(daq_text: str, bridge_text: str) -> dict[str, Any]:
+    """The facts of :func:`_sim_log_facts` from the fake DAQ's and the bridge's exit summaries."""
+    out: dict[str, Any] = {}
+    for line in daq_text.splitlines():
+        if line.startswith("fake_daq summary: "):
+            with _suppress():
+                d = json.loads(line.split(": ", 1)[1])
+                out["sim_samples"], out["lockstep_timeouts"] = int(d["samples"]), int(d["lockstep_timeouts"])
+    for line in bridge_text.splitlines():
+        if line.startswith("testbed_bridge summary: "):
+            with _suppress():
+                c = json.loads(line.split(": ", 1)[1])["commands"]
+                out["commands_accepted"], out["commands_malformed"], out["commands_clipped"] = (
+                    int(c["accepted"]), int(c["malformed"]), int(c["clipped"]))
+    return out
 
 
 def _sim_log_facts(text: str) -> dict[str, Any]:
@@ -466,6 +577,7 @@ class RunResult:
     failures: list[str]
     interrupted: bool
     facts: dict[str, Any]
+    recording: str = ""  # the MCAP file written by hybrid-record ('' = none)
 
 
 def _raise_terminate(signum: int, _frame: Any) -> None:
@@ -487,34 +599,83 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
     recorder = executor = None
     t_start = time.monotonic()
     t_run = None
-    sim = ctrl = dnode = None
+    plant: list[Child] = []  # sim, or [fake_daq, bridge]
+    source = ctrl = dnode = rec_child = None  # source: the child that ends the record (sim / fake DAQ)
+    bridge_mode = cfg.plant == "bridge"
+    plant_node = NODE_BRIDGE if bridge_mode else NODE_SIM
+    record_topics: tuple[str, ...] = ()
+    recorder_lost = False
     try:
-        exe_sim, exe_ctrl = _exe("structure-sim"), _exe("active-controller")
-        if not exe_sim or not exe_ctrl:
-            raise ChildFailed("console scripts structure-sim / active-controller not found (pip install -e src/...)")
+        exe_ctrl = _exe("active-controller")
+        plant_exes = ("fake-daq", "testbed-bridge") if bridge_mode else ("structure-sim",)
+        exe_plant = {name: _exe(name) for name in plant_exes}
+        missing_exe = [name for name, exe in exe_plant.items() if not exe] + ([] if exe_ctrl else ["active-controller"])
+        if missing_exe:
+            raise ChildFailed(f"console scripts {' / '.join(missing_exe)} not found (pip install -e src/...)")
         exe_design = _exe("hybrid-design-node") if use_design_node != "off" else None
         if use_design_node == "on" and not exe_design:
             raise ChildFailed("--design-node on: console script hybrid-design-node not found")
-        sim_params: dict[str, Any] = {"design_file": str(design_path), "sample_rate": float(cfg.sample_rate),
-                                      **cfg.sim_ground_params(), "exit_on_end": True,
-                                      "wait_for_subscribers": 2, "wait_timeout": 3600.0}
-        if cfg.lockstep:
-            sim_params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
-        elif cfg.real_time_factor != 1.0:
-            sim_params.update(clock="sim", real_time_factor=float(cfg.real_time_factor))
+        exe_record = None
+        if cfg.record:
+            exe_record = _exe("hybrid-record")
+            if not exe_record:
+                raise ChildFailed("--record: console script hybrid-record not found (pip install -e src/hybrid_design)")
+            from .recorder_node import DEFAULT_TOPICS
+
+            record_topics = tuple(DEFAULT_TOPICS)
+        # subscribers on /structure/sensors before the plant starts: the controller, the launcher's start gate
+        # and hybrid-record (which subscribes /structure/sensors too)
+        n_wait = 2 + (1 if cfg.record else 0)
         ctrl_params: dict[str, Any] = {"design_file": str(design_path), "sample_rate": float(cfg.sample_rate),
                                        "discretisation": cfg.discretisation}
-        if sim_params.get("clock") == "sim":
+        sim_clock = cfg.lockstep or cfg.real_time_factor != 1.0
+        if sim_clock:
             ctrl_params["use_sim_time"] = True  # staleness is judged on the simulation clock
-        sim = Child("structure_sim", exe_sim, sim_params, env, log_dir)
+        if cfg.record:
+            # stopped last (after the plant and the controller), so it is started first
+            # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
+            rec_child = Child("hybrid_record", exe_record, {"output": cfg.record, "queue_depth": 2000}, env, log_dir)
+            children.append(rec_child)
+        if bridge_mode:
+            model_path = workdir / "logs" / "fake_daq_model.yaml"
+            model_path.write_text(yaml.safe_dump(design.model.to_dict(), sort_keys=False))
+            bridge_port, daq_port = free_udp_ports(2)
+            bridge_params: dict[str, Any] = {
+                "design_file": str(design_path), "sample_rate": float(cfg.sample_rate),
+                "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
+                "daq_port": daq_port, "wait_for_subscribers": n_wait, "clock": "sim" if sim_clock else "wall",
+                "lockstep": bool(cfg.lockstep)}
+            if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
+                bridge_params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
+            bridge = Child(NODE_BRIDGE, exe_plant["testbed-bridge"], bridge_params, env, log_dir)
+            daq = Child("fake_daq", exe_plant["fake-daq"], {}, env, log_dir,
+                        argv=fake_daq_argv(cfg, design, model_path, daq_port, bridge_port))
+            plant = [daq, bridge]
+            source = daq
+        else:
+            sim_params: dict[str, Any] = {"design_file": str(design_path), "sample_rate": float(cfg.sample_rate),
+                                          **cfg.sim_ground_params(), "exit_on_end": True,
+                                          "wait_for_subscribers": n_wait, "wait_timeout": 3600.0}
+            if cfg.lockstep:
+                sim_params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
+            elif cfg.real_time_factor != 1.0:
+                sim_params.update(clock="sim", real_time_factor=float(cfg.real_time_factor))
+            source = Child(NODE_SIM, exe_plant["structure-sim"], sim_params, env, log_dir)
+            plant = [source]
+        children += plant
         ctrl = Child("active_controller", exe_ctrl, ctrl_params, env, log_dir)
-        children += [sim, ctrl]
+        children.append(ctrl)
         if exe_design:
-            dnode = Child("hybrid_design_node", exe_design, {"design_file": str(design_path)}, env, log_dir)
+            # with the bridge there is no /structure_sim: the fake DAQ has the design's p from the start
+            dparams: dict[str, Any] = {"design_file": str(design_path)}
+            if bridge_mode:
+                dparams["push_to_sim"] = ""
+            dnode = Child("hybrid_design_node", exe_design, dparams, env, log_dir)
             children.append(dnode)
-        log(f"started structure-sim (pid {sim.pid}), active-controller (pid {ctrl.pid})"
+        started = ", ".join(f"{c.args[0].rsplit('/', 1)[-1]} (pid {c.pid})" for c in children if c is not dnode)
+        log(f"started {started}"
             + (f", hybrid-design-node (pid {dnode.pid})" if dnode else " (no hybrid-design-node installed: p and K "
-               "from the design file)") + f"; logs in {log_dir}")
+               "from the design file)") + f"; plant {cfg.plant}; logs in {log_dir}")
 
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         recorder = _make_recorder(design.model.n_floors)
@@ -522,34 +683,44 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
         executor.add_node(recorder)
 
         def check_children(phase: str) -> None:
+            nonlocal recorder_lost
             for c in children:
                 rc = c.poll()
-                if rc is not None and not (c is sim and phase == "run") and not (c is dnode and rc == 0):
-                    raise ChildFailed(f"{c.name} exited with code {rc} during {phase}:\n{c.tail()}")
+                if rc is None or (c is source and phase == "run") or (c is dnode and rc == 0):
+                    continue
+                if c is rec_child and phase == "run":
+                    if not recorder_lost:  # the run goes on; the recording ends there (the file stays readable)
+                        recorder_lost = True
+                        failures.append(f"hybrid_record exited with code {rc} during the run: the recording "
+                                        f"{cfg.record} ends there:\n{c.tail()}")
+                        log(f"warning: hybrid-record exited with code {rc}; the run continues without it")
+                    continue
+                raise ChildFailed(f"{c.name} exited with code {rc} during {phase}:\n{c.tail()}")
 
         deadline = time.monotonic() + cfg.startup_timeout
         missing = ""
         while True:
             executor.spin_once(timeout_sec=0.05)
             check_children("start-up")
-            ok, missing = graph_ready(recorder)
+            ok, missing = graph_ready(recorder, plant_node=plant_node, record_topics=record_topics)
             if ok:
                 break
             if time.monotonic() > deadline:
                 raise ChildFailed(f"start-up: not ready after {cfg.startup_timeout:g} s, missing: {missing}")
         if dnode is not None:
-            _wait_design_node(recorder, executor, design, dnode, deadline, log)
+            _wait_design_node(recorder, executor, design, dnode, deadline, log, push_p=not bridge_mode)
         _spin_for(executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
         recorder.open_gate()
         log(f"graph ready after {time.monotonic() - t_start:.1f} s; running {n_samples} samples "
-            f"({(n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)")
+            f"({(n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)"
+            + (f"; recording to {cfg.record}" if cfg.record else ""))
         t_run = time.monotonic()
         dt = 1.0 / cfg.sample_rate
         sim_dur = (n_samples - 1) * dt
         limit = cfg.run_timeout or (60.0 + (sim_dur / cfg.real_time_factor if not cfg.lockstep else 0.0)
                                     + n_samples * 0.05)
         last_progress = time.monotonic()
-        while sim.poll() is None:
+        while source.poll() is None:
             executor.spin_once(timeout_sec=0.05)
             check_children("run")
             now = time.monotonic()
@@ -561,8 +732,9 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
                 log(f"  t = {t_sim:.2f} / {sim_dur:g} s ({len(recorder.response)} samples, "
                     f"{t_sim / (now - t_run):.2f} x real time)")
         _spin_for(executor, 0.5)  # the last reliable messages
-        if sim.poll() != 0:
-            failures.append(f"structure_sim exited with code {sim.poll()}:\n{sim.tail()}")
+        check_children("run")
+        if source.poll() != 0:
+            failures.append(f"{source.name} exited with code {source.poll()}:\n{source.tail()}")
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
         log("interrupted: stopping the nodes")
@@ -573,10 +745,15 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
         old_term = signal.signal(signal.SIGTERM, signal.SIG_IGN)
         wall = time.monotonic() - (t_run or t_start)
         codes: dict[str, int | None] = {}
-        for c in reversed(children):
+        for c in reversed(children):  # hybrid-record (first started) last: it gets every message in flight
+            was_dead = c.poll() is not None
+            if c is rec_child and not was_dead and not interrupted and recorder is not None:
+                _wait_recording(cfg.record, len(recorder.response), rec_child, log)
             codes[c.name] = c.stop()
             if c.stopped_by_us and codes[c.name] not in (0, -signal.SIGINT):
                 failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
+            elif c is rec_child and was_dead and not recorder_lost and codes[c.name] != 0:
+                failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
         if executor is not None:
             executor.shutdown()
         if recorder is not None:
@@ -585,7 +762,12 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
             rclpy.try_shutdown()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
-    facts = _sim_log_facts(sim.log_path.read_text(errors="replace")) if sim is not None else {}
+    facts: dict[str, Any] = {}
+    if bridge_mode and len(plant) == 2:
+        facts = _bridge_log_facts(plant[0].log_path.read_text(errors="replace"),
+                                  plant[1].log_path.read_text(errors="replace"))
+    elif plant:
+        facts = _sim_log_facts(plant[0].log_path.read_text(errors="replace"))
     recorded = None
     if recorder is not None:
         stamps = sorted(set(recorder.sensor_stamps) | set(recorder.response))
@@ -595,7 +777,27 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
             m.n_floors, len(m.actuators), len(m.control_floors), recorder.floor_names or
             [f"floor_{i}" for i in range(1, m.n_floors + 1)], recorder.actuator_names or [a.name for a in m.actuators],
             recorder.input_names or m.input_names)
-    return RunResult(recorded, wall, codes, failures, interrupted, facts)
+    recording = cfg.record if rec_child is not None and Path(cfg.record).is_file() else ""
+    return RunResult(recorded, wall, codes, failures, interrupted, facts, recording)
+
+
+def _wait_recording(path: str, expected: int, rec_child: Child, log, timeout: float = 15.0) -> None:  # noqa: ANN001
+    """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds as many
+    ``/structure/response`` messages as the launcher received (it may lag behind the run), at most ``timeout`` s."""
+    from .recording import RecordingError, read_messages
+
+    end = time.monotonic() + timeout
+    n = 0
+    while rec_child.poll() is None:
+        try:
+            n = len(read_messages(path, ["/structure/response"], decode=False).messages)
+        except (RecordingError, OSError, ValueError):
+            n = 0
+        if n >= expected or time.monotonic() > end:
+            break
+        time.sleep(0.25)  # the recorder flushes every 0.25 s
+    if n < expected:
+        log(f"warning: hybrid-record has {n} of {expected} /structure/response messages in {path} when stopped")
 
 
 class _suppress:
@@ -606,9 +808,11 @@ class _suppress:
         return True
 
 
-def _wait_design_node(recorder: Any, executor: Any, design: Design, dnode: Child, deadline: float, log) -> None:  # noqa: ANN001
+def _wait_design_node(recorder: Any, executor: Any, design: Design, dnode: Child, deadline: float, log,  # noqa: ANN001
+                      push_p: bool = True) -> None:
     """With a design node: wait until its log reports both start-up pushes (p to the sim, K to the controller)
-    accepted, so that its pushes land before the first sample (a K switch mid-run would change the trajectory)."""
+    accepted, so that its pushes land before the first sample (a K switch mid-run would change the trajectory).
+    ``push_p`` False (bridge plant, ``push_to_sim:=''``): only the K push."""
     import re
 
     ok_p = re.compile(r"push of design \S+ \(p\) to \S*structure_sim: accepted")
@@ -622,8 +826,8 @@ def _wait_design_node(recorder: Any, executor: Any, design: Design, dnode: Child
         m = bad.search(text)
         if m:
             raise ChildFailed(f"hybrid_design_node: {m.group(0)}")
-        if ok_p.search(text) and ok_k.search(text):
-            log("design node pushed p to the sim and K to the controller (accepted)")
+        if (ok_p.search(text) or not push_p) and ok_k.search(text):
+            log("design node pushed " + ("p to the sim and " if push_p else "") + "K to the controller (accepted)")
             return
     raise ChildFailed(f"start-up: the design node did not report its pushes:\n{dnode.tail()}")
 
@@ -653,6 +857,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--real-time-factor", type=float, help="free-running sim-clock speed (with --no-lockstep)")
     ap.add_argument("--discovery-range", default="LOCALHOST", type=str.upper, choices=DISCOVERY_RANGES,
                     help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (SUBNET for a real testbed)")
+    ap.add_argument("--plant", choices=PLANTS, default=None,
+                    help=f"plant: structure-sim, or fake-daq behind testbed-bridge (default: the config's, else "
+                    f"${PLANT_ENV}, else sim)")
+    ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")
     ap.add_argument("--out", type=Path, help="directory for the recorded run (CSV, NPZ), summary.json and logs")
@@ -699,7 +907,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.copyfile(design_path, workdir / "design.yaml")
         log(f"config {cfg.source}: model {design.model.name}, design {design.design_id} ({design.data.get('mode')}, "
             f"gamma1 {design.gamma1:g}), ground motion {gm.name} PGA {gm.pga:.4g}, {ag.size} samples at "
-            f"{cfg.sample_rate:g} Hz, {'lock-step' if cfg.lockstep else 'free-running'}")
+            f"{cfg.sample_rate:g} Hz, {'lock-step' if cfg.lockstep else 'free-running'}, plant {cfg.plant}")
         res = run_testbed(cfg, design_path, design, int(ag.size), child_env(args.discovery_range), workdir, log,
                           args.design_node, progress=not quiet)
     except KeyboardInterrupt:
@@ -742,6 +950,8 @@ def _report(args: argparse.Namespace, cfg: TestbedConfig, design: Design, design
         res.failures.append(f"messages missing: {rec.missing}")
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
+    if cfg.record and not res.recording:
+        res.failures.append(f"--record: no recording written to {cfg.record}")
     rows = tsum.summary_rows(design.model, design.p, ag, dt, rec)
     ag_err = None
     if rec is not None and rec.n == ag.size:
@@ -760,14 +970,14 @@ def _report(args: argparse.Namespace, cfg: TestbedConfig, design: Design, design
                    "gamma1": design.gamma1, "p": design.model.p_to_dict(design.p),
                    "controller_states": int(design.controller.Ac.shape[0])},
         "ground_motion": {"name": gm.name, "pga": float(np.max(np.abs(ag))), **cfg.sim_ground_params()},
-        "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
+        "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
         "duration": float((ag.size - 1) * dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "run": {"complete": bool(complete), "recorded_samples": 0 if rec is None else rec.n,
                 "missing": {} if rec is None else rec.missing, "wall_s": res.wall_s,
                 "real_time_factor": float((ag.size - 1) * dt / res.wall_s) if res.wall_s > 0 else None,
                 "ground_accel_max_error": ag_err, "saturated_samples": sat, "exit_codes": res.exit_codes,
-                **res.facts, "failures": res.failures},
+                **res.facts, "recording": res.recording or None, "failures": res.failures},
     }
     if args.out:
         if rec is not None:
@@ -783,8 +993,13 @@ def _report(args: argparse.Namespace, cfg: TestbedConfig, design: Design, design
               f"{design.gamma1:g})")
         print(tsum.format_table(rows, design.model.units))
         rtf = summary["run"]["real_time_factor"]
-        print(f"hybrid row: recorded ROS run, {summary['run']['recorded_samples']} samples, "
-              f"{res.wall_s:.1f} wall s ({rtf:.2f} x real time)" if rtf else "")
+        print(f"hybrid row: recorded ROS run ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
+              f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
+              if rtf else "")
+        if res.recording:
+            print(f"recording: {res.recording} (MCAP; hybrid-record)")
+    if res.recording:
+        log(f"recording written to {res.recording}")
     for f in res.failures:
         print(f"hybrid-testbed: {f}", file=sys.stderr)
     return 1 if res.failures or not complete else 0
