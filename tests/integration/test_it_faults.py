@@ -133,7 +133,8 @@ def test_sim_killed_and_restarted_controller_resumes(processes, observer, lab_ac
         return sum(1 for t, m in cmds if t > since and _ns(m) in stamps and np.any(m.effort))
 
     assert observer.spin_until(lambda: answered_nonzero(0.0) >= 100, 40.0), sim.output() + ctrl.output()
-    assert _state(status) == "running"
+    # status is published at 1 Hz: wait for one (the first may predate the subscription's matching)
+    assert observer.spin_until(lambda: _state(status) == "running", 5.0), ctrl.output()
 
     sim.kill()  # SIGKILL mid-run: no goodbye
     t_kill = time.monotonic()
