@@ -388,6 +388,10 @@ def parse_sample(names: Sequence[str], values: Sequence[float], expected: Sequen
     The names may come in any order but must be exactly the expected set, each once.
     """
     names = list(names)
+    if len(values) == len(names) and names == list(expected):  # fast path: the plant's own order
+        y = np.asarray(values, dtype=float)
+        if np.isfinite(y).all():
+            return y
     values = np.asarray(list(values), dtype=float) if len(values) else np.zeros(0)
     if len(values) != len(names):
         raise SampleError(FAULT_WRONG_LENGTH, f"{len(names)} names but {len(values)} values")
@@ -448,6 +452,7 @@ class ControlCore:
         if not v.ok:
             raise ValueError(f"controller {design_id!r} rejected: {v.reason}")
         self.plant = plant
+        self._sensor_names = list(plant.model.sensor_names)  # the same model for every later plant context
         self.K = K
         self.method = _check_method(method)
         self.T = _check_period(sample_period)
@@ -526,7 +531,7 @@ class ControlCore:
     def on_sample(self, names: Sequence[str], values: Sequence[float], stamp: float, now: float) -> StepResult:
         """Answer one sensor sample (``stamp`` s) received at ``now`` (s)."""
         try:
-            y = parse_sample(names, values, self.plant.model.sensor_names)
+            y = parse_sample(names, values, self._sensor_names)
         except SampleError as exc:
             return self.fault(exc.reason, exc.detail)
         stamp = float(stamp)

@@ -82,6 +82,8 @@ class ActiveControllerNode(Node):
         except (OSError, ModelError, ActuationError, KeyError) as exc:
             raise StartupError(f"design_file {design_file!r}: {exc}") from exc
         self.model = model
+        self._actuator_names = list(self.actuators.names)  # message name lists, built once
+        self._input_names = list(model.input_names)
         self.declare_parameter("design_id", design.design_id)
         rate = float(self.declare_parameter("sample_rate", 500.0).value)
         if not math.isfinite(rate) or rate <= 0:
@@ -275,7 +277,7 @@ class ActiveControllerNode(Node):
         out = JointState()
         out.header.stamp = stamp
         out.header.frame_id = "ground"
-        out.name = list(self.actuators.names)
+        out.name = self._actuator_names
         out.effort = [float(v) for v in cmd.achieved]
         self.pub_cmd.publish(out)
         if self.actuators.tendon_names:
@@ -286,7 +288,7 @@ class ActiveControllerNode(Node):
             self.pub_tension.publish(t)
         f = JointState()
         f.header = out.header
-        f.name = list(self.model.input_names)
+        f.name = self._input_names
         f.effort = [float(v) for v in r.u]
         self.pub_u.publish(f)
 
