@@ -81,6 +81,14 @@ def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, 
             rtt[k] = t - sent[k]
 
     node.create_subscription(JointState, "/actuators/command", on_cmd, qos)
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    own: dict[str, str] = {}  # the controller's own latency (callback entry -> command published), from its status
+
+    def on_status(msg: DiagnosticArray) -> None:
+        own.update({kv.key: kv.value for kv in msg.status[0].values if kv.key.startswith("latency_us.")})
+
+    node.create_subscription(DiagnosticArray, "/controller/status", on_status, qos)
     pub = node.create_publisher(JointState, "/structure/sensors", qos)
     try:
         end = time.monotonic() + 30
@@ -113,7 +121,7 @@ def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, 
             pub.publish(msg)
             ex.spin_once(timeout_sec=0)
         cpu1, wall1 = cpu_seconds(proc.pid), time.perf_counter()
-        end = time.monotonic() + 1.0
+        end = time.monotonic() + 1.2  # one more 1 Hz status with the measured window's latencies
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
     finally:
@@ -124,7 +132,8 @@ def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, 
     r = np.array([rtt[k] for k in keys if k in rtt]) * 1e6  # us
     return {"rtt_p50": float(np.percentile(r, 50)), "rtt_p99": float(np.percentile(r, 99)), "rtt_max": float(r.max()),
             "answered": len(r) / len(keys), "cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
-            "send_rate": n / (wall1 - wall0)}
+            "send_rate": n / (wall1 - wall0),
+            **{k.split(".")[1]: float(v) for k, v in own.items() if k != "latency_us.samples"}}
 
 
 def start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
@@ -176,6 +185,9 @@ def main() -> int:
                 stop(proc)
         rows.append((rate, res))
         c, e = res["controller"], res["echo"]
+        if "p50" in c:
+            print(f"{rate:6g} Hz  controller's own latency (sensor callback -> command published): "
+                  f"p50 {c['p50']:.0f} p99 {c['p99']:.0f} max {c['max']:.0f} us", flush=True)
         print(f"{rate:6g} Hz  controller rtt p50 {c['rtt_p50']:7.0f} p99 {c['rtt_p99']:7.0f} max {c['rtt_max']:7.0f} us"
               f"  | bare echo p50 {e['rtt_p50']:6.0f} p99 {e['rtt_p99']:6.0f} max {e['rtt_max']:7.0f} us"
               f"  | latency ~ p50 {c['rtt_p50'] - e['rtt_p50']:6.0f} p99 {c['rtt_p99'] - e['rtt_p99']:6.0f} us"

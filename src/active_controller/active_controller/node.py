@@ -21,12 +21,15 @@ the reason, keeping the old one, or switched to bumplessly at the next sample.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import os
 import sys
+import time
 from typing import Any
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_design.actuation import ActuationError, ActuatorMap
@@ -82,6 +85,8 @@ class ActiveControllerNode(Node):
         except (OSError, ModelError, ActuationError, KeyError) as exc:
             raise StartupError(f"design_file {design_file!r}: {exc}") from exc
         self.model = model
+        self._latency_s: collections.deque[float] = collections.deque(maxlen=5000)
+        self._n_reports = 0
         self._actuator_names = list(self.actuators.names)  # message name lists, built once
         self._input_names = list(model.input_names)
         self.declare_parameter("design_id", design.design_id)
@@ -236,6 +241,11 @@ class ActiveControllerNode(Node):
                   "malformed": str(sum(c.counts[r] for r in FAULT_REASONS)),
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
+        if self._latency_s:  # own latency: sensor callback entry to command publication, last samples
+            lat = np.array(self._latency_s) * 1e6
+            values.update({"latency_us.p50": f"{np.percentile(lat, 50):.1f}",
+                           "latency_us.p99": f"{np.percentile(lat, 99):.1f}", "latency_us.max": f"{lat.max():.1f}",
+                           "latency_us.samples": str(len(lat))})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -245,6 +255,7 @@ class ActiveControllerNode(Node):
     # --- samples --------------------------------------------------------------------------
 
     def _on_sensors(self, msg: JointState) -> None:
+        t_arrival = time.perf_counter()
         try:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             r = self.core.on_sample(list(msg.name), list(msg.position), stamp, self._now())
@@ -255,12 +266,16 @@ class ActiveControllerNode(Node):
             r = self.core.zero_command()
         try:
             self._publish(r, msg.header.stamp)
+            self._latency_s.append(time.perf_counter() - t_arrival)  # callback entry -> command published
             self._report(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error while publishing: {exc}"
 
     def _report(self, r: StepResult) -> None:
+        self._n_reports += 1
+        if r.ok and not r.events and self._n_reports % 100:  # the hot path: nothing to log
+            return
         now = self._now()
         if not r.ok and now - self._last_fault_log > 1.0:
             self._last_fault_log = now

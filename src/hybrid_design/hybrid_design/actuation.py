@@ -91,7 +91,8 @@ class ActuatorMap:
         self.limits = np.array([a.force_limit for a in model.actuators], dtype=float)
         self.pretension = np.array([a.pretension for a in model.actuators], dtype=float)
         self.cos = np.cos(np.deg2rad([a.angle_deg for a in model.actuators]))
-        self.is_tendon = np.array([t == "tendon" for t in self.types])
+        self.is_tendon = np.array([t == "tendon" for t in self.types], dtype=bool)
+        self._any_tendon = bool(self.is_tendon.any())
 
     @property
     def tendon_names(self) -> list[str]:
@@ -134,12 +135,13 @@ class ActuatorMap:
         s = self._vec(s, len(self.names), "story forces s")
         achieved = np.clip(s, -self.limits, self.limits)
         tensions = np.full((len(s), 2), np.nan)
-        for a in np.flatnonzero(self.is_tendon):
-            half = s[a] / (2.0 * self.cos[a])
-            ta = min(max(self.pretension[a] + half, 0.0), self.limits[a])
-            tb = min(max(self.pretension[a] - half, 0.0), self.limits[a])
-            tensions[a] = (ta, tb)
-            achieved[a] = (ta - tb) * self.cos[a]
+        if self._any_tendon:
+            t = self.is_tendon
+            half = s[t] / (2.0 * self.cos[t])
+            ta = np.clip(self.pretension[t] + half, 0.0, self.limits[t])
+            tb = np.clip(self.pretension[t] - half, 0.0, self.limits[t])
+            tensions[t, 0], tensions[t, 1] = ta, tb
+            achieved[t] = (ta - tb) * self.cos[t]
         scale = np.maximum(1.0, np.abs(s))
         saturated = np.abs(achieved - s) > 1e-12 * scale
         return ActuatorCommand(s, achieved, tensions, saturated)
