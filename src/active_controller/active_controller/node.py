@@ -24,20 +24,17 @@ from __future__ import annotations
 import collections
 import contextlib
 import math
-import os
 import sys
 import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_design.actuation import ActuationError, ActuatorMap
 from hybrid_design.design_io import load_design
 from hybrid_design.model import ModelError, load_model
-from hybrid_design.ros_runtime import spin_until_shutdown
+from hybrid_design.ros_runtime import run_node
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -308,27 +305,11 @@ class ActiveControllerNode(Node):
         self.pub_u.publish(f)
 
 
+
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``active-controller``: spin the node on a SingleThreadedExecutor; exit 0 on SIGINT/SIGTERM."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=args)
-    node = None
-    rc = 0
-    try:
-        node = ActiveControllerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except StartupError as exc:
-        print(f"active_controller: cannot start: {exc}", file=sys.stderr)
-        rc = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
+    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
+                    startup_code=1)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ keep-last depth; a deeper reader history lets the middleware buffer while Python
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from typing import Any
@@ -88,34 +87,10 @@ def make_node() -> Any:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``hybrid-record``; exit code 0 on SIGINT/SIGTERM, 2 on bad parameters."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from .ros_runtime import run_node
 
-    from .ros_runtime import spin_until_shutdown
-
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = make_node()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RecordingError, ValueError) as exc:
-        print(f"hybrid_record: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            finally:
-                node.destroy_node()
-        rclpy.try_shutdown()
-    return code
-
+    return run_node(make_node, "hybrid_record", args, startup_errors=(RecordingError, ValueError),
+                    on_close=lambda node: node.close())
 
 if __name__ == "__main__":
     sys.exit(main())

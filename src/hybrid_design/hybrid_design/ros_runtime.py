@@ -7,10 +7,14 @@ set).  All of them mean "exit normally" once the context is no longer ok.
 
 from __future__ import annotations
 
+import os
+import sys
+import time
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 
 
 def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = None,
@@ -24,3 +28,43 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
     except Exception:  # a signal that shut the context down between ok() and the wait set
         if rclpy.ok():
             raise
+
+
+def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
+             startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = 2,
+             done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
+             on_close: Callable[[Node], None] | None = None) -> int:
+    """The ``main()`` of every node of the suite; returns the process exit code.
+
+    Loopback-only DDS discovery unless the caller's environment says otherwise; ``rclpy.init``; the node on a
+    SingleThreadedExecutor until SIGINT/SIGTERM (exit 0) or ``done(node)`` (then ``linger_s`` more seconds so
+    the last reliable messages go out); a ``startup_errors`` exception is printed as ``name: message`` and
+    gives ``startup_code``; ``on_close(node)`` then ``destroy_node`` and ``try_shutdown`` always run.
+    """
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        finished = (lambda: done(node)) if done is not None else None
+        spin_until_shutdown(executor, finished)
+        if linger_s > 0 and finished is not None and finished():
+            end = time.monotonic() + linger_s
+            spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except startup_errors as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        code = startup_code
+    finally:
+        if node is not None:
+            try:
+                if on_close is not None:
+                    on_close(node)
+            finally:
+                node.destroy_node()
+        rclpy.try_shutdown()
+    return code

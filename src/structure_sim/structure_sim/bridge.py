@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import socket
 import sys
 import time
@@ -40,13 +39,11 @@ from collections import OrderedDict
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import AccelStamped
 from hybrid_design.design_io import load_design
 from hybrid_design.model import BuildingModel, ModelError, load_model
-from hybrid_design.ros_runtime import spin_until_shutdown
+from hybrid_design.ros_runtime import run_node
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -306,30 +303,16 @@ class TestbedBridgeNode(Node):
         self.sock.close()
 
 
+def _close(node: TestbedBridgeNode) -> None:
+    print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)
+    node.close()
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``testbed-bridge``; exit code 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = TestbedBridgeNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor, lambda: node.exit_requested)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (StartupError, ModelError, ChannelMapError, ValueError, OSError) as exc:
-        print(f"testbed_bridge: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
-
+    return run_node(TestbedBridgeNode, "testbed_bridge", args,
+                    startup_errors=(StartupError, ModelError, ChannelMapError, ValueError, OSError),
+                    done=lambda node: node.exit_requested, on_close=_close)
 
 if __name__ == "__main__":
     sys.exit(main())

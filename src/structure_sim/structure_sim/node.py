@@ -26,19 +26,16 @@ Parameters (units of the model; SI: m, N, s):
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import AccelStamped
 from hybrid_design.design_io import load_design
 from hybrid_design.model import BuildingModel, ModelError, load_model
-from hybrid_design.ros_runtime import spin_until_shutdown
+from hybrid_design.ros_runtime import run_node
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -329,30 +326,11 @@ class StructureSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``structure-sim``; returns the process exit code (0 on SIGINT/SIGTERM or normal end)."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = StructureSimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor, lambda: node.exit_requested)
-        if node.exit_requested:  # let the last reliable messages go out
-            end = time.monotonic() + 0.3
-            spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (StartupError, ModelError, GroundMotionError, ValueError) as exc:  # bad parameters: clear message
-        print(f"structure_sim: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
-
+    """Entry point of ``structure-sim``; returns the process exit code (0 on SIGINT/SIGTERM or normal end,
+    2 on invalid parameters)."""
+    return run_node(StructureSimNode, "structure_sim", args,
+                    startup_errors=(StartupError, ModelError, GroundMotionError, ValueError),
+                    done=lambda node: node.exit_requested, linger_s=0.3)
 
 if __name__ == "__main__":
     sys.exit(main())
