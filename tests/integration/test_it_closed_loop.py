@@ -12,6 +12,9 @@ Offline reference (no project numerics): M, D, K assembled from the model file; 
 (force zero-order hold, ground first-order hold between samples -- the contract's sampling); the controller
 discretised with ``scipy.signal.cont2discrete(..., 'zoh')``; ``u_k = Cd xc_k + Dd y_k`` applied over
 ``[t_k, t_{k+1})``.  Tolerance: 1e-6 of each signal's peak (round-off is ~1e-12).
+
+Runs for both plants (tests/integration/conftest.py; ``hybrid-testbed`` gets the plant through
+``HYBRID_TESTBED_PLANT``): ``structure-sim``, and ``fake-daq`` (lock-step) behind ``testbed-bridge``.
 """
 
 from __future__ import annotations
@@ -79,7 +82,8 @@ def offline_closed_loop(design_file: Path, ag: np.ndarray, h: float) -> dict[str
                                             np.array(Kc["Dc"])), h, method="zoh")
     assert Kc["outputs"] == [f"floor_{j}.force" for j in range(1, N + 1)]
     x, xc = np.zeros(n), np.zeros(Ad.shape[0])
-    Q, QD, ACC, U = [], [], [], []
+    Q, QD, ACC, ACC_BEFORE, U = [], [], [], [], []
+    u_prev = np.zeros(N)
     for kk in range(ag.size):
         y = C @ x
         u = Cd @ xc + Dd @ y
@@ -87,7 +91,9 @@ def offline_closed_loop(design_file: Path, ag: np.ndarray, h: float) -> dict[str
         Q.append(x[:N].copy())
         QD.append(x[N:].copy())
         ACC.append(Mi @ (u - D @ x[N:] - K @ x[:N]))   # qddot + a_g
+        ACC_BEFORE.append(Mi @ (u_prev - D @ x[N:] - K @ x[:N]))  # ... with the force held before u_k acts
         U.append(u)
+        u_prev = u
         if kk + 1 < ag.size:
             x = Phi @ x + G0[:, :N] @ u + G0[:, N] * ag[kk] + G1[:, N] * (ag[kk + 1] - ag[kk])
     # story forces s with T s = u (story i pushes floor i with +s_i and floor i-1 with -s_i)
@@ -109,8 +115,8 @@ def offline_closed_loop(design_file: Path, ag: np.ndarray, h: float) -> dict[str
         Q0.append(x[:N].copy())
         if kk + 1 < ag.size:
             x = E0[:n, :n] @ x + E0[:n, n] * ag[kk] + E0[:n, n + 1] * (ag[kk + 1] - ag[kk])
-    return {"q": np.array(Q), "qdot": np.array(QD), "abs_acc": np.array(ACC), "u": np.array(U), "s": S,
-            "q_bare": np.array(Q0)}
+    return {"q": np.array(Q), "qdot": np.array(QD), "abs_acc": np.array(ACC), "abs_acc_before": np.array(ACC_BEFORE),
+            "u": np.array(U), "s": S, "q_bare": np.array(Q0)}
 
 
 def drifts(q: np.ndarray) -> np.ndarray:
@@ -118,7 +124,7 @@ def drifts(q: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.timeout(240)
-def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_active_design):
+def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_active_design, plant):
     out = tmp_path / "run"
     cmd = [str(Path(sys.executable).with_name("hybrid-testbed")), "lab-5story-si", "--design", str(lab_active_design),
            "--duration", str(DURATION), "--sample-rate", str(RATE), "--pga-g", str(PGA_G), "--json", "--out", str(out)]
@@ -132,6 +138,7 @@ def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_acti
             proc.communicate()
     assert proc.returncode == 0, stderr
     summary = json.loads(stdout)
+    assert summary["plant"] == plant  # the launcher ran the plant under test
     n = int(DURATION * RATE) + 1
     run = summary["run"]
     assert run["complete"] and run["recorded_samples"] == n, run
@@ -144,7 +151,11 @@ def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_acti
     ag = rec["ground_accel"]
     assert abs(np.max(np.abs(ag)) - PGA_G * 9.80665) < 1e-9  # the record scaled to 0.15 g within these 5 s
     ref = offline_closed_loop(lab_active_design, ag, 1.0 / RATE)
-    for key, ref_key in (("q", "q"), ("qdot", "qdot"), ("abs_acc", "abs_acc"), ("floor_forces", "u"),
+    # The bridge's DAQ measures the response with the sensor frame, i.e. before the answer to sample k acts: its
+    # absolute acceleration at t_k has the force held from sample k-1 (docs/daq_protocol.md, "Difference from the
+    # simulator"); the sim reports it with u_k.  Positions, velocities and forces are the same for both plants.
+    acc_key = "abs_acc_before" if plant == "bridge" else "abs_acc"
+    for key, ref_key in (("q", "q"), ("qdot", "qdot"), ("abs_acc", acc_key), ("floor_forces", "u"),
                          ("story_forces", "s")):
         err = np.max(np.abs(rec[key] - ref[ref_key]))
         peak = np.max(np.abs(ref[ref_key]))

@@ -1,5 +1,8 @@
-"""docs/topic_contract.md at topic level: the running ``structure-sim`` and ``active-controller`` processes offer
-exactly the contract's topics, types, QoS, names and frame ids, and the sensors come at about the configured rate."""
+"""docs/topic_contract.md at topic level: the running plant and ``active-controller`` processes offer exactly the
+contract's topics, types, QoS, names and frame ids, and the sensors come at about the configured rate.
+
+Runs for both plants (tests/integration/conftest.py): ``structure-sim``, and ``fake-daq`` behind ``testbed-bridge``.
+The plant's node name is not part of the contract (``structure_sim`` / ``testbed_bridge``: ``plant_node``)."""
 
 from __future__ import annotations
 
@@ -14,16 +17,17 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 RATE = 200.0
+PLANT = "<plant>"  # the plant's node name, from the plant_node fixture
 CONTRACT = {  # topic: (type, publishing node)
-    "/structure/sensors": ("sensor_msgs/msg/JointState", "structure_sim"),
-    "/structure/ground_acceleration": ("geometry_msgs/msg/AccelStamped", "structure_sim"),
-    "/structure/response": ("sensor_msgs/msg/JointState", "structure_sim"),
+    "/structure/sensors": ("sensor_msgs/msg/JointState", PLANT),
+    "/structure/ground_acceleration": ("geometry_msgs/msg/AccelStamped", PLANT),
+    "/structure/response": ("sensor_msgs/msg/JointState", PLANT),
     "/actuators/command": ("sensor_msgs/msg/JointState", "active_controller"),
     "/actuators/tendon_tension": ("sensor_msgs/msg/JointState", "active_controller"),
     "/controller/floor_forces": ("sensor_msgs/msg/JointState", "active_controller"),
     "/controller/status": ("diagnostic_msgs/msg/DiagnosticArray", "active_controller"),
 }
-SUBSCRIBED = {"/structure/sensors": "active_controller", "/actuators/command": "structure_sim"}
+SUBSCRIBED = {"/structure/sensors": "active_controller", "/actuators/command": PLANT}
 
 
 def _ns(msg) -> int:  # noqa: ANN001
@@ -31,7 +35,7 @@ def _ns(msg) -> int:  # noqa: ANN001
 
 
 @pytest.mark.timeout(90)
-def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_active_design):
+def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_active_design, plant_node):
     model = load_model("lab-5story-si")
     node = observer.node
     qos = QoSProfile(depth=1000)  # reliable + volatile as the contract; deep reader queue (loaded machine)
@@ -52,19 +56,22 @@ def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_activ
     sim = processes("structure-sim", {"design_file": str(lab_active_design), "sample_rate": RATE,
                                       "ground_motion": "el_centro", "pga_g": 0.05, "wait_for_subscribers": 2})
     ctrl = processes("active-controller", {"design_file": str(lab_active_design), "sample_rate": RATE})
-    assert observer.spin_until(lambda: len(got["/structure/sensors"]) >= 10, 40.0), sim.output() + ctrl.output()
+    assert observer.spin_until(lambda: len(got["/structure/sensors"]) >= 10 and len(got["/actuators/command"]) >= 10,
+                               40.0), sim.output() + ctrl.output()
     observer.spin_for(3.0)
     assert sim.alive() and ctrl.alive()
 
     # graph: names, types, publishing/subscribing nodes, QoS reliable + volatile
     names_types = dict(node.get_topic_names_and_types())
     for topic, (typ, pub_node) in CONTRACT.items():
+        pub_node = plant_node if pub_node == PLANT else pub_node
         assert names_types.get(topic) == [typ], (topic, names_types.get(topic))
         infos = [i for i in node.get_publishers_info_by_topic(topic) if i.node_name == pub_node]
         assert len(infos) == 1, (topic, [i.node_name for i in node.get_publishers_info_by_topic(topic)])
         assert infos[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE, topic
         assert infos[0].qos_profile.durability == DurabilityPolicy.VOLATILE, topic
     for topic, sub_node in SUBSCRIBED.items():
+        sub_node = plant_node if sub_node == PLANT else sub_node
         assert sub_node in {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}, topic
     assert "/clock" not in names_types  # wall-clock mode: no /clock
 
@@ -90,8 +97,12 @@ def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_activ
     # any other command is a stale-sensor safe command (zero force, stamped with the controller's clock)
     others = [m for m in got["/actuators/command"] if _ns(m) not in sensor_stamps]
     assert all(not np.any(m.effort) for m in others), [list(m.effort) for m in others][:3]
-    # (tolerant: on 2 shared cores samples can be dropped at depth 10 when a process is starved)
-    assert len(set(cmd_stamps) & sensor_stamps) >= 0.7 * len(sensor_stamps)
+    # (tolerant: on 2 shared cores samples can be dropped at depth 10 when a process is starved).  Counted from the
+    # first answered sample on: on a loaded machine the observer's /actuators/command subscription can match seconds
+    # after its /structure/sensors one (discovery), and the samples before that were answered unseen.
+    first = min(set(cmd_stamps) & sensor_stamps)
+    window = {t for t in sensor_stamps if t >= first}
+    assert len(set(cmd_stamps) & window) >= 0.7 * len(window), (len(set(cmd_stamps) & window), len(window))
     assert {_ns(m) for m in got["/structure/ground_acceleration"]} <= sensor_stamps
     st = got["/controller/status"]
     assert 1 <= len(st) <= 6

@@ -28,6 +28,7 @@ def _get(observer, client, names):  # noqa: ANN001, ANN202
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.sim_only  # reads the structure_sim node's p.* parameters (the bridge's fake DAQ takes p at start)
 @pytest.mark.skipif(not (BIN / "hybrid-design-node").is_file(), reason="hybrid-design-node not installed")
 def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, lab_hybrid_design, lab_active_design_b):
     hyb = load_design(lab_hybrid_design)
@@ -62,7 +63,8 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
                    for i, k in enumerate(MATS))
 
     assert observer.spin_until(k_arrived, 30.0), dnode.output() + ctrl.output()
-    assert "accepted" in dnode.output()
+    # the design node logs the outcome once the answer reached it, possibly just after K is visible in the controller
+    assert observer.spin_until(lambda: "accepted" in dnode.output(), 10.0), dnode.output()
     assert sim.alive() and ctrl.alive() and dnode.alive()
 
 

@@ -858,8 +858,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--discovery-range", default="LOCALHOST", type=str.upper, choices=DISCOVERY_RANGES,
                     help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (SUBNET for a real testbed)")
     ap.add_argument("--plant", choices=PLANTS, default=None,
-                    help=f"plant: structure-sim, or fake-daq behind testbed-bridge (default: the config's, else "
-                    f"${PLANT_ENV}, else sim)")
+                    help=f"plant: structure-sim, or fake-daq behind testbed-bridge (default: ${PLANT_ENV}, else the "
+                    f"config's plant, else sim)")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

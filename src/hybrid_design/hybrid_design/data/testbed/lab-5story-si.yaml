@@ -15,3 +15,5 @@ sample_rate: 500.0      # Hz
 lockstep: true
 lockstep_timeout: 2.0   # wall s
 discretisation: zoh
+plant: sim              # sim (structure-sim) | bridge (fake-daq behind testbed-bridge, loopback UDP); --plant
+record: ''              # FILE.mcap: record the contract topics with hybrid-record; --record

@@ -17,3 +17,5 @@ sample_rate: 25.0       # Hz (samples per normalised time unit; highest structur
 lockstep: true          # sim time, each step waits for the controller: deterministic, faster than real time
 lockstep_timeout: 2.0   # wall s
 discretisation: zoh
+plant: sim              # sim (structure-sim) | bridge (fake-daq behind testbed-bridge, loopback UDP); --plant
+record: ''              # FILE.mcap: record the contract topics with hybrid-record; --record

@@ -1,0 +1,148 @@
+"""``hybrid-testbed --record FILE.mcap``: the MCAP file written by ``hybrid-record`` holds the run the launcher
+recorded, message for message (read with :func:`hybrid_design.recording.read_messages`), and a recorder killed
+with SIGKILL mid-run leaves a readable file with every message up to then.
+
+Set-up as test_it_closed_loop: lab-5story-si, El Centro at 0.15 g, 200 Hz lock-step.  The matching test uses the
+hybrid design (p != 0: a story-1 damper, which the fake DAQ must take from the design file) and also checks the
+recorded response against the offline scipy loop of test_it_closed_loop; it runs for both plants.  The kill test
+needs a longer run and runs for one plant (``HYBRID_IT_PLANT``, default sim).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hybrid_design.recording import read_messages
+from test_it_closed_loop import offline_closed_loop
+
+EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
+RATE = 200.0
+PGA_G = 0.15
+RESPONSE = "/structure/response"
+TOPICS = {"/structure/sensors", "/structure/response", "/structure/ground_acceleration", "/actuators/command",
+          "/controller/floor_forces", "/actuators/tendon_tension"}
+
+
+def _stamp_ns(msg) -> int:  # noqa: ANN001
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _launch(tmp_path: Path, ros_env: dict[str, str], design: Path, duration: float, mcap: Path) -> list[str]:
+    return [EXE, "lab-5story-si", "--design", str(design), "--duration", str(duration), "--sample-rate", str(RATE),
+            "--pga-g", str(PGA_G), "--out", str(tmp_path / "run"), "--record", str(mcap)]
+
+
+def _response_arrays(messages: list) -> dict[str, np.ndarray]:  # noqa: ANN001
+    d = [m.decoded for m in messages]
+    return {"t_ns": np.array([_stamp_ns(m) for m in d], dtype=np.int64),
+            "q": np.array([list(m.position) for m in d]), "qdot": np.array([list(m.velocity) for m in d]),
+            "abs_acc": np.array([list(m.effort) for m in d])}
+
+
+@pytest.mark.timeout(180)
+def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, plant):
+    duration = 2.0
+    n = int(duration * RATE) + 1
+    mcap = tmp_path / "rec" / "run.mcap"
+    proc = subprocess.Popen(_launch(tmp_path, ros_env, lab_hybrid_design, duration, mcap), env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    # the summary table as without --record, and where the file is
+    for row in ("uncontrolled", "passive", "hybrid"):
+        assert re.search(rf"^{row}\s+\d", stdout, re.M), stdout
+    assert f"recording: {mcap}" in stdout, stdout
+    assert f"recording written to {mcap}" in stderr, stderr
+
+    rec = np.load(tmp_path / "run" / "hybrid_run.npz")
+    assert rec["q"].shape[0] == n
+    res = read_messages(mcap)
+    assert res.complete and not res.error, res.error  # SIGINT at the end: summary and footer written
+    assert {m.topic for m in res.messages} == TOPICS
+    resp = res.topic(RESPONSE)
+    assert len(resp) == n and all(m.type_name == "sensor_msgs/JointState" for m in resp)
+    got = _response_arrays(resp)
+    # the same samples, in order, with the same stamps and values (float64 through CDR: exact)
+    np.testing.assert_array_equal(got["t_ns"], np.round(rec["t"] * 1e9).astype(np.int64))
+    assert [m.publish_time_ns for m in resp] == list(got["t_ns"])  # publish time = header.stamp
+    for key in ("q", "qdot", "abs_acc"):
+        np.testing.assert_array_equal(got[key], rec[key], err_msg=key)
+    assert list(resp[0].decoded.name) == [f"floor_{i}" for i in range(1, 6)]
+    # the other evaluation topics too
+    cmds = res.topic("/actuators/command")
+    assert len(cmds) == n
+    np.testing.assert_array_equal(np.array([list(m.decoded.effort) for m in cmds]), rec["story_forces"])
+    ground = res.topic("/structure/ground_acceleration")
+    np.testing.assert_array_equal(np.array([m.decoded.accel.linear.x for m in ground]), rec["ground_accel"])
+    assert len(res.topic("/structure/sensors")) == n
+    # and the run is the design's closed loop (p reached the plant): offline scipy reference
+    ref = offline_closed_loop(lab_hybrid_design, rec["ground_accel"], 1.0 / RATE)
+    err = np.max(np.abs(got["q"] - ref["q"]))
+    assert err <= 1e-6 * np.max(np.abs(ref["q"])), err
+
+
+@pytest.mark.timeout(180)
+def test_recorder_killed_midrun_leaves_readable_prefix(tmp_path, ros_env, lab_active_design):
+    duration = 10.0
+    n = int(duration * RATE) + 1
+    mcap = tmp_path / "rec" / "killed.mcap"
+    proc = subprocess.Popen(_launch(tmp_path, ros_env, lab_active_design, duration, mcap), env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        text, end, pid = "", time.monotonic() + 90.0, None
+        while time.monotonic() < end and "running " not in text:  # start-up log: pids, then "running N samples"
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+            text += line
+        m = re.search(r"hybrid-record \(pid (\d+)\)", text)
+        assert m and "running " in text, text
+        pid = int(m.group(1))
+
+        def flushed() -> int:  # /structure/response messages already in the (unfinished) file
+            return len(read_messages(mcap, [RESPONSE], decode=False).messages) if mcap.is_file() else 0
+
+        end, seen = time.monotonic() + 60.0, 0
+        while time.monotonic() < end and proc.poll() is None and seen < 300:
+            seen = flushed()
+            time.sleep(0.1)  # polling the file's progress (the recorder flushes every 0.25 s)
+        assert seen >= 300, (seen, text)
+        os.kill(pid, signal.SIGKILL)  # no goodbye: no summary, no footer
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    stderr = text + stderr
+    # the run went on without the recorder; the launcher reports the lost recording (exit 1)
+    assert proc.returncode == 1, stderr
+    assert "hybrid_record exited with code -9 during the run" in stderr, stderr
+    rec = np.load(tmp_path / "run" / "hybrid_run.npz")
+    assert rec["q"].shape[0] == n  # the whole run was recorded by the launcher
+
+    res = read_messages(mcap)
+    assert not res.complete  # unterminated file, read linearly up to the last complete record
+    resp = res.topic(RESPONSE)
+    k = len(resp)
+    assert seen <= k < n - 100, (seen, k, n)  # everything flushed before the kill, and the run went on after it
+    got = _response_arrays(resp)
+    # a gap-free prefix of the run, equal to the launcher's samples
+    np.testing.assert_array_equal(got["t_ns"], np.round(rec["t"][:k] * 1e9).astype(np.int64))
+    for key in ("q", "qdot", "abs_acc"):
+        np.testing.assert_array_equal(got[key], rec[key][:k], err_msg=key)
+    # every message before the cut decodes, on every topic
+    assert all(m.decoded is not None for m in res.messages)
+    assert {m.topic for m in res.messages} == TOPICS
