@@ -535,7 +535,7 @@ def graph_ready(node: Any, need_design_node: bool = False, plant_node: str = NOD
 def _spin_for(executor: Any, seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        _spin_once(executor, min(0.05, max(0.0, end - time.monotonic())))
 
 
 def _bridge_log_facts(daq_text: str, bridge_text: str) -> dict[str, Any]:
@@ -584,6 +584,21 @@ def _raise_terminate(signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+_STOP_SIGNAL: list[int] = []  # set by _request_stop while the nodes run
+
+
+def _request_stop(signum: int, _frame: Any) -> None:
+    """Signal handler while the nodes run: only a flag.  A KeyboardInterrupt raised asynchronously could land inside
+    an rclpy (pybind11) call and come out as an unrelated error; the loops raise it themselves (:func:`_spin_once`)."""
+    _STOP_SIGNAL.append(signum)
+
+
+def _spin_once(executor: Any, timeout: float) -> None:
+    executor.spin_once(timeout_sec=timeout)
+    if _STOP_SIGNAL:
+        raise KeyboardInterrupt(f"signal {_STOP_SIGNAL[0]}")
+
+
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
                 workdir: Path, log=print, use_design_node: str = "auto", progress: bool = True) -> RunResult:  # noqa: ANN001
     """Start the children, record the run, stop everything.  Catches Ctrl-C (``interrupted``)."""
@@ -605,7 +620,11 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
     plant_node = NODE_BRIDGE if bridge_mode else NODE_SIM
     record_topics: tuple[str, ...] = ()
     recorder_lost = False
+    _STOP_SIGNAL.clear()
+    old_handlers = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
+        if _STOP_SIGNAL:
+            raise KeyboardInterrupt
         exe_ctrl = _exe("active-controller")
         plant_exes = ("fake-daq", "testbed-bridge") if bridge_mode else ("structure-sim",)
         exe_plant = {name: _exe(name) for name in plant_exes}
@@ -700,7 +719,7 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
         deadline = time.monotonic() + cfg.startup_timeout
         missing = ""
         while True:
-            executor.spin_once(timeout_sec=0.05)
+            _spin_once(executor, 0.05)
             check_children("start-up")
             ok, missing = graph_ready(recorder, plant_node=plant_node, record_topics=record_topics)
             if ok:
@@ -721,7 +740,7 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
                                     + n_samples * 0.05)
         last_progress = time.monotonic()
         while source.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
+            _spin_once(executor, 0.05)
             check_children("run")
             now = time.monotonic()
             if now - t_run > limit:
@@ -762,6 +781,8 @@ def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples
             rclpy.try_shutdown()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
     facts: dict[str, Any] = {}
     if bridge_mode and len(plant) == 2:
         facts = _bridge_log_facts(plant[0].log_path.read_text(errors="replace"),
@@ -819,7 +840,7 @@ def _wait_design_node(recorder: Any, executor: Any, design: Design, dnode: Child
     ok_k = re.compile(r"push of design \S+ \(K\) to \S*active_controller: accepted")
     bad = re.compile(r"push of design \S+ \((p|K)\) to .*(rejected|not available|no answer|failed).*")
     while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
+        _spin_once(executor, 0.05)
         if dnode.poll() not in (None, 0):
             raise ChildFailed(f"hybrid_design_node exited with code {dnode.poll()}:\n{dnode.tail()}")
         text = dnode.log_path.read_text(errors="replace")
@@ -940,7 +961,8 @@ def _report(args: argparse.Namespace, cfg: TestbedConfig, design: Design, design
             ag: np.ndarray, res: RunResult, workdir: Path, log) -> int:  # noqa: ANN001
     rec = res.recorded
     if res.interrupted:
-        log("run interrupted; no summary")
+        log("run interrupted; no summary" + (f"; recording (up to the interruption) written to {res.recording}"
+                                             if res.recording else ""))
         return 0
     dt = 1.0 / cfg.sample_rate
     complete = rec is not None and rec.n == ag.size and rec.complete()
