@@ -15,7 +15,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -29,6 +28,7 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
+from hybrid_design.launcher import free_udp_ports as launcher_free_udp_ports
 from hybrid_design.model import BuildingModel, model_from_dict
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -74,17 +74,7 @@ def channel_map_data(model: BuildingModel) -> dict[str, Any]:
             "actuator_frame": {"channels": 2 * len(acts) + 1, "map": acts}}
 
 
-def free_udp_ports(n: int) -> list[int]:
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
+free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_design.launcher
 
 
 def ros_env(tmp: Path, domain: int) -> dict[str, str]:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import inspect
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -35,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hybrid_design.launcher import free_udp_ports as launcher_free_udp_ports
 
 DOMAIN_FIRST, DOMAIN_LAST = 191, 230
 BIN = Path(sys.executable).parent
@@ -182,18 +182,7 @@ class NodeProcess:
         return self.stop(signal.SIGKILL, timeout=5.0)
 
 
-def free_udp_ports(n: int) -> list[int]:
-    """``n`` distinct loopback UDP ports, free a moment ago."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
+free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_design.launcher
 
 
 #: structure-sim parameters -> fake-daq options (same meaning, docs/daq_protocol.md "Fake DAQ options")
