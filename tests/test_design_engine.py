@@ -68,6 +68,13 @@ def test_passive_mode_says_when_control_is_required(lu):
     high = design_passive(lu, 2.0 * g, starts=3)
     assert high.extra["control_required"] is False
     assert high.verification.hinf_true <= 2.0 * g
+    # the design for the looser spec uses less device capacity than the minimiser of ||T1||inf
+    lo, hi = lu.p_lower, lu.p_upper
+    p_min = lu.p_from_dict(high.extra["p_at_gamma1_passive_min"])
+    assert np.sum((high.p - lo) / (hi - lo)) < np.sum((p_min - lo) / (hi - lo))
+    # independent check of the constraint by a frequency sweep
+    sp = standard_plant(build_plant(lu), high.p)
+    assert hinf_norm_sweep(sp.A, sp.hinf.Bw, sp.hinf.Cz, sp.hinf.Dzw)[0] <= 2.0 * g * (1 + 1e-6)
     assert not high.controller.Dc.any() and high.controller.Ac.size == 0
 
 

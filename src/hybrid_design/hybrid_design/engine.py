@@ -319,7 +319,8 @@ def gamma1_passive_min(model: BuildingModel, starts: int = 6, seed: int = 0) -> 
 
 def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> DesignResult:
     """Passive design (``K = 0``): ``gamma1_passive_min`` with its ``p``, and the least normalised device
-    use ``sum (p_i - lo_i) / (hi_i - lo_i)`` that meets ``gamma1`` (SLSQP from the minimiser).
+    use ``sum (p_i - lo_i) / (hi_i - lo_i)`` that meets ``gamma1`` (bisection along the segment from the lower
+    bounds to the minimiser, then SLSQP from there; a local result).
 
     When no ``p`` in the box meets ``gamma1`` the result carries ``meets_gamma1 = False`` and
     ``control_required = True``; its ``p`` is the one that attains ``gamma1_passive_min``.
@@ -331,7 +332,16 @@ def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> D
     gmin, p_min = gamma1_passive_min(model, starts=starts)
     p = p_min
     if gmin <= gamma1:
-        s0 = (p_min - lo) / width
+        # shrink the minimiser towards the lower bounds: smallest t with ||T1(lo + t (p_min - lo))||inf <= gamma1
+        t_lo, t_hi = 0.0, 1.0
+        for _ in range(40):
+            t = 0.5 * (t_lo + t_hi)
+            if passive_hinf(plant, lo + t * (p_min - lo)) <= gamma1:
+                t_hi = t
+            else:
+                t_lo = t
+        p = lo + t_hi * (p_min - lo)
+        s0 = (p - lo) / width
         cons = [{"type": "ineq", "fun": lambda s: 1.0 - passive_hinf(plant, lo + s * width) / gamma1}]
         r = optimize.minimize(lambda s: float(np.sum(s)), s0, method="SLSQP", bounds=[(0, 1)] * len(lo),
                               constraints=cons, options={"maxiter": 200, "ftol": 1e-9})
