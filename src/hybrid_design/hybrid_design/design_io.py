@@ -92,3 +92,19 @@ def load_design(path: str | Path) -> Design:
     gamma1 = float(data.get("gamma1", float("nan")))
     design_id = str(data.get("design_id", Path(path).stem))
     return Design(model, p, K, inputs, outputs, gamma1, design_id, data)
+
+
+def resolve_model(model_name: str = "", design_file: str = "") -> tuple[BuildingModel, np.ndarray, str, str | None]:
+    """The model (and ``p``) a node runs with: from ``design_file`` when given (its model wins), else the model
+    ``model_name`` (default ``lu-skelton-5story``) with ``p = 0``.
+
+    Returns ``(model, p, source, warning)``; ``warning`` says when ``model_name`` was overridden by the file.
+    """
+    if design_file:
+        design = load_design(design_file)
+        warning = None
+        if model_name and model_name != design.model.name:
+            warning = f"model {model_name!r} ignored: the design file holds model {design.model.name!r}"
+        return design.model, design.p, f"design {design.design_id}", warning
+    model = load_model(model_name or "lu-skelton-5story")
+    return model, np.zeros(len(model.devices)), "parameters", None

@@ -40,8 +40,8 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_design.design_io import load_design
-from hybrid_design.model import BuildingModel, ModelError, load_model
+from hybrid_design.design_io import resolve_model
+from hybrid_design.model import BuildingModel, ModelError
 from hybrid_design.ros_runtime import run_node
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -172,14 +172,10 @@ class TestbedBridgeNode(Node):
         return value
 
     def _load_model(self) -> BuildingModel:
-        name = str(self._param("model", ""))
-        design_file = str(self._param("design_file", ""))
-        if design_file:
-            design = load_design(design_file)
-            if name and name != design.model.name:
-                self.get_logger().warning(f"model {name!r} ignored: the design file holds model {design.model.name!r}")
-            return design.model
-        return load_model(name or "lu-skelton-5story")
+        model, _, _, warning = resolve_model(str(self._param("model", "")), str(self._param("design_file", "")))
+        if warning:
+            self.get_logger().warning(warning)
+        return model
 
     def _warn(self, key: str, text: str) -> None:
         now = time.monotonic()

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_design.design_io import load_design
-from hybrid_design.model import BuildingModel, ModelError, load_model
+from hybrid_design.design_io import resolve_model
+from hybrid_design.model import BuildingModel, ModelError
 from hybrid_design.ros_runtime import run_node
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -147,15 +147,11 @@ class StructureSimNode(Node):
             raise StartupError(f"{name}: expected a number, got {v!r}") from None
 
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
-        name = str(self._param("model", ""))
-        design_file = str(self._param("design_file", ""))
-        if design_file:
-            design = load_design(design_file)
-            if name and name != design.model.name:
-                self.get_logger().warning(f"model {name!r} ignored: the design file holds model {design.model.name!r}")
-            return design.model, design.p, f"design {design.design_id}"
-        model = load_model(name or "lu-skelton-5story")
-        return model, np.zeros(len(model.devices)), "parameters"
+        model, p, source, warning = resolve_model(str(self._param("model", "")),
+                                                  str(self._param("design_file", "")))
+        if warning:
+            self.get_logger().warning(warning)
+        return model, p, source
 
     def _check_device(self, device: str, value: float) -> str | None:
         dev = next(d for d in self.model.devices if d.name == device)
