@@ -262,8 +262,7 @@ class ActiveControllerNode(Node):
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         try:
-            self._publish(r, msg.header.stamp)
-            self._latency_s.append(time.perf_counter() - t_arrival)  # callback entry -> command published
+            self._publish(r, msg.header.stamp, t_arrival)
             self._report(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
@@ -284,7 +283,7 @@ class ActiveControllerNode(Node):
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish(self, r: StepResult, stamp: Any) -> None:
+    def _publish(self, r: StepResult, stamp: Any, t_arrival: float | None = None) -> None:
         cmd = r.actuators
         out = JointState()
         out.header.stamp = stamp
@@ -292,6 +291,8 @@ class ActiveControllerNode(Node):
         out.name = self._actuator_names
         out.effort = [float(v) for v in cmd.achieved]
         self.pub_cmd.publish(out)
+        if t_arrival is not None:  # own latency: sensor callback entry -> command published
+            self._latency_s.append(time.perf_counter() - t_arrival)
         if self.actuators.tendon_names:
             t = JointState()
             t.header = out.header
