@@ -10,8 +10,8 @@ import pytest
 import yaml
 from hybrid_design.engine import design_hybrid, design_passive, gamma1_passive_min, passive_hinf
 from hybrid_design.model import load_model
-from hybrid_design.norms import hinf_norm_sweep
-from hybrid_design.plant import build_plant, standard_plant
+from hybrid_design.plant import build_plant
+from independent import peak_gain, shear_building_loop
 
 D_MAX = 0.12726
 
@@ -48,13 +48,20 @@ def test_hybrid_gamma1000_is_practically_passive(lu):
 def test_passive_threshold_is_a_local_minimum_checked_by_sweep(lu):
     g, p = gamma1_passive_min(lu, starts=3)
     pl = build_plant(lu)
-    sp = standard_plant(pl, p)
-    swept, _ = hinf_norm_sweep(sp.A, sp.hinf.Bw, sp.hinf.Cz, sp.hinf.Dzw)
-    assert abs(swept - g) <= 1e-3 * g  # independent frequency sweep agrees with the Hamiltonian value
-    assert 20.0 < g < 500.0  # between the hybrid-feasible 10 and the paper's passive design's 497
+    swept = peak_gain(*shear_building_loop(lu, p))  # independent model and frequency sweep
+    assert abs(swept - g) <= 1e-3 * g
+    # the paper's gamma1 = 1000 passive design has ||T1||inf ~ 497 (method.md section 7): ours must beat it
+    p_paper = lu.p_from_dict({"story_5.stiffness": 0.0054, "story_4.stiffness": 0.0078, "story_3.stiffness": 0.0096,
+                              "story_2.stiffness": 0.0101, "story_1.stiffness": 0.0088, "story_1.damping": 0.1273})
+    assert abs(peak_gain(*shear_building_loop(lu, p_paper)) - 497) < 5
+    assert g < 497
+    # no corner of the box does better (1024 corners)
+    lo, hi = lu.p_lower, lu.p_upper
+    for bits in range(2 ** len(lo)):
+        corner = np.where([(bits >> i) & 1 for i in range(len(lo))], hi, lo)
+        assert passive_hinf(pl, corner) >= g * (1 - 1e-6)
     # no random perturbation inside the box does better
     rng = np.random.default_rng(0)
-    lo, hi = lu.p_lower, lu.p_upper
     for _ in range(30):
         q = np.clip(p + rng.normal(scale=0.02, size=p.size) * (hi - lo), lo, hi)
         assert passive_hinf(pl, q) >= g * (1 - 1e-6)
@@ -72,9 +79,8 @@ def test_passive_mode_says_when_control_is_required(lu):
     lo, hi = lu.p_lower, lu.p_upper
     p_min = lu.p_from_dict(high.extra["p_at_gamma1_passive_min"])
     assert np.sum((high.p - lo) / (hi - lo)) < np.sum((p_min - lo) / (hi - lo))
-    # independent check of the constraint by a frequency sweep
-    sp = standard_plant(build_plant(lu), high.p)
-    assert hinf_norm_sweep(sp.A, sp.hinf.Bw, sp.hinf.Cz, sp.hinf.Dzw)[0] <= 2.0 * g * (1 + 1e-6)
+    # independent check of the constraint: hand-built model, frequency sweep
+    assert peak_gain(*shear_building_loop(lu, high.p)) <= 2.0 * g * (1 + 1e-6)
     assert not high.controller.Dc.any() and high.controller.Ac.size == 0
 
 
@@ -140,7 +146,7 @@ def test_cli_sweep_trade_off_curve(tmp_path):
     assert all(p["hinf_true"] <= p["gamma1"] for p in pts)
     e = [p["energy_true"] for p in pts]
     assert e[0] > e[1] > e[2] and e[2] < 2e-4
-    assert 20 < s["gamma1_passive_min"] < 500
+    assert s["gamma1_passive_min"] < 497  # beats the paper's passive design (method.md section 7)
     assert (tmp_path / "sweep_tradeoff.png").exists()
 
 

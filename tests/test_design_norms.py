@@ -2,8 +2,9 @@
 
 import numpy as np
 from hybrid_design.model import load_model
-from hybrid_design.norms import h2_norm_squared, hinf_norm, sigma_max
+from hybrid_design.norms import h2_norm_squared, hinf_norm
 from hybrid_design.plant import Controller, build_plant, closed_loop, standard_plant
+from independent import peak_gain
 from scipy import integrate
 
 
@@ -14,14 +15,24 @@ def _random_stable(rng, n=6, m=2, p=3):
 
 
 def test_hinf_norm_matches_dense_frequency_sweep():
+    """Against tests/independent.py's sweep (numpy solves per frequency, no code of hybrid_design.norms)."""
     rng = np.random.default_rng(1)
     for _ in range(5):
         A, B, C, D = _random_stable(rng)
-        val, wpk = hinf_norm(A, B, C, D)
-        w = np.concatenate([np.linspace(0, 50, 20001), wpk + np.linspace(-1e-2, 1e-2, 2001)])
-        sweep = sigma_max(A, B, C, D, np.abs(w)).max()
+        val, _ = hinf_norm(A, B, C, D)
+        sweep = peak_gain(A, B, C, D, n_grid=20000)
         assert sweep <= val * (1 + 1e-7)
         assert val <= sweep * (1 + 1e-4)
+
+
+def test_lightly_damped_peak_found_by_hamiltonian():
+    """A damping ratio of 0.001 hides the peak from a log grid; the Hamiltonian method must still find it."""
+    wn, z = 3.0, 1e-3
+    A = np.array([[0.0, 1.0], [-wn**2, -2 * z * wn]])
+    B, C, D = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1))
+    exact = 1.0 / (2 * z * wn**2 * np.sqrt(1 - z**2))  # peak of 1 / (wn^2 - w^2 + 2 j z wn w)
+    val, w = hinf_norm(A, B, C, D)
+    assert np.isclose(val, exact, rtol=1e-6) and np.isclose(w, wn * np.sqrt(1 - 2 * z**2), rtol=1e-4)
 
 
 def test_h2_norm_matches_frequency_integral():

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from hybrid_design.model import load_model, model_from_dict
-from hybrid_design.norms import h2_norm_squared, hinf_norm, sigma_max
+from hybrid_design.norms import h2_norm_squared, hinf_norm
 from hybrid_design.plant import build_plant, closed_loop, standard_plant
 from hybrid_design.redesign import solve_step_b
 from hybrid_design.synthesis import solve_step_a
+from independent import shear_building_loop
 
 P_PAPER = np.array([0.2002, 0.4292, 0.5, 0.5, 0, 0, 0, 0, 0, 0.1273])  # paper's hybrid p for gamma1 = 10
 
@@ -65,11 +66,22 @@ def test_step_b_keeps_t1_and_lowers_the_bound(lu):
     assert b.h2_bound_sq < a.h2_bound_sq
     assert np.all(b.dp[5:9] == 0)  # d5..d2: their velocities are not both measured (method.md section 5)
     assert np.any(b.dp != 0)
-    # closed-loop invariance checked on the frequency response of T1, not on the matrices
-    c0 = closed_loop(sp, a.controller)
-    c1 = closed_loop(standard_plant(pl, b.dp), b.controller)
-    w = np.array([0.05, 0.2013, 0.5, 0.93, 2.0])
-    np.testing.assert_allclose(sigma_max(c1.A, *c1.hinf, w), sigma_max(c0.A, *c0.hinf, w), rtol=1e-9)
+    # closed-loop invariance, with both loops built independently of hybrid_design.plant (tests/independent.py)
+    A0, B0, C0, D0 = shear_building_loop(m, np.zeros(10), a.controller)
+    A1, B1, C1, D1 = shear_building_loop(m, b.dp, b.controller)
+    for X0, X1 in ((A0, A1), (B0, B1), (C0, C1), (D0, D1)):
+        np.testing.assert_allclose(X1, X0, atol=1e-9 * max(1.0, np.abs(X0).max()))
+    # so P0 still certifies gamma1 for the new design: the H-inf LMI of method.md section 3 with numpy
+    L = np.block([[A1 @ a.P + a.P @ A1.T, B1, a.P @ C1.T], [B1.T, -np.eye(1), D1.T],
+                  [C1 @ a.P, D1, -100.0 * np.eye(C1.shape[0])]])
+    assert np.linalg.eigvalsh(0.5 * (L + L.T)).max() < 0
+    # and the QP's value is the bound trace(C2cl P0 C2cl') of the new controller (z2 = u = Cc~ xc + Dc~ y)
+    n = 10
+    Cy = np.zeros((8, n))
+    Cy[np.arange(5), np.arange(5)] = 1.0
+    Cy[5:, [5, 7, 9]] = np.eye(3)
+    C2 = np.hstack([b.controller.Dc @ Cy, b.controller.Cc])
+    assert np.isclose(np.trace(C2 @ a.P @ C2.T), b.h2_bound_sq, rtol=1e-9)
     # monotonicity: Step A at the new p does no worse than the QP's value
     a1 = solve_step_a(standard_plant(pl, b.dp), 10.0)
     assert a1.h2_bound_sq <= b.h2_bound_sq * (1 + 1e-5)
@@ -78,6 +90,8 @@ def test_step_b_keeps_t1_and_lowers_the_bound(lu):
 def test_step_b_general_E_with_mass_devices():
     """A designable mass gives nonzero E_i: T1 must still be unchanged after the QP."""
     d = load_model("lu-skelton-5story").to_dict()
+    # all velocities measured, so that the mass device is free to move (its V_i acts on every state)
+    d["sensors"]["signals"] = [f"floor_{i}.{q}" for q in ("position", "velocity") for i in range(1, 6)]
     d["devices"] = [{"kind": "mass", "floor": 5, "lower": -0.2, "upper": 0.3},
                     {"kind": "stiffness", "story": 1, "lower": 0, "upper": 0.5},
                     {"kind": "damping", "story": 1, "lower": 0, "upper": 0.12726}]
@@ -87,11 +101,13 @@ def test_step_b_general_E_with_mass_devices():
     sp = standard_plant(pl, p0)
     a = solve_step_a(sp, 10.0)
     b = solve_step_b(pl, p0, a.controller, a.P, m.p_lower, m.p_upper)
-    c0 = closed_loop(sp, a.controller)
-    c1 = closed_loop(standard_plant(pl, p0 + b.dp), b.controller)
-    w = np.array([0.1, 0.3, 1.0])
-    np.testing.assert_allclose(sigma_max(c1.A, *c1.hinf, w), sigma_max(c0.A, *c0.hinf, w), rtol=1e-8)
-    assert b.h2_bound_sq <= a.h2_bound_sq * (1 + 1e-7)
+    assert abs(b.dp[0]) > 1e-4  # the mass really changes: the E_i terms of U_i and V_i are exercised
+    assert b.h2_bound_sq < a.h2_bound_sq
+    # T1 unchanged, both loops built by hand from M, D, K (tests/independent.py), the mass in M
+    A0, B0, C0, D0 = shear_building_loop(m, p0, a.controller)
+    A1, B1, C1, D1 = shear_building_loop(m, p0 + b.dp, b.controller)
+    for X0, X1 in ((A0, A1), (B0, B1), (C0, C1), (D0, D1)):
+        np.testing.assert_allclose(X1, X0, atol=1e-8 * max(1.0, np.abs(X0).max()))
 
 
 def test_noisy_sensors_case_a6_is_strictly_proper():

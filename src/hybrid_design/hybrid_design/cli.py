@@ -18,6 +18,7 @@ import numpy as np
 from .design_io import save_design
 from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
 from .model import ModelError, load_model
+from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
 from .synthesis import SynthesisError
 
@@ -130,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{model.name} {result.mode} gamma1={result.gamma1:g}: energy bound {summary['energy_bound']:.6g}, "
               f"true energy {summary['energy_true']:.6g}, ||T1||inf {summary['hinf_true']:.6g}, "
               f"{summary['iterations']} iterations, {summary['wall_s']:.1f} s", file=sys.stderr)
+    for note in summary.get("notes", []):
+        print(f"hybrid-design: note: {note}", file=sys.stderr)
     if result.mode == "passive" and summary.get("control_required"):
         print(f"control is required: no passive design in the box meets gamma1 = {args.gamma1:g}; the smallest "
               f"gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g}", file=sys.stderr)
@@ -147,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ModelError, ValueError) as exc:
         print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
         return 2
-    except (SynthesisError, DesignError) as exc:
+    except (SynthesisError, RedesignError, DesignError) as exc:
         print(f"hybrid-design: {exc}", file=sys.stderr)
         return 4
 

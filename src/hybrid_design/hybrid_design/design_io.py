@@ -107,4 +107,4 @@ def resolve_model(model_name: str = "", design_file: str = "") -> tuple[Building
             warning = f"model {model_name!r} ignored: the design file holds model {design.model.name!r}"
         return design.model, design.p, f"design {design.design_id}", warning
     model = load_model(model_name or "lu-skelton-5story")
-    return model, np.zeros(len(model.devices)), "parameters", None
+    return model, model.p_from_dict({}), "parameters", None

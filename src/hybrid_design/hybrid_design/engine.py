@@ -20,9 +20,9 @@ import numpy as np
 from scipy import optimize
 
 from .model import BuildingModel, check_p_in_box
-from .norms import h2_norm_squared, hinf_norm, is_stable
+from .norms import h2_norm_squared, hinf_norm, hinf_norm_sweep, is_stable
 from .plant import Controller, DescriptorPlant, build_plant, closed_loop, standard_plant
-from .redesign import solve_step_b
+from .redesign import RedesignError, solve_step_b
 from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a
 
 MODES = ("active", "passive", "hybrid", "sweep")
@@ -170,7 +170,8 @@ def design_active(model: BuildingModel, gamma1: float, p: np.ndarray | None = No
 
 
 def _default_p(model: BuildingModel) -> np.ndarray:
-    return np.clip(np.zeros(len(model.devices)), model.p_lower, model.p_upper)
+    """The bare structure: no added device value (``0`` clipped into each box)."""
+    return model.p_from_dict({})
 
 
 def _hist_entry(k: int, p: np.ndarray, bound: float, gh: float | None, v: Verification, model: BuildingModel,
@@ -196,8 +197,9 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     decreases monotonically as in the plain iteration, only in far fewer SDPs.
 
     Stopping rule: the relative decrease of the bound over the last ``window`` iterations is below
-    ``rtol`` and the QP's step (with scale 1) changes ``p`` by less than ``rtol`` of the box width, or the
-    QP finds no descent at all (``dp = 0``: a stationary point of the iteration).
+    ``rtol`` and the step the iteration would take next (the QP's ``dp`` times the current scale) changes ``p``
+    by less than ``rtol`` of the box width, or the QP finds no descent at all (``dp = 0``: a stationary point
+    of the iteration).
     """
     t_start = time.perf_counter()
     plant = build_plant(model)
@@ -213,8 +215,16 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     k = 0
     bounds = [a.h2_bound_sq]
     best = (p, a)
+    notes: list[str] = []
     for k in range(max_iter):
-        b = solve_step_b(plant, p, a.controller, a.P, lo, hi, solver=solver)
+        try:
+            b = solve_step_b(plant, p, a.controller, a.P, lo, hi, solver=solver)
+        except RedesignError as exc:
+            raise DesignError(f"hybrid iteration {k}: {exc}") from None
+        if k == 0 and b.free_directions == 0:
+            notes.append("no passive parameter can take over any part of the controller (the system-equivalent "
+                         "class is {p0}: e.g. case A6 with noisy sensors, or devices acting only on unmeasured "
+                         "signals), so the hybrid design equals the active design at p0")
         v = verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq)
         entry = _hist_entry(k, p, a.h2_bound_sq, b.h2_bound_sq, v, model, time.perf_counter() - t_it,
                             scale if accelerate else 1.0, True)
@@ -263,7 +273,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
         if progress:
             progress(entry)
     return DesignResult(model, "hybrid", gamma1, p, a.controller, a.h2_bound_sq, v, len(history), converged,
-                        time.perf_counter() - t_start, history)
+                        time.perf_counter() - t_start, history, {"notes": notes} if notes else {})
 
 
 def passive_hinf(plant: DescriptorPlant, p: np.ndarray) -> float:
@@ -330,6 +340,11 @@ def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> D
     lo, hi = model.p_lower, model.p_upper
     width = np.where(hi > lo, hi - lo, 1.0)
     gmin, p_min = gamma1_passive_min(model, starts=starts)
+    sp_min = standard_plant(plant, p_min)
+    g_sweep, _ = hinf_norm_sweep(sp_min.A, sp_min.hinf.Bw, sp_min.hinf.Cz, sp_min.hinf.Dzw)
+    if abs(g_sweep - gmin) > 1e-3 * gmin:
+        raise DesignError(f"passive threshold: Hamiltonian ||T1||inf {gmin:.6g} and frequency sweep {g_sweep:.6g} "
+                          "disagree")
     p = p_min
     if gmin <= gamma1:
         # shrink the minimiser towards the lower bounds: smallest t with ||T1(lo + t (p_min - lo))||inf <= gamma1
@@ -366,7 +381,7 @@ def _sweep_one(args: tuple[dict[str, Any], float, str, int]) -> dict[str, Any]:
     model = model_from_dict(model_data)
     try:
         r = design_hybrid(model, gamma1, solver=solver, max_iter=max_iter)
-    except DesignError as exc:
+    except (DesignError, SynthesisError, RedesignError) as exc:  # one failed point does not stop the sweep
         return {"gamma1": gamma1, "error": str(exc)}
     v = r.verification
     return {"gamma1": gamma1, "energy_bound": r.energy_bound, "energy_true": v.energy_true,

@@ -173,12 +173,13 @@ class BuildingModel:
         return np.array([d.upper for d in self.devices], dtype=float)
 
     def p_from_dict(self, values: dict[str, float] | None) -> np.ndarray:
-        """Passive parameter vector in device order from ``{device_name: value}`` (missing -> 0)."""
+        """Passive parameter vector in device order from ``{device_name: value}`` (a missing device gets no added
+        value, ``0`` clipped into its box)."""
         values = dict(values or {})
         unknown = set(values) - set(self.device_names)
         if unknown:
             raise ModelError(f"p: unknown device name(s) {sorted(unknown)}; allowed: {self.device_names}")
-        p = np.array([float(values.get(n, 0.0)) for n in self.device_names])
+        p = np.array([float(values.get(d.name, min(max(0.0, d.lower), d.upper))) for d in self.devices])
         check_p_in_box(self, p)
         return p
 

@@ -71,7 +71,7 @@ def plot_distribution(result: DesignResult, energy_per_input: list[float], path:
 def plot_frequency_response(result: DesignResult, path: Path) -> Path:
     m = result.model
     plant = build_plant(m)
-    p0 = np.clip(np.zeros(len(m.devices)), m.p_lower, m.p_upper)
+    p0 = m.p_from_dict({})  # the bare structure
     zero = Controller.zero(len(m.control_floors), len(m.sensors))
     cases = [("bare", p0, zero), ("passive only (design p, K = 0)", result.p, zero),
              (f"{result.mode} (design p and K)", result.p, result.controller)]
