@@ -30,8 +30,7 @@ from hybrid_design.evaluation import (
     zero_controller,
 )
 from hybrid_design.model import load_model
-from hybrid_design.norms import hinf_norm_sweep
-from hybrid_design.plant import build_plant, closed_loop, standard_plant
+from independent import peak_gain, shear_building_loop
 from structure_sim.ground_motion import load_record
 
 from hybrid_design import evaluate_cli
@@ -225,8 +224,7 @@ def test_robustness_hinf_is_true_norm_of_perturbed_loop(lu, active, small_eval) 
         f_k = np.array(pm.story_stiffness) / np.array(lu.story_stiffness)
         f_d = np.array(pm.story_damping) / np.array(lu.story_damping)
         assert np.all(np.abs(f_k - 1) <= 0.10) and np.all(np.abs(f_d - 1) <= 0.10) and np.any(f_k != 1)
-        cl = closed_loop(standard_plant(build_plant(pm), active.p), active.controller)
-        hs.append(hinf_norm_sweep(cl.A, *cl.hinf)[0])
+        hs.append(peak_gain(*shear_building_loop(pm, active.p, active.controller)))  # hand-built loop + sweep
     assert rows["active"]["hinf_worst"] == pytest.approx(max(hs), rel=1e-3)
     assert rows["active"]["hinf_nominal"] == pytest.approx(active.verification.hinf_true, rel=1e-6)
     assert perturbed_model(lu, 1, 0.1, 0) == perturbed_model(lu, 1, 0.1, 0)  # seeded
