@@ -158,3 +158,28 @@ def test_cli_unreachable_gamma1_reports_smallest_value():
     assert "smallest reachable value is" in r.stderr
     gmin = float(r.stderr.split("smallest reachable value is")[1].split()[0])
     assert gmin >= np.sqrt(5) - 1e-3
+
+
+@pytest.mark.timeout(300)
+def test_plain_iteration_obeys_the_papers_ordering(lu):
+    """Theorem of method.md section 6 for the plain iteration: gamma_a^{k+1} <= gamma_h^k <= gamma_a^k."""
+    r = design_hybrid(lu, 10.0, accelerate=False, max_iter=3)
+    h = r.history
+    assert len(h) >= 3 and all(e["step_scale"] == 1.0 for e in h)
+    for e, nxt in zip(h, h[1:]):
+        assert e["energy_bound_redesign"] <= e["energy_bound"] * (1 + 1e-7)
+        assert nxt["energy_bound"] <= e["energy_bound_redesign"] * (1 + 1e-5)
+    # method.md: the plain steps are small -- k2 after three steps is far from its final 0.5
+    assert 0 < r.p[lu.device_names.index("story_2.stiffness")] < 0.1
+
+
+@pytest.mark.timeout(300)
+def test_hybrid_in_case_a6_keeps_p0_and_says_why():
+    from hybrid_design.model import model_from_dict
+
+    d = load_model("lu-skelton-5story").to_dict()
+    d["sensors"]["noise"] = 0.01
+    m = model_from_dict(d)
+    r = design_hybrid(m, 10.0)
+    assert np.all(r.p == 0.0) and r.verification.hinf_true <= 10.0
+    assert r.extra["notes"] and "active design" in r.extra["notes"][0]

@@ -267,8 +267,8 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     p, a = best if best[1].h2_bound_sq < a.h2_bound_sq else (p, a)
     v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "hybrid design")
     if not history or history[-1]["p"] != model.p_to_dict(p):
-        entry = _hist_entry(len(history), p, a.h2_bound_sq, None, v, model, time.perf_counter() - t_it, scale,
-                            True)
+        entry = _hist_entry(len(history), p, a.h2_bound_sq, None, v, model, time.perf_counter() - t_it,
+                            scale if accelerate else 1.0, True)
         history.append(entry)
         if progress:
             progress(entry)
