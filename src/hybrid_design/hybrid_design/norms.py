@@ -60,7 +60,6 @@ def hinf_norm(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
     k = int(np.argmax(s))
     glb, wpeak = float(s[k]), float(cand[k])
     glb = max(glb, float(np.linalg.norm(D, 2)))
-    n = A.shape[0]
     for _ in range(max_iter):
         g = (1.0 + 2.0 * rtol) * glb
         R = g * g * np.eye(D.shape[1]) - D.T @ D
@@ -83,7 +82,6 @@ def hinf_norm(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
         if s[k] <= glb:  # round-off: no progress possible
             return g, wpeak
         glb, wpeak = float(s[k]), float(mids[k])
-    del n
     return glb, wpeak
 
 

@@ -220,7 +220,6 @@ def standard_plant(plant: DescriptorPlant, p: np.ndarray) -> StandardPlant:
     Ap = np.linalg.solve(Ep, plant.A(p))
     Bu = np.linalg.solve(Ep, plant.B2)
     nv = plant.Dv.shape[1]
-    ny = plant.M1.shape[0]
     Cy = plant.M1 + plant.M2 @ Ap
     Dyu = plant.M2 @ Bu
     # H-infinity channel: input [w; v]
@@ -237,7 +236,6 @@ def standard_plant(plant: DescriptorPlant, p: np.ndarray) -> StandardPlant:
         Bw2 = np.hstack([plant.h2_input, np.zeros((plant.n, nv))])
         Dyw2 = np.hstack([plant.M2 @ plant.h2_input, plant.Dv])
     h2 = Channel(Bw2, plant.C2, np.zeros((plant.C2.shape[0], Bw2.shape[1])), plant.D22, Dyw2)
-    assert Dyw1.shape[0] == ny
     return StandardPlant(Ap, Bu, Cy, Dyu, hinf, h2, plant.case)
 
 
