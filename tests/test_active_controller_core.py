@@ -382,3 +382,15 @@ def test_actuator_map_is_applied(plant: PlantContext, K10: Controller) -> None:
     np.testing.assert_array_equal(seen[-1], r.u)
     r = c.on_sample(plant.model.sensor_names, [np.nan] * 8, 0.01, 0.01)
     assert r.actuators == "mapped" and np.all(seen[-1] == 0)
+
+
+def test_unstable_controller_rejected_when_required(plant: PlantContext, K10: Controller) -> None:
+    """A controller whose own Ac has a pole in the right half plane (eigenvalues computed with numpy here)."""
+    Ac = K10.Ac + 0.5 * np.eye(K10.Ac.shape[0])
+    assert np.linalg.eigvals(Ac).real.max() > 0
+    bad = Controller(Ac, K10.Bc, K10.Cc, K10.Dc)
+    v = validate_controller(bad, plant, T_SAMPLE, require_stable_controller=True)
+    assert not v.ok and "controller itself is unstable" in v.reason
+    assert validate_controller(K10, plant, T_SAMPLE, require_stable_controller=True).ok  # K10 is stable
+    v = validate_controller(bad, plant, T_SAMPLE)  # not required: judged by the closed loops only
+    assert "controller itself is unstable" not in v.reason

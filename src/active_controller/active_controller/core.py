@@ -225,7 +225,7 @@ class PlantContext:
 
 def validate_controller(K: Controller, plant: PlantContext, T: float, method: str = "zoh",
                         inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
-                        stability_margin: float = 0.0) -> Validation:
+                        stability_margin: float = 0.0, require_stable_controller: bool = False) -> Validation:
     """Check a continuous controller ``K`` before it is run digitally at period ``T`` (s) with ``method``.
 
     Hard checks (any failure gives ``ok=False`` and the reason): ``T`` and ``method`` valid; matrices 2-D
@@ -268,6 +268,10 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     ctrl_max_real = float(np.max(np.linalg.eigvals(Ac).real)) if nc else -math.inf
     info["controller_stable"] = bool(ctrl_max_real < 0)
     info["controller_max_real"] = ctrl_max_real
+    if require_stable_controller and not info["controller_stable"]:
+        return Validation(False, f"the controller itself is unstable (largest pole real part {ctrl_max_real:.6g} 1/s): "
+                                 "it would diverge whenever the loop opens (set require_stable_controller false to "
+                                 "allow it)", info)
     try:
         cl = closed_loop(plant.sp, K)
     except ValueError as exc:
@@ -447,8 +451,10 @@ class ControlCore:
     def __init__(self, plant: PlantContext, K: Controller, sample_period: float, method: str = "zoh",
                  stale_timeout: float | None = None, design_id: str = "", actuator_map: ActuatorMap | None = None,
                  blend_steps: int = 50, inputs: Sequence[str] | None = None,
-                 outputs: Sequence[str] | None = None) -> None:
-        v = validate_controller(K, plant, sample_period, method, inputs, outputs)
+                 outputs: Sequence[str] | None = None, require_stable_controller: bool = False) -> None:
+        self.require_stable_controller = bool(require_stable_controller)
+        v = validate_controller(K, plant, sample_period, method, inputs, outputs,
+                                require_stable_controller=self.require_stable_controller)
         if not v.ok:
             raise ValueError(f"controller {design_id!r} rejected: {v.reason}")
         self.plant = plant
@@ -487,7 +493,7 @@ class ControlCore:
         T = self.T if sample_period is None else sample_period
         method = self.method if method is None else method
         ctx = self.plant if plant is None else plant
-        v = validate_controller(K, ctx, T, method)
+        v = validate_controller(K, ctx, T, method, require_stable_controller=self.require_stable_controller)
         if not v.ok:
             self.counts["rejected_K"] += 1
             return v

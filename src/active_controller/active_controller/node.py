@@ -91,6 +91,8 @@ class ActiveControllerNode(Node):
         if not math.isfinite(rate) or rate <= 0:
             raise StartupError(f"sample_rate: must be a positive number of Hz, got {rate}")
         self.declare_parameter("discretisation", "zoh")
+        # reject controllers that are unstable themselves (they diverge whenever the loop opens)
+        require_stable = bool(self.declare_parameter("require_stable_controller", True).value)
         self.declare_parameter("stale_timeout", 5.0 / rate)
         # the passive parameters the controller is validated against (pushed with K by the design node)
         for name, value in model.p_to_dict(p).items():
@@ -110,7 +112,8 @@ class ActiveControllerNode(Node):
                 raise ValueError(f"stale_timeout: must be > 0 s, got {stale}")
             self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate,
                                     str(self.get_parameter("discretisation").value), stale,
-                                    str(self.get_parameter("design_id").value), self.actuators.command)
+                                    str(self.get_parameter("design_id").value), self.actuators.command,
+                                    require_stable_controller=require_stable)
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -200,6 +203,9 @@ class ActiveControllerNode(Node):
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
+        if "require_stable_controller" in changes:
+            self.core.require_stable_controller = bool(changes["require_stable_controller"])
+            notes.append(f"require_stable_controller {self.core.require_stable_controller}")
         if "stale_timeout" in changes:
             self.core.stale_timeout = float(changes["stale_timeout"])
             self._make_stale_timer()
