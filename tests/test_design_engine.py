@@ -52,7 +52,7 @@ def test_passive_threshold_is_a_local_minimum_checked_by_sweep(lu):
     assert abs(swept - g) <= 1e-3 * g
     # the paper's gamma1 = 1000 passive design has ||T1||inf ~ 497 (method.md section 7): ours must beat it
     p_paper = lu.p_from_dict({"story_5.stiffness": 0.0054, "story_4.stiffness": 0.0078, "story_3.stiffness": 0.0096,
-                              "story_2.stiffness": 0.0101, "story_1.stiffness": 0.0088, "story_1.damping": 0.1273})
+                              "story_2.stiffness": 0.0101, "story_1.stiffness": 0.0088, "story_1.damping": 0.12726})
     assert abs(peak_gain(*shear_building_loop(lu, p_paper)) - 497) < 5
     assert g < 497
     # no corner of the box does better (1024 corners)
