@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -22,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _procs import start, stop
 
 BIN = Path(sys.executable).parent
 ECHO = r"""
@@ -134,20 +134,6 @@ def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, 
             "answered": len(r) / len(keys), "cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
             "send_rate": n / (wall1 - wall0),
             **{k.split(".")[1]: float(v) for k, v in own.items() if k != "latency_us.samples"}}
-
-
-def start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(argv, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, start_new_session=True)
-
-
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def main() -> int:
