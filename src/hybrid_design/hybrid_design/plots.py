@@ -17,6 +17,13 @@ from .norms import sigma_max  # noqa: E402
 from .plant import Controller, build_plant, closed_loop, standard_plant  # noqa: E402
 
 
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_convergence(result: DesignResult, path: Path) -> Path:
     h = result.history
     k = [e["iteration"] for e in h]
@@ -33,10 +40,7 @@ def plot_convergence(result: DesignResult, path: Path) -> Path:
     ax[1].legend()
     ax[1].grid(alpha=0.3)
     fig.suptitle(f"{result.model.name}: {result.mode} design convergence")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_distribution(result: DesignResult, energy_per_input: list[float], path: Path) -> Path:
@@ -62,10 +66,7 @@ def plot_distribution(result: DesignResult, energy_per_input: list[float], path:
     ax[0].set_ylabel("story / floor")
     ax[0].set_yticks(stories)
     fig.suptitle(f"{m.name}: {result.mode}, gamma1 = {result.gamma1:g} ({m.units} units)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_frequency_response(result: DesignResult, path: Path) -> Path:
@@ -90,10 +91,7 @@ def plot_frequency_response(result: DesignResult, path: Path) -> Path:
     ax.set_ylabel("max singular value of T1(jw)")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_tradeoff(rows: list[dict[str, Any]], path: Path, gamma1_passive_min: float | None = None) -> Path:
@@ -107,10 +105,7 @@ def plot_tradeoff(rows: list[dict[str, Any]], path: Path, gamma1_passive_min: fl
     ax.set_ylabel("control energy")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_all(result: DesignResult, energy_per_input: list[float], stem: Path) -> list[Path]:

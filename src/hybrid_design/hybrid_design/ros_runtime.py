@@ -11,8 +11,10 @@ import os
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -68,3 +70,17 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
                 node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def declare_value(node: Node, name: str, default: Any) -> Any:
+    """Declare a start-up parameter and return its value.  Numeric parameters accept any numeric type on the
+    command line (``sample_rate:=500`` or ``500.0``) and are converted to the default's type; a non-numeric
+    value raises ``ValueError`` naming the parameter (the nodes report it and exit 2)."""
+    numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
+    if not numeric:
+        return node.declare_parameter(name, default).value
+    value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+    try:
+        return type(default)(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, got {value!r}") from None

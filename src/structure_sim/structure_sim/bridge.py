@@ -42,8 +42,7 @@ import numpy as np
 from geometry_msgs.msg import AccelStamped
 from hybrid_design.design_io import resolve_model
 from hybrid_design.model import BuildingModel, ModelError
-from hybrid_design.ros_runtime import run_node
-from rcl_interfaces.msg import ParameterDescriptor
+from hybrid_design.ros_runtime import declare_value, run_node
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -64,7 +63,6 @@ from .plant_loop import PlantLoop
 
 DEFAULT_LISTEN_PORT = 50000
 DEFAULT_DAQ_PORT = 50001
-_DYN = ParameterDescriptor(dynamic_typing=True)
 
 
 class StartupError(ValueError):
@@ -162,14 +160,7 @@ class TestbedBridgeNode(Node):
 
     # -- parameters ------------------------------------------------------------------------------
     def _param(self, name: str, default: Any) -> Any:
-        numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
-        value = self.declare_parameter(name, default, _DYN if numeric else ParameterDescriptor()).value
-        if numeric:
-            try:
-                return type(default)(value)
-            except (TypeError, ValueError):
-                raise StartupError(f"{name}: expected a number, got {value!r}") from None
-        return value
+        return declare_value(self, name, default)
 
     def _load_model(self) -> BuildingModel:
         model, _, _, warning = resolve_model(str(self._param("model", "")), str(self._param("design_file", "")))

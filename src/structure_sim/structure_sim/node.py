@@ -34,8 +34,8 @@ import numpy as np
 from geometry_msgs.msg import AccelStamped
 from hybrid_design.design_io import resolve_model
 from hybrid_design.model import BuildingModel, ModelError
-from hybrid_design.ros_runtime import run_node
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from hybrid_design.ros_runtime import declare_value, run_node
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -57,7 +57,6 @@ def _stamp(t: float) -> tuple[int, int]:
     return ns // 1_000_000_000, ns % 1_000_000_000
 
 
-_DYN = ParameterDescriptor(dynamic_typing=True)
 
 
 class StructureSimNode(Node):
@@ -140,11 +139,7 @@ class StructureSimNode(Node):
         return self.declare_parameter(name, default).value
 
     def _dbl(self, name: str, default: float) -> float:
-        v = self.declare_parameter(name, float(default), _DYN).value
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            raise StartupError(f"{name}: expected a number, got {v!r}") from None
+        return declare_value(self, name, float(default))
 
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
         model, p, source, warning = resolve_model(str(self._param("model", "")),
