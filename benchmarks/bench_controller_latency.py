@@ -153,7 +153,7 @@ def main() -> int:
         design = str(tmp / "design.yaml")
         subprocess.run([str(BIN / "hybrid-design"), "--model", "lab-5story-si", "--mode", "active", "--gamma1", "5",
                         "--out", design, "--no-plots", "--quiet"], check=True)
-    from hybrid_design.design_io import load_design
+    from hybrid_common.design_io import load_design
 
     names = load_design(design).model.sensor_names
     rows = []

@@ -15,9 +15,9 @@ import os
 import time
 
 import numpy as np
+from hybrid_common.model import load_model
 from hybrid_design.engine import design_active, design_hybrid
-from hybrid_design.evaluation import DesignSpec, EvalConfig, make_jobs, run_jobs, zero_controller
-from hybrid_design.model import load_model
+from hybrid_testbed.evaluation import DesignSpec, EvalConfig, make_jobs, run_jobs, zero_controller
 
 
 def main() -> None:
@@ -67,7 +67,7 @@ def main() -> None:
     t_start = time.perf_counter() - t
     try:
         t = time.perf_counter()
-        futures = client.map(__import__("hybrid_design.evaluation", fromlist=["run_case"]).run_case, jobs, pure=False)
+        futures = client.map(__import__("hybrid_testbed.evaluation", fromlist=["run_case"]).run_case, jobs, pure=False)
         dask = client.gather(futures)
         t_dask = time.perf_counter() - t
     finally:

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from hybrid_common.model import load_model
 from hybrid_design.engine import design_hybrid
-from hybrid_design.model import load_model
 
 PAPER_ENERGY = 0.3729
 

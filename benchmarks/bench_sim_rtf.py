@@ -96,7 +96,7 @@ def main() -> int:
                     "--out", design, "--no-plots", "--quiet"], check=True)
 
     # core
-    from hybrid_design.design_io import load_design
+    from hybrid_common.design_io import load_design
     from structure_sim.simulation import StructureSimulator
 
     d = load_design(design)

@@ -23,6 +23,6 @@ run() {
 }
 run .venv/bin/python -m pip install --upgrade pip
 run .venv/bin/python -m pip install -r requirements.txt
-run .venv/bin/python -m pip install --no-deps -e src/hybrid_design -e src/structure_sim -e src/active_controller
+run .venv/bin/python -m pip install --no-deps -e src/hybrid_common -e src/hybrid_design -e src/structure_sim -e src/active_controller -e src/hybrid_testbed
 echo "$want" > "$stamp"
 echo "bootstrap: done" >&2

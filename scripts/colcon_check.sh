@@ -8,7 +8,7 @@ cd "$root/ros2_ws"
 source "$root/.venv/bin/activate"
 listing="$(colcon list)"
 echo "$listing"
-for pkg in hybrid_design structure_sim active_controller; do
+for pkg in hybrid_common hybrid_design structure_sim active_controller hybrid_testbed; do
   if ! grep -qE "^${pkg}\s.*\(ros\.ament_python\)" <<<"$listing"; then
     echo "colcon_check: package $pkg is not detected as ros.ament_python" >&2
     exit 1
@@ -16,6 +16,6 @@ for pkg in hybrid_design structure_sim active_controller; do
 done
 colcon build --event-handlers console_cohesion- status- summary+ >/dev/null
 test -f install/hybrid_design/share/ament_index/resource_index/packages/hybrid_design
-find install/hybrid_design -name lu-skelton-5story.yaml | grep -q . || {
+find install/hybrid_common -name lu-skelton-5story.yaml | grep -q . || {
   echo "colcon_check: package data (models) missing from the colcon install" >&2; exit 1; }
 echo "colcon_check: ok"

@@ -1,5 +1,5 @@
 """Independent reference computations for the tests: written from the textbook definitions, sharing no code with
-``hybrid_design.plant`` or ``hybrid_design.norms``.
+``hybrid_common.plant`` or ``hybrid_design.norms``.
 
 * :func:`shear_building_loop` builds the closed loop of method.md section 2 from the model's masses, story
   stiffness/damping and device list directly (M, D, K matrices by hand, state ``[q; qdot]``).

@@ -23,8 +23,8 @@ from active_controller.core import (
     discretise,
     validate_controller,
 )
-from hybrid_design.model import load_model
-from hybrid_design.plant import Controller
+from hybrid_common.model import load_model
+from hybrid_common.plant import Controller
 from hybrid_design.synthesis import solve_step_a
 
 from active_controller import core

@@ -20,9 +20,9 @@ import pytest
 import rclpy
 import scipy.signal as ssig
 from diagnostic_msgs.msg import DiagnosticArray
-from hybrid_design.design_io import controller_to_dict, save_design
-from hybrid_design.model import load_model
-from hybrid_design.plant import Controller, build_plant, standard_plant
+from hybrid_common.design_io import controller_to_dict, save_design
+from hybrid_common.model import load_model
+from hybrid_common.plant import Controller, build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor

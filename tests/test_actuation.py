@@ -1,11 +1,11 @@
-"""Tests of hybrid_design.actuation against hand-computed incidence, tendon and brace cases."""
+"""Tests of hybrid_common.actuation against hand-computed incidence, tendon and brace cases."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from hybrid_design.actuation import ActuationError, ActuatorMap, incidence_matrix
-from hybrid_design.model import load_model, model_from_dict
+from hybrid_common.actuation import ActuationError, ActuatorMap, incidence_matrix
+from hybrid_common.model import load_model, model_from_dict
 
 
 def model(actuators, control_floors=(1, 2, 3)):

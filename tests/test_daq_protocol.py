@@ -9,7 +9,7 @@ import zlib
 
 import numpy as np
 import pytest
-from hybrid_design.model import load_model
+from hybrid_common.model import load_model
 from structure_sim.daq_protocol import (
     ACTUATOR_FRAME,
     DECODE_REASONS,

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from hybrid_common.model import load_model
+from hybrid_common.plant import build_plant
 from hybrid_design.engine import design_hybrid, design_passive, gamma1_passive_min, passive_hinf
-from hybrid_design.model import load_model
-from hybrid_design.plant import build_plant
 from independent import peak_gain, shear_building_loop
 
 D_MAX = 0.12726
@@ -175,7 +175,7 @@ def test_plain_iteration_obeys_the_papers_ordering(lu):
 
 @pytest.mark.timeout(300)
 def test_hybrid_in_case_a6_keeps_p0_and_says_why():
-    from hybrid_design.model import model_from_dict
+    from hybrid_common.model import model_from_dict
 
     d = load_model("lu-skelton-5story").to_dict()
     d["sensors"]["noise"] = 0.01

@@ -4,8 +4,8 @@ import copy
 
 import numpy as np
 import pytest
-from hybrid_design.model import ModelError, builtin_model_names, load_model, model_from_dict
-from hybrid_design.plant import build_plant, standard_plant
+from hybrid_common.model import ModelError, builtin_model_names, load_model, model_from_dict
+from hybrid_common.plant import build_plant, standard_plant
 
 
 def _base() -> dict:

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from hybrid_design.design_io import Design, load_design
+from hybrid_common.design_io import Design, load_design
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically

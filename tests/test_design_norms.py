@@ -1,9 +1,9 @@
 """H-infinity (Hamiltonian) and H2 (Lyapunov) norms against independent frequency-domain computations."""
 
 import numpy as np
-from hybrid_design.model import load_model
+from hybrid_common.model import load_model
+from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
 from hybrid_design.norms import h2_norm_squared, hinf_norm
-from hybrid_design.plant import Controller, build_plant, closed_loop, standard_plant
 from independent import peak_gain
 from scipy import integrate
 

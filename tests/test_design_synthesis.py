@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hybrid_design.model import load_model, model_from_dict
+from hybrid_common.model import load_model, model_from_dict
+from hybrid_common.plant import build_plant, closed_loop, standard_plant
 from hybrid_design.norms import h2_norm_squared, hinf_norm
-from hybrid_design.plant import build_plant, closed_loop, standard_plant
 from hybrid_design.redesign import solve_step_b
 from hybrid_design.synthesis import solve_step_a
 from independent import shear_building_loop
@@ -66,7 +66,7 @@ def test_step_b_keeps_t1_and_lowers_the_bound(lu):
     assert b.h2_bound_sq < a.h2_bound_sq
     assert np.all(b.dp[5:9] == 0)  # d5..d2: their velocities are not both measured (method.md section 5)
     assert np.any(b.dp != 0)
-    # closed-loop invariance, with both loops built independently of hybrid_design.plant (tests/independent.py)
+    # closed-loop invariance, with both loops built independently of hybrid_common.plant (tests/independent.py)
     A0, B0, C0, D0 = shear_building_loop(m, np.zeros(10), a.controller)
     A1, B1, C1, D1 = shear_building_loop(m, b.dp, b.controller)
     for X0, X1 in ((A0, A1), (B0, B1), (C0, C1), (D0, D1)):

@@ -1,4 +1,4 @@
-"""Evaluation (hybrid_design.evaluation / hybrid-evaluate) against offline, independent computations.
+"""Evaluation (hybrid_testbed.evaluation / hybrid-evaluate) against offline, independent computations.
 
 Independent references: the continuous building assembled here by hand from the model's floors (not via
 ``plant.structural_matrices``) and simulated with ``scipy.signal.lsim`` on the same piecewise-linear record
@@ -15,8 +15,9 @@ import math
 import numpy as np
 import pytest
 import scipy.signal as ssig
+from hybrid_common.model import load_model
 from hybrid_design.engine import design_active
-from hybrid_design.evaluation import (
+from hybrid_testbed.evaluation import (
     CRITERIA,
     DesignSpec,
     EvalConfig,
@@ -29,11 +30,10 @@ from hybrid_design.evaluation import (
     story_heights,
     zero_controller,
 )
-from hybrid_design.model import load_model
 from independent import peak_gain, shear_building_loop
 from structure_sim.ground_motion import load_record
 
-from hybrid_design import evaluate_cli
+from hybrid_testbed import evaluate_cli
 
 LU = "lu-skelton-5story"
 RATE = 20.0  # Hz, normalised model (shortest modal period 4.6 s -> > 90 samples per period)
@@ -208,7 +208,7 @@ def test_stepwise_pipeline_equals_linear_path_and_saturation(active) -> None:
     # a strong motion drives the tendons (2 kN, pretension 1 kN, 30 deg) into saturation: stepwise path
     big = simulate_closed_loop(si, a.p, a.controller, ag * 100.0, dt)
     assert big.path == "stepwise" and big.saturated > 0
-    from hybrid_design.actuation import ActuatorMap
+    from hybrid_common.actuation import ActuatorMap
 
     assert np.abs(big.s).max() <= ActuatorMap(si).max_story_force.max() * (1 + 1e-12)
     free = simulate_closed_loop(si, a.p, a.controller, ag * 100.0, dt, saturation=False)
@@ -254,7 +254,7 @@ def test_serial_and_dask_local_cluster_are_bit_identical(lu, active) -> None:
 
 
 def test_cli_design_file_serial(tmp_path, lu, active) -> None:
-    from hybrid_design.design_io import save_design
+    from hybrid_common.design_io import save_design
     from hybrid_design.report import summary_dict
 
     path = tmp_path / "d.yaml"
@@ -271,7 +271,7 @@ def test_cli_design_file_serial(tmp_path, lu, active) -> None:
     names = [r["design"] for r in data["table"]]
     assert names == ["uncontrolled", "hybrid", "passive"]
     assert all(isinstance(data["table"][1][j], float) for j in CRITERIA)
-    from hybrid_design.recording import read_messages
+    from hybrid_testbed.recording import read_messages
 
     res = read_messages(out / "hybrid_el_centro.mcap", ["/structure/response"])
     assert res.complete and len(res.messages) == 201
@@ -304,7 +304,7 @@ def test_cli_requires_a_design_source(capsys) -> None:
 
 def test_unstable_sampled_loop_is_reported_not_simulated(lu) -> None:
     """Positive velocity feedback (negative damping) makes the loop unstable: reported, not simulated."""
-    from hybrid_design.plant import Controller
+    from hybrid_common.plant import Controller
 
     Dc = np.zeros((5, 8))
     for j, f in enumerate((1, 3, 5)):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hybrid_design.recording import (
+from hybrid_testbed.recording import (
     McapRecorder,
     RecordingError,
     mcap_to_csv,
@@ -104,7 +104,7 @@ def test_bad_recorder_input(tmp_path: Path) -> None:
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from hybrid_design.recording import McapRecorder
+    from hybrid_testbed.recording import McapRecorder
     rec = McapRecorder(sys.argv[1], flush_every=50, flush_interval=0.05)
     last = -1
     k = 0

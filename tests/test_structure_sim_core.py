@@ -8,7 +8,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 import scipy.signal
-from hybrid_design.model import ModelError, load_model, model_from_dict
+from hybrid_common.model import ModelError, load_model, model_from_dict
 from structure_sim.simulation import StructureSimulator, continuous_matrices, discretise, simulate
 
 from structure_sim import ground_motion as gmod

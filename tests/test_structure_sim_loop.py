@@ -4,7 +4,7 @@ record timeline."""
 from __future__ import annotations
 
 import numpy as np
-from hybrid_design.model import load_model
+from hybrid_common.model import load_model
 from structure_sim.plant_loop import PlantLoop
 
 MODEL = load_model("lab-5story-si")

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import AccelStamped
-from hybrid_design.actuation import incidence_matrix
-from hybrid_design.model import load_model
+from hybrid_common.actuation import incidence_matrix
+from hybrid_common.model import load_model
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node

@@ -1,4 +1,4 @@
-"""Unit tests of the ROS-free testbed summary numerics (hybrid_design.testbed_summary) and the testbed configs."""
+"""Unit tests of the ROS-free testbed summary numerics (hybrid_testbed.testbed_summary) and the testbed configs."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from hybrid_design.launcher import ConfigError, builtin_configs, load_config
-from hybrid_design.model import load_model
-from hybrid_design.plant import structural_matrices
+from hybrid_common.model import load_model
+from hybrid_common.plant import structural_matrices
+from hybrid_testbed.launcher import ConfigError, builtin_configs, load_config
 from scipy.integrate import solve_ivp
 
-from hybrid_design import testbed_summary as ts
+from hybrid_testbed import testbed_summary as ts
 
 
 def test_drifts_and_metrics_by_hand():

@@ -19,9 +19,8 @@ setup(
     maintainer_email="maintainers@hybrid-structural-control.invalid",
     description="Optimal hybrid passive/active H2/Hinf design (Lu and Skelton 1998): design engine and design node.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["hybrid-design = hybrid_design.cli:main",
-                                      "hybrid-design-node = hybrid_design.node:main",
-                                      "hybrid-testbed = hybrid_design.launcher:main",
-                                      "hybrid-evaluate = hybrid_design.evaluate_cli:main",
-                                      "hybrid-record = hybrid_design.recorder_node:main"]},
+    entry_points={"console_scripts": [
+        "hybrid-design = hybrid_design.cli:main",
+        "hybrid-design-node = hybrid_design.node:main",
+    ]},
 )

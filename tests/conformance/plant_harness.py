@@ -28,8 +28,8 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
-from hybrid_design.launcher import free_udp_ports as launcher_free_udp_ports
-from hybrid_design.model import BuildingModel, model_from_dict
+from hybrid_common.model import BuildingModel, model_from_dict
+from hybrid_testbed.launcher import free_udp_ports as launcher_free_udp_ports
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -74,7 +74,7 @@ def channel_map_data(model: BuildingModel) -> dict[str, Any]:
             "actuator_frame": {"channels": 2 * len(acts) + 1, "map": acts}}
 
 
-free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_design.launcher
+free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_testbed.launcher
 
 
 def ros_env(tmp: Path, domain: int) -> dict[str, str]:

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hybrid_design.actuation import incidence_matrix
-from hybrid_design.design_io import controller_to_dict, save_design
-from hybrid_design.plant import Controller
+from hybrid_common.actuation import incidence_matrix
+from hybrid_common.design_io import controller_to_dict, save_design
+from hybrid_common.plant import Controller
 from plant_harness import (
     BIN,
     FORCE_LIMIT,

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hybrid_design.launcher import free_udp_ports as launcher_free_udp_ports
+from hybrid_testbed.launcher import free_udp_ports as launcher_free_udp_ports
 
 DOMAIN_FIRST, DOMAIN_LAST = 191, 230
 BIN = Path(sys.executable).parent
@@ -182,7 +182,7 @@ class NodeProcess:
         return self.stop(signal.SIGKILL, timeout=5.0)
 
 
-free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_design.launcher
+free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_testbed.launcher
 
 
 #: structure-sim parameters -> fake-daq options (same meaning, docs/daq_protocol.md "Fake DAQ options")
@@ -199,8 +199,8 @@ def bridge_plant_args(sim_params: dict[str, Any], work: Path, listen_port: int, 
                       ) -> tuple[dict[str, Any], list[str]]:
     """(testbed-bridge parameters, fake-daq arguments) for the run ``structure-sim`` would do with ``sim_params``."""
     import yaml
-    from hybrid_design.design_io import load_design
-    from hybrid_design.model import load_model
+    from hybrid_common.design_io import load_design
+    from hybrid_common.model import load_model
 
     prm = dict(sim_params)
     design_file, model_name = str(prm.pop("design_file", "")), str(prm.pop("model", ""))

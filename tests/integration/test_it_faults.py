@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from hybrid_design.model import load_model
+from hybrid_common.model import load_model
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 

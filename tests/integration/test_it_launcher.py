@@ -70,11 +70,11 @@ def test_interrupt_stops_children_and_exits_zero(tmp_path, ros_env, lab_active_d
 
 @pytest.mark.timeout(90)
 def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
-    # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to start (exit 1)
+    # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to start (exit 2)
     r = subprocess.run([EXE, "lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "2",
                         "--duration", "1"], env=ros_env, capture_output=True, text=True, timeout=80)
     assert r.returncode == 1, r.stderr
-    assert "active_controller exited with code 1" in r.stderr and "cannot start" in r.stderr, r.stderr
+    assert "active_controller exited with code 2" in r.stderr and "cannot start" in r.stderr, r.stderr
 
 
 @pytest.mark.timeout(30)

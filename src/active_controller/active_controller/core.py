@@ -2,7 +2,7 @@
 
 Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
 
-Conventions are those of :mod:`hybrid_design.model`: the controller input ``y`` is the vector of measured
+Conventions are those of :mod:`hybrid_common.model`: the controller input ``y`` is the vector of measured
 signals in model order (``model.sensor_names``: floor displacements in m and velocities in m/s relative to
 the ground for SI models, normalised units otherwise); the controller output ``u`` is the vector of
 equivalent floor forces (N, or normalised) in ``model.input_names`` order.  Times are in seconds (one
@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ssig
-from hybrid_design.model import BuildingModel
-from hybrid_design.plant import Controller, StandardPlant, build_plant, closed_loop, standard_plant
+from hybrid_common.model import BuildingModel
+from hybrid_common.plant import Controller, StandardPlant, build_plant, closed_loop, standard_plant
 
 DISCRETISATIONS = ("zoh", "tustin")
 _SCIPY_METHOD = {"zoh": "zoh", "tustin": "bilinear"}
@@ -231,7 +231,7 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     Hard checks (any failure gives ``ok=False`` and the reason): ``T`` and ``method`` valid; matrices 2-D
     and finite; shapes ``Ac (nc, nc)``, ``Bc (nc, ny)``, ``Cc (nu, nc)``, ``Dc (nu, ny)`` with ``ny`` / ``nu``
     the model's sensor / input counts; ``inputs`` / ``outputs`` (if given) equal the model's sensor and input
-    names; the continuous closed loop with the model at ``p`` is stable (``hybrid_design.plant.closed_loop``;
+    names; the continuous closed loop with the model at ``p`` is stable (``hybrid_common.plant.closed_loop``;
     largest real part below ``-stability_margin``); the sampled closed loop (ZOH plant at ``T`` with the
     discretised controller) has spectral radius < 1.  The controller's own stability is reported in ``info``
     only (an optimal H2/H-infinity controller may itself be unstable).

@@ -1,7 +1,7 @@
 """ROS 2 node ``active_controller``: runs the discretised design controller on every sensor sample.
 
 Thin translation layer over :mod:`active_controller.core` (all numerics there) and
-:class:`hybrid_design.actuation.ActuatorMap` (floor forces -> saturated story forces / tendon tensions).
+:class:`hybrid_common.actuation.ActuatorMap` (floor forces -> saturated story forces / tendon tensions).
 Topics, units and QoS follow docs/topic_contract.md:
 
 * subscribes ``/structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
@@ -30,10 +30,12 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hybrid_design.actuation import ActuationError, ActuatorMap
-from hybrid_design.design_io import load_design
-from hybrid_design.model import ModelError, load_model
-from hybrid_design.ros_runtime import run_node
+from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.design_io import load_design
+from hybrid_common.errors import StartupError
+from hybrid_common.model import ModelError, load_model
+from hybrid_common.ros_runtime import run_node
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -55,8 +57,6 @@ SHAPES = tuple(f"{k}_shape" for k in MATRICES)
 K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 
 
-class StartupError(RuntimeError):
-    """The node cannot start: missing/invalid design file, model mismatch or invalid initial parameters."""
 
 
 class ActiveControllerNode(Node):
@@ -87,7 +87,7 @@ class ActiveControllerNode(Node):
         self._actuator_names = list(self.actuators.names)  # message name lists, built once
         self._input_names = list(model.input_names)
         self.declare_parameter("design_id", design.design_id)
-        rate = float(self.declare_parameter("sample_rate", 500.0).value)
+        rate = float(self.declare_parameter("sample_rate", DEFAULT_SAMPLE_RATE_HZ).value)
         if not math.isfinite(rate) or rate <= 0:
             raise StartupError(f"sample_rate: must be a positive number of Hz, got {rate}")
         self.declare_parameter("discretisation", "zoh")
@@ -315,8 +315,7 @@ class ActiveControllerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
-    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
-                    startup_code=1)
+    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,))
 
 
 if __name__ == "__main__":

@@ -14,10 +14,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.design_io import save_design
+from hybrid_common.errors import ExitCode
+from hybrid_common.model import ModelError, load_model
 
-from .design_io import save_design
 from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
-from .model import ModelError, load_model
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
 from .synthesis import SynthesisError
@@ -136,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     if result.mode == "passive" and summary.get("control_required"):
         print(f"control is required: no passive design in the box meets gamma1 = {args.gamma1:g}; the smallest "
               f"gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g}", file=sys.stderr)
-        return 3
+        return ExitCode.INFEASIBLE
     return 0
 
 
@@ -146,13 +147,13 @@ def main(argv: list[str] | None = None) -> int:
         return run(args)
     except InfeasibleGammaError as exc:
         print(f"hybrid-design: {exc}", file=sys.stderr)
-        return 3
+        return ExitCode.INFEASIBLE
     except (ModelError, ValueError) as exc:
         print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.INVALID_INPUT
     except (SynthesisError, RedesignError, DesignError) as exc:
         print(f"hybrid-design: {exc}", file=sys.stderr)
-        return 4
+        return ExitCode.SOLVER_OR_INCOMPLETE
 
 
 if __name__ == "__main__":

@@ -17,11 +17,11 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+from hybrid_common.model import BuildingModel, check_p_in_box
+from hybrid_common.plant import Controller, DescriptorPlant, build_plant, closed_loop, standard_plant
 from scipy import optimize
 
-from .model import BuildingModel, check_p_in_box
 from .norms import h2_norm_squared, hinf_norm, hinf_norm_sweep, is_stable
-from .plant import Controller, DescriptorPlant, build_plant, closed_loop, standard_plant
 from .redesign import RedesignError, solve_step_b
 from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a
 
@@ -375,7 +375,7 @@ def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> D
 
 def _sweep_one(args: tuple[dict[str, Any], float, str, int]) -> dict[str, Any]:
     """One point of the trade-off curve (runs in a worker process)."""
-    from .model import model_from_dict
+    from hybrid_common.model import model_from_dict
 
     model_data, gamma1, solver, max_iter = args
     model = model_from_dict(model_data)

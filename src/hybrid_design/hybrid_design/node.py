@@ -1,6 +1,6 @@
 """ROS 2 node ``hybrid_design``: serves one design and pushes it to the sim and controller nodes.
 
-Thin translation layer: the design comes from a design file (:func:`hybrid_design.design_io.load_design`) or is
+Thin translation layer: the design comes from a design file (:func:`hybrid_common.design_io.load_design`) or is
 computed once at start-up by the engine (:mod:`hybrid_design.engine`); flattening for ROS parameters is
 :func:`hybrid_design.report.ros_params`, the same translation as the ``--params-file`` the CLI writes.
 
@@ -45,6 +45,9 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
+from hybrid_common.errors import ExitCode, StartupError
+from hybrid_common.model import ModelError, load_model
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
@@ -56,19 +59,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from .design_io import Design, controller_to_dict, load_design, save_design
 from .engine import DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive
-from .model import ModelError, load_model
 from .report import ros_params, summary_dict, write_ros_params
 from .synthesis import SynthesisError
 
 NODE_MODES = ("active", "passive", "hybrid")
 MATRICES = ("Ac", "Bc", "Cc", "Dc")
-EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
 
 
-class StartupError(ValueError):
-    """Invalid start-up parameter: the message names it and the allowed range (exit code 2)."""
 
 
 class ControlRequiredError(DesignError):
@@ -383,16 +381,16 @@ def main(args: list[str] | None = None) -> int:
         pass
     except InfeasibleGammaError as exc:
         print(f"hybrid_design: {exc}", file=sys.stderr)
-        code = EXIT_INFEASIBLE
+        code = ExitCode.INFEASIBLE
     except ControlRequiredError as exc:
         print(f"hybrid_design: {exc}", file=sys.stderr)
-        code = EXIT_INFEASIBLE
+        code = ExitCode.INFEASIBLE
     except (StartupError, ModelError, ParameterException, ValueError) as exc:
         print(f"hybrid_design: invalid parameter: {exc}", file=sys.stderr)
-        code = EXIT_INVALID
+        code = ExitCode.INVALID_INPUT
     except (SynthesisError, DesignError) as exc:
         print(f"hybrid_design: {exc}", file=sys.stderr)
-        code = EXIT_SOLVER
+        code = ExitCode.SOLVER_OR_INCOMPLETE
     except Exception:
         if rclpy.ok():
             raise

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-
-from .plant import Controller, DescriptorPlant, closed_loop, standard_plant
+from hybrid_common.plant import Controller, DescriptorPlant, closed_loop, standard_plant
 
 
 class RedesignError(RuntimeError):

@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 import yaml
+from hybrid_common.design_io import controller_to_dict
+from hybrid_common.plant import build_plant, closed_loop, standard_plant
 
-from .design_io import controller_to_dict
 from .engine import DesignResult
-from .plant import build_plant, closed_loop, standard_plant
 
 
 def energy_per_input(result: DesignResult) -> list[float]:

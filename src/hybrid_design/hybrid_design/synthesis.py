@@ -15,8 +15,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-
-from .plant import Controller, StandardPlant, closed_loop
+from hybrid_common.plant import Controller, StandardPlant, closed_loop
 
 STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (method.md section 4)
 

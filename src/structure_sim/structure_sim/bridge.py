@@ -40,9 +40,11 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_design.design_io import resolve_model
-from hybrid_design.model import BuildingModel, ModelError
-from hybrid_design.ros_runtime import declare_value, run_node
+from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.design_io import resolve_model
+from hybrid_common.errors import StartupError
+from hybrid_common.model import BuildingModel, ModelError
+from hybrid_common.ros_runtime import declare_value, run_node
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -61,13 +63,6 @@ from .daq_protocol import (
 )
 from .plant_loop import PlantLoop
 
-DEFAULT_LISTEN_PORT = 50000
-DEFAULT_DAQ_PORT = 50001
-
-
-class StartupError(ValueError):
-    """A parameter is invalid at start; the message names it and the allowed range."""
-
 
 def _stamp(t: float) -> tuple[int, int]:
     ns = round(t * 1e9)
@@ -81,15 +76,15 @@ class TestbedBridgeNode(Node):
         super().__init__("testbed_bridge")
         self.exit_requested = False
         self.model = self._load_model()
-        rate = float(self._param("sample_rate", 500.0))
+        rate = float(self._param("sample_rate", DEFAULT_SAMPLE_RATE_HZ))
         if rate == 0.0:
-            rate = 500.0
+            rate = DEFAULT_SAMPLE_RATE_HZ
         if not (math.isfinite(rate) and rate > 0):
             raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
         self.dt = 1.0 / rate
         allow_remote = bool(self._param("allow_remote", False))
         self.daq_addr = (str(self._param("daq_host", "127.0.0.1")), int(self._param("daq_port", DEFAULT_DAQ_PORT)))
-        listen = (str(self._param("listen_host", "127.0.0.1")), int(self._param("listen_port", DEFAULT_LISTEN_PORT)))
+        listen = (str(self._param("listen_host", "127.0.0.1")), int(self._param("listen_port", DEFAULT_BRIDGE_PORT)))
         for what, (host, port) in (("daq", self.daq_addr), ("listen", listen)):
             if not allow_remote and not is_loopback(host):
                 raise StartupError(f"{what}_host: {host!r} is not a loopback address; set allow_remote:=true "

@@ -34,8 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hybrid_design.actuation import ActuationError, ActuatorMap
-from hybrid_design.model import ModelError, load_model
+from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.errors import ExitCode
+from hybrid_common.model import ModelError, load_model
 
 from .daq_protocol import (
     ACTUATOR_FRAME,
@@ -47,11 +49,8 @@ from .daq_protocol import (
     is_loopback,
     load_channel_map,
 )
-from .ground_motion import G, GroundMotionError, make_ground_motion
+from .ground_motion import GroundMotionError, make_ground_motion
 from .simulation import StructureSimulator
-
-DEFAULT_DAQ_PORT = 50001  # the DAQ listens here for actuator frames
-DEFAULT_BRIDGE_PORT = 50000  # the bridge listens here for sensor frames
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--model", default="lu-skelton-5story", help="built-in model name or model file")
     ap.add_argument("--p", action="append", default=[], metavar="DEVICE=VALUE",
                     help="passive device value, e.g. story_2.stiffness=1e5 (repeatable; default 0)")
-    ap.add_argument("--sample-rate", type=float, default=500.0, help="Hz (0 = the contract default 500 Hz)")
+    ap.add_argument("--sample-rate", type=float, default=DEFAULT_SAMPLE_RATE_HZ, help="Hz (0 = the default 500 Hz)")
     ap.add_argument("--ground-motion", default="el_centro", help="record name, kanai_tajimi, sine, file or none")
     ap.add_argument("--component", default="hor1")
     ap.add_argument("--ground-motion-file", default="")
@@ -102,7 +101,7 @@ class FakeDaq:
         for h in (args.host, args.bridge_host):
             if not is_loopback(h):
                 raise ValueError(f"host {h!r}: the fake DAQ talks to loopback addresses only")
-        rate = args.sample_rate if args.sample_rate != 0 else 500.0
+        rate = args.sample_rate if args.sample_rate != 0 else DEFAULT_SAMPLE_RATE_HZ
         if not (math.isfinite(rate) and rate > 0):
             raise ValueError(f"--sample-rate: must be > 0 Hz, got {rate}")
         for name in ("drop", "duplicate", "reorder", "corrupt"):
@@ -153,7 +152,7 @@ class FakeDaq:
         if a.pga_g > 0:
             if self.model.units != "SI":
                 raise ValueError("--pga-g: only for SI models")
-            pga = a.pga_g * G
+            pga = a.pga_g * G_STD
         _gm, a_k = make_ground_motion(
             a.ground_motion, dt=self.dt, duration=a.duration, pga=pga if pga > 0 else None,
             time_scale=a.time_scale, component=a.component, seed=a.seed, path=a.ground_motion_file,
@@ -307,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         daq = FakeDaq(args)
     except (ValueError, ModelError, GroundMotionError, ChannelMapError, OSError) as exc:
         print(f"fake_daq: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.INVALID_INPUT
 
     def _stop(_sig: int, _frame: Any) -> None:
         daq.stop = True

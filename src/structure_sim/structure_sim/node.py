@@ -1,7 +1,7 @@
 """``structure_sim`` ROS 2 node: the simulated plant of ``docs/topic_contract.md``.
 
 Thin: it translates parameters and messages; numerics live in :mod:`structure_sim.simulation`,
-:mod:`structure_sim.ground_motion`, :mod:`structure_sim.plant_loop` and :mod:`hybrid_design.actuation`.
+:mod:`structure_sim.ground_motion`, :mod:`structure_sim.plant_loop` and :mod:`hybrid_common.actuation`.
 
 Parameters (units of the model; SI: m, N, s):
 
@@ -32,9 +32,11 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_design.design_io import resolve_model
-from hybrid_design.model import BuildingModel, ModelError
-from hybrid_design.ros_runtime import declare_value, run_node
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.design_io import resolve_model
+from hybrid_common.errors import StartupError
+from hybrid_common.model import BuildingModel, ModelError
+from hybrid_common.ros_runtime import declare_value, run_node
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,12 +46,6 @@ from sensor_msgs.msg import JointState
 
 from .ground_motion import GroundMotionError, make_ground_motion
 from .plant_loop import PlantLoop
-
-G_STD = 9.80665  # m/s^2 per g
-
-
-class StartupError(ValueError):
-    """A parameter is invalid at start; the message names it and the allowed range."""
 
 
 def _stamp(t: float) -> tuple[int, int]:
@@ -78,9 +74,9 @@ class StructureSimNode(Node):
             if reason:
                 raise StartupError(reason)
 
-        rate = self._dbl("sample_rate", 500.0)
+        rate = self._dbl("sample_rate", DEFAULT_SAMPLE_RATE_HZ)
         if rate == 0.0:
-            rate = 500.0
+            rate = DEFAULT_SAMPLE_RATE_HZ
         if not (math.isfinite(rate) and rate > 0):
             raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
         self.dt = 1.0 / rate

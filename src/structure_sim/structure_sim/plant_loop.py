@@ -13,8 +13,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from hybrid_design.actuation import ActuationError, ActuatorMap
-from hybrid_design.model import BuildingModel
+from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.model import BuildingModel
 
 from .simulation import Response, StructureSimulator
 

@@ -1,10 +1,10 @@
 """Exact sampled simulation of the shear building with passive devices (ROS-free).
 
-Continuous dynamics (conventions of ``hybrid_design.model``)::
+Continuous dynamics (conventions of ``hybrid_common.model``)::
 
     M qddot + D qdot + K q = f - M 1 a_g          (f: forces on all N floors, a_g: ground acceleration)
 
-with ``(M, D, K) = hybrid_design.plant.structural_matrices(model, p)``.  In state form ``x = [q; qdot]``::
+with ``(M, D, K) = hybrid_common.plant.structural_matrices(model, p)``.  In state form ``x = [q; qdot]``::
 
     xdot = A x + Bf f + Bg a_g,   A = [[0, I], [-M^-1 K, -M^-1 D]],  Bf = [0; M^-1],  Bg = [0; -1]
 
@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from hybrid_design.model import BuildingModel, check_p_in_box
-from hybrid_design.plant import structural_matrices
+from hybrid_common.model import BuildingModel, check_p_in_box
+from hybrid_common.plant import structural_matrices
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Actuator mapping: equivalent floor forces <-> per-story actuator forces (ROS-free, shared by sim and controller).
 
-Conventions are those of :mod:`hybrid_design.model`: an actuator at story ``i`` pushes floor ``i`` with its
+Conventions are those of :mod:`hybrid_common.model`: an actuator at story ``i`` pushes floor ``i`` with its
 horizontal story force ``+s_i`` and floor ``i-1`` with ``-s_i`` (story 1: the ground takes the reaction).  The
 floor forces of all ``N`` floors are ``f = T s`` with ``T`` the ``(N, n_act)`` incidence matrix.
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from hybrid_common.model import BuildingModel
 
 from .evaluation import CRITERIA, CRITERION_NAMES, Evaluation, SimResult, story_heights
-from .model import BuildingModel
 
 _ORDER = ("uncontrolled", "passive", "active", "hybrid")
 _STYLE = {"uncontrolled": dict(color="0.55", lw=0.9), "passive": dict(color="tab:blue", lw=0.9),

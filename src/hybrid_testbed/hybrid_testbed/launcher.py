@@ -14,7 +14,7 @@ From a testbed config (built-in ``lu-skelton-5story`` (default) or ``lab-5story-
    ``/controller/floor_forces`` until the plant ends the record (``exit_on_end``);
 5. stops the children (SIGINT, wait, SIGKILL after a timeout) and prints the summary table: peak/RMS drift, peak
    absolute acceleration, peak/RMS actuator force for the bare building and the passive-only design (both offline,
-   :mod:`hybrid_design.testbed_summary`) and the recorded hybrid run.
+   :mod:`hybrid_testbed.testbed_summary`) and the recorded hybrid run.
 
 The plant (``--plant``, config key ``plant``; the environment variable ``HYBRID_TESTBED_PLANT`` overrides the
 config, ``--plant`` overrides both):
@@ -59,10 +59,12 @@ from typing import Any
 
 import numpy as np
 import yaml
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.design_io import Design, load_design
+from hybrid_common.errors import ExitCode
+from hybrid_common.model import ModelError, load_model
 
 from . import testbed_summary as tsum
-from .design_io import Design, load_design
-from .model import ModelError, load_model
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 NODE_SIM = "structure_sim"
@@ -71,7 +73,6 @@ NODE_CTRL = "active_controller"
 NODE_RECORD = "hybrid_record"
 PLANTS = ("sim", "bridge")
 PLANT_ENV = "HYBRID_TESTBED_PLANT"
-G_STD = 9.80665
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 
 
@@ -89,7 +90,7 @@ class ChildFailed(RuntimeError):
 
 
 def builtin_configs() -> list[str]:
-    root = resources.files("hybrid_design") / "data" / "testbed"
+    root = resources.files("hybrid_testbed") / "data" / "testbed"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
@@ -103,7 +104,7 @@ class TestbedConfig:
     design_mode: str = "hybrid"
     gamma1: float = 10.0
     ground_motion: dict[str, Any] = field(default_factory=dict)
-    sample_rate: float = 500.0
+    sample_rate: float = DEFAULT_SAMPLE_RATE_HZ
     lockstep: bool = True
     lockstep_timeout: float = 2.0
     real_time_factor: float = 1.0
@@ -160,7 +161,7 @@ def load_config(name_or_path: str) -> TestbedConfig:
             raise ConfigError(f"config: file {name_or_path!r} does not exist")
         text, src, base = path.read_text(), str(path), path.resolve().parent
     else:
-        res = resources.files("hybrid_design") / "data" / "testbed" / f"{name_or_path}.yaml"
+        res = resources.files("hybrid_testbed") / "data" / "testbed" / f"{name_or_path}.yaml"
         if not res.is_file():
             raise ConfigError(f"config: {name_or_path!r} is neither a file nor a built-in config ({builtin_configs()})")
         text, src, base = res.read_text(), f"built-in {name_or_path}", Path.cwd()
@@ -185,7 +186,7 @@ def load_config(name_or_path: str) -> TestbedConfig:
         name=str(data.get("name", path.stem)), model=str(data.get("model", "lu-skelton-5story")),
         design_file=dfile, design_mode=str(design.get("mode", "hybrid")),
         gamma1=_pos(design.get("gamma1", 10.0), "design.gamma1"), ground_motion=dict(gm),
-        sample_rate=_pos(data.get("sample_rate", 500.0), "sample_rate"),
+        sample_rate=_pos(data.get("sample_rate", DEFAULT_SAMPLE_RATE_HZ), "sample_rate"),
         lockstep=bool(data.get("lockstep", True)),
         lockstep_timeout=_pos(data.get("lockstep_timeout", 2.0), "lockstep_timeout"),
         real_time_factor=_pos(data.get("real_time_factor", 1.0), "real_time_factor"),
@@ -280,7 +281,7 @@ def ensure_design(cfg: TestbedConfig, workdir: Path, use_cache: bool = True, log
         if not Path(cfg.design_file).is_file():
             raise ConfigError(f"design file {cfg.design_file!r} does not exist")
         return Path(cfg.design_file)
-    from .cli import build_parser, run
+    from hybrid_design.cli import build_parser, run
 
     model = load_model(cfg.model)
     key = hashlib.sha256(json.dumps({"model": model.to_dict(), "mode": cfg.design_mode, "gamma1": cfg.gamma1},
@@ -936,12 +937,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except (ConfigError, ModelError) as exc:
         print(f"hybrid-testbed: invalid input: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.INVALID_INPUT
     except ChildFailed as exc:
         print(f"hybrid-testbed: {exc}", file=sys.stderr)
-        return 4
+        return ExitCode.SOLVER_OR_INCOMPLETE
     except Exception as exc:  # noqa: BLE001 - design engine errors etc.
-        from .engine import InfeasibleGammaError
+        from hybrid_design.engine import InfeasibleGammaError
 
         print(f"hybrid-testbed: {exc}", file=sys.stderr)
         return 3 if isinstance(exc, InfeasibleGammaError) else 4
@@ -981,7 +982,7 @@ def _report(args: argparse.Namespace, cfg: TestbedConfig, design: Design, design
         ag_err = float(np.max(np.abs(rec.ground_accel[ok] - ag[ok]))) if ok.any() else None
     sat = None
     if rec is not None and rec.n:
-        from .actuation import ActuatorMap
+        from hybrid_common.actuation import ActuatorMap
 
         lim = ActuatorMap(design.model).max_story_force
         s = rec.story_forces[np.all(np.isfinite(rec.story_forces), axis=1)]

@@ -404,8 +404,8 @@ _KNOWN_KEYS = {"name", "units", "floors", "devices", "sensors", "control", "perf
 
 
 def builtin_model_names() -> list[str]:
-    """Names of the models shipped in ``hybrid_design/data/models``."""
-    root = resources.files("hybrid_design") / "data" / "models"
+    """Names of the models shipped in ``hybrid_common/data/models``."""
+    root = resources.files("hybrid_common") / "data" / "models"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
@@ -419,7 +419,7 @@ def load_model(name_or_path: str | Path) -> BuildingModel:
             raise ModelError(f"model: file {s!r} does not exist")
         text = path.read_text()
     else:
-        res = resources.files("hybrid_design") / "data" / "models" / f"{s}.yaml"
+        res = resources.files("hybrid_common") / "data" / "models" / f"{s}.yaml"
         if not res.is_file():
             raise ModelError(f"model: {s!r} is neither a file nor a built-in model ({builtin_model_names()})")
         text = res.read_text()

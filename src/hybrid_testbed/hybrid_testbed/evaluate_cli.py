@@ -18,6 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.errors import ExitCode
+from hybrid_common.model import BuildingModel, ModelError, load_model
 
 from .evaluation import (
     DEFAULT_RECORDS,
@@ -31,7 +34,6 @@ from .evaluation import (
     histories,
     zero_controller,
 )
-from .model import BuildingModel, ModelError, load_model
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--perturbations", type=int, default=0, help="robustness draws (0 = none)")
     ap.add_argument("--perturbation-size", type=float, default=0.10, help="relative story k and d perturbation")
     ap.add_argument("--seed", type=int, default=0, help="seed of the perturbation draws")
-    ap.add_argument("--sample-rate", type=float, default=500.0, help="sampled loop rate (Hz)")
+    ap.add_argument("--sample-rate", type=float, default=DEFAULT_SAMPLE_RATE_HZ, help="sampled loop rate (Hz)")
     ap.add_argument("--time-scale", type=float, default=None,
                     help="record time-axis factor (default 1 for SI models, 10 for normalised ones)")
     ap.add_argument("--duration", type=float, default=0.0, help="seconds of each record (after time scaling; 0 = all)")
@@ -83,10 +85,10 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def _designs(args: argparse.Namespace, log: Any) -> tuple[BuildingModel, list[DesignSpec], float]:
-    from .engine import DesignError, InfeasibleGammaError, design_active, design_hybrid
+    from hybrid_design.engine import DesignError, InfeasibleGammaError, design_active, design_hybrid
 
     if args.design is not None:
-        from .design_io import load_design
+        from hybrid_common.design_io import load_design
 
         if not args.design.is_file():
             raise EvaluationError(f"--design: file {str(args.design)!r} does not exist")
@@ -214,17 +216,17 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from .engine import DesignError
-    from .synthesis import SynthesisError
+    from hybrid_design.engine import DesignError
+    from hybrid_design.synthesis import SynthesisError
 
     try:
         return run(args)
     except (EvaluationError, ModelError, ValueError) as exc:
         print(f"hybrid-evaluate: invalid input: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.INVALID_INPUT
     except (SynthesisError, DesignError) as exc:
         print(f"hybrid-evaluate: {exc}", file=sys.stderr)
-        return 4
+        return ExitCode.SOLVER_OR_INCOMPLETE
 
 
 if __name__ == "__main__":

@@ -160,7 +160,7 @@ class McapRecorder:
         self._w = Writer(self._fh, chunk_size=chunk_size, compression=comp[compression])
         from mcap_ros2 import __version__ as ros2_version
 
-        self._w.start(profile="ros2", library=f"hybrid_design.recording (mcap-ros2-support {ros2_version})")
+        self._w.start(profile="ros2", library=f"hybrid_testbed.recording (mcap-ros2-support {ros2_version})")
         if metadata:
             self._w.add_metadata("hybrid_design", {str(k): str(v) for k, v in metadata.items()})
         self.flush_every = int(flush_every)
@@ -415,7 +415,7 @@ def _joint_state(t: float, names: list[str], position: Any = (), velocity: Any =
 
 
 def write_simulation(path: str | Path, model: Any, result: Any, t0_ns: int = 0) -> Path:
-    """Write a :class:`hybrid_design.evaluation.SimResult` as the contract topics (stamps = simulation time;
+    """Write a :class:`hybrid_testbed.evaluation.SimResult` as the contract topics (stamps = simulation time;
     log time = ``t0_ns`` + simulation time).  Sensors are the noise-free measured signals."""
     N = model.n_floors
     floors = [f"floor_{i}" for i in range(1, N + 1)]

@@ -4,7 +4,7 @@ For a design ``(p, K)`` on a model the **sampled** closed loop is simulated exac
 (docs/topic_contract.md, lock-step timing): the structure by :class:`structure_sim.simulation.StructureSimulator`
 (exact discretisation, floor forces zero-order hold, ground acceleration first-order hold), the controller by
 :func:`active_controller.core.discretise` / :class:`active_controller.core.DiscreteController` (ZOH by default),
-the devices by :class:`hybrid_design.actuation.ActuatorMap` (floor forces -> story forces, **device saturation
+the devices by :class:`hybrid_common.actuation.ActuatorMap` (floor forces -> story forces, **device saturation
 applied**: brace limits, tendon tension-only pairs, then the plant's physical clip).  Sample ``k`` measures
 ``y_k``, the command answering it is held over ``[t_k, t_{k+1})``.
 
@@ -59,12 +59,11 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.model import BuildingModel, ModelError, model_from_dict
+from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
+from hybrid_design.norms import hinf_norm, is_stable
 
-from .model import BuildingModel, ModelError, model_from_dict
-from .norms import hinf_norm, is_stable
-from .plant import Controller, build_plant, closed_loop, standard_plant
-
-G = 9.80665
 DEFAULT_RECORDS = ("el_centro", "northridge", "loma_prieta", "san_fernando")
 DEFAULT_SCALES = (0.5, 1.0, 1.5)
 CRITERIA = ("J1", "J2", "J3", "J4", "J5", "J6", "J7", "J8", "J9")
@@ -113,7 +112,7 @@ class EvalConfig:
 
     records: tuple[str, ...] = DEFAULT_RECORDS
     scales: tuple[float, ...] = DEFAULT_SCALES
-    sample_rate: float = 500.0
+    sample_rate: float = DEFAULT_SAMPLE_RATE_HZ
     time_scale: float | None = None
     duration: float = 0.0
     tail: float = 0.0
@@ -258,9 +257,8 @@ def simulate_closed_loop(model: BuildingModel, p: np.ndarray, K: Controller, ag:
                          noise_seed: int = 0) -> SimResult:
     """Simulate the sampled closed loop under ground accelerations ``ag`` (``t_k = k dt``).  See module doc."""
     from active_controller.core import DiscreteController, discretise, sampled_closed_loop
+    from hybrid_common.actuation import ActuationError, ActuatorMap
     from structure_sim.simulation import StructureSimulator
-
-    from .actuation import ActuationError, ActuatorMap
 
     p = np.asarray(p, dtype=float)
     ag = np.asarray(ag, dtype=float).reshape(-1)
@@ -387,7 +385,7 @@ def _rms(x: np.ndarray, axis: int = 0) -> np.ndarray:
 def response_peaks(model: BuildingModel, p: np.ndarray, r: SimResult, heights: np.ndarray) -> dict[str, float]:
     """Raw (un-normalised) peak and RMS quantities of one run (model units)."""
 
-    from .plant import structural_matrices
+    from hybrid_common.plant import structural_matrices
 
     if not r.stable:
         return {k: math.inf for k in ("drift_ratio_peak", "acc_peak", "base_shear_peak", "drift_ratio_rms",
@@ -440,10 +438,10 @@ def normalised_criteria(peaks: dict[str, float], unc: dict[str, float], weight: 
 
 
 def seismic_weight(model: BuildingModel, p: np.ndarray | None = None) -> float:
-    from .plant import structural_matrices
+    from hybrid_common.plant import structural_matrices
 
     M, _, _ = structural_matrices(model, p)
-    return float(G * np.trace(M))
+    return float(G_STD * np.trace(M))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -500,7 +498,7 @@ def run_jobs(jobs: list[dict[str, Any]], scheduler: str = "local", n_workers: in
     """Run cases ``serial``-ly, on a fresh ``LocalCluster`` (``local``: processes, ``n_workers`` = cores, one
     thread each) or on the Dask scheduler at ``scheduler`` (an address like ``tcp://host:8786``).  Results come
     back in job order."""
-    from .parallel import parallel_map
+    from hybrid_design.parallel import parallel_map
 
     return parallel_map(run_case, jobs, scheduler, n_workers,
                         None if progress is None else (lambda i, n, _r: progress(i, n)))
@@ -579,7 +577,7 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
         raise EvaluationError(f"designs: names must be unique and not 'uncontrolled', got {names}")
     for d in designs:
         try:
-            from .model import check_p_in_box
+            from hybrid_common.model import check_p_in_box
 
             check_p_in_box(model, d.p)
         except ModelError as exc:

@@ -18,6 +18,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from .errors import ExitCode, StartupError
+
 
 def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = None,
                         timeout_sec: float = 0.1) -> None:
@@ -33,7 +35,7 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
 
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
-             startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = 2,
+             startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
              done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
              on_close: Callable[[Node], None] | None = None) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
@@ -46,7 +48,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rclpy.init(args=args)
     node = None
-    code = 0
+    code: int = ExitCode.OK
     try:
         node = make_node()
         executor = SingleThreadedExecutor()
@@ -58,7 +60,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
             spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except startup_errors as exc:
+    except (StartupError, *startup_errors) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         code = startup_code
     finally:

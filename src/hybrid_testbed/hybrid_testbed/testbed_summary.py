@@ -1,6 +1,6 @@
 """Summary numerics of a testbed run (ROS-free): response metrics, offline reference runs, recorded-run I/O.
 
-Used by ``hybrid-testbed`` (:mod:`hybrid_design.launcher`).  Conventions are those of :mod:`hybrid_design.model`:
+Used by ``hybrid-testbed`` (:mod:`hybrid_testbed.launcher`).  Conventions are those of :mod:`hybrid_common.model`:
 ``q`` floor displacements relative to the ground (floor 1 first), story ``i`` drift ``q_i - q_{i-1}``
 (``q_0 = 0``), ``abs_acc`` absolute floor accelerations ``qddot + a_g``, ``story_forces`` the horizontal actuator
 story forces ``s`` after saturation (what acts on the structure), ``floor_forces`` the design's ``u``.
@@ -26,8 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from .model import BuildingModel
+from hybrid_common.model import BuildingModel
 
 ROWS = ("uncontrolled", "passive", "hybrid")
 METRICS = ("peak_drift", "rms_drift", "peak_abs_acc", "peak_force", "rms_force")

@@ -87,7 +87,7 @@ def make_node() -> Any:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``hybrid-record``; exit code 0 on SIGINT/SIGTERM, 2 on bad parameters."""
-    from .ros_runtime import run_node
+    from hybrid_common.ros_runtime import run_node
 
     return run_node(make_node, "hybrid_record", args, startup_errors=(RecordingError, ValueError),
                     on_close=lambda node: node.close())

@@ -1,0 +1,95 @@
+"""The topic contract as constants: names, message types, QoS and rates (``docs/topic_contract.md``).
+
+Topic names are **relative** (no leading ``/``): they resolve in the node's namespace, so
+``--ros-args -r __ns:=/lab1`` or a remap moves a whole testbed.  In the default namespace they are the absolute
+names of the document (``structure/sensors`` -> ``/structure/sensors``).  Message types are given as ROS
+type strings (``pkg/msg/Type``) so this module imports no ROS package; :func:`message_class` resolves one.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any
+
+#: Sensor samples, plant -> controller (``sensor_msgs/JointState``, one per sample).
+SENSORS = "structure/sensors"
+#: Ground acceleration ``a_g``, plant -> anyone (``geometry_msgs/AccelStamped``).
+GROUND_ACCELERATION = "structure/ground_acceleration"
+#: True response for evaluation, plant -> anyone (``sensor_msgs/JointState``).
+RESPONSE = "structure/response"
+#: Actuator commands, controller -> plant (``sensor_msgs/JointState``, one per sensor sample).
+COMMAND = "actuators/command"
+#: Commanded tendon tensions, controller -> monitoring.
+TENDON_TENSION = "actuators/tendon_tension"
+#: The design's floor forces ``u``, controller -> monitoring.
+FLOOR_FORCES = "controller/floor_forces"
+#: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``).
+CONTROLLER_STATUS = "controller/status"
+#: Latched id of the design in force, design node -> anyone.
+DESIGN_ID = "hybrid_design/design_id"
+#: Simulation time (global by ROS convention: ``/clock`` is not namespaced).
+CLOCK = "/clock"
+
+#: Node names (the design node pushes to these, relative to its own namespace).
+NODE_SIM = "structure_sim"
+NODE_BRIDGE = "testbed_bridge"
+NODE_CONTROLLER = "active_controller"
+NODE_DESIGN = "hybrid_design"
+NODE_RECORDER = "hybrid_record"
+
+#: QoS of every contract topic: reliable, keep-last, volatile.
+QOS_DEPTH = 10
+#: Status topics' rate (Hz).
+STATUS_RATE_HZ = 1.0
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One row of the contract table."""
+
+    name: str
+    type: str  # ROS type string, e.g. ``sensor_msgs/msg/JointState``
+    publisher: str  # plant, controller, design
+    rate: str  # human-readable rate
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic(SENSORS, "sensor_msgs/msg/JointState", "plant", "sample rate"),
+    Topic(GROUND_ACCELERATION, "geometry_msgs/msg/AccelStamped", "plant", "sample rate"),
+    Topic(RESPONSE, "sensor_msgs/msg/JointState", "plant", "sample rate"),
+    Topic(COMMAND, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
+    Topic(TENDON_TENSION, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
+    Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
+    Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
+    Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
+)
+
+#: name -> ROS type string, for every contract topic.
+TOPIC_TYPES: dict[str, str] = {t.name: t.type for t in TOPICS}
+
+
+def message_class(type_name: str) -> Any:
+    """The Python message class of a ROS type string (``sensor_msgs/msg/JointState``)."""
+    pkg, kind, cls = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), cls)
+
+
+def qos() -> Any:
+    """The contract's QoS profile (reliable, keep-last ``QOS_DEPTH``, volatile)."""
+    from rclpy.qos import QoSProfile
+    return QoSProfile(depth=QOS_DEPTH)
+
+
+def latched_qos() -> Any:
+    """QoS of latched topics (transient local, depth 1)."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    return QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def resolve(namespace: str, name: str) -> str:
+    """The absolute name of a relative contract name in ``namespace`` (``/lab1`` + ``structure/sensors``)."""
+    if name.startswith("/"):
+        return name
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{name}"

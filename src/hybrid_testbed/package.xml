@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>hybrid_testbed</name>
+  <version>0.1.0</version>
+  <description>Bringup for the hybrid structural control suite: launcher, configs, evaluation, recording.</description>
+  <maintainer email="maintainers@hybrid-structural-control.invalid">Hybrid structural control maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>hybrid_common</exec_depend>
+  <exec_depend>hybrid_design</exec_depend>
+  <exec_depend>structure_sim</exec_depend>
+  <exec_depend>active_controller</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
