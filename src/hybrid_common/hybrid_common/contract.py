@@ -28,6 +28,8 @@ FLOOR_FORCES = "controller/floor_forces"
 CONTROLLER_STATUS = "controller/status"
 #: Latched id of the design in force, design node -> anyone.
 DESIGN_ID = "hybrid_design/design_id"
+#: Latched result of the design node's last push (``std_msgs/String`` holding JSON, see ``PUSH_STATUS_KEYS``).
+PUSH_STATUS = "hybrid_design/push_status"
 #: Simulation time (global by ROS convention: ``/clock`` is not namespaced).
 CLOCK = "/clock"
 
@@ -63,7 +65,21 @@ TOPICS: tuple[Topic, ...] = (
     Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
+    Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),
 )
+
+#: The JSON of ``PUSH_STATUS``: ``{"design_id": str, "complete": bool, "targets": {"p": T, "K": T}}`` with
+#: ``T = {"node": absolute node name, "state": "accepted" | "rejected" | "unavailable" | "skipped",
+#: "reason": str}``; ``complete`` is true once every target that is not skipped has answered.
+PUSH_STATUS_KEYS = ("design_id", "complete", "targets")
+
+#: The plant summary file (``summary_file`` parameter of ``structure_sim`` and ``testbed_bridge``,
+#: ``--summary-file`` of ``fake-daq``): JSON written atomically (temp file + rename) when the record ends or the
+#: node exits, with at least ``{"node": str, "samples": int, "lockstep_timeouts": int, "commands": {"accepted":
+#: int, "malformed": int, "clipped": int}, "watchdog": {"episodes": int, "samples_zero_force": int}}`` (the
+#: bridge: no ``samples``/``lockstep_timeouts`` of its own, those are the DAQ's; the fake DAQ: no
+#: ``commands.malformed``/``clipped``, those are the bridge's).  The launcher reads the run's facts from it.
+PLANT_SUMMARY_KEYS = ("node", "samples", "lockstep_timeouts", "commands", "watchdog")
 
 #: name -> ROS type string, for every contract topic.
 TOPIC_TYPES: dict[str, str] = {t.name: t.type for t in TOPICS}
