@@ -81,6 +81,23 @@ PUSH_STATUS_KEYS = ("design_id", "complete", "targets")
 #: ``commands.malformed``/``clipped``, those are the bridge's).  The launcher reads the run's facts from it.
 PLANT_SUMMARY_KEYS = ("node", "samples", "lockstep_timeouts", "commands", "watchdog")
 
+#: The plant's own full-rate record (``record_file`` parameter of ``structure_sim``, ``--record-file`` of
+#: ``fake-daq``): an ``.npz`` written when the record ends or the node exits, one row per sample ``k`` taken:
+#: ``t`` (n,) sample time (s); ``q``, ``qdot`` (n, N) floor displacement/velocity relative to the ground;
+#: ``accel_abs`` (n, N) absolute floor acceleration (over ``[t_k, t_k+1)`` with the force applied there);
+#: ``a_g`` (n,) ground acceleration; ``force`` (n, n_act) the story force actually applied over
+#: ``[t_k, t_k+1)`` (N, after clipping and the watchdog); ``command_index`` (n,) int, the index of the sensor
+#: sample whose command produced that force (-1: none, zero force).  Model units throughout.
+PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_index")
+
+#: Real-time accounting, counted on the plant side (where the force is applied), in the plant summary file as
+#: ``"realtime": {...}`` with these keys.  A command answering sample ``k`` is *on time* when it is applied
+#: before sample ``k+1`` is taken, *late* when it is applied later, *missing* when it never is;
+#: ``max_command_age_samples`` is the largest ``k - command_index`` over the run; ``safe_hold_episodes`` counts
+#: the watchdog episodes (no fresh command within the timeout -> zero force).
+REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
+                 "max_command_age_samples", "safe_hold_episodes", "plant_real_time_factor", "plant_cpu_percent")
+
 #: name -> ROS type string, for every contract topic.
 TOPIC_TYPES: dict[str, str] = {t.name: t.type for t in TOPICS}
 
