@@ -7,10 +7,14 @@ set).  All of them mean "exit normally" once the context is no longer ok.
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import io
 import os
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -19,6 +23,30 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 
 from .errors import ExitCode, StartupError
+
+
+def clean_stale_shm() -> str | None:
+    """Remove Fast DDS shared-memory files left by killed processes (``/dev/shm/fastrtps_*``), with Fast DDS's
+    own clean-up (the ``fastdds shm clean`` tool shipped beside the interpreter: a port or segment whose lock
+    file no process holds is a zombie).  Live ports and segments are locked by their owners and are kept.
+
+    Returns the tool's one-paragraph report, or ``None`` when the tool is not installed or not applicable.
+    """
+    tool = Path(sys.prefix) / "tools" / "fastdds" / "shm" / "clean.py"
+    if os.name != "posix" or not tool.is_file() or not Path("/dev/shm").is_dir():
+        return None
+    try:
+        spec = importlib.util.spec_from_file_location("_fastdds_shm_clean", tool)
+        if spec is None or spec.loader is None:
+            return None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            module.Clean().run()
+        return out.getvalue()
+    except Exception:  # never let a clean-up failure stop a node from starting
+        return None
 
 
 def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = None,
@@ -40,12 +68,14 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
              on_close: Callable[[Node], None] | None = None) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
-    Loopback-only DDS discovery unless the caller's environment says otherwise; ``rclpy.init``; the node on a
-    SingleThreadedExecutor until SIGINT/SIGTERM (exit 0) or ``done(node)`` (then ``linger_s`` more seconds so
-    the last reliable messages go out); a ``startup_errors`` exception is printed as ``name: message`` and
+    Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
+    shared-memory files removed (:func:`clean_stale_shm`); ``rclpy.init``; the node on a SingleThreadedExecutor
+    until SIGINT/SIGTERM (exit 0) or ``done(node)`` (then ``linger_s`` more seconds so the last reliable messages
+    go out); a :class:`StartupError` or ``startup_errors`` exception is printed as ``name: message`` and
     gives ``startup_code``; ``on_close(node)`` then ``destroy_node`` and ``try_shutdown`` always run.
     """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    clean_stale_shm()
     rclpy.init(args=args)
     node = None
     code: int = ExitCode.OK

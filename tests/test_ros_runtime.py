@@ -1,0 +1,33 @@
+"""hybrid_common.ros_runtime: Fast DDS zombie shared-memory clean-up at start-up."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import secrets
+from pathlib import Path
+
+import pytest
+from hybrid_common.ros_runtime import clean_stale_shm
+
+SHM = Path("/dev/shm")
+
+
+@pytest.mark.skipif(not SHM.is_dir() or clean_stale_shm() is None, reason="no /dev/shm or no Fast DDS tool")
+def test_zombie_segment_removed_live_segment_kept():
+    # a segment is a file plus its "_el" lock file; the owner holds a lock on the lock file while alive
+    zombie, live = (SHM / f"fastrtps_{secrets.token_hex(8)}" for _ in range(2))
+    for seg in (zombie, live):
+        seg.write_bytes(b"\0" * 16)
+        Path(f"{seg}_el").write_bytes(b"")
+    fd = os.open(f"{live}_el", os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # what a live Fast DDS process holds
+        report = clean_stale_shm()
+        assert report is not None and "zombie segments cleaned" in report
+        assert not zombie.exists() and not Path(f"{zombie}_el").exists(), "the zombie segment was not removed"
+        assert live.exists() and Path(f"{live}_el").exists(), "a live (locked) segment was removed"
+    finally:
+        os.close(fd)
+        for f in (live, Path(f"{live}_el"), zombie, Path(f"{zombie}_el")):
+            f.unlink(missing_ok=True)
