@@ -1,0 +1,193 @@
+"""Serialized CDR for the hot path's one message type, ``sensor_msgs/msg/JointState`` (ROS-free).
+
+rclpy publishes a ``bytes`` object as an already-serialized message and delivers one to a ``raw=True``
+subscription; both skip the Python <-> C message conversion, which costs more than the control law itself.
+This module is the encoder/decoder for that: XCDR1 little-endian (encapsulation ``00 01 00 00``) as Fast DDS
+and every ROS 2 middleware write it, alignment counted from the first byte after the 4-byte encapsulation
+header.  ``tests/test_cdr.py`` checks it byte for byte against ``rclpy.serialization``.
+
+Layout of ``JointState``: ``header`` (``stamp.sec`` int32, ``stamp.nanosec`` uint32, ``frame_id`` string),
+``name`` (sequence of strings), ``position``, ``velocity``, ``effort`` (sequences of float64).  A string is a
+uint32 length counting its terminating NUL, the bytes and the NUL; a sequence is a uint32 count then its
+elements; float64 elements are aligned to 8.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrError(ValueError):
+    """A serialized message that is not a well-formed ``JointState``."""
+
+
+def _align(offset: int, n: int) -> int:
+    """``offset`` (counted from the encapsulation header's end) rounded up to a multiple of ``n``."""
+    return (offset + n - 1) // n * n
+
+
+def _string(buf: bytearray, text: str) -> None:
+    data = text.encode() + b"\0"
+    buf += b"\0" * (_align(len(buf) - 4, 4) - (len(buf) - 4))
+    buf += _U32.pack(len(data)) + data
+
+
+def _doubles(buf: bytearray, values: Sequence[float] | np.ndarray) -> int:
+    """Append a float64 sequence; returns the buffer offset of its first element."""
+    arr = np.asarray(values, dtype="<f8")
+    buf += b"\0" * (_align(len(buf) - 4, 4) - (len(buf) - 4))
+    buf += _U32.pack(arr.size)
+    if arr.size:
+        buf += b"\0" * (_align(len(buf) - 4, 8) - (len(buf) - 4))
+    start = len(buf)
+    buf += arr.tobytes()
+    return start
+
+
+def _encode(sec: int, nanosec: int, frame_id: str, names: Sequence[str], position: Sequence[float],
+            velocity: Sequence[float], effort: Sequence[float]) -> tuple[bytearray, dict[str, int]]:
+    buf = bytearray(ENCAPSULATION)
+    buf += _STAMP.pack(sec, nanosec)
+    _string(buf, frame_id)
+    buf += b"\0" * (_align(len(buf) - 4, 4) - (len(buf) - 4))
+    buf += _U32.pack(len(names))
+    for n in names:
+        _string(buf, n)
+    offsets = {field: _doubles(buf, seq) for field, seq in
+               (("position", position), ("velocity", velocity), ("effort", effort))}
+    return buf, offsets
+
+
+def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
+                       position: Sequence[float] = (), velocity: Sequence[float] = (),
+                       effort: Sequence[float] = ()) -> bytes:
+    """One ``JointState`` as serialized CDR (the general, allocating encoder)."""
+    return bytes(_encode(sec, nanosec, frame_id, names, position, velocity, effort)[0])
+
+
+class JointStateTemplate:
+    """A pre-built ``JointState`` with fixed ``frame_id`` and names and one float64 field filled per message.
+
+    ``field`` is ``position`` or ``effort`` (the other sequences are empty).  :meth:`encode` writes the stamp
+    and the values into a preallocated buffer and returns it as ``bytes``: one copy, no per-message encoding.
+    """
+
+    def __init__(self, frame_id: str, names: Sequence[str], field: str = "effort") -> None:
+        if field not in ("position", "effort"):
+            raise ValueError(f"field: must be 'position' or 'effort', got {field!r}")
+        self.n = len(names)
+        seqs = {"position": (), "velocity": (), "effort": ()}
+        seqs[field] = np.zeros(self.n)
+        self._buf, offsets = _encode(0, 0, frame_id, list(names), seqs["position"], seqs["velocity"],
+                                     seqs["effort"])
+        self._offset = offsets[field]
+        self._view = np.frombuffer(self._buf, dtype="<f8", count=self.n, offset=self._offset)
+
+    def encode(self, sec: int, nanosec: int, values: np.ndarray | Sequence[float]) -> bytes:
+        """The serialized message with this stamp and these ``n`` values."""
+        _STAMP.pack_into(self._buf, 4, sec, nanosec)
+        self._view[:] = values
+        return bytes(self._buf)
+
+
+@dataclass(frozen=True)
+class DecodedJointState:
+    """A decoded ``JointState``; the float arrays are read-only views into the message bytes."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    names: list[str]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+def _read_string(data: bytes, off: int) -> tuple[str, int]:
+    off = 4 + _align(off - 4, 4)
+    if off + 4 > len(data):
+        raise CdrError("string length beyond the end of the message")
+    (n,) = _U32.unpack_from(data, off)
+    off += 4
+    if n == 0 or off + n > len(data) or data[off + n - 1] != 0:
+        raise CdrError("malformed string")
+    return data[off:off + n - 1].decode("utf-8", errors="replace"), off + n
+
+
+def _read_doubles(data: bytes, off: int) -> tuple[np.ndarray, int]:
+    off = 4 + _align(off - 4, 4)
+    if off + 4 > len(data):
+        raise CdrError("sequence length beyond the end of the message")
+    (n,) = _U32.unpack_from(data, off)
+    off += 4
+    if n == 0:
+        return np.empty(0), off
+    off = 4 + _align(off - 4, 8)
+    if off + 8 * n > len(data):
+        raise CdrError(f"sequence of {n} float64 beyond the end of the message")
+    return np.frombuffer(data, dtype="<f8", count=n, offset=off), off + 8 * n
+
+
+def decode_joint_state(data: bytes) -> DecodedJointState:
+    """Decode a serialized ``JointState`` (raises :class:`CdrError` on a malformed or big-endian message)."""
+    if len(data) < 12 or data[:2] != ENCAPSULATION[:2]:
+        raise CdrError("not a little-endian CDR message")
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    frame_id, off = _read_string(data, 12)
+    off = 4 + _align(off - 4, 4)
+    if off + 4 > len(data):
+        raise CdrError("name sequence beyond the end of the message")
+    (count,) = _U32.unpack_from(data, off)
+    off += 4
+    if count > len(data):
+        raise CdrError("name count larger than the message")
+    names = []
+    for _ in range(count):
+        name, off = _read_string(data, off)
+        names.append(name)
+    position, off = _read_doubles(data, off)
+    velocity, off = _read_doubles(data, off)
+    effort, off = _read_doubles(data, off)
+    return DecodedJointState(sec, nanosec, frame_id, names, position, velocity, effort)
+
+
+class SensorDecoder:
+    """Fast path for the sensor topic: when the message carries exactly the expected ``frame_id`` and names in
+    the expected order (the plant sends the model's names in model order) and only ``position``, return the
+    stamp and ``position``.  A message whose bytes equal the expected layout (zero padding, as
+    :func:`encode_joint_state` writes) is read without parsing; any other is decoded and compared field by field
+    (padding bytes are not defined by CDR: rclpy leaves them uninitialised).  ``None`` means "not the expected
+    layout" (the caller then maps names itself)."""
+
+    def __init__(self, frame_id: str, names: Sequence[str]) -> None:
+        ref, offsets = _encode(0, 0, frame_id, list(names), np.zeros(len(names)), (), ())
+        self.frame_id, self.names = frame_id, list(names)
+        self.n = len(names)
+        self._offset = offsets["position"]
+        self._prefix = bytes(ref[12:self._offset])
+        self._suffix = bytes(ref[self._offset + 8 * self.n:])  # the empty velocity and effort sequences
+        self._size = len(ref)
+
+    def fast(self, data: bytes) -> tuple[int, int, np.ndarray] | None:
+        """``(sec, nanosec, position)`` when ``data`` has exactly the expected layout, else ``None``."""
+        end = self._offset + 8 * self.n
+        if (len(data) >= self._size and data[:2] == ENCAPSULATION[:2] and data[12:self._offset] == self._prefix
+                and data[end:end + len(self._suffix)] == self._suffix):
+            sec, nanosec = _STAMP.unpack_from(data, 4)
+            return sec, nanosec, np.frombuffer(data, dtype="<f8", count=self.n, offset=self._offset)
+        try:
+            d = decode_joint_state(data)
+        except CdrError:
+            return None
+        if (d.frame_id != self.frame_id or d.names != self.names or d.position.size != self.n or d.velocity.size
+                or d.effort.size):
+            return None
+        return d.sec, d.nanosec, d.position
