@@ -49,6 +49,14 @@ def clean_stale_shm() -> str | None:
         return None
 
 
+def make_executor(events: bool = False) -> Executor:
+    """A SingleThreadedExecutor, or rclpy's EventsExecutor when ``events`` (never a MultiThreadedExecutor)."""
+    if events:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = None,
                         timeout_sec: float = 0.1) -> None:
     """``spin_once`` until rclpy shuts down (SIGINT/SIGTERM) or ``done()`` is true; never raises for a signal."""
@@ -65,7 +73,7 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
              done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
-             on_close: Callable[[Node], None] | None = None) -> int:
+             on_close: Callable[[Node], None] | None = None, events_executor: bool = False) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
@@ -73,6 +81,9 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     until SIGINT/SIGTERM (exit 0) or ``done(node)`` (then ``linger_s`` more seconds so the last reliable messages
     go out); a :class:`StartupError` or ``startup_errors`` exception is printed as ``name: message`` and
     gives ``startup_code``; ``on_close(node)`` then ``destroy_node`` and ``try_shutdown`` always run.
+
+    ``events_executor``: spin on rclpy's EventsExecutor instead (about a quarter of the CPU per message on the
+    hot path, ``benchmarks/bench_cdr.py``), driven by the same ``spin_once`` loop so SIGINT/SIGTERM still end it.
     """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
@@ -81,7 +92,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     code: int = ExitCode.OK
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = make_executor(events_executor)
         executor.add_node(node)
         finished = (lambda: done(node)) if done is not None else None
         spin_until_shutdown(executor, finished)
