@@ -4,26 +4,21 @@ On the ROS side it offers exactly what ``structure_sim`` offers (``docs/topic_co
 QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 :mod:`structure_sim.daq_protocol` (``docs/daq_protocol.md``):
 
-* each new, intact sensor frame -> ``/structure/sensors``, ``/structure/ground_acceleration`` and, when the
-  channel map carries the true response, ``/structure/response`` (``/clock`` first in ``clock: sim`` mode);
+* each new, intact sensor frame -> ``structure/sensors``, ``structure/ground_acceleration`` and, when the
+  channel map carries the true response, ``structure/response`` (``/clock`` first in ``clock: sim`` mode);
   lost, duplicated, late (reordered), corrupt or wrongly sized datagrams are counted and never published;
-* each ``/actuators/command`` -> one actuator frame: the command is validated like the simulator does
+* each ``actuators/command`` -> one actuator frame: the command is validated like the simulator does
   (:class:`structure_sim.plant_loop.PlantLoop`: malformed -> counted, **zero** force sent; story forces clipped
   to the model's actuator limits, counted), scaled by the channel map, ``ref_seq``/timestamp of the sensor
   frame whose stamp the command carries;
 * no sensor frame for ``stale_periods`` sample periods -> warning, counted, nothing published until the DAQ
   delivers again (the controller then goes safe by its own staleness rule);
-* once ``wait_for_subscribers`` subscribers are on ``/structure/sensors`` (and, with ``lockstep``, a publisher
-  on ``/actuators/command``) the held force is re-sent every ``keepalive_period`` s when no command went out
+* once ``wait_for_subscribers`` subscribers are on ``structure/sensors`` (and, with ``lockstep``, a publisher
+  on ``actuators/command``) the held force is re-sent every ``keepalive_period`` s when no command went out
   meanwhile; the fake DAQ starts its record on the first such frame.
 
-Parameters: ``model`` / ``design_file`` (as ``structure_sim``), ``sample_rate`` (Hz, 0 = 500), ``daq_host``
-(default 127.0.0.1), ``daq_port`` (50001, where the DAQ listens for actuator frames), ``listen_host``
-(127.0.0.1), ``listen_port`` (50000, sensor frames), ``allow_remote`` (false: non-loopback addresses are
-refused unless true), ``channel_map`` (YAML path; '' = the model's default map), ``response_channels`` (default
-map with the true-response channels, default true), ``stale_periods`` (5), ``clock`` (``wall``: stamps = ROS
-time at receipt; ``sim``: stamps = DAQ timestamps, ``/clock`` published), ``lockstep`` (implies ``clock: sim``),
-``wait_for_subscribers`` (1), ``keepalive_period`` (0.1 s), ``poll_period`` (0.001 s).
+Parameters: the table :data:`structure_sim.parameters.BRIDGE_PARAMETERS` (name, default, unit, range,
+description; ``docs/parameters.md``).  Topics are the relative names of :mod:`hybrid_common.contract`.
 
 The UDP socket is non-blocking and polled from a timer of the (single-threaded) executor: no extra threads.
 """
@@ -40,15 +35,19 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
-from hybrid_common.ros_runtime import declare_value, run_node
+from hybrid_common.params import check, declare_table, find
+from hybrid_common.ros_runtime import run_node
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+
+from hybrid_common import contract
 
 from .daq_protocol import (
     ACTUATOR_FRAME,
@@ -61,6 +60,7 @@ from .daq_protocol import (
     is_loopback,
     load_channel_map,
 )
+from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
 
 
@@ -75,41 +75,26 @@ class TestbedBridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("testbed_bridge")
         self.exit_requested = False
+        self.pv = pv = declare_table(self, BRIDGE_PARAMETERS)
         self.model = self._load_model()
-        rate = float(self._param("sample_rate", DEFAULT_SAMPLE_RATE_HZ))
-        if rate == 0.0:
-            rate = DEFAULT_SAMPLE_RATE_HZ
-        if not (math.isfinite(rate) and rate > 0):
-            raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
+        rate = pv["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
-        allow_remote = bool(self._param("allow_remote", False))
-        self.daq_addr = (str(self._param("daq_host", "127.0.0.1")), int(self._param("daq_port", DEFAULT_DAQ_PORT)))
-        listen = (str(self._param("listen_host", "127.0.0.1")), int(self._param("listen_port", DEFAULT_BRIDGE_PORT)))
-        for what, (host, port) in (("daq", self.daq_addr), ("listen", listen)):
+        allow_remote = pv["allow_remote"]
+        self.daq_addr = (pv["daq_host"], pv["daq_port"])
+        listen = (pv["listen_host"], pv["listen_port"])
+        for what, (host, _port) in (("daq", self.daq_addr), ("listen", listen)):
             if not allow_remote and not is_loopback(host):
                 raise StartupError(f"{what}_host: {host!r} is not a loopback address; set allow_remote:=true "
                                    "to talk to a DAQ on the network")
-            if not 0 < port < 65536 and not (what == "listen" and port == 0):
-                raise StartupError(f"{what}_port: must be in [1, 65535], got {port}")
-        self.cmap = load_channel_map(str(self._param("channel_map", "")), self.model,
-                                     with_response=bool(self._param("response_channels", True)))
-        stale_periods = float(self._param("stale_periods", 5))
-        if not (math.isfinite(stale_periods) and stale_periods > 0):
-            raise StartupError(f"stale_periods: must be > 0, got {stale_periods}")
-        self.stale_timeout = stale_periods * self.dt
-        self.clock_mode = str(self._param("clock", "wall"))
-        self.lockstep = bool(self._param("lockstep", False))
-        if self.clock_mode not in ("wall", "sim"):
-            raise StartupError(f"clock: must be 'wall' or 'sim', got {self.clock_mode!r}")
+        self.cmap = load_channel_map(pv["channel_map"], self.model, with_response=pv["response_channels"])
+        self.stale_timeout = pv["stale_periods"] * self.dt
+        self.clock_mode = pv["clock"]
+        self.lockstep = pv["lockstep"]
         if self.lockstep:
             self.clock_mode = "sim"
-        self.wait_for = int(self._param("wait_for_subscribers", 1))
-        if self.wait_for < 0:
-            raise StartupError(f"wait_for_subscribers: must be >= 0, got {self.wait_for}")
-        self.keepalive_period = float(self._param("keepalive_period", 0.1))
-        poll_period = float(self._param("poll_period", 0.001))
-        if not (self.keepalive_period > 0 and poll_period > 0):
-            raise StartupError("keepalive_period, poll_period: must be > 0 s")
+        self.wait_for = pv["wait_for_subscribers"]
+        self.keepalive_period = pv["keepalive_period"]
+        poll_period = pv["poll_period"]
 
         # command validation, clipping and the held force: exactly the simulator's (no integration used)
         self.loop = PlantLoop(self.model, self.dt, np.zeros(1))
@@ -123,13 +108,15 @@ class TestbedBridgeNode(Node):
         self.sock.setblocking(False)
         self.listen_addr = self.sock.getsockname()[:2]
 
-        qos = QoSProfile(depth=10)
-        self.pub_sensors = self.create_publisher(JointState, "/structure/sensors", qos)
-        self.pub_ground = self.create_publisher(AccelStamped, "/structure/ground_acceleration", qos)
-        self.pub_response = (self.create_publisher(JointState, "/structure/response", qos)
+        qos = contract.qos()
+        self.pub_sensors = self.create_publisher(JointState, contract.SENSORS, qos)
+        self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
+        self.pub_response = (self.create_publisher(JointState, contract.RESPONSE, qos)
                              if self.cmap.has_response else None)
-        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if self.clock_mode == "sim" else None
-        self.sub_cmd = self.create_subscription(JointState, "/actuators/command", self._on_command, qos)
+        self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
+        self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
+        self.monitor_every = self._monitor_every(pv["monitor_rate"])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.sensor_names = list(self.model.sensor_names)
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
@@ -154,14 +141,34 @@ class TestbedBridgeNode(Node):
             f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}")
 
     # -- parameters ------------------------------------------------------------------------------
-    def _param(self, name: str, default: Any) -> Any:
-        return declare_value(self, name, default)
-
     def _load_model(self) -> BuildingModel:
-        model, _, _, warning = resolve_model(str(self._param("model", "")), str(self._param("design_file", "")))
+        model, _, _, warning = resolve_model(self.pv["model"], self.pv["design_file"])
         if warning:
             self.get_logger().warning(warning)
         return model
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Only the table's dynamic rows (``monitor_rate``) change at runtime, validated by ``params.check``."""
+        values: dict[str, Any] = {}
+        for prm in params:
+            if prm.name == "use_sim_time":
+                continue
+            row = find(BRIDGE_PARAMETERS, prm.name)
+            if row is None or not row.dynamic:
+                return SetParametersResult(successful=False, reason=f"{prm.name}: read only at start")
+            value, reason = check(row, prm.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            values[prm.name] = value
+        if "monitor_rate" in values:
+            self.monitor_every = self._monitor_every(values["monitor_rate"])
+            self.get_logger().info(f"monitor_rate {values['monitor_rate']:g} Hz: response and ground acceleration "
+                                   f"every {self.monitor_every} sample(s)")
+        return SetParametersResult(successful=True)
+
+    def _monitor_every(self, rate_hz: float) -> int:
+        """Decimation of the monitoring topics: every m-th frame, ``m = round(sample_rate / monitor_rate)``."""
+        return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
 
     def _warn(self, key: str, text: str) -> None:
         now = time.monotonic()
@@ -247,8 +254,8 @@ class TestbedBridgeNode(Node):
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
         if reason is not None:
-            self._warn("malformed", f"/actuators/command ignored (zero force sent, {self.loop.counters.malformed} "
-                                    f"malformed): {reason}")
+            self._warn("malformed", f"{self.sub_cmd.topic_name} ignored (zero force sent, "
+                                    f"{self.loop.counters.malformed} malformed): {reason}")
         ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
         self._send(ref)
 

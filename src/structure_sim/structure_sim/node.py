@@ -3,24 +3,10 @@
 Thin: it translates parameters and messages; numerics live in :mod:`structure_sim.simulation`,
 :mod:`structure_sim.ground_motion`, :mod:`structure_sim.plant_loop` and :mod:`hybrid_common.actuation`.
 
-Parameters (units of the model; SI: m, N, s):
-
-* ``model`` (name or path; default ``lu-skelton-5story`` unless ``design_file`` is set), ``design_file``
-  (p and model from a design file); ``p.<device>`` one double per device (default 0 or the design's value),
-  changeable at runtime, validated against the device box.
-* ``sample_rate`` (Hz; 0 = the contract default 500 Hz, also for normalised models; must equal the controller's).
-* ``ground_motion``: ``el_centro`` | ``northridge`` | ``loma_prieta`` | ``san_fernando`` | ``kanai_tajimi`` |
-  ``sine`` | ``file`` | ``none``; ``component`` (``hor1``/``hor2``/``up``), ``ground_motion_file``, ``file_units``
-  (``m/s^2``/``g``), ``pga`` (model units; 0 = keep the record's amplitude), ``pga_g`` (SI only, in g),
-  ``time_scale`` (> 0, multiplies the record's time axis), ``duration`` (s; 0 = whole record, 20 s for synthetic
-  motions), ``seed``, ``sine_amplitude``, ``sine_frequency`` (Hz), ``kt_omega_g`` (rad/s), ``kt_zeta_g``,
-  ``kt_intensity`` (defaults from the model's ``ground_filter`` if present).
-* ``clock``: ``wall`` (stamps = ROS clock, wall timer) or ``sim`` (stamps = simulation time, ``/clock``
-  published); ``real_time_factor`` (sim clock, not lock-step: samples per wall second = factor x sample_rate);
-  ``lockstep`` (implies ``clock: sim``), ``lockstep_timeout`` (wall s).
-* ``wait_for_subscribers`` (int, default 1) subscribers on ``/structure/sensors`` before the run starts,
-  ``wait_timeout`` (wall s, default 10; the run then starts anyway with a warning).
-* ``exit_on_end`` (bool): shut down with exit code 0 when the record ends.
+Parameters: the table :data:`structure_sim.parameters.SIM_PARAMETERS` (name, default, unit, range,
+description; ``docs/parameters.md``) plus ``p.<device>``, one double per passive device of the model (default 0
+or the design's value), settable at runtime and checked against the device's box.  Topics are the relative
+names of :mod:`hybrid_common.contract` (``structure/sensors`` etc., so a namespace or remap moves the node).
 """
 
 from __future__ import annotations
@@ -36,15 +22,18 @@ from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
-from hybrid_common.ros_runtime import declare_value, run_node
-from rcl_interfaces.msg import SetParametersResult
+from hybrid_common.params import check, declare_table, find
+from hybrid_common.ros_runtime import run_node
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from hybrid_common import contract
+
 from .ground_motion import GroundMotionError, make_ground_motion
+from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
 
 
@@ -56,61 +45,50 @@ def _stamp(t: float) -> tuple[int, int]:
 
 
 class StructureSimNode(Node):
-    """Publishes ``/structure/sensors``, ``/structure/ground_acceleration``, ``/structure/response`` (and
-    ``/clock`` in sim-clock mode); subscribes ``/actuators/command``."""
+    """Publishes ``structure/sensors``, ``structure/ground_acceleration``, ``structure/response`` (and
+    ``/clock`` in sim-clock mode); subscribes ``actuators/command``."""
 
     def __init__(self) -> None:
         super().__init__("structure_sim")
         self.exit_requested = False
+        self.pv = declare_table(self, SIM_PARAMETERS)
         self.model, p0, source = self._load_model()
         self.prefix = "p."
         p_values = []
         for dev, v0 in zip(self.model.devices, p0):
-            v = self._dbl(self.prefix + dev.name, float(v0))
-            p_values.append(v)
+            p_values.append(self._declare_device(dev, float(v0)))
         p = np.array(p_values)
         for dev, v in zip(self.model.devices, p):
             reason = self._check_device(dev.name, v)
             if reason:
                 raise StartupError(reason)
 
-        rate = self._dbl("sample_rate", DEFAULT_SAMPLE_RATE_HZ)
-        if rate == 0.0:
-            rate = DEFAULT_SAMPLE_RATE_HZ
-        if not (math.isfinite(rate) and rate > 0):
-            raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
+        rate = self.pv["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
-        seed = int(self._param("seed", 0))
+        seed = self.pv["seed"]
         a_g = self._ground_motion(seed)
         self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed)
 
-        self.clock_mode = str(self._param("clock", "wall"))
-        self.lockstep = bool(self._param("lockstep", False))
-        self.lockstep_timeout = self._dbl("lockstep_timeout", 1.0)
-        rtf = self._dbl("real_time_factor", 1.0)
-        self.exit_on_end = bool(self._param("exit_on_end", False))
-        self.wait_for = int(self._param("wait_for_subscribers", 1))
-        self.wait_timeout = self._dbl("wait_timeout", 10.0)
-        if self.clock_mode not in ("wall", "sim"):
-            raise StartupError(f"clock: must be 'wall' or 'sim', got {self.clock_mode!r}")
+        self.clock_mode = self.pv["clock"]
+        self.lockstep = self.pv["lockstep"]
+        self.lockstep_timeout = self.pv["lockstep_timeout"]
+        rtf = self.pv["real_time_factor"]
+        self.exit_on_end = self.pv["exit_on_end"]
+        self.wait_for = self.pv["wait_for_subscribers"]
+        self.wait_timeout = self.pv["wait_timeout"]
         if self.lockstep and self.clock_mode != "sim":
             self.get_logger().info("lockstep: true implies clock: sim")
             self.clock_mode = "sim"
-        if not (math.isfinite(self.lockstep_timeout) and self.lockstep_timeout > 0):
-            raise StartupError(f"lockstep_timeout: must be > 0 wall seconds, got {self.lockstep_timeout}")
-        if not (math.isfinite(rtf) and rtf > 0):
-            raise StartupError(f"real_time_factor: must be > 0, got {rtf}")
-        if self.wait_for < 0:
-            raise StartupError(f"wait_for_subscribers: must be >= 0, got {self.wait_for}")
 
-        qos = QoSProfile(depth=10)
-        self.pub_sensors = self.create_publisher(JointState, "/structure/sensors", qos)
-        self.pub_ground = self.create_publisher(AccelStamped, "/structure/ground_acceleration", qos)
-        self.pub_response = self.create_publisher(JointState, "/structure/response", qos)
-        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if self.clock_mode == "sim" else None
-        self.sub_cmd = self.create_subscription(JointState, "/actuators/command", self._on_command, qos)
+        qos = contract.qos()
+        self.pub_sensors = self.create_publisher(JointState, contract.SENSORS, qos)
+        self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
+        self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
+        self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
+        self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
         self.sensor_names = self.model.sensor_names
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.lockstep_timeouts = 0
@@ -131,18 +109,22 @@ class StructureSimNode(Node):
             f"{self.clock_mode}{', lockstep' if self.lockstep else ''}")
 
     # -- parameters ------------------------------------------------------------------------------
-    def _param(self, name: str, default: Any) -> Any:
-        return self.declare_parameter(name, default).value
-
-    def _dbl(self, name: str, default: float) -> float:
-        return declare_value(self, name, float(default))
-
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
-        model, p, source, warning = resolve_model(str(self._param("model", "")),
-                                                  str(self._param("design_file", "")))
+        model, p, source, warning = resolve_model(self.pv["model"], self.pv["design_file"])
         if warning:
             self.get_logger().warning(warning)
         return model, p, source
+
+    def _declare_device(self, dev: Any, default: float) -> float:
+        """Declare ``p.<device>`` (runtime-settable, a number in the device's box) and return its start value."""
+        name = self.prefix + dev.name
+        desc = ParameterDescriptor(description=f"Passive device {dev.name} ({dev.kind}), in the model's units; "
+                                               f"box [{dev.lower:g}, {dev.upper:g}]. Settable at runtime.",
+                                   dynamic_typing=True)
+        value = self.declare_parameter(name, default, desc).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise StartupError(f"{name}: expected a number in [{dev.lower:g}, {dev.upper:g}], got {value!r}")
+        return float(value)
 
     def _check_device(self, device: str, value: float) -> str | None:
         dev = next(d for d in self.model.devices if d.name == device)
@@ -154,7 +136,15 @@ class StructureSimNode(Node):
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         p = self.loop.sim.p.copy()
         names = self.model.device_names
+        dynamic: dict[str, Any] = {}
         for prm in params:
+            row = find(SIM_PARAMETERS, prm.name)
+            if row is not None and row.dynamic:
+                value, reason = check(row, prm.value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+                dynamic[prm.name] = value
+                continue
             if not prm.name.startswith(self.prefix) or prm.name[len(self.prefix):] not in names:
                 if prm.name == "use_sim_time":
                     continue
@@ -167,20 +157,32 @@ class StructureSimNode(Node):
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             p[names.index(device)] = v
-        try:
-            self.loop.sim.set_p(p)
-        except ModelError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.get_logger().info(f"passive devices changed at t = {self.loop.t:g} s: {self.model.p_to_dict(p)}")
+        if len(dynamic) < len([q for q in params if q.name != "use_sim_time"]):
+            try:
+                self.loop.sim.set_p(p)
+            except ModelError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.get_logger().info(f"passive devices changed at t = {self.loop.t:g} s: {self.model.p_to_dict(p)}")
+        for name, value in dynamic.items():
+            self._apply_dynamic(name, value)
         return SetParametersResult(successful=True)
+
+    def _apply_dynamic(self, name: str, value: Any) -> None:
+        """Apply a validated dynamic row (``monitor_rate``)."""
+        if name == "monitor_rate":
+            self.monitor_every = self._monitor_every(value)
+            self.get_logger().info(f"monitor_rate {value:g} Hz: structure/response and ground_acceleration "
+                                   f"every {self.monitor_every} sample(s)")
+
+    def _monitor_every(self, rate_hz: float) -> int:
+        """Decimation of the monitoring topics: every m-th sample, ``m = round(sample_rate / monitor_rate)``."""
+        return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
 
     def _ground_motion(self, seed: int) -> np.ndarray:
         gf = self.model.ground_filter
-        kind = str(self._param("ground_motion", "el_centro"))
-        pga = self._dbl("pga", 0.0)
-        pga_g = self._dbl("pga_g", 0.0)
-        if pga < 0 or pga_g < 0:
-            raise StartupError(f"pga/pga_g: must be >= 0 (0 = keep the record's amplitude), got {pga}, {pga_g}")
+        v = self.pv
+        kind = v["ground_motion"]
+        pga, pga_g = v["pga"], v["pga_g"]
         if pga_g > 0:
             if self.model.units != "SI":
                 raise StartupError("pga_g: only for SI models; give pga in the model's units instead")
@@ -188,14 +190,13 @@ class StructureSimNode(Node):
                 raise StartupError("pga, pga_g: give one of them, not both")
             pga = pga_g * G_STD
         kw: dict[str, Any] = {
-            "dt": self.dt, "duration": self._dbl("duration", 0.0), "pga": pga if pga > 0 else None,
-            "time_scale": self._dbl("time_scale", 1.0), "component": str(self._param("component", "hor1")),
-            "seed": seed, "path": str(self._param("ground_motion_file", "")),
-            "file_units": str(self._param("file_units", "m/s^2")),
-            "sine_amplitude": self._dbl("sine_amplitude", 1.0), "sine_frequency": self._dbl("sine_frequency", 1.0),
-            "kt_omega_g": self._dbl("kt_omega_g", gf.omega_g if gf else 15.6),
-            "kt_zeta_g": self._dbl("kt_zeta_g", gf.zeta_g if gf else 0.6),
-            "kt_intensity": self._dbl("kt_intensity", gf.intensity if gf else 1.0),
+            "dt": self.dt, "duration": v["duration"], "pga": pga if pga > 0 else None,
+            "time_scale": v["time_scale"], "component": v["component"],
+            "seed": seed, "path": v["ground_motion_file"], "file_units": v["file_units"],
+            "sine_amplitude": v["sine_amplitude"], "sine_frequency": v["sine_frequency"],
+            "kt_omega_g": v["kt_omega_g"] or (gf.omega_g if gf else KT_DEFAULTS[0]),
+            "kt_zeta_g": v["kt_zeta_g"] or (gf.zeta_g if gf else KT_DEFAULTS[1]),
+            "kt_intensity": v["kt_intensity"] or (gf.intensity if gf else KT_DEFAULTS[2]),
         }
         gm, a_k = make_ground_motion(kind, **kw)
         self.ground_name = gm.name
@@ -212,8 +213,9 @@ class StructureSimNode(Node):
             return
         if not ready:
             self.get_logger().warning(
-                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on /structure/sensors"
-                + (" / no /actuators/command publisher" if self.lockstep else ""))
+                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on "
+                f"{self.pub_sensors.topic_name}"
+                + (f" / no {self.sub_cmd.topic_name} publisher" if self.lockstep else ""))
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True
@@ -286,8 +288,8 @@ class StructureSimNode(Node):
             return
         reason = self.loop.set_command(list(msg.name), list(msg.effort))
         if reason is not None:
-            self._warn(f"/actuators/command ignored (force set to zero, {self.loop.counters.malformed} malformed): "
-                       f"{reason}")
+            self._warn(f"{self.sub_cmd.topic_name} ignored (force set to zero, "
+                       f"{self.loop.counters.malformed} malformed): {reason}")
             return
         if self.lockstep and self._waiting and (msg.header.stamp.sec, msg.header.stamp.nanosec) == self._stamp_k:
             self._step_lockstep()

@@ -1,0 +1,103 @@
+"""Parameter tables of the plant-side nodes (``structure_sim``, ``testbed_bridge``): one row per parameter.
+
+Each node declares its table with :func:`hybrid_common.params.declare_table` (ranges in the descriptor, start-up
+validation) and checks the dynamic rows in its on-set callback with :func:`hybrid_common.params.check`.  The
+per-device ``p.<device>`` parameters of the simulator are not in the table: their names and boxes come from the
+model (declared separately, box-checked).  Units are the model's (SI: m, N, s) unless a row says otherwise.
+"""
+
+from __future__ import annotations
+
+from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT
+from hybrid_common.params import Param
+
+#: Kanai-Tajimi ``(omega_g rad/s, zeta_g, intensity)`` when the model has no ``ground_filter``.
+KT_DEFAULTS = (15.6, 0.6, 1.0)
+
+#: ``sample_rate``: 0 stands for the contract default (``hybrid_common.constants.DEFAULT_SAMPLE_RATE_HZ``).
+_RATE = Param("sample_rate", 0.0, "Sample rate of the plant; must equal the controller's.", "Hz", 1e-3, 1e5,
+              zero_means="the contract default 500 Hz")
+_MODEL = Param("model", "", "Built-in model name or model file; '' = the design file's model, else "
+                            "lu-skelton-5story.")
+_DESIGN = Param("design_file", "", "Design file: the model and p (and its id) come from it.")
+_CLOCK = Param("clock", "wall", "Stamps: 'wall' = ROS time, 'sim' = plant sample time with /clock published.",
+               choices=("wall", "sim"))
+_LOCKSTEP = Param("lockstep", False, "Lock-step: the next sample only after the command answering this one "
+                                     "(implies clock 'sim').")
+_WAIT_FOR = Param("wait_for_subscribers", 1, "Subscribers on structure/sensors (and, with lockstep, a command "
+                                             "publisher) before the run starts.", "", 0, 1000)
+_SUMMARY = Param("summary_file", "", "Plant summary JSON (hybrid_common.contract.PLANT_SUMMARY_KEYS), written "
+                                     "atomically when the record ends and at exit; '' = none.")
+_TIMEOUT = Param("command_timeout", 0.0, "Command watchdog: with no fresh command (answering one of the samples "
+                                         "of the last command_timeout) the applied force ramps to zero and stays "
+                                         "zero until commands resume. At least one sample period.", "s", 1e-5, 1.0,
+                 zero_means="3 sample periods")
+_RAMP = Param("ramp_time", 0.0, "Command watchdog: linear ramp of the held force to zero once timed out "
+                                "(0 = zero force at the first timed-out sample).", "s", 0.0, 1.0)
+_MONITOR = Param("monitor_rate", 0.0, "Publishing rate of structure/response and structure/ground_acceleration "
+                                      "(every m-th sample, m = round(sample_rate / monitor_rate)); sensors always "
+                                      "at full rate.", "Hz", 1e-3, 1e5, dynamic=True, zero_means="full rate")
+
+SIM_PARAMETERS: tuple[Param, ...] = (
+    _MODEL, _DESIGN, _RATE,
+    Param("ground_motion", "el_centro", "el_centro | northridge | loma_prieta | san_fernando (or an alias) | "
+                                        "kanai_tajimi | sine | file | none."),
+    Param("component", "hor1", "Component of a recorded motion (hor1, hor2, up)."),
+    Param("ground_motion_file", "", "Two-column (t, a) file for ground_motion 'file'."),
+    Param("file_units", "m/s^2", "Units of the ground-motion file.", choices=("m/s^2", "g")),
+    Param("pga", 0.0, "Peak ground acceleration in model units.", "model units", 0.0, None,
+          zero_means="keep the record's amplitude"),
+    Param("pga_g", 0.0, "Peak ground acceleration in g (SI models only; not with pga).", "g", 0.0, None,
+          zero_means="keep the record's amplitude"),
+    Param("time_scale", 1.0, "Multiplies the record's time axis.", "", 1e-6, 1e6),
+    Param("duration", 0.0, "Length of the run.", "s", 0.0, None,
+          zero_means="the whole record, 20 s for synthetic motions"),
+    Param("seed", 0, "Ground-motion and sensor-noise seed.", "", 0, 2**31 - 1),
+    Param("sine_amplitude", 1.0, "Amplitude of ground_motion 'sine'.", "model units"),
+    Param("sine_frequency", 1.0, "Frequency of ground_motion 'sine'.", "Hz", 0.0, None),
+    Param("kt_omega_g", 0.0, "Kanai-Tajimi ground frequency.", "rad/s", 1e-9, None,
+          zero_means=f"the model's ground_filter, else {KT_DEFAULTS[0]:g}"),
+    Param("kt_zeta_g", 0.0, "Kanai-Tajimi ground damping ratio.", "", 1e-9, None,
+          zero_means=f"the model's ground_filter, else {KT_DEFAULTS[1]:g}"),
+    Param("kt_intensity", 0.0, "Kanai-Tajimi intensity.", "", 1e-12, None,
+          zero_means=f"the model's ground_filter, else {KT_DEFAULTS[2]:g}"),
+    _CLOCK,
+    Param("real_time_factor", 1.0, "Sim clock, not lock-step: samples per wall second = factor x sample_rate.",
+          "", 1e-6, 1e6),
+    _LOCKSTEP,
+    Param("lockstep_timeout", 1.0, "Lock-step: wall time to wait for the command before stepping anyway "
+                                   "(counted).", "s", 1e-4, 3600.0),
+    _WAIT_FOR,
+    Param("wait_timeout", 10.0, "Wall time to wait for the subscribers; the run then starts anyway.", "s",
+          0.0, 3600.0),
+    Param("exit_on_end", False, "Shut down (exit code 0) when the record ends."),
+    _SUMMARY, _TIMEOUT, _RAMP,
+    Param("record_file", "", "The plant's full-rate record (.npz, hybrid_common.contract.PLANT_RECORD_FIELDS), "
+                             "written when the record ends and at exit; '' = none."),
+    _MONITOR,
+)
+
+BRIDGE_PARAMETERS: tuple[Param, ...] = (
+    _MODEL, _DESIGN, _RATE,
+    Param("allow_remote", False, "Allow non-loopback DAQ/listen addresses."),
+    Param("daq_host", "127.0.0.1", "Address of the DAQ (actuator frames go there; sensor frames are accepted "
+                                   "from there only)."),
+    Param("daq_port", DEFAULT_DAQ_PORT, "UDP port where the DAQ listens for actuator frames.", "", 1, 65535),
+    Param("daq_source_port", 0, "UDP port the DAQ sends its sensor frames from; frames from any other "
+                                "address/port are dropped (counted as foreign).", "", 1, 65535,
+          zero_means="daq_port"),
+    Param("listen_host", "127.0.0.1", "Address the bridge receives sensor frames on."),
+    Param("listen_port", DEFAULT_BRIDGE_PORT, "UDP port the bridge receives sensor frames on.", "", 1, 65535,
+          zero_means="any free port"),
+    Param("channel_map", "", "YAML channel map; '' = the model's default map."),
+    Param("response_channels", True, "Default map: include the true-response channels."),
+    Param("stale_periods", 5.0, "No sensor frame for this many sample periods: DAQ stale (counted).", "periods",
+          1e-3, 1e6),
+    Param("resync_frames", 3, "Consecutive in-order frames needed to accept a jump in the DAQ's sequence "
+                              "numbers (DAQ restart, long outage).", "", 1, 1000),
+    _CLOCK, _LOCKSTEP, _WAIT_FOR,
+    Param("keepalive_period", 0.1, "Keep-alive actuator frame (zero force, ref_seq 'no command') when nothing "
+                                   "went out for this long.", "s", 1e-4, 60.0),
+    Param("poll_period", 0.001, "Period of the UDP poll timer.", "s", 1e-5, 1.0),
+    _SUMMARY, _TIMEOUT, _RAMP, _MONITOR,
+)
