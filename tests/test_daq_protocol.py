@@ -139,10 +139,35 @@ def test_receiver_wraparound_and_restart() -> None:
     got = _deliver(rx, _frames([SEQ_MOD - 2, SEQ_MOD - 1, SEQ_MOD + 1, SEQ_MOD]))
     assert got == [SEQ_MOD - 2, SEQ_MOD - 1, 1]
     assert rx.counters.reordered == 1 and rx.counters.lost == 0
-    rx = Receiver(SENSOR_FRAME, window=16)
-    got = _deliver(rx, _frames([1000, 1001, 0, 1, 1]))  # sender restarted from 0
-    assert got == [1000, 1001, 0, 1]
-    assert rx.counters.resyncs == 1 and rx.counters.duplicated == 1
+    rx = Receiver(SENSOR_FRAME, window=16, max_gap=8)
+    got = _deliver(rx, _frames([1000, 1001, 0, 1, 2, 3, 3]))  # sender restarted from 0: 3 in-order frames confirm
+    assert got == [1000, 1001, 2, 3]
+    c = rx.counters
+    assert (c.resyncs, c.unconfirmed, c.duplicated, c.lost) == (1, 2, 1, 0)
+
+
+def test_receiver_replayed_and_forged_frames_never_delivered() -> None:
+    """Live stream 100.. interleaved with replayed old frames (5, 6, 7, ...) and forged far-ahead numbers: only
+    the live frames are delivered, nothing inflates ``lost``."""
+    rx = Receiver(SENSOR_FRAME, 2, window=64, max_gap=16, resync_frames=3)
+    stream: list[int] = []
+    for i in range(50):
+        stream += [100 + i, 5 + 2 * i, 6 + 2 * i]  # two consecutive replayed frames between live ones
+        if i % 10 == 0:
+            stream += [100 + i + 10_000, 2**31 + i]  # forged jumps
+    got = _deliver(rx, _frames(stream))
+    assert got == list(range(100, 150))
+    c = rx.counters
+    assert c.lost == 0 and c.resyncs == 0 and c.accepted == 50
+    assert c.unconfirmed + c.reordered + c.duplicated == len(stream) - 50
+
+
+def test_receiver_forward_resync_counts_the_gap() -> None:
+    rx = Receiver(SENSOR_FRAME, 2, window=1024, max_gap=16, resync_frames=3)
+    got = _deliver(rx, _frames([0, 1, 2, 500, 501, 502, 503]))  # an outage of 497 frames, then in order
+    assert got == [0, 1, 2, 502, 503]
+    c = rx.counters
+    assert c.resyncs == 1 and c.unconfirmed == 2 and c.lost == 502 - 3 - 2  # 3..499 skipped, 500/501 unconfirmed
 
 
 def test_receiver_random_faults_exact_counts() -> None:
