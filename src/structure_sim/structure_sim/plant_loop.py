@@ -5,6 +5,11 @@ resampled ground-acceleration values.  :meth:`PlantLoop.sample` gives the measur
 received afterwards set the held actuator story forces; :meth:`PlantLoop.advance` returns the true response of
 sample ``k`` (absolute acceleration with the force applied over ``[t_k, t_{k+1})``), integrates that interval
 exactly (force ZOH, ground FOH) and moves to ``k + 1``.  After sample ``K`` the run is :attr:`PlantLoop.done`.
+
+Each held command carries the index of the sensor sample it answers (``command_index``, -1: none).  The
+:class:`~structure_sim.watchdog.CommandWatchdog` scales the held force to zero over a sample whose command is too
+old, and every advanced sample is a row of the :class:`~structure_sim.plant_record.PlantRecord` (the force
+actually applied and the command it came from).
 """
 
 from __future__ import annotations
@@ -16,24 +21,33 @@ import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.model import BuildingModel
 
+from .plant_record import PlantRecord
 from .simulation import Response, StructureSimulator
+from .watchdog import CommandWatchdog
 
 
 @dataclass
 class LoopCounters:
-    """Counts of received commands: ``accepted``, ``malformed`` (ignored, force set to zero) and ``clipped``
-    (accepted, but some story force beyond the physical limit was clipped)."""
+    """Counts of received commands: ``accepted``, ``malformed`` (ignored, force set to zero), ``clipped``
+    (accepted, but some story force beyond the physical limit was clipped) and ``stale`` (valid, but answering
+    no sample of the watchdog's window: not applied, the held force is unchanged)."""
 
     accepted: int = 0
     malformed: int = 0
     clipped: int = 0
+    stale: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {"accepted": self.accepted, "malformed": self.malformed, "clipped": self.clipped,
+                "stale": self.stale}
 
 
 class PlantLoop:
     """The simulated plant's timeline.  ``ground_accel``: ``a_g`` at ``t_k = k dt`` (m/s^2 or model units)."""
 
     def __init__(self, model: BuildingModel, dt: float, ground_accel: np.ndarray, p: np.ndarray | None = None,
-                 noise_std: float | None = None, seed: int = 0) -> None:
+                 noise_std: float | None = None, seed: int = 0, command_timeout: float = 0.0,
+                 ramp_time: float = 0.0, record: bool = True) -> None:
         self.model = model
         self.sim = StructureSimulator(model, dt, p, noise_std=noise_std, seed=seed)
         self.ag = np.asarray(ground_accel, dtype=float).reshape(-1)
@@ -46,7 +60,12 @@ class PlantLoop:
         self.actuator_names: list[str] = [a.name for a in model.actuators]
         self._index = {n: i for i, n in enumerate(self.actuator_names)}
         self.story_forces = np.zeros(len(self.actuator_names))  # held command s (N)
+        self.command_index = -1  # the sensor sample the held command answers (-1: none)
+        self.received_k: int | None = None  # the sample during which the last accepted command arrived
         self.counters = LoopCounters()
+        self.watchdog = CommandWatchdog(dt, command_timeout, ramp_time)
+        self.record = PlantRecord(self.ag.size if record else 0, model.n_floors, len(self.actuator_names))
+        self.applied = np.zeros(len(self.actuator_names))  # story forces applied over the last advanced sample
         self.done = False
 
     @property
@@ -77,17 +96,27 @@ class PlantLoop:
         """``(t_k, y_k, a_g(t_k))``: sample time (s), measured signals (model.sensors order), ground acceleration."""
         return self.sim.t, self.sim.measure(), float(self.ag[self.sim.k])
 
-    def set_command(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
-        """Validate and hold actuator story forces ``efforts`` (N) named ``names``.
+    def set_command(self, names: Sequence[str], efforts: Sequence[float], command_index: int | None = -1) -> str | None:
+        """Validate and hold actuator story forces ``efforts`` (N) named ``names``, answering sensor sample
+        ``command_index`` (-1: not tracked, offline use without the watchdog; ``None``: no known sample).
 
-        Returns ``None`` when accepted, else the reason; a malformed command is counted and the held force is set
-        to **zero** (never keep pushing on a bad command).
+        Returns ``None`` when accepted, else the reason.  A malformed command is counted and the held force is set
+        to **zero** (never keep pushing on a bad command).  A valid command is *stale* when ``command_index`` is
+        ``None`` (answers no known sample) or older than the watchdog allows: counted, not applied, the held
+        force unchanged (the watchdog zeroes it when no accepted one follows).
         """
         reason = self._validate(names, efforts)
         if reason is not None:
             self.counters.malformed += 1
             self.story_forces = np.zeros(len(self.actuator_names))
+            self.command_index = -1
             return reason
+        if command_index is None or (command_index >= 0 and not self.watchdog.accepts(self.k - command_index)):
+            self.counters.stale += 1
+            if command_index is None:
+                return "stale: answers no recent sensor sample"
+            return (f"stale: answers sample {command_index}, more than {self.watchdog.window_samples} samples "
+                    f"before sample {self.k}")
         s = np.zeros(len(self.actuator_names))
         for n, e in zip(names, efforts):
             s[self._index[n]] = float(e)
@@ -96,6 +125,9 @@ class PlantLoop:
             self.counters.clipped += 1
         self.counters.accepted += 1
         self.story_forces = s
+        self.command_index = int(command_index)
+        if command_index >= 0:
+            self.received_k = self.k
         return None
 
     def _validate(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
@@ -122,9 +154,18 @@ class PlantLoop:
         """
         if self.done:
             raise RuntimeError("the run is finished")
-        f = self.floor_forces
         k, t = self.sim.k, self.sim.t
+        ci = self.command_index
+        factor = self.watchdog.factor(None if self.received_k is None else k - self.received_k)
+        if factor == 1.0:
+            self.applied[:] = self.story_forces
+        else:
+            np.multiply(self.story_forces, factor, out=self.applied)
+            if factor == 0.0:
+                ci = -1
+        f = self.actuators.floor_forces(self.applied) if self.actuators is not None else np.zeros(self.model.n_floors)
         resp = self.sim.response(f)
+        self.record.add(k, t, resp.q, resp.qdot, resp.abs_acc, float(self.ag[k]), self.applied, ci)
         if k + 1 < self.n_samples:
             self.sim.step(f, self.ag[k], self.ag[k + 1])
         else:

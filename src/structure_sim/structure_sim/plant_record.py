@@ -1,0 +1,114 @@
+"""The plant's own full-rate record, its real-time accounting and the plant summary file (ROS-free).
+
+* :class:`PlantRecord`: preallocated arrays of ``hybrid_common.contract.PLANT_RECORD_FIELDS``, one row per sample
+  where the force is applied, written as ``.npz`` (atomically) at the end of the record or at exit.
+* :func:`realtime_summary`: ``hybrid_common.contract.REALTIME_KEYS`` from the record's ``command_index`` column
+  (counted where the force is applied, so it holds for a real DAQ too).
+* :func:`write_json_atomic`: the plant summary file (temp file + ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hybrid_common.contract import PLANT_RECORD_FIELDS
+
+
+class PlantRecord:
+    """``n_samples`` rows (the record's length), ``n_floors`` floors, ``n_actuators`` story forces."""
+
+    def __init__(self, n_samples: int, n_floors: int, n_actuators: int) -> None:
+        n = int(n_samples)
+        self.t = np.zeros(n)
+        self.q = np.zeros((n, n_floors))
+        self.qdot = np.zeros((n, n_floors))
+        self.accel_abs = np.zeros((n, n_floors))
+        self.a_g = np.zeros(n)
+        self.force = np.zeros((n, n_actuators))
+        self.command_index = np.full(n, -1, dtype=np.int64)
+        self.rows = 0  # rows filled: 0 .. rows-1
+
+    @property
+    def capacity(self) -> int:
+        return int(self.t.size)
+
+    def add(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray, accel_abs: np.ndarray, a_g: float,
+            force: np.ndarray, command_index: int) -> None:
+        """Row ``k`` (ignored beyond the capacity): the sample time (s), the state at ``t_k``, the absolute
+        acceleration with ``force`` (story forces, N) applied over ``[t_k, t_k+1)``, ``a_g(t_k)`` and the index
+        of the sensor sample whose command produced the force (-1: none)."""
+        if not 0 <= k < self.t.size:
+            return
+        self.t[k] = t
+        self.q[k] = q
+        self.qdot[k] = qdot
+        self.accel_abs[k] = accel_abs
+        self.a_g[k] = a_g
+        self.force[k] = force
+        self.command_index[k] = command_index
+        self.rows = max(self.rows, k + 1)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The filled rows, by field name."""
+        return {f: getattr(self, f)[:self.rows] for f in PLANT_RECORD_FIELDS}
+
+    def save(self, path: str | Path) -> None:
+        """Write the ``.npz`` atomically (temp file in the same directory, then ``os.replace``)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **self.arrays())
+        os.replace(tmp, path)
+
+
+def realtime_summary(command_index: np.ndarray, dt: float, wall_s: float, cpu_s: float,
+                     safe_hold_episodes: int) -> dict[str, Any]:
+    """The ``REALTIME_KEYS`` of a run from the ``command_index`` of each sample (-1: none).
+
+    Sample ``k``'s command is *on time* when ``command_index[k] == k`` (applied before sample ``k+1`` was
+    taken), *late* when it is only applied at a later sample, *missing* otherwise.  ``max_command_age_samples``
+    is the largest ``k - command_index[k]`` (``None`` when no command was ever applied).  The real-time factor
+    is the covered sample time ``samples * dt`` over ``wall_s``; the CPU percentage is ``100 cpu_s / wall_s``.
+    """
+    c = np.asarray(command_index, dtype=np.int64)
+    n = int(c.size)
+    k = np.arange(n)
+    on_time_mask = c == k
+    applied = np.unique(c[c >= 0])
+    on_time = int(on_time_mask.sum())
+    late = int(np.setdiff1d(applied, k[on_time_mask]).size)
+    ages = (k - c)[c >= 0]
+    return {
+        "samples": n,
+        "commands_on_time": on_time,
+        "commands_late": late,
+        "commands_missing": n - on_time - late,
+        "on_time_fraction": on_time / n if n else 0.0,
+        "max_command_age_samples": int(ages.max()) if ages.size else None,
+        "safe_hold_episodes": int(safe_hold_episodes),
+        "plant_real_time_factor": (n * dt / wall_s) if wall_s > 0 else None,
+        "plant_cpu_percent": (100.0 * cpu_s / wall_s) if wall_s > 0 else None,
+    }
+
+
+def write_json_atomic(path: str | Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as JSON to ``path`` via a temp file in the same directory and ``os.replace``."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def ignore_stop_signals() -> None:
+    """Ignore SIGINT/SIGTERM from now on (the process is already exiting; the interpreter would otherwise restore
+    the default action during its teardown and a late signal would kill it with a non-zero code)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, signal.SIG_IGN)
+        except (ValueError, OSError):  # not the main thread
+            pass
