@@ -4,18 +4,26 @@ On the ROS side it offers exactly what ``structure_sim`` offers (``docs/topic_co
 QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 :mod:`structure_sim.daq_protocol` (``docs/daq_protocol.md``):
 
-* each new, intact sensor frame -> ``structure/sensors``, ``structure/ground_acceleration`` and, when the
-  channel map carries the true response, ``structure/response`` (``/clock`` first in ``clock: sim`` mode);
-  lost, duplicated, late (reordered), corrupt or wrongly sized datagrams are counted and never published;
+* each new, intact sensor frame **from the DAQ's address** (``daq_host`` : ``daq_source_port``, default the
+  ``daq_port``) -> ``structure/sensors``, ``structure/ground_acceleration`` and, when the channel map carries the
+  true response, ``structure/response`` (``/clock`` first in ``clock: sim`` mode); lost, duplicated, late
+  (reordered), replayed, corrupt, wrongly sized or foreign datagrams are counted and never published; a jump in
+  the sequence numbers needs ``resync_frames`` consecutive in-order frames (:class:`~.daq_protocol.Receiver`);
 * each ``actuators/command`` -> one actuator frame: the command is validated like the simulator does
   (:class:`structure_sim.plant_loop.PlantLoop`: malformed -> counted, **zero** force sent; story forces clipped
-  to the model's actuator limits, counted), scaled by the channel map, ``ref_seq``/timestamp of the sensor
-  frame whose stamp the command carries;
+  to the model's actuator limits, counted), scaled by the channel map, with ``ref_seq``/timestamp of the sensor
+  frame whose stamp it carries; a command answering no sensor frame of the watchdog's window is *stale*:
+  counted, not forwarded;
+* command watchdog (:class:`~.watchdog.CommandWatchdog`, on the DAQ's sample clock = delivered sensor frames):
+  when the last forwarded command is older than ``command_timeout``, one "no command" frame (``ref_seq`` =
+  ``NO_REF``, zero force) goes out at once (counted, logged once per episode);
 * no sensor frame for ``stale_periods`` sample periods -> warning, counted, nothing published until the DAQ
   delivers again (the controller then goes safe by its own staleness rule);
 * once ``wait_for_subscribers`` subscribers are on ``structure/sensors`` (and, with ``lockstep``, a publisher
-  on ``actuators/command``) the held force is re-sent every ``keepalive_period`` s when no command went out
-  meanwhile; the fake DAQ starts its record on the first such frame.
+  on ``actuators/command``) a keep-alive frame (``NO_REF``, **zero** force, never a repeated one) goes out every
+  ``keepalive_period`` s when nothing else went out meanwhile; the fake DAQ starts its record on the first.
+* at exit: ``testbed_bridge summary: {...}`` on stdout and, with ``summary_file``, the same JSON written
+  atomically (``hybrid_common.contract.PLANT_SUMMARY_KEYS``).
 
 Parameters: the table :data:`structure_sim.parameters.BRIDGE_PARAMETERS` (name, default, unit, range,
 description; ``docs/parameters.md``).  Topics are the relative names of :mod:`hybrid_common.contract`.
@@ -62,6 +70,8 @@ from .daq_protocol import (
 )
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
+from .plant_record import ignore_stop_signals, write_json_atomic
+from .watchdog import CommandWatchdog
 
 
 def _stamp(t: float) -> tuple[int, int]:
@@ -97,8 +107,17 @@ class TestbedBridgeNode(Node):
         poll_period = pv["poll_period"]
 
         # command validation, clipping and the held force: exactly the simulator's (no integration used)
-        self.loop = PlantLoop(self.model, self.dt, np.zeros(1))
-        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor)
+        self.loop = PlantLoop(self.model, self.dt, np.zeros(1), record=False)
+        try:
+            self.watchdog = CommandWatchdog(self.dt, pv["command_timeout"])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.received_seq: int | None = None  # newest sensor frame's seq when the last command was forwarded
+        self._newest_seq: int | None = None
+        self._episodes_logged = 0
+        self.summary_file = pv["summary_file"]
+        self.daq_source = self._daq_source(self.daq_addr[0], pv["daq_source_port"] or self.daq_addr[1])
+        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor, resync_frames=pv["resync_frames"])
         self.sock = socket.socket(socket.AF_INET6 if ":" in listen[0] else socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(listen)
@@ -121,14 +140,15 @@ class TestbedBridgeNode(Node):
         self.sensor_names = list(self.model.sensor_names)
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.actuator_names = [a.name for a in self.model.actuators]
-        self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "send_errors": 0,
-                       "internal_errors": 0}
+        self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
+                       "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
         self.ready = False
         self.last_frame: float | None = None
         self.last_daq_t = 0.0
         self.tx_seq = 0
         self._last_sent = -math.inf
+        self._zero = np.zeros(len(self.actuator_names))
         self._recent: OrderedDict[tuple[int, int], tuple[int, float]] = OrderedDict()
         self._last_warn: dict[str, float] = {}
         self._seen_faults = 0
@@ -138,7 +158,9 @@ class TestbedBridgeNode(Node):
             f"model {self.model.name} ({self.model.units}); sensor frames of {self.cmap.n_sensor} channels on "
             f"udp {self.listen_addr[0]}:{self.listen_addr[1]}, actuator frames of {self.cmap.n_actuator} channels "
             f"to {self.daq_addr[0]}:{self.daq_addr[1]}; {rate:g} Hz, stale after {self.stale_timeout:g} s; clock "
-            f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}")
+            f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}; "
+            f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; "
+            f"{self.watchdog.describe()}")
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> BuildingModel:
@@ -170,6 +192,15 @@ class TestbedBridgeNode(Node):
         """Decimation of the monitoring topics: every m-th frame, ``m = round(sample_rate / monitor_rate)``."""
         return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
 
+    @staticmethod
+    def _daq_source(host: str, port: int) -> tuple[str, int]:
+        """The DAQ's sending address, resolved to the numeric form ``recvfrom`` reports."""
+        try:
+            info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+        except OSError as exc:
+            raise StartupError(f"daq_host: cannot resolve {host!r}: {exc}") from None
+        return str(info[0][4][0]), int(port)
+
     def _warn(self, key: str, text: str) -> None:
         now = time.monotonic()
         if now - self._last_warn.get(key, -math.inf) > 1.0:
@@ -181,15 +212,22 @@ class TestbedBridgeNode(Node):
         try:
             for _ in range(1000):
                 try:
-                    data = self.sock.recv(65535)
+                    data, source = self.sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. ICMP port unreachable from an earlier send
+                    continue
+                if (source[0], source[1]) != self.daq_source:
+                    self.counts["foreign"] += 1
+                    self._warn("foreign", f"datagrams from {source[0]}:{source[1]} dropped (not the DAQ "
+                                          f"{self.daq_source[0]}:{self.daq_source[1]}; {self.counts['foreign']} "
+                                          "foreign)")
                     continue
                 frame = self.rx.feed(data)
                 if frame is None:
                     continue
                 self._publish(frame.seq, frame.timestamp, frame.values)
+                self._watch(frame.seq)
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
                 self._seen_faults = faults
@@ -214,7 +252,7 @@ class TestbedBridgeNode(Node):
             ns = self.get_clock().now().nanoseconds
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
         self._recent[(sec, nsec)] = (seq, daq_t)
-        while len(self._recent) > 64:
+        while len(self._recent) > self.watchdog.window_samples + 1:
             self._recent.popitem(last=False)
         self.last_daq_t = daq_t
         if self.stale:
@@ -231,6 +269,9 @@ class TestbedBridgeNode(Node):
         msg.name = self.sensor_names
         msg.position = sample.y.tolist()
         self.pub_sensors.publish(msg)
+        self.counts["published"] += 1
+        if (self.counts["published"] - 1) % self.monitor_every:
+            return
         g = AccelStamped()
         g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
         g.header.frame_id = "ground"
@@ -243,25 +284,52 @@ class TestbedBridgeNode(Node):
             r.name = self.floor_names
             r.position, r.velocity, r.effort = sample.q.tolist(), sample.qdot.tolist(), sample.abs_acc.tolist()
             self.pub_response.publish(r)
-        self.counts["published"] += 1
+
+    def _watch(self, seq: int) -> None:
+        """The command watchdog, once per delivered sensor frame (the DAQ's sample clock): when no command was
+        forwarded for more than the timeout, one "no command" frame (zero force, ``ref_seq`` NO_REF) goes out at
+        once, and every keep-alive carries zero force anyway."""
+        self._newest_seq = seq
+        since = None if self.received_seq is None else (seq - self.received_seq) % SEQ_MOD
+        was_active = self.watchdog.active
+        if self.watchdog.factor(since) < 1.0 and not was_active:
+            self._send(None, zero=True)
+            self.counts["watchdog_frames"] += 1
+            self._episodes_logged = self.watchdog.counters.episodes
+            self._warn("watchdog", f"command watchdog: no new command for more than "
+                                   f"{self.watchdog.timeout_samples} sensor frames: zero force sent to the DAQ "
+                                   f"until commands resume ({self.watchdog.counters.episodes} episodes)")
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
+        c = self.loop.counters
         try:
             reason = self.loop.set_command(list(msg.name), list(msg.effort))
         except Exception as exc:  # noqa: BLE001 - a command never takes the bridge down
-            self.loop.counters.malformed += 1
+            c.malformed += 1
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
-        if reason is not None:
-            self._warn("malformed", f"{self.sub_cmd.topic_name} ignored (zero force sent, "
-                                    f"{self.loop.counters.malformed} malformed): {reason}")
         ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        if reason is not None:  # malformed: zero force goes out
+            self._warn("malformed", f"{self.sub_cmd.topic_name} ignored (zero force sent, {c.malformed} "
+                                    f"malformed): {reason}")
+            self._send(ref, zero=True)
+            return
+        age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
+        if age is None or not self.watchdog.accepts(age):  # answers no recent sensor frame: not forwarded
+            c.accepted -= 1
+            c.stale += 1
+            self._warn("stale", f"{self.sub_cmd.topic_name} not forwarded ({c.stale} stale): it answers "
+                                + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"))
+            return
+        self.received_seq = self._newest_seq
         self._send(ref)
 
-    def _send(self, ref: tuple[int, float] | None, keepalive: bool = False) -> None:
+    def _send(self, ref: tuple[int, float] | None, keepalive: bool = False, zero: bool = False) -> None:
+        """One actuator frame: the held story forces answering ``ref`` (``(seq, daq_t)``), or zero force."""
         ref_seq, t = ref if ref is not None else (NO_REF, self.last_daq_t)
-        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(self.loop.story_forces), ref_seq)
+        forces = self._zero if zero or keepalive else self.loop.story_forces
+        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq)
         self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
         self._last_sent = time.monotonic()
         try:
@@ -284,16 +352,26 @@ class TestbedBridgeNode(Node):
             self._send(None, keepalive=True)
 
     def summary(self) -> dict[str, Any]:
-        c = self.loop.counters
-        return {"sensor_frames": self.rx.counters.as_dict(), "commands": {"accepted": c.accepted,
-                "malformed": c.malformed, "clipped": c.clipped}, **self.counts}
+        """The bridge's summary (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` without ``samples`` and
+        ``lockstep_timeouts``, which are the DAQ's)."""
+        return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
+                "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
+                "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
+                **self.counts}
 
     def close(self) -> None:
         self.sock.close()
 
 
 def _close(node: TestbedBridgeNode) -> None:
-    print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)
+    ignore_stop_signals()
+    summary = node.summary()
+    print("testbed_bridge summary: " + json.dumps(summary), flush=True)
+    if node.summary_file:
+        try:
+            write_json_atomic(node.summary_file, summary)
+        except OSError as exc:
+            print(f"testbed_bridge: cannot write {node.summary_file}: {exc}", file=sys.stderr)
     node.close()
 
 

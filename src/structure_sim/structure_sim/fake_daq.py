@@ -3,18 +3,27 @@
 The building is the ``structure_sim`` simulation core (:class:`~structure_sim.simulation.StructureSimulator`, exact
 ZOH force / FOH ground) under the ground motions of :mod:`structure_sim.ground_motion`.  Per sample ``k``
 (``t_k = k dt`` on the DAQ clock) it sends one sensor frame (measured signals, ``a_g(t_k)`` and the true response,
-scaled to raw DAQ units by the channel map), then applies the actuator frames received (story forces held, ZOH,
-clipped to the actuators' physical range) over ``[t_k, t_{k+1})``.
+scaled to raw DAQ units by the channel map), then applies the actuator frames received over ``[t_k, t_{k+1})``
+(story forces held, ZOH, clipped to the actuators' physical range), through the same command watchdog as the
+simulator (:class:`~structure_sim.watchdog.CommandWatchdog`): a frame is a command only if its ``ref_seq``
+answers one of the last ``max(64, timeout)`` samples (older: counted stale, not applied; ``NO_REF``: "no
+command", nothing applied); with no new command for ``--command-timeout`` the force ramps to zero over
+``--ramp-time`` and stays zero until commands resume -- the DAQ never holds a force when the bridge goes silent.
+Frames from any address but the bridge's (``--bridge-host`` : ``--bridge-port``) are dropped (counted).
 
 * Real-time mode (default): one sample every ``dt / real_time_factor`` wall seconds.
 * ``--lockstep``: integrate ``[t_k, t_{k+1})`` only once the actuator frame answering sensor frame ``k``
-  (``ref_seq == seq_k``) arrived, or after ``--lockstep-timeout`` wall seconds (counted; the held force stays).
+  (``ref_seq == seq_k``) arrived, or after ``--lockstep-timeout`` wall seconds (counted; the held force stays
+  until the watchdog times out).
 * ``--wait-for-bridge`` (default): the record starts at the first actuator frame received (the bridge sends a
   keep-alive frame once it has its subscribers), or after ``--wait-timeout`` (0 = wait forever).
 * After the record the ground is at rest and the DAQ keeps streaming, unless ``--exit-on-end``.
 * Fault injection on sensor frames, seeded (``--fault-seed``): ``--drop``, ``--duplicate``, ``--reorder`` (sent
   after the next frame), ``--corrupt`` fractions; the last two frames of an ``--exit-on-end`` run are never
   faulted.  ``--stats-file`` gets a JSON summary (sequence numbers of every injected fault) at exit.
+* ``--summary-file``: the plant summary JSON (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` with ``realtime``),
+  ``--record-file``: the full-rate record ``.npz`` (``PLANT_RECORD_FIELDS``), both written atomically at the end of
+  the record and at exit.
 
 Loopback only: ``--host`` and ``--bridge-host`` must be loopback addresses.  Exit code 0 on SIGINT/SIGTERM or
 at the end of the record, 2 on bad arguments.
@@ -41,6 +50,7 @@ from hybrid_common.model import ModelError, load_model
 
 from .daq_protocol import (
     ACTUATOR_FRAME,
+    NO_REF,
     SENSOR_FRAME,
     SEQ_MOD,
     ChannelMapError,
@@ -50,7 +60,10 @@ from .daq_protocol import (
     load_channel_map,
 )
 from .ground_motion import GroundMotionError, make_ground_motion
+from .parameters import KT_DEFAULTS
+from .plant_record import PlantRecord, ignore_stop_signals, realtime_summary, write_json_atomic
 from .simulation import StructureSimulator
+from .watchdog import CommandWatchdog
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,7 +102,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name in ("drop", "duplicate", "reorder", "corrupt"):
         ap.add_argument(f"--{name}", type=float, default=0.0, help=f"fraction of sensor frames to {name}")
     ap.add_argument("--fault-seed", type=int, default=0)
-    ap.add_argument("--stats-file", default="")
+    ap.add_argument("--stats-file", default="", help="JSON summary with the injected faults' sequence numbers")
+    ap.add_argument("--summary-file", default="", help="plant summary JSON (hybrid_common.contract."
+                    "PLANT_SUMMARY_KEYS), written atomically at the end of the record and at exit")
+    ap.add_argument("--record-file", default="", help="full-rate record .npz (hybrid_common.contract."
+                    "PLANT_RECORD_FIELDS), written at the end of the record and at exit")
+    ap.add_argument("--command-timeout", type=float, default=0.0,
+                    help="s; no fresh actuator frame for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
+    ap.add_argument("--ramp-time", type=float, default=0.0, help="s; ramp to zero force once timed out (0 = step)")
     return ap
 
 
@@ -112,7 +132,10 @@ class FakeDaq:
             raise ValueError("--drop + --duplicate + --reorder + --corrupt must be <= 1")
         if not (args.lockstep_timeout > 0 and args.real_time_factor > 0):
             raise ValueError("--lockstep-timeout and --real-time-factor must be > 0")
+        if not 0.0 <= args.command_timeout <= 1.0 or not 0.0 <= args.ramp_time <= 1.0:
+            raise ValueError("--command-timeout, --ramp-time: must be in [0, 1] s")
         self.dt = 1.0 / rate
+        self.watchdog = CommandWatchdog(self.dt, args.command_timeout, args.ramp_time)
         self.model = load_model(args.model)
         p = {}
         for item in args.p:
@@ -128,7 +151,17 @@ class FakeDaq:
             self.actuators: ActuatorMap | None = ActuatorMap(self.model)
         except ActuationError:
             self.actuators = None
-        self.story_forces = np.zeros(len(self.model.actuators))
+        n_act = len(self.model.actuators)
+        self.story_forces = np.zeros(n_act)  # held command (N)
+        self.command_index = -1  # the sensor sample the held command answers (-1: none)
+        self.received_k: int | None = None  # the sample during which the last accepted command arrived
+        self.applied = np.zeros(n_act)  # story forces applied over the last integrated sample
+        self.commands = {"accepted": 0, "stale": 0, "no_command": 0}
+        self.foreign = 0
+        self.record = PlantRecord(self.ag.size, self.model.n_floors, n_act)
+        self._run_t0 = self._run_cpu0 = 0.0
+        self._run_wall: float | None = None
+        self._run_cpu: float | None = None
         self.receiver = Receiver(ACTUATOR_FRAME, self.cmap.n_actuator)
         self.rng = np.random.default_rng([int(args.fault_seed), 7])
         self.faults: dict[str, list[int]] = {"dropped": [], "duplicated": [], "reordered": [], "corrupted": []}
@@ -144,6 +177,8 @@ class FakeDaq:
         self.sock.bind((args.host, args.port))
         self.sock.setblocking(False)
         self.dest = (args.bridge_host, args.bridge_port)
+        self.bridge_source = (str(socket.getaddrinfo(args.bridge_host, args.bridge_port, type=socket.SOCK_DGRAM)
+                                  [0][4][0]), int(args.bridge_port))
 
     def _ground_motion(self) -> np.ndarray:
         a = self.args
@@ -157,9 +192,9 @@ class FakeDaq:
             a.ground_motion, dt=self.dt, duration=a.duration, pga=pga if pga > 0 else None,
             time_scale=a.time_scale, component=a.component, seed=a.seed, path=a.ground_motion_file,
             file_units=a.file_units, sine_amplitude=a.sine_amplitude, sine_frequency=a.sine_frequency,
-            kt_omega_g=a.kt_omega_g if a.kt_omega_g is not None else (gf.omega_g if gf else 15.6),
-            kt_zeta_g=a.kt_zeta_g if a.kt_zeta_g is not None else (gf.zeta_g if gf else 0.6),
-            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else 1.0))
+            kt_omega_g=a.kt_omega_g if a.kt_omega_g is not None else (gf.omega_g if gf else KT_DEFAULTS[0]),
+            kt_zeta_g=a.kt_zeta_g if a.kt_zeta_g is not None else (gf.zeta_g if gf else KT_DEFAULTS[1]),
+            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else KT_DEFAULTS[2]))
         return a_k
 
     # -- receive ---------------------------------------------------------------------------------
@@ -168,21 +203,34 @@ class FakeDaq:
         got = False
         while True:
             try:
-                data = self.sock.recv(65535)
+                data, source = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return got
             except OSError:  # e.g. ICMP port unreachable reported on a connected-less socket
+                continue
+            if (source[0], source[1]) != self.bridge_source:
+                self.foreign += 1
                 continue
             frame = self.receiver.feed(data)
             if frame is None:
                 continue
             got = True
+            if frame.ref_seq == NO_REF:  # "no command": the link is alive, nothing to apply
+                self.commands["no_command"] += 1
+                continue
+            age = (self.k - frame.ref_seq) % SEQ_MOD
+            if not self.watchdog.accepts(age):  # answers no sample of the watchdog's window
+                self.commands["stale"] += 1
+                continue
             s = self.cmap.actuators_from_raw(frame.values)
             if self.actuators is not None:
                 s, clipped = self.actuators.clip_physical(s)
                 self.clipped += bool(clipped.any())
                 self.story_forces = s
-            if frame.ref_seq == self.k % SEQ_MOD:
+                self.command_index = self.k - age
+                self.received_k = self.k
+                self.commands["accepted"] += 1
+            if age == 0:
                 self._answered = self.k
 
     def _wait(self, until: float, stop_when_answered: bool = False) -> bool:
@@ -225,7 +273,7 @@ class FakeDaq:
         seq = self.k % SEQ_MOD
         y = self.sim.measure()
         ag = float(self.ag[self.k]) if self.k < self.ag.size else 0.0
-        f = self._floor_forces()
+        f = self._floor_forces(self.applied)  # what an accelerometer reads at t_k: the force held before
         r = self.sim.response(f)
         raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc)
         data = encode(SENSOR_FRAME, seq, self.k * self.dt, raw)
@@ -251,10 +299,37 @@ class FakeDaq:
         else:
             self._send(data)
 
-    def _floor_forces(self) -> np.ndarray:
+    def _floor_forces(self, story_forces: np.ndarray) -> np.ndarray:
         if self.actuators is None:
             return np.zeros(self.model.n_floors)
-        return self.actuators.floor_forces(self.story_forces)
+        return self.actuators.floor_forces(story_forces)
+
+    def _apply(self) -> np.ndarray:
+        """The floor forces over ``[t_k, t_k+1)``: the held command through the watchdog; records row ``k``."""
+        ci = self.command_index
+        factor = self.watchdog.factor(None if self.received_k is None else self.k - self.received_k)
+        np.multiply(self.story_forces, factor, out=self.applied)
+        if factor == 0.0:
+            ci = -1
+        f = self._floor_forces(self.applied)
+        if self.k < self.record.capacity:
+            r = self.sim.response(f)
+            self.record.add(self.k, self.k * self.dt, r.q, r.qdot, r.abs_acc, float(self.ag[self.k]), self.applied, ci)
+            if self.k == self.record.capacity - 1:
+                self._end_record()
+        return f
+
+    def _end_record(self) -> None:
+        self._run_wall = time.monotonic() - self._run_t0
+        self._run_cpu = time.process_time() - self._run_cpu0
+        self.write_files()
+
+    def write_files(self) -> None:
+        """The summary and record files (when asked for)."""
+        if self.args.record_file:
+            self.record.save(self.args.record_file)
+        if self.args.summary_file:
+            write_json_atomic(self.args.summary_file, self.summary())
 
     # -- run -------------------------------------------------------------------------------------
     def run(self) -> None:
@@ -266,6 +341,7 @@ class FakeDaq:
         n = self.ag.size
         period = self.dt / a.real_time_factor
         t0 = time.monotonic()
+        self._run_t0, self._run_cpu0 = t0, time.process_time()
         while not self.stop:
             if a.exit_on_end and self.k >= n:
                 break
@@ -282,7 +358,7 @@ class FakeDaq:
                 self._wait(nxt)
             ag0 = float(self.ag[self.k]) if self.k < n else 0.0
             ag1 = float(self.ag[self.k + 1]) if self.k + 1 < n else 0.0
-            self.sim.step(self._floor_forces(), ag0, ag1)
+            self.sim.step(self._apply(), ag0, ag1)
             self.k += 1
         if self._pending is not None:
             self._send(self._pending[1])
@@ -290,10 +366,23 @@ class FakeDaq:
             self._pending = None
 
     def summary(self) -> dict[str, Any]:
-        return {"samples": self.k, "sent": self.sent, "faults": self.faults,
+        """Counters, the injected faults and the plant summary keys (``hybrid_common.contract``)."""
+        rows = self.record.rows
+        started = self._run_t0 > 0
+        wall = self._run_wall if self._run_wall is not None else (time.monotonic() - self._run_t0 if started else 0.0)
+        cpu = self._run_cpu if self._run_cpu is not None else (
+            time.process_time() - self._run_cpu0 if started else 0.0)
+        return {"node": "fake_daq", "samples": self.k, "record_samples": int(self.ag.size),
+                "complete": rows == self.record.capacity, "sent": self.sent, "faults": self.faults,
                 "fault_counts": {k: len(v) for k, v in self.faults.items()},
                 "lockstep_timeouts": self.lockstep_timeouts, "overruns": self.overruns, "clipped": self.clipped,
-                "actuator_frames": self.receiver.counters.as_dict()}
+                "actuator_frames": {**self.receiver.counters.as_dict(), "foreign": self.foreign},
+                "commands": {**self.commands, "clipped": self.clipped},
+                "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples,
+                             "ramp_time": self.watchdog.ramp_time},
+                "realtime": realtime_summary(self.record.command_index[:rows], self.dt, wall, cpu,
+                                             self.watchdog.counters.episodes),
+                "record_file": self.args.record_file, "sample_rate": 1.0 / self.dt}
 
     def close(self) -> None:
         self.sock.close()
@@ -319,11 +408,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         daq.run()
     finally:
+        ignore_stop_signals()  # a stop signal during the teardown must not kill the process (exit code 0)
         daq.close()
         summary = daq.summary()
         print("fake_daq summary: " + json.dumps({k: v for k, v in summary.items() if k != "faults"}), flush=True)
         if args.stats_file:
             Path(args.stats_file).write_text(json.dumps(summary))
+        try:
+            daq.write_files()
+        except OSError as exc:
+            print(f"fake_daq: cannot write the summary/record file: {exc}", file=sys.stderr)
     return 0
 
 

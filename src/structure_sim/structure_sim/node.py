@@ -7,6 +7,12 @@ Parameters: the table :data:`structure_sim.parameters.SIM_PARAMETERS` (name, def
 description; ``docs/parameters.md``) plus ``p.<device>``, one double per passive device of the model (default 0
 or the design's value), settable at runtime and checked against the device's box.  Topics are the relative
 names of :mod:`hybrid_common.contract` (``structure/sensors`` etc., so a namespace or remap moves the node).
+
+Safety and facts as data: a command is applied only if its stamp is one of the last ``max(64, timeout)``
+samples' (else counted *stale*); the :class:`~structure_sim.watchdog.CommandWatchdog` ramps the force to zero
+when no command was accepted for ``command_timeout`` (logged once per episode).  ``summary_file`` (plant summary
+JSON with ``realtime``) and ``record_file`` (full-rate ``.npz``) are written atomically when the record ends and
+at exit.  ``monitor_rate`` decimates ``structure/response`` and ``structure/ground_acceleration``.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -35,6 +42,7 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
+from .plant_record import ignore_stop_signals, realtime_summary, write_json_atomic
 
 
 def _stamp(t: float) -> tuple[int, int]:
@@ -67,7 +75,13 @@ class StructureSimNode(Node):
         self.dt = 1.0 / rate
         seed = self.pv["seed"]
         a_g = self._ground_motion(seed)
-        self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed)
+        try:
+            self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed, command_timeout=self.pv["command_timeout"],
+                                  ramp_time=self.pv["ramp_time"])
+        except ValueError as exc:  # the watchdog's timeout below one sample period
+            raise StartupError(str(exc)) from None
+        self.summary_file = self.pv["summary_file"]
+        self.record_file = self.pv["record_file"]
 
         self.clock_mode = self.pv["clock"]
         self.lockstep = self.pv["lockstep"]
@@ -93,10 +107,16 @@ class StructureSimNode(Node):
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.lockstep_timeouts = 0
         self._stamp_k: tuple[int, int] = (0, 0)
+        self._stamp_to_k: OrderedDict[tuple[int, int], int] = OrderedDict()  # recent samples, for command ages
+        self._recent_window = self.loop.watchdog.window_samples + 1
+        self._episodes_logged = 0
+        self._last_warn_by: dict[str, float] = {}
+        self._run_t0 = self._run_cpu0 = 0.0
+        self._run_wall: float | None = None
+        self._run_cpu: float | None = None
         self._waiting = False
         self._running = False
         self._wait_start = time.monotonic()
-        self._last_warn = 0.0
         self._start_timer = self.create_timer(0.05, self._try_start)
         period = self.dt if self.clock_mode == "wall" else self.dt / rtf
         self._period = period
@@ -106,7 +126,7 @@ class StructureSimNode(Node):
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
             f"(duration {(self.loop.n_samples - 1) * self.dt:g} s, PGA {np.abs(a_g).max():.4g}); clock "
-            f"{self.clock_mode}{', lockstep' if self.lockstep else ''}")
+            f"{self.clock_mode}{', lockstep' if self.lockstep else ''}; {self.loop.watchdog.describe()}")
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
@@ -219,6 +239,7 @@ class StructureSimNode(Node):
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True
+        self._run_t0, self._run_cpu0 = time.monotonic(), time.process_time()
         self.get_logger().info("run started")
         self._publish_sample()
         if self.lockstep:
@@ -236,6 +257,9 @@ class StructureSimNode(Node):
     def _publish_sample(self) -> None:
         _t, y, ag = self.loop.sample()
         self._stamp_k = self._now_stamp()
+        self._stamp_to_k[self._stamp_k] = self.loop.k
+        while len(self._stamp_to_k) > self._recent_window:
+            self._stamp_to_k.popitem(last=False)
         sec, nsec = self._stamp_k
         if self.pub_clock is not None:
             c = Clock()
@@ -247,21 +271,30 @@ class StructureSimNode(Node):
         msg.name = self.sensor_names
         msg.position = y.tolist()
         self.pub_sensors.publish(msg)
-        g = AccelStamped()
-        g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
-        g.header.frame_id = "ground"
-        g.accel.linear.x = float(ag)
-        self.pub_ground.publish(g)
+        if self.loop.k % self.monitor_every == 0:
+            g = AccelStamped()
+            g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
+            g.header.frame_id = "ground"
+            g.accel.linear.x = float(ag)
+            self.pub_ground.publish(g)
 
     def _advance(self) -> None:
         sec, nsec = self._stamp_k
+        k = self.loop.k
         _t, r = self.loop.advance()
-        msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-        msg.header.frame_id = "ground"
-        msg.name = self.floor_names
-        msg.position, msg.velocity, msg.effort = r.q.tolist(), r.qdot.tolist(), r.abs_acc.tolist()
-        self.pub_response.publish(msg)
+        if k % self.monitor_every == 0:
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            msg.header.frame_id = "ground"
+            msg.name = self.floor_names
+            msg.position, msg.velocity, msg.effort = r.q.tolist(), r.qdot.tolist(), r.abs_acc.tolist()
+            self.pub_response.publish(msg)
+        wd = self.loop.watchdog
+        if wd.counters.episodes != self._episodes_logged:
+            self._episodes_logged = wd.counters.episodes
+            self._warn(f"command watchdog: no new command for more than {wd.timeout_samples} samples at t = "
+                       f"{self.loop.t - self.dt:g} s: force {'ramped' if wd.ramp_time > 0 else 'set'} to zero "
+                       f"until commands resume ({wd.counters.episodes} episodes)", key="watchdog")
         if self.loop.done:
             self._finish()
             return
@@ -275,7 +308,8 @@ class StructureSimNode(Node):
         if self._running and self._waiting:
             self.lockstep_timeouts += 1
             self._warn(f"lockstep: no command for t = {self.loop.t:g} s within {self.lockstep_timeout:g} s; "
-                       f"holding the last force ({self.lockstep_timeouts} timeouts)")
+                       f"holding the last force (zero once the command watchdog times out; "
+                       f"{self.lockstep_timeouts} timeouts)", key="lockstep")
             self._step_lockstep()
 
     def _step_lockstep(self) -> None:
@@ -286,18 +320,25 @@ class StructureSimNode(Node):
     def _on_command(self, msg: JointState) -> None:
         if not self._running:
             return
-        reason = self.loop.set_command(list(msg.name), list(msg.effort))
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        c = self.loop.counters
+        malformed, stale = c.malformed, c.stale
+        reason = self.loop.set_command(list(msg.name), list(msg.effort), self._stamp_to_k.get(stamp))
         if reason is not None:
-            self._warn(f"{self.sub_cmd.topic_name} ignored (force set to zero, "
-                       f"{self.loop.counters.malformed} malformed): {reason}")
+            if c.malformed != malformed:
+                self._warn(f"{self.sub_cmd.topic_name} ignored (force set to zero, {c.malformed} malformed): "
+                           f"{reason}", key="malformed")
+            elif c.stale != stale:
+                self._warn(f"{self.sub_cmd.topic_name} not applied ({c.stale} stale): {reason}", key="stale")
             return
-        if self.lockstep and self._waiting and (msg.header.stamp.sec, msg.header.stamp.nanosec) == self._stamp_k:
+        if self.lockstep and self._waiting and stamp == self._stamp_k:
             self._step_lockstep()
 
-    def _warn(self, text: str) -> None:
+    def _warn(self, text: str, key: str = "") -> None:
+        """A warning, at most one per second per ``key``."""
         now = time.monotonic()
-        if now - self._last_warn > 1.0:
-            self._last_warn = now
+        if now - self._last_warn_by.get(key, -math.inf) > 1.0:
+            self._last_warn_by[key] = now
             self.get_logger().warning(text)
 
     def _finish(self) -> None:
@@ -306,12 +347,52 @@ class StructureSimNode(Node):
         for tm in (self._tick_timer, self._timeout_timer):
             if tm is not None:
                 tm.cancel()
+        self._run_wall = time.monotonic() - self._run_t0
+        self._run_cpu = time.process_time() - self._run_cpu0
         c = self.loop.counters
+        w = self.loop.watchdog.counters
         self.get_logger().info(
             f"record finished: {self.loop.n_samples} samples, t_end = {self.loop.t:g} s; commands accepted "
-            f"{c.accepted}, malformed {c.malformed}, clipped {c.clipped}; lockstep timeouts {self.lockstep_timeouts}")
+            f"{c.accepted}, malformed {c.malformed}, clipped {c.clipped}, stale {c.stale}; watchdog episodes "
+            f"{w.episodes} ({w.samples_zero_force} samples at zero force); lockstep timeouts {self.lockstep_timeouts}")
+        self.write_files()
         if self.exit_on_end:
             self.exit_requested = True
+
+    # -- facts as data ---------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """The plant summary (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` and more)."""
+        started = self._run_t0 > 0
+        wall = self._run_wall if self._run_wall is not None else (
+            time.monotonic() - self._run_t0 if started else 0.0)
+        cpu = self._run_cpu if self._run_cpu is not None else (
+            time.process_time() - self._run_cpu0 if started else 0.0)
+        rec = self.loop.record
+        return {"node": self.get_fully_qualified_name(), "samples": rec.rows, "record_samples": self.loop.n_samples,
+                "complete": self.loop.done, "lockstep_timeouts": self.lockstep_timeouts,
+                "commands": self.loop.counters.as_dict(), "watchdog": {
+                    **self.loop.watchdog.counters.as_dict(), "timeout_samples": self.loop.watchdog.timeout_samples,
+                    "ramp_time": self.loop.watchdog.ramp_time},
+                "realtime": realtime_summary(rec.command_index[:rec.rows], self.dt, wall, cpu,
+                                             self.loop.watchdog.counters.episodes),
+                "record_file": self.record_file, "sample_rate": 1.0 / self.dt}
+
+    def write_files(self) -> None:
+        """The summary file and the record file (when configured); never raises (a failure is logged)."""
+        try:
+            if self.record_file:
+                self.loop.record.save(self.record_file)
+            if self.summary_file:
+                write_json_atomic(self.summary_file, self.summary())
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"cannot write the summary/record file: {exc}")
+
+
+def _close(node: StructureSimNode) -> None:
+    """At exit: no second signal may interrupt the teardown (a test or launcher stopping a node that is already
+    ending), then the summary and record files."""
+    ignore_stop_signals()
+    node.write_files()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -319,7 +400,7 @@ def main(args: list[str] | None = None) -> int:
     2 on invalid parameters)."""
     return run_node(StructureSimNode, "structure_sim", args,
                     startup_errors=(StartupError, ModelError, GroundMotionError, ValueError),
-                    done=lambda node: node.exit_requested, linger_s=0.3)
+                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=_close)
 
 if __name__ == "__main__":
     sys.exit(main())

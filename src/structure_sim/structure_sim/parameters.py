@@ -28,10 +28,11 @@ _WAIT_FOR = Param("wait_for_subscribers", 1, "Subscribers on structure/sensors (
                                              "publisher) before the run starts.", "", 0, 1000)
 _SUMMARY = Param("summary_file", "", "Plant summary JSON (hybrid_common.contract.PLANT_SUMMARY_KEYS), written "
                                      "atomically when the record ends and at exit; '' = none.")
-_TIMEOUT = Param("command_timeout", 0.0, "Command watchdog: with no fresh command (answering one of the samples "
-                                         "of the last command_timeout) the applied force ramps to zero and stays "
-                                         "zero until commands resume. At least one sample period.", "s", 1e-5, 1.0,
-                 zero_means="3 sample periods")
+_TIMEOUT = Param("command_timeout", 0.0, "Command watchdog: with no command accepted for this long the applied "
+                                         "force ramps to zero and stays zero until commands resume (commands "
+                                         "answering a sample older than max(64 samples, this) are stale, never "
+                                         "applied). At least one sample period.", "s", 1e-5, 1.0,
+                 zero_means="max(3 sample periods, 0.1 s)")
 _RAMP = Param("ramp_time", 0.0, "Command watchdog: linear ramp of the held force to zero once timed out "
                                 "(0 = zero force at the first timed-out sample).", "s", 0.0, 1.0)
 _MONITOR = Param("monitor_rate", 0.0, "Publishing rate of structure/response and structure/ground_acceleration "
@@ -99,5 +100,5 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("keepalive_period", 0.1, "Keep-alive actuator frame (zero force, ref_seq 'no command') when nothing "
                                    "went out for this long.", "s", 1e-4, 60.0),
     Param("poll_period", 0.001, "Period of the UDP poll timer.", "s", 1e-5, 1.0),
-    _SUMMARY, _TIMEOUT, _RAMP, _MONITOR,
+    _SUMMARY, _TIMEOUT, _MONITOR,
 )
