@@ -8,15 +8,15 @@ model (declared separately, box-checked).  Units are the model's (SI: m, N, s) u
 
 from __future__ import annotations
 
-from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT
+from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.params import Param
 
 #: Kanai-Tajimi ``(omega_g rad/s, zeta_g, intensity)`` when the model has no ``ground_filter``.
 KT_DEFAULTS = (15.6, 0.6, 1.0)
 
 #: ``sample_rate``: 0 stands for the contract default (``hybrid_common.constants.DEFAULT_SAMPLE_RATE_HZ``).
-_RATE = Param("sample_rate", 0.0, "Sample rate of the plant; must equal the controller's.", "Hz", 1e-3, 1e5,
-              zero_means="the contract default 500 Hz")
+_RATE = Param("sample_rate", DEFAULT_SAMPLE_RATE_HZ, "Sample rate of the plant; must equal the controller's.", "Hz",
+              1e-3, 1e5, zero_means=f"the contract default {DEFAULT_SAMPLE_RATE_HZ:g} Hz")
 _MODEL = Param("model", "", "Built-in model name or model file; '' = the design file's model, else "
                             "lu-skelton-5story.")
 _DESIGN = Param("design_file", "", "Design file: the model and p (and its id) come from it.")
