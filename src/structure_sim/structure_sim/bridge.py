@@ -303,21 +303,24 @@ class TestbedBridgeNode(Node):
     # -- ROS -> DAQ ------------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
         c = self.loop.counters
+        ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
+        fresh = age is not None and self.watchdog.accepts(age)
         try:
-            reason = self.loop.set_command(list(msg.name), list(msg.effort))
+            names, efforts = list(msg.name), list(msg.effort)
+            reason = self.loop.set_command(names, efforts) if fresh else self.loop.validate(names, efforts)
+            if reason is not None and not fresh:
+                self.loop.set_command(names, efforts)  # counts it malformed, holds zero
         except Exception as exc:  # noqa: BLE001 - a command never takes the bridge down
             c.malformed += 1
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
-        ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
         if reason is not None:  # malformed: zero force goes out
             self._warn("malformed", f"{self.sub_cmd.topic_name} ignored (zero force sent, {c.malformed} "
                                     f"malformed): {reason}")
             self._send(ref, zero=True)
             return
-        age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
-        if age is None or not self.watchdog.accepts(age):  # answers no recent sensor frame: not forwarded
-            c.accepted -= 1
+        if not fresh:  # well formed, but it answers no recent sensor frame: not forwarded
             c.stale += 1
             self._warn("stale", f"{self.sub_cmd.topic_name} not forwarded ({c.stale} stale): it answers "
                                 + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"))

@@ -372,7 +372,7 @@ class FakeDaq:
         wall = self._run_wall if self._run_wall is not None else (time.monotonic() - self._run_t0 if started else 0.0)
         cpu = self._run_cpu if self._run_cpu is not None else (
             time.process_time() - self._run_cpu0 if started else 0.0)
-        return {"node": "fake_daq", "samples": self.k, "record_samples": int(self.ag.size),
+        return {"node": "fake_daq", "samples": max(self.k, rows), "record_samples": int(self.ag.size),
                 "complete": rows == self.record.capacity, "sent": self.sent, "faults": self.faults,
                 "fault_counts": {k: len(v) for k, v in self.faults.items()},
                 "lockstep_timeouts": self.lockstep_timeouts, "overruns": self.overruns, "clipped": self.clipped,

@@ -130,6 +130,10 @@ class PlantLoop:
             self.received_k = self.k
         return None
 
+    def validate(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
+        """Why a command is malformed (``None``: well formed); no side effects."""
+        return self._validate(names, efforts)
+
     def _validate(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
         if self.actuators is None:
             return f"the model has no usable actuators ({self.actuator_names})"
