@@ -265,3 +265,31 @@ def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path) -> 
     last_cmd = max(i for i, fr in enumerate(received) if fr.ref_seq != NO_REF)
     assert any(fr.ref_seq == NO_REF for fr in received[last_cmd + 1:])
     assert b["watchdog"]["episodes"] == 1 and b["commands"]["accepted"] <= answered
+
+
+@pytest.mark.timeout(60)
+def test_bad_watchdog_parameters_and_summary_at_sigint(tmp_path: Path) -> None:
+    domain = random.randint(140, 180)
+    r = subprocess.run([str(BIN / "structure-sim"), "--ros-args", "-p", "sample_rate:=100.0", "-p",
+                        "command_timeout:=0.001"], env=_env(tmp_path, domain), capture_output=True, text=True,
+                       timeout=30)
+    assert r.returncode == 2 and "command_timeout" in r.stderr and "0.01" in r.stderr, r.stderr
+    r = subprocess.run([str(BIN / "testbed-bridge"), "--ros-args", "-p", "resync_frames:=0"],
+                       env=_env(tmp_path, domain), capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "resync_frames" in r.stderr and "[1, 1000]" in r.stderr, r.stderr
+    # stopped mid-run: the summary file is still written, and says the record is incomplete
+    proc = _start(tmp_path, domain, "structure-sim", ["model:=lab-5story-si", "sample_rate:=100.0",
+                                                      "wait_for_subscribers:=0", "ground_motion:=none",
+                                                      "duration:=60.0", f"summary_file:={tmp_path / 's.json'}"])
+    try:
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and "run started" not in (tmp_path / "structure-sim.log").read_text():
+            time.sleep(0.1)
+        time.sleep(0.5)
+    finally:
+        rc = _stop(proc)
+    assert rc == 0, (tmp_path / "structure-sim.log").read_text()
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert not s["complete"] and 10 < s["samples"] < 6001 and s["record_samples"] == 6001
+    assert s["commands"]["accepted"] == 0 and s["watchdog"]["episodes"] == 0
+    assert s["realtime"]["commands_missing"] == s["samples"] and s["realtime"]["max_command_age_samples"] is None
