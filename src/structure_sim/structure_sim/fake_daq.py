@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--record-file", default="", help="full-rate record .npz (hybrid_common.contract."
                     "PLANT_RECORD_FIELDS), written at the end of the record and at exit")
     ap.add_argument("--command-timeout", type=float, default=0.0,
-                    help="s; no fresh actuator frame for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
+                    help="s; no accepted command for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
     ap.add_argument("--ramp-time", type=float, default=0.0, help="s; ramp to zero force once timed out (0 = step)")
     return ap
 
