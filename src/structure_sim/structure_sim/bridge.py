@@ -4,26 +4,29 @@ On the ROS side it offers exactly what ``structure_sim`` offers (``docs/topic_co
 QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 :mod:`structure_sim.daq_protocol` (``docs/daq_protocol.md``):
 
-* each new, intact sensor frame -> ``/structure/sensors``, ``/structure/ground_acceleration`` and, when the
-  channel map carries the true response, ``/structure/response`` (``/clock`` first in ``clock: sim`` mode);
-  lost, duplicated, late (reordered), corrupt or wrongly sized datagrams are counted and never published;
-* each ``/actuators/command`` -> one actuator frame: the command is validated like the simulator does
+* each new, intact sensor frame **from the DAQ's address** (``daq_host`` : ``daq_source_port``, default the
+  ``daq_port``) -> ``structure/sensors``, ``structure/ground_acceleration`` and, when the channel map carries the
+  true response, ``structure/response`` (``/clock`` first in ``clock: sim`` mode); lost, duplicated, late
+  (reordered), replayed, corrupt, wrongly sized or foreign datagrams are counted and never published; a jump in
+  the sequence numbers needs ``resync_frames`` consecutive in-order frames (:class:`~.daq_protocol.Receiver`);
+* each ``actuators/command`` -> one actuator frame: the command is validated like the simulator does
   (:class:`structure_sim.plant_loop.PlantLoop`: malformed -> counted, **zero** force sent; story forces clipped
-  to the model's actuator limits, counted), scaled by the channel map, ``ref_seq``/timestamp of the sensor
-  frame whose stamp the command carries;
+  to the model's actuator limits, counted), scaled by the channel map, with ``ref_seq``/timestamp of the sensor
+  frame whose stamp it carries; a command answering no sensor frame of the watchdog's window is *stale*:
+  counted, not forwarded;
+* command watchdog (:class:`~.watchdog.CommandWatchdog`, on the DAQ's sample clock = delivered sensor frames):
+  when the last forwarded command is older than ``command_timeout``, one "no command" frame (``ref_seq`` =
+  ``NO_REF``, zero force) goes out at once (counted, logged once per episode);
 * no sensor frame for ``stale_periods`` sample periods -> warning, counted, nothing published until the DAQ
   delivers again (the controller then goes safe by its own staleness rule);
-* once ``wait_for_subscribers`` subscribers are on ``/structure/sensors`` (and, with ``lockstep``, a publisher
-  on ``/actuators/command``) the held force is re-sent every ``keepalive_period`` s when no command went out
-  meanwhile; the fake DAQ starts its record on the first such frame.
+* once ``wait_for_subscribers`` subscribers are on ``structure/sensors`` (and, with ``lockstep``, a publisher
+  on ``actuators/command``) a keep-alive frame (``NO_REF``, **zero** force, never a repeated one) goes out every
+  ``keepalive_period`` s when nothing else went out meanwhile; the fake DAQ starts its record on the first.
+* at exit: ``testbed_bridge summary: {...}`` on stdout and, with ``summary_file``, the same JSON written
+  atomically (``hybrid_common.contract.PLANT_SUMMARY_KEYS``).
 
-Parameters: ``model`` / ``design_file`` (as ``structure_sim``), ``sample_rate`` (Hz, 0 = 500), ``daq_host``
-(default 127.0.0.1), ``daq_port`` (50001, where the DAQ listens for actuator frames), ``listen_host``
-(127.0.0.1), ``listen_port`` (50000, sensor frames), ``allow_remote`` (false: non-loopback addresses are
-refused unless true), ``channel_map`` (YAML path; '' = the model's default map), ``response_channels`` (default
-map with the true-response channels, default true), ``stale_periods`` (5), ``clock`` (``wall``: stamps = ROS
-time at receipt; ``sim``: stamps = DAQ timestamps, ``/clock`` published), ``lockstep`` (implies ``clock: sim``),
-``wait_for_subscribers`` (1), ``keepalive_period`` (0.1 s), ``poll_period`` (0.001 s).
+Parameters: the table :data:`structure_sim.parameters.BRIDGE_PARAMETERS` (name, default, unit, range,
+description; ``docs/parameters.md``).  Topics are the relative names of :mod:`hybrid_common.contract`.
 
 The UDP socket is non-blocking and polled from a timer of the (single-threaded) executor: no extra threads.
 """
@@ -40,15 +43,19 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
-from hybrid_common.ros_runtime import declare_value, run_node
+from hybrid_common.params import check, declare_table, find
+from hybrid_common.ros_runtime import run_node
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+
+from hybrid_common import contract
 
 from .daq_protocol import (
     ACTUATOR_FRAME,
@@ -61,7 +68,10 @@ from .daq_protocol import (
     is_loopback,
     load_channel_map,
 )
+from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
+from .plant_record import ignore_stop_signals, write_json_atomic
+from .watchdog import CommandWatchdog
 
 
 def _stamp(t: float) -> tuple[int, int]:
@@ -75,45 +85,39 @@ class TestbedBridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("testbed_bridge")
         self.exit_requested = False
+        self.pv = pv = declare_table(self, BRIDGE_PARAMETERS)
         self.model = self._load_model()
-        rate = float(self._param("sample_rate", DEFAULT_SAMPLE_RATE_HZ))
-        if rate == 0.0:
-            rate = DEFAULT_SAMPLE_RATE_HZ
-        if not (math.isfinite(rate) and rate > 0):
-            raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
+        rate = pv["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
-        allow_remote = bool(self._param("allow_remote", False))
-        self.daq_addr = (str(self._param("daq_host", "127.0.0.1")), int(self._param("daq_port", DEFAULT_DAQ_PORT)))
-        listen = (str(self._param("listen_host", "127.0.0.1")), int(self._param("listen_port", DEFAULT_BRIDGE_PORT)))
-        for what, (host, port) in (("daq", self.daq_addr), ("listen", listen)):
+        allow_remote = pv["allow_remote"]
+        self.daq_addr = (pv["daq_host"], pv["daq_port"])
+        listen = (pv["listen_host"], pv["listen_port"])
+        for what, (host, _port) in (("daq", self.daq_addr), ("listen", listen)):
             if not allow_remote and not is_loopback(host):
                 raise StartupError(f"{what}_host: {host!r} is not a loopback address; set allow_remote:=true "
                                    "to talk to a DAQ on the network")
-            if not 0 < port < 65536 and not (what == "listen" and port == 0):
-                raise StartupError(f"{what}_port: must be in [1, 65535], got {port}")
-        self.cmap = load_channel_map(str(self._param("channel_map", "")), self.model,
-                                     with_response=bool(self._param("response_channels", True)))
-        stale_periods = float(self._param("stale_periods", 5))
-        if not (math.isfinite(stale_periods) and stale_periods > 0):
-            raise StartupError(f"stale_periods: must be > 0, got {stale_periods}")
-        self.stale_timeout = stale_periods * self.dt
-        self.clock_mode = str(self._param("clock", "wall"))
-        self.lockstep = bool(self._param("lockstep", False))
-        if self.clock_mode not in ("wall", "sim"):
-            raise StartupError(f"clock: must be 'wall' or 'sim', got {self.clock_mode!r}")
+        self.cmap = load_channel_map(pv["channel_map"], self.model, with_response=pv["response_channels"])
+        self.stale_timeout = pv["stale_periods"] * self.dt
+        self.clock_mode = pv["clock"]
+        self.lockstep = pv["lockstep"]
         if self.lockstep:
             self.clock_mode = "sim"
-        self.wait_for = int(self._param("wait_for_subscribers", 1))
-        if self.wait_for < 0:
-            raise StartupError(f"wait_for_subscribers: must be >= 0, got {self.wait_for}")
-        self.keepalive_period = float(self._param("keepalive_period", 0.1))
-        poll_period = float(self._param("poll_period", 0.001))
-        if not (self.keepalive_period > 0 and poll_period > 0):
-            raise StartupError("keepalive_period, poll_period: must be > 0 s")
+        self.wait_for = pv["wait_for_subscribers"]
+        self.keepalive_period = pv["keepalive_period"]
+        poll_period = pv["poll_period"]
 
         # command validation, clipping and the held force: exactly the simulator's (no integration used)
-        self.loop = PlantLoop(self.model, self.dt, np.zeros(1))
-        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor)
+        self.loop = PlantLoop(self.model, self.dt, np.zeros(1), record=False)
+        try:
+            self.watchdog = CommandWatchdog(self.dt, pv["command_timeout"])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.received_seq: int | None = None  # newest sensor frame's seq when the last command was forwarded
+        self._newest_seq: int | None = None
+        self._episodes_logged = 0
+        self.summary_file = pv["summary_file"]
+        self.daq_source = self._daq_source(self.daq_addr[0], pv["daq_source_port"] or self.daq_addr[1])
+        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor, resync_frames=pv["resync_frames"])
         self.sock = socket.socket(socket.AF_INET6 if ":" in listen[0] else socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(listen)
@@ -123,25 +127,28 @@ class TestbedBridgeNode(Node):
         self.sock.setblocking(False)
         self.listen_addr = self.sock.getsockname()[:2]
 
-        qos = QoSProfile(depth=10)
-        self.pub_sensors = self.create_publisher(JointState, "/structure/sensors", qos)
-        self.pub_ground = self.create_publisher(AccelStamped, "/structure/ground_acceleration", qos)
-        self.pub_response = (self.create_publisher(JointState, "/structure/response", qos)
+        qos = contract.qos()
+        self.pub_sensors = self.create_publisher(JointState, contract.SENSORS, qos)
+        self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
+        self.pub_response = (self.create_publisher(JointState, contract.RESPONSE, qos)
                              if self.cmap.has_response else None)
-        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if self.clock_mode == "sim" else None
-        self.sub_cmd = self.create_subscription(JointState, "/actuators/command", self._on_command, qos)
+        self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
+        self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
+        self.monitor_every = self._monitor_every(pv["monitor_rate"])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.sensor_names = list(self.model.sensor_names)
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.actuator_names = [a.name for a in self.model.actuators]
-        self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "send_errors": 0,
-                       "internal_errors": 0}
+        self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
+                       "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
         self.ready = False
         self.last_frame: float | None = None
         self.last_daq_t = 0.0
         self.tx_seq = 0
         self._last_sent = -math.inf
+        self._zero = np.zeros(len(self.actuator_names))
         self._recent: OrderedDict[tuple[int, int], tuple[int, float]] = OrderedDict()
         self._last_warn: dict[str, float] = {}
         self._seen_faults = 0
@@ -151,17 +158,48 @@ class TestbedBridgeNode(Node):
             f"model {self.model.name} ({self.model.units}); sensor frames of {self.cmap.n_sensor} channels on "
             f"udp {self.listen_addr[0]}:{self.listen_addr[1]}, actuator frames of {self.cmap.n_actuator} channels "
             f"to {self.daq_addr[0]}:{self.daq_addr[1]}; {rate:g} Hz, stale after {self.stale_timeout:g} s; clock "
-            f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}")
+            f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}; "
+            f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; "
+            f"{self.watchdog.describe()}")
 
     # -- parameters ------------------------------------------------------------------------------
-    def _param(self, name: str, default: Any) -> Any:
-        return declare_value(self, name, default)
-
     def _load_model(self) -> BuildingModel:
-        model, _, _, warning = resolve_model(str(self._param("model", "")), str(self._param("design_file", "")))
+        model, _, _, warning = resolve_model(self.pv["model"], self.pv["design_file"])
         if warning:
             self.get_logger().warning(warning)
         return model
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Only the table's dynamic rows (``monitor_rate``) change at runtime, validated by ``params.check``."""
+        values: dict[str, Any] = {}
+        for prm in params:
+            if prm.name == "use_sim_time":
+                continue
+            row = find(BRIDGE_PARAMETERS, prm.name)
+            if row is None or not row.dynamic:
+                return SetParametersResult(successful=False, reason=f"{prm.name}: read only at start")
+            value, reason = check(row, prm.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            values[prm.name] = value
+        if "monitor_rate" in values:
+            self.monitor_every = self._monitor_every(values["monitor_rate"])
+            self.get_logger().info(f"monitor_rate {values['monitor_rate']:g} Hz: response and ground acceleration "
+                                   f"every {self.monitor_every} sample(s)")
+        return SetParametersResult(successful=True)
+
+    def _monitor_every(self, rate_hz: float) -> int:
+        """Decimation of the monitoring topics: every m-th frame, ``m = round(sample_rate / monitor_rate)``."""
+        return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
+
+    @staticmethod
+    def _daq_source(host: str, port: int) -> tuple[str, int]:
+        """The DAQ's sending address, resolved to the numeric form ``recvfrom`` reports."""
+        try:
+            info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+        except OSError as exc:
+            raise StartupError(f"daq_host: cannot resolve {host!r}: {exc}") from None
+        return str(info[0][4][0]), int(port)
 
     def _warn(self, key: str, text: str) -> None:
         now = time.monotonic()
@@ -174,15 +212,22 @@ class TestbedBridgeNode(Node):
         try:
             for _ in range(1000):
                 try:
-                    data = self.sock.recv(65535)
+                    data, source = self.sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. ICMP port unreachable from an earlier send
+                    continue
+                if (source[0], source[1]) != self.daq_source:
+                    self.counts["foreign"] += 1
+                    self._warn("foreign", f"datagrams from {source[0]}:{source[1]} dropped (not the DAQ "
+                                          f"{self.daq_source[0]}:{self.daq_source[1]}; {self.counts['foreign']} "
+                                          "foreign)")
                     continue
                 frame = self.rx.feed(data)
                 if frame is None:
                     continue
                 self._publish(frame.seq, frame.timestamp, frame.values)
+                self._watch(frame.seq)
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
                 self._seen_faults = faults
@@ -207,7 +252,7 @@ class TestbedBridgeNode(Node):
             ns = self.get_clock().now().nanoseconds
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
         self._recent[(sec, nsec)] = (seq, daq_t)
-        while len(self._recent) > 64:
+        while len(self._recent) > self.watchdog.window_samples + 1:
             self._recent.popitem(last=False)
         self.last_daq_t = daq_t
         if self.stale:
@@ -224,6 +269,9 @@ class TestbedBridgeNode(Node):
         msg.name = self.sensor_names
         msg.position = sample.y.tolist()
         self.pub_sensors.publish(msg)
+        self.counts["published"] += 1
+        if (self.counts["published"] - 1) % self.monitor_every:
+            return
         g = AccelStamped()
         g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
         g.header.frame_id = "ground"
@@ -236,25 +284,55 @@ class TestbedBridgeNode(Node):
             r.name = self.floor_names
             r.position, r.velocity, r.effort = sample.q.tolist(), sample.qdot.tolist(), sample.abs_acc.tolist()
             self.pub_response.publish(r)
-        self.counts["published"] += 1
+
+    def _watch(self, seq: int) -> None:
+        """The command watchdog, once per delivered sensor frame (the DAQ's sample clock): when no command was
+        forwarded for more than the timeout, one "no command" frame (zero force, ``ref_seq`` NO_REF) goes out at
+        once, and every keep-alive carries zero force anyway."""
+        self._newest_seq = seq
+        since = None if self.received_seq is None else (seq - self.received_seq) % SEQ_MOD
+        was_active = self.watchdog.active
+        if self.watchdog.factor(since) < 1.0 and not was_active:
+            self._send(None, zero=True)
+            self.counts["watchdog_frames"] += 1
+            self._episodes_logged = self.watchdog.counters.episodes
+            self._warn("watchdog", f"command watchdog: no new command for more than "
+                                   f"{self.watchdog.timeout_samples} sensor frames: zero force sent to the DAQ "
+                                   f"until commands resume ({self.watchdog.counters.episodes} episodes)")
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
+        c = self.loop.counters
+        ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
+        fresh = age is not None and self.watchdog.accepts(age)
         try:
-            reason = self.loop.set_command(list(msg.name), list(msg.effort))
+            names, efforts = list(msg.name), list(msg.effort)
+            reason = self.loop.set_command(names, efforts) if fresh else self.loop.validate(names, efforts)
+            if reason is not None and not fresh:
+                self.loop.set_command(names, efforts)  # counts it malformed, holds zero
         except Exception as exc:  # noqa: BLE001 - a command never takes the bridge down
-            self.loop.counters.malformed += 1
+            c.malformed += 1
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
-        if reason is not None:
-            self._warn("malformed", f"/actuators/command ignored (zero force sent, {self.loop.counters.malformed} "
+        if reason is not None:  # malformed: zero force goes out
+            self._warn("malformed", f"{self.sub_cmd.topic_name} ignored (zero force sent, {c.malformed} "
                                     f"malformed): {reason}")
-        ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+            self._send(ref, zero=True)
+            return
+        if not fresh:  # well formed, but it answers no recent sensor frame: not forwarded
+            c.stale += 1
+            self._warn("stale", f"{self.sub_cmd.topic_name} not forwarded ({c.stale} stale): it answers "
+                                + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"))
+            return
+        self.received_seq = self._newest_seq
         self._send(ref)
 
-    def _send(self, ref: tuple[int, float] | None, keepalive: bool = False) -> None:
+    def _send(self, ref: tuple[int, float] | None, keepalive: bool = False, zero: bool = False) -> None:
+        """One actuator frame: the held story forces answering ``ref`` (``(seq, daq_t)``), or zero force."""
         ref_seq, t = ref if ref is not None else (NO_REF, self.last_daq_t)
-        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(self.loop.story_forces), ref_seq)
+        forces = self._zero if zero or keepalive else self.loop.story_forces
+        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq)
         self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
         self._last_sent = time.monotonic()
         try:
@@ -277,16 +355,26 @@ class TestbedBridgeNode(Node):
             self._send(None, keepalive=True)
 
     def summary(self) -> dict[str, Any]:
-        c = self.loop.counters
-        return {"sensor_frames": self.rx.counters.as_dict(), "commands": {"accepted": c.accepted,
-                "malformed": c.malformed, "clipped": c.clipped}, **self.counts}
+        """The bridge's summary (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` without ``samples`` and
+        ``lockstep_timeouts``, which are the DAQ's)."""
+        return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
+                "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
+                "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
+                **self.counts}
 
     def close(self) -> None:
         self.sock.close()
 
 
 def _close(node: TestbedBridgeNode) -> None:
-    print("testbed_bridge summary: " + json.dumps(node.summary()), flush=True)
+    ignore_stop_signals()
+    summary = node.summary()
+    print("testbed_bridge summary: " + json.dumps(summary), flush=True)
+    if node.summary_file:
+        try:
+            write_json_atomic(node.summary_file, summary)
+        except OSError as exc:
+            print(f"testbed_bridge: cannot write {node.summary_file}: {exc}", file=sys.stderr)
     node.close()
 
 

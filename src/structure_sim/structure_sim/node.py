@@ -3,24 +3,16 @@
 Thin: it translates parameters and messages; numerics live in :mod:`structure_sim.simulation`,
 :mod:`structure_sim.ground_motion`, :mod:`structure_sim.plant_loop` and :mod:`hybrid_common.actuation`.
 
-Parameters (units of the model; SI: m, N, s):
+Parameters: the table :data:`structure_sim.parameters.SIM_PARAMETERS` (name, default, unit, range,
+description; ``docs/parameters.md``) plus ``p.<device>``, one double per passive device of the model (default 0
+or the design's value), settable at runtime and checked against the device's box.  Topics are the relative
+names of :mod:`hybrid_common.contract` (``structure/sensors`` etc., so a namespace or remap moves the node).
 
-* ``model`` (name or path; default ``lu-skelton-5story`` unless ``design_file`` is set), ``design_file``
-  (p and model from a design file); ``p.<device>`` one double per device (default 0 or the design's value),
-  changeable at runtime, validated against the device box.
-* ``sample_rate`` (Hz; 0 = the contract default 500 Hz, also for normalised models; must equal the controller's).
-* ``ground_motion``: ``el_centro`` | ``northridge`` | ``loma_prieta`` | ``san_fernando`` | ``kanai_tajimi`` |
-  ``sine`` | ``file`` | ``none``; ``component`` (``hor1``/``hor2``/``up``), ``ground_motion_file``, ``file_units``
-  (``m/s^2``/``g``), ``pga`` (model units; 0 = keep the record's amplitude), ``pga_g`` (SI only, in g),
-  ``time_scale`` (> 0, multiplies the record's time axis), ``duration`` (s; 0 = whole record, 20 s for synthetic
-  motions), ``seed``, ``sine_amplitude``, ``sine_frequency`` (Hz), ``kt_omega_g`` (rad/s), ``kt_zeta_g``,
-  ``kt_intensity`` (defaults from the model's ``ground_filter`` if present).
-* ``clock``: ``wall`` (stamps = ROS clock, wall timer) or ``sim`` (stamps = simulation time, ``/clock``
-  published); ``real_time_factor`` (sim clock, not lock-step: samples per wall second = factor x sample_rate);
-  ``lockstep`` (implies ``clock: sim``), ``lockstep_timeout`` (wall s).
-* ``wait_for_subscribers`` (int, default 1) subscribers on ``/structure/sensors`` before the run starts,
-  ``wait_timeout`` (wall s, default 10; the run then starts anyway with a warning).
-* ``exit_on_end`` (bool): shut down with exit code 0 when the record ends.
+Safety and facts as data: a command is applied only if its stamp is one of the last ``max(64, timeout)``
+samples' (else counted *stale*); the :class:`~structure_sim.watchdog.CommandWatchdog` ramps the force to zero
+when no command was accepted for ``command_timeout`` (logged once per episode).  ``summary_file`` (plant summary
+JSON with ``realtime``) and ``record_file`` (full-rate ``.npz``) are written atomically when the record ends and
+at exit.  ``monitor_rate`` decimates ``structure/response`` and ``structure/ground_acceleration``.
 """
 
 from __future__ import annotations
@@ -28,6 +20,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -36,16 +29,20 @@ from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
-from hybrid_common.ros_runtime import declare_value, run_node
-from rcl_interfaces.msg import SetParametersResult
+from hybrid_common.params import check, declare_table, find
+from hybrid_common.ros_runtime import run_node
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from hybrid_common import contract
+
 from .ground_motion import GroundMotionError, make_ground_motion
+from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
+from .plant_record import ignore_stop_signals, realtime_summary, write_json_atomic
 
 
 def _stamp(t: float) -> tuple[int, int]:
@@ -56,69 +53,70 @@ def _stamp(t: float) -> tuple[int, int]:
 
 
 class StructureSimNode(Node):
-    """Publishes ``/structure/sensors``, ``/structure/ground_acceleration``, ``/structure/response`` (and
-    ``/clock`` in sim-clock mode); subscribes ``/actuators/command``."""
+    """Publishes ``structure/sensors``, ``structure/ground_acceleration``, ``structure/response`` (and
+    ``/clock`` in sim-clock mode); subscribes ``actuators/command``."""
 
     def __init__(self) -> None:
         super().__init__("structure_sim")
         self.exit_requested = False
+        self.pv = declare_table(self, SIM_PARAMETERS)
         self.model, p0, source = self._load_model()
         self.prefix = "p."
         p_values = []
         for dev, v0 in zip(self.model.devices, p0):
-            v = self._dbl(self.prefix + dev.name, float(v0))
-            p_values.append(v)
+            p_values.append(self._declare_device(dev, float(v0)))
         p = np.array(p_values)
         for dev, v in zip(self.model.devices, p):
             reason = self._check_device(dev.name, v)
             if reason:
                 raise StartupError(reason)
 
-        rate = self._dbl("sample_rate", DEFAULT_SAMPLE_RATE_HZ)
-        if rate == 0.0:
-            rate = DEFAULT_SAMPLE_RATE_HZ
-        if not (math.isfinite(rate) and rate > 0):
-            raise StartupError(f"sample_rate: must be > 0 Hz (0 = default), got {rate}")
+        rate = self.pv["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
-        seed = int(self._param("seed", 0))
+        seed = self.pv["seed"]
         a_g = self._ground_motion(seed)
-        self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed)
+        try:
+            self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed, command_timeout=self.pv["command_timeout"],
+                                  ramp_time=self.pv["ramp_time"])
+        except ValueError as exc:  # the watchdog's timeout below one sample period
+            raise StartupError(str(exc)) from None
+        self.summary_file = self.pv["summary_file"]
+        self.record_file = self.pv["record_file"]
 
-        self.clock_mode = str(self._param("clock", "wall"))
-        self.lockstep = bool(self._param("lockstep", False))
-        self.lockstep_timeout = self._dbl("lockstep_timeout", 1.0)
-        rtf = self._dbl("real_time_factor", 1.0)
-        self.exit_on_end = bool(self._param("exit_on_end", False))
-        self.wait_for = int(self._param("wait_for_subscribers", 1))
-        self.wait_timeout = self._dbl("wait_timeout", 10.0)
-        if self.clock_mode not in ("wall", "sim"):
-            raise StartupError(f"clock: must be 'wall' or 'sim', got {self.clock_mode!r}")
+        self.clock_mode = self.pv["clock"]
+        self.lockstep = self.pv["lockstep"]
+        self.lockstep_timeout = self.pv["lockstep_timeout"]
+        rtf = self.pv["real_time_factor"]
+        self.exit_on_end = self.pv["exit_on_end"]
+        self.wait_for = self.pv["wait_for_subscribers"]
+        self.wait_timeout = self.pv["wait_timeout"]
         if self.lockstep and self.clock_mode != "sim":
             self.get_logger().info("lockstep: true implies clock: sim")
             self.clock_mode = "sim"
-        if not (math.isfinite(self.lockstep_timeout) and self.lockstep_timeout > 0):
-            raise StartupError(f"lockstep_timeout: must be > 0 wall seconds, got {self.lockstep_timeout}")
-        if not (math.isfinite(rtf) and rtf > 0):
-            raise StartupError(f"real_time_factor: must be > 0, got {rtf}")
-        if self.wait_for < 0:
-            raise StartupError(f"wait_for_subscribers: must be >= 0, got {self.wait_for}")
 
-        qos = QoSProfile(depth=10)
-        self.pub_sensors = self.create_publisher(JointState, "/structure/sensors", qos)
-        self.pub_ground = self.create_publisher(AccelStamped, "/structure/ground_acceleration", qos)
-        self.pub_response = self.create_publisher(JointState, "/structure/response", qos)
-        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if self.clock_mode == "sim" else None
-        self.sub_cmd = self.create_subscription(JointState, "/actuators/command", self._on_command, qos)
+        qos = contract.qos()
+        self.pub_sensors = self.create_publisher(JointState, contract.SENSORS, qos)
+        self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
+        self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
+        self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
+        self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
         self.sensor_names = self.model.sensor_names
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.lockstep_timeouts = 0
         self._stamp_k: tuple[int, int] = (0, 0)
+        self._stamp_to_k: OrderedDict[tuple[int, int], int] = OrderedDict()  # recent samples, for command ages
+        self._recent_window = self.loop.watchdog.window_samples + 1
+        self._episodes_logged = 0
+        self._last_warn_by: dict[str, float] = {}
+        self._run_t0 = self._run_cpu0 = 0.0
+        self._run_wall: float | None = None
+        self._run_cpu: float | None = None
         self._waiting = False
         self._running = False
         self._wait_start = time.monotonic()
-        self._last_warn = 0.0
         self._start_timer = self.create_timer(0.05, self._try_start)
         period = self.dt if self.clock_mode == "wall" else self.dt / rtf
         self._period = period
@@ -128,21 +126,25 @@ class StructureSimNode(Node):
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
             f"(duration {(self.loop.n_samples - 1) * self.dt:g} s, PGA {np.abs(a_g).max():.4g}); clock "
-            f"{self.clock_mode}{', lockstep' if self.lockstep else ''}")
+            f"{self.clock_mode}{', lockstep' if self.lockstep else ''}; {self.loop.watchdog.describe()}")
 
     # -- parameters ------------------------------------------------------------------------------
-    def _param(self, name: str, default: Any) -> Any:
-        return self.declare_parameter(name, default).value
-
-    def _dbl(self, name: str, default: float) -> float:
-        return declare_value(self, name, float(default))
-
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
-        model, p, source, warning = resolve_model(str(self._param("model", "")),
-                                                  str(self._param("design_file", "")))
+        model, p, source, warning = resolve_model(self.pv["model"], self.pv["design_file"])
         if warning:
             self.get_logger().warning(warning)
         return model, p, source
+
+    def _declare_device(self, dev: Any, default: float) -> float:
+        """Declare ``p.<device>`` (runtime-settable, a number in the device's box) and return its start value."""
+        name = self.prefix + dev.name
+        desc = ParameterDescriptor(description=f"Passive device {dev.name} ({dev.kind}), in the model's units; "
+                                               f"box [{dev.lower:g}, {dev.upper:g}]. Settable at runtime.",
+                                   dynamic_typing=True)
+        value = self.declare_parameter(name, default, desc).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise StartupError(f"{name}: expected a number in [{dev.lower:g}, {dev.upper:g}], got {value!r}")
+        return float(value)
 
     def _check_device(self, device: str, value: float) -> str | None:
         dev = next(d for d in self.model.devices if d.name == device)
@@ -154,7 +156,15 @@ class StructureSimNode(Node):
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         p = self.loop.sim.p.copy()
         names = self.model.device_names
+        dynamic: dict[str, Any] = {}
         for prm in params:
+            row = find(SIM_PARAMETERS, prm.name)
+            if row is not None and row.dynamic:
+                value, reason = check(row, prm.value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+                dynamic[prm.name] = value
+                continue
             if not prm.name.startswith(self.prefix) or prm.name[len(self.prefix):] not in names:
                 if prm.name == "use_sim_time":
                     continue
@@ -167,20 +177,32 @@ class StructureSimNode(Node):
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             p[names.index(device)] = v
-        try:
-            self.loop.sim.set_p(p)
-        except ModelError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.get_logger().info(f"passive devices changed at t = {self.loop.t:g} s: {self.model.p_to_dict(p)}")
+        if len(dynamic) < len([q for q in params if q.name != "use_sim_time"]):
+            try:
+                self.loop.sim.set_p(p)
+            except ModelError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.get_logger().info(f"passive devices changed at t = {self.loop.t:g} s: {self.model.p_to_dict(p)}")
+        for name, value in dynamic.items():
+            self._apply_dynamic(name, value)
         return SetParametersResult(successful=True)
+
+    def _apply_dynamic(self, name: str, value: Any) -> None:
+        """Apply a validated dynamic row (``monitor_rate``)."""
+        if name == "monitor_rate":
+            self.monitor_every = self._monitor_every(value)
+            self.get_logger().info(f"monitor_rate {value:g} Hz: structure/response and ground_acceleration "
+                                   f"every {self.monitor_every} sample(s)")
+
+    def _monitor_every(self, rate_hz: float) -> int:
+        """Decimation of the monitoring topics: every m-th sample, ``m = round(sample_rate / monitor_rate)``."""
+        return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
 
     def _ground_motion(self, seed: int) -> np.ndarray:
         gf = self.model.ground_filter
-        kind = str(self._param("ground_motion", "el_centro"))
-        pga = self._dbl("pga", 0.0)
-        pga_g = self._dbl("pga_g", 0.0)
-        if pga < 0 or pga_g < 0:
-            raise StartupError(f"pga/pga_g: must be >= 0 (0 = keep the record's amplitude), got {pga}, {pga_g}")
+        v = self.pv
+        kind = v["ground_motion"]
+        pga, pga_g = v["pga"], v["pga_g"]
         if pga_g > 0:
             if self.model.units != "SI":
                 raise StartupError("pga_g: only for SI models; give pga in the model's units instead")
@@ -188,14 +210,13 @@ class StructureSimNode(Node):
                 raise StartupError("pga, pga_g: give one of them, not both")
             pga = pga_g * G_STD
         kw: dict[str, Any] = {
-            "dt": self.dt, "duration": self._dbl("duration", 0.0), "pga": pga if pga > 0 else None,
-            "time_scale": self._dbl("time_scale", 1.0), "component": str(self._param("component", "hor1")),
-            "seed": seed, "path": str(self._param("ground_motion_file", "")),
-            "file_units": str(self._param("file_units", "m/s^2")),
-            "sine_amplitude": self._dbl("sine_amplitude", 1.0), "sine_frequency": self._dbl("sine_frequency", 1.0),
-            "kt_omega_g": self._dbl("kt_omega_g", gf.omega_g if gf else 15.6),
-            "kt_zeta_g": self._dbl("kt_zeta_g", gf.zeta_g if gf else 0.6),
-            "kt_intensity": self._dbl("kt_intensity", gf.intensity if gf else 1.0),
+            "dt": self.dt, "duration": v["duration"], "pga": pga if pga > 0 else None,
+            "time_scale": v["time_scale"], "component": v["component"],
+            "seed": seed, "path": v["ground_motion_file"], "file_units": v["file_units"],
+            "sine_amplitude": v["sine_amplitude"], "sine_frequency": v["sine_frequency"],
+            "kt_omega_g": v["kt_omega_g"] or (gf.omega_g if gf else KT_DEFAULTS[0]),
+            "kt_zeta_g": v["kt_zeta_g"] or (gf.zeta_g if gf else KT_DEFAULTS[1]),
+            "kt_intensity": v["kt_intensity"] or (gf.intensity if gf else KT_DEFAULTS[2]),
         }
         gm, a_k = make_ground_motion(kind, **kw)
         self.ground_name = gm.name
@@ -212,11 +233,13 @@ class StructureSimNode(Node):
             return
         if not ready:
             self.get_logger().warning(
-                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on /structure/sensors"
-                + (" / no /actuators/command publisher" if self.lockstep else ""))
+                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on "
+                f"{self.pub_sensors.topic_name}"
+                + (f" / no {self.sub_cmd.topic_name} publisher" if self.lockstep else ""))
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True
+        self._run_t0, self._run_cpu0 = time.monotonic(), time.process_time()
         self.get_logger().info("run started")
         self._publish_sample()
         if self.lockstep:
@@ -234,6 +257,9 @@ class StructureSimNode(Node):
     def _publish_sample(self) -> None:
         _t, y, ag = self.loop.sample()
         self._stamp_k = self._now_stamp()
+        self._stamp_to_k[self._stamp_k] = self.loop.k
+        while len(self._stamp_to_k) > self._recent_window:
+            self._stamp_to_k.popitem(last=False)
         sec, nsec = self._stamp_k
         if self.pub_clock is not None:
             c = Clock()
@@ -245,21 +271,30 @@ class StructureSimNode(Node):
         msg.name = self.sensor_names
         msg.position = y.tolist()
         self.pub_sensors.publish(msg)
-        g = AccelStamped()
-        g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
-        g.header.frame_id = "ground"
-        g.accel.linear.x = float(ag)
-        self.pub_ground.publish(g)
+        if self.loop.k % self.monitor_every == 0:
+            g = AccelStamped()
+            g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
+            g.header.frame_id = "ground"
+            g.accel.linear.x = float(ag)
+            self.pub_ground.publish(g)
 
     def _advance(self) -> None:
         sec, nsec = self._stamp_k
+        k = self.loop.k
         _t, r = self.loop.advance()
-        msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-        msg.header.frame_id = "ground"
-        msg.name = self.floor_names
-        msg.position, msg.velocity, msg.effort = r.q.tolist(), r.qdot.tolist(), r.abs_acc.tolist()
-        self.pub_response.publish(msg)
+        if k % self.monitor_every == 0:
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            msg.header.frame_id = "ground"
+            msg.name = self.floor_names
+            msg.position, msg.velocity, msg.effort = r.q.tolist(), r.qdot.tolist(), r.abs_acc.tolist()
+            self.pub_response.publish(msg)
+        wd = self.loop.watchdog
+        if wd.counters.episodes != self._episodes_logged:
+            self._episodes_logged = wd.counters.episodes
+            self._warn(f"command watchdog: no new command for more than {wd.timeout_samples} samples at t = "
+                       f"{self.loop.t - self.dt:g} s: force {'ramped' if wd.ramp_time > 0 else 'set'} to zero "
+                       f"until commands resume ({wd.counters.episodes} episodes)", key="watchdog")
         if self.loop.done:
             self._finish()
             return
@@ -273,7 +308,8 @@ class StructureSimNode(Node):
         if self._running and self._waiting:
             self.lockstep_timeouts += 1
             self._warn(f"lockstep: no command for t = {self.loop.t:g} s within {self.lockstep_timeout:g} s; "
-                       f"holding the last force ({self.lockstep_timeouts} timeouts)")
+                       f"holding the last force (zero once the command watchdog times out; "
+                       f"{self.lockstep_timeouts} timeouts)", key="lockstep")
             self._step_lockstep()
 
     def _step_lockstep(self) -> None:
@@ -284,18 +320,25 @@ class StructureSimNode(Node):
     def _on_command(self, msg: JointState) -> None:
         if not self._running:
             return
-        reason = self.loop.set_command(list(msg.name), list(msg.effort))
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        c = self.loop.counters
+        malformed, stale = c.malformed, c.stale
+        reason = self.loop.set_command(list(msg.name), list(msg.effort), self._stamp_to_k.get(stamp))
         if reason is not None:
-            self._warn(f"/actuators/command ignored (force set to zero, {self.loop.counters.malformed} malformed): "
-                       f"{reason}")
+            if c.malformed != malformed:
+                self._warn(f"{self.sub_cmd.topic_name} ignored (force set to zero, {c.malformed} malformed): "
+                           f"{reason}", key="malformed")
+            elif c.stale != stale:
+                self._warn(f"{self.sub_cmd.topic_name} not applied ({c.stale} stale): {reason}", key="stale")
             return
-        if self.lockstep and self._waiting and (msg.header.stamp.sec, msg.header.stamp.nanosec) == self._stamp_k:
+        if self.lockstep and self._waiting and stamp == self._stamp_k:
             self._step_lockstep()
 
-    def _warn(self, text: str) -> None:
+    def _warn(self, text: str, key: str = "") -> None:
+        """A warning, at most one per second per ``key``."""
         now = time.monotonic()
-        if now - self._last_warn > 1.0:
-            self._last_warn = now
+        if now - self._last_warn_by.get(key, -math.inf) > 1.0:
+            self._last_warn_by[key] = now
             self.get_logger().warning(text)
 
     def _finish(self) -> None:
@@ -304,12 +347,52 @@ class StructureSimNode(Node):
         for tm in (self._tick_timer, self._timeout_timer):
             if tm is not None:
                 tm.cancel()
+        self._run_wall = time.monotonic() - self._run_t0
+        self._run_cpu = time.process_time() - self._run_cpu0
         c = self.loop.counters
+        w = self.loop.watchdog.counters
         self.get_logger().info(
             f"record finished: {self.loop.n_samples} samples, t_end = {self.loop.t:g} s; commands accepted "
-            f"{c.accepted}, malformed {c.malformed}, clipped {c.clipped}; lockstep timeouts {self.lockstep_timeouts}")
+            f"{c.accepted}, malformed {c.malformed}, clipped {c.clipped}, stale {c.stale}; watchdog episodes "
+            f"{w.episodes} ({w.samples_zero_force} samples at zero force); lockstep timeouts {self.lockstep_timeouts}")
+        self.write_files()
         if self.exit_on_end:
             self.exit_requested = True
+
+    # -- facts as data ---------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """The plant summary (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` and more)."""
+        started = self._run_t0 > 0
+        wall = self._run_wall if self._run_wall is not None else (
+            time.monotonic() - self._run_t0 if started else 0.0)
+        cpu = self._run_cpu if self._run_cpu is not None else (
+            time.process_time() - self._run_cpu0 if started else 0.0)
+        rec = self.loop.record
+        return {"node": self.get_fully_qualified_name(), "samples": rec.rows, "record_samples": self.loop.n_samples,
+                "complete": self.loop.done, "lockstep_timeouts": self.lockstep_timeouts,
+                "commands": self.loop.counters.as_dict(), "watchdog": {
+                    **self.loop.watchdog.counters.as_dict(), "timeout_samples": self.loop.watchdog.timeout_samples,
+                    "ramp_time": self.loop.watchdog.ramp_time},
+                "realtime": realtime_summary(rec.command_index[:rec.rows], self.dt, wall, cpu,
+                                             self.loop.watchdog.counters.episodes),
+                "record_file": self.record_file, "sample_rate": 1.0 / self.dt}
+
+    def write_files(self) -> None:
+        """The summary file and the record file (when configured); never raises (a failure is logged)."""
+        try:
+            if self.record_file:
+                self.loop.record.save(self.record_file)
+            if self.summary_file:
+                write_json_atomic(self.summary_file, self.summary())
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"cannot write the summary/record file: {exc}")
+
+
+def _close(node: StructureSimNode) -> None:
+    """At exit: no second signal may interrupt the teardown (a test or launcher stopping a node that is already
+    ending), then the summary and record files."""
+    ignore_stop_signals()
+    node.write_files()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -317,7 +400,7 @@ def main(args: list[str] | None = None) -> int:
     2 on invalid parameters)."""
     return run_node(StructureSimNode, "structure_sim", args,
                     startup_errors=(StartupError, ModelError, GroundMotionError, ValueError),
-                    done=lambda node: node.exit_requested, linger_s=0.3)
+                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=_close)
 
 if __name__ == "__main__":
     sys.exit(main())
