@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 from hybrid_common.params import check
+
 from hybrid_testbed import parameter_docs
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
