@@ -2,21 +2,22 @@
 
 Thin translation layer over :mod:`active_controller.core` (all numerics there) and
 :class:`hybrid_common.actuation.ActuatorMap` (floor forces -> saturated story forces / tendon tensions).
-Topics, units and QoS follow docs/topic_contract.md:
+Topics, units and QoS follow docs/topic_contract.md; names are the RELATIVE names of
+:mod:`hybrid_common.contract` (they resolve in the node's namespace, so ``__ns`` and remaps work):
 
-* subscribes ``/structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
+* subscribes ``structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
   ``position`` = values in m, m/s or normalised units);
-* publishes, per sample, ``/actuators/command`` (``effort`` = saturated story forces, N; stamp = the sensor
-  stamp), ``/actuators/tendon_tension`` (tendon models only, tensions in N) and ``/controller/floor_forces``
-  (the design's ``u``, N, before device mapping); ``/controller/status`` (``DiagnosticArray``) at 1 Hz.
+* publishes, per sample, ``actuators/command`` (``effort`` = saturated story forces, N; stamp = the sensor
+  stamp), ``actuators/tendon_tension`` (tendon models only, tensions in N) and ``controller/floor_forces``
+  (the design's ``u``, N, before device mapping); ``controller/status`` (``DiagnosticArray``) at 1 Hz.
 
-Parameters: ``design_file`` (path, required), ``model`` (optional built-in name or file overriding the design's
-embedded model; its names must match), ``design_id``, ``Ac``/``Bc``/``Cc``/``Dc`` (row-major flattened
-doubles) with ``Ac_shape``... (``[rows, cols]``), ``sample_rate`` (Hz; must equal the plant's sensor rate),
-``discretisation`` (``zoh`` | ``tustin``), ``stale_timeout`` (s, default 5 sample periods).  A new controller
-(set the eight matrix parameters together with ``set_parameters_atomically``), rate or discretisation is
-validated (continuous and sampled closed loop with the model at the design's ``p``) and either rejected with
-the reason, keeping the old one, or switched to bumplessly at the next sample.
+Parameters: the table :data:`active_controller.parameters.CONTROLLER_PARAMETERS` (names, units, ranges,
+descriptions; read-only rows are refused at runtime by rclpy, dynamic rows validated in the on-set callback),
+plus the model-derived ``p.<device>`` and ``Ac``/``Bc``/``Cc``/``Dc`` (row-major flattened doubles) with
+``Ac_shape``... (``[rows, cols]``).  A new controller (set the eight matrix parameters together with
+``set_parameters_atomically``), rate or discretisation is validated (continuous and sampled closed loop with the
+model at the design's ``p``) and either rejected with the reason, keeping the old one, or switched to bumplessly
+at the next sample.  Setting an undeclared parameter is refused naming it.
 """
 
 from __future__ import annotations
@@ -31,15 +32,15 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
-from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
+from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import run_node
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from active_controller.core import (
@@ -51,6 +52,8 @@ from active_controller.core import (
     controller_from_flat,
     controller_to_flat,
 )
+from active_controller.parameters import CONTROLLER_PARAMETERS
+from hybrid_common import contract
 
 MATRICES = ("Ac", "Bc", "Cc", "Dc")
 SHAPES = tuple(f"{k}_shape" for k in MATRICES)
@@ -63,9 +66,10 @@ class ActiveControllerNode(Node):
     """The controller node (see module docstring)."""
 
     def __init__(self) -> None:
-        super().__init__("active_controller")
-        design_file = self.declare_parameter("design_file", "").value
-        model_name = self.declare_parameter("model", "").value
+        super().__init__(contract.NODE_CONTROLLER)
+        self.add_pre_set_parameters_callback(self._refuse_undeclared)
+        first = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name in ("design_file", "model")])
+        design_file, model_name = first["design_file"], first["model"]
         if not design_file:
             raise StartupError("parameter design_file: path of a design file is required")
         try:
@@ -86,14 +90,9 @@ class ActiveControllerNode(Node):
         self._n_reports = 0
         self._actuator_names = list(self.actuators.names)  # message name lists, built once
         self._input_names = list(model.input_names)
-        self.declare_parameter("design_id", design.design_id)
-        rate = float(self.declare_parameter("sample_rate", DEFAULT_SAMPLE_RATE_HZ).value)
-        if not math.isfinite(rate) or rate <= 0:
-            raise StartupError(f"sample_rate: must be a positive number of Hz, got {rate}")
-        self.declare_parameter("discretisation", "zoh")
-        # reject controllers that are unstable themselves (they diverge whenever the loop opens)
-        require_stable = bool(self.declare_parameter("require_stable_controller", True).value)
-        self.declare_parameter("stale_timeout", 5.0 / rate)
+        values = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name not in first],
+                               overrides={"design_id": design.design_id})
+        rate = float(values["sample_rate"])
         # the passive parameters the controller is validated against (pushed with K by the design node)
         for name, value in model.p_to_dict(p).items():
             self.declare_parameter(f"p.{name}", float(value))
@@ -105,28 +104,26 @@ class ActiveControllerNode(Node):
         for k in MATRICES:
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
+        stale = _stale_timeout(values["stale_timeout"], rate)
         try:
             K = controller_from_flat(self._flat(), self._shapes())
-            stale = float(self.get_parameter("stale_timeout").value)
-            if not math.isfinite(stale) or stale <= 0:
-                raise ValueError(f"stale_timeout: must be > 0 s, got {stale}")
-            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate,
-                                    str(self.get_parameter("discretisation").value), stale,
-                                    str(self.get_parameter("design_id").value), self.actuators.command,
-                                    require_stable_controller=require_stable)
+            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate, values["discretisation"], stale,
+                                    values["design_id"], self.actuators.command,
+                                    require_stable_controller=values["require_stable_controller"])
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
+        self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        qos = QoSProfile(depth=10)
-        self.pub_cmd = self.create_publisher(JointState, "/actuators/command", qos)
-        self.pub_tension = self.create_publisher(JointState, "/actuators/tendon_tension", qos)
-        self.pub_u = self.create_publisher(JointState, "/controller/floor_forces", qos)
-        self.pub_status = self.create_publisher(DiagnosticArray, "/controller/status", qos)
-        self.create_subscription(JointState, "/structure/sensors", self._on_sensors, qos)
+        qos = contract.qos()
+        self.pub_cmd = self.create_publisher(JointState, contract.COMMAND, qos)
+        self.pub_tension = self.create_publisher(JointState, contract.TENDON_TENSION, qos)
+        self.pub_u = self.create_publisher(JointState, contract.FLOOR_FORCES, qos)
+        self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
+        self.create_subscription(JointState, contract.SENSORS, self._on_sensors, qos)
         self._stale_timer = None
         self._make_stale_timer()
-        self.create_timer(1.0, self._publish_status)
+        self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
         self._last_period_warning = -math.inf
         self._last_fault_log = -math.inf
         self.counts_internal = 0
@@ -167,13 +164,26 @@ class ActiveControllerNode(Node):
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
+    def _refuse_undeclared(self, params: list[Parameter]) -> list[Parameter]:
+        """Pre-set callback: name the undeclared parameters (rclpy's own message lists none of them)."""
+        unknown = [p.name for p in params if not self.has_parameter(p.name)]
+        if unknown:
+            raise ParameterNotDeclaredException(unknown)
+        return params
+
     def _apply_changes(self, changes: dict[str, Any]) -> str:
-        if "design_file" in changes or "model" in changes:
-            return "rejected: design_file and model are read at start-up only"
-        if "stale_timeout" in changes:
-            st = float(changes["stale_timeout"])
-            if not math.isfinite(st) or st <= 0:
-                return f"rejected: stale_timeout must be > 0 s, got {st}"
+        for name in list(changes):
+            spec = find(CONTROLLER_PARAMETERS, name)
+            if spec is None:
+                continue
+            value, reason = check(spec, changes[name])
+            if reason:
+                self.core.counts["rejected_K"] += name in K_PARAMS
+                return f"rejected: {reason}"
+            changes[name] = value
+        rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
+        stale_setting = float(changes.get("stale_timeout", self._stale_setting))
+        stale = _stale_timeout(stale_setting, rate_new)
         notes = []
         plant = None
         if any(k.startswith("p.") for k in changes):
@@ -187,10 +197,7 @@ class ActiveControllerNode(Node):
             except (ModelError, ValueError) as exc:
                 return f"rejected: {exc}"
         if any(k in K_PARAMS for k in changes) or plant is not None:
-            rate = float(changes.get("sample_rate", 1.0 / self.core.T))
-            if not math.isfinite(rate) or rate <= 0:
-                self.core.counts["rejected_K"] += 1
-                return f"rejected: sample_rate must be a positive number of Hz, got {rate}"
+            rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
             try:
                 K = controller_from_flat(self._flat(changes), self._shapes(changes))
@@ -206,10 +213,11 @@ class ActiveControllerNode(Node):
         if "require_stable_controller" in changes:
             self.core.require_stable_controller = bool(changes["require_stable_controller"])
             notes.append(f"require_stable_controller {self.core.require_stable_controller}")
-        if "stale_timeout" in changes:
-            self.core.stale_timeout = float(changes["stale_timeout"])
+        if stale != self.core.stale_timeout:
+            self.core.stale_timeout = stale
             self._make_stale_timer()
             notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
+        self._stale_setting = stale_setting
         return "; ".join(notes) or "accepted"
 
     # --- timers ---------------------------------------------------------------------------
@@ -311,6 +319,11 @@ class ActiveControllerNode(Node):
         f.effort = [float(v) for v in r.u]
         self.pub_u.publish(f)
 
+
+
+def _stale_timeout(setting: float, rate: float) -> float:
+    """The stale timeout (s) for the ``stale_timeout`` setting (0 = 5 sample periods at ``rate`` Hz)."""
+    return float(setting) if setting > 0 else 5.0 / rate
 
 
 def main(args: list[str] | None = None) -> int:
