@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+import scipy.signal as ssig
 from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
@@ -33,30 +34,40 @@ MODEL = "lu-skelton-5story"
 RATE = 100.0
 
 
+def _design(tmp: Path, name: str, gamma: float) -> tuple[Path, object]:
+    model = load_model(name)
+    p = np.zeros(len(model.devices))
+    K = solve_step_a(standard_plant(build_plant(model), p), gamma).controller
+    summary = {"model": name, "mode": "active", "gamma1": gamma, "design_id": "ctl-test", "p": model.p_to_dict(p),
+               "controller": controller_to_dict(K, model.sensor_names, model.input_names)}
+    path = tmp / f"{name}.yaml"
+    save_design(path, summary, model)
+    return path, K
+
+
 @pytest.fixture(scope="module")
 def design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    model = load_model(MODEL)
-    p = np.zeros(len(model.devices))
-    K = solve_step_a(standard_plant(build_plant(model), p), 10.0).controller
-    summary = {"model": MODEL, "mode": "active", "gamma1": 10.0, "design_id": "ctl-test", "p": model.p_to_dict(p),
-               "controller": controller_to_dict(K, model.sensor_names, model.input_names)}
-    path = tmp_path_factory.mktemp("design") / "design.yaml"
-    save_design(path, summary, model)
-    return path
+    return _design(tmp_path_factory.mktemp("design"), MODEL, 10.0)[0]
+
+
+@pytest.fixture(scope="module")
+def lab_design(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    return _design(tmp_path_factory.mktemp("lab"), "lab-5story-si", 50.0)
 
 
 class Node:
     """``active-controller`` as a subprocess in namespace ``ns`` plus a tester node publishing samples."""
 
-    def __init__(self, design_file: Path, tmp: Path, params: dict[str, object] | None = None, ns: str = "/lab") -> None:
+    def __init__(self, design_file: Path, tmp: Path, params: dict[str, object] | None = None, ns: str = "/lab",
+                 model: str = MODEL, rate: float = RATE) -> None:
         self.domain = random.randint(161, 200)
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), ROS_LOG_DIR=str(tmp / "roslog"),
                    ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         args = ["active-controller", "--ros-args", "-r", f"__ns:={ns}", "-p", f"design_file:={design_file}",
-                "-p", f"sample_rate:={RATE}"]
+                "-p", f"sample_rate:={rate}"]
         for k, v in (params or {}).items():
             args += ["-p", f"{k}:={v}"]
-        self.ns, self.period = ns, 1.0 / RATE
+        self.ns, self.period = ns, 1.0 / rate
         self.log = open(tmp / "node.log", "w")  # noqa: SIM115
         self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         self.ctx = rclpy.Context()
@@ -79,7 +90,7 @@ class Node:
         self.set1_cli = self.node.create_client(SetParameters, f"{srv}/set_parameters")
         self.list_cli = self.node.create_client(ListParameters, f"{srv}/list_parameters")
         self.desc_cli = self.node.create_client(DescribeParameters, f"{srv}/describe_parameters")
-        self.names = load_model(MODEL).sensor_names
+        self.names = load_model(model).sensor_names
         self.k = 0
         ok = self.spin_until(lambda: self.pub.get_subscription_count() > 0 and self.set_cli.service_is_ready()
                              and self.node.count_publishers(f"{ns}/actuators/command") > 0, 20.0)
@@ -202,3 +213,39 @@ def test_bad_start_parameter_exit_2(design_file: Path, tmp_path: Path) -> None:
                           "-p", "stale_timeout:=1e9"], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out.stderr
     assert "stale_timeout" in out.stderr and "[0.001, 10]" in out.stderr, out.stderr
+
+
+def _lab_reference(K: object, Y: np.ndarray, rate: float) -> np.ndarray:
+    """Story forces of the lab tendons (30 deg, 1 kN pretension, 2 kN limit) from the scipy-discretised design."""
+    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), 1.0 / rate, method="zoh")
+    x, out, c = np.zeros(Ad.shape[0]), [], np.cos(np.deg2rad(30.0))
+    for y in Y:
+        s = np.cumsum((Cd @ x + Dd @ y)[::-1])[::-1]
+        out.append((np.clip(1000 + s / (2 * c), 0, 2000) - np.clip(1000 - s / (2 * c), 0, 2000)) * c)
+        x = Ad @ x + Bd @ y
+    return np.array(out)
+
+
+@pytest.mark.timeout(90)
+def test_lab_1e6_and_1e308_samples_leave_the_next_commands_normal(lab_design: tuple[Path, object],
+                                                                   tmp_path: Path) -> None:
+    path, K = lab_design
+    rate = 500.0
+    n = Node(path, tmp_path, model="lab-5story-si", rate=rate, params={"stale_timeout": 1.0})
+    try:
+        t = np.arange(80) / rate
+        w = 2 * np.pi * 1.5
+        Y = np.array([0.01 * np.sin(w * t + 0.1 * i) for i in range(5)]
+                     + [0.01 * w * np.cos(w * t + 0.2 * i) for i in range(3)]).T
+        glitches = {30: 1e6, 55: 1e308}
+        keys = [n.send(list(np.full(8, glitches[k]) if k in glitches else y)) for k, y in enumerate(Y)]
+        got = np.array([n.commands[key].effort for key in keys])
+        for k in glitches:
+            assert not np.any(got[k])
+        want = _lab_reference(K, np.delete(Y, list(glitches), axis=0), rate)  # the run without the glitches
+        np.testing.assert_allclose(np.delete(got, list(glitches), axis=0), want, rtol=1e-9, atol=1e-9)
+        st = n.last_status(lambda v: v.get("count.valid") == str(len(Y) - 2))
+        assert st["count.implausible_value"] == "2" and st["faults"] == "2" and st["malformed"] == "0", st
+        assert st["state"] == "running" and st["plausibility"] == "on"
+    finally:
+        assert n.close() == 0, n.read_log()

@@ -1,17 +1,9 @@
-"""ROS-free numerics of the active controller: discretisation, validation, bumpless switching, supervision.
+"""ROS-free safety supervisor of the active controller: sample parsing, plausibility, stamps, stale sensors,
+fault recovery, actuator saturation fed back, bumpless controller switching.
 
 Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
-
-Conventions are those of :mod:`hybrid_common.model`: the controller input ``y`` is the vector of measured
-signals in model order (``model.sensor_names``: floor displacements in m and velocities in m/s relative to
-the ground for SI models, normalised units otherwise); the controller output ``u`` is the vector of
-equivalent floor forces (N, or normalised) in ``model.input_names`` order.  Times are in seconds (one
-normalised time unit is one second, see docs/topic_contract.md).
-
-The continuous design ``K`` is ``xc' = Ac xc + Bc y``, ``u = Cc xc + Dc y``.  The digital controller runs the
-discrete system ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` obtained from ``K`` at the
-sample period ``T`` by zero-order hold (``'zoh'``) or by the Tustin / bilinear transform (``'tustin'``),
-method.md section 8.  The command ``u[k]`` answers sample ``y[k]`` and is held constant until the next one.
+The numerics (discretisation, validation, :class:`DiscreteController`) live in :mod:`active_controller.discrete`
+and are re-exported here.
 """
 
 from __future__ import annotations
@@ -22,354 +14,51 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.signal as ssig
-from hybrid_common.model import BuildingModel
-from hybrid_common.plant import Controller, StandardPlant, build_plant, closed_loop, standard_plant
+from hybrid_common.plant import Controller
 
-DISCRETISATIONS = ("zoh", "tustin")
-_SCIPY_METHOD = {"zoh": "zoh", "tustin": "bilinear"}
+from active_controller.discrete import (  # noqa: F401 - re-exported: the public numerics of the package
+    DISCRETISATIONS,
+    DiscreteController,
+    DiscreteSystem,
+    PlantContext,
+    Validation,
+    _check_method,
+    _check_period,
+    conditioning_gain,
+    controller_from_flat,
+    controller_to_flat,
+    discretise,
+    sampled_closed_loop,
+    validate_controller,
+    zoh_plant,
+)
+from active_controller.plausibility import (
+    FAULT_IMPLAUSIBLE_RATE,
+    FAULT_IMPLAUSIBLE_VALUE,
+    Limits,
+    PlausibilityCheck,
+)
 
 RUNNING = "running"
 SAFE_HOLD = "safe_hold"
 
-# Reasons a sensor message is rejected (keys of ControlCore.counts, together with 'stale' and 'rejected_K').
+# Reasons a sensor sample is refused (keys of ControlCore.counts, together with 'stale' and 'rejected_K').
 FAULT_WRONG_LENGTH = "wrong_length"
 FAULT_DUPLICATE_NAME = "duplicate_name"
 FAULT_UNKNOWN_NAME = "unknown_name"
 FAULT_MISSING_NAME = "missing_name"
 FAULT_NON_FINITE = "non_finite"
 FAULT_STAMP_BACKWARDS = "stamp_backwards"
-FAULT_REASONS = (FAULT_WRONG_LENGTH, FAULT_DUPLICATE_NAME, FAULT_UNKNOWN_NAME, FAULT_MISSING_NAME,
-                 FAULT_NON_FINITE, FAULT_STAMP_BACKWARDS)
-
-
-# ----------------------------------------------------------------------------------------------
-# Discretisation
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class DiscreteSystem:
-    """Discrete controller ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` at period ``T`` (s).
-
-    ``method`` is ``'zoh'`` or ``'tustin'``; ``source`` is the continuous controller it came from.
-    """
-
-    Ad: np.ndarray
-    Bd: np.ndarray
-    Cd: np.ndarray
-    Dd: np.ndarray
-    T: float
-    method: str
-    source: Controller | None = None
-
-    @property
-    def n_states(self) -> int:
-        return int(self.Ad.shape[0])
-
-    @property
-    def n_inputs(self) -> int:
-        """Number of measured signals ``y`` (controller inputs)."""
-        return int(self.Bd.shape[1])
-
-    @property
-    def n_outputs(self) -> int:
-        """Number of floor forces ``u`` (controller outputs)."""
-        return int(self.Cd.shape[0])
-
-
-def _check_method(method: str) -> str:
-    m = str(method).lower()
-    if m not in DISCRETISATIONS:
-        raise ValueError(f"discretisation: must be one of {list(DISCRETISATIONS)}, got {method!r}")
-    return m
-
-
-def _check_period(T: float) -> float:
-    T = float(T)
-    if not math.isfinite(T) or T <= 0:
-        raise ValueError(f"sample period: must be a positive finite number of seconds, got {T!r}")
-    return T
-
-
-def discretise(K: Controller, T: float, method: str = "zoh") -> DiscreteSystem:
-    """Discretise the continuous controller ``K`` at sample period ``T`` (s).
-
-    * ``'zoh'``: zero-order hold on the controller input ``y`` (``Ad = expm(Ac T)``,
-      ``Bd = int_0^T expm(Ac s) ds Bc``, ``Cd = Cc``, ``Dd = Dc``), ``scipy.signal.cont2discrete(method='zoh')``.
-    * ``'tustin'``: bilinear transform ``s = (2/T)(z-1)/(z+1)`` (``scipy.signal.cont2discrete(method='bilinear')``):
-      ``Ad = (I - Ac T/2)^-1 (I + Ac T/2)``, ``Bd = (I - Ac T/2)^-1 Bc T``, ``Cd = Cc (I - Ac T/2)^-1``,
-      ``Dd = Dc + Cc (I - Ac T/2)^-1 Bc T/2``.
-    """
-    method = _check_method(method)
-    T = _check_period(T)
-    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (K.Ac, K.Bc, K.Cc, K.Dc))
-    nc, nu, ny = K.Ac.shape[0], K.Dc.shape[0], K.Dc.shape[1]
-    if nc == 0:
-        return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, ny)), np.zeros((nu, 0)), np.array(K.Dc, float),
-                              T, method, K)
-    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((Ac, Bc, Cc, Dc), T, method=_SCIPY_METHOD[method])
-    return DiscreteSystem(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), T, method, K)
-
-
-def zoh_plant(sp: StandardPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH discretisation ``(Phi, Gamma)`` of the plant ``x' = A x + Bu u`` at period ``T`` (s).
-
-    Uses the augmented-matrix exponential ``expm([[A, Bu], [0, 0]] T) = [[Phi, Gamma], [0, I]]``.
-    """
-    n, m = sp.Bu.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = sp.A
-    M[:n, n:] = sp.Bu
-    E = sla.expm(M * _check_period(T))
-    return E[:n, :n], E[:n, n:]
-
-
-def sampled_closed_loop(sp: StandardPlant, Kd: DiscreteSystem) -> np.ndarray:
-    """State matrix of the sampled closed loop: ZOH plant at ``Kd.T`` with the discrete controller ``Kd``.
-
-    Sample ``k`` measures ``y[k] = Cy x[k] + Dyu u(t_k-)`` and the command ``u[k]`` is held over
-    ``[t_k, t_{k+1})`` (the lock-step timing of docs/topic_contract.md).  State ``[x; xc]``; if ``Dyu != 0``
-    the held input ``u[k-1]`` is appended to the state.
-    """
-    Phi, Gam = zoh_plant(sp, Kd.T)
-    Ad, Bd, Cd, Dd = Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd
-    Cy, Dyu = sp.Cy, sp.Dyu
-    n, nc, m = Phi.shape[0], Ad.shape[0], Gam.shape[1]
-    if not Dyu.any():
-        return np.block([[Phi + Gam @ Dd @ Cy, Gam @ Cd],
-                         [Bd @ Cy, Ad]])
-    # u[k] = Dd Cy x + Cd xc + Dd Dyu u_prev
-    U = np.hstack([Dd @ Cy, Cd, Dd @ Dyu])
-    Acl = np.zeros((n + nc + m, n + nc + m))
-    Acl[:n] = np.hstack([Phi, np.zeros((n, nc)), np.zeros((n, m))]) + Gam @ U
-    Acl[n:n + nc] = np.hstack([Bd @ Cy, Ad, Bd @ Dyu])
-    Acl[n + nc:] = U
-    return Acl
-
-
-# ----------------------------------------------------------------------------------------------
-# Validation of a controller
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Validation:
-    """Outcome of :func:`validate_controller`: ``ok``, a human-readable ``reason`` and numeric ``info``.
-
-    ``info`` keys: ``continuous_cl_max_real`` (largest real part of the continuous closed-loop poles, 1/s),
-    ``sampled_cl_spectral_radius``, ``controller_stable`` (the controller's own ``Ac`` Hurwitz; information
-    only, an optimal controller may be unstable), ``controller_max_real`` (1/s), ``nyquist_ratio``
-    (fastest continuous closed-loop pole magnitude times ``T/pi``; close to or above 1 means the rate is
-    too slow for that pole).
-    """
-
-    ok: bool
-    reason: str
-    info: dict[str, Any] = field(default_factory=dict)
-    discrete: DiscreteSystem | None = None
-
-
-def _as_matrix(value: Any, name: str) -> np.ndarray:
-    try:
-        M = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: not a numeric matrix") from None
-    if M.ndim != 2:
-        raise ValueError(f"{name}: expected a 2-D matrix, got {M.ndim} dimension(s)")
-    return M
-
-
-def controller_from_flat(flat: dict[str, Sequence[float]], shapes: dict[str, Sequence[int]]) -> Controller:
-    """Controller from flattened (row-major) matrices ``{'Ac': [...], ...}`` and shapes ``{'Ac': [r, c], ...}``.
-
-    Raises ``ValueError`` naming the matrix when a shape is not two non-negative integers or does not match
-    the number of values.  Finiteness and consistency with the model are checked by :func:`validate_controller`.
-    """
-    mats = {}
-    for key in ("Ac", "Bc", "Cc", "Dc"):
-        shape = [int(s) for s in shapes.get(key, [])]
-        if len(shape) != 2 or min(shape) < 0:
-            raise ValueError(f"{key}_shape: expected two non-negative integers [rows, cols], got {shape}")
-        values = np.asarray(list(flat.get(key, [])), dtype=float)
-        if values.size != shape[0] * shape[1]:
-            raise ValueError(f"{key}: {values.size} values do not fill shape {shape} ({shape[0] * shape[1]} needed)")
-        mats[key] = values.reshape(shape)
-    return Controller(mats["Ac"], mats["Bc"], mats["Cc"], mats["Dc"])
-
-
-def controller_to_flat(K: Controller) -> tuple[dict[str, list[float]], dict[str, list[int]]]:
-    """Inverse of :func:`controller_from_flat` (row-major values and ``[rows, cols]`` shapes)."""
-    flat = {k: [float(v) for v in np.asarray(getattr(K, k), float).ravel()] for k in ("Ac", "Bc", "Cc", "Dc")}
-    shapes = {k: [int(s) for s in np.asarray(getattr(K, k)).shape] for k in ("Ac", "Bc", "Cc", "Dc")}
-    return flat, shapes
-
-
-class PlantContext:
-    """The model at the design's passive parameters ``p``: standard plant used to validate controllers."""
-
-    def __init__(self, model: BuildingModel, p: np.ndarray) -> None:
-        self.model = model
-        self.p = np.asarray(p, dtype=float)
-        self.sp = standard_plant(build_plant(model), self.p)
-
-    @property
-    def ny(self) -> int:
-        return len(self.model.sensor_names)
-
-    @property
-    def nu(self) -> int:
-        return len(self.model.input_names)
-
-
-def validate_controller(K: Controller, plant: PlantContext, T: float, method: str = "zoh",
-                        inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
-                        stability_margin: float = 0.0, require_stable_controller: bool = False) -> Validation:
-    """Check a continuous controller ``K`` before it is run digitally at period ``T`` (s) with ``method``.
-
-    Hard checks (any failure gives ``ok=False`` and the reason): ``T`` and ``method`` valid; matrices 2-D
-    and finite; shapes ``Ac (nc, nc)``, ``Bc (nc, ny)``, ``Cc (nu, nc)``, ``Dc (nu, ny)`` with ``ny`` / ``nu``
-    the model's sensor / input counts; ``inputs`` / ``outputs`` (if given) equal the model's sensor and input
-    names; the continuous closed loop with the model at ``p`` is stable (``hybrid_common.plant.closed_loop``;
-    largest real part below ``-stability_margin``); the sampled closed loop (ZOH plant at ``T`` with the
-    discretised controller) has spectral radius < 1.  The controller's own stability is reported in ``info``
-    only (an optimal H2/H-infinity controller may itself be unstable).
-    """
-    info: dict[str, Any] = {}
-    stability_margin = abs(float(stability_margin))
-    try:
-        method = _check_method(method)
-        T = _check_period(T)
-    except ValueError as exc:
-        return Validation(False, str(exc), info)
-    model = plant.model
-    if inputs is not None and list(inputs) != model.sensor_names:
-        return Validation(False, f"controller inputs {list(inputs)} differ from the model's sensors "
-                                 f"{model.sensor_names}", info)
-    if outputs is not None and list(outputs) != model.input_names:
-        return Validation(False, f"controller outputs {list(outputs)} differ from the model's inputs "
-                                 f"{model.input_names}", info)
-    try:
-        Ac, Bc, Cc, Dc = (_as_matrix(getattr(K, k), k) for k in ("Ac", "Bc", "Cc", "Dc"))
-    except ValueError as exc:
-        return Validation(False, str(exc), info)
-    for name, M in (("Ac", Ac), ("Bc", Bc), ("Cc", Cc), ("Dc", Dc)):
-        if not np.all(np.isfinite(M)):
-            return Validation(False, f"{name}: contains NaN or inf", info)
-    ny, nu, nc = plant.ny, plant.nu, Ac.shape[0]
-    expected = {"Ac": (nc, nc), "Bc": (nc, ny), "Cc": (nu, nc), "Dc": (nu, ny)}
-    for name, M in (("Dc", Dc), ("Ac", Ac), ("Bc", Bc), ("Cc", Cc)):
-        if M.shape != expected[name]:
-            return Validation(False, f"{name}: shape {M.shape} but {expected[name]} expected "
-                                     f"(ny={ny} sensors {model.sensor_names}, nu={nu} inputs "
-                                     f"{model.input_names}, nc={nc} controller states)", info)
-    K = Controller(Ac, Bc, Cc, Dc)
-    ctrl_max_real = float(np.max(np.linalg.eigvals(Ac).real)) if nc else -math.inf
-    info["controller_stable"] = bool(ctrl_max_real < 0)
-    info["controller_max_real"] = ctrl_max_real
-    if require_stable_controller and not info["controller_stable"]:
-        return Validation(False, f"the controller itself is unstable (largest pole real part {ctrl_max_real:.6g} 1/s): "
-                                 "it would diverge whenever the loop opens (set require_stable_controller false to "
-                                 "allow it)", info)
-    try:
-        cl = closed_loop(plant.sp, K)
-    except ValueError as exc:
-        return Validation(False, str(exc), info)
-    eig_c = np.linalg.eigvals(cl.A)
-    max_real = float(np.max(eig_c.real))
-    info["continuous_cl_max_real"] = max_real
-    info["nyquist_ratio"] = float(np.max(np.abs(eig_c)) * T / math.pi)
-    if not max_real < -stability_margin:
-        return Validation(False, f"continuous closed loop with the model at the design's p is unstable: largest "
-                                 f"pole real part {max_real:.6g} 1/s (must be below {0.0 - stability_margin:g})", info)
-    try:
-        Kd = discretise(K, T, method)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        return Validation(False, f"discretisation ({method}, T={T:g} s) failed: {exc}", info)
-    if not all(np.all(np.isfinite(M)) for M in (Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd)):
-        return Validation(False, f"discretisation ({method}, T={T:g} s) gave non-finite matrices", info)
-    rho = float(np.max(np.abs(np.linalg.eigvals(sampled_closed_loop(plant.sp, Kd)))))
-    info["sampled_cl_spectral_radius"] = rho
-    if not rho < 1.0:
-        return Validation(False, f"sampled closed loop ({method}, T={T:g} s) is unstable: spectral radius "
-                                 f"{rho:.6g} >= 1 (sample faster or use another discretisation)", info, Kd)
-    stable_txt = "stable" if info["controller_stable"] else "unstable (allowed)"
-    return Validation(True, f"ok: continuous closed loop max Re {max_real:.4g} 1/s, sampled closed loop "
-                            f"spectral radius {rho:.6f}, controller itself {stable_txt}", info, Kd)
-
-
-# ----------------------------------------------------------------------------------------------
-# Discrete controller with bumpless initialisation
-# ----------------------------------------------------------------------------------------------
-
-
-class DiscreteController:
-    """Runs a :class:`DiscreteSystem`: ``u[k] = Cd xc[k] + Dd y[k]``, ``xc[k+1] = Ad xc[k] + Bd y[k]``.
-
-    ``y`` in the model's sensor units (m, m/s), ``u`` in the model's force units (N).  A bumpless start
-    (:meth:`initialise_bumpless`) may add a transfer offset that fades out linearly over ``blend_steps``
-    samples.
-    """
-
-    def __init__(self, system: DiscreteSystem) -> None:
-        self.system = system
-        self.xc = np.zeros(system.n_states)
-        self._offset = np.zeros(system.n_outputs)
-        self._blend_left = 0
-        self._blend_steps = 0
-
-    def reset(self) -> None:
-        """Zero the controller state and drop any transfer offset."""
-        self.xc = np.zeros(self.system.n_states)
-        self._offset = np.zeros(self.system.n_outputs)
-        self._blend_left = 0
-
-    def output(self, y: np.ndarray) -> np.ndarray:
-        """Command ``u[k]`` for sample ``y`` without advancing the state (includes any fading offset)."""
-        s = self.system
-        u = s.Cd @ self.xc + s.Dd @ np.asarray(y, dtype=float)
-        if self._blend_left > 0:
-            u = u + self._offset * (self._blend_left / self._blend_steps)
-        return u
-
-    def update(self, y: np.ndarray) -> np.ndarray:
-        """Command ``u[k]`` for sample ``y[k]``, then advance ``xc[k+1] = Ad xc[k] + Bd y[k]``."""
-        y = np.asarray(y, dtype=float)
-        u = self.output(y)
-        s = self.system
-        self.xc = s.Ad @ self.xc + s.Bd @ y
-        if self._blend_left > 0:
-            self._blend_left -= 1
-        return u
-
-    def initialise_bumpless(self, y: np.ndarray, u_target: np.ndarray, blend_steps: int = 50,
-                            rcond: float = 1e-4) -> float:
-        """Choose ``xc`` so that the next command for sample ``y`` equals ``u_target`` (bumpless transfer).
-
-        ``xc`` is the minimum-norm least-squares solution of ``Cd xc = u_target - Dd y`` over the directions
-        whose singular values of ``Cd`` exceed ``rcond`` times the largest (optimal controllers often have a
-        numerically rank-deficient ``Cd``; matching through the weak directions needs a huge ``xc`` whose free
-        response is a far larger bump later).  Whatever is not matched (also for a static gain, ``nc = 0``)
-        is added as an offset fading out linearly over ``blend_steps`` samples, so the first command is
-        ``u_target`` in every case.  Returns the norm of that residual offset (force units).
-        """
-        s = self.system
-        y = np.asarray(y, dtype=float)
-        rhs = np.asarray(u_target, dtype=float) - s.Dd @ y
-        if s.n_states:
-            self.xc = np.linalg.lstsq(s.Cd, rhs, rcond=rcond)[0]
-        else:
-            self.xc = np.zeros(0)
-        residual = rhs - s.Cd @ self.xc
-        scale = max(1.0, float(np.linalg.norm(u_target)))
-        if np.linalg.norm(residual) > 1e-12 * scale and blend_steps > 0:
-            self._offset = residual
-            self._blend_steps = self._blend_left = int(blend_steps)
-        else:
-            self._offset = np.zeros(s.n_outputs)
-            self._blend_left = 0
-        return float(np.linalg.norm(residual))
+#: A command the controller cannot give: non-finite, or story forces beyond WINDUP_RATIO times the capacity.
+FAULT_OVERFLOW = "overflow"
+#: Malformed messages (the ``malformed`` status key sums these).
+MALFORMED_REASONS = (FAULT_WRONG_LENGTH, FAULT_DUPLICATE_NAME, FAULT_UNKNOWN_NAME, FAULT_MISSING_NAME,
+                     FAULT_NON_FINITE)
+#: Every fault of a sample (zero force for that sample, counted; the ``faults`` status key sums these).
+FAULT_REASONS = (*MALFORMED_REASONS, FAULT_STAMP_BACKWARDS, FAULT_IMPLAUSIBLE_VALUE, FAULT_IMPLAUSIBLE_RATE,
+                 FAULT_OVERFLOW)
+#: Requested story forces beyond this multiple of the actuators' capacity are an ``overflow`` fault.
+WINDUP_RATIO = 100.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -435,15 +124,28 @@ class StepResult:
     events: list[str] = field(default_factory=list)
 
 
+ActuatorFeedback = Callable[[Any], tuple[np.ndarray, float]]
+"""Maps the actuator map's result to ``(applied floor forces u_a (N, model input order), overload)`` with
+``overload`` the largest requested story force over its capacity
+(:func:`active_controller.plausibility.story_force_capacity`)."""
+
+
 class ControlCore:
     """Digital controller with safety supervision, bumpless controller switching and the actuator map.
 
     States: ``safe_hold`` (before the first valid sample and while sensors are stale: zero force) and
-    ``running``.  A malformed sample is answered with zero force, counted under its reason and never enters
-    the controller state.  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
+    ``running``.  A faulty sample (malformed, implausible by ``limits``, a stamp out of order) is answered with
+    zero force, counted under its reason and never enters the controller state: an isolated fault leaves the
+    state as it was, so the next commands are those of the controller run on the samples without the faulty one;
+    after ``fault_reset_samples`` consecutive faults the state is reset to zero at the next valid sample (it was
+    not advanced over the episode).  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
     (default 5 sample periods); on the next valid sample the controller state is reset to zero, because it
     was not advanced with the measurements of the gap and would otherwise start from a state that does not
     match the structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).
+
+    Saturation is fed back (``anti_windup``): the state update uses the applied floor forces from ``feedback``
+    (:func:`active_controller.discrete.conditioning_gain`).  A command that is not finite, or whose story forces
+    exceed ``WINDUP_RATIO`` times the capacity, is an ``overflow`` fault: zero force and the state reset.
 
     ``now`` arguments are the receiving clock (s); ``stamp`` is the sample time (s) from the message.
     """
@@ -451,7 +153,9 @@ class ControlCore:
     def __init__(self, plant: PlantContext, K: Controller, sample_period: float, method: str = "zoh",
                  stale_timeout: float | None = None, design_id: str = "", actuator_map: ActuatorMap | None = None,
                  blend_steps: int = 50, inputs: Sequence[str] | None = None,
-                 outputs: Sequence[str] | None = None, require_stable_controller: bool = False) -> None:
+                 outputs: Sequence[str] | None = None, require_stable_controller: bool = False,
+                 limits: Limits | None = None, feedback: ActuatorFeedback | None = None,
+                 anti_windup: bool = True, fault_reset_samples: int = 5) -> None:
         self.require_stable_controller = bool(require_stable_controller)
         v = validate_controller(K, plant, sample_period, method, inputs, outputs,
                                 require_stable_controller=self.require_stable_controller)
@@ -465,20 +169,44 @@ class ControlCore:
         self.stale_timeout = float(stale_timeout) if stale_timeout is not None else 5.0 * self.T
         self.design_id = design_id
         self.actuator_map = actuator_map
+        self.feedback = feedback
         self.blend_steps = int(blend_steps)
+        self.fault_reset_samples = int(fault_reset_samples)
+        self.anti_windup = bool(anti_windup)
         self.validation = v
-        self.controller = DiscreteController(v.discrete)
+        self.controller = DiscreteController(v.discrete, self.anti_windup)
+        self.plausibility: PlausibilityCheck | None = None
+        self.set_limits(limits)
         self.state = SAFE_HOLD
         self.hold_reason = "waiting for the first valid sensor sample"
         self.counts: dict[str, int] = {r: 0 for r in FAULT_REASONS}
-        self.counts.update({"stale": 0, "rejected_K": 0, "valid": 0, "repeated_stamp": 0})
+        self.counts.update({"stale": 0, "rejected_K": 0, "valid": 0, "repeated_stamp": 0, "saturated": 0,
+                            "state_reset": 0})
         self.last_u = np.zeros(plant.nu)
+        self._zero_u = np.zeros(plant.nu)
         self.last_stamp: float | None = None
         self.last_valid_now: float | None = None
+        self.last_y: np.ndarray | None = None
         self.last_reason = ""
-        self._pending: tuple[DiscreteSystem, Controller, str] | None = None
+        self.faults_in_row = 0
+        self._pending: tuple[DiscreteController, str] | None = None
         self._period_ema: float | None = None
         self._n_periods = 0
+
+    # --- configuration ------------------------------------------------------------------------
+
+    def set_limits(self, limits: Limits | None) -> None:
+        """Plausibility limits (model sensor order), or ``None`` to accept any finite sample."""
+        if limits is not None and list(limits.names) != self._sensor_names:
+            raise ValueError(f"plausibility limits for {list(limits.names)}, but the sensors are {self._sensor_names}")
+        self.plausibility = PlausibilityCheck(limits) if limits is not None else None
+
+    def set_anti_windup(self, on: bool) -> None:
+        """Feed the saturation back into the state update (or not) from the next sample on."""
+        self.anti_windup = bool(on)
+        self.controller.set_anti_windup(self.anti_windup)
+        if self._pending is not None:
+            self._pending[0].set_anti_windup(self.anti_windup)
 
     # --- controller changes -----------------------------------------------------------------
 
@@ -502,15 +230,15 @@ class ControlCore:
         if design_id is not None:
             self.design_id = design_id
         self.validation = v
-        self._pending = (v.discrete, K, self.design_id)
+        self._pending = (DiscreteController(v.discrete, self.anti_windup), self.design_id)  # gain computed here
         return v
 
     def _apply_pending(self, y: np.ndarray, events: list[str]) -> None:
         if self._pending is None:
             return
-        system, _, did = self._pending
+        new, did = self._pending
         self._pending = None
-        new = DiscreteController(system)
+        system = new.system
         if self.state == RUNNING:
             res = new.initialise_bumpless(y, self.last_u, self.blend_steps)
             events.append(f"switched to controller {did!r} ({system.method}, T={system.T:g} s) bumplessly"
@@ -531,8 +259,14 @@ class ControlCore:
         """Count a fault and answer with zero force (the controller state is not touched)."""
         self.counts[reason] = self.counts.get(reason, 0) + 1
         self.last_reason = f"{reason}: {detail}" if detail else reason
+        self.faults_in_row += 1
         u = self._zero()
         return StepResult(False, u, self.last_reason, self._map(u))
+
+    def _reset_state(self, why: str, events: list[str]) -> None:
+        self.controller.reset()
+        self.counts["state_reset"] += 1
+        events.append(f"controller state reset to zero: {why}")
 
     def on_sample(self, names: Sequence[str], values: Sequence[float], stamp: float, now: float) -> StepResult:
         """Answer one sensor sample (``stamp`` s) received at ``now`` (s)."""
@@ -543,40 +277,75 @@ class ControlCore:
         stamp = float(stamp)
         if not math.isfinite(stamp):
             return self.fault(FAULT_NON_FINITE, f"stamp {stamp!r}")
+        check = self.plausibility
+        if check is not None:
+            bad = check.check(y, None, 0.0)
+            if bad is not None:
+                return self.fault(*bad)
         events: list[str] = []
         gap_stale = (self.state == RUNNING and self.last_valid_now is not None
                      and now - self.last_valid_now > self.stale_timeout)
         resuming = self.state == SAFE_HOLD and self.last_valid_now is not None
-        if self.last_stamp is not None and not resuming and not gap_stale:
+        fresh = resuming or gap_stale
+        if self.last_stamp is not None and not fresh:
             if stamp < self.last_stamp:
                 return self.fault(FAULT_STAMP_BACKWARDS, f"stamp {stamp:.9f} s before previous {self.last_stamp:.9f} s")
             if stamp == self.last_stamp:
                 # The same sample again (e.g. re-sent): answer with the command already given, no state update.
                 self.counts["repeated_stamp"] += 1
                 return StepResult(True, self.last_u.copy(), "", self._map(self.last_u), ["repeated stamp"])
+            if check is not None and self.last_y is not None:
+                bad = check.check(y, self.last_y, max(stamp - self.last_stamp, self.T))
+                if bad is not None:
+                    return self.fault(*bad)
         if gap_stale:
             self.counts["stale"] += 1
-        if resuming or gap_stale:
+        if fresh:
             gap = now - self.last_valid_now
             self.controller.reset()
             events.append(f"sensors resumed after {gap:.3f} s without valid samples: controller state reset to "
                           "zero (it was not advanced during the gap and would not match the structure)")
             self._period_ema, self._n_periods = None, 0
-        elif self.last_stamp is not None:
+        elif self.faults_in_row >= self.fault_reset_samples:
+            self._reset_state(f"{self.faults_in_row} consecutive faulty samples (last: {self.last_reason})", events)
+        elif self.last_stamp is not None and self.faults_in_row == 0:
             dt = stamp - self.last_stamp
             self._period_ema = dt if self._period_ema is None else 0.9 * self._period_ema + 0.1 * dt
             self._n_periods += 1
         if self.state == SAFE_HOLD and self.last_valid_now is None:
             events.append("first valid sensor sample: running")
         self._apply_pending(y, events)
+        self.faults_in_row = 0
         self.state = RUNNING
         self.hold_reason = ""
-        u = self.controller.update(y)
-        self.last_u = u
         self.last_stamp = stamp
         self.last_valid_now = now
+        self.last_y = y
+        return self._command(y, events)
+
+    def _command(self, y: np.ndarray, events: list[str]) -> StepResult:
+        """The command for an accepted sample ``y``, then the state update with the applied forces."""
+        ctrl = self.controller
+        u = ctrl.output(y)
+        if not np.isfinite(u).all():
+            ctrl.reset()
+            self.last_u = self._zero_u
+            return self.fault(FAULT_OVERFLOW, "non-finite command; controller state reset to zero")
+        act = self._map(u)
+        u_applied = None
+        if self.feedback is not None:
+            u_applied, overload = self.feedback(act)
+            if overload > WINDUP_RATIO:
+                ctrl.reset()
+                self.last_u = self._zero_u
+                return self.fault(FAULT_OVERFLOW, f"requested story force {overload:.3g} times the actuator capacity "
+                                                  f"(> {WINDUP_RATIO:g}); controller state reset to zero")
+            if overload > 1.0:
+                self.counts["saturated"] += 1
+        ctrl.advance(y, u, u_applied)
+        self.last_u = u
         self.counts["valid"] += 1
-        return StepResult(True, u, "", self._map(u), events)
+        return StepResult(True, u, "", act, events)
 
     def check_stale(self, now: float) -> bool:
         """True (and state ``safe_hold``, zero force) if no valid sample arrived for ``stale_timeout`` s."""

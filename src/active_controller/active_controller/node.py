@@ -45,6 +45,7 @@ from sensor_msgs.msg import JointState
 
 from active_controller.core import (
     FAULT_REASONS,
+    MALFORMED_REASONS,
     RUNNING,
     ControlCore,
     PlantContext,
@@ -53,10 +54,13 @@ from active_controller.core import (
     controller_to_flat,
 )
 from active_controller.parameters import CONTROLLER_PARAMETERS
+from active_controller.plausibility import Limits, derive_limits, story_force_capacity
 from hybrid_common import contract
 
 MATRICES = ("Ac", "Bc", "Cc", "Dc")
 SHAPES = tuple(f"{k}_shape" for k in MATRICES)
+PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
+                     "velocity_rate_limit")
 K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 
 
@@ -105,11 +109,17 @@ class ActiveControllerNode(Node):
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
         stale = _stale_timeout(values["stale_timeout"], rate)
+        cap = story_force_capacity(model, p, self.actuators.max_story_force)
+        self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+        self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
             self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate, values["discretisation"], stale,
                                     values["design_id"], self.actuators.command,
-                                    require_stable_controller=values["require_stable_controller"])
+                                    require_stable_controller=values["require_stable_controller"],
+                                    limits=self._limits(self._plausibility, p), feedback=self._feedback,
+                                    anti_windup=values["anti_windup"] == "conditioning",
+                                    fault_reset_samples=values["fault_reset_samples"])
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
@@ -130,7 +140,31 @@ class ActiveControllerNode(Node):
         v = self.core.validation
         self.get_logger().info(
             f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
-            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}")
+            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}; "
+            f"{self._limits_text()}")
+
+    # --- plausibility and saturation feedback --------------------------------------------------
+
+    def _limits(self, settings: dict[str, Any], p: np.ndarray) -> Limits | None:
+        """Plausibility limits for the settings (``PLAUSIBILITY_KEYS``) at passive parameters ``p``."""
+        if not settings["plausibility"]:
+            return None
+        return derive_limits(self.model, p, settings["plausibility_pga"], settings["position_limit"],
+                             settings["velocity_limit"], settings["position_rate_limit"],
+                             settings["velocity_rate_limit"])
+
+    def _limits_text(self) -> str:
+        check = self.core.plausibility
+        if check is None:
+            return "plausibility checks off"
+        lim = check.limits
+        return ("plausibility limits " + ", ".join(f"{n} {v:.4g} ({r:.4g}/s)" for n, v, r in
+                                                   zip(lim.names, lim.value, lim.rate)) + f" [{lim.rule}]")
+
+    def _feedback(self, cmd: Any) -> tuple[np.ndarray, float]:
+        """Applied floor forces (control floors, N) of a saturated command, and its overload ratio."""
+        overload = float(np.max(np.abs(cmd.requested) * self._inv_capacity)) if len(cmd.requested) else 0.0
+        return self.actuators.Tc @ cmd.achieved, overload
 
     # --- parameters -----------------------------------------------------------------------
 
@@ -210,6 +244,23 @@ class ActiveControllerNode(Node):
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
+        plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}
+        if plaus != self._plausibility or plant is not None:
+            try:
+                limits = self._limits(plaus, self.core.plant.p)
+            except ValueError as exc:
+                return f"rejected: {exc}"
+            self.core.set_limits(limits)
+            self._plausibility = plaus
+            cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
+            self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+            notes.append(self._limits_text())
+        if "anti_windup" in changes:
+            self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
+            notes.append(f"anti_windup {changes['anti_windup']}")
+        if "fault_reset_samples" in changes:
+            self.core.fault_reset_samples = int(changes["fault_reset_samples"])
+            notes.append(f"fault_reset_samples {self.core.fault_reset_samples}")
         if "require_stable_controller" in changes:
             self.core.require_stable_controller = bool(changes["require_stable_controller"])
             notes.append(f"require_stable_controller {self.core.require_stable_controller}")
@@ -249,7 +300,10 @@ class ActiveControllerNode(Node):
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
                   "last_fault": c.last_reason, "internal_errors": str(self.counts_internal),
-                  "malformed": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "malformed": str(sum(c.counts[r] for r in MALFORMED_REASONS)),
+                  "faults": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "plausibility": "on" if c.plausibility is not None else "off",
+                  "anti_windup": "conditioning" if c.anti_windup else "none",
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
         if self._latency_s:  # own latency: sensor callback entry to command publication, last samples
@@ -289,7 +343,7 @@ class ActiveControllerNode(Node):
         now = self._now()
         if not r.ok and now - self._last_fault_log > 1.0:
             self._last_fault_log = now
-            self.get_logger().warning(f"malformed sensor sample ({r.reason}); zero force commanded")
+            self.get_logger().warning(f"faulty sensor sample ({r.reason}); zero force commanded")
         for e in r.events:
             self.get_logger().info(e)
         warn = self.core.period_mismatch()

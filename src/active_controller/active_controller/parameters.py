@@ -9,8 +9,13 @@ against, model units) and the controller matrices ``Ac``, ``Bc``, ``Cc``, ``Dc``
 
 from __future__ import annotations
 
-from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.params import Param
+
+#: Choices of ``anti_windup``.
+ANTI_WINDUP = ("conditioning", "none")
+#: Default reference ground acceleration of the plausibility limits (2 g, model acceleration units).
+DEFAULT_PLAUSIBILITY_PGA = 2.0 * G_STD
 
 CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("design_file", "", "Design file (YAML or JSON written by hybrid-design) holding the model, p and the "
@@ -28,4 +33,28 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("stale_timeout", 0.0, "Sensors are stale (safe_hold, zero force, state reset on resumption) when no "
           "valid sample arrived for this long.", unit="s", low=0.001, high=10.0,
           dynamic=True, zero_means="5 sample periods"),
+    Param("fault_reset_samples", 5, "After this many consecutive faulty samples (malformed, implausible, stamp, "
+          "overflow) the controller state is reset to zero at the next valid sample; a shorter fault episode leaves "
+          "the state as it was before the fault.", unit="samples", low=1, high=100000, dynamic=True),
+    Param("plausibility", True, "Check every sample against the plausibility limits (value and rate of change per "
+          "signal); an implausible sample is a fault: zero force, not entered into the controller state.",
+          dynamic=True),
+    Param("plausibility_pga", DEFAULT_PLAUSIBILITY_PGA, "Reference ground acceleration of the model-derived "
+          "plausibility limits: each limit is this amplitude times the peak gain (over frequency) from ground "
+          "acceleration to that signal of the uncontrolled structure at the design's p (a resonant sine of this "
+          "amplitude); default 2 g.", unit="model acceleration units (m/s^2 for SI)", low=1e-9, high=1e6,
+          dynamic=True),
+    Param("position_limit", 0.0, "Largest plausible |floor displacement| (every position signal).",
+          unit="m (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
+    Param("velocity_limit", 0.0, "Largest plausible |floor velocity| (every velocity signal).",
+          unit="m/s (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
+    Param("position_rate_limit", 0.0, "Largest plausible change of a displacement signal between two consecutive "
+          "valid samples, per second of their stamp difference.", unit="m/s (model units)", low=1e-12, high=1e12,
+          dynamic=True, zero_means="the derived velocity limit of that floor"),
+    Param("velocity_rate_limit", 0.0, "Largest plausible change of a velocity signal between two consecutive valid "
+          "samples, per second of their stamp difference.", unit="m/s^2 (model units)", low=1e-12, high=1e12,
+          dynamic=True, zero_means="the derived acceleration limit of that floor"),
+    Param("anti_windup", "conditioning", "Actuator saturation fed back into the controller state: 'conditioning' "
+          "updates the state with the applied (saturated) floor forces through a back-calculation gain, 'none' "
+          "runs the linear controller.", choices=ANTI_WINDUP, dynamic=True),
 )
