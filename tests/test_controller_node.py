@@ -249,3 +249,16 @@ def test_lab_1e6_and_1e308_samples_leave_the_next_commands_normal(lab_design: tu
         assert st["state"] == "running" and st["plausibility"] == "on"
     finally:
         assert n.close() == 0, n.read_log()
+
+
+@pytest.mark.timeout(60)
+def test_future_stamped_sample_does_not_blame_the_good_ones(node: Node) -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        node.send(list(0.01 * rng.standard_normal(8)))
+    future = node.send(list(0.01 * rng.standard_normal(8)), stamp_ns=2_000_000_000 * 10**9)
+    assert not np.any(node.commands[future].effort)
+    good = [node.send(list(0.01 * rng.standard_normal(8))) for _ in range(10)]
+    assert all(np.any(node.commands[k].effort) for k in good)
+    st = node.last_status(lambda v: v.get("count.valid") == "20")
+    assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st

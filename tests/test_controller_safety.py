@@ -199,3 +199,28 @@ def test_saturation_fed_back_through_the_conditioning_gain(lab: tuple[PlantConte
     assert np.abs(plain - want).max() > 1.0  # the feedback changed the commands once saturated
     off, _ = _run(_core(ctx, Ks, anti_windup=False), Y)
     np.testing.assert_allclose(off, plain, rtol=1e-7, atol=1e-6)
+
+
+def test_future_stamp_is_a_fault_and_not_the_reference(lab: tuple[PlantContext, Controller]) -> None:
+    ctx, K = lab
+    core = _core(ctx, K)
+    names = ctx.model.sensor_names
+    Y = _motion(80)
+    out = []
+    for k, y in enumerate(Y):
+        stamp = 2e9 if k == 30 else k * T
+        r = core.on_sample(names, y, stamp, k * T)
+        out.append(np.asarray(r.actuators.achieved))
+        if k == 30:
+            assert not r.ok and r.reason.startswith("stamp_future")
+    assert core.counts["stamp_future"] == 1 and core.counts["stamp_backwards"] == 0 and core.counts["valid"] == 79
+    ref = Reference(K)
+    want = np.array([ref.step(y) for y in np.delete(Y, 30, axis=0)])
+    np.testing.assert_allclose(np.delete(np.array(out), 30, axis=0), want, rtol=1e-9, atol=1e-9)
+    # a real pause (stamps and the receiving clock both advance 0.5 s, within stale_timeout 1 s) is no fault
+    r = core.on_sample(names, Y[-1], 80 * T + 0.5, 80 * T + 0.5)
+    assert r.ok and core.counts["stamp_future"] == 1
+    # 11 periods ahead with no time passing is a fault; 9 is not (future_stamp_periods 10)
+    t_last = 80 * T + 0.5
+    assert not core.on_sample(names, Y[-1], t_last + 11 * T, t_last).ok
+    assert core.on_sample(names, Y[-1], t_last + 9 * T, t_last).ok

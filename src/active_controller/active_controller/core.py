@@ -49,14 +49,16 @@ FAULT_UNKNOWN_NAME = "unknown_name"
 FAULT_MISSING_NAME = "missing_name"
 FAULT_NON_FINITE = "non_finite"
 FAULT_STAMP_BACKWARDS = "stamp_backwards"
+#: A stamp too far ahead of the previous valid one for the time that passed on the receiving clock.
+FAULT_STAMP_FUTURE = "stamp_future"
 #: A command the controller cannot give: non-finite, or story forces beyond WINDUP_RATIO times the capacity.
 FAULT_OVERFLOW = "overflow"
 #: Malformed messages (the ``malformed`` status key sums these).
 MALFORMED_REASONS = (FAULT_WRONG_LENGTH, FAULT_DUPLICATE_NAME, FAULT_UNKNOWN_NAME, FAULT_MISSING_NAME,
                      FAULT_NON_FINITE)
 #: Every fault of a sample (zero force for that sample, counted; the ``faults`` status key sums these).
-FAULT_REASONS = (*MALFORMED_REASONS, FAULT_STAMP_BACKWARDS, FAULT_IMPLAUSIBLE_VALUE, FAULT_IMPLAUSIBLE_RATE,
-                 FAULT_OVERFLOW)
+FAULT_REASONS = (*MALFORMED_REASONS, FAULT_STAMP_BACKWARDS, FAULT_STAMP_FUTURE, FAULT_IMPLAUSIBLE_VALUE,
+                 FAULT_IMPLAUSIBLE_RATE, FAULT_OVERFLOW)
 #: Requested story forces beyond this multiple of the actuators' capacity are an ``overflow`` fault.
 WINDUP_RATIO = 100.0
 
@@ -133,15 +135,17 @@ ActuatorFeedback = Callable[[Any], tuple[np.ndarray, float]]
 class ControlCore:
     """Digital controller with safety supervision, bumpless controller switching and the actuator map.
 
-    States: ``safe_hold`` (before the first valid sample and while sensors are stale: zero force) and
-    ``running``.  A faulty sample (malformed, implausible by ``limits``, a stamp out of order) is answered with
-    zero force, counted under its reason and never enters the controller state: an isolated fault leaves the
-    state as it was, so the next commands are those of the controller run on the samples without the faulty one;
-    after ``fault_reset_samples`` consecutive faults the state is reset to zero at the next valid sample (it was
-    not advanced over the episode).  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
-    (default 5 sample periods); on the next valid sample the controller state is reset to zero, because it
-    was not advanced with the measurements of the gap and would otherwise start from a state that does not
-    match the structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).
+    States: ``safe_hold`` (before the first valid sample and while sensors are stale: zero force) and ``running``.
+    A faulty sample (malformed, implausible by ``limits``, a stamp out of order) is answered with zero force,
+    counted under its reason and never enters the controller state (a stamp more than ``future_stamp_periods``
+    sample periods ahead of the previous valid one, beyond the time that passed on the receiving clock, is
+    ``stamp_future`` and does not become the reference of the next stamps): an isolated fault leaves the state as it
+    was, so the next commands are those of the controller run on the samples without the faulty one; after
+    ``fault_reset_samples`` consecutive faults the state is reset to zero at the next valid sample (it was not
+    advanced over the episode).  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
+    (default 5 sample periods); on the next valid sample the controller state is reset to zero, because it was not
+    advanced with the measurements of the gap and would otherwise start from a state that does not match the
+    structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).
 
     Saturation is fed back (``anti_windup``): the state update uses the applied floor forces from ``feedback``
     (:func:`active_controller.discrete.conditioning_gain`).  A command that is not finite, or whose story forces
@@ -155,7 +159,7 @@ class ControlCore:
                  blend_steps: int = 50, inputs: Sequence[str] | None = None,
                  outputs: Sequence[str] | None = None, require_stable_controller: bool = False,
                  limits: Limits | None = None, feedback: ActuatorFeedback | None = None,
-                 anti_windup: bool = True, fault_reset_samples: int = 5) -> None:
+                 anti_windup: bool = True, fault_reset_samples: int = 5, future_stamp_periods: float = 10.0) -> None:
         self.require_stable_controller = bool(require_stable_controller)
         v = validate_controller(K, plant, sample_period, method, inputs, outputs,
                                 require_stable_controller=self.require_stable_controller)
@@ -172,6 +176,7 @@ class ControlCore:
         self.feedback = feedback
         self.blend_steps = int(blend_steps)
         self.fault_reset_samples = int(fault_reset_samples)
+        self.future_stamp_periods = float(future_stamp_periods)
         self.anti_windup = bool(anti_windup)
         self.validation = v
         self.controller = DiscreteController(v.discrete, self.anti_windup)
@@ -294,6 +299,11 @@ class ControlCore:
                 # The same sample again (e.g. re-sent): answer with the command already given, no state update.
                 self.counts["repeated_stamp"] += 1
                 return StepResult(True, self.last_u.copy(), "", self._map(self.last_u), ["repeated stamp"])
+            ahead = stamp - self.last_stamp - max(now - self.last_valid_now, 0.0)
+            if ahead > self.future_stamp_periods * self.T:
+                return self.fault(FAULT_STAMP_FUTURE, f"stamp {stamp:.9f} s is {stamp - self.last_stamp:.6g} s "
+                                  f"after the previous one although {now - self.last_valid_now:.6g} s passed "
+                                  f"(more than {self.future_stamp_periods:g} sample periods ahead)")
             if check is not None and self.last_y is not None:
                 bad = check.check(y, self.last_y, max(stamp - self.last_stamp, self.T))
                 if bad is not None:

@@ -119,7 +119,8 @@ class ActiveControllerNode(Node):
                                     require_stable_controller=values["require_stable_controller"],
                                     limits=self._limits(self._plausibility, p), feedback=self._feedback,
                                     anti_windup=values["anti_windup"] == "conditioning",
-                                    fault_reset_samples=values["fault_reset_samples"])
+                                    fault_reset_samples=values["fault_reset_samples"],
+                                    future_stamp_periods=values["future_stamp_periods"])
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
@@ -258,6 +259,9 @@ class ActiveControllerNode(Node):
         if "anti_windup" in changes:
             self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
             notes.append(f"anti_windup {changes['anti_windup']}")
+        if "future_stamp_periods" in changes:
+            self.core.future_stamp_periods = float(changes["future_stamp_periods"])
+            notes.append(f"future_stamp_periods {self.core.future_stamp_periods:g}")
         if "fault_reset_samples" in changes:
             self.core.fault_reset_samples = int(changes["fault_reset_samples"])
             notes.append(f"fault_reset_samples {self.core.fault_reset_samples}")
