@@ -262,3 +262,18 @@ def test_future_stamped_sample_does_not_blame_the_good_ones(node: Node) -> None:
     assert all(np.any(node.commands[k].effort) for k in good)
     st = node.last_status(lambda v: v.get("count.valid") == "20")
     assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st
+
+
+@pytest.mark.timeout(60)
+def test_runtime_sample_rate_must_agree_with_the_measured_rate(node: Node) -> None:
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 120.0)])  # nothing measured yet: validated only
+    assert res.successful, res.reason
+    node.period = 1.0 / 80.0  # the plant really samples at 80 Hz
+    for _ in range(30):
+        node.send([0.001] * 8)
+    st = node.last_status(lambda v: v.get("count.valid") == "30")
+    assert float(st["measured_rate"]) == pytest.approx(80.0, rel=1e-6) and "differs" in st["rate_warning"], st
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 1000.0)])
+    assert not res.successful and "1000 Hz" in res.reason and "80 Hz" in res.reason, res.reason
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 85.0)])  # within 20 % of 80 Hz
+    assert res.successful, res.reason

@@ -383,6 +383,18 @@ class ControlCore:
                     f"{self.T:.6g} s (sample_rate {1.0 / self.T:g} Hz) by more than {tolerance:.0%}")
         return None
 
+    def rate_disagreement(self, rate: float, tolerance: float = 0.2, min_samples: int = 20) -> str | None:
+        """Why ``rate`` (Hz) disagrees with the sensor rate measured from the stamps by more than ``tolerance``
+        (fraction of the measured rate), or ``None`` (also while fewer than ``min_samples`` periods are measured)."""
+        if self._period_ema is None or self._n_periods < min_samples or self._period_ema <= 0:
+            return None
+        measured = 1.0 / self._period_ema
+        if abs(float(rate) - measured) > tolerance * measured:
+            return (f"sample_rate {float(rate):g} Hz disagrees with the measured sensor rate {measured:.6g} Hz "
+                    f"(period {self._period_ema:.6g} s, smoothed over {self._n_periods} samples) by more than "
+                    f"{tolerance:.0%}")
+        return None
+
     @property
     def measured_period(self) -> float | None:
         """Smoothed inter-sample period of the sensor stamps (s), None before two consecutive valid samples."""

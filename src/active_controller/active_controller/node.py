@@ -53,7 +53,7 @@ from active_controller.core import (
     controller_from_flat,
     controller_to_flat,
 )
-from active_controller.parameters import CONTROLLER_PARAMETERS
+from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
 from hybrid_common import contract
 
@@ -231,6 +231,11 @@ class ActiveControllerNode(Node):
                 plant = PlantContext(self.model, self.model.p_from_dict(current))
             except (ModelError, ValueError) as exc:
                 return f"rejected: {exc}"
+        if "sample_rate" in changes:
+            disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
+            if disagree is not None:
+                self.core.counts["rejected_K"] += 1
+                return f"rejected: {disagree}"
         if any(k in K_PARAMS for k in changes) or plant is not None:
             rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
@@ -303,6 +308,8 @@ class ActiveControllerNode(Node):
         values = {"state": c.state, "design_id": c.design_id, "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
+                  "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",
+                  "rate_warning": c.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES) or "",
                   "last_fault": c.last_reason, "internal_errors": str(self.counts_internal),
                   "malformed": str(sum(c.counts[r] for r in MALFORMED_REASONS)),
                   "faults": str(sum(c.counts[r] for r in FAULT_REASONS)),
@@ -350,7 +357,7 @@ class ActiveControllerNode(Node):
             self.get_logger().warning(f"faulty sensor sample ({r.reason}); zero force commanded")
         for e in r.events:
             self.get_logger().info(e)
-        warn = self.core.period_mismatch()
+        warn = self.core.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES)
         if warn is not None and now - self._last_period_warning > 5.0:
             self._last_period_warning = now
             self.get_logger().warning(warn)

@@ -12,6 +12,10 @@ from __future__ import annotations
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.params import Param
 
+#: Tolerance of the agreement between ``sample_rate`` and the measured sensor rate (fraction).
+RATE_TOLERANCE = 0.2
+#: Sensor periods that must be measured before a runtime ``sample_rate`` is checked against them.
+RATE_MIN_SAMPLES = 20
 #: Choices of ``anti_windup``.
 ANTI_WINDUP = ("conditioning", "none")
 #: Default reference ground acceleration of the plausibility limits (2 g, model acceleration units).
@@ -25,7 +29,9 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("design_id", "", "Id of the design in force (reported in the status); '' at start = the design file's "
           "id.", dynamic=True),
     Param("sample_rate", DEFAULT_SAMPLE_RATE_HZ, "Rate the controller is discretised at; must equal the plant's "
-          "sensor rate.", unit="Hz", low=0.01, high=100000.0, dynamic=True),
+          "sensor rate. A runtime change is refused (with both numbers) unless it agrees within 20 % with the "
+          "sensor rate measured from the stamps, once 20 periods are measured.", unit="Hz", low=0.01,
+          high=100000.0, dynamic=True),
     Param("discretisation", "zoh", "Discretisation of the continuous design: zero-order hold or Tustin.",
           choices=("zoh", "tustin"), dynamic=True),
     Param("require_stable_controller", True, "Refuse controllers whose own Ac is unstable (they diverge whenever "
