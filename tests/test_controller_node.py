@@ -7,6 +7,7 @@ tests/test_active_controller_node.py).  Expected values are computed independent
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -277,3 +278,28 @@ def test_runtime_sample_rate_must_agree_with_the_measured_rate(node: Node) -> No
     assert not res.successful and "1000 Hz" in res.reason and "80 Hz" in res.reason, res.reason
     res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 85.0)])  # within 20 % of 80 Hz
     assert res.successful, res.reason
+
+
+@pytest.mark.timeout(60)
+def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_path: Path) -> None:
+    summary = tmp_path / "ctl_summary.json"
+    n = Node(design_file, tmp_path, params={"monitor_rate": RATE / 5, "summary_file": str(summary),
+                                                "stale_timeout": 10.0})
+    try:
+        keys = [n.send([0.001 * k] * 8) for k in range(40)]
+        keys.append(n.send([1e6] * 8))  # one implausible sample
+        n.spin_until(lambda: len(n.forces) >= 8, 3.0)
+        assert set(n.commands) >= set(keys)  # one command per sample
+        assert sorted(n.forces) == keys[4::5]  # floor forces for every 5th sample only
+        st = n.last_status(lambda v: v.get("samples") == "41")
+        assert st["monitor_every"] == "5" and st["commands"] == "41", st
+    finally:
+        rc = n.close(signal.SIGTERM)
+    assert rc == 0, n.read_log()
+    data = json.loads(summary.read_text())
+    assert data["samples"] == 41 and data["commands"] == 41 and data["valid"] == 40
+    assert data["faults"]["implausible_value"] == 1 and sum(data["faults"].values()) == 1
+    lat = data["latency_us"]
+    assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] + 1.0 < 1e6
+    assert 0 <= data["cpu_percent"] < 400 and data["node"] == "/lab/active_controller"
+    assert data["monitor_rate"] == RATE / 5 and data["sample_rate"] == RATE

@@ -8,6 +8,8 @@ back-calculation gain from ``scipy.linalg.solve_discrete_are``.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import control
 import numpy as np
 import pytest
@@ -224,3 +226,20 @@ def test_future_stamp_is_a_fault_and_not_the_reference(lab: tuple[PlantContext, 
     t_last = 80 * T + 0.5
     assert not core.on_sample(names, Y[-1], t_last + 11 * T, t_last).ok
     assert core.on_sample(names, Y[-1], t_last + 9 * T, t_last).ok
+
+
+def test_latency_accounting_percentiles_and_decimation(tmp_path: Path) -> None:
+    from active_controller.accounting import Accounting, decimation, write_json_atomically
+
+    rng = np.random.default_rng(3)
+    lat = rng.lognormal(np.log(300e-6), 0.5, 20000)
+    acct = Accounting()
+    for v in lat:
+        acct.record(float(v))
+    p = acct.percentiles_us()
+    assert abs(p["p50"] - np.percentile(lat * 1e6, 50)) < 1.5 and abs(p["p99"] - np.percentile(lat * 1e6, 99)) < 1.5
+    assert p["max"] == pytest.approx(lat.max() * 1e6)
+    assert acct.recent_us()["max"] == pytest.approx(lat[-5000:].max() * 1e6)
+    assert decimation(0.0, 500.0) == 1 and decimation(50.0, 500.0) == 10 and decimation(1e4, 500.0) == 1
+    write_json_atomically(tmp_path / "s.json", {"a": 1})
+    assert (tmp_path / "s.json").read_text().startswith("{") and list(tmp_path.iterdir()) == [tmp_path / "s.json"]

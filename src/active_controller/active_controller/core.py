@@ -82,11 +82,11 @@ def parse_sample(names: Sequence[str], values: Sequence[float], expected: Sequen
 
     The names may come in any order but must be exactly the expected set, each once.
     """
-    names = list(names)
-    if len(values) == len(names) and names == list(expected):  # fast path: the plant's own order
-        y = np.asarray(values, dtype=float)
+    if len(values) == len(names) and names == expected:  # fast path: the plant's own order (lists), no copies
+        y = np.array(values, dtype=float)
         if np.isfinite(y).all():
             return y
+    names = list(names)
     values = np.asarray(list(values), dtype=float) if len(values) else np.zeros(0)
     if len(values) != len(names):
         raise SampleError(FAULT_WRONG_LENGTH, f"{len(names)} names but {len(values)} values")

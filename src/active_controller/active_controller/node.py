@@ -22,7 +22,7 @@ at the next sample.  Setting an undeclared parameter is refused naming it.
 
 from __future__ import annotations
 
-import collections
+import array
 import contextlib
 import math
 import sys
@@ -43,6 +43,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from active_controller.accounting import Accounting, decimation, write_json_atomically
 from active_controller.core import (
     FAULT_REASONS,
     MALFORMED_REASONS,
@@ -90,10 +91,9 @@ class ActiveControllerNode(Node):
         except (OSError, ModelError, ActuationError, KeyError) as exc:
             raise StartupError(f"design_file {design_file!r}: {exc}") from exc
         self.model = model
-        self._latency_s: collections.deque[float] = collections.deque(maxlen=5000)
+        self.acct = Accounting()
         self._n_reports = 0
-        self._actuator_names = list(self.actuators.names)  # message name lists, built once
-        self._input_names = list(model.input_names)
+        self._samples = 0
         values = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name not in first],
                                overrides={"design_id": design.design_id})
         rate = float(values["sample_rate"])
@@ -124,6 +124,14 @@ class ActiveControllerNode(Node):
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
+        self.summary_file = values["summary_file"]
+        self.monitor_rate = float(values["monitor_rate"])
+        self._monitor_every = decimation(self.monitor_rate, rate)
+        self._monitor_count = 0
+        # preallocated messages: the hot path fills their stamp and effort buffers (no per-sample allocation)
+        self._msg_cmd, self._cmd_effort = _message(self.actuators.names)
+        self._msg_u, self._u_effort = _message(model.input_names)
+        self._msg_tension, self._tension_effort = _message(self.actuators.tendon_names)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = contract.qos()
@@ -264,6 +272,10 @@ class ActiveControllerNode(Node):
         if "anti_windup" in changes:
             self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
             notes.append(f"anti_windup {changes['anti_windup']}")
+        if "monitor_rate" in changes or "sample_rate" in changes:
+            self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
+            self._monitor_every = decimation(self.monitor_rate, rate_new)
+            notes.append(f"monitoring every {self._monitor_every} sample(s)")
         if "future_stamp_periods" in changes:
             self.core.future_stamp_periods = float(changes["future_stamp_periods"])
             notes.append(f"future_stamp_periods {self.core.future_stamp_periods:g}")
@@ -296,7 +308,9 @@ class ActiveControllerNode(Node):
             if was == RUNNING:
                 self.get_logger().warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
             if self.core.last_valid_now is not None:
-                self._publish(self.core.zero_command(), self.get_clock().now().to_msg())
+                r = self.core.zero_command()
+                self._publish_command(r, self.get_clock().now().to_msg())
+                self._publish_monitoring(r)
 
     def _publish_status(self) -> None:
         c = self.core
@@ -317,11 +331,12 @@ class ActiveControllerNode(Node):
                   "anti_windup": "conditioning" if c.anti_windup else "none",
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
-        if self._latency_s:  # own latency: sensor callback entry to command publication, last samples
-            lat = np.array(self._latency_s) * 1e6
-            values.update({"latency_us.p50": f"{np.percentile(lat, 50):.1f}",
-                           "latency_us.p99": f"{np.percentile(lat, 99):.1f}", "latency_us.max": f"{lat.max():.1f}",
-                           "latency_us.samples": str(len(lat))})
+        recent = self.acct.recent_us()
+        if recent is not None:  # own latency: sensor callback entry to command publication, last samples
+            values.update({f"latency_us.{k}": (f"{v:.1f}" if k != "samples" else str(int(v)))
+                           for k, v in recent.items()})
+        values.update({"samples": str(self._samples), "commands": str(self.acct.commands),
+                       "monitor_every": str(self._monitor_every)})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -331,17 +346,26 @@ class ActiveControllerNode(Node):
     # --- samples --------------------------------------------------------------------------
 
     def _on_sensors(self, msg: JointState) -> None:
+        """The hot path: one sample in, its command out first; monitoring (decimated) and logging after."""
         t_arrival = time.perf_counter()
         try:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            r = self.core.on_sample(list(msg.name), list(msg.position), stamp, self._now())
+            r = self.core.on_sample(msg.name, msg.position, stamp, self._now())
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         try:
-            self._publish(r, msg.header.stamp, t_arrival)
+            self._publish_command(r, msg.header.stamp)
+            self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
+            if self._samples == 0:
+                self.acct.start_window()
+            self._samples += 1
+            self._monitor_count += 1
+            if self._monitor_count >= self._monitor_every:
+                self._monitor_count = 0
+                self._publish_monitoring(r)
             self._report(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
@@ -362,28 +386,69 @@ class ActiveControllerNode(Node):
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish(self, r: StepResult, stamp: Any, t_arrival: float | None = None) -> None:
-        cmd = r.actuators
-        out = JointState()
-        out.header.stamp = stamp
-        out.header.frame_id = "ground"
-        out.name = self._actuator_names
-        out.effort = [float(v) for v in cmd.achieved]
-        self.pub_cmd.publish(out)
-        if t_arrival is not None:  # own latency: sensor callback entry -> command published
-            self._latency_s.append(time.perf_counter() - t_arrival)
+    def _publish_command(self, r: StepResult, stamp: Any) -> None:
+        """``actuators/command`` (saturated story forces, N) with the sensor stamp."""
+        self._cmd_effort[0][:] = r.actuators.achieved
+        m = self._msg_cmd
+        m.header.stamp = stamp
+        m.effort = self._cmd_effort[1]
+        self.pub_cmd.publish(m)
+        self.acct.commands += 1
+
+    def _publish_monitoring(self, r: StepResult) -> None:
+        """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N)."""
+        stamp = self._msg_cmd.header.stamp
         if self.actuators.tendon_names:
-            t = JointState()
-            t.header = out.header
-            t.name = self.actuators.tendon_names
-            t.effort = [float(v) for v in cmd.tensions[self.actuators.is_tendon].ravel()]
+            self._tension_effort[0][:] = r.actuators.tensions[self.actuators.is_tendon].ravel()
+            t = self._msg_tension
+            t.header.stamp = stamp
+            t.effort = self._tension_effort[1]
             self.pub_tension.publish(t)
-        f = JointState()
-        f.header = out.header
-        f.name = self._input_names
-        f.effort = [float(v) for v in r.u]
+        self._u_effort[0][:] = r.u
+        f = self._msg_u
+        f.header.stamp = stamp
+        f.effort = self._u_effort[1]
         self.pub_u.publish(f)
 
+    # --- summary ----------------------------------------------------------------------------
+
+    def summary(self) -> dict[str, Any]:
+        """The run's facts for the summary file (keys ``accounting.SUMMARY_KEYS``)."""
+        c = self.core
+        cpu, window = self.acct.cpu()
+        lat = self.acct.percentiles_us()
+        return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, "samples": self._samples,
+                "commands": self.acct.commands, "valid": c.counts["valid"],
+                "latency_us": {k: _finite_or_none(v) for k, v in lat.items()},
+                "cpu_percent": _finite_or_none(cpu), "cpu_window_s": window,
+                "faults": {k: c.counts[k] for k in FAULT_REASONS}, "stale_episodes": c.counts["stale"],
+                "saturated_samples": c.counts["saturated"], "state_resets": c.counts["state_reset"],
+                "rejected_K": c.counts["rejected_K"], "internal_errors": self.counts_internal,
+                "sample_rate": 1.0 / c.T,
+                "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
+                "monitor_rate": self.monitor_rate}
+
+    def write_summary(self) -> None:
+        """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""
+        if not self.summary_file:
+            return
+        try:
+            write_json_atomically(self.summary_file, self.summary())
+        except (OSError, TypeError, ValueError) as exc:
+            print(f"active_controller: cannot write summary_file {self.summary_file!r}: {exc}", file=sys.stderr)
+
+
+def _message(names: list[str]) -> tuple[JointState, tuple[np.ndarray, array.array]]:
+    """A JointState with ``names`` and frame ``ground``, and its effort buffer (numpy view, array.array)."""
+    m = JointState()
+    m.header.frame_id = "ground"
+    m.name = list(names)
+    buf = array.array("d", bytes(8 * len(names)))
+    return m, (np.frombuffer(buf, dtype=float), buf)
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
 
 
 def _stale_timeout(setting: float, rate: float) -> float:
@@ -393,7 +458,8 @@ def _stale_timeout(setting: float, rate: float) -> float:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
-    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,))
+    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
+                    on_close=lambda node: node.write_summary())
 
 
 if __name__ == "__main__":

@@ -67,4 +67,10 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("anti_windup", "conditioning", "Actuator saturation fed back into the controller state: 'conditioning' "
           "updates the state with the applied (saturated) floor forces through a back-calculation gain, 'none' "
           "runs the linear controller.", choices=ANTI_WINDUP, dynamic=True),
+    Param("monitor_rate", 0.0, "Rate of the monitoring topics controller/floor_forces and actuators/tendon_tension "
+          "(every n-th sample, n = round(sample_rate / monitor_rate)); actuators/command is always published for "
+          "every sample.", unit="Hz", low=0.001, high=100000.0, dynamic=True, zero_means="every sample"),
+    Param("summary_file", "", "JSON summary written atomically at exit: samples, latency_us {p50, p99, max} "
+          "(sensor callback entry to command published), cpu_percent (of one core), faults by kind; '' = none.",
+          unit="path"),
 )
