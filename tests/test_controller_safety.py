@@ -243,3 +243,17 @@ def test_latency_accounting_percentiles_and_decimation(tmp_path: Path) -> None:
     assert decimation(0.0, 500.0) == 1 and decimation(50.0, 500.0) == 10 and decimation(1e4, 500.0) == 1
     write_json_atomically(tmp_path / "s.json", {"a": 1})
     assert (tmp_path / "s.json").read_text().startswith("{") and list(tmp_path.iterdir()) == [tmp_path / "s.json"]
+
+
+def test_late_burst_with_lost_samples_is_not_future(lab: tuple[PlantContext, Controller]) -> None:
+    """The sender stalls 60 ms and sends 20-50 in a burst; the reader keeps the last ones: sample 45 (stamp 25
+    periods after 20) arrives 1.7 ms after 20.  It leads the receiving clock by less than any sample before."""
+    ctx, K = lab
+    core = _core(ctx, K)
+    names = ctx.model.sensor_names
+    Y = _motion(60)
+    for k in range(20):
+        assert core.on_sample(names, Y[k], k * T, k * T).ok
+    assert core.on_sample(names, Y[20], 20 * T, 20 * T + 0.060).ok
+    assert core.on_sample(names, Y[45], 45 * T, 20 * T + 0.0617).ok
+    assert core.counts["stamp_future"] == 0

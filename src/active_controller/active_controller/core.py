@@ -137,9 +137,10 @@ class ControlCore:
 
     States: ``safe_hold`` (before the first valid sample and while sensors are stale: zero force) and ``running``.
     A faulty sample (malformed, implausible by ``limits``, a stamp out of order) is answered with zero force,
-    counted under its reason and never enters the controller state (a stamp more than ``future_stamp_periods``
-    sample periods ahead of the previous valid one, beyond the time that passed on the receiving clock, is
-    ``stamp_future`` and does not become the reference of the next stamps): an isolated fault leaves the state as it
+    counted under its reason and never enters the controller state (``stamp_future``: a stamp whose lead over the
+    receiving clock, ``stamp - now``, exceeds the largest lead of the valid samples so far by more than
+    ``future_stamp_periods`` sample periods; it does not become the reference of the next stamps, while a burst of
+    late samples with gaps, which never leads, is accepted): an isolated fault leaves the state as it
     was, so the next commands are those of the controller run on the samples without the faulty one; after
     ``fault_reset_samples`` consecutive faults the state is reset to zero at the next valid sample (it was not
     advanced over the episode).  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
@@ -197,6 +198,7 @@ class ControlCore:
         self._pending: tuple[DiscreteController, str] | None = None
         self._period_ema: float | None = None
         self._n_periods = 0
+        self._lead_ref: float | None = None  # largest (stamp - receiving clock) of the valid samples, s
 
     # --- configuration ------------------------------------------------------------------------
 
@@ -299,11 +301,11 @@ class ControlCore:
                 # The same sample again (e.g. re-sent): answer with the command already given, no state update.
                 self.counts["repeated_stamp"] += 1
                 return StepResult(True, self.last_u.copy(), "", self._map(self.last_u), ["repeated stamp"])
-            ahead = stamp - self.last_stamp - max(now - self.last_valid_now, 0.0)
+            ahead = stamp - now - self._lead_ref
             if ahead > self.future_stamp_periods * self.T:
-                return self.fault(FAULT_STAMP_FUTURE, f"stamp {stamp:.9f} s is {stamp - self.last_stamp:.6g} s "
-                                  f"after the previous one although {now - self.last_valid_now:.6g} s passed "
-                                  f"(more than {self.future_stamp_periods:g} sample periods ahead)")
+                return self.fault(FAULT_STAMP_FUTURE, f"stamp {stamp:.9f} s is {ahead:.6g} s further ahead of the "
+                                  f"receiving clock than any valid sample so far (more than "
+                                  f"{self.future_stamp_periods:g} sample periods)")
             if check is not None and self.last_y is not None:
                 bad = check.check(y, self.last_y, max(stamp - self.last_stamp, self.T))
                 if bad is not None:
@@ -330,6 +332,9 @@ class ControlCore:
         self.hold_reason = ""
         self.last_stamp = stamp
         self.last_valid_now = now
+        lead = stamp - now
+        if fresh or self._lead_ref is None or lead > self._lead_ref:
+            self._lead_ref = lead
         self.last_y = y
         return self._command(y, events)
 

@@ -39,8 +39,8 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("stale_timeout", 0.0, "Sensors are stale (safe_hold, zero force, state reset on resumption) when no "
           "valid sample arrived for this long.", unit="s", low=0.001, high=10.0,
           dynamic=True, zero_means="5 sample periods"),
-    Param("future_stamp_periods", 10.0, "A sample stamped more than this many sample periods ahead of the previous "
-          "valid one, beyond the time that passed on the receiving clock, is a stamp_future fault (zero force; it "
+    Param("future_stamp_periods", 10.0, "A sample whose stamp leads the receiving clock by more than this many sample "
+          "periods beyond the largest lead of the valid samples so far is a stamp_future fault (zero force; it "
           "does not become the reference for the next stamps).", unit="sample periods", low=2.0, high=1e6,
           dynamic=True),
     Param("fault_reset_samples", 5, "After this many consecutive faulty samples (malformed, implausible, stamp, "
