@@ -7,9 +7,12 @@ Topics, units and QoS follow docs/topic_contract.md; names are the RELATIVE name
 
 * subscribes ``structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
   ``position`` = values in m, m/s or normalised units);
-* publishes, per sample, ``actuators/command`` (``effort`` = saturated story forces, N; stamp = the sensor
-  stamp), ``actuators/tendon_tension`` (tendon models only, tensions in N) and ``controller/floor_forces``
-  (the design's ``u``, N, before device mapping); ``controller/status`` (``DiagnosticArray``) at 1 Hz.
+* publishes, first and for every sample, ``actuators/command`` (``effort`` = saturated story forces, N; stamp =
+  the sensor stamp); then, every n-th sample (``monitor_rate``; default every sample), the monitoring topics
+  ``actuators/tendon_tension`` (tendon models only, tensions in N) and ``controller/floor_forces`` (the design's
+  ``u``, N, before device mapping); ``controller/status`` (``DiagnosticArray``, ``count.<kind>`` for every fault
+  kind of :data:`active_controller.core.FAULT_REASONS`) at ``contract.STATUS_RATE_HZ``;
+* writes ``summary_file`` (JSON, :data:`active_controller.accounting.SUMMARY_KEYS`) at exit.
 
 Parameters: the table :data:`active_controller.parameters.CONTROLLER_PARAMETERS` (names, units, ranges,
 descriptions; read-only rows are refused at runtime by rclpy, dynamic rows validated in the on-set callback),
@@ -63,8 +66,6 @@ SHAPES = tuple(f"{k}_shape" for k in MATRICES)
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
                      "velocity_rate_limit")
 K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
-
-
 
 
 class ActiveControllerNode(Node):
