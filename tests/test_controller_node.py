@@ -303,3 +303,20 @@ def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_pa
     assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] + 1.0 < 1e6
     assert 0 <= data["cpu_percent"] < 400 and data["node"] == "/lab/active_controller"
     assert data["monitor_rate"] == RATE / 5 and data["sample_rate"] == RATE
+
+
+@pytest.mark.timeout(60)
+def test_plausibility_overrides_at_runtime(node: Node) -> None:
+    assert np.any(node.commands[node.send([0.05] * 8)].effort)  # normalised model: derived limits are huge
+    res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, 0.02)])
+    assert res.successful, res.reason
+    assert node.spin_until(lambda: "floor_1.position 0.02 " in node.read_log(), 3.0)  # the new limits, logged
+    assert not np.any(node.commands[node.send([0.05] * 8)].effort)
+    assert np.any(node.commands[node.send([0.01] * 8)].effort)
+    res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, -1.0)])
+    assert not res.successful and "position_limit" in res.reason and "derived from the model" in res.reason
+    res = node.set([Parameter("plausibility", Parameter.Type.BOOL, False)])
+    assert res.successful, res.reason
+    assert np.any(node.commands[node.send([0.05] * 8)].effort)
+    st = node.last_status(lambda v: v.get("plausibility") == "off" and v.get("count.valid") == "3")
+    assert st["count.implausible_value"] == "1" and st["plausibility"] == "off", st
