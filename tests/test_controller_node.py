@@ -297,6 +297,8 @@ def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_pa
         rc = n.close(signal.SIGTERM)
     assert rc == 0, n.read_log()
     data = json.loads(summary.read_text())
+    from active_controller.accounting import SUMMARY_KEYS
+    assert set(data) == set(SUMMARY_KEYS)
     assert data["samples"] == 41 and data["commands"] == 41 and data["valid"] == 40
     assert data["faults"]["implausible_value"] == 1 and sum(data["faults"].values()) == 1
     lat = data["latency_us"]
