@@ -2,26 +2,30 @@
 
 Thin translation layer over :mod:`active_controller.core` (all numerics there) and
 :class:`hybrid_common.actuation.ActuatorMap` (floor forces -> saturated story forces / tendon tensions).
-Topics, units and QoS follow docs/topic_contract.md:
+Topics, units and QoS follow docs/topic_contract.md; names are the RELATIVE names of
+:mod:`hybrid_common.contract` (they resolve in the node's namespace, so ``__ns`` and remaps work):
 
-* subscribes ``/structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
+* subscribes ``structure/sensors`` (``sensor_msgs/JointState``: ``name`` = measured signal names,
   ``position`` = values in m, m/s or normalised units);
-* publishes, per sample, ``/actuators/command`` (``effort`` = saturated story forces, N; stamp = the sensor
-  stamp), ``/actuators/tendon_tension`` (tendon models only, tensions in N) and ``/controller/floor_forces``
-  (the design's ``u``, N, before device mapping); ``/controller/status`` (``DiagnosticArray``) at 1 Hz.
+* publishes, first and for every sample, ``actuators/command`` (``effort`` = saturated story forces, N; stamp =
+  the sensor stamp); then, every n-th sample (``monitor_rate``; default every sample), the monitoring topics
+  ``actuators/tendon_tension`` (tendon models only, tensions in N) and ``controller/floor_forces`` (the design's
+  ``u``, N, before device mapping); ``controller/status`` (``DiagnosticArray``, ``count.<kind>`` for every fault
+  kind of :data:`active_controller.core.FAULT_REASONS`) at ``contract.STATUS_RATE_HZ``;
+* writes ``summary_file`` (JSON, :data:`active_controller.accounting.SUMMARY_KEYS`) at exit.
 
-Parameters: ``design_file`` (path, required), ``model`` (optional built-in name or file overriding the design's
-embedded model; its names must match), ``design_id``, ``Ac``/``Bc``/``Cc``/``Dc`` (row-major flattened
-doubles) with ``Ac_shape``... (``[rows, cols]``), ``sample_rate`` (Hz; must equal the plant's sensor rate),
-``discretisation`` (``zoh`` | ``tustin``), ``stale_timeout`` (s, default 5 sample periods).  A new controller
-(set the eight matrix parameters together with ``set_parameters_atomically``), rate or discretisation is
-validated (continuous and sampled closed loop with the model at the design's ``p``) and either rejected with
-the reason, keeping the old one, or switched to bumplessly at the next sample.
+Parameters: the table :data:`active_controller.parameters.CONTROLLER_PARAMETERS` (names, units, ranges,
+descriptions; read-only rows are refused at runtime by rclpy, dynamic rows validated in the on-set callback),
+plus the model-derived ``p.<device>`` and ``Ac``/``Bc``/``Cc``/``Dc`` (row-major flattened doubles) with
+``Ac_shape``... (``[rows, cols]``).  A new controller (set the eight matrix parameters together with
+``set_parameters_atomically``), rate or discretisation is validated (continuous and sampled closed loop with the
+model at the design's ``p``) and either rejected with the reason, keeping the old one, or switched to bumplessly
+at the next sample.  Setting an undeclared parameter is refused naming it.
 """
 
 from __future__ import annotations
 
-import collections
+import array
 import contextlib
 import math
 import sys
@@ -31,19 +35,21 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
-from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
+from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import run_node
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from active_controller.accounting import Accounting, decimation, write_json_atomically
 from active_controller.core import (
     FAULT_REASONS,
+    MALFORMED_REASONS,
     RUNNING,
     ControlCore,
     PlantContext,
@@ -51,21 +57,25 @@ from active_controller.core import (
     controller_from_flat,
     controller_to_flat,
 )
+from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
+from active_controller.plausibility import Limits, derive_limits, story_force_capacity
+from hybrid_common import contract
 
 MATRICES = ("Ac", "Bc", "Cc", "Dc")
 SHAPES = tuple(f"{k}_shape" for k in MATRICES)
+PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
+                     "velocity_rate_limit")
 K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
-
-
 
 
 class ActiveControllerNode(Node):
     """The controller node (see module docstring)."""
 
     def __init__(self) -> None:
-        super().__init__("active_controller")
-        design_file = self.declare_parameter("design_file", "").value
-        model_name = self.declare_parameter("model", "").value
+        super().__init__(contract.NODE_CONTROLLER)
+        self.add_pre_set_parameters_callback(self._refuse_undeclared)
+        first = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name in ("design_file", "model")])
+        design_file, model_name = first["design_file"], first["model"]
         if not design_file:
             raise StartupError("parameter design_file: path of a design file is required")
         try:
@@ -82,18 +92,12 @@ class ActiveControllerNode(Node):
         except (OSError, ModelError, ActuationError, KeyError) as exc:
             raise StartupError(f"design_file {design_file!r}: {exc}") from exc
         self.model = model
-        self._latency_s: collections.deque[float] = collections.deque(maxlen=5000)
+        self.acct = Accounting()
         self._n_reports = 0
-        self._actuator_names = list(self.actuators.names)  # message name lists, built once
-        self._input_names = list(model.input_names)
-        self.declare_parameter("design_id", design.design_id)
-        rate = float(self.declare_parameter("sample_rate", DEFAULT_SAMPLE_RATE_HZ).value)
-        if not math.isfinite(rate) or rate <= 0:
-            raise StartupError(f"sample_rate: must be a positive number of Hz, got {rate}")
-        self.declare_parameter("discretisation", "zoh")
-        # reject controllers that are unstable themselves (they diverge whenever the loop opens)
-        require_stable = bool(self.declare_parameter("require_stable_controller", True).value)
-        self.declare_parameter("stale_timeout", 5.0 / rate)
+        self._samples = 0
+        values = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name not in first],
+                               overrides={"design_id": design.design_id})
+        rate = float(values["sample_rate"])
         # the passive parameters the controller is validated against (pushed with K by the design node)
         for name, value in model.p_to_dict(p).items():
             self.declare_parameter(f"p.{name}", float(value))
@@ -105,35 +109,72 @@ class ActiveControllerNode(Node):
         for k in MATRICES:
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
+        stale = _stale_timeout(values["stale_timeout"], rate)
+        cap = story_force_capacity(model, p, self.actuators.max_story_force)
+        self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+        self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
-            stale = float(self.get_parameter("stale_timeout").value)
-            if not math.isfinite(stale) or stale <= 0:
-                raise ValueError(f"stale_timeout: must be > 0 s, got {stale}")
-            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate,
-                                    str(self.get_parameter("discretisation").value), stale,
-                                    str(self.get_parameter("design_id").value), self.actuators.command,
-                                    require_stable_controller=require_stable)
+            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate, values["discretisation"], stale,
+                                    values["design_id"], self.actuators.command,
+                                    require_stable_controller=values["require_stable_controller"],
+                                    limits=self._limits(self._plausibility, p), feedback=self._feedback,
+                                    anti_windup=values["anti_windup"] == "conditioning",
+                                    fault_reset_samples=values["fault_reset_samples"],
+                                    future_stamp_periods=values["future_stamp_periods"])
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
+        self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
+        self.summary_file = values["summary_file"]
+        self.monitor_rate = float(values["monitor_rate"])
+        self._monitor_every = decimation(self.monitor_rate, rate)
+        self._monitor_count = 0
+        # preallocated messages: the hot path fills their stamp and effort buffers (no per-sample allocation)
+        self._msg_cmd, self._cmd_effort = _message(self.actuators.names)
+        self._msg_u, self._u_effort = _message(model.input_names)
+        self._msg_tension, self._tension_effort = _message(self.actuators.tendon_names)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        qos = QoSProfile(depth=10)
-        self.pub_cmd = self.create_publisher(JointState, "/actuators/command", qos)
-        self.pub_tension = self.create_publisher(JointState, "/actuators/tendon_tension", qos)
-        self.pub_u = self.create_publisher(JointState, "/controller/floor_forces", qos)
-        self.pub_status = self.create_publisher(DiagnosticArray, "/controller/status", qos)
-        self.create_subscription(JointState, "/structure/sensors", self._on_sensors, qos)
+        qos = contract.qos()
+        self.pub_cmd = self.create_publisher(JointState, contract.COMMAND, qos)
+        self.pub_tension = self.create_publisher(JointState, contract.TENDON_TENSION, qos)
+        self.pub_u = self.create_publisher(JointState, contract.FLOOR_FORCES, qos)
+        self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
+        self.create_subscription(JointState, contract.SENSORS, self._on_sensors, qos)
         self._stale_timer = None
         self._make_stale_timer()
-        self.create_timer(1.0, self._publish_status)
+        self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
         self._last_period_warning = -math.inf
         self._last_fault_log = -math.inf
         self.counts_internal = 0
         v = self.core.validation
         self.get_logger().info(
             f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
-            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}")
+            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}; "
+            f"{self._limits_text()}")
+
+    # --- plausibility and saturation feedback --------------------------------------------------
+
+    def _limits(self, settings: dict[str, Any], p: np.ndarray) -> Limits | None:
+        """Plausibility limits for the settings (``PLAUSIBILITY_KEYS``) at passive parameters ``p``."""
+        if not settings["plausibility"]:
+            return None
+        return derive_limits(self.model, p, settings["plausibility_pga"], settings["position_limit"],
+                             settings["velocity_limit"], settings["position_rate_limit"],
+                             settings["velocity_rate_limit"])
+
+    def _limits_text(self) -> str:
+        check = self.core.plausibility
+        if check is None:
+            return "plausibility checks off"
+        lim = check.limits
+        return ("plausibility limits " + ", ".join(f"{n} {v:.4g} ({r:.4g}/s)" for n, v, r in
+                                                   zip(lim.names, lim.value, lim.rate)) + f" [{lim.rule}]")
+
+    def _feedback(self, cmd: Any) -> tuple[np.ndarray, float]:
+        """Applied floor forces (control floors, N) of a saturated command, and its overload ratio."""
+        overload = float(np.max(np.abs(cmd.requested) * self._inv_capacity)) if len(cmd.requested) else 0.0
+        return self.actuators.Tc @ cmd.achieved, overload
 
     # --- parameters -----------------------------------------------------------------------
 
@@ -167,13 +208,26 @@ class ActiveControllerNode(Node):
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
+    def _refuse_undeclared(self, params: list[Parameter]) -> list[Parameter]:
+        """Pre-set callback: name the undeclared parameters (rclpy's own message lists none of them)."""
+        unknown = [p.name for p in params if not self.has_parameter(p.name)]
+        if unknown:
+            raise ParameterNotDeclaredException(unknown)
+        return params
+
     def _apply_changes(self, changes: dict[str, Any]) -> str:
-        if "design_file" in changes or "model" in changes:
-            return "rejected: design_file and model are read at start-up only"
-        if "stale_timeout" in changes:
-            st = float(changes["stale_timeout"])
-            if not math.isfinite(st) or st <= 0:
-                return f"rejected: stale_timeout must be > 0 s, got {st}"
+        for name in list(changes):
+            spec = find(CONTROLLER_PARAMETERS, name)
+            if spec is None:
+                continue
+            value, reason = check(spec, changes[name])
+            if reason:
+                self.core.counts["rejected_K"] += name in K_PARAMS
+                return f"rejected: {reason}"
+            changes[name] = value
+        rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
+        stale_setting = float(changes.get("stale_timeout", self._stale_setting))
+        stale = _stale_timeout(stale_setting, rate_new)
         notes = []
         plant = None
         if any(k.startswith("p.") for k in changes):
@@ -186,11 +240,13 @@ class ActiveControllerNode(Node):
                 plant = PlantContext(self.model, self.model.p_from_dict(current))
             except (ModelError, ValueError) as exc:
                 return f"rejected: {exc}"
-        if any(k in K_PARAMS for k in changes) or plant is not None:
-            rate = float(changes.get("sample_rate", 1.0 / self.core.T))
-            if not math.isfinite(rate) or rate <= 0:
+        if "sample_rate" in changes:
+            disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
+            if disagree is not None:
                 self.core.counts["rejected_K"] += 1
-                return f"rejected: sample_rate must be a positive number of Hz, got {rate}"
+                return f"rejected: {disagree}"
+        if any(k in K_PARAMS for k in changes) or plant is not None:
+            rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
             try:
                 K = controller_from_flat(self._flat(changes), self._shapes(changes))
@@ -203,13 +259,38 @@ class ActiveControllerNode(Node):
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
+        plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}
+        if plaus != self._plausibility or plant is not None:
+            try:
+                limits = self._limits(plaus, self.core.plant.p)
+            except ValueError as exc:
+                return f"rejected: {exc}"
+            self.core.set_limits(limits)
+            self._plausibility = plaus
+            cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
+            self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+            notes.append(self._limits_text())
+        if "anti_windup" in changes:
+            self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
+            notes.append(f"anti_windup {changes['anti_windup']}")
+        if "monitor_rate" in changes or "sample_rate" in changes:
+            self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
+            self._monitor_every = decimation(self.monitor_rate, rate_new)
+            notes.append(f"monitoring every {self._monitor_every} sample(s)")
+        if "future_stamp_periods" in changes:
+            self.core.future_stamp_periods = float(changes["future_stamp_periods"])
+            notes.append(f"future_stamp_periods {self.core.future_stamp_periods:g}")
+        if "fault_reset_samples" in changes:
+            self.core.fault_reset_samples = int(changes["fault_reset_samples"])
+            notes.append(f"fault_reset_samples {self.core.fault_reset_samples}")
         if "require_stable_controller" in changes:
             self.core.require_stable_controller = bool(changes["require_stable_controller"])
             notes.append(f"require_stable_controller {self.core.require_stable_controller}")
-        if "stale_timeout" in changes:
-            self.core.stale_timeout = float(changes["stale_timeout"])
+        if stale != self.core.stale_timeout:
+            self.core.stale_timeout = stale
             self._make_stale_timer()
             notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
+        self._stale_setting = stale_setting
         return "; ".join(notes) or "accepted"
 
     # --- timers ---------------------------------------------------------------------------
@@ -228,7 +309,9 @@ class ActiveControllerNode(Node):
             if was == RUNNING:
                 self.get_logger().warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
             if self.core.last_valid_now is not None:
-                self._publish(self.core.zero_command(), self.get_clock().now().to_msg())
+                r = self.core.zero_command()
+                self._publish_command(r, self.get_clock().now().to_msg())
+                self._publish_monitoring(r)
 
     def _publish_status(self) -> None:
         c = self.core
@@ -240,15 +323,21 @@ class ActiveControllerNode(Node):
         values = {"state": c.state, "design_id": c.design_id, "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
+                  "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",
+                  "rate_warning": c.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES) or "",
                   "last_fault": c.last_reason, "internal_errors": str(self.counts_internal),
-                  "malformed": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "malformed": str(sum(c.counts[r] for r in MALFORMED_REASONS)),
+                  "faults": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "plausibility": "on" if c.plausibility is not None else "off",
+                  "anti_windup": "conditioning" if c.anti_windup else "none",
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
-        if self._latency_s:  # own latency: sensor callback entry to command publication, last samples
-            lat = np.array(self._latency_s) * 1e6
-            values.update({"latency_us.p50": f"{np.percentile(lat, 50):.1f}",
-                           "latency_us.p99": f"{np.percentile(lat, 99):.1f}", "latency_us.max": f"{lat.max():.1f}",
-                           "latency_us.samples": str(len(lat))})
+        recent = self.acct.recent_us()
+        if recent is not None:  # own latency: sensor callback entry to command publication, last samples
+            values.update({f"latency_us.{k}": (f"{v:.1f}" if k != "samples" else str(int(v)))
+                           for k, v in recent.items()})
+        values.update({"samples": str(self._samples), "commands": str(self.acct.commands),
+                       "monitor_every": str(self._monitor_every)})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -258,17 +347,26 @@ class ActiveControllerNode(Node):
     # --- samples --------------------------------------------------------------------------
 
     def _on_sensors(self, msg: JointState) -> None:
+        """The hot path: one sample in, its command out first; monitoring (decimated) and logging after."""
         t_arrival = time.perf_counter()
         try:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            r = self.core.on_sample(list(msg.name), list(msg.position), stamp, self._now())
+            r = self.core.on_sample(msg.name, msg.position, stamp, self._now())
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         try:
-            self._publish(r, msg.header.stamp, t_arrival)
+            self._publish_command(r, msg.header.stamp)
+            self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
+            if self._samples == 0:
+                self.acct.start_window()
+            self._samples += 1
+            self._monitor_count += 1
+            if self._monitor_count >= self._monitor_every:
+                self._monitor_count = 0
+                self._publish_monitoring(r)
             self._report(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
@@ -281,41 +379,88 @@ class ActiveControllerNode(Node):
         now = self._now()
         if not r.ok and now - self._last_fault_log > 1.0:
             self._last_fault_log = now
-            self.get_logger().warning(f"malformed sensor sample ({r.reason}); zero force commanded")
+            self.get_logger().warning(f"faulty sensor sample ({r.reason}); zero force commanded")
         for e in r.events:
             self.get_logger().info(e)
-        warn = self.core.period_mismatch()
+        warn = self.core.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES)
         if warn is not None and now - self._last_period_warning > 5.0:
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish(self, r: StepResult, stamp: Any, t_arrival: float | None = None) -> None:
-        cmd = r.actuators
-        out = JointState()
-        out.header.stamp = stamp
-        out.header.frame_id = "ground"
-        out.name = self._actuator_names
-        out.effort = [float(v) for v in cmd.achieved]
-        self.pub_cmd.publish(out)
-        if t_arrival is not None:  # own latency: sensor callback entry -> command published
-            self._latency_s.append(time.perf_counter() - t_arrival)
+    def _publish_command(self, r: StepResult, stamp: Any) -> None:
+        """``actuators/command`` (saturated story forces, N) with the sensor stamp."""
+        self._cmd_effort[0][:] = r.actuators.achieved
+        m = self._msg_cmd
+        m.header.stamp = stamp
+        m.effort = self._cmd_effort[1]
+        self.pub_cmd.publish(m)
+        self.acct.commands += 1
+
+    def _publish_monitoring(self, r: StepResult) -> None:
+        """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N)."""
+        stamp = self._msg_cmd.header.stamp
         if self.actuators.tendon_names:
-            t = JointState()
-            t.header = out.header
-            t.name = self.actuators.tendon_names
-            t.effort = [float(v) for v in cmd.tensions[self.actuators.is_tendon].ravel()]
+            self._tension_effort[0][:] = r.actuators.tensions[self.actuators.is_tendon].ravel()
+            t = self._msg_tension
+            t.header.stamp = stamp
+            t.effort = self._tension_effort[1]
             self.pub_tension.publish(t)
-        f = JointState()
-        f.header = out.header
-        f.name = self._input_names
-        f.effort = [float(v) for v in r.u]
+        self._u_effort[0][:] = r.u
+        f = self._msg_u
+        f.header.stamp = stamp
+        f.effort = self._u_effort[1]
         self.pub_u.publish(f)
 
+    # --- summary ----------------------------------------------------------------------------
+
+    def summary(self) -> dict[str, Any]:
+        """The run's facts for the summary file (keys ``accounting.SUMMARY_KEYS``)."""
+        c = self.core
+        cpu, window = self.acct.cpu()
+        lat = self.acct.percentiles_us()
+        return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, "samples": self._samples,
+                "commands": self.acct.commands, "valid": c.counts["valid"],
+                "latency_us": {k: _finite_or_none(v) for k, v in lat.items()},
+                "cpu_percent": _finite_or_none(cpu), "cpu_window_s": window,
+                "faults": {k: c.counts[k] for k in FAULT_REASONS}, "stale_episodes": c.counts["stale"],
+                "saturated_samples": c.counts["saturated"], "state_resets": c.counts["state_reset"],
+                "rejected_K": c.counts["rejected_K"], "internal_errors": self.counts_internal,
+                "sample_rate": 1.0 / c.T,
+                "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
+                "monitor_rate": self.monitor_rate}
+
+    def write_summary(self) -> None:
+        """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""
+        if not self.summary_file:
+            return
+        try:
+            write_json_atomically(self.summary_file, self.summary())
+        except (OSError, TypeError, ValueError) as exc:
+            print(f"active_controller: cannot write summary_file {self.summary_file!r}: {exc}", file=sys.stderr)
+
+
+def _message(names: list[str]) -> tuple[JointState, tuple[np.ndarray, array.array]]:
+    """A JointState with ``names`` and frame ``ground``, and its effort buffer (numpy view, array.array)."""
+    m = JointState()
+    m.header.frame_id = "ground"
+    m.name = list(names)
+    buf = array.array("d", bytes(8 * len(names)))
+    return m, (np.frombuffer(buf, dtype=float), buf)
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def _stale_timeout(setting: float, rate: float) -> float:
+    """The stale timeout (s) for the ``stale_timeout`` setting (0 = 5 sample periods at ``rate`` Hz)."""
+    return float(setting) if setting > 0 else 5.0 / rate
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
-    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,))
+    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
+                    on_close=lambda node: node.write_summary())
 
 
 if __name__ == "__main__":

@@ -1,0 +1,76 @@
+"""The parameter table of the ``active_controller`` node (one row per parameter; ``docs/parameters.md``).
+
+Declared with :func:`hybrid_common.params.declare_table`; the dynamic rows are validated with
+:func:`hybrid_common.params.check` in the node's on-set callback.  Not in the table (their names and defaults come
+from the design file, i.e. from the model): ``p.<device>`` (the passive parameters the controller is validated
+against, model units) and the controller matrices ``Ac``, ``Bc``, ``Cc``, ``Dc`` (row-major doubles) with
+``Ac_shape`` .. ``Dc_shape`` (``[rows, cols]``); all of them are settable at runtime (validated together).
+"""
+
+from __future__ import annotations
+
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.params import Param
+
+#: Tolerance of the agreement between ``sample_rate`` and the measured sensor rate (fraction).
+RATE_TOLERANCE = 0.2
+#: Sensor periods that must be measured before a runtime ``sample_rate`` is checked against them.
+RATE_MIN_SAMPLES = 20
+#: Choices of ``anti_windup``.
+ANTI_WINDUP = ("conditioning", "none")
+#: Default reference ground acceleration of the plausibility limits (2 g, model acceleration units).
+DEFAULT_PLAUSIBILITY_PGA = 2.0 * G_STD
+
+CONTROLLER_PARAMETERS: tuple[Param, ...] = (
+    Param("design_file", "", "Design file (YAML or JSON written by hybrid-design) holding the model, p and the "
+          "controller K; required.", unit="path"),
+    Param("model", "", "Built-in model name or model file overriding the design's embedded model (its sensor and "
+          "input names must equal the design's); '' = the design's model."),
+    Param("design_id", "", "Id of the design in force (reported in the status); '' at start = the design file's "
+          "id.", dynamic=True),
+    Param("sample_rate", DEFAULT_SAMPLE_RATE_HZ, "Rate the controller is discretised at; must equal the plant's "
+          "sensor rate. A runtime change is refused (with both numbers) unless it agrees within 20 % with the "
+          "sensor rate measured from the stamps, once 20 periods are measured.", unit="Hz", low=0.01,
+          high=100000.0, dynamic=True),
+    Param("discretisation", "zoh", "Discretisation of the continuous design: zero-order hold or Tustin.",
+          choices=("zoh", "tustin"), dynamic=True),
+    Param("require_stable_controller", True, "Refuse controllers whose own Ac is unstable (they diverge whenever "
+          "the loop opens).", dynamic=True),
+    Param("stale_timeout", 0.0, "Sensors are stale (safe_hold, zero force, state reset on resumption) when no "
+          "valid sample arrived for this long.", unit="s", low=0.001, high=10.0,
+          dynamic=True, zero_means="5 sample periods"),
+    Param("future_stamp_periods", 10.0, "A sample whose stamp leads the receiving clock by more than this many sample "
+          "periods beyond the largest lead of the valid samples so far is a stamp_future fault (zero force; it "
+          "does not become the reference for the next stamps).", unit="sample periods", low=2.0, high=1e6,
+          dynamic=True),
+    Param("fault_reset_samples", 5, "After this many consecutive faulty samples (malformed, implausible, stamp, "
+          "overflow) the controller state is reset to zero at the next valid sample; a shorter fault episode leaves "
+          "the state as it was before the fault.", unit="samples", low=1, high=100000, dynamic=True),
+    Param("plausibility", True, "Check every sample against the plausibility limits (value and rate of change per "
+          "signal); an implausible sample is a fault: zero force, not entered into the controller state.",
+          dynamic=True),
+    Param("plausibility_pga", DEFAULT_PLAUSIBILITY_PGA, "Reference ground acceleration of the model-derived "
+          "plausibility limits: each limit is this amplitude times the peak gain (over frequency) from ground "
+          "acceleration to that signal of the uncontrolled structure at the design's p (a resonant sine of this "
+          "amplitude); default 2 g.", unit="model acceleration units (m/s^2 for SI)", low=1e-9, high=1e6,
+          dynamic=True),
+    Param("position_limit", 0.0, "Largest plausible |floor displacement| (every position signal).",
+          unit="m (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
+    Param("velocity_limit", 0.0, "Largest plausible |floor velocity| (every velocity signal).",
+          unit="m/s (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
+    Param("position_rate_limit", 0.0, "Largest plausible change of a displacement signal between two consecutive "
+          "valid samples, per second of their stamp difference.", unit="m/s (model units)", low=1e-12, high=1e12,
+          dynamic=True, zero_means="the derived velocity limit of that floor"),
+    Param("velocity_rate_limit", 0.0, "Largest plausible change of a velocity signal between two consecutive valid "
+          "samples, per second of their stamp difference.", unit="m/s^2 (model units)", low=1e-12, high=1e12,
+          dynamic=True, zero_means="the derived acceleration limit of that floor"),
+    Param("anti_windup", "conditioning", "Actuator saturation fed back into the controller state: 'conditioning' "
+          "updates the state with the applied (saturated) floor forces through a back-calculation gain, 'none' "
+          "runs the linear controller.", choices=ANTI_WINDUP, dynamic=True),
+    Param("monitor_rate", 0.0, "Rate of the monitoring topics controller/floor_forces and actuators/tendon_tension "
+          "(every n-th sample, n = round(sample_rate / monitor_rate)); actuators/command is always published for "
+          "every sample.", unit="Hz", low=0.001, high=100000.0, dynamic=True, zero_means="every sample"),
+    Param("summary_file", "", "JSON summary written atomically at exit: samples, latency_us {p50, p99, max} "
+          "(sensor callback entry to command published), cpu_percent (of one core), faults by kind; '' = none.",
+          unit="path"),
+)
