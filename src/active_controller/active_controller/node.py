@@ -39,9 +39,8 @@ from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import check, declare_table, find
-from hybrid_common.ros_runtime import run_node
+from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -73,7 +72,7 @@ class ActiveControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__(contract.NODE_CONTROLLER)
-        self.add_pre_set_parameters_callback(self._refuse_undeclared)
+        refuse_undeclared_parameters(self)
         first = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name in ("design_file", "model")])
         design_file, model_name = first["design_file"], first["model"]
         if not design_file:
@@ -207,13 +206,6 @@ class ActiveControllerNode(Node):
             else:
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
-
-    def _refuse_undeclared(self, params: list[Parameter]) -> list[Parameter]:
-        """Pre-set callback: name the undeclared parameters (rclpy's own message lists none of them)."""
-        unknown = [p.name for p in params if not self.has_parameter(p.name)]
-        if unknown:
-            raise ParameterNotDeclaredException(unknown)
-        return params
 
     def _apply_changes(self, changes: dict[str, Any]) -> str:
         for name in list(changes):

@@ -58,11 +58,11 @@ class Topic:
 
 TOPICS: tuple[Topic, ...] = (
     Topic(SENSORS, "sensor_msgs/msg/JointState", "plant", "sample rate"),
-    Topic(GROUND_ACCELERATION, "geometry_msgs/msg/AccelStamped", "plant", "sample rate"),
-    Topic(RESPONSE, "sensor_msgs/msg/JointState", "plant", "sample rate"),
+    Topic(GROUND_ACCELERATION, "geometry_msgs/msg/AccelStamped", "plant", "monitor_rate (default every sample)"),
+    Topic(RESPONSE, "sensor_msgs/msg/JointState", "plant", "monitor_rate (default every sample)"),
     Topic(COMMAND, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
-    Topic(TENDON_TENSION, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
-    Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
+    Topic(TENDON_TENSION, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
+    Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -115,15 +114,15 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     return code
 
 
-def declare_value(node: Node, name: str, default: Any) -> Any:
-    """Declare a start-up parameter and return its value.  Numeric parameters accept any numeric type on the
-    command line (``sample_rate:=500`` or ``500.0``) and are converted to the default's type; a non-numeric
-    value raises ``ValueError`` naming the parameter (the nodes report it and exit 2)."""
-    numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
-    if not numeric:
-        return node.declare_parameter(name, default).value
-    value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-    try:
-        return type(default)(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+def refuse_undeclared_parameters(node: Node) -> None:
+    """Make a set-parameters request for an undeclared parameter fail naming it (rclpy's own refusal says
+    ``undeclared parameter(s): []``): a pre-set callback raising ``ParameterNotDeclaredException(names)``."""
+    from rclpy.exceptions import ParameterNotDeclaredException
+
+    def check(params: list[Any]) -> list[Any]:
+        unknown = [p.name for p in params if not node.has_parameter(p.name)]
+        if unknown:
+            raise ParameterNotDeclaredException(unknown)
+        return params
+
+    node.add_pre_set_parameters_callback(check)

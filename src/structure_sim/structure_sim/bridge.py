@@ -48,7 +48,7 @@ from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
-from hybrid_common.ros_runtime import run_node
+from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -84,6 +84,7 @@ class TestbedBridgeNode(Node):
 
     def __init__(self) -> None:
         super().__init__("testbed_bridge")
+        refuse_undeclared_parameters(self)
         self.exit_requested = False
         self.pv = pv = declare_table(self, BRIDGE_PARAMETERS)
         self.model = self._load_model()

@@ -30,7 +30,7 @@ from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
-from hybrid_common.ros_runtime import run_node
+from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -58,6 +58,7 @@ class StructureSimNode(Node):
 
     def __init__(self) -> None:
         super().__init__("structure_sim")
+        refuse_undeclared_parameters(self)
         self.exit_requested = False
         self.pv = declare_table(self, SIM_PARAMETERS)
         self.model, p0, source = self._load_model()
