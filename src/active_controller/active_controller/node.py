@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.cdr import CdrError, JointStateTemplate, SensorDecoder, decode_joint_state
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
@@ -139,7 +140,14 @@ class ActiveControllerNode(Node):
         self.pub_tension = self.create_publisher(JointState, contract.TENDON_TENSION, qos)
         self.pub_u = self.create_publisher(JointState, contract.FLOOR_FORCES, qos)
         self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
-        self.create_subscription(JointState, contract.SENSORS, self._on_sensors, qos)
+        self.serialized_io = bool(values["serialized_io"])
+        self.use_events_executor = values["executor"] == "events"
+        if self.serialized_io:  # raw CDR in and out: no message conversion on the hot path (benchmarks/bench_cdr.py)
+            self._sensor_decoder = SensorDecoder("ground", model.sensor_names)
+            self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
+            self.create_subscription(JointState, contract.SENSORS, self._on_sensors_raw, qos, raw=True)
+        else:
+            self.create_subscription(JointState, contract.SENSORS, self._on_sensors, qos)
         self._stale_timer = None
         self._make_stale_timer()
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
@@ -352,17 +360,52 @@ class ActiveControllerNode(Node):
         try:
             self._publish_command(r, msg.header.stamp)
             self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
-            if self._samples == 0:
-                self.acct.start_window()
-            self._samples += 1
-            self._monitor_count += 1
-            if self._monitor_count >= self._monitor_every:
-                self._monitor_count = 0
-                self._publish_monitoring(r)
-            self._report(r)
+            self._after_command(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error while publishing: {exc}"
+
+    def _on_sensors_raw(self, data: bytes) -> None:
+        """The hot path with ``serialized_io``: decode the sample from CDR, publish the command as CDR."""
+        t_arrival = time.perf_counter()
+        sec = nanosec = 0
+        try:
+            fast = self._sensor_decoder.fast(data)
+            if fast is not None:
+                sec, nanosec, y = fast
+                r = self.core.on_sample(self.model.sensor_names, y, sec + nanosec * 1e-9, self._now())
+            else:  # another layout (names in another order, extra fields): the general parse decides
+                try:
+                    d = decode_joint_state(data)
+                    sec, nanosec, names, y = d.sec, d.nanosec, d.names, d.position
+                except CdrError:
+                    names, y = [], []  # an undecodable message is a malformed sample (wrong length)
+                r = self.core.on_sample(names, y, sec + nanosec * 1e-9, self._now())
+        except Exception as exc:  # noqa: BLE001 - never die on a message
+            self.counts_internal += 1
+            self.core.last_reason = f"internal error: {exc}"
+            self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
+            r = self.core.zero_command()
+        try:
+            self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, r.actuators.achieved))
+            self.acct.commands += 1
+            self.acct.record(time.perf_counter() - t_arrival)
+            self._msg_cmd.header.stamp.sec, self._msg_cmd.header.stamp.nanosec = sec, nanosec
+            self._after_command(r)
+        except Exception as exc:  # noqa: BLE001 - never die on a message
+            self.counts_internal += 1
+            self.core.last_reason = f"internal error while publishing: {exc}"
+
+    def _after_command(self, r: StepResult) -> None:
+        """Accounting, decimated monitoring and logging once the command is out."""
+        if self._samples == 0:
+            self.acct.start_window()
+        self._samples += 1
+        self._monitor_count += 1
+        if self._monitor_count >= self._monitor_every:
+            self._monitor_count = 0
+            self._publish_monitoring(r)
+        self._report(r)
 
     def _report(self, r: StepResult) -> None:
         self._n_reports += 1
@@ -452,7 +495,8 @@ def _stale_timeout(setting: float, rate: float) -> float:
 def main(args: list[str] | None = None) -> int:
     """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
     return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
-                    on_close=lambda node: node.write_summary())
+                    on_close=lambda node: node.write_summary(),
+                    events_executor=lambda node: node.use_events_executor)
 
 
 if __name__ == "__main__":

@@ -73,4 +73,9 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("summary_file", "", "JSON summary written atomically at exit: samples, latency_us {p50, p99, max} "
           "(sensor callback entry to command published), cpu_percent (of one core), faults by kind; '' = none.",
           unit="path"),
+    Param("serialized_io", True, "Hot path on serialized CDR: structure/sensors received raw and decoded by "
+          "hybrid_common.cdr, actuators/command published pre-serialized (false: rclpy message objects)."),
+    Param("executor", "events", "Executor: rclpy's EventsExecutor (less CPU per message) or the "
+          "SingleThreadedExecutor; both are driven by the signal-safe spin loop.",
+          choices=("events", "single_threaded")),
 )

@@ -72,7 +72,8 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
              done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
-             on_close: Callable[[Node], None] | None = None, events_executor: bool = False) -> int:
+             on_close: Callable[[Node], None] | None = None,
+             events_executor: bool | Callable[[Node], bool] = False) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
@@ -81,8 +82,9 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     go out); a :class:`StartupError` or ``startup_errors`` exception is printed as ``name: message`` and
     gives ``startup_code``; ``on_close(node)`` then ``destroy_node`` and ``try_shutdown`` always run.
 
-    ``events_executor``: spin on rclpy's EventsExecutor instead (about a quarter of the CPU per message on the
-    hot path, ``benchmarks/bench_cdr.py``), driven by the same ``spin_once`` loop so SIGINT/SIGTERM still end it.
+    ``events_executor`` (or a function of the node deciding it): spin on rclpy's EventsExecutor instead (about
+    a quarter of the CPU per received message, ``benchmarks/bench_cdr.py``), driven by the same ``spin_once``
+    loop so SIGINT/SIGTERM still end it.
     """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
@@ -91,7 +93,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     code: int = ExitCode.OK
     try:
         node = make_node()
-        executor = make_executor(events_executor)
+        executor = make_executor(events_executor(node) if callable(events_executor) else events_executor)
         executor.add_node(node)
         finished = (lambda: done(node)) if done is not None else None
         spin_until_shutdown(executor, finished)
