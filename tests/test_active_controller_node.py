@@ -228,7 +228,15 @@ def test_invalid_K_rejected_old_K_kept_then_valid_K_switches_bumplessly(harness:
         _, forces = harness.send(list(y))
         last = ref.step(y)
         np.testing.assert_allclose(forces.effort, last, rtol=1e-9, atol=1e-12)
-    st = harness.last_status(lambda v: v.get("count.rejected_K") == "4")
+    # The 1 Hz status shows the four rejections; samples keep coming meanwhile (stale_timeout 1 s: a pause would reset
+    # the controller state and the switch below could not be bumpless).
+    keep_alive = iter(_samples(100, 7))
+    st = harness.last_status(lambda v: v.get("count.rejected_K") == "4", timeout=0.0)
+    while st.get("count.rejected_K") != "4" and (y := next(keep_alive, None)) is not None:
+        _, forces = harness.send(list(y))
+        last = ref.step(y)
+        np.testing.assert_allclose(forces.effort, last, rtol=1e-9, atol=1e-12)
+        st = harness.last_status(lambda v: v.get("count.rejected_K") == "4", timeout=0.05)
     assert st["count.rejected_K"] == "4" and st["design_id"] == "node-test-g10"
     # A valid new K with a new id: accepted, first command after the switch equals the last one before it.
     res = _set(harness, _k_params(K20) + [Parameter("design_id", Parameter.Type.STRING, "node-test-g20")])

@@ -160,6 +160,10 @@ class Plant:
         return "\n".join(f"--- {n} ---\n{p.output()}" for n, p in self.procs.items())
 
     def close(self) -> dict[str, int]:
+        """Stop every process (last started first; a source run with ``exit_on_end`` gets 5 s to end on its own);
+        exit code by name."""
+        if self.run is not None and self.run.exit_on_end and self.procs:
+            self.source.wait(5.0)
         for name in reversed(list(self.procs)):
             if name not in self.rc:
                 self.rc[name] = self.procs[name].stop()

@@ -76,7 +76,9 @@ def test_malformed_and_stale_sensors_give_zero_force(processes, observer, lab_ac
     bad["stamp_backwards"] = send(y(33), stamp_ns=valid[2] + 1_000)  # earlier than the last sample
     for i in range(34, 39):
         valid.append(send(y(i)))
-    assert observer.spin_until(lambda: all(s in cmds for s in valid + list(bad.values())), 10.0), ctrl.output()
+    # (the command and the floor forces answering a sample are two messages: wait for both)
+    assert observer.spin_until(lambda: all(s in cmds and s in u for s in valid + list(bad.values())), 10.0), \
+        ctrl.output()
     for what, s in bad.items():
         assert not np.any(cmds[s]) and not np.any(u[s]), (what, cmds[s], u[s])
     assert all(np.any(u[s]) for s in valid[1:])  # the controller answers valid samples with nonzero force
