@@ -68,11 +68,12 @@ def story_forces_braces(u: np.ndarray) -> np.ndarray:
 class Harness(TopicObserver):
     """The node under test as a subprocess, plus the test node publishing samples and keeping the answers by stamp."""
 
-    def __init__(self, design_file: Path, tmp: Path, domain: int, rate: float = RATE, model: str = MODEL) -> None:
+    def __init__(self, design_file: Path, tmp: Path, domain: int, rate: float = RATE, model: str = MODEL,
+                 params: dict | None = None) -> None:
         self.period = 1.0 / rate
         self.process = NodeProcess("active-controller", ros_env(tmp, domain), tmp, name="node",
                                    params={"design_file": str(design_file), "sample_rate": rate,
-                                           "stale_timeout": 1.0})
+                                           "stale_timeout": 1.0, **(params or {})})
         super().__init__(domain, "active_controller_tester")
         self.commands: dict[tuple[int, int], JointState] = {}
         self.forces: dict[tuple[int, int], JointState] = {}
@@ -304,7 +305,10 @@ def test_si_tendon_model_saturation_and_tensions(tmp_path: Path, ros_domain: int
     rate = 500.0
     ys = _samples(30, 6)
     ys *= 5000.0 / np.abs(story_forces_braces(K.Dc @ ys[0])).max()  # first request: |s| up to 5 kN
-    h = Harness(path, tmp_path, ros_domain, rate=rate, model=model.name)
+    # samples far beyond the building's plausible response, to drive the actuators into saturation: the
+    # plausibility check and the anti-windup (tests/test_controller_safety.py) are off, the plain linear law is checked
+    h = Harness(path, tmp_path, ros_domain, rate=rate, model=model.name,
+                params={"plausibility": False, "anti_windup": "none"})
     try:
         ref = Reference(K, 1.0 / rate)
         cos30 = np.cos(np.deg2rad(30.0))

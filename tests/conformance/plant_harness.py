@@ -78,6 +78,10 @@ class Run:
     exit_on_end: bool = False
     daq_faults: dict[str, float] = field(default_factory=dict)
     clock: str = "wall"
+    # the plant's command watchdog (s): generous here because the responder is a Python test node that can stall
+    # for 100s of ms on a loaded machine; the watchdog itself is tested in tests/test_plant_watchdog.py and
+    # tests/test_plant_nodes.py
+    command_timeout: float = 1.0
 
 
 class Proc(NodeProcess):
@@ -116,13 +120,13 @@ class Plant:
                 "model": self.model_path, "sample_rate": run.rate, "ground_motion": run.ground,
                 "duration": run.duration, "sine_amplitude": run.sine_amplitude, "sine_frequency": run.sine_frequency,
                 "clock": run.clock, "lockstep": run.lockstep, "lockstep_timeout": 2.0, "exit_on_end": run.exit_on_end,
-                "wait_for_subscribers": 1})
+                "wait_for_subscribers": 1, "command_timeout": run.command_timeout})
             return
         self.listen_port, self.daq_port = free_udp_ports(2)
         self._spawn("testbed_bridge", "testbed-bridge", {
             "model": self.model_path, "sample_rate": run.rate, "channel_map": self.map_path,
             "listen_port": self.listen_port, "daq_port": self.daq_port, "clock": run.clock, "lockstep": run.lockstep,
-            "wait_for_subscribers": 1})
+            "wait_for_subscribers": 1, "command_timeout": run.command_timeout})
         if start_source:
             self.start_daq()
 
@@ -133,7 +137,8 @@ class Plant:
                 "--channel-map", str(self.map_path), "--port", str(self.daq_port), "--bridge-port",
                 str(self.listen_port), "--ground-motion", run.ground, "--duration", str(run.duration),
                 "--sine-amplitude", str(run.sine_amplitude), "--sine-frequency", str(run.sine_frequency),
-                "--lockstep-timeout", "2.0", "--stats-file", str(self.tmp / "daq_stats.json")]
+                "--lockstep-timeout", "2.0", "--stats-file", str(self.tmp / "daq_stats.json"),
+                "--command-timeout", str(run.command_timeout)]
         if run.lockstep:
             args.append("--lockstep")
         if run.exit_on_end:
