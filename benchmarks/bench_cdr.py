@@ -3,7 +3,7 @@
 Prints, side by side in one run, the per-message cost (us, p50 over N messages; subscriber on a
 SingleThreadedExecutor, and on rclpy's EventsExecutor for the ``-events`` columns) of
   * publishing: building a ``JointState`` and ``publish(msg)``  vs  ``JointStateTemplate.encode`` + ``publish(bytes)``
-  * receiving:  a normal subscription (rclpy deserialises into a message)  vs  ``raw=True`` + ``SensorDecoder``
+  * receiving:  a normal subscription (rclpy deserialises into a message)  vs  ``raw=True`` + ``JointStateDecoder``
 with a subscriber in a second process (loopback only, own domain).  Run:
 ``.venv/bin/python benchmarks/bench_cdr.py [--n 3000]``.
 """
@@ -24,13 +24,13 @@ NAMES = [f"floor_{i}.position" for i in range(1, 6)] + [f"floor_{i}.velocity" fo
 
 def _child(n: int, raw: bool, events: bool) -> None:
     import rclpy
-    from hybrid_common.cdr import SensorDecoder
+    from hybrid_common.cdr import JointStateDecoder
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     rclpy.init()
     node = rclpy.create_node("bench_cdr_sub")
-    dec = SensorDecoder("ground", NAMES)
+    dec = JointStateDecoder("ground", NAMES)
     costs: list[float] = []
 
     def on_msg(msg) -> None:  # noqa: ANN001

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hybrid_common.cdr import CdrError, JointStateTemplate, SensorDecoder, decode_joint_state, encode_joint_state
+from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state, encode_joint_state
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
@@ -63,7 +63,7 @@ def test_template_encodes_like_rclpy():
 
 def test_sensor_fast_path_and_fallback():
     names = [f"floor_{i}.position" for i in range(1, 4)]
-    dec = SensorDecoder("ground", names)
+    dec = JointStateDecoder("ground", names)
     y = np.array([0.1, -0.2, 0.3])
     for data in (serialize_message(_msg(4, 5, "ground", names, y)), encode_joint_state(4, 5, "ground", names, y)):
         sec, nsec, pos = dec.fast(data)
@@ -73,6 +73,17 @@ def test_sensor_fast_path_and_fallback():
     assert dec.fast(serialize_message(_msg(4, 5, "ground", names[::-1], y))) is None
     assert dec.fast(serialize_message(_msg(4, 5, "ground", names, y, vel=[1.0, 2.0, 3.0]))) is None
     assert dec.fast(serialize_message(_msg(4, 5, "base", names, y))) is None
+
+
+def test_effort_fast_path():
+    names = ["story_1.brace", "story_2.tendon"]
+    dec = JointStateDecoder("", names, "effort")
+    u = np.array([12.5, -3.0])
+    for data in (serialize_message(_msg(9, 8, "", names, eff=u)), JointStateTemplate("", names).encode(9, 8, u)):
+        sec, nsec, eff = dec.fast(data)
+        assert (sec, nsec) == (9, 8)
+        np.testing.assert_array_equal(eff, u)
+    assert dec.fast(serialize_message(_msg(9, 8, "", names, pos=u, eff=u))) is None
 
 
 @pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x00\x00\x00" + b"\x00" * 20,

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
-from hybrid_common.cdr import CdrError, JointStateTemplate, SensorDecoder, decode_joint_state
+from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
@@ -143,7 +143,7 @@ class ActiveControllerNode(Node):
         self.serialized_io = bool(values["serialized_io"])
         self.use_events_executor = values["executor"] == "events"
         if self.serialized_io:  # raw CDR in and out: no message conversion on the hot path (benchmarks/bench_cdr.py)
-            self._sensor_decoder = SensorDecoder("ground", model.sensor_names)
+            self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
             self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
             self.create_subscription(JointState, contract.SENSORS, self._on_sensors_raw, qos, raw=True)
         else:

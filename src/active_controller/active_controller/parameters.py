@@ -10,7 +10,7 @@ against, model units) and the controller matrices ``Ac``, ``Bc``, ``Cc``, ``Dc``
 from __future__ import annotations
 
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
-from hybrid_common.params import Param
+from hybrid_common.params import EXECUTOR, SERIALIZED_IO, Param
 
 #: Tolerance of the agreement between ``sample_rate`` and the measured sensor rate (fraction).
 RATE_TOLERANCE = 0.2
@@ -73,9 +73,6 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("summary_file", "", "JSON summary written atomically at exit: samples, latency_us {p50, p99, max} "
           "(sensor callback entry to command published), cpu_percent (of one core), faults by kind; '' = none.",
           unit="path"),
-    Param("serialized_io", True, "Hot path on serialized CDR: structure/sensors received raw and decoded by "
-          "hybrid_common.cdr, actuators/command published pre-serialized (false: rclpy message objects)."),
-    Param("executor", "events", "Executor: rclpy's EventsExecutor (less CPU per message) or the "
-          "SingleThreadedExecutor; both are driven by the signal-safe spin loop.",
-          choices=("events", "single_threaded")),
+    SERIALIZED_IO,
+    EXECUTOR,
 )

@@ -159,25 +159,31 @@ def decode_joint_state(data: bytes) -> DecodedJointState:
     return DecodedJointState(sec, nanosec, frame_id, names, position, velocity, effort)
 
 
-class SensorDecoder:
-    """Fast path for the sensor topic: when the message carries exactly the expected ``frame_id`` and names in
-    the expected order (the plant sends the model's names in model order) and only ``position``, return the
-    stamp and ``position``.  A message whose bytes equal the expected layout (zero padding, as
-    :func:`encode_joint_state` writes) is read without parsing; any other is decoded and compared field by field
-    (padding bytes are not defined by CDR: rclpy leaves them uninitialised).  ``None`` means "not the expected
-    layout" (the caller then maps names itself)."""
+class JointStateDecoder:
+    """Fast path for a hot-path topic (``JointState`` carrying one float64 field).
 
-    def __init__(self, frame_id: str, names: Sequence[str]) -> None:
-        ref, offsets = _encode(0, 0, frame_id, list(names), np.zeros(len(names)), (), ())
-        self.frame_id, self.names = frame_id, list(names)
+    When the message carries exactly the expected ``frame_id`` and names in the expected order (the plant sends
+    the model's sensor names in model order, the controller its actuator names) and only ``field``
+    (``position`` or ``effort``), :meth:`fast` returns the stamp and that field.  A message whose bytes equal
+    the expected layout (zero padding, as :func:`encode_joint_state` writes) is read without parsing; any other
+    is decoded and compared field by field (padding bytes are not defined by CDR: rclpy leaves them
+    uninitialised).  ``None`` means "not the expected layout" (the caller then maps names itself)."""
+
+    def __init__(self, frame_id: str, names: Sequence[str], field: str = "position") -> None:
+        if field not in ("position", "effort"):
+            raise ValueError(f"field: must be 'position' or 'effort', got {field!r}")
+        seqs = {"position": (), "velocity": (), "effort": ()}
+        seqs[field] = np.zeros(len(names))
+        ref, offsets = _encode(0, 0, frame_id, list(names), seqs["position"], seqs["velocity"], seqs["effort"])
+        self.frame_id, self.names, self.field = frame_id, list(names), field
         self.n = len(names)
-        self._offset = offsets["position"]
+        self._offset = offsets[field]
         self._prefix = bytes(ref[12:self._offset])
-        self._suffix = bytes(ref[self._offset + 8 * self.n:])  # the empty velocity and effort sequences
+        self._suffix = bytes(ref[self._offset + 8 * self.n:])  # the empty sequences after the field
         self._size = len(ref)
 
     def fast(self, data: bytes) -> tuple[int, int, np.ndarray] | None:
-        """``(sec, nanosec, position)`` when ``data`` has exactly the expected layout, else ``None``."""
+        """``(sec, nanosec, values of the field)`` when ``data`` has exactly the expected layout, else ``None``."""
         end = self._offset + 8 * self.n
         if (len(data) >= self._size and data[:2] == ENCAPSULATION[:2] and data[12:self._offset] == self._prefix
                 and data[end:end + len(self._suffix)] == self._suffix):
@@ -187,7 +193,8 @@ class SensorDecoder:
             d = decode_joint_state(data)
         except CdrError:
             return None
-        if (d.frame_id != self.frame_id or d.names != self.names or d.position.size != self.n or d.velocity.size
-                or d.effort.size):
+        sizes = {"position": d.position.size, "velocity": d.velocity.size, "effort": d.effort.size}
+        if d.frame_id != self.frame_id or d.names != self.names or sizes.pop(self.field) != self.n or any(
+                sizes.values()):
             return None
-        return d.sec, d.nanosec, d.position
+        return d.sec, d.nanosec, getattr(d, self.field)

@@ -177,3 +177,12 @@ def table_markdown(title: str, table: Sequence[Param], intro: str = "") -> str:
         lines.append(f"| `{p.name}` | {p.kind} | `{default}` | {p.unit} | {rng} | "
                      f"{'yes' if p.dynamic else 'no'} | {p.description.replace('|', '/')} |")
     return "\n".join(lines) + "\n"
+
+
+#: Rows shared by the hot-path nodes (sim, bridge, controller): one definition each.
+SERIALIZED_IO = Param("serialized_io", True, "Hot path on serialized CDR (hybrid_common.cdr): the hot-path topic "
+                      "received raw and the other direction published pre-serialized; false: rclpy message objects "
+                      "(same wire format either way).")
+EXECUTOR = Param("executor", "events", "Executor: rclpy's EventsExecutor (less CPU per message) or the "
+                 "SingleThreadedExecutor; both are driven by the signal-safe spin loop.",
+                 choices=("events", "single_threaded"))

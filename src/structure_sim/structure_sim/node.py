@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
@@ -100,11 +101,19 @@ class StructureSimNode(Node):
         self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
         self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
-        self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
+        self.serialized_io = self.pv["serialized_io"]
+        self.use_events_executor = self.pv["executor"] == "events"
+        self.sensor_names = self.model.sensor_names
+        if self.serialized_io:  # raw CDR in and out on the hot path (hybrid_common.cdr, benchmarks/bench_cdr.py)
+            self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
+            self._command_decoder = JointStateDecoder("ground", self.loop.actuator_names, "effort")
+            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command_raw, qos,
+                                                    raw=True)
+        else:
+            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
-        self.sensor_names = self.model.sensor_names
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.lockstep_timeouts = 0
         self._stamp_k: tuple[int, int] = (0, 0)
@@ -266,12 +275,15 @@ class StructureSimNode(Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = sec, nsec
             self.pub_clock.publish(c)
-        msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-        msg.header.frame_id = "ground"
-        msg.name = self.sensor_names
-        msg.position = y.tolist()
-        self.pub_sensors.publish(msg)
+        if self.serialized_io:
+            self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, y))
+        else:
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            msg.header.frame_id = "ground"
+            msg.name = self.sensor_names
+            msg.position = y.tolist()
+            self.pub_sensors.publish(msg)
         if self.loop.k % self.monitor_every == 0:
             g = AccelStamped()
             g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
@@ -318,13 +330,32 @@ class StructureSimNode(Node):
         if self._running and self._timeout_timer is not None:
             self._timeout_timer.reset()
 
+    def _on_command_raw(self, data: bytes) -> None:
+        """``actuators/command`` as serialized CDR: the fast path when the controller sends the actuator names in
+        model order (it does), else the general decode; an undecodable message is a malformed command."""
+        if not self._running:
+            return
+        fast = self._command_decoder.fast(data)
+        if fast is not None:
+            sec, nsec, effort = fast
+            self._apply_command((sec, nsec), self.loop.actuator_names, effort)
+            return
+        try:
+            d = decode_joint_state(data)
+        except CdrError:
+            self._apply_command((-1, 0), [], [])  # counted as malformed: zero force
+            return
+        self._apply_command((d.sec, d.nanosec), d.names, d.effort)
+
     def _on_command(self, msg: JointState) -> None:
         if not self._running:
             return
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._apply_command((msg.header.stamp.sec, msg.header.stamp.nanosec), list(msg.name), list(msg.effort))
+
+    def _apply_command(self, stamp: tuple[int, int], names: Any, effort: Any) -> None:
         c = self.loop.counters
         malformed, stale = c.malformed, c.stale
-        reason = self.loop.set_command(list(msg.name), list(msg.effort), self._stamp_to_k.get(stamp))
+        reason = self.loop.set_command(names, effort, self._stamp_to_k.get(stamp))
         if reason is not None:
             if c.malformed != malformed:
                 self._warn(f"{self.sub_cmd.topic_name} ignored (force set to zero, {c.malformed} malformed): "
@@ -401,7 +432,8 @@ def main(args: list[str] | None = None) -> int:
     2 on invalid parameters)."""
     return run_node(StructureSimNode, "structure_sim", args,
                     startup_errors=(StartupError, ModelError, GroundMotionError, ValueError),
-                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=_close)
+                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=_close,
+                    events_executor=lambda node: node.use_events_executor)
 
 if __name__ == "__main__":
     sys.exit(main())

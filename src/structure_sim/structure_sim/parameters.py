@@ -9,7 +9,7 @@ model (declared separately, box-checked).  Units are the model's (SI: m, N, s) u
 from __future__ import annotations
 
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
-from hybrid_common.params import Param
+from hybrid_common.params import EXECUTOR, SERIALIZED_IO, Param
 
 #: Kanai-Tajimi ``(omega_g rad/s, zeta_g, intensity)`` when the model has no ``ground_filter``.
 KT_DEFAULTS = (15.6, 0.6, 1.0)
@@ -76,6 +76,8 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     Param("record_file", "", "The plant's full-rate record (.npz, hybrid_common.contract.PLANT_RECORD_FIELDS), "
                              "written when the record ends and at exit; '' = none."),
     _MONITOR,
+    SERIALIZED_IO,
+    EXECUTOR,
 )
 
 BRIDGE_PARAMETERS: tuple[Param, ...] = (
@@ -101,4 +103,6 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
                                    "went out for this long.", "s", 1e-4, 60.0),
     Param("poll_period", 0.001, "Period of the UDP poll timer.", "s", 1e-5, 1.0),
     _SUMMARY, _TIMEOUT, _MONITOR,
+    SERIALIZED_IO,
+    EXECUTOR,
 )
