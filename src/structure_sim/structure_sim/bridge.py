@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
@@ -134,13 +135,21 @@ class TestbedBridgeNode(Node):
         self.pub_response = (self.create_publisher(JointState, contract.RESPONSE, qos)
                              if self.cmap.has_response else None)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
-        self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
+        self.serialized_io = pv["serialized_io"]
+        self.use_events_executor = pv["executor"] == "events"
+        self.sensor_names = list(self.model.sensor_names)
+        self.actuator_names = [a.name for a in self.model.actuators]
+        if self.serialized_io:  # raw CDR in and out on the hot path (hybrid_common.cdr, benchmarks/bench_cdr.py)
+            self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
+            self._command_decoder = JointStateDecoder("ground", self.actuator_names, "effort")
+            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command_raw, qos,
+                                                    raw=True)
+        else:
+            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
         self.monitor_every = self._monitor_every(pv["monitor_rate"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.sensor_names = list(self.model.sensor_names)
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
-        self.actuator_names = [a.name for a in self.model.actuators]
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
@@ -264,12 +273,15 @@ class TestbedBridgeNode(Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = sec, nsec
             self.pub_clock.publish(c)
-        msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-        msg.header.frame_id = "ground"
-        msg.name = self.sensor_names
-        msg.position = sample.y.tolist()
-        self.pub_sensors.publish(msg)
+        if self.serialized_io:
+            self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, sample.y))
+        else:
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            msg.header.frame_id = "ground"
+            msg.name = self.sensor_names
+            msg.position = sample.y.tolist()
+            self.pub_sensors.publish(msg)
         self.counts["published"] += 1
         if (self.counts["published"] - 1) % self.monitor_every:
             return
@@ -302,13 +314,30 @@ class TestbedBridgeNode(Node):
                                    f"until commands resume ({self.watchdog.counters.episodes} episodes)")
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
+    def _on_command_raw(self, data: bytes) -> None:
+        """``actuators/command`` as serialized CDR (fast path in model order, else the general decode; an
+        undecodable message is a malformed command)."""
+        fast = self._command_decoder.fast(data)
+        if fast is not None:
+            self._forward((fast[0], fast[1]), self.actuator_names, fast[2])
+            return
+        try:
+            d = decode_joint_state(data)
+        except CdrError:
+            self._forward((-1, 0), [], [])
+            return
+        self._forward((d.sec, d.nanosec), d.names, d.effort)
+
     def _on_command(self, msg: JointState) -> None:
+        self._forward((msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.effort)
+
+    def _forward(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
         c = self.loop.counters
-        ref = self._recent.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        ref = self._recent.get(stamp)
         age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
         fresh = age is not None and self.watchdog.accepts(age)
         try:
-            names, efforts = list(msg.name), list(msg.effort)
+            names, efforts = list(cmd_names), list(cmd_efforts)
             reason = self.loop.set_command(names, efforts) if fresh else self.loop.validate(names, efforts)
             if reason is not None and not fresh:
                 self.loop.set_command(names, efforts)  # counts it malformed, holds zero
@@ -383,7 +412,8 @@ def main(args: list[str] | None = None) -> int:
     """Entry point of ``testbed-bridge``; exit code 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
     return run_node(TestbedBridgeNode, "testbed_bridge", args,
                     startup_errors=(StartupError, ModelError, ChannelMapError, ValueError, OSError),
-                    done=lambda node: node.exit_requested, on_close=_close)
+                    done=lambda node: node.exit_requested, on_close=_close,
+                    events_executor=lambda node: node.use_events_executor)
 
 if __name__ == "__main__":
     sys.exit(main())
