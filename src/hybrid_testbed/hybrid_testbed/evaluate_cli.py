@@ -19,8 +19,11 @@ from typing import Any
 
 import numpy as np
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import BuildingModel, ModelError, load_model
+from hybrid_design.engine import DesignError, InfeasibleGammaError, design_active, design_hybrid
+from hybrid_design.synthesis import SynthesisError
 
 from .evaluation import (
     DEFAULT_RECORDS,
@@ -85,11 +88,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def _designs(args: argparse.Namespace, log: Any) -> tuple[BuildingModel, list[DesignSpec], float]:
-    from hybrid_design.engine import DesignError, InfeasibleGammaError, design_active, design_hybrid
-
     if args.design is not None:
-        from hybrid_common.design_io import load_design
-
         if not args.design.is_file():
             raise EvaluationError(f"--design: file {str(args.design)!r} does not exist")
         d = load_design(args.design)
@@ -216,8 +215,6 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from hybrid_design.engine import DesignError
-    from hybrid_design.synthesis import SynthesisError
 
     try:
         return run(args)

@@ -59,10 +59,15 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from active_controller.core import DiscreteController, discretise, sampled_closed_loop
+from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
-from hybrid_common.model import BuildingModel, ModelError, model_from_dict
-from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
+from hybrid_common.model import BuildingModel, ModelError, check_p_in_box, model_from_dict
+from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant, structural_matrices
 from hybrid_design.norms import hinf_norm, is_stable
+from hybrid_design.parallel import parallel_map
+from structure_sim.ground_motion import GroundMotionError, load_record, record_names, record_path
+from structure_sim.simulation import StructureSimulator
 
 DEFAULT_RECORDS = ("el_centro", "northridge", "loma_prieta", "san_fernando")
 DEFAULT_SCALES = (0.5, 1.0, 1.5)
@@ -72,7 +77,6 @@ CRITERION_NAMES = {
     "J4": "RMS drift ratio", "J5": "RMS abs. acceleration", "J6": "RMS base shear",
     "J7": "peak force / weight", "J8": "peak actuator stroke", "J9": "peak actuator power",
 }
-SCHEDULERS = ("serial", "local")
 
 
 class EvaluationError(ValueError):
@@ -129,13 +133,13 @@ class EvalConfig:
         return 10.0 if model.units == "normalised" else 1.0
 
     def validate(self) -> EvalConfig:
-        from structure_sim.ground_motion import _ALIASES, RECORDS, record_names
-
         if not self.records:
             raise EvaluationError("records: need at least one record")
         for r in self.records:
-            if _ALIASES.get(r.lower(), r.lower()) not in RECORDS:
-                raise EvaluationError(f"records: unknown record {r!r}; allowed: {record_names()}")
+            try:
+                record_path(r)  # resolves the aliases; raises for an unknown name
+            except GroundMotionError:
+                raise EvaluationError(f"records: unknown record {r!r}; allowed: {record_names()}") from None
         if not self.scales:
             raise EvaluationError("scales: need at least one scale factor")
         for s in self.scales:
@@ -204,8 +208,6 @@ def closed_loop_hinf(model: BuildingModel, p: np.ndarray, K: Controller) -> floa
 
 @lru_cache(maxsize=32)
 def _record(name: str, component: str):  # noqa: ANN202
-    from structure_sim.ground_motion import load_record
-
     return load_record(name, component)
 
 
@@ -256,10 +258,6 @@ def simulate_closed_loop(model: BuildingModel, p: np.ndarray, K: Controller, ag:
                          method: str = "zoh", saturation: bool = True, force_stepwise: bool = False,
                          noise_seed: int = 0) -> SimResult:
     """Simulate the sampled closed loop under ground accelerations ``ag`` (``t_k = k dt``).  See module doc."""
-    from active_controller.core import DiscreteController, discretise, sampled_closed_loop
-    from hybrid_common.actuation import ActuationError, ActuatorMap
-    from structure_sim.simulation import StructureSimulator
-
     p = np.asarray(p, dtype=float)
     ag = np.asarray(ag, dtype=float).reshape(-1)
     n = ag.size
@@ -369,7 +367,7 @@ def _finish(sim: Any, X: np.ndarray, U: np.ndarray, Sa: np.ndarray, Ff: np.ndarr
     N = sim.N
     q, qd = X[:, :N], X[:, N:]
     # abs_acc = M^-1 (f - D qdot - K q), as StructureSimulator.response
-    acc = (Ff - qd @ sim.D.T - q @ sim.K.T) @ sim._Minv.T
+    acc = (Ff - qd @ sim.D.T - q @ sim.K.T) @ np.linalg.inv(sim.M).T
     return SimResult(t, q, qd, acc, U, Sa, Ff, ag, path, sat)
 
 
@@ -384,9 +382,6 @@ def _rms(x: np.ndarray, axis: int = 0) -> np.ndarray:
 
 def response_peaks(model: BuildingModel, p: np.ndarray, r: SimResult, heights: np.ndarray) -> dict[str, float]:
     """Raw (un-normalised) peak and RMS quantities of one run (model units)."""
-
-    from hybrid_common.plant import structural_matrices
-
     if not r.stable:
         return {k: math.inf for k in ("drift_ratio_peak", "acc_peak", "base_shear_peak", "drift_ratio_rms",
                                       "acc_rms", "base_shear_rms", "force_peak", "stroke_peak", "power_peak",
@@ -438,8 +433,6 @@ def normalised_criteria(peaks: dict[str, float], unc: dict[str, float], weight: 
 
 
 def seismic_weight(model: BuildingModel, p: np.ndarray | None = None) -> float:
-    from hybrid_common.plant import structural_matrices
-
     M, _, _ = structural_matrices(model, p)
     return float(G_STD * np.trace(M))
 
@@ -498,8 +491,6 @@ def run_jobs(jobs: list[dict[str, Any]], scheduler: str = "local", n_workers: in
     """Run cases ``serial``-ly, on a fresh ``LocalCluster`` (``local``: processes, ``n_workers`` = cores, one
     thread each) or on the Dask scheduler at ``scheduler`` (an address like ``tcp://host:8786``).  Results come
     back in job order."""
-    from hybrid_design.parallel import parallel_map
-
     return parallel_map(run_case, jobs, scheduler, n_workers,
                         None if progress is None else (lambda i, n, _r: progress(i, n)))
 
@@ -577,8 +568,6 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
         raise EvaluationError(f"designs: names must be unique and not 'uncontrolled', got {names}")
     for d in designs:
         try:
-            from hybrid_common.model import check_p_in_box
-
             check_p_in_box(model, d.p)
         except ModelError as exc:
             raise EvaluationError(f"design {d.name!r}: {exc}") from None

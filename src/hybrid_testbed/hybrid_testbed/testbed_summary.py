@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from hybrid_common.model import BuildingModel
+from structure_sim.simulation import simulate
 
 ROWS = ("uncontrolled", "passive", "hybrid")
 METRICS = ("peak_drift", "rms_drift", "peak_abs_acc", "peak_force", "rms_force")
@@ -76,8 +77,6 @@ def offline_open_loop(model: BuildingModel, ground_accel: np.ndarray, dt: float,
     """Offline run with zero control force: ``p = None`` is the bare structure, else the passive design ``p``.
 
     Uses the exact sampled core :func:`structure_sim.simulation.simulate` (force ZOH, ground FOH)."""
-    from structure_sim.simulation import simulate  # the simulator core; imported lazily (package dependency)
-
     m = bare_model(model) if p is None else model
     X, ACC = simulate(m, np.asarray(ground_accel, dtype=float), dt, None if p is None else np.asarray(p, float))
     N = model.n_floors

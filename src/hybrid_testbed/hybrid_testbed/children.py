@@ -1,0 +1,149 @@
+"""Child processes of ``hybrid-testbed``: a node started through its console script (output to a log file, in its
+own session, SIGTERM if the launcher dies), its stop (SIGINT, then SIGKILL), and the plant's arguments."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from hybrid_common.design_io import Design
+
+from .testbed_config import TestbedConfig
+
+
+class ChildFailed(RuntimeError):
+    """A node process exited unexpectedly (or the run could not be started / completed)."""
+
+
+def find_exe(name: str) -> str | None:
+    """A console script beside the interpreter (a venv need not be activated), else on ``PATH``."""
+    here = Path(sys.executable).with_name(name)
+    if here.is_file():
+        return str(here)
+    return shutil.which(name)
+
+
+def _param_arg(key: str, value: Any) -> str:
+    if isinstance(value, bool):
+        v = "true" if value else "false"
+    elif isinstance(value, float):
+        v = repr(float(value))
+    elif isinstance(value, int):
+        v = str(value)
+    else:
+        v = str(value) or "''"  # an empty string in the override's YAML (a bare `key:=` does not parse)
+    return f"{key}:={v}"
+
+
+def ros_argv(exe: str, params: dict[str, Any], namespace: str = "") -> list[str]:
+    """``exe --ros-args [-r __ns:=/NS] -p k:=v ...``."""
+    args = [exe, "--ros-args"]
+    if namespace.strip("/"):
+        args += ["-r", f"__ns:=/{namespace.strip('/')}"]
+    for k, v in params.items():
+        args += ["-p", _param_arg(k, v)]
+    return args
+
+
+class Child:
+    """A node process started through its console script, output to a log file, in its own session."""
+
+    def __init__(self, name: str, exe: str, params: dict[str, Any], env: dict[str, str], log_dir: Path,
+                 argv: list[str] | None = None, namespace: str = "") -> None:
+        """``params``: ROS parameters (``--ros-args -p k:=v``); ``argv``: plain arguments instead (non-ROS tools);
+        ``namespace``: the node's ROS namespace (``-r __ns:=/NS``; '' = the default namespace)."""
+        self.name = name
+        self.args = [exe, *argv] if argv is not None else ros_argv(exe, params, namespace)
+        args = self.args
+        self.log_path = log_dir / f"{name}.log"
+        self._log = self.log_path.open("w")
+        prefix: list[str] = []
+        setpriv = shutil.which("setpriv")
+        if setpriv:  # the child gets SIGTERM if the launcher dies without cleaning up (e.g. SIGKILL)
+            prefix = [setpriv, "--pdeathsig", "SIGTERM", "--"]
+        self.proc = subprocess.Popen(prefix + args, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        self.stopped_by_us = False
+
+    @property
+    def pid(self) -> int:
+        """The process id."""
+        return self.proc.pid
+
+    def poll(self) -> int | None:
+        """The exit code, or None while it runs."""
+        return self.proc.poll()
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, wait ``timeout`` s, then SIGKILL.  Returns the exit code."""
+        if self.proc.poll() is None:
+            self.stopped_by_us = True
+            try:
+                self.proc.send_signal(signal.SIGINT)
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5.0)
+            except ProcessLookupError:
+                pass
+        self._log.close()
+        return self.proc.returncode
+
+    def tail(self, n: int = 20) -> str:
+        """The last ``n`` lines of the child's log."""
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """``n`` distinct loopback UDP ports that were free a moment ago (bound to port 0, then released)."""
+    socks: list[socket.socket] = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port: int, bridge_port: int) -> list[str]:
+    """``fake-daq`` arguments for the run the sim would do: same model, design p, ground motion, rate, duration."""
+    g = cfg.sim_ground_params()
+    argv = ["--model", str(model_path), "--sample-rate", repr(float(cfg.sample_rate)),
+            "--ground-motion", g["ground_motion"], "--component", g["component"],
+            "--time-scale", repr(g["time_scale"]), "--duration", repr(g["duration"]), "--seed", str(g["seed"]),
+            "--host", "127.0.0.1", "--port", str(daq_port), "--bridge-host", "127.0.0.1",
+            "--bridge-port", str(bridge_port), "--exit-on-end", "--wait-for-bridge", "--wait-timeout", "0"]
+    if "pga_g" in g:
+        argv += ["--pga-g", repr(g["pga_g"])]
+    elif "pga" in g:
+        argv += ["--pga", repr(g["pga"])]
+    if "ground_motion_file" in g:
+        argv += ["--ground-motion-file", g["ground_motion_file"], "--file-units", g["file_units"]]
+    for name, value in design.model.p_to_dict(design.p).items():
+        argv += ["--p", f"{name}={float(value)!r}"]
+    if cfg.lockstep:
+        argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]
+    else:
+        argv += ["--real-time-factor", repr(float(cfg.real_time_factor))]
+    return argv
+
+
+def child_env(discovery_range: str) -> dict[str, str]:
+    """The caller's environment with ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and unbuffered Python output."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+

@@ -1,0 +1,162 @@
+"""Command line of ``hybrid-testbed`` (the console script's entry is :func:`hybrid_testbed.launcher.main`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from hybrid_common.design_io import load_design
+from hybrid_common.errors import ExitCode
+from hybrid_common.model import ModelError
+from structure_sim.ground_motion import make_ground_motion
+
+from .children import ChildFailed, child_env
+from .report import ReportInput, report
+from .run import run_testbed
+from .testbed_config import (
+    DEFAULT_CONFIG,
+    DISCOVERY_RANGES,
+    PLANT_ENV,
+    PLANTS,
+    ConfigError,
+    TestbedConfig,
+    apply_overrides,
+    builtin_configs,
+    load_config,
+)
+
+DESCRIPTION = ("``hybrid-testbed``: run an earthquake on the ROS 2 node suite and compare uncontrolled / passive / "
+               "hybrid.")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hybrid-testbed", description=DESCRIPTION,
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("config", nargs="?", default=None, help=f"built-in config name or YAML path (default "
+                    f"{DEFAULT_CONFIG}; built-in: lu-skelton-5story, lab-5story-si)")
+    ap.add_argument("--config", dest="config_opt", default=None, help="same as the positional config")
+    ap.add_argument("--design", help="design file (overrides the config's design)")
+    ap.add_argument("--model", help="model name or path (overrides the config's)")
+    ap.add_argument("--mode", choices=("active", "passive", "hybrid"), help="compute a design in this mode")
+    ap.add_argument("--gamma1", type=float, help="H-infinity limit for a computed design")
+    ap.add_argument("--ground-motion", help="record name or kanai_tajimi / sine / none")
+    ap.add_argument("--pga", type=float, help="peak ground acceleration in model units (m/s^2 for SI)")
+    ap.add_argument("--pga-g", type=float, help="peak ground acceleration in g (SI models)")
+    ap.add_argument("--time-scale", type=float, help="multiplies the record's time axis")
+    ap.add_argument("--duration", type=float, help="simulated seconds (0 = whole record)")
+    ap.add_argument("--sample-rate", type=float, help="sensor/controller rate (Hz)")
+    ap.add_argument("--no-lockstep", action="store_true", help="free-running plant (wall clock or real_time_factor)")
+    ap.add_argument("--real-time-factor", type=float, help="free-running sim-clock speed (with --no-lockstep)")
+    ap.add_argument("--discovery-range", default="LOCALHOST", type=str.upper, choices=DISCOVERY_RANGES,
+                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (SUBNET for a real testbed)")
+    ap.add_argument("--plant", choices=PLANTS, default=None,
+                    help=f"plant: structure-sim, or fake-daq behind testbed-bridge (default: ${PLANT_ENV}, else the "
+                    f"config's plant, else sim)")
+    ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
+    ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
+                    help="start hybrid-design-node (auto: when installed)")
+    ap.add_argument("--out", type=Path, help="directory for the recorded run (CSV, NPZ), summary.json and logs")
+    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout")
+    ap.add_argument("--no-cache", action="store_true", help="recompute the design even if cached")
+    ap.add_argument("--list-configs", action="store_true", help="list the built-in configs and exit")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return ap
+
+
+
+
+def _logger(quiet: bool) -> Callable[[str], None]:
+    def log(msg: str) -> None:
+        if not quiet:
+            print(f"hybrid-testbed: {msg}", file=sys.stderr, flush=True)
+    return log
+
+
+def _ground_motion(cfg: TestbedConfig):  # noqa: ANN202 - (GroundMotion, sampled a_g)
+    try:
+        return make_ground_motion(str(cfg.ground_motion.get("kind", "el_centro")), **cfg.ground_kwargs())
+    except ValueError as exc:  # GroundMotionError: names the field
+        raise ConfigError(str(exc)) from None
+
+
+def _workdir(out: Path | None) -> tuple[Path, str | None]:
+    """The run's directory: ``--out``, else a temporary one (returned too, to be removed)."""
+    if out:
+        workdir = out.resolve()
+        workdir.mkdir(parents=True, exist_ok=True)
+        return workdir, None
+    tmp = tempfile.mkdtemp(prefix="hybrid-testbed-")
+    return Path(tmp), tmp
+
+
+def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tuple[ReportInput, str | None]:
+    """Config, ground motion, design, the run; (what the report needs, the temporary directory or None)."""
+    from .testbed_design import ensure_design  # the engine (cvxpy, ~2 s) only when a run starts
+
+    cfg = apply_overrides(load_config(args.config_opt or args.config or DEFAULT_CONFIG), args)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
+    gm, ag = _ground_motion(cfg)
+    workdir, tmp = _workdir(args.out)
+    try:
+        design_path = ensure_design(cfg, workdir, use_cache=not args.no_cache, log=log)
+        design = load_design(design_path)
+        if args.out and design_path.parent != workdir:
+            shutil.copyfile(design_path, workdir / "design.yaml")
+        log(f"config {cfg.source}: model {design.model.name}, design {design.design_id} "
+            f"({design.data.get('mode')}, gamma1 {design.gamma1:g}), ground motion {gm.name} PGA {gm.pga:.4g}, "
+            f"{ag.size} samples at {cfg.sample_rate:g} Hz, {'lock-step' if cfg.lockstep else 'free-running'}, "
+            f"plant {cfg.plant}")
+        res = run_testbed(cfg, design_path, design, int(ag.size), child_env(args.discovery_range), workdir, log,
+                          args.design_node, progress=not args.quiet)
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return ReportInput(cfg, design, design_path, gm, ag, res, workdir), tmp
+
+
+def _raise_terminate(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``hybrid-testbed``; returns the exit code (:class:`hybrid_common.errors.ExitCode`)."""
+    args = build_parser().parse_args(argv)
+    if args.list_configs:
+        print("\n".join(builtin_configs()))
+        return ExitCode.OK
+    # SIGTERM / SIGHUP leave like Ctrl-C: clean up, exit 0
+    signal.signal(signal.SIGTERM, _raise_terminate)
+    signal.signal(signal.SIGHUP, _raise_terminate)
+    log = _logger(args.quiet)
+    try:
+        ri, tmp = _prepare_and_run(args, log)
+    except KeyboardInterrupt:
+        log("interrupted")
+        return ExitCode.OK
+    except (ConfigError, ModelError) as exc:
+        print(f"hybrid-testbed: invalid input: {exc}", file=sys.stderr)
+        return ExitCode.INVALID_INPUT
+    except ChildFailed as exc:
+        print(f"hybrid-testbed: {exc}", file=sys.stderr)
+        return ExitCode.SOLVER_OR_INCOMPLETE
+    except Exception as exc:  # noqa: BLE001 - design engine errors etc.
+        from hybrid_design.engine import InfeasibleGammaError  # loaded by then if a design was computed
+
+        print(f"hybrid-testbed: {exc}", file=sys.stderr)
+        return ExitCode.INFEASIBLE if isinstance(exc, InfeasibleGammaError) else ExitCode.SOLVER_OR_INCOMPLETE
+    try:
+        return report(ri, args.json, bool(args.out), log)
+    except KeyboardInterrupt:
+        return ExitCode.OK
+    finally:
+        if tmp is not None and not ri.result.failures:
+            shutil.rmtree(tmp, ignore_errors=True)
+        elif tmp is not None:
+            log(f"logs kept in {tmp}/logs")

@@ -1,0 +1,183 @@
+"""The launcher's own ROS side: the observer node (the run's start gate and its progress), graph readiness, and
+spinning that turns a stop signal into :class:`Interrupted` at a safe point.
+
+Topic names are the contract's relative names (:mod:`hybrid_common.contract`), so the observer created in the
+testbed's namespace sees that testbed's topics only; graph queries use :func:`hybrid_common.contract.resolve`.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from typing import Any
+
+from geometry_msgs.msg import AccelStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from hybrid_common import contract
+
+#: Reader history of the observer, deeper than the writers' (10): the middleware buffers if Python falls behind.
+OBSERVER_DEPTH = 2000
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (``signum``: SIGINT, SIGTERM or SIGHUP)."""
+
+    def __init__(self, signum: int = signal.SIGINT) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = int(signum)
+
+
+_STOP_SIGNAL: list[int] = []  # set by request_stop while the nodes run
+
+
+def request_stop(signum: int, _frame: Any) -> None:
+    """Signal handler while the nodes run: only a flag.  A KeyboardInterrupt raised asynchronously could land inside
+    an rclpy (pybind11) call and come out as an unrelated error; the loops raise it themselves (:func:`spin_once`)."""
+    _STOP_SIGNAL.append(signum)
+
+
+def clear_stop() -> None:
+    """Forget earlier stop requests (start of a run)."""
+    _STOP_SIGNAL.clear()
+
+
+def check_stop() -> None:
+    """Raise :class:`Interrupted` if a stop signal arrived."""
+    if _STOP_SIGNAL:
+        raise Interrupted(_STOP_SIGNAL[0])
+
+
+def spin_once(executor: Any, timeout: float) -> None:
+    """One executor step of at most ``timeout`` s, then :func:`check_stop`."""
+    executor.spin_once(timeout_sec=timeout)
+    check_stop()
+
+
+def spin_for(executor: Any, seconds: float) -> None:
+    """Spin for ``seconds`` s (wall)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        spin_once(executor, min(0.05, max(0.0, end - time.monotonic())))
+
+
+class Observer(Node):
+    """The launcher's node in the testbed's namespace.  Records the evaluation topics keyed by stamp (ns), holds
+    the design node's latched ``hybrid_design/push_status``; its ``structure/sensors`` subscription is the start
+    gate (the plant waits for it)."""
+
+    def __init__(self, namespace: str = "") -> None:
+        super().__init__("hybrid_testbed_recorder", namespace="/" + namespace.strip("/"))
+        self.namespace = namespace.strip("/")
+        self.qos = QoSProfile(depth=OBSERVER_DEPTH)
+        self.response: dict[int, tuple[list[float], list[float], list[float]]] = {}
+        self.ground: dict[int, float] = {}
+        self.commands: dict[int, list[float]] = {}
+        self.floor_forces: dict[int, list[float]] = {}
+        self.sensor_stamps: list[int] = []
+        self.floor_names: list[str] = []
+        self.actuator_names: list[str] = []
+        self.input_names: list[str] = []
+        self.last_stamp_ns = 0
+        self.push_status: dict[str, Any] | None = None
+        self.subs = [
+            self.create_subscription(JointState, contract.RESPONSE, self._on_response, self.qos),
+            self.create_subscription(AccelStamped, contract.GROUND_ACCELERATION, self._on_ground, self.qos),
+            self.create_subscription(JointState, contract.COMMAND, self._on_command, self.qos),
+            self.create_subscription(JointState, contract.FLOOR_FORCES, self._on_u, self.qos),
+        ]
+        self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
+        self.gate = None
+
+    @staticmethod
+    def _ns(msg: Any) -> int:
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    def _on_response(self, msg: Any) -> None:
+        k = self._ns(msg)
+        self.response[k] = (list(msg.position), list(msg.velocity), list(msg.effort))
+        self.floor_names = list(msg.name)
+        self.last_stamp_ns = max(self.last_stamp_ns, k)
+
+    def _on_ground(self, msg: Any) -> None:
+        self.ground[self._ns(msg)] = float(msg.accel.linear.x)
+
+    def _on_command(self, msg: Any) -> None:
+        self.commands[self._ns(msg)] = list(msg.effort)
+        self.actuator_names = list(msg.name)
+
+    def _on_u(self, msg: Any) -> None:
+        self.floor_forces[self._ns(msg)] = list(msg.effort)
+        self.input_names = list(msg.name)
+
+    def _on_sensors(self, msg: Any) -> None:
+        self.sensor_stamps.append(self._ns(msg))
+
+    def _on_push_status(self, msg: Any) -> None:
+        self.push_status = parse_push_status(msg.data)
+
+    def sim_time(self) -> float:
+        """Simulated seconds covered by the responses received so far."""
+        return self.last_stamp_ns * 1e-9 - (min(self.response) * 1e-9 if self.response else 0.0)
+
+    def open_gate(self) -> None:
+        """Subscribe ``structure/sensors``: the plant starts once it sees every expected subscriber."""
+        if self.gate is None:
+            self.gate = self.create_subscription(JointState, contract.SENSORS, self._on_sensors, self.qos)
+
+    def matched(self) -> bool:
+        """Every recording subscription has a publisher."""
+        return all(s.get_publisher_count() > 0 for s in self.subs)
+
+    def topic(self, name: str) -> str:
+        """The absolute name of a contract topic in this testbed's namespace."""
+        return contract.resolve(self.namespace, name)
+
+
+def parse_push_status(text: str) -> dict[str, Any] | None:
+    """The JSON of a ``PUSH_STATUS`` message, or None when it is not a JSON object with ``PUSH_STATUS_KEYS``."""
+    try:
+        status = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(status, dict) or any(k not in status for k in contract.PUSH_STATUS_KEYS):
+        return None
+    return status
+
+
+def _node_set(infos: Any, namespace: str) -> set[str]:
+    ns = "/" + namespace.strip("/")
+    return {i.node_name for i in infos if i.node_namespace == ns}
+
+
+def graph_ready(node: Observer, plant_node: str = contract.NODE_SIM,
+                record_topics: tuple[str, ...] = ()) -> tuple[bool, str]:
+    """Every endpoint of the run is in the graph (publishers/subscriptions by node name, in the observer's
+    namespace); returns (ok, missing).  ``plant_node``: ``structure_sim`` or ``testbed_bridge``; ``record_topics``:
+    contract topics ``hybrid_record`` must subscribe, each with a publisher in the graph."""
+    def pubs(topic: str) -> set[str]:
+        return _node_set(node.get_publishers_info_by_topic(node.topic(topic)), node.namespace)
+
+    def subs(topic: str) -> set[str]:
+        return _node_set(node.get_subscriptions_info_by_topic(node.topic(topic)), node.namespace)
+
+    P, C = plant_node, contract.NODE_CONTROLLER
+    need = [
+        (P in pubs(contract.SENSORS), f"{P} publisher {node.topic(contract.SENSORS)}"),
+        (P in pubs(contract.RESPONSE), f"{P} publisher {node.topic(contract.RESPONSE)}"),
+        (P in pubs(contract.GROUND_ACCELERATION), f"{P} publisher {node.topic(contract.GROUND_ACCELERATION)}"),
+        (P in subs(contract.COMMAND), f"{P} subscription {node.topic(contract.COMMAND)}"),
+        (C in subs(contract.SENSORS), f"{C} subscription {node.topic(contract.SENSORS)}"),
+        (C in pubs(contract.COMMAND), f"{C} publisher {node.topic(contract.COMMAND)}"),
+        (C in pubs(contract.FLOOR_FORCES), f"{C} publisher {node.topic(contract.FLOOR_FORCES)}"),
+        (node.matched(), "recorder subscriptions matched"),
+    ]
+    for topic in record_topics:
+        need.append((contract.NODE_RECORDER in subs(topic) and bool(pubs(topic)),
+                     f"{contract.NODE_RECORDER} subscription {node.topic(topic)} matched"))
+    missing = [what for ok, what in need if not ok]
+    return not missing, ", ".join(missing)

@@ -1,0 +1,143 @@
+"""The report of a testbed run: the JSON summary (``--json``, ``summary.json``) and the printed table."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hybrid_common.actuation import ActuatorMap
+from hybrid_common.design_io import Design
+from hybrid_common.errors import ExitCode
+
+from . import testbed_summary as tsum
+from .run import RunResult
+from .testbed_config import TestbedConfig
+
+
+@dataclass
+class ReportInput:
+    """Everything the report is made of."""
+
+    cfg: TestbedConfig
+    design: Design
+    design_path: Path
+    ground_motion: Any  # structure_sim.ground_motion.GroundMotion
+    ag: np.ndarray  # the sampled ground acceleration of the run
+    result: RunResult
+    workdir: Path
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.cfg.sample_rate
+
+
+def _ground_error(rec: tsum.RecordedRun | None, ag: np.ndarray) -> float | None:
+    """Largest difference between the recorded and the offline ground acceleration (model units)."""
+    if rec is None or rec.n != ag.size:
+        return None
+    ok = np.isfinite(rec.ground_accel)
+    return float(np.max(np.abs(rec.ground_accel[ok] - ag[ok]))) if ok.any() else None
+
+
+def _saturated_samples(rec: tsum.RecordedRun | None, design: Design) -> int | None:
+    """Samples with an actuator at its force limit."""
+    if rec is None or not rec.n:
+        return None
+    lim = ActuatorMap(design.model).max_story_force
+    s = rec.story_forces[np.all(np.isfinite(rec.story_forces), axis=1)]
+    return int(np.sum(np.any(np.abs(s) >= lim * (1 - 1e-9), axis=1)))
+
+
+def check_complete(ri: ReportInput) -> bool:
+    """Whether the recorded run holds every sample of every topic; adds the failures that say what is missing."""
+    rec, res, cfg = ri.result.recorded, ri.result, ri.cfg
+    if rec is not None and rec.n != ri.ag.size:
+        res.failures.append(f"recorded {rec.n} of {ri.ag.size} samples")
+    elif rec is not None and not rec.complete():
+        res.failures.append(f"messages missing: {rec.missing}")
+    if cfg.record and not res.recording:
+        res.failures.append(f"--record: no recording written to {cfg.record}")
+    return rec is not None and rec.n == ri.ag.size and rec.complete()
+
+
+def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
+    """``summary["run"]``: completeness, wall time, the plant's facts, the recording and the failures."""
+    rec, res = ri.result.recorded, ri.result
+    sim_s = (ri.ag.size - 1) * ri.dt
+    return {"complete": bool(complete), "recorded_samples": 0 if rec is None else rec.n,
+            "missing": {} if rec is None else rec.missing, "wall_s": res.wall_s,
+            "real_time_factor": float(sim_s / res.wall_s) if res.wall_s > 0 else None,
+            "ground_accel_max_error": _ground_error(rec, ri.ag),
+            "saturated_samples": _saturated_samples(rec, ri.design),
+            "exit_codes": res.exit_codes, **res.facts, "recording": res.recording or None, "failures": res.failures}
+
+
+def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: bool) -> dict[str, Any]:
+    """The machine-readable summary of the run (``--json``)."""
+    cfg, design, ag = ri.cfg, ri.design, ri.ag
+    return {
+        "config": cfg.name, "config_source": cfg.source, "model": design.model.name, "units": design.model.units,
+        "design": {"file": str(ri.design_path), "design_id": design.design_id, "mode": design.data.get("mode"),
+                   "gamma1": design.gamma1, "p": design.model.p_to_dict(design.p),
+                   "controller_states": int(design.controller.Ac.shape[0])},
+        "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))), **cfg.sim_ground_params()},
+        "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
+        "duration": float((ag.size - 1) * ri.dt),
+        "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
+        "run": run_section(ri, complete),
+    }
+
+
+def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[str, float]]) -> None:
+    """The human-readable report on stdout."""
+    cfg, design, res = ri.cfg, ri.design, ri.result
+    print(f"{design.model.name}: {ri.ground_motion.name}, PGA {summary['ground_motion']['pga']:.4g} "
+          f"{'m/s^2' if design.model.units == 'SI' else '(normalised)'}, {summary['duration']:g} s at "
+          f"{cfg.sample_rate:g} Hz; design {design.design_id} ({design.data.get('mode')}, gamma1 "
+          f"{design.gamma1:g})")
+    print(tsum.format_table(rows, design.model.units))
+    rtf = summary["run"]["real_time_factor"]
+    print(f"hybrid row: recorded ROS run ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
+          f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
+          if rtf else "")
+    if res.recording:
+        print(f"recording: {res.recording} (MCAP; hybrid-record)")
+
+
+def write_outputs(ri: ReportInput, summary: dict[str, Any]) -> None:
+    """``--out``: the recorded run (NPZ, CSV) and ``summary.json``."""
+    rec = ri.result.recorded
+    if rec is not None:
+        npz, csvp = rec.save(ri.workdir)
+        summary["run"]["files"] = {"npz": str(npz), "csv": str(csvp)}
+    (ri.workdir / "summary.json").write_text(json.dumps(tsum.to_jsonable(summary), indent=2))
+
+
+def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str], None]) -> int:
+    """Print (and with ``write_files`` write) the report; returns the exit code."""
+    res, cfg = ri.result, ri.cfg
+    if res.interrupted:
+        log("run interrupted; no summary" + (f"; recording (up to the interruption) written to {res.recording}"
+                                             if res.recording else ""))
+        return ExitCode.OK
+    complete = check_complete(ri)
+    if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
+        log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
+    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded)
+    summary = build_summary(ri, rows, complete)
+    if write_files:
+        write_outputs(ri, summary)
+    if as_json:
+        print(tsum.dumps(summary))
+    else:
+        print_table(ri, summary, rows)
+    if res.recording:
+        log(f"recording written to {res.recording}")
+    for f in res.failures:
+        print(f"hybrid-testbed: {f}", file=sys.stderr)
+    return ExitCode.RUNTIME if res.failures or not complete else ExitCode.OK

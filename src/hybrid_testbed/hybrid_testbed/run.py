@@ -1,0 +1,393 @@
+"""One testbed run: start the children, wait for the graph, open the start gate, follow the run, stop everything.
+
+:func:`run_testbed` returns a :class:`RunResult`; a stop signal (SIGINT, SIGTERM, SIGHUP) while the nodes run only
+sets a flag (:mod:`hybrid_testbed.graph`), and the run is then cleaned up and marked ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import yaml
+from hybrid_common.design_io import Design
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from hybrid_common import contract
+
+from . import facts as run_facts
+from . import testbed_summary as tsum
+from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports
+from .graph import Interrupted, Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
+from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
+from .recording import RecordingError, read_messages
+from .testbed_config import TestbedConfig
+
+NODE_SIM = contract.NODE_SIM
+NODE_BRIDGE = contract.NODE_BRIDGE
+NODE_CTRL = contract.NODE_CONTROLLER
+NODE_RECORD = contract.NODE_RECORDER
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@dataclass
+class RunResult:
+    """What a run left: the recorded hybrid run, wall time (s), exit codes, failures and the plant's facts."""
+
+    recorded: tsum.RecordedRun | None
+    wall_s: float
+    exit_codes: dict[str, int | None]
+    failures: list[str]
+    interrupted: bool
+    facts: dict[str, Any]
+    recording: str = ""  # the MCAP file written by hybrid-record ('' = none)
+    signum: int = 0  # the stop signal of an interrupted run
+
+
+@dataclass
+class _Exes:
+    controller: str
+    plant: dict[str, str]
+    design: str | None
+    record: str | None
+
+
+@dataclass
+class _Children:
+    all: list[Child] = field(default_factory=list)
+    plant: list[Child] = field(default_factory=list)  # [sim] or [fake_daq, bridge]
+    source: Child | None = None  # the child that ends the record (sim / fake DAQ)
+    ctrl: Child | None = None
+    dnode: Child | None = None
+    rec: Child | None = None
+
+
+def _find_exes(cfg: TestbedConfig, use_design_node: str) -> _Exes:
+    ctrl = find_exe("active-controller")
+    names = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
+    plant = {name: find_exe(name) for name in names}
+    missing = [name for name, exe in plant.items() if not exe] + ([] if ctrl else ["active-controller"])
+    if missing:
+        raise ChildFailed(f"console scripts {' / '.join(missing)} not found (pip install -e src/...)")
+    design = find_exe("hybrid-design-node") if use_design_node != "off" else None
+    if use_design_node == "on" and not design:
+        raise ChildFailed("--design-node on: console script hybrid-design-node not found")
+    record = None
+    if cfg.record:
+        record = find_exe("hybrid-record")
+        if not record:
+            raise ChildFailed("--record: console script hybrid-record not found (pip install -e src/hybrid_testbed)")
+    return _Exes(ctrl, plant, design, record)  # type: ignore[arg-type]
+
+
+class TestbedRun:
+    """The state of one run; :meth:`run` does it all."""
+
+    __test__ = False  # not a pytest test class
+
+    def __init__(self, cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
+                 workdir: Path, log: Callable[[str], None] = print, use_design_node: str = "auto",
+                 progress: bool = True) -> None:
+        self.cfg, self.design_path, self.design, self.n_samples = cfg, design_path, design, n_samples
+        self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
+        self.use_design_node = use_design_node
+        self.log_dir = workdir / "logs"
+        self.bridge_mode = cfg.plant == "bridge"
+        self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
+        self.record_topics: tuple[str, ...] = tuple(RECORD_TOPICS) if cfg.record else ()
+        self.kids = _Children()
+        self.failures: list[str] = []
+        self.interrupted = False
+        self.signum = 0
+        self.recorder_lost = False
+        self.observer: Observer | None = None
+        self.ros_started = False
+        self.executor: SingleThreadedExecutor | None = None
+        self.t_start = time.monotonic()
+        self.t_run: float | None = None
+
+    # -- children ------------------------------------------------------------------------------
+
+    def _child(self, name: str, exe: str, params: dict[str, Any], argv: list[str] | None = None) -> Child:
+        return Child(name, exe, params, self.env, self.log_dir, argv=argv)
+
+    @property
+    def sim_clock(self) -> bool:
+        """The nodes run on the simulation clock (lock-step, or a free-running sim off real time)."""
+        return self.cfg.lockstep or self.cfg.real_time_factor != 1.0
+
+    def _n_wait(self) -> int:
+        # subscribers on structure/sensors before the plant starts: the controller, the launcher's start gate and
+        # hybrid-record (which subscribes structure/sensors too)
+        return 2 + (1 if self.cfg.record else 0)
+
+    def _start_bridge_plant(self, exes: _Exes) -> None:
+        cfg = self.cfg
+        model_path = self.log_dir / "fake_daq_model.yaml"
+        model_path.write_text(yaml.safe_dump(self.design.model.to_dict(), sort_keys=False))
+        bridge_port, daq_port = free_udp_ports(2)
+        params: dict[str, Any] = {
+            "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
+            "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
+            "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
+            "lockstep": bool(cfg.lockstep)}
+        if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
+            params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
+        bridge = self._child(NODE_BRIDGE, exes.plant["testbed-bridge"], params)
+        daq = self._child("fake_daq", exes.plant["fake-daq"], {},
+                          argv=fake_daq_argv(cfg, self.design, model_path, daq_port, bridge_port))
+        self.kids.plant, self.kids.source = [daq, bridge], daq  # the fake DAQ is stopped after the bridge
+
+    def _start_sim_plant(self, exes: _Exes) -> None:
+        cfg = self.cfg
+        params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
+                                  **cfg.sim_ground_params(), "exit_on_end": True,
+                                  "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0}
+        if cfg.lockstep:
+            params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
+        elif cfg.real_time_factor != 1.0:
+            params.update(clock="sim", real_time_factor=float(cfg.real_time_factor))
+        sim = self._child(NODE_SIM, exes.plant["structure-sim"], params)
+        self.kids.plant, self.kids.source = [sim], sim
+
+    def _start_controller(self, exes: _Exes) -> None:
+        params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
+                                  "discretisation": self.cfg.discretisation}
+        if self.sim_clock:
+            params["use_sim_time"] = True  # staleness is judged on the simulation clock
+        self.kids.ctrl = self._child("active_controller", exes.controller, params)
+        self.kids.all.append(self.kids.ctrl)
+
+    def _start_design_node(self, exes: _Exes) -> None:
+        if not exes.design:
+            return
+        params: dict[str, Any] = {"design_file": str(self.design_path)}
+        if self.bridge_mode:  # with the bridge there is no structure_sim: the fake DAQ has the design's p already
+            params["push_to_sim"] = ""
+        self.kids.dnode = self._child("hybrid_design_node", exes.design, params)
+        self.kids.all.append(self.kids.dnode)
+
+    def start_children(self) -> None:
+        """hybrid-record (stopped last, so started first), the plant, the controller, the design node."""
+        exes = _find_exes(self.cfg, self.use_design_node)
+        if self.cfg.record:
+            # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
+            self.kids.rec = self._child("hybrid_record", exes.record, {"output": self.cfg.record, "queue_depth": 2000})
+            self.kids.all.append(self.kids.rec)
+        (self._start_bridge_plant if self.bridge_mode else self._start_sim_plant)(exes)
+        self.kids.all += self.kids.plant
+        self._start_controller(exes)
+        self._start_design_node(exes)
+        dnode = self.kids.dnode
+        started = ", ".join(f"{c.args[0].rsplit('/', 1)[-1]} (pid {c.pid})" for c in self.kids.all if c is not dnode)
+        self.log(f"started {started}"
+                 + (f", hybrid-design-node (pid {dnode.pid})" if dnode else " (no hybrid-design-node installed: p and "
+                    "K from the design file)") + f"; plant {self.cfg.plant}; logs in {self.log_dir}")
+
+    def check_children(self, phase: str) -> None:
+        """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
+        a recorder lost during the run is a failure of the recording only."""
+        k = self.kids
+        for c in k.all:
+            rc = c.poll()
+            if rc is None or (c is k.source and phase == "run") or (c is k.dnode and rc == 0):
+                continue
+            if c is k.rec and phase == "run":
+                if not self.recorder_lost:  # the run goes on; the recording ends there (the file stays readable)
+                    self.recorder_lost = True
+                    self.failures.append(f"hybrid_record exited with code {rc} during the run: the recording "
+                                         f"{self.cfg.record} ends there:\n{c.tail()}")
+                    self.log(f"warning: hybrid-record exited with code {rc}; the run continues without it")
+                continue
+            raise ChildFailed(f"{c.name} exited with code {rc} during {phase}:\n{c.tail()}")
+
+    # -- start-up ------------------------------------------------------------------------------
+
+    def start_ros(self) -> None:
+        """rclpy (no signal handlers of its own), the observer and its executor."""
+        self.ros_started = True
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.observer = Observer()
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.observer)
+
+    def wait_graph(self, deadline: float) -> None:
+        """Spin until every endpoint of the run is in the graph."""
+        while True:
+            spin_once(self.executor, 0.05)
+            self.check_children("start-up")
+            ok, missing = graph_ready(self.observer, plant_node=self.plant_node, record_topics=self.record_topics)
+            if ok:
+                return
+            if time.monotonic() > deadline:
+                raise ChildFailed(f"start-up: not ready after {self.cfg.startup_timeout:g} s, missing: {missing}")
+
+    def wait_design_node(self, deadline: float) -> None:
+        """With a design node: wait until its log reports both start-up pushes (p to the sim, K to the controller)
+        accepted, so that its pushes land before the first sample (a K switch mid-run would change the trajectory).
+        Bridge plant (``push_to_sim:=''``): only the K push."""
+        dnode, push_p = self.kids.dnode, not self.bridge_mode
+        while time.monotonic() < deadline:
+            spin_once(self.executor, 0.05)
+            if dnode.poll() not in (None, 0):
+                raise ChildFailed(f"hybrid_design_node exited with code {dnode.poll()}:\n{dnode.tail()}")
+            bad, done = run_facts.design_log_pushes(dnode.log_path.read_text(errors="replace"), push_p)
+            if bad:
+                raise ChildFailed(f"hybrid_design_node: {bad}")
+            if done:
+                self.log("design node pushed " + ("p to the sim and " if push_p else "")
+                         + "K to the controller (accepted)")
+                return
+        raise ChildFailed(f"start-up: the design node did not report its pushes:\n{dnode.tail()}")
+
+    # -- the run -------------------------------------------------------------------------------
+
+    def _run_limit(self) -> float:
+        cfg = self.cfg
+        sim_dur = (self.n_samples - 1) / cfg.sample_rate
+        return cfg.run_timeout or (60.0 + (sim_dur / cfg.real_time_factor if not cfg.lockstep else 0.0)
+                                   + self.n_samples * 0.05)
+
+    def follow_run(self) -> None:
+        """Spin until the plant ends the record (progress every 5 s); fail after the run timeout."""
+        cfg, obs, source = self.cfg, self.observer, self.kids.source
+        self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; running {self.n_samples} samples "
+                 f"({(self.n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)"
+                 + (f"; recording to {cfg.record}" if cfg.record else ""))
+        self.t_run = time.monotonic()
+        sim_dur, limit = (self.n_samples - 1) / cfg.sample_rate, self._run_limit()
+        last_progress = time.monotonic()
+        while source.poll() is None:
+            spin_once(self.executor, 0.05)
+            self.check_children("run")
+            now = time.monotonic()
+            if now - self.t_run > limit:
+                raise ChildFailed(f"run: not finished after {limit:g} wall s")
+            if self.progress and now - last_progress > 5.0:
+                last_progress = now
+                t_sim = obs.sim_time()
+                self.log(f"  t = {t_sim:.2f} / {sim_dur:g} s ({len(obs.response)} samples, "
+                         f"{t_sim / (now - self.t_run):.2f} x real time)")
+        spin_for(self.executor, 0.5)  # the last reliable messages
+        self.check_children("run")
+        if source.poll() != 0:
+            self.failures.append(f"{source.name} exited with code {source.poll()}:\n{source.tail()}")
+
+    def _steps(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.start_children()
+        self.start_ros()
+        deadline = time.monotonic() + self.cfg.startup_timeout
+        self.wait_graph(deadline)
+        if self.kids.dnode is not None:
+            self.wait_design_node(deadline)
+        spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
+        self.observer.open_gate()
+        self.follow_run()
+
+    # -- stop ----------------------------------------------------------------------------------
+
+    def _wait_recording(self, timeout: float = 15.0) -> None:
+        """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds as many
+        ``/structure/response`` messages as the launcher received (it may lag behind the run), at most ``timeout``
+        s."""
+        path, expected, rec = self.cfg.record, len(self.observer.response), self.kids.rec
+        end = time.monotonic() + timeout
+        n = 0
+        while rec.poll() is None:
+            try:
+                n = len(read_messages(path, ["/structure/response"], decode=False).messages)
+            except (RecordingError, OSError, ValueError):
+                n = 0
+            if n >= expected or time.monotonic() > end:
+                break
+            time.sleep(0.25)  # the recorder flushes every 0.25 s
+        if n < expected:
+            self.log(f"warning: hybrid-record has {n} of {expected} /structure/response messages in {path} when "
+                     "stopped")
+
+    def stop_children(self) -> dict[str, int | None]:
+        """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
+        codes: dict[str, int | None] = {}
+        for c in reversed(self.kids.all):
+            was_dead = c.poll() is not None
+            if c is self.kids.rec and not was_dead and not self.interrupted and self.observer is not None:
+                self._wait_recording()
+            codes[c.name] = c.stop()
+            if c.stopped_by_us and codes[c.name] not in (0, -signal.SIGINT):
+                self.failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
+            elif c is self.kids.rec and was_dead and not self.recorder_lost and codes[c.name] != 0:
+                self.failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
+        return codes
+
+    def stop_ros(self) -> None:
+        """Shut the observer and rclpy down."""
+        if self.executor is not None:
+            self.executor.shutdown()
+        if self.observer is not None:
+            self.observer.destroy_node()
+        if self.ros_started:
+            rclpy.try_shutdown()
+
+    # -- results -------------------------------------------------------------------------------
+
+    def facts(self) -> dict[str, Any]:
+        """The plant's counters (samples, lock-step timeouts, commands)."""
+        plant = self.kids.plant
+        if self.bridge_mode and len(plant) == 2:
+            return run_facts.bridge_log_facts(plant[0].log_path.read_text(errors="replace"),
+                                              plant[1].log_path.read_text(errors="replace"))
+        if plant:
+            return run_facts.sim_log_facts(plant[0].log_path.read_text(errors="replace"))
+        return {}
+
+    def recorded(self) -> tsum.RecordedRun | None:
+        """The hybrid run as the observer received it."""
+        obs = self.observer
+        if obs is None:
+            return None
+        stamps = sorted(set(obs.sensor_stamps) | set(obs.response))
+        m = self.design.model
+        return tsum.assemble_run(
+            [s * 1e-9 for s in stamps], obs.response, obs.ground, obs.commands, obs.floor_forces,
+            m.n_floors, len(m.actuators), len(m.control_floors),
+            obs.floor_names or [f"floor_{i}" for i in range(1, m.n_floors + 1)],
+            obs.actuator_names or [a.name for a in m.actuators], obs.input_names or m.input_names)
+
+    def run(self) -> RunResult:
+        """Start, run, stop; never raises for a failed child or a stop signal (see :class:`RunResult`)."""
+        clear_stop()
+        old = {sig: signal.signal(sig, request_stop) for sig in STOP_SIGNALS}
+        codes: dict[str, int | None] = {}
+        try:
+            self._steps()
+        except (KeyboardInterrupt, ExternalShutdownException) as exc:
+            self.interrupted = True
+            self.signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+            self.log("interrupted: stopping the nodes")
+        except ChildFailed as exc:
+            self.failures.append(str(exc))
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the clean-up short
+                signal.signal(sig, signal.SIG_IGN)
+            wall = time.monotonic() - (self.t_run or self.t_start)
+            codes = self.stop_children()
+            self.stop_ros()
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+        recording = self.cfg.record if self.kids.rec is not None and Path(self.cfg.record).is_file() else ""
+        return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, self.facts(), recording,
+                         self.signum)
+
+
+def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
+                workdir: Path, log: Callable[[str], None] = print, use_design_node: str = "auto",
+                progress: bool = True) -> RunResult:
+    """Start the children, record the run, stop everything.  Catches Ctrl-C (``interrupted``)."""
+    return TestbedRun(cfg, design_path, design, n_samples, env, workdir, log, use_design_node, progress).run()

@@ -1,0 +1,202 @@
+"""Testbed configs of ``hybrid-testbed``: built-in ``data/testbed/*.yaml`` or a YAML file, and the command-line
+overrides.  ROS-free; every invalid field raises :class:`ConfigError` naming the field and the allowed range."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+
+DEFAULT_CONFIG = "lu-skelton-5story"
+PLANTS = ("sim", "bridge")
+PLANT_ENV = "HYBRID_TESTBED_PLANT"
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
+
+
+class ConfigError(ValueError):
+    """Invalid testbed config or arguments; the message names the field."""
+
+
+def builtin_configs() -> list[str]:
+    """Names of the built-in testbed configs."""
+    root = resources.files("hybrid_testbed") / "data" / "testbed"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+@dataclass
+class TestbedConfig:
+    """A testbed run.  Units are the model's (SI: s, Hz, m/s^2; ``pga_g`` in g)."""
+
+    name: str
+    model: str
+    design_file: str = ""
+    design_mode: str = "hybrid"
+    gamma1: float = 10.0
+    ground_motion: dict[str, Any] = field(default_factory=dict)
+    sample_rate: float = DEFAULT_SAMPLE_RATE_HZ
+    lockstep: bool = True
+    lockstep_timeout: float = 2.0
+    real_time_factor: float = 1.0
+    discretisation: str = "zoh"
+    startup_timeout: float = 60.0
+    run_timeout: float = 0.0  # wall s; 0 = automatic
+    plant: str = "sim"  # sim | bridge (fake DAQ behind testbed-bridge)
+    record: str = ""  # MCAP path written by hybrid-record; '' = no recording
+    source: str = ""
+
+    def ground_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`structure_sim.ground_motion.make_ground_motion` (same as the sim's)."""
+        g = self.ground_motion
+        pga = float(g.get("pga", 0.0) or 0.0)
+        pga_g = float(g.get("pga_g", 0.0) or 0.0)
+        if pga_g > 0:
+            pga = pga_g * G_STD
+        return {"dt": 1.0 / self.sample_rate, "duration": float(g.get("duration", 0.0) or 0.0),
+                "pga": pga if pga > 0 else None, "time_scale": float(g.get("time_scale", 1.0)),
+                "component": str(g.get("component", "hor1")), "seed": int(g.get("seed", 0)),
+                "path": str(g.get("file", "")), "file_units": str(g.get("file_units", "m/s^2"))}
+
+    def sim_ground_params(self) -> dict[str, Any]:
+        g = self.ground_motion
+        out: dict[str, Any] = {"ground_motion": str(g.get("kind", "el_centro")),
+                               "component": str(g.get("component", "hor1")),
+                               "time_scale": float(g.get("time_scale", 1.0)),
+                               "duration": float(g.get("duration", 0.0) or 0.0), "seed": int(g.get("seed", 0))}
+        if g.get("pga_g"):
+            out["pga_g"] = float(g["pga_g"])
+        elif g.get("pga"):
+            out["pga"] = float(g["pga"])
+        if g.get("file"):
+            out["ground_motion_file"] = str(g["file"])
+            out["file_units"] = str(g.get("file_units", "m/s^2"))
+        return out
+
+
+def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: expected a number, got {v!r}") from None
+    if not math.isfinite(f) or f < 0 or (f == 0 and not allow_zero):
+        raise ConfigError(f"{where}: must be a finite number {'>=' if allow_zero else '>'} 0, got {v!r}")
+    return f
+
+
+def load_config(name_or_path: str) -> TestbedConfig:
+    """A built-in config by name or a YAML file (see ``hybrid_design/data/testbed/*.yaml``)."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"config: file {name_or_path!r} does not exist")
+        text, src, base = path.read_text(), str(path), path.resolve().parent
+    else:
+        res = resources.files("hybrid_testbed") / "data" / "testbed" / f"{name_or_path}.yaml"
+        if not res.is_file():
+            raise ConfigError(f"config: {name_or_path!r} is neither a file nor a built-in config ({builtin_configs()})")
+        text, src, base = res.read_text(), f"built-in {name_or_path}", Path.cwd()
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config {src}: cannot parse: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {src}: expected a mapping")
+    design = data.get("design", {}) or {}
+    if isinstance(design, str):
+        design = {"file": design}
+    if not isinstance(design, dict):
+        raise ConfigError("design: expected {file: path} or {mode, gamma1}")
+    dfile = str(design.get("file", "") or "")
+    if dfile and not Path(dfile).is_absolute():
+        dfile = str(base / dfile)
+    gm = data.get("ground_motion", {}) or {}
+    if not isinstance(gm, dict):
+        raise ConfigError("ground_motion: expected a mapping {kind, component, pga|pga_g, time_scale, duration}")
+    cfg = TestbedConfig(
+        name=str(data.get("name", path.stem)), model=str(data.get("model", "lu-skelton-5story")),
+        design_file=dfile, design_mode=str(design.get("mode", "hybrid")),
+        gamma1=_pos(design.get("gamma1", 10.0), "design.gamma1"), ground_motion=dict(gm),
+        sample_rate=_pos(data.get("sample_rate", DEFAULT_SAMPLE_RATE_HZ), "sample_rate"),
+        lockstep=bool(data.get("lockstep", True)),
+        lockstep_timeout=_pos(data.get("lockstep_timeout", 2.0), "lockstep_timeout"),
+        real_time_factor=_pos(data.get("real_time_factor", 1.0), "real_time_factor"),
+        discretisation=str(data.get("discretisation", "zoh")),
+        startup_timeout=_pos(data.get("startup_timeout", 60.0), "startup_timeout"),
+        run_timeout=_pos(data.get("run_timeout", 0.0), "run_timeout", allow_zero=True),
+        plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""), source=src)
+    if cfg.record and not Path(cfg.record).is_absolute():
+        cfg.record = str(base / cfg.record)
+    validate_config(cfg)
+    return cfg
+
+
+def validate_config(cfg: TestbedConfig) -> None:
+    """Raise :class:`ConfigError` for an invalid field of ``cfg``."""
+    if cfg.design_mode not in ("active", "passive", "hybrid"):
+        raise ConfigError(f"design.mode: must be active, passive or hybrid, got {cfg.design_mode!r}")
+    if cfg.discretisation not in ("zoh", "tustin"):
+        raise ConfigError(f"discretisation: must be zoh or tustin, got {cfg.discretisation!r}")
+    if cfg.plant not in PLANTS:
+        raise ConfigError(f"plant: must be sim or bridge, got {cfg.plant!r}")
+    if cfg.record:
+        if not cfg.record.endswith(".mcap"):
+            raise ConfigError(f"record: expected a FILE.mcap path, got {cfg.record!r}")
+        if Path(cfg.record).is_dir():
+            raise ConfigError(f"record: {cfg.record!r} is a directory, expected a FILE.mcap path")
+    g = cfg.ground_motion
+    for key in ("pga", "pga_g", "duration"):
+        if key in g and g[key] is not None:
+            _pos(g[key], f"ground_motion.{key}", allow_zero=True)
+    if "time_scale" in g:
+        _pos(g["time_scale"], "ground_motion.time_scale")
+    if g.get("pga") and g.get("pga_g"):
+        raise ConfigError("ground_motion: give pga or pga_g, not both")
+
+
+def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConfig:
+    """``cfg`` with the command-line options (and ``$HYBRID_TESTBED_PLANT``) applied, validated."""
+    if args.model:
+        cfg.model = args.model
+    if args.design:
+        cfg.design_file = str(Path(args.design).resolve())
+    if args.mode:
+        cfg.design_mode, cfg.design_file = args.mode, ""
+    if args.gamma1 is not None:
+        cfg.gamma1 = _pos(args.gamma1, "--gamma1")
+        if not args.design:
+            cfg.design_file = ""
+    if args.ground_motion:
+        cfg.ground_motion["kind"] = args.ground_motion
+    if args.pga is not None:
+        cfg.ground_motion["pga"] = _pos(args.pga, "--pga", allow_zero=True)
+        cfg.ground_motion.pop("pga_g", None)
+    if args.pga_g is not None:
+        cfg.ground_motion["pga_g"] = _pos(args.pga_g, "--pga-g", allow_zero=True)
+        cfg.ground_motion.pop("pga", None)
+    if args.time_scale is not None:
+        cfg.ground_motion["time_scale"] = _pos(args.time_scale, "--time-scale")
+    if args.duration is not None:
+        cfg.ground_motion["duration"] = _pos(args.duration, "--duration", allow_zero=True)
+    if args.sample_rate is not None:
+        cfg.sample_rate = _pos(args.sample_rate, "--sample-rate")
+    if args.no_lockstep:
+        cfg.lockstep = False
+    if args.real_time_factor is not None:
+        cfg.real_time_factor = _pos(args.real_time_factor, "--real-time-factor")
+    env_plant = os.environ.get(PLANT_ENV, "").strip()
+    if args.plant:
+        cfg.plant = args.plant
+    elif env_plant:
+        if env_plant not in PLANTS:
+            raise ConfigError(f"{PLANT_ENV}: must be sim or bridge, got {env_plant!r}")
+        cfg.plant = env_plant
+    if args.record:
+        cfg.record = str(Path(args.record).resolve())
+    validate_config(cfg)
+    return cfg

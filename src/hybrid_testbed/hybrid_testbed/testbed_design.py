@@ -1,0 +1,104 @@
+"""The design of a testbed run: the config's design file, or one computed with the design engine as a library
+(:mod:`hybrid_design.engine`, written with :mod:`hybrid_design.report` and :func:`hybrid_common.design_io.save_design`)
+and cached under ``$HYBRID_TESTBED_CACHE`` (default ``$XDG_CACHE_HOME/hybrid-testbed``)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from hybrid_common.design_io import load_design, save_design
+from hybrid_common.model import BuildingModel, ModelError, load_model
+from hybrid_design.engine import DesignResult, InfeasibleGammaError, design_active, design_hybrid, design_passive
+from hybrid_design.report import summary_dict, write_ros_params
+
+from .testbed_config import ConfigError, TestbedConfig
+
+#: The engine's settings for a testbed design (those of ``hybrid-design``'s defaults).
+SOLVER = "CLARABEL"
+MAX_ITER = 200
+
+
+def cache_dir() -> Path:
+    """Directory of the cached designs."""
+    root = os.environ.get("HYBRID_TESTBED_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "hybrid-testbed")
+    return Path(root)
+
+
+def cache_path(model: BuildingModel, mode: str, gamma1: float) -> Path:
+    """The cache file of a design of ``model`` in ``mode`` at ``gamma1`` (keyed by the model's content)."""
+    key = hashlib.sha256(json.dumps({"model": model.to_dict(), "mode": mode, "gamma1": gamma1},
+                                    sort_keys=True).encode()).hexdigest()[:16]
+    return cache_dir() / f"{model.name}-{mode}-g{gamma1:g}-{key}.yaml"
+
+
+def compute_design(model: BuildingModel, mode: str, gamma1: float) -> DesignResult:
+    """One design in ``mode`` (active at the bare ``p``, passive, or the accelerated hybrid iteration)."""
+    if mode == "active":
+        return design_active(model, gamma1, None, solver=SOLVER)
+    if mode == "passive":
+        return design_passive(model, gamma1)
+    return design_hybrid(model, gamma1, None, solver=SOLVER, max_iter=MAX_ITER, accelerate=True, progress=None)
+
+
+def write_design(result: DesignResult, out: Path) -> None:
+    """The design file ``out`` and its ROS parameter file ``<stem>.params.yaml`` beside it (no plots).
+
+    Raises :class:`InfeasibleGammaError` for a passive design that needs control."""
+    summary = summary_dict(result)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_design(out, summary, result.model, result.history)
+    write_ros_params(out.with_name(out.stem + ".params.yaml"), summary, out)
+    for note in summary.get("notes", []):
+        print(f"hybrid-design: note: {note}", file=sys.stderr)
+    if result.mode == "passive" and summary.get("control_required"):
+        raise InfeasibleGammaError(
+            f"design: control is required: no passive design in the box meets gamma1 = {result.gamma1:g}; the "
+            f"smallest gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g}",
+            float(summary["gamma1_passive_min"]))
+
+
+def _cached(path: Path, log: Callable[[str], None]) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        load_design(path)
+    except (ModelError, OSError, KeyError, ValueError):
+        return False
+    log(f"design: cached {path}")
+    return True
+
+
+def _store(out: Path, cached: Path) -> None:
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cached.with_suffix(f".tmp{os.getpid()}")
+        shutil.copyfile(out, tmp)
+        os.replace(tmp, cached)
+    except OSError:
+        pass
+
+
+def ensure_design(cfg: TestbedConfig, workdir: Path, use_cache: bool = True,
+                  log: Callable[[str], None] = print) -> Path:
+    """Path of the design file: the configured file, or one computed with the design engine (cached)."""
+    if cfg.design_file:
+        if not Path(cfg.design_file).is_file():
+            raise ConfigError(f"design file {cfg.design_file!r} does not exist")
+        return Path(cfg.design_file)
+    model = load_model(cfg.model)
+    cached = cache_path(model, cfg.design_mode, cfg.gamma1)
+    if use_cache and _cached(cached, log):
+        return cached
+    out = workdir / "design.yaml"
+    log(f"design: computing {cfg.design_mode} design of {model.name} for gamma1 = {cfg.gamma1:g} ...")
+    write_design(compute_design(model, cfg.design_mode, cfg.gamma1), out)
+    if use_cache:
+        _store(out, cached)
+    return out
