@@ -1,11 +1,133 @@
-"""Facts of a finished run, read from what the children wrote."""
+"""Facts of a run, read from what the children publish or write (never from their logs).
+
+* the design node's latched push status (``hybrid_common.contract.PUSH_STATUS``, JSON ``PUSH_STATUS_KEYS``):
+  :func:`push_outcome`;
+* the plant summary files (``summary_file`` of ``structure_sim`` / ``testbed_bridge``, ``--summary-file`` of
+  ``fake-daq``; JSON with ``PLANT_SUMMARY_KEYS`` and ``realtime``: ``REALTIME_KEYS``): :func:`sim_facts`,
+  :func:`bridge_facts`, :func:`realtime_facts`;
+* the controller summary file (``summary_file`` of ``active_controller``: ``latency_us {p50, p99, max}``,
+  ``cpu_percent``): :func:`controller_facts`.
+
+All ROS-free; a missing or malformed file gives no facts (the caller says so), never an exception.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import re
+from pathlib import Path
 from typing import Any
+
+from hybrid_common import contract
+
+#: Push states of a target that end a push without success.
+PUSH_FAILED = ("rejected", "unavailable")
+
+
+def read_json(path: str | Path) -> dict[str, Any] | None:
+    """The JSON object in ``path``, or None when the file is missing, unreadable or not a JSON object."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def push_outcome(status: dict[str, Any] | None, design_id: str, push_p: bool = True) -> tuple[str, bool]:
+    """(error, done) of the design node's start-up push of ``design_id`` from its push status.
+
+    ``done``: K (and, with ``push_p``, p) accepted; ``error``: a target rejected or unavailable, or -- once the
+    status is complete -- a needed target skipped.  A status of another design (an older push) is neither."""
+    if not status or str(status.get("design_id")) != design_id:
+        return "", False
+    targets = status.get("targets") or {}
+    needed = ("p", "K") if push_p else ("K",)
+    for what in ("p", "K"):
+        t = targets.get(what) or {}
+        state, node, reason = str(t.get("state", "")), str(t.get("node", "")), str(t.get("reason", ""))
+        failed = state in PUSH_FAILED or (bool(status.get("complete")) and what in needed and state != "accepted")
+        if what in needed and failed:
+            return (f"push of design {design_id} ({what}) to {node or '?'}: {state or 'no answer'}"
+                    + (f" ({reason})" if reason else "")), False
+    done = bool(status.get("complete")) and all((targets.get(w) or {}).get("state") == "accepted" for w in needed)
+    return "", done
+
+
+def _int(d: dict[str, Any] | None, *keys: str) -> int | None:
+    """``d[k0][k1]...`` as an int, or None when absent or not a number."""
+    v: Any = d
+    for k in keys:
+        if not isinstance(v, dict) or k not in v:
+            return None
+        v = v[k]
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def _drop_none(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if v is not None}
+
+
+def sim_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
+    """The run's counters from the sim's summary file: ``sim_samples``, ``lockstep_timeouts``,
+    ``commands_accepted`` / ``_malformed`` / ``_clipped``, ``watchdog_episodes``, ``watchdog_zero_force_samples``."""
+    return _drop_none({
+        "sim_samples": _int(summary, "samples"), "lockstep_timeouts": _int(summary, "lockstep_timeouts"),
+        "commands_accepted": _int(summary, "commands", "accepted"),
+        "commands_malformed": _int(summary, "commands", "malformed"),
+        "commands_clipped": _int(summary, "commands", "clipped"),
+        "watchdog_episodes": _int(summary, "watchdog", "episodes"),
+        "watchdog_zero_force_samples": _int(summary, "watchdog", "samples_zero_force")})
+
+
+def bridge_facts(daq: dict[str, Any] | None, bridge: dict[str, Any] | None) -> dict[str, Any]:
+    """The facts of :func:`sim_facts` for the bridge plant: samples, lock-step timeouts and the watchdog from the
+    fake DAQ (where the force is applied), the command counters from the bridge."""
+    out = sim_facts(daq)
+    for key in ("commands_accepted", "commands_malformed", "commands_clipped"):
+        out.pop(key, None)
+    out.update(_drop_none({"commands_accepted": _int(bridge, "commands", "accepted"),
+                           "commands_malformed": _int(bridge, "commands", "malformed"),
+                           "commands_clipped": _int(bridge, "commands", "clipped")}))
+    return out
+
+
+def _finite(v: Any) -> float | int | None:
+    """A finite number (an int stays an int), else None."""
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def realtime_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
+    """``REALTIME_KEYS`` of the plant summary's ``realtime`` (absent keys: None)."""
+    rt = (summary or {}).get("realtime")
+    rt = rt if isinstance(rt, dict) else {}
+    return {k: _finite(rt.get(k)) for k in contract.REALTIME_KEYS}
+
+
+def controller_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
+    """``controller_latency_us {p50, p99, max}`` and ``controller_cpu_percent`` of the controller summary."""
+    lat = (summary or {}).get("latency_us")
+    lat = lat if isinstance(lat, dict) else {}
+    return {"controller_latency_us": {k: _finite(lat.get(k)) for k in ("p50", "p99", "max")},
+            "controller_cpu_percent": _finite((summary or {}).get("cpu_percent"))}
+
+
+# ----------------------------------------------------------------------------------------------
+# Interim: facts from the children's logs, until the nodes publish the push status and write the summary files
+# (branches nodes and simside); removed once those are merged.
+# ----------------------------------------------------------------------------------------------
 
 
 def bridge_log_facts(daq_text: str, bridge_text: str) -> dict[str, Any]:
