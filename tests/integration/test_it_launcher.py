@@ -1,5 +1,5 @@
-"""``hybrid-testbed`` process behaviour: Ctrl-C (SIGINT) and SIGTERM clean up every child and exit 0; a child that
-fails at start makes the launcher exit nonzero with its message; a bad config exits 2."""
+"""``hybrid-testbed`` process behaviour: Ctrl-C (SIGINT) and SIGTERM clean up every child and exit 130 / 143 saying
+so; a child that fails at start makes the launcher exit nonzero with its message; a bad config exits 2."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout: float) -> tupl
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
-def test_interrupt_stops_children_and_exits_zero(tmp_path, ros_env, lab_active_design, sig):
+def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, lab_active_design, sig):
     proc = subprocess.Popen([EXE, "lab-5story-si", "--design", str(lab_active_design), "--duration", "30",
                              "--sample-rate", "200", "--out", str(tmp_path / "run")], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -61,7 +61,9 @@ def test_interrupt_stops_children_and_exits_zero(tmp_path, ros_env, lab_active_d
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, err
+    assert proc.returncode == 128 + sig, err
+    assert f"run interrupted by {sig.name}; no summary" in err and f"exit {128 + sig}" in err, err
+    assert out == "", out  # no table from an interrupted run
     deadline = time.monotonic() + 5.0
     while any(_alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.1)

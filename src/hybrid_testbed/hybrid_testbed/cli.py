@@ -17,6 +17,7 @@ from hybrid_common.model import ModelError
 from structure_sim.ground_motion import make_ground_motion
 
 from .children import ChildFailed, child_env
+from .graph import Interrupted, interrupted_exit_code, signal_name
 from .report import ReportInput, report
 from .run import run_testbed
 from .testbed_config import (
@@ -122,7 +123,14 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
 
 
 def _raise_terminate(signum: int, _frame: object) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+    raise Interrupted(signum)
+
+
+def _interrupted(exc: KeyboardInterrupt, log: Callable[[str], None]) -> int:
+    signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+    code = interrupted_exit_code(signum)
+    log(f"interrupted by {signal_name(signum)} (exit {int(code)})")
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,15 +139,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.list_configs:
         print("\n".join(builtin_configs()))
         return ExitCode.OK
-    # SIGTERM / SIGHUP leave like Ctrl-C: clean up, exit 0
+    # SIGTERM / SIGHUP leave like Ctrl-C: clean up, exit 128 + signal (ExitCode.SIGINT / SIGTERM)
     signal.signal(signal.SIGTERM, _raise_terminate)
     signal.signal(signal.SIGHUP, _raise_terminate)
     log = _logger(args.quiet)
     try:
         ri, tmp = _prepare_and_run(args, log)
-    except KeyboardInterrupt:
-        log("interrupted")
-        return ExitCode.OK
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc, log)
     except (ConfigError, ModelError) as exc:
         print(f"hybrid-testbed: invalid input: {exc}", file=sys.stderr)
         return ExitCode.INVALID_INPUT
@@ -153,8 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         return ExitCode.INFEASIBLE if isinstance(exc, InfeasibleGammaError) else ExitCode.SOLVER_OR_INCOMPLETE
     try:
         return report(ri, args.json, bool(args.out), log)
-    except KeyboardInterrupt:
-        return ExitCode.OK
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc, log)
     finally:
         if tmp is not None and not ri.result.failures:
             shutil.rmtree(tmp, ignore_errors=True)

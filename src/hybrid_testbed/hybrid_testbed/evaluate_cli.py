@@ -210,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_table(ev))
         log(f"{len(ev.cases)} cases in {ev.wall_s:.1f} s ({args.scheduler})")
-    return 0
+    return ExitCode.OK
 
 
 def main(argv: list[str] | None = None) -> int:

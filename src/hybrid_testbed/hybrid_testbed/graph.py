@@ -13,6 +13,7 @@ import time
 from typing import Any
 
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.errors import ExitCode
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
@@ -30,6 +31,20 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, signum: int = signal.SIGINT) -> None:
         super().__init__(f"signal {signum}")
         self.signum = int(signum)
+
+
+def interrupted_exit_code(signum: int) -> ExitCode:
+    """The exit code of a run stopped by ``signum``: 130 for SIGINT, 143 for SIGTERM (and SIGHUP, a request to
+    terminate as well)."""
+    return ExitCode.SIGINT if signum == signal.SIGINT else ExitCode.SIGTERM
+
+
+def signal_name(signum: int) -> str:
+    """``SIGINT``, ``SIGTERM``, ..."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 _STOP_SIGNAL: list[int] = []  # set by request_stop while the nodes run

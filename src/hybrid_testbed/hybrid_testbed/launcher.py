@@ -35,8 +35,9 @@ subscriptions are matched (the plant also waits for its ``/structure/sensors`` s
 last, with SIGINT, so that it finishes the file.  The path is printed at the end (and is ``run.recording`` in the
 JSON summary).
 
-Exit codes: 0 run complete (also after Ctrl-C / SIGTERM, once everything is cleaned up); 1 a child failed or the
-run is incomplete; 2 invalid config or arguments; 3 ``gamma1`` infeasible; 4 design failure.
+Exit codes (:class:`hybrid_common.errors.ExitCode`): 0 run complete; 1 a child failed or the run is incomplete; 2
+invalid config or arguments; 3 ``gamma1`` infeasible (or, passive mode, control is required); 4 design failure;
+130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM or SIGHUP, once everything is cleaned up (the message says so).
 
 The parts: :mod:`.testbed_config` (configs and overrides), :mod:`.testbed_design` (the design engine as a library,
 cached), :mod:`.children` (node processes), :mod:`.graph` (the observer node, graph readiness, signals),

@@ -15,6 +15,7 @@ from hybrid_common.design_io import Design
 from hybrid_common.errors import ExitCode
 
 from . import testbed_summary as tsum
+from .graph import interrupted_exit_code, signal_name
 from .run import RunResult
 from .testbed_config import TestbedConfig
 
@@ -122,9 +123,11 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
     """Print (and with ``write_files`` write) the report; returns the exit code."""
     res, cfg = ri.result, ri.cfg
     if res.interrupted:
-        log("run interrupted; no summary" + (f"; recording (up to the interruption) written to {res.recording}"
-                                             if res.recording else ""))
-        return ExitCode.OK
+        code = interrupted_exit_code(res.signum)
+        log(f"run interrupted by {signal_name(res.signum)}; no summary"
+            + (f"; recording (up to the interruption) written to {res.recording}" if res.recording else "")
+            + f"; exit {int(code)}")
+        return code
     complete = check_complete(ri)
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
