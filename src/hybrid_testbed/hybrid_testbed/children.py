@@ -14,6 +14,8 @@ from typing import Any
 
 from hybrid_common.design_io import Design
 
+from hybrid_common import contract
+
 from .testbed_config import TestbedConfig
 
 
@@ -42,10 +44,12 @@ def _param_arg(key: str, value: Any) -> str:
 
 
 def ros_argv(exe: str, params: dict[str, Any], namespace: str = "") -> list[str]:
-    """``exe --ros-args [-r __ns:=/NS] -p k:=v ...``."""
+    """``exe --ros-args [-r __ns:=/NS -r /clock:=/NS/clock] -p k:=v ...``: in a namespace the simulation clock moves
+    with the testbed (``/clock`` is global by convention; two lock-step testbeds in one domain must not share it)."""
     args = [exe, "--ros-args"]
-    if namespace.strip("/"):
-        args += ["-r", f"__ns:=/{namespace.strip('/')}"]
+    ns = namespace.strip("/")
+    if ns:
+        args += ["-r", f"__ns:=/{ns}", "-r", f"{contract.CLOCK}:={contract.resolve(ns, contract.CLOCK.lstrip('/'))}"]
     for k, v in params.items():
         args += ["-p", _param_arg(k, v)]
     return args

@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--plant", choices=PLANTS, default=None,
                     help=f"plant: structure-sim, or fake-daq behind testbed-bridge (default: ${PLANT_ENV}, else the "
                     f"config's plant, else sim)")
+    ap.add_argument("--namespace", metavar="NS", help="run every node of the testbed in ROS namespace NS "
+                    "(--ros-args -r __ns:=/NS; /clock remapped to /NS/clock): testbeds side by side in one domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

@@ -100,7 +100,8 @@ class TestbedRun:
         self.log_dir = workdir / "logs"
         self.bridge_mode = cfg.plant == "bridge"
         self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
-        self.record_topics: tuple[str, ...] = tuple(RECORD_TOPICS) if cfg.record else ()
+        # the recorder's topics, relative (in the testbed's namespace)
+        self.record_topics: tuple[str, ...] = tuple(t.lstrip("/") for t in RECORD_TOPICS) if cfg.record else ()
         self.kids = _Children()
         self.failures: list[str] = []
         self.interrupted = False
@@ -115,7 +116,7 @@ class TestbedRun:
     # -- children ------------------------------------------------------------------------------
 
     def _child(self, name: str, exe: str, params: dict[str, Any], argv: list[str] | None = None) -> Child:
-        return Child(name, exe, params, self.env, self.log_dir, argv=argv)
+        return Child(name, exe, params, self.env, self.log_dir, argv=argv, namespace=self.cfg.namespace)
 
     @property
     def sim_clock(self) -> bool:
@@ -167,9 +168,12 @@ class TestbedRun:
     def _start_design_node(self, exes: _Exes) -> None:
         if not exes.design:
             return
-        params: dict[str, Any] = {"design_file": str(self.design_path)}
-        if self.bridge_mode:  # with the bridge there is no structure_sim: the fake DAQ has the design's p already
-            params["push_to_sim"] = ""
+        ns = self.cfg.namespace
+        # the push targets in the testbed's namespace; with the bridge there is no structure_sim: the fake DAQ has
+        # the design's p already
+        params: dict[str, Any] = {"design_file": str(self.design_path),
+                                  "push_to_sim": "" if self.bridge_mode else contract.resolve(ns, NODE_SIM),
+                                  "push_to_controller": contract.resolve(ns, NODE_CTRL)}
         self.kids.dnode = self._child("hybrid_design_node", exes.design, params)
         self.kids.all.append(self.kids.dnode)
 
@@ -188,7 +192,8 @@ class TestbedRun:
         started = ", ".join(f"{c.args[0].rsplit('/', 1)[-1]} (pid {c.pid})" for c in self.kids.all if c is not dnode)
         self.log(f"started {started}"
                  + (f", hybrid-design-node (pid {dnode.pid})" if dnode else " (no hybrid-design-node installed: p and "
-                    "K from the design file)") + f"; plant {self.cfg.plant}; logs in {self.log_dir}")
+                    "K from the design file)") + f"; plant {self.cfg.plant}"
+                 + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
 
     def check_children(self, phase: str) -> None:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
@@ -213,7 +218,7 @@ class TestbedRun:
         """rclpy (no signal handlers of its own), the observer and its executor."""
         self.ros_started = True
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.observer = Observer()
+        self.observer = Observer(self.cfg.namespace)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.observer)
 
@@ -298,19 +303,19 @@ class TestbedRun:
         ``/structure/response`` messages as the launcher received (it may lag behind the run), at most ``timeout``
         s."""
         path, expected, rec = self.cfg.record, len(self.observer.response), self.kids.rec
+        topic = self.observer.topic(contract.RESPONSE)
         end = time.monotonic() + timeout
         n = 0
         while rec.poll() is None:
             try:
-                n = len(read_messages(path, ["/structure/response"], decode=False).messages)
+                n = len(read_messages(path, [topic], decode=False).messages)
             except (RecordingError, OSError, ValueError):
                 n = 0
             if n >= expected or time.monotonic() > end:
                 break
             time.sleep(0.25)  # the recorder flushes every 0.25 s
         if n < expected:
-            self.log(f"warning: hybrid-record has {n} of {expected} /structure/response messages in {path} when "
-                     "stopped")
+            self.log(f"warning: hybrid-record has {n} of {expected} {topic} messages in {path} when stopped")
 
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -49,6 +50,7 @@ class TestbedConfig:
     run_timeout: float = 0.0  # wall s; 0 = automatic
     plant: str = "sim"  # sim | bridge (fake DAQ behind testbed-bridge)
     record: str = ""  # MCAP path written by hybrid-record; '' = no recording
+    namespace: str = ""  # ROS namespace of every node of the testbed ('' = the default namespace)
     source: str = ""
 
     def ground_kwargs(self) -> dict[str, Any]:
@@ -129,11 +131,25 @@ def load_config(name_or_path: str) -> TestbedConfig:
         discretisation=str(data.get("discretisation", "zoh")),
         startup_timeout=_pos(data.get("startup_timeout", 60.0), "startup_timeout"),
         run_timeout=_pos(data.get("run_timeout", 0.0), "run_timeout", allow_zero=True),
-        plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""), source=src)
+        plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""),
+        namespace=str(data.get("namespace", "") or ""), source=src)
     if cfg.record and not Path(cfg.record).is_absolute():
         cfg.record = str(base / cfg.record)
     validate_config(cfg)
     return cfg
+
+
+_NS_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+
+
+def check_namespace(ns: str, where: str) -> str:
+    """A ROS namespace without its leading/trailing ``/`` ('' = the default one); tokens of letters, digits and
+    ``_`` starting with a letter, joined by ``/``."""
+    ns = ns.strip().strip("/")
+    if ns and not all(_NS_TOKEN.fullmatch(tok) for tok in ns.split("/")):
+        raise ConfigError(f"{where}: {ns!r} is not a ROS namespace (tokens of letters, digits and _ starting with "
+                          "a letter, separated by /)")
+    return ns
 
 
 def validate_config(cfg: TestbedConfig) -> None:
@@ -144,6 +160,7 @@ def validate_config(cfg: TestbedConfig) -> None:
         raise ConfigError(f"discretisation: must be zoh or tustin, got {cfg.discretisation!r}")
     if cfg.plant not in PLANTS:
         raise ConfigError(f"plant: must be sim or bridge, got {cfg.plant!r}")
+    cfg.namespace = check_namespace(cfg.namespace, "namespace")
     if cfg.record:
         if not cfg.record.endswith(".mcap"):
             raise ConfigError(f"record: expected a FILE.mcap path, got {cfg.record!r}")
@@ -196,6 +213,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         if env_plant not in PLANTS:
             raise ConfigError(f"{PLANT_ENV}: must be sim or bridge, got {env_plant!r}")
         cfg.plant = env_plant
+    if getattr(args, "namespace", None) is not None:
+        cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:
         cfg.record = str(Path(args.record).resolve())
     validate_config(cfg)
