@@ -4,26 +4,30 @@ Thin translation layer: the design comes from a design file (:func:`hybrid_commo
 computed once at start-up by the engine (:mod:`hybrid_design.engine`); flattening for ROS parameters is
 :func:`hybrid_design.report.ros_params`, the same translation as the ``--params-file`` the CLI writes.
 
-Parameters (read at start-up):
+Parameters (read at start-up; the table is :data:`hybrid_design.parameters.DESIGN_NODE_PARAMETERS`):
 
 * ``design_file``: a design written by ``hybrid-design --out``; or ``model`` (built-in name or file), ``gamma1``
   (> 0) and ``mode`` (``active`` | ``passive`` | ``hybrid``) to compute one (progress is logged).  With
   ``design_file`` the other three are ignored (a warning when they disagree with the file).
 * ``out``: directory (or ``*.yaml`` path) for a computed design and its ``.params.yaml`` (default: a new temp dir).
 * ``params_file``: also write a ROS 2 ``--params-file`` YAML there, so the other nodes can start without this one.
-* ``push_to_sim`` (default ``/structure_sim``), ``push_to_controller`` (default ``/active_controller``): nodes
+* ``push_to_sim`` (default ``structure_sim``), ``push_to_controller`` (default ``active_controller``): nodes
   whose parameter services receive ``p.<device>`` and ``Ac``..``Dc_shape`` + ``design_id``
-  (``set_parameters_atomically``); ``''`` disables a push.  ``push_timeout`` (s, default 10) bounds the wait for
-  each service and for its answer; a node that is not running is a warning, not an error.
+  (``set_parameters_atomically``); a relative name resolves in this node's namespace (in ``/lab1``:
+  ``/lab1/structure_sim``), an absolute one is used as is; ``''`` disables a push.  ``push_timeout`` (s, default
+  10) bounds the wait for each service and for its answer; a node that is not running is a warning, not an error.
 
 Declared on this node after start-up, describing the design (changes are rejected): ``p.<device>``, ``Ac``,
 ``Bc``, ``Cc``, ``Dc`` (row-major doubles), ``Ac_shape``.. (``[rows, cols]``), ``gamma1``, ``energy_bound``,
 ``energy_true``, ``hinf_true`` (NaN when the file lacks them), ``design_id``, ``mode``, ``model``, ``inputs``,
 ``outputs``, plus the start-up parameters above.
 
-Interfaces: ``~/push`` (``std_srvs/Trigger``) schedules a new push (e.g. after the sim restarted; the answer is
-immediate, the outcome is logged); ``/hybrid_design/design_id`` (``std_msgs/String``, reliable, transient
-local: latched).
+Interfaces (topic names relative, from :mod:`hybrid_common.contract`): ``~/push`` (``std_srvs/Trigger``)
+schedules a new push (e.g. after the sim restarted; the answer is immediate, the outcome is logged and
+published); ``hybrid_design/design_id`` (``contract.DESIGN_ID``, ``std_msgs/String``, latched); after every push
+``hybrid_design/push_status`` (``contract.PUSH_STATUS``, ``std_msgs/String``, latched) with the JSON
+``{"design_id": ..., "complete": bool, "targets": {"p": T, "K": T}}``, ``T = {"node": absolute node name,
+"state": "accepted" | "rejected" | "unavailable" | "skipped", "reason": str}`` (:func:`push_status`).
 
 Service calls never block a callback: pushes run from ``main`` with ``call_async`` and
 ``spin_once``/``spin_until_future_complete`` on the one ``SingleThreadedExecutor``.
@@ -34,6 +38,7 @@ the allowed range); 3 ``gamma1`` cannot be met; 4 solver or verification failure
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -48,6 +53,7 @@ import rclpy
 from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
+from hybrid_common.params import declare_table, find
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
@@ -55,25 +61,39 @@ from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from hybrid_common import contract
+
 from .engine import DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive
+from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # noqa: F401 - NODE_MODES re-exported
 from .report import ros_params, summary_dict, write_ros_params
 from .synthesis import SynthesisError
 
-NODE_MODES = ("active", "passive", "hybrid")
 MATRICES = ("Ac", "Bc", "Cc", "Dc")
-
-
+#: Push status states (``contract.PUSH_STATUS``).
+ACCEPTED, REJECTED, UNAVAILABLE, SKIPPED = "accepted", "rejected", "unavailable", "skipped"
+#: ``what`` of a push target -> its key in the push status (``p`` to the sim, ``K`` to the controller).
+STATUS_KEY = {"sim": "p", "controller": "K"}
 
 
 class ControlRequiredError(DesignError):
     """Passive mode: no passive design in the box meets ``gamma1`` (exit code 3)."""
 
 
-_DYN = ParameterDescriptor(dynamic_typing=True)
+class _DeclaringView:
+    """What :func:`declare_table` sees of the node: the rows of ``DESCRIBING_ROWS`` are declared without ROS's
+    read-only flag so that the node can set them to the loaded design's values afterwards; changes from outside
+    are still rejected (by the node's on-set callback, with a reason naming the parameter)."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+
+    def declare_parameter(self, name: str, value: Any, descriptor: ParameterDescriptor) -> Any:
+        if name in DESCRIBING_ROWS:
+            descriptor.read_only = False
+        return self._node.declare_parameter(name, value, descriptor)
 
 
 def _value_msg(value: Any, typ: Parameter.Type) -> ParameterValue:
@@ -112,11 +132,13 @@ class PushTarget:
     """One node whose ``set_parameters_atomically`` service receives part of the design."""
 
     what: str  # 'sim' or 'controller'
-    node_name: str
+    node_name: str  # absolute
     client: Any
     params: dict[str, tuple[Any, Parameter.Type]]
     outcome: str = ""
     ok: bool = False
+    state: str = ""  # ACCEPTED, REJECTED or UNAVAILABLE after a push
+    reason: str = ""
 
     def request(self) -> SetParametersAtomically.Request:
         req = SetParametersAtomically.Request()
@@ -133,7 +155,7 @@ class HybridDesignNode(Node):
         d = self.design
         self.summary = self._summary(d)
         self.ros = ros_params(self.summary, self.design_path)
-        params_file = str(self.get_parameter("params_file").value)
+        params_file = str(self.start["params_file"])
         if params_file:
             try:
                 Path(params_file).parent.mkdir(parents=True, exist_ok=True)
@@ -144,7 +166,7 @@ class HybridDesignNode(Node):
         self._declare_design_parameters()
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.push_timeout = self._push_timeout()
+        self.push_timeout = float(self.start["push_timeout"])
         sim_params = {k: _typed(k, v) for k, v in self.ros["structure_sim"]["ros__parameters"].items()
                       if k.startswith("p.")}
         ctrl_src = self.ros["active_controller"]["ros__parameters"]
@@ -152,23 +174,21 @@ class HybridDesignNode(Node):
         ctrl_params = {k: _typed(k, ctrl_src[k]) for k in ctrl_keys}
         ctrl_params["design_id"] = (d.design_id, Parameter.Type.STRING)
         self.targets: list[PushTarget] = []
+        self.skipped: dict[str, str] = {}  # status key -> why (the push parameter is '')
         for what, pname, params in (("sim", "push_to_sim", sim_params),
                                     ("controller", "push_to_controller", ctrl_params)):
-            target = str(self.get_parameter(pname).value).strip()
+            target = str(self.start[pname]).strip()
             if not target:
+                self.skipped[STATUS_KEY[what]] = f"{pname} is ''"
                 continue
-            srv = target.rstrip("/") + "/set_parameters_atomically"
-            try:
-                client = self.create_client(SetParametersAtomically, srv)
-            except NameValidationException as exc:
-                raise StartupError(f"{pname}: {target!r} is not a valid node name (e.g. '/structure_sim'; "
-                                   f"'' disables the push): {exc}") from None
-            self.targets.append(PushTarget(what, target, client, params))
+            srv = self._target_service(pname, target)
+            client = self.create_client(SetParametersAtomically, srv)
+            node_name = srv[: -len("/set_parameters_atomically")]
+            self.targets.append(PushTarget(what, node_name, client, params))
 
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pub_id = self.create_publisher(String, "/hybrid_design/design_id", latched)
+        self.pub_id = self.create_publisher(String, contract.DESIGN_ID, contract.latched_qos())
         self.pub_id.publish(String(data=d.design_id))
+        self.pub_status = self.create_publisher(String, contract.PUSH_STATUS, contract.latched_qos())
         self.push_requested = True  # the start-up push
         self.last_push = "not pushed yet"
         self.create_service(Trigger, "~/push", self._on_push)
@@ -180,17 +200,33 @@ class HybridDesignNode(Node):
 
     # --- obtaining the design ---------------------------------------------------------------------
 
+    def _declare_start_parameters(self) -> dict[str, Any]:
+        """Declare :data:`DESIGN_NODE_PARAMETERS` (validated: fails before any long computation)."""
+        try:
+            values = declare_table(_DeclaringView(self), DESIGN_NODE_PARAMETERS)
+        except StartupError as exc:
+            spec = find(DESIGN_NODE_PARAMETERS, str(exc).split(":", 1)[0])
+            if spec is not None and spec.choices:
+                raise StartupError(f"{exc} (allowed: {list(spec.choices)})") from None
+            raise
+        for pname in ("push_to_sim", "push_to_controller"):
+            if str(values[pname]).strip():
+                self._target_service(pname, str(values[pname]).strip())
+        return values
+
+    def _target_service(self, pname: str, target: str) -> str:
+        """The absolute ``set_parameters_atomically`` service of a push target (relative: in this node's
+        namespace, remaps apply; absolute: as is)."""
+        try:
+            return self.resolve_service_name(target.rstrip("/") + "/set_parameters_atomically")
+        except (NameValidationException, ValueError, RuntimeError) as exc:
+            raise StartupError(f"{pname}: {target!r} is not a valid node name (e.g. '{contract.NODE_SIM}' or "
+                               f"'/lab1/{contract.NODE_SIM}'; '' disables the push): {exc}") from None
+
     def _obtain_design(self) -> tuple[Design, Path]:
-        design_file = str(self.declare_parameter("design_file", "").value)
-        model_name = str(self.declare_parameter("model", "").value)
-        gamma1_in = self.declare_parameter("gamma1", 10.0, _DYN).value
-        mode = str(self.declare_parameter("mode", "hybrid").value)
-        out = str(self.declare_parameter("out", "").value)
-        self.declare_parameter("params_file", "")
-        self.declare_parameter("push_to_sim", "/structure_sim")
-        self.declare_parameter("push_to_controller", "/active_controller")
-        self.declare_parameter("push_timeout", 10.0, _DYN)
-        self._push_timeout()  # fail early, before a long computation
+        self.start = self._declare_start_parameters()
+        design_file, model_name = str(self.start["design_file"]), str(self.start["model"])
+        gamma1, mode, out = float(self.start["gamma1"]), str(self.start["mode"]), str(self.start["out"])
         if design_file:
             try:
                 design = load_design(design_file)
@@ -205,11 +241,6 @@ class HybridDesignNode(Node):
         if not model_name:
             raise StartupError("design_file or model: give a design file (from 'hybrid-design --out') or a model "
                                "(built-in name or file) with gamma1 and mode to compute one")
-        if mode not in NODE_MODES:
-            raise StartupError(f"mode: must be one of {list(NODE_MODES)}, got {mode!r}")
-        gamma1 = _number(gamma1_in)
-        if isinstance(gamma1_in, bool) or not math.isfinite(gamma1) or gamma1 <= 0:
-            raise StartupError(f"gamma1: must be a positive finite number (H-infinity limit), got {gamma1_in!r}")
         model = load_model(model_name)
         path = Path(out) if out else Path(tempfile.mkdtemp(prefix="hybrid_design_"))
         if path.suffix not in (".yaml", ".yml"):
@@ -243,13 +274,6 @@ class HybridDesignNode(Node):
         self.get_logger().info(
             f"iteration {e['iteration']}: bound {e['energy_bound']:.6g}, energy {e['energy_true']:.6g}, "
             f"||T1||inf {e['hinf_true']:.5g}, {e['time_s']:.2f} s, p {e['p']}")
-
-    def _push_timeout(self) -> float:
-        v = self.get_parameter("push_timeout").value
-        t = _number(v)
-        if isinstance(v, bool) or not math.isfinite(t) or t <= 0:
-            raise StartupError(f"push_timeout: must be a positive number of seconds, got {v!r}")
-        return t
 
     @staticmethod
     def _summary(d: Design) -> dict[str, Any]:
@@ -302,18 +326,21 @@ class HybridDesignNode(Node):
         self.push_requested = True
         response.success = True
         response.message = (f"push of design {self.design.design_id} to "
-                            f"{', '.join(t.node_name for t in self.targets)} scheduled (outcome in the log); "
+                            f"{', '.join(t.node_name for t in self.targets)} scheduled (outcome in the log and "
+                            f"on {contract.PUSH_STATUS}); "
                             f"previous push: {self.last_push}")
         return response
 
     def push(self, executor: SingleThreadedExecutor) -> bool:
-        """Push to every target; call from ``main`` only (spins ``executor`` until answered or timed out)."""
+        """Push to every target; call from ``main`` only (spins ``executor`` until answered or timed out).
+        Logs one line per target and publishes the outcome on ``contract.PUSH_STATUS``."""
         self.push_requested = False
         if not self.targets:
+            self.publish_status()
             return True
         log = self.get_logger()
         for t in self.targets:
-            t.ok, t.outcome = False, ""
+            t.ok, t.outcome, t.state, t.reason = False, "", UNAVAILABLE, ""
         pending: list[tuple[PushTarget, Any]] = []
 
         def call_ready() -> bool:  # call each target as soon as its service is there
@@ -325,32 +352,55 @@ class HybridDesignNode(Node):
         _spin_until(executor, call_ready, self.push_timeout)
         for t in self.targets:
             if all(t is not c for c, _ in pending):
-                t.outcome = (f"{t.node_name}/set_parameters_atomically not available within {self.push_timeout:g} s "
-                             f"(is the {t.what} node running?)")
+                t.reason = (f"{t.node_name}/set_parameters_atomically not available within {self.push_timeout:g} s "
+                            f"(is the {t.what} node running?)")
+                t.outcome = t.reason
         if pending:
             _spin_until(executor, lambda: all(f.done() for _, f in pending), self.push_timeout)
         for t, f in pending:
             if not f.done():
                 t.client.remove_pending_request(f)
-                t.outcome = f"{t.node_name}: no answer within {self.push_timeout:g} s"
+                t.reason = f"no answer within {self.push_timeout:g} s"
+                t.outcome = f"{t.node_name}: {t.reason}"
                 continue
             res = f.result().result if f.result() is not None else None
             if res is None:
-                t.outcome = f"{t.node_name}: the service call failed"
+                t.reason = "the service call failed"
+                t.outcome = f"{t.node_name}: {t.reason}"
             elif res.successful:
-                t.ok = True
+                t.ok, t.state, t.reason = True, ACCEPTED, res.reason
                 t.outcome = f"{t.node_name}: accepted" + (f" ({res.reason})" if res.reason else "")
             else:
-                t.outcome = f"{t.node_name}: rejected: {res.reason or '(no reason given)'}"
-        what = {"sim": "p", "controller": "K"}
+                t.state, t.reason = REJECTED, res.reason or "(no reason given)"
+                t.outcome = f"{t.node_name}: rejected: {t.reason}"
         for t in self.targets:
-            text = f"push of design {self.design.design_id} ({what[t.what]}) to {t.outcome}"
+            text = f"push of design {self.design.design_id} ({STATUS_KEY[t.what]}) to {t.outcome}"
             if t.ok:
                 log.info(text)
             else:
                 log.warning(text)
         self.last_push = "; ".join(t.outcome for t in self.targets)
+        self.publish_status()
         return all(t.ok for t in self.targets)
+
+    def publish_status(self) -> dict[str, Any]:
+        """Publish (latched) and return the outcome of the last push (``contract.PUSH_STATUS``)."""
+        status = push_status(self.design.design_id, self.targets, self.skipped)
+        self.pub_status.publish(String(data=json.dumps(status)))
+        return status
+
+
+def push_status(design_id: str, targets: list[PushTarget], skipped: dict[str, str]) -> dict[str, Any]:
+    """The JSON of ``contract.PUSH_STATUS`` after a push: ``{"design_id", "complete", "targets": {"p", "K"}}``;
+    each target ``{"node", "state", "reason"}``; ``complete``: every target not skipped answered (accepted or
+    rejected)."""
+    out: dict[str, dict[str, str]] = {}
+    for key, why in skipped.items():
+        out[key] = {"node": "", "state": SKIPPED, "reason": why}
+    for t in targets:
+        out[STATUS_KEY[t.what]] = {"node": t.node_name, "state": t.state or UNAVAILABLE, "reason": t.reason}
+    complete = all(v["state"] in (ACCEPTED, REJECTED) for v in out.values() if v["state"] != SKIPPED)
+    return {"design_id": design_id, "complete": complete, "targets": {k: out[k] for k in ("p", "K") if k in out}}
 
 
 def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeout: float) -> bool:

@@ -1,0 +1,44 @@
+"""The start-up parameter table of the ``hybrid_design`` node (one row per parameter it declares itself).
+
+The parameters that describe the loaded design (``p.<device>``, ``Ac``..``Dc``, ``*_shape``, ``energy_*``,
+``hinf_true``, ``design_id``, ``inputs``, ``outputs``) depend on the design and are declared by the node from
+the design itself (:meth:`hybrid_design.node.HybridDesignNode._declare_design_parameters`), not from this table.
+
+Nothing here is settable at runtime: the node rejects every change (restart it with another design).  The rows in
+:data:`DESCRIBING_ROWS` are start-up inputs that the node then sets to the loaded design's values (``gamma1``,
+``mode``, ``model`` from the design file, ``design_file`` as the resolved path).
+"""
+
+from __future__ import annotations
+
+from hybrid_common.params import Param
+
+from hybrid_common import contract
+
+#: Modes the node can compute a design in at start-up.
+NODE_MODES = ("active", "passive", "hybrid")
+
+DESIGN_NODE_PARAMETERS: tuple[Param, ...] = (
+    Param("design_file", "", "Design file written by 'hybrid-design --out' ('' = compute one from model, gamma1 "
+          "and mode). After start: the resolved path of the design in force."),
+    Param("model", "", "Model to compute a design for: a built-in name or a YAML/JSON path (ignored with "
+          "design_file). After start: the design's model name."),
+    Param("gamma1", 10.0, "H-infinity limit on the drift/acceleration response to ground motion, > 0 (ignored "
+          "with design_file). After start: the design's gamma1.", low=1e-9, high=1e12),
+    Param("mode", "hybrid", "Design to compute (ignored with design_file). After start: the design's mode.",
+          choices=NODE_MODES),
+    Param("out", "", "Directory (or *.yaml path) for a computed design and its .params.yaml ('' = a new "
+          "temporary directory)."),
+    Param("params_file", "", "Also write a ROS 2 --params-file YAML of the design there ('' = do not)."),
+    Param("push_to_sim", contract.NODE_SIM, "Node whose set_parameters_atomically service receives p.<device>; "
+          "a relative name resolves in this node's namespace, an absolute one is used as is; '' = no push."),
+    Param("push_to_controller", contract.NODE_CONTROLLER, "Node whose set_parameters_atomically service receives "
+          "K (Ac..Dc, *_shape), p.<device> and design_id; relative to this node's namespace unless absolute; "
+          "'' = no push."),
+    Param("push_timeout", 10.0, "Longest wait for each target's service to appear and for its answer.", "s",
+          low=0.001, high=3600.0),
+)
+
+#: Start-up inputs the node overwrites with the loaded design's values (declared writable for the node itself;
+#: the on-set callback still rejects every change from outside).
+DESCRIBING_ROWS = ("design_file", "model", "gamma1", "mode")
