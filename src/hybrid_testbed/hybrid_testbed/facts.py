@@ -158,17 +158,3 @@ def sim_log_facts(text: str) -> dict[str, Any]:
     if m:
         out["commands_accepted"], out["commands_malformed"], out["commands_clipped"] = map(int, m.groups())
     return out
-
-
-
-_PUSH_OK_P = re.compile(r"push of design \S+ \(p\) to \S*structure_sim: accepted")
-_PUSH_OK_K = re.compile(r"push of design \S+ \(K\) to \S*active_controller: accepted")
-_PUSH_BAD = re.compile(r"push of design \S+ \((p|K)\) to .*(rejected|not available|no answer|failed).*")
-
-
-def design_log_pushes(text: str, push_p: bool = True) -> tuple[str, bool]:
-    """(failed push line or '', both pushes accepted) from the design node's log; ``push_p`` False: K only."""
-    m = _PUSH_BAD.search(text)
-    if m:
-        return m.group(0), False
-    return "", bool((_PUSH_OK_P.search(text) or not push_p) and _PUSH_OK_K.search(text))

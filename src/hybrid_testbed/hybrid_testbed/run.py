@@ -234,22 +234,23 @@ class TestbedRun:
                 raise ChildFailed(f"start-up: not ready after {self.cfg.startup_timeout:g} s, missing: {missing}")
 
     def wait_design_node(self, deadline: float) -> None:
-        """With a design node: wait until its log reports both start-up pushes (p to the sim, K to the controller)
-        accepted, so that its pushes land before the first sample (a K switch mid-run would change the trajectory).
-        Bridge plant (``push_to_sim:=''``): only the K push."""
+        """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
+        start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
+        switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
         dnode, push_p = self.kids.dnode, not self.bridge_mode
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
             if dnode.poll() not in (None, 0):
                 raise ChildFailed(f"hybrid_design_node exited with code {dnode.poll()}:\n{dnode.tail()}")
-            bad, done = run_facts.design_log_pushes(dnode.log_path.read_text(errors="replace"), push_p)
+            bad, done = run_facts.push_outcome(self.observer.push_status, self.design.design_id, push_p)
             if bad:
                 raise ChildFailed(f"hybrid_design_node: {bad}")
             if done:
                 self.log("design node pushed " + ("p to the sim and " if push_p else "")
                          + "K to the controller (accepted)")
                 return
-        raise ChildFailed(f"start-up: the design node did not report its pushes:\n{dnode.tail()}")
+        raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
+                          f"on {self.observer.topic(contract.PUSH_STATUS)}:\n{dnode.tail()}")
 
     # -- the run -------------------------------------------------------------------------------
 
