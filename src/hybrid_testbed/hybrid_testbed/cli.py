@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                     f"config's plant, else sim)")
     ap.add_argument("--namespace", metavar="NS", help="run every node of the testbed in ROS namespace NS "
                     "(--ros-args -r __ns:=/NS; /clock remapped to /NS/clock): testbeds side by side in one domain")
+    ap.add_argument("--cpu-affinity", action=argparse.BooleanOptionalAction, default=None,
+                    help="pin the plant to one core and the controller to another (default: on where there are at "
+                    "least 2 cores; reported as run.cpu_affinity)")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

@@ -75,7 +75,8 @@ def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
             "real_time_factor": float(sim_s / res.wall_s) if res.wall_s > 0 else None,
             "ground_accel_max_error": _ground_error(rec, ri.ag),
             "saturated_samples": _saturated_samples(rec, ri.design),
-            "exit_codes": res.exit_codes, **res.facts, "recording": res.recording or None, "failures": res.failures}
+            "exit_codes": res.exit_codes, **res.facts, "cpu_affinity": res.cpu_affinity,
+            "recording": res.recording or None, "failures": res.failures}
 
 
 def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: bool) -> dict[str, Any]:

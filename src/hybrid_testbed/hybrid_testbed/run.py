@@ -23,6 +23,8 @@ from hybrid_common import contract
 
 from . import facts as run_facts
 from . import testbed_summary as tsum
+from .affinity import apply as apply_affinity
+from .affinity import plan_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports
 from .graph import Interrupted, Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
@@ -48,6 +50,7 @@ class RunResult:
     facts: dict[str, Any]
     recording: str = ""  # the MCAP file written by hybrid-record ('' = none)
     signum: int = 0  # the stop signal of an interrupted run
+    cpu_affinity: dict[str, Any] = field(default_factory=dict)  # affinity.AffinityPlan.to_dict()
 
 
 @dataclass
@@ -112,6 +115,7 @@ class TestbedRun:
         self.executor: SingleThreadedExecutor | None = None
         self.t_start = time.monotonic()
         self.t_run: float | None = None
+        self.affinity = plan_affinity(cfg.cpu_affinity)
 
     # -- children ------------------------------------------------------------------------------
 
@@ -188,12 +192,17 @@ class TestbedRun:
         self.kids.all += self.kids.plant
         self._start_controller(exes)
         self._start_design_node(exes)
+        self.pin_hot_path()
         dnode = self.kids.dnode
         started = ", ".join(f"{c.args[0].rsplit('/', 1)[-1]} (pid {c.pid})" for c in self.kids.all if c is not dnode)
         self.log(f"started {started}"
                  + (f", hybrid-design-node (pid {dnode.pid})" if dnode else " (no hybrid-design-node installed: p and "
                     "K from the design file)") + f"; plant {self.cfg.plant}"
                  + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
+
+    def pin_hot_path(self) -> None:
+        """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`)."""
+        apply_affinity(self.affinity, [c.pid for c in self.kids.plant], [self.kids.ctrl.pid])
 
     def check_children(self, phase: str) -> None:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
@@ -294,6 +303,7 @@ class TestbedRun:
         if self.kids.dnode is not None:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
+        self.pin_hot_path()  # again: the threads the nodes started since
         self.observer.open_gate()
         self.follow_run()
 
@@ -389,7 +399,7 @@ class TestbedRun:
                 signal.signal(sig, handler)
         recording = self.cfg.record if self.kids.rec is not None and Path(self.cfg.record).is_file() else ""
         return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, self.facts(), recording,
-                         self.signum)
+                         self.signum, self.affinity.to_dict())
 
 
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],

@@ -51,6 +51,7 @@ class TestbedConfig:
     plant: str = "sim"  # sim | bridge (fake DAQ behind testbed-bridge)
     record: str = ""  # MCAP path written by hybrid-record; '' = no recording
     namespace: str = ""  # ROS namespace of every node of the testbed ('' = the default namespace)
+    cpu_affinity: bool | None = None  # plant and controller on their own cores; None = where >= 2 cores
     source: str = ""
 
     def ground_kwargs(self) -> dict[str, Any]:
@@ -89,6 +90,12 @@ def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
     if not math.isfinite(f) or f < 0 or (f == 0 and not allow_zero):
         raise ConfigError(f"{where}: must be a finite number {'>=' if allow_zero else '>'} 0, got {v!r}")
     return f
+
+
+def _opt_bool(v: Any, where: str) -> bool | None:
+    if v is None or isinstance(v, bool):
+        return v
+    raise ConfigError(f"{where}: expected true, false or nothing (automatic), got {v!r}")
 
 
 def load_config(name_or_path: str) -> TestbedConfig:
@@ -132,7 +139,9 @@ def load_config(name_or_path: str) -> TestbedConfig:
         startup_timeout=_pos(data.get("startup_timeout", 60.0), "startup_timeout"),
         run_timeout=_pos(data.get("run_timeout", 0.0), "run_timeout", allow_zero=True),
         plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""),
-        namespace=str(data.get("namespace", "") or ""), source=src)
+        namespace=str(data.get("namespace", "") or ""),
+        cpu_affinity=_opt_bool(data.get("cpu_affinity"), "cpu_affinity"),
+        source=src)
     if cfg.record and not Path(cfg.record).is_absolute():
         cfg.record = str(base / cfg.record)
     validate_config(cfg)
@@ -213,6 +222,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         if env_plant not in PLANTS:
             raise ConfigError(f"{PLANT_ENV}: must be sim or bridge, got {env_plant!r}")
         cfg.plant = env_plant
+    if getattr(args, "cpu_affinity", None) is not None:
+        cfg.cpu_affinity = bool(args.cpu_affinity)
     if getattr(args, "namespace", None) is not None:
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:

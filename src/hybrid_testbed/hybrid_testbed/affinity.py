@@ -1,0 +1,87 @@
+"""CPU affinity of the testbed's hot path: the plant (sim, or fake DAQ + bridge) on one core, the controller on
+another (``os.sched_setaffinity`` on every thread of the child processes, Linux).  Reported, never required: where
+it cannot be applied the run goes on and the report says why."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class AffinityPlan:
+    """Cores for the plant and the controller (empty: not pinned) and why not, if so."""
+
+    requested: bool
+    plant: list[int] = field(default_factory=list)
+    controller: list[int] = field(default_factory=list)
+    reason: str = ""
+    errors: list[str] = field(default_factory=list)
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.plant and self.controller)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``run.cpu_affinity`` of the JSON summary."""
+        return {"requested": self.requested, "enabled": self.enabled, "plant_cores": self.plant,
+                "controller_cores": self.controller, "reason": self.reason or None, "errors": self.errors}
+
+
+def available_cores() -> list[int]:
+    """The cores this process may run on."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return list(range(os.cpu_count() or 1))
+
+
+def plan_affinity(setting: bool | None, cores: list[int] | None = None) -> AffinityPlan:
+    """``setting``: True/False from ``--cpu-affinity`` / ``--no-cpu-affinity``, None = on where there are at least
+    2 cores.  The plant gets the first core, the controller the second."""
+    cores = available_cores() if cores is None else sorted(cores)
+    requested = len(cores) >= 2 if setting is None else bool(setting)
+    if not requested:
+        return AffinityPlan(False, reason="off (--no-cpu-affinity)" if setting is False else f"{len(cores)} core(s)")
+    if not hasattr(os, "sched_setaffinity"):
+        return AffinityPlan(True, reason="os.sched_setaffinity is not available on this system")
+    if len(cores) < 2:
+        return AffinityPlan(True, reason=f"needs at least 2 cores, this process may use {len(cores)}")
+    return AffinityPlan(True, plant=[cores[0]], controller=[cores[1]])
+
+
+def _threads(pid: int) -> list[int]:
+    try:
+        return [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return [pid]
+
+
+def pin(pid: int, cores: list[int]) -> str:
+    """Pin every thread of process ``pid`` to ``cores`` (threads created later inherit it); '' or the error."""
+    errors = []
+    for tid in _threads(pid):
+        try:
+            os.sched_setaffinity(tid, cores)
+        except OSError as exc:
+            if Path(f"/proc/{pid}").exists():  # a thread that just ended is no error
+                errors.append(f"pid {pid} thread {tid}: {exc.strerror}")
+    return "; ".join(errors)
+
+
+def apply(plan: AffinityPlan, plant_pids: list[int], controller_pids: list[int]) -> None:
+    """Pin the plant's and the controller's processes (again after start-up: threads made since then)."""
+    if not plan.enabled:
+        return
+    for pids, cores in ((plant_pids, plan.plant), (controller_pids, plan.controller)):
+        for pid in pids:
+            err = pin(pid, cores)
+            if err and err not in plan.errors:
+                plan.errors.append(err)
+
+
+def current_affinity(pid: int) -> list[int]:
+    """The cores of process ``pid`` (its main thread)."""
+    return sorted(os.sched_getaffinity(pid))

@@ -1,0 +1,47 @@
+"""hybrid_testbed.affinity: the plan (on by default with >= 2 cores) and pinning every thread of a child process."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from hybrid_testbed import affinity
+
+
+def test_plan_default_on_with_two_cores_and_off_with_one():
+    p = affinity.plan_affinity(None, [0, 1])
+    assert p.enabled and p.plant == [0] and p.controller == [1]
+    assert p.to_dict() == {"requested": True, "enabled": True, "plant_cores": [0], "controller_cores": [1],
+                           "reason": None, "errors": []}
+    one = affinity.plan_affinity(None, [3])
+    assert not one.requested and not one.enabled and "1 core" in one.reason
+    forced = affinity.plan_affinity(True, [3])
+    assert forced.requested and not forced.enabled and "at least 2 cores" in forced.reason
+    off = affinity.plan_affinity(False, [0, 1, 2, 3])
+    assert not off.requested and not off.enabled and "--no-cpu-affinity" in off.reason
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 cores")
+def test_pin_moves_every_thread_of_a_child():
+    code = ("import threading, time\n"
+            "for _ in range(3): threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
+            "print('ready', flush=True); time.sleep(30)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        core = sorted(os.sched_getaffinity(0))[1]
+        plan = affinity.plan_affinity(True)
+        plan.plant, plan.controller = [core], [core]
+        affinity.apply(plan, [proc.pid], [])
+        assert not plan.errors, plan.errors
+        tids = os.listdir(f"/proc/{proc.pid}/task")
+        assert len(tids) >= 4
+        for tid in tids:  # independent check: the kernel's view of each thread
+            line = next(ln for ln in open(f"/proc/{proc.pid}/task/{tid}/status") if ln.startswith("Cpus_allowed_list"))
+            assert line.split(":")[1].strip() == str(core), (tid, line)
+    finally:
+        proc.kill()
+        proc.wait(timeout=5)
