@@ -86,3 +86,54 @@ def test_builtin_configs_load():
     assert kw["pga"] == pytest.approx(0.15 * 9.80665) and kw["dt"] == pytest.approx(1 / lab.sample_rate)
     with pytest.raises(ConfigError):
         load_config("no-such-config")
+
+
+def _plant_record(n: int, n_floors: int = 2, n_act: int = 2) -> dict[str, np.ndarray]:
+    t = np.arange(n) * 0.01
+    q = np.outer(np.sin(t), np.arange(1, n_floors + 1)) * 1e-3
+    return {"t": t, "q": q, "qdot": np.zeros((n, n_floors)), "accel_abs": np.outer(np.cos(t), np.ones(n_floors)),
+            "a_g": 0.1 * np.ones(n), "force": np.outer(np.linspace(-3, 5, n), np.ones(n_act)),
+            "command_index": np.arange(n) - 1}
+
+
+def test_plant_record_file_gives_the_hybrid_row(tmp_path):
+    from hybrid_common.contract import PLANT_RECORD_FIELDS
+
+    rec = _plant_record(50)
+    path = tmp_path / "structure_sim.record.npz"
+    np.savez(path, **rec)
+    loaded = ts.load_plant_record(path)
+    assert loaded is not None and set(loaded) == set(PLANT_RECORD_FIELDS)
+    u = {ts._stamp_key(t): [0.5, -0.5] for t in rec["t"][::2]}  # monitoring at half rate
+    run = ts.run_from_plant_record(loaded, 50, u, 2, ["floor_1", "floor_2"], ["a1", "a2"], ["u1", "u2"])
+    assert run.complete() and run.source == "plant record" and run.monitoring_missing == {"floor_forces": 25}
+    assert np.isnan(run.floor_forces[1]).all() and run.floor_forces[2].tolist() == [0.5, -0.5]
+    model = load_model("lab-5story-si")
+    rows = ts.summary_rows(model, np.zeros(10), np.zeros(3), 0.01, run)
+    # by hand: drifts of q = sin(t) [1, 2] e-3 are sin(t) [1, 1] e-3; forces linspace(-3, 5)
+    assert rows["hybrid"]["peak_drift"] == pytest.approx(np.max(np.abs(np.sin(rec["t"]))) * 1e-3)
+    assert rows["hybrid"]["peak_force"] == 5.0 and rows["hybrid"]["samples"] == 50
+    npz, _ = run.save(tmp_path / "out")
+    assert np.load(npz)["command_index"].tolist() == list(range(-1, 49))
+    (tmp_path / "partial.npz").write_bytes(b"not an npz")
+    assert ts.load_plant_record(tmp_path / "partial.npz") is None
+    np.savez(tmp_path / "nofield.npz", t=rec["t"])
+    assert ts.load_plant_record(tmp_path / "nofield.npz") is None and ts.load_plant_record(tmp_path / "x.npz") is None
+
+
+def test_missing_data_gives_no_reduction_but_says_how_much():
+    rec = _plant_record(40)
+    rec["q"][5] = np.nan  # one corrupt row, and 60 of 100 samples never recorded
+    run = ts.run_from_plant_record(rec, 100, {}, 2, ["f1", "f2"], ["a1", "a2"], ["u1", "u2"])
+    assert not run.complete() and run.missing == {"samples": 60, "non_finite": 1}
+    assert run.missing_samples() == 61
+    model = load_model("lab-5story-si")
+    rows = ts.summary_rows(model, np.zeros(10), np.zeros(3), 0.01, run)
+    hyb = rows["hybrid"]
+    assert hyb["incomplete"] and hyb["missing_samples"] == 61 and hyb["expected_samples"] == 100
+    assert all(np.isnan(hyb[m]) for m in ts.METRICS)
+    assert np.isnan(ts.reductions(rows)["hybrid"]["peak_drift"])
+    table = ts.format_table(rows, "SI")
+    line = next(ln for ln in table.splitlines() if ln.startswith("hybrid"))
+    assert "incomplete: 61 of 100 samples missing" in line and "%" not in line
+    assert json.loads(ts.dumps(rows))["hybrid"]["peak_drift"] is None

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.contract import PLANT_RECORD_FIELDS
 from hybrid_common.model import BuildingModel
 from structure_sim.simulation import simulate
 
@@ -85,12 +86,14 @@ def offline_open_loop(model: BuildingModel, ground_accel: np.ndarray, dt: float,
 
 @dataclass
 class RecordedRun:
-    """A run recorded from the topics, aligned on the sensor-sample stamps ``t`` (s).
+    """A recorded run, aligned on the sample times ``t`` (s).
 
-    ``q``, ``qdot``, ``abs_acc`` from ``/structure/response``; ``ground_accel`` from
-    ``/structure/ground_acceleration``; ``story_forces`` (``/actuators/command`` effort, N, ``actuator_names``
-    order) and ``floor_forces`` (``/controller/floor_forces``, ``input_names`` order).  Samples missing on a
-    topic are NaN; ``missing`` counts them per topic.
+    ``source`` ``plant record`` (:func:`run_from_plant_record`: the plant's own full-rate record; ``story_forces``
+    the force actually applied, ``command_index`` the sample whose command it came from) or ``ROS topics``
+    (:func:`assemble_run`: ``q``, ``qdot``, ``abs_acc`` from ``/structure/response``, ``ground_accel`` from
+    ``/structure/ground_acceleration``, ``story_forces`` from ``/actuators/command``).  ``floor_forces`` is the
+    design's ``u`` from ``/controller/floor_forces`` (``input_names`` order) either way.  Missing samples are NaN;
+    ``missing`` counts what the summary table needs, ``monitoring_missing`` what it does not.
     """
 
     t: np.ndarray
@@ -104,23 +107,40 @@ class RecordedRun:
     actuator_names: list[str] = field(default_factory=list)
     input_names: list[str] = field(default_factory=list)
     missing: dict[str, int] = field(default_factory=dict)
+    source: str = "ROS topics"
+    command_index: np.ndarray | None = None
+    monitoring_missing: dict[str, int] = field(default_factory=dict)
+    expected: int = 0  # samples the run should have (0: unknown)
+    record_file: str = ""  # the plant record it was read from
 
     @property
     def n(self) -> int:
         return int(self.t.size)
 
     def complete(self) -> bool:
+        """Every sample the summary needs is there (``missing`` all zero)."""
         return self.n > 0 and not any(self.missing.values())
+
+    def missing_samples(self) -> int:
+        """Samples the summary cannot use: absent from the record, or with a missing or non-finite value."""
+        ok = self.usable()
+        return int(max(self.expected, self.n) - int(ok.sum()))
+
+    def usable(self) -> np.ndarray:
+        """Per recorded sample: response and applied force present and finite."""
+        return (np.all(np.isfinite(self.q), axis=1) & np.all(np.isfinite(self.abs_acc), axis=1)
+                & np.all(np.isfinite(self.story_forces), axis=1))
 
     def save(self, out_dir: str | Path, stem: str = "hybrid_run") -> tuple[Path, Path]:
         """Write ``<stem>.npz`` (all arrays + names) and ``<stem>.csv`` (one row per sample)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         npz = out / f"{stem}.npz"
+        extra = {} if self.command_index is None else {"command_index": self.command_index}
         np.savez(npz, t=self.t, q=self.q, qdot=self.qdot, abs_acc=self.abs_acc, ground_accel=self.ground_accel,
                  story_forces=self.story_forces, floor_forces=self.floor_forces,
                  floor_names=np.array(self.floor_names), actuator_names=np.array(self.actuator_names),
-                 input_names=np.array(self.input_names))
+                 input_names=np.array(self.input_names), **extra)
         path = out / f"{stem}.csv"
         header = (["t", "ground_accel"] + [f"{f}.position" for f in self.floor_names]
                   + [f"{f}.velocity" for f in self.floor_names] + [f"{f}.abs_acceleration" for f in self.floor_names]
@@ -179,21 +199,70 @@ def assemble_run(stamps: list[float],
                        list(input_names or []), missing)
 
 
+def load_plant_record(path: str | Path) -> dict[str, np.ndarray] | None:
+    """The plant's full-rate record (``hybrid_common.contract.PLANT_RECORD_FIELDS``), or None when the file is
+    missing, unreadable or lacks a field."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if any(f not in data for f in PLANT_RECORD_FIELDS):
+                return None
+            return {f: np.asarray(data[f]) for f in PLANT_RECORD_FIELDS}
+    except (OSError, ValueError):
+        return None
+
+
+def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_forces: dict[int, list[float]],
+                          n_inputs: int, floor_names: list[str], actuator_names: list[str],
+                          input_names: list[str]) -> RecordedRun:
+    """A :class:`RecordedRun` from the plant's full-rate record; ``floor_forces`` (the design's ``u``, by stamp in
+    integer ns, from the controller's monitoring topic) fill ``floor_forces`` where received.
+
+    ``missing``: ``samples`` absent from the record (of ``expected``) and recorded samples with a non-finite
+    value (``non_finite``); ``monitoring_missing``: ``floor_forces`` not received."""
+    t = np.asarray(record["t"], dtype=float).reshape(-1)
+    n = t.size
+    q = np.asarray(record["q"], float).reshape(n, -1)
+    qd = np.asarray(record["qdot"], float).reshape(n, -1)
+    acc = np.asarray(record["accel_abs"], float).reshape(n, -1)
+    ag = np.asarray(record["a_g"], float).reshape(-1)
+    s = np.asarray(record["force"], float).reshape(n, -1)
+    u = np.full((n, n_inputs), np.nan)
+    got = 0
+    for i, k in enumerate(_stamp_key(v) for v in t):
+        if k in floor_forces:
+            u[i], got = floor_forces[k], got + 1
+    run = RecordedRun(t, q, qd, acc, ag, s, u, list(floor_names), list(actuator_names), list(input_names),
+                      source="plant record", command_index=np.asarray(record["command_index"]).astype(int),
+                      monitoring_missing={"floor_forces": n - got}, expected=int(expected))
+    finite = run.usable() & np.isfinite(ag)
+    run.missing = {"samples": max(0, int(expected) - n), "non_finite": int(n - finite.sum())}
+    return run
+
+
+def incomplete_row(recorded: RecordedRun) -> dict[str, Any]:
+    """The hybrid row of a run with missing data: no metrics, how much is missing."""
+    row: dict[str, Any] = {m: float("nan") for m in METRICS}
+    row.update(peak_drift_story=0, samples=int(recorded.usable().sum()), incomplete=True,
+               missing_samples=recorded.missing_samples(), expected_samples=max(recorded.expected, recorded.n))
+    return row
+
+
 def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, dt: float,
                  recorded: RecordedRun | None) -> dict[str, dict[str, float]]:
     """``{uncontrolled, passive, hybrid}`` metric rows; the hybrid row from ``recorded`` (omitted when None).
 
-    NaN samples of the recorded run (messages lost) are left out of its metrics."""
+    A recorded run with missing data gets no metrics but :func:`incomplete_row` (a reduction computed from part of
+    the run is no result)."""
     rows: dict[str, dict[str, float]] = {}
     bare = offline_open_loop(model, ground_accel, dt, None)
     rows["uncontrolled"] = response_metrics(bare["q"], bare["abs_acc"])
     pas = offline_open_loop(model, ground_accel, dt, p)
     rows["passive"] = response_metrics(pas["q"], pas["abs_acc"])
-    if recorded is not None and recorded.n:
-        ok_r = np.all(np.isfinite(recorded.q), axis=1) & np.all(np.isfinite(recorded.abs_acc), axis=1)
-        ok_s = np.all(np.isfinite(recorded.story_forces), axis=1)
-        hyb = response_metrics(recorded.q[ok_r], recorded.abs_acc[ok_r], recorded.story_forces[ok_s])
-        hyb["samples"] = int(ok_r.sum())
+    if recorded is not None and recorded.n and not recorded.complete():
+        rows["hybrid"] = incomplete_row(recorded)
+    elif recorded is not None and recorded.n:
+        hyb = response_metrics(recorded.q, recorded.abs_acc, recorded.story_forces)
+        hyb["samples"] = recorded.n
         rows["hybrid"] = hyb
     return rows
 
@@ -228,7 +297,10 @@ def format_table(rows: dict[str, dict[str, float]], units: str = "SI") -> str:
         r = rows[name]
         vals = [_fmt(r[m]) for m in METRICS]
         d = red[name]["peak_drift"]
-        vals.append("-" if name == "uncontrolled" or not math.isfinite(d) else f"{-100 * d:+.1f} %")
+        if r.get("incomplete"):
+            vals.append(f"incomplete: {r['missing_samples']} of {r['expected_samples']} samples missing")
+        else:
+            vals.append("-" if name == "uncontrolled" or not math.isfinite(d) else f"{-100 * d:+.1f} %")
         lines.append([name] + vals)
     widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(heads)]
     fmt_line = lambda cells: "  ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
