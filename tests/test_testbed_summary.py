@@ -54,16 +54,16 @@ def test_offline_rows_against_solve_ivp_and_passive_better_with_damping():
     assert red["uncontrolled"]["peak_drift"] == 0.0 and red["passive"]["peak_drift"] > 0
 
 
-def test_assemble_save_and_table(tmp_path):
-    stamps = [0.0, 0.01, 0.02]
-    resp = {ts._stamp_key(t): ([t, 2 * t], [0.0, 0.0], [1.0, 1.0]) for t in stamps}
-    ground = {ts._stamp_key(t): 0.1 for t in stamps}
-    cmds = {ts._stamp_key(t): [1.0, -1.0] for t in stamps[:2]}  # last command lost
-    u = {ts._stamp_key(t): [0.5, 0.5] for t in stamps}
-    run = ts.assemble_run(stamps, resp, ground, cmds, u, 2, 2, 2, ["floor_1", "floor_2"],
-                          ["story_1.brace", "story_2.brace"], ["floor_1.force", "floor_2.force"])
-    assert run.n == 3 and run.missing["command"] == 1 and not run.complete()
-    assert np.isnan(run.story_forces[2]).all()
+def test_save_and_table(tmp_path):
+    t = np.array([0.0, 0.01, 0.02])
+    rec = {"t": t, "q": np.c_[t, 2 * t], "qdot": np.zeros((3, 2)), "accel_abs": np.ones((3, 2)),
+           "a_g": 0.1 * np.ones(3),
+           "force": np.array([[1.0, -1.0], [1.0, -1.0], [0.0, 0.0]]), "command_index": np.array([0, 1, -1])}
+    u = {ts.stamp_key(v): [0.5, 0.5] for v in t[:2]}  # last u not received (monitoring only)
+    run = ts.run_from_plant_record(rec, 3, u, 2, ["floor_1", "floor_2"], ["story_1.brace", "story_2.brace"],
+                                   ["floor_1.force", "floor_2.force"])
+    assert run.n == 3 and run.complete() and run.monitoring_missing == {"floor_forces": 1}
+    assert np.isnan(run.floor_forces[2]).all()
     npz, csv = run.save(tmp_path)
     data = np.load(npz)
     np.testing.assert_array_equal(data["q"][:, 1], [0.0, 0.02, 0.04])
@@ -104,7 +104,7 @@ def test_plant_record_file_gives_the_hybrid_row(tmp_path):
     np.savez(path, **rec)
     loaded = ts.load_plant_record(path)
     assert loaded is not None and set(loaded) == set(PLANT_RECORD_FIELDS)
-    u = {ts._stamp_key(t): [0.5, -0.5] for t in rec["t"][::2]}  # monitoring at half rate
+    u = {ts.stamp_key(t): [0.5, -0.5] for t in rec["t"][::2]}  # monitoring at half rate
     run = ts.run_from_plant_record(loaded, 50, u, 2, ["floor_1", "floor_2"], ["a1", "a2"], ["u1", "u2"])
     assert run.complete() and run.source == "plant record" and run.monitoring_missing == {"floor_forces": 25}
     assert np.isnan(run.floor_forces[1]).all() and run.floor_forces[2].tolist() == [0.5, -0.5]
@@ -137,3 +137,10 @@ def test_missing_data_gives_no_reduction_but_says_how_much():
     line = next(ln for ln in table.splitlines() if ln.startswith("hybrid"))
     assert "incomplete: 61 of 100 samples missing" in line and "%" not in line
     assert json.loads(ts.dumps(rows))["hybrid"]["peak_drift"] is None
+
+
+def test_empty_plant_record_is_all_missing():
+    empty = {"t": np.zeros(0), "q": np.zeros((0, 5)), "qdot": np.zeros((0, 5)), "accel_abs": np.zeros((0, 5)),
+             "a_g": np.zeros(0), "force": np.zeros((0, 5)), "command_index": np.zeros(0, int)}
+    run = ts.run_from_plant_record(empty, 7, {}, 5, [], [], [])
+    assert run.n == 0 and not run.complete() and run.missing_samples() == 7 and run.q.shape == (0, 5)

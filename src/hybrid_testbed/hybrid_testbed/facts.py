@@ -13,10 +13,8 @@ All ROS-free; a missing or malformed file gives no facts (the caller says so), n
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -123,38 +121,3 @@ def controller_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
     return {"controller_latency_us": {k: _finite(lat.get(k)) for k in ("p50", "p99", "max")},
             "controller_cpu_percent": _finite((summary or {}).get("cpu_percent"))}
 
-
-# ----------------------------------------------------------------------------------------------
-# Interim: facts from the children's logs, until the nodes publish the push status and write the summary files
-# (branches nodes and simside); removed once those are merged.
-# ----------------------------------------------------------------------------------------------
-
-
-def bridge_log_facts(daq_text: str, bridge_text: str) -> dict[str, Any]:
-    """The facts of :func:`sim_log_facts` from the fake DAQ's and the bridge's exit summaries."""
-    out: dict[str, Any] = {}
-    for line in daq_text.splitlines():
-        if line.startswith("fake_daq summary: "):
-            with contextlib.suppress(ValueError, KeyError, TypeError, IndexError):
-                d = json.loads(line.split(": ", 1)[1])
-                out["sim_samples"], out["lockstep_timeouts"] = int(d["samples"]), int(d["lockstep_timeouts"])
-    for line in bridge_text.splitlines():
-        if line.startswith("testbed_bridge summary: "):
-            with contextlib.suppress(ValueError, KeyError, TypeError, IndexError):
-                c = json.loads(line.split(": ", 1)[1])["commands"]
-                out["commands_accepted"], out["commands_malformed"], out["commands_clipped"] = (
-                    int(c["accepted"]), int(c["malformed"]), int(c["clipped"]))
-    return out
-
-
-def sim_log_facts(text: str) -> dict[str, Any]:
-    """Samples, lock-step timeouts and command counters from the sim's log."""
-    out: dict[str, Any] = {}
-    m = re.search(r"record finished: (\d+) samples.*?lockstep timeouts (\d+)", text)
-    if m:
-        out["sim_samples"] = int(m.group(1))
-        out["lockstep_timeouts"] = int(m.group(2))
-    m = re.search(r"commands accepted (\d+), malformed (\d+), clipped (\d+)", text)
-    if m:
-        out["commands_accepted"], out["commands_malformed"], out["commands_clipped"] = map(int, m.groups())
-    return out

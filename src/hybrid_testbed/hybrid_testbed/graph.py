@@ -12,7 +12,6 @@ import signal
 import time
 from typing import Any
 
-from geometry_msgs.msg import AccelStamped
 from hybrid_common.errors import ExitCode
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -81,28 +80,23 @@ def spin_for(executor: Any, seconds: float) -> None:
 
 
 class Observer(Node):
-    """The launcher's node in the testbed's namespace.  Records the evaluation topics keyed by stamp (ns), holds
-    the design node's latched ``hybrid_design/push_status``; its ``structure/sensors`` subscription is the start
-    gate (the plant waits for it)."""
+    """The launcher's node in the testbed's namespace: follows the run's progress on ``structure/response``, keeps
+    the design's ``u`` from ``controller/floor_forces`` (monitoring, for the saved run) and the design node's latched
+    ``hybrid_design/push_status``; its ``structure/sensors`` subscription is the start gate (the plant waits for
+    it).  The results come from the plant's own record, not from here."""
 
     def __init__(self, namespace: str = "") -> None:
         super().__init__("hybrid_testbed_recorder", namespace="/" + namespace.strip("/"))
         self.namespace = namespace.strip("/")
         self.qos = QoSProfile(depth=OBSERVER_DEPTH)
-        self.response: dict[int, tuple[list[float], list[float], list[float]]] = {}
-        self.ground: dict[int, float] = {}
-        self.commands: dict[int, list[float]] = {}
+        self.response: set[int] = set()  # stamps (ns) of the responses received
         self.floor_forces: dict[int, list[float]] = {}
-        self.sensor_stamps: list[int] = []
-        self.floor_names: list[str] = []
-        self.actuator_names: list[str] = []
         self.input_names: list[str] = []
+        self.first_stamp_ns: int | None = None
         self.last_stamp_ns = 0
         self.push_status: dict[str, Any] | None = None
         self.subs = [
             self.create_subscription(JointState, contract.RESPONSE, self._on_response, self.qos),
-            self.create_subscription(AccelStamped, contract.GROUND_ACCELERATION, self._on_ground, self.qos),
-            self.create_subscription(JointState, contract.COMMAND, self._on_command, self.qos),
             self.create_subscription(JointState, contract.FLOOR_FORCES, self._on_u, self.qos),
         ]
         self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
@@ -114,30 +108,24 @@ class Observer(Node):
 
     def _on_response(self, msg: Any) -> None:
         k = self._ns(msg)
-        self.response[k] = (list(msg.position), list(msg.velocity), list(msg.effort))
-        self.floor_names = list(msg.name)
+        self.response.add(k)
+        if self.first_stamp_ns is None or k < self.first_stamp_ns:
+            self.first_stamp_ns = k
         self.last_stamp_ns = max(self.last_stamp_ns, k)
-
-    def _on_ground(self, msg: Any) -> None:
-        self.ground[self._ns(msg)] = float(msg.accel.linear.x)
-
-    def _on_command(self, msg: Any) -> None:
-        self.commands[self._ns(msg)] = list(msg.effort)
-        self.actuator_names = list(msg.name)
 
     def _on_u(self, msg: Any) -> None:
         self.floor_forces[self._ns(msg)] = list(msg.effort)
         self.input_names = list(msg.name)
 
-    def _on_sensors(self, msg: Any) -> None:
-        self.sensor_stamps.append(self._ns(msg))
+    def _on_sensors(self, _msg: Any) -> None:
+        pass
 
     def _on_push_status(self, msg: Any) -> None:
         self.push_status = parse_push_status(msg.data)
 
     def sim_time(self) -> float:
         """Simulated seconds covered by the responses received so far."""
-        return self.last_stamp_ns * 1e-9 - (min(self.response) * 1e-9 if self.response else 0.0)
+        return (self.last_stamp_ns - (self.first_stamp_ns or 0)) * 1e-9 if self.response else 0.0
 
     def open_gate(self) -> None:
         """Subscribe ``structure/sensors``: the plant starts once it sees every expected subscriber."""
@@ -145,7 +133,7 @@ class Observer(Node):
             self.gate = self.create_subscription(JointState, contract.SENSORS, self._on_sensors, self.qos)
 
     def matched(self) -> bool:
-        """Every recording subscription has a publisher."""
+        """Every observer subscription has a publisher."""
         return all(s.get_publisher_count() > 0 for s in self.subs)
 
     def topic(self, name: str) -> str:

@@ -2,19 +2,21 @@
 
 From a testbed config (built-in ``lu-skelton-5story`` (default) or ``lab-5story-si``, or a YAML path) it
 
-1. computes the design with the design engine (cached under ``$XDG_CACHE_HOME/hybrid-testbed``) or loads a
-   design file;
+1. computes the design with the design engine as a library (cached under ``$XDG_CACHE_HOME/hybrid-testbed``) or
+   loads a design file;
 2. starts the nodes as child processes through their console scripts -- ``hybrid-design-node`` (when installed),
    the plant, ``active-controller`` and, with ``--record FILE.mcap``, ``hybrid-record`` -- with the caller's
    environment plus ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``--discovery-range SUBNET`` for a real testbed);
-3. waits with the graph API until every node, publisher and subscription of docs/topic_contract.md is there and
-   the recorder's subscriptions are matched, then opens the start gate (the plant waits for the recorder's
-   ``/structure/sensors`` subscription);
-4. records ``/structure/response``, ``/structure/ground_acceleration``, ``/actuators/command`` and
-   ``/controller/floor_forces`` until the plant ends the record (``exit_on_end``);
+3. waits with the graph API until every node, publisher and subscription of docs/topic_contract.md is there (in
+   the testbed's namespace, ``--namespace NS``) and the design node's latched push status reports its pushes
+   accepted, then opens the start gate (the plant waits for the launcher's ``structure/sensors`` subscription);
+4. follows the run until the plant ends the record (``exit_on_end``), with the plant on one core and the controller
+   on another (``--cpu-affinity``, default where there are at least 2 cores);
 5. stops the children (SIGINT, wait, SIGKILL after a timeout) and prints the summary table: peak/RMS drift, peak
    absolute acceleration, peak/RMS actuator force for the bare building and the passive-only design (both offline,
-   :mod:`hybrid_testbed.testbed_summary`) and the recorded hybrid run.
+   :mod:`hybrid_testbed.testbed_summary`) and the hybrid run from the plant's own full-rate record (the sim's or the
+   fake DAQ's ``record_file``; with missing data: no metrics, how much is missing, exit 4), and one line of
+   real-time accounting (``run.realtime``: the plant's summary file and the controller's latency and CPU).
 
 The plant (``--plant``, config key ``plant``; the environment variable ``HYBRID_TESTBED_PLANT`` overrides the
 config, ``--plant`` overrides both):
@@ -25,9 +27,9 @@ config, ``--plant`` overrides both):
   lock-step) and ``testbed-bridge`` (node ``testbed_bridge``) pointing at it over loopback UDP ports chosen free.
   There is no ``/structure_sim`` node: the fake DAQ takes ``p`` from the design file at start and the design node
   runs with ``push_to_sim:=''`` (it pushes K only).  The record ends when the fake DAQ exits (``--exit-on-end``).
-  As documented in docs/daq_protocol.md, ``/structure/response`` effort (absolute acceleration) at ``t_k`` is then
-  the one before that sample's command acts, so the hybrid row's peak acceleration can differ slightly from a
-  sim run; drifts, velocities and forces are the same.
+  The hybrid row comes from the fake DAQ's record (the acceleration with the force applied over ``[t_k, t_k+1)``,
+  as the sim's), not from ``structure/response``, whose acceleration at ``t_k`` is the one before that sample's
+  command acts (docs/daq_protocol.md).
 
 ``--record FILE.mcap`` (config key ``record``): ``hybrid-record`` writes the run's contract topics (the five of
 docs/topic_contract.md plus ``/actuators/tendon_tension``) to a crash-safe MCAP file; the run starts only once its
@@ -35,8 +37,9 @@ subscriptions are matched (the plant also waits for its ``/structure/sensors`` s
 last, with SIGINT, so that it finishes the file.  The path is printed at the end (and is ``run.recording`` in the
 JSON summary).
 
-Exit codes (:class:`hybrid_common.errors.ExitCode`): 0 run complete; 1 a child failed or the run is incomplete; 2
-invalid config or arguments; 3 ``gamma1`` infeasible (or, passive mode, control is required); 4 design failure;
+Exit codes (:class:`hybrid_common.errors.ExitCode`): 0 run complete; 1 a child failed; 2 invalid config or
+arguments; 3 ``gamma1`` infeasible (or, passive mode, control is required); 4 design failure, or the plant's record
+of the run is incomplete (the table says how much is missing);
 130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM or SIGHUP, once everything is cleaned up (the message says so).
 
 The parts: :mod:`.testbed_config` (configs and overrides), :mod:`.testbed_design` (the design engine as a library,

@@ -55,15 +55,17 @@ def _saturated_samples(rec: tsum.RecordedRun | None, design: Design) -> int | No
 
 
 def check_complete(ri: ReportInput) -> bool:
-    """Whether the recorded run holds every sample of every topic; adds the failures that say what is missing."""
+    """Whether the plant record holds every sample of the run; adds the failures that say what is missing."""
     rec, res, cfg = ri.result.recorded, ri.result, ri.cfg
-    if rec is not None and rec.n != ri.ag.size:
-        res.failures.append(f"recorded {rec.n} of {ri.ag.size} samples")
-    elif rec is not None and not rec.complete():
-        res.failures.append(f"messages missing: {rec.missing}")
+    if rec is None or not rec.record_file:
+        res.failures.append("no plant record: the plant wrote no full-rate record (all "
+                            f"{ri.ag.size} samples missing)")
+    elif not rec.complete():
+        res.failures.append(f"plant record incomplete: {rec.missing_samples()} of {ri.ag.size} samples missing "
+                            f"({', '.join(f'{k} {v}' for k, v in rec.missing.items())}) in {rec.record_file}")
     if cfg.record and not res.recording:
         res.failures.append(f"--record: no recording written to {cfg.record}")
-    return rec is not None and rec.n == ri.ag.size and rec.complete()
+    return rec is not None and bool(rec.record_file) and rec.n == ri.ag.size and rec.complete()
 
 
 def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
@@ -71,7 +73,9 @@ def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
     rec, res = ri.result.recorded, ri.result
     sim_s = (ri.ag.size - 1) * ri.dt
     return {"complete": bool(complete), "recorded_samples": 0 if rec is None else rec.n,
-            "missing": {} if rec is None else rec.missing, "wall_s": res.wall_s,
+            "missing": {} if rec is None else rec.missing,
+            "monitoring_missing": {} if rec is None else rec.monitoring_missing,
+            "record_file": (rec.record_file or None) if rec is not None else None, "wall_s": res.wall_s,
             "real_time_factor": float(sim_s / res.wall_s) if res.wall_s > 0 else None,
             "ground_accel_max_error": _ground_error(rec, ri.ag),
             "saturated_samples": _saturated_samples(rec, ri.design),
@@ -104,11 +108,29 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
           f"{design.gamma1:g})")
     print(tsum.format_table(rows, design.model.units))
     rtf = summary["run"]["real_time_factor"]
-    print(f"hybrid row: recorded ROS run ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
+    print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
+    print(realtime_line(summary["run"].get("realtime") or {}))
     if res.recording:
         print(f"recording: {res.recording} (MCAP; hybrid-record)")
+
+
+def _num(v: Any, fmt: str = "g") -> str:
+    return "?" if v is None else format(v, fmt)
+
+
+def realtime_line(rt: dict[str, Any]) -> str:
+    """``run.realtime`` in one line (``?``: not reported)."""
+    lat = rt.get("controller_latency_us") or {}
+    frac = rt.get("on_time_fraction")
+    return (f"real time: {_num(rt.get('samples'))} samples, commands on time {_num(rt.get('commands_on_time'))} "
+            f"({'?' if frac is None else f'{100 * frac:.2f} %'}), late {_num(rt.get('commands_late'))}, missing "
+            f"{_num(rt.get('commands_missing'))}, max command age {_num(rt.get('max_command_age_samples'))} samples, "
+            f"{_num(rt.get('safe_hold_episodes'))} safe holds; plant {_num(rt.get('plant_real_time_factor'), '.3g')} x "
+            f"real time, CPU {_num(rt.get('plant_cpu_percent'), '.3g')} %; controller latency p50/p99/max "
+            f"{_num(lat.get('p50'), '.0f')}/{_num(lat.get('p99'), '.0f')}/{_num(lat.get('max'), '.0f')} us, CPU "
+            f"{_num(rt.get('controller_cpu_percent'), '.3g')} %")
 
 
 def write_outputs(ri: ReportInput, summary: dict[str, Any]) -> None:
@@ -129,6 +151,7 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
             + (f"; recording (up to the interruption) written to {res.recording}" if res.recording else "")
             + f"; exit {int(code)}")
         return code
+    child_failed = bool(res.failures)  # before the completeness check adds its own
     complete = check_complete(ri)
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
@@ -144,4 +167,8 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
         log(f"recording written to {res.recording}")
     for f in res.failures:
         print(f"hybrid-testbed: {f}", file=sys.stderr)
-    return ExitCode.RUNTIME if res.failures or not complete else ExitCode.OK
+    if child_failed:
+        return ExitCode.RUNTIME
+    if not complete:  # no reduction from partial data: the table said how much is missing
+        return ExitCode.SOLVER_OR_INCOMPLETE
+    return ExitCode.RUNTIME if res.failures else ExitCode.OK

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import rclpy
 import yaml
 from hybrid_common.design_io import Design
@@ -141,19 +142,23 @@ class TestbedRun:
             "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
-            "lockstep": bool(cfg.lockstep)}
+            "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary"))}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = self._child(NODE_BRIDGE, exes.plant["testbed-bridge"], params)
         daq = self._child("fake_daq", exes.plant["fake-daq"], {},
-                          argv=fake_daq_argv(cfg, self.design, model_path, daq_port, bridge_port))
+                          argv=fake_daq_argv(cfg, self.design, model_path, daq_port, bridge_port)
+                          + ["--summary-file", str(self.out_file("fake_daq", "summary")),
+                             "--record-file", str(self.out_file("fake_daq", "record"))])
         self.kids.plant, self.kids.source = [daq, bridge], daq  # the fake DAQ is stopped after the bridge
 
     def _start_sim_plant(self, exes: _Exes) -> None:
         cfg = self.cfg
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
                                   **cfg.sim_ground_params(), "exit_on_end": True,
-                                  "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0}
+                                  "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0,
+                                  "summary_file": str(self.out_file(NODE_SIM, "summary")),
+                                  "record_file": str(self.out_file(NODE_SIM, "record"))}
         if cfg.lockstep:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
@@ -163,7 +168,8 @@ class TestbedRun:
 
     def _start_controller(self, exes: _Exes) -> None:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
-                                  "discretisation": self.cfg.discretisation}
+                                  "discretisation": self.cfg.discretisation,
+                                  "summary_file": str(self.out_file(NODE_CTRL, "summary"))}
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         self.kids.ctrl = self._child("active_controller", exes.controller, params)
@@ -353,28 +359,49 @@ class TestbedRun:
 
     # -- results -------------------------------------------------------------------------------
 
-    def facts(self) -> dict[str, Any]:
-        """The plant's counters (samples, lock-step timeouts, commands)."""
-        plant = self.kids.plant
-        if self.bridge_mode and len(plant) == 2:
-            return run_facts.bridge_log_facts(plant[0].log_path.read_text(errors="replace"),
-                                              plant[1].log_path.read_text(errors="replace"))
-        if plant:
-            return run_facts.sim_log_facts(plant[0].log_path.read_text(errors="replace"))
-        return {}
+    def out_file(self, child: str, kind: str) -> Path:
+        """Where ``child`` writes its ``summary`` (JSON) or ``record`` (npz), in the run's log directory."""
+        return self.log_dir / (f"{child}.summary.json" if kind == "summary" else f"{child}.record.npz")
 
-    def recorded(self) -> tsum.RecordedRun | None:
-        """The hybrid run as the observer received it."""
-        obs = self.observer
-        if obs is None:
-            return None
-        stamps = sorted(set(obs.sensor_stamps) | set(obs.response))
+    @property
+    def plant_source(self) -> str:
+        """The child that applies the force and keeps the full-rate record: ``structure_sim`` or ``fake_daq``."""
+        return "fake_daq" if self.bridge_mode else NODE_SIM
+
+    def facts(self) -> dict[str, Any]:
+        """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
+        ``realtime`` (plant side, plus the controller's latency and CPU from its summary file)."""
+        src = run_facts.read_json(self.out_file(self.plant_source, "summary"))
+        if src is None and not self.interrupted and self.kids.source is not None:
+            self.failures.append(f"{self.plant_source} wrote no summary file "
+                                 f"{self.out_file(self.plant_source, 'summary')}")
+        if self.bridge_mode:
+            out = run_facts.bridge_facts(src, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")))
+        else:
+            out = run_facts.sim_facts(src)
+        rt = run_facts.realtime_facts(src)
+        rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
+        out["realtime"] = rt
+        return out
+
+    def recorded(self) -> tsum.RecordedRun:
+        """The hybrid run from the plant's full-rate record (``u`` from the observer where received)."""
         m = self.design.model
-        return tsum.assemble_run(
-            [s * 1e-9 for s in stamps], obs.response, obs.ground, obs.commands, obs.floor_forces,
-            m.n_floors, len(m.actuators), len(m.control_floors),
-            obs.floor_names or [f"floor_{i}" for i in range(1, m.n_floors + 1)],
-            obs.actuator_names or [a.name for a in m.actuators], obs.input_names or m.input_names)
+        path = self.out_file(self.plant_source, "record")
+        record = tsum.load_plant_record(path)
+        found = record is not None
+        if record is None:
+            N, A = m.n_floors, len(m.actuators)
+            record = {"t": np.zeros(0), "q": np.zeros((0, N)), "qdot": np.zeros((0, N)),
+                      "accel_abs": np.zeros((0, N)), "a_g": np.zeros(0), "force": np.zeros((0, A)),
+                      "command_index": np.zeros(0, int)}
+        obs = self.observer
+        run = tsum.run_from_plant_record(
+            record, self.n_samples, obs.floor_forces if obs else {}, len(m.control_floors),
+            [f"floor_{i}" for i in range(1, m.n_floors + 1)], [a.name for a in m.actuators],
+            (obs.input_names if obs else []) or m.input_names)
+        run.record_file = str(path) if found else ""
+        return run
 
     def run(self) -> RunResult:
         """Start, run, stop; never raises for a failed child or a stop signal (see :class:`RunResult`)."""

@@ -88,11 +88,10 @@ def offline_open_loop(model: BuildingModel, ground_accel: np.ndarray, dt: float,
 class RecordedRun:
     """A recorded run, aligned on the sample times ``t`` (s).
 
-    ``source`` ``plant record`` (:func:`run_from_plant_record`: the plant's own full-rate record; ``story_forces``
-    the force actually applied, ``command_index`` the sample whose command it came from) or ``ROS topics``
-    (:func:`assemble_run`: ``q``, ``qdot``, ``abs_acc`` from ``/structure/response``, ``ground_accel`` from
-    ``/structure/ground_acceleration``, ``story_forces`` from ``/actuators/command``).  ``floor_forces`` is the
-    design's ``u`` from ``/controller/floor_forces`` (``input_names`` order) either way.  Missing samples are NaN;
+    From the plant's own full-rate record (:func:`run_from_plant_record`): ``q``, ``qdot``, ``abs_acc``,
+    ``ground_accel``, ``story_forces`` the force actually applied (N, ``actuator_names`` order) and
+    ``command_index`` the sample whose command produced it; ``floor_forces`` is the design's ``u`` from
+    ``/controller/floor_forces`` (``input_names`` order) where received.  Missing samples are NaN;
     ``missing`` counts what the summary table needs, ``monitoring_missing`` what it does not.
     """
 
@@ -107,7 +106,7 @@ class RecordedRun:
     actuator_names: list[str] = field(default_factory=list)
     input_names: list[str] = field(default_factory=list)
     missing: dict[str, int] = field(default_factory=dict)
-    source: str = "ROS topics"
+    source: str = "plant record"
     command_index: np.ndarray | None = None
     monitoring_missing: dict[str, int] = field(default_factory=dict)
     expected: int = 0  # samples the run should have (0: unknown)
@@ -155,48 +154,9 @@ class RecordedRun:
         return npz, path
 
 
-def _stamp_key(t: float) -> int:
+def stamp_key(t: float) -> int:
+    """A sample time (s) as integer ns, the key of per-stamp dictionaries."""
     return int(round(t * 1e9))
-
-
-def assemble_run(stamps: list[float],
-                 response: dict[int, tuple[list[float], list[float], list[float]]],
-                 ground: dict[int, float],
-                 commands: dict[int, list[float]],
-                 floor_forces: dict[int, list[float]],
-                 n_floors: int, n_act: int, n_inputs: int,
-                 floor_names: list[str] | None = None, actuator_names: list[str] | None = None,
-                 input_names: list[str] | None = None) -> RecordedRun:
-    """Align per-topic dictionaries keyed by stamp in integer ns on the sorted sample ``stamps`` (s)."""
-    ts = np.array(sorted(set(stamps)), dtype=float)
-    keys = [_stamp_key(t) for t in ts]
-    K = len(keys)
-    q = np.full((K, n_floors), np.nan)
-    qd = np.full((K, n_floors), np.nan)
-    acc = np.full((K, n_floors), np.nan)
-    ag = np.full(K, np.nan)
-    s = np.full((K, n_act), np.nan)
-    u = np.full((K, n_inputs), np.nan)
-    missing = {"response": 0, "ground_acceleration": 0, "command": 0, "floor_forces": 0}
-    for i, k in enumerate(keys):
-        if k in response:
-            q[i], qd[i], acc[i] = response[k]
-        else:
-            missing["response"] += 1
-        if k in ground:
-            ag[i] = ground[k]
-        else:
-            missing["ground_acceleration"] += 1
-        if k in commands:
-            s[i] = commands[k]
-        else:
-            missing["command"] += 1
-        if k in floor_forces:
-            u[i] = floor_forces[k]
-        else:
-            missing["floor_forces"] += 1
-    return RecordedRun(ts, q, qd, acc, ag, s, u, list(floor_names or []), list(actuator_names or []),
-                       list(input_names or []), missing)
 
 
 def load_plant_record(path: str | Path) -> dict[str, np.ndarray] | None:
@@ -211,6 +171,12 @@ def load_plant_record(path: str | Path) -> dict[str, np.ndarray] | None:
         return None
 
 
+def _rows(x: Any, n: int) -> np.ndarray:
+    """``x`` as ``(n, width)`` (a 1-D ``x`` is one column)."""
+    x = np.asarray(x, dtype=float)
+    return x.reshape(n, -1) if n else x.reshape(0, x.shape[-1] if x.ndim == 2 else 1)
+
+
 def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_forces: dict[int, list[float]],
                           n_inputs: int, floor_names: list[str], actuator_names: list[str],
                           input_names: list[str]) -> RecordedRun:
@@ -221,18 +187,15 @@ def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_fo
     value (``non_finite``); ``monitoring_missing``: ``floor_forces`` not received."""
     t = np.asarray(record["t"], dtype=float).reshape(-1)
     n = t.size
-    q = np.asarray(record["q"], float).reshape(n, -1)
-    qd = np.asarray(record["qdot"], float).reshape(n, -1)
-    acc = np.asarray(record["accel_abs"], float).reshape(n, -1)
+    q, qd, acc, s = (_rows(record[k], n) for k in ("q", "qdot", "accel_abs", "force"))
     ag = np.asarray(record["a_g"], float).reshape(-1)
-    s = np.asarray(record["force"], float).reshape(n, -1)
     u = np.full((n, n_inputs), np.nan)
     got = 0
-    for i, k in enumerate(_stamp_key(v) for v in t):
+    for i, k in enumerate(stamp_key(v) for v in t):
         if k in floor_forces:
             u[i], got = floor_forces[k], got + 1
     run = RecordedRun(t, q, qd, acc, ag, s, u, list(floor_names), list(actuator_names), list(input_names),
-                      source="plant record", command_index=np.asarray(record["command_index"]).astype(int),
+                      command_index=np.asarray(record["command_index"]).astype(int),
                       monitoring_missing={"floor_forces": n - got}, expected=int(expected))
     finite = run.usable() & np.isfinite(ag)
     run.missing = {"samples": max(0, int(expected) - n), "non_finite": int(n - finite.sum())}
