@@ -3,118 +3,65 @@ lock-step closed loop with exit on end, exit code 0 on SIGINT.  Each test uses i
 
 from __future__ import annotations
 
-import os
-import random
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.actuation import incidence_matrix
 from hybrid_common.model import load_model
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile
+from ros_harness import NodeProcess, TopicObserver, ros_env, run_node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from structure_sim.ground_motion import make_ground_motion
 from structure_sim.simulation import simulate
 
-EXE = Path(sys.executable).with_name("structure-sim")
 CONTRACT = {
     "/structure/sensors": "sensor_msgs/msg/JointState",
     "/structure/ground_acceleration": "geometry_msgs/msg/AccelStamped",
     "/structure/response": "sensor_msgs/msg/JointState",
     "/actuators/command": "sensor_msgs/msg/JointState",
 }
+TOPICS = {"/structure/response": JointState, "/structure/ground_acceleration": AccelStamped, "/clock": Clock}
 
 
-def ros_env(tmp_path: Path, domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(tmp_path / "ros_log"),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    return env
-
-
-class Harness:
-    """A test node in its own context and domain, recording the plant topics."""
+class Harness(TopicObserver):
+    """The test node recording the plant topics; with ``answer``, each sensor sample is answered on
+    ``/actuators/command`` with the story forces ``answer`` (N) of the actuators ``names``."""
 
     def __init__(self, domain: int, answer: list[float] | None = None, names: list[str] | None = None) -> None:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = Node("sim_test_observer", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        qos = QoSProfile(depth=10)
-        self.sensors: list[tuple[float, JointState]] = []
-        self.response: list[JointState] = []
-        self.ground: list[AccelStamped] = []
-        self.clock: list[Clock] = []
+        super().__init__(domain, "sim_test_observer", TOPICS)
+        self.pub = self.publisher("/actuators/command", JointState)
+        self.subscribe("/structure/sensors", JointState, None if answer is None else self._answer)
+        self.sensors = self.received["/structure/sensors"]
+        self.response = self.messages["/structure/response"]
+        self.ground = self.messages["/structure/ground_acceleration"]
+        self.clock = self.messages["/clock"]
         self.answer, self.names = answer, names
-        self.pub = self.node.create_publisher(JointState, "/actuators/command", qos)
-        self.node.create_subscription(JointState, "/structure/sensors", self._on_sensors, qos)
-        self.node.create_subscription(JointState, "/structure/response", self.response.append, qos)
-        self.node.create_subscription(AccelStamped, "/structure/ground_acceleration", self.ground.append, qos)
-        self.node.create_subscription(Clock, "/clock", self.clock.append, qos)
 
-    def _on_sensors(self, msg: JointState) -> None:
-        self.sensors.append((time.monotonic(), msg))
-        if self.answer is not None:
-            cmd = JointState()
-            cmd.header.stamp = msg.header.stamp
-            cmd.name = list(self.names)
-            cmd.effort = list(self.answer)
-            self.pub.publish(cmd)
-
-    def spin_until(self, cond, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.02)
-            if cond():
-                return True
-        return False
-
-    def close(self) -> None:
-        self.ex.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+    def _answer(self, msg: JointState) -> None:
+        cmd = JointState()
+        cmd.header.stamp = msg.header.stamp
+        cmd.name = list(self.names)
+        cmd.effort = list(self.answer)
+        self.pub.publish(cmd)
 
 
-def start(tmp_path: Path, domain: int, *params: str) -> subprocess.Popen:
-    args = [str(EXE), "--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    return subprocess.Popen(args, env=ros_env(tmp_path, domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+def start(tmp_path: Path, domain: int, params: dict[str, object]) -> NodeProcess:
+    return NodeProcess("structure-sim", ros_env(tmp_path, domain), tmp_path / "logs", params)
 
 
-def stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str]:
-    if proc.poll() is None:
-        proc.send_signal(sig)
-    try:
-        out, _ = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-        return -999, out
-    return proc.returncode, out
+def stop(proc: NodeProcess, sig: int = signal.SIGINT) -> tuple[int, str]:
+    return proc.stop(sig), proc.output()
 
 
 @pytest.mark.timeout(60)
-def test_contract_topics_rate_params_and_sigint(tmp_path):
-    domain = random.randint(100, 130)
+def test_contract_topics_rate_params_and_sigint(tmp_path, ros_domain):
+    domain = ros_domain
     model = load_model("lab-5story-si")
-    proc = start(tmp_path, domain, "model:=lab-5story-si", "sample_rate:=100.0", "ground_motion:=el_centro",
-                 "pga_g:=0.1", "wait_for_subscribers:=1")
+    proc = start(tmp_path, domain, {"model": "lab-5story-si", "sample_rate": 100.0, "ground_motion": "el_centro",
+                                    "pga_g": 0.1, "wait_for_subscribers": 1})
     h = Harness(domain)
     try:
         assert h.spin_until(lambda: len(h.sensors) >= 150, 20.0), f"no sensor stream; node output:\n{stop(proc)[1]}"
@@ -136,14 +83,8 @@ def test_contract_topics_rate_params_and_sigint(tmp_path):
         assert abs(np.median(np.diff(st)) - 0.01) < 2e-3
         assert max(abs(g.accel.linear.x) for g in h.ground) <= 0.1 * 9.80665 + 1e-9
         # runtime p: in-box accepted, out-of-box rejected with a reason naming the device and the bound
-        client = AsyncParameterClient(h.node, "structure_sim")
-        assert client.wait_for_services(5.0)
-        fut = client.set_parameters([Parameter("p.story_1.damping", value=100.0)])
-        assert h.spin_until(fut.done, 5.0)
-        assert fut.result().results[0].successful
-        fut = client.set_parameters([Parameter("p.story_1.damping", value=5000.0)])
-        assert h.spin_until(fut.done, 5.0)
-        res = fut.result().results[0]
+        assert h.set_parameters("structure_sim", {"p.story_1.damping": 100.0})[0].successful
+        res = h.set_parameters("structure_sim", {"p.story_1.damping": 5000.0})[0]
         assert not res.successful and "story_1.damping" in res.reason and "2097" in res.reason
         # malformed command: logged, counted and ignored; the node keeps running
         bad = JointState()
@@ -160,18 +101,18 @@ def test_contract_topics_rate_params_and_sigint(tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_lockstep_closed_loop_matches_core_and_exits(tmp_path):
-    domain = random.randint(100, 130)
+def test_lockstep_closed_loop_matches_core_and_exits(tmp_path, ros_domain):
+    domain = ros_domain
     model = load_model("lab-5story-si")
     names = [a.name for a in model.actuators]
     s = [100.0, -50.0, 30.0, 0.0, 20.0]  # story forces (N), within the tendon limits
-    proc = start(tmp_path, domain, "model:=lab-5story-si", "sample_rate:=100.0", "ground_motion:=sine",
-                 "sine_amplitude:=0.5", "sine_frequency:=2.0", "duration:=1.0", "lockstep:=true",
-                 "lockstep_timeout:=2.0", "exit_on_end:=true", "p.story_2.stiffness:=1.0e5")
+    proc = start(tmp_path, domain, {"model": "lab-5story-si", "sample_rate": 100.0, "ground_motion": "sine",
+                                    "sine_amplitude": 0.5, "sine_frequency": 2.0, "duration": 1.0, "lockstep": True,
+                                    "lockstep_timeout": 2.0, "exit_on_end": True, "p.story_2.stiffness": 1.0e5})
     h = Harness(domain, answer=s, names=names)
     try:
-        ok = h.spin_until(lambda: proc.poll() is not None and len(h.response) >= 101, 25.0)
-        h.spin_until(lambda: False, 0.3)
+        ok = h.spin_until(lambda: not proc.alive() and len(h.response) >= 101, 25.0)
+        h.spin_for(0.3)
     finally:
         rc, out = stop(proc)
         h.close()
@@ -195,10 +136,10 @@ def test_lockstep_closed_loop_matches_core_and_exits(tmp_path):
 
 
 @pytest.mark.timeout(30)
-def test_sigterm_exits_zero(tmp_path):
-    domain = random.randint(100, 130)
-    proc = start(tmp_path, domain, "model:=lu-skelton-5story", "sample_rate:=50.0", "wait_for_subscribers:=0",
-                 "ground_motion:=kanai_tajimi", "pga:=0.1", "time_scale:=10.0")
+def test_sigterm_exits_zero(tmp_path, ros_domain):
+    domain = ros_domain
+    proc = start(tmp_path, domain, {"model": "lu-skelton-5story", "sample_rate": 50.0, "wait_for_subscribers": 0,
+                                    "ground_motion": "kanai_tajimi", "pga": 0.1, "time_scale": 10.0})
     h = Harness(domain)
     try:
         assert h.spin_until(lambda: len(h.sensors) >= 20, 15.0), stop(proc)[1]
@@ -210,7 +151,7 @@ def test_sigterm_exits_zero(tmp_path):
 
 
 @pytest.mark.timeout(30)
-def test_bad_parameter_exits_with_message(tmp_path):
-    proc = start(tmp_path, random.randint(100, 130), "ground_motion:=el_centro", "pga:=-1.0")
-    out, _ = proc.communicate(timeout=20)
-    assert proc.returncode == 2 and "pga" in out
+def test_bad_parameter_exits_with_message(tmp_path, ros_domain):
+    r = run_node("structure-sim", ros_env(tmp_path, ros_domain), {"ground_motion": "el_centro", "pga": -1.0},
+                 timeout=20)
+    assert r.returncode == 2 and "pga" in r.stdout + r.stderr
