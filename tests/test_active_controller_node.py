@@ -7,27 +7,21 @@ limits) are the floor forces summed from the roof down (``s_i = u_i + s_{i+1}``)
 
 from __future__ import annotations
 
-import os
-import random
 import signal
-import subprocess
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import scipy.signal as ssig
 from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller, build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
-from rcl_interfaces.srv import GetParameters, SetParametersAtomically
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from ros_harness import NodeProcess, TopicObserver, ros_env
 from sensor_msgs.msg import JointState
 
 RATE = 100.0
@@ -71,66 +65,38 @@ def story_forces_braces(u: np.ndarray) -> np.ndarray:
     return np.cumsum(u[::-1])[::-1]
 
 
-class Harness:
-    """The node under test as a subprocess, plus a test node (own context) publishing samples."""
+class Harness(TopicObserver):
+    """The node under test as a subprocess, plus the test node publishing samples and keeping the answers by stamp."""
 
-    def __init__(self, design_file: Path, tmp: Path, rate: float = RATE, model: str = MODEL) -> None:
-        self.domain = random.randint(131, 160)
-        env = dict(os.environ)
-        env.update(ROS_DOMAIN_ID=str(self.domain), ROS_LOG_DIR=str(tmp / "roslog"),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        args = ["active-controller", "--ros-args", "-p", f"design_file:={design_file}",
-                "-p", f"sample_rate:={rate}", "-p", "stale_timeout:=1.0"]
+    def __init__(self, design_file: Path, tmp: Path, domain: int, rate: float = RATE, model: str = MODEL) -> None:
         self.period = 1.0 / rate
-        self.log = open(tmp / "node.log", "w")  # noqa: SIM115
-        self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=self.domain)
-        self.node = rclpy.create_node("active_controller_tester", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        qos = QoSProfile(depth=10)
-        self.pub = self.node.create_publisher(JointState, "/structure/sensors", qos)
+        self.process = NodeProcess("active-controller", ros_env(tmp, domain), tmp, name="node",
+                                   params={"design_file": str(design_file), "sample_rate": rate,
+                                           "stale_timeout": 1.0})
+        super().__init__(domain, "active_controller_tester")
         self.commands: dict[tuple[int, int], JointState] = {}
         self.forces: dict[tuple[int, int], JointState] = {}
-        self.status: list[DiagnosticArray] = []
-        key = self._key
-        self.node.create_subscription(JointState, "/actuators/command",
-                                      lambda m: self.commands.__setitem__(key(m), m), qos)
-        self.node.create_subscription(JointState, "/controller/floor_forces",
-                                      lambda m: self.forces.__setitem__(key(m), m), qos)
-        self.node.create_subscription(DiagnosticArray, "/controller/status", self.status.append, qos)
         self.tensions: dict[tuple[int, int], JointState] = {}
-        self.node.create_subscription(JointState, "/actuators/tendon_tension",
-                                      lambda m: self.tensions.__setitem__(key(m), m), qos)
-        self.set_cli = self.node.create_client(SetParametersAtomically, "/active_controller/set_parameters_atomically")
-        self.get_cli = self.node.create_client(GetParameters, "/active_controller/get_parameters")
+        for topic, by_stamp in (("/actuators/command", self.commands), ("/controller/floor_forces", self.forces),
+                                ("/actuators/tendon_tension", self.tensions)):
+            self.subscribe(topic, JointState, lambda m, d=by_stamp: d.__setitem__(self._key(m), m))
+        self.status = self.subscribe("/controller/status", DiagnosticArray)
+        self.pub = self.publisher("/structure/sensors", JointState)
         self.names = load_model(model).sensor_names
         self.k = 0
         self.t0 = 1000
-        ok = self.spin_until(lambda: self.pub.get_subscription_count() > 0 and self.set_cli.service_is_ready()
-                             and all(self.node.count_publishers(t) > 0 for t in
-                                     ("/actuators/command", "/controller/floor_forces", "/controller/status")),
-                             20.0)
+        ok = self.spin_until(lambda: self.matched(["/actuators/command", "/controller/floor_forces",
+                                                   "/controller/status"], ["/structure/sensors"])
+                             and self.parameter_client("/active_controller").services_are_ready(), 20.0)
         assert ok, f"node did not come up: {self.read_log()}"
-        time.sleep(0.3)  # let the reverse direction of discovery settle
+        self.spin_for(0.3)  # let the reverse direction of discovery settle
 
     @staticmethod
     def _key(m: JointState) -> tuple[int, int]:
         return (m.header.stamp.sec, m.header.stamp.nanosec)
 
     def read_log(self) -> str:
-        self.log.flush()
-        return Path(self.log.name).read_text()
-
-    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if cond():
-                return True
-            self.ex.spin_once(timeout_sec=0.01)
-        return cond()
+        return self.process.output()
 
     def send(self, values: list[float], names: list[str] | None = None, timeout: float = 5.0) -> tuple:
         """Publish one sample with the next stamp; return (command, floor_forces) answering it."""
@@ -147,11 +113,6 @@ class Harness:
         assert ok, f"no answer to sample {key}: {self.read_log()}"
         return self.commands[key], self.forces[key]
 
-    def call(self, cli: object, req: object, timeout: float = 10.0) -> object:
-        fut = cli.call_async(req)
-        assert self.spin_until(fut.done, timeout), "service call timed out"
-        return fut.result()
-
     def last_status(self, cond: Callable[[dict[str, str]], bool], timeout: float = 4.0) -> dict[str, str]:
         def values() -> dict[str, str]:
             return {kv.key: kv.value for kv in self.status[-1].status[0].values} if self.status else {}
@@ -160,26 +121,18 @@ class Harness:
 
     def close(self, sig: int = signal.SIGINT) -> int:
         try:
-            self.node.destroy_node()
-            rclpy.try_shutdown(context=self.ctx)
+            super().close()
         finally:
-            if self.proc.poll() is None:
-                self.proc.send_signal(sig)
-            try:
-                rc = self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                rc = self.proc.wait()
-            self.log.close()
+            rc = self.process.stop(sig)
         return rc
 
 
 @pytest.fixture()
-def harness(design_file: Path, tmp_path: Path) -> Iterator[Harness]:
-    h = Harness(design_file, tmp_path)
+def harness(design_file: Path, tmp_path: Path, ros_domain: int) -> Iterator[Harness]:
+    h = Harness(design_file, tmp_path, ros_domain)
     yield h
     rc = h.close()
-    assert rc == 0, f"node exited with {rc}: {Path(tmp_path / 'node.log').read_text()}"
+    assert rc == 0, f"node exited with {rc}: {h.read_log()}"
 
 
 def _samples(n: int, seed: int) -> np.ndarray:
@@ -218,7 +171,7 @@ def test_malformed_messages_zero_force_counted_and_node_survives(harness: Harnes
         cmd, forces = harness.send(values, names)
         assert np.all(np.asarray(cmd.effort) == 0.0) and len(cmd.effort) == 5
         assert np.all(np.asarray(forces.effort) == 0.0)
-    assert harness.proc.poll() is None
+    assert harness.process.alive()
     # Valid samples continue from the state the bad samples never touched.
     for y in ys[11:20]:
         _, forces = harness.send(list(y))
@@ -238,9 +191,7 @@ def _k_params(K: Controller) -> list[Parameter]:
 
 
 def _set(h: Harness, params: list[Parameter]) -> object:
-    req = SetParametersAtomically.Request()
-    req.parameters = [p.to_parameter_msg() for p in params]
-    return h.call(h.set_cli, req).result
+    return h.set_parameters_atomically("/active_controller", params)
 
 
 @pytest.mark.timeout(60)
@@ -269,11 +220,9 @@ def test_invalid_K_rejected_old_K_kept_then_valid_K_switches_bumplessly(harness:
     res = _set(harness, [Parameter("sample_rate", Parameter.Type.DOUBLE, 0.2)])  # far too slow
     assert not res.successful and "sampled closed loop" in res.reason
     # Old K still in the parameters and still running.
-    req = GetParameters.Request()
-    req.names = ["Dc", "sample_rate"]
-    got = harness.call(harness.get_cli, req).values
-    np.testing.assert_array_equal(np.asarray(got[0].double_array_value).reshape(5, 8), K10.Dc)
-    assert got[1].double_value == RATE
+    got = harness.get_parameters("/active_controller", ["Dc", "sample_rate"])
+    np.testing.assert_array_equal(np.asarray(got["Dc"]).reshape(5, 8), K10.Dc)
+    assert got["sample_rate"] == RATE
     last = None
     for y in ys[10:20]:
         _, forces = harness.send(list(y))
@@ -335,7 +284,7 @@ def test_stale_sensors_zero_force_then_resume(harness: Harness, designs: dict[st
 
 
 @pytest.mark.timeout(60)
-def test_si_tendon_model_saturation_and_tensions(tmp_path: Path) -> None:
+def test_si_tendon_model_saturation_and_tensions(tmp_path: Path, ros_domain: int) -> None:
     """lab-5story-si: tendons at 30 deg, pretension 1 kN, limit 2 kN, 500 Hz; large requests saturate."""
     model = load_model("lab-5story-si")
     p = np.zeros(len(model.devices))
@@ -347,7 +296,7 @@ def test_si_tendon_model_saturation_and_tensions(tmp_path: Path) -> None:
     rate = 500.0
     ys = _samples(30, 6)
     ys *= 5000.0 / np.abs(story_forces_braces(K.Dc @ ys[0])).max()  # first request: |s| up to 5 kN
-    h = Harness(path, tmp_path, rate=rate, model=model.name)
+    h = Harness(path, tmp_path, ros_domain, rate=rate, model=model.name)
     try:
         ref = Reference(K, 1.0 / rate)
         cos30 = np.cos(np.deg2rad(30.0))
