@@ -1,19 +1,19 @@
-"""Fixtures of the plant-side conformance suite (helpers in :mod:`plant_harness`)."""
+"""Fixtures of the plant-side conformance suite (helpers in :mod:`plant_harness`, processes and the observer node
+from :mod:`ros_harness`)."""
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from plant_harness import DOMAINS, Observer, Plant
+from plant_harness import Observer, Plant
 
 
 @pytest.fixture
-def domain(request: pytest.FixtureRequest) -> int:
-    """231 or 232, fixed per test function (by name), so one function's runs never change domain."""
-    return DOMAINS[sum(request.function.__name__.encode()) % len(DOMAINS)]
+def domain(ros_domain: int) -> int:
+    """The test's own ROS domain (claimed free, ``tests/conftest.py``)."""
+    return ros_domain
 
 
 @pytest.fixture(params=["sim", "bridge"])
@@ -27,9 +27,5 @@ def plant(request: pytest.FixtureRequest, tmp_path: Path, domain: int) -> Iterat
 
 @pytest.fixture
 def observer(domain: int) -> Iterator[Observer]:
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    obs = Observer(domain)
-    try:
+    with Observer(domain) as obs:
         yield obs
-    finally:
-        obs.close()

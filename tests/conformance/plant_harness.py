@@ -3,42 +3,33 @@
 * ``sim``: the ``structure-sim`` process;
 * ``bridge``: ``testbed-bridge`` + ``fake-daq`` (two processes on loopback UDP, non-trivial channel map).
 
-Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's ``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` in the
-test's tmp directory; the rest of ``os.environ`` is passed unchanged.  Domain ids: 231 and 232 only (RTPS port
-arithmetic allows no id above 232), one per test function, alternating; tests in one session run one at a time.
-Children are stopped in ``finally`` (SIGCONT, SIGINT, then SIGKILL after 10 s).
+Processes, their environment and the observer node come from :mod:`ros_harness` (``tests/ros_harness.py``): every
+process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's claimed ``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` in the
+test's tmp directory, the rest of ``os.environ`` unchanged; children are stopped in ``finally`` (SIGCONT, SIGINT,
+then SIGTERM/SIGKILL).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.model import BuildingModel, model_from_dict
-from hybrid_testbed.launcher import free_udp_ports as launcher_free_udp_ports
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from ros_harness import BIN, NodeProcess, TopicObserver, free_udp_ports, ros_env
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-BIN = Path(sys.executable).parent
-DOMAINS = (231, 232)
+__all__ = ["BIN", "FORCE_LIMIT", "K_STORY", "MODEL_DATA", "Observer", "Plant", "Proc", "Run", "channel_map_data",
+           "command", "conformance_model", "free_udp_ports", "ros_env", "stamp_s", "static_deflection"]
+
 
 #: a stiff, heavily damped 3-story braced building: settles to its static deflection within ~0.5 s
 K_STORY = 4.0e5  # N/m
@@ -74,16 +65,6 @@ def channel_map_data(model: BuildingModel) -> dict[str, Any]:
             "actuator_frame": {"channels": 2 * len(acts) + 1, "map": acts}}
 
 
-free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_testbed.launcher
-
-
-def ros_env(tmp: Path, domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(tmp / "ros_log"), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
-    return env
-
-
 @dataclass
 class Run:
     """How the plant runs: sample rate (Hz), ground motion, timing mode."""
@@ -99,31 +80,12 @@ class Run:
     clock: str = "wall"
 
 
-class Proc:
-    def __init__(self, name: str, args: list[str], env: dict[str, str], log: Path) -> None:
-        self.name, self.log = name, log
-        self._fh = open(log, "w")  # noqa: SIM115 - closed in stop()
-        self.p = subprocess.Popen(args, env=env, stdout=self._fh, stderr=subprocess.STDOUT, text=True)
+class Proc(NodeProcess):
+    """A plant process; ``p`` is its ``subprocess.Popen``."""
 
-    def output(self) -> str:
-        return self.log.read_text() if self.log.exists() else ""
-
-    def send(self, sig: int) -> None:
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-
-    def stop(self, sig: int = signal.SIGINT) -> int:
-        with contextlib.suppress(ProcessLookupError):
-            self.send(signal.SIGCONT)
-            self.send(sig)
-        try:
-            rc = self.p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait()
-            rc = -999
-        self._fh.close()
-        return rc
+    @property
+    def p(self) -> Any:
+        return self.proc
 
 
 class Plant:
@@ -141,34 +103,33 @@ class Plant:
         self.run: Run | None = None
 
     # -- processes -------------------------------------------------------------------------------
-    def _spawn(self, name: str, args: list[str]) -> Proc:
-        proc = Proc(name, args, ros_env(self.tmp, self.domain), self.tmp / f"{name}.log")
+    def _spawn(self, name: str, exe: str, params: dict[str, Any] | None = None, args: list[str] | None = None
+               ) -> Proc:
+        proc = Proc(exe, ros_env(self.tmp, self.domain), self.tmp, params, args or (), name=name)
         self.procs[name] = proc
         return proc
 
     def start(self, run: Run, start_source: bool = True) -> None:
         self.run = run
         if self.kind == "sim":
-            p = [f"model:={self.model_path}", f"sample_rate:={run.rate}", f"ground_motion:={run.ground}",
-                 f"duration:={run.duration}", f"sine_amplitude:={run.sine_amplitude}",
-                 f"sine_frequency:={run.sine_frequency}", f"clock:={run.clock}",
-                 f"lockstep:={str(run.lockstep).lower()}", "lockstep_timeout:=2.0",
-                 f"exit_on_end:={str(run.exit_on_end).lower()}", "wait_for_subscribers:=1"]
-            self._spawn("structure_sim", [str(BIN / "structure-sim"), "--ros-args",
-                                          *[a for x in p for a in ("-p", x)]])
+            self._spawn("structure_sim", "structure-sim", {
+                "model": self.model_path, "sample_rate": run.rate, "ground_motion": run.ground,
+                "duration": run.duration, "sine_amplitude": run.sine_amplitude, "sine_frequency": run.sine_frequency,
+                "clock": run.clock, "lockstep": run.lockstep, "lockstep_timeout": 2.0, "exit_on_end": run.exit_on_end,
+                "wait_for_subscribers": 1})
             return
         self.listen_port, self.daq_port = free_udp_ports(2)
-        p = [f"model:={self.model_path}", f"sample_rate:={run.rate}", f"channel_map:={self.map_path}",
-             f"listen_port:={self.listen_port}", f"daq_port:={self.daq_port}", f"clock:={run.clock}",
-             f"lockstep:={str(run.lockstep).lower()}", "wait_for_subscribers:=1"]
-        self._spawn("testbed_bridge", [str(BIN / "testbed-bridge"), "--ros-args", *[a for x in p for a in ("-p", x)]])
+        self._spawn("testbed_bridge", "testbed-bridge", {
+            "model": self.model_path, "sample_rate": run.rate, "channel_map": self.map_path,
+            "listen_port": self.listen_port, "daq_port": self.daq_port, "clock": run.clock, "lockstep": run.lockstep,
+            "wait_for_subscribers": 1})
         if start_source:
             self.start_daq()
 
     def start_daq(self) -> None:
         run = self.run
         assert run is not None
-        args = [str(BIN / "fake-daq"), "--model", str(self.model_path), "--sample-rate", str(run.rate),
+        args = ["--model", str(self.model_path), "--sample-rate", str(run.rate),
                 "--channel-map", str(self.map_path), "--port", str(self.daq_port), "--bridge-port",
                 str(self.listen_port), "--ground-motion", run.ground, "--duration", str(run.duration),
                 "--sine-amplitude", str(run.sine_amplitude), "--sine-frequency", str(run.sine_frequency),
@@ -179,7 +140,7 @@ class Plant:
             args.append("--exit-on-end")
         for k, v in run.daq_faults.items():
             args += [f"--{k}", str(v)]
-        self._spawn("fake_daq", args)
+        self._spawn("fake_daq", "fake-daq", args=args)
 
     @property
     def source(self) -> Proc:
@@ -193,7 +154,7 @@ class Plant:
         self.source.send(signal.SIGCONT)
 
     def alive(self) -> bool:
-        return all(p.p.poll() is None for p in self.procs.values())
+        return all(p.alive() for p in self.procs.values())
 
     def output(self) -> str:
         return "\n".join(f"--- {n} ---\n{p.output()}" for n, p in self.procs.items())
@@ -219,33 +180,23 @@ def stamp_s(msg: Any) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
-class Observer:
+class Observer(TopicObserver):
     """Test-side ROS node (own context, the test's domain): records plant topics, optionally answers each sensor
     sample on ``/actuators/command`` with ``responder(msg) -> JointState | None``."""
 
     def __init__(self, domain: int) -> None:
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = Node("conformance_observer", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        qos = QoSProfile(depth=10)
-        self.sensors: list[tuple[float, JointState]] = []
-        self.response: list[JointState] = []
-        self.ground: list[AccelStamped] = []
-        self.status: list[DiagnosticArray] = []
-        self.clock: list[Clock] = []
+        super().__init__(domain, "conformance_observer")
         self.responder: Callable[[JointState], JointState | None] | None = None
         self.sent = 0
-        self.pub = self.node.create_publisher(JointState, "/actuators/command", qos)
-        self.sub = self.node.create_subscription(JointState, "/structure/sensors", self._on_sensors, qos)
-        self.node.create_subscription(JointState, "/structure/response", self.response.append, qos)
-        self.node.create_subscription(AccelStamped, "/structure/ground_acceleration", self.ground.append, qos)
-        self.node.create_subscription(DiagnosticArray, "/controller/status", self.status.append, qos)
-        self.node.create_subscription(Clock, "/clock", self.clock.append, qos)
+        self.pub = self.publisher("/actuators/command", JointState)
+        self.subscribe("/structure/sensors", JointState, self._on_sensors)
+        self.sensors: list[tuple[float, JointState]] = self.received["/structure/sensors"]
+        self.response: list[JointState] = self.subscribe("/structure/response", JointState)
+        self.ground: list[AccelStamped] = self.subscribe("/structure/ground_acceleration", AccelStamped)
+        self.status: list[DiagnosticArray] = self.subscribe("/controller/status", DiagnosticArray)
+        self.clock: list[Clock] = self.subscribe("/clock", Clock)
 
     def _on_sensors(self, msg: JointState) -> None:
-        self.sensors.append((time.monotonic(), msg))
         if self.responder is not None:
             out = self.responder(msg)
             if out is not None:
@@ -253,31 +204,14 @@ class Observer:
                 self.pub.publish(out)
                 self.sent += 1
 
-    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.01)
-            if cond():
-                return True
-        return False
-
-    def spin_for(self, seconds: float) -> None:
-        self.spin_until(lambda: False, seconds)
-
-    def wait_matched(self, timeout: float = 15.0) -> bool:
+    def wait_matched(self, timeout: float = 15.0) -> bool:  # type: ignore[override]
         """Graph-based wait: our sensor subscription and our command publisher are matched with the plant."""
-        return self.spin_until(lambda: self.sub.get_publisher_count() > 0 and self.pub.get_subscription_count() > 0,
-                               timeout)
+        return super().wait_matched(timeout, ["/structure/sensors"], ["/actuators/command"])
 
     def status_values(self) -> dict[str, str]:
         if not self.status:
             return {}
         return {kv.key: kv.value for kv in self.status[-1].status[0].values}
-
-    def close(self) -> None:
-        self.ex.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
 
 
 def command(names: list[str], efforts: list[float]) -> JointState:
