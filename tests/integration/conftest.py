@@ -1,9 +1,9 @@
 """Process fixtures of the topic-level integration tests.
 
-Every test gets its own ROS domain (191..230, unique within the session, in collection order), a private
-``ROS_LOG_DIR`` in its tmp dir and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.  Nodes are started through their
-console scripts (what a user runs), with output captured to a log file; every started process is stopped
-(SIGINT, then SIGKILL) when the test ends, whatever happened.
+Every test gets its own ROS domain (a free one, claimed by ``tests/conftest.py``), a private ``ROS_LOG_DIR`` in its
+tmp dir and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (:func:`ros_harness.ros_env`).  Nodes are started through
+their console scripts (what a user runs), with output captured to a log file (:class:`ros_harness.NodeProcess`);
+every started process is stopped (SIGINT, then SIGTERM, then SIGKILL) when the test ends, whatever happened.
 
 **Plant selection.**  The plant side is either ``sim`` (the ``structure-sim`` node) or ``bridge`` (``fake-daq``, a
 simulated building behind the UDP DAQ protocol, with ``testbed-bridge`` in front of it: docs/daq_protocol.md).
@@ -27,17 +27,14 @@ import inspect
 import os
 import signal
 import subprocess
-import sys
-import time
-from collections.abc import Callable
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from hybrid_testbed.launcher import free_udp_ports as launcher_free_udp_ports
+from ros_harness import BIN, NodeProcess, ProcessGroup, TopicObserver, free_udp_ports
+from ros_harness import ros_env as harness_env
 
-DOMAIN_FIRST, DOMAIN_LAST = 191, 230
-BIN = Path(sys.executable).parent
 PLANTS = ("sim", "bridge")
 PLANT_ENV = "HYBRID_IT_PLANT"
 PLANT_NODES = {"sim": "structure_sim", "bridge": "testbed_bridge"}
@@ -88,101 +85,17 @@ def _skip_sim_only(request: pytest.FixtureRequest) -> None:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     here = Path(__file__).parent
-    n = 0
     for item in items:
         if here in Path(str(item.fspath)).parents:
             item.add_marker(pytest.mark.integration)
-            item.user_properties.append(("ros_domain", DOMAIN_FIRST + n))
-            n += 1
-    if n > DOMAIN_LAST - DOMAIN_FIRST + 1:
-        raise pytest.UsageError(f"more integration tests ({n}) than ROS domains {DOMAIN_FIRST}..{DOMAIN_LAST}")
-
-
-@pytest.fixture
-def ros_domain(request: pytest.FixtureRequest) -> int:
-    for key, value in request.node.user_properties:
-        if key == "ros_domain":
-            return int(value)
-    raise RuntimeError("no ROS domain assigned (test outside tests/integration?)")
 
 
 @pytest.fixture
 def ros_env(tmp_path: Path, ros_domain: int, plant: str) -> dict[str, str]:
-    """Environment of every process of the test (and set in this process for the observer node); ``hybrid-testbed``
+    """Environment of every process of the test (the observer node uses the same domain); ``hybrid-testbed``
     runs with the test's plant (``HYBRID_TESTBED_PLANT``)."""
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(ros_domain), ROS_LOG_DIR=str(tmp_path / "ros_log"),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
-               HYBRID_TESTBED_CACHE=str(tmp_path / "design_cache"), HYBRID_TESTBED_PLANT=plant)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
-
-def _param(key: str, value: Any) -> str:
-    if isinstance(value, bool):
-        return f"{key}:={'true' if value else 'false'}"
-    if isinstance(value, float):
-        return f"{key}:={value!r}"
-    return f"{key}:={value}"
-
-
-class NodeProcess:
-    """A console-script process (``structure-sim``, ``active-controller``, ``hybrid-design-node``, ...)."""
-
-    def __init__(self, exe: str, env: dict[str, str], log_dir: Path, params: dict[str, Any] | None = None,
-                 args: list[str] | None = None, name: str | None = None) -> None:
-        self.name = name or exe
-        self.argv = [str(BIN / exe)] + list(args or [])
-        if params:
-            self.argv.append("--ros-args")
-            for k, v in params.items():
-                self.argv += ["-p", _param(k, v)]
-        log_dir.mkdir(parents=True, exist_ok=True)
-        i = 0
-        while (log_dir / f"{self.name}.{i}.log").exists():
-            i += 1
-        self.log_path = log_dir / f"{self.name}.{i}.log"
-        self._log = self.log_path.open("w")
-        self.proc = subprocess.Popen(self.argv, env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def output(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors="replace")
-
-    def wait(self, timeout: float) -> int | None:
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
-        """Send ``sig`` (default SIGINT), wait ``timeout`` s, SIGKILL if still running; returns the exit code."""
-        if self.proc.poll() is None:
-            try:
-                self.proc.send_signal(sig)
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-            except ProcessLookupError:
-                pass
-        if not self._log.closed:
-            self._log.close()
-        return self.proc.returncode
-
-    def kill(self) -> int:
-        return self.stop(signal.SIGKILL, timeout=5.0)
-
-
-free_udp_ports = launcher_free_udp_ports  # one implementation: hybrid_testbed.launcher
+    return harness_env(tmp_path, ros_domain, HYBRID_TESTBED_CACHE=str(tmp_path / "design_cache"),
+                       HYBRID_TESTBED_PLANT=plant)
 
 
 #: structure-sim parameters -> fake-daq options (same meaning, docs/daq_protocol.md "Fake DAQ options")
@@ -282,10 +195,10 @@ class BridgePlant:
 
 
 @pytest.fixture
-def processes(tmp_path: Path, ros_env: dict[str, str], plant: str):  # noqa: ANN201
+def processes(tmp_path: Path, ros_env: dict[str, str], plant: str) -> Iterator[Any]:
     """``start(exe, params=..., args=...)`` starts a node process; all of them are stopped at teardown.  With the
     plant ``bridge``, ``start("structure-sim", params)`` starts ``fake-daq`` + ``testbed-bridge`` instead."""
-    started: list[NodeProcess] = []
+    group = ProcessGroup(ros_env, tmp_path / "logs")
 
     def start(exe: str, params: dict[str, Any] | None = None, args: list[str] | None = None,
               name: str | None = None) -> NodeProcess | BridgePlant:
@@ -295,71 +208,20 @@ def processes(tmp_path: Path, ros_env: dict[str, str], plant: str):  # noqa: ANN
             listen_port, daq_port = free_udp_ports(2)
             bridge_params, daq_args = bridge_plant_args(params or {}, tmp_path / "plant" / tag, listen_port,
                                                         daq_port)
-            bridge = NodeProcess("testbed-bridge", ros_env, tmp_path / "logs", bridge_params, name=f"{tag}.bridge")
-            started.append(bridge)
-            daq = NodeProcess("fake-daq", ros_env, tmp_path / "logs", args=daq_args, name=f"{tag}.fake_daq")
-            started.append(daq)
-            return BridgePlant(bridge, daq)
-        p = NodeProcess(exe, ros_env, tmp_path / "logs", params, args, name)
-        started.append(p)
-        return p
+            bridge = group.start("testbed-bridge", bridge_params, name=f"{tag}.bridge")
+            return BridgePlant(bridge, group.start("fake-daq", args=daq_args, name=f"{tag}.fake_daq"))
+        return group.start(exe, params, args or (), name)
 
-    start.started = started  # type: ignore[attr-defined]
-    try:
+    start.started = group.started  # type: ignore[attr-defined]
+    with group:
         yield start
-    finally:
-        for p in reversed(started):
-            p.stop()
-
-
-class Observer:
-    """A test node in its own rclpy context on the test's domain, with a SingleThreadedExecutor."""
-
-    def __init__(self, domain: int, name: str = "integration_observer") -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = Node(name, context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
-
-    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if cond():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return bool(cond())
-
-    def call(self, future: Any, timeout: float = 10.0) -> Any:
-        self.spin_until(future.done, timeout)
-        assert future.done(), "service call not answered"
-        return future.result()
-
-    def close(self) -> None:
-        import rclpy
-
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
 
 
 @pytest.fixture
-def observer(ros_env: dict[str, str], ros_domain: int):  # noqa: ANN201
-    obs = Observer(ros_domain)
-    try:
+def observer(ros_domain: int) -> Iterator[TopicObserver]:
+    """The test's observer node (:class:`ros_harness.TopicObserver`) on the test's domain."""
+    with TopicObserver(ros_domain, "integration_observer") as obs:
         yield obs
-    finally:
-        obs.close()
 
 
 def _design(out: Path, *args: str) -> Path:
