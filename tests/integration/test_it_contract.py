@@ -6,8 +6,6 @@ The plant's node name is not part of the contract (``structure_sim`` / ``testbed
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -39,20 +37,11 @@ def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_activ
     model = load_model("lab-5story-si")
     node = observer.node
     qos = QoSProfile(depth=1000)  # reliable + volatile as the contract; deep reader queue (loaded machine)
-    got: dict[str, list] = {t: [] for t in CONTRACT}
-    arrivals: list[float] = []
-
-    def rec(topic):  # noqa: ANN001, ANN202
-        def cb(msg):  # noqa: ANN001
-            got[topic].append(msg)
-            if topic == "/structure/sensors":
-                arrivals.append(time.monotonic())
-        return cb
-
     types = {"sensor_msgs/msg/JointState": JointState, "geometry_msgs/msg/AccelStamped": AccelStamped,
              "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray}
     for topic, (typ, _) in CONTRACT.items():
-        node.create_subscription(types[typ], topic, rec(topic), qos)
+        observer.subscribe(topic, types[typ], qos=qos)
+    got = observer.messages
     sim = processes("structure-sim", {"design_file": str(lab_active_design), "sample_rate": RATE,
                                       "ground_motion": "el_centro", "pga_g": 0.05, "wait_for_subscribers": 2})
     ctrl = processes("active-controller", {"design_file": str(lab_active_design), "sample_rate": RATE})
@@ -110,7 +99,7 @@ def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_activ
     assert kv["state"] == "running" and kv["design_id"], kv
 
     # rate: arrival rate and stamp spacing about 200 Hz (tolerant: 2 shared cores)
-    arr = np.array(arrivals)
+    arr = np.array([t for t, _ in observer.received["/structure/sensors"]])
     window = arr[arr > arr[-1] - 2.5]
     rate = (len(window) - 1) / (window[-1] - window[0])
     assert 0.7 * RATE < rate < 1.3 * RATE, rate

@@ -35,18 +35,11 @@ def test_malformed_and_stale_sensors_give_zero_force(processes, observer, lab_ac
     qos = QoSProfile(depth=100)
     cmds: dict[int, list[float]] = {}
     u: dict[int, list[float]] = {}
-    all_cmds: list[tuple[float, JointState]] = []
-    status: list = []
-
-    def on_cmd(m: JointState) -> None:
-        cmds[_ns(m)] = list(m.effort)
-        all_cmds.append((time.monotonic(), m))
-
-    observer.node.create_subscription(JointState, "/actuators/command", on_cmd, qos)
-    observer.node.create_subscription(JointState, "/controller/floor_forces",
-                                      lambda m: u.__setitem__(_ns(m), list(m.effort)), qos)
-    observer.node.create_subscription(DiagnosticArray, "/controller/status", status.append, qos)
-    pub = observer.node.create_publisher(JointState, "/structure/sensors", QoSProfile(depth=10))
+    observer.subscribe("/actuators/command", JointState, lambda m: cmds.__setitem__(_ns(m), list(m.effort)), qos)
+    all_cmds = observer.received["/actuators/command"]
+    observer.subscribe("/controller/floor_forces", JointState, lambda m: u.__setitem__(_ns(m), list(m.effort)), qos)
+    status = observer.subscribe("/controller/status", DiagnosticArray, qos=qos)
+    pub = observer.publisher("/structure/sensors", JointState)
     assert observer.spin_until(lambda: pub.get_subscription_count() > 0 and len(status) > 0, 30.0), ctrl.output()
     observer.spin_for(0.3)
 
@@ -120,13 +113,10 @@ def test_sim_killed_and_restarted_controller_resumes(processes, observer, lab_ac
                                            "stale_timeout": 0.2})
     sim = processes("structure-sim", sim_params, name="sim_first")
     qos = QoSProfile(depth=100)
-    cmds: list[tuple[float, JointState]] = []
-    sensors: list[JointState] = []
-    status: list = []
-    observer.node.create_subscription(JointState, "/actuators/command", lambda m: cmds.append((time.monotonic(), m)),
-                                      qos)
-    observer.node.create_subscription(JointState, "/structure/sensors", sensors.append, qos)
-    observer.node.create_subscription(DiagnosticArray, "/controller/status", status.append, qos)
+    observer.subscribe("/actuators/command", JointState, qos=qos)
+    cmds = observer.received["/actuators/command"]
+    sensors = observer.subscribe("/structure/sensors", JointState, qos=qos)
+    status = observer.subscribe("/controller/status", DiagnosticArray, qos=qos)
 
     def answered_nonzero(since: float) -> int:
         stamps = {_ns(m) for m in sensors}

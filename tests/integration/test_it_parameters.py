@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 import scipy.signal as ssig
 from hybrid_common.design_io import load_design
-from rclpy.parameter import Parameter, parameter_value_to_python
-from rclpy.parameter_client import AsyncParameterClient
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -19,12 +18,6 @@ from std_msgs.msg import String
 BIN = Path(sys.executable).parent
 
 MATS = ("Ac", "Bc", "Cc", "Dc")
-
-
-def _get(observer, client, names):  # noqa: ANN001, ANN202
-    assert observer.spin_until(client.services_are_ready, 20.0), "parameter services not available"
-    res = observer.call(client.get_parameters(names))
-    return [parameter_value_to_python(v) for v in res.values]
 
 
 @pytest.mark.timeout(120)
@@ -36,31 +29,31 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
     sim = processes("structure-sim", {"model": "lab-5story-si", "sample_rate": 50.0, "ground_motion": "none",
                                       "duration": 600.0, "wait_for_subscribers": 0})
     ctrl = processes("active-controller", {"design_file": str(lab_active_design_b), "sample_rate": 50.0})
-    ids: list[str] = []
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    observer.node.create_subscription(String, "/hybrid_design/design_id", lambda m: ids.append(m.data), latched)
-    sim_client = AsyncParameterClient(observer.node, "/structure_sim")
-    ctrl_client = AsyncParameterClient(observer.node, "/active_controller")
+    ids = observer.subscribe("/hybrid_design/design_id", String, qos=latched)
     p_names = [f"p.{n}" for n in hyb.model.device_names]
-    assert np.allclose(_get(observer, sim_client, p_names), 0.0), sim.output()   # before: bare sim
-    assert _get(observer, ctrl_client, ["design_id"])[0] != hyb.design_id
+
+    def sim_p() -> np.ndarray:
+        return np.array(list(observer.get_parameters("/structure_sim", p_names).values()), float)
+
+    assert np.allclose(sim_p(), 0.0), sim.output()   # before: bare sim
+    assert observer.get_parameters("/active_controller", ["design_id"])["design_id"] != hyb.design_id
 
     dnode = processes("hybrid-design-node", {"design_file": str(lab_hybrid_design)})
-    assert observer.spin_until(lambda: hyb.design_id in ids, 40.0), dnode.output()
+    assert observer.spin_until(lambda: hyb.design_id in [m.data for m in ids], 40.0), dnode.output()
 
     def arrived() -> bool:
-        p_now = np.array(_get(observer, sim_client, p_names), float)
-        return np.allclose(p_now, hyb.p, rtol=1e-12, atol=0)
+        return np.allclose(sim_p(), hyb.p, rtol=1e-12, atol=0)
 
     assert observer.spin_until(arrived, 30.0), dnode.output() + sim.output()
     want = {k: np.asarray(getattr(hyb.controller, k), float) for k in MATS}
 
     def k_arrived() -> bool:
-        vals = _get(observer, ctrl_client, ["design_id", *MATS, *(f"{k}_shape" for k in MATS)])
-        if vals[0] != hyb.design_id:
+        vals = observer.get_parameters("/active_controller", ["design_id", *MATS, *(f"{k}_shape" for k in MATS)])
+        if vals["design_id"] != hyb.design_id:
             return False
-        return all(list(vals[5 + i]) == list(want[k].shape) and np.allclose(vals[1 + i], want[k].ravel(), rtol=1e-12)
-                   for i, k in enumerate(MATS))
+        return all(list(vals[f"{k}_shape"]) == list(want[k].shape)
+                   and np.allclose(vals[k], want[k].ravel(), rtol=1e-12) for k in MATS)
 
     assert observer.spin_until(k_arrived, 30.0), dnode.output() + ctrl.output()
     # the design node logs the outcome once the answer reached it, possibly just after K is visible in the controller
@@ -75,8 +68,8 @@ def test_invalid_K_rejected_with_reason_old_K_stays(processes, observer, lab_act
     rate = 200.0
     ctrl = processes("active-controller", {"design_file": str(lab_active_design), "sample_rate": rate,
                                            "stale_timeout": 5.0})
-    client = AsyncParameterClient(observer.node, "/active_controller")
-    assert observer.spin_until(client.services_are_ready, 30.0), ctrl.output()
+    ready = observer.parameter_client("/active_controller").services_are_ready
+    assert observer.spin_until(ready, 30.0), ctrl.output()
     nc = K.Ac.shape[0]
     bad_requests = [
         # wrong length: Ac has one value too few for its declared shape
@@ -90,26 +83,24 @@ def test_invalid_K_rejected_with_reason_old_K_stays(processes, observer, lab_act
         [Parameter("Dc", Parameter.Type.DOUBLE_ARRAY, [float("nan")] * K.Dc.size)],
     ]
     for req in bad_requests:
-        res = observer.call(client.set_parameters_atomically(req))
-        assert not res.result.successful, [p.name for p in req]
-        assert res.result.reason.startswith("rejected") and len(res.result.reason) > 15, res.result.reason
+        res = observer.set_parameters_atomically("/active_controller", req)
+        assert not res.successful, [p.name for p in req]
+        assert res.reason.startswith("rejected") and len(res.reason) > 15, res.reason
     # the parameters still hold the design's K
-    got = observer.call(client.get_parameters(list(MATS)))
-    for k, v in zip(MATS, got.values):
-        np.testing.assert_array_equal(np.array(v.double_array_value), np.asarray(getattr(K, k)).ravel())
+    got = observer.get_parameters("/active_controller", MATS)
+    for k in MATS:
+        np.testing.assert_array_equal(np.array(got[k]), np.asarray(getattr(K, k)).ravel())
     assert ctrl.alive()
 
     # ... and the design's K commands: answers to two samples equal the ZOH-discretised design controller
     u_got: dict[int, list[float]] = {}
-    status: list = []
     from diagnostic_msgs.msg import DiagnosticArray
 
-    observer.node.create_subscription(JointState, "/controller/floor_forces",
-                                      lambda m: u_got.__setitem__(m.header.stamp.nanosec, list(m.effort)),
-                                      QoSProfile(depth=10))
-    observer.node.create_subscription(DiagnosticArray, "/controller/status", status.append, QoSProfile(depth=10))
-    pub = observer.node.create_publisher(JointState, "/structure/sensors", QoSProfile(depth=10))
-    assert observer.spin_until(lambda: pub.get_subscription_count() > 0, 20.0)
+    observer.subscribe("/controller/floor_forces", JointState,
+                       lambda m: u_got.__setitem__(m.header.stamp.nanosec, list(m.effort)))
+    status = observer.subscribe("/controller/status", DiagnosticArray)
+    pub = observer.publisher("/structure/sensors", JointState)
+    assert observer.wait_matched(20.0, subscribed=(), published=["/structure/sensors"])
     observer.spin_for(0.5)
     rng = np.random.default_rng(3)
     ys = [1e-3 * rng.standard_normal(8), 1e-3 * rng.standard_normal(8)]
