@@ -21,9 +21,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _procs import start, stop
 
-BIN = Path(sys.executable).parent
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the shared ROS harness
+from ros_harness import BIN, NodeProcess, TopicObserver, claim_domain, ros_env  # noqa: E402
+
 ECHO = r"""
 import sys, rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -57,20 +58,13 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
 
 
-def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, sensor_names: list[str]) -> dict:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile
+def measure(proc: NodeProcess, domain: int, rate: float, seconds: float, warmup: float, sensor_names: list[str]
+            ) -> dict:
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = Node("bench_latency", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    qos = QoSProfile(depth=10)
+    obs = TopicObserver(domain, "bench_latency")
+    ex = obs.executor
     sent: dict[int, float] = {}
     rtt: dict[int, float] = {}
 
@@ -80,24 +74,18 @@ def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, 
         if k in sent and k not in rtt:
             rtt[k] = t - sent[k]
 
-    node.create_subscription(JointState, "/actuators/command", on_cmd, qos)
-    from diagnostic_msgs.msg import DiagnosticArray
-
     own: dict[str, str] = {}  # the controller's own latency (callback entry -> command published), from its status
 
     def on_status(msg: DiagnosticArray) -> None:
         own.update({kv.key: kv.value for kv in msg.status[0].values if kv.key.startswith("latency_us.")})
 
-    node.create_subscription(DiagnosticArray, "/controller/status", on_status, qos)
-    pub = node.create_publisher(JointState, "/structure/sensors", qos)
+    pub = obs.publisher("/structure/sensors", JointState)
     try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end and (pub.get_subscription_count() == 0 or
-                                          not node.get_publishers_info_by_topic("/actuators/command")):
-            ex.spin_once(timeout_sec=0.05)
-        t_end_warm = time.monotonic() + 1.0
-        while time.monotonic() < t_end_warm:
-            ex.spin_once(timeout_sec=0.02)
+        obs.node.create_subscription(JointState, "/actuators/command", on_cmd, obs.qos)  # timed: no recording
+        obs.node.create_subscription(DiagnosticArray, "/controller/status", on_status, obs.qos)
+        obs.spin_until(lambda: pub.get_subscription_count() > 0
+                       and obs.node.get_publishers_info_by_topic("/actuators/command"), 30.0)
+        obs.spin_for(1.0)
         dt = 1.0 / rate
         n_warm, n = int(warmup * rate), int(seconds * rate)
         msg = JointState()
@@ -121,13 +109,9 @@ def measure(proc: subprocess.Popen, rate: float, seconds: float, warmup: float, 
             pub.publish(msg)
             ex.spin_once(timeout_sec=0)
         cpu1, wall1 = cpu_seconds(proc.pid), time.perf_counter()
-        end = time.monotonic() + 1.2  # one more 1 Hz status with the measured window's latencies
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
+        obs.spin_for(1.2)  # one more 1 Hz status with the measured window's latencies
     finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        obs.close()
     keys = sorted(sent)[n_warm:]
     r = np.array([rtt[k] for k in keys if k in rtt]) * 1e6  # us
     return {"rtt_p50": float(np.percentile(r, 50)), "rtt_p99": float(np.percentile(r, 99)), "rtt_max": float(r.max()),
@@ -141,13 +125,13 @@ def main() -> int:
     ap.add_argument("--rates", type=float, nargs="*", default=[200.0, 500.0, 1000.0])
     ap.add_argument("--seconds", type=float, default=5.0, help="measured seconds per rate")
     ap.add_argument("--warmup", type=float, default=1.0)
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "230") or 230))
+    ap.add_argument("--domain", type=int, default=None, help="ROS domain (default: a free one)")
     ap.add_argument("--design", help="design file (default: lab-5story-si active, gamma1 5, computed)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-latency-"))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(tmp / "ros_log"), PYTHONUNBUFFERED="1")
-    os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    claim = None if args.domain is not None else claim_domain()
+    domain = args.domain if claim is None else claim.id
+    env = ros_env(tmp, domain)
     design = args.design
     if not design:
         design = str(tmp / "design.yaml")
@@ -159,16 +143,15 @@ def main() -> int:
     rows = []
     for rate in args.rates:
         res = {}
-        for what, argv in (
-            ("controller", [str(BIN / "active-controller"), "--ros-args", "-p", f"design_file:={design}",
-                            "-p", f"sample_rate:={float(rate)!r}"]),
-            ("echo", [sys.executable, "-c", ECHO]),
+        for what, exe, params, argv in (
+            ("controller", "active-controller", {"design_file": design, "sample_rate": float(rate)}, []),
+            ("echo", sys.executable, None, ["-c", ECHO]),
         ):
-            proc = start(argv, env, tmp / f"{what}_{rate:g}.log")
+            proc = NodeProcess(exe, env, tmp, params, argv, name=f"{what}_{rate:g}")
             try:
-                res[what] = measure(proc, rate, args.seconds, args.warmup, names)
+                res[what] = measure(proc, domain, rate, args.seconds, args.warmup, names)
             finally:
-                stop(proc)
+                proc.stop()
         rows.append((rate, res))
         c, e = res["controller"], res["echo"]
         if "p50" in c:

@@ -14,7 +14,6 @@ The factor is measured on ``/clock`` (first to last message, wall time) by an ob
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -22,62 +21,27 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _procs import start, stop
 
-BIN = Path(sys.executable).parent
-
-
-def ros_args(params: dict) -> list[str]:
-    out = ["--ros-args"]
-    for k, v in params.items():
-        out += ["-p", f"{k}:={'true' if v is True else 'false' if v is False else v}"]
-    return out
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the shared ROS harness
+from ros_harness import BIN, NodeProcess, ProcessGroup, TopicObserver, claim_domain, ros_env  # noqa: E402
 
 
-def observe_clock(procs: list[subprocess.Popen], sim: subprocess.Popen, timeout: float) -> tuple[float, float, int]:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
+def observe_clock(domain: int, sim: NodeProcess, timeout: float) -> tuple[float, float, int]:
+    """(simulated s, wall s, messages) from the first to the last ``/clock`` message while ``sim`` runs."""
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = Node("bench_rtf", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    first: list[tuple[float, float]] = []
-    last: list[tuple[float, float]] = [(0.0, 0.0)]
-    n = [0]
-
-    def on_clock(m: Clock) -> None:
-        now = time.perf_counter()
-        t = m.clock.sec + 1e-9 * m.clock.nanosec
-        if not first:
-            first.append((now, t))
-        last[0] = (now, t)
-        n[0] += 1
-
-    node.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=1000))
-    node.create_subscription(JointState, "/structure/sensors", lambda m: None, QoSProfile(depth=10))
-    try:
-        end = time.monotonic() + timeout
-        while sim.poll() is None and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-        t_end = time.monotonic() + 0.5
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.02)
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    if not first:
+    with TopicObserver(domain, "bench_rtf", {"/structure/sensors": JointState}) as obs:
+        obs.subscribe("/clock", Clock, qos=QoSProfile(depth=1000))
+        obs.spin_until(lambda: not sim.alive(), timeout)
+        obs.spin_for(0.5)
+        clock = obs.received["/clock"]
+    if not clock:
         return float("nan"), float("nan"), 0
-    wall = last[0][0] - first[0][0]
-    sim_t = last[0][1] - first[0][1]
-    return sim_t, wall, n[0]
+    (wall0, first), (wall1, last) = clock[0], clock[-1]
+    sim_t = (last.clock.sec + 1e-9 * last.clock.nanosec) - (first.clock.sec + 1e-9 * first.clock.nanosec)
+    return sim_t, wall1 - wall0, len(clock)
 
 
 def main() -> int:
@@ -85,12 +49,12 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=500.0, help="sample rate (Hz)")
     ap.add_argument("--duration", type=float, default=4.0, help="simulated seconds per run")
     ap.add_argument("--factors", type=float, nargs="*", default=[1.0, 5.0, 20.0])
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "230") or 230))
+    ap.add_argument("--domain", type=int, default=None, help="ROS domain (default: a free one)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-rtf-"))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(tmp / "ros_log"), PYTHONUNBUFFERED="1")
-    os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    claim = None if args.domain is not None else claim_domain()
+    domain = args.domain if claim is None else claim.id
+    env = ros_env(tmp, domain)
     design = str(tmp / "design.yaml")
     subprocess.run([str(BIN / "hybrid-design"), "--model", "lab-5story-si", "--mode", "active", "--gamma1", "5",
                     "--out", design, "--no-plots", "--quiet"], check=True)
@@ -116,24 +80,19 @@ def main() -> int:
             "duration": args.duration, "exit_on_end": True}
     # lock-step closed loop
     sim_p = dict(base, lockstep=True, lockstep_timeout=2.0, wait_for_subscribers=2, wait_timeout=30.0)
-    ctrl = start([str(BIN / "active-controller"), *ros_args({"design_file": design, "sample_rate": args.rate,
-                                                             "use_sim_time": True})], env, tmp / "ctrl.log")
-    simp = start([str(BIN / "structure-sim"), *ros_args(sim_p)], env, tmp / "sim_lockstep.log")
-    try:
-        st, w, nclk = observe_clock([ctrl], simp, 120 + args.duration * 50)
-    finally:
-        stop(simp)
-        stop(ctrl)
+    with ProcessGroup(env, tmp) as procs:
+        procs.start("active-controller", {"design_file": design, "sample_rate": args.rate, "use_sim_time": True},
+                    name="ctrl")
+        simp = procs.start("structure-sim", sim_p, name="sim_lockstep")
+        st, w, nclk = observe_clock(domain, simp, 120 + args.duration * 50)
     print(f"lockstep   : {st:.2f} sim s in {w:.2f} wall s -> real-time factor {st / w:6.2f} "
           f"({nclk / w:.0f} samples/s, closed loop with active-controller)", flush=True)
     # free-running sim clock
     for fac in args.factors:
         sim_p = dict(base, clock="sim", real_time_factor=fac, wait_for_subscribers=1, wait_timeout=30.0)
-        simp = start([str(BIN / "structure-sim"), *ros_args(sim_p)], env, tmp / f"sim_free_{fac:g}.log")
-        try:
-            st, w, nclk = observe_clock([], simp, 60 + args.duration / fac * 5)
-        finally:
-            stop(simp)
+        with ProcessGroup(env, tmp) as procs:
+            simp = procs.start("structure-sim", sim_p, name=f"sim_free_{fac:g}")
+            st, w, nclk = observe_clock(domain, simp, 60 + args.duration / fac * 5)
         print(f"free x{fac:<5g}: {st:.2f} sim s in {w:.2f} wall s -> real-time factor {st / w:6.2f} "
               f"(requested {fac:g}; {nclk / w:.0f} samples/s)", flush=True)
     return 0
