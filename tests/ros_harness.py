@@ -235,9 +235,10 @@ class NodeProcess:
 
 def run_node(exe: str, env: Mapping[str, str], params: Mapping[str, Any] | None = None, args: Iterable[str] = (),
              timeout: float = 60.0) -> subprocess.CompletedProcess:
-    """Run a node to its end (e.g. a start-up failure), stdout and stderr captured as text."""
+    """Run a node or tool (``hybrid-testbed`` ...) to its end in its own session, stdout and stderr captured as
+    text; killed (and ``subprocess.TimeoutExpired`` raised) after ``timeout`` s."""
     return subprocess.run([executable(exe), *args, *ros_args(params)], env=dict(env), capture_output=True, text=True,
-                          stdin=subprocess.DEVNULL, timeout=timeout)
+                          stdin=subprocess.DEVNULL, timeout=timeout, start_new_session=True)
 
 
 class ProcessGroup:

@@ -20,8 +20,6 @@ Runs for both plants (tests/integration/conftest.py; ``hybrid-testbed`` gets the
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +27,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.signal as ssig
 import yaml
+from ros_harness import run_node
 
 RATE = 200.0
 DURATION = 5.0
@@ -126,18 +125,11 @@ def drifts(q: np.ndarray) -> np.ndarray:
 @pytest.mark.timeout(240)
 def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_active_design, plant):
     out = tmp_path / "run"
-    cmd = [str(Path(sys.executable).with_name("hybrid-testbed")), "lab-5story-si", "--design", str(lab_active_design),
-           "--duration", str(DURATION), "--sample-rate", str(RATE), "--pga-g", str(PGA_G), "--json", "--out", str(out)]
-    proc = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        stdout, stderr = proc.communicate(timeout=200)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, stderr
-    summary = json.loads(stdout)
+    r = run_node("hybrid-testbed", ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--duration",
+                                                  str(DURATION), "--sample-rate", str(RATE), "--pga-g", str(PGA_G),
+                                                  "--json", "--out", str(out)], timeout=200)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
     assert summary["plant"] == plant  # the launcher ran the plant under test
     n = int(DURATION * RATE) + 1
     run = summary["run"]

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from ros_harness import run_node
 
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
 
@@ -71,19 +72,17 @@ def test_interrupt_stops_children_and_exits_zero(tmp_path, ros_env, lab_active_d
 @pytest.mark.timeout(90)
 def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
     # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to start (exit 2)
-    r = subprocess.run([EXE, "lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "2",
-                        "--duration", "1"], env=ros_env, capture_output=True, text=True, timeout=80)
+    r = run_node(EXE, ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "2",
+                                     "--duration", "1"], timeout=80)
     assert r.returncode == 1, r.stderr
     assert "active_controller exited with code 2" in r.stderr and "cannot start" in r.stderr, r.stderr
 
 
 @pytest.mark.timeout(30)
 def test_bad_config_exits_2(tmp_path, ros_env):
-    r = subprocess.run([EXE, "lab-5story-si", "--sample-rate", "-5"], env=ros_env, capture_output=True, text=True,
-                       timeout=25)
+    r = run_node(EXE, ros_env, args=["lab-5story-si", "--sample-rate", "-5"], timeout=25)
     assert r.returncode == 2 and "--sample-rate" in r.stderr, r.stderr
-    r = subprocess.run([EXE, "lab-5story-si", "--ground-motion", "no_such_quake"], env=ros_env, capture_output=True,
-                       text=True, timeout=25)
+    r = run_node(EXE, ros_env, args=["lab-5story-si", "--ground-motion", "no_such_quake"], timeout=25)
     assert r.returncode == 2 and "no_such_quake" in r.stderr, r.stderr
-    r = subprocess.run([EXE, str(tmp_path / "missing.yaml")], env=ros_env, capture_output=True, text=True, timeout=25)
+    r = run_node(EXE, ros_env, args=[str(tmp_path / "missing.yaml")], timeout=25)
     assert r.returncode == 2 and "does not exist" in r.stderr, r.stderr
