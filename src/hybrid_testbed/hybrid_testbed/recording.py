@@ -29,14 +29,22 @@ from typing import IO, Any
 
 import numpy as np
 
-#: contract topics (docs/topic_contract.md) -> ROS 2 type
+from hybrid_common import contract
+
+#: The contract topics recorded by default (relative names: ``hybrid-record`` records them in its namespace).
+DEFAULT_RECORD_TOPICS: tuple[str, ...] = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION,
+                                          contract.COMMAND, contract.FLOOR_FORCES, contract.TENDON_TENSION)
+
+#: The five evaluation topics in the default namespace (absolute name -> ROS 2 type), as
+#: :func:`write_simulation` writes them.
 CONTRACT_TOPICS: dict[str, str] = {
-    "/structure/sensors": "sensor_msgs/msg/JointState",
-    "/structure/response": "sensor_msgs/msg/JointState",
-    "/structure/ground_acceleration": "geometry_msgs/msg/AccelStamped",
-    "/actuators/command": "sensor_msgs/msg/JointState",
-    "/controller/floor_forces": "sensor_msgs/msg/JointState",
+    contract.resolve("", t): contract.TOPIC_TYPES[t]
+    for t in (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION, contract.COMMAND,
+              contract.FLOOR_FORCES)
 }
+
+#: ROS types whose first field is a ``std_msgs/Header`` (their ``header.stamp`` is the publish time).
+STAMPED_TYPES = frozenset({"sensor_msgs/JointState", "geometry_msgs/AccelStamped", "diagnostic_msgs/DiagnosticArray"})
 
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
                "int64", "uint64", "string", "wstring"}
@@ -414,6 +422,11 @@ def _joint_state(t: float, names: list[str], position: Any = (), velocity: Any =
             "effort": [float(v) for v in effort]}
 
 
+def _abs(name: str) -> str:
+    """A contract topic in the default namespace (``structure/sensors`` -> ``/structure/sensors``)."""
+    return contract.resolve("", name)
+
+
 def write_simulation(path: str | Path, model: Any, result: Any, t0_ns: int = 0) -> Path:
     """Write a :class:`hybrid_testbed.evaluation.SimResult` as the contract topics (stamps = simulation time;
     log time = ``t0_ns`` + simulation time).  Sensors are the noise-free measured signals."""
@@ -426,19 +439,19 @@ def write_simulation(path: str | Path, model: Any, result: Any, t0_ns: int = 0) 
         for k, t in enumerate(result.t):
             lt = t0_ns + round(t * 1e9)
             x = np.concatenate([result.q[k], result.qdot[k]])
-            rec.write("/structure/sensors", "sensor_msgs/msg/JointState",
+            rec.write(_abs(contract.SENSORS), contract.TOPIC_TYPES[contract.SENSORS],
                       _joint_state(t, model.sensor_names, x[sens_idx]), lt, lt)
-            rec.write("/structure/response", "sensor_msgs/msg/JointState",
+            rec.write(_abs(contract.RESPONSE), contract.TOPIC_TYPES[contract.RESPONSE],
                       _joint_state(t, floors, result.q[k], result.qdot[k], result.abs_acc[k]), lt, lt)
-            rec.write("/structure/ground_acceleration", "geometry_msgs/msg/AccelStamped",
+            rec.write(_abs(contract.GROUND_ACCELERATION), contract.TOPIC_TYPES[contract.GROUND_ACCELERATION],
                       {"header": {"stamp": _stamp(t), "frame_id": "ground"},
                        "accel": {"linear": {"x": float(result.ag[k]), "y": 0.0, "z": 0.0},
                                  "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}}, lt, lt)
             if acts and result.s.size:
-                rec.write("/actuators/command", "sensor_msgs/msg/JointState",
+                rec.write(_abs(contract.COMMAND), contract.TOPIC_TYPES[contract.COMMAND],
                           _joint_state(t, acts, effort=result.s[k]), lt, lt)
             if result.u.size:
-                rec.write("/controller/floor_forces", "sensor_msgs/msg/JointState",
+                rec.write(_abs(contract.FLOOR_FORCES), contract.TOPIC_TYPES[contract.FLOOR_FORCES],
                           _joint_state(t, model.input_names, effort=result.u[k]), lt, lt)
     finally:
         rec.close()
