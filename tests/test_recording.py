@@ -121,14 +121,13 @@ WRITER = textwrap.dedent("""
 """)
 
 
-@pytest.mark.timeout(60)
-def test_sigkill_loses_nothing_already_flushed(tmp_path: Path) -> None:
-    path = tmp_path / "crash.mcap"
+def _write_then_sigkill(path: Path, at_least: int = 2000) -> int:
+    """Run WRITER into ``path``, SIGKILL it once ``at_least`` messages are flushed; returns the flushed count."""
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
     flushed = 0
     try:
         end = time.monotonic() + 30
-        while flushed < 2000 and time.monotonic() < end:
+        while flushed < at_least and time.monotonic() < end:
             line = proc.stdout.readline()
             if not line:
                 break
@@ -137,7 +136,14 @@ def test_sigkill_loses_nothing_already_flushed(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
         proc.stdout.close()
-    assert flushed >= 2000, "writer did not report progress"
+    assert flushed >= at_least, "writer did not report progress"
+    return flushed
+
+
+@pytest.mark.timeout(60)
+def test_sigkill_loses_nothing_already_flushed(tmp_path: Path) -> None:
+    path = tmp_path / "crash.mcap"
+    flushed = _write_then_sigkill(path)
     res = read_messages(path)
     assert not res.complete  # no footer: killed mid-run
     n = len(res.messages)
@@ -148,6 +154,83 @@ def test_sigkill_loses_nothing_already_flushed(tmp_path: Path) -> None:
     assert [m.log_time_ns for m in res.messages[:3]] == [1, 2, 3]
     files = mcap_to_csv(path, tmp_path / "csv")  # the export works on the recovered part as well
     assert sum(1 for _ in files["/structure/sensors"].open()) == n + 1
+
+
+@pytest.mark.timeout(60)
+def test_sigkilled_file_opens_with_the_standard_readers(tmp_path: Path) -> None:
+    """Only the upstream reader: ``mcap.reader.make_reader`` (seeking: finds the footer at the end, falls back to
+    a linear read of a file without summary) with ``mcap_ros2``'s decoder."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = tmp_path / "crash.mcap"
+    flushed = _write_then_sigkill(path)
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        assert reader.get_header().profile == "ros2"
+        raw = list(reader.iter_messages())
+    n = len(raw)
+    assert n >= flushed
+    assert [m.log_time for _, _, m in raw] == list(range(1, n + 1))  # WRITER: log time k + 1, no gap
+    with path.open("rb") as fh:
+        decoded = list(make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    assert len(decoded) == n and {c.topic for _, c, _, _ in decoded} == {"/structure/sensors"}
+    pos = np.array([list(d.position) for _, _, _, d in decoded])
+    np.testing.assert_array_equal(pos, np.column_stack([np.arange(n), 2.0 * np.arange(n)]))
+    assert [d.header.stamp.sec for _, _, _, d in decoded] == list(range(n))
+
+
+def _positions(path: Path) -> list[float]:
+    """``position[0]`` of every message, read with the standard reader only."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with path.open("rb") as fh:
+        return [m.position[0] for _, _, _, m in
+                make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+
+
+@pytest.mark.parametrize("last", ["flush", "close"])
+@pytest.mark.parametrize("cut", [(0, False), (1, False), (1, True), (2, False), (3, False)])
+def test_killed_inside_a_flush_leaves_a_readable_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                      last: str, cut: tuple[int, bool]) -> None:
+    """The process dies after the first ``cut[0]`` file writes of a flush (or of the close), ``cut[1]``: with the
+    next (the long middle write) half done.  The standard reader still reads every message of the flushes
+    before; a flush whose writes all happened (or a close cut before its footer) has its messages in too."""
+    import hybrid_testbed.recording as recording
+
+    done, half = cut
+    path = tmp_path / "cut.mcap"
+    rec = McapRecorder(path, flush_every=10**6, compression="none")
+    for k in range(30):
+        rec.write("/structure/sensors", "sensor_msgs/msg/JointState", _js(k))
+    rec.flush()
+    for k in range(30, 70):
+        rec.write("/structure/sensors", "sensor_msgs/msg/JointState", _js(k))
+    real, calls = os.pwrite, []
+
+    def dying_pwrite(fd: int, data: bytes, offset: int) -> int:
+        calls.append(len(data))
+        if len(calls) <= done:
+            return real(fd, data, offset)
+        if half:
+            assert len(data) > 200  # the middle write (the others are at most 50 bytes)
+            real(fd, bytes(data)[: len(data) // 2], offset)
+        raise KeyboardInterrupt  # the process ends here
+
+    monkeypatch.setattr(recording.os, "pwrite", dying_pwrite)
+    if done == 3 and not half and last == "flush":  # a flush is 3 writes: all done, nothing cut
+        rec.flush()
+    else:
+        with pytest.raises(KeyboardInterrupt):
+            rec.flush() if last == "flush" else rec.close()
+    monkeypatch.setattr(recording.os, "pwrite", real)
+    if not rec.closed:
+        os.close(rec._fd)
+    got = _positions(path)
+    first, both = [float(k) for k in range(30)], [float(k) for k in range(70)]
+    assert got == (both if done >= 3 else first), (last, cut, len(got))
+    assert read_messages(path).complete is False
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """``hybrid-testbed --record FILE.mcap``: the MCAP file written by ``hybrid-record`` holds the run the launcher
 recorded, message for message (read with :func:`hybrid_testbed.recording.read_messages`), and a recorder killed
-with SIGKILL mid-run leaves a readable file with every message up to then.
+with SIGKILL mid-run leaves a file with every message up to then, readable by the standard ``mcap`` reader too.
 
 Set-up as test_it_closed_loop: lab-5story-si, El Centro at 0.15 g, 200 Hz lock-step.  The matching test uses the
 hybrid design (p != 0: a story-1 damper, which the fake DAQ must take from the design file) and also checks the
@@ -146,3 +146,14 @@ def test_recorder_killed_midrun_leaves_readable_prefix(tmp_path, ros_env, lab_ac
     # every message before the cut decodes, on every topic
     assert all(m.decoded is not None for m in res.messages)
     assert {m.topic for m in res.messages} == TOPICS
+    # the standard reader alone (seeking make_reader + mcap_ros2's decoder) opens the killed file, with the same
+    # gap-free prefix of the run
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with mcap.open("rb") as fh:
+        std = [(c.topic, d) for _, c, _, d in make_reader(fh, decoder_factories=[DecoderFactory()])
+               .iter_decoded_messages(log_time_order=False)]
+    assert len(std) == len(res.messages) and {t for t, _ in std} == TOPICS
+    std_resp = [d for t, d in std if t == RESPONSE]
+    np.testing.assert_array_equal(np.array([list(d.position) for d in std_resp]), rec["q"][:k])

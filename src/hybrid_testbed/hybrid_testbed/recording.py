@@ -3,11 +3,16 @@
 * :class:`McapRecorder` writes ROS 2 CDR messages (profile ``ros2``, schema encoding ``ros2msg``, message
   encoding ``cdr``) readable by Foxglove and PlotJuggler.  Messages are either raw CDR bytes (what an rclpy
   ``raw=True`` subscription delivers) or plain objects/dicts encoded with ``mcap_ros2``'s CDR encoder.
-* Crash safety: the writer finishes the current chunk and flushes the file every ``flush_every`` messages or
-  ``flush_interval`` seconds (whichever first; :meth:`McapRecorder.flush` on demand), with ``fsync`` if asked.
-  A process killed with SIGKILL leaves an MCAP without summary/footer whose flushed chunks are all complete:
-  :func:`read_messages` reads such a file linearly (``mcap.stream_reader.StreamReader``, no index needed)
-  and stops cleanly at the first incomplete record, reporting ``complete = False``.
+* Crash safety: the writer finishes the current chunk and writes it to the file every ``flush_every`` messages
+  or ``flush_interval`` seconds (whichever first; :meth:`McapRecorder.flush` on demand), with ``fsync`` if
+  asked.  After every flush the file ends with a *summary-less tail* (``DataEnd``, a ``Footer`` with
+  ``summary_start = 0``, the magic): a valid MCAP without summary section, which the standard readers
+  (``mcap.reader.make_reader(...).iter_messages()``, ``mcap_ros2.reader.read_ros2_messages``) read linearly.
+  The next flush replaces that tail in an order that keeps the file valid at every instant (see
+  :meth:`McapRecorder._commit`), so a process killed with SIGKILL, even in the middle of a flush, leaves a file
+  the standard readers open, holding every message flushed before.  :func:`read_messages` reads such a file
+  too and reports ``complete = False`` (no summary: the recording was not finished); :meth:`McapRecorder.close`
+  writes the summary (index, statistics) and the real footer.
 * Message definitions (the ``ros2msg`` schema text: the type's ``.msg`` followed by each dependency after a
   ``====`` line and ``MSG: pkg/Type``) are built from the installed ``share/<pkg>/msg/*.msg`` files (venv,
   ``AMENT_PREFIX_PATH``, ``/opt/ros/*``), with built-in copies of the few types the contract uses as fallback.
@@ -142,6 +147,53 @@ def header_stamp_ns(cdr: bytes) -> int | None:
     return sec * 1_000_000_000 + nsec
 
 
+class _Spool:
+    """Output stream of the ``mcap`` writer: collects the bytes it writes (taken at each flush) and counts the
+    file offset, so that the writer's own offsets (chunk and summary indexes) are those of the file."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+        self.offset = 0  # file offset of buf[0] = bytes already taken
+
+    def write(self, data: bytes) -> int:
+        self.buf += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.offset + len(self.buf)
+
+    def flush(self) -> None:
+        pass
+
+    def take(self) -> bytes:
+        data = bytes(self.buf)
+        self.offset += len(data)
+        self.buf.clear()
+        return data
+
+
+def _summaryless_tail() -> tuple[bytes, bytes]:
+    """``(DataEnd + Footer(summary_start=0) + magic, Footer(0) + magic)``: the end of an unfinished file."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import DataEnd, Footer
+    from mcap.writer import MCAP0_MAGIC
+
+    rb = RecordBuilder()
+    DataEnd(data_section_crc=0).write(rb)
+    data_end = rb.end()
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(rb)
+    footer = rb.end() + MCAP0_MAGIC
+    return data_end + footer, footer
+
+
+def _pwrite(fd: int, data: bytes, offset: int) -> None:
+    """Write all of ``data`` at ``offset`` (``os.pwrite`` may write less than asked)."""
+    view = memoryview(data)
+    while view:
+        n = os.pwrite(fd, view, offset)
+        view, offset = view[n:], offset + n
+
+
 class McapRecorder:
     """Crash-safe MCAP writer of ROS 2 messages.
 
@@ -164,8 +216,11 @@ class McapRecorder:
             raise RecordingError(f"compression: must be one of {list(comp)}, got {compression!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh: IO[bytes] = open(self.path, "wb")  # noqa: SIM115
-        self._w = Writer(self._fh, chunk_size=chunk_size, compression=comp[compression])
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._spool = _Spool()
+        self._tail, self._footer0 = _summaryless_tail()
+        self._tail_at = -1  # file offset of the summary-less tail (-1: nothing written yet)
+        self._w = Writer(self._spool, chunk_size=chunk_size, compression=comp[compression])
         from mcap_ros2 import __version__ as ros2_version
 
         self._w.start(profile="ros2", library=f"hybrid_testbed.recording (mcap-ros2-support {ros2_version})")
@@ -182,6 +237,7 @@ class McapRecorder:
         self.count = 0
         self.flushed_count = 0
         self.closed = False
+        self._commit(self._spool.take() + self._tail)  # header (+ metadata): a valid empty file from the start
 
     # -- registration ----------------------------------------------------------------------------
     def _schema_id(self, type_name: str) -> int:
@@ -235,15 +291,44 @@ class McapRecorder:
         self.write_raw(topic, type_name, self.encode(type_name, message), log_time_ns, publish_time_ns)
 
     def flush(self) -> None:
-        """Finish the current chunk and flush it to the file (and fsync if configured)."""
+        """Finish the current chunk and write it to the file, followed by the summary-less tail (and fsync if
+        configured): from then on the standard readers see every message written so far."""
         if self.closed:
             return
         self._w.flush()
-        if self.fsync:
-            os.fsync(self._fh.fileno())
+        data = self._spool.take()
+        if data:
+            self._commit(data + self._tail)
         self._pending = 0
         self._last_flush = time.monotonic()
         self.flushed_count = self.count
+
+    def _commit(self, new: bytes) -> None:
+        """Replace the file's summary-less tail by ``new`` (records ending with a footer and the magic), so that
+        the file is a valid MCAP at every instant, whenever the process is killed.
+
+        The file is ``[data][tail]``.  (a) A summary-less footer goes at the new end of the file (a small write,
+        beyond the old end: the file is ``[data][tail][hole][footer]``; a reader finds that footer at the end,
+        reads linearly and stops at the old tail's footer); (b) the middle of ``new`` fills the hole (the old
+        tail still ends the linear read); (c) the first ``len(tail)`` bytes of ``new`` replace the old tail in
+        one small write; (d) ``new``'s own footer, when it is not the summary-less one (``close``).  Only (a),
+        (c), (d) change what a reader sees; each is one write of at most 50 bytes, which a SIGKILL does not
+        split (unless it straddles a page boundary and the signal lands inside that system call).
+        """
+        footer = self._footer0
+        x = self._tail_at
+        if x < 0 or len(new) < len(self._tail) + len(footer):  # the first write (or a tiny one): one write
+            _pwrite(self._fd, new, max(x, 0))
+        else:
+            end = x + len(new) - len(footer)
+            _pwrite(self._fd, footer, end)  # (a)
+            _pwrite(self._fd, new[len(self._tail):len(new) - len(footer)], x + len(self._tail))  # (b)
+            _pwrite(self._fd, new[:len(self._tail)], x)  # (c)
+            if new[-len(footer):] != footer:
+                _pwrite(self._fd, new[-len(footer):], end)  # (d)
+        self._tail_at = self._spool.offset
+        if self.fsync:
+            os.fsync(self._fd)
 
     def maybe_flush(self) -> None:
         """Flush if ``flush_interval`` has passed since the last flush (call from a timer)."""
@@ -256,11 +341,9 @@ class McapRecorder:
             return
         try:
             self._w.finish()
-            self._fh.flush()
-            if self.fsync:
-                os.fsync(self._fh.fileno())
+            self._commit(self._spool.take())
         finally:
-            self._fh.close()
+            os.close(self._fd)
             self.closed = True
             self.flushed_count = self.count
 
@@ -288,7 +371,8 @@ class RecordedMessage:
 
 @dataclass
 class ReadResult:
-    """Messages in file order; ``complete`` False when the file ended before its footer (crash, still writing)."""
+    """Messages in file order; ``complete`` False when the recording was not finished (crash, still writing:
+    no summary section), ``error`` the reason a damaged file's readable part ended."""
 
     messages: list[RecordedMessage]
     complete: bool
@@ -306,14 +390,15 @@ def _iter_records(fh: IO[bytes], state: dict[str, Any]) -> Iterator[Any]:
     try:
         for rec in reader.records:
             yield rec
-            if isinstance(rec, Footer):
-                state["complete"] = True
+            if isinstance(rec, Footer):  # an unfinished file ends with a summary-less footer
+                state["complete"] = rec.summary_start != 0
     except Exception as exc:  # noqa: BLE001  -- any truncation error ends the readable part
         state["error"] = f"{type(exc).__name__}: {exc}"
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None, decode: bool = True) -> ReadResult:
-    """All messages of an MCAP file (linear read, works without summary/footer), optionally decoded."""
+    """All messages of an MCAP file (linear read: works without summary, and up to the damage of a damaged
+    file), optionally decoded."""
     from mcap.records import Channel, Message, Schema
     from mcap_ros2.decoder import DecoderFactory
 
