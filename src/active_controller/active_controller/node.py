@@ -22,7 +22,7 @@ at the next sample.  Setting an undeclared parameter is refused naming it.
 
 from __future__ import annotations
 
-import collections
+import array
 import contextlib
 import math
 import sys
@@ -43,8 +43,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from active_controller.accounting import Accounting, decimation, write_json_atomically
 from active_controller.core import (
     FAULT_REASONS,
+    MALFORMED_REASONS,
     RUNNING,
     ControlCore,
     PlantContext,
@@ -52,11 +54,14 @@ from active_controller.core import (
     controller_from_flat,
     controller_to_flat,
 )
-from active_controller.parameters import CONTROLLER_PARAMETERS
+from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
+from active_controller.plausibility import Limits, derive_limits, story_force_capacity
 from hybrid_common import contract
 
 MATRICES = ("Ac", "Bc", "Cc", "Dc")
 SHAPES = tuple(f"{k}_shape" for k in MATRICES)
+PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
+                     "velocity_rate_limit")
 K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 
 
@@ -86,10 +91,9 @@ class ActiveControllerNode(Node):
         except (OSError, ModelError, ActuationError, KeyError) as exc:
             raise StartupError(f"design_file {design_file!r}: {exc}") from exc
         self.model = model
-        self._latency_s: collections.deque[float] = collections.deque(maxlen=5000)
+        self.acct = Accounting()
         self._n_reports = 0
-        self._actuator_names = list(self.actuators.names)  # message name lists, built once
-        self._input_names = list(model.input_names)
+        self._samples = 0
         values = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name not in first],
                                overrides={"design_id": design.design_id})
         rate = float(values["sample_rate"])
@@ -105,14 +109,29 @@ class ActiveControllerNode(Node):
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
         stale = _stale_timeout(values["stale_timeout"], rate)
+        cap = story_force_capacity(model, p, self.actuators.max_story_force)
+        self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+        self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
             self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate, values["discretisation"], stale,
                                     values["design_id"], self.actuators.command,
-                                    require_stable_controller=values["require_stable_controller"])
+                                    require_stable_controller=values["require_stable_controller"],
+                                    limits=self._limits(self._plausibility, p), feedback=self._feedback,
+                                    anti_windup=values["anti_windup"] == "conditioning",
+                                    fault_reset_samples=values["fault_reset_samples"],
+                                    future_stamp_periods=values["future_stamp_periods"])
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
+        self.summary_file = values["summary_file"]
+        self.monitor_rate = float(values["monitor_rate"])
+        self._monitor_every = decimation(self.monitor_rate, rate)
+        self._monitor_count = 0
+        # preallocated messages: the hot path fills their stamp and effort buffers (no per-sample allocation)
+        self._msg_cmd, self._cmd_effort = _message(self.actuators.names)
+        self._msg_u, self._u_effort = _message(model.input_names)
+        self._msg_tension, self._tension_effort = _message(self.actuators.tendon_names)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = contract.qos()
@@ -130,7 +149,31 @@ class ActiveControllerNode(Node):
         v = self.core.validation
         self.get_logger().info(
             f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
-            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}")
+            f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}; "
+            f"{self._limits_text()}")
+
+    # --- plausibility and saturation feedback --------------------------------------------------
+
+    def _limits(self, settings: dict[str, Any], p: np.ndarray) -> Limits | None:
+        """Plausibility limits for the settings (``PLAUSIBILITY_KEYS``) at passive parameters ``p``."""
+        if not settings["plausibility"]:
+            return None
+        return derive_limits(self.model, p, settings["plausibility_pga"], settings["position_limit"],
+                             settings["velocity_limit"], settings["position_rate_limit"],
+                             settings["velocity_rate_limit"])
+
+    def _limits_text(self) -> str:
+        check = self.core.plausibility
+        if check is None:
+            return "plausibility checks off"
+        lim = check.limits
+        return ("plausibility limits " + ", ".join(f"{n} {v:.4g} ({r:.4g}/s)" for n, v, r in
+                                                   zip(lim.names, lim.value, lim.rate)) + f" [{lim.rule}]")
+
+    def _feedback(self, cmd: Any) -> tuple[np.ndarray, float]:
+        """Applied floor forces (control floors, N) of a saturated command, and its overload ratio."""
+        overload = float(np.max(np.abs(cmd.requested) * self._inv_capacity)) if len(cmd.requested) else 0.0
+        return self.actuators.Tc @ cmd.achieved, overload
 
     # --- parameters -----------------------------------------------------------------------
 
@@ -196,6 +239,11 @@ class ActiveControllerNode(Node):
                 plant = PlantContext(self.model, self.model.p_from_dict(current))
             except (ModelError, ValueError) as exc:
                 return f"rejected: {exc}"
+        if "sample_rate" in changes:
+            disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
+            if disagree is not None:
+                self.core.counts["rejected_K"] += 1
+                return f"rejected: {disagree}"
         if any(k in K_PARAMS for k in changes) or plant is not None:
             rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
@@ -210,6 +258,30 @@ class ActiveControllerNode(Node):
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
+        plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}
+        if plaus != self._plausibility or plant is not None:
+            try:
+                limits = self._limits(plaus, self.core.plant.p)
+            except ValueError as exc:
+                return f"rejected: {exc}"
+            self.core.set_limits(limits)
+            self._plausibility = plaus
+            cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
+            self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+            notes.append(self._limits_text())
+        if "anti_windup" in changes:
+            self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
+            notes.append(f"anti_windup {changes['anti_windup']}")
+        if "monitor_rate" in changes or "sample_rate" in changes:
+            self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
+            self._monitor_every = decimation(self.monitor_rate, rate_new)
+            notes.append(f"monitoring every {self._monitor_every} sample(s)")
+        if "future_stamp_periods" in changes:
+            self.core.future_stamp_periods = float(changes["future_stamp_periods"])
+            notes.append(f"future_stamp_periods {self.core.future_stamp_periods:g}")
+        if "fault_reset_samples" in changes:
+            self.core.fault_reset_samples = int(changes["fault_reset_samples"])
+            notes.append(f"fault_reset_samples {self.core.fault_reset_samples}")
         if "require_stable_controller" in changes:
             self.core.require_stable_controller = bool(changes["require_stable_controller"])
             notes.append(f"require_stable_controller {self.core.require_stable_controller}")
@@ -236,7 +308,9 @@ class ActiveControllerNode(Node):
             if was == RUNNING:
                 self.get_logger().warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
             if self.core.last_valid_now is not None:
-                self._publish(self.core.zero_command(), self.get_clock().now().to_msg())
+                r = self.core.zero_command()
+                self._publish_command(r, self.get_clock().now().to_msg())
+                self._publish_monitoring(r)
 
     def _publish_status(self) -> None:
         c = self.core
@@ -248,15 +322,21 @@ class ActiveControllerNode(Node):
         values = {"state": c.state, "design_id": c.design_id, "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
+                  "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",
+                  "rate_warning": c.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES) or "",
                   "last_fault": c.last_reason, "internal_errors": str(self.counts_internal),
-                  "malformed": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "malformed": str(sum(c.counts[r] for r in MALFORMED_REASONS)),
+                  "faults": str(sum(c.counts[r] for r in FAULT_REASONS)),
+                  "plausibility": "on" if c.plausibility is not None else "off",
+                  "anti_windup": "conditioning" if c.anti_windup else "none",
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
-        if self._latency_s:  # own latency: sensor callback entry to command publication, last samples
-            lat = np.array(self._latency_s) * 1e6
-            values.update({"latency_us.p50": f"{np.percentile(lat, 50):.1f}",
-                           "latency_us.p99": f"{np.percentile(lat, 99):.1f}", "latency_us.max": f"{lat.max():.1f}",
-                           "latency_us.samples": str(len(lat))})
+        recent = self.acct.recent_us()
+        if recent is not None:  # own latency: sensor callback entry to command publication, last samples
+            values.update({f"latency_us.{k}": (f"{v:.1f}" if k != "samples" else str(int(v)))
+                           for k, v in recent.items()})
+        values.update({"samples": str(self._samples), "commands": str(self.acct.commands),
+                       "monitor_every": str(self._monitor_every)})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -266,17 +346,26 @@ class ActiveControllerNode(Node):
     # --- samples --------------------------------------------------------------------------
 
     def _on_sensors(self, msg: JointState) -> None:
+        """The hot path: one sample in, its command out first; monitoring (decimated) and logging after."""
         t_arrival = time.perf_counter()
         try:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            r = self.core.on_sample(list(msg.name), list(msg.position), stamp, self._now())
+            r = self.core.on_sample(msg.name, msg.position, stamp, self._now())
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         try:
-            self._publish(r, msg.header.stamp, t_arrival)
+            self._publish_command(r, msg.header.stamp)
+            self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
+            if self._samples == 0:
+                self.acct.start_window()
+            self._samples += 1
+            self._monitor_count += 1
+            if self._monitor_count >= self._monitor_every:
+                self._monitor_count = 0
+                self._publish_monitoring(r)
             self._report(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
@@ -289,36 +378,77 @@ class ActiveControllerNode(Node):
         now = self._now()
         if not r.ok and now - self._last_fault_log > 1.0:
             self._last_fault_log = now
-            self.get_logger().warning(f"malformed sensor sample ({r.reason}); zero force commanded")
+            self.get_logger().warning(f"faulty sensor sample ({r.reason}); zero force commanded")
         for e in r.events:
             self.get_logger().info(e)
-        warn = self.core.period_mismatch()
+        warn = self.core.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES)
         if warn is not None and now - self._last_period_warning > 5.0:
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish(self, r: StepResult, stamp: Any, t_arrival: float | None = None) -> None:
-        cmd = r.actuators
-        out = JointState()
-        out.header.stamp = stamp
-        out.header.frame_id = "ground"
-        out.name = self._actuator_names
-        out.effort = [float(v) for v in cmd.achieved]
-        self.pub_cmd.publish(out)
-        if t_arrival is not None:  # own latency: sensor callback entry -> command published
-            self._latency_s.append(time.perf_counter() - t_arrival)
+    def _publish_command(self, r: StepResult, stamp: Any) -> None:
+        """``actuators/command`` (saturated story forces, N) with the sensor stamp."""
+        self._cmd_effort[0][:] = r.actuators.achieved
+        m = self._msg_cmd
+        m.header.stamp = stamp
+        m.effort = self._cmd_effort[1]
+        self.pub_cmd.publish(m)
+        self.acct.commands += 1
+
+    def _publish_monitoring(self, r: StepResult) -> None:
+        """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N)."""
+        stamp = self._msg_cmd.header.stamp
         if self.actuators.tendon_names:
-            t = JointState()
-            t.header = out.header
-            t.name = self.actuators.tendon_names
-            t.effort = [float(v) for v in cmd.tensions[self.actuators.is_tendon].ravel()]
+            self._tension_effort[0][:] = r.actuators.tensions[self.actuators.is_tendon].ravel()
+            t = self._msg_tension
+            t.header.stamp = stamp
+            t.effort = self._tension_effort[1]
             self.pub_tension.publish(t)
-        f = JointState()
-        f.header = out.header
-        f.name = self._input_names
-        f.effort = [float(v) for v in r.u]
+        self._u_effort[0][:] = r.u
+        f = self._msg_u
+        f.header.stamp = stamp
+        f.effort = self._u_effort[1]
         self.pub_u.publish(f)
 
+    # --- summary ----------------------------------------------------------------------------
+
+    def summary(self) -> dict[str, Any]:
+        """The run's facts for the summary file (keys ``accounting.SUMMARY_KEYS``)."""
+        c = self.core
+        cpu, window = self.acct.cpu()
+        lat = self.acct.percentiles_us()
+        return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, "samples": self._samples,
+                "commands": self.acct.commands, "valid": c.counts["valid"],
+                "latency_us": {k: _finite_or_none(v) for k, v in lat.items()},
+                "cpu_percent": _finite_or_none(cpu), "cpu_window_s": window,
+                "faults": {k: c.counts[k] for k in FAULT_REASONS}, "stale_episodes": c.counts["stale"],
+                "saturated_samples": c.counts["saturated"], "state_resets": c.counts["state_reset"],
+                "rejected_K": c.counts["rejected_K"], "internal_errors": self.counts_internal,
+                "sample_rate": 1.0 / c.T,
+                "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
+                "monitor_rate": self.monitor_rate}
+
+    def write_summary(self) -> None:
+        """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""
+        if not self.summary_file:
+            return
+        try:
+            write_json_atomically(self.summary_file, self.summary())
+        except (OSError, TypeError, ValueError) as exc:
+            print(f"active_controller: cannot write summary_file {self.summary_file!r}: {exc}", file=sys.stderr)
+
+
+def _message(names: list[str]) -> tuple[JointState, tuple[np.ndarray, array.array]]:
+    """A JointState with ``names`` and frame ``ground``, and its effort buffer (numpy view, array.array)."""
+    m = JointState()
+    m.header.frame_id = "ground"
+    m.name = list(names)
+    buf = array.array("d", bytes(8 * len(names)))
+    return m, (np.frombuffer(buf, dtype=float), buf)
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
 
 
 def _stale_timeout(setting: float, rate: float) -> float:
@@ -328,7 +458,8 @@ def _stale_timeout(setting: float, rate: float) -> float:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
-    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,))
+    return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
+                    on_close=lambda node: node.write_summary())
 
 
 if __name__ == "__main__":

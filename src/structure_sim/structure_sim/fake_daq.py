@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--record-file", default="", help="full-rate record .npz (hybrid_common.contract."
                     "PLANT_RECORD_FIELDS), written at the end of the record and at exit")
     ap.add_argument("--command-timeout", type=float, default=0.0,
-                    help="s; no fresh actuator frame for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
+                    help="s; no accepted command for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
     ap.add_argument("--ramp-time", type=float, default=0.0, help="s; ramp to zero force once timed out (0 = step)")
     return ap
 
@@ -372,7 +372,7 @@ class FakeDaq:
         wall = self._run_wall if self._run_wall is not None else (time.monotonic() - self._run_t0 if started else 0.0)
         cpu = self._run_cpu if self._run_cpu is not None else (
             time.process_time() - self._run_cpu0 if started else 0.0)
-        return {"node": "fake_daq", "samples": self.k, "record_samples": int(self.ag.size),
+        return {"node": "fake_daq", "samples": max(self.k, rows), "record_samples": int(self.ag.size),
                 "complete": rows == self.record.capacity, "sent": self.sent, "faults": self.faults,
                 "fault_counts": {k: len(v) for k, v in self.faults.items()},
                 "lockstep_timeouts": self.lockstep_timeouts, "overruns": self.overruns, "clipped": self.clipped,
