@@ -18,22 +18,25 @@ import numpy as np
 import pytest
 from hybrid_common.design_io import load_design
 from hybrid_testbed.evaluation import simulate_closed_loop
+from hybrid_testbed.recording import read_messages
 
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
 RATE, DURATION, PGA_G = 200.0, 2.0, 0.15
 TOL = 1e-9  # relative to the peak: the lock-step run is the sampled closed loop (float64 through CDR)
 
 
-def _start(tmp_path: Path, env: dict[str, str], design: Path, ns: str) -> subprocess.Popen:
+def _start(tmp_path: Path, env: dict[str, str], design: Path, ns: str, record: bool) -> subprocess.Popen:
     cmd = [EXE, "lab-5story-si", "--design", str(design), "--duration", str(DURATION), "--sample-rate", str(RATE),
            "--pga-g", str(PGA_G), "--namespace", ns, "--json", "--out", str(tmp_path / ns)]
+    if record:  # hybrid-record in the namespace too
+        cmd += ["--record", str(tmp_path / f"{ns}.mcap")]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
 
 @pytest.mark.timeout(300)
 def test_two_testbeds_in_two_namespaces_do_not_cross(tmp_path, ros_env, lab_active_design):
-    procs = {ns: _start(tmp_path, ros_env, lab_active_design, ns) for ns in ("lab1", "lab2")}
+    procs = {ns: _start(tmp_path, ros_env, lab_active_design, ns, ns == "lab2") for ns in ("lab1", "lab2")}
     outs: dict[str, tuple[str, str]] = {}
     try:
         for ns, proc in procs.items():
@@ -68,3 +71,8 @@ def test_two_testbeds_in_two_namespaces_do_not_cross(tmp_path, ros_env, lab_acti
             assert err <= TOL * peak, f"{ns} {key}: max error {err:.3g} vs peak {peak:.3g}"
     np.testing.assert_array_equal(recs["lab1"]["q"], recs["lab2"]["q"])
     np.testing.assert_array_equal(recs["lab1"]["t"], recs["lab2"]["t"])
+    # lab2's recorder recorded lab2's topics only, every sensor sample and command once
+    mcap = read_messages(tmp_path / "lab2.mcap")
+    topics = {m.topic for m in mcap.messages}
+    assert mcap.complete and {t.split("/")[1] for t in topics} == {"lab2"}, topics
+    assert len(mcap.topic("/lab2/structure/sensors")) == n and len(mcap.topic("/lab2/actuators/command")) == n, topics

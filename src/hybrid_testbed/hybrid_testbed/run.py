@@ -315,24 +315,39 @@ class TestbedRun:
 
     # -- stop ----------------------------------------------------------------------------------
 
+    def _record_expected(self) -> dict[str, int]:
+        """Messages hybrid-record must hold before it is stopped: every sample the plant took on
+        ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
+        the record ended), else what the observer received on ``structure/response``."""
+        obs = self.observer
+        summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
+        counts = run_facts.bridge_facts(summary, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary"))) \
+            if self.bridge_mode else run_facts.sim_facts(summary)
+        if "sim_samples" not in counts:
+            return {obs.topic(contract.RESPONSE): len(obs.response)}
+        out = {obs.topic(contract.SENSORS): counts["sim_samples"]}
+        if "commands_accepted" in counts:
+            out[obs.topic(contract.COMMAND)] = counts["commands_accepted"]
+        return out
+
     def _wait_recording(self, timeout: float = 15.0) -> None:
-        """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds as many
-        ``/structure/response`` messages as the launcher received (it may lag behind the run), at most ``timeout``
-        s."""
-        path, expected, rec = self.cfg.record, len(self.observer.response), self.kids.rec
-        topic = self.observer.topic(contract.RESPONSE)
+        """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
+        messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
+        path, rec, expected = self.cfg.record, self.kids.rec, self._record_expected()
         end = time.monotonic() + timeout
-        n = 0
+        got: dict[str, int] = {}
         while rec.poll() is None:
             try:
-                n = len(read_messages(path, [topic], decode=False).messages)
+                msgs = read_messages(path, list(expected), decode=False).messages
+                got = {t: sum(1 for m in msgs if m.topic == t) for t in expected}
             except (RecordingError, OSError, ValueError):
-                n = 0
-            if n >= expected or time.monotonic() > end:
+                got = {}
+            if all(got.get(t, 0) >= n for t, n in expected.items()) or time.monotonic() > end:
                 break
             time.sleep(0.25)  # the recorder flushes every 0.25 s
-        if n < expected:
-            self.log(f"warning: hybrid-record has {n} of {expected} {topic} messages in {path} when stopped")
+        short = {t: f"{got.get(t, 0)} of {n}" for t, n in expected.items() if got.get(t, 0) < n}
+        if short:
+            self.log(f"warning: hybrid-record has {short} messages in {path} when stopped")
 
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
