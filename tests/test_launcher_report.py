@@ -44,7 +44,7 @@ def _input(tmp_path: Path, keep: int) -> ReportInput:
     facts = {"sim_samples": keep, "commands_accepted": keep, "realtime": RT}
     aff = {"requested": True, "enabled": True, "plant_cores": [0], "controller_cores": [1], "reason": None,
            "errors": []}
-    res = RunResult(run, 2.0, {"structure_sim": 0}, [], False, facts, "", 0, aff)
+    res = RunResult(run, 2.0, {"structure_sim": 0}, [], False, facts, "", 0, aff, True)
     return ReportInput(cfg, design, tmp_path / "design.yaml", gm, ag, res, tmp_path)
 
 

@@ -57,7 +57,9 @@ def _saturated_samples(rec: tsum.RecordedRun | None, design: Design) -> int | No
 def check_complete(ri: ReportInput) -> bool:
     """Whether the plant record holds every sample of the run; adds the failures that say what is missing."""
     rec, res, cfg = ri.result.recorded, ri.result, ri.cfg
-    if rec is None or not rec.record_file:
+    if not res.started:  # a start-up failure: its own message says what happened
+        pass
+    elif rec is None or not rec.record_file:
         res.failures.append("no plant record: the plant wrote no full-rate record (all "
                             f"{ri.ag.size} samples missing)")
     elif not rec.complete():
@@ -107,6 +109,9 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
           f"{cfg.sample_rate:g} Hz; design {design.design_id} ({design.data.get('mode')}, gamma1 "
           f"{design.gamma1:g})")
     print(tsum.format_table(rows, design.model.units))
+    if not res.started:
+        print("hybrid row: none (the run did not start)")
+        return
     rtf = summary["run"]["real_time_factor"]
     print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"

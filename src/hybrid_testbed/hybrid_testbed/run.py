@@ -52,6 +52,7 @@ class RunResult:
     recording: str = ""  # the MCAP file written by hybrid-record ('' = none)
     signum: int = 0  # the stop signal of an interrupted run
     cpu_affinity: dict[str, Any] = field(default_factory=dict)  # affinity.AffinityPlan.to_dict()
+    started: bool = False  # the start gate was opened (the plant ran)
 
 
 @dataclass
@@ -387,7 +388,7 @@ class TestbedRun:
         """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
         ``realtime`` (plant side, plus the controller's latency and CPU from its summary file)."""
         src = run_facts.read_json(self.out_file(self.plant_source, "summary"))
-        if src is None and not self.interrupted and self.kids.source is not None:
+        if src is None and not self.interrupted and self.t_run is not None:
             self.failures.append(f"{self.plant_source} wrote no summary file "
                                  f"{self.out_file(self.plant_source, 'summary')}")
         if self.bridge_mode:
@@ -441,7 +442,7 @@ class TestbedRun:
                 signal.signal(sig, handler)
         recording = self.cfg.record if self.kids.rec is not None and Path(self.cfg.record).is_file() else ""
         return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, self.facts(), recording,
-                         self.signum, self.affinity.to_dict())
+                         self.signum, self.affinity.to_dict(), self.t_run is not None)
 
 
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
