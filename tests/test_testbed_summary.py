@@ -144,3 +144,5 @@ def test_empty_plant_record_is_all_missing():
              "a_g": np.zeros(0), "force": np.zeros((0, 5)), "command_index": np.zeros(0, int)}
     run = ts.run_from_plant_record(empty, 7, {}, 5, [], [], [])
     assert run.n == 0 and not run.complete() and run.missing_samples() == 7 and run.q.shape == (0, 5)
+    rows = ts.summary_rows(load_model("lab-5story-si"), np.zeros(10), np.zeros(7), 0.01, run)
+    assert rows["hybrid"]["incomplete"] and rows["hybrid"]["missing_samples"] == 7

@@ -160,7 +160,7 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
     complete = check_complete(ri)
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
-    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded)
+    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None)
     summary = build_summary(ri, rows, complete)
     if write_files:
         write_outputs(ri, summary)

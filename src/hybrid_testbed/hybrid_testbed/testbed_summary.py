@@ -221,7 +221,7 @@ def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, 
     rows["uncontrolled"] = response_metrics(bare["q"], bare["abs_acc"])
     pas = offline_open_loop(model, ground_accel, dt, p)
     rows["passive"] = response_metrics(pas["q"], pas["abs_acc"])
-    if recorded is not None and recorded.n and not recorded.complete():
+    if recorded is not None and (recorded.n or recorded.expected) and not recorded.complete():
         rows["hybrid"] = incomplete_row(recorded)
     elif recorded is not None and recorded.n:
         hyb = response_metrics(recorded.q, recorded.abs_acc, recorded.story_forces)
