@@ -3,6 +3,7 @@ so; a child that fails at start makes the launcher exit nonzero with its message
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -88,3 +89,25 @@ def test_bad_config_exits_2(tmp_path, ros_env):
     assert r.returncode == 2 and "no_such_quake" in r.stderr, r.stderr
     r = run_node(EXE, ros_env, args=[str(tmp_path / "missing.yaml")], timeout=25)
     assert r.returncode == 2 and "does not exist" in r.stderr, r.stderr
+
+
+@pytest.mark.timeout(150)
+def test_free_running_run_reports_realtime_from_the_plant_and_controller(tmp_path, ros_env, lab_active_design):
+    from hybrid_common.contract import REALTIME_KEYS
+
+    rate, duration = 200.0, 2.0
+    n = int(rate * duration) + 1
+    r = run_node(EXE, ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", str(rate),
+                                     "--duration", str(duration), "--no-lockstep", "--json"], timeout=140)
+    assert r.returncode == 0, r.stderr
+    run = json.loads(r.stdout)["run"]
+    # the table comes from the plant's full-rate record: complete in free-running mode too
+    assert run["complete"] and run["recorded_samples"] == n and run["missing"] == {"samples": 0, "non_finite": 0}
+    rt = run["realtime"]
+    assert set(REALTIME_KEYS) | {"controller_latency_us", "controller_cpu_percent"} == set(rt), rt
+    assert rt["samples"] == n and rt["commands_on_time"] + rt["commands_late"] + rt["commands_missing"] == n, rt
+    assert rt["on_time_fraction"] == pytest.approx(rt["commands_on_time"] / n)
+    lat = rt["controller_latency_us"]
+    assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] and rt["controller_cpu_percent"] > 0, rt
+    aff = run["cpu_affinity"]
+    assert aff["enabled"] == (len(os.sched_getaffinity(0)) >= 2) and not aff["errors"], aff
