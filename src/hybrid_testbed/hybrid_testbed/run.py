@@ -35,7 +35,6 @@ from .testbed_config import TestbedConfig
 NODE_SIM = contract.NODE_SIM
 NODE_BRIDGE = contract.NODE_BRIDGE
 NODE_CTRL = contract.NODE_CONTROLLER
-NODE_RECORD = contract.NODE_RECORDER
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
