@@ -26,7 +26,7 @@ from hybrid_common.params import declare_table
 from hybrid_common import contract
 
 from .parameters import RECORDER_PARAMETERS
-from .recording import DEFAULT_RECORD_TOPICS, STAMPED_TYPES, McapRecorder, RecordingError, _short, header_stamp_ns
+from .recording import DEFAULT_RECORD_TOPICS, McapRecorder, RecordingError, has_header, header_stamp_ns
 
 #: Recordable topics (every contract topic, relative name) -> ROS 2 type.
 TOPIC_TYPES: dict[str, str] = dict(contract.TOPIC_TYPES)
@@ -85,7 +85,7 @@ def make_node() -> Any:
             self.get_logger().info(f"recording {resolved} to {self.recorder.path}")
 
         def _callback(self, topic: str, type_name: str) -> Any:
-            stamped = _short(type_name) in STAMPED_TYPES
+            stamped = has_header(type_name)
 
             def cb(data: bytes) -> None:
                 stamp = header_stamp_ns(data) if stamped else None

@@ -79,6 +79,11 @@ def _short(type_name: str) -> str:
     raise RecordingError(f"type: expected 'pkg/msg/Type' or 'pkg/Type', got {type_name!r}")
 
 
+def has_header(type_name: str) -> bool:
+    """Whether messages of ``type_name`` start with a ``std_msgs/Header`` (:data:`STAMPED_TYPES`)."""
+    return _short(type_name) in STAMPED_TYPES
+
+
 def _share_dirs() -> list[Path]:
     dirs = [Path(sys.prefix) / "share"]
     for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
