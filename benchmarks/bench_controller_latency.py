@@ -6,6 +6,9 @@ publish a JointState with the same stamp) -- the transport + rclpy floor; the co
 estimated as controller round trip minus echo round trip (per percentile).  CPU use of the answering process is
 read from ``/proc/<pid>/stat`` (utime + stime) over the measurement window (100 % = one core).
 
+The controller runs twice per rate, side by side: as it is now (serialized CDR hot path on the EventsExecutor)
+and as before (``serialized_io:=false executor:=single_threaded``).
+
 Usage: ``python benchmarks/bench_controller_latency.py [--rates 200 500 1000] [--seconds 5] [--domain 230]``.
 Prints figures; not a test.  Machine load from other processes shows up in the numbers.
 """
@@ -143,8 +146,10 @@ def main() -> int:
     rows = []
     for rate in args.rates:
         res = {}
+        base = {"design_file": design, "sample_rate": float(rate)}
         for what, exe, params, argv in (
-            ("controller", "active-controller", {"design_file": design, "sample_rate": float(rate)}, []),
+            ("controller", "active-controller", base, []),
+            ("before", "active-controller", {**base, "serialized_io": False, "executor": "single_threaded"}, []),
             ("echo", sys.executable, None, ["-c", ECHO]),
         ):
             proc = NodeProcess(exe, env, tmp, params, argv, name=f"{what}_{rate:g}")
@@ -153,10 +158,13 @@ def main() -> int:
             finally:
                 proc.stop()
         rows.append((rate, res))
-        c, e = res["controller"], res["echo"]
-        if "p50" in c:
-            print(f"{rate:6g} Hz  controller's own latency (sensor callback -> command published): "
-                  f"p50 {c['p50']:.0f} p99 {c['p99']:.0f} max {c['max']:.0f} us", flush=True)
+        c, e, b = res["controller"], res["echo"], res["before"]
+        for label, r in (("now (serialized CDR, EventsExecutor)", c), ("before (message objects, SingleThreaded)", b)):
+            if "p50" in r:
+                print(f"{rate:6g} Hz  {label:42s} own latency (sensor callback -> command published): p50 "
+                      f"{r['p50']:4.0f} p99 {r['p99']:4.0f} max {r['max']:5.0f} us | CPU {r['cpu_pct']:5.1f} % | "
+                      f"rtt p50 {r['rtt_p50']:5.0f} p99 {r['rtt_p99']:6.0f} us | answered {100 * r['answered']:.1f} %",
+                      flush=True)
         print(f"{rate:6g} Hz  controller rtt p50 {c['rtt_p50']:7.0f} p99 {c['rtt_p99']:7.0f} max {c['rtt_max']:7.0f} us"
               f"  | bare echo p50 {e['rtt_p50']:6.0f} p99 {e['rtt_p99']:6.0f} max {e['rtt_max']:7.0f} us"
               f"  | latency ~ p50 {c['rtt_p50'] - e['rtt_p50']:6.0f} p99 {c['rtt_p99'] - e['rtt_p99']:6.0f} us"
