@@ -143,11 +143,9 @@ def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_acti
     ag = rec["ground_accel"]
     assert abs(np.max(np.abs(ag)) - PGA_G * 9.80665) < 1e-9  # the record scaled to 0.15 g within these 5 s
     ref = offline_closed_loop(lab_active_design, ag, 1.0 / RATE)
-    # The bridge's DAQ measures the response with the sensor frame, i.e. before the answer to sample k acts: its
-    # absolute acceleration at t_k has the force held from sample k-1 (docs/daq_protocol.md, "Difference from the
-    # simulator"); the sim reports it with u_k.  Positions, velocities and forces are the same for both plants.
-    acc_key = "abs_acc_before" if plant == "bridge" else "abs_acc"
-    for key, ref_key in (("q", "q"), ("qdot", "qdot"), ("abs_acc", acc_key), ("floor_forces", "u"),
+    # The table comes from the plant's own full-rate record (the sim's, or the fake DAQ's behind the bridge): its
+    # absolute acceleration over [t_k, t_k+1) has the force applied there, u_k, for both plants.
+    for key, ref_key in (("q", "q"), ("qdot", "qdot"), ("abs_acc", "abs_acc"), ("floor_forces", "u"),
                          ("story_forces", "s")):
         err = np.max(np.abs(rec[key] - ref[ref_key]))
         peak = np.max(np.abs(ref[ref_key]))

@@ -78,7 +78,9 @@ def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, 
     # the same samples, in order, with the same stamps and values (float64 through CDR: exact)
     np.testing.assert_array_equal(got["t_ns"], np.round(rec["t"] * 1e9).astype(np.int64))
     assert [m.publish_time_ns for m in resp] == list(got["t_ns"])  # publish time = header.stamp
-    for key in ("q", "qdot", "abs_acc"):
+    # the bridge's topic reports the DAQ's acceleration at the sensor frame (before the answer to sample k acts,
+    # docs/daq_protocol.md), the plant's record the one over [t_k, t_k+1): compare it for the sim only
+    for key in ("q", "qdot", "abs_acc") if plant == "sim" else ("q", "qdot"):
         np.testing.assert_array_equal(got[key], rec[key], err_msg=key)
     assert list(resp[0].decoded.name) == [f"floor_{i}" for i in range(1, 6)]
     # the other evaluation topics too

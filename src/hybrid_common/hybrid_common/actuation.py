@@ -126,10 +126,6 @@ class ActuatorMap:
         """Floor forces on all ``N`` floors (N, floor 1 first) from story forces ``s``: ``f = T s``."""
         return self.T @ self._vec(s, len(self.names), "story forces s")
 
-    def control_floor_forces(self, s: np.ndarray | list[float]) -> np.ndarray:
-        """Floor forces on the control floors only (``model.control_floors`` order), ``u = T_c s``."""
-        return self.floor_forces(s)[self._rows]
-
     def saturate(self, s: np.ndarray | list[float]) -> ActuatorCommand:
         """Apply brace limits and the tendon pair model to requested story forces ``s`` (N)."""
         s = self._vec(s, len(self.names), "story forces s")

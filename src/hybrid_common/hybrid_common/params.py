@@ -58,8 +58,9 @@ class Param:
         if self.choices:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         if self.kind in ("int", "float"):
-            lo = "-inf" if self.low is None else f"{self.low:g}"
-            hi = "inf" if self.high is None else f"{self.high:g}"
+            fmt = (lambda x: str(int(x))) if self.kind == "int" else (lambda x: f"{x:g}")
+            lo = "-inf" if self.low is None else fmt(self.low)
+            hi = "inf" if self.high is None else fmt(self.high)
             text = f"[{lo}, {hi}]"
             if self.zero_means:
                 text += f" or 0 ({self.zero_means})"

@@ -54,6 +54,7 @@ from hybrid_common.design_io import Design, controller_to_dict, load_design, sav
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import declare_table, find
+from hybrid_common.ros_runtime import clean_stale_shm, refuse_undeclared_parameters
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
@@ -151,6 +152,7 @@ class HybridDesignNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("hybrid_design", **kwargs)
+        refuse_undeclared_parameters(self)
         self.design, self.design_path = self._obtain_design()
         d = self.design
         self.summary = self._summary(d)
@@ -416,6 +418,7 @@ def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], time
 def main(args: list[str] | None = None) -> int:
     """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    clean_stale_shm()
     rclpy.init(args=args)
     node = None
     code = 0

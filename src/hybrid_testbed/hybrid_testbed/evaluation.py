@@ -14,7 +14,8 @@ Two numerically equivalent paths (same matrices, both from the cores above):
   brace limit, tendons: ``|s| / (2 cos theta) <= min(T0, limit - T0)``, checked on the result), the loop is
   linear and is stepped as one closed-loop matrix recursion (fast, ~2 us per sample);
 * *stepwise*: otherwise every sample goes through ``StructureSimulator.measure/step/response``,
-  ``DiscreteController.update`` and ``ActuatorMap.command`` / ``clip_physical``, exactly the node pipeline.
+  ``DiscreteController`` (with the node's saturation feedback) and ``ActuatorMap.command`` / ``clip_physical``,
+  exactly the node pipeline.
 
 Criteria (after Ohtori et al. 2004, Spencer et al. 1998 benchmark problems), each computed per record and
 scale factor and normalised by the **uncontrolled** building (``p = 0``, ``K = 0``) under the same motion;
@@ -297,7 +298,8 @@ def simulate_closed_loop(model: BuildingModel, p: np.ndarray, K: Controller, ag:
         if np.any(np.abs(result.s) > lin):
             result = None  # some device leaves its linear range: step the real pipeline
     if result is None:
-        result = _stepwise_run(sim, DiscreteController(Kd), amap, S, Tm, ag, t, saturation, N, nu, n_act)
+        ctrl = DiscreteController(Kd, anti_windup=saturation)
+        result = _stepwise_run(sim, ctrl, amap, S, Tm, ag, t, saturation, N, nu, n_act)
     result.spectral_radius = rho
     return result
 
@@ -345,17 +347,20 @@ def _stepwise_run(sim: Any, ctrl: Any, amap: Any, S: np.ndarray, Tm: np.ndarray,
     for k in range(n):
         X[k] = sim.x
         y = sim.measure()
-        u = ctrl.update(y)
+        u = ctrl.output(y)
         if amap is not None:
-            if saturation:
+            if saturation:  # as the node: the applied floor forces fed back into the state (anti-windup)
                 cmd = amap.command(u)
                 s, _ = amap.clip_physical(cmd.achieved)
                 sat += bool(cmd.saturated.any())
+                ctrl.advance(y, u, amap.Tc @ cmd.achieved)
             else:
                 s = amap.story_forces(u)
+                ctrl.advance(y)
             f = amap.floor_forces(s)
         else:
             s, f = np.zeros(0), np.zeros(N)
+            ctrl.advance(y)
         U[k], Sa[k], Ff[k] = u, s, f
         if k + 1 < n:
             sim.step(f, ag[k], ag[k + 1])

@@ -46,12 +46,14 @@ def contract_topic(topic: str) -> str:
 
 
 def make_node() -> Any:
+    from hybrid_common.ros_runtime import refuse_undeclared_parameters
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile
 
     class RecorderNode(Node):
         def __init__(self) -> None:
             super().__init__(contract.NODE_RECORDER)
+            refuse_undeclared_parameters(self)
             values = declare_table(self, RECORDER_PARAMETERS)
             output = str(values["output"]) or f"hybrid_record_{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}.mcap"
             topics = [str(t) for t in values["topics"]]
