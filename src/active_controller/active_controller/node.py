@@ -310,7 +310,8 @@ class ActiveControllerNode(Node):
                 self.get_logger().warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
             if self.core.last_valid_now is not None:
                 r = self.core.zero_command()
-                self._publish_command(r, self.get_clock().now().to_msg())
+                now = self.get_clock().now().to_msg()
+                self._publish_command(r, now.sec, now.nanosec)
                 self._publish_monitoring(r)
 
     def _publish_status(self) -> None:
@@ -347,50 +348,38 @@ class ActiveControllerNode(Node):
     # --- samples --------------------------------------------------------------------------
 
     def _on_sensors(self, msg: JointState) -> None:
-        """The hot path: one sample in, its command out first; monitoring (decimated) and logging after."""
+        """The hot path on message objects: one sample in, its command out first."""
         t_arrival = time.perf_counter()
-        try:
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            r = self.core.on_sample(msg.name, msg.position, stamp, self._now())
-        except Exception as exc:  # noqa: BLE001 - never die on a message
-            self.counts_internal += 1
-            self.core.last_reason = f"internal error: {exc}"
-            self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
-            r = self.core.zero_command()
-        try:
-            self._publish_command(r, msg.header.stamp)
-            self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
-            self._after_command(r)
-        except Exception as exc:  # noqa: BLE001 - never die on a message
-            self.counts_internal += 1
-            self.core.last_reason = f"internal error while publishing: {exc}"
+        self._answer(t_arrival, msg.header.stamp.sec, msg.header.stamp.nanosec, msg.name, msg.position)
 
     def _on_sensors_raw(self, data: bytes) -> None:
-        """The hot path with ``serialized_io``: decode the sample from CDR, publish the command as CDR."""
+        """The hot path with ``serialized_io``: the sample decoded from CDR (the fast path when the plant sends
+        the model's names in model order; any other layout through the general decode, which the core then
+        judges; an undecodable message is a malformed sample)."""
         t_arrival = time.perf_counter()
-        sec = nanosec = 0
+        fast = self._sensor_decoder.fast(data)
+        if fast is not None:
+            self._answer(t_arrival, fast[0], fast[1], self.model.sensor_names, fast[2])
+            return
         try:
-            fast = self._sensor_decoder.fast(data)
-            if fast is not None:
-                sec, nanosec, y = fast
-                r = self.core.on_sample(self.model.sensor_names, y, sec + nanosec * 1e-9, self._now())
-            else:  # another layout (names in another order, extra fields): the general parse decides
-                try:
-                    d = decode_joint_state(data)
-                    sec, nanosec, names, y = d.sec, d.nanosec, d.names, d.position
-                except CdrError:
-                    names, y = [], []  # an undecodable message is a malformed sample (wrong length)
-                r = self.core.on_sample(names, y, sec + nanosec * 1e-9, self._now())
+            d = decode_joint_state(data)
+        except CdrError:
+            self._answer(t_arrival, 0, 0, [], [])
+            return
+        self._answer(t_arrival, d.sec, d.nanosec, d.names, d.position)
+
+    def _answer(self, t_arrival: float, sec: int, nanosec: int, names: Any, values: Any) -> None:
+        """Compute and publish the command answering one sample, then monitoring (decimated) and logging."""
+        try:
+            r = self.core.on_sample(names, values, sec + nanosec * 1e-9, self._now())
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         try:
-            self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, r.actuators.achieved))
-            self.acct.commands += 1
-            self.acct.record(time.perf_counter() - t_arrival)
-            self._msg_cmd.header.stamp.sec, self._msg_cmd.header.stamp.nanosec = sec, nanosec
+            self._publish_command(r, sec, nanosec)
+            self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
             self._after_command(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
@@ -422,13 +411,17 @@ class ActiveControllerNode(Node):
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish_command(self, r: StepResult, stamp: Any) -> None:
-        """``actuators/command`` (saturated story forces, N) with the sensor stamp."""
-        self._cmd_effort[0][:] = r.actuators.achieved
+    def _publish_command(self, r: StepResult, sec: int, nanosec: int) -> None:
+        """``actuators/command`` (saturated story forces, N) with the sensor stamp: pre-serialized CDR with
+        ``serialized_io``, else the preallocated message."""
         m = self._msg_cmd
-        m.header.stamp = stamp
-        m.effort = self._cmd_effort[1]
-        self.pub_cmd.publish(m)
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec  # the stamp monitoring topics carry too
+        if self.serialized_io:
+            self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, r.actuators.achieved))
+        else:
+            self._cmd_effort[0][:] = r.actuators.achieved
+            m.effort = self._cmd_effort[1]
+            self.pub_cmd.publish(m)
         self.acct.commands += 1
 
     def _publish_monitoring(self, r: StepResult) -> None:
