@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,11 +15,11 @@ import numpy as np
 import pytest
 from hybrid_common.actuation import incidence_matrix
 from hybrid_common.model import load_model
+from ros_harness import NodeProcess, ros_env
 from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
 from structure_sim.ground_motion import make_ground_motion
 from structure_sim.simulation import simulate
 
-BIN = Path(sys.executable).parent
 MODEL = load_model("lab-5story-si")
 S = np.array([100.0, -50.0, 30.0, 0.0, 20.0])
 
@@ -33,7 +31,7 @@ def _udp() -> socket.socket:
 
 
 @pytest.mark.timeout(60)
-def test_fake_daq_watchdog_stale_foreign_record_and_accounting(tmp_path: Path) -> None:
+def test_fake_daq_watchdog_stale_foreign_record_and_accounting(tmp_path: Path, ros_domain: int) -> None:
     rate, duration, n = 100.0, 1.0, 101
     silent = set(range(80, 90))
     cmap = ChannelMap.default(MODEL)
@@ -42,12 +40,12 @@ def test_fake_daq_watchdog_stale_foreign_record_and_accounting(tmp_path: Path) -
     probe = _udp()
     daq_port = probe.getsockname()[1]
     probe.close()
-    args = [str(BIN / "fake-daq"), "--model", "lab-5story-si", "--sample-rate", str(rate), "--ground-motion", "sine",
+    args = ["--model", "lab-5story-si", "--sample-rate", str(rate), "--ground-motion", "sine",
             "--sine-amplitude", "0.5", "--sine-frequency", "2.0", "--duration", str(duration), "--lockstep",
             "--lockstep-timeout", "0.05", "--exit-on-end", "--port", str(daq_port), "--bridge-port",
             str(bridge.getsockname()[1]), "--command-timeout", "0.03", "--summary-file", str(tmp_path / "s.json"),
             "--record-file", str(tmp_path / "r.npz")]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = NodeProcess("fake-daq", ros_env(tmp_path, ros_domain), tmp_path, args=args)
     dest = ("127.0.0.1", daq_port)
     tx = 0
 
@@ -80,14 +78,12 @@ def test_fake_daq_watchdog_stale_foreign_record_and_accounting(tmp_path: Path) -
                 foreign.sendto(encode(ACTUATOR_FRAME, tx, 0.0, cmap.actuators_to_raw(9 * S), k), dest)
             if k not in silent:
                 send(k, S)
-        out, _ = proc.communicate(timeout=20)
+        rc = proc.wait(20.0)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        proc.stop()
         bridge.close()
         foreign.close()
-    assert proc.returncode == 0, out
+    assert rc == 0, proc.output()
     # by hand: the command of 79 (received during 79) is held over 80, 81, 82 (<= 3 samples since), zero over
     # 83..89; the stale, "no command" and foreign frames change nothing
     force = np.tile(S, (n, 1))
