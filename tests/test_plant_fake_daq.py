@@ -7,6 +7,7 @@ building.  Expected forces are worked out by hand; the record is checked against
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import time
 from pathlib import Path
@@ -14,9 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hybrid_common.actuation import incidence_matrix
+from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from ros_harness import NodeProcess, ros_env
 from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
+from structure_sim.fake_daq import FakeDaq
+from structure_sim.fake_daq import main as fake_daq_main
 from structure_sim.ground_motion import make_ground_motion
 from structure_sim.simulation import simulate
 
@@ -108,3 +112,74 @@ def test_fake_daq_watchdog_stale_foreign_record_and_accounting(tmp_path: Path, r
     rt = s["realtime"]
     assert (rt["commands_on_time"], rt["commands_late"], rt["commands_missing"]) == (n - 10, 0, 10)
     assert rt["max_command_age_samples"] == 3 and rt["safe_hold_episodes"] == 1
+
+
+def _daq_args(tmp: Path, bridge: socket.socket, *extra: str) -> list[str]:
+    """A short real-time run (no bridge needed: it starts at once), sensor frames to ``bridge``."""
+    return ["--model", "lab-5story-si", "--sample-rate", "100", "--ground-motion", "none", "--no-wait-for-bridge",
+            "--port", "0", "--bridge-port", str(bridge.getsockname()[1]), "--summary-file", str(tmp / "s.json"),
+            *extra]
+
+
+def _wait_output(proc: NodeProcess, text: str, timeout: float = 20.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and text not in proc.output():
+        time.sleep(0.01)
+    return text in proc.output()
+
+
+def _signal_until_exit(proc: NodeProcess, sigs: tuple[int, ...], timeout: float = 10.0) -> int | None:
+    """Send ``sigs`` in turn, one every millisecond, until the process ends (its exit code) or ``timeout`` s."""
+    end, i = time.monotonic() + timeout, 0
+    while proc.alive() and time.monotonic() < end:
+        proc.send(sigs[i % len(sigs)])
+        i += 1
+        time.sleep(0.001)
+    return proc.wait(1.0)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("complete", [True, False])
+def test_fake_daq_exits_0_on_signals_through_its_shutdown(tmp_path: Path, ros_domain: int, complete: bool) -> None:
+    """Complete (``--exit-on-end``, signals from its summary line on) or stopped mid-run (signals until it ends):
+    exit code 0 and the summary file, whatever the signals hit during the shutdown."""
+    bridge = _udp()
+    extra = ("--duration", "0.2", "--exit-on-end") if complete else ("--duration", "60")
+    proc = NodeProcess("fake-daq", ros_env(tmp_path, ros_domain), tmp_path, args=_daq_args(tmp_path, bridge, *extra))
+    try:
+        assert _wait_output(proc, "fake_daq summary: " if complete else "fake_daq: model"), proc.output()
+        if not complete:
+            time.sleep(0.3)  # into the record
+        rc = _signal_until_exit(proc, (signal.SIGINT,) if complete else (signal.SIGINT, signal.SIGTERM))
+    finally:
+        proc.stop()
+        bridge.close()
+    assert rc == 0, proc.output()
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["complete"] == complete and (s["samples"] == 21 if complete else 0 < s["samples"] < 6001), s
+    assert "fake_daq summary: " in proc.output()
+
+
+def test_fake_daq_signal_while_starting_exits_130(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGINT while the DAQ is being built (in this process): no KeyboardInterrupt, ``ExitCode.SIGINT``, nothing
+    run (no summary file)."""
+    built = []
+
+    class InterruptedDaq(FakeDaq):
+        def __init__(self, args) -> None:  # noqa: ANN001
+            signal.raise_signal(signal.SIGINT)
+            super().__init__(args)
+            built.append(self)
+
+    monkeypatch.setattr("structure_sim.fake_daq.FakeDaq", InterruptedDaq)
+    bridge = _udp()
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        rc = fake_daq_main(_daq_args(tmp_path, bridge, "--duration", "0.2", "--exit-on-end"))
+    except KeyboardInterrupt:
+        pytest.fail("fake_daq.main let a SIGINT during its start-up through as KeyboardInterrupt")
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        bridge.close()
+    assert rc == ExitCode.SIGINT and len(built) == 1 and not (tmp_path / "s.json").exists()

@@ -25,8 +25,9 @@ Frames from any address but the bridge's (``--bridge-host`` : ``--bridge-port``)
   ``--record-file``: the full-rate record ``.npz`` (``PLANT_RECORD_FIELDS``), both written atomically at the end of
   the record and at exit.
 
-Loopback only: ``--host`` and ``--bridge-host`` must be loopback addresses.  Exit code 0 on SIGINT/SIGTERM or
-at the end of the record, 2 on bad arguments.
+Loopback only: ``--host`` and ``--bridge-host`` must be loopback addresses.  Exit code 0 at the end of the record
+or on SIGINT/SIGTERM (the summary and files are written; a signal during that shutdown changes nothing), 130/143
+(``ExitCode.SIGINT``/``SIGTERM``) on a signal before the DAQ started, 2 on bad arguments.
 """
 
 from __future__ import annotations
@@ -388,37 +389,64 @@ class FakeDaq:
         self.sock.close()
 
 
+class _StopSignals:
+    """SIGINT/SIGTERM from the start of :func:`main` to its return: the first one is remembered and every one tells
+    the running DAQ (once there is one) to stop; none raises, so a signal during the shutdown cannot cut it short."""
+
+    def __init__(self) -> None:
+        self.first: int | None = None
+        self.daq: FakeDaq | None = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self)
+
+    def __call__(self, sig: int, _frame: Any) -> None:
+        if self.first is None:
+            self.first = sig
+        if self.daq is not None:
+            self.daq.stop = True
+
+    def attach(self, daq: FakeDaq) -> None:
+        """From now on a signal stops ``daq`` (at once, if one came already)."""
+        self.daq = daq
+        daq.stop = daq.stop or self.first is not None
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``fake-daq``."""
-    args = build_parser().parse_args(argv)
+    """Entry point of ``fake-daq``: 0 after the run (also one ended by SIGINT/SIGTERM, however late the signal),
+    ``ExitCode.SIGINT``/``SIGTERM`` when a signal came before the DAQ started, 2 on bad arguments."""
+    stops = _StopSignals()
     try:
-        daq = FakeDaq(args)
-    except (ValueError, ModelError, GroundMotionError, ChannelMapError, OSError) as exc:
-        print(f"fake_daq: {exc}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
-
-    def _stop(_sig: int, _frame: Any) -> None:
-        daq.stop = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    print(f"fake_daq: model {daq.model.name}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor frames of "
-          f"{daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
-          f"{args.host}:{args.port}{', lockstep' if args.lockstep else ''}", flush=True)
-    try:
-        daq.run()
-    finally:
-        ignore_stop_signals()  # a stop signal during the teardown must not kill the process (exit code 0)
-        daq.close()
-        summary = daq.summary()
-        print("fake_daq summary: " + json.dumps({k: v for k, v in summary.items() if k != "faults"}), flush=True)
-        if args.stats_file:
-            Path(args.stats_file).write_text(json.dumps(summary))
+        args = build_parser().parse_args(argv)
         try:
-            daq.write_files()
-        except OSError as exc:
-            print(f"fake_daq: cannot write the summary/record file: {exc}", file=sys.stderr)
-    return 0
+            daq = FakeDaq(args)
+        except (ValueError, ModelError, GroundMotionError, ChannelMapError, OSError) as exc:
+            print(f"fake_daq: {exc}", file=sys.stderr)
+            return ExitCode.INVALID_INPUT
+        if stops.first is not None:  # interrupted while starting: nothing ran, nothing to write
+            daq.close()
+            return ExitCode.SIGTERM if stops.first == signal.SIGTERM else ExitCode.SIGINT
+        stops.attach(daq)
+        print(f"fake_daq: model {daq.model.name}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor frames of "
+              f"{daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
+              f"{args.host}:{args.port}{', lockstep' if args.lockstep else ''}", flush=True)
+        try:
+            daq.run()
+        finally:
+            daq.close()
+            summary = daq.summary()
+            print("fake_daq summary: " + json.dumps({k: v for k, v in summary.items() if k != "faults"}),
+                  flush=True)
+            if args.stats_file:
+                Path(args.stats_file).write_text(json.dumps(summary))
+            try:
+                daq.write_files()
+            except OSError as exc:
+                print(f"fake_daq: cannot write the summary/record file: {exc}", file=sys.stderr)
+        return ExitCode.OK
+    finally:
+        # the interpreter restores the default action of Python-level handlers in its teardown: a signal then
+        # would kill the process (exit -2/-15) after a clean run
+        ignore_stop_signals()
 
 
 if __name__ == "__main__":
