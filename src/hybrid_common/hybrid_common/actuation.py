@@ -93,6 +93,12 @@ class ActuatorMap:
         self.cos = np.cos(np.deg2rad([a.angle_deg for a in model.actuators]))
         self.is_tendon = np.array([t == "tendon" for t in self.types], dtype=bool)
         self._any_tendon = bool(self.is_tendon.any())
+        # the hot path's constants (saturate runs once per controller sample)
+        self._neg_limits = -self.limits
+        t = self.is_tendon
+        self._t_pre, self._t_lim, self._t_cos = self.pretension[t], self.limits[t], self.cos[t]
+        self._t_two_cos = 2.0 * self._t_cos
+        self._no_tensions = np.full((len(names), 2), np.nan)
 
     @property
     def tendon_names(self) -> list[str]:
@@ -113,7 +119,7 @@ class ActuatorMap:
         v = np.asarray(v, dtype=float).reshape(-1)
         if v.shape != (n,):
             raise ActuationError(f"{what}: expected {n} values, got {v.shape[0]}")
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             raise ActuationError(f"{what}: contains NaN or inf")
         return v
 
@@ -129,15 +135,15 @@ class ActuatorMap:
     def saturate(self, s: np.ndarray | list[float]) -> ActuatorCommand:
         """Apply brace limits and the tendon pair model to requested story forces ``s`` (N)."""
         s = self._vec(s, len(self.names), "story forces s")
-        achieved = np.clip(s, -self.limits, self.limits)
-        tensions = np.full((len(s), 2), np.nan)
+        achieved = np.minimum(np.maximum(s, self._neg_limits), self.limits)  # np.clip, without its wrappers
+        tensions = self._no_tensions.copy()
         if self._any_tendon:
             t = self.is_tendon
-            half = s[t] / (2.0 * self.cos[t])
-            ta = np.clip(self.pretension[t] + half, 0.0, self.limits[t])
-            tb = np.clip(self.pretension[t] - half, 0.0, self.limits[t])
+            half = s[t] / self._t_two_cos
+            ta = np.minimum(np.maximum(self._t_pre + half, 0.0), self._t_lim)
+            tb = np.minimum(np.maximum(self._t_pre - half, 0.0), self._t_lim)
             tensions[t, 0], tensions[t, 1] = ta, tb
-            achieved[t] = (ta - tb) * self.cos[t]
+            achieved[t] = (ta - tb) * self._t_cos
         scale = np.maximum(1.0, np.abs(s))
         saturated = np.abs(achieved - s) > 1e-12 * scale
         return ActuatorCommand(s, achieved, tensions, saturated)
