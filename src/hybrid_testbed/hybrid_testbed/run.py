@@ -142,7 +142,8 @@ class TestbedRun:
             "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
-            "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary"))}
+            "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
+            "monitor_rate": cfg.effective_monitor_rate()}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = self._child(NODE_BRIDGE, exes.plant["testbed-bridge"], params)
@@ -158,7 +159,8 @@ class TestbedRun:
                                   **cfg.sim_ground_params(), "exit_on_end": True,
                                   "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0,
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
-                                  "record_file": str(self.out_file(NODE_SIM, "record"))}
+                                  "record_file": str(self.out_file(NODE_SIM, "record")),
+                                  "monitor_rate": cfg.effective_monitor_rate()}
         if cfg.lockstep:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
@@ -169,7 +171,8 @@ class TestbedRun:
     def _start_controller(self, exes: _Exes) -> None:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
-                                  "summary_file": str(self.out_file(NODE_CTRL, "summary"))}
+                                  "summary_file": str(self.out_file(NODE_CTRL, "summary")),
+                                  "monitor_rate": self.cfg.effective_monitor_rate()}
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         self.kids.ctrl = self._child("active_controller", exes.controller, params)

@@ -31,6 +31,10 @@ def builtin_configs() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
+#: Monitoring rate (Hz) of a free-running run unless set (``--monitor-rate``).
+FREE_RUNNING_MONITOR_RATE_HZ = 50.0
+
+
 @dataclass
 class TestbedConfig:
     """A testbed run.  Units are the model's (SI: s, Hz, m/s^2; ``pga_g`` in g)."""
@@ -52,7 +56,17 @@ class TestbedConfig:
     record: str = ""  # MCAP path written by hybrid-record; '' = no recording
     namespace: str = ""  # ROS namespace of every node of the testbed ('' = the default namespace)
     cpu_affinity: bool | None = None  # plant and controller on their own cores; None = where >= 2 cores
+    monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
     source: str = ""
+
+    def effective_monitor_rate(self) -> float:
+        """Rate (Hz) of the monitoring topics (``structure/response``, ``structure/ground_acceleration``,
+        ``controller/floor_forces``, ``actuators/tendon_tension``): as set, else every sample (0) in lock-step and
+        ``FREE_RUNNING_MONITOR_RATE_HZ`` free-running, where the hot path must stay one message each way (the
+        table comes from the plant's own record either way)."""
+        if self.monitor_rate is not None:
+            return float(self.monitor_rate)
+        return 0.0 if self.lockstep else min(FREE_RUNNING_MONITOR_RATE_HZ, float(self.sample_rate))
 
     def ground_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`structure_sim.ground_motion.make_ground_motion` (same as the sim's)."""
@@ -141,6 +155,8 @@ def load_config(name_or_path: str) -> TestbedConfig:
         plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""),
         namespace=str(data.get("namespace", "") or ""),
         cpu_affinity=_opt_bool(data.get("cpu_affinity"), "cpu_affinity"),
+        monitor_rate=(None if data.get("monitor_rate") is None
+                      else _pos(data.get("monitor_rate"), "monitor_rate", allow_zero=True)),
         source=src)
     if cfg.record and not Path(cfg.record).is_absolute():
         cfg.record = str(base / cfg.record)
@@ -224,6 +240,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.plant = env_plant
     if getattr(args, "cpu_affinity", None) is not None:
         cfg.cpu_affinity = bool(args.cpu_affinity)
+    if getattr(args, "monitor_rate", None) is not None:
+        cfg.monitor_rate = _pos(args.monitor_rate, "--monitor-rate", allow_zero=True)
     if getattr(args, "namespace", None) is not None:
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:

@@ -45,6 +45,9 @@ from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
 from .plant_record import ignore_stop_signals, realtime_summary, write_json_atomic
 
+#: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
+MAX_CATCH_UP = 5
+
 
 def _stamp(t: float) -> tuple[int, int]:
     ns = round(t * 1e9)
@@ -132,6 +135,7 @@ class StructureSimNode(Node):
         self._period = period
         self._tick_timer = None
         self._timeout_timer = None
+        self._tick_t0, self._ticks_done, self.tick_overruns = 0.0, 0, 0
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
@@ -256,6 +260,7 @@ class StructureSimNode(Node):
             self._timeout_timer = self.create_timer(self.lockstep_timeout, self._on_lockstep_timeout)
             self._waiting = True
         else:
+            self._tick_t0, self._ticks_done = time.monotonic(), 0
             self._tick_timer = self.create_timer(self._period, self._on_tick)
 
     def _now_stamp(self) -> tuple[int, int]:
@@ -314,8 +319,23 @@ class StructureSimNode(Node):
         self._publish_sample()
 
     def _on_tick(self) -> None:
-        if self._running:
+        """Free-running: the sample clock is the wall clock, as a DAQ's — sample ``k`` is taken at ``t0 + k T``.
+        A tick that comes late takes the samples that are due (up to ``MAX_CATCH_UP`` at once); a longer stall
+        re-anchors the clock and is counted (``tick_overruns``, samples not taken on time)."""
+        if not self._running:
+            return
+        due = int((time.monotonic() - self._tick_t0) / self._period) + 1
+        taken = 0
+        while self._running and self._ticks_done < due and taken < MAX_CATCH_UP:
             self._advance()
+            self._ticks_done += 1
+            taken += 1
+        behind = due - self._ticks_done
+        if behind > 0:  # a stall longer than the catch-up: the clock moves on from now
+            self.tick_overruns += behind
+            self._tick_t0 += behind * self._period
+            self._warn(f"free-running clock: {behind} sample periods lost to a stall ({self.tick_overruns} in all)",
+                       key="overrun")
 
     def _on_lockstep_timeout(self) -> None:
         if self._running and self._waiting:
@@ -407,7 +427,7 @@ class StructureSimNode(Node):
                     "ramp_time": self.loop.watchdog.ramp_time},
                 "realtime": realtime_summary(rec.command_index[:rec.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
-                "record_file": self.record_file, "sample_rate": 1.0 / self.dt}
+                "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns}
 
     def write_files(self) -> None:
         """The summary file and the record file (when configured); never raises (a failure is logged)."""
