@@ -1,5 +1,6 @@
 """CPU affinity of the testbed's hot path: the plant (sim, or fake DAQ + bridge) on one core, the controller on
-another (``os.sched_setaffinity`` on every thread of the child processes, Linux).  Reported, never required: where
+another (``os.sched_setaffinity`` on every thread of the child processes, Linux), and optionally real-time
+scheduling for both (``SCHED_FIFO`` at ``--realtime-priority``, every thread).  Reported, never required: where
 it cannot be applied the run goes on and the report says why."""
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ class AffinityPlan:
     controller: list[int] = field(default_factory=list)
     reason: str = ""
     errors: list[str] = field(default_factory=list)
+    realtime_priority: int = 0  # SCHED_FIFO priority of the plant and controller threads (0: not requested)
+    realtime_errors: list[str] = field(default_factory=list)
 
     @property
     def enabled(self) -> bool:
@@ -27,7 +30,10 @@ class AffinityPlan:
     def to_dict(self) -> dict[str, Any]:
         """``run.cpu_affinity`` of the JSON summary."""
         return {"requested": self.requested, "enabled": self.enabled, "plant_cores": self.plant,
-                "controller_cores": self.controller, "reason": self.reason or None, "errors": self.errors}
+                "controller_cores": self.controller, "reason": self.reason or None, "errors": self.errors,
+                "realtime_priority": self.realtime_priority,
+                "realtime_applied": bool(self.realtime_priority) and not self.realtime_errors,
+                "realtime_errors": self.realtime_errors}
 
 
 def available_cores() -> list[int]:
@@ -71,8 +77,28 @@ def pin(pid: int, cores: list[int]) -> str:
     return "; ".join(errors)
 
 
-def apply(plan: AffinityPlan, plant_pids: list[int], controller_pids: list[int]) -> None:
-    """Pin the plant's and the controller's processes (again after start-up: threads made since then)."""
+def set_fifo(pid: int, priority: int) -> str:
+    """``SCHED_FIFO`` at ``priority`` for every thread of process ``pid``; '' or the error (e.g. not permitted)."""
+    if not hasattr(os, "SCHED_FIFO"):
+        return "SCHED_FIFO is not available on this system"
+    errors = []
+    for tid in _threads(pid):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as exc:
+            if Path(f"/proc/{pid}").exists():
+                errors.append(f"pid {pid} thread {tid}: {exc.strerror}")
+    return "; ".join(errors)
+
+
+def apply(plan: AffinityPlan, plant_pids: list[int], controller_pids: list[int], realtime: bool = False) -> None:
+    """Pin the plant's and the controller's processes (again after start-up: threads made since then), and give
+    them real-time scheduling when requested."""
+    if realtime and plan.realtime_priority > 0:
+        for pid in (*plant_pids, *controller_pids):
+            err = set_fifo(pid, plan.realtime_priority)
+            if err and err not in plan.realtime_errors:
+                plan.realtime_errors.append(err)
     if not plan.enabled:
         return
     for pids, cores in ((plant_pids, plan.plant), (controller_pids, plan.controller)):

@@ -117,6 +117,7 @@ class TestbedRun:
         self.t_start = time.monotonic()
         self.t_run: float | None = None
         self.affinity = plan_affinity(cfg.cpu_affinity)
+        self.affinity.realtime_priority = int(cfg.realtime_priority)
 
     # -- children ------------------------------------------------------------------------------
 
@@ -209,9 +210,11 @@ class TestbedRun:
                     "K from the design file)") + f"; plant {self.cfg.plant}"
                  + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
 
-    def pin_hot_path(self) -> None:
-        """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`)."""
-        apply_affinity(self.affinity, [c.pid for c in self.kids.plant], [self.kids.ctrl.pid])
+    def pin_hot_path(self, realtime: bool = False) -> None:
+        """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`);
+        with ``realtime`` (once the graph is ready: real-time threads would starve the start-up) also their
+        ``SCHED_FIFO`` priority when requested."""
+        apply_affinity(self.affinity, [c.pid for c in self.kids.plant], [self.kids.ctrl.pid], realtime=realtime)
 
     def check_children(self, phase: str) -> None:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
@@ -312,7 +315,7 @@ class TestbedRun:
         if self.kids.dnode is not None:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
-        self.pin_hot_path()  # again: the threads the nodes started since
+        self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
         self.observer.open_gate()
         self.follow_run()
 

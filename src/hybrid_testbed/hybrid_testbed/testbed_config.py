@@ -57,6 +57,7 @@ class TestbedConfig:
     namespace: str = ""  # ROS namespace of every node of the testbed ('' = the default namespace)
     cpu_affinity: bool | None = None  # plant and controller on their own cores; None = where >= 2 cores
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
+    realtime_priority: int = 0  # SCHED_FIFO priority (1-99) of the plant and controller threads; 0 = off
     source: str = ""
 
     def effective_monitor_rate(self) -> float:
@@ -240,6 +241,10 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.plant = env_plant
     if getattr(args, "cpu_affinity", None) is not None:
         cfg.cpu_affinity = bool(args.cpu_affinity)
+    if getattr(args, "realtime_priority", None) is not None:
+        if not 0 <= args.realtime_priority <= 99:
+            raise ConfigError(f"--realtime-priority: must be in [0, 99] (0 = off), got {args.realtime_priority}")
+        cfg.realtime_priority = int(args.realtime_priority)
     if getattr(args, "monitor_rate", None) is not None:
         cfg.monitor_rate = _pos(args.monitor_rate, "--monitor-rate", allow_zero=True)
     if getattr(args, "namespace", None) is not None:
