@@ -45,3 +45,29 @@ def test_pin_moves_every_thread_of_a_child():
     finally:
         proc.kill()
         proc.wait(timeout=5)
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_FIFO"), reason="no SCHED_FIFO")
+def test_realtime_priority_every_thread_or_reported():
+    code = ("import threading, time\n"
+            "for _ in range(2): threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
+            "print('ready', flush=True); time.sleep(30)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        plan = affinity.plan_affinity(False)
+        plan.realtime_priority = 1
+        affinity.apply(plan, [proc.pid], [])  # not yet: real time is applied only once the graph is ready
+        assert os.sched_getscheduler(proc.pid) == os.SCHED_OTHER
+        affinity.apply(plan, [proc.pid], [], realtime=True)
+        report = plan.to_dict()
+        if plan.realtime_errors:  # the OS does not permit it: reported, the run goes on
+            assert not report["realtime_applied"] and report["realtime_errors"]
+            return
+        assert report["realtime_applied"]
+        for tid in os.listdir(f"/proc/{proc.pid}/task"):  # independent check: the kernel's policy of each thread
+            assert os.sched_getscheduler(int(tid)) == os.SCHED_FIFO, tid
+            assert os.sched_getparam(int(tid)).sched_priority == 1
+    finally:
+        proc.kill()
+        proc.wait(timeout=5)
