@@ -15,7 +15,8 @@ def test_plan_default_on_with_two_cores_and_off_with_one():
     p = affinity.plan_affinity(None, [0, 1])
     assert p.enabled and p.plant == [0] and p.controller == [1]
     assert p.to_dict() == {"requested": True, "enabled": True, "plant_cores": [0], "controller_cores": [1],
-                           "reason": None, "errors": []}
+                           "reason": None, "errors": [], "realtime_priority": 0, "realtime_applied": False,
+                           "realtime_errors": []}
     one = affinity.plan_affinity(None, [3])
     assert not one.requested and not one.enabled and "1 core" in one.reason
     forced = affinity.plan_affinity(True, [3])
