@@ -56,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--real-time-factor", type=float, help="free-running sim-clock speed (with --no-lockstep)")
     ap.add_argument("--realtime-priority", type=int, metavar="N",
                     help="SCHED_FIFO priority 1-99 for the plant and controller threads where the OS permits "
-                         "(reported in run.cpu_affinity, never required); 0 = off (default)")
+                         "(reported in run.cpu_affinity, never required); 0 = off; default 50 free-running, "
+                         "off in lock-step")
     ap.add_argument("--monitor-rate", type=float, metavar="HZ",
                     help="rate of the monitoring topics (response, ground acceleration, floor forces, tensions); "
                          "0 = every sample; default every sample in lock-step, 50 Hz free-running")

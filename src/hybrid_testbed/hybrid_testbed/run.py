@@ -117,7 +117,7 @@ class TestbedRun:
         self.t_start = time.monotonic()
         self.t_run: float | None = None
         self.affinity = plan_affinity(cfg.cpu_affinity)
-        self.affinity.realtime_priority = int(cfg.realtime_priority)
+        self.affinity.realtime_priority = cfg.effective_realtime_priority()
 
     # -- children ------------------------------------------------------------------------------
 

@@ -33,6 +33,8 @@ def builtin_configs() -> list[str]:
 
 #: Monitoring rate (Hz) of a free-running run unless set (``--monitor-rate``).
 FREE_RUNNING_MONITOR_RATE_HZ = 50.0
+#: SCHED_FIFO priority of the plant and controller in a free-running run unless set (``--realtime-priority``).
+FREE_RUNNING_RT_PRIORITY = 50
 
 
 @dataclass
@@ -57,7 +59,7 @@ class TestbedConfig:
     namespace: str = ""  # ROS namespace of every node of the testbed ('' = the default namespace)
     cpu_affinity: bool | None = None  # plant and controller on their own cores; None = where >= 2 cores
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
-    realtime_priority: int = 0  # SCHED_FIFO priority (1-99) of the plant and controller threads; 0 = off
+    realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
     source: str = ""
 
     def effective_monitor_rate(self) -> float:
@@ -68,6 +70,13 @@ class TestbedConfig:
         if self.monitor_rate is not None:
             return float(self.monitor_rate)
         return 0.0 if self.lockstep else min(FREE_RUNNING_MONITOR_RATE_HZ, float(self.sample_rate))
+
+    def effective_realtime_priority(self) -> int:
+        """``SCHED_FIFO`` priority of the plant and controller threads: as set, else ``FREE_RUNNING_RT_PRIORITY``
+        free-running (where the OS permits; reported, never required) and 0 (off) in lock-step, which needs none."""
+        if self.realtime_priority is not None:
+            return int(self.realtime_priority)
+        return 0 if self.lockstep else FREE_RUNNING_RT_PRIORITY
 
     def ground_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`structure_sim.ground_motion.make_ground_motion` (same as the sim's)."""
