@@ -35,8 +35,10 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import socket
 import sys
+import threading
 import time
 from collections import OrderedDict
 from typing import Any
@@ -164,6 +166,13 @@ class TestbedBridgeNode(Node):
         self._seen_faults = 0
         self.create_timer(poll_period, self._poll)
         self.create_timer(self.keepalive_period, self._keepalive)
+        # a sensor frame is handled when it arrives, not at the next poll: a reader thread blocks on the socket and
+        # runs _poll itself (the timer above stays as the stale check).  One lock serialises it with the executor's
+        # callbacks (commands, keep-alives, parameters), so the bridge's state is never touched by two at once.
+        self._lock = threading.Lock()
+        self._closing = threading.Event()
+        self._waiter = threading.Thread(target=self._wait_for_frames, name="bridge_udp_waiter", daemon=True)
+        self._waiter.start()
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}); sensor frames of {self.cmap.n_sensor} channels on "
             f"udp {self.listen_addr[0]}:{self.listen_addr[1]}, actuator frames of {self.cmap.n_actuator} channels "
@@ -218,7 +227,21 @@ class TestbedBridgeNode(Node):
             self.get_logger().warning(text)
 
     # -- DAQ -> ROS ------------------------------------------------------------------------------
+    def _wait_for_frames(self) -> None:
+        """Reader thread: when the socket is readable, drain it (:meth:`_poll`, under the lock)."""
+        while not self._closing.is_set():
+            try:
+                readable, _, _ = select.select([self.sock], [], [], 0.1)
+            except (OSError, ValueError):  # the socket was closed
+                return
+            if readable and not self._closing.is_set():
+                self._poll()
+
     def _poll(self) -> None:
+        with self._lock:
+            self._poll_locked()
+
+    def _poll_locked(self) -> None:
         try:
             for _ in range(1000):
                 try:
@@ -332,6 +355,10 @@ class TestbedBridgeNode(Node):
         self._forward((msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.effort)
 
     def _forward(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
+        with self._lock:
+            self._forward_locked(stamp, cmd_names, cmd_efforts)
+
+    def _forward_locked(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
         c = self.loop.counters
         ref = self._recent.get(stamp)
         age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
@@ -374,6 +401,10 @@ class TestbedBridgeNode(Node):
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
 
     def _keepalive(self) -> None:
+        with self._lock:
+            self._keepalive_locked()
+
+    def _keepalive_locked(self) -> None:
         if not self.ready:
             n_sub = self.pub_sensors.get_subscription_count()
             ok = n_sub >= self.wait_for and (not self.lockstep or self.sub_cmd.get_publisher_count() > 0)
@@ -393,6 +424,8 @@ class TestbedBridgeNode(Node):
                 **self.counts}
 
     def close(self) -> None:
+        self._closing.set()
+        self._waiter.join(timeout=1.0)
         self.sock.close()
 
 
