@@ -82,3 +82,42 @@ def test_shear_building_matrices_against_hand_built_two_story():
     np.testing.assert_allclose(sp.hinf.Cz[1], A_expected[2])
     np.testing.assert_allclose(sp.hinf.Dzw[:, 0], [0, 1])
     assert pl.case == "A5"
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d["floors"][1].update(stifness=1.0), "floors[2].stifness: unknown key; did you mean story_stiffness?"),
+        (lambda d: d.update(devise=[]), "devise: unknown key; did you mean devices?"),
+        (lambda d: d["devices"][3].update(uper=0.4), "devices[3].uper: unknown key; did you mean upper?"),
+        (lambda d: d["devices"][0].update(floor=2), "devices[0].floor: unknown key for a stiffness device; "
+                                                     "did you mean story?"),
+        (lambda d: d["sensors"].update(nosie=0.1), "sensors.nosie: unknown key; did you mean noise?"),
+        (lambda d: d["control"].update(wieght=2.0), "control.wieght: unknown key; did you mean weight?"),
+        (lambda d: d["performance"][4].update(flor=3), "performance[4].flor: unknown key; did you mean floor?"),
+        (lambda d: d["performance"][0].update(reading="absolute"), "performance[0].reading: unknown key for a drift"),
+        (lambda d: d["actuators"][2].update(force_limt=5.0), "actuators[2].force_limt: unknown key; "
+                                                              "did you mean force_limit?"),
+        (lambda d: d.update(ground_filter={"type": "kanai_tajimi", "omega_g": 1.0, "zeta_g": 0.3, "intensty": 1.0}),
+         "ground_filter.intensty: unknown key; did you mean intensity?"),
+    ],
+)
+def test_unknown_key_is_an_error_naming_key_place_and_nearest(mutate, message):
+    d = copy.deepcopy(_base())
+    mutate(d)
+    with pytest.raises(ModelError) as exc:
+        model_from_dict(d)
+    assert message in str(exc.value)
+
+
+def test_story_heights_is_a_known_top_level_key():
+    d = copy.deepcopy(_base())
+    d["story_heights"] = 3.5
+    assert model_from_dict(d).extra["story_heights"] == 3.5
+
+
+def test_box_error_prints_plain_numbers():
+    m = load_model("lu-skelton-5story")
+    with pytest.raises(ModelError) as exc:
+        m.p_from_dict({"story_1.damping": np.float64(5.0)})
+    assert "= 5.0 is outside its box [0.0, 0.12726]" in str(exc.value) and "np.float64" not in str(exc.value)

@@ -234,7 +234,7 @@ def check_p_in_box(model: BuildingModel, p: np.ndarray, tol: float = 1e-9) -> No
     for d, v in zip(model.devices, p):
         scale = max(1.0, abs(d.upper))
         if not np.isfinite(v) or v < d.lower - tol * scale or v > d.upper + tol * scale:
-            raise ModelError(f"p[{d.name}] = {v!r} is outside its box [{d.lower}, {d.upper}]")
+            raise ModelError(f"p[{d.name}] = {_fmt(v)} is outside its box [{_fmt(d.lower)}, {_fmt(d.upper)}]")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -242,13 +242,51 @@ def check_p_in_box(model: BuildingModel, p: np.ndarray, tol: float = 1e-9) -> No
 # ----------------------------------------------------------------------------------------------
 
 
+def _fmt(value: Any) -> str:
+    """A value as a user wrote it: plain numbers (``5.0``, not ``np.float64(5.0)``), other values by ``repr``."""
+    if isinstance(value, (bool, np.bool_)):
+        return repr(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return repr(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    return repr(value)
+
+
+# Allowed keys of every mapping of the file format (an unknown key is an error: a typo must not silently
+# design a different building).  ``story_heights`` is read by the testbed's evaluation (kept in ``extra``).
+TOP_LEVEL_KEYS = ("name", "description", "units", "floors", "devices", "sensors", "control", "performance",
+                  "actuators", "ground_filter", "story_heights")
+FLOOR_KEYS = ("mass", "story_stiffness", "story_damping")
+DEVICE_KEYS = ("kind", "story", "floor", "lower", "upper")
+SENSORS_KEYS = ("signals", "noise")
+CONTROL_KEYS = ("floors", "weight")
+PERFORMANCE_KEYS = ("kind", "story", "floor", "weight", "reading")
+ACTUATOR_KEYS = ("story", "type", "angle_deg", "force_limit", "pretension")
+GROUND_FILTER_KEYS = ("type", "omega_g", "zeta_g", "intensity")
+
+
+def check_keys(mapping: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
+    """Raise :class:`ModelError` for the first key of ``mapping`` not in ``allowed``, naming the place and the
+    nearest valid key (``floors[2].stifness: unknown key; did you mean story_stiffness?``)."""
+    import difflib
+
+    for key in mapping:
+        if key in allowed:
+            continue
+        place = f"{where}.{key}" if where else str(key)
+        near = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.5)
+        hint = f"did you mean {near[0]}?" if near else f"allowed keys: {', '.join(allowed)}"
+        raise ModelError(f"{place}: unknown key; {hint}")
+
+
 def _num(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ModelError(f"{where}: expected a number, got {value!r}") from None
+        raise ModelError(f"{where}: expected a number, got {_fmt(value)}") from None
     if not np.isfinite(v) and not (where.endswith("force_limit") and v == float("inf")):
-        raise ModelError(f"{where}: must be finite, got {value!r}")
+        raise ModelError(f"{where}: must be finite, got {_fmt(value)}")
     if positive and not v > 0:
         raise ModelError(f"{where}: must be > 0, got {v}")
     if nonneg and v < 0:
@@ -258,7 +296,7 @@ def _num(value: Any, where: str, *, positive: bool = False, nonneg: bool = False
 
 def _int_in(value: Any, where: str, lo: int, hi: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= int(value) <= hi:
-        raise ModelError(f"{where}: must be an integer in [{lo}, {hi}], got {value!r}")
+        raise ModelError(f"{where}: must be an integer in [{lo}, {hi}], got {_fmt(value)}")
     return int(value)
 
 
@@ -281,6 +319,7 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
     """Build and validate a :class:`BuildingModel` from the file format (see ``data/models/*.yaml``)."""
     if not isinstance(data, dict):
         raise ModelError("model: expected a mapping at the top level")
+    check_keys(data, TOP_LEVEL_KEYS, "")
     name = str(data.get("name", "unnamed"))
     units = data.get("units")
     if units not in UNITS:
@@ -293,6 +332,7 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
     for i, f in enumerate(floors, start=1):
         if not isinstance(f, dict):
             raise ModelError(f"floors[{i}]: expected a mapping")
+        check_keys(f, FLOOR_KEYS, f"floors[{i}]")
         masses.append(_num(f.get("mass"), f"floors[{i}].mass", positive=True))
         ks.append(_num(f.get("story_stiffness"), f"floors[{i}].story_stiffness", positive=True))
         ds.append(_num(f.get("story_damping", 0.0), f"floors[{i}].story_damping", nonneg=True))
@@ -303,10 +343,14 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         where = f"devices[{j}]"
         if not isinstance(d, dict):
             raise ModelError(f"{where}: expected a mapping")
+        check_keys(d, DEVICE_KEYS, where)
         kind = d.get("kind")
         if kind not in DEVICE_KINDS:
             raise ModelError(f"{where}.kind: must be one of {list(DEVICE_KINDS)}, got {kind!r}")
         key = "floor" if kind == "mass" else "story"
+        wrong = "story" if key == "floor" else "floor"
+        if wrong in d:
+            raise ModelError(f"{where}.{wrong}: unknown key for a {kind} device; did you mean {key}?")
         loc = _int_in(d.get(key), f"{where}.{key}", 1, n)
         lo = _num(d.get("lower", 0.0), f"{where}.lower")
         hi = _num(d.get("upper"), f"{where}.upper")
@@ -325,6 +369,8 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         devices.append(dev)
 
     sens = data.get("sensors", {}) or {}
+    if isinstance(sens, dict):
+        check_keys(sens, SENSORS_KEYS, "sensors")
     if not isinstance(sens, dict) or not isinstance(sens.get("signals"), list) or not sens["signals"]:
         raise ModelError("sensors.signals: expected a non-empty list like ['floor_1.position', ...]")
     sensors = []
@@ -336,6 +382,9 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
     noise = _num(sens.get("noise", 0.0), "sensors.noise", nonneg=True)
 
     ctrl = data.get("control", {}) or {}
+    if not isinstance(ctrl, dict):
+        raise ModelError("control: expected a mapping {floors, weight}")
+    check_keys(ctrl, CONTROL_KEYS, "control")
     cfloors = ctrl.get("floors", list(range(1, n + 1)))
     if not isinstance(cfloors, list) or not cfloors:
         raise ModelError("control.floors: expected a non-empty list of floor numbers")
@@ -349,10 +398,16 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         where = f"performance[{j}]"
         if not isinstance(z, dict):
             raise ModelError(f"{where}: expected a mapping")
+        check_keys(z, PERFORMANCE_KEYS, where)
         kind = z.get("kind")
         if kind not in PERFORMANCE_KINDS:
             raise ModelError(f"{where}.kind: must be one of {list(PERFORMANCE_KINDS)}, got {kind!r}")
         key = "story" if kind == "drift" else "floor"
+        for wrong in (("story",) if kind == "acceleration" else ("floor", "reading")):
+            if wrong in z:
+                near = {"story": "floor", "floor": "story"}.get(wrong)
+                hint = f"did you mean {near}?" if near else "only acceleration outputs have a reading"
+                raise ModelError(f"{where}.{wrong}: unknown key for a {kind} output; {hint}")
         loc = _int_in(z.get(key), f"{where}.{key}", 1, n)
         weight = _num(z.get("weight", 1.0), f"{where}.weight", positive=True)
         reading = z.get("reading", "relative")
@@ -367,6 +422,7 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         where = f"actuators[{j}]"
         if not isinstance(a, dict):
             raise ModelError(f"{where}: expected a mapping")
+        check_keys(a, ACTUATOR_KEYS, where)
         story = _int_in(a.get("story"), f"{where}.story", 1, n)
         typ = a.get("type", "brace")
         if typ not in ACTUATOR_TYPES:
@@ -383,6 +439,7 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
     if gf is not None:
         if not isinstance(gf, dict) or gf.get("type", "kanai_tajimi") != "kanai_tajimi":
             raise ModelError("ground_filter: expected {type: kanai_tajimi, omega_g, zeta_g, intensity}")
+        check_keys(gf, GROUND_FILTER_KEYS, "ground_filter")
         ground_filter = GroundFilter(
             _num(gf.get("omega_g"), "ground_filter.omega_g", positive=True),
             _num(gf.get("zeta_g"), "ground_filter.zeta_g", positive=True),
@@ -394,13 +451,13 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         devices=tuple(devices), sensors=tuple(sensors), control_floors=control_floors,
         performance=tuple(perf), sensor_noise=noise, control_weight=cweight, actuators=tuple(acts),
         ground_filter=ground_filter, description=str(data.get("description", "")),
-        extra={k: v for k, v in data.items() if k not in _KNOWN_KEYS},
+        extra={k: v for k, v in data.items() if k not in _PARSED_KEYS},
     )
     return model
 
 
-_KNOWN_KEYS = {"name", "units", "floors", "devices", "sensors", "control", "performance", "actuators",
-               "ground_filter", "description"}
+_PARSED_KEYS = {"name", "units", "floors", "devices", "sensors", "control", "performance", "actuators",
+                "ground_filter", "description"}
 
 
 def builtin_model_names() -> list[str]:
