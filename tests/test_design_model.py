@@ -87,7 +87,8 @@ def test_shear_building_matrices_against_hand_built_two_story():
 @pytest.mark.parametrize(
     "mutate, message",
     [
-        (lambda d: d["floors"][1].update(stifness=1.0), "floors[2].stifness: unknown key; did you mean story_stiffness?"),
+        (lambda d: d["floors"][1].update(stifness=1.0),
+         "floors[2].stifness: unknown key; did you mean story_stiffness?"),
         (lambda d: d.update(devise=[]), "devise: unknown key; did you mean devices?"),
         (lambda d: d["devices"][3].update(uper=0.4), "devices[3].uper: unknown key; did you mean upper?"),
         (lambda d: d["devices"][0].update(floor=2), "devices[0].floor: unknown key for a stiffness device; "
