@@ -33,8 +33,8 @@ def test_hybrid_gamma10_beats_paper(lu):
     assert abs(p["story_1.damping"] - D_MAX) < 1e-6
     assert r.converged
     # the history's bound never increases by more than solver round-off
-    b = [e["energy_bound"] for e in r.history]
-    assert all(b2 <= b1 * (1 + 1e-5) for b1, b2 in zip(b, b[1:]))
+    b = [e["energy_bound"] for e in r.history if e["accepted"]]
+    assert all(b2 <= b1 for b1, b2 in zip(b, b[1:]))
 
 
 @pytest.mark.timeout(300)
@@ -164,7 +164,7 @@ def test_cli_unreachable_gamma1_reports_smallest_value():
 def test_plain_iteration_obeys_the_papers_ordering(lu):
     """Theorem of method.md section 6 for the plain iteration: gamma_a^{k+1} <= gamma_h^k <= gamma_a^k."""
     r = design_hybrid(lu, 10.0, accelerate=False, max_iter=3)
-    h = r.history
+    h = [e for e in r.history if e["accepted"]]
     assert len(h) >= 3 and all(e["step_scale"] == 1.0 for e in h)
     for e, nxt in zip(h, h[1:]):
         assert e["energy_bound_redesign"] <= e["energy_bound"] * (1 + 1e-7)

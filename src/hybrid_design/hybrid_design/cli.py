@@ -21,6 +21,7 @@ from hybrid_common.model import ModelError, load_model
 from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
+from .sizing import parse_memory
 from .synthesis import SynthesisError
 
 
@@ -56,8 +57,29 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=None, help="sweep: worker processes (default: all cores)")
     ap.add_argument("--scheduler", default="local",
                     help="sweep: 'local' (Dask LocalCluster), 'serial', or a Dask scheduler address")
+    ap.add_argument("--memory-limit", default=None, metavar="SIZE",
+                    help="largest memory one SDP may need, e.g. 8G or 500M (default: 50%% of available memory); a "
+                         "larger problem is refused up front with its estimate (exit 2)")
+    ap.add_argument("--gain-threshold", type=float, default=0.01,
+                    help="hybrid: relative gain over the active design at the start p below which the summary says "
+                         "hybrid gains nothing and the iteration stops as soon as it can tell (0: never stop early)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return ap
+
+
+def _log(quiet: bool):  # noqa: ANN202
+    if quiet:
+        return None
+    from tqdm import tqdm
+
+    return lambda msg: tqdm.write(f"hybrid-design: {msg}", file=sys.stderr)
+
+
+def _eta(e: dict[str, Any]) -> str:
+    eta = e.get("eta_s")
+    if eta is None:
+        return "  ETA ?" if e.get("kind") == "iterate" else ""
+    return f"  ETA ~{eta:.0f}s"
 
 
 def _progress(quiet: bool):  # noqa: ANN202
@@ -70,8 +92,8 @@ def _progress(quiet: bool):  # noqa: ANN202
             p = " ".join(f"{k.split('.')[0].replace('story_', 's')}{k.split('.')[1][0]}={v:.4g}"
                          for k, v in e["p"].items())
             tqdm.write(f"it {e['iteration']:3d}  bound {e['energy_bound']:.6g}  energy {e['energy_true']:.6g}  "
-                       f"hinf {e['hinf_true']:.5g}  step x{e['step_scale']:g}  {e['time_s']:.2f}s  p: {p}",
-                       file=sys.stderr)
+                       f"hinf {e['hinf_true']:.5g}  step x{e['step_scale']:g}  {e['time_s']:.2f}s"
+                       f"{_eta(e)}  p: {p}", file=sys.stderr)
         else:
             tqdm.write(f"gamma1 {e['gamma1']:.5g}: energy {e.get('energy_true', float('nan')):.6g}  "
                        f"({e.get('iterations', 0)} it, {e.get('wall_s', 0):.1f}s) {e.get('error', '')}",
@@ -91,11 +113,15 @@ def run(args: argparse.Namespace) -> int:
         raise ModelError(f"--gamma1: must be a positive number, got {args.gamma1}")
     p_given = model.p_from_dict(_parse_p(args.p)) if args.p else None
     progress = _progress(args.quiet)
+    log = _log(args.quiet)
+    memory_limit = None if args.memory_limit is None else parse_memory(args.memory_limit)
+    if not np.isfinite(args.gain_threshold) or not 0 <= args.gain_threshold < 1:
+        raise ModelError(f"--gain-threshold: must be in [0, 1), got {args.gain_threshold}")
     if args.mode == "sweep":
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
         res = sweep_gamma1(model, args.gammas, args.points, args.workers, args.solver, args.max_iter, progress,
-                           args.scheduler)
+                           args.scheduler, memory_limit=memory_limit, log=log)
         res.update({"model": model.name, "mode": "sweep", "units": model.units})
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -111,12 +137,13 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(res))
         return 0
     if args.mode == "active":
-        result = design_active(model, args.gamma1, p_given, solver=args.solver)
+        result = design_active(model, args.gamma1, p_given, solver=args.solver, memory_limit=memory_limit, log=log)
     elif args.mode == "passive":
         result = design_passive(model, args.gamma1)
     else:
         result = design_hybrid(model, args.gamma1, p_given, solver=args.solver, max_iter=args.max_iter,
-                               accelerate=not args.no_accelerate, progress=progress)
+                               accelerate=not args.no_accelerate, progress=progress, memory_limit=memory_limit,
+                               log=log, gain_threshold=args.gain_threshold)
     summary = summary_dict(result)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

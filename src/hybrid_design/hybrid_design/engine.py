@@ -21,8 +21,10 @@ from hybrid_common.model import BuildingModel, check_p_in_box
 from hybrid_common.plant import Controller, DescriptorPlant, build_plant, closed_loop, standard_plant
 from scipy import optimize
 
+from .iteration import Candidate, eta_seconds, gain_note, hybrid_gain, projected_gain
 from .norms import h2_norm_squared, hinf_norm, hinf_norm_sweep, is_stable
 from .redesign import RedesignError, solve_step_b
+from .sizing import SdpSize, check_fits, default_memory_limit, format_bytes, step_a_size_of
 from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a
 
 MODES = ("active", "passive", "hybrid", "sweep")
@@ -156,17 +158,19 @@ def _step_a_or_explain(plant: DescriptorPlant, p: np.ndarray, gamma1: float, sol
 
 
 def design_active(model: BuildingModel, gamma1: float, p: np.ndarray | None = None,
-                  solver: str = "CLARABEL") -> DesignResult:
+                  solver: str = "CLARABEL", *, memory_limit: float | None = None,
+                  log: LogFn | None = None) -> DesignResult:
     """Step A at fixed ``p`` (default: the bare structure ``p = 0`` clipped into the box)."""
     t0 = time.perf_counter()
     plant = build_plant(model)
     p = _default_p(model) if p is None else np.asarray(p, dtype=float)
     check_p_in_box(model, p)
+    size = _size_check(plant, p, memory_limit, log)
     a = _step_a_or_explain(plant, p, gamma1, solver)
     v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "active design")
     hist = [_hist_entry(0, p, a.h2_bound_sq, None, v, model, time.perf_counter() - t0, 1.0, True)]
     return DesignResult(model, "active", gamma1, p, a.controller, a.h2_bound_sq, v, 1, True,
-                        time.perf_counter() - t0, hist)
+                        time.perf_counter() - t0, hist, {"sdp_size": size.as_dict()})
 
 
 def _default_p(model: BuildingModel) -> np.ndarray:
@@ -182,24 +186,37 @@ def _hist_entry(k: int, p: np.ndarray, bound: float, gh: float | None, v: Verifi
 
 
 ProgressFn = Callable[[dict[str, Any]], None]
+LogFn = Callable[[str], None]
+
+
+def _size_check(plant: DescriptorPlant, p: np.ndarray, memory_limit: float | None, log: LogFn | None,
+                what: str = "Step A SDP") -> SdpSize:
+    """Estimate the Step A SDP before building it; refuse it over the memory limit, else say the estimate."""
+    limit = default_memory_limit() if memory_limit is None else memory_limit
+    size = check_fits(step_a_size_of(standard_plant(plant, p), what), memory_limit)
+    if log:
+        log(f"{size.describe()} (limit {format_bytes(limit)})")
+    return size
 
 
 def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = None, *,
                   solver: str = "CLARABEL", max_iter: int = 200, accelerate: bool = True,
                   rtol: float = 1e-4, window: int = 4, max_scale: float = 4096.0,
-                  progress: ProgressFn | None = None) -> DesignResult:
-    """The hybrid iteration (method.md section 6), accelerated.
+                  progress: ProgressFn | None = None, memory_limit: float | None = None,
+                  log: LogFn | None = None, gain_threshold: float = 0.01) -> DesignResult:
+    """The hybrid iteration (method.md section 6), accelerated, with a bound that never rises.
 
-    Each iteration solves Step A at ``p^k`` and the Step B QP, which gives a direction ``dp`` and the
-    guaranteed value ``gamma_h^k`` of the plain step.  With ``accelerate`` the step ``p^k + s dp`` (projected
-    on the box) with a growing scale ``s`` is tried first and kept when Step A there beats ``gamma_h^k``;
-    otherwise the plain step ``s = 1`` is taken, whose bound never exceeds ``gamma_h^k``.  So the bound
-    decreases monotonically as in the plain iteration, only in far fewer SDPs.
+    Each iteration solves the Step B QP from the current design ``(p^k, K^k, P^k)``, which gives a direction
+    ``dp`` and the guaranteed value ``gamma_h^k`` of the plain step.  With ``accelerate`` the step ``p^k + s dp``
+    (projected on the box) with a growing scale ``s`` is tried first and kept when Step A there beats
+    ``gamma_h^k``; otherwise the plain step ``s = 1`` is taken: the better of Step A at ``p^k + dp`` and the Step B
+    design there.  Every candidate is verified on the full model before it is accepted and accepted only if its
+    bound is lower (:mod:`hybrid_design.iteration`); rejected candidates are recorded in the history.
 
-    Stopping rule: the relative decrease of the bound over the last ``window`` iterations is below
-    ``rtol`` and the step the iteration would take next (the QP's ``dp`` times the current scale) changes ``p``
-    by less than ``rtol`` of the box width, or the QP finds no descent at all (``dp = 0``: a stationary point
-    of the iteration).
+    Stopping rule: the QP finds no descent (``dp = 0``); or the relative decrease of the bound over the last
+    ``window`` iterations is below ``rtol`` and the next step changes ``p`` by less than ``rtol`` of the box width;
+    or (``gain_threshold > 0``) the projected total gain against the start stays below ``gain_threshold``
+    (``stop_reason: no_gain``); or Step A cannot beat the Step B design (``solver_accuracy``); or ``max_iter``.
     """
     t_start = time.perf_counter()
     plant = build_plant(model)
@@ -207,73 +224,159 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     width = np.where(hi > lo, hi - lo, 1.0)
     p = _default_p(model) if p0 is None else np.asarray(p0, dtype=float)
     check_p_in_box(model, p)
+    size = _size_check(plant, p, memory_limit, log)
+    say = log or (lambda _m: None)
     t_it = time.perf_counter()
     a = _step_a_or_explain(plant, p, gamma1, solver)
+    v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "hybrid design at the start p")
+    cur = Candidate(p, a.controller, a.P, a.h2_bound_sq, v, "step_a")
+    start_bound, start_energy = cur.bound, v.energy_true
     history: list[dict[str, Any]] = []
+    bounds = [cur.bound]
     scale = 2.0
     converged = False
-    k = 0
-    bounds = [a.h2_bound_sq]
-    best = (p, a)
+    stop_reason = "max_iter"
     notes: list[str] = []
+    n_sdp = 1
+    it_times: list[float] = []
+
+    def reject(k: int, kind: str, p_c: np.ndarray, bound: float | None, vc: Verification | None,
+               alpha: float, reason: str) -> None:
+        e = {"iteration": k, "kind": kind, "accepted": False, "reason": reason, "p": model.p_to_dict(p_c),
+             "energy_bound": None if bound is None else float(bound), "step_scale": float(alpha),
+             "energy_true": None if vc is None else vc.energy_true, "hinf_true": None if vc is None else vc.hinf_true}
+        history.append(e)
+        say(f"it {k:3d}  rejected {kind} step x{alpha:g}: {reason}")
+
+    def candidate(p_c: np.ndarray, K: Controller, P: np.ndarray, bound: float, source: str) -> Candidate:
+        return Candidate(p_c, K, P, bound, verify_design(plant, model, p_c, K, gamma1, bound), source)
+
     for k in range(max_iter):
         try:
-            b = solve_step_b(plant, p, a.controller, a.P, lo, hi, solver=solver)
+            b = solve_step_b(plant, cur.p, cur.controller, cur.P, lo, hi, solver=solver)
         except RedesignError as exc:
             raise DesignError(f"hybrid iteration {k}: {exc}") from None
         if k == 0 and b.free_directions == 0:
             notes.append("no passive parameter can take over any part of the controller (the system-equivalent "
                          "class is {p0}: e.g. case A6 with noisy sensors, or devices acting only on unmeasured "
                          "signals), so the hybrid design equals the active design at p0")
-        v = verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq)
-        entry = _hist_entry(k, p, a.h2_bound_sq, b.h2_bound_sq, v, model, time.perf_counter() - t_it,
+        so_far, projected = projected_gain(start_bound, bounds, b.h2_bound_sq)
+        per_it = float(np.mean(it_times[-3:])) if it_times else 0.0
+        eta = eta_seconds(bounds, b.h2_bound_sq, rtol, window, per_it, max_iter - k)
+        entry = _hist_entry(k, cur.p, cur.bound, b.h2_bound_sq, cur.verification, model, time.perf_counter() - t_it,
                             scale if accelerate else 1.0, True)
+        entry.update(kind="iterate", source=cur.source, eta_s=eta, sdp_solves=n_sdp,
+                     elapsed_s=time.perf_counter() - t_start)
         history.append(entry)
         if progress:
             progress(entry)
+        if k > 0:
+            it_times.append(time.perf_counter() - t_it)
         t_it = time.perf_counter()
         step_rel = float(np.max(np.abs(b.dp) / width))
-        gap = a.h2_bound_sq - b.h2_bound_sq
-        if step_rel <= 1e-9 or gap <= 1e-12 * max(1.0, a.h2_bound_sq):
-            converged = True
+        gap = cur.bound - b.h2_bound_sq
+        if step_rel <= 1e-9 or gap <= 1e-12 * max(1.0, cur.bound):
+            converged, stop_reason = True, "no_descent"
             break
         if len(bounds) > window:
             old = bounds[-1 - window]
             if (old - bounds[-1]) <= rtol * abs(old) and step_rel * scale <= rtol:
-                converged = True
+                converged, stop_reason = True, "stalled"
                 break
-        accepted = None
+        if gain_threshold > 0 and projected is not None and projected < gain_threshold:
+            stop_reason = "no_gain"
+            notes.append(f"stopped early at iteration {k}: the bound fell by {100 * so_far:.3g} % so far and the "
+                         f"decrease shrinks geometrically; projected total {100 * projected:.3g} % < threshold "
+                         f"{100 * gain_threshold:.3g} %")
+            break
+        nxt: Candidate | None = None
         if accelerate and scale > 1.0:
-            p_try = np.clip(p + scale * b.dp, lo, hi)
+            p_try = np.clip(cur.p + scale * b.dp, lo, hi)
             try:
                 a_try = solve_step_a(standard_plant(plant, p_try), gamma1, solver=solver)
-                if a_try.h2_bound_sq < b.h2_bound_sq:
-                    accepted = (p_try, a_try)
+                n_sdp += 1
+                c_try = candidate(p_try, a_try.controller, a_try.P, a_try.h2_bound_sq, "step_a")
+                if not c_try.verification.ok:
+                    reject(k, "accelerated", p_try, c_try.bound, c_try.verification, scale,
+                           "failed verification on the full model")
+                elif c_try.bound >= b.h2_bound_sq:
+                    reject(k, "accelerated", p_try, c_try.bound, c_try.verification, scale,
+                           f"bound {c_try.bound:.6g} not below the plain step's guaranteed {b.h2_bound_sq:.6g}")
+                else:
+                    nxt = c_try
                     scale = min(2.0 * scale, max_scale)
-            except SynthesisError:
-                pass
-            if accepted is None:
+            except SynthesisError as exc:
+                n_sdp += 1
+                reject(k, "accelerated", p_try, None, None, scale, f"Step A failed: {exc}")
+            if nxt is None:
                 scale = max(1.0, scale / 4.0)
-        if accepted is None:
-            p_new = np.clip(p + b.dp, lo, hi)
-            accepted = (p_new, _step_a_or_explain(plant, p_new, gamma1, solver))
+        if nxt is None:
+            p_new = np.clip(cur.p + b.dp, lo, hi)
+            c_b = candidate(p_new, b.controller, cur.P, b.h2_bound_sq, "step_b")
+            try:
+                a_new = _step_a_or_explain(plant, p_new, gamma1, solver)
+                n_sdp += 1
+                c_a = candidate(p_new, a_new.controller, a_new.P, a_new.h2_bound_sq, "step_a")
+            except SynthesisError as exc:
+                n_sdp += 1
+                c_a = None
+                reject(k, "plain", p_new, None, None, 1.0, f"Step A failed: {exc}")
+            if c_a is not None and c_a.verification.ok and c_a.bound <= c_b.bound:
+                nxt = c_a
+            else:
+                if c_a is not None:
+                    why = ("failed verification on the full model" if not c_a.verification.ok else
+                           f"bound {c_a.bound:.6g} above the {c_b.bound:.6g} the redesigned controller already "
+                           f"certifies at this p (+{(c_a.bound - c_b.bound) / c_b.bound:.2g} relative)")
+                    reject(k, "plain", p_new, c_a.bound, c_a.verification, 1.0, f"Step A {why}")
+                if c_b.verification.ok and c_b.bound < cur.bound:
+                    nxt = c_b
+                    if c_a is not None and c_a.verification.ok:
+                        notes.append(f"iteration {k}: Step A at the new p returned the bound {c_a.bound:.6g}, above "
+                                     f"the {c_b.bound:.6g} the redesigned controller certifies there: the SDP "
+                                     "solver's accuracy, not the method, limits progress (kept the redesigned "
+                                     "controller)")
+                else:
+                    reject(k, "redesign", p_new, c_b.bound, c_b.verification, 1.0,
+                           "the redesigned controller failed verification on the full model")
             if accelerate and scale == 1.0:
                 scale = 2.0
-        p, a = accepted
-        bounds.append(a.h2_bound_sq)
-        if a.h2_bound_sq < best[1].h2_bound_sq:
-            best = (p, a)
-    # solver round-off can raise the bound by ~1e-6 relative near convergence: keep the best design seen
-    p, a = best if best[1].h2_bound_sq < a.h2_bound_sq else (p, a)
-    v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "hybrid design")
-    if not history or history[-1]["p"] != model.p_to_dict(p):
-        entry = _hist_entry(len(history), p, a.h2_bound_sq, None, v, model, time.perf_counter() - t_it,
-                            scale if accelerate else 1.0, True)
-        history.append(entry)
-        if progress:
-            progress(entry)
-    return DesignResult(model, "hybrid", gamma1, p, a.controller, a.h2_bound_sq, v, len(history), converged,
-                        time.perf_counter() - t_start, history, {"notes": notes} if notes else {})
+        if nxt is None:
+            stop_reason = "solver_accuracy"
+            notes.append(f"stopped at iteration {k}: no candidate could be verified with a lower bound; the solver's "
+                         "accuracy limits progress")
+            break
+        if nxt.bound > cur.bound:  # cannot happen by the acceptance rules above; guard the invariant
+            raise DesignError(f"hybrid iteration {k}: accepted bound {nxt.bound:.6g} above {cur.bound:.6g}")
+        limited_by_solver = nxt.source == "step_b"
+        cur = nxt
+        bounds.append(cur.bound)
+        if limited_by_solver:
+            # the next QP starts from the same P in the same class: it finds nothing new, stop here
+            try:
+                b2 = solve_step_b(plant, cur.p, cur.controller, cur.P, lo, hi, solver=solver)
+            except RedesignError as exc:
+                raise DesignError(f"hybrid iteration {k + 1}: {exc}") from None
+            e2 = _hist_entry(k + 1, cur.p, cur.bound, b2.h2_bound_sq, cur.verification, model,
+                             time.perf_counter() - t_it, 1.0, True)
+            e2.update(kind="iterate", source=cur.source, eta_s=0.0, sdp_solves=n_sdp,
+                      elapsed_s=time.perf_counter() - t_start)
+            history.append(e2)
+            if progress:
+                progress(e2)
+            stop_reason = "solver_accuracy"
+            break
+    v = _checked(cur.verification, "hybrid design")
+    gain = hybrid_gain(start_bound, start_energy, cur.bound, v.energy_true, gain_threshold)
+    if gain_threshold > 0 and gain["below_threshold"]:
+        notes.append(gain_note(gain))
+    n_acc = sum(1 for e in history if e.get("accepted"))
+    extra: dict[str, Any] = {"hybrid_gain": gain, "stop_reason": stop_reason, "sdp_solves": n_sdp,
+                             "sdp_size": size.as_dict(), "rejected_steps": len(history) - n_acc}
+    if notes:
+        extra["notes"] = notes
+    return DesignResult(model, "hybrid", gamma1, cur.p, cur.controller, cur.bound, v, n_acc, converged,
+                        time.perf_counter() - t_start, history, extra)
 
 
 def passive_hinf(plant: DescriptorPlant, p: np.ndarray) -> float:
@@ -373,14 +476,14 @@ def design_passive(model: BuildingModel, gamma1: float, *, starts: int = 6) -> D
     return DesignResult(model, "passive", gamma1, p, K, 0.0, v, 1, True, time.perf_counter() - t0, hist, extra)
 
 
-def _sweep_one(args: tuple[dict[str, Any], float, str, int]) -> dict[str, Any]:
+def _sweep_one(args: tuple[dict[str, Any], float, str, int, float]) -> dict[str, Any]:
     """One point of the trade-off curve (runs in a worker process)."""
     from hybrid_common.model import model_from_dict
 
-    model_data, gamma1, solver, max_iter = args
+    model_data, gamma1, solver, max_iter, memory_limit = args
     model = model_from_dict(model_data)
     try:
-        r = design_hybrid(model, gamma1, solver=solver, max_iter=max_iter)
+        r = design_hybrid(model, gamma1, solver=solver, max_iter=max_iter, memory_limit=memory_limit)
     except (DesignError, SynthesisError, RedesignError) as exc:  # one failed point does not stop the sweep
         return {"gamma1": gamma1, "error": str(exc)}
     v = r.verification
@@ -391,7 +494,8 @@ def _sweep_one(args: tuple[dict[str, Any], float, str, int]) -> dict[str, Any]:
 
 def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points: int = 8,
                  workers: int | None = None, solver: str = "CLARABEL", max_iter: int = 200,
-                 progress: ProgressFn | None = None, scheduler: str = "local") -> dict[str, Any]:
+                 progress: ProgressFn | None = None, scheduler: str = "local",
+                 memory_limit: float | None = None, log: LogFn | None = None) -> dict[str, Any]:
     """Trade-off curve of control energy against ``gamma1`` (hybrid designs), one case per ``gamma1`` through
     :func:`hybrid_design.parallel.parallel_map` (Dask ``LocalCluster`` by default, ``serial``, or an address).
 
@@ -402,6 +506,8 @@ def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points
 
     plant = build_plant(model)
     p0 = _default_p(model)
+    limit = default_memory_limit() if memory_limit is None else memory_limit
+    _size_check(plant, p0, limit, log)
     g_ctrl = min_reachable_gamma1(plant, p0, solver)
     g_pass, p_pass = gamma1_passive_min(model)
     if gammas is None:
@@ -411,7 +517,7 @@ def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points
     for g in gammas:
         if not np.isfinite(g) or g <= 0:
             raise ValueError(f"gammas: every gamma1 must be a positive number, got {g!r}")
-    jobs = [(model.to_dict(), float(g), solver, max_iter) for g in gammas]
+    jobs = [(model.to_dict(), float(g), solver, max_iter, limit) for g in gammas]
     rows = parallel_map(_sweep_one, jobs, scheduler, workers,
                         None if progress is None else (lambda _i, _n, row: progress(row)))
     return {"gamma1_min_reachable": g_ctrl, "gamma1_passive_min": g_pass,

@@ -25,11 +25,15 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 def plot_convergence(result: DesignResult, path: Path) -> Path:
-    h = result.history
+    h = [e for e in result.history if e.get("accepted", True)]
+    rejected = [e for e in result.history if not e.get("accepted", True) and e.get("energy_bound") is not None]
     k = [e["iteration"] for e in h]
     fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    ax[0].plot(k, [np.sqrt(max(e["energy_bound"], 0)) for e in h], "-o", ms=3, label="H2 upper bound")
+    ax[0].plot(k, [np.sqrt(max(e["energy_bound"], 0)) for e in h], "-o", ms=3, label="H2 upper bound (accepted)")
     ax[0].plot(k, [np.sqrt(max(e["energy_true"], 0)) for e in h], "--s", ms=3, label="true H2 norm")
+    if rejected:  # tried from iteration k, drawn half-way to k + 1
+        ax[0].plot([e["iteration"] + 0.5 for e in rejected], [np.sqrt(max(e["energy_bound"], 0)) for e in rejected],
+                   "x", color="tab:red", ms=7, label="rejected step (bound)")
     ax[0].set_ylabel("||T2||_2")
     ax[0].legend()
     ax[0].grid(alpha=0.3)
