@@ -24,8 +24,9 @@ from scipy import optimize
 from .iteration import Candidate, eta_seconds, gain_note, hybrid_gain, projected_gain
 from .norms import h2_norm_squared, hinf_norm, hinf_norm_sweep, is_stable
 from .redesign import RedesignError, solve_step_b
+from .scaling import scaled_plant, scaling_for
 from .sizing import SdpSize, check_fits, default_memory_limit, format_bytes, step_a_size_of
-from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a
+from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a, solver_options
 
 MODES = ("active", "passive", "hybrid", "sweep")
 
@@ -119,6 +120,7 @@ def _checked(v: Verification, what: str) -> Verification:
 def min_reachable_gamma1(plant: DescriptorPlant, p: np.ndarray, solver: str = "CLARABEL") -> float:
     """Smallest H-infinity level any controller reaches at ``p`` (one SDP: the H-inf LMI with ``t = gamma^2``)."""
     sp = standard_plant(plant, p)
+    sp = scaled_plant(sp, scaling_for(sp))  # w and z are not scaled: the reachable level is unchanged
     A, Bu, Cy = sp.A, sp.Bu, sp.Cy
     n, m, ny = A.shape[0], Bu.shape[1], Cy.shape[0]
     h = sp.hinf
@@ -136,7 +138,7 @@ def min_reachable_gamma1(plant: DescriptorPlant, p: np.ndarray, solver: str = "C
     Xm = cp.bmat([[Y, np.eye(n)], [np.eye(n), X]])
     prob = cp.Problem(cp.Minimize(t), [0.5 * (L + L.T) << -STRICT_MARGIN * np.eye(2 * n + nw + nz),
                                        0.5 * (Xm + Xm.T) >> STRICT_MARGIN * np.eye(2 * n)])
-    prob.solve(solver=solver)
+    prob.solve(solver=solver, **solver_options(solver))
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise SynthesisError(f"min gamma1: solver {solver} returned status '{prob.status}'")
     return float(np.sqrt(max(t.value, 0.0)))
@@ -238,6 +240,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     stop_reason = "max_iter"
     notes: list[str] = []
     n_sdp = 1
+    plain_streak = 0
     it_times: list[float] = []
 
     def reject(k: int, kind: str, p_c: np.ndarray, bound: float | None, vc: Verification | None,
@@ -283,13 +286,15 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
             if (old - bounds[-1]) <= rtol * abs(old) and step_rel * scale <= rtol:
                 converged, stop_reason = True, "stalled"
                 break
-        if gain_threshold > 0 and projected is not None and projected < gain_threshold:
+        # judge the gain only once acceleration no longer helps (two plain steps in a row: like with like)
+        if gain_threshold > 0 and plain_streak >= 2 and projected is not None and projected < gain_threshold:
             stop_reason = "no_gain"
             notes.append(f"stopped early at iteration {k}: the bound fell by {100 * so_far:.3g} % so far and the "
                          f"decrease shrinks geometrically; projected total {100 * projected:.3g} % < threshold "
                          f"{100 * gain_threshold:.3g} %")
             break
         nxt: Candidate | None = None
+        plain = False
         if accelerate and scale > 1.0:
             p_try = np.clip(cur.p + scale * b.dp, lo, hi)
             try:
@@ -311,6 +316,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
             if nxt is None:
                 scale = max(1.0, scale / 4.0)
         if nxt is None:
+            plain = True
             p_new = np.clip(cur.p + b.dp, lo, hi)
             c_b = candidate(p_new, b.controller, cur.P, b.h2_bound_sq, "step_b")
             try:
@@ -349,6 +355,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
         if nxt.bound > cur.bound:  # cannot happen by the acceptance rules above; guard the invariant
             raise DesignError(f"hybrid iteration {k}: accepted bound {nxt.bound:.6g} above {cur.bound:.6g}")
         limited_by_solver = nxt.source == "step_b"
+        plain_streak = plain_streak + 1 if plain else 0
         cur = nxt
         bounds.append(cur.bound)
         if limited_by_solver:

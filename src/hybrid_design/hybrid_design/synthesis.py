@@ -17,6 +17,8 @@ import cvxpy as cp
 import numpy as np
 from hybrid_common.plant import Controller, StandardPlant, closed_loop
 
+from .scaling import scaled_plant, scaling_for
+
 STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (method.md section 4)
 
 
@@ -37,19 +39,57 @@ class StepAResult:
     solve_s: float
 
 
+def solver_options(solver: str) -> dict[str, object]:
+    """Solver settings: Clarabel factors its KKT system with the supernodal ``faer`` method when this build has it
+    (measured 2.9x faster than the default ``qdldl`` on the 8-story Step A, same iterates)."""
+    if solver.upper() == "CLARABEL" and _clarabel_has_faer():
+        return {"direct_solve_method": "faer"}
+    return {}
+
+
+_FAER: list[bool] = []
+
+
+def _clarabel_has_faer() -> bool:
+    if not _FAER:
+        try:
+            import clarabel
+            import scipy.sparse as sps
+
+            s = clarabel.DefaultSettings()
+            s.direct_solve_method = "faer"
+            s.verbose = False
+            clarabel.DefaultSolver(sps.csc_matrix((1, 1)), np.zeros(1), sps.csc_matrix(np.ones((1, 1))), np.ones(1),
+                                   [clarabel.NonnegativeConeT(1)], s).solve()
+            _FAER.append(True)
+        except Exception:  # noqa: BLE001  (any failure: this build lacks faer)
+            _FAER.append(False)
+    return _FAER[0]
+
+
 def _sym(M: cp.Expression) -> cp.Expression:
     return 0.5 * (M + M.T)
 
 
 def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
-                 margin: float = STRICT_MARGIN, verbose: bool = False) -> StepAResult:
+                 margin: float = STRICT_MARGIN, verbose: bool = False, scale: bool = True) -> StepAResult:
     """``min_K`` H2 bound subject to ``||T1||inf < gamma1`` at fixed ``p`` (one SDP) and controller recovery.
+
+    With ``scale`` the SDP is solved for the diagonally scaled plant of :mod:`hybrid_design.scaling` (forces in
+    units of ``1/weight``, balanced states, unit-norm measurements) and ``K``, ``P`` are mapped back; the bound is
+    always recomputed in the original units.
 
     Case A5 (``sp.case == 'A5'``) allows a direct term ``Dc``; case A6 forces ``Dc = 0``.  A nonzero
     ``Dyu`` (rate-of-state sensors) is handled by synthesising for ``y - Dyu u`` and correcting ``Ac``.
     """
     if not np.isfinite(gamma1) or gamma1 <= 0:
         raise ValueError(f"gamma1: must be a positive finite number, got {gamma1!r}")
+    sp_orig = sp
+    scaling = scaling_for(sp) if scale else None
+    if scaling is not None and not scaling.identity:
+        sp = scaled_plant(sp, scaling)
+    else:
+        scaling = None
     A, Bu, Cy = sp.A, sp.Bu, sp.Cy
     n, m, ny = A.shape[0], Bu.shape[1], Cy.shape[0]
     h, t = sp.hinf, sp.h2
@@ -100,7 +140,7 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     prob = cp.Problem(cp.Minimize(cp.trace(Z)), cons)
     t0 = time.perf_counter()
     try:
-        prob.solve(solver=solver, verbose=verbose)
+        prob.solve(solver=solver, verbose=verbose, **solver_options(solver))
     except cp.SolverError as exc:
         raise SynthesisError(f"Step A: solver {solver} failed: {exc}") from None
     solve_s = time.perf_counter() - t0
@@ -112,7 +152,9 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     Xv, Yv = _symv(X.value), _symv(Y.value)
     Dk = Dh.value if direct else np.zeros((m, ny))
     K, P = recover_controller(sp, Xv, Yv, Ah.value, Bh.value, Ch.value, Dk)
-    cl = closed_loop(sp, K)
+    if scaling is not None:  # back to the original units (module scaling)
+        K, P = scaling.controller(K), scaling.lyapunov(P)
+    cl = closed_loop(sp_orig, K)
     _, C2cl, _ = cl.h2
     bound = float(np.trace(C2cl @ P @ C2cl.T))
     return StepAResult(K, P, bound, float(prob.value), solver, str(prob.status), solve_s)
