@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gain-threshold", type=float, default=0.01,
                     help="hybrid: relative gain over the active design at the start p below which the summary says "
                          "hybrid gains nothing and the iteration stops as soon as it can tell (0: never stop early)")
+    ap.add_argument("--reduced-order", type=int, default=None, metavar="R",
+                    help="active/hybrid: synthesise on the lowest R modes; every design is checked and its bound "
+                         "certified on the full model (for tall buildings)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return ap
 
@@ -137,13 +140,14 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(res))
         return 0
     if args.mode == "active":
-        result = design_active(model, args.gamma1, p_given, solver=args.solver, memory_limit=memory_limit, log=log)
+        result = design_active(model, args.gamma1, p_given, solver=args.solver, memory_limit=memory_limit, log=log,
+                               reduced_order=args.reduced_order)
     elif args.mode == "passive":
         result = design_passive(model, args.gamma1)
     else:
         result = design_hybrid(model, args.gamma1, p_given, solver=args.solver, max_iter=args.max_iter,
                                accelerate=not args.no_accelerate, progress=progress, memory_limit=memory_limit,
-                               log=log, gain_threshold=args.gain_threshold)
+                               log=log, gain_threshold=args.gain_threshold, reduced_order=args.reduced_order)
     summary = summary_dict(result)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ from .iteration import Candidate, eta_seconds, gain_note, hybrid_gain, projected
 from .norms import h2_norm_squared, hinf_norm, hinf_norm_sweep, is_stable
 from .redesign import RedesignError, solve_step_b
 from .scaling import scaled_plant, scaling_for
-from .sizing import SdpSize, check_fits, default_memory_limit, format_bytes, step_a_size_of
+from .sizing import SdpSize, analysis_size, check_fits, default_memory_limit, format_bytes, step_a_size_of
 from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a, solver_options
 
 MODES = ("active", "passive", "hybrid", "sweep")
@@ -138,7 +138,7 @@ def min_reachable_gamma1(plant: DescriptorPlant, p: np.ndarray, solver: str = "C
     Xm = cp.bmat([[Y, np.eye(n)], [np.eye(n), X]])
     prob = cp.Problem(cp.Minimize(t), [0.5 * (L + L.T) << -STRICT_MARGIN * np.eye(2 * n + nw + nz),
                                        0.5 * (Xm + Xm.T) >> STRICT_MARGIN * np.eye(2 * n)])
-    prob.solve(solver=solver, **solver_options(solver))
+    prob.solve(solver=solver, **solver_options(solver, step_a_size_of(sp).kkt_dim))
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise SynthesisError(f"min gamma1: solver {solver} returned status '{prob.status}'")
     return float(np.sqrt(max(t.value, 0.0)))
@@ -161,18 +161,19 @@ def _step_a_or_explain(plant: DescriptorPlant, p: np.ndarray, gamma1: float, sol
 
 def design_active(model: BuildingModel, gamma1: float, p: np.ndarray | None = None,
                   solver: str = "CLARABEL", *, memory_limit: float | None = None,
-                  log: LogFn | None = None) -> DesignResult:
-    """Step A at fixed ``p`` (default: the bare structure ``p = 0`` clipped into the box)."""
+                  log: LogFn | None = None, reduced_order: int | None = None) -> DesignResult:
+    """Step A at fixed ``p`` (default: the bare structure ``p = 0`` clipped into the box); ``reduced_order = r``:
+    synthesis on ``r`` modes, checked and certified on the full model (:mod:`hybrid_design.reduction`)."""
     t0 = time.perf_counter()
     plant = build_plant(model)
     p = _default_p(model) if p is None else np.asarray(p, dtype=float)
     check_p_in_box(model, p)
-    size = _size_check(plant, p, memory_limit, log)
-    a = _step_a_or_explain(plant, p, gamma1, solver)
+    size = _size_check(plant, p, memory_limit, log, model=model, reduced_order=reduced_order)
+    a = _step_a_fn(plant, model, gamma1, solver, reduced_order)(p, True)
     v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "active design")
     hist = [_hist_entry(0, p, a.h2_bound_sq, None, v, model, time.perf_counter() - t0, 1.0, True)]
     return DesignResult(model, "active", gamma1, p, a.controller, a.h2_bound_sq, v, 1, True,
-                        time.perf_counter() - t0, hist, {"sdp_size": size.as_dict()})
+                        time.perf_counter() - t0, hist, {"sdp_size": size.as_dict(), "reduced_order": reduced_order})
 
 
 def _default_p(model: BuildingModel) -> np.ndarray:
@@ -192,20 +193,50 @@ LogFn = Callable[[str], None]
 
 
 def _size_check(plant: DescriptorPlant, p: np.ndarray, memory_limit: float | None, log: LogFn | None,
-                what: str = "Step A SDP") -> SdpSize:
-    """Estimate the Step A SDP before building it; refuse it over the memory limit, else say the estimate."""
+                what: str = "Step A SDP", model: BuildingModel | None = None,
+                reduced_order: int | None = None) -> SdpSize:
+    """Estimate the SDPs before building them; refuse over the memory limit, else say the estimates.  Returns the
+    largest one."""
     limit = default_memory_limit() if memory_limit is None else memory_limit
-    size = check_fits(step_a_size_of(standard_plant(plant, p), what), memory_limit)
-    if log:
-        log(f"{size.describe()} (limit {format_bytes(limit)})")
-    return size
+    sp = standard_plant(plant, p)
+    if reduced_order is None:
+        sizes = [step_a_size_of(sp, what)]
+    else:
+        from .reduction import modal_plant
+
+        sp_r = standard_plant(modal_plant(plant, model, p, reduced_order), p)
+        h, t = sp.hinf, sp.h2
+        shared = t.Bw.shape == h.Bw.shape and np.array_equal(t.Bw, h.Bw)
+        sizes = [step_a_size_of(sp_r, f"{what} on {reduced_order} modes"),
+                 analysis_size(sp.A.shape[0] + 2 * reduced_order, h.Bw.shape[1], h.Cz.shape[0], t.Cz.shape[0],
+                               None if shared else t.Bw.shape[1], "full-model analysis SDP")]
+    for size in sizes:
+        check_fits(size, memory_limit)
+        if log:
+            log(f"{size.describe()} (limit {format_bytes(limit)})")
+    return max(sizes, key=lambda z: z.memory_bytes)
+
+
+def _step_a_fn(plant: DescriptorPlant, model: BuildingModel, gamma1: float, solver: str,
+               reduced_order: int | None) -> Callable[[np.ndarray, bool], Any]:
+    """Step A at ``p`` (``explain``: name the smallest reachable gamma1 on failure), full or reduced order."""
+    def step_a(p: np.ndarray, explain: bool) -> Any:  # noqa: ANN401
+        if reduced_order is not None:
+            from .reduction import solve_step_a_reduced
+
+            return solve_step_a_reduced(plant, model, p, gamma1, reduced_order, solver)
+        if explain:
+            return _step_a_or_explain(plant, p, gamma1, solver)
+        return solve_step_a(standard_plant(plant, p), gamma1, solver=solver)
+    return step_a
 
 
 def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = None, *,
                   solver: str = "CLARABEL", max_iter: int = 200, accelerate: bool = True,
                   rtol: float = 1e-4, window: int = 4, max_scale: float = 4096.0,
                   progress: ProgressFn | None = None, memory_limit: float | None = None,
-                  log: LogFn | None = None, gain_threshold: float = 0.01) -> DesignResult:
+                  log: LogFn | None = None, gain_threshold: float = 0.01,
+                  reduced_order: int | None = None) -> DesignResult:
     """The hybrid iteration (method.md section 6), accelerated, with a bound that never rises.
 
     Each iteration solves the Step B QP from the current design ``(p^k, K^k, P^k)``, which gives a direction
@@ -219,6 +250,9 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     ``window`` iterations is below ``rtol`` and the next step changes ``p`` by less than ``rtol`` of the box width;
     or (``gain_threshold > 0``) the projected total gain against the start stays below ``gain_threshold``
     (``stop_reason: no_gain``); or Step A cannot beat the Step B design (``solver_accuracy``); or ``max_iter``.
+
+    ``reduced_order = r``: every Step A is the reduced-order synthesis of :mod:`hybrid_design.reduction` (``r``
+    modes), certified on the full model; Step B and the verification run on the full model as always.
     """
     t_start = time.perf_counter()
     plant = build_plant(model)
@@ -226,10 +260,11 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     width = np.where(hi > lo, hi - lo, 1.0)
     p = _default_p(model) if p0 is None else np.asarray(p0, dtype=float)
     check_p_in_box(model, p)
-    size = _size_check(plant, p, memory_limit, log)
+    size = _size_check(plant, p, memory_limit, log, model=model, reduced_order=reduced_order)
+    step_a = _step_a_fn(plant, model, gamma1, solver, reduced_order)
     say = log or (lambda _m: None)
     t_it = time.perf_counter()
-    a = _step_a_or_explain(plant, p, gamma1, solver)
+    a = step_a(p, True)
     v = _checked(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "hybrid design at the start p")
     cur = Candidate(p, a.controller, a.P, a.h2_bound_sq, v, "step_a")
     start_bound, start_energy = cur.bound, v.energy_true
@@ -298,7 +333,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
         if accelerate and scale > 1.0:
             p_try = np.clip(cur.p + scale * b.dp, lo, hi)
             try:
-                a_try = solve_step_a(standard_plant(plant, p_try), gamma1, solver=solver)
+                a_try = step_a(p_try, False)
                 n_sdp += 1
                 c_try = candidate(p_try, a_try.controller, a_try.P, a_try.h2_bound_sq, "step_a")
                 if not c_try.verification.ok:
@@ -320,7 +355,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
             p_new = np.clip(cur.p + b.dp, lo, hi)
             c_b = candidate(p_new, b.controller, cur.P, b.h2_bound_sq, "step_b")
             try:
-                a_new = _step_a_or_explain(plant, p_new, gamma1, solver)
+                a_new = step_a(p_new, True)
                 n_sdp += 1
                 c_a = candidate(p_new, a_new.controller, a_new.P, a_new.h2_bound_sq, "step_a")
             except SynthesisError as exc:
@@ -379,7 +414,8 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
         notes.append(gain_note(gain))
     n_acc = sum(1 for e in history if e.get("accepted"))
     extra: dict[str, Any] = {"hybrid_gain": gain, "stop_reason": stop_reason, "sdp_solves": n_sdp,
-                             "sdp_size": size.as_dict(), "rejected_steps": len(history) - n_acc}
+                             "sdp_size": size.as_dict(), "rejected_steps": len(history) - n_acc,
+                             "reduced_order": reduced_order}
     if notes:
         extra["notes"] = notes
     return DesignResult(model, "hybrid", gamma1, cur.p, cur.controller, cur.bound, v, n_acc, converged,

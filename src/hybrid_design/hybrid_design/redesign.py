@@ -29,7 +29,8 @@ class StepBResult:
 
 
 def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> dict[str, object]:
-    """``U_i, V_i, N_i, W_i, W0`` of method.md section 5 at ``p`` for controller ``K`` (cases A5 and A6)."""
+    """``U_i, V_i, N_i, W_i, W0`` of method.md section 5 at ``p`` for controller ``K`` (cases A5 and A6); each
+    ``N_i`` is returned flattened (its two blocks' entries in one vector)."""
     Ek = plant.E(p)
     Ak = plant.A(p)
     B2, M1 = plant.B2, plant.M1
@@ -46,11 +47,13 @@ def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> dic
     for Ei, Ai in zip(plant.E_i, plant.A_i):
         Ui = Ei @ Ek_inv_B2Cc
         Vi = Ei @ Ek_inv_Acl - Ai
+        # N_i holds both conditions (of shapes n x nc and n x n: the controller order nc may differ from n, e.g.
+        # a reduced-order controller), flattened into one vector
         if a5:
-            Ni = np.vstack([(In - PB) @ Ui, PB @ Vi @ PM - Vi])
+            Ni = np.concatenate([((In - PB) @ Ui).ravel(), (PB @ Vi @ PM - Vi).ravel()])
             Wi = np.hstack([D22 @ B2p @ Vi @ PM, D22 @ B2p @ Ui])
         else:
-            Ni = np.vstack([(In - PB) @ Ui, Vi])
+            Ni = np.concatenate([((In - PB) @ Ui).ravel(), Vi.ravel()])
             Wi = np.hstack([np.zeros_like(C2), D22 @ B2p @ Ui])
         U.append(Ui)
         V.append(Vi)

@@ -17,9 +17,11 @@ calibrated on this machine against the measured peak RSS of Clarabel 0.11 on the
     8        3025   125 MB     138 MiB
     10       4691   290 MB     310 MiB
 
-The time of one solve is modelled as ``7e-12 s * K^3`` per interior-point iteration, ~50 iterations (5 stories:
-1.0 s measured, 10 stories: 33 s measured, single-threaded factorisation).  A 40-floor Step A has
-``K = 73361``: ~70 GiB, refused up front instead of running the machine out of memory.
+The time of one solve is modelled as ``7e-12 s * K^3`` per interior-point iteration and ~25 iterations (with the
+scaled data of :mod:`hybrid_design.scaling` Clarabel takes 21-24 iterations; unscaled 55; 10 stories: 16 s
+measured with the ``faer`` factorisation on a loaded 2-core machine).  It is a rough guide for the progress
+output; the memory figure is the one that refuses.  A 40-floor Step A has ``K = 73361``: ~70 GiB, refused up
+front instead of running the machine out of memory.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from hybrid_common.model import ModelError
 MEMORY_FIXED_BYTES = 16 * 2**20
 MEMORY_PER_KKT_ENTRY = 1.75 * 8.0
 TIME_PER_K3_ITERATION_S = 7e-12
-TYPICAL_IPM_ITERATIONS = 50
+TYPICAL_IPM_ITERATIONS = 25
 DEFAULT_MEMORY_FRACTION = 0.5  # default limit: this fraction of MemAvailable
 
 

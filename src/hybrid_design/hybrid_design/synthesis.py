@@ -18,6 +18,7 @@ import numpy as np
 from hybrid_common.plant import Controller, StandardPlant, closed_loop
 
 from .scaling import scaled_plant, scaling_for
+from .sizing import step_a_size_of
 
 STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (method.md section 4)
 
@@ -39,10 +40,14 @@ class StepAResult:
     solve_s: float
 
 
-def solver_options(solver: str) -> dict[str, object]:
-    """Solver settings: Clarabel factors its KKT system with the supernodal ``faer`` method when this build has it
-    (measured 2.9x faster than the default ``qdldl`` on the 8-story Step A, same iterates)."""
-    if solver.upper() == "CLARABEL" and _clarabel_has_faer():
+FAER_MIN_KKT = 2500  # KKT dimension from which faer beats qdldl here
+
+
+def solver_options(solver: str, kkt_dim: int = 0) -> dict[str, object]:
+    """Solver settings: for large KKT systems Clarabel factors with the supernodal ``faer`` method when this build
+    has it (measured 2.9x faster than the default ``qdldl`` on the 8-story Step A, KKT 3025, same iterates; 5x
+    slower on a 5-story analysis SDP, KKT ~500, hence the threshold)."""
+    if solver.upper() == "CLARABEL" and kkt_dim >= FAER_MIN_KKT and _clarabel_has_faer():
         return {"direct_solve_method": "faer"}
     return {}
 
@@ -72,7 +77,8 @@ def _sym(M: cp.Expression) -> cp.Expression:
 
 
 def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
-                 margin: float = STRICT_MARGIN, verbose: bool = False, scale: bool = True) -> StepAResult:
+                 margin: float = STRICT_MARGIN, verbose: bool = False, scale: bool = True,
+                 strictly_proper: bool = False) -> StepAResult:
     """``min_K`` H2 bound subject to ``||T1||inf < gamma1`` at fixed ``p`` (one SDP) and controller recovery.
 
     With ``scale`` the SDP is solved for the diagonally scaled plant of :mod:`hybrid_design.scaling` (forces in
@@ -98,7 +104,7 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     Ah = cp.Variable((n, n))
     Bh = cp.Variable((n, ny))
     Ch = cp.Variable((m, n))
-    direct = sp.case == "A5"
+    direct = sp.case == "A5" and not strictly_proper
     Dh = cp.Variable((m, ny)) if direct else np.zeros((m, ny))
     nz2 = t.Cz.shape[0]
     Z = cp.Variable((nz2, nz2), symmetric=True)
@@ -140,7 +146,7 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     prob = cp.Problem(cp.Minimize(cp.trace(Z)), cons)
     t0 = time.perf_counter()
     try:
-        prob.solve(solver=solver, verbose=verbose, **solver_options(solver))
+        prob.solve(solver=solver, verbose=verbose, **solver_options(solver, step_a_size_of(sp).kkt_dim))
     except cp.SolverError as exc:
         raise SynthesisError(f"Step A: solver {solver} failed: {exc}") from None
     solve_s = time.perf_counter() - t0

@@ -1,0 +1,103 @@
+"""Benchmark: the design engine on generated 5-, 10-, 15- and 20-story SI buildings (issue 10).
+
+Buildings from :func:`hybrid_design.buildings.si_building` (issue 10's description: masses 2.2-3.2e5 kg, story
+stiffness 4.0-1.6e8 N/m, 2 % damping, a stiffness and a damper device on every story, all displacements and every
+other velocity measured, z1 = drifts (x100) and accelerations, control weight 1e-6); ``gamma1`` = 0.6 x the bare
+building's ``||T1||inf`` unless given.  Each (size, mode) runs in its own process; printed per run: the order of
+the synthesis (full, or ``r`` modes), SDP solves, time per SDP (wall / solves), iterations, wall time, peak
+resident memory of the process (VmHWM) and the engine's own estimate, the bound, the true energy and
+``||T1||inf`` on the full model.
+
+Run: ``.venv/bin/python benchmarks/bench_design_scaling.py --sizes 5 10 --modes active hybrid``
+(``--reduced-order auto`` = full order up to 10 stories, 6 modes above; ``--reduced-order 0`` = always full).
+Targets (issue 10, 2 shared cores): 10 stories hybrid < 60 s, 20 stories active < 5 min.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+
+
+def _hwm_bytes() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) * 1024.0
+    return float("nan")
+
+
+def one(stories: int, mode: str, order: int, gamma1: float | None) -> dict:
+    """One design in this process; returns the measured figures."""
+    import numpy as np
+    from hybrid_common.model import model_from_dict
+    from hybrid_common.plant import build_plant
+    from hybrid_design.buildings import si_building
+    from hybrid_design.engine import design_active, design_hybrid, passive_hinf
+
+    model = model_from_dict(si_building(stories))
+    if gamma1 is None:
+        gamma1 = float(f"{0.6 * passive_hinf(build_plant(model), np.zeros(len(model.devices))):.4g}")
+    red = order if order > 0 else None
+    t0 = time.perf_counter()
+    if mode == "active":
+        r = design_active(model, gamma1, reduced_order=red)
+        solves = 1 if red is None else 2
+    else:
+        r = design_hybrid(model, gamma1, reduced_order=red)
+        solves = int(r.extra["sdp_solves"]) * (1 if red is None else 2)
+    wall = time.perf_counter() - t0
+    v = r.verification
+    out = {"stories": stories, "mode": mode, "order": "full" if red is None else f"{red} modes", "gamma1": gamma1,
+           "sdp_solves": solves, "s_per_sdp": wall / solves, "iterations": r.iterations, "wall_s": wall,
+           "peak_rss_mib": _hwm_bytes() / 2**20, "estimate_mib": r.extra["sdp_size"]["memory_bytes"] / 2**20,
+           "energy_bound": r.energy_bound, "energy_true": v.energy_true, "hinf_true": v.hinf_true}
+    if mode == "hybrid":
+        g = r.extra["hybrid_gain"]
+        out.update(stop_reason=r.extra["stop_reason"], bound_reduction=g["bound_reduction"],
+                   energy_reduction=g["energy_reduction"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 15, 20])
+    ap.add_argument("--modes", nargs="+", choices=("active", "hybrid"), default=["active", "hybrid"])
+    ap.add_argument("--reduced-order", default="auto", help="'auto', 0 (full order) or a number of modes")
+    ap.add_argument("--gamma1", type=float, default=None, help="default: 0.6 x the bare ||T1||inf")
+    ap.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
+    ap.add_argument("--one", nargs=4, metavar=("STORIES", "MODE", "ORDER", "GAMMA1"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:
+        s, mode, order, g = args.one
+        print(json.dumps(one(int(s), mode, int(order), None if g == "none" else float(g))))
+        return
+    print(f"{'stories':>7} {'mode':>6} {'order':>8} {'gamma1':>7} {'SDPs':>5} {'s/SDP':>7} {'iter':>5} "
+          f"{'wall s':>8} {'peak MiB':>9} {'est MiB':>8} {'bound':>11} {'energy':>11} {'hinf':>7}  gain/stop")
+    for n in args.sizes:
+        order = (0 if n <= 10 else min(6, n)) if args.reduced_order == "auto" else int(args.reduced_order)
+        for mode in args.modes:
+            cmd = [sys.executable, __file__, "--one", str(n), mode, str(order),
+                   "none" if args.gamma1 is None else str(args.gamma1)]
+            try:
+                p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+            except subprocess.TimeoutExpired:
+                print(f"{n:>7} {mode:>6}  timed out after {args.timeout:.0f} s", flush=True)
+                continue
+            if p.returncode != 0:
+                print(f"{n:>7} {mode:>6}  failed (exit {p.returncode}): {p.stderr.strip().splitlines()[-1:]}",
+                      flush=True)
+                continue
+            r = json.loads(p.stdout.strip().splitlines()[-1])
+            tail = (f"  bound -{100 * r['bound_reduction']:.1f} %, energy -{100 * r['energy_reduction']:.1f} %, "
+                    f"{r['stop_reason']}" if mode == "hybrid" else "")
+            print(f"{n:>7} {mode:>6} {r['order']:>8} {r['gamma1']:>7.4g} {r['sdp_solves']:>5} {r['s_per_sdp']:>7.2f} "
+                  f"{r['iterations']:>5} {r['wall_s']:>8.1f} {r['peak_rss_mib']:>9.0f} {r['estimate_mib']:>8.0f} "
+                  f"{r['energy_bound']:>11.5g} {r['energy_true']:>11.5g} {r['hinf_true']:>7.4g}{tail}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
