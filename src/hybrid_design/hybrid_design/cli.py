@@ -162,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
     elif not args.quiet:
         print(f"{model.name} {result.mode} gamma1={result.gamma1:g}: energy bound {summary['energy_bound']:.6g}, "
               f"true energy {summary['energy_true']:.6g}, ||T1||inf {summary['hinf_true']:.6g}, "
-              f"{summary['iterations']} iterations, {summary['wall_s']:.1f} s", file=sys.stderr)
+              f"{summary['iterations']} iterations, {summary['wall_s']:.1f} s"
+              + (f", stop: {summary['stop_reason']}" if "stop_reason" in summary else ""), file=sys.stderr)
     for note in summary.get("notes", []):
         print(f"hybrid-design: note: {note}", file=sys.stderr)
     if result.mode == "passive" and summary.get("control_required"):

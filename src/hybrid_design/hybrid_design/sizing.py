@@ -17,6 +17,11 @@ calibrated on this machine against the measured peak RSS of Clarabel 0.11 on the
     8        3025   125 MB     138 MiB
     10       4691   290 MB     310 MiB
 
+The fixed-controller analysis SDP of :mod:`hybrid_design.reduction` (one LMI in the closed-loop ``P``, every
+entry of which enters every LMI entry) needs more per KKT entry; modelled with 4.0 instead of 1.75, calibrated
+on the same buildings (measured 79 MiB at K = 1631, 201 MiB at K = 2711 with faer, ~440 MiB at K = 3604; model
+97, 240, 412 MiB).
+
 The time of one solve is modelled as ``7e-12 s * K^3`` per interior-point iteration and ~25 iterations (with the
 scaled data of :mod:`hybrid_design.scaling` Clarabel takes 21-24 iterations; unscaled 55; 10 stories: 16 s
 measured with the ``faer`` factorisation on a loaded 2-core machine).  It is a rough guide for the progress
@@ -34,6 +39,7 @@ from hybrid_common.model import ModelError
 
 MEMORY_FIXED_BYTES = 16 * 2**20
 MEMORY_PER_KKT_ENTRY = 1.75 * 8.0
+MEMORY_PER_KKT_ENTRY_ANALYSIS = 4.0 * 8.0  # the analysis LMI couples every entry of P: a denser KKT system
 TIME_PER_K3_ITERATION_S = 7e-12
 TYPICAL_IPM_ITERATIONS = 25
 DEFAULT_MEMORY_FRACTION = 0.5  # default limit: this fraction of MemAvailable
@@ -54,6 +60,7 @@ class SdpSize:
     what: str
     n_vars: int  # scalar decision variables
     lmi_dims: tuple[int, ...]  # side of each LMI (PSD cone)
+    bytes_per_kkt_entry: float = MEMORY_PER_KKT_ENTRY
 
     @property
     def cone_entries(self) -> int:
@@ -65,7 +72,7 @@ class SdpSize:
 
     @property
     def memory_bytes(self) -> float:
-        return MEMORY_FIXED_BYTES + MEMORY_PER_KKT_ENTRY * float(self.kkt_dim) ** 2
+        return MEMORY_FIXED_BYTES + self.bytes_per_kkt_entry * float(self.kkt_dim) ** 2
 
     @property
     def time_s(self) -> float:
@@ -112,7 +119,7 @@ def analysis_size(n_cl: int, nw1: int, nz1: int, nz2: int, nw2_extra: int | None
     dims = [n_cl + nw1 + nz1]
     if nw2_extra is not None:
         dims.append(n_cl + nw2_extra)
-    return SdpSize(what, n_cl * (n_cl + 1) // 2, tuple(dims))
+    return SdpSize(what, n_cl * (n_cl + 1) // 2, tuple(dims), MEMORY_PER_KKT_ENTRY_ANALYSIS)
 
 
 def available_memory_bytes() -> float:
