@@ -12,20 +12,24 @@ Run: ``.venv/bin/python benchmarks/bench_design_scaling.py --sizes 5 10 --modes 
 (``--reduced-order auto`` = full order up to 10 stories, 6 modes above; ``--reduced-order 0`` = always full).
 Targets (issue 10, 2 shared cores): 10 stories hybrid < 60 s, 20 stories active < 5 min.
 
-Measured 2026-12-16 on this 2-core machine under a load average of 7-13 (other sessions running), one run each:
+Measured 2026-12-16 on this 2-core machine (load average 2-4 from other sessions), after the Riccati certificate of
+:mod:`hybrid_design.reduction` replaced the full-model analysis SDP:
 
     stories mode   order    gamma1 SDPs s/SDP iter  wall s peak MiB est MiB  bound     energy    hinf
-    5       active full     33.01  1    0.79  1     0.8    165      36       0.026053  0.015688  32.3
-    5       hybrid full     33.01  15   0.67  14    10.1   168      36       6.59e-10  3.96e-11  32.08
-    10      active full     49.76  1    16    1     16     ~430     310      0.026189  0.015761  48.94
-    10      active 4 modes  49.76  2    3.83  1     7.7    239      52       0.026666  0.01608   48.69
-    10      hybrid 4 modes  49.76  36   3.29  17    118.4  243      52       4.19e-09  3.66e-11  49.7
-    15      active 6 modes  68.24  2    27.8  1     55.6   577      189      0.027772  0.016753  66.77
-    15      hybrid 6 modes  68.24  timed out after 1500 s (the full-model analysis SDP, ~28 s, per candidate)
-    20      active 6 modes  88.35  2    31.9  1     63.8   1223     1025     0.02722   0.016427  86.45
+    5       active full     33.01  1    0.45  1     0.4    165      36       0.026053  0.015688  32.3
+    5       hybrid full     33.01  15   0.48  14    7.2    165      36       6.59e-10  3.96e-11  32.08
+    10      active 4 modes  49.76  2    0.26  1     0.5    171      50       0.026666  0.01608   48.69
+    10      hybrid 4 modes  49.76  20   0.38  10    7.6    174      50       1.92e-11  1.17e-11  48.61
+    15      active 6 modes  68.24  2    1.13  1     2.3    252      183      0.027772  0.016753  66.77
+    15      hybrid 6 modes  68.24  32   1.40  15    44.7   261      183      1.46e-11  1.06e-11  64.51
+    20      active 6 modes  88.35  2    3.51  1     7.0    324      329      0.02722   0.016427  86.45
+    20      hybrid 6 modes  88.35  26   3.53  13    91.7   323      329      1.84e-11  1.27e-11  82.02
 
-(the full-order 10-story hybrid: 700 s, 19 iterations, 40 SDPs; "est" is the largest SDP's estimate, the peak
-includes the ~135 MiB of the interpreter and libraries)
+Full order at 10 stories (load average ~10): active 16 s (one SDP, 22 interior-point iterations), hybrid 700 s
+(19 iterations, 40 SDPs).  With the earlier analysis SDP (before the Riccati certificate, load 7-13): 15 stories
+active 55.6 s, hybrid timed out at 1500 s; 20 stories active 63.8 s.  "SDPs" counts Step A solves and
+certificates; "est" is the largest SDP's estimate, the peak includes the ~135 MiB of the interpreter and
+libraries.  At gamma1 = 0.6 x the bare norm these buildings reach an (almost) passive design.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from hybrid_common.model import load_model, model_from_dict
 from hybrid_common.plant import build_plant, closed_loop, standard_plant
 from hybrid_design.buildings import si_building
 from hybrid_design.engine import design_active
-from hybrid_design.reduction import analysis_bound, modal_plant
+from hybrid_design.reduction import analysis_bound, modal_plant, riccati_bound
 from hybrid_design.scaling import scaling_for
 from independent import peak_gain, shear_building_loop
 
@@ -62,9 +62,17 @@ def test_analysis_bound_no_worse_than_the_synthesis_certificate():
     lu = load_model("lu-skelton-5story")
     sp = standard_plant(build_plant(lu), np.zeros(10))
     a = solve_step_a(sp, 10.0)
-    P, bound = analysis_bound(closed_loop(sp, a.controller), 10.0)
+    cl = closed_loop(sp, a.controller)
+    P, bound = analysis_bound(cl, 10.0)
     assert bound <= a.h2_bound_sq * (1 + 1e-5)
     assert np.linalg.eigvalsh(P).min() > 0
+    # the Riccati certificate is the minimal one: no larger than the SDP's, and it satisfies the LMI of method.md
+    # section 3 (checked here with numpy, -gamma1^2 I form)
+    Pr, bound_r = riccati_bound(cl, 10.0)
+    assert bound_r <= bound * (1 + 1e-6) and bound_r == pytest.approx(bound, rel=1e-4)
+    B, C, D = cl.hinf
+    L = np.block([[cl.A @ Pr + Pr @ cl.A.T, B, Pr @ C.T], [B.T, -np.eye(1), D.T], [C @ Pr, D, -100.0 * np.eye(9)]])
+    assert np.linalg.eigvalsh(0.5 * (L + L.T)).max() < 0
 
 
 def test_scaling_is_identity_on_the_paper_building_and_not_on_si():

@@ -207,9 +207,13 @@ def _size_check(plant: DescriptorPlant, p: np.ndarray, memory_limit: float | Non
         sp_r = standard_plant(modal_plant(plant, model, p, reduced_order), p)
         h, t = sp.hinf, sp.h2
         shared = t.Bw.shape == h.Bw.shape and np.array_equal(t.Bw, h.Bw)
-        sizes = [step_a_size_of(sp_r, f"{what} on {reduced_order} modes"),
-                 analysis_size(sp.A.shape[0] + 2 * reduced_order, h.Bw.shape[1], h.Cz.shape[0], t.Cz.shape[0],
-                               None if shared else t.Bw.shape[1], "full-model analysis SDP")]
+        sizes = [step_a_size_of(sp_r, f"{what} on {reduced_order} modes")]
+        if shared:
+            if log:
+                log("full-model certificate: stabilising solution of a Riccati equation (no SDP)")
+        else:
+            sizes.append(analysis_size(sp.A.shape[0] + 2 * reduced_order, h.Bw.shape[1], h.Cz.shape[0],
+                                       t.Cz.shape[0], t.Bw.shape[1], "full-model analysis SDP"))
     for size in sizes:
         check_fits(size, memory_limit)
         if log:

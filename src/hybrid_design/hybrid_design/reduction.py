@@ -13,9 +13,11 @@ the full model.  Here:
 2. **Step A** on the modal model gives a controller of order ``2 r`` with the same inputs and outputs.
 3. **Full-model check**: the closed loop with the full plant must be stable with true ``||T1||inf <= gamma1``;
    if not, Step A is repeated at ``gamma1 * (gamma1 / ||T1||inf) * 0.995`` (at most 3 times).
-4. **Certified bound on the full model** (:func:`analysis_bound`): the fixed-controller analysis SDP
-   ``min trace(Ccl2 P Ccl2')`` subject to the H-inf LMI of method.md section 3 (normalised by ``1/gamma1`` as in
-   Step A) on the full closed loop.  Its ``P`` is what Step B needs, so the
+4. **Certified bound on the full model**: the smallest ``trace(Ccl2 P Ccl2')`` over the ``P`` satisfying the
+   H-inf LMI of method.md section 3 on the full closed loop.  When both channels share their input (no ground
+   filter) that ``P`` is the stabilising solution of the LMI's Riccati equation (:func:`riccati_bound`,
+   milliseconds, checked on the LMI); otherwise, or if that check fails, the analysis SDP
+   (:func:`analysis_bound`, normalised by ``1/gamma1`` as in Step A).  Its ``P`` is what Step B needs, so the
    hybrid iteration runs unchanged on the full plant.
 """
 
@@ -59,6 +61,41 @@ def modal_plant(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, r: 
         E0, Wt @ plant.A0 @ V, tuple(Wt @ Ei @ V for Ei in plant.E_i), tuple(Wt @ Ai @ V for Ai in plant.A_i),
         B1, Wt @ plant.B2, plant.G1 @ V, plant.G2 @ V, plant.Gw, plant.C2 @ V, plant.D22, plant.M1 @ V,
         plant.M2 @ V, plant.Dv, h2_input, 2 * r)
+
+
+def riccati_bound(cl: ClosedLoop, gamma1: float, margin: float = STRICT_MARGIN) -> tuple[np.ndarray, float]:
+    """:func:`analysis_bound` without an SDP, for the shared-input case: the smallest ``P`` satisfying the H-inf
+    LMI of method.md section 3 is the stabilising solution of its Riccati equation.
+
+    With ``R = I - D'D/g^2 > 0`` the LMI is (Schur complement) ``F P + P F' + P G P + H < 0``,
+    ``F = A + B R^-1 D' C / g^2``, ``G = C' (I/g^2 + D R^-1 D'/g^4) C``, ``H = B R^-1 B'``.  ``H + margin * I`` in
+    place of ``H`` gives a strictly feasible ``P`` (the LMI equals ``-margin I`` in its Schur form), from the stable
+    invariant subspace of ``[[F', G], [-(H + margin I), -F]]``.  The result is checked on the LMI itself (numpy
+    eigenvalues); :class:`SynthesisError` if it fails (the caller falls back to the SDP)."""
+    A = cl.A
+    n = A.shape[0]
+    B, C, D = cl.hinf
+    g2 = float(gamma1) ** 2
+    R = np.eye(B.shape[1]) - D.T @ D / g2
+    if np.linalg.eigvalsh(R).min() <= 0:
+        raise SynthesisError("analysis: the feed-through alone reaches gamma1")
+    Ri = np.linalg.inv(R)
+    F = A + B @ Ri @ D.T @ C / g2
+    G = C.T @ (np.eye(C.shape[0]) / g2 + D @ Ri @ D.T / g2**2) @ C
+    H = B @ Ri @ B.T + margin * np.eye(n)
+    ham = np.block([[F.T, G], [-H, -F]])
+    T, Z, k = sla.schur(ham, output="real", sort="lhp")
+    if k != n:
+        raise SynthesisError("analysis: the Riccati equation has no stabilising solution (||T1||inf >= gamma1?)")
+    P = np.linalg.solve(Z[:n, :n].T, Z[n:, :n].T).T
+    P = 0.5 * (P + P.T)
+    L = np.block([[A @ P + P @ A.T, B, P @ C.T], [B.T, -np.eye(B.shape[1]), D.T],
+                  [C @ P, D, -g2 * np.eye(C.shape[0])]])
+    scale = max(1.0, np.abs(L).max())
+    if np.linalg.eigvalsh(P).min() <= 0 or np.linalg.eigvalsh(0.5 * (L + L.T)).max() > 1e-12 * scale:
+        raise SynthesisError("analysis: the Riccati solution does not satisfy the LMI to working precision")
+    _, C2, _ = cl.h2
+    return P, float(np.trace(C2 @ P @ C2.T))
 
 
 def analysis_bound(cl: ClosedLoop, gamma1: float, solver: str = "CLARABEL",
@@ -114,7 +151,15 @@ def solve_step_a_reduced(plant: DescriptorPlant, model: BuildingModel, p: np.nda
             last = f"true ||T1||inf {h:.6g} on the full model"
             g_r *= (gamma1 / h) * 0.995
             continue
-        P, bound = analysis_bound(cl, gamma1, solver)
+        B1, B2 = cl.hinf[0], cl.h2[0]
+        P = None
+        if B1.shape == B2.shape and np.array_equal(B1, B2):  # shared input: the Riccati certificate, no SDP
+            try:
+                P, bound = riccati_bound(cl, gamma1)
+            except SynthesisError:
+                P = None
+        if P is None:
+            P, bound = analysis_bound(cl, gamma1, solver)
         return StepAResult(a.controller, P, bound, a.sdp_value, solver, a.status, time.perf_counter() - t0)
     raise SynthesisError(f"reduced-order Step A ({r} modes): no controller designed on the modal model meets "
                          f"gamma1 = {gamma1:g} on the full model ({last}); use more modes or the full order")
