@@ -17,6 +17,9 @@ import cvxpy as cp
 import numpy as np
 from hybrid_common.plant import Controller, StandardPlant, closed_loop
 
+from .scaling import scaled_plant, scaling_for
+from .sizing import step_a_size_of
+
 STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (method.md section 4)
 
 
@@ -37,19 +40,62 @@ class StepAResult:
     solve_s: float
 
 
+FAER_MIN_KKT = 2500  # KKT dimension from which faer beats qdldl here
+
+
+def solver_options(solver: str, kkt_dim: int = 0) -> dict[str, object]:
+    """Solver settings: for large KKT systems Clarabel factors with the supernodal ``faer`` method when this build
+    has it (measured 2.9x faster than the default ``qdldl`` on the 8-story Step A, KKT 3025, same iterates; 5x
+    slower on a 5-story analysis SDP, KKT ~500, hence the threshold)."""
+    if solver.upper() == "CLARABEL" and kkt_dim >= FAER_MIN_KKT and _clarabel_has_faer():
+        return {"direct_solve_method": "faer"}
+    return {}
+
+
+_FAER: list[bool] = []
+
+
+def _clarabel_has_faer() -> bool:
+    if not _FAER:
+        try:
+            import clarabel
+            import scipy.sparse as sps
+
+            s = clarabel.DefaultSettings()
+            s.direct_solve_method = "faer"
+            s.verbose = False
+            clarabel.DefaultSolver(sps.csc_matrix((1, 1)), np.zeros(1), sps.csc_matrix(np.ones((1, 1))), np.ones(1),
+                                   [clarabel.NonnegativeConeT(1)], s).solve()
+            _FAER.append(True)
+        except Exception:  # noqa: BLE001  (any failure: this build lacks faer)
+            _FAER.append(False)
+    return _FAER[0]
+
+
 def _sym(M: cp.Expression) -> cp.Expression:
     return 0.5 * (M + M.T)
 
 
 def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
-                 margin: float = STRICT_MARGIN, verbose: bool = False) -> StepAResult:
+                 margin: float = STRICT_MARGIN, verbose: bool = False, scale: bool = True,
+                 strictly_proper: bool = False) -> StepAResult:
     """``min_K`` H2 bound subject to ``||T1||inf < gamma1`` at fixed ``p`` (one SDP) and controller recovery.
+
+    With ``scale`` the SDP is solved for the diagonally scaled plant of :mod:`hybrid_design.scaling` (forces in
+    units of ``1/weight``, balanced states, unit-norm measurements) and ``K``, ``P`` are mapped back; the bound is
+    always recomputed in the original units.
 
     Case A5 (``sp.case == 'A5'``) allows a direct term ``Dc``; case A6 forces ``Dc = 0``.  A nonzero
     ``Dyu`` (rate-of-state sensors) is handled by synthesising for ``y - Dyu u`` and correcting ``Ac``.
     """
     if not np.isfinite(gamma1) or gamma1 <= 0:
         raise ValueError(f"gamma1: must be a positive finite number, got {gamma1!r}")
+    sp_orig = sp
+    scaling = scaling_for(sp) if scale else None
+    if scaling is not None and not scaling.identity:
+        sp = scaled_plant(sp, scaling)
+    else:
+        scaling = None
     A, Bu, Cy = sp.A, sp.Bu, sp.Cy
     n, m, ny = A.shape[0], Bu.shape[1], Cy.shape[0]
     h, t = sp.hinf, sp.h2
@@ -58,7 +104,7 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     Ah = cp.Variable((n, n))
     Bh = cp.Variable((n, ny))
     Ch = cp.Variable((m, n))
-    direct = sp.case == "A5"
+    direct = sp.case == "A5" and not strictly_proper
     Dh = cp.Variable((m, ny)) if direct else np.zeros((m, ny))
     nz2 = t.Cz.shape[0]
     Z = cp.Variable((nz2, nz2), symmetric=True)
@@ -100,7 +146,7 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     prob = cp.Problem(cp.Minimize(cp.trace(Z)), cons)
     t0 = time.perf_counter()
     try:
-        prob.solve(solver=solver, verbose=verbose)
+        prob.solve(solver=solver, verbose=verbose, **solver_options(solver, step_a_size_of(sp).kkt_dim))
     except cp.SolverError as exc:
         raise SynthesisError(f"Step A: solver {solver} failed: {exc}") from None
     solve_s = time.perf_counter() - t0
@@ -112,7 +158,9 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
     Xv, Yv = _symv(X.value), _symv(Y.value)
     Dk = Dh.value if direct else np.zeros((m, ny))
     K, P = recover_controller(sp, Xv, Yv, Ah.value, Bh.value, Ch.value, Dk)
-    cl = closed_loop(sp, K)
+    if scaling is not None:  # back to the original units (module scaling)
+        K, P = scaling.controller(K), scaling.lyapunov(P)
+    cl = closed_loop(sp_orig, K)
     _, C2cl, _ = cl.h2
     bound = float(np.trace(C2cl @ P @ C2cl.T))
     return StepAResult(K, P, bound, float(prob.value), solver, str(prob.status), solve_s)
