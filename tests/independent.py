@@ -1,7 +1,7 @@
 """Independent reference computations for the tests: written from the textbook definitions, sharing no code with
 ``hybrid_common.plant`` or ``hybrid_design.norms``.
 
-* :func:`shear_building_loop` builds the closed loop of method.md section 2 from the model's masses, story
+* :func:`shear_building_loop` builds the closed loop of docs/method.md section 2 from the model's masses, story
   stiffness/damping and device list directly (M, D, K matrices by hand, state ``[q; qdot]``).
 * :func:`peak_gain` is the largest singular value of ``C (jwI - A)^-1 B + D`` over a dense grid with fine
   refinement around every pole (``numpy.linalg.solve`` per frequency).
@@ -41,7 +41,7 @@ def building_mdk(model, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa
 
 
 def shear_building_loop(model, p, K=None):  # noqa: ANN001, ANN201
-    """``(Acl, B, C1, D1)`` of ``T1`` (ground-acceleration input ``w`` as method.md: ``M qddot + D qdot + K q
+    """``(Acl, B, C1, D1)`` of ``T1`` (ground-acceleration input ``w`` as docs/method.md: ``M qddot + D qdot + K q
     = u + M 1 w``) for the noise-free case with controller ``K = (Ac, Bc, Cc, Dc)`` (None: ``K = 0``)."""
     n = len(model.masses)
     M, Dm, Km = building_mdk(model, p)

@@ -50,7 +50,7 @@ def test_passive_threshold_is_a_local_minimum_checked_by_sweep(lu):
     pl = build_plant(lu)
     swept = peak_gain(*shear_building_loop(lu, p))  # independent model and frequency sweep
     assert abs(swept - g) <= 1e-3 * g
-    # the paper's gamma1 = 1000 passive design has ||T1||inf ~ 497 (method.md section 7): ours must beat it
+    # the paper's gamma1 = 1000 passive design has ||T1||inf ~ 497 (docs/method.md section 10): ours must beat it
     p_paper = lu.p_from_dict({"story_5.stiffness": 0.0054, "story_4.stiffness": 0.0078, "story_3.stiffness": 0.0096,
                               "story_2.stiffness": 0.0101, "story_1.stiffness": 0.0088, "story_1.damping": 0.12726})
     assert abs(peak_gain(*shear_building_loop(lu, p_paper)) - 497) < 5
@@ -146,7 +146,7 @@ def test_cli_sweep_trade_off_curve(tmp_path):
     assert all(p["hinf_true"] <= p["gamma1"] for p in pts)
     e = [p["energy_true"] for p in pts]
     assert e[0] > e[1] > e[2] and e[2] < 2e-4
-    assert s["gamma1_passive_min"] < 497  # beats the paper's passive design (method.md section 7)
+    assert s["gamma1_passive_min"] < 497  # beats the paper's passive design (docs/method.md section 10)
     assert (tmp_path / "sweep_tradeoff.png").exists()
 
 
@@ -162,14 +162,14 @@ def test_cli_unreachable_gamma1_reports_smallest_value():
 
 @pytest.mark.timeout(300)
 def test_plain_iteration_obeys_the_papers_ordering(lu):
-    """Theorem of method.md section 6 for the plain iteration: gamma_a^{k+1} <= gamma_h^k <= gamma_a^k."""
+    """Theorem of docs/method.md section 6 for the plain iteration: gamma_a^{k+1} <= gamma_h^k <= gamma_a^k."""
     r = design_hybrid(lu, 10.0, accelerate=False, max_iter=3)
     h = [e for e in r.history if e["accepted"]]
     assert len(h) >= 3 and all(e["step_scale"] == 1.0 for e in h)
     for e, nxt in zip(h, h[1:]):
         assert e["energy_bound_redesign"] <= e["energy_bound"] * (1 + 1e-7)
         assert nxt["energy_bound"] <= e["energy_bound_redesign"] * (1 + 1e-5)
-    # method.md: the plain steps are small -- k2 after three steps is far from its final 0.5
+    # docs/method.md: the plain steps are small -- k2 after three steps is far from its final 0.5
     assert 0 < r.p[lu.device_names.index("story_2.stiffness")] < 0.1
 
 

@@ -98,7 +98,7 @@ def test_small_gain_is_said_and_stops_early():
 def test_size_estimate_formula_against_hand_count():
     sp = standard_plant(engine.build_plant(load_model("lu-skelton-5story")), np.zeros(10))
     s = step_a_size_of(sp)
-    # X, Y: 2 * 55, Ah 100, Bh 10x8, Ch 5x10, Dh 5x8, Z 5x5 symmetric (method.md section 4)
+    # X, Y: 2 * 55, Ah 100, Bh 10x8, Ch 5x10, Dh 5x8, Z 5x5 symmetric (docs/method.md section 4)
     assert s.n_vars == 110 + 100 + 80 + 50 + 40 + 15
     assert s.lmi_dims == (2 * 10 + 1 + 9, 2 * 10 + 5)
     with pytest.raises(ProblemTooLargeError, match=r"estimated solver memory .* exceeds the memory limit"):

@@ -77,7 +77,7 @@ def test_shear_building_matrices_against_hand_built_two_story():
     np.testing.assert_allclose(sp.A, A_expected, atol=1e-12)
     np.testing.assert_allclose(sp.Bu[:, 0], [0, 0, 0, 1 / 1.25])
     np.testing.assert_allclose(sp.Cy, [[1, 0, 0, 0], [0, 0, 0, 1]])
-    # drift row: q2 - q1; acceleration row = qddot_1 = row 3 of A, feed-through 1 (method.md reading)
+    # drift row: q2 - q1; acceleration row = qddot_1 = row 3 of A, feed-through 1 (docs/method.md reading)
     np.testing.assert_allclose(sp.hinf.Cz[0], [-1, 1, 0, 0])
     np.testing.assert_allclose(sp.hinf.Cz[1], A_expected[2])
     np.testing.assert_allclose(sp.hinf.Dzw[:, 0], [0, 1])

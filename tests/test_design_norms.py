@@ -48,7 +48,7 @@ def test_h2_norm_matches_frequency_integral():
 
 
 def test_bare_lu_skelton_building_peak():
-    """method.md section 7: bare structure ||T1||inf = 2109.6 at 0.2013 rad/s (damping ratio ~0.003)."""
+    """docs/method.md section 10: bare structure ||T1||inf = 2109.6 at 0.2013 rad/s (damping ratio ~0.003)."""
     m = load_model("lu-skelton-5story")
     sp = standard_plant(build_plant(m), np.zeros(10))
     cl = closed_loop(sp, Controller.zero(5, 8))

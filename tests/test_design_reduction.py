@@ -66,7 +66,7 @@ def test_analysis_bound_no_worse_than_the_synthesis_certificate():
     P, bound = analysis_bound(cl, 10.0)
     assert bound <= a.h2_bound_sq * (1 + 1e-5)
     assert np.linalg.eigvalsh(P).min() > 0
-    # the Riccati certificate is the minimal one: no larger than the SDP's, and it satisfies the LMI of method.md
+    # the Riccati certificate is the minimal one: no larger than the SDP's, and it satisfies the LMI of docs/method.md
     # section 3 (checked here with numpy, -gamma1^2 I form)
     Pr, bound_r = riccati_bound(cl, 10.0)
     assert bound_r <= bound * (1 + 1e-6) and bound_r == pytest.approx(bound, rel=1e-4)

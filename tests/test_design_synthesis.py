@@ -23,16 +23,16 @@ def lu():
 
 def test_active_bound_reproduces_method_md(lu):
     _, _, sp, a = lu
-    assert abs(a.h2_bound_sq - 0.7263) / 0.7263 < 0.01  # method.md: 0.852^2 = 0.7263
+    assert abs(a.h2_bound_sq - 0.7263) / 0.7263 < 0.01  # docs/method.md: 0.852^2 = 0.7263
     cl = closed_loop(sp, a.controller)
     true = h2_norm_squared(cl.A, *cl.h2)
     assert true <= a.h2_bound_sq
-    assert 0.55 < true < 0.65  # method.md: about 0.605 (paper's controller: 0.5694)
+    assert 0.55 < true < 0.65  # docs/method.md: about 0.605 (paper's controller: 0.5694)
     assert hinf_norm(cl.A, *cl.hinf)[0] <= 10.0
 
 
 def test_recovered_controller_satisfies_closed_loop_lmi(lu):
-    """Recovery vs the closed-loop LMI of method.md section 3, evaluated with numpy on (Acl, P)."""
+    """Recovery vs the closed-loop LMI of docs/method.md section 3, evaluated with numpy on (Acl, P)."""
     _, _, sp, a = lu
     cl = closed_loop(sp, a.controller)
     B, C, D = cl.hinf
@@ -50,7 +50,7 @@ def test_recovered_controller_satisfies_closed_loop_lmi(lu):
 
 
 def test_step_a_at_paper_p(lu):
-    """method.md: at the paper's p_opt Step A gives true energy 0.3728, ||T1||inf 9.955."""
+    """docs/method.md: at the paper's p_opt Step A gives true energy 0.3728, ||T1||inf 9.955."""
     _, pl, _, _ = lu
     sp = standard_plant(pl, P_PAPER)
     a = solve_step_a(sp, 10.0)
@@ -64,14 +64,14 @@ def test_step_b_keeps_t1_and_lowers_the_bound(lu):
     m, pl, sp, a = lu
     b = solve_step_b(pl, np.zeros(10), a.controller, a.P, m.p_lower, m.p_upper)
     assert b.h2_bound_sq < a.h2_bound_sq
-    assert np.all(b.dp[5:9] == 0)  # d5..d2: their velocities are not both measured (method.md section 5)
+    assert np.all(b.dp[5:9] == 0)  # d5..d2: their velocities are not both measured (docs/method.md section 5)
     assert np.any(b.dp != 0)
     # closed-loop invariance, with both loops built independently of hybrid_common.plant (tests/independent.py)
     A0, B0, C0, D0 = shear_building_loop(m, np.zeros(10), a.controller)
     A1, B1, C1, D1 = shear_building_loop(m, b.dp, b.controller)
     for X0, X1 in ((A0, A1), (B0, B1), (C0, C1), (D0, D1)):
         np.testing.assert_allclose(X1, X0, atol=1e-9 * max(1.0, np.abs(X0).max()))
-    # so P0 still certifies gamma1 for the new design: the H-inf LMI of method.md section 3 with numpy
+    # so P0 still certifies gamma1 for the new design: the H-inf LMI of docs/method.md section 3 with numpy
     L = np.block([[A1 @ a.P + a.P @ A1.T, B1, a.P @ C1.T], [B1.T, -np.eye(1), D1.T],
                   [C1 @ a.P, D1, -100.0 * np.eye(C1.shape[0])]])
     assert np.linalg.eigvalsh(0.5 * (L + L.T)).max() < 0

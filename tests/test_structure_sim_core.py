@@ -171,7 +171,7 @@ def test_set_p_keeps_state_and_changes_dynamics():
 
 
 def test_lu_skelton_first_mode():
-    """Bare normalised building: first natural frequency 0.2013 rad/s (method.md section 7)."""
+    """Bare normalised building: first natural frequency 0.2013 rad/s (docs/method.md section 10)."""
     model = load_model("lu-skelton-5story")
     A, _, _ = continuous_matrices(model)
     w = np.sort(np.abs(np.linalg.eigvals(A)))

@@ -12,7 +12,7 @@ normalised time unit is one second, see docs/topic_contract.md).
 The continuous design ``K`` is ``xc' = Ac xc + Bc y``, ``u = Cc xc + Dc y``.  The digital controller runs the
 discrete system ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` obtained from ``K`` at the
 sample period ``T`` by zero-order hold (``'zoh'``) or by the Tustin / bilinear transform (``'tustin'``),
-method.md section 8.  The command ``u[k]`` answers sample ``y[k]`` and is held constant until the next one.
+docs/method.md section 9.  The command ``u[k]`` answers sample ``y[k]`` and is held constant until the next one.
 """
 
 from __future__ import annotations

@@ -6,10 +6,10 @@ Conventions (written once, used by every package):
   joins floor 1 to the ground.
 * ``q_i`` is the horizontal displacement of floor ``i`` relative to the ground; the state is
   ``x = [q_1 .. q_N, qdot_1 .. qdot_N]``.
-* The equation of motion is that of method.md section 1:
+* The equation of motion is that of docs/method.md section 1:
   ``E(p) (xdot - B1 w) = A(p) x + B2 u`` with ``E = diag(I, M)`` and ``A = [[0, I], [-K, -D]]``, i.e.
   ``M qddot + D qdot + K q = u + M 1 w``.  Hence the design disturbance ``w`` is the *negative* ground
-  acceleration: ``w = -a_g`` (see :func:`disturbance_from_ground_acceleration`).  Norms do not depend on
+  acceleration: ``w = -a_g``.  Norms do not depend on
   that sign; simulation does.
 * ``u_j`` is the horizontal force on floor ``j`` (positive in the direction of positive ``q``), the
   equivalent floor force of the tendon/brace actuators.
@@ -98,7 +98,7 @@ class PerformanceOutput:
     """One row of ``z1`` (the H-infinity channel).
 
     ``drift``: ``q_i - q_{i-1}`` of story ``location``.  ``acceleration``: floor ``location``;
-    ``reading='relative'`` is ``qddot`` (the reading of method.md section 7 that reproduces the paper,
+    ``reading='relative'`` is ``qddot`` (the reading of docs/method.md section 2 that reproduces the paper,
     ``F2 xdot`` with feed-through ``F2 B1``), ``'absolute'`` is ``qddot + a_g`` (no feed-through).
     """
 
@@ -219,11 +219,6 @@ class BuildingModel:
             out["ground_filter"] = {"type": "kanai_tajimi", "omega_g": g.omega_g, "zeta_g": g.zeta_g,
                                     "intensity": g.intensity}
         return out
-
-
-def disturbance_from_ground_acceleration(ground_acceleration: np.ndarray | float) -> np.ndarray | float:
-    """Design disturbance ``w`` (method.md sign) from the ground acceleration ``a_g``: ``w = -a_g``."""
-    return -np.asarray(ground_acceleration) if np.ndim(ground_acceleration) else -float(ground_acceleration)
 
 
 def check_p_in_box(model: BuildingModel, p: np.ndarray, tol: float = 1e-9) -> None:

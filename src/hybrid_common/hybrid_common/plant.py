@@ -1,4 +1,4 @@
-"""Descriptor plant of method.md section 1-2 and its standard state-space form for synthesis.
+"""Descriptor plant of docs/method.md section 1-2 and its standard state-space form for synthesis.
 
 ``E(p) (xdot - B1 w) = A(p) x + B2 u`` with ``E(p) = E0 + sum p_i E_i``, ``A(p) = A0 + sum p_i A_i``;
 ``z1 = G1 x + G2 xdot + Gw w`` (drifts and accelerations, H-infinity channel), ``z2 = C2 x + D22 u``
@@ -84,7 +84,7 @@ def structural_matrices(model: BuildingModel, p: np.ndarray | None = None) -> tu
 
 
 def build_plant(model: BuildingModel) -> DescriptorPlant:
-    """The descriptor plant of ``model`` (method.md sections 1, 2 and 7)."""
+    """The descriptor plant of ``model`` (docs/method.md sections 1 and 2)."""
     N = model.n_floors
     n = 2 * N
     Z, I = np.zeros((N, N)), np.eye(N)
@@ -212,7 +212,7 @@ class StandardPlant:
 
 
 def standard_plant(plant: DescriptorPlant, p: np.ndarray) -> StandardPlant:
-    """Standard state-space form at ``p``: ``xdot = E^-1 (A x + B2 u) + B1 w`` (method.md section 2).
+    """Standard state-space form at ``p``: ``xdot = E^-1 (A x + B2 u) + B1 w`` (docs/method.md section 2).
 
     In case A6 the sensor noise ``v`` is appended to the disturbance of both channels.
     """

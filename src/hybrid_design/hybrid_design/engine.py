@@ -3,7 +3,7 @@
 * ``active``: Step A at fixed ``p``.
 * ``passive``: ``K = 0``; the smallest ``||T1||inf`` any ``p`` in the box reaches (``gamma1_passive_min``,
   "when is control required") and the least device use that meets ``gamma1``.
-* ``hybrid``: the iteration of method.md section 6 with an accelerated step (see :func:`design_hybrid`).
+* ``hybrid``: the iteration of docs/method.md section 6 with an accelerated step (see :func:`design_hybrid`).
 * ``sweep``: hybrid designs over a range of ``gamma1`` (the trade-off curve), in parallel processes.
 """
 
@@ -241,7 +241,7 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
                   progress: ProgressFn | None = None, memory_limit: float | None = None,
                   log: LogFn | None = None, gain_threshold: float = 0.01,
                   reduced_order: int | None = None) -> DesignResult:
-    """The hybrid iteration (method.md section 6), accelerated, with a bound that never rises.
+    """The hybrid iteration (docs/method.md section 6), accelerated, with a bound that never rises.
 
     Each iteration solves the Step B QP from the current design ``(p^k, K^k, P^k)``, which gives a direction
     ``dp`` and the guaranteed value ``gamma_h^k`` of the plain step.  With ``accelerate`` the step ``p^k + s dp``

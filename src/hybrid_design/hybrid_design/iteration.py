@@ -1,4 +1,4 @@
-"""The hybrid iteration's bookkeeping (method.md section 6): monotone acceptance, stopping, gain, ETA.
+"""The hybrid iteration's bookkeeping (docs/method.md section 6): monotone acceptance, stopping, gain, ETA.
 
 Rules implemented here (issue 10):
 

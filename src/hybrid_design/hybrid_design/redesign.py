@@ -1,4 +1,4 @@
-"""Step B: redesign inside the "system-equivalent" class, a convex QP (method.md section 5).
+"""Step B: redesign inside the "system-equivalent" class, a convex QP (docs/method.md section 5).
 
 Given ``K``, ``P0`` from Step A at ``p^k``, find ``dp`` and ``K~`` such that the closed-loop matrices of
 ``T1`` are exactly unchanged (so ``P0`` still certifies ``gamma1``) and ``trace(C2cl(dp) P0 C2cl(dp)')``
@@ -29,7 +29,7 @@ class StepBResult:
 
 
 def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> dict[str, object]:
-    """``U_i, V_i, N_i, W_i, W0`` of method.md section 5 at ``p`` for controller ``K`` (cases A5 and A6); each
+    """``U_i, V_i, N_i, W_i, W0`` of docs/method.md section 5 at ``p`` for controller ``K`` (cases A5 and A6); each
     ``N_i`` is returned flattened (its two blocks' entries in one vector)."""
     Ek = plant.E(p)
     Ak = plant.A(p)

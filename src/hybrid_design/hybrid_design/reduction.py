@@ -14,7 +14,7 @@ the full model.  Here:
 3. **Full-model check**: the closed loop with the full plant must be stable with true ``||T1||inf <= gamma1``;
    if not, Step A is repeated at ``gamma1 * (gamma1 / ||T1||inf) * 0.995`` (at most 3 times).
 4. **Certified bound on the full model**: the smallest ``trace(Ccl2 P Ccl2')`` over the ``P`` satisfying the
-   H-inf LMI of method.md section 3 on the full closed loop.  When both channels share their input (no ground
+   H-inf LMI of docs/method.md section 3 on the full closed loop.  When both channels share their input (no ground
    filter) that ``P`` is the stabilising solution of the LMI's Riccati equation (:func:`riccati_bound`,
    milliseconds, checked on the LMI); otherwise, or if that check fails, the analysis SDP
    (:func:`analysis_bound`, normalised by ``1/gamma1`` as in Step A).  Its ``P`` is what Step B needs, so the
@@ -65,7 +65,7 @@ def modal_plant(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, r: 
 
 def riccati_bound(cl: ClosedLoop, gamma1: float, margin: float = STRICT_MARGIN) -> tuple[np.ndarray, float]:
     """:func:`analysis_bound` without an SDP, for the shared-input case: the smallest ``P`` satisfying the H-inf
-    LMI of method.md section 3 is the stabilising solution of its Riccati equation.
+    LMI of docs/method.md section 3 is the stabilising solution of its Riccati equation.
 
     With ``R = I - D'D/g^2 > 0`` the LMI is (Schur complement) ``F P + P F' + P G P + H < 0``,
     ``F = A + B R^-1 D' C / g^2``, ``G = C' (I/g^2 + D R^-1 D'/g^4) C``, ``H = B R^-1 B'``.  ``H + margin * I`` in
@@ -101,7 +101,7 @@ def riccati_bound(cl: ClosedLoop, gamma1: float, margin: float = STRICT_MARGIN) 
 def analysis_bound(cl: ClosedLoop, gamma1: float, solver: str = "CLARABEL",
                    margin: float = STRICT_MARGIN) -> tuple[np.ndarray, float]:
     """``(P, trace(Ccl2 P Ccl2'))``: the smallest H2 bound of the closed loop ``cl`` certified by a ``P`` that also
-    certifies ``||T1||inf < gamma1`` (method.md section 3).  Raises :class:`SynthesisError` when infeasible."""
+    certifies ``||T1||inf < gamma1`` (docs/method.md section 3).  Raises :class:`SynthesisError` when infeasible."""
     A = cl.A
     n = A.shape[0]
     B1, C1, D1 = cl.hinf

@@ -90,7 +90,7 @@ class SdpSize:
 
 def step_a_size(n: int, m: int, ny: int, nw1: int, nz1: int, nz2: int, direct: bool,
                 nw2_extra: int | None = None, what: str = "Step A SDP") -> SdpSize:
-    """Size of the Step A SDP of :func:`hybrid_design.synthesis.solve_step_a` (method.md section 4).
+    """Size of the Step A SDP of :func:`hybrid_design.synthesis.solve_step_a` (docs/method.md section 4).
 
     ``n`` plant states, ``m`` inputs, ``ny`` measurements, ``nw1``/``nz1`` H-inf inputs/outputs, ``nz2`` H2
     outputs, ``direct`` (case A5: ``Dh`` is a variable), ``nw2_extra`` the H2 input count when the H2 channel has

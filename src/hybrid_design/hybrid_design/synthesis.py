@@ -1,10 +1,10 @@
-"""Step A: mixed H2/H-infinity output-feedback synthesis by LMIs (method.md section 4).
+"""Step A: mixed H2/H-infinity output-feedback synthesis by LMIs (docs/method.md section 4).
 
 Scherer, Gahinet & Chilali, "Multiobjective output-feedback control via LMI optimization" (IEEE TAC 1997):
 with ``Xcl = P^-1`` and the change of variables ``(X, Y, Ahat, Bhat, Chat, Dhat)`` both the H-infinity
-condition (in the ``-I``, ``-gamma^2 I`` form of method.md section 3, scaled by ``1/gamma``) and the H2
+condition (in the ``-I``, ``-gamma^2 I`` form of docs/method.md section 3, scaled by ``1/gamma``) and the H2
 bound ``trace(C2cl P C2cl') < trace(Z)`` with one common ``P`` become LMIs.  The controller is recovered
-from ``N M' = I - X Y`` (method.md's ``M N' = I - XY`` with the roles of X and Y swapped), split by
+from ``N M' = I - X Y`` (docs/method.md's ``M N' = I - XY`` with the roles of X and Y swapped), split by
 SVD into balanced factors; the common Lyapunov matrix ``P`` is returned.
 """
 
@@ -20,7 +20,7 @@ from hybrid_common.plant import Controller, StandardPlant, closed_loop
 from .scaling import scaled_plant, scaling_for
 from .sizing import step_a_size_of
 
-STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (method.md section 4)
+STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (docs/method.md section 4)
 
 
 class SynthesisError(RuntimeError):

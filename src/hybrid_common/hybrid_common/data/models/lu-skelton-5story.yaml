@@ -1,4 +1,4 @@
-# The 5-story building of Lu & Skelton (1998), exactly as in method.md section 7 (normalised units).
+# The 5-story building of Lu & Skelton (1998), exactly as in docs/method.md section 10 (normalised units).
 name: lu-skelton-5story
 description: >
   Lu & Skelton (1998) 5-story shear building, normalised units: m_i = 1, k_i0 = 0.5, d_i0 = 0.01414.
