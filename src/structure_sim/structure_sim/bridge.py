@@ -73,6 +73,7 @@ from .daq_protocol import (
 )
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
+from .plant_messages import ground_message, response_message
 from .plant_record import ignore_stop_signals, write_json_atomic
 from .watchdog import CommandWatchdog
 
@@ -308,18 +309,10 @@ class TestbedBridgeNode(Node):
         self.counts["published"] += 1
         if (self.counts["published"] - 1) % self.monitor_every:
             return
-        g = AccelStamped()
-        g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
-        g.header.frame_id = "ground"
-        g.accel.linear.x = float(sample.ground)
-        self.pub_ground.publish(g)
+        self.pub_ground.publish(ground_message(sec, nsec, sample.ground))
         if self.pub_response is not None:
-            r = JointState()
-            r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
-            r.header.frame_id = "ground"
-            r.name = self.floor_names
-            r.position, r.velocity, r.effort = sample.q.tolist(), sample.qdot.tolist(), sample.abs_acc.tolist()
-            self.pub_response.publish(r)
+            self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
+                                                       sample.abs_acc))
 
     def _watch(self, seq: int) -> None:
         """The command watchdog, once per delivered sensor frame (the DAQ's sample clock): when no command was

@@ -43,6 +43,7 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
+from .plant_messages import ground_message, response_message
 from .plant_record import ignore_stop_signals, realtime_summary, write_json_atomic
 
 #: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
@@ -290,23 +291,14 @@ class StructureSimNode(Node):
             msg.position = y.tolist()
             self.pub_sensors.publish(msg)
         if self.loop.k % self.monitor_every == 0:
-            g = AccelStamped()
-            g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
-            g.header.frame_id = "ground"
-            g.accel.linear.x = float(ag)
-            self.pub_ground.publish(g)
+            self.pub_ground.publish(ground_message(sec, nsec, ag))
 
     def _advance(self) -> None:
         sec, nsec = self._stamp_k
         k = self.loop.k
         _t, r = self.loop.advance()
         if k % self.monitor_every == 0:
-            msg = JointState()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-            msg.header.frame_id = "ground"
-            msg.name = self.floor_names
-            msg.position, msg.velocity, msg.effort = r.q.tolist(), r.qdot.tolist(), r.abs_acc.tolist()
-            self.pub_response.publish(msg)
+            self.pub_response.publish(response_message(sec, nsec, self.floor_names, r.q, r.qdot, r.abs_acc))
         wd = self.loop.watchdog
         if wd.counters.episodes != self._episodes_logged:
             self._episodes_logged = wd.counters.episodes
