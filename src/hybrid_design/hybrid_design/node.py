@@ -9,6 +9,10 @@ Parameters (read at start-up; the table is :data:`hybrid_design.parameters.DESIG
 * ``design_file``: a design written by ``hybrid-design --out``; or ``model`` (built-in name or file), ``gamma1``
   (> 0) and ``mode`` (``active`` | ``passive`` | ``hybrid``) to compute one (progress is logged).  With
   ``design_file`` the other three are ignored (a warning when they disagree with the file).
+* ``memory_limit`` (bytes, 0 = 50 % of the memory available), ``reduced_order`` (modes, 0 = full order),
+  ``gain_threshold`` (hybrid, default 0.01): the engine options of ``hybrid-design --memory-limit``,
+  ``--reduced-order``, ``--gain-threshold`` for a computed design; the engine's messages (SDP size estimates,
+  rejected steps) go to this node's log.
 * ``out``: directory (or ``*.yaml`` path) for a computed design and its ``.params.yaml`` (default: a new temp dir).
 * ``params_file``: also write a ROS 2 ``--params-file`` YAML there, so the other nodes can start without this one.
 * ``push_to_sim`` (default ``structure_sim``), ``push_to_controller`` (default ``active_controller``): nodes
@@ -252,13 +256,19 @@ class HybridDesignNode(Node):
         except OSError as exc:
             raise StartupError(f"out {out!r}: cannot create the directory: {exc}") from None
         log = self.get_logger()
+        memory_limit, reduced_order, gain_threshold = self._engine_options(model, mode)
         log.info(f"computing the {mode} design of {model.name} for gamma1 = {gamma1:g} ...")
-        if mode == "active":
-            result = design_active(model, gamma1)
-        elif mode == "passive":
-            result = design_passive(model, gamma1)
-        else:
-            result = design_hybrid(model, gamma1, progress=self._progress)
+        try:
+            if mode == "active":
+                result = design_active(model, gamma1, memory_limit=memory_limit, log=self._log,
+                                       reduced_order=reduced_order)
+            elif mode == "passive":
+                result = design_passive(model, gamma1)
+            else:
+                result = design_hybrid(model, gamma1, progress=self._progress, memory_limit=memory_limit,
+                                       log=self._log, gain_threshold=gain_threshold, reduced_order=reduced_order)
+        except ModelError as exc:  # refused up front (too large for memory_limit, reduced_order not applicable)
+            raise StartupError(_parameter_terms(str(exc))) from None
         summary = summary_dict(result)
         save_design(path, summary, model, result.history)
         write_ros_params(path.with_name(path.stem + ".params.yaml"), summary, path)
@@ -269,6 +279,25 @@ class HybridDesignNode(Node):
                 f"control is required: no passive design in the box meets gamma1 = {gamma1:g}; the smallest "
                 f"gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g} (written to {path})")
         return load_design(path), path.resolve()
+
+    def _engine_options(self, model: Any, mode: str) -> tuple[float | None, int | None, float]:  # noqa: ANN401
+        """``memory_limit`` (bytes; ``None`` = the engine's default), ``reduced_order`` (``None`` = full order,
+        checked against the model's floors) and ``gain_threshold`` for the engine."""
+        memory_limit = float(self.start["memory_limit"]) or None
+        reduced_order = int(self.start["reduced_order"]) or None
+        if reduced_order is not None:
+            if reduced_order > model.n_floors:
+                raise StartupError(f"reduced_order: must be an integer in [1, {model.n_floors}] (modes of model "
+                                   f"{model.name!r}) or 0 (full order), got {reduced_order}")
+            if mode == "passive":
+                self.get_logger().warning(f"reduced_order {reduced_order} ignored: a passive design has no "
+                                          "controller")
+                reduced_order = None
+        return memory_limit, reduced_order, float(self.start["gain_threshold"])
+
+    def _log(self, message: str) -> None:
+        """The engine's ``log`` callable: its messages in this node's log."""
+        self.get_logger().info(message)
 
     def _progress(self, e: dict[str, Any]) -> None:
         if not self.context.ok():  # SIGINT/SIGTERM during the hybrid iteration: stop at the next iteration
@@ -403,6 +432,14 @@ def push_status(design_id: str, targets: list[PushTarget], skipped: dict[str, st
         out[STATUS_KEY[t.what]] = {"node": t.node_name, "state": t.state or UNAVAILABLE, "reason": t.reason}
     complete = all(v["state"] in (ACCEPTED, REJECTED) for v in out.values() if v["state"] != SKIPPED)
     return {"design_id": design_id, "complete": complete, "targets": {k: out[k] for k in ("p", "K") if k in out}}
+
+
+def _parameter_terms(message: str) -> str:
+    """An engine message in this node's terms: the CLI options named by the parameters that set them."""
+    for flag, name in (("--memory-limit", "memory_limit"), ("--reduced-order R", "reduced_order"),
+                       ("--reduced-order", "reduced_order"), ("--gain-threshold", "gain_threshold")):
+        message = message.replace(flag, name)
+    return message
 
 
 def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeout: float) -> bool:
