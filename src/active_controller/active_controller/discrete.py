@@ -291,15 +291,21 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
 # ----------------------------------------------------------------------------------------------
 
 
-def conditioning_gain(system: DiscreteSystem, relative_weight: float = 1e-6) -> np.ndarray:
+#: Weight of the conditioning gain's dual Riccati equation relative to ``||Cd||^2`` (see :func:`conditioning_gain`).
+CONDITIONING_RELATIVE_WEIGHT = 0.1
+
+
+def conditioning_gain(system: DiscreteSystem, relative_weight: float = CONDITIONING_RELATIVE_WEIGHT) -> np.ndarray:
     """Back-calculation gain ``L`` (``nc x nu``) of the conditioned (Hanus / observer-form) controller.
 
     The controller state is updated with the applied floor forces ``u_a`` (after saturation):
     ``xc[k+1] = Ad xc[k] + Bd y[k] + L (u_a[k] - u[k])``, identical to the linear controller while nothing
     saturates.  ``L`` is the steady Kalman-like gain of the dual discrete Riccati equation for ``(Ad, Cd)`` with
     ``Q = I`` and ``R = relative_weight * ||Cd||_2^2 I``, so ``Ad - L Cd`` is Schur stable whenever ``(Ad, Cd)`` is
-    detectable: the state then stays bounded under saturation even for an unstable controller.  Returns a zero
-    gain (no conditioning) for a static gain or when the Riccati equation has no stabilising solution.
+    detectable: the state then stays bounded under saturation even for an unstable controller.  The weight is
+    moderate (0.1): a near-deadbeat gain (``1e-6``) is high-gain and, for strong designs of the lab building, drove
+    the requested forces beyond 100 times the actuators' capacity once they saturated.  Returns a zero gain (no
+    conditioning) for a static gain or when the Riccati equation has no stabilising solution.
     """
     nc, nu = system.n_states, system.n_outputs
     L = np.zeros((nc, nu))
