@@ -221,6 +221,18 @@ class BuildingModel:
         return out
 
 
+def _kind_entry(entry: Any, keys: Any, kinds: Any, where: str) -> str:
+    """Check one list entry with a ``kind`` (a device, a performance output): a mapping, known keys only, a known
+    kind; returns the kind."""
+    if not isinstance(entry, dict):
+        raise ModelError(f"{where}: expected a mapping")
+    check_keys(entry, keys, where)
+    kind = entry.get("kind")
+    if kind not in kinds:
+        raise ModelError(f"{where}.kind: must be one of {list(kinds)}, got {kind!r}")
+    return kind
+
+
 def check_p_in_box(model: BuildingModel, p: np.ndarray, tol: float = 1e-9) -> None:
     """Raise :class:`ModelError` naming the device if ``p`` leaves its box."""
     p = np.asarray(p, dtype=float)
@@ -336,12 +348,7 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
     seen = set()
     for j, d in enumerate(data.get("devices", []) or []):
         where = f"devices[{j}]"
-        if not isinstance(d, dict):
-            raise ModelError(f"{where}: expected a mapping")
-        check_keys(d, DEVICE_KEYS, where)
-        kind = d.get("kind")
-        if kind not in DEVICE_KINDS:
-            raise ModelError(f"{where}.kind: must be one of {list(DEVICE_KINDS)}, got {kind!r}")
+        kind = _kind_entry(d, DEVICE_KEYS, DEVICE_KINDS, where)
         key = "floor" if kind == "mass" else "story"
         wrong = "story" if key == "floor" else "floor"
         if wrong in d:
@@ -391,12 +398,7 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
     perf = []
     for j, z in enumerate(data.get("performance", []) or []):
         where = f"performance[{j}]"
-        if not isinstance(z, dict):
-            raise ModelError(f"{where}: expected a mapping")
-        check_keys(z, PERFORMANCE_KEYS, where)
-        kind = z.get("kind")
-        if kind not in PERFORMANCE_KINDS:
-            raise ModelError(f"{where}.kind: must be one of {list(PERFORMANCE_KINDS)}, got {kind!r}")
+        kind = _kind_entry(z, PERFORMANCE_KEYS, PERFORMANCE_KINDS, where)
         key = "story" if kind == "drift" else "floor"
         for wrong in (("story",) if kind == "acceleration" else ("floor", "reading")):
             if wrong in z:
