@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .constants import DEFAULT_MODEL
 from .model import BuildingModel, ModelError, load_model, model_from_dict
 from .plant import Controller
 
@@ -106,5 +107,5 @@ def resolve_model(model_name: str = "", design_file: str = "") -> tuple[Building
         if model_name and model_name != design.model.name:
             warning = f"model {model_name!r} ignored: the design file holds model {design.model.name!r}"
         return design.model, design.p, f"design {design.design_id}", warning
-    model = load_model(model_name or "lu-skelton-5story")
+    model = load_model(model_name or DEFAULT_MODEL)
     return model, model.p_from_dict({}), "parameters", None

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.constants import DEFAULT_MODEL
 from hybrid_common.design_io import save_design
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
@@ -41,7 +42,7 @@ def _parse_p(items: list[str] | None) -> dict[str, float]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hybrid-design", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--model", default="lu-skelton-5story", help="built-in model name or YAML/JSON path")
+    ap.add_argument("--model", default=DEFAULT_MODEL, help="built-in model name or YAML/JSON path")
     ap.add_argument("--gamma1", type=float, default=10.0, help="H-infinity limit on ||T1||inf (drift/accel)")
     ap.add_argument("--mode", choices=MODES, default="hybrid")
     ap.add_argument("--p", nargs="*", metavar="NAME=VALUE",

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import BuildingModel, ModelError, load_model
@@ -98,7 +98,7 @@ def _designs(args: argparse.Namespace, log: Any) -> tuple[BuildingModel, list[De
         p, K, gamma1 = d.p, d.controller, d.gamma1
         note = f"from {args.design} ({d.data.get('mode', '?')} design {d.design_id})"
     else:
-        model = load_model(args.model or "lu-skelton-5story")
+        model = load_model(args.model or DEFAULT_MODEL)
         gamma1 = float(args.gamma1)
         log(f"computing the hybrid design at gamma1 = {gamma1:g} ...")
         r = design_hybrid(model, gamma1)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 PLANTS = ("sim", "bridge")
@@ -152,7 +152,7 @@ def load_config(name_or_path: str) -> TestbedConfig:
     if not isinstance(gm, dict):
         raise ConfigError("ground_motion: expected a mapping {kind, component, pga|pga_g, time_scale, duration}")
     cfg = TestbedConfig(
-        name=str(data.get("name", path.stem)), model=str(data.get("model", "lu-skelton-5story")),
+        name=str(data.get("name", path.stem)), model=str(data.get("model", DEFAULT_MODEL)),
         design_file=dfile, design_mode=str(design.get("mode", "hybrid")),
         gamma1=_pos(design.get("gamma1", 10.0), "design.gamma1"), ground_motion=dict(gm),
         sample_rate=_pos(data.get("sample_rate", DEFAULT_SAMPLE_RATE_HZ), "sample_rate"),

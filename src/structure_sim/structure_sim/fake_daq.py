@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
-from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
 
@@ -69,7 +69,7 @@ from .watchdog import CommandWatchdog
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fake-daq", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--model", default="lu-skelton-5story", help="built-in model name or model file")
+    ap.add_argument("--model", default=DEFAULT_MODEL, help="built-in model name or model file")
     ap.add_argument("--p", action="append", default=[], metavar="DEVICE=VALUE",
                     help="passive device value, e.g. story_2.stiffness=1e5 (repeatable; default 0)")
     ap.add_argument("--sample-rate", type=float, default=DEFAULT_SAMPLE_RATE_HZ, help="Hz (0 = the default 500 Hz)")
