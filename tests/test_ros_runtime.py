@@ -5,15 +5,17 @@ from __future__ import annotations
 import fcntl
 import os
 import secrets
+import sys
 from pathlib import Path
 
 import pytest
 from hybrid_common.ros_runtime import clean_stale_shm
 
 SHM = Path("/dev/shm")
+TOOL = Path(sys.prefix) / "tools" / "fastdds" / "shm" / "clean.py"  # Fast DDS's own `fastdds shm clean`
 
 
-@pytest.mark.skipif(not SHM.is_dir() or clean_stale_shm() is None, reason="no /dev/shm or no Fast DDS tool")
+@pytest.mark.skipif(not SHM.is_dir() or not TOOL.is_file(), reason="no /dev/shm or no Fast DDS tool")
 def test_zombie_segment_removed_live_segment_kept():
     # a segment is a file plus its "_el" lock file; the owner holds a lock on the lock file while alive
     zombie, live = (SHM / f"fastrtps_{secrets.token_hex(8)}" for _ in range(2))

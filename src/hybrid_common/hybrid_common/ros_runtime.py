@@ -49,7 +49,8 @@ def clean_stale_shm() -> str | None:
 
 
 def make_executor(events: bool = False) -> Executor:
-    """A SingleThreadedExecutor, or rclpy's EventsExecutor when ``events`` (never a MultiThreadedExecutor)."""
+    """A SingleThreadedExecutor, or rclpy's EventsExecutor when ``events`` (never a multi-threaded one: it delays
+    messages by seconds here)."""
     if events:
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
