@@ -23,5 +23,6 @@ setup(
         "hybrid-testbed = hybrid_testbed.launcher:main",
         "hybrid-evaluate = hybrid_testbed.evaluate_cli:main",
         "hybrid-record = hybrid_testbed.recorder_node:main",
+        "hybrid-control-host = hybrid_testbed.control_host:main",
     ]},
 )

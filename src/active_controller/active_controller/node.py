@@ -29,7 +29,9 @@ import array
 import contextlib
 import math
 import sys
+import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -71,8 +73,20 @@ K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 class ActiveControllerNode(Node):
     """The controller node (see module docstring)."""
 
-    def __init__(self) -> None:
+    def __init__(self, composed: bool = False) -> None:
+        """``composed``: hosted in the plant's process (:mod:`hybrid_testbed.control_host`): samples come in through
+        :meth:`on_local_sample` and commands go out through :attr:`local_plant` (no ``structure/sensors``
+        subscription; ``actuators/command`` is still published, at the monitoring rate, for observers)."""
         super().__init__(contract.NODE_CONTROLLER)
+        self.composed = composed
+        #: the in-process plant's command input (serialized ``actuators/command``), set by the host
+        self.local_plant: Callable[[bytes], None] | None = None
+        #: serialises the executor's callbacks with the hot path when that runs on the plant's reader thread
+        self.lock = threading.RLock()
+        self._last_cmd_data: bytes | None = None
+        self._plant_cpu_s = 0.0
+        self._handoff_t = 0.0
+        self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
         refuse_undeclared_parameters(self)
         first = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name in ("design_file", "model")])
         design_file, model_name = first["design_file"], first["model"]
@@ -142,9 +156,12 @@ class ActiveControllerNode(Node):
         self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
         self.serialized_io = bool(values["serialized_io"])
         self.use_events_executor = values["executor"] == "events"
-        if self.serialized_io:  # raw CDR in and out: no message conversion on the hot path (benchmarks/bench_cdr.py)
+        if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
             self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
             self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
+        if composed:
+            pass  # samples arrive in-process (on_local_sample)
+        elif self.serialized_io:
             self.create_subscription(JointState, contract.SENSORS, self._on_sensors_raw, qos, raw=True)
         else:
             self.create_subscription(JointState, contract.SENSORS, self._on_sensors, qos)
@@ -202,7 +219,8 @@ class ActiveControllerNode(Node):
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
         try:
-            reason = self._apply_changes(changes)
+            with self.lock:
+                reason = self._apply_changes(changes)
         except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
             reason = f"rejected: {exc}"
             self.core.counts["rejected_K"] += any(k in K_PARAMS for k in changes)
@@ -304,6 +322,10 @@ class ActiveControllerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _check_stale(self) -> None:
+        with self.lock:
+            self._check_stale_locked()
+
+    def _check_stale_locked(self) -> None:
         was = self.core.state
         if self.core.check_stale(self._now()):
             if was == RUNNING:
@@ -315,12 +337,30 @@ class ActiveControllerNode(Node):
                 self._publish_monitoring(r)
 
     def _publish_status(self) -> None:
-        c = self.core
+        """``controller/status``: the core's state read under :attr:`lock`, the latency figures and the publication
+        outside it (composed, the hot path waits for the lock)."""
+        with self.lock:
+            values = self._status_values()
+        recent = self.acct.recent_us()
+        if recent is not None:  # own latency: sensor callback entry to command publication, last samples
+            values.update({f"latency_us.{k}": (f"{v:.1f}" if k != "samples" else str(int(v)))
+                           for k, v in recent.items()})
+        values.update({"samples": str(self._samples), "commands": str(self.acct.commands),
+                       "monitor_every": str(self._monitor_every)})
         st = DiagnosticStatus()
         st.name = "active_controller"
-        st.hardware_id = c.design_id
-        st.level = DiagnosticStatus.OK if c.state == RUNNING else DiagnosticStatus.WARN
-        st.message = c.state if c.state == RUNNING else f"{c.state}: {c.hold_reason}"
+        st.hardware_id = values["design_id"]
+        st.level = DiagnosticStatus.OK if values["state"] == RUNNING else DiagnosticStatus.WARN
+        st.message = values["state"] if values["state"] == RUNNING else f"{values['state']}: {values['hold_reason']}"
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [st]
+        self.pub_status.publish(msg)
+
+    def _status_values(self) -> dict[str, str]:
+        """The core's state as the status topic's key/values (called under :attr:`lock`)."""
+        c = self.core
         values = {"state": c.state, "design_id": c.design_id, "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
@@ -333,17 +373,7 @@ class ActiveControllerNode(Node):
                   "anti_windup": "conditioning" if c.anti_windup else "none",
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
-        recent = self.acct.recent_us()
-        if recent is not None:  # own latency: sensor callback entry to command publication, last samples
-            values.update({f"latency_us.{k}": (f"{v:.1f}" if k != "samples" else str(int(v)))
-                           for k, v in recent.items()})
-        values.update({"samples": str(self._samples), "commands": str(self.acct.commands),
-                       "monitor_every": str(self._monitor_every)})
-        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [st]
-        self.pub_status.publish(msg)
+        return values
 
     # --- samples --------------------------------------------------------------------------
 
@@ -351,6 +381,15 @@ class ActiveControllerNode(Node):
         """The hot path on message objects: one sample in, its command out first."""
         t_arrival = time.perf_counter()
         self._answer(t_arrival, msg.header.stamp.sec, msg.header.stamp.nanosec, msg.name, msg.position)
+
+    def on_local_sample(self, data: bytes) -> None:
+        """Composed: one serialized ``structure/sensors`` sample from the in-process plant (its thread holds
+        :attr:`lock`); the command goes back through :attr:`local_plant` before this returns.  The CPU time spent
+        here, less the plant's own handling of the command, is the controller's (``cpu_percent``)."""
+        t0 = time.thread_time()
+        self._plant_cpu_s = 0.0
+        self._on_sensors_raw(data)
+        self._cpu_own_s += time.thread_time() - t0 - self._plant_cpu_s
 
     def _on_sensors_raw(self, data: bytes) -> None:
         """The hot path with ``serialized_io``: the sample decoded from CDR (the fast path when the plant sends
@@ -379,7 +418,9 @@ class ActiveControllerNode(Node):
             r = self.core.zero_command()
         try:
             self._publish_command(r, sec, nanosec)
-            self.acct.record(time.perf_counter() - t_arrival)  # own latency: callback entry -> command published
+            # own latency: callback entry -> command published (composed: -> handed to the in-process plant)
+            done = self._handoff_t if self.local_plant is not None else time.perf_counter()
+            self.acct.record(done - t_arrival)
             self._after_command(r)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
@@ -416,7 +457,14 @@ class ActiveControllerNode(Node):
         ``serialized_io``, else the preallocated message."""
         m = self._msg_cmd
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec  # the stamp monitoring topics carry too
-        if self.serialized_io:
+        if self.local_plant is not None:  # composed: handed to the plant in-process (published at monitor rate)
+            data = self._cmd_template.encode(sec, nanosec, r.actuators.achieved)
+            self._last_cmd_data = data
+            self._handoff_t = time.perf_counter()
+            t0 = time.thread_time()
+            self.local_plant(data)
+            self._plant_cpu_s = time.thread_time() - t0
+        elif self.serialized_io:
             self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, r.actuators.achieved))
         else:
             self._cmd_effort[0][:] = r.actuators.achieved
@@ -425,7 +473,10 @@ class ActiveControllerNode(Node):
         self.acct.commands += 1
 
     def _publish_monitoring(self, r: StepResult) -> None:
-        """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N)."""
+        """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N);
+        composed, also the command just handed to the plant on ``actuators/command``."""
+        if self.local_plant is not None and self._last_cmd_data is not None:
+            self.pub_cmd.publish(self._last_cmd_data)
         stamp = self._msg_cmd.header.stamp
         if self.actuators.tendon_names:
             self._tension_effort[0][:] = r.actuators.tensions[self.actuators.is_tendon].ravel()
@@ -445,6 +496,8 @@ class ActiveControllerNode(Node):
         """The run's facts for the summary file (keys ``accounting.SUMMARY_KEYS``)."""
         c = self.core
         cpu, window = self.acct.cpu()
+        if self.composed and window:  # the process is the plant's too: the hot path's own CPU time
+            cpu = 100.0 * self._cpu_own_s / window
         lat = self.acct.percentiles_us()
         return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, "samples": self._samples,
                 "commands": self.acct.commands, "valid": c.counts["valid"],

@@ -87,16 +87,32 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     a quarter of the CPU per received message, ``benchmarks/bench_cdr.py``), driven by the same ``spin_once``
     loop so SIGINT/SIGTERM still end it.
     """
+    events = (lambda nodes: events_executor(nodes[0])) if callable(events_executor) else events_executor
+    return run_nodes(lambda: [make_node()], name, args, startup_errors=startup_errors, startup_code=startup_code,
+                     done=(lambda nodes: done(nodes[0])) if done is not None else None, linger_s=linger_s,
+                     on_close=(lambda nodes: on_close(nodes[0])) if on_close is not None else None,
+                     events_executor=events)
+
+
+def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] | None = None, *,
+              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
+              done: Callable[[list[Node]], bool] | None = None, linger_s: float = 0.0,
+              on_close: Callable[[list[Node]], None] | None = None,
+              events_executor: bool | Callable[[list[Node]], bool] = False) -> int:
+    """:func:`run_node` for several nodes in one process (a composition, ``hybrid_testbed.control_host``): all on
+    one executor; ``make_nodes`` must destroy the nodes it made before raising; ``done``/``on_close`` get the list
+    (``on_close`` runs before every ``destroy_node``)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)
-    node = None
+    nodes: list[Node] = []
     code: int = ExitCode.OK
     try:
-        node = make_node()
-        executor = make_executor(events_executor(node) if callable(events_executor) else events_executor)
-        executor.add_node(node)
-        finished = (lambda: done(node)) if done is not None else None
+        nodes = make_nodes()
+        executor = make_executor(events_executor(nodes) if callable(events_executor) else events_executor)
+        for node in nodes:
+            executor.add_node(node)
+        finished = (lambda: done(nodes)) if done is not None else None
         spin_until_shutdown(executor, finished)
         if linger_s > 0 and finished is not None and finished():
             end = time.monotonic() + linger_s
@@ -107,12 +123,13 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
         print(f"{name}: {exc}", file=sys.stderr)
         code = startup_code
     finally:
-        if node is not None:
+        if nodes:
             try:
                 if on_close is not None:
-                    on_close(node)
+                    on_close(nodes)
             finally:
-                node.destroy_node()
+                for node in nodes:
+                    node.destroy_node()
         rclpy.try_shutdown()
     return code
 

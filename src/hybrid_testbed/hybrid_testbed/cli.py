@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--cpu-affinity", action=argparse.BooleanOptionalAction, default=None,
                     help="pin the plant to one core and the controller to another (default: on where there are at "
                     "least 2 cores; reported as run.cpu_affinity)")
+    ap.add_argument("--composition", action=argparse.BooleanOptionalAction, default=None,
+                    help="run the plant interface (bridge or sim) and the controller in one process, the hot path an "
+                    "in-process call (hybrid-control-host; default: on free-running, off in lock-step)")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

@@ -158,10 +158,12 @@ def _node_set(infos: Any, namespace: str) -> set[str]:
 
 
 def graph_ready(node: Observer, plant_node: str = contract.NODE_SIM,
-                record_topics: tuple[str, ...] = ()) -> tuple[bool, str]:
+                record_topics: tuple[str, ...] = (), composed: bool = False) -> tuple[bool, str]:
     """Every endpoint of the run is in the graph (publishers/subscriptions by node name, in the observer's
     namespace); returns (ok, missing).  ``plant_node``: ``structure_sim`` or ``testbed_bridge``; ``record_topics``:
-    contract topics ``hybrid_record`` must subscribe, each with a publisher in the graph."""
+    contract topics ``hybrid_record`` must subscribe, each with a publisher in the graph; ``composed``: plant and
+    controller in one process, whose hot path is a call (no ``actuators/command`` subscription at the plant, no
+    ``structure/sensors`` one at the controller)."""
     def pubs(topic: str) -> set[str]:
         return _node_set(node.get_publishers_info_by_topic(node.topic(topic)), node.namespace)
 
@@ -173,8 +175,8 @@ def graph_ready(node: Observer, plant_node: str = contract.NODE_SIM,
         (P in pubs(contract.SENSORS), f"{P} publisher {node.topic(contract.SENSORS)}"),
         (P in pubs(contract.RESPONSE), f"{P} publisher {node.topic(contract.RESPONSE)}"),
         (P in pubs(contract.GROUND_ACCELERATION), f"{P} publisher {node.topic(contract.GROUND_ACCELERATION)}"),
-        (P in subs(contract.COMMAND), f"{P} subscription {node.topic(contract.COMMAND)}"),
-        (C in subs(contract.SENSORS), f"{C} subscription {node.topic(contract.SENSORS)}"),
+        (composed or P in subs(contract.COMMAND), f"{P} subscription {node.topic(contract.COMMAND)}"),
+        (composed or C in subs(contract.SENSORS), f"{C} subscription {node.topic(contract.SENSORS)}"),
         (C in pubs(contract.COMMAND), f"{C} publisher {node.topic(contract.COMMAND)}"),
         (C in pubs(contract.FLOOR_FORCES), f"{C} publisher {node.topic(contract.FLOOR_FORCES)}"),
         (node.matched(), "recorder subscriptions matched"),

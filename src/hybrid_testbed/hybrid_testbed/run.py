@@ -26,7 +26,7 @@ from . import facts as run_facts
 from . import testbed_summary as tsum
 from .affinity import apply as apply_affinity
 from .affinity import plan_affinity
-from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports
+from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
 from .graph import Interrupted, Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
 from .recording import RecordingError, read_messages
@@ -60,6 +60,7 @@ class _Exes:
     plant: dict[str, str]
     design: str | None
     record: str | None
+    host: str | None = None  # hybrid-control-host, when composed
 
 
 @dataclass
@@ -67,16 +68,20 @@ class _Children:
     all: list[Child] = field(default_factory=list)
     plant: list[Child] = field(default_factory=list)  # [sim] or [fake_daq, bridge]
     source: Child | None = None  # the child that ends the record (sim / fake DAQ)
-    ctrl: Child | None = None
+    ctrl: Child | None = None  # composed: the control host (also in ``plant``)
     dnode: Child | None = None
     rec: Child | None = None
 
 
 def _find_exes(cfg: TestbedConfig, use_design_node: str) -> _Exes:
-    ctrl = find_exe("active-controller")
+    composed = cfg.effective_composition()
+    ctrl_name = "hybrid-control-host" if composed else "active-controller"
+    ctrl = find_exe(ctrl_name)
     names = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
+    if composed:
+        names = ("fake-daq",) if cfg.plant == "bridge" else ()
     plant = {name: find_exe(name) for name in names}
-    missing = [name for name, exe in plant.items() if not exe] + ([] if ctrl else ["active-controller"])
+    missing = [name for name, exe in plant.items() if not exe] + ([] if ctrl else [ctrl_name])
     if missing:
         raise ChildFailed(f"console scripts {' / '.join(missing)} not found (pip install -e src/...)")
     design = find_exe("hybrid-design-node") if use_design_node != "off" else None
@@ -87,7 +92,7 @@ def _find_exes(cfg: TestbedConfig, use_design_node: str) -> _Exes:
         record = find_exe("hybrid-record")
         if not record:
             raise ChildFailed("--record: console script hybrid-record not found (pip install -e src/hybrid_testbed)")
-    return _Exes(ctrl, plant, design, record)  # type: ignore[arg-type]
+    return _Exes(ctrl, plant, design, record, ctrl if composed else None)  # type: ignore[arg-type]
 
 
 class TestbedRun:
@@ -103,6 +108,7 @@ class TestbedRun:
         self.use_design_node = use_design_node
         self.log_dir = workdir / "logs"
         self.bridge_mode = cfg.plant == "bridge"
+        self.composed = cfg.effective_composition()  # plant interface + controller in hybrid-control-host
         self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
         # the recorder's topics, relative (in the testbed's namespace)
         self.record_topics: tuple[str, ...] = tuple(t.lstrip("/") for t in RECORD_TOPICS) if cfg.record else ()
@@ -130,9 +136,9 @@ class TestbedRun:
         return self.cfg.lockstep or self.cfg.real_time_factor != 1.0
 
     def _n_wait(self) -> int:
-        # subscribers on structure/sensors before the plant starts: the controller, the launcher's start gate and
-        # hybrid-record (which subscribes structure/sensors too)
-        return 2 + (1 if self.cfg.record else 0)
+        # subscribers on structure/sensors before the plant starts: the controller (not when composed: it is called
+        # in-process), the launcher's start gate and hybrid-record (which subscribes structure/sensors too)
+        return (1 if self.composed else 2) + (1 if self.cfg.record else 0)
 
     def _start_bridge_plant(self, exes: _Exes) -> None:
         cfg = self.cfg
@@ -147,7 +153,8 @@ class TestbedRun:
             "monitor_rate": cfg.effective_monitor_rate()}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
-        bridge = self._child(NODE_BRIDGE, exes.plant["testbed-bridge"], params)
+        bridge = (self._start_host(exes, "bridge", NODE_BRIDGE, params) if self.composed
+                  else self._child(NODE_BRIDGE, exes.plant["testbed-bridge"], params))
         daq = self._child("fake_daq", exes.plant["fake-daq"], {},
                           argv=fake_daq_argv(cfg, self.design, model_path, daq_port, bridge_port)
                           + ["--summary-file", str(self.out_file("fake_daq", "summary")),
@@ -166,18 +173,36 @@ class TestbedRun:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
             params.update(clock="sim", real_time_factor=float(cfg.real_time_factor))
-        sim = self._child(NODE_SIM, exes.plant["structure-sim"], params)
+        sim = (self._start_host(exes, "sim", NODE_SIM, params) if self.composed
+               else self._child(NODE_SIM, exes.plant["structure-sim"], params))
         self.kids.plant, self.kids.source = [sim], sim
 
+    def _start_host(self, exes: _Exes, plant: str, plant_node: str, plant_params: dict[str, Any]) -> Child:
+        """``hybrid-control-host --plant PLANT``: the plant interface and the controller in one process, their
+        parameters in one file with a section per node (fully qualified names in the testbed's namespace)."""
+        ns = self.cfg.namespace
+        sections = {contract.resolve(ns, plant_node): {"ros__parameters": plant_params},
+                    contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
+        path = self.log_dir / "control_host.params.yaml"
+        path.write_text(yaml.safe_dump(sections, sort_keys=False))
+        argv = ["--plant", plant, *ros_argv(exes.host, {}, ns)[1:], "--params-file", str(path)]
+        self.kids.ctrl = self._child("control_host", exes.host, {}, argv=argv)
+        return self.kids.ctrl
+
     def _start_controller(self, exes: _Exes) -> None:
+        if self.composed:
+            return  # in the control host, started with the plant
+        self.kids.ctrl = self._child("active_controller", exes.controller, self._controller_params())
+        self.kids.all.append(self.kids.ctrl)
+
+    def _controller_params(self) -> dict[str, Any]:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
                                   "monitor_rate": self.cfg.effective_monitor_rate()}
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
-        self.kids.ctrl = self._child("active_controller", exes.controller, params)
-        self.kids.all.append(self.kids.ctrl)
+        return params
 
     def _start_design_node(self, exes: _Exes) -> None:
         if not exes.design:
@@ -214,7 +239,8 @@ class TestbedRun:
         """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`);
         with ``realtime`` (once the graph is ready: real-time threads would starve the start-up) also their
         ``SCHED_FIFO`` priority when requested."""
-        apply_affinity(self.affinity, [c.pid for c in self.kids.plant], [self.kids.ctrl.pid], realtime=realtime)
+        apply_affinity(self.affinity, [c.pid for c in self.kids.plant if c is not self.kids.ctrl], [self.kids.ctrl.pid],
+                       realtime=realtime)
 
     def check_children(self, phase: str) -> None:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
@@ -248,7 +274,8 @@ class TestbedRun:
         while True:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
-            ok, missing = graph_ready(self.observer, plant_node=self.plant_node, record_topics=self.record_topics)
+            ok, missing = graph_ready(self.observer, plant_node=self.plant_node, record_topics=self.record_topics,
+                                      composed=self.composed)
             if ok:
                 return
             if time.monotonic() > deadline:
@@ -326,6 +353,8 @@ class TestbedRun:
         ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
         the record ended), else what the observer received on ``structure/response``."""
         obs = self.observer
+        if self.composed:  # structure/sensors and actuators/command are published at the monitoring rate
+            return {obs.topic(contract.RESPONSE): len(obs.response)}
         summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
         counts = run_facts.bridge_facts(summary, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary"))) \
             if self.bridge_mode else run_facts.sim_facts(summary)
@@ -403,6 +432,7 @@ class TestbedRun:
         rt = run_facts.realtime_facts(src)
         rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
         out["realtime"] = rt
+        out["composition"] = self.composed
         return out
 
     def recorded(self) -> tsum.RecordedRun:

@@ -60,7 +60,16 @@ class TestbedConfig:
     cpu_affinity: bool | None = None  # plant and controller on their own cores; None = where >= 2 cores
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
     realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
+    composition: bool | None = None  # plant interface + controller in one process; None = when free-running
     source: str = ""
+
+    def effective_composition(self) -> bool:
+        """The plant interface and the controller in one process (``hybrid-control-host``, the hot path an
+        in-process call): as set, else free-running, where the 1 ms of a 1 kHz sample is less than the DDS round
+        trip between two processes; lock-step runs keep separate processes (validated)."""
+        if self.composition is not None:
+            return bool(self.composition)
+        return not self.lockstep
 
     def effective_monitor_rate(self) -> float:
         """Rate (Hz) of the monitoring topics (``structure/response``, ``structure/ground_acceleration``,
@@ -167,6 +176,7 @@ def load_config(name_or_path: str) -> TestbedConfig:
         cpu_affinity=_opt_bool(data.get("cpu_affinity"), "cpu_affinity"),
         monitor_rate=(None if data.get("monitor_rate") is None
                       else _pos(data.get("monitor_rate"), "monitor_rate", allow_zero=True)),
+        composition=_opt_bool(data.get("composition"), "composition"),
         source=src)
     if cfg.record and not Path(cfg.record).is_absolute():
         cfg.record = str(base / cfg.record)
@@ -196,6 +206,9 @@ def validate_config(cfg: TestbedConfig) -> None:
     if cfg.plant not in PLANTS:
         raise ConfigError(f"plant: must be sim or bridge, got {cfg.plant!r}")
     cfg.namespace = check_namespace(cfg.namespace, "namespace")
+    if cfg.composition and cfg.lockstep:
+        raise ConfigError("composition: true needs a free-running run (lockstep: false / --no-lockstep); a "
+                          "lock-step plant steps on each command message, so lock-step runs use separate processes")
     if cfg.record:
         if not cfg.record.endswith(".mcap"):
             raise ConfigError(f"record: expected a FILE.mcap path, got {cfg.record!r}")
@@ -256,6 +269,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.realtime_priority = int(args.realtime_priority)
     if getattr(args, "monitor_rate", None) is not None:
         cfg.monitor_rate = _pos(args.monitor_rate, "--monitor-rate", allow_zero=True)
+    if getattr(args, "composition", None) is not None:
+        cfg.composition = bool(args.composition)
     if getattr(args, "namespace", None) is not None:
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:

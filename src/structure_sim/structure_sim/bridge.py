@@ -41,6 +41,7 @@ import sys
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -86,9 +87,17 @@ def _stamp(t: float) -> tuple[int, int]:
 class TestbedBridgeNode(Node):
     """The bridge (see module docstring)."""
 
-    def __init__(self) -> None:
+    def __init__(self, composed: bool = False) -> None:
+        """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sensor frame
+        goes to :attr:`local_controller` on the reader thread, its command comes back through
+        :meth:`on_local_command` before the next frame is read, and no ``actuators/command`` subscription is made
+        (commands from other processes cannot reach the DAQ); ``structure/sensors`` is published at the monitoring
+        rate for observers."""
         super().__init__("testbed_bridge")
         refuse_undeclared_parameters(self)
+        self.composed = composed
+        #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
+        self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
         self.pv = pv = declare_table(self, BRIDGE_PARAMETERS)
         self.model = self._load_model()
@@ -107,6 +116,8 @@ class TestbedBridgeNode(Node):
         self.lockstep = pv["lockstep"]
         if self.lockstep:
             self.clock_mode = "sim"
+            if composed:
+                raise StartupError("lockstep: a composed bridge runs free on the DAQ's clock (lockstep:=false)")
         self.wait_for = pv["wait_for_subscribers"]
         self.keepalive_period = pv["keepalive_period"]
         poll_period = pv["poll_period"]
@@ -142,13 +153,17 @@ class TestbedBridgeNode(Node):
         self.use_events_executor = pv["executor"] == "events"
         self.sensor_names = list(self.model.sensor_names)
         self.actuator_names = [a.name for a in self.model.actuators]
-        if self.serialized_io:  # raw CDR in and out on the hot path (hybrid_common.cdr, benchmarks/bench_cdr.py)
+        if self.serialized_io or composed:  # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py)
             self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
             self._command_decoder = JointStateDecoder("ground", self.actuator_names, "effort")
-            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command_raw, qos,
-                                                    raw=True)
+        self.sub_cmd = None
+        if composed:
+            self.command_topic = f"{contract.COMMAND} (in-process)"
         else:
-            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
+            callback = self._on_command_raw if self.serialized_io else self._on_command
+            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, callback, qos,
+                                                    raw=self.serialized_io)
+            self.command_topic = self.sub_cmd.topic_name
         self.monitor_every = self._monitor_every(pv["monitor_rate"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -170,7 +185,7 @@ class TestbedBridgeNode(Node):
         # a sensor frame is handled when it arrives, not at the next poll: a reader thread blocks on the socket and
         # runs _poll itself (the timer above stays as the stale check).  One lock serialises it with the executor's
         # callbacks (commands, keep-alives, parameters), so the bridge's state is never touched by two at once.
-        self._lock = threading.Lock()
+        self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
         self._closing = threading.Event()
         self._waiter = threading.Thread(target=self._wait_for_frames, name="bridge_udp_waiter", daemon=True)
         self._waiter.start()
@@ -239,7 +254,7 @@ class TestbedBridgeNode(Node):
                 self._poll()
 
     def _poll(self) -> None:
-        with self._lock:
+        with self.lock:
             self._poll_locked()
 
     def _poll_locked(self) -> None:
@@ -260,6 +275,7 @@ class TestbedBridgeNode(Node):
                 frame = self.rx.feed(data)
                 if frame is None:
                     continue
+                self._newest_seq = frame.seq  # before publishing: a composed controller answers within it
                 self._publish(frame.seq, frame.timestamp, frame.values)
                 self._watch(frame.seq)
             faults = self.rx.counters.dropped
@@ -297,7 +313,13 @@ class TestbedBridgeNode(Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = sec, nsec
             self.pub_clock.publish(c)
-        if self.serialized_io:
+        monitor = not (self.counts["published"] % self.monitor_every)
+        if self.local_controller is not None:  # composed: the command is back (and sent) when this returns
+            data = self._sensor_template.encode(sec, nsec, sample.y)
+            self.local_controller(data)
+            if monitor:
+                self.pub_sensors.publish(data)
+        elif self.serialized_io:
             self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, sample.y))
         else:
             msg = JointState()
@@ -307,7 +329,7 @@ class TestbedBridgeNode(Node):
             msg.position = sample.y.tolist()
             self.pub_sensors.publish(msg)
         self.counts["published"] += 1
-        if (self.counts["published"] - 1) % self.monitor_every:
+        if not monitor:
             return
         self.pub_ground.publish(ground_message(sec, nsec, sample.ground))
         if self.pub_response is not None:
@@ -330,6 +352,10 @@ class TestbedBridgeNode(Node):
                                    f"until commands resume ({self.watchdog.counters.episodes} episodes)")
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
+    def on_local_command(self, data: bytes) -> None:
+        """Composed: the in-process controller's serialized ``actuators/command``."""
+        self._on_command_raw(data)
+
     def _on_command_raw(self, data: bytes) -> None:
         """``actuators/command`` as serialized CDR (fast path in model order, else the general decode; an
         undecodable message is a malformed command)."""
@@ -348,7 +374,7 @@ class TestbedBridgeNode(Node):
         self._forward((msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.effort)
 
     def _forward(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
-        with self._lock:
+        with self.lock:
             self._forward_locked(stamp, cmd_names, cmd_efforts)
 
     def _forward_locked(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
@@ -366,13 +392,13 @@ class TestbedBridgeNode(Node):
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
         if reason is not None:  # malformed: zero force goes out
-            self._warn("malformed", f"{self.sub_cmd.topic_name} ignored (zero force sent, {c.malformed} "
+            self._warn("malformed", f"{self.command_topic} ignored (zero force sent, {c.malformed} "
                                     f"malformed): {reason}")
             self._send(ref, zero=True)
             return
         if not fresh:  # well formed, but it answers no recent sensor frame: not forwarded
             c.stale += 1
-            self._warn("stale", f"{self.sub_cmd.topic_name} not forwarded ({c.stale} stale): it answers "
+            self._warn("stale", f"{self.command_topic} not forwarded ({c.stale} stale): it answers "
                                 + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"))
             return
         self.received_seq = self._newest_seq
@@ -394,13 +420,14 @@ class TestbedBridgeNode(Node):
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
 
     def _keepalive(self) -> None:
-        with self._lock:
+        with self.lock:
             self._keepalive_locked()
 
     def _keepalive_locked(self) -> None:
         if not self.ready:
             n_sub = self.pub_sensors.get_subscription_count()
-            ok = n_sub >= self.wait_for and (not self.lockstep or self.sub_cmd.get_publisher_count() > 0)
+            ok = n_sub >= self.wait_for and (self.sub_cmd is None or not self.lockstep
+                                             or self.sub_cmd.get_publisher_count() > 0)
             if not ok:
                 return
             self.ready = True
@@ -422,7 +449,7 @@ class TestbedBridgeNode(Node):
         self.sock.close()
 
 
-def _close(node: TestbedBridgeNode) -> None:
+def close_at_exit(node: TestbedBridgeNode) -> None:
     ignore_stop_signals()
     summary = node.summary()
     print("testbed_bridge summary: " + json.dumps(summary), flush=True)
@@ -438,7 +465,7 @@ def main(args: list[str] | None = None) -> int:
     """Entry point of ``testbed-bridge``; exit code 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
     return run_node(TestbedBridgeNode, "testbed_bridge", args,
                     startup_errors=(StartupError, ModelError, ChannelMapError, ValueError, OSError),
-                    done=lambda node: node.exit_requested, on_close=_close,
+                    done=lambda node: node.exit_requested, on_close=close_at_exit,
                     events_executor=lambda node: node.use_events_executor)
 
 if __name__ == "__main__":

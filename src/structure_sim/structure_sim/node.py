@@ -21,6 +21,7 @@ import math
 import sys
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -61,9 +62,16 @@ class StructureSimNode(Node):
     """Publishes ``structure/sensors``, ``structure/ground_acceleration``, ``structure/response`` (and
     ``/clock`` in sim-clock mode); subscribes ``actuators/command``."""
 
-    def __init__(self) -> None:
+    def __init__(self, composed: bool = False) -> None:
+        """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sample goes
+        to :attr:`local_controller` as it is taken and its command comes back through :meth:`on_local_command`
+        within that call; no ``actuators/command`` subscription is made and ``structure/sensors`` is published at
+        the monitoring rate for observers.  Free-running only (a lock-step plant steps on each command)."""
         super().__init__("structure_sim")
         refuse_undeclared_parameters(self)
+        self.composed = composed
+        #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
+        self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
         self.pv = declare_table(self, SIM_PARAMETERS)
         self.model, p0, source = self._load_model()
@@ -96,6 +104,9 @@ class StructureSimNode(Node):
         self.exit_on_end = self.pv["exit_on_end"]
         self.wait_for = self.pv["wait_for_subscribers"]
         self.wait_timeout = self.pv["wait_timeout"]
+        if self.lockstep and composed:
+            raise StartupError("lockstep: a composed plant runs free (lockstep:=false); the lock-step loop steps on "
+                               "each command message")
         if self.lockstep and self.clock_mode != "sim":
             self.get_logger().info("lockstep: true implies clock: sim")
             self.clock_mode = "sim"
@@ -108,13 +119,17 @@ class StructureSimNode(Node):
         self.serialized_io = self.pv["serialized_io"]
         self.use_events_executor = self.pv["executor"] == "events"
         self.sensor_names = self.model.sensor_names
-        if self.serialized_io:  # raw CDR in and out on the hot path (hybrid_common.cdr, benchmarks/bench_cdr.py)
+        if self.serialized_io or composed:  # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py)
             self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
             self._command_decoder = JointStateDecoder("ground", self.loop.actuator_names, "effort")
-            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command_raw, qos,
-                                                    raw=True)
+        self.sub_cmd = None
+        if composed:
+            self.command_topic = f"{contract.COMMAND} (in-process)"
         else:
-            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, self._on_command, qos)
+            callback = self._on_command_raw if self.serialized_io else self._on_command
+            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, callback, qos,
+                                                    raw=self.serialized_io)
+            self.command_topic = self.sub_cmd.topic_name
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
@@ -241,7 +256,7 @@ class StructureSimNode(Node):
     def _try_start(self) -> None:
         n_sub = self.pub_sensors.get_subscription_count()
         ready = n_sub >= self.wait_for
-        if ready and self.lockstep and self.wait_for > 0:
+        if ready and self.lockstep and self.wait_for > 0 and self.sub_cmd is not None:
             ready = self.sub_cmd.get_publisher_count() > 0
         waited = time.monotonic() - self._wait_start
         if not ready and waited < self.wait_timeout:
@@ -250,7 +265,7 @@ class StructureSimNode(Node):
             self.get_logger().warning(
                 f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on "
                 f"{self.pub_sensors.topic_name}"
-                + (f" / no {self.sub_cmd.topic_name} publisher" if self.lockstep else ""))
+                + (f" / no {self.command_topic} publisher" if self.lockstep else ""))
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True
@@ -281,7 +296,12 @@ class StructureSimNode(Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = sec, nsec
             self.pub_clock.publish(c)
-        if self.serialized_io:
+        if self.local_controller is not None:  # composed: the command is back when this returns
+            data = self._sensor_template.encode(sec, nsec, y)
+            self.local_controller(data)
+            if self.loop.k % self.monitor_every == 0:
+                self.pub_sensors.publish(data)
+        elif self.serialized_io:
             self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, y))
         else:
             msg = JointState()
@@ -342,6 +362,10 @@ class StructureSimNode(Node):
         if self._running and self._timeout_timer is not None:
             self._timeout_timer.reset()
 
+    def on_local_command(self, data: bytes) -> None:
+        """Composed: the in-process controller's serialized ``actuators/command``."""
+        self._on_command_raw(data)
+
     def _on_command_raw(self, data: bytes) -> None:
         """``actuators/command`` as serialized CDR: the fast path when the controller sends the actuator names in
         model order (it does), else the general decode; an undecodable message is a malformed command."""
@@ -370,10 +394,10 @@ class StructureSimNode(Node):
         reason = self.loop.set_command(names, effort, self._stamp_to_k.get(stamp))
         if reason is not None:
             if c.malformed != malformed:
-                self._warn(f"{self.sub_cmd.topic_name} ignored (force set to zero, {c.malformed} malformed): "
+                self._warn(f"{self.command_topic} ignored (force set to zero, {c.malformed} malformed): "
                            f"{reason}", key="malformed")
             elif c.stale != stale:
-                self._warn(f"{self.sub_cmd.topic_name} not applied ({c.stale} stale): {reason}", key="stale")
+                self._warn(f"{self.command_topic} not applied ({c.stale} stale): {reason}", key="stale")
             return
         if self.lockstep and self._waiting and stamp == self._stamp_k:
             self._step_lockstep()
@@ -432,7 +456,7 @@ class StructureSimNode(Node):
             self.get_logger().error(f"cannot write the summary/record file: {exc}")
 
 
-def _close(node: StructureSimNode) -> None:
+def close_at_exit(node: StructureSimNode) -> None:
     """At exit: no second signal may interrupt the teardown (a test or launcher stopping a node that is already
     ending), then the summary and record files."""
     ignore_stop_signals()
@@ -444,7 +468,7 @@ def main(args: list[str] | None = None) -> int:
     2 on invalid parameters)."""
     return run_node(StructureSimNode, "structure_sim", args,
                     startup_errors=(StartupError, ModelError, GroundMotionError, ValueError),
-                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=_close,
+                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=close_at_exit,
                     events_executor=lambda node: node.use_events_executor)
 
 if __name__ == "__main__":

@@ -1,0 +1,116 @@
+"""``hybrid-control-host``: the plant interface and the active controller composed in one process.
+
+A free-running testbed at 1 kHz leaves 1 ms per sample for sensor frame -> control law -> actuator frame.  Between
+two rclpy processes the DDS round trip alone takes 0.55-0.9 ms here, so the hot path cannot cross a process
+boundary.  ros2_control solves the same problem in the same way: its controller manager runs ``read()`` ->
+controllers' ``update()`` -> ``write()`` in one real-time loop of one process, and topics carry only monitoring.
+
+This host builds two ordinary nodes in one process, on one executor:
+
+* the plant interface: ``testbed_bridge`` (:class:`structure_sim.bridge.TestbedBridgeNode`, the DAQ's UDP frames)
+  or ``structure_sim`` (:class:`structure_sim.node.StructureSimNode`, free-running);
+* ``active_controller`` (:class:`active_controller.node.ActiveControllerNode`).
+
+Each is built with ``composed=True`` and the two are linked (:func:`link`).  The hot path is then a function call:
+the plant's sample, serialized as the ``structure/sensors`` CDR, goes to
+:meth:`~active_controller.node.ActiveControllerNode.on_local_sample`.  The command comes back, as the
+``actuators/command`` CDR, through the plant's ``on_local_command`` before the plant takes its next sample.  This
+is rclcpp's intra-process hand-off, which rclpy lacks, at the level of the serialized message.  The bridge runs it
+on its UDP reader thread, under the bridge's lock, which the controller's executor callbacks share.  The sim runs
+it in its timer callback.
+
+Everything else stays as it is when the nodes run apart:
+
+* node names, parameters and services, and the status and monitoring topics;
+* the plant's full-rate record, the summary files and the command watchdogs;
+* the controller's plausibility and stale checks.
+
+``structure/sensors`` and ``actuators/command`` are published too, at the monitoring rate, for observers.  Nothing
+from outside the process can command the plant.  Lock-step runs keep separate processes (a lock-step plant steps
+on each command message).
+
+Parameters: one ``--params-file`` with a section per node (``/<ns>/testbed_bridge`` or ``/<ns>/structure_sim``, and
+``/<ns>/active_controller``), each node's own table (``docs/parameters.md``).
+
+Usage: ``hybrid-control-host --plant {bridge,sim} --ros-args --params-file FILE [-r __ns:=/NS ...]``.
+Exit codes: 0 on SIGINT/SIGTERM or the plant's normal end, 2 when a node cannot start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from active_controller.node import ActiveControllerNode
+from hybrid_common.errors import StartupError
+from hybrid_common.model import ModelError
+from hybrid_common.ros_runtime import run_nodes
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from structure_sim.daq_protocol import ChannelMapError
+from structure_sim.ground_motion import GroundMotionError
+
+from structure_sim import bridge, node
+
+#: The plant interfaces the host can compose with the controller.
+PLANTS = ("bridge", "sim")
+
+
+def link(plant: Any, controller: ActiveControllerNode) -> None:
+    """Connect the hot path in-process: plant samples -> controller, controller commands -> plant.  The bridge's
+    lock becomes the controller's, so the controller's executor callbacks (stale check, status, parameters) never
+    run while a frame is being answered on the bridge's reader thread."""
+    if not (getattr(plant, "composed", False) and controller.composed):
+        raise ValueError("link: both nodes must be built with composed=True")
+    lock = getattr(plant, "lock", None)
+    if lock is not None:
+        controller.lock = lock
+    controller.local_plant = plant.on_local_command
+    plant.local_controller = controller.on_local_sample
+
+
+def make_nodes(plant: str) -> list[Node]:
+    """The plant interface then the controller, linked; a node already made is destroyed if a later one fails."""
+    if plant not in PLANTS:
+        raise StartupError(f"--plant: {plant!r} is not one of {', '.join(PLANTS)}")
+    plant_node: Any = bridge.TestbedBridgeNode(composed=True) if plant == "bridge" else node.StructureSimNode(
+        composed=True)
+    try:
+        controller = ActiveControllerNode(composed=True)
+    except BaseException:
+        if plant == "bridge":
+            plant_node.close()
+        plant_node.destroy_node()
+        raise
+    link(plant_node, controller)
+    return [plant_node, controller]
+
+
+def _close(nodes: list[Node]) -> None:
+    """The plant first (the bridge's reader thread stops: no frame reaches the controller afterwards), then the
+    controller's summary."""
+    plant_node, controller = nodes
+    if isinstance(plant_node, bridge.TestbedBridgeNode):
+        bridge.close_at_exit(plant_node)
+    else:
+        node.close_at_exit(plant_node)
+    controller.write_summary()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``hybrid-control-host``; see the module docstring."""
+    argv = list(sys.argv if args is None else ["hybrid-control-host", *args])
+    ap = argparse.ArgumentParser(prog="hybrid-control-host", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--plant", choices=PLANTS, required=True, help="the plant interface composed with the controller")
+    opts = ap.parse_args(remove_ros_args(argv)[1:])
+    plant = opts.plant
+    return run_nodes(lambda: make_nodes(plant), "hybrid-control-host", argv,
+                     startup_errors=(StartupError, ModelError, ChannelMapError, GroundMotionError, ValueError,
+                                     OSError),
+                     done=lambda nodes: nodes[0].exit_requested, linger_s=0.3 if plant == "sim" else 0.0,
+                     on_close=_close, events_executor=lambda nodes: nodes[0].use_events_executor)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
