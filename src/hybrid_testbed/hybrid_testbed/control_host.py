@@ -55,6 +55,9 @@ from structure_sim import bridge, node
 
 #: The plant interfaces the host can compose with the controller.
 PLANTS = ("bridge", "sim")
+#: GIL hand-off interval (s) of the host (Python's default is 5 ms): the bridge's reader thread gets the interpreter
+#: back within this when an executor callback holds it.
+SWITCH_INTERVAL_S = 1e-4
 
 
 def link(plant: Any, controller: ActiveControllerNode) -> None:
@@ -105,6 +108,7 @@ def main(args: list[str] | None = None) -> int:
     ap.add_argument("--plant", choices=PLANTS, required=True, help="the plant interface composed with the controller")
     opts = ap.parse_args(remove_ros_args(argv)[1:])
     plant = opts.plant
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     return run_nodes(lambda: make_nodes(plant), "hybrid-control-host", argv,
                      startup_errors=(StartupError, ModelError, ChannelMapError, GroundMotionError, ValueError,
                                      OSError),

@@ -28,7 +28,9 @@ QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 Parameters: the table :data:`structure_sim.parameters.BRIDGE_PARAMETERS` (name, default, unit, range,
 description; ``docs/parameters.md``).  Topics are the relative names of :mod:`hybrid_common.contract`.
 
-The UDP socket is non-blocking and polled from a timer of the (single-threaded) executor: no extra threads.
+The UDP socket is non-blocking and read by one reader thread as frames arrive (it waits at most ``poll_period``,
+then checks staleness); a lock serialises it with the executor's callbacks.  Composed with the controller
+(:mod:`hybrid_testbed.control_host`), the reader thread runs the whole hot path: frame -> controller -> actuator frame.
 """
 
 from __future__ import annotations
@@ -180,11 +182,11 @@ class TestbedBridgeNode(Node):
         self._recent: OrderedDict[tuple[int, int], tuple[int, float]] = OrderedDict()
         self._last_warn: dict[str, float] = {}
         self._seen_faults = 0
-        self.create_timer(poll_period, self._poll)
+        self.poll_period = poll_period
         self.create_timer(self.keepalive_period, self._keepalive)
-        # a sensor frame is handled when it arrives, not at the next poll: a reader thread blocks on the socket and
-        # runs _poll itself (the timer above stays as the stale check).  One lock serialises it with the executor's
-        # callbacks (commands, keep-alives, parameters), so the bridge's state is never touched by two at once.
+        # a sensor frame is handled when it arrives: a reader thread blocks on the socket (at most poll_period, then
+        # the stale check runs) and drains it.  One lock serialises it with the executor's callbacks (commands,
+        # keep-alives, parameters), so the bridge's state is never touched by two at once.
         self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
         self._closing = threading.Event()
         self._waiter = threading.Thread(target=self._wait_for_frames, name="bridge_udp_waiter", daemon=True)
@@ -244,13 +246,14 @@ class TestbedBridgeNode(Node):
 
     # -- DAQ -> ROS ------------------------------------------------------------------------------
     def _wait_for_frames(self) -> None:
-        """Reader thread: when the socket is readable, drain it (:meth:`_poll`, under the lock)."""
+        """Reader thread: when the socket is readable, or every ``poll_period`` s, drain it and check staleness
+        (:meth:`_poll`, under the lock)."""
         while not self._closing.is_set():
             try:
-                readable, _, _ = select.select([self.sock], [], [], 0.1)
+                select.select([self.sock], [], [], self.poll_period)
             except (OSError, ValueError):  # the socket was closed
                 return
-            if readable and not self._closing.is_set():
+            if not self._closing.is_set():
                 self._poll()
 
     def _poll(self) -> None:

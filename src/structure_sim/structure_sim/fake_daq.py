@@ -173,6 +173,11 @@ class FakeDaq:
         self.overruns = 0
         self.k = 0
         self._answered = -1
+        # timing of every sample (monotonic s, NaN = none): when its sample was due, when its frame went out and when
+        # the actuator frame answering it came back (the DAQ-side round trip, :func:`timing_summary`)
+        self.due_at = np.full(self.ag.size + 2, np.nan)
+        self.sent_at = np.full(self.ag.size + 2, np.nan)
+        self.answered_at = np.full(self.ag.size + 2, np.nan)
         self.stop = False
         self.sock = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((args.host, args.port))
@@ -233,6 +238,8 @@ class FakeDaq:
                 self.commands["accepted"] += 1
             if age == 0:
                 self._answered = self.k
+                if self.k < self.answered_at.size:
+                    self.answered_at[self.k] = time.monotonic()
 
     def _wait(self, until: float, stop_when_answered: bool = False) -> bool:
         """Process actuator frames until the wall time ``until`` (monotonic); True if answered first."""
@@ -252,6 +259,8 @@ class FakeDaq:
 
     # -- send ------------------------------------------------------------------------------------
     def _send(self, data: bytes) -> None:
+        if self.k < self.sent_at.size and self.sent_at[self.k] != self.sent_at[self.k]:  # NaN: the first send
+            self.sent_at[self.k] = time.monotonic()
         try:
             self.sock.sendto(data, self.dest)
         except OSError:
@@ -346,6 +355,8 @@ class FakeDaq:
         while not self.stop:
             if a.exit_on_end and self.k >= n:
                 break
+            if self.k < self.due_at.size:
+                self.due_at[self.k] = t0 + self.k * period
             self.send_sensor_frame(protect=a.exit_on_end and self.k >= n - 2)
             if a.lockstep:
                 if not self._wait(time.monotonic() + a.lockstep_timeout, stop_when_answered=True) and not self.stop:
@@ -383,10 +394,28 @@ class FakeDaq:
                              "ramp_time": self.watchdog.ramp_time},
                 "realtime": realtime_summary(self.record.command_index[:rows], self.dt, wall, cpu,
                                              self.watchdog.counters.episodes),
+                "timing": timing_summary(self.due_at[:rows], self.sent_at[:rows], self.answered_at[:rows]),
                 "record_file": self.args.record_file, "sample_rate": 1.0 / self.dt}
 
     def close(self) -> None:
         self.sock.close()
+
+
+def timing_summary(due_at: np.ndarray, sent_at: np.ndarray, answered_at: np.ndarray) -> dict[str, Any]:
+    """The DAQ-side timing of a run (monotonic s in, us out): ``send_delay_us`` (frame sent - sample due; the DAQ's
+    own lateness, free-running only) and ``round_trip_us`` (answering actuator frame received - sensor frame sent),
+    each ``{p50, p99, p999, max, samples}``; ``unanswered`` = samples sent whose answer never came back."""
+    def stats(x: np.ndarray) -> dict[str, float | int | None]:
+        x = x[np.isfinite(x)] * 1e6
+        if x.size == 0:
+            return {"p50": None, "p99": None, "p999": None, "max": None, "samples": 0}
+        q = np.percentile(x, [50, 99, 99.9])
+        return {"p50": float(q[0]), "p99": float(q[1]), "p999": float(q[2]), "max": float(x.max()),
+                "samples": int(x.size)}
+
+    sent = np.isfinite(sent_at)
+    return {"send_delay_us": stats(sent_at - due_at), "round_trip_us": stats(answered_at - sent_at),
+            "unanswered": int(np.sum(sent & ~np.isfinite(answered_at)))}
 
 
 class _StopSignals:

@@ -101,7 +101,8 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     _CLOCK, _LOCKSTEP, _WAIT_FOR,
     Param("keepalive_period", 0.1, "Keep-alive actuator frame (zero force, ref_seq 'no command') when nothing "
                                    "went out for this long.", "s", 1e-4, 60.0),
-    Param("poll_period", 0.001, "Period of the UDP poll timer.", "s", 1e-5, 1.0),
+    Param("poll_period", 0.001, "Longest wait of the UDP reader thread before it checks staleness (frames are "
+                                "handled as they arrive).", "s", 1e-5, 1.0),
     _SUMMARY, _TIMEOUT, _MONITOR,
     SERIALIZED_IO,
     EXECUTOR,
