@@ -314,20 +314,24 @@ class FakeDaq:
             return np.zeros(self.model.n_floors)
         return self.actuators.floor_forces(story_forces)
 
-    def _apply(self) -> np.ndarray:
-        """The floor forces over ``[t_k, t_k+1)``: the held command through the watchdog; records row ``k``."""
+    def _apply(self) -> tuple[np.ndarray, int]:
+        """The floor forces over ``[t_k, t_k+1)`` (the held command through the watchdog) and the index of the
+        command they come from (-1: none)."""
         ci = self.command_index
         factor = self.watchdog.factor(None if self.received_k is None else self.k - self.received_k)
         np.multiply(self.story_forces, factor, out=self.applied)
         if factor == 0.0:
             ci = -1
-        f = self._floor_forces(self.applied)
-        if self.k < self.record.capacity:
-            r = self.sim.response(f)
-            self.record.add(self.k, self.k * self.dt, r.q, r.qdot, r.abs_acc, float(self.ag[self.k]), self.applied, ci)
-            if self.k == self.record.capacity - 1:
+        return self._floor_forces(self.applied), ci
+
+    def _record_row(self, k: int, x_k: np.ndarray, f: np.ndarray, applied: np.ndarray, ci: int) -> None:
+        """Row ``k`` of the record: the response at state ``x_k`` under floor forces ``f`` (story forces
+        ``applied``, from command ``ci``); written once the next frame is out (bookkeeping, off the deadline)."""
+        if k < self.record.capacity:
+            r = self.sim.response(f, x=x_k)
+            self.record.add(k, k * self.dt, r.q, r.qdot, r.abs_acc, float(self.ag[k]), applied, ci)
+            if k == self.record.capacity - 1:
                 self._end_record()
-        return f
 
     def _end_record(self) -> None:
         self._run_wall = time.monotonic() - self._run_t0
@@ -352,12 +356,15 @@ class FakeDaq:
         period = self.dt / a.real_time_factor
         t0 = time.monotonic()
         self._run_t0, self._run_cpu0 = t0, time.process_time()
+        row: tuple[int, np.ndarray, np.ndarray, np.ndarray, int] | None = None  # the record row not yet written
         while not self.stop:
             if a.exit_on_end and self.k >= n:
                 break
             if self.k < self.due_at.size:
                 self.due_at[self.k] = t0 + self.k * period
             self.send_sensor_frame(protect=a.exit_on_end and self.k >= n - 2)
+            if row is not None:  # the previous sample's row, now that this sample's frame is out
+                self._record_row(*row)
             if a.lockstep:
                 if not self._wait(time.monotonic() + a.lockstep_timeout, stop_when_answered=True) and not self.stop:
                     self.lockstep_timeouts += 1
@@ -370,8 +377,12 @@ class FakeDaq:
                 self._wait(nxt)
             ag0 = float(self.ag[self.k]) if self.k < n else 0.0
             ag1 = float(self.ag[self.k + 1]) if self.k + 1 < n else 0.0
-            self.sim.step(self._apply(), ag0, ag1)
+            f, ci = self._apply()
+            row = (self.k, self.sim.x, f, self.applied.copy(), ci)  # step() makes a new state array: x_k stays
+            self.sim.step(f, ag0, ag1)
             self.k += 1
+        if row is not None:
+            self._record_row(*row)
         if self._pending is not None:
             self._send(self._pending[1])
             self.faults["reordered"].append(self._pending[0])

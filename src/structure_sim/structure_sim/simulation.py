@@ -149,11 +149,14 @@ class StructureSimulator:
             y = y + self.noise_std * self._rng.standard_normal(y.shape)
         return y
 
-    def response(self, floor_forces: np.ndarray | list[float] | None = None) -> Response:
-        """True response at the current sample; ``abs_acc = qddot + a_g = M^-1 (f - D qdot - K q)`` uses the floor
-        force ``f`` (N) acting at that instant (the one applied over ``[t_k, t_{k+1})``)."""
+    def response(self, floor_forces: np.ndarray | list[float] | None = None, x: np.ndarray | None = None
+                 ) -> Response:
+        """True response at the current sample (or at state ``x``, e.g. one kept from before a :meth:`step`);
+        ``abs_acc = qddot + a_g = M^-1 (f - D qdot - K q)`` uses the floor force ``f`` (N) acting at that instant
+        (the one applied over ``[t_k, t_{k+1})``)."""
         f = self._forces(floor_forces)
-        q, qd = self.x[:self.N], self.x[self.N:]
+        x = self.x if x is None else x
+        q, qd = x[:self.N], x[self.N:]
         acc = self._Minv @ (f - self.D @ qd - self.K @ q)
         return Response(q.copy(), qd.copy(), acc)
 
