@@ -16,7 +16,7 @@ def test_plan_default_on_with_two_cores_and_off_with_one():
     assert p.enabled and p.plant == [0] and p.controller == [1]
     assert p.to_dict() == {"requested": True, "enabled": True, "plant_cores": [0], "controller_cores": [1],
                            "reason": None, "errors": [], "realtime_priority": 0, "realtime_applied": False,
-                           "realtime_errors": []}
+                           "realtime_errors": [], "cpu_latency": None}
     one = affinity.plan_affinity(None, [3])
     assert not one.requested and not one.enabled and "1 core" in one.reason
     forced = affinity.plan_affinity(True, [3])
@@ -72,3 +72,19 @@ def test_realtime_priority_every_thread_or_reported():
     finally:
         proc.kill()
         proc.wait(timeout=5)
+
+
+def test_cpu_latency_request_writes_the_value_holds_it_and_reports_failures(tmp_path):
+    import struct
+
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    req = affinity.CpuLatencyRequest(0, device=str(dev))
+    assert req.open() and req.held and req.to_dict() == {"device": str(dev), "latency_us": 0, "applied": True,
+                                                         "error": None}
+    assert struct.unpack("i", dev.read_bytes()) == (0,)  # the PM QoS request format: one native int32
+    req.close()
+    assert not req.held and not req.to_dict()["applied"]
+    missing = affinity.CpuLatencyRequest(0, device=str(tmp_path / "absent"))
+    assert not missing.open() and not missing.held
+    assert missing.to_dict()["error"].startswith(str(tmp_path / "absent")), missing.to_dict()

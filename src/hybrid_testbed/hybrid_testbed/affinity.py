@@ -1,11 +1,14 @@
 """CPU affinity of the testbed's hot path: the plant (sim, or fake DAQ + bridge) on one core, the controller on
 another (``os.sched_setaffinity`` on every thread of the child processes, Linux), and optionally real-time
-scheduling for both (``SCHED_FIFO`` at ``--realtime-priority``, every thread).  Reported, never required: where
-it cannot be applied the run goes on and the report says why."""
+scheduling for both (``SCHED_FIFO`` at ``--realtime-priority``, every thread) with a CPU wake-up latency request
+(:class:`CpuLatencyRequest`: ``/dev/cpu_dma_latency`` = 0 us while the run lasts, so idle cores poll instead of
+halting; a halted core here takes 50-250 us longer to answer a sample).  Reported, never required: where it cannot
+be applied the run goes on and the report says why."""
 
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,6 +25,7 @@ class AffinityPlan:
     errors: list[str] = field(default_factory=list)
     realtime_priority: int = 0  # SCHED_FIFO priority of the plant and controller threads (0: not requested)
     realtime_errors: list[str] = field(default_factory=list)
+    cpu_latency: dict[str, Any] = field(default_factory=dict)  # CpuLatencyRequest.to_dict() once requested
 
     @property
     def enabled(self) -> bool:
@@ -33,7 +37,7 @@ class AffinityPlan:
                 "controller_cores": self.controller, "reason": self.reason or None, "errors": self.errors,
                 "realtime_priority": self.realtime_priority,
                 "realtime_applied": bool(self.realtime_priority) and not self.realtime_errors,
-                "realtime_errors": self.realtime_errors}
+                "realtime_errors": self.realtime_errors, "cpu_latency": self.cpu_latency or None}
 
 
 def available_cores() -> list[int]:
@@ -111,3 +115,53 @@ def apply(plan: AffinityPlan, plant_pids: list[int], controller_pids: list[int],
 def current_affinity(pid: int) -> list[int]:
     """The cores of process ``pid`` (its main thread)."""
     return sorted(os.sched_getaffinity(pid))
+
+
+#: The PM QoS device of Linux: while a process holds it open with a value written, no core sleeps deeper than that.
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+class CpuLatencyRequest:
+    """A CPU wake-up latency request (Linux PM QoS, ``/dev/cpu_dma_latency``), held while the object is open: with
+    0 us an idle core polls instead of halting.  Standard practice on real-time control PCs (``cyclictest`` does
+    the same); it costs power, not CPU time of the run's processes.  :meth:`open` never raises."""
+
+    def __init__(self, latency_us: int = 0, device: str = CPU_LATENCY_DEVICE) -> None:
+        self.latency_us = int(latency_us)
+        self.device = device
+        self._fd: int | None = None
+        self.error = ""
+
+    def open(self) -> bool:
+        """Make the request; True when it holds ('' :attr:`error`), else the reason is in :attr:`error`."""
+        if self._fd is not None:
+            return True
+        try:
+            fd = os.open(self.device, os.O_WRONLY)
+        except OSError as exc:
+            self.error = f"{self.device}: {exc.strerror}"
+            return False
+        try:
+            os.write(fd, struct.pack("i", self.latency_us))
+        except OSError as exc:
+            os.close(fd)
+            self.error = f"{self.device}: {exc.strerror}"
+            return False
+        self._fd, self.error = fd, ""
+        return True
+
+    @property
+    def held(self) -> bool:
+        """The request is in force."""
+        return self._fd is not None
+
+    def close(self) -> None:
+        """End the request (the kernel drops it when the file is closed)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """``run.cpu_affinity.cpu_latency`` of the JSON summary."""
+        return {"device": self.device, "latency_us": self.latency_us, "applied": self.held,
+                "error": self.error or None}

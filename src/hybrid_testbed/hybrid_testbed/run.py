@@ -24,8 +24,8 @@ from hybrid_common import contract
 
 from . import facts as run_facts
 from . import testbed_summary as tsum
+from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
-from .affinity import plan_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
 from .graph import Interrupted, Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
@@ -124,6 +124,8 @@ class TestbedRun:
         self.t_run: float | None = None
         self.affinity = plan_affinity(cfg.cpu_affinity)
         self.affinity.realtime_priority = cfg.effective_realtime_priority()
+        # with real-time scheduling, idle cores must not halt either (held from the start gate to the stop)
+        self.cpu_latency = CpuLatencyRequest(0) if self.affinity.realtime_priority > 0 else None
 
     # -- children ------------------------------------------------------------------------------
 
@@ -241,6 +243,9 @@ class TestbedRun:
         ``SCHED_FIFO`` priority when requested."""
         apply_affinity(self.affinity, [c.pid for c in self.kids.plant if c is not self.kids.ctrl], [self.kids.ctrl.pid],
                        realtime=realtime)
+        if realtime and self.cpu_latency is not None:
+            self.cpu_latency.open()
+            self.affinity.cpu_latency = self.cpu_latency.to_dict()
 
     def check_children(self, phase: str) -> None:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
@@ -472,6 +477,8 @@ class TestbedRun:
                 signal.signal(sig, signal.SIG_IGN)
             wall = time.monotonic() - (self.t_run or self.t_start)
             codes = self.stop_children()
+            if self.cpu_latency is not None:
+                self.cpu_latency.close()
             self.stop_ros()
             for sig, handler in old.items():
                 signal.signal(sig, handler)
