@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.actuation import incidence_matrix
-from hybrid_common.contract import COMMAND, GROUND_ACCELERATION, RESPONSE, SENSORS
+from hybrid_common.contract import COMMAND, GROUND_ACCELERATION, MONITOR_PHASE, RESPONSE, SENSORS
 from hybrid_common.model import load_model
 from rclpy.qos import QoSProfile
 from ros_harness import ProcessGroup, TopicObserver, ros_env, run_node
@@ -118,8 +118,10 @@ def test_sim_monitor_rate_decimates_response_and_ground(tmp_path: Path, ros_doma
             sensors, response, ground = (obs.messages[t] for t in (SENSORS, RESPONSE, GROUND_ACCELERATION))
     assert ok and rc == 0, proc.output()
     assert [round(_stamp_s(m) * rate) for m in sensors] == list(range(n))
-    assert [round(_stamp_s(m) * rate) for m in response] == list(range(0, n, 4))
-    assert [round(_stamp_s(m) * rate) for m in ground] == list(range(0, n, 4))
+    # every 4th sample, each topic at its own phase (a sample carries at most one monitoring publication)
+    phase = {t: MONITOR_PHASE[t] % 4 for t in (RESPONSE, GROUND_ACCELERATION)}
+    assert [round(_stamp_s(m) * rate) for m in response] == list(range(phase[RESPONSE], n, 4))
+    assert [round(_stamp_s(m) * rate) for m in ground] == list(range(phase[GROUND_ACCELERATION], n, 4))
     assert np.load(tmp_path / "record.npz")["t"].size == n  # the plant's record stays full rate
 
 

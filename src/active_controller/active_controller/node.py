@@ -431,10 +431,8 @@ class ActiveControllerNode(Node):
         if self._samples == 0:
             self.acct.start_window()
         self._samples += 1
+        self._publish_monitoring(r, self._monitor_count, self._monitor_every)
         self._monitor_count += 1
-        if self._monitor_count >= self._monitor_every:
-            self._monitor_count = 0
-            self._publish_monitoring(r)
         self._report(r)
 
     def _report(self, r: StepResult) -> None:
@@ -472,18 +470,23 @@ class ActiveControllerNode(Node):
             self.pub_cmd.publish(m)
         self.acct.commands += 1
 
-    def _publish_monitoring(self, r: StepResult) -> None:
+    def _publish_monitoring(self, r: StepResult, k: int = 0, every: int = 1) -> None:
         """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N);
-        composed, also the command just handed to the plant on ``actuators/command``."""
-        if self.local_plant is not None and self._last_cmd_data is not None:
+        composed, also the command just handed to the plant on ``actuators/command``; at sample ``k`` of a
+        decimation to every ``every``-th sample, each topic at its phase (``contract.monitor_due``)."""
+        due = contract.monitor_due
+        if (self.local_plant is not None and self._last_cmd_data is not None
+                and due(k, every, contract.COMMAND)):
             self.pub_cmd.publish(self._last_cmd_data)
         stamp = self._msg_cmd.header.stamp
-        if self.actuators.tendon_names:
+        if self.actuators.tendon_names and due(k, every, contract.TENDON_TENSION):
             self._tension_effort[0][:] = r.actuators.tensions[self.actuators.is_tendon].ravel()
             t = self._msg_tension
             t.header.stamp = stamp
             t.effort = self._tension_effort[1]
             self.pub_tension.publish(t)
+        if not due(k, every, contract.FLOOR_FORCES):
+            return
         self._u_effort[0][:] = r.u
         f = self._msg_u
         f.header.stamp = stamp

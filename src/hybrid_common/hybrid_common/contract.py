@@ -45,6 +45,17 @@ QOS_DEPTH = 10
 #: Status topics' rate (Hz).
 STATUS_RATE_HZ = 1.0
 
+#: Decimated monitoring (``monitor_rate``: every m-th sample) is staggered: topic T goes out at the samples
+#: ``k % m == MONITOR_PHASE[T] % m``, so a sample carries at most one monitoring publication (each costs more than
+#: the control law) and the next sample is not delayed by a burst.  With ``m = 1`` every topic goes every sample.
+MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5}
+
+
+def monitor_due(k: int, every: int, topic: str) -> bool:
+    """Whether monitoring topic ``topic`` is published at sample ``k`` when decimated to every ``every``-th sample
+    (:data:`MONITOR_PHASE`)."""
+    return every <= 1 or k % every == MONITOR_PHASE[topic] % every
+
 
 @dataclass(frozen=True)
 class Topic:

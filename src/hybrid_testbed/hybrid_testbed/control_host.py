@@ -39,6 +39,7 @@ Exit codes: 0 on SIGINT/SIGTERM or the plant's normal end, 2 when a node cannot 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from typing import Any
 
@@ -87,6 +88,7 @@ def make_nodes(plant: str) -> list[Node]:
         plant_node.destroy_node()
         raise
     link(plant_node, controller)
+    gc.freeze()  # start-up objects out of the collector's reach: no multi-ms full collections mid-run
     return [plant_node, controller]
 
 

@@ -316,11 +316,11 @@ class TestbedBridgeNode(Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = sec, nsec
             self.pub_clock.publish(c)
-        monitor = not (self.counts["published"] % self.monitor_every)
+        k, every = self.counts["published"], self.monitor_every
         if self.local_controller is not None:  # composed: the command is back (and sent) when this returns
             data = self._sensor_template.encode(sec, nsec, sample.y)
             self.local_controller(data)
-            if monitor:
+            if contract.monitor_due(k, every, contract.SENSORS):
                 self.pub_sensors.publish(data)
         elif self.serialized_io:
             self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, sample.y))
@@ -332,10 +332,9 @@ class TestbedBridgeNode(Node):
             msg.position = sample.y.tolist()
             self.pub_sensors.publish(msg)
         self.counts["published"] += 1
-        if not monitor:
-            return
-        self.pub_ground.publish(ground_message(sec, nsec, sample.ground))
-        if self.pub_response is not None:
+        if contract.monitor_due(k, every, contract.GROUND_ACCELERATION):
+            self.pub_ground.publish(ground_message(sec, nsec, sample.ground))
+        if self.pub_response is not None and contract.monitor_due(k, every, contract.RESPONSE):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
                                                        sample.abs_acc))
 

@@ -33,6 +33,7 @@ or on SIGINT/SIGTERM (the summary and files are written; a signal during that sh
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import select
@@ -469,6 +470,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fake_daq: model {daq.model.name}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor frames of "
               f"{daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
               f"{args.host}:{args.port}{', lockstep' if args.lockstep else ''}", flush=True)
+        gc.freeze()  # start-up objects out of the collector's reach: no multi-ms full collections mid-run
         try:
             daq.run()
         finally:

@@ -299,7 +299,7 @@ class StructureSimNode(Node):
         if self.local_controller is not None:  # composed: the command is back when this returns
             data = self._sensor_template.encode(sec, nsec, y)
             self.local_controller(data)
-            if self.loop.k % self.monitor_every == 0:
+            if contract.monitor_due(self.loop.k, self.monitor_every, contract.SENSORS):
                 self.pub_sensors.publish(data)
         elif self.serialized_io:
             self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, y))
@@ -310,14 +310,14 @@ class StructureSimNode(Node):
             msg.name = self.sensor_names
             msg.position = y.tolist()
             self.pub_sensors.publish(msg)
-        if self.loop.k % self.monitor_every == 0:
+        if contract.monitor_due(self.loop.k, self.monitor_every, contract.GROUND_ACCELERATION):
             self.pub_ground.publish(ground_message(sec, nsec, ag))
 
     def _advance(self) -> None:
         sec, nsec = self._stamp_k
         k = self.loop.k
         _t, r = self.loop.advance()
-        if k % self.monitor_every == 0:
+        if contract.monitor_due(k, self.monitor_every, contract.RESPONSE):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, r.q, r.qdot, r.abs_acc))
         wd = self.loop.watchdog
         if wd.counters.episodes != self._episodes_logged:
