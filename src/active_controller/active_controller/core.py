@@ -196,6 +196,8 @@ class ControlCore:
         self.last_reason = ""
         self.faults_in_row = 0
         self._pending: tuple[DiscreteController, str] | None = None
+        self._deferred: tuple[DiscreteController, np.ndarray, np.ndarray, np.ndarray | None] | None = None
+        self._defer = False
         self._period_ema: float | None = None
         self._n_periods = 0
         self._lead_ref: float | None = None  # largest (stamp - receiving clock) of the valid samples, s
@@ -210,6 +212,7 @@ class ControlCore:
 
     def set_anti_windup(self, on: bool) -> None:
         """Feed the saturation back into the state update (or not) from the next sample on."""
+        self.complete()
         self.anti_windup = bool(on)
         self.controller.set_anti_windup(self.anti_windup)
         if self._pending is not None:
@@ -225,6 +228,7 @@ class ControlCore:
 
         On rejection the running controller is kept and ``counts['rejected_K']`` is incremented.
         """
+        self.complete()
         T = self.T if sample_period is None else sample_period
         method = self.method if method is None else method
         ctx = self.plant if plant is None else plant
@@ -275,8 +279,22 @@ class ControlCore:
         self.counts["state_reset"] += 1
         events.append(f"controller state reset to zero: {why}")
 
-    def on_sample(self, names: Sequence[str], values: Sequence[float], stamp: float, now: float) -> StepResult:
-        """Answer one sensor sample (``stamp`` s) received at ``now`` (s)."""
+    def complete(self) -> None:
+        """The state update of the last sample answered with ``defer_advance`` (a no-op otherwise); every method
+        that reads or changes the controller state calls it first."""
+        pending = self._deferred
+        if pending is not None:
+            self._deferred = None
+            ctrl, y, u, u_applied = pending
+            ctrl.advance(y, u, u_applied)
+
+    def on_sample(self, names: Sequence[str], values: Sequence[float], stamp: float, now: float,
+                  defer_advance: bool = False) -> StepResult:
+        """Answer one sensor sample (``stamp`` s) received at ``now`` (s).  With ``defer_advance`` the controller
+        state update ``xc[k+1] = ...`` waits for :meth:`complete` (call it once the command is out: the command
+        only needs ``xc[k]``, so the update is off the sample-to-command path; same numbers either way)."""
+        self.complete()
+        self._defer = defer_advance
         try:
             y = parse_sample(names, values, self._sensor_names)
         except SampleError as exc:
@@ -357,13 +375,17 @@ class ControlCore:
                                                   f"(> {WINDUP_RATIO:g}); controller state reset to zero")
             if overload > 1.0:
                 self.counts["saturated"] += 1
-        ctrl.advance(y, u, u_applied)
+        if self._defer:
+            self._deferred = (ctrl, y, u, u_applied)
+        else:
+            ctrl.advance(y, u, u_applied)
         self.last_u = u
         self.counts["valid"] += 1
         return StepResult(True, u, "", act, events)
 
     def check_stale(self, now: float) -> bool:
         """True (and state ``safe_hold``, zero force) if no valid sample arrived for ``stale_timeout`` s."""
+        self.complete()
         if self.last_valid_now is None:
             return True
         if self.state == RUNNING and now - self.last_valid_now > self.stale_timeout:

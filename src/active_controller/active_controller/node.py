@@ -410,14 +410,17 @@ class ActiveControllerNode(Node):
     def _answer(self, t_arrival: float, sec: int, nanosec: int, names: Any, values: Any) -> None:
         """Compute and publish the command answering one sample, then monitoring (decimated) and logging."""
         try:
-            r = self.core.on_sample(names, values, sec + nanosec * 1e-9, self._now())
+            r = self.core.on_sample(names, values, sec + nanosec * 1e-9, self._now(), defer_advance=True)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         try:
-            self._publish_command(r, sec, nanosec)
+            try:
+                self._publish_command(r, sec, nanosec)
+            finally:
+                self.core.complete()  # the state update, now that the command is out
             # own latency: callback entry -> command published (composed: -> handed to the in-process plant)
             done = self._handoff_t if self.local_plant is not None else time.perf_counter()
             self.acct.record(done - t_arrival)

@@ -95,6 +95,8 @@ class ActuatorMap:
         self._any_tendon = bool(self.is_tendon.any())
         # the hot path's constants (saturate runs once per controller sample)
         self._neg_limits = -self.limits
+        self._max_story: np.ndarray | None = None  # max_story_force, cached at the first clip_physical
+        self._neg_max_story: np.ndarray | None = None
         t = self.is_tendon
         self._t_pre, self._t_lim, self._t_cos = self.pretension[t], self.limits[t], self.cos[t]
         self._t_two_cos = 2.0 * self._t_cos
@@ -158,6 +160,8 @@ class ActuatorMap:
         Unlike :meth:`saturate` this is idempotent; the plant uses it on commands that are already saturated.
         """
         s = self._vec(s, len(self.names), "story forces s")
-        lim = self.max_story_force
-        out = np.clip(s, -lim, lim)
+        if self._max_story is None:
+            self._max_story = self.max_story_force
+            self._neg_max_story = -self._max_story
+        out = np.minimum(np.maximum(s, self._neg_max_story), self._max_story)  # np.clip, without its wrappers
         return out, out != s

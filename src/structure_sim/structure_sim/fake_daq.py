@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bridge-host", default="127.0.0.1", help="loopback address of the bridge")
     ap.add_argument("--bridge-port", type=int, default=DEFAULT_BRIDGE_PORT, help="UDP port for sensor frames")
     ap.add_argument("--real-time-factor", type=float, default=1.0)
+    ap.add_argument("--spin-us", type=float, default=200.0,
+                    help="us before each sample time spent polling instead of sleeping (a wake-up from sleep comes "
+                         "50-250 us late here; a DAQ's hardware clock does not), 0-1000 (0 = sleep to the tick)")
     ap.add_argument("--lockstep", action="store_true")
     ap.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall s")
     ap.add_argument("--wait-for-bridge", dest="wait_for_bridge", action="store_true", default=True)
@@ -134,6 +137,8 @@ class FakeDaq:
             raise ValueError("--drop + --duplicate + --reorder + --corrupt must be <= 1")
         if not (args.lockstep_timeout > 0 and args.real_time_factor > 0):
             raise ValueError("--lockstep-timeout and --real-time-factor must be > 0")
+        if not 0.0 <= args.spin_us <= 1000.0:
+            raise ValueError(f"--spin-us: must be in [0, 1000] us, got {args.spin_us}")
         if not 0.0 <= args.command_timeout <= 1.0 or not 0.0 <= args.ramp_time <= 1.0:
             raise ValueError("--command-timeout, --ramp-time: must be in [0, 1] s")
         self.dt = 1.0 / rate
@@ -243,15 +248,21 @@ class FakeDaq:
                     self.answered_at[self.k] = time.monotonic()
 
     def _wait(self, until: float, stop_when_answered: bool = False) -> bool:
-        """Process actuator frames until the wall time ``until`` (monotonic); True if answered first."""
+        """Process actuator frames until the wall time ``until`` (monotonic); True if answered first.  The last
+        ``--spin-us`` before ``until`` poll the socket instead of sleeping, so the tick is kept to the microsecond
+        (free-running)."""
+        spin = 0.0 if self.args.lockstep else self.args.spin_us * 1e-6
         while not self.stop:
             if stop_when_answered and self._answered == self.k:
                 return True
             left = until - time.monotonic()
             if left <= 0:
                 return False
+            if left <= spin:
+                self._drain()
+                continue
             try:
-                ready, _, _ = select.select([self.sock], [], [], min(left, 0.05))
+                ready, _, _ = select.select([self.sock], [], [], min(left - spin, 0.05))
             except InterruptedError:
                 continue
             if ready:

@@ -117,9 +117,12 @@ class PlantLoop:
                 return "stale: answers no recent sensor sample"
             return (f"stale: answers sample {command_index}, more than {self.watchdog.window_samples} samples "
                     f"before sample {self.k}")
-        s = np.zeros(len(self.actuator_names))
-        for n, e in zip(names, efforts):
-            s[self._index[n]] = float(e)
+        if names is self.actuator_names or list(names) == self.actuator_names:  # model order (the usual case)
+            s = np.array(efforts, dtype=float)
+        else:
+            s = np.zeros(len(self.actuator_names))
+            for n, e in zip(names, efforts):
+                s[self._index[n]] = float(e)
         s, clipped = self.actuators.clip_physical(s)
         if clipped.any():
             self.counters.clipped += 1
@@ -138,6 +141,8 @@ class PlantLoop:
         if self.actuators is None:
             return f"the model has no usable actuators ({self.actuator_names})"
         names = list(names)
+        if names == self.actuator_names and len(efforts) == len(names):  # model order: only the values to check
+            return None if np.isfinite(np.asarray(efforts, dtype=float)).all() else "effort contains NaN or inf"
         if len(names) != len(self.actuator_names):
             return f"expected {len(self.actuator_names)} actuator names {self.actuator_names}, got {len(names)}"
         if len(efforts) != len(names):
