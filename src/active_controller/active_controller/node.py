@@ -14,6 +14,11 @@ Topics, units and QoS follow docs/topic_contract.md; names are the RELATIVE name
   kind of :data:`active_controller.core.FAULT_REASONS`) at ``contract.STATUS_RATE_HZ``;
 * writes ``summary_file`` (JSON, :data:`active_controller.accounting.SUMMARY_KEYS`) at exit.
 
+Composed with the plant interface in one process (``composed=True``, :mod:`hybrid_testbed.control_host`), samples
+come in through :meth:`ActiveControllerNode.on_local_sample` and commands go back through ``local_plant`` (the
+same serialized messages, no DDS); ``actuators/command`` is then published at the monitoring rate, and
+``cpu_percent`` is the hot path's own thread CPU time (the process is the plant's too).
+
 Parameters: the table :data:`active_controller.parameters.CONTROLLER_PARAMETERS` (names, units, ranges,
 descriptions; read-only rows are refused at runtime by rclpy, dynamic rows validated in the on-set callback),
 plus the model-derived ``p.<device>`` and ``Ac``/``Bc``/``Cc``/``Dc`` (row-major flattened doubles) with
@@ -159,12 +164,9 @@ class ActiveControllerNode(Node):
         if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
             self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
             self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
-        if composed:
-            pass  # samples arrive in-process (on_local_sample)
-        elif self.serialized_io:
-            self.create_subscription(JointState, contract.SENSORS, self._on_sensors_raw, qos, raw=True)
-        else:
-            self.create_subscription(JointState, contract.SENSORS, self._on_sensors, qos)
+        if not composed:  # composed, samples arrive in-process (on_local_sample)
+            callback = self._on_sensors_raw if self.serialized_io else self._on_sensors
+            self.create_subscription(JointState, contract.SENSORS, callback, qos, raw=self.serialized_io)
         self._stale_timer = None
         self._make_stale_timer()
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
