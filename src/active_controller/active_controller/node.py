@@ -335,7 +335,10 @@ class ActiveControllerNode(Node):
             if self.core.last_valid_now is not None:
                 r = self.core.zero_command()
                 now = self.get_clock().now().to_msg()
-                self._publish_command(r, now.sec, now.nanosec)
+                if self.local_plant is None:  # over the topic: a plant that still has samples holds zero force
+                    self._publish_command(r, now.sec, now.nanosec)
+                # composed, the plant is the one whose samples stopped: its own watchdog zeroes the force, and a
+                # zero command answering no sample would only be counted there as a stale command
                 self._publish_monitoring(r)
 
     def _publish_status(self) -> None:

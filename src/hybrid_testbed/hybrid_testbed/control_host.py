@@ -65,7 +65,7 @@ def link(plant: Any, controller: ActiveControllerNode) -> None:
     """Connect the hot path in-process: plant samples -> controller, controller commands -> plant.  The bridge's
     lock becomes the controller's, so the controller's executor callbacks (stale check, status, parameters) never
     run while a frame is being answered on the bridge's reader thread."""
-    if not (getattr(plant, "composed", False) and controller.composed):
+    if not (getattr(plant, "composed", False) and getattr(controller, "composed", False)):
         raise ValueError("link: both nodes must be built with composed=True")
     lock = getattr(plant, "lock", None)
     if lock is not None:
