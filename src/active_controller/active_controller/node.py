@@ -337,8 +337,9 @@ class ActiveControllerNode(Node):
                 now = self.get_clock().now().to_msg()
                 if self.local_plant is None:  # over the topic: a plant that still has samples holds zero force
                     self._publish_command(r, now.sec, now.nanosec)
-                # composed, the plant is the one whose samples stopped: its own watchdog zeroes the force, and a
-                # zero command answering no sample would only be counted there as a stale command
+                else:  # composed, the plant is the one whose samples stopped: its own watchdog zeroes the force
+                    # (a zero command answering no sample would only be counted there as stale); observers see it
+                    self._last_cmd_data = self._cmd_template.encode(now.sec, now.nanosec, r.actuators.achieved)
                 self._publish_monitoring(r)
 
     def _publish_status(self) -> None:
