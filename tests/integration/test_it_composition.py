@@ -224,3 +224,96 @@ def test_launcher_free_running_is_composed(tmp_path: Path, ros_env: dict[str, st
         assert rt["commands_on_time"] == rt["samples"], rt
     logs = tmp_path / "run" / "logs"
     assert (logs / "control_host.params.yaml").is_file(), sorted(p.name for p in logs.iterdir())
+
+
+@pytest.mark.timeout(90)
+def test_control_host_bridge_pause_goes_safe_and_restarts_from_zero_state(tmp_path: Path, ros_env: dict[str, str],
+                                                                           ros_domain: int,
+                                                                           lab_active_design: Path) -> None:
+    """The DAQ pauses for 0.6 s: only zero-force keep-alives reach it meanwhile, the controller goes to safe hold
+    (its zero command is not handed to the bridge, so nothing is counted there as a stale command), and after the
+    pause the answers are the controller's from zero state again (docs/topic_contract.md, Timing)."""
+    design = load_design(lab_active_design)
+    model = design.model
+    cmap = ChannelMap.default(model)
+    daq = _udp()
+    (listen_port,) = free_udp_ports(1)
+    bridge_summary, ctrl_summary = tmp_path / "bridge.json", tmp_path / "controller.json"
+    params = {
+        "/testbed_bridge": {"ros__parameters": {
+            "design_file": str(lab_active_design), "sample_rate": RATE, "listen_host": "127.0.0.1",
+            "listen_port": listen_port, "daq_host": "127.0.0.1", "daq_port": daq.getsockname()[1],
+            "wait_for_subscribers": 0, "keepalive_period": 0.05, "summary_file": str(bridge_summary),
+            "stale_periods": 10.0, "command_timeout": 1.0}},
+        "/active_controller": {"ros__parameters": {
+            "design_file": str(lab_active_design), "sample_rate": RATE, "summary_file": str(ctrl_summary),
+            "stale_timeout": 0.1}},
+    }
+    params_file = tmp_path / "host.params.yaml"
+    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+    n_half = 30
+    Y = _motion(2 * n_half)
+    z = np.zeros(model.n_floors)
+    frames: list = []
+    phases: list[str] = []  # "run" / "pause" for each frame received
+
+    def drain(phase: str) -> None:
+        while True:
+            try:
+                frames.append(decode(daq.recv(65535)))
+                phases.append(phase)
+            except BlockingIOError:
+                return
+
+    def send(i: int, phase: str) -> None:
+        seq = SEQ0 + i
+        daq.sendto(encode(SENSOR_FRAME, seq, i / RATE, cmap.sensors_to_raw(Y[i], 0.0, z, z, z)),
+                   ("127.0.0.1", listen_port))
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            drain(phase)
+            if any(f.ref_seq == seq for f in frames):
+                break
+            time.sleep(0.0005)
+        time.sleep(1.0 / RATE)
+
+    try:
+        with ProcessGroup(ros_env, tmp_path / "logs") as group:
+            host = group.start("hybrid-control-host", args=["--plant", "bridge", "--ros-args", "--params-file",
+                                                            str(params_file)])
+            deadline = time.monotonic() + 30.0
+            while host.alive() and not frames and time.monotonic() < deadline:  # keep-alives: the host spins
+                drain("start")
+                time.sleep(0.01)
+            assert frames and host.alive(), host.output()
+            for i in range(n_half):
+                send(i, "run")
+            end = time.monotonic() + 0.6  # the pause: 60 sample periods, 6 controller stale timeouts
+            while time.monotonic() < end:
+                drain("pause")
+                time.sleep(0.005)
+            for i in range(n_half, 2 * n_half):
+                send(i, "run")
+            time.sleep(0.2)
+            drain("run")
+            rc = host.stop(signal.SIGINT, timeout=15.0)
+    finally:
+        daq.close()
+    log = host.output()
+    assert rc == 0, log
+    paused = [f for f, ph in zip(frames, phases) if ph == "pause"]
+    assert paused and all(f.ref_seq == NO_REF and not any(f.values) for f in paused), paused  # zero force only
+    answers = {f.ref_seq - SEQ0: cmap.actuators_from_raw(f.values) for f in frames
+               if f.type == ACTUATOR_FRAME and f.ref_seq != NO_REF}
+    first = min(answers)
+    assert first <= 5 and sorted(answers) == list(range(first, 2 * n_half)), (sorted(answers), log)
+    # before the pause: the controller from zero state at its first sample; after it: from zero state again
+    for lo, hi in ((first, n_half), (n_half, 2 * n_half)):
+        s_ref = _story_forces(_reference_u(lab_active_design, Y[lo:hi]))
+        got = np.array([answers[i] for i in range(lo, hi)])
+        np.testing.assert_allclose(got, s_ref, rtol=1e-9, atol=1e-9 * np.abs(s_ref).max())
+    c = json.loads(ctrl_summary.read_text())
+    b = json.loads(bridge_summary.read_text())
+    assert c["stale_episodes"] >= 1 and sum(c["faults"].values()) == 0, c
+    assert b["commands"]["stale"] == 0 and b["commands"]["malformed"] == 0, b  # no safe-hold command handed over
+    assert b["actuator_frames"] == len(answers), b
