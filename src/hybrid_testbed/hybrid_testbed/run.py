@@ -66,7 +66,7 @@ class _Exes:
 @dataclass
 class _Children:
     all: list[Child] = field(default_factory=list)
-    plant: list[Child] = field(default_factory=list)  # [sim] or [fake_daq, bridge]
+    plant: list[Child] = field(default_factory=list)  # [sim] or [fake_daq, bridge]; composed [host] / [fake_daq, host]
     source: Child | None = None  # the child that ends the record (sim / fake DAQ)
     ctrl: Child | None = None  # composed: the control host (also in ``plant``)
     dnode: Child | None = None
