@@ -4,6 +4,7 @@ own session, SIGTERM if the launcher dies), its stop (SIGINT, then SIGKILL), and
 from __future__ import annotations
 
 import os
+import random
 import shutil
 import signal
 import socket
@@ -107,14 +108,43 @@ class Child:
             return ""
 
 
+#: RTPS well-known ports (DDS): domain ``d`` uses ``7400 + 250 d`` plus a few dozen (two per participant, + 11).
+DDS_PORT_BASE, DDS_DOMAIN_GAIN = 7400, 250
+#: Offset within each domain's band from which no DDS participant binds (over 60 participants per domain needed).
+DDS_FREE_OFFSET = 150
+
+
+def ephemeral_port_floor() -> int:
+    """The lowest port the kernel hands to sockets bound to port 0 (Linux ``ip_local_port_range``; 32768 else)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_udp_ports(n: int) -> list[int]:
-    """``n`` distinct loopback UDP ports that were free a moment ago (bound to port 0, then released)."""
+    """``n`` distinct loopback UDP ports that were free a moment ago, chosen at random where nothing else binds
+    unasked: below the kernel's ephemeral range (sockets bound to port 0, Fast DDS's among them, never get one
+    between this choice and the child's bind) and in the upper part of each DDS domain's port band (no
+    participant of any domain takes one)."""
+    floor = ephemeral_port_floor()
+    candidates = [port for base in range(DDS_PORT_BASE, floor, DDS_DOMAIN_GAIN)
+                  for port in range(base + DDS_FREE_OFFSET, base + DDS_DOMAIN_GAIN) if port < floor]
+    random.shuffle(candidates)
     socks: list[socket.socket] = []
     try:
-        for _ in range(n):
+        for port in candidates:
+            if len(socks) == n:
+                break
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                s.close()
+                continue
             socks.append(s)
+        if len(socks) < n:
+            raise ChildFailed(f"no {n} free UDP ports below {floor} outside the DDS port bands")
         return [s.getsockname()[1] for s in socks]
     finally:
         for s in socks:
