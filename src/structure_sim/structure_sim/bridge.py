@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
+from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
@@ -76,7 +76,7 @@ from .daq_protocol import (
 )
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import ground_message, response_message
+from .plant_messages import CommandInput, ground_message, response_message
 from .plant_record import ignore_stop_signals, write_json_atomic
 from .watchdog import CommandWatchdog
 
@@ -155,17 +155,11 @@ class TestbedBridgeNode(Node):
         self.use_events_executor = pv["executor"] == "events"
         self.sensor_names = list(self.model.sensor_names)
         self.actuator_names = [a.name for a in self.model.actuators]
-        if self.serialized_io or composed:  # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py)
-            self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
-            self._command_decoder = JointStateDecoder("ground", self.actuator_names, "effort")
-        self.sub_cmd = None
-        if composed:
-            self.command_topic = f"{contract.COMMAND} (in-process)"
-        else:
-            callback = self._on_command_raw if self.serialized_io else self._on_command
-            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, callback, qos,
-                                                    raw=self.serialized_io)
-            self.command_topic = self.sub_cmd.topic_name
+        # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
+        self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
+        self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed)
+        #: composed: the in-process controller's serialized ``actuators/command``
+        self.on_local_command = self.commands_in.on_serialized
         self.monitor_every = self._monitor_every(pv["monitor_rate"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -354,27 +348,6 @@ class TestbedBridgeNode(Node):
                                    f"until commands resume ({self.watchdog.counters.episodes} episodes)")
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
-    def on_local_command(self, data: bytes) -> None:
-        """Composed: the in-process controller's serialized ``actuators/command``."""
-        self._on_command_raw(data)
-
-    def _on_command_raw(self, data: bytes) -> None:
-        """``actuators/command`` as serialized CDR (fast path in model order, else the general decode; an
-        undecodable message is a malformed command)."""
-        fast = self._command_decoder.fast(data)
-        if fast is not None:
-            self._forward((fast[0], fast[1]), self.actuator_names, fast[2])
-            return
-        try:
-            d = decode_joint_state(data)
-        except CdrError:
-            self._forward((-1, 0), [], [])
-            return
-        self._forward((d.sec, d.nanosec), d.names, d.effort)
-
-    def _on_command(self, msg: JointState) -> None:
-        self._forward((msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.effort)
-
     def _forward(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
         with self.lock:
             self._forward_locked(stamp, cmd_names, cmd_efforts)
@@ -394,13 +367,13 @@ class TestbedBridgeNode(Node):
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
         if reason is not None:  # malformed: zero force goes out
-            self._warn("malformed", f"{self.command_topic} ignored (zero force sent, {c.malformed} "
+            self._warn("malformed", f"{self.commands_in.topic} ignored (zero force sent, {c.malformed} "
                                     f"malformed): {reason}")
             self._send(ref, zero=True)
             return
         if not fresh:  # well formed, but it answers no recent sensor frame: not forwarded
             c.stale += 1
-            self._warn("stale", f"{self.command_topic} not forwarded ({c.stale} stale): it answers "
+            self._warn("stale", f"{self.commands_in.topic} not forwarded ({c.stale} stale): it answers "
                                 + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"))
             return
         self.received_seq = self._newest_seq
@@ -428,8 +401,7 @@ class TestbedBridgeNode(Node):
     def _keepalive_locked(self) -> None:
         if not self.ready:
             n_sub = self.pub_sensors.get_subscription_count()
-            ok = n_sub >= self.wait_for and (self.sub_cmd is None or not self.lockstep
-                                             or self.sub_cmd.get_publisher_count() > 0)
+            ok = n_sub >= self.wait_for and (not self.lockstep or (self.commands_in.publisher_count() or 0) > 0)
             if not ok:
                 return
             self.ready = True

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
+from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
@@ -44,7 +44,7 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import ground_message, response_message
+from .plant_messages import CommandInput, ground_message, response_message
 from .plant_record import ignore_stop_signals, realtime_summary, write_json_atomic
 
 #: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
@@ -119,17 +119,12 @@ class StructureSimNode(Node):
         self.serialized_io = self.pv["serialized_io"]
         self.use_events_executor = self.pv["executor"] == "events"
         self.sensor_names = self.model.sensor_names
-        if self.serialized_io or composed:  # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py)
-            self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
-            self._command_decoder = JointStateDecoder("ground", self.loop.actuator_names, "effort")
-        self.sub_cmd = None
-        if composed:
-            self.command_topic = f"{contract.COMMAND} (in-process)"
-        else:
-            callback = self._on_command_raw if self.serialized_io else self._on_command
-            self.sub_cmd = self.create_subscription(JointState, contract.COMMAND, callback, qos,
-                                                    raw=self.serialized_io)
-            self.command_topic = self.sub_cmd.topic_name
+        # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
+        self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
+        self.commands_in = CommandInput(self, self.loop.actuator_names, self._on_command, qos, self.serialized_io,
+                                        composed)
+        #: composed: the in-process controller's serialized ``actuators/command``
+        self.on_local_command = self.commands_in.on_serialized
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
@@ -256,8 +251,8 @@ class StructureSimNode(Node):
     def _try_start(self) -> None:
         n_sub = self.pub_sensors.get_subscription_count()
         ready = n_sub >= self.wait_for
-        if ready and self.lockstep and self.wait_for > 0 and self.sub_cmd is not None:
-            ready = self.sub_cmd.get_publisher_count() > 0
+        if ready and self.lockstep and self.wait_for > 0:
+            ready = (self.commands_in.publisher_count() or 0) > 0
         waited = time.monotonic() - self._wait_start
         if not ready and waited < self.wait_timeout:
             return
@@ -265,7 +260,7 @@ class StructureSimNode(Node):
             self.get_logger().warning(
                 f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on "
                 f"{self.pub_sensors.topic_name}"
-                + (f" / no {self.command_topic} publisher" if self.lockstep else ""))
+                + (f" / no {self.commands_in.topic} publisher" if self.lockstep else ""))
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True
@@ -362,31 +357,10 @@ class StructureSimNode(Node):
         if self._running and self._timeout_timer is not None:
             self._timeout_timer.reset()
 
-    def on_local_command(self, data: bytes) -> None:
-        """Composed: the in-process controller's serialized ``actuators/command``."""
-        self._on_command_raw(data)
-
-    def _on_command_raw(self, data: bytes) -> None:
-        """``actuators/command`` as serialized CDR: the fast path when the controller sends the actuator names in
-        model order (it does), else the general decode; an undecodable message is a malformed command."""
-        if not self._running:
-            return
-        fast = self._command_decoder.fast(data)
-        if fast is not None:
-            sec, nsec, effort = fast
-            self._apply_command((sec, nsec), self.loop.actuator_names, effort)
-            return
-        try:
-            d = decode_joint_state(data)
-        except CdrError:
-            self._apply_command((-1, 0), [], [])  # counted as malformed: zero force
-            return
-        self._apply_command((d.sec, d.nanosec), d.names, d.effort)
-
-    def _on_command(self, msg: JointState) -> None:
-        if not self._running:
-            return
-        self._apply_command((msg.header.stamp.sec, msg.header.stamp.nanosec), list(msg.name), list(msg.effort))
+    def _on_command(self, stamp: tuple[int, int], names: Any, effort: Any) -> None:
+        """One ``actuators/command`` (:class:`~.plant_messages.CommandInput`), while the run lasts."""
+        if self._running:
+            self._apply_command(stamp, names, effort)
 
     def _apply_command(self, stamp: tuple[int, int], names: Any, effort: Any) -> None:
         c = self.loop.counters
@@ -394,10 +368,10 @@ class StructureSimNode(Node):
         reason = self.loop.set_command(names, effort, self._stamp_to_k.get(stamp))
         if reason is not None:
             if c.malformed != malformed:
-                self._warn(f"{self.command_topic} ignored (force set to zero, {c.malformed} malformed): "
+                self._warn(f"{self.commands_in.topic} ignored (force set to zero, {c.malformed} malformed): "
                            f"{reason}", key="malformed")
             elif c.stale != stale:
-                self._warn(f"{self.command_topic} not applied ({c.stale} stale): {reason}", key="stale")
+                self._warn(f"{self.commands_in.topic} not applied ({c.stale} stale): {reason}", key="stale")
             return
         if self.lockstep and self._waiting and stamp == self._stamp_k:
             self._step_lockstep()

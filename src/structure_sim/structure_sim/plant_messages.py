@@ -1,12 +1,21 @@
-"""The plant side's monitoring messages (``docs/topic_contract.md``), built once for the sim and the bridge."""
+"""The plant side's monitoring messages and its command input (``docs/topic_contract.md``), once for the sim and
+the bridge."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.cdr import CdrError, JointStateDecoder, decode_joint_state
+from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+from hybrid_common import contract
+
+#: ``handler((sec, nanosec), names, effort)`` of a command (:class:`CommandInput`).
+CommandHandler = Callable[[tuple[int, int], Sequence[str], Sequence[float]], None]
 
 #: ``header.frame_id`` of every plant-side message.
 FRAME_ID = "ground"
@@ -31,3 +40,50 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
     r.name = list(floor_names)
     r.position, r.velocity, r.effort = q.tolist(), qdot.tolist(), abs_acc.tolist()
     return r
+
+
+class CommandInput:
+    """The plant side's ``actuators/command`` input, once for the sim and the bridge.
+
+    Every command goes to ``handler((sec, nanosec), names, effort)``.  It comes in one of three ways:
+
+    * serialized CDR (``serialized``): a fast path when the names are the model's in model order, else the
+      general decode; an undecodable message is handed on as ``((-1, 0), [], [])``, a malformed command;
+    * message objects;
+    * composed: through :meth:`on_serialized`, called in-process by the controller.  No subscription is made
+      then, so nothing outside the process can command the actuators.
+    """
+
+    def __init__(self, node: Node, actuator_names: Sequence[str], handler: CommandHandler, qos: Any,
+                 serialized: bool = True, composed: bool = False) -> None:
+        self.handler = handler
+        self.names = list(actuator_names)
+        self._decoder = JointStateDecoder(FRAME_ID, self.names, "effort")
+        self.subscription = None
+        if composed:
+            self.topic = f"{contract.COMMAND} (in-process)"
+            return
+        callback = self.on_serialized if serialized else self.on_message
+        self.subscription = node.create_subscription(JointState, contract.COMMAND, callback, qos, raw=serialized)
+        self.topic = self.subscription.topic_name
+
+    def on_serialized(self, data: bytes) -> None:
+        """One serialized ``actuators/command``."""
+        fast = self._decoder.fast(data)
+        if fast is not None:
+            self.handler((fast[0], fast[1]), self.names, fast[2])
+            return
+        try:
+            d = decode_joint_state(data)
+        except CdrError:
+            self.handler((-1, 0), [], [])
+            return
+        self.handler((d.sec, d.nanosec), d.names, d.effort)
+
+    def on_message(self, msg: JointState) -> None:
+        """One ``actuators/command`` message object."""
+        self.handler((msg.header.stamp.sec, msg.header.stamp.nanosec), list(msg.name), list(msg.effort))
+
+    def publisher_count(self) -> int | None:
+        """Publishers matched on the subscription (``None`` when composed: there is none)."""
+        return None if self.subscription is None else self.subscription.get_publisher_count()
