@@ -3,6 +3,9 @@
 
 * :func:`shear_building_loop` builds the closed loop of docs/method.md section 2 from the model's masses, story
   stiffness/damping and device list directly (M, D, K matrices by hand, state ``[q; qdot]``).
+* :func:`zoh_controller_outputs` discretises a controller with ``scipy.signal.cont2discrete`` (ZOH) and steps it by
+  hand from zero state; :func:`tendon_story_forces` turns floor forces into the story forces of one horizontal
+  actuator per story (story ``i`` carries the floor forces of floors ``i..N``).
 * :func:`peak_gain` is the largest singular value of ``C (jwI - A)^-1 B + D`` over a dense grid with fine
   refinement around every pole (``numpy.linalg.solve`` per frequency).
 """
@@ -88,3 +91,23 @@ def peak_gain(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, n_grid
     w = np.unique(np.abs(np.concatenate(grids)))
     eye = np.eye(A.shape[0])
     return max(np.linalg.svd(D + C @ np.linalg.solve(1j * wk * eye - A, B), compute_uv=False)[0] for wk in w)
+
+
+def zoh_controller_outputs(K, Y: np.ndarray, period: float) -> np.ndarray:  # noqa: ANN001
+    """``u[k] = Cd x[k] + Dd y[k]``, ``x[k+1] = Ad x[k] + Bd y[k]`` from ``x[0] = 0`` for the samples ``Y`` (rows),
+    with ``scipy.signal.cont2discrete`` (ZOH at ``period`` s) of the continuous controller ``K`` (``Ac``..``Dc``)."""
+    import scipy.signal as ssig
+
+    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), period, method="zoh")
+    x = np.zeros(Ad.shape[0])
+    out = []
+    for y in Y:
+        out.append(Cd @ x + Dd @ y)
+        x = Ad @ x + Bd @ y
+    return np.array(out)
+
+
+def tendon_story_forces(u: np.ndarray) -> np.ndarray:
+    """Story forces of one horizontal actuator per story for floor forces ``u`` (last axis: floors 1..N): story
+    ``i`` carries the sum of the floor forces of floors ``i..N``."""
+    return np.cumsum(u[..., ::-1], axis=-1)[..., ::-1]

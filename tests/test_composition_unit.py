@@ -16,7 +16,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import scipy.signal as ssig
 from active_controller.core import ControlCore, PlantContext
 from active_controller.plausibility import derive_limits, story_force_capacity
 from hybrid_common.actuation import ActuatorMap
@@ -26,6 +25,7 @@ from hybrid_common.plant import Controller
 from hybrid_design.synthesis import solve_step_a
 from hybrid_testbed.cli import build_parser
 from hybrid_testbed.testbed_config import ConfigError, apply_overrides, load_config
+from independent import tendon_story_forces, zoh_controller_outputs
 from structure_sim.fake_daq import timing_summary
 
 from hybrid_common import contract
@@ -52,11 +52,6 @@ def _core(ctx: PlantContext, K: Controller) -> ControlCore:
                        feedback=lambda c: (amap.Tc @ c.achieved, float(np.max(np.abs(c.requested) * inv))))
 
 
-def _story_forces(u: np.ndarray) -> np.ndarray:
-    """Lab tendons, one per story: story force s_i = sum of the floor forces u_j above it (j >= i)."""
-    return np.cumsum(u[::-1])[::-1]
-
-
 def _samples(n: int, amp: float = 3e-3) -> np.ndarray:
     """Small smooth floor motion (m, m/s) at 1.3 Hz: 5 displacements, velocities of floors 1, 3, 5."""
     t = np.arange(n) * T
@@ -65,22 +60,11 @@ def _samples(n: int, amp: float = 3e-3) -> np.ndarray:
                     + [amp * w * np.cos(w * t + 0.2 * i) for i in range(3)]).T
 
 
-def _reference(K: Controller, Y: np.ndarray) -> np.ndarray:
-    """u[k] = Cd x[k] + Dd y[k], x[k+1] = Ad x[k] + Bd y[k] with scipy's ZOH of K, by hand."""
-    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), T, method="zoh")
-    x = np.zeros(Ad.shape[0])
-    out = []
-    for y in Y:
-        out.append(Cd @ x + Dd @ y)
-        x = Ad @ x + Bd @ y
-    return np.array(out)
-
-
 def test_deferred_advance_same_commands_as_plain_and_as_reference(lab: tuple[PlantContext, Controller]) -> None:
     ctx, K = lab
     names = list(ctx.model.sensor_names)
     Y = _samples(N_SAMPLES)
-    ref = _reference(K, Y)
+    ref = zoh_controller_outputs(K, Y, T)
     assert np.abs(ref).max() > 1.0, "the samples should ask for a noticeable force"
     plain, deferred = _core(ctx, K), _core(ctx, K)
     got_plain, got_deferred, story_plain, story_deferred = [], [], [], []
@@ -103,7 +87,7 @@ def test_deferred_advance_same_commands_as_plain_and_as_reference(lab: tuple[Pla
     np.testing.assert_array_equal(np.array(story_deferred), np.array(story_plain))
     scale = np.abs(ref).max()
     np.testing.assert_allclose(np.array(got_plain), ref, rtol=1e-9, atol=1e-12 * scale)
-    np.testing.assert_allclose(np.array(story_plain), np.array([_story_forces(u) for u in ref]), rtol=1e-9,
+    np.testing.assert_allclose(np.array(story_plain), np.array([tendon_story_forces(u) for u in ref]), rtol=1e-9,
                                atol=1e-12 * scale)
     assert plain.counts["saturated"] == 0 and deferred.counts["saturated"] == 0
     assert plain.counts["valid"] == deferred.counts["valid"] == N_SAMPLES
@@ -114,7 +98,7 @@ def test_next_sample_completes_a_deferred_update(lab: tuple[PlantContext, Contro
     ctx, K = lab
     names = list(ctx.model.sensor_names)
     Y = _samples(N_SAMPLES)
-    ref = _reference(K, Y)
+    ref = zoh_controller_outputs(K, Y, T)
     c = _core(ctx, K)
     got = [c.on_sample(names, y.tolist(), k * T, k * T, defer_advance=True).u for k, y in enumerate(Y)]
     np.testing.assert_allclose(np.array(got), ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
@@ -133,7 +117,7 @@ def test_deferred_fault_does_not_advance(lab: tuple[PlantContext, Controller]) -
     ctx, K = lab
     names = list(ctx.model.sensor_names)
     Y = _samples(20)
-    ref = _reference(K, Y)
+    ref = zoh_controller_outputs(K, Y, T)
     c = _core(ctx, K)
     got = []
     for k, y in enumerate(Y):

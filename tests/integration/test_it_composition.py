@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.signal as ssig
 import yaml
 from hybrid_common.contract import COMMAND, FLOOR_FORCES, MONITOR_PHASE, SENSORS
 from hybrid_common.design_io import load_design
+from independent import tendon_story_forces, zoh_controller_outputs
 from ros_harness import BIN, ProcessGroup, TopicObserver, free_udp_ports, run_node
 from sensor_msgs.msg import JointState
 from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
@@ -52,19 +52,7 @@ def _motion(n: int, amp: float = 2e-3) -> np.ndarray:
 
 def _reference_u(design_file: Path, Y: np.ndarray) -> np.ndarray:
     """Floor forces (N) of the design's controller for samples Y: ZOH at 1/RATE, stepped by hand from zero."""
-    K = load_design(design_file).controller
-    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), 1.0 / RATE, method="zoh")
-    x = np.zeros(Ad.shape[0])
-    out = []
-    for y in Y:
-        out.append(Cd @ x + Dd @ y)
-        x = Ad @ x + Bd @ y
-    return np.array(out)
-
-
-def _story_forces(u: np.ndarray) -> np.ndarray:
-    """Lab tendons, one per story: story force s_i = sum of the floor forces above it (rows: samples)."""
-    return np.cumsum(u[..., ::-1], axis=-1)[..., ::-1]
+    return zoh_controller_outputs(load_design(design_file).controller, Y, 1.0 / RATE)
 
 
 def _matching_index(rows: np.ndarray, v: np.ndarray) -> tuple[int, float]:
@@ -176,7 +164,7 @@ def test_control_host_bridge_answers_every_frame_with_the_designed_force(tmp_pat
     first = answered[0]
     assert first <= 5 and answered == list(range(first, N_FRAMES)), (answered, log)
     u_ref = _reference_u(lab_active_design, Y[first:])
-    s_ref = _story_forces(u_ref)
+    s_ref = tendon_story_forces(u_ref)
     assert np.abs(s_ref).max() > 1.0, "the samples should ask for a noticeable force"
     assert np.abs(s_ref).max() < 500.0, "the samples should not saturate the tendons"
     got = np.array([cmap.actuators_from_raw(fr.values) for fr in cmds])
@@ -309,7 +297,7 @@ def test_control_host_bridge_pause_goes_safe_and_restarts_from_zero_state(tmp_pa
     assert first <= 5 and sorted(answers) == list(range(first, 2 * n_half)), (sorted(answers), log)
     # before the pause: the controller from zero state at its first sample; after it: from zero state again
     for lo, hi in ((first, n_half), (n_half, 2 * n_half)):
-        s_ref = _story_forces(_reference_u(lab_active_design, Y[lo:hi]))
+        s_ref = tendon_story_forces(_reference_u(lab_active_design, Y[lo:hi]))
         got = np.array([answers[i] for i in range(lo, hi)])
         np.testing.assert_allclose(got, s_ref, rtol=1e-9, atol=1e-9 * np.abs(s_ref).max())
     c = json.loads(ctrl_summary.read_text())
