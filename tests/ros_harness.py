@@ -24,6 +24,7 @@ import os
 import random
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -105,6 +106,26 @@ def free_udp_ports(n: int) -> list[int]:
     from hybrid_testbed.launcher import free_udp_ports as launcher_free_udp_ports
 
     return launcher_free_udp_ports(n)
+
+
+def udp_socket(blocking: bool = False) -> socket.socket:
+    """A loopback UDP socket on a free port: the test's end of the DAQ protocol (a DAQ, or a bridge)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.setblocking(blocking)
+    return s
+
+
+def drain_frames(sock: socket.socket) -> list[Any]:
+    """Every datagram waiting on the non-blocking ``sock``, decoded (``structure_sim.daq_protocol.decode``)."""
+    from structure_sim.daq_protocol import decode
+
+    frames = []
+    while True:
+        try:
+            frames.append(decode(sock.recv(65535)))
+        except BlockingIOError:
+            return frames
 
 
 def use_localhost_discovery() -> None:

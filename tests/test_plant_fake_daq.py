@@ -17,7 +17,7 @@ import pytest
 from hybrid_common.actuation import incidence_matrix
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
-from ros_harness import NodeProcess, ros_env
+from ros_harness import NodeProcess, free_udp_ports, ros_env, udp_socket
 from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
 from structure_sim.fake_daq import FakeDaq
 from structure_sim.fake_daq import main as fake_daq_main
@@ -28,22 +28,14 @@ MODEL = load_model("lab-5story-si")
 S = np.array([100.0, -50.0, 30.0, 0.0, 20.0])
 
 
-def _udp() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    return s
-
-
 @pytest.mark.timeout(60)
 def test_fake_daq_watchdog_stale_foreign_record_and_accounting(tmp_path: Path, ros_domain: int) -> None:
     rate, duration, n = 100.0, 1.0, 101
     silent = set(range(80, 90))
     cmap = ChannelMap.default(MODEL)
-    bridge, foreign = _udp(), _udp()
+    bridge, foreign = udp_socket(blocking=True), udp_socket(blocking=True)
     bridge.settimeout(10.0)
-    probe = _udp()
-    daq_port = probe.getsockname()[1]
-    probe.close()
+    (daq_port,) = free_udp_ports(1)
     args = ["--model", "lab-5story-si", "--sample-rate", str(rate), "--ground-motion", "sine",
             "--sine-amplitude", "0.5", "--sine-frequency", "2.0", "--duration", str(duration), "--lockstep",
             "--lockstep-timeout", "0.05", "--exit-on-end", "--port", str(daq_port), "--bridge-port",
@@ -143,7 +135,7 @@ def _signal_until_exit(proc: NodeProcess, sigs: tuple[int, ...], timeout: float 
 def test_fake_daq_exits_0_on_signals_through_its_shutdown(tmp_path: Path, ros_domain: int, complete: bool) -> None:
     """Complete (``--exit-on-end``, signals from its summary line on) or stopped mid-run (signals until it ends):
     exit code 0 and the summary file, whatever the signals hit during the shutdown."""
-    bridge = _udp()
+    bridge = udp_socket(blocking=True)
     extra = ("--duration", "0.2", "--exit-on-end") if complete else ("--duration", "60")
     proc = NodeProcess("fake-daq", ros_env(tmp_path, ros_domain), tmp_path, args=_daq_args(tmp_path, bridge, *extra))
     try:
@@ -172,7 +164,7 @@ def test_fake_daq_signal_while_starting_exits_130(tmp_path: Path, monkeypatch: p
             built.append(self)
 
     monkeypatch.setattr("structure_sim.fake_daq.FakeDaq", InterruptedDaq)
-    bridge = _udp()
+    bridge = udp_socket(blocking=True)
     saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         rc = fake_daq_main(_daq_args(tmp_path, bridge, "--duration", "0.2", "--exit-on-end"))

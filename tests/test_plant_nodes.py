@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,9 +23,9 @@ from hybrid_common.actuation import incidence_matrix
 from hybrid_common.contract import COMMAND, GROUND_ACCELERATION, MONITOR_PHASE, RESPONSE, SENSORS
 from hybrid_common.model import load_model
 from rclpy.qos import QoSProfile
-from ros_harness import ProcessGroup, TopicObserver, ros_env, run_node
+from ros_harness import ProcessGroup, TopicObserver, drain_frames, free_udp_ports, ros_env, run_node, udp_socket
 from sensor_msgs.msg import JointState
-from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
+from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, encode
 from structure_sim.ground_motion import make_ground_motion
 from structure_sim.simulation import simulate
 
@@ -125,22 +124,13 @@ def test_sim_monitor_rate_decimates_response_and_ground(tmp_path: Path, ros_doma
     assert np.load(tmp_path / "record.npz")["t"].size == n  # the plant's record stays full rate
 
 
-def _udp(port: int = 0) -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", port))
-    s.setblocking(False)
-    return s
-
-
 @pytest.mark.timeout(90)
 def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path, ros_domain: int) -> None:
     rate = 100.0
     cmap = ChannelMap.default(MODEL)
-    daq, foreign = _udp(), _udp()
+    daq, foreign = udp_socket(), udp_socket()
     daq_port = daq.getsockname()[1]
-    probe = _udp()
-    listen_port = probe.getsockname()[1]
-    probe.close()
+    (listen_port,) = free_udp_ports(1)
     n_live, answered = 60, 30
     received: list = []
     sent = {"foreign": 0, "replayed": 0}
@@ -151,11 +141,7 @@ def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path, ros
         return encode(SENSOR_FRAME, seq, t, cmap.sensors_to_raw(y, 0.0, z, z, z))
 
     def drain() -> None:
-        while True:
-            try:
-                received.append(decode(daq.recv(65535)))
-            except BlockingIOError:
-                return
+        received.extend(drain_frames(daq))
 
     try:
         with ProcessGroup(ros_env(tmp_path, ros_domain), tmp_path) as group:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import time
 from pathlib import Path
 
@@ -24,21 +23,14 @@ import yaml
 from hybrid_common.contract import COMMAND, FLOOR_FORCES, MONITOR_PHASE, SENSORS
 from hybrid_common.design_io import load_design
 from independent import tendon_story_forces, zoh_controller_outputs
-from ros_harness import BIN, ProcessGroup, TopicObserver, free_udp_ports, run_node
+from ros_harness import BIN, ProcessGroup, TopicObserver, drain_frames, free_udp_ports, run_node, udp_socket
 from sensor_msgs.msg import JointState
-from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
+from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, encode
 
 RATE = 100.0
 N_FRAMES = 100
 MONITOR_EVERY = 4  # monitor_rate 25 Hz at 100 Hz
 SEQ0 = 7000
-
-
-def _udp() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    s.setblocking(False)
-    return s
 
 
 def _motion(n: int, amp: float = 2e-3) -> np.ndarray:
@@ -82,7 +74,7 @@ def test_control_host_bridge_answers_every_frame_with_the_designed_force(tmp_pat
     design = load_design(lab_active_design)
     model = design.model
     cmap = ChannelMap.default(model)
-    daq = _udp()
+    daq = udp_socket()
     daq_port = daq.getsockname()[1]
     (listen_port,) = free_udp_ports(1)
     bridge_summary, ctrl_summary = tmp_path / "bridge.json", tmp_path / "controller.json"
@@ -104,11 +96,7 @@ def test_control_host_bridge_answers_every_frame_with_the_designed_force(tmp_pat
     received: list = []
 
     def drain() -> None:
-        while True:
-            try:
-                received.append(decode(daq.recv(65535)))
-            except BlockingIOError:
-                return
+        received.extend(drain_frames(daq))
 
     answers: dict[int, object] = {}
     try:
@@ -224,7 +212,7 @@ def test_control_host_bridge_pause_goes_safe_and_restarts_from_zero_state(tmp_pa
     design = load_design(lab_active_design)
     model = design.model
     cmap = ChannelMap.default(model)
-    daq = _udp()
+    daq = udp_socket()
     (listen_port,) = free_udp_ports(1)
     bridge_summary, ctrl_summary = tmp_path / "bridge.json", tmp_path / "controller.json"
     params = {
@@ -246,12 +234,9 @@ def test_control_host_bridge_pause_goes_safe_and_restarts_from_zero_state(tmp_pa
     phases: list[str] = []  # "run" / "pause" for each frame received
 
     def drain(phase: str) -> None:
-        while True:
-            try:
-                frames.append(decode(daq.recv(65535)))
-                phases.append(phase)
-            except BlockingIOError:
-                return
+        got = drain_frames(daq)
+        frames.extend(got)
+        phases.extend([phase] * len(got))
 
     def send(i: int, phase: str) -> None:
         seq = SEQ0 + i
