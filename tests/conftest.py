@@ -1,6 +1,8 @@
-"""Shared test set-up: the project's ROS defaults, ``tests/`` importable (:mod:`ros_harness`), a free ROS domain."""
+"""Shared test set-up: the project's ROS defaults, ``tests/`` importable (:mod:`ros_harness`), a free ROS domain,
+the paper's active design computed once per session."""
 
 import os
+import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,3 +27,12 @@ def ros_domain() -> Iterator[int]:
     """A random ROS domain (1..232) that no socket uses and no other harness user holds, for this test only."""
     with claim_domain() as domain:
         yield domain
+
+
+@pytest.fixture(scope="session")
+def paper_active_design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The paper's building, active design at gamma1 = 10, by ``hybrid-design`` (computed once per session)."""
+    path = tmp_path_factory.mktemp("paper_active") / "d10.yaml"
+    subprocess.run([str(BIN / "hybrid-design"), "--mode", "active", "--gamma1", "10", "--out", str(path), "--quiet",
+                    "--no-plots"], check=True, timeout=120)
+    return path

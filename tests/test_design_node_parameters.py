@@ -4,7 +4,6 @@ descriptors, and refuses every change; an in-process node on a private domain (1
 from __future__ import annotations
 
 import random
-import subprocess
 import sys
 from pathlib import Path
 
@@ -19,11 +18,9 @@ RCLPY_OWN = {"use_sim_time", "start_type_description_service"}  # every rclpy no
 
 
 @pytest.fixture(scope="module")
-def design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("design") / "d10.yaml"
-    subprocess.run([str(BIN / "hybrid-design"), "--mode", "active", "--gamma1", "10", "--out", str(path), "--quiet",
-                    "--no-plots"], check=True, timeout=120)
-    return path
+def design_file(paper_active_design_file: Path) -> Path:
+    """The paper's active design (tests/conftest.py: computed once per session)."""
+    return paper_active_design_file
 
 
 @pytest.mark.timeout(60)

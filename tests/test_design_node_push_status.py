@@ -39,11 +39,9 @@ REJECT_REASON = "p.story_1.damping: this test sim refuses every change"
 
 
 @pytest.fixture(scope="module")
-def design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("design") / "d10.yaml"
-    subprocess.run([str(BIN / "hybrid-design"), "--mode", "active", "--gamma1", "10", "--out", str(path), "--quiet",
-                    "--no-plots"], check=True, timeout=120)
-    return path
+def design_file(paper_active_design_file: Path) -> Path:
+    """The paper's active design (tests/conftest.py: computed once per session)."""
+    return paper_active_design_file
 
 
 class Target:
