@@ -271,7 +271,7 @@ class FakeDaq:
 
     # -- send ------------------------------------------------------------------------------------
     def _send(self, data: bytes) -> None:
-        if self.k < self.sent_at.size and self.sent_at[self.k] != self.sent_at[self.k]:  # NaN: the first send
+        if self.k < self.sent_at.size and math.isnan(self.sent_at[self.k]):  # the first send of sample k
             self.sent_at[self.k] = time.monotonic()
         try:
             self.sock.sendto(data, self.dest)
