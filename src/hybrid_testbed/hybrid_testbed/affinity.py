@@ -112,11 +112,6 @@ def apply(plan: AffinityPlan, plant_pids: list[int], controller_pids: list[int],
                 plan.errors.append(err)
 
 
-def current_affinity(pid: int) -> list[int]:
-    """The cores of process ``pid`` (its main thread)."""
-    return sorted(os.sched_getaffinity(pid))
-
-
 #: The PM QoS device of Linux: while a process holds it open with a value written, no core sleeps deeper than that.
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
