@@ -40,8 +40,10 @@ NODE_CONTROLLER = "active_controller"
 NODE_DESIGN = "hybrid_design"
 NODE_RECORDER = "hybrid_record"
 
-#: QoS of every contract topic: reliable, keep-last, volatile.
-QOS_DEPTH = 10
+#: QoS of every contract topic: reliable, keep-last, volatile.  A keep-last writer overwrites samples a reliable
+#: reader has not acknowledged once this many are newer, so the depth is the slack a slow subscriber (a recorder
+#: behind a lock-step burst) has before it loses messages: 100 samples (it was 10, and hybrid-record lost commands).
+QOS_DEPTH = 100
 #: Status topics' rate (Hz).
 STATUS_RATE_HZ = 1.0
 
