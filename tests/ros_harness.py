@@ -439,8 +439,16 @@ class TopicObserver:
         from rclpy.parameter import parameter_value_to_python
 
         names = list(names)
-        res = self.call(self._ready_parameter_client(node, timeout).get_parameters(names), timeout)
-        return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
+        cli = self._ready_parameter_client(node, timeout)
+        # a read may be sent again: a service found ready can still miss its first reply when it has not yet
+        # discovered this client's reply reader (the request arrives, the response goes nowhere)
+        end = time.monotonic() + timeout
+        while True:
+            future = cli.get_parameters(names)
+            if self.spin_until(future.done, min(5.0, max(0.0, end - time.monotonic()))):
+                res = future.result()
+                return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
+            assert time.monotonic() < end, f"{node}: get_parameters not answered in {timeout:g} s"
 
     def set_parameters(self, node: str, values: Mapping[str, Any] | Iterable[Any], timeout: float = 20.0
                        ) -> list[Any]:
