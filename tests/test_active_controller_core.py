@@ -13,7 +13,8 @@ import pytest
 import scipy.linalg as sla
 import scipy.signal as ssig
 from active_controller.core import RUNNING, SAFE_HOLD, ControlCore
-from active_controller.discrete import DiscreteController, PlantContext, validate_controller
+from active_controller.discrete_controller import DiscreteController
+from active_controller.validation import PlantContext, validate_controller
 from hybrid_common.controller_params import controller_from_flat, controller_to_flat
 from hybrid_common.discretisation import discretise
 from hybrid_common.model import load_model

@@ -17,8 +17,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from active_controller.core import ControlCore
-from active_controller.discrete import PlantContext
 from active_controller.plausibility import derive_limits, story_force_capacity
+from active_controller.validation import PlantContext
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.constants import G_STD
 from hybrid_common.model import load_model

@@ -17,8 +17,8 @@ import scipy.linalg as sla
 import scipy.optimize as sopt
 import scipy.signal as ssig
 from active_controller.core import ControlCore
-from active_controller.discrete import PlantContext
 from active_controller.plausibility import derive_limits, story_force_capacity
+from active_controller.validation import PlantContext
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.constants import G_STD
 from hybrid_common.model import load_model

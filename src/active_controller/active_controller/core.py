@@ -2,8 +2,8 @@
 fault recovery, actuator saturation fed back, bumpless controller switching.
 
 Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
-The numerics live in :mod:`hybrid_common.discretisation` (discretisation) and :mod:`active_controller.discrete`
-(validation, :class:`DiscreteController`).
+The numerics live in :mod:`hybrid_common.discretisation` (discretisation) and :mod:`active_controller.validation`,
+:mod:`active_controller.discrete_controller` and :mod:`active_controller.anti_windup`.
 """
 
 from __future__ import annotations
@@ -17,13 +17,14 @@ import numpy as np
 from hybrid_common.discretisation import check_method, check_period
 from hybrid_common.plant import Controller
 
-from active_controller.discrete import DiscreteController, PlantContext, Validation, validate_controller
+from active_controller.discrete_controller import DiscreteController
 from active_controller.plausibility import (
     FAULT_IMPLAUSIBLE_RATE,
     FAULT_IMPLAUSIBLE_VALUE,
     Limits,
     PlausibilityCheck,
 )
+from active_controller.validation import PlantContext, Validation, validate_controller
 
 RUNNING = "running"
 SAFE_HOLD = "safe_hold"
@@ -135,7 +136,7 @@ class ControlCore:
     structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).
 
     Saturation is fed back (``anti_windup``): the state update uses the applied floor forces from ``feedback``
-    (:func:`active_controller.discrete.conditioning_gain`).  A command that is not finite, or whose story forces
+    (:func:`active_controller.anti_windup.conditioning_gain`).  A command that is not finite, or whose story forces
     exceed ``WINDUP_RATIO`` times the capacity, is an ``overflow`` fault: zero force and the state reset.
 
     ``now`` arguments are the receiving clock (s); ``stamp`` is the sample time (s) from the message.

@@ -62,9 +62,9 @@ from active_controller.core import (
     ControlCore,
     StepResult,
 )
-from active_controller.discrete import PlantContext
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
+from active_controller.validation import PlantContext
 from hybrid_common import contract
 
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",

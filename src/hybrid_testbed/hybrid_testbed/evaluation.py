@@ -60,7 +60,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from active_controller.discrete import DiscreteController
+from active_controller.discrete_controller import DiscreteController
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.discretisation import discretise, sampled_closed_loop

@@ -1,7 +1,4 @@
-"""ROS-free numerics of the active controller: validation, the discrete controller (bumpless switching,
-anti-windup).  The discretisation itself is :mod:`hybrid_common.discretisation`.
-
-Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
+"""Validation of a continuous controller ``K`` before it is run digitally (ROS-free).
 
 Conventions are those of :mod:`hybrid_common.model`: the controller input ``y`` is the vector of measured
 signals in model order (``model.sensor_names``: floor displacements in m and velocities in m/s relative to
@@ -23,14 +20,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 from hybrid_common.discretisation import DiscreteSystem, check_method, check_period, discretise, sampled_closed_loop
 from hybrid_common.model import BuildingModel
 from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
-
-# ----------------------------------------------------------------------------------------------
-# Validation of a controller
-# ----------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -151,124 +143,3 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     stable_txt = "stable" if info["controller_stable"] else "unstable (allowed)"
     return Validation(True, f"ok: continuous closed loop max Re {max_real:.4g} 1/s, sampled closed loop "
                             f"spectral radius {rho:.6f}, controller itself {stable_txt}", info, Kd)
-
-
-# ----------------------------------------------------------------------------------------------
-# Discrete controller with bumpless initialisation and anti-windup
-# ----------------------------------------------------------------------------------------------
-
-
-#: Weight of the conditioning gain's dual Riccati equation relative to ``||Cd||^2`` (see :func:`conditioning_gain`).
-CONDITIONING_RELATIVE_WEIGHT = 0.1
-
-
-def conditioning_gain(system: DiscreteSystem, relative_weight: float = CONDITIONING_RELATIVE_WEIGHT) -> np.ndarray:
-    """Back-calculation gain ``L`` (``nc x nu``) of the conditioned (Hanus / observer-form) controller.
-
-    The controller state is updated with the applied floor forces ``u_a`` (after saturation):
-    ``xc[k+1] = Ad xc[k] + Bd y[k] + L (u_a[k] - u[k])``, identical to the linear controller while nothing
-    saturates.  ``L`` is the steady Kalman-like gain of the dual discrete Riccati equation for ``(Ad, Cd)`` with
-    ``Q = I`` and ``R = relative_weight * ||Cd||_2^2 I``, so ``Ad - L Cd`` is Schur stable whenever ``(Ad, Cd)`` is
-    detectable: the state then stays bounded under saturation even for an unstable controller.  The weight is
-    moderate (0.1): a near-deadbeat gain (``1e-6``) is high-gain and, for strong designs of the lab building, drove
-    the requested forces beyond 100 times the actuators' capacity once they saturated.  Returns a zero gain (no
-    conditioning) for a static gain or when the Riccati equation has no stabilising solution.
-    """
-    nc, nu = system.n_states, system.n_outputs
-    L = np.zeros((nc, nu))
-    if nc == 0 or not system.Cd.any():
-        return L
-    Ad, Cd = system.Ad, system.Cd
-    R = relative_weight * float(np.linalg.norm(Cd, 2)) ** 2 * np.eye(nu)
-    try:
-        P = sla.solve_discrete_are(Ad.T, Cd.T, np.eye(nc), R)
-        gain = Ad @ P @ Cd.T @ np.linalg.inv(Cd @ P @ Cd.T + R)
-    except (np.linalg.LinAlgError, ValueError):
-        return L
-    if not np.all(np.isfinite(gain)) or np.max(np.abs(np.linalg.eigvals(Ad - gain @ Cd))) >= 1.0:
-        return L
-    return gain
-
-
-class DiscreteController:
-    """Runs a :class:`DiscreteSystem`: ``u[k] = Cd xc[k] + Dd y[k]``, ``xc[k+1] = Ad xc[k] + Bd y[k]``.
-
-    ``y`` in the model's sensor units (m, m/s), ``u`` in the model's force units (N).  A bumpless start
-    (:meth:`initialise_bumpless`) may add a transfer offset that fades out linearly over ``blend_steps``
-    samples.  With ``anti_windup`` the state update of :meth:`advance` feeds the applied (saturated) floor forces
-    back through :func:`conditioning_gain`.
-    """
-
-    def __init__(self, system: DiscreteSystem, anti_windup: bool = False) -> None:
-        self.system = system
-        self.xc = np.zeros(system.n_states)
-        self._offset = np.zeros(system.n_outputs)
-        self._blend_left = 0
-        self._blend_steps = 0
-        self.aw_gain = conditioning_gain(system) if anti_windup else np.zeros((system.n_states, system.n_outputs))
-        self._aw = bool(anti_windup and self.aw_gain.any())
-
-    def set_anti_windup(self, on: bool) -> None:
-        """Switch the saturation feedback on or off (the gain is computed once)."""
-        if on and not self.aw_gain.any():
-            self.aw_gain = conditioning_gain(self.system)
-        self._aw = bool(on and self.aw_gain.any())
-
-    def reset(self) -> None:
-        """Zero the controller state and drop any transfer offset."""
-        self.xc = np.zeros(self.system.n_states)
-        self._offset = np.zeros(self.system.n_outputs)
-        self._blend_left = 0
-
-    def output(self, y: np.ndarray) -> np.ndarray:
-        """Command ``u[k]`` for sample ``y`` without advancing the state (includes any fading offset)."""
-        s = self.system
-        u = s.Cd @ self.xc + s.Dd @ np.asarray(y, dtype=float)
-        if self._blend_left > 0:
-            u = u + self._offset * (self._blend_left / self._blend_steps)
-        return u
-
-    def advance(self, y: np.ndarray, u: np.ndarray | None = None, u_applied: np.ndarray | None = None) -> None:
-        """``xc[k+1] = Ad xc[k] + Bd y[k]`` (+ ``L (u_applied - u)`` with anti-windup, ``u`` = :meth:`output`)."""
-        s = self.system
-        xc = s.Ad @ self.xc + s.Bd @ y
-        if self._aw and u is not None and u_applied is not None:
-            xc += self.aw_gain @ (u_applied - u)
-        self.xc = xc
-        if self._blend_left > 0:
-            self._blend_left -= 1
-
-    def update(self, y: np.ndarray) -> np.ndarray:
-        """Command ``u[k]`` for sample ``y[k]``, then advance ``xc[k+1] = Ad xc[k] + Bd y[k]`` (no saturation)."""
-        y = np.asarray(y, dtype=float)
-        u = self.output(y)
-        self.advance(y)
-        return u
-
-    def initialise_bumpless(self, y: np.ndarray, u_target: np.ndarray, blend_steps: int = 50,
-                            rcond: float = 1e-4) -> float:
-        """Choose ``xc`` so that the next command for sample ``y`` equals ``u_target`` (bumpless transfer).
-
-        ``xc`` is the minimum-norm least-squares solution of ``Cd xc = u_target - Dd y`` over the directions
-        whose singular values of ``Cd`` exceed ``rcond`` times the largest (optimal controllers often have a
-        numerically rank-deficient ``Cd``; matching through the weak directions needs a huge ``xc`` whose free
-        response is a far larger bump later).  Whatever is not matched (also for a static gain, ``nc = 0``)
-        is added as an offset fading out linearly over ``blend_steps`` samples, so the first command is
-        ``u_target`` in every case.  Returns the norm of that residual offset (force units).
-        """
-        s = self.system
-        y = np.asarray(y, dtype=float)
-        rhs = np.asarray(u_target, dtype=float) - s.Dd @ y
-        if s.n_states:
-            self.xc = np.linalg.lstsq(s.Cd, rhs, rcond=rcond)[0]
-        else:
-            self.xc = np.zeros(0)
-        residual = rhs - s.Cd @ self.xc
-        scale = max(1.0, float(np.linalg.norm(u_target)))
-        if np.linalg.norm(residual) > 1e-12 * scale and blend_steps > 0:
-            self._offset = residual
-            self._blend_steps = self._blend_left = int(blend_steps)
-        else:
-            self._offset = np.zeros(s.n_outputs)
-            self._blend_left = 0
-        return float(np.linalg.norm(residual))
