@@ -55,7 +55,9 @@ def one(stories: int, mode: str, order: int, gamma1: float | None) -> dict:
     from hybrid_common.model import model_from_dict
     from hybrid_common.plant import build_plant
     from hybrid_design.buildings import si_building
-    from hybrid_design.engine import design_active, design_hybrid, passive_hinf
+    from hybrid_design.engine import design_active
+    from hybrid_design.hybrid import design_hybrid
+    from hybrid_design.passive import passive_hinf
 
     model = model_from_dict(si_building(stories))
     if gamma1 is None:

@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 from hybrid_common.model import load_model
-from hybrid_design.engine import design_active, design_hybrid
+from hybrid_design.engine import design_active
+from hybrid_design.hybrid import design_hybrid
 from hybrid_testbed.evaluation import DesignSpec, EvalConfig, make_jobs, run_jobs, zero_controller
 
 

@@ -11,7 +11,7 @@ import argparse
 import time
 
 from hybrid_common.model import load_model
-from hybrid_design.engine import design_hybrid
+from hybrid_design.hybrid import design_hybrid
 
 PAPER_ENERGY = 0.3729
 

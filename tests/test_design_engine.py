@@ -10,7 +10,8 @@ import pytest
 import yaml
 from hybrid_common.model import load_model
 from hybrid_common.plant import build_plant
-from hybrid_design.engine import design_hybrid, design_passive, gamma1_passive_min, passive_hinf
+from hybrid_design.hybrid import design_hybrid
+from hybrid_design.passive import design_passive, gamma1_passive_min, passive_hinf
 from independent import peak_gain, shear_building_loop
 
 D_MAX = 0.12726

@@ -13,7 +13,8 @@ import yaml
 from hybrid_common.model import load_model, model_from_dict
 from hybrid_common.plant import standard_plant
 from hybrid_design.buildings import si_building
-from hybrid_design.engine import design_active, design_hybrid
+from hybrid_design.engine import design_active
+from hybrid_design.hybrid import design_hybrid
 from hybrid_design.sizing import ProblemTooLargeError, check_fits, step_a_size, step_a_size_of
 from hybrid_design.synthesis import solve_step_a
 from independent import shear_building_loop

@@ -19,10 +19,14 @@ from hybrid_common.design_io import save_design
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
 
-from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
+from .engine import MODES, design_active
+from .hybrid import design_hybrid
+from .passive import design_passive
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
+from .results import DesignError, InfeasibleGammaError
 from .sizing import parse_memory
+from .sweep import sweep_gamma1
 from .synthesis import SynthesisError
 
 

@@ -72,9 +72,12 @@ from std_srvs.srv import Trigger
 
 from hybrid_common import contract
 
-from .engine import DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive
+from .engine import design_active
+from .hybrid import design_hybrid
 from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # noqa: F401 - NODE_MODES re-exported
+from .passive import design_passive
 from .report import ros_params, summary_dict, write_ros_params
+from .results import DesignError, InfeasibleGammaError
 from .synthesis import SynthesisError
 
 #: Push status states (``contract.PUSH_STATUS``).

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant  # noqa: E402
 
-from .engine import DesignResult  # noqa: E402
 from .norms import sigma_max  # noqa: E402
+from .results import DesignResult  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:

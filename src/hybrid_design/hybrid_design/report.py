@@ -14,7 +14,7 @@ from hybrid_common.controller_params import controller_to_params
 from hybrid_common.design_io import controller_to_dict
 from hybrid_common.plant import build_plant, closed_loop, standard_plant
 
-from .engine import DesignResult
+from .results import DesignResult
 
 
 def energy_per_input(result: DesignResult) -> list[float]:

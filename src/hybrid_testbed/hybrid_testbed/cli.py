@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hybrid-testbed: {exc}", file=sys.stderr)
         return ExitCode.SOLVER_OR_INCOMPLETE
     except Exception as exc:  # noqa: BLE001 - design engine errors etc.
-        from hybrid_design.engine import InfeasibleGammaError  # loaded by then if a design was computed
+        from hybrid_design.results import InfeasibleGammaError  # loaded by then if a design was computed
 
         print(f"hybrid-testbed: {exc}", file=sys.stderr)
         return ExitCode.INFEASIBLE if isinstance(exc, InfeasibleGammaError) else ExitCode.SOLVER_OR_INCOMPLETE

@@ -22,7 +22,9 @@ from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import BuildingModel, ModelError, load_model
-from hybrid_design.engine import DesignError, InfeasibleGammaError, design_active, design_hybrid
+from hybrid_design.engine import design_active
+from hybrid_design.hybrid import design_hybrid
+from hybrid_design.results import DesignError, InfeasibleGammaError
 from hybrid_design.synthesis import SynthesisError
 
 from .evaluation import (

@@ -14,8 +14,11 @@ from pathlib import Path
 
 from hybrid_common.design_io import load_design, save_design
 from hybrid_common.model import BuildingModel, ModelError, load_model
-from hybrid_design.engine import DesignResult, InfeasibleGammaError, design_active, design_hybrid, design_passive
+from hybrid_design.engine import design_active
+from hybrid_design.hybrid import design_hybrid
+from hybrid_design.passive import design_passive
 from hybrid_design.report import summary_dict, write_ros_params
+from hybrid_design.results import DesignResult, InfeasibleGammaError
 
 from .testbed_config import ConfigError, TestbedConfig
 
