@@ -117,8 +117,8 @@ def udp_socket(blocking: bool = False) -> socket.socket:
 
 
 def drain_frames(sock: socket.socket) -> list[Any]:
-    """Every datagram waiting on the non-blocking ``sock``, decoded (``structure_sim.daq_protocol.decode``)."""
-    from structure_sim.daq_protocol import decode
+    """Every datagram waiting on the non-blocking ``sock``, decoded (``structure_sim.daq_codec.decode``)."""
+    from structure_sim.daq_codec import decode
 
     frames = []
     while True:

@@ -1,5 +1,6 @@
-"""ROS-free tests of :mod:`structure_sim.daq_protocol`: datagram round trip and layout, decode of random and
-mutated bytes (never anything but DecodeError), sequencing of lost / duplicated / reordered / corrupt datagrams,
+"""ROS-free tests of the DAQ protocol (:mod:`structure_sim.daq_codec`, ``daq_receiver``, ``daq_channels``):
+datagram round trip and layout, decode of random and mutated bytes (never anything but DecodeError), sequencing
+of lost / duplicated / reordered / corrupt datagrams,
 channel maps (default order, YAML, scale/offset, validation)."""
 
 from __future__ import annotations
@@ -10,23 +11,20 @@ import zlib
 import numpy as np
 import pytest
 from hybrid_common.model import load_model
-from structure_sim.daq_protocol import (
+from structure_sim.daq_channels import ChannelMap, ChannelMapError, load_channel_map, response_names
+from structure_sim.daq_codec import (
     ACTUATOR_FRAME,
     DECODE_REASONS,
     MAGIC,
     NO_REF,
     SENSOR_FRAME,
     SEQ_MOD,
-    ChannelMap,
-    ChannelMapError,
     DecodeError,
-    Receiver,
     decode,
     encode,
-    is_loopback,
-    load_channel_map,
-    response_names,
 )
+from structure_sim.daq_network import is_loopback
+from structure_sim.daq_receiver import Receiver
 
 MODEL = load_model("lab-5story-si")
 

@@ -18,7 +18,8 @@ from hybrid_common.actuation import incidence_matrix
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from ros_harness import NodeProcess, free_udp_ports, ros_env, udp_socket
-from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, decode, encode
+from structure_sim.daq_channels import ChannelMap
+from structure_sim.daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, decode, encode
 from structure_sim.fake_daq import FakeDaq
 from structure_sim.fake_daq import main as fake_daq_main
 from structure_sim.ground_motion import make_ground_motion

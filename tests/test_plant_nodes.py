@@ -25,7 +25,8 @@ from hybrid_common.model import load_model
 from rclpy.qos import QoSProfile
 from ros_harness import ProcessGroup, TopicObserver, drain_frames, free_udp_ports, ros_env, run_node, udp_socket
 from sensor_msgs.msg import JointState
-from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, encode
+from structure_sim.daq_channels import ChannelMap
+from structure_sim.daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, encode
 from structure_sim.ground_motion import make_ground_motion
 from structure_sim.simulation import simulate
 

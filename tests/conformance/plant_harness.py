@@ -52,7 +52,7 @@ def conformance_model() -> BuildingModel:
 
 def channel_map_data(model: BuildingModel) -> dict[str, Any]:
     """A non-trivial map: shuffled channels, spare channels, volts-like scales and offsets."""
-    from structure_sim.daq_protocol import GROUND, response_names
+    from structure_sim.daq_channels import GROUND, response_names
 
     names = [*model.sensor_names, GROUND, *response_names(model.n_floors)]
     n = len(names) + 2

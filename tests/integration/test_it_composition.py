@@ -25,7 +25,8 @@ from hybrid_common.design_io import load_design
 from independent import tendon_story_forces, zoh_controller_outputs
 from ros_harness import BIN, ProcessGroup, TopicObserver, drain_frames, free_udp_ports, run_node, udp_socket
 from sensor_msgs.msg import JointState
-from structure_sim.daq_protocol import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, ChannelMap, encode
+from structure_sim.daq_channels import ChannelMap
+from structure_sim.daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, encode
 
 RATE = 100.0
 N_FRAMES = 100

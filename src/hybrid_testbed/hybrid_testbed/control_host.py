@@ -49,7 +49,7 @@ from hybrid_common.model import ModelError
 from hybrid_common.ros_runtime import run_nodes
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
-from structure_sim.daq_protocol import ChannelMapError
+from structure_sim.daq_channels import ChannelMapError
 from structure_sim.ground_motion import GroundMotionError
 
 from structure_sim import bridge, node

@@ -2,13 +2,13 @@
 
 On the ROS side it offers exactly what ``structure_sim`` offers (``docs/topic_contract.md``: same names, types,
 QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
-:mod:`structure_sim.daq_protocol` (``docs/daq_protocol.md``):
+:mod:`structure_sim.daq_codec` (``docs/daq_protocol.md``):
 
 * each new, intact sensor frame **from the DAQ's address** (``daq_host`` : ``daq_source_port``, default the
   ``daq_port``) -> ``structure/sensors``, ``structure/ground_acceleration`` and, when the channel map carries the
   true response, ``structure/response`` (``/clock`` first in ``clock: sim`` mode); lost, duplicated, late
   (reordered), replayed, corrupt, wrongly sized or foreign datagrams are counted and never published; a jump in
-  the sequence numbers needs ``resync_frames`` consecutive in-order frames (:class:`~.daq_protocol.Receiver`);
+  the sequence numbers needs ``resync_frames`` consecutive in-order frames (:class:`~.daq_receiver.Receiver`);
 * each ``actuators/command`` -> one actuator frame: the command is validated like the simulator does
   (:class:`structure_sim.plant_loop.PlantLoop`: malformed -> counted, **zero** force sent; story forces clipped
   to the model's actuator limits, counted), scaled by the channel map, with ``ref_seq``/timestamp of the sensor
@@ -63,17 +63,10 @@ from sensor_msgs.msg import JointState
 
 from hybrid_common import contract
 
-from .daq_protocol import (
-    ACTUATOR_FRAME,
-    NO_REF,
-    SENSOR_FRAME,
-    SEQ_MOD,
-    ChannelMapError,
-    Receiver,
-    encode,
-    is_loopback,
-    load_channel_map,
-)
+from .daq_channels import ChannelMapError, load_channel_map
+from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
+from .daq_network import is_loopback
+from .daq_receiver import Receiver
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
 from .plant_messages import CommandInput, ground_message, response_message

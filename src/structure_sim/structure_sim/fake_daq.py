@@ -50,17 +50,10 @@ from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAU
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
 
-from .daq_protocol import (
-    ACTUATOR_FRAME,
-    NO_REF,
-    SENSOR_FRAME,
-    SEQ_MOD,
-    ChannelMapError,
-    Receiver,
-    encode,
-    is_loopback,
-    load_channel_map,
-)
+from .daq_channels import ChannelMapError, load_channel_map
+from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
+from .daq_network import is_loopback
+from .daq_receiver import Receiver
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS
 from .plant_record import PlantRecord, ignore_stop_signals, realtime_summary, write_json_atomic
