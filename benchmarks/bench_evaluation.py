@@ -18,7 +18,8 @@ import numpy as np
 from hybrid_common.model import load_model
 from hybrid_design.engine import design_active
 from hybrid_design.hybrid import design_hybrid
-from hybrid_testbed.evaluation import DesignSpec, EvalConfig, make_jobs, run_jobs, zero_controller
+from hybrid_testbed.eval_config import DesignSpec, EvalConfig, zero_controller
+from hybrid_testbed.eval_jobs import make_jobs, run_jobs
 
 
 def main() -> None:

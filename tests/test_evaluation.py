@@ -17,19 +17,12 @@ import pytest
 import scipy.signal as ssig
 from hybrid_common.model import load_model
 from hybrid_design.engine import design_active
-from hybrid_testbed.evaluation import (
-    CRITERIA,
-    DesignSpec,
-    EvalConfig,
-    evaluate,
-    ground_acceleration,
-    make_jobs,
-    perturbed_model,
-    run_jobs,
-    simulate_closed_loop,
-    story_heights,
-    zero_controller,
-)
+from hybrid_testbed.eval_config import DesignSpec, EvalConfig, zero_controller
+from hybrid_testbed.eval_criteria import CRITERIA, story_heights
+from hybrid_testbed.eval_jobs import make_jobs, run_jobs
+from hybrid_testbed.eval_perturbation import perturbed_model
+from hybrid_testbed.eval_simulation import ground_acceleration, simulate_closed_loop
+from hybrid_testbed.evaluation import evaluate
 from independent import peak_gain, shear_building_loop
 from structure_sim.ground_motion import load_record
 

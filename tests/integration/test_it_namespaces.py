@@ -3,7 +3,7 @@
 Both run the same short lock-step El Centro run of ``lab-5story-si`` at the same time.  If one saw the other's
 topics (sensors, commands, ``/clock``) the recorded runs would hold twice the samples, mixed commands or a disturbed
 trajectory.  Each must complete on its own: every sample once, one command per sample of its own plant, and the
-trajectory of the sampled closed loop computed offline (hybrid_testbed.evaluation, no ROS involved), identical in
+trajectory of the sampled closed loop computed offline (hybrid_testbed.eval_simulation, no ROS involved), identical in
 both namespaces.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hybrid_common.design_io import load_design
-from hybrid_testbed.evaluation import simulate_closed_loop
+from hybrid_testbed.eval_simulation import simulate_closed_loop
 from hybrid_testbed.recording import read_messages
 
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))

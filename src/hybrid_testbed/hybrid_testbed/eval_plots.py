@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 from hybrid_common.model import BuildingModel
 
-from .evaluation import CRITERIA, CRITERION_NAMES, Evaluation, SimResult, story_heights
+from .eval_criteria import CRITERIA, CRITERION_NAMES, story_heights
+from .eval_simulation import SimResult
+from .evaluation import Evaluation
 
 _ORDER = ("uncontrolled", "passive", "active", "hybrid")
 _STYLE = {"uncontrolled": dict(color="0.55", lw=0.9), "passive": dict(color="tab:blue", lw=0.9),

@@ -27,18 +27,8 @@ from hybrid_design.hybrid import design_hybrid
 from hybrid_design.results import DesignError, InfeasibleGammaError
 from hybrid_design.synthesis import SynthesisError
 
-from .evaluation import (
-    DEFAULT_RECORDS,
-    DEFAULT_SCALES,
-    DesignSpec,
-    EvalConfig,
-    Evaluation,
-    EvaluationError,
-    evaluate,
-    format_table,
-    histories,
-    zero_controller,
-)
+from .eval_config import DEFAULT_RECORDS, DEFAULT_SCALES, DesignSpec, EvalConfig, EvaluationError, zero_controller
+from .evaluation import Evaluation, evaluate, format_table, histories
 
 
 def build_parser() -> argparse.ArgumentParser:

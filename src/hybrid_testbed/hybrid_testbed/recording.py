@@ -518,7 +518,7 @@ def _abs(name: str) -> str:
 
 
 def write_simulation(path: str | Path, model: Any, result: Any, t0_ns: int = 0) -> Path:
-    """Write a :class:`hybrid_testbed.evaluation.SimResult` as the contract topics (stamps = simulation time;
+    """Write a :class:`hybrid_testbed.eval_simulation.SimResult` as the contract topics (stamps = simulation time;
     log time = ``t0_ns`` + simulation time).  Sensors are the noise-free measured signals."""
     N = model.n_floors
     floors = [f"floor_{i}" for i in range(1, N + 1)]
