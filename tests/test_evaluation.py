@@ -264,7 +264,7 @@ def test_cli_design_file_serial(tmp_path, lu, active) -> None:
     names = [r["design"] for r in data["table"]]
     assert names == ["uncontrolled", "hybrid", "passive"]
     assert all(isinstance(data["table"][1][j], float) for j in CRITERIA)
-    from hybrid_testbed.recording import read_messages
+    from hybrid_testbed.mcap_reader import read_messages
 
     res = read_messages(out / "hybrid_el_centro.mcap", ["/structure/response"])
     assert res.complete and len(res.messages) == 201

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hybrid_testbed.recording import read_messages
+from hybrid_testbed.mcap_reader import read_messages
 from test_recording import _ros_env, _stop
 
 PUBLISHER = textwrap.dedent("""

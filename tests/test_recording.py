@@ -15,13 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hybrid_testbed.recording import (
-    McapRecorder,
-    RecordingError,
-    mcap_to_csv,
-    message_definition,
-    read_messages,
-)
+from hybrid_testbed.mcap_csv import mcap_to_csv
+from hybrid_testbed.mcap_reader import read_messages
+from hybrid_testbed.mcap_writer import McapRecorder
+from hybrid_testbed.message_definitions import RecordingError, message_definition
 
 
 def _js(k: int, names=("floor_1.position", "floor_1.velocity")) -> dict:
@@ -104,7 +101,7 @@ def test_bad_recorder_input(tmp_path: Path) -> None:
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from hybrid_testbed.recording import McapRecorder
+    from hybrid_testbed.mcap_writer import McapRecorder
     rec = McapRecorder(sys.argv[1], flush_every=50, flush_interval=0.05)
     last = -1
     k = 0
@@ -197,7 +194,7 @@ def test_killed_inside_a_flush_leaves_a_readable_file(tmp_path: Path, monkeypatc
     """The process dies after the first ``cut[0]`` file writes of a flush (or of the close), ``cut[1]``: with the
     next (the long middle write) half done.  The standard reader still reads every message of the flushes
     before; a flush whose writes all happened (or a close cut before its footer) has its messages in too."""
-    import hybrid_testbed.recording as recording
+    import hybrid_testbed.mcap_writer as mcap_writer
 
     done, half = cut
     path = tmp_path / "cut.mcap"
@@ -218,13 +215,13 @@ def test_killed_inside_a_flush_leaves_a_readable_file(tmp_path: Path, monkeypatc
             real(fd, bytes(data)[: len(data) // 2], offset)
         raise KeyboardInterrupt  # the process ends here
 
-    monkeypatch.setattr(recording.os, "pwrite", dying_pwrite)
+    monkeypatch.setattr(mcap_writer.os, "pwrite", dying_pwrite)
     if done == 3 and not half and last == "flush":  # a flush is 3 writes: all done, nothing cut
         rec.flush()
     else:
         with pytest.raises(KeyboardInterrupt):
             rec.flush() if last == "flush" else rec.close()
-    monkeypatch.setattr(recording.os, "pwrite", real)
+    monkeypatch.setattr(mcap_writer.os, "pwrite", real)
     if not rec.closed:
         os.close(rec._fd)
     got = _positions(path)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from hybrid_common.design_io import load_design
 from hybrid_testbed.eval_simulation import simulate_closed_loop
-from hybrid_testbed.recording import read_messages
+from hybrid_testbed.mcap_reader import read_messages
 
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
 RATE, DURATION, PGA_G = 200.0, 2.0, 0.15

@@ -1,5 +1,5 @@
 """``hybrid-testbed --record FILE.mcap``: the MCAP file written by ``hybrid-record`` holds the run the launcher
-recorded, message for message (read with :func:`hybrid_testbed.recording.read_messages`), and a recorder killed
+recorded, message for message (read with :func:`hybrid_testbed.mcap_reader.read_messages`), and a recorder killed
 with SIGKILL mid-run leaves a file with every message up to then, readable by the standard ``mcap`` reader too.
 
 Set-up as test_it_closed_loop: lab-5story-si, El Centro at 0.15 g, 200 Hz lock-step.  The matching test uses the
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hybrid_testbed.recording import read_messages
+from hybrid_testbed.mcap_reader import read_messages
 from test_it_closed_loop import offline_closed_loop
 
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))

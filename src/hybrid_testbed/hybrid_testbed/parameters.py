@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hybrid_common.params import Param
 
-from .recording import DEFAULT_RECORD_TOPICS
+from .mcap_writer import DEFAULT_RECORD_TOPICS
 
 #: ``time_source`` values: the receive time on the node's clock, or the message's ``header.stamp``.
 TIME_SOURCES = ("receive", "header")

@@ -25,8 +25,9 @@ from hybrid_common.params import declare_table
 
 from hybrid_common import contract
 
+from .mcap_writer import DEFAULT_RECORD_TOPICS, McapRecorder
+from .message_definitions import RecordingError, has_header, header_stamp_ns
 from .parameters import RECORDER_PARAMETERS
-from .recording import DEFAULT_RECORD_TOPICS, McapRecorder, RecordingError, has_header, header_stamp_ns
 
 #: Recordable topics (every contract topic, relative name) -> ROS 2 type.
 TOPIC_TYPES: dict[str, str] = dict(contract.TOPIC_TYPES)

@@ -28,8 +28,9 @@ from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
 from .graph import Interrupted, Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
+from .mcap_reader import read_messages
+from .message_definitions import RecordingError
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
-from .recording import RecordingError, read_messages
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
