@@ -69,7 +69,9 @@ from hybrid_common import contract
 
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
                      "velocity_rate_limit")
-K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
+#: The parameters that define the running discrete controller: ``K`` (matrices and shapes) and how it is sampled
+#: (``sample_rate``, ``discretisation``); a change re-validates the controller and switches to it bumplessly.
+DISCRETE_CONTROLLER_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 
 
 class ActiveControllerNode(Node):
@@ -222,7 +224,7 @@ class ActiveControllerNode(Node):
                 reason = self._apply_changes(changes)
         except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
             reason = f"rejected: {exc}"
-            self.core.counts["rejected_K"] += any(k in K_PARAMS for k in changes)
+            self.core.counts["rejected_K"] += any(k in DISCRETE_CONTROLLER_PARAMS for k in changes)
         ok = not reason.startswith("rejected")
         with contextlib.suppress(Exception):  # logging must never take the node down
             text = f"parameters {sorted(changes)}: {reason}"
@@ -239,7 +241,7 @@ class ActiveControllerNode(Node):
                 continue
             value, reason = check(spec, changes[name])
             if reason:
-                self.core.counts["rejected_K"] += name in K_PARAMS
+                self.core.counts["rejected_K"] += name in DISCRETE_CONTROLLER_PARAMS
                 return f"rejected: {reason}"
             changes[name] = value
         rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
@@ -262,7 +264,7 @@ class ActiveControllerNode(Node):
             if disagree is not None:
                 self.core.counts["rejected_K"] += 1
                 return f"rejected: {disagree}"
-        if any(k in K_PARAMS for k in changes) or plant is not None:
+        if any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or plant is not None:
             rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
             try:

@@ -56,10 +56,11 @@ def make_jobs(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConf
     for i in range(int(cfg.perturbations) + 1):
         mdict = perturbed_model(model, i, cfg.perturbation_size, cfg.seed).to_dict()
         for d in ([unc] if i == 0 else []) + list(designs):
-            for rec in cfg.records:
+            for record_name in cfg.records:
                 for sc in cfg.scales:
                     jobs.append(dict(base, model=mdict, design=d.name, p=np.asarray(d.p, float).tolist(),
-                                     K=_controller_dict(d.controller), record=rec, scale=float(sc), perturbation=i))
+                                     K=_controller_dict(d.controller), record=record_name, scale=float(sc),
+                                     perturbation=i))
     return jobs
 
 

@@ -185,15 +185,15 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_plots:
             from .eval_plots import plot_evaluation
 
-            rec = cfg.records[0]
-            hist = histories(model, designs, cfg, rec, 1.0 if 1.0 in cfg.scales else cfg.scales[0])
-            files += plot_evaluation(ev, hist, model, args.out, record=rec)
+            record_name = cfg.records[0]
+            hist = histories(model, designs, cfg, record_name, 1.0 if 1.0 in cfg.scales else cfg.scales[0])
+            files += plot_evaluation(ev, hist, model, args.out, record=record_name)
         if args.mcap:
             from .recording import write_simulation
 
-            rec = cfg.records[0]
-            hist = histories(model, [d for d in designs if d.name == "hybrid"], cfg, rec, 1.0)
-            path = args.out / f"hybrid_{rec}.mcap"
+            record_name = cfg.records[0]
+            hist = histories(model, [d for d in designs if d.name == "hybrid"], cfg, record_name, 1.0)
+            path = args.out / f"hybrid_{record_name}.mcap"
             write_simulation(path, model, hist["hybrid"])
             files.append(path)
         log("wrote " + ", ".join(str(f) for f in files))

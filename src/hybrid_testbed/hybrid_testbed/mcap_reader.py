@@ -40,10 +40,10 @@ def _iter_records(fh: IO[bytes], state: dict[str, Any]) -> Iterator[Any]:
 
     reader = StreamReader(fh, skip_magic=False, emit_chunks=False)
     try:
-        for rec in reader.records:
-            yield rec
-            if isinstance(rec, Footer):  # an unfinished file ends with a summary-less footer
-                state["complete"] = rec.summary_start != 0
+        for record in reader.records:
+            yield record
+            if isinstance(record, Footer):  # an unfinished file ends with a summary-less footer
+                state["complete"] = record.summary_start != 0
     except Exception as exc:  # noqa: BLE001  -- any truncation error ends the readable part
         state["error"] = f"{type(exc).__name__}: {exc}"
 
@@ -65,21 +65,22 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None, decode:
     if not p.is_file():
         raise RecordingError(f"mcap: file {str(path)!r} does not exist")
     with p.open("rb") as fh:
-        for rec in _iter_records(fh, state):
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
+        for record in _iter_records(fh, state):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                ch = channels.get(record.channel_id)
                 if ch is None or (wanted is not None and ch.topic not in wanted):
                     continue
                 sc = schemas.get(ch.schema_id)
-                msg = RecordedMessage(ch.topic, sc.name if sc else "", rec.log_time, rec.publish_time, rec.data)
+                msg = RecordedMessage(ch.topic, sc.name if sc else "", record.log_time, record.publish_time,
+                                      record.data)
                 if decode and sc is not None:
                     if ch.id not in decoders:
                         decoders[ch.id] = factory.decoder_for(ch.message_encoding, sc)
                     dec = decoders[ch.id]
-                    msg.decoded = dec(rec.data) if dec is not None else None
+                    msg.decoded = dec(record.data) if dec is not None else None
                 out.append(msg)
     return ReadResult(out, bool(state["complete"]), state["error"])

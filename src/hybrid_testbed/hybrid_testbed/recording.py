@@ -49,25 +49,25 @@ def write_simulation(path: str | Path, model: Any, result: Any, t0_ns: int = 0) 
     floors = [f"floor_{i}" for i in range(1, N + 1)]
     acts = [a.name for a in model.actuators]
     sens_idx = [(s.floor - 1) + (N if s.quantity == "velocity" else 0) for s in model.sensors]
-    rec = McapRecorder(path, flush_every=1000, metadata={"model": model.name, "units": model.units})
+    recorder = McapRecorder(path, flush_every=1000, metadata={"model": model.name, "units": model.units})
     try:
         for k, t in enumerate(result.t):
             lt = t0_ns + round(t * 1e9)
             x = np.concatenate([result.q[k], result.qdot[k]])
-            rec.write(_abs(contract.SENSORS), contract.TOPIC_TYPES[contract.SENSORS],
+            recorder.write(_abs(contract.SENSORS), contract.TOPIC_TYPES[contract.SENSORS],
                       _joint_state(t, model.sensor_names, x[sens_idx]), lt, lt)
-            rec.write(_abs(contract.RESPONSE), contract.TOPIC_TYPES[contract.RESPONSE],
+            recorder.write(_abs(contract.RESPONSE), contract.TOPIC_TYPES[contract.RESPONSE],
                       _joint_state(t, floors, result.q[k], result.qdot[k], result.abs_acc[k]), lt, lt)
-            rec.write(_abs(contract.GROUND_ACCELERATION), contract.TOPIC_TYPES[contract.GROUND_ACCELERATION],
+            recorder.write(_abs(contract.GROUND_ACCELERATION), contract.TOPIC_TYPES[contract.GROUND_ACCELERATION],
                       {"header": {"stamp": _stamp(t), "frame_id": "ground"},
                        "accel": {"linear": {"x": float(result.ag[k]), "y": 0.0, "z": 0.0},
                                  "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}}, lt, lt)
             if acts and result.s.size:
-                rec.write(_abs(contract.COMMAND), contract.TOPIC_TYPES[contract.COMMAND],
+                recorder.write(_abs(contract.COMMAND), contract.TOPIC_TYPES[contract.COMMAND],
                           _joint_state(t, acts, effort=result.s[k]), lt, lt)
             if result.u.size:
-                rec.write(_abs(contract.FLOOR_FORCES), contract.TOPIC_TYPES[contract.FLOOR_FORCES],
+                recorder.write(_abs(contract.FLOOR_FORCES), contract.TOPIC_TYPES[contract.FLOOR_FORCES],
                           _joint_state(t, model.input_names, effort=result.u[k]), lt, lt)
     finally:
-        rec.close()
+        recorder.close()
     return Path(path)

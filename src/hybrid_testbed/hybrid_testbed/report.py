@@ -37,50 +37,50 @@ class ReportInput:
         return 1.0 / self.cfg.sample_rate
 
 
-def _ground_error(rec: tsum.RecordedRun | None, ag: np.ndarray) -> float | None:
+def _ground_error(recorded: tsum.RecordedRun | None, ag: np.ndarray) -> float | None:
     """Largest difference between the recorded and the offline ground acceleration (model units)."""
-    if rec is None or rec.n != ag.size:
+    if recorded is None or recorded.n != ag.size:
         return None
-    ok = np.isfinite(rec.ground_accel)
-    return float(np.max(np.abs(rec.ground_accel[ok] - ag[ok]))) if ok.any() else None
+    ok = np.isfinite(recorded.ground_accel)
+    return float(np.max(np.abs(recorded.ground_accel[ok] - ag[ok]))) if ok.any() else None
 
 
-def _saturated_samples(rec: tsum.RecordedRun | None, design: Design) -> int | None:
+def _saturated_samples(recorded: tsum.RecordedRun | None, design: Design) -> int | None:
     """Samples with an actuator at its force limit."""
-    if rec is None or not rec.n:
+    if recorded is None or not recorded.n:
         return None
     lim = ActuatorMap(design.model).max_story_force
-    s = rec.story_forces[np.all(np.isfinite(rec.story_forces), axis=1)]
+    s = recorded.story_forces[np.all(np.isfinite(recorded.story_forces), axis=1)]
     return int(np.sum(np.any(np.abs(s) >= lim * (1 - 1e-9), axis=1)))
 
 
 def check_complete(ri: ReportInput) -> bool:
     """Whether the plant record holds every sample of the run; adds the failures that say what is missing."""
-    rec, res, cfg = ri.result.recorded, ri.result, ri.cfg
+    recorded, res, cfg = ri.result.recorded, ri.result, ri.cfg
     if not res.started:  # a start-up failure: its own message says what happened
         pass
-    elif rec is None or not rec.record_file:
+    elif recorded is None or not recorded.record_file:
         res.failures.append("no plant record: the plant wrote no full-rate record (all "
                             f"{ri.ag.size} samples missing)")
-    elif not rec.complete():
-        res.failures.append(f"plant record incomplete: {rec.missing_samples()} of {ri.ag.size} samples missing "
-                            f"({', '.join(f'{k} {v}' for k, v in rec.missing.items())}) in {rec.record_file}")
+    elif not recorded.complete():
+        res.failures.append(f"plant record incomplete: {recorded.missing_samples()} of {ri.ag.size} samples missing "
+                            f"({', '.join(f'{k} {v}' for k, v in recorded.missing.items())}) in {recorded.record_file}")
     if cfg.record and not res.recording:
         res.failures.append(f"--record: no recording written to {cfg.record}")
-    return rec is not None and bool(rec.record_file) and rec.n == ri.ag.size and rec.complete()
+    return recorded is not None and bool(recorded.record_file) and recorded.n == ri.ag.size and recorded.complete()
 
 
 def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
     """``summary["run"]``: completeness, wall time, the plant's facts, the recording and the failures."""
-    rec, res = ri.result.recorded, ri.result
+    recorded, res = ri.result.recorded, ri.result
     sim_s = (ri.ag.size - 1) * ri.dt
-    return {"complete": bool(complete), "recorded_samples": 0 if rec is None else rec.n,
-            "missing": {} if rec is None else rec.missing,
-            "monitoring_missing": {} if rec is None else rec.monitoring_missing,
-            "record_file": (rec.record_file or None) if rec is not None else None, "wall_s": res.wall_s,
+    return {"complete": bool(complete), "recorded_samples": 0 if recorded is None else recorded.n,
+            "missing": {} if recorded is None else recorded.missing,
+            "monitoring_missing": {} if recorded is None else recorded.monitoring_missing,
+            "record_file": (recorded.record_file or None) if recorded is not None else None, "wall_s": res.wall_s,
             "real_time_factor": float(sim_s / res.wall_s) if res.wall_s > 0 else None,
-            "ground_accel_max_error": _ground_error(rec, ri.ag),
-            "saturated_samples": _saturated_samples(rec, ri.design),
+            "ground_accel_max_error": _ground_error(recorded, ri.ag),
+            "saturated_samples": _saturated_samples(recorded, ri.design),
             "exit_codes": res.exit_codes, **res.facts, "cpu_affinity": res.cpu_affinity,
             "recording": res.recording or None, "failures": res.failures}
 
@@ -140,9 +140,9 @@ def realtime_line(rt: dict[str, Any]) -> str:
 
 def write_outputs(ri: ReportInput, summary: dict[str, Any]) -> None:
     """``--out``: the recorded run (NPZ, CSV) and ``summary.json``."""
-    rec = ri.result.recorded
-    if rec is not None:
-        npz, csvp = rec.save(ri.workdir)
+    recorded = ri.result.recorded
+    if recorded is not None:
+        npz, csvp = recorded.save(ri.workdir)
         summary["run"]["files"] = {"npz": str(npz), "csv": str(csvp)}
     (ri.workdir / "summary.json").write_text(json.dumps(tsum.to_jsonable(summary), indent=2))
 

@@ -56,7 +56,9 @@ class RunResult:
 
 
 @dataclass
-class _Exes:
+class _Executables:
+    """Paths of the console scripts a run starts (None: not installed / not used)."""
+
     controller: str
     plant: dict[str, str]
     design: str | None
@@ -66,15 +68,17 @@ class _Exes:
 
 @dataclass
 class _Children:
+    """The child processes of a run, by role (``all`` in start order)."""
+
     all: list[Child] = field(default_factory=list)
     plant: list[Child] = field(default_factory=list)  # [sim] or [fake_daq, bridge]; composed [host] / [fake_daq, host]
     source: Child | None = None  # the child that ends the record (sim / fake DAQ)
     ctrl: Child | None = None  # composed: the control host (also in ``plant``)
-    dnode: Child | None = None
-    rec: Child | None = None
+    design_node: Child | None = None  # hybrid-design-node
+    recorder: Child | None = None  # hybrid-record
 
 
-def _find_exes(cfg: TestbedConfig, use_design_node: str) -> _Exes:
+def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     composed = cfg.effective_composition()
     ctrl_name = "hybrid-control-host" if composed else "active-controller"
     ctrl = find_exe(ctrl_name)
@@ -93,7 +97,7 @@ def _find_exes(cfg: TestbedConfig, use_design_node: str) -> _Exes:
         record = find_exe("hybrid-record")
         if not record:
             raise ChildFailed("--record: console script hybrid-record not found (pip install -e src/hybrid_testbed)")
-    return _Exes(ctrl, plant, design, record, ctrl if composed else None)  # type: ignore[arg-type]
+    return _Executables(ctrl, plant, design, record, ctrl if composed else None)  # type: ignore[arg-type]
 
 
 class TestbedRun:
@@ -113,7 +117,7 @@ class TestbedRun:
         self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
         # the recorder's topics, relative (in the testbed's namespace)
         self.record_topics: tuple[str, ...] = tuple(t.lstrip("/") for t in RECORD_TOPICS) if cfg.record else ()
-        self.kids = _Children()
+        self.children = _Children()
         self.failures: list[str] = []
         self.interrupted = False
         self.signum = 0
@@ -143,7 +147,7 @@ class TestbedRun:
         # in-process), the launcher's start gate and hybrid-record (which subscribes structure/sensors too)
         return (1 if self.composed else 2) + (1 if self.cfg.record else 0)
 
-    def _start_bridge_plant(self, exes: _Exes) -> None:
+    def _start_bridge_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
         model_path = self.log_dir / "fake_daq_model.yaml"
         model_path.write_text(yaml.safe_dump(self.design.model.to_dict(), sort_keys=False))
@@ -156,15 +160,15 @@ class TestbedRun:
             "monitor_rate": cfg.effective_monitor_rate()}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
-        bridge = (self._start_host(exes, "bridge", NODE_BRIDGE, params) if self.composed
-                  else self._child(NODE_BRIDGE, exes.plant["testbed-bridge"], params))
-        daq = self._child("fake_daq", exes.plant["fake-daq"], {},
+        bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
+                  else self._child(NODE_BRIDGE, executables.plant["testbed-bridge"], params))
+        daq = self._child("fake_daq", executables.plant["fake-daq"], {},
                           argv=fake_daq_argv(cfg, self.design, model_path, daq_port, bridge_port)
                           + ["--summary-file", str(self.out_file("fake_daq", "summary")),
                              "--record-file", str(self.out_file("fake_daq", "record"))])
-        self.kids.plant, self.kids.source = [daq, bridge], daq  # the fake DAQ is stopped after the bridge
+        self.children.plant, self.children.source = [daq, bridge], daq  # the fake DAQ is stopped after the bridge
 
-    def _start_sim_plant(self, exes: _Exes) -> None:
+    def _start_sim_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
                                   **cfg.sim_ground_params(), "exit_on_end": True,
@@ -176,11 +180,12 @@ class TestbedRun:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
             params.update(clock="sim", real_time_factor=float(cfg.real_time_factor))
-        sim = (self._start_host(exes, "sim", NODE_SIM, params) if self.composed
-               else self._child(NODE_SIM, exes.plant["structure-sim"], params))
-        self.kids.plant, self.kids.source = [sim], sim
+        sim = (self._start_host(executables, "sim", NODE_SIM, params) if self.composed
+               else self._child(NODE_SIM, executables.plant["structure-sim"], params))
+        self.children.plant, self.children.source = [sim], sim
 
-    def _start_host(self, exes: _Exes, plant: str, plant_node: str, plant_params: dict[str, Any]) -> Child:
+    def _start_host(self, executables: _Executables, plant: str, plant_node: str,
+                    plant_params: dict[str, Any]) -> Child:
         """``hybrid-control-host --plant PLANT``: the plant interface and the controller in one process, their
         parameters in one file with a section per node (fully qualified names in the testbed's namespace)."""
         ns = self.cfg.namespace
@@ -188,15 +193,15 @@ class TestbedRun:
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
-        argv = ["--plant", plant, *ros_argv(exes.host, {}, ns)[1:], "--params-file", str(path)]
-        self.kids.ctrl = self._child("control_host", exes.host, {}, argv=argv)
-        return self.kids.ctrl
+        argv = ["--plant", plant, *ros_argv(executables.host, {}, ns)[1:], "--params-file", str(path)]
+        self.children.ctrl = self._child("control_host", executables.host, {}, argv=argv)
+        return self.children.ctrl
 
-    def _start_controller(self, exes: _Exes) -> None:
+    def _start_controller(self, executables: _Executables) -> None:
         if self.composed:
             return  # in the control host, started with the plant
-        self.kids.ctrl = self._child("active_controller", exes.controller, self._controller_params())
-        self.kids.all.append(self.kids.ctrl)
+        self.children.ctrl = self._child("active_controller", executables.controller, self._controller_params())
+        self.children.all.append(self.children.ctrl)
 
     def _controller_params(self) -> dict[str, Any]:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
@@ -207,8 +212,8 @@ class TestbedRun:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         return params
 
-    def _start_design_node(self, exes: _Exes) -> None:
-        if not exes.design:
+    def _start_design_node(self, executables: _Executables) -> None:
+        if not executables.design:
             return
         ns = self.cfg.namespace
         # the push targets in the testbed's namespace; with the bridge there is no structure_sim: the fake DAQ has
@@ -216,34 +221,37 @@ class TestbedRun:
         params: dict[str, Any] = {"design_file": str(self.design_path),
                                   "push_to_sim": "" if self.bridge_mode else contract.resolve(ns, NODE_SIM),
                                   "push_to_controller": contract.resolve(ns, NODE_CTRL)}
-        self.kids.dnode = self._child("hybrid_design_node", exes.design, params)
-        self.kids.all.append(self.kids.dnode)
+        self.children.design_node = self._child("hybrid_design_node", executables.design, params)
+        self.children.all.append(self.children.design_node)
 
     def start_children(self) -> None:
         """hybrid-record (stopped last, so started first), the plant, the controller, the design node."""
-        exes = _find_exes(self.cfg, self.use_design_node)
+        executables = _find_executables(self.cfg, self.use_design_node)
         if self.cfg.record:
             # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
-            self.kids.rec = self._child("hybrid_record", exes.record, {"output": self.cfg.record, "queue_depth": 2000})
-            self.kids.all.append(self.kids.rec)
-        (self._start_bridge_plant if self.bridge_mode else self._start_sim_plant)(exes)
-        self.kids.all += self.kids.plant
-        self._start_controller(exes)
-        self._start_design_node(exes)
+            self.children.recorder = self._child("hybrid_record", executables.record,
+                                                 {"output": self.cfg.record, "queue_depth": 2000})
+            self.children.all.append(self.children.recorder)
+        (self._start_bridge_plant if self.bridge_mode else self._start_sim_plant)(executables)
+        self.children.all += self.children.plant
+        self._start_controller(executables)
+        self._start_design_node(executables)
         self.pin_hot_path()
-        dnode = self.kids.dnode
-        started = ", ".join(f"{c.args[0].rsplit('/', 1)[-1]} (pid {c.pid})" for c in self.kids.all if c is not dnode)
+        design_node = self.children.design_node
+        started = ", ".join(f"{c.args[0].rsplit('/', 1)[-1]} (pid {c.pid})" for c in self.children.all
+                            if c is not design_node)
         self.log(f"started {started}"
-                 + (f", hybrid-design-node (pid {dnode.pid})" if dnode else " (no hybrid-design-node installed: p and "
-                    "K from the design file)") + f"; plant {self.cfg.plant}"
+                 + (f", hybrid-design-node (pid {design_node.pid})" if design_node
+                    else " (no hybrid-design-node installed: p and K from the design file)")
+                 + f"; plant {self.cfg.plant}"
                  + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
 
     def pin_hot_path(self, realtime: bool = False) -> None:
         """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`);
         with ``realtime`` (once the graph is ready: real-time threads would starve the start-up) also their
         ``SCHED_FIFO`` priority when requested."""
-        apply_affinity(self.affinity, [c.pid for c in self.kids.plant if c is not self.kids.ctrl], [self.kids.ctrl.pid],
-                       realtime=realtime)
+        apply_affinity(self.affinity, [c.pid for c in self.children.plant if c is not self.children.ctrl],
+                       [self.children.ctrl.pid], realtime=realtime)
         if realtime and self.cpu_latency is not None:
             self.cpu_latency.open()
             self.affinity.cpu_latency = self.cpu_latency.to_dict()
@@ -251,12 +259,12 @@ class TestbedRun:
     def check_children(self, phase: str) -> None:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
         a recorder lost during the run is a failure of the recording only."""
-        k = self.kids
+        k = self.children
         for c in k.all:
             rc = c.poll()
-            if rc is None or (c is k.source and phase == "run") or (c is k.dnode and rc == 0):
+            if rc is None or (c is k.source and phase == "run") or (c is k.design_node and rc == 0):
                 continue
-            if c is k.rec and phase == "run":
+            if c is k.recorder and phase == "run":
                 if not self.recorder_lost:  # the run goes on; the recording ends there (the file stays readable)
                     self.recorder_lost = True
                     self.failures.append(f"hybrid_record exited with code {rc} during the run: the recording "
@@ -291,11 +299,11 @@ class TestbedRun:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
         switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
-        dnode, push_p = self.kids.dnode, not self.bridge_mode
+        design_node, push_p = self.children.design_node, not self.bridge_mode
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
-            if dnode.poll() not in (None, 0):
-                raise ChildFailed(f"hybrid_design_node exited with code {dnode.poll()}:\n{dnode.tail()}")
+            if design_node.poll() not in (None, 0):
+                raise ChildFailed(f"hybrid_design_node exited with code {design_node.poll()}:\n{design_node.tail()}")
             bad, done = run_facts.push_outcome(self.observer.push_status, self.design.design_id, push_p)
             if bad:
                 raise ChildFailed(f"hybrid_design_node: {bad}")
@@ -304,7 +312,7 @@ class TestbedRun:
                          + "K to the controller (accepted)")
                 return
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
-                          f"on {self.observer.topic(contract.PUSH_STATUS)}:\n{dnode.tail()}")
+                          f"on {self.observer.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -316,7 +324,7 @@ class TestbedRun:
 
     def follow_run(self) -> None:
         """Spin until the plant ends the record (progress every 5 s); fail after the run timeout."""
-        cfg, obs, source = self.cfg, self.observer, self.kids.source
+        cfg, obs, source = self.cfg, self.observer, self.children.source
         self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; running {self.n_samples} samples "
                  f"({(self.n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)"
                  + (f"; recording to {cfg.record}" if cfg.record else ""))
@@ -345,7 +353,7 @@ class TestbedRun:
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
         self.wait_graph(deadline)
-        if self.kids.dnode is not None:
+        if self.children.design_node is not None:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
@@ -374,10 +382,10 @@ class TestbedRun:
     def _wait_recording(self, timeout: float = 15.0) -> None:
         """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
         messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
-        path, rec, expected = self.cfg.record, self.kids.rec, self._record_expected()
+        path, recorder, expected = self.cfg.record, self.children.recorder, self._record_expected()
         end = time.monotonic() + timeout
         got: dict[str, int] = {}
-        while rec.poll() is None:
+        while recorder.poll() is None:
             try:
                 msgs = read_messages(path, list(expected), decode=False).messages
                 got = {t: sum(1 for m in msgs if m.topic == t) for t in expected}
@@ -393,14 +401,14 @@ class TestbedRun:
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
         codes: dict[str, int | None] = {}
-        for c in reversed(self.kids.all):
+        for c in reversed(self.children.all):
             was_dead = c.poll() is not None
-            if c is self.kids.rec and not was_dead and not self.interrupted and self.observer is not None:
+            if c is self.children.recorder and not was_dead and not self.interrupted and self.observer is not None:
                 self._wait_recording()
             codes[c.name] = c.stop()
             if c.stopped_by_us and codes[c.name] not in (0, -signal.SIGINT):
                 self.failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
-            elif c is self.kids.rec and was_dead and not self.recorder_lost and codes[c.name] != 0:
+            elif c is self.children.recorder and was_dead and not self.recorder_lost and codes[c.name] != 0:
                 self.failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
         return codes
 
@@ -483,7 +491,7 @@ class TestbedRun:
             self.stop_ros()
             for sig, handler in old.items():
                 signal.signal(sig, handler)
-        recording = self.cfg.record if self.kids.rec is not None and Path(self.cfg.record).is_file() else ""
+        recording = self.cfg.record if self.children.recorder is not None and Path(self.cfg.record).is_file() else ""
         return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, self.facts(), recording,
                          self.signum, self.affinity.to_dict(), self.t_run is not None)
 

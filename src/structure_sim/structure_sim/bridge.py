@@ -94,41 +94,42 @@ class TestbedBridgeNode(Node):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self.pv = pv = declare_table(self, BRIDGE_PARAMETERS)
+        self.param_values = param_values = declare_table(self, BRIDGE_PARAMETERS)
         self.model = self._load_model()
-        rate = pv["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
+        rate = param_values["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
-        allow_remote = pv["allow_remote"]
-        self.daq_addr = (pv["daq_host"], pv["daq_port"])
-        listen = (pv["listen_host"], pv["listen_port"])
+        allow_remote = param_values["allow_remote"]
+        self.daq_addr = (param_values["daq_host"], param_values["daq_port"])
+        listen = (param_values["listen_host"], param_values["listen_port"])
         for what, (host, _port) in (("daq", self.daq_addr), ("listen", listen)):
             if not allow_remote and not is_loopback(host):
                 raise StartupError(f"{what}_host: {host!r} is not a loopback address; set allow_remote:=true "
                                    "to talk to a DAQ on the network")
-        self.cmap = load_channel_map(pv["channel_map"], self.model, with_response=pv["response_channels"])
-        self.stale_timeout = pv["stale_periods"] * self.dt
-        self.clock_mode = pv["clock"]
-        self.lockstep = pv["lockstep"]
+        self.cmap = load_channel_map(param_values["channel_map"], self.model,
+                                     with_response=param_values["response_channels"])
+        self.stale_timeout = param_values["stale_periods"] * self.dt
+        self.clock_mode = param_values["clock"]
+        self.lockstep = param_values["lockstep"]
         if self.lockstep:
             self.clock_mode = "sim"
             if composed:
                 raise StartupError("lockstep: a composed bridge runs free on the DAQ's clock (lockstep:=false)")
-        self.wait_for = pv["wait_for_subscribers"]
-        self.keepalive_period = pv["keepalive_period"]
-        poll_period = pv["poll_period"]
+        self.wait_for = param_values["wait_for_subscribers"]
+        self.keepalive_period = param_values["keepalive_period"]
+        poll_period = param_values["poll_period"]
 
         # command validation, clipping and the held force: exactly the simulator's (no integration used)
         self.loop = PlantLoop(self.model, self.dt, np.zeros(1), record=False)
         try:
-            self.watchdog = CommandWatchdog(self.dt, pv["command_timeout"])
+            self.watchdog = CommandWatchdog(self.dt, param_values["command_timeout"])
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         self.received_seq: int | None = None  # newest sensor frame's seq when the last command was forwarded
         self._newest_seq: int | None = None
         self._episodes_logged = 0
-        self.summary_file = pv["summary_file"]
-        self.daq_source = self._daq_source(self.daq_addr[0], pv["daq_source_port"] or self.daq_addr[1])
-        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor, resync_frames=pv["resync_frames"])
+        self.summary_file = param_values["summary_file"]
+        self.daq_source = self._daq_source(self.daq_addr[0], param_values["daq_source_port"] or self.daq_addr[1])
+        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor, resync_frames=param_values["resync_frames"])
         self.sock = socket.socket(socket.AF_INET6 if ":" in listen[0] else socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(listen)
@@ -144,8 +145,8 @@ class TestbedBridgeNode(Node):
         self.pub_response = (self.create_publisher(JointState, contract.RESPONSE, qos)
                              if self.cmap.has_response else None)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
-        self.serialized_io = pv["serialized_io"]
-        self.use_events_executor = pv["executor"] == "events"
+        self.serialized_io = param_values["serialized_io"]
+        self.use_events_executor = param_values["executor"] == "events"
         self.sensor_names = list(self.model.sensor_names)
         self.actuator_names = [a.name for a in self.model.actuators]
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
@@ -153,7 +154,7 @@ class TestbedBridgeNode(Node):
         self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed)
         #: composed: the in-process controller's serialized ``actuators/command``
         self.on_local_command = self.commands_in.on_serialized
-        self.monitor_every = self._monitor_every(pv["monitor_rate"])
+        self.monitor_every = self._monitor_every(param_values["monitor_rate"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
@@ -188,7 +189,7 @@ class TestbedBridgeNode(Node):
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> BuildingModel:
-        model, _, _, warning = resolve_model(self.pv["model"], self.pv["design_file"])
+        model, _, _, warning = resolve_model(self.param_values["model"], self.param_values["design_file"])
         if warning:
             self.get_logger().warning(warning)
         return model

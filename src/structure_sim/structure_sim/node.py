@@ -73,7 +73,7 @@ class StructureSimNode(Node):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self.pv = declare_table(self, SIM_PARAMETERS)
+        self.param_values = declare_table(self, SIM_PARAMETERS)
         self.model, p0, source = self._load_model()
         self.prefix = "p."
         p_values = []
@@ -85,25 +85,26 @@ class StructureSimNode(Node):
             if reason:
                 raise StartupError(reason)
 
-        rate = self.pv["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
+        rate = self.param_values["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
-        seed = self.pv["seed"]
+        seed = self.param_values["seed"]
         a_g = self._ground_motion(seed)
         try:
-            self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed, command_timeout=self.pv["command_timeout"],
-                                  ramp_time=self.pv["ramp_time"])
+            self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed,
+                                  command_timeout=self.param_values["command_timeout"],
+                                  ramp_time=self.param_values["ramp_time"])
         except ValueError as exc:  # the watchdog's timeout below one sample period
             raise StartupError(str(exc)) from None
-        self.summary_file = self.pv["summary_file"]
-        self.record_file = self.pv["record_file"]
+        self.summary_file = self.param_values["summary_file"]
+        self.record_file = self.param_values["record_file"]
 
-        self.clock_mode = self.pv["clock"]
-        self.lockstep = self.pv["lockstep"]
-        self.lockstep_timeout = self.pv["lockstep_timeout"]
-        rtf = self.pv["real_time_factor"]
-        self.exit_on_end = self.pv["exit_on_end"]
-        self.wait_for = self.pv["wait_for_subscribers"]
-        self.wait_timeout = self.pv["wait_timeout"]
+        self.clock_mode = self.param_values["clock"]
+        self.lockstep = self.param_values["lockstep"]
+        self.lockstep_timeout = self.param_values["lockstep_timeout"]
+        rtf = self.param_values["real_time_factor"]
+        self.exit_on_end = self.param_values["exit_on_end"]
+        self.wait_for = self.param_values["wait_for_subscribers"]
+        self.wait_timeout = self.param_values["wait_timeout"]
         if self.lockstep and composed:
             raise StartupError("lockstep: a composed plant runs free (lockstep:=false); the lock-step loop steps on "
                                "each command message")
@@ -116,8 +117,8 @@ class StructureSimNode(Node):
         self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
         self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
-        self.serialized_io = self.pv["serialized_io"]
-        self.use_events_executor = self.pv["executor"] == "events"
+        self.serialized_io = self.param_values["serialized_io"]
+        self.use_events_executor = self.param_values["executor"] == "events"
         self.sensor_names = self.model.sensor_names
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
@@ -127,7 +128,7 @@ class StructureSimNode(Node):
         self.on_local_command = self.commands_in.on_serialized
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
+        self.monitor_every = self._monitor_every(self.param_values["monitor_rate"])
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.lockstep_timeouts = 0
         self._stamp_k: tuple[int, int] = (0, 0)
@@ -155,7 +156,7 @@ class StructureSimNode(Node):
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
-        model, p, source, warning = resolve_model(self.pv["model"], self.pv["design_file"])
+        model, p, source, warning = resolve_model(self.param_values["model"], self.param_values["design_file"])
         if warning:
             self.get_logger().warning(warning)
         return model, p, source
@@ -225,7 +226,7 @@ class StructureSimNode(Node):
 
     def _ground_motion(self, seed: int) -> np.ndarray:
         gf = self.model.ground_filter
-        v = self.pv
+        v = self.param_values
         kind = v["ground_motion"]
         pga, pga_g = v["pga"], v["pga_g"]
         if pga_g > 0:
@@ -409,13 +410,14 @@ class StructureSimNode(Node):
             time.monotonic() - self._run_t0 if started else 0.0)
         cpu = self._run_cpu if self._run_cpu is not None else (
             time.process_time() - self._run_cpu0 if started else 0.0)
-        rec = self.loop.record
-        return {"node": self.get_fully_qualified_name(), "samples": rec.rows, "record_samples": self.loop.n_samples,
+        plant_record = self.loop.record
+        return {"node": self.get_fully_qualified_name(), "samples": plant_record.rows,
+                "record_samples": self.loop.n_samples,
                 "complete": self.loop.done, "lockstep_timeouts": self.lockstep_timeouts,
                 "commands": self.loop.counters.as_dict(), "watchdog": {
                     **self.loop.watchdog.counters.as_dict(), "timeout_samples": self.loop.watchdog.timeout_samples,
                     "ramp_time": self.loop.watchdog.ramp_time},
-                "realtime": realtime_summary(rec.command_index[:rec.rows], self.dt, wall, cpu,
+                "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns}
 
