@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create (or reuse) .venv with the pinned requirements and the three packages installed editable.
+# Create (or reuse) .venv with the pinned requirements and the five packages installed editable.
 # Idempotent: when requirements.txt and the setup.py files are unchanged it only checks a stamp.
 # pip's output goes to .venv/bootstrap.log (its tail is shown when an install fails).
 set -euo pipefail

@@ -86,7 +86,8 @@ def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_activ
     # any other command is a stale-sensor safe command (zero force, stamped with the controller's clock)
     others = [m for m in got["/actuators/command"] if _ns(m) not in sensor_stamps]
     assert all(not np.any(m.effort) for m in others), [list(m.effort) for m in others][:3]
-    # (tolerant: on 2 shared cores samples can be dropped at depth 10 when a process is starved).  Counted from the
+    # (tolerant: on 2 shared cores a starved process can drop samples beyond the contract's keep-last depth,
+    # contract.QOS_DEPTH = 100).  Counted from the
     # first answered sample on: on a loaded machine the observer's /actuators/command subscription can match seconds
     # after its /structure/sensors one (discovery), and the samples before that were answered unseen.
     first = min(set(cmd_stamps) & sensor_stamps)

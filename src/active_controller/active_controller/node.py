@@ -551,7 +551,7 @@ def _stale_timeout(setting: float, rate: float) -> float:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 1 when the node cannot start."""
+    """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 2 when the node cannot start."""
     return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
                     on_close=lambda node: node.write_summary(),
                     events_executor=lambda node: node.use_events_executor)

@@ -132,7 +132,7 @@ def _opt_bool(v: Any, where: str) -> bool | None:
 
 
 def load_config(name_or_path: str) -> TestbedConfig:
-    """A built-in config by name or a YAML file (see ``hybrid_design/data/testbed/*.yaml``)."""
+    """A built-in config by name or a YAML file (see ``hybrid_testbed/data/testbed/*.yaml``)."""
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():
