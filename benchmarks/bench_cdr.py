@@ -4,7 +4,8 @@ Prints, side by side in one run, the per-message cost (us, p50 over N messages; 
 SingleThreadedExecutor, and on rclpy's EventsExecutor for the ``-events`` columns) of
   * publishing: building a ``JointState`` and ``publish(msg)``  vs  ``JointStateTemplate.encode`` + ``publish(bytes)``
   * receiving:  a normal subscription (rclpy deserialises into a message)  vs  ``raw=True`` + ``JointStateDecoder``
-with a subscriber in a second process (loopback only, own domain).  Run:
+with a subscriber in a second process (loopback only, a domain claimed through tests/ros_harness.py unless
+``ROS_DOMAIN_ID`` is set).  Run:
 ``.venv/bin/python benchmarks/bench_cdr.py [--n 3000]``.
 """
 
@@ -12,12 +13,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the shared ROS harness
+from ros_harness import claim_domain  # noqa: E402
 
 NAMES = [f"floor_{i}.position" for i in range(1, 6)] + [f"floor_{i}.velocity" for i in range(1, 6)]
 
@@ -71,7 +75,9 @@ def main() -> int:
     if args.child:
         _child(args.n, args.child.startswith("raw"), args.child.endswith("events"))
         return 0
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(200, 230)))
+    claim = None if "ROS_DOMAIN_ID" in os.environ else claim_domain()  # held until this process exits
+    if claim is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(claim.id)
     import rclpy
     from hybrid_common.cdr import JointStateTemplate
     from sensor_msgs.msg import JointState

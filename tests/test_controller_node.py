@@ -1,15 +1,13 @@
-"""Node-level tests of the controller's parameter table, topic names, safety and hot path (issues 7, 8, 9).
+"""Node-level tests of the controller's parameter table, topic names, safety and hot path.
 
-Each test starts its own ``active-controller`` on a private ROS domain (own small harness, after
-tests/test_active_controller_node.py).  Expected values are computed independently: the design discretised with
+Each test starts its own ``active-controller`` in the test's claimed ROS domain (``ros_domain``,
+tests/ros_harness.py).  Expected values are computed independently: the design discretised with
 ``scipy.signal.cont2discrete`` and stepped by hand; ranges read from the parameter descriptors.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import random
 import signal
 import subprocess
 import time
@@ -29,6 +27,7 @@ from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from ros_harness import ros_env
 from sensor_msgs.msg import JointState
 
 MODEL = "lu-skelton-5story"
@@ -59,11 +58,10 @@ def lab_design(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
 class Node:
     """``active-controller`` as a subprocess in namespace ``ns`` plus a tester node publishing samples."""
 
-    def __init__(self, design_file: Path, tmp: Path, params: dict[str, object] | None = None, ns: str = "/lab",
-                 model: str = MODEL, rate: float = RATE) -> None:
-        self.domain = random.randint(161, 200)
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), ROS_LOG_DIR=str(tmp / "roslog"),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    def __init__(self, design_file: Path, tmp: Path, domain: int, params: dict[str, object] | None = None,
+                 ns: str = "/lab", model: str = MODEL, rate: float = RATE) -> None:
+        self.domain = domain
+        env = ros_env(tmp, domain)
         args = ["active-controller", "--ros-args", "-r", f"__ns:={ns}", "-p", f"design_file:={design_file}",
                 "-p", f"sample_rate:={rate}"]
         for k, v in (params or {}).items():
@@ -161,8 +159,8 @@ class Node:
 
 
 @pytest.fixture()
-def node(design_file: Path, tmp_path: Path) -> Iterator[Node]:
-    n = Node(design_file, tmp_path)
+def node(design_file: Path, tmp_path: Path, ros_domain: int) -> Iterator[Node]:
+    n = Node(design_file, tmp_path, ros_domain)
     yield n
     assert n.close() == 0, n.read_log()
 
@@ -208,8 +206,8 @@ def test_parameter_table_declared_ranges_and_refusals(node: Node) -> None:
     assert node.node.count_publishers("/lab/controller/status") == 1
 
 
-def test_bad_start_parameter_exit_2(design_file: Path, tmp_path: Path) -> None:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(161, 200)), ROS_LOG_DIR=str(tmp_path / "roslog"))
+def test_bad_start_parameter_exit_2(design_file: Path, tmp_path: Path, ros_domain: int) -> None:
+    env = ros_env(tmp_path, ros_domain)
     out = subprocess.run(["active-controller", "--ros-args", "-p", f"design_file:={design_file}",
                           "-p", "stale_timeout:=1e9"], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out.stderr
@@ -229,10 +227,10 @@ def _lab_reference(K: object, Y: np.ndarray, rate: float) -> np.ndarray:
 
 @pytest.mark.timeout(90)
 def test_lab_1e6_and_1e308_samples_leave_the_next_commands_normal(lab_design: tuple[Path, object],
-                                                                   tmp_path: Path) -> None:
+                                                                   tmp_path: Path, ros_domain: int) -> None:
     path, K = lab_design
     rate = 500.0
-    n = Node(path, tmp_path, model="lab-5story-si", rate=rate, params={"stale_timeout": 1.0})
+    n = Node(path, tmp_path, ros_domain, model="lab-5story-si", rate=rate, params={"stale_timeout": 1.0})
     try:
         t = np.arange(80) / rate
         w = 2 * np.pi * 1.5
@@ -281,10 +279,10 @@ def test_runtime_sample_rate_must_agree_with_the_measured_rate(node: Node) -> No
 
 
 @pytest.mark.timeout(60)
-def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_path: Path) -> None:
+def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_path: Path, ros_domain: int) -> None:
     summary = tmp_path / "ctl_summary.json"
-    n = Node(design_file, tmp_path, params={"monitor_rate": RATE / 5, "summary_file": str(summary),
-                                                "stale_timeout": 10.0})
+    n = Node(design_file, tmp_path, ros_domain, params={"monitor_rate": RATE / 5, "summary_file": str(summary),
+                                                        "stale_timeout": 10.0})
     try:
         keys = [n.send([0.001 * k] * 8) for k in range(40)]
         keys.append(n.send([1e6] * 8))  # one implausible sample

@@ -3,7 +3,6 @@ descriptors, and refuses every change; an in-process node on a private domain (1
 
 from __future__ import annotations
 
-import random
 import sys
 from pathlib import Path
 
@@ -25,14 +24,14 @@ def design_file(paper_active_design_file: Path) -> Path:
 
 @pytest.mark.timeout(60)
 def test_declared_parameters_are_the_table(design_file: Path, tmp_path: Path,
-                                           monkeypatch: pytest.MonkeyPatch) -> None:
+                                           monkeypatch: pytest.MonkeyPatch, ros_domain: int) -> None:
     from hybrid_design.node import HybridDesignNode
     from hybrid_design.parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS
 
     monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
     d = load_design(design_file)
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=random.randint(161, 190))
+    rclpy.init(context=ctx, domain_id=ros_domain)
     node = None
     try:
         node = HybridDesignNode(context=ctx, parameter_overrides=[

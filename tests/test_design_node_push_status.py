@@ -10,8 +10,6 @@ exist.  The expected JSON is written out here from the contract's documentation,
 from __future__ import annotations
 
 import json
-import os
-import random
 import signal
 import subprocess
 import sys
@@ -29,6 +27,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_harness import ros_env
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -61,11 +60,10 @@ class Target:
 
 
 class Harness:
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, domain: int) -> None:
         self.tmp = tmp
-        self.domain = random.randint(161, 190)
-        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), ROS_LOG_DIR=str(tmp / "ros_log"),
-                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        self.domain = domain
+        self.env = ros_env(tmp, domain)
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=self.domain)
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -118,9 +116,10 @@ class Harness:
 
 
 @pytest.mark.timeout(150)
-def test_push_status_rejected_accepted_in_namespace_and_unavailable(design_file: Path, tmp_path: Path) -> None:
+def test_push_status_rejected_accepted_in_namespace_and_unavailable(design_file: Path, tmp_path: Path,
+                                                                    ros_domain: int) -> None:
     d = load_design(design_file)
-    h = Harness(tmp_path)
+    h = Harness(tmp_path, ros_domain)
     try:
         sim = h.add(Target("structure_sim", "/lab1", h.ctx, reject=REJECT_REASON))
         ctrl = h.add(Target("active_controller", "/lab1", h.ctx))

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hybrid_testbed.recording import read_messages
-from test_recording import _ros_env, _stop
+from ros_harness import ros_env
+from test_recording import _stop
 
 PUBLISHER = textwrap.dedent("""
     import json, sys, time
@@ -68,8 +69,8 @@ PUBLISHER = textwrap.dedent("""
 
 
 @pytest.mark.timeout(90)
-def test_records_its_namespace(tmp_path: Path) -> None:
-    env = _ros_env(tmp_path)
+def test_records_its_namespace(tmp_path: Path, ros_domain: int) -> None:
+    env = ros_env(tmp_path, ros_domain)
     out = tmp_path / "ns.mcap"
     n = 30
     log = open(tmp_path / "rec.log", "w")  # noqa: SIM115

@@ -3,26 +3,26 @@ the parameter; a fresh recording is a valid (empty) MCAP for the standard reader
 
 from __future__ import annotations
 
-import random
 import subprocess
 from pathlib import Path
 
 import pytest
 import rclpy
-from test_recording import _ros_env
+from ros_harness import ros_env
 
 RCLPY_OWN = {"use_sim_time", "start_type_description_service"}  # every rclpy node declares these
 
 
 @pytest.mark.timeout(60)
-def test_declared_parameters_are_the_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_declared_parameters_are_the_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                          ros_domain: int) -> None:
     from hybrid_testbed.parameters import RECORDER_PARAMETERS
     from hybrid_testbed.recorder_node import make_node
     from mcap.reader import make_reader
 
     monkeypatch.chdir(tmp_path)  # output '' -> hybrid_record_<UTC time>.mcap here
     monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
-    rclpy.init(args=["hybrid-record", "--ros-args", "-p", "flush_every:=5"], domain_id=random.randint(161, 190))
+    rclpy.init(args=["hybrid-record", "--ros-args", "-p", "flush_every:=5"], domain_id=ros_domain)
     node = None
     try:
         node = make_node()
@@ -49,8 +49,8 @@ def test_declared_parameters_are_the_table(tmp_path: Path, monkeypatch: pytest.M
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("param", ["flush_every:=0", "flush_interval:=-1.0", "time_source:=bogus",
                                    "queue_depth:=0", "topics:=['structure/sensors', 'structure/sensors']"])
-def test_bad_parameter_exits_2_naming_it(tmp_path: Path, param: str) -> None:
+def test_bad_parameter_exits_2_naming_it(tmp_path: Path, param: str, ros_domain: int) -> None:
     r = subprocess.run(["hybrid-record", "--ros-args", "-p", f"output:={tmp_path / 'x.mcap'}", "-p", param],
-                       env=_ros_env(tmp_path), cwd=tmp_path, capture_output=True, text=True, timeout=40)
+                       env=ros_env(tmp_path, ros_domain), cwd=tmp_path, capture_output=True, text=True, timeout=40)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert param.split(":=")[0] in r.stderr and "Traceback" not in r.stderr, r.stderr

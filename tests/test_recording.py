@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -22,6 +21,7 @@ from hybrid_testbed.recording import (
     message_definition,
     read_messages,
 )
+from ros_harness import ros_env
 
 
 def _js(k: int, names=("floor_1.position", "floor_1.velocity")) -> dict:
@@ -237,19 +237,7 @@ def test_killed_inside_a_flush_leaves_a_readable_file(tmp_path: Path, monkeypatc
 # The hybrid_record node
 # ----------------------------------------------------------------------------------------------
 #
-# Domains 241-250 are above what Fast DDS's default port mapping allows (port base 7400 + 250 x domain > 65535
-# beyond domain 232), so every process of these tests loads a Fast DDS profile with domainIDGain 100 (domain 241
-# -> ports from 31500).  The test publisher runs as its own process too: the pytest process creates no DDS
-# participant (a participant on such a domain with the default mapping would fail).
-
-FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="hybrid_record_test_ports" is_default_profile="true">
-    <rtps><port><portBase>7400</portBase><domainIDGain>100</domainIDGain><participantIDGain>2</participantIDGain>
-    </port></rtps>
-  </participant>
-</profiles>
-"""
+# Every process of these tests runs in the test's claimed domain (the ros_domain fixture, tests/ros_harness.py).
 
 PUBLISHER = textwrap.dedent("""
     import sys, time
@@ -293,14 +281,6 @@ PUBLISHER = textwrap.dedent("""
 """)
 
 
-def _ros_env(tmp: Path) -> dict[str, str]:
-    prof = tmp / "fastdds_profile.xml"
-    prof.write_text(FASTDDS_PROFILE)
-    return dict(os.environ, ROS_DOMAIN_ID=str(random.randint(241, 250)), ROS_LOG_DIR=str(tmp / "roslog"),
-                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
-                FASTRTPS_DEFAULT_PROFILES_FILE=str(prof), FASTDDS_DEFAULT_PROFILES_FILE=str(prof))
-
-
 def _stop(proc: subprocess.Popen, sig: int) -> int:
     if proc.poll() is None:
         proc.send_signal(sig)
@@ -313,8 +293,8 @@ def _stop(proc: subprocess.Popen, sig: int) -> int:
 
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, sig: int) -> None:
-    env = _ros_env(tmp_path)
+def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, sig: int, ros_domain: int) -> None:
+    env = ros_env(tmp_path, ros_domain)
     out = tmp_path / "rec.mcap"
     log = open(tmp_path / "node.log", "w")  # noqa: SIM115
     rec = subprocess.Popen(["hybrid-record", "--ros-args", "-p", f"output:={out}", "-p", "flush_interval:=0.1"],
@@ -354,9 +334,9 @@ def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, si
 
 
 @pytest.mark.timeout(60)
-def test_record_node_rejects_unknown_topic(tmp_path: Path) -> None:
+def test_record_node_rejects_unknown_topic(tmp_path: Path, ros_domain: int) -> None:
     proc = subprocess.Popen(["hybrid-record", "--ros-args", "-p", f"output:={tmp_path / 'x.mcap'}",
-                             "-p", "topics:=['/not/a/contract/topic']"], env=_ros_env(tmp_path),
+                             "-p", "topics:=['/not/a/contract/topic']"], env=ros_env(tmp_path, ros_domain),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         out, _ = proc.communicate(timeout=30)
