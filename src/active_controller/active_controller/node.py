@@ -47,7 +47,12 @@ from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import check, declare_table, find
-from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
+from hybrid_common.ros_runtime import (
+    node_argument_parser,
+    parse_node_command_line,
+    refuse_undeclared_parameters,
+    run_node,
+)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -551,7 +556,10 @@ def _stale_timeout(setting: float, rate: float) -> float:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 2 when the node cannot start."""
+    """Entry point ``active-controller``: exit 0 on SIGINT/SIGTERM, 2 when the node cannot start (``--help``: the
+    parameter table)."""
+    parse_node_command_line(node_argument_parser("active-controller", __doc__.splitlines()[0], CONTROLLER_PARAMETERS),
+                            args)
     return run_node(ActiveControllerNode, "active_controller: cannot start", args, startup_errors=(StartupError,),
                     on_close=lambda node: node.write_summary(),
                     events_executor=lambda node: node.use_events_executor)

@@ -7,13 +7,14 @@ set).  All of them mean "exit normally" once the context is no longer ok.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib.util
 import io
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,37 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from .errors import ExitCode, StartupError
+from .errors import CONSOLE_SCRIPTS, ExitCode, StartupError
+from .params import Param
+
+
+def node_argument_parser(prog: str, summary: str, parameters: Sequence[Param], epilog: str = "",
+                         description: str = "") -> argparse.ArgumentParser:
+    """The command line of node ``prog`` (its console script name) in front of its ROS arguments: only
+    ``-h``/``--help``, which prints ``summary`` (or ``description`` instead), the exit codes of
+    ``hybrid_common.errors.CONSOLE_SCRIPTS[prog]``, the parameter table and ``epilog``; every setting is a ROS
+    parameter after ``--ros-args``."""
+    rows = "\n".join(f"  {p.name} ({p.kind}, default {p.default!r}{', ' + p.unit if p.unit else ''}"
+                     f"{', ' + p.range_text() if p.range_text() else ''}): {p.description}" for p in parameters)
+    exits = CONSOLE_SCRIPTS.get(prog)
+    codes = "" if exits is None else (
+        f"\n\nExit codes: {', '.join(str(int(c)) for c in exits.codes)}; SIGINT / SIGTERM once running: "
+        f"{int(exits.on_sigint)} / {int(exits.on_sigterm)}; 2 for an invalid parameter (named, with its range).")
+    return argparse.ArgumentParser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        usage=f"{prog} [-h] [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE ...]",
+        description=(description or summary) + codes,
+        epilog=f"ROS parameters (after --ros-args, -p NAME:=VALUE; docs/parameters.md):\n{rows}"
+               + (f"\n\n{epilog}" if epilog else ""))
+
+
+def parse_node_command_line(parser: argparse.ArgumentParser, args: list[str] | None = None) -> None:
+    """Parse what comes before ``--ros-args`` in ``args`` (default ``sys.argv``; the program name first) with
+    ``parser`` (:func:`node_argument_parser`): ``--help`` prints and exits 0, any other argument exits 2 naming
+    it (argparse's ``SystemExit``), before rclpy starts."""
+    argv = list(sys.argv if args is None else args)
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    parser.parse_args(argv[1:cut])
 
 
 def clean_stale_shm() -> str | None:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from hybrid_common.constants import DEFAULT_MODEL
 from hybrid_common.design_io import save_design
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
@@ -175,9 +175,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``hybrid-design``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
+    interrupt_on_terminate()  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
     try:
         return run(args)
+    except KeyboardInterrupt as exc:
+        return exit_interrupted(exc, stderr_say("hybrid-design"))
     except InfeasibleGammaError as exc:
         print(f"hybrid-design: {exc}", file=sys.stderr)
         return ExitCode.INFEASIBLE

@@ -58,7 +58,12 @@ from hybrid_common.design_io import Design, controller_to_dict, load_design, sav
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import declare_table, find
-from hybrid_common.ros_runtime import clean_stale_shm, refuse_undeclared_parameters
+from hybrid_common.ros_runtime import (
+    clean_stale_shm,
+    node_argument_parser,
+    parse_node_command_line,
+    refuse_undeclared_parameters,
+)
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
@@ -453,7 +458,10 @@ def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], time
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter)."""
+    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter;
+    ``--help``: the parameter table)."""
+    parse_node_command_line(node_argument_parser("hybrid-design-node", __doc__.splitlines()[0],
+                                                 DESIGN_NODE_PARAMETERS), args)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)

@@ -5,19 +5,17 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import signal
 import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 from hybrid_common.design_io import load_design
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate
 from hybrid_common.model import ModelError
 from structure_sim.ground_motion import make_ground_motion
 
 from .children import ChildFailed, child_env
-from .graph import Interrupted, interrupted_exit_code, signal_name
 from .report import ReportInput, report
 from .run import run_testbed
 from .testbed_config import (
@@ -137,17 +135,6 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
     return ReportInput(cfg, design, design_path, gm, ag, res, workdir), tmp
 
 
-def _raise_terminate(signum: int, _frame: object) -> None:
-    raise Interrupted(signum)
-
-
-def _interrupted(exc: KeyboardInterrupt, log: Callable[[str], None]) -> int:
-    signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
-    code = interrupted_exit_code(signum)
-    log(f"interrupted by {signal_name(signum)} (exit {int(code)})")
-    return code
-
-
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-testbed``; returns the exit code (:class:`hybrid_common.errors.ExitCode`)."""
     args = build_parser().parse_args(argv)
@@ -155,13 +142,12 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(builtin_configs()))
         return ExitCode.OK
     # SIGTERM / SIGHUP leave like Ctrl-C: clean up, exit 128 + signal (ExitCode.SIGINT / SIGTERM)
-    signal.signal(signal.SIGTERM, _raise_terminate)
-    signal.signal(signal.SIGHUP, _raise_terminate)
+    interrupt_on_terminate()
     log = _logger(args.quiet)
     try:
         ri, tmp = _prepare_and_run(args, log)
     except KeyboardInterrupt as exc:
-        return _interrupted(exc, log)
+        return exit_interrupted(exc, log)
     except (ConfigError, ModelError) as exc:
         print(f"hybrid-testbed: invalid input: {exc}", file=sys.stderr)
         return ExitCode.INVALID_INPUT
@@ -176,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return report(ri, args.json, bool(args.out), log)
     except KeyboardInterrupt as exc:
-        return _interrupted(exc, log)
+        return exit_interrupted(exc, log)
     finally:
         if tmp is not None and not ri.result.failures:
             shutil.rmtree(tmp, ignore_errors=True)

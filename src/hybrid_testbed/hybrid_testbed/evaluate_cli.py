@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
 from hybrid_common.model import BuildingModel, ModelError, load_model
 from hybrid_design.engine import DesignError, InfeasibleGammaError, design_active, design_hybrid
 from hybrid_design.synthesis import SynthesisError
@@ -214,10 +214,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``hybrid-evaluate``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
-
+    interrupt_on_terminate()  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
     try:
         return run(args)
+    except KeyboardInterrupt as exc:
+        return exit_interrupted(exc, stderr_say("hybrid-evaluate"))
     except (EvaluationError, ModelError, ValueError) as exc:
         print(f"hybrid-evaluate: invalid input: {exc}", file=sys.stderr)
         return ExitCode.INVALID_INPUT

@@ -8,11 +8,10 @@ testbed's namespace sees that testbed's topics only; graph queries use :func:`hy
 from __future__ import annotations
 
 import json
-import signal
 import time
 from typing import Any
 
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import Interrupted
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
@@ -20,31 +19,9 @@ from std_msgs.msg import String
 
 from hybrid_common import contract
 
-#: Reader history of the observer, deeper than the writers' (10): the middleware buffers if Python falls behind.
+#: Reader history of the observer, deeper than the writers' (``contract.QOS_DEPTH``): the middleware buffers if
+#: Python falls behind.
 OBSERVER_DEPTH = 2000
-
-
-class Interrupted(KeyboardInterrupt):
-    """The run was stopped by a signal (``signum``: SIGINT, SIGTERM or SIGHUP)."""
-
-    def __init__(self, signum: int = signal.SIGINT) -> None:
-        super().__init__(f"signal {signum}")
-        self.signum = int(signum)
-
-
-def interrupted_exit_code(signum: int) -> ExitCode:
-    """The exit code of a run stopped by ``signum``: 130 for SIGINT, 143 for SIGTERM (and SIGHUP, a request to
-    terminate as well)."""
-    return ExitCode.SIGINT if signum == signal.SIGINT else ExitCode.SIGTERM
-
-
-def signal_name(signum: int) -> str:
-    """``SIGINT``, ``SIGTERM``, ..."""
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
-
 
 _STOP_SIGNAL: list[int] = []  # set by request_stop while the nodes run
 

@@ -106,27 +106,23 @@ def make_node() -> Any:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line in front of the ROS arguments (only ``--help``: everything else is a ROS parameter)."""
-    rows = "\n".join(f"  {p.name} ({p.kind}, default {p.default!r}{', ' + p.unit if p.unit else ''}"
-                     f"{', ' + p.range_text() if p.range_text() else ''}): {p.description}"
-                     for p in RECORDER_PARAMETERS)
-    return argparse.ArgumentParser(
-        prog="hybrid-record", formatter_class=argparse.RawDescriptionHelpFormatter,
-        usage="hybrid-record [-h] [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE ...]",
+    from hybrid_common.ros_runtime import node_argument_parser
+
+    return node_argument_parser(
+        "hybrid-record", "", RECORDER_PARAMETERS,
         description="Record the contract topics (hybrid_common.contract) of the node's namespace to a crash-safe "
                     "MCAP file (readable by the standard mcap readers even after SIGKILL). SIGINT/SIGTERM finish "
-                    "the file and exit 0; invalid parameters exit 2.",
-        epilog=f"ROS parameters (after --ros-args, -p NAME:=VALUE):\n{rows}\n\nrecordable topics: "
-               f"{', '.join(sorted(TOPIC_TYPES))}\nexample: hybrid-record --ros-args -p output:=run.mcap "
-               f"-r __ns:=/lab1")
+                    "the file and exit 0.",
+        epilog=f"recordable topics: {', '.join(sorted(TOPIC_TYPES))}\nexample: hybrid-record --ros-args "
+               f"-p output:=run.mcap -r __ns:=/lab1")
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``hybrid-record``; exit code 0 on SIGINT/SIGTERM (and ``--help``), 2 on bad parameters."""
-    from hybrid_common.ros_runtime import run_node
+    from hybrid_common.ros_runtime import parse_node_command_line, run_node
 
     argv = list(sys.argv if args is None else args)
-    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    build_parser().parse_args(argv[1:cut])  # --help exits 0 here; anything else before --ros-args: exit 2
+    parse_node_command_line(build_parser(), argv)  # --help exits 0 here; anything else before --ros-args: exit 2
     return run_node(make_node, contract.NODE_RECORDER, argv, startup_errors=(RecordingError, ValueError),
                     on_close=lambda node: node.close())
 

@@ -12,10 +12,9 @@ from typing import Any
 import numpy as np
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.design_io import Design
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import ExitCode, interrupted_exit_code, signal_name
 
 from . import testbed_summary as tsum
-from .graph import interrupted_exit_code, signal_name
 from .run import RunResult
 from .testbed_config import TestbedConfig
 

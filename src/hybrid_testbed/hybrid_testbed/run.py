@@ -17,6 +17,7 @@ import numpy as np
 import rclpy
 import yaml
 from hybrid_common.design_io import Design
+from hybrid_common.errors import Interrupted
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -27,7 +28,7 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
-from .graph import Interrupted, Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
+from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
 from .recording import RecordingError, read_messages
 from .testbed_config import TestbedConfig

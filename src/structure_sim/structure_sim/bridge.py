@@ -54,7 +54,12 @@ from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
-from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
+from hybrid_common.ros_runtime import (
+    node_argument_parser,
+    parse_node_command_line,
+    refuse_undeclared_parameters,
+    run_node,
+)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -436,7 +441,9 @@ def close_at_exit(node: TestbedBridgeNode) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``testbed-bridge``; exit code 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
+    """Entry point of ``testbed-bridge``; exit code 0 on SIGINT/SIGTERM, 2 on invalid parameters (``--help``: the
+    parameter table)."""
+    parse_node_command_line(node_argument_parser("testbed-bridge", __doc__.splitlines()[0], BRIDGE_PARAMETERS), args)
     return run_node(TestbedBridgeNode, "testbed_bridge", args,
                     startup_errors=(StartupError, ModelError, ChannelMapError, ValueError, OSError),
                     done=lambda node: node.exit_requested, on_close=close_at_exit,

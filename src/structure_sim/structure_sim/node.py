@@ -32,7 +32,12 @@ from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
-from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
+from hybrid_common.ros_runtime import (
+    node_argument_parser,
+    parse_node_command_line,
+    refuse_undeclared_parameters,
+    run_node,
+)
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -439,7 +444,9 @@ def close_at_exit(node: StructureSimNode) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``structure-sim``; returns the process exit code (0 on SIGINT/SIGTERM or normal end,
-    2 on invalid parameters)."""
+    2 on invalid parameters; ``--help``: the parameter table)."""
+    parse_node_command_line(node_argument_parser("structure-sim", __doc__.splitlines()[0], SIM_PARAMETERS,
+                                                 "plus p.<device> (double): each passive device of the model"), args)
     return run_node(StructureSimNode, "structure_sim", args,
                     startup_errors=(StartupError, ModelError, GroundMotionError, ValueError),
                     done=lambda node: node.exit_requested, linger_s=0.3, on_close=close_at_exit,
