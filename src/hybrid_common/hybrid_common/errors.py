@@ -18,10 +18,12 @@ The signal convention:
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import signal
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import FrameType
 from typing import Literal
@@ -144,10 +146,20 @@ def raise_interrupted(signum: int, _frame: FrameType | None) -> None:
     raise Interrupted(signum)
 
 
-def interrupt_on_terminate() -> None:
-    """SIGTERM and SIGHUP raise :class:`Interrupted` from now on, as SIGINT raises ``KeyboardInterrupt``."""
-    signal.signal(signal.SIGTERM, raise_interrupted)
-    signal.signal(signal.SIGHUP, raise_interrupted)
+@contextlib.contextmanager
+def interrupt_on_terminate() -> Iterator[None]:
+    """Within the block SIGTERM and SIGHUP raise :class:`Interrupted`, as SIGINT raises ``KeyboardInterrupt``; the
+    previous handlers come back after it.  Outside the main thread (where Python runs no signal handlers) it does
+    nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {sig: signal.signal(sig, raise_interrupted) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def exit_interrupted(exc: KeyboardInterrupt, say: Callable[[str], None]) -> ExitCode:

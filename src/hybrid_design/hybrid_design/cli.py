@@ -2,7 +2,7 @@
 
 Exit codes: 0 design written; 2 bad input (the message names the field and allowed range); 3 ``gamma1``
 cannot be met (below what any controller reaches, or -- passive mode -- control is required); 4 solver or
-verification failure.
+verification failure; 130 / 143 interrupted by SIGINT / SIGTERM (the table: ``hybrid_common.errors.CONSOLE_SCRIPTS``).
 """
 
 from __future__ import annotations
@@ -177,9 +177,9 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-design``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
-    interrupt_on_terminate()  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
     try:
-        return run(args)
+        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
+            return run(args)
     except KeyboardInterrupt as exc:
         return exit_interrupted(exc, stderr_say("hybrid-design"))
     except InfeasibleGammaError as exc:

@@ -36,8 +36,9 @@ published); ``hybrid_design/design_id`` (``contract.DESIGN_ID``, ``std_msgs/Stri
 Service calls never block a callback: pushes run from ``main`` with ``call_async`` and
 ``spin_once``/``spin_until_future_complete`` on the one ``SingleThreadedExecutor``.
 
-Exit codes (as ``hybrid-design``): 0 normal end, SIGINT or SIGTERM; 2 invalid parameter (the message names it and
-the allowed range); 3 ``gamma1`` cannot be met; 4 solver or verification failure.
+Exit codes (``hybrid_common.errors.CONSOLE_SCRIPTS``): 0 normal end, SIGINT or SIGTERM (a clean shutdown, as every
+node); 2 invalid parameter (the message names it and the allowed range); 3 ``gamma1`` cannot be met; 4 solver or
+verification failure (3 and 4 only for a design computed at start-up).
 """
 
 from __future__ import annotations

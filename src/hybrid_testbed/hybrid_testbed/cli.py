@@ -142,7 +142,12 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(builtin_configs()))
         return ExitCode.OK
     # SIGTERM / SIGHUP leave like Ctrl-C: clean up, exit 128 + signal (ExitCode.SIGINT / SIGTERM)
-    interrupt_on_terminate()
+    with interrupt_on_terminate():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The run of :func:`main`: prepare, run, report; every failure and interruption as its exit code."""
     log = _logger(args.quiet)
     try:
         ri, tmp = _prepare_and_run(args, log)

@@ -4,7 +4,8 @@ Designs: ``--design FILE`` (a ``hybrid-design`` output: its ``p`` and ``K`` are 
 ``--gamma1 G`` (the hybrid design is computed here).  The *passive* design is the hybrid ``p`` with ``K = 0``;
 the *active* design is Step A at ``p = 0`` and the same ``gamma1`` (``engine.design_active``).
 
-Exit codes: 0 done; 2 bad input (the message names the field and allowed range); 4 design failure.
+Exit codes: 0 done; 2 bad input (the message names the field and allowed range); 4 design failure; 130 / 143
+interrupted by SIGINT / SIGTERM (the table: ``hybrid_common.errors.CONSOLE_SCRIPTS``).
 """
 
 from __future__ import annotations
@@ -216,9 +217,9 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-evaluate``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
-    interrupt_on_terminate()  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
     try:
-        return run(args)
+        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
+            return run(args)
     except KeyboardInterrupt as exc:
         return exit_interrupted(exc, stderr_say("hybrid-evaluate"))
     except (EvaluationError, ModelError, ValueError) as exc:
