@@ -2,7 +2,7 @@
 
 Exit codes: 0 design written; 2 bad input (the message names the field and allowed range); 3 ``gamma1``
 cannot be met (below what any controller reaches, or -- passive mode -- control is required); 4 solver or
-verification failure.
+verification failure; 130 / 143 interrupted by SIGINT / SIGTERM (the table: ``hybrid_common.errors.CONSOLE_SCRIPTS``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from hybrid_common.constants import DEFAULT_MODEL
 from hybrid_common.design_io import save_design
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, design_active
@@ -179,9 +179,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``hybrid-design``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
     try:
-        return run(args)
+        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
+            return run(args)
+    except KeyboardInterrupt as exc:
+        return exit_interrupted(exc, stderr_say("hybrid-design"))
     except InfeasibleGammaError as exc:
         print(f"hybrid-design: {exc}", file=sys.stderr)
         return ExitCode.INFEASIBLE

@@ -36,8 +36,9 @@ published); ``hybrid_design/design_id`` (``contract.DESIGN_ID``, ``std_msgs/Stri
 Service calls never block a callback: pushes run from ``main`` with ``call_async`` and
 ``spin_once``/``spin_until_future_complete`` on the one ``SingleThreadedExecutor``.
 
-Exit codes (as ``hybrid-design``): 0 normal end, SIGINT or SIGTERM; 2 invalid parameter (the message names it and
-the allowed range); 3 ``gamma1`` cannot be met; 4 solver or verification failure.
+Exit codes (``hybrid_common.errors.CONSOLE_SCRIPTS``): 0 normal end, SIGINT or SIGTERM (a clean shutdown, as every
+node); 2 invalid parameter (the message names it and the allowed range); 3 ``gamma1`` cannot be met; 4 solver or
+verification failure (3 and 4 only for a design computed at start-up).
 """
 
 from __future__ import annotations
@@ -59,7 +60,12 @@ from hybrid_common.design_io import Design, controller_to_dict, load_design, sav
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import declare_table, find
-from hybrid_common.ros_runtime import clean_stale_shm, refuse_undeclared_parameters
+from hybrid_common.ros_runtime import (
+    clean_stale_shm,
+    node_argument_parser,
+    parse_node_command_line,
+    refuse_undeclared_parameters,
+)
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
@@ -456,7 +462,10 @@ def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], time
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter)."""
+    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter;
+    ``--help``: the parameter table)."""
+    parse_node_command_line(node_argument_parser("hybrid-design-node", __doc__.splitlines()[0],
+                                                 DESIGN_NODE_PARAMETERS), args)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)
