@@ -10,7 +10,8 @@ import scipy.linalg
 import scipy.signal
 from hybrid_common.constants import G_STD
 from hybrid_common.model import ModelError, load_model, model_from_dict
-from structure_sim.simulation import StructureSimulator, continuous_matrices, discretise, simulate
+from hybrid_common.sampled_delay import hold_integrals
+from structure_sim.simulation import StructureSimulator, continuous_matrices, simulate
 
 from structure_sim import ground_motion as gmod
 
@@ -94,7 +95,7 @@ def test_zoh_matches_cont2discrete_and_foh_matches_ode():
     A, Bf, Bg = continuous_matrices(model, P)
     B = np.hstack([Bf, Bg])
     h = 0.02
-    Phi, G0, _G1 = discretise(A, B, h)
+    Phi, G0, _G1 = hold_integrals(A, B, h)
     Ad, Bd, *_ = scipy.signal.cont2discrete((A, B, np.eye(6), np.zeros((6, 4))), h, method="zoh")
     np.testing.assert_allclose(Phi, Ad, atol=1e-13)
     np.testing.assert_allclose(G0, Bd, atol=1e-13)

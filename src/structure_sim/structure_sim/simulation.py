@@ -8,7 +8,8 @@ with ``(M, D, K) = hybrid_common.plant.structural_matrices(model, p)``.  In stat
 
     xdot = A x + Bf f + Bg a_g,   A = [[0, I], [-M^-1 K, -M^-1 D]],  Bf = [0; M^-1],  Bg = [0; -1]
 
-Discretisation over one sample period ``h`` is **exact** (matrix exponential of an augmented matrix):
+Discretisation over one sample period ``h`` is **exact** (matrix exponential of an augmented matrix,
+:func:`hybrid_common.sampled_delay.hold_integrals`):
 
 * the floor force ``f`` is held constant over ``[t_k, t_{k+1})`` (zero-order hold);
 * the ground acceleration is **first-order hold** (linear between ``a_g(t_k)`` and ``a_g(t_{k+1})``) when the next
@@ -23,9 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from hybrid_common.model import BuildingModel, check_p_in_box
 from hybrid_common.plant import structural_matrices
+from hybrid_common.sampled_delay import hold_integrals
 
 
 @dataclass(frozen=True)
@@ -47,22 +48,6 @@ def continuous_matrices(model: BuildingModel, p: np.ndarray | None = None) -> tu
     Bf = np.vstack([np.zeros((N, N)), Minv])
     Bg = np.concatenate([np.zeros(N), -np.ones(N)])[:, None]
     return A, Bf, Bg
-
-
-def discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact discretisation: returns ``(Phi, Gamma0, Gamma1)`` with, for ``u(t) = u_k + (u_{k+1}-u_k)(t-t_k)/h``,
-    ``x_{k+1} = Phi x_k + Gamma0 u_k + Gamma1 (u_{k+1} - u_k)``.
-
-    ``Gamma0 = int_0^h e^{A s} ds B`` (the ZOH input matrix), ``Gamma1 = int_0^h e^{A (h-s)} (s/h) ds B``; both come
-    from one ``expm`` of ``[[A, B, 0], [0, 0, I/h], [0, 0, 0]] h``.
-    """
-    n, m = B.shape
-    big = np.zeros((n + 2 * m, n + 2 * m))
-    big[:n, :n] = A * h
-    big[:n, n:n + m] = B * h
-    big[n:n + m, n + m:] = np.eye(m)
-    E = scipy.linalg.expm(big)
-    return E[:n, :n], E[:n, n:n + m], E[:n, n + m:]
 
 
 class StructureSimulator:
@@ -100,7 +85,7 @@ class StructureSimulator:
         self.M, self.D, self.K = structural_matrices(self.model, self.p)
         self.A, self.Bf, self.Bg = continuous_matrices(self.model, self.p)
         B = np.hstack([self.Bf, self.Bg])
-        self.Phi, G0, G1 = discretise(self.A, B, self.dt)
+        self.Phi, G0, G1 = hold_integrals(self.A, B, self.dt)
         self.Gf = G0[:, :self.N]        # ZOH on the floor forces
         self.Gg0 = G0[:, self.N]        # ground acceleration at t_k
         self.Gg1 = G1[:, self.N]        # ... and its slope term (FOH)
