@@ -12,17 +12,10 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 import scipy.signal as ssig
-from active_controller.core import (
-    RUNNING,
-    SAFE_HOLD,
-    ControlCore,
-    DiscreteController,
-    PlantContext,
-    controller_from_flat,
-    controller_to_flat,
-    discretise,
-    validate_controller,
-)
+from active_controller.core import RUNNING, SAFE_HOLD, ControlCore
+from active_controller.discrete import DiscreteController, PlantContext, validate_controller
+from hybrid_common.controller_params import controller_from_flat, controller_to_flat
+from hybrid_common.discretisation import discretise
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller
 from hybrid_design.synthesis import solve_step_a

@@ -16,7 +16,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from active_controller.core import ControlCore, PlantContext
+from active_controller.core import ControlCore
+from active_controller.discrete import PlantContext
 from active_controller.plausibility import derive_limits, story_force_capacity
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.constants import G_STD

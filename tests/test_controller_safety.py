@@ -16,7 +16,8 @@ import pytest
 import scipy.linalg as sla
 import scipy.optimize as sopt
 import scipy.signal as ssig
-from active_controller.core import ControlCore, PlantContext
+from active_controller.core import ControlCore
+from active_controller.discrete import PlantContext
 from active_controller.plausibility import derive_limits, story_force_capacity
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.constants import G_STD

@@ -2,8 +2,8 @@
 fault recovery, actuator saturation fed back, bumpless controller switching.
 
 Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
-The numerics (discretisation, validation, :class:`DiscreteController`) live in :mod:`active_controller.discrete`
-and are re-exported here.
+The numerics live in :mod:`hybrid_common.discretisation` (discretisation) and :mod:`active_controller.discrete`
+(validation, :class:`DiscreteController`).
 """
 
 from __future__ import annotations
@@ -14,24 +14,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from hybrid_common.discretisation import check_method, check_period
 from hybrid_common.plant import Controller
 
-from active_controller.discrete import (  # noqa: F401 - re-exported: the public numerics of the package
-    DISCRETISATIONS,
-    DiscreteController,
-    DiscreteSystem,
-    PlantContext,
-    Validation,
-    _check_method,
-    _check_period,
-    conditioning_gain,
-    controller_from_flat,
-    controller_to_flat,
-    discretise,
-    sampled_closed_loop,
-    validate_controller,
-    zoh_plant,
-)
+from active_controller.discrete import DiscreteController, PlantContext, Validation, validate_controller
 from active_controller.plausibility import (
     FAULT_IMPLAUSIBLE_RATE,
     FAULT_IMPLAUSIBLE_VALUE,
@@ -169,8 +155,8 @@ class ControlCore:
         self.plant = plant
         self._sensor_names = list(plant.model.sensor_names)  # the same model for every later plant context
         self.K = K
-        self.method = _check_method(method)
-        self.T = _check_period(sample_period)
+        self.method = check_method(method)
+        self.T = check_period(sample_period)
         self.stale_timeout = float(stale_timeout) if stale_timeout is not None else 5.0 * self.T
         self.design_id = design_id
         self.actuator_map = actuator_map

@@ -1,5 +1,5 @@
-"""ROS-free numerics of the active controller: discretisation, validation, the discrete controller (bumpless
-switching, anti-windup).
+"""ROS-free numerics of the active controller: validation, the discrete controller (bumpless switching,
+anti-windup).  The discretisation itself is :mod:`hybrid_common.discretisation`.
 
 Nothing here imports rclpy; the node (:mod:`active_controller.node`) only translates messages and parameters.
 
@@ -24,117 +24,9 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ssig
+from hybrid_common.discretisation import DiscreteSystem, check_method, check_period, discretise, sampled_closed_loop
 from hybrid_common.model import BuildingModel
-from hybrid_common.plant import Controller, StandardPlant, build_plant, closed_loop, standard_plant
-
-DISCRETISATIONS = ("zoh", "tustin")
-_SCIPY_METHOD = {"zoh": "zoh", "tustin": "bilinear"}
-
-# ----------------------------------------------------------------------------------------------
-# Discretisation
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class DiscreteSystem:
-    """Discrete controller ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` at period ``T`` (s).
-
-    ``method`` is ``'zoh'`` or ``'tustin'``; ``source`` is the continuous controller it came from.
-    """
-
-    Ad: np.ndarray
-    Bd: np.ndarray
-    Cd: np.ndarray
-    Dd: np.ndarray
-    T: float
-    method: str
-    source: Controller | None = None
-
-    @property
-    def n_states(self) -> int:
-        return int(self.Ad.shape[0])
-
-    @property
-    def n_inputs(self) -> int:
-        """Number of measured signals ``y`` (controller inputs)."""
-        return int(self.Bd.shape[1])
-
-    @property
-    def n_outputs(self) -> int:
-        """Number of floor forces ``u`` (controller outputs)."""
-        return int(self.Cd.shape[0])
-
-
-def _check_method(method: str) -> str:
-    m = str(method).lower()
-    if m not in DISCRETISATIONS:
-        raise ValueError(f"discretisation: must be one of {list(DISCRETISATIONS)}, got {method!r}")
-    return m
-
-
-def _check_period(T: float) -> float:
-    T = float(T)
-    if not math.isfinite(T) or T <= 0:
-        raise ValueError(f"sample period: must be a positive finite number of seconds, got {T!r}")
-    return T
-
-
-def discretise(K: Controller, T: float, method: str = "zoh") -> DiscreteSystem:
-    """Discretise the continuous controller ``K`` at sample period ``T`` (s).
-
-    * ``'zoh'``: zero-order hold on the controller input ``y`` (``Ad = expm(Ac T)``,
-      ``Bd = int_0^T expm(Ac s) ds Bc``, ``Cd = Cc``, ``Dd = Dc``), ``scipy.signal.cont2discrete(method='zoh')``.
-    * ``'tustin'``: bilinear transform ``s = (2/T)(z-1)/(z+1)`` (``scipy.signal.cont2discrete(method='bilinear')``):
-      ``Ad = (I - Ac T/2)^-1 (I + Ac T/2)``, ``Bd = (I - Ac T/2)^-1 Bc T``, ``Cd = Cc (I - Ac T/2)^-1``,
-      ``Dd = Dc + Cc (I - Ac T/2)^-1 Bc T/2``.
-    """
-    method = _check_method(method)
-    T = _check_period(T)
-    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (K.Ac, K.Bc, K.Cc, K.Dc))
-    nc, nu, ny = K.Ac.shape[0], K.Dc.shape[0], K.Dc.shape[1]
-    if nc == 0:
-        return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, ny)), np.zeros((nu, 0)), np.array(K.Dc, float),
-                              T, method, K)
-    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((Ac, Bc, Cc, Dc), T, method=_SCIPY_METHOD[method])
-    return DiscreteSystem(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), T, method, K)
-
-
-def zoh_plant(sp: StandardPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH discretisation ``(Phi, Gamma)`` of the plant ``x' = A x + Bu u`` at period ``T`` (s).
-
-    Uses the augmented-matrix exponential ``expm([[A, Bu], [0, 0]] T) = [[Phi, Gamma], [0, I]]``.
-    """
-    n, m = sp.Bu.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = sp.A
-    M[:n, n:] = sp.Bu
-    E = sla.expm(M * _check_period(T))
-    return E[:n, :n], E[:n, n:]
-
-
-def sampled_closed_loop(sp: StandardPlant, Kd: DiscreteSystem) -> np.ndarray:
-    """State matrix of the sampled closed loop: ZOH plant at ``Kd.T`` with the discrete controller ``Kd``.
-
-    Sample ``k`` measures ``y[k] = Cy x[k] + Dyu u(t_k-)`` and the command ``u[k]`` is held over
-    ``[t_k, t_{k+1})`` (the lock-step timing of docs/topic_contract.md).  State ``[x; xc]``; if ``Dyu != 0``
-    the held input ``u[k-1]`` is appended to the state.
-    """
-    Phi, Gam = zoh_plant(sp, Kd.T)
-    Ad, Bd, Cd, Dd = Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd
-    Cy, Dyu = sp.Cy, sp.Dyu
-    n, nc, m = Phi.shape[0], Ad.shape[0], Gam.shape[1]
-    if not Dyu.any():
-        return np.block([[Phi + Gam @ Dd @ Cy, Gam @ Cd],
-                         [Bd @ Cy, Ad]])
-    # u[k] = Dd Cy x + Cd xc + Dd Dyu u_prev
-    U = np.hstack([Dd @ Cy, Cd, Dd @ Dyu])
-    Acl = np.zeros((n + nc + m, n + nc + m))
-    Acl[:n] = np.hstack([Phi, np.zeros((n, nc)), np.zeros((n, m))]) + Gam @ U
-    Acl[n:n + nc] = np.hstack([Bd @ Cy, Ad, Bd @ Dyu])
-    Acl[n + nc:] = U
-    return Acl
-
+from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
 
 # ----------------------------------------------------------------------------------------------
 # Validation of a controller
@@ -166,31 +58,6 @@ def _as_matrix(value: Any, name: str) -> np.ndarray:
     if M.ndim != 2:
         raise ValueError(f"{name}: expected a 2-D matrix, got {M.ndim} dimension(s)")
     return M
-
-
-def controller_from_flat(flat: dict[str, Sequence[float]], shapes: dict[str, Sequence[int]]) -> Controller:
-    """Controller from flattened (row-major) matrices ``{'Ac': [...], ...}`` and shapes ``{'Ac': [r, c], ...}``.
-
-    Raises ``ValueError`` naming the matrix when a shape is not two non-negative integers or does not match
-    the number of values.  Finiteness and consistency with the model are checked by :func:`validate_controller`.
-    """
-    mats = {}
-    for key in ("Ac", "Bc", "Cc", "Dc"):
-        shape = [int(s) for s in shapes.get(key, [])]
-        if len(shape) != 2 or min(shape) < 0:
-            raise ValueError(f"{key}_shape: expected two non-negative integers [rows, cols], got {shape}")
-        values = np.asarray(list(flat.get(key, [])), dtype=float)
-        if values.size != shape[0] * shape[1]:
-            raise ValueError(f"{key}: {values.size} values do not fill shape {shape} ({shape[0] * shape[1]} needed)")
-        mats[key] = values.reshape(shape)
-    return Controller(mats["Ac"], mats["Bc"], mats["Cc"], mats["Dc"])
-
-
-def controller_to_flat(K: Controller) -> tuple[dict[str, list[float]], dict[str, list[int]]]:
-    """Inverse of :func:`controller_from_flat` (row-major values and ``[rows, cols]`` shapes)."""
-    flat = {k: [float(v) for v in np.asarray(getattr(K, k), float).ravel()] for k in ("Ac", "Bc", "Cc", "Dc")}
-    shapes = {k: [int(s) for s in np.asarray(getattr(K, k)).shape] for k in ("Ac", "Bc", "Cc", "Dc")}
-    return flat, shapes
 
 
 class PlantContext:
@@ -226,8 +93,8 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     info: dict[str, Any] = {}
     stability_margin = abs(float(stability_margin))
     try:
-        method = _check_method(method)
-        T = _check_period(T)
+        method = check_method(method)
+        T = check_period(T)
     except ValueError as exc:
         return Validation(False, str(exc), info)
     model = plant.model

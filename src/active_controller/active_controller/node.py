@@ -43,6 +43,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
+from hybrid_common.controller_params import MATRICES, SHAPES, controller_from_flat, controller_to_flat
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.model import ModelError, load_model
@@ -59,17 +60,13 @@ from active_controller.core import (
     MALFORMED_REASONS,
     RUNNING,
     ControlCore,
-    PlantContext,
     StepResult,
-    controller_from_flat,
-    controller_to_flat,
 )
+from active_controller.discrete import PlantContext
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
 from hybrid_common import contract
 
-MATRICES = ("Ac", "Bc", "Cc", "Dc")
-SHAPES = tuple(f"{k}_shape" for k in MATRICES)
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
                      "velocity_rate_limit")
 K_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}

@@ -54,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from hybrid_common.controller_params import CONTROLLER_PARAMS, MATRICES
 from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
@@ -76,7 +77,6 @@ from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # n
 from .report import ros_params, summary_dict, write_ros_params
 from .synthesis import SynthesisError
 
-MATRICES = ("Ac", "Bc", "Cc", "Dc")
 #: Push status states (``contract.PUSH_STATUS``).
 ACCEPTED, REJECTED, UNAVAILABLE, SKIPPED = "accepted", "rejected", "unavailable", "skipped"
 #: ``what`` of a push target -> its key in the push status (``p`` to the sim, ``K`` to the controller).
@@ -176,7 +176,7 @@ class HybridDesignNode(Node):
         sim_params = {k: _typed(k, v) for k, v in self.ros["structure_sim"]["ros__parameters"].items()
                       if k.startswith("p.")}
         ctrl_src = self.ros["active_controller"]["ros__parameters"]
-        ctrl_keys = (*MATRICES, *(f"{m}_shape" for m in MATRICES), *(k for k in ctrl_src if k.startswith("p.")))
+        ctrl_keys = (*CONTROLLER_PARAMS, *(k for k in ctrl_src if k.startswith("p.")))
         ctrl_params = {k: _typed(k, ctrl_src[k]) for k in ctrl_keys}
         ctrl_params["design_id"] = (d.design_id, Parameter.Type.STRING)
         self.targets: list[PushTarget] = []
@@ -324,7 +324,7 @@ class HybridDesignNode(Node):
         values: dict[str, Any] = dict(self.ros["structure_sim"]["ros__parameters"])
         values.pop("design_file", None)
         values.update({k: v for k, v in self.ros["active_controller"]["ros__parameters"].items()
-                       if k in MATRICES or k.endswith("_shape")})
+                       if k in CONTROLLER_PARAMS})
         values.update(energy_bound=s["energy_bound"], energy_true=s["energy_true"], hinf_true=s["hinf_true"],
                       design_id=d.design_id, inputs=list(d.inputs), outputs=list(d.outputs))
         ro = ParameterDescriptor(read_only=True, description="describes the loaded design")

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 import yaml
+from hybrid_common.controller_params import controller_to_params
 from hybrid_common.design_io import controller_to_dict
 from hybrid_common.plant import build_plant, closed_loop, standard_plant
 
@@ -67,13 +68,7 @@ def summary_dict(result: DesignResult) -> dict[str, Any]:
 def ros_params(summary: dict[str, Any], design_path: str | Path) -> dict[str, Any]:
     """ROS 2 ``--params-file`` content for the sim and controller nodes (and the design node)."""
     K = summary["controller"]
-    flat = {}
-    for key in ("Ac", "Bc", "Cc", "Dc"):
-        M = np.array(K[key], dtype=float)
-        if M.ndim != 2:
-            M = M.reshape(0, 0)
-        flat[key] = [float(x) for x in M.ravel()]
-        flat[f"{key}_shape"] = [int(M.shape[0]), int(M.shape[1])]
+    flat = controller_to_params(K)
     common = {"design_file": str(Path(design_path).resolve()), "design_id": summary["design_id"]}
     p_params = {f"p.{k}": float(v) for k, v in summary["p"].items()}
     sim = dict(common, **p_params)

@@ -60,9 +60,10 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from active_controller.core import DiscreteController, discretise, sampled_closed_loop
+from active_controller.discrete import DiscreteController
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.discretisation import discretise, sampled_closed_loop
 from hybrid_common.model import BuildingModel, ModelError, check_p_in_box, model_from_dict
 from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant, structural_matrices
 from hybrid_design.norms import hinf_norm, is_stable
