@@ -9,7 +9,7 @@ against, model units) and the controller matrices ``Ac``, ``Bc``, ``Cc``, ``Dc``
 
 from __future__ import annotations
 
-from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.constants import DEFAULT_DISCRETISATION, DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.params import EXECUTOR, SERIALIZED_IO, Param
 
 #: Tolerance of the agreement between ``sample_rate`` and the measured sensor rate (fraction).
@@ -32,7 +32,8 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
           "sensor rate. A runtime change is refused (with both numbers) unless it agrees within 20 % with the "
           "sensor rate measured from the stamps, once 20 periods are measured.", unit="Hz", low=0.01,
           high=100000.0, dynamic=True),
-    Param("discretisation", "zoh", "Discretisation of the continuous design: zero-order hold or Tustin.",
+    Param("discretisation", DEFAULT_DISCRETISATION,
+          "Discretisation of the continuous design: zero-order hold or Tustin.",
           choices=("zoh", "tustin"), dynamic=True),
     Param("require_stable_controller", True, "Refuse controllers whose own Ac is unstable (they diverge whenever "
           "the loop opens).", dynamic=True),

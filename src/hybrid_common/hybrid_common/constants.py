@@ -8,6 +8,10 @@ G_STD: float = 9.80665
 #: Default sample rate of the plant and the controller (Hz) when a config or parameter gives none (or 0).
 DEFAULT_SAMPLE_RATE_HZ: float = 500.0
 
+#: Default discretisation of the continuous controller (the controller node's ``discretisation`` parameter; the
+#: design tool's margins are computed for it).
+DEFAULT_DISCRETISATION: str = "zoh"
+
 #: Default UDP ports of the testbed bridge <-> DAQ link on loopback: the DAQ sends sensor frames to
 #: ``DEFAULT_BRIDGE_PORT`` (the bridge listens there) and the bridge sends actuator frames to
 #: ``DEFAULT_DAQ_PORT`` (the DAQ listens there).

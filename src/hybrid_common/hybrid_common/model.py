@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .constants import DEFAULT_SAMPLE_RATE_HZ
+
 UNITS = ("SI", "normalised")
 DEVICE_KINDS = ("stiffness", "damping", "mass")
 SENSOR_QUANTITIES = ("position", "velocity")
@@ -145,7 +147,13 @@ class BuildingModel:
     actuators: tuple[Actuator, ...] = ()
     ground_filter: GroundFilter | None = None
     description: str = ""
+    sample_rate: float | None = None
     extra: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def testbed_sample_rate(self) -> float:
+        """The rate (Hz) the testbed runs this model at: the file's ``sample_rate``, else the project default."""
+        return DEFAULT_SAMPLE_RATE_HZ if self.sample_rate is None else float(self.sample_rate)
 
     @property
     def n_floors(self) -> int:
@@ -214,6 +222,8 @@ class BuildingModel:
                 for a in self.actuators
             ],
         }
+        if self.sample_rate is not None:
+            out["sample_rate"] = self.sample_rate
         if self.ground_filter is not None:
             g = self.ground_filter
             out["ground_filter"] = {"type": "kanai_tajimi", "omega_g": g.omega_g, "zeta_g": g.zeta_g,
@@ -263,7 +273,7 @@ def _fmt(value: Any) -> str:
 # Allowed keys of every mapping of the file format (an unknown key is an error: a typo must not silently
 # design a different building).  ``story_heights`` is read by the testbed's evaluation (kept in ``extra``).
 TOP_LEVEL_KEYS = ("name", "description", "units", "floors", "devices", "sensors", "control", "performance",
-                  "actuators", "ground_filter", "story_heights")
+                  "actuators", "ground_filter", "story_heights", "sample_rate")
 FLOOR_KEYS = ("mass", "story_stiffness", "story_damping")
 DEVICE_KEYS = ("kind", "story", "floor", "lower", "upper")
 SENSORS_KEYS = ("signals", "noise")
@@ -448,13 +458,15 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         devices=tuple(devices), sensors=tuple(sensors), control_floors=control_floors,
         performance=tuple(perf), sensor_noise=noise, control_weight=cweight, actuators=tuple(acts),
         ground_filter=ground_filter, description=str(data.get("description", "")),
+        sample_rate=None if data.get("sample_rate") is None else _num(data["sample_rate"], "sample_rate",
+                                                                        positive=True),
         extra={k: v for k, v in data.items() if k not in _PARSED_KEYS},
     )
     return model
 
 
 _PARSED_KEYS = {"name", "units", "floors", "devices", "sensors", "control", "performance", "actuators",
-                "ground_filter", "description"}
+                "ground_filter", "description", "sample_rate"}
 
 
 def builtin_model_names() -> list[str]:

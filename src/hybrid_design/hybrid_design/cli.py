@@ -20,6 +20,7 @@ from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
+from .margins import design_margins, margins_line
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
 from .sizing import parse_memory
@@ -67,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reduced-order", type=int, default=None, metavar="R",
                     help="active/hybrid: synthesise on the lowest R modes; every design is checked and its bound "
                          "certified on the full model (for tall buildings)")
+    ap.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
+                    help="rate the design's margins are computed at (default: the model's sample_rate, the rate the "
+                         "testbed runs it at)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return ap
 
@@ -115,6 +119,9 @@ def run(args: argparse.Namespace) -> int:
     args.solver = args.solver.upper()
     if not np.isfinite(args.gamma1) or args.gamma1 <= 0:
         raise ModelError(f"--gamma1: must be a positive number, got {args.gamma1}")
+    sample_rate = model.testbed_sample_rate if args.sample_rate is None else float(args.sample_rate)
+    if not (np.isfinite(sample_rate) and 0 < sample_rate <= 1e5):
+        raise ModelError(f"--sample-rate: must be in (0, 1e5] Hz, got {args.sample_rate}")
     p_given = model.p_from_dict(_parse_p(args.p)) if args.p else None
     progress = _progress(args.quiet)
     log = _log(args.quiet)
@@ -150,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
                                accelerate=not args.no_accelerate, progress=progress, memory_limit=memory_limit,
                                log=log, gain_threshold=args.gain_threshold, reduced_order=args.reduced_order)
     summary = summary_dict(result)
+    summary["margins"] = design_margins(model, result.p, result.controller, result.gamma1, sample_rate)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         save_design(args.out, summary, model, result.history)
@@ -165,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
               f"true energy {summary['energy_true']:.6g}, ||T1||inf {summary['hinf_true']:.6g}, "
               f"{summary['iterations']} iterations, {summary['wall_s']:.1f} s"
               + (f", stop: {summary['stop_reason']}" if "stop_reason" in summary else ""), file=sys.stderr)
+        print(margins_line(summary["margins"]), file=sys.stderr)
     for note in summary.get("notes", []):
         print(f"hybrid-design: note: {note}", file=sys.stderr)
     if result.mode == "passive" and summary.get("control_required"):

@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.model import ModelError, load_model
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 PLANTS = ("sim", "bridge")
@@ -125,6 +126,15 @@ def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
     return f
 
 
+def _model_sample_rate(model: str) -> float:
+    """The rate (Hz) the testbed runs ``model`` at (its model file's ``sample_rate``): a config without
+    ``sample_rate`` uses it.  An unloadable model falls back to the default here; the run reports the model error."""
+    try:
+        return load_model(model).testbed_sample_rate
+    except ModelError:
+        return DEFAULT_SAMPLE_RATE_HZ
+
+
 def _opt_bool(v: Any, where: str) -> bool | None:
     if v is None or isinstance(v, bool):
         return v
@@ -164,7 +174,8 @@ def load_config(name_or_path: str) -> TestbedConfig:
         name=str(data.get("name", path.stem)), model=str(data.get("model", DEFAULT_MODEL)),
         design_file=dfile, design_mode=str(design.get("mode", "hybrid")),
         gamma1=_pos(design.get("gamma1", 10.0), "design.gamma1"), ground_motion=dict(gm),
-        sample_rate=_pos(data.get("sample_rate", DEFAULT_SAMPLE_RATE_HZ), "sample_rate"),
+        sample_rate=_pos(data["sample_rate"] if data.get("sample_rate") is not None
+                         else _model_sample_rate(str(data.get("model", DEFAULT_MODEL))), "sample_rate"),
         lockstep=bool(data.get("lockstep", True)),
         lockstep_timeout=_pos(data.get("lockstep_timeout", 2.0), "lockstep_timeout"),
         real_time_factor=_pos(data.get("real_time_factor", 1.0), "real_time_factor"),

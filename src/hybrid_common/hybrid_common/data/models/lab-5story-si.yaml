@@ -7,6 +7,7 @@ description: >
   Lab-scale 5-story shear building for a shake table (SI): m = 200 kg per floor, story stiffness
   2.2e5 N/m, story damping 233 N s/m, first natural frequency 1.50 Hz. Tendon actuators on every story.
 units: SI
+sample_rate: 500.0         # Hz: the rate the testbed runs this model at (plant, controller, design margins)
 floors:
   - {mass: 200.0, story_stiffness: 2.2e5, story_damping: 233.0}
   - {mass: 200.0, story_stiffness: 2.2e5, story_damping: 233.0}

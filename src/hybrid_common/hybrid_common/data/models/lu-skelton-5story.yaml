@@ -6,6 +6,7 @@ description: >
   the velocities of floors 1, 3, 5 measured without noise (case A5); z1 = drifts of stories 5..2 and the
   5 floor accelerations (F2 xdot, the reading that reproduces the paper).
 units: normalised
+sample_rate: 25.0  # Hz (samples per normalised time unit) the testbed runs this model at; highest mode 1.4 rad/s
 floors:            # floor 1 (lowest) first; story i joins floor i to floor i-1
   - {mass: 1.0, story_stiffness: 0.5, story_damping: 0.01414}
   - {mass: 1.0, story_stiffness: 0.5, story_damping: 0.01414}

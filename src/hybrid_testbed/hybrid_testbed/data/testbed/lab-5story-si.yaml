@@ -11,7 +11,6 @@ ground_motion:
   pga_g: 0.15           # g (SI models only); or `pga` in m/s^2
   time_scale: 1.0
   duration: 15.0        # s; 0 = whole record
-sample_rate: 500.0      # Hz
 lockstep: true
 lockstep_timeout: 2.0   # wall s
 discretisation: zoh

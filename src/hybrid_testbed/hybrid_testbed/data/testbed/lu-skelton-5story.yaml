@@ -13,7 +13,6 @@ ground_motion:
   pga: 1.0              # model units (normalised)
   time_scale: 10.0
   duration: 300.0       # time units (s of simulated time); 0 = whole record
-sample_rate: 25.0       # Hz (samples per normalised time unit; highest structural mode 1.4 rad/s)
 lockstep: true          # sim time, each step waits for the controller: deterministic, faster than real time
 lockstep_timeout: 2.0   # wall s
 discretisation: zoh
