@@ -108,6 +108,13 @@ def test_cli_active_json_summary_and_files(tmp_path):
     params = yaml.safe_load((tmp_path / "d.params.yaml").read_text())
     ctrl = params["active_controller"]["ros__parameters"]
     assert ctrl["Ac_shape"] == [10, 10] and len(ctrl["Ac"]) == 100
+    m = s["margins"]  # at the rate the testbed runs the model (its model file's sample_rate)
+    assert m["sample_rate"] == load_model("lu-skelton-5story").sample_rate == 25.0 and m["discretisation"] == "zoh"
+    for key in ("delay_s", "delay_s_perf", "actuator_bandwidth_hz", "actuator_bandwidth_hz_perf",
+                "stiffness_factor", "damping_factor"):
+        assert key in m
+    assert m["stable_nominal"] and m["delay_s"] >= m["delay_s_perf"] > 0
+    assert yaml.safe_load(out.read_text())["margins"] == m
 
 
 def test_cli_bad_input_exit_2_names_field(tmp_path):
@@ -123,6 +130,8 @@ def test_cli_bad_input_exit_2_names_field(tmp_path):
     assert r.returncode == 2 and "story_1.damping" in r.stderr
     r = _cli("--mode", "active", "--solver", "NOPE", "--quiet")
     assert r.returncode == 2 and "CLARABEL" in r.stderr
+    r = _cli("--mode", "active", "--sample-rate", "0", "--quiet")
+    assert r.returncode == 2 and "--sample-rate" in r.stderr
 
 
 @pytest.mark.timeout(300)

@@ -124,3 +124,21 @@ def test_stiffness_margin_of_a_loop_that_needs_stiffness():
 
     assert not grows(at(1.05 * f), np.zeros(10), K)
     assert grows(at(0.95 * f), np.zeros(10), K)
+
+
+def test_model_sample_rate_is_the_one_default_rate():
+    """The rate the testbed runs a model at lives in the model file; the testbed config and the design tool use it."""
+    from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+    from hybrid_common.model import ModelError, model_from_dict
+    from hybrid_testbed.testbed_config import load_config
+
+    lab, paper, tall = (load_model(n) for n in ("lab-5story-si", "lu-skelton-5story", "ten-story-si"))
+    assert (lab.testbed_sample_rate, paper.testbed_sample_rate) == (500.0, 25.0)
+    assert tall.sample_rate is None and tall.testbed_sample_rate == DEFAULT_SAMPLE_RATE_HZ
+    assert load_config("lab-5story-si").sample_rate == 500.0 and load_config("lu-skelton-5story").sample_rate == 25.0
+    assert model_from_dict(lab.to_dict()).sample_rate == 500.0
+    bad = dict(lab.to_dict(), sample_rate=-5)
+    with pytest.raises(ModelError, match="sample_rate: must be > 0"):
+        model_from_dict(bad)
+    with pytest.raises(ModelError, match="sample_rat: unknown key; did you mean sample_rate"):
+        model_from_dict({k if k != "sample_rate" else "sample_rat": v for k, v in lab.to_dict().items()})

@@ -49,7 +49,7 @@ STIFFNESS_SEARCH_MIN = 0.02
 #: Relative resolution of the bisections.
 RESOLUTION = 1e-2
 #: Frequencies of the ``||T1||inf`` grid (log-spaced up to Nyquist, plus the closed-loop pole angles).
-NORM_GRID = 240
+NORM_GRID = 160
 
 
 def _sampled_loop(sp: StandardPlant, Kd: DiscreteSystem, delay: float, tau: float
@@ -137,16 +137,25 @@ class _Loop:
         self.Kd = discretise(K, T, method)
         self.sp = standard_plant(build_plant(model), self.p)
 
+        self._radius: dict[tuple[float, float], float] = {}  # spectral radius by (delay, tau), nominal building
+
     def system(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None
                ) -> tuple[np.ndarray, ...]:
         sp = self.sp if model is None else standard_plant(build_plant(model), self.p)
         return _sampled_loop(sp, self.Kd, delay, tau)
 
-    def stable(self, **kw: Any) -> bool:  # noqa: ANN401
-        return spectral_radius(self.system(**kw)[0]) < 1.0
+    def stable(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None) -> bool:
+        if model is not None:
+            return spectral_radius(self.system(model=model)[0]) < 1.0
+        key = (float(delay), float(tau))
+        if key not in self._radius:
+            self._radius[key] = spectral_radius(self.system(delay, tau)[0])
+        return self._radius[key] < 1.0
 
-    def hinf(self, **kw: Any) -> float:  # noqa: ANN401
-        return discrete_hinf(*self.system(**kw), self.T)
+    def hinf(self, delay: float = 0.0, tau: float = 0.0) -> float:
+        if not self.stable(delay, tau):  # known unstable: no frequency sweep
+            return math.inf
+        return discrete_hinf(*self.system(delay, tau), self.T)
 
 
 def _first_failure(values: list[float], ok: Callable[[float], bool], log_scale: bool = False
