@@ -142,3 +142,45 @@ def test_model_sample_rate_is_the_one_default_rate():
         model_from_dict(bad)
     with pytest.raises(ModelError, match="sample_rat: unknown key; did you mean sample_rate"):
         model_from_dict({k if k != "sample_rate" else "sample_rat": v for k, v in lab.to_dict().items()})
+
+
+def independent_hinf(model, p, K: Controller, d: int, n_freq: int = 4000) -> float:
+    """``||T1||inf`` of the sampled loop with a whole-sample delay ``d``, from the transfer functions: the plant by
+    cont2discrete, the delay as ``z^-d`` on the command, the loop closed per frequency (no state augmentation)."""
+    sp = standard_plant(build_plant(model), p)
+    h = sp.hinf
+    n, m = sp.Bu.shape
+    nw = h.Bw.shape[1]
+    B = np.hstack([sp.Bu, h.Bw])
+    Phi, G, *_ = scipy.signal.cont2discrete((sp.A, B, np.eye(n), np.zeros((n, m + nw))), T)
+    Gu, Gw = G[:, :m], G[:, m:]
+    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), T, method="zoh")
+    peak = 0.0
+    for theta in np.linspace(1e-4, math.pi, n_freq):
+        z = np.exp(1j * theta)
+        Kz = Dd + (Cd @ np.linalg.solve(z * np.eye(Ad.shape[0]) - Ad, Bd) if Ad.size else 0.0)
+        R = np.linalg.inv(z * np.eye(n) - Phi)
+        delay = z ** (-d)
+        # U = Kz (Cy X + Dyw W), X = R (Gu delay U + Gw W)
+        L = np.eye(m) - Kz @ sp.Cy @ R @ Gu * delay
+        U = np.linalg.solve(L, Kz @ (sp.Cy @ R @ Gw + h.Dyw))
+        X = R @ (Gu * delay @ U + Gw)
+        T1 = h.Cz @ X + h.Dzu @ U * delay + h.Dzw
+        peak = max(peak, float(np.linalg.norm(T1, 2)))
+    return peak
+
+
+def test_perf_delay_margin_against_transfer_functions(design):
+    """The delay margin of ``||T1||inf <= 1.1 gamma1`` brackets where the independently computed norm crosses."""
+    from hybrid_design.margins import PERF_TOLERANCE
+
+    model, p, K, _ = design
+    gamma1 = 10.0  # the norm is 10.0 with 10 samples of delay and 14.5 with 11 (from the transfer functions)
+    m = design_margins(model, p, K, gamma1, RATE)
+    limit = (1 + PERF_TOLERANCE) * gamma1
+    d_perf = m["delay_s_perf"] / T  # in samples
+    below, above = math.floor(d_perf), math.ceil(d_perf + 1e-9)
+    assert 0 < below and above * T < m["delay_s"]
+    assert independent_hinf(model, p, K, below) <= limit * 1.001
+    assert independent_hinf(model, p, K, above) > limit
+    assert m["hinf_sampled"] == pytest.approx(independent_hinf(model, p, K, 0), rel=2e-3)

@@ -205,10 +205,11 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
         steps.append(min(DELAY_SEARCH_SAMPLES, max(steps[-1] + 0.25, round(steps[-1] * 1.25 * 4) / 4)))
     delays = [float(v) * T for v in steps]
     delay_s, delay_beyond = _first_failure(delays, lambda d: loop.stable(delay=d))
-    perf_delays = [d for d in delays if delay_s is not None and d <= delay_s] or [0.0]
+    # the performance margin lies below the stability margin (the norm grows without bound towards it)
+    perf_delays = [d for d in delays if delay_s is not None and d < delay_s] or [0.0]
+    if delay_s is not None and not delay_beyond:
+        perf_delays.append(delay_s * (1.0 + RESOLUTION))  # just unstable: fails, so the bisection ends below
     delay_perf, delay_perf_beyond = _first_failure(perf_delays, lambda d: meets(delay=d))
-    if delay_perf is not None and delay_s is not None and not delay_beyond and delay_perf_beyond:
-        delay_perf_beyond = False  # bounded by the stability margin, which was found
     # actuator bandwidths, from (nearly) ideal downwards
     M, _, Kst = structural_matrices(model, loop.p)
     w1 = float(np.sqrt(np.min(sla.eigh(Kst, M, eigvals_only=True))))
