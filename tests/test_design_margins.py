@@ -184,3 +184,15 @@ def test_perf_delay_margin_against_transfer_functions(design):
     assert independent_hinf(model, p, K, below) <= limit * 1.001
     assert independent_hinf(model, p, K, above) > limit
     assert m["hinf_sampled"] == pytest.approx(independent_hinf(model, p, K, 0), rel=2e-3)
+
+
+def test_passive_design_has_every_margin_beyond_the_search():
+    """``K = 0``: the loop is the open building, stable whatever the delay, actuator or stiffness; its norm does
+    not depend on them either (the known answer, no search needed to tell)."""
+    model = load_model("lab-5story-si")
+    m = design_margins(model, model.p_upper * 0.5, Controller.zero(5, 8), 1000.0, RATE)
+    assert m["delay_s"] == m["delay_s_perf"] == m["delay_search_max_s"]
+    assert m["delay_s_beyond_search"] and m["delay_s_perf_beyond_search"]
+    assert m["actuator_bandwidth_hz"] == m["actuator_bandwidth_hz_perf"] == 0.0
+    assert m["stiffness_factor_beyond_search"] and m["damping_factor"] == 0.0
+    assert "delay >0.064 s" in margins_line(m) and "actuator bandwidth any" in margins_line(m)

@@ -206,8 +206,10 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     delays = [float(v) * T for v in steps]
     delay_s, delay_beyond = _first_failure(delays, lambda d: loop.stable(delay=d))
     # the performance margin lies below the stability margin (the norm grows without bound towards it)
-    perf_delays = [d for d in delays if delay_s is not None and d < delay_s] or [0.0]
-    if delay_s is not None and not delay_beyond:
+    if delay_s is None or delay_beyond:
+        perf_delays = delays
+    else:
+        perf_delays = [d for d in delays if d < delay_s]
         perf_delays.append(delay_s * (1.0 + RESOLUTION))  # just unstable: fails, so the bisection ends below
     delay_perf, delay_perf_beyond = _first_failure(perf_delays, lambda d: meets(delay=d))
     # actuator bandwidths, from (nearly) ideal downwards
