@@ -91,6 +91,9 @@ class EvaluationPlant:
         self._code_hi = np.array([2.0 ** (s.bits - 1) - 1 if s.bits else np.inf for s in specs])
         self._dropout = np.array([s.dropout for s in specs])
         self._drop_nan = np.array([s.dropout_value == "nan" for s in specs])
+        self._quantised = self._step > 0
+        self._any_quantised = bool(self._quantised.any())
+        self._all_quantised = bool(self._quantised.all())
         self._rng = np.random.default_rng([int(seed), 16])
         self._last_reported: np.ndarray | None = None
         self.k = 0
@@ -135,6 +138,11 @@ class EvaluationPlant:
         self.sampled = delay_augmented(self.delayed)
         self._gw0 = self.sampled.Gw0[:, 0]
         self._gw1 = self.sampled.Gw1[:, 0]
+        self._prev = self.sampled.n_plant  # u_{k-1}: the first stored command
+        self._force_limited = bool(np.isfinite(a.force_limit))
+        self._stroke_limited = bool(np.isfinite(a.stroke_limit))
+        self._rate_limited = bool(np.isfinite(a.rate_limit))
+        self._rate_room = a.rate_limit * self.dt if self._rate_limited else np.inf
 
     @property
     def n_states(self) -> int:
@@ -180,15 +188,14 @@ class EvaluationPlant:
         c = np.asarray(command, dtype=float).reshape(-1)
         if a.dead_band > 0:
             c = np.where(np.abs(c) <= a.dead_band, 0.0, c - a.dead_band * np.sign(c))
-        if np.isfinite(a.force_limit):
-            c = np.clip(c, -a.force_limit, a.force_limit)
-        if np.isfinite(a.stroke_limit):
+        if self._force_limited:
+            c = np.minimum(np.maximum(c, -a.force_limit), a.force_limit)
+        if self._stroke_limited:
             e = self._elongation @ x[:self.N]
             c = np.where((np.abs(e) >= a.stroke_limit) & (c * e > 0), 0.0, c)
-        if np.isfinite(a.rate_limit):
-            prev = self.sampled.past_command(x, 1)
-            room = a.rate_limit * self.dt
-            c = np.clip(c, prev - room, prev + room)
+        if self._rate_limited:
+            prev = x[self._prev:self._prev + self.n_act]
+            c = np.minimum(np.maximum(c, prev - self._rate_room), prev + self._rate_room)
         return c
 
     def step(self, floor_forces: np.ndarray | list[float] | None, ground_accel: float,
@@ -247,10 +254,12 @@ class EvaluationPlant:
         gauss = self._rng.standard_normal(y.shape)
         lost = self._rng.random(y.shape) < self._dropout
         y = y + self._bias + self._noise * gauss
-        y = np.clip(y, -self._range, self._range)
-        q = self._step > 0
-        if q.any():
-            codes = np.clip(np.round(y[q] / self._step[q]), self._code_lo[q], self._code_hi[q])
+        y = np.minimum(np.maximum(y, -self._range), self._range)
+        if self._all_quantised:
+            y = np.minimum(np.maximum(np.round(y / self._step), self._code_lo), self._code_hi) * self._step
+        elif self._any_quantised:
+            q = self._quantised
+            codes = np.minimum(np.maximum(np.round(y[q] / self._step[q]), self._code_lo[q]), self._code_hi[q])
             y[q] = codes * self._step[q]
         if lost.any():
             held = y if self._last_reported is None else self._last_reported
