@@ -83,7 +83,7 @@ def test_builtin_lab_table_model():
     ev = load_evaluation_model("lab-5story-si-table")
     assert ev.design_model == "lab-5story-si"
     assert ev.actuators.order == 1 and 0 < ev.delay < 0.002 and ev.table.order == 2
-    assert ev.sensor("position").step == pytest.approx(0.1 / 2**16)
+    assert ev.sensor("position").step == pytest.approx(0.2 / 2**16)
     building, report = resolve_building(ev, load_model("lab-5story-si"))
     assert report["evaluation_model"] == "lab-5story-si-table" and report["seed"] is None
     assert all(0.7 <= f <= 0.95 for f in report["factors"]["stiffness"])

@@ -22,23 +22,24 @@ building:
     mass: 1.03
 sensors:
   position:
-    # LVDT / laser displacement channels of +-50 mm full scale (5-10x the peak drifts of a 0.15 g run) on a
-    # 16-bit ADC: step 100 mm / 65536 = 1.5 um.
-    range: 0.05          # m
+    # LVDT / laser displacement channels of +-100 mm full scale on a 16-bit ADC (step 200 mm / 65536 = 3.1 um):
+    # the bare building's roof moves 60 mm under El Centro at 0.15 g (41 mm under Loma Prieta), the hybrid
+    # design's about a third of that.
+    range: 0.1           # m
     bits: 16
-    # Conditioner noise of 0.02 % of full scale RMS (10 um), the order of LVDT conditioner data sheets.
-    noise_percent: 0.02
+    # Conditioner noise of 0.01 % of full scale RMS (10 um), the order of LVDT conditioner data sheets.
+    noise_percent: 0.01
     # Residual offset after zeroing at rest (thermal drift of the conditioner over a run): 20 um.
     bias: 2.0e-5         # m
     # One lost sample in 10 000 per channel (a missed conversion or datagram); the DAQ repeats the last value.
     dropout: 1.0e-4
     dropout_value: hold
   velocity:
-    # Velocity channels (geophones / differentiated encoders) of +-0.5 m/s full scale on a 16-bit ADC
-    # (step 15 um/s); the peak floor velocities of a 0.15 g run are about 0.1 m/s.
-    range: 0.5           # m/s
+    # Velocity channels (geophones / differentiated encoders) of +-1 m/s full scale on a 16-bit ADC
+    # (step 31 um/s): the bare building's floors reach 0.64 m/s under El Centro at 0.15 g.
+    range: 1.0           # m/s
     bits: 16
-    noise_percent: 0.05  # 0.25 mm/s RMS: velocity channels are noisier than displacement channels
+    noise_percent: 0.025 # 0.25 mm/s RMS: velocity channels are noisier than displacement channels
     bias: 1.0e-4         # m/s
     dropout: 1.0e-4
     dropout_value: hold
@@ -49,7 +50,8 @@ actuators:
   tau: 5.3e-3            # s
   # The device force limit is the model's (tendon tension 0..2 kN at 30 degrees: |story force| <= 1732 N);
   # no further force limit here.
-  # Stroke: +-25 mm of actuator elongation (drift cos 30 degrees), a common short-stroke lab actuator.
+  # Stroke: +-25 mm of actuator elongation (drift cos 30 degrees), a common short-stroke lab actuator; the bare
+  # building's peak story drift at 0.15 g is 19-24 mm (elongation 17-21 mm), the hybrid design's about 6 mm.
   stroke_limit: 0.025    # m
   # Valve flow limit: the full 1.7 kN story force in about 12 ms.
   rate_limit: 1.5e5      # N/s
