@@ -42,35 +42,56 @@ def reference_matrices() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     return M, chain(DAMP), chain(STIFF), T
 
 
-def test_lag_fractional_delay_and_table_match_a_fine_ode_solution():
-    tau, delay, h = 0.03, 0.037, 0.02          # delay = 1.85 samples
-    wt, zt = 40.0, 0.6
-    ev = evaluation_model_from_dict({"name": "t", "actuators": {"tau": tau}, "delay": delay,
-                                     "table": {"omega_n": wt, "zeta": zt}})
+@pytest.mark.parametrize("actuators, table, delay", [
+    ({"tau": 0.03}, {"omega_n": 40.0, "zeta": 0.6}, 0.037),            # 1.85 samples
+    ({"omega_n": 60.0, "zeta": 0.5}, {"tau": 0.01}, 0.013),           # 0.65 samples
+])
+def test_actuator_dynamics_fractional_delay_and_table_match_a_fine_ode_solution(actuators, table, delay):
+    h = 0.02
+    ev = evaluation_model_from_dict({"name": "t", "actuators": actuators, "delay": delay, "table": table})
     plant = EvaluationPlant(three_story(), ev, h)
-    assert (plant.delayed.d, round(plant.delayed.frac, 12)) == (1, 0.85)
+    d_whole = int(np.floor(delay / h))
+    assert (plant.delayed.d, plant.delayed.frac) == (d_whole, pytest.approx(delay / h - d_whole))
     rng = np.random.default_rng(3)
     n_steps = 40
     cmd = rng.normal(0.0, 5.0, (n_steps, 3))
     ag = rng.normal(0.0, 1.0, n_steps + 1)
     M, D, K, T = reference_matrices()
     Minv = np.linalg.inv(M)
+    second = "omega_n" in actuators
 
     def command_at(t: float) -> np.ndarray:
         j = int(np.floor((t - delay) / h + 1e-9))
         return cmd[j] if 0 <= j < n_steps else np.zeros(3)
 
     def rhs(t: float, z: np.ndarray, c: np.ndarray) -> np.ndarray:
-        q, qd, s, at, atd = z[:3], z[3:6], z[6:9], z[9], z[10]
+        q, qd = z[:3], z[3:6]
         k = min(int(t / h), n_steps - 1)
         a_g = ag[k] + (ag[k + 1] - ag[k]) * (t - k * h) / h
+        if second:  # s'' + 2 zeta w s' + w^2 s = w^2 c
+            w, zt = actuators["omega_n"], actuators["zeta"]
+            s, sd = z[6:9], z[9:12]
+            act = np.concatenate([sd, w**2 * (c - s) - 2 * zt * w * sd])
+            rest = z[12:]
+        else:
+            s = z[6:9]
+            act = (c - s) / actuators["tau"]
+            rest = z[9:]
+        if "omega_n" in table:
+            wt, zt = table["omega_n"], table["zeta"]
+            at = rest[0]
+            tab = np.array([rest[1], wt**2 * (a_g - at) - 2 * zt * wt * rest[1]])
+        else:
+            at = rest[0]
+            tab = np.array([(a_g - at) / table["tau"]])
         qdd = Minv @ (T @ s - D @ qd - K @ q) - at
-        return np.concatenate([qd, qdd, (c - s) / tau, [atd, wt**2 * (a_g - at) - 2 * zt * wt * atd]])
+        return np.concatenate([qd, qdd, act, tab])
 
     # integrate piecewise between the sample instants and the instants where a delayed command arrives
     arrivals = {j * h + delay for j in range(n_steps) if j * h + delay < n_steps * h}
     breaks = sorted({k * h for k in range(n_steps + 1)} | arrivals)
-    z = np.zeros(11)
+    nz = plant.n_continuous
+    z = np.zeros(nz)
     ref = [z.copy()]
     for a, b in zip(breaks[:-1], breaks[1:]):
         c = command_at(0.5 * (a + b))
@@ -78,10 +99,10 @@ def test_lag_fractional_delay_and_table_match_a_fine_ode_solution():
         if np.isclose(b / h, round(b / h)):
             ref.append(z.copy())
     ref = np.array(ref)
-    got = [plant.x[:11].copy()]
+    got = [plant.x[:nz].copy()]
     for k in range(n_steps):
         plant.step_story(cmd[k], ag[k], ag[k + 1])
-        got.append(plant.x[:11].copy())
+        got.append(plant.x[:nz].copy())
     got = np.array(got)
     scale = np.abs(ref).max(axis=0) + 1e-12
     assert np.max(np.abs(got - ref) / scale) < 1e-7
