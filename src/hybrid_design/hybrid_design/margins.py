@@ -158,9 +158,10 @@ class _Loop:
         return discrete_hinf(*self.system(delay, tau), self.T)
 
 
-def _first_failure(values: list[float], ok: Callable[[float], bool], log_scale: bool = False
-                   ) -> tuple[float | None, bool]:
-    """Walk ``values`` (nominal first) while ``ok``; bisect between the last good and the first bad value.
+def _first_failure(values: list[float], ok: Callable[[float], bool], log_scale: bool = False,
+                   abs_tol: float = 0.0) -> tuple[float | None, bool]:
+    """Walk ``values`` (nominal first) while ``ok``; bisect between the last good and the first bad value to
+    ``RESOLUTION`` relative (or ``abs_tol``, whichever is coarser).
 
     Returns ``(margin, beyond)``: the last good value (``None`` if the first fails) and whether every value was
     good (the margin lies beyond the search).
@@ -173,7 +174,7 @@ def _first_failure(values: list[float], ok: Callable[[float], bool], log_scale: 
             good = v
             continue
         bad = v
-        while abs(bad - good) > RESOLUTION * max(abs(good), abs(bad)):
+        while abs(bad - good) > max(RESOLUTION * max(abs(good), abs(bad)), abs_tol):
             mid = math.sqrt(good * bad) if log_scale and good > 0 and bad > 0 else 0.5 * (good + bad)
             if ok(mid):
                 good = mid
@@ -204,14 +205,14 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     while steps[-1] < DELAY_SEARCH_SAMPLES:
         steps.append(min(DELAY_SEARCH_SAMPLES, max(steps[-1] + 0.25, round(steps[-1] * 1.25 * 4) / 4)))
     delays = [float(v) * T for v in steps]
-    delay_s, delay_beyond = _first_failure(delays, lambda d: loop.stable(delay=d))
+    delay_s, delay_beyond = _first_failure(delays, lambda d: loop.stable(delay=d), abs_tol=RESOLUTION * T)
     # the performance margin lies below the stability margin (the norm grows without bound towards it)
     if delay_s is None or delay_beyond:
         perf_delays = delays
     else:
         perf_delays = [d for d in delays if d < delay_s]
         perf_delays.append(delay_s * (1.0 + RESOLUTION))  # just unstable: fails, so the bisection ends below
-    delay_perf, delay_perf_beyond = _first_failure(perf_delays, lambda d: meets(delay=d))
+    delay_perf, delay_perf_beyond = _first_failure(perf_delays, lambda d: meets(delay=d), abs_tol=RESOLUTION * T)
     # actuator bandwidths, from (nearly) ideal downwards
     M, _, Kst = structural_matrices(model, loop.p)
     w1 = float(np.sqrt(np.min(sla.eigh(Kst, M, eigvals_only=True))))
@@ -231,14 +232,15 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     k_grid = [1.0]
     while k_grid[-1] > STIFFNESS_SEARCH_MIN:
         k_grid.append(max(STIFFNESS_SEARCH_MIN, k_grid[-1] * 0.85))
-    k_factor, k_beyond = _first_failure(k_grid, lambda f: loop.stable(model=scaled("stiffness", f)))
+    k_factor, k_beyond = _first_failure(k_grid, lambda f: loop.stable(model=scaled("stiffness", f)),
+                                        abs_tol=RESOLUTION)
     d_grid = [1.0 - 0.1 * i for i in range(10)] + [0.0]
-    d_factor, d_beyond = _first_failure(d_grid, lambda f: loop.stable(model=scaled("damping", f)))
+    d_factor, _ = _first_failure(d_grid, lambda f: loop.stable(model=scaled("damping", f)), abs_tol=RESOLUTION)
     return {
         "sample_rate": float(sample_rate),
         "discretisation": loop.Kd.method,
         "stable_nominal": delay_s is not None,
-        "hinf_sampled": nominal_hinf,
+        "hinf_sampled": nominal_hinf if math.isfinite(nominal_hinf) else None,
         "perf_limit": limit,
         "delay_s": delay_s,
         "delay_s_perf": delay_perf,
