@@ -273,9 +273,11 @@ ACTUATOR_KEYS = ("story", "type", "angle_deg", "force_limit", "pretension")
 GROUND_FILTER_KEYS = ("type", "omega_g", "zeta_g", "intensity")
 
 
-def check_keys(mapping: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
-    """Raise :class:`ModelError` for the first key of ``mapping`` not in ``allowed``, naming the place and the
-    nearest valid key (``floors[2].stifness: unknown key; did you mean story_stiffness?``)."""
+def check_keys(mapping: dict[str, Any], allowed: tuple[str, ...], where: str,
+               error: type[Exception] = ModelError) -> None:
+    """Raise ``error`` (:class:`ModelError` unless given: the testbed configs raise their own) for the first key of
+    ``mapping`` not in ``allowed``, naming the place and the nearest valid key (``floors[2].stifness: unknown key;
+    did you mean story_stiffness?``)."""
     import difflib
 
     for key in mapping:
@@ -284,7 +286,7 @@ def check_keys(mapping: dict[str, Any], allowed: tuple[str, ...], where: str) ->
         place = f"{where}.{key}" if where else str(key)
         near = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.5)
         hint = f"did you mean {near[0]}?" if near else f"allowed keys: {', '.join(allowed)}"
-        raise ModelError(f"{place}: unknown key; {hint}")
+        raise error(f"{place}: unknown key; {hint}")
 
 
 def _num(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:

@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.model import check_keys
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 PLANTS = ("sim", "bridge")
@@ -115,7 +116,29 @@ class TestbedConfig:
         return out
 
 
+#: The keys of a testbed config file (an unknown key is an error naming the nearest valid one: a typo must not
+#: silently run the defaults), of its ``design:`` and its ``ground_motion:`` section.  docs/config.md documents
+#: each (tests/test_testbed_config_strict.py checks both ways).
+CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
+               "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
+               "cpu_affinity", "monitor_rate", "realtime_priority", "composition")
+DESIGN_KEYS = ("file", "mode", "gamma1")
+GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
+#: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader, not a key).
+FIELD_KEYS: dict[str, str | None] = {
+    "name": "name", "model": "model", "design_file": "design.file", "design_mode": "design.mode",
+    "gamma1": "design.gamma1", "ground_motion": "ground_motion", "sample_rate": "sample_rate", "lockstep": "lockstep",
+    "lockstep_timeout": "lockstep_timeout", "real_time_factor": "real_time_factor",
+    "discretisation": "discretisation", "startup_timeout": "startup_timeout", "run_timeout": "run_timeout",
+    "plant": "plant", "record": "record", "namespace": "namespace", "cpu_affinity": "cpu_affinity",
+    "monitor_rate": "monitor_rate", "realtime_priority": "realtime_priority", "composition": "composition",
+    "source": None}
+
+
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
+    """``v`` as a finite number > 0 (``>= 0`` with ``allow_zero``); a bool or a string is no number."""
+    if isinstance(v, (bool, str)) or v is None:
+        raise ConfigError(f"{where}: expected a number, got {v!r}")
     try:
         f = float(v)
     except (TypeError, ValueError):
@@ -131,8 +154,46 @@ def _opt_bool(v: Any, where: str) -> bool | None:
     raise ConfigError(f"{where}: expected true, false or nothing (automatic), got {v!r}")
 
 
-def load_config(name_or_path: str) -> TestbedConfig:
-    """A built-in config by name or a YAML file (see ``hybrid_design/data/testbed/*.yaml``)."""
+def _bool(v: Any, where: str) -> bool:
+    if isinstance(v, bool):
+        return v
+    raise ConfigError(f"{where}: expected true or false, got {v!r}")
+
+
+def _str(v: Any, where: str, empty_ok: bool = True) -> str:
+    """``v`` as a string (``None`` = ''); a number or a mapping is refused."""
+    if v is None:
+        v = ""
+    if not isinstance(v, str) or (not empty_ok and not v):
+        raise ConfigError(f"{where}: expected {'a' if empty_ok else 'a non-empty'} string, got {v!r}")
+    return v
+
+
+def _int_in(v: Any, where: str, lo: int, hi: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        rng = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ConfigError(f"{where}: must be an integer {rng}, got {v!r}")
+    return v
+
+
+def _check_ground_motion(gm: dict[str, Any]) -> dict[str, Any]:
+    """The ``ground_motion:`` section, every value of the right type (ranges: :func:`validate_config`)."""
+    check_keys(gm, GROUND_MOTION_KEYS, "ground_motion", error=ConfigError)
+    for key in ("kind", "component", "file", "file_units"):
+        if key in gm:
+            _str(gm[key], f"ground_motion.{key}", empty_ok=key == "file")
+    if "seed" in gm:
+        _int_in(gm["seed"], "ground_motion.seed", 0)
+    return dict(gm)
+
+
+def _resolve(path: str, base: Path) -> str:
+    return path if not path or Path(path).is_absolute() else str(base / path)
+
+
+def _read_mapping(name_or_path: str) -> tuple[dict[str, Any], str, Path]:
+    """The config's YAML mapping, its source (``path`` / ``built-in NAME``) and the directory its relative paths
+    are resolved against (the file's; the current directory for a built-in)."""
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():
@@ -148,39 +209,68 @@ def load_config(name_or_path: str) -> TestbedConfig:
     except yaml.YAMLError as exc:
         raise ConfigError(f"config {src}: cannot parse: {exc}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"config {src}: expected a mapping")
+        raise ConfigError(f"config {src}: expected a mapping of the keys of docs/config.md, got {type(data).__name__}")
+    if "floors" in data:  # a building model (hybrid_common.model's file format), not a testbed config
+        raise ConfigError(f"config {src}: this is a building model file (it has floors:), not a testbed config; "
+                          f"name it in a config as `model: {name_or_path}`, or run `hybrid-testbed --model "
+                          f"{name_or_path}` (docs/config.md)")
+    return data, src, base
+
+
+def load_config(name_or_path: str) -> TestbedConfig:
+    """A built-in config by name or a YAML file (schema: docs/config.md; built-ins: ``data/testbed/*.yaml``).
+
+    Strict: an unknown key (also in ``design:`` and ``ground_motion:``) names its place and the nearest valid key,
+    a value of the wrong type or out of range names the field and the allowed range (:class:`ConfigError`); a
+    building model file given as a config is refused with the hint to name it as ``model:``."""
+    data, src, base = _read_mapping(name_or_path)
+    try:
+        cfg = _config_from_mapping(data, Path(name_or_path).stem, base)
+        validate_config(cfg)
+    except ConfigError as exc:
+        raise ConfigError(f"config {src}: {exc}") from None
+    cfg.source = src
+    return cfg
+
+
+def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> TestbedConfig:
+    check_keys(data, CONFIG_KEYS, "", error=ConfigError)
     design = data.get("design", {}) or {}
     if isinstance(design, str):
         design = {"file": design}
     if not isinstance(design, dict):
-        raise ConfigError("design: expected {file: path} or {mode, gamma1}")
-    dfile = str(design.get("file", "") or "")
-    if dfile and not Path(dfile).is_absolute():
-        dfile = str(base / dfile)
+        raise ConfigError(f"design: expected {{file: path}} or {{mode, gamma1}}, got {design!r}")
+    check_keys(design, DESIGN_KEYS, "design", error=ConfigError)
     gm = data.get("ground_motion", {}) or {}
     if not isinstance(gm, dict):
-        raise ConfigError("ground_motion: expected a mapping {kind, component, pga|pga_g, time_scale, duration}")
+        raise ConfigError(f"ground_motion: expected a mapping of {', '.join(GROUND_MOTION_KEYS)}, got {gm!r}")
+    model = _str(data.get("model", DEFAULT_MODEL), "model", empty_ok=False)
+    if model.endswith((".yaml", ".yml")):  # a model file: relative to the config, as design.file and record
+        model = _resolve(model, base)
+    opt = data.get
+    gm = _check_ground_motion(gm)
+    if gm.get("file"):  # a (t, a_g) file: relative to the config too
+        gm["file"] = _resolve(gm["file"], base)
     cfg = TestbedConfig(
-        name=str(data.get("name", path.stem)), model=str(data.get("model", DEFAULT_MODEL)),
-        design_file=dfile, design_mode=str(design.get("mode", "hybrid")),
-        gamma1=_pos(design.get("gamma1", 10.0), "design.gamma1"), ground_motion=dict(gm),
-        sample_rate=_pos(data.get("sample_rate", DEFAULT_SAMPLE_RATE_HZ), "sample_rate"),
-        lockstep=bool(data.get("lockstep", True)),
-        lockstep_timeout=_pos(data.get("lockstep_timeout", 2.0), "lockstep_timeout"),
-        real_time_factor=_pos(data.get("real_time_factor", 1.0), "real_time_factor"),
-        discretisation=str(data.get("discretisation", "zoh")),
-        startup_timeout=_pos(data.get("startup_timeout", 60.0), "startup_timeout"),
-        run_timeout=_pos(data.get("run_timeout", 0.0), "run_timeout", allow_zero=True),
-        plant=str(data.get("plant", "sim") or "sim"), record=str(data.get("record", "") or ""),
-        namespace=str(data.get("namespace", "") or ""),
-        cpu_affinity=_opt_bool(data.get("cpu_affinity"), "cpu_affinity"),
-        monitor_rate=(None if data.get("monitor_rate") is None
-                      else _pos(data.get("monitor_rate"), "monitor_rate", allow_zero=True)),
-        composition=_opt_bool(data.get("composition"), "composition"),
-        source=src)
-    if cfg.record and not Path(cfg.record).is_absolute():
-        cfg.record = str(base / cfg.record)
-    validate_config(cfg)
+        name=_str(opt("name", stem), "name", empty_ok=False), model=model,
+        design_file=_resolve(_str(design.get("file", ""), "design.file"), base),
+        design_mode=_str(design.get("mode", "hybrid"), "design.mode"),
+        gamma1=_pos(design.get("gamma1", 10.0), "design.gamma1"), ground_motion=gm,
+        sample_rate=_pos(opt("sample_rate", DEFAULT_SAMPLE_RATE_HZ), "sample_rate"),
+        lockstep=_bool(opt("lockstep", True), "lockstep"),
+        lockstep_timeout=_pos(opt("lockstep_timeout", 2.0), "lockstep_timeout"),
+        real_time_factor=_pos(opt("real_time_factor", 1.0), "real_time_factor"),
+        discretisation=_str(opt("discretisation", "zoh"), "discretisation"),
+        startup_timeout=_pos(opt("startup_timeout", 60.0), "startup_timeout"),
+        run_timeout=_pos(opt("run_timeout", 0.0), "run_timeout", allow_zero=True),
+        plant=_str(opt("plant", "sim"), "plant") or "sim", record=_resolve(_str(opt("record", ""), "record"), base),
+        namespace=_str(opt("namespace", ""), "namespace"),
+        cpu_affinity=_opt_bool(opt("cpu_affinity"), "cpu_affinity"),
+        monitor_rate=(None if opt("monitor_rate") is None
+                      else _pos(opt("monitor_rate"), "monitor_rate", allow_zero=True)),
+        realtime_priority=(None if opt("realtime_priority") is None
+                           else _int_in(opt("realtime_priority"), "realtime_priority", 0, 99)),
+        composition=_opt_bool(opt("composition"), "composition"))
     return cfg
 
 
