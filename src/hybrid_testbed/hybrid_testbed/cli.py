@@ -39,8 +39,8 @@ DESCRIPTION = ("``hybrid-testbed``: run an earthquake on the ROS 2 node suite an
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hybrid-testbed", description=DESCRIPTION,
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("config", nargs="?", default=None, help=f"built-in config name or YAML path (keys: docs/config.md; default "
-                    f"{DEFAULT_CONFIG}; built-in: lu-skelton-5story, lab-5story-si)")
+    ap.add_argument("config", nargs="?", default=None, help=f"built-in config name or YAML path (keys: "
+                    f"docs/config.md; default {DEFAULT_CONFIG}; built-in: lu-skelton-5story, lab-5story-si)")
     ap.add_argument("--config", dest="config_opt", default=None, help="same as the positional config")
     ap.add_argument("--design", help="design file (overrides the config's design)")
     ap.add_argument("--model", help="model name or path (overrides the config's)")
