@@ -54,8 +54,12 @@ def test_complete_record_is_tabulated(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["run"]["complete"] and out["run"]["realtime"] == RT and out["run"]["cpu_affinity"]["enabled"]
     assert out["rows"]["hybrid"]["peak_drift"] == pytest.approx(out["rows"]["passive"]["peak_drift"], rel=1e-12)
+    # the design model driven by the record's a_g and (zero) forces is the record itself: no prediction error
+    assert out["rows"]["predicted"]["peak_drift"] == pytest.approx(out["rows"]["hybrid"]["peak_drift"], rel=1e-12)
+    assert len(out["prediction_nrmse"]) == 5 and max(out["prediction_nrmse"]) < 1e-12, out["prediction_nrmse"]
     assert report(_input(tmp_path, keep=201), False, False, lambda _m: None) == 0
     text = capsys.readouterr().out
+    assert any(ln.startswith("predicted ") for ln in text.splitlines()) and "drift NRMSE per story" in text
     assert realtime_line(RT) in text and "on time 200 (99.50 %)" in text and "p50/p99/max 270/610/1500 us" in text
 
 
@@ -69,6 +73,7 @@ def test_missing_samples_exit_4_and_no_reduction(tmp_path, capsys):
     assert report(_input(tmp_path, keep=150), True, False, lambda _m: None) == 4
     out = json.loads(capsys.readouterr().out)
     assert not out["run"]["complete"] and out["rows"]["hybrid"]["peak_drift"] is None
+    assert "predicted" not in out["rows"] and out["prediction_nrmse"] is None  # no prediction from part of a run
     assert out["reduction_vs_uncontrolled"]["hybrid"]["peak_drift"] is None
 
 

@@ -15,8 +15,10 @@ From a testbed config (built-in ``lu-skelton-5story`` (default) or ``lab-5story-
 5. stops the children (SIGINT, wait, SIGKILL after a timeout) and prints the summary table: peak/RMS drift, peak
    absolute acceleration, peak/RMS actuator force for the bare building and the passive-only design (both offline,
    :mod:`hybrid_testbed.testbed_summary`) and the hybrid run from the plant's own full-rate record (the sim's or the
-   fake DAQ's ``record_file``; with missing data: no metrics, how much is missing, exit 4), and one line of
-   real-time accounting (``run.realtime``: the plant's summary file and the controller's latency and CPU).
+   fake DAQ's ``record_file``; with missing data: no metrics, how much is missing, exit 4), the ``predicted`` row
+   (the design model driven by that record's ground acceleration and applied forces, with its drift NRMSE per
+   story, :mod:`hybrid_testbed.prediction`) and one line of real-time accounting (``run.realtime``: the plant's
+   summary file and the controller's latency and CPU).
 
 The plant (``--plant``, config key ``plant``; the environment variable ``HYBRID_TESTBED_PLANT`` overrides the
 config, ``--plant`` overrides both):
@@ -44,7 +46,8 @@ of the run is incomplete (the table says how much is missing);
 
 The parts: :mod:`.testbed_config` (configs and overrides), :mod:`.testbed_design` (the design engine as a library,
 cached), :mod:`.children` (node processes), :mod:`.graph` (the observer node, graph readiness, signals),
-:mod:`.run` (one run), :mod:`.facts` (what the children wrote), :mod:`.report` (summary and table) and
+:mod:`.run` (one run), :mod:`.facts` (what the children wrote), :mod:`.prediction` (the predicted row),
+:mod:`.report` (summary and table) and
 :mod:`.cli` (the command line).  This module is the console script's entry and re-exports the public names.
 """
 

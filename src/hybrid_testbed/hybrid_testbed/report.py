@@ -16,6 +16,7 @@ from hybrid_common.errors import ExitCode
 
 from . import testbed_summary as tsum
 from .graph import interrupted_exit_code, signal_name
+from .prediction import Prediction, predict
 from .run import RunResult
 from .testbed_config import TestbedConfig
 
@@ -85,8 +86,19 @@ def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
             "recording": res.recording or None, "failures": res.failures}
 
 
-def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: bool) -> dict[str, Any]:
-    """The machine-readable summary of the run (``--json``)."""
+def prediction_of(ri: ReportInput, complete: bool) -> Prediction | None:
+    """The design model driven by the recorded ground acceleration and applied forces
+    (:func:`hybrid_testbed.prediction.predict`), when the plant record is complete; else None."""
+    rec = ri.result.recorded
+    if not (ri.result.started and complete and rec is not None):
+        return None
+    return predict(ri.design.model, ri.design.p, rec, ri.dt)
+
+
+def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: bool,
+                  predicted: Prediction | None = None) -> dict[str, Any]:
+    """The machine-readable summary of the run (``--json``); ``prediction_nrmse``: the drift NRMSE per story of
+    the predicted row (:mod:`hybrid_testbed.prediction`; None without a complete record)."""
     cfg, design, ag = ri.cfg, ri.design, ri.ag
     return {
         "config": cfg.name, "config_source": cfg.source, "model": design.model.name, "units": design.model.units,
@@ -97,8 +109,18 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
         "duration": float((ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
+        "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
         "run": run_section(ri, complete),
     }
+
+
+def prediction_line(nrmse: list[float | None] | None) -> str:
+    """The predicted row's error in one line: drift NRMSE per story (``?``: not finite)."""
+    if nrmse is None:
+        return "predicted row: none (no complete plant record)"
+    vals = " ".join("?" if v is None or not np.isfinite(v) else f"{v:.3g}" for v in nrmse)
+    return ("predicted row: the design model (design p) driven by the recorded a_g and applied forces; drift NRMSE "
+            f"per story (RMS error / RMS measured drift) {vals}")
 
 
 def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[str, float]]) -> None:
@@ -116,6 +138,7 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
     print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
+    print(prediction_line(summary["prediction_nrmse"]))
     print(realtime_line(summary["run"].get("realtime") or {}))
     if res.recording:
         print(f"recording: {res.recording} (MCAP; hybrid-record)")
@@ -160,8 +183,10 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
     complete = check_complete(ri)
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
-    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None)
-    summary = build_summary(ri, rows, complete)
+    predicted = prediction_of(ri, complete)
+    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
+                             predicted)
+    summary = build_summary(ri, rows, complete, predicted)
     if write_files:
         write_outputs(ri, summary)
     if as_json:

@@ -12,7 +12,9 @@ Metrics (units of the model: SI m, m/s^2, N; normalised otherwise):
 * ``peak_force``: ``max_{a,k} |s_a(t_k)|``; ``rms_force``: ``max_a sqrt(mean_k s_a(t_k)^2)`` (worst actuator).
 
 The uncontrolled (bare: the model without any added device) and passive-only (design ``p``, ``K = 0``) rows are
-simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion.
+simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion; the
+``predicted`` row is the design model driven by the recorded ground acceleration and applied forces
+(:mod:`hybrid_testbed.prediction`).
 """
 
 from __future__ import annotations
@@ -23,14 +25,17 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from hybrid_common.contract import PLANT_RECORD_FIELDS
 from hybrid_common.model import BuildingModel
 from structure_sim.simulation import simulate
 
-ROWS = ("uncontrolled", "passive", "hybrid")
+if TYPE_CHECKING:
+    from .prediction import Prediction
+
+ROWS = ("uncontrolled", "passive", "hybrid", "predicted")
 METRICS = ("peak_drift", "rms_drift", "peak_abs_acc", "peak_force", "rms_force")
 METRIC_LABELS = {
     "peak_drift": "peak drift", "rms_drift": "RMS drift", "peak_abs_acc": "peak abs acc",
@@ -211,8 +216,9 @@ def incomplete_row(recorded: RecordedRun) -> dict[str, Any]:
 
 
 def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, dt: float,
-                 recorded: RecordedRun | None) -> dict[str, dict[str, float]]:
-    """``{uncontrolled, passive, hybrid}`` metric rows; the hybrid row from ``recorded`` (omitted when None).
+                 recorded: RecordedRun | None, predicted: Prediction | None = None) -> dict[str, dict[str, float]]:
+    """``{uncontrolled, passive, hybrid, predicted}`` metric rows; the hybrid row from ``recorded`` (omitted when
+    None), the predicted row from ``predicted`` (:func:`hybrid_testbed.prediction.predict`; omitted when None).
 
     A recorded run with missing data gets no metrics but :func:`incomplete_row` (a reduction computed from part of
     the run is no result)."""
@@ -227,6 +233,10 @@ def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, 
         hyb = response_metrics(recorded.q, recorded.abs_acc, recorded.story_forces)
         hyb["samples"] = recorded.n
         rows["hybrid"] = hyb
+    if predicted is not None:
+        pred = response_metrics(predicted.q, predicted.abs_acc, predicted.story_forces)
+        pred["samples"] = int(predicted.q.shape[0])
+        rows["predicted"] = pred
     return rows
 
 
