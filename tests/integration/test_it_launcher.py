@@ -1,5 +1,6 @@
 """``hybrid-testbed`` process behaviour: Ctrl-C (SIGINT) and SIGTERM clean up every child and exit 130 / 143 saying
-so; a child that fails at start makes the launcher exit nonzero with its message; a bad config exits 2."""
+so; a child that fails at start makes the launcher exit nonzero with its message; a bad config exits 2; a free-running
+run reports real time and a predicted row equal to the plant's trajectory."""
 
 from __future__ import annotations
 
@@ -100,7 +101,14 @@ def test_free_running_run_reports_realtime_from_the_plant_and_controller(tmp_pat
     r = run_node(EXE, ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", str(rate),
                                      "--duration", str(duration), "--no-lockstep", "--json"], timeout=140)
     assert r.returncode == 0, r.stderr
-    run = json.loads(r.stdout)["run"]
+    summary = json.loads(r.stdout)
+    run = summary["run"]
+    # the predicted row: the design model driven by the record's a_g and applied forces is the sim's own trajectory
+    nrmse = summary["prediction_nrmse"]
+    assert len(nrmse) == 5 and max(nrmse) < 1e-9, nrmse
+    rows = summary["rows"]
+    assert rows["predicted"]["peak_drift"] == pytest.approx(rows["hybrid"]["peak_drift"], rel=1e-9)
+    assert rows["predicted"]["peak_force"] == rows["hybrid"]["peak_force"] > 0
     # the table comes from the plant's full-rate record: complete in free-running mode too
     assert run["complete"] and run["recorded_samples"] == n and run["missing"] == {"samples": 0, "non_finite": 0}
     rt = run["realtime"]
