@@ -111,6 +111,28 @@ PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_i
 REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
                  "max_command_age_samples", "safe_hold_episodes", "plant_real_time_factor", "plant_cpu_percent")
 
+#: The control PC's own record (``record_file`` parameter of ``testbed_bridge``; ``hybrid-testbed`` writes it as
+#: ``<out>/logs/testbed_bridge.record.npz``): an ``.npz`` written when the bridge exits, one row per sensor frame
+#: the bridge used: ``sample`` (n,) int, the DAQ's sample index (its sequence number, unwrapped); ``seq`` (n,) int,
+#: the frame's sequence number; ``stamp`` (n,) the frame's DAQ timestamp (s, DAQ clock); ``t_arrival`` (n,) when it
+#: arrived (s, the control PC's monotonic clock); ``raw`` (n, channels) the frame's raw channel values (DAQ units);
+#: ``values`` (n, len(value_names)) the physical values after the tare (model units, the channel map's contract
+#: order); ``force`` (n, n_act) the story forces of the command sent answering the frame (N; NaN: none sent);
+#: ``t_sent`` (n,) when that command left (s, monotonic; NaN: none); ``answers`` (n,) int, the sample it answers
+#: (-1: none); ``mode`` (n,) int, :data:`CONTROL_MODES` index.  Beside them: ``value_names``, ``actuator_names``,
+#: ``tare_names`` and ``tare`` (the offsets subtracted, model units), ``sample_rate`` (Hz).
+CONTROL_RECORD_FIELDS = ("sample", "seq", "stamp", "t_arrival", "raw", "values", "force", "t_sent", "answers",
+                         "mode")
+#: The bridge's mode per row of the control record (``mode`` = index): ``check`` (pre-test checks at rest, zero
+#: force sent), ``tare`` (sensor offsets measured at rest, zero force sent), ``run`` (the controller's command
+#: sent), ``safe_hold`` (the bridge's command watchdog holds zero force).
+CONTROL_MODES = ("check", "tare", "run", "safe_hold")
+#: Real-time accounting of the control PC (``realtime`` of the bridge's summary file, from its record), beside
+#: ``REALTIME_KEYS``: ``host_late`` frames whose answer left more than a period after the frame arrived (the
+#: control PC was late), ``daq_late`` frames that arrived more than a period after the DAQ's nominal schedule
+#: (the DAQ or the network was late).
+CONTROL_REALTIME_KEYS = ("host_late", "daq_late")
+
 #: name -> ROS type string, for every contract topic.
 TOPIC_TYPES: dict[str, str] = {t.name: t.type for t in TOPICS}
 

@@ -25,12 +25,14 @@ RESPONSE_QUANTITIES = ("position", "velocity", "acceleration")
 
 @dataclass(frozen=True)
 class Channel:
-    """One DAQ channel: ``physical = scale * raw + offset`` (physical in the model's units)."""
+    """One DAQ channel: ``physical = scale * raw + offset`` (physical in the model's units); ``range``: the
+    channel's full scale ``(lo, hi)`` in raw DAQ units (a value there is saturated), ``None`` = not given."""
 
     channel: int
     signal: str
     scale: float = 1.0
     offset: float = 0.0
+    range: tuple[float, float] | None = None
 
 
 def response_names(n_floors: int) -> list[str]:
@@ -60,7 +62,13 @@ class ChannelMap:
     """
 
     def __init__(self, model: Any, sensors: Sequence[Channel], actuators: Sequence[Channel],
-                 sensor_channels: int | None = None, actuator_channels: int | None = None) -> None:
+                 sensor_channels: int | None = None, actuator_channels: int | None = None,
+                 units: str | None = None) -> None:
+        """``units``: the physical units the map scales to (``SI`` / ``normalised``); given, it must be the model's."""
+        if units is not None and units != model.units:
+            raise ChannelMapError(f"units: the channel map scales to {units!r} units, the model {model.name} is in "
+                                  f"{model.units!r}")
+        self.units = model.units if units is None else units
         self.model = model
         self.sensor_names = list(model.sensor_names)
         self.actuator_names = [a.name for a in model.actuators]
@@ -86,6 +94,10 @@ class ChannelMap:
             raise ChannelMapError(f"actuator_frame: no channel for {missing}")
         # vectorised index/scale/offset arrays, in contract order
         order = [*self.sensor_names, GROUND, *(resp if self.has_response else [])]
+        #: the physical sensor values' names, in the order of :meth:`physical`
+        self.value_names = order
+        #: per name of :attr:`value_names`, the channel's full scale (raw units), where the map gives one
+        self.ranges = {n: by_sig[n].range for n in order if by_sig[n].range is not None}
         self._s_idx = np.array([by_sig[n].channel for n in order], dtype=int)
         self._s_scale = np.array([by_sig[n].scale for n in order])
         self._s_off = np.array([by_sig[n].offset for n in order])
@@ -116,6 +128,9 @@ class ChannelMap:
             if not (math.isfinite(c.scale) and c.scale != 0 and math.isfinite(c.offset)):
                 raise ChannelMapError(f"{where}: {c.signal}: scale must be finite and non-zero, offset finite "
                                       f"(got scale {c.scale!r}, offset {c.offset!r})")
+            if c.range is not None and not (all(math.isfinite(v) for v in c.range) and c.range[0] < c.range[1]):
+                raise ChannelMapError(f"{where}: {c.signal}: range must be [lo, hi] with finite lo < hi, got "
+                                      f"{list(c.range)!r}")
             by_sig[c.signal] = c
             used.add(c.channel)
         return by_sig
@@ -135,9 +150,12 @@ class ChannelMap:
         """From the file format (see ``docs/daq_protocol.md``)."""
         if not isinstance(data, dict):
             raise ChannelMapError("channel map: expected a mapping with sensor_frame and actuator_frame")
-        unknown = set(data) - {"sensor_frame", "actuator_frame"}
+        unknown = set(data) - {"sensor_frame", "actuator_frame", "units"}
         if unknown:
             raise ChannelMapError(f"channel map: unknown key(s) {sorted(unknown)}")
+        units = data.get("units")
+        if units is not None and not isinstance(units, str):
+            raise ChannelMapError(f"units: expected SI or normalised, got {units!r}")
 
         def section(key: str) -> tuple[list[Channel], int | None]:
             sec = data.get(key)
@@ -153,9 +171,15 @@ class ChannelMap:
                     e = {"signal": e}
                 if not isinstance(e, dict) or "signal" not in e:
                     raise ChannelMapError(f"{key}.map[{i}]: expected {{signal, channel, scale, offset}}")
-                bad = set(e) - {"signal", "channel", "scale", "offset"}
+                bad = set(e) - {"signal", "channel", "scale", "offset", "range"}
                 if bad:
                     raise ChannelMapError(f"{key}.map[{i}]: unknown key(s) {sorted(bad)}")
+                rng = e.get("range")
+                if rng is not None:
+                    if (not isinstance(rng, list) or len(rng) != 2
+                            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng)):
+                        raise ChannelMapError(f"{key}.map[{i}].range: expected [lo, hi] (raw units), got {rng!r}")
+                    rng = (float(rng[0]), float(rng[1]))
                 ch = e.get("channel", i)
                 if isinstance(ch, bool) or not isinstance(ch, int) or not 0 <= ch < MAX_CHANNELS:
                     raise ChannelMapError(f"{key}.map[{i}].channel: integer in [0, {MAX_CHANNELS}), got {ch!r}")
@@ -163,27 +187,40 @@ class ChannelMap:
                     scale, offset = float(e.get("scale", 1.0)), float(e.get("offset", 0.0))
                 except (TypeError, ValueError):
                     raise ChannelMapError(f"{key}.map[{i}]: scale/offset must be numbers") from None
-                out.append(Channel(ch, str(e["signal"]), scale, offset))
+                out.append(Channel(ch, str(e["signal"]), scale, offset, rng))
             return out, sec.get("channels")
 
         s, ns = section("sensor_frame")
         a, na = section("actuator_frame")
-        return cls(model, s, a, ns, na)
+        return cls(model, s, a, ns, na, units)
 
     def to_dict(self) -> dict[str, Any]:
         def sec(chans: tuple[Channel, ...], n: int) -> dict[str, Any]:
             return {"channels": n, "map": [{"channel": c.channel, "signal": c.signal, "scale": c.scale,
-                                            "offset": c.offset} for c in chans]}
-        return {"sensor_frame": sec(self.sensors, self.n_sensor), "actuator_frame": sec(self.actuators,
-                                                                                          self.n_actuator)}
+                                            "offset": c.offset, **({"range": list(c.range)} if c.range else {})}
+                                           for c in chans]}
+        return {"units": self.units, "sensor_frame": sec(self.sensors, self.n_sensor),
+                "actuator_frame": sec(self.actuators, self.n_actuator)}
 
     # -- conversions -----------------------------------------------------------------------------
     def sensors_from_raw(self, raw: Sequence[float]) -> SensorSample:
         """Physical sensor sample from the raw values of a sensor frame (``n_sensor`` values)."""
+        return self.sample_from_physical(self.physical(raw))
+
+    def physical(self, raw: Sequence[float]) -> np.ndarray:
+        """The physical values (model units) of a sensor frame's raw values, in the order of :attr:`value_names`."""
         v = np.asarray(raw, dtype=float)
         if v.shape != (self.n_sensor,):
             raise ValueError(f"sensor frame: expected {self.n_sensor} channels, got {v.size}")
-        phys = self._s_scale * v[self._s_idx] + self._s_off
+        return self._s_scale * v[self._s_idx] + self._s_off
+
+    def raw_of(self, name: str, raw: np.ndarray) -> np.ndarray:
+        """The raw values of the channel that carries ``name`` (one of :attr:`value_names`), from frames ``raw``
+        of shape ``(..., n_sensor)``."""
+        return np.asarray(raw)[..., self._s_idx[self.value_names.index(name)]]
+
+    def sample_from_physical(self, phys: np.ndarray) -> SensorSample:
+        """The :class:`SensorSample` of physical values in the order of :attr:`value_names`."""
         ns, N = len(self.sensor_names), self.n_floors
         y, ground = phys[:ns], float(phys[ns])
         if not self.has_response:

@@ -18,6 +18,9 @@ Frames from any address but the bridge's (``--bridge-host`` : ``--bridge-port``)
 * ``--wait-for-bridge`` (default): the record starts at the first actuator frame received (the bridge sends a
   keep-alive frame once it has its subscribers), or after ``--wait-timeout`` (0 = wait forever).
 * After the record the ground is at rest and the DAQ keeps streaming, unless ``--exit-on-end``.
+* ``--pre-roll S``: the table at rest for ``S`` s before the ground motion starts (as a table waits for its
+  operator; part of the record).  ``--offsets CHANNEL=VALUE`` (repeatable): a sensor offset added to the raw
+  value of a sensor-frame channel (a signal name of the channel map or a channel index, raw DAQ units).
 * Fault injection on sensor frames, seeded (``--fault-seed``): ``--drop``, ``--duplicate``, ``--reorder`` (sent
   after the next frame), ``--corrupt`` fractions; the last two frames of an ``--exit-on-end`` run are never
   faulted.  ``--stats-file`` gets a JSON summary (sequence numbers of every injected fault) at exit.
@@ -108,7 +111,31 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--command-timeout", type=float, default=0.0,
                     help="s; no accepted command for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
     ap.add_argument("--ramp-time", type=float, default=0.0, help="s; ramp to zero force once timed out (0 = step)")
+    ap.add_argument("--pre-roll", type=float, default=0.0, metavar="S",
+                    help="s at rest before the ground motion starts (part of the record), 0-3600")
+    ap.add_argument("--offsets", action="append", default=[], metavar="CHANNEL=VALUE",
+                    help="sensor offset added to a sensor-frame channel's raw value (CHANNEL: a signal name of the "
+                         "channel map or a channel index; raw DAQ units; repeatable)")
     return ap
+
+
+def sensor_offsets(items: list[str], cmap: Any) -> np.ndarray:
+    """The raw offset of every sensor-frame channel from ``--offsets CHANNEL=VALUE`` items (0 where none)."""
+    out = np.zeros(cmap.n_sensor)
+    by_name = {c.signal: c.channel for c in cmap.sensors}
+    for item in items:
+        name, _, value = item.partition("=")
+        name = name.strip()
+        try:
+            v = float(value)
+            ch = by_name[name] if name in by_name else int(name)
+        except (ValueError, KeyError):
+            raise ValueError(f"--offsets {item!r}: expected CHANNEL=VALUE with CHANNEL a signal of the channel map "
+                             f"({', '.join(by_name)}) or a channel index, VALUE a number") from None
+        if not (0 <= ch < cmap.n_sensor and math.isfinite(v)):
+            raise ValueError(f"--offsets {item!r}: channel in [0, {cmap.n_sensor}) and a finite value")
+        out[ch] += v
+    return out
 
 
 class FakeDaq:
@@ -145,8 +172,11 @@ class FakeDaq:
             except ValueError:
                 raise ValueError(f"--p {item!r}: expected DEVICE=VALUE") from None
         self.sim = StructureSimulator(self.model, self.dt, self.model.p_from_dict(p), seed=args.seed)
-        self.ag = self._ground_motion()
+        if not (math.isfinite(args.pre_roll) and 0.0 <= args.pre_roll <= 3600.0):
+            raise ValueError(f"--pre-roll: must be in [0, 3600] s, got {args.pre_roll}")
+        self.ag = np.concatenate([np.zeros(round(args.pre_roll / self.dt)), self._ground_motion()])
         self.cmap = load_channel_map(args.channel_map, self.model, with_response=not args.no_response)
+        self.offsets = sensor_offsets(args.offsets, self.cmap)
         try:
             self.actuators: ActuatorMap | None = ActuatorMap(self.model)
         except ActuationError:
@@ -290,7 +320,7 @@ class FakeDaq:
         ag = float(self.ag[self.k]) if self.k < self.ag.size else 0.0
         f = self._floor_forces(self.applied)  # what an accelerometer reads at t_k: the force held before
         r = self.sim.response(f)
-        raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc)
+        raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc) + self.offsets
         data = encode(SENSOR_FRAME, seq, self.k * self.dt, raw)
         if self._pending is not None:  # a held-back frame goes out after this one
             self._send(data)
