@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from functools import partial
 
 import numpy as np
+from hybrid_common.blas_threads import call_with_numeric_blas_threads
 from hybrid_common.model import load_model
 from hybrid_design.engine import design_active, design_hybrid
-from hybrid_testbed.evaluation import DesignSpec, EvalConfig, make_jobs, run_jobs, zero_controller
+from hybrid_testbed.evaluation import DesignSpec, EvalConfig, make_jobs, run_case, run_jobs, zero_controller
 
 
 def main() -> None:
@@ -67,7 +69,8 @@ def main() -> None:
     t_start = time.perf_counter() - t
     try:
         t = time.perf_counter()
-        futures = client.map(__import__("hybrid_testbed.evaluation", fromlist=["run_case"]).run_case, jobs, pure=False)
+        # as run_jobs maps it: each case under the one BLAS thread count
+        futures = client.map(partial(call_with_numeric_blas_threads, run_case), jobs, pure=False)
         dask = client.gather(futures)
         t_dask = time.perf_counter() - t
     finally:

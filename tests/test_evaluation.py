@@ -232,24 +232,36 @@ def test_robustness_hinf_is_true_norm_of_perturbed_loop(lu, active, small_eval) 
 
 
 @pytest.mark.timeout(180)
-def test_serial_and_dask_local_cluster_are_bit_identical(lu, active) -> None:
+@pytest.mark.parametrize(("parent_threads", "worker_threads"), [(2, 1), (1, 2)])
+def test_serial_and_dask_local_cluster_are_bit_identical(lu, active, parent_threads, worker_threads,
+                                                         monkeypatch) -> None:
+    """The same numbers serially, on worker processes and on a scheduler by address, when this process runs
+    its BLAS with ``parent_threads`` and the workers start with ``OPENBLAS_NUM_THREADS=worker_threads``: the
+    cases set their own count.  Without it the last bits differ (the report: force_peak 2.8566963715402194
+    serially, 2.85669637154022 on the cluster)."""
+    from dask.distributed import LocalCluster
+    from threadpoolctl import threadpool_limits
+
     designs = [DesignSpec("active", active.p, active.controller)]
     cfg = EvalConfig(records=("el_centro", "loma_prieta"), scales=(1.0,), sample_rate=RATE, duration=30.0,
                      perturbations=1).validate()
     jobs = make_jobs(lu, designs, cfg)
     assert len(jobs) == 2 + 2 * 2
-    serial = run_jobs(jobs, "serial")
-    dask = run_jobs(jobs, "local", n_workers=2)
-    for a, b in zip(serial, dask):
+    # a nanny's pre-spawn-environ gives way to the variables already set (and writes its own into os.environ)
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        monkeypatch.setenv(var, str(worker_threads))
+    with threadpool_limits(limits=parent_threads):
+        serial = run_jobs(jobs, "serial")
+        dask_rows = run_jobs(jobs, "local", n_workers=2)
+        # an existing scheduler, by address (what --scheduler ADDRESS does), with a worker of two threads
+        with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as cluster:
+            remote = run_jobs(jobs, cluster.scheduler_address)
+    for a, b in zip(serial, dask_rows):
         a, b = dict(a), dict(b)
         a.pop("wall_s"), b.pop("wall_s")
         assert a == b  # exact float equality, every key
-    # an existing scheduler, by address (what --scheduler ADDRESS does)
-    from dask.distributed import LocalCluster
-
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        remote = run_jobs(jobs[:2], cluster.scheduler_address)
-    for a, b in zip(serial[:2], remote):
+    assert len(remote) == len(serial)
+    for a, b in zip(serial, remote):
         assert {k: v for k, v in a.items() if k != "wall_s"} == {k: v for k, v in b.items() if k != "wall_s"}
 
 

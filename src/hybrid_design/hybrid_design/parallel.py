@@ -2,20 +2,26 @@
 
 ``scheduler``: ``'local'`` starts a ``dask.distributed.LocalCluster`` (processes, one thread each, ``n_workers``
 defaults to the number of cores), ``'serial'`` runs in this process, anything else is the address of a running
-Dask scheduler (``tcp://host:8786``).  Results come back in job order and do not depend on the scheduler.
+Dask scheduler (``tcp://host:8786``).  Results come back in job order and do not depend on the scheduler: every
+job runs under :func:`hybrid_common.blas_threads.numeric_blas_threads`, so the parent and the workers use the same
+BLAS thread count whatever their environments say.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
+from functools import partial
 from typing import Any
+
+from hybrid_common.blas_threads import call_with_numeric_blas_threads
 
 
 def parallel_map(fn: Callable[[Any], Any], jobs: Sequence[Any], scheduler: str = "local",
                  n_workers: int | None = None, progress: Callable[[int, int, Any], None] | None = None) -> list[Any]:
     """``[fn(j) for j in jobs]`` on the chosen scheduler; ``progress(done, total, result)`` after each case."""
     jobs = list(jobs)
+    fn = partial(call_with_numeric_blas_threads, fn)
     if scheduler == "serial" or not jobs:
         out = []
         for i, j in enumerate(jobs):

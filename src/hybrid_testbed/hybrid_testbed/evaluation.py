@@ -45,8 +45,9 @@ compare directly with the nominal ones; the true ``||T1||inf`` of the perturbed 
 computed by :func:`hybrid_design.norms.hinf_norm`.
 
 Independent cases (design x record x scale x perturbation) run serially, on a ``dask.distributed.LocalCluster``
-(processes, one thread each) or on a running scheduler; every case is a pure function of its inputs, so the
-numbers are bit-identical whichever way they are run.
+(processes, one thread each) or on a running scheduler; every case is a pure function of its inputs and runs
+with the same BLAS thread count (:mod:`hybrid_common.blas_threads`), so the numbers are bit-identical whichever
+way they are run.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ from typing import Any
 import numpy as np
 from active_controller.core import DiscreteController, discretise, sampled_closed_loop
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.model import BuildingModel, ModelError, check_p_in_box, model_from_dict
 from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant, structural_matrices
@@ -578,12 +580,13 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
             raise EvaluationError(f"design {d.name!r}: {exc}") from None
     jobs = make_jobs(model, designs, cfg)
     results = run_jobs(jobs, scheduler, n_workers, progress)
-    hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
-        model, np.zeros(len(model.devices)), zero_controller(model))}
-    for i in range(int(cfg.perturbations) + 1):
-        pm = perturbed_model(model, i, cfg.perturbation_size, cfg.seed)
-        for d in designs:
-            hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
+    with numeric_blas_threads():
+        hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
+            model, np.zeros(len(model.devices)), zero_controller(model))}
+        for i in range(int(cfg.perturbations) + 1):
+            pm = perturbed_model(model, i, cfg.perturbation_size, cfg.seed)
+            for d in designs:
+                hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
     ev = assemble(model, designs, cfg, results, hinf)
     ev.wall_s = time.perf_counter() - t0
     return ev
@@ -596,10 +599,11 @@ def histories(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConf
     dt = 1.0 / cfg.sample_rate
     ag = ground_acceleration(record, scale, dt, cfg.resolved_time_scale(model), cfg.duration, cfg.tail,
                              cfg.component)
-    out = {"uncontrolled": simulate_closed_loop(model, np.zeros(len(model.devices)), zero_controller(model), ag, dt,
-                                                cfg.method, cfg.saturation)}
-    for d in designs:
-        out[d.name] = simulate_closed_loop(model, d.p, d.controller, ag, dt, cfg.method, cfg.saturation)
+    with numeric_blas_threads():  # the same numbers as the cases of run_jobs
+        out = {"uncontrolled": simulate_closed_loop(model, np.zeros(len(model.devices)), zero_controller(model), ag,
+                                                    dt, cfg.method, cfg.saturation)}
+        for d in designs:
+            out[d.name] = simulate_closed_loop(model, d.p, d.controller, ag, dt, cfg.method, cfg.saturation)
     return out
 
 
