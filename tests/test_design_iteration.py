@@ -2,6 +2,7 @@
 rejected), ``hybrid_gain`` against energies recomputed independently, the note when hybrid gains nothing, and the
 SDP size/memory estimate that refuses an oversized model up front (issue 8)."""
 
+import pickle
 import subprocess
 import sys
 import time
@@ -101,8 +102,18 @@ def test_size_estimate_formula_against_hand_count():
     # X, Y: 2 * 55, Ah 100, Bh 10x8, Ch 5x10, Dh 5x8, Z 5x5 symmetric (docs/method.md section 4)
     assert s.n_vars == 110 + 100 + 80 + 50 + 40 + 15
     assert s.lmi_dims == (2 * 10 + 1 + 9, 2 * 10 + 5)
-    with pytest.raises(ProblemTooLargeError, match=r"estimated solver memory .* exceeds the memory limit"):
-        check_fits(step_a_size(80, 40, 60, 1, 80, 40, True), 4 * 2**30)
+    size = step_a_size(80, 40, 60, 1, 80, 40, True)
+    with pytest.raises(ProblemTooLargeError, match=r"estimated solver memory .* exceeds the memory limit") as info:
+        check_fits(size, 4 * 2**30)
+    err = info.value
+    assert err.option == "memory_limit" and err.limit == 4 * 2**30 and not err.default_limit and err.size == size
+    assert size.memory_bytes > err.limit
+    assert str(err).startswith("memory_limit: ") and "{" not in str(err)
+    assert err.phrase({"memory_limit": "--memory-limit", "reduced_order": "--reduced-order"}).startswith(
+        "--memory-limit: ") and "(--reduced-order: the number of modes kept)" in err.phrase(
+        {"reduced_order": "--reduced-order"})
+    again = pickle.loads(pickle.dumps(err))  # a sweep point's error comes back from a Dask worker
+    assert type(again) is ProblemTooLargeError and str(again) == str(err) and again.size == size
 
 
 @pytest.mark.timeout(120)
@@ -136,4 +147,6 @@ def test_cli_refuses_a_40_floor_model_quickly(tmp_path, mode, limit):
     assert time.perf_counter() - t0 < 30
     assert "24100 scalar variables" in r.stderr and "LMIs of dimension 241 and 200" in r.stderr
     assert "estimated solver memory" in r.stderr and "GiB" in r.stderr and "exceeds the memory limit" in r.stderr
-    assert "reduced-order" in r.stderr
+    # the engine's error in the CLI's terms: its flags, not the option names
+    assert "--memory-limit: " in r.stderr and "(--reduced-order: the number of modes kept)" in r.stderr
+    assert "memory_limit" not in r.stderr and "reduced_order" not in r.stderr

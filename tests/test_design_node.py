@@ -244,4 +244,4 @@ def test_invalid_parameters_exit_2(designs: dict[str, tuple[Path, Design]], tmp_
         assert r.returncode == 2, (field, r.returncode, r.stderr)
         assert field in r.stderr and "Traceback" not in r.stderr, (field, r.stderr)
     assert "allowed" in results["model"].stderr or "built-in" in results["model"].stderr
-    assert "['active', 'passive', 'hybrid']" in results["mode"].stderr
+    assert "one of 'active', 'passive', 'hybrid', got 'bogus'" in results["mode"].stderr

@@ -108,3 +108,17 @@ def test_cli_defaults_match_the_node_table() -> None:
     assert rows["gain_threshold"] == args.gain_threshold
     assert args.memory_limit is None and rows["memory_limit"] == 0.0  # both: the engine's default
     assert args.reduced_order is None and rows["reduced_order"] == 0  # both: full order
+
+
+def test_every_engine_option_has_a_flag_and_a_node_parameter() -> None:
+    """Each front end can name every option an engine error may name: a CLI flag the parser takes, and the
+    node's parameter of the option's own name."""
+    from hybrid_design.cli import OPTION_FLAGS, build_parser
+    from hybrid_design.engine_options import ENGINE_OPTIONS
+    from hybrid_design.parameters import DESIGN_NODE_PARAMETERS
+
+    assert set(OPTION_FLAGS) == set(ENGINE_OPTIONS)
+    flags = {a.dest: a.option_strings for a in build_parser()._actions}
+    for option, flag in OPTION_FLAGS.items():
+        assert flag in flags[option], (option, flag)
+    assert set(ENGINE_OPTIONS) <= {p.name for p in DESIGN_NODE_PARAMETERS}

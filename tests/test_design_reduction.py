@@ -80,3 +80,16 @@ def test_scaling_is_identity_on_the_paper_building_and_not_on_si():
     assert scaling_for(standard_plant(build_plant(lu), np.zeros(10))).identity
     s = scaling_for(standard_plant(build_plant(si), np.zeros(10)))
     assert not s.identity and np.all(s.su == 1024.0)  # forces in units of 1/weight (weight 1e-3 -> 2^10)
+
+
+@pytest.mark.parametrize("r", [0, 6])
+def test_modes_out_of_range_is_an_option_error_with_its_limit(si5, r):
+    """The error says which option and the bound; each front end names the option its way."""
+    from hybrid_design.engine_options import EngineOptionError
+
+    with pytest.raises(EngineOptionError) as info:
+        modal_plant(build_plant(si5), si5, np.zeros(10), r)
+    err = info.value
+    assert (err.option, err.limit) == ("reduced_order", si5.n_floors)
+    assert str(err) == f"reduced_order: must be an integer in [1, 5] (modes kept), got {r}"
+    assert err.phrase({"reduced_order": "--reduced-order R"}).startswith("--reduced-order R: must be")

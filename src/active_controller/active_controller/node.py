@@ -222,11 +222,10 @@ class ActiveControllerNode(Node):
         changes = {p.name: p.value for p in params}
         try:
             with self.lock:
-                reason = self._apply_changes(changes)
+                ok, reason = self._apply_changes(changes)
         except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
-            reason = f"rejected: {exc}"
+            ok, reason = False, f"rejected: {exc}"
             self.core.counts["rejected_K"] += any(k in K_PARAMS for k in changes)
-        ok = not reason.startswith("rejected")
         with contextlib.suppress(Exception):  # logging must never take the node down
             text = f"parameters {sorted(changes)}: {reason}"
             if ok:
@@ -235,7 +234,8 @@ class ActiveControllerNode(Node):
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
-    def _apply_changes(self, changes: dict[str, Any]) -> str:
+    def _apply_changes(self, changes: dict[str, Any]) -> tuple[bool, str]:
+        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``."""
         for name in list(changes):
             spec = find(CONTROLLER_PARAMETERS, name)
             if spec is None:
@@ -243,7 +243,7 @@ class ActiveControllerNode(Node):
             value, reason = check(spec, changes[name])
             if reason:
                 self.core.counts["rejected_K"] += name in K_PARAMS
-                return f"rejected: {reason}"
+                return False, f"rejected: {reason}"
             changes[name] = value
         rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
         stale_setting = float(changes.get("stale_timeout", self._stale_setting))
@@ -254,17 +254,17 @@ class ActiveControllerNode(Node):
             current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
             unknown = [k for k in changes if k.startswith("p.") and k[2:] not in current]
             if unknown:
-                return f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
+                return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
                 plant = PlantContext(self.model, self.model.p_from_dict(current))
             except (ModelError, ValueError) as exc:
-                return f"rejected: {exc}"
+                return False, f"rejected: {exc}"
         if "sample_rate" in changes:
             disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
             if disagree is not None:
                 self.core.counts["rejected_K"] += 1
-                return f"rejected: {disagree}"
+                return False, f"rejected: {disagree}"
         if any(k in K_PARAMS for k in changes) or plant is not None:
             rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
@@ -272,10 +272,10 @@ class ActiveControllerNode(Node):
                 K = controller_from_flat(self._flat(changes), self._shapes(changes))
             except ValueError as exc:
                 self.core.counts["rejected_K"] += 1
-                return f"rejected: {exc}"
+                return False, f"rejected: {exc}"
             v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"), plant=plant)
             if not v.ok:
-                return f"rejected: {v.reason}"
+                return False, f"rejected: {v.reason}"
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
@@ -284,7 +284,7 @@ class ActiveControllerNode(Node):
             try:
                 limits = self._limits(plaus, self.core.plant.p)
             except ValueError as exc:
-                return f"rejected: {exc}"
+                return False, f"rejected: {exc}"
             self.core.set_limits(limits)
             self._plausibility = plaus
             cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
@@ -311,7 +311,7 @@ class ActiveControllerNode(Node):
             self._make_stale_timer()
             notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
         self._stale_setting = stale_setting
-        return "; ".join(notes) or "accepted"
+        return True, "; ".join(notes) or "accepted"
 
     # --- timers ---------------------------------------------------------------------------
 

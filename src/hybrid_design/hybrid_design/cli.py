@@ -20,10 +20,14 @@ from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive, sweep_gamma1
+from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, REDUCED_ORDER, EngineOptionError
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
 from .sizing import parse_memory
 from .synthesis import SynthesisError
+
+#: The flag that sets each engine option (:mod:`hybrid_design.engine_options`); errors name the flags.
+OPTION_FLAGS = {MEMORY_LIMIT: "--memory-limit", REDUCED_ORDER: "--reduced-order", GAIN_THRESHOLD: "--gain-threshold"}
 
 
 def _parse_p(items: list[str] | None) -> dict[str, float]:
@@ -58,13 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=None, help="sweep: worker processes (default: all cores)")
     ap.add_argument("--scheduler", default="local",
                     help="sweep: 'local' (Dask LocalCluster), 'serial', or a Dask scheduler address")
-    ap.add_argument("--memory-limit", default=None, metavar="SIZE",
+    ap.add_argument(OPTION_FLAGS[MEMORY_LIMIT], default=None, metavar="SIZE",
                     help="largest memory one SDP may need, e.g. 8G or 500M (default: 50%% of available memory); a "
                          "larger problem is refused up front with its estimate (exit 2)")
-    ap.add_argument("--gain-threshold", type=float, default=0.01,
+    ap.add_argument(OPTION_FLAGS[GAIN_THRESHOLD], type=float, default=0.01,
                     help="hybrid: relative gain over the active design at the start p below which the summary says "
                          "hybrid gains nothing and the iteration stops as soon as it can tell (0: never stop early)")
-    ap.add_argument("--reduced-order", type=int, default=None, metavar="R",
+    ap.add_argument(OPTION_FLAGS[REDUCED_ORDER], type=int, default=None, metavar="R",
                     help="active/hybrid: synthesise on the lowest R modes; every design is checked and its bound "
                          "certified on the full model (for tall buildings)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -120,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     log = _log(args.quiet)
     memory_limit = None if args.memory_limit is None else parse_memory(args.memory_limit)
     if not np.isfinite(args.gain_threshold) or not 0 <= args.gain_threshold < 1:
-        raise ModelError(f"--gain-threshold: must be in [0, 1), got {args.gain_threshold}")
+        raise EngineOptionError(GAIN_THRESHOLD, f"must be in [0, 1), got {args.gain_threshold}")
     if args.mode == "sweep":
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
@@ -181,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
     except InfeasibleGammaError as exc:
         print(f"hybrid-design: {exc}", file=sys.stderr)
         return ExitCode.INFEASIBLE
+    except EngineOptionError as exc:
+        print(f"hybrid-design: invalid input: {exc.phrase(OPTION_FLAGS)}", file=sys.stderr)
+        return ExitCode.INVALID_INPUT
     except (ModelError, ValueError) as exc:
         print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
         return ExitCode.INVALID_INPUT

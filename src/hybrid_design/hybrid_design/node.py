@@ -57,7 +57,7 @@ import rclpy
 from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
-from hybrid_common.params import declare_table, find
+from hybrid_common.params import declare_table
 from hybrid_common.ros_runtime import clean_stale_shm, refuse_undeclared_parameters
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
@@ -72,7 +72,8 @@ from std_srvs.srv import Trigger
 from hybrid_common import contract
 
 from .engine import DesignError, InfeasibleGammaError, design_active, design_hybrid, design_passive
-from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # noqa: F401 - NODE_MODES re-exported
+from .engine_options import EngineOptionError
+from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS
 from .report import ros_params, summary_dict, write_ros_params
 from .synthesis import SynthesisError
 
@@ -208,13 +209,7 @@ class HybridDesignNode(Node):
 
     def _declare_start_parameters(self) -> dict[str, Any]:
         """Declare :data:`DESIGN_NODE_PARAMETERS` (validated: fails before any long computation)."""
-        try:
-            values = declare_table(_DeclaringView(self), DESIGN_NODE_PARAMETERS)
-        except StartupError as exc:
-            spec = find(DESIGN_NODE_PARAMETERS, str(exc).split(":", 1)[0])
-            if spec is not None and spec.choices:
-                raise StartupError(f"{exc} (allowed: {list(spec.choices)})") from None
-            raise
+        values = declare_table(_DeclaringView(self), DESIGN_NODE_PARAMETERS)
         for pname in ("push_to_sim", "push_to_controller"):
             if str(values[pname]).strip():
                 self._target_service(pname, str(values[pname]).strip())
@@ -267,8 +262,10 @@ class HybridDesignNode(Node):
             else:
                 result = design_hybrid(model, gamma1, progress=self._progress, memory_limit=memory_limit,
                                        log=self._log, gain_threshold=gain_threshold, reduced_order=reduced_order)
-        except ModelError as exc:  # refused up front (too large for memory_limit, reduced_order not applicable)
-            raise StartupError(_parameter_terms(str(exc))) from None
+        except EngineOptionError as exc:  # refused up front (too large for memory_limit, reduced_order not applicable)
+            raise StartupError(exc.phrase()) from None  # by the engine's names: those of this node's parameters
+        except ModelError as exc:
+            raise StartupError(str(exc)) from None
         summary = summary_dict(result)
         save_design(path, summary, model, result.history)
         write_ros_params(path.with_name(path.stem + ".params.yaml"), summary, path)
@@ -432,14 +429,6 @@ def push_status(design_id: str, targets: list[PushTarget], skipped: dict[str, st
         out[STATUS_KEY[t.what]] = {"node": t.node_name, "state": t.state or UNAVAILABLE, "reason": t.reason}
     complete = all(v["state"] in (ACCEPTED, REJECTED) for v in out.values() if v["state"] != SKIPPED)
     return {"design_id": design_id, "complete": complete, "targets": {k: out[k] for k in ("p", "K") if k in out}}
-
-
-def _parameter_terms(message: str) -> str:
-    """An engine message in this node's terms: the CLI options named by the parameters that set them."""
-    for flag, name in (("--memory-limit", "memory_limit"), ("--reduced-order R", "reduced_order"),
-                       ("--reduced-order", "reduced_order"), ("--gain-threshold", "gain_threshold")):
-        message = message.replace(flag, name)
-    return message
 
 
 def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeout: float) -> bool:

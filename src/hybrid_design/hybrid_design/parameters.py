@@ -15,6 +15,8 @@ from hybrid_common.params import Param
 
 from hybrid_common import contract
 
+from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, REDUCED_ORDER  # the engine options' rows carry their names
+
 #: Modes the node can compute a design in at start-up.
 NODE_MODES = ("active", "passive", "hybrid")
 
@@ -27,15 +29,15 @@ DESIGN_NODE_PARAMETERS: tuple[Param, ...] = (
           "with design_file). After start: the design's gamma1.", low=1e-9, high=1e12),
     Param("mode", "hybrid", "Design to compute (ignored with design_file). After start: the design's mode.",
           choices=NODE_MODES),
-    Param("memory_limit", 0.0, "Largest memory one SDP of the computation may need (as 'hybrid-design "
+    Param(MEMORY_LIMIT, 0.0, "Largest memory one SDP of the computation may need (as 'hybrid-design "
           "--memory-limit' given in bytes, e.g. 8589934592 = 8 GiB); a larger problem is refused at start with its "
           "estimate (exit 2; docs/method.md section 12). Ignored with design_file.", "B", low=1.0,
           zero_means="the default: 50 % of the memory available at start"),
-    Param("reduced_order", 0, "Active/hybrid: synthesise the controller on the lowest R modes (as 'hybrid-design "
+    Param(REDUCED_ORDER, 0, "Active/hybrid: synthesise the controller on the lowest R modes (as 'hybrid-design "
           "--reduced-order R'; at most the model's number of floors); every design is verified and its bound "
           "certified on the full model (docs/method.md section 11). Ignored with design_file.", low=1,
           zero_means="full order"),
-    Param("gain_threshold", 0.01, "Hybrid: relative gain over the active design at the start p below which the "
+    Param(GAIN_THRESHOLD, 0.01, "Hybrid: relative gain over the active design at the start p below which the "
           "design notes that hybrid gains nothing and the iteration stops as soon as it can tell (as "
           "'hybrid-design --gain-threshold'; 0 = never stop early). Ignored with design_file.",
           low=0.0, high=0.999),

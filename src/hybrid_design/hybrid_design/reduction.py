@@ -28,9 +28,10 @@ import time
 import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
-from hybrid_common.model import BuildingModel, ModelError
+from hybrid_common.model import BuildingModel
 from hybrid_common.plant import ClosedLoop, DescriptorPlant, closed_loop, standard_plant, structural_matrices
 
+from .engine_options import REDUCED_ORDER, EngineOptionError
 from .norms import hinf_norm, is_stable
 from .sizing import analysis_size
 from .synthesis import STRICT_MARGIN, StepAResult, SynthesisError, solve_step_a, solver_options
@@ -40,10 +41,10 @@ def modal_plant(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, r: 
     """The descriptor plant projected on the lowest ``r`` modes of the building at ``p`` (module docstring)."""
     N = model.n_floors
     if any(d.kind == "mass" for d in model.devices):
-        raise ModelError("--reduced-order: models with mass devices are not supported (the ground input would "
-                         "depend on p); use the full-order synthesis")
+        raise EngineOptionError(REDUCED_ORDER, "models with mass devices are not supported (the ground input "
+                                "would depend on p)", hint="use the full-order synthesis")
     if not 1 <= r <= N:
-        raise ModelError(f"--reduced-order: must be an integer in [1, {N}] (modes kept), got {r}")
+        raise EngineOptionError(REDUCED_ORDER, f"must be an integer in [1, {N}] (modes kept), got {r}", N)
     M, _, K = structural_matrices(model, p)
     _, Phi = sla.eigh(K, M)
     Phi = Phi[:, :r]

@@ -35,7 +35,7 @@ import os
 import re
 from dataclasses import dataclass
 
-from hybrid_common.model import ModelError
+from .engine_options import MEMORY_LIMIT, EngineOptionError
 
 MEMORY_FIXED_BYTES = 16 * 2**20
 MEMORY_PER_KKT_ENTRY = 1.75 * 8.0
@@ -45,12 +45,24 @@ TYPICAL_IPM_ITERATIONS = 25
 DEFAULT_MEMORY_FRACTION = 0.5  # default limit: this fraction of MemAvailable
 
 
-class ProblemTooLargeError(ModelError):
-    """An SDP would not fit in the memory limit; the message gives the estimate and what to do."""
+#: What to do about a problem too large for the memory limit (options named as in :mod:`.engine_options`).
+TOO_LARGE_HINT = ("use a model with fewer states (fewer floors, or fewer sensors/outputs), or the reduced-order "
+                  "synthesis ({reduced_order}: the number of modes kept), or raise {memory_limit} if the machine "
+                  "really has the memory")
 
-    def __init__(self, message: str, size: SdpSize) -> None:
-        super().__init__(message)
-        self.size = size
+
+class ProblemTooLargeError(EngineOptionError):
+    """An SDP would not fit in the memory limit: ``size`` (the estimate), ``limit`` (bytes), ``default_limit``
+    (True: the limit is the default, 50 % of the memory available) and ``hint`` (what to do)."""
+
+    def __init__(self, size: SdpSize, limit: float, default_limit: bool, hint: str = TOO_LARGE_HINT) -> None:
+        self.size, self.default_limit = size, default_limit
+        default = " (the default: 50 % of the memory available)" if default_limit else ""
+        super().__init__(MEMORY_LIMIT, f"{size.describe()} exceeds the memory limit {format_bytes(limit)}{default}: "
+                         "refused before building it", limit, hint)
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.size, self.limit, self.default_limit, self.hint)
 
 
 @dataclass(frozen=True)
@@ -153,10 +165,10 @@ def parse_memory(text: str | float | int) -> float:
     else:
         m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", str(text))
         if not m or m.group(2).upper() not in _UNITS:
-            raise ModelError(f"--memory-limit: expected a size like 8G, 500M or a number of bytes, got {text!r}")
+            raise EngineOptionError(MEMORY_LIMIT, f"expected a size like 8G, 500M or a number of bytes, got {text!r}")
         value = float(m.group(1)) * _UNITS[m.group(2).upper()]
     if not value > 0:
-        raise ModelError(f"--memory-limit: must be > 0, got {text!r}")
+        raise EngineOptionError(MEMORY_LIMIT, f"must be > 0, got {text!r}")
     return value
 
 
@@ -175,16 +187,10 @@ def format_seconds(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def check_fits(size: SdpSize, memory_limit: float | None, advice: str = "") -> SdpSize:
+def check_fits(size: SdpSize, memory_limit: float | None) -> SdpSize:
     """Raise :class:`ProblemTooLargeError` when ``size`` needs more than ``memory_limit`` bytes (``None``: the
     default limit)."""
     limit = default_memory_limit() if memory_limit is None else float(memory_limit)
     if size.memory_bytes > limit:
-        what = advice or ("use a model with fewer states (fewer floors, or fewer sensors/outputs), or the "
-                          "reduced-order synthesis (--reduced-order R: R modes), or raise --memory-limit if the "
-                          "machine really has the memory")
-        raise ProblemTooLargeError(
-            f"{size.describe()} exceeds the memory limit {format_bytes(limit)}"
-            f"{' (50 % of available memory; --memory-limit)' if memory_limit is None else ' (--memory-limit)'}: "
-            f"refused before building it; {what}", size)
+        raise ProblemTooLargeError(size, limit, memory_limit is None)
     return size
