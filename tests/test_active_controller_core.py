@@ -328,12 +328,12 @@ def test_stale_then_resume_resets_state(running_core: ControlCore) -> None:
     y = np.full(8, 0.02)
     r = c.on_sample(names, y, 0.5, 0.5)
     assert r.ok and c.state == RUNNING
-    assert any("reset" in e for e in r.events)
+    assert any("reset" in e for e in r.events) and c.counts["state_reset"] == 1  # counted, as the status shows
     np.testing.assert_allclose(r.u, c.controller.system.Dd @ y, rtol=1e-12)  # fresh (zero) state
     # A gap noticed only by the next sample (timer did not run) also resets.
     c.on_sample(names, y, 0.51, 0.51)
     r = c.on_sample(names, y, 0.9, 0.9)
-    assert any("reset" in e for e in r.events) and c.counts["stale"] == 2
+    assert any("reset" in e for e in r.events) and c.counts["stale"] == 2 and c.counts["state_reset"] == 2
 
 
 def test_first_sample_leaves_safe_hold_and_repeated_stamp(plant: PlantContext, K10: Controller) -> None:

@@ -153,11 +153,12 @@ def test_cli_sweep_trade_off_curve(tmp_path):
 @pytest.mark.timeout(300)
 def test_cli_unreachable_gamma1_reports_smallest_value():
     # the acceleration feed-through F2 B1 (ones on 5 floors) alone has gain sqrt(5) ~ 2.236
-    r = _cli("--gamma1", "2.0", "--mode", "active", "--quiet")
+    r = _cli("--gamma1", "2.0", "--mode", "active", "--quiet", "--json")
     assert r.returncode == 3
-    assert "smallest reachable value is" in r.stderr
-    gmin = float(r.stderr.split("smallest reachable value is")[1].split()[0])
-    assert gmin >= np.sqrt(5) - 1e-3
+    err = json.loads(r.stdout)
+    assert err["error"] == "infeasible" and "smallest reachable value is" in err["message"]
+    assert err["message"] in r.stderr
+    assert err["gamma1_min"] >= np.sqrt(5) - 1e-3 and f"{err['gamma1_min']:.6g}" in err["message"]
 
 
 @pytest.mark.timeout(300)

@@ -2,6 +2,7 @@
 rejected), ``hybrid_gain`` against energies recomputed independently, the note when hybrid gains nothing, and the
 SDP size/memory estimate that refuses an oversized model up front (issue 8)."""
 
+import json
 import pickle
 import subprocess
 import sys
@@ -15,7 +16,13 @@ from hybrid_common.model import load_model, model_from_dict
 from hybrid_common.plant import standard_plant
 from hybrid_design.buildings import si_building
 from hybrid_design.engine import design_active, design_hybrid
-from hybrid_design.sizing import ProblemTooLargeError, check_fits, step_a_size, step_a_size_of
+from hybrid_design.sizing import (
+    ProblemTooLargeError,
+    available_memory_bytes,
+    check_fits,
+    step_a_size,
+    step_a_size_of,
+)
 from hybrid_design.synthesis import solve_step_a
 from independent import shear_building_loop
 
@@ -140,7 +147,7 @@ def test_cli_refuses_a_40_floor_model_quickly(tmp_path, mode, limit):
     f = tmp_path / "b40.yaml"
     f.write_text(yaml.safe_dump(si_building(40)))
     t0 = time.perf_counter()
-    args = ["--model", str(f), "--mode", mode, "--gamma1", "100", "--quiet"]
+    args = ["--model", str(f), "--mode", mode, "--gamma1", "100", "--quiet", "--json"]
     r = subprocess.run([sys.executable, "-m", "hybrid_design.cli", *args,
                         *(["--memory-limit", limit] if limit else [])], capture_output=True, text=True, timeout=100)
     assert r.returncode == 2, r.stderr
@@ -150,3 +157,6 @@ def test_cli_refuses_a_40_floor_model_quickly(tmp_path, mode, limit):
     # the engine's error in the CLI's terms: its flags, not the option names
     assert "--memory-limit: " in r.stderr and "(--reduced-order: the number of modes kept)" in r.stderr
     assert "memory_limit" not in r.stderr and "reduced_order" not in r.stderr
+    err = json.loads(r.stdout)  # the same as data
+    assert (err["error"], err["option"]) == ("invalid_input", "--memory-limit") and err["message"] in r.stderr
+    assert err["limit"] == (4 * 2**30 if limit else pytest.approx(0.5 * available_memory_bytes(), rel=0.2))

@@ -141,5 +141,7 @@ def test_sim_killed_and_restarted_controller_resumes(processes, observer, lab_ac
     assert observer.spin_until(lambda: answered_nonzero(t_restart) >= 100, 40.0), sim2.output() + ctrl.output()
     assert observer.spin_until(lambda: _state(status) == "running", 5.0)
     assert ctrl.alive() and sim2.alive()
-    assert "controller state reset" in ctrl.output() or "resumed" in ctrl.output()
+    # the resumption reset the controller state: counted on the status topic
+    resets = {kv.key: kv.value for kv in status[-1].status[0].values}["count.state_reset"]
+    assert int(resets) >= 1, ctrl.output()
     assert sim2.stop(signal.SIGINT) == 0

@@ -29,6 +29,14 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _children(pid: int) -> list[int]:
+    """Direct child processes of ``pid`` (Linux ``/proc/<pid>/task/<tid>/children``)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
 def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
     text, end = "", time.monotonic() + timeout
     while time.monotonic() < end:
@@ -54,7 +62,7 @@ def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, l
     try:
         text, m = _wait_for_line(proc, r"running \d+ samples", 60.0)
         assert m, text
-        pids = [int(p) for p in re.findall(r"\(pid (\d+)\)", text)]
+        pids = _children(proc.pid)  # the launcher's child processes, from the kernel (not from its log)
         assert len(pids) >= 2, text
         time.sleep(1.0)
         proc.send_signal(sig)

@@ -3,6 +3,7 @@ invalid K is rejected with a reason and the old controller stays in force."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -31,6 +32,7 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
     ctrl = processes("active-controller", {"design_file": str(lab_active_design_b), "sample_rate": 50.0})
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ids = observer.subscribe("/hybrid_design/design_id", String, qos=latched)
+    push_status = observer.subscribe("/hybrid_design/push_status", String, qos=latched)
     p_names = [f"p.{n}" for n in hyb.model.device_names]
 
     def sim_p() -> np.ndarray:
@@ -56,8 +58,15 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
                    and np.allclose(vals[k], want[k].ravel(), rtol=1e-12) for k in MATS)
 
     assert observer.spin_until(k_arrived, 30.0), dnode.output() + ctrl.output()
-    # the design node logs the outcome once the answer reached it, possibly just after K is visible in the controller
-    assert observer.spin_until(lambda: "accepted" in dnode.output(), 10.0), dnode.output()
+    # the design node publishes the outcome once both answers reached it, possibly just after K is visible
+
+    def both_accepted() -> bool:
+        pushes = [json.loads(m.data) for m in push_status]
+        return any(s["design_id"] == hyb.design_id and s["complete"]
+                   and {k: t["state"] for k, t in s["targets"].items()} == {"p": "accepted", "K": "accepted"}
+                   for s in pushes)
+
+    assert observer.spin_until(both_accepted, 10.0), [m.data for m in push_status] + [dnode.output()]
     assert sim.alive() and ctrl.alive() and dnode.alive()
 
 

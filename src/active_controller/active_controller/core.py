@@ -332,9 +332,8 @@ class ControlCore:
             self.counts["stale"] += 1
         if fresh:
             gap = now - self.last_valid_now
-            self.controller.reset()
-            events.append(f"sensors resumed after {gap:.3f} s without valid samples: controller state reset to "
-                          "zero (it was not advanced during the gap and would not match the structure)")
+            self._reset_state(f"sensors resumed after {gap:.3f} s without valid samples (the state was not advanced "
+                              "during the gap and would not match the structure)", events)
             self._period_ema, self._n_periods = None, 0
         elif self.faults_in_row >= self.fault_reset_samples:
             self._reset_state(f"{self.faults_in_row} consecutive faulty samples (last: {self.last_reason})", events)

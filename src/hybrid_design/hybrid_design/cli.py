@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--p", nargs="*", metavar="NAME=VALUE",
                     help="fixed p (active mode) or start p (hybrid); missing devices are 0")
     ap.add_argument("--out", type=Path, help="design file (YAML) to write; plots and a ROS params file go beside it")
-    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout")
+    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout (on failure: "
+                    "{\"error\": kind, \"message\": text, ...} with the error's fields)")
     ap.add_argument("--solver", default="CLARABEL", help="cvxpy SDP solver (CLARABEL, SCS)")
     ap.add_argument("--max-iter", type=int, default=200, help="hybrid: iteration limit")
     ap.add_argument("--no-accelerate", action="store_true", help="hybrid: the plain iteration of the paper")
@@ -178,22 +179,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fail(args: argparse.Namespace, code: ExitCode, message: str, **fields: Any) -> int:  # noqa: ANN401
+    """Say why on stderr (and, with ``--json``, as ``{"error", "message", **fields}`` on stdout); the exit code."""
+    print(f"hybrid-design: {message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"error": code.name.lower(), "message": message, **fields}))
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return run(args)
     except InfeasibleGammaError as exc:
-        print(f"hybrid-design: {exc}", file=sys.stderr)
-        return ExitCode.INFEASIBLE
+        return _fail(args, ExitCode.INFEASIBLE, str(exc), gamma1_min=exc.gamma1_min)
     except EngineOptionError as exc:
-        print(f"hybrid-design: invalid input: {exc.phrase(OPTION_FLAGS)}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
+        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc.phrase(OPTION_FLAGS)}",
+                     option=OPTION_FLAGS[exc.option], limit=exc.limit)
     except (ModelError, ValueError) as exc:
-        print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
+        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc}")
     except (SynthesisError, RedesignError, DesignError) as exc:
-        print(f"hybrid-design: {exc}", file=sys.stderr)
-        return ExitCode.SOLVER_OR_INCOMPLETE
+        return _fail(args, ExitCode.SOLVER_OR_INCOMPLETE, str(exc))
 
 
 if __name__ == "__main__":
