@@ -231,7 +231,9 @@ def test_future_stamp_is_a_fault_and_not_the_reference(lab: tuple[PlantContext, 
 
 
 def test_latency_accounting_percentiles_and_decimation(tmp_path: Path) -> None:
-    from active_controller.accounting import Accounting, decimation, write_json_atomically
+    from active_controller.accounting import Accounting
+    from hybrid_common.atomic_files import write_json_atomically
+    from hybrid_common.contract import monitor_every
 
     rng = np.random.default_rng(3)
     lat = rng.lognormal(np.log(300e-6), 0.5, 20000)
@@ -242,7 +244,8 @@ def test_latency_accounting_percentiles_and_decimation(tmp_path: Path) -> None:
     assert abs(p["p50"] - np.percentile(lat * 1e6, 50)) < 1.5 and abs(p["p99"] - np.percentile(lat * 1e6, 99)) < 1.5
     assert p["max"] == pytest.approx(lat.max() * 1e6)
     assert acct.recent_us()["max"] == pytest.approx(lat[-5000:].max() * 1e6)
-    assert decimation(0.0, 500.0) == 1 and decimation(50.0, 500.0) == 10 and decimation(1e4, 500.0) == 1
+    assert monitor_every(0.0, 500.0) == 1 and monitor_every(50.0, 500.0) == 10 and monitor_every(1e4, 500.0) == 1
+    assert monitor_every(50.0, 1.0 / (1.0 / 500.0)) == 10  # the sim passes 1 / dt
     write_json_atomically(tmp_path / "s.json", {"a": 1})
     assert (tmp_path / "s.json").read_text().startswith("{") and list(tmp_path.iterdir()) == [tmp_path / "s.json"]
 

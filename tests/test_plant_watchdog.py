@@ -7,10 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.contract import PLANT_RECORD_FIELDS, REALTIME_KEYS
 from hybrid_common.model import load_model
 from structure_sim.plant_loop import PlantLoop
-from structure_sim.plant_record import PlantRecord, realtime_summary, write_json_atomic
+from structure_sim.plant_record import PlantRecord, realtime_summary
 from structure_sim.watchdog import CommandWatchdog
 
 MODEL = load_model("lab-5story-si")
@@ -124,6 +125,6 @@ def test_record_save_and_summary_file(tmp_path):
     assert set(data.files) == set(PLANT_RECORD_FIELDS)
     np.testing.assert_array_equal(data["command_index"], [-1, 0, 1])
     np.testing.assert_allclose(data["q"][:, 1], [0, -1, -2])
-    write_json_atomic(tmp_path / "s.json", {"a": 1})
+    write_json_atomically(tmp_path / "s.json", {"a": 1}, sort_keys=True)
     assert json.loads((tmp_path / "s.json").read_text()) == {"a": 1}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz", "s.json"]  # no temp files left

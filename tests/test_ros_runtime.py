@@ -1,4 +1,4 @@
-"""hybrid_common.ros_runtime: Fast DDS zombie shared-memory clean-up at start-up."""
+"""hybrid_common.ros_runtime: Fast DDS zombie shared-memory clean-up at start-up; run_node's exit codes and loop."""
 
 from __future__ import annotations
 
@@ -33,3 +33,27 @@ def test_zombie_segment_removed_live_segment_kept():
         os.close(fd)
         for f in (live, Path(f"{live}_el"), zombie, Path(f"{zombie}_el")):
             f.unlink(missing_ok=True)
+
+
+def test_run_node_maps_errors_to_codes_and_calls_between_spins(ros_domain: int, monkeypatch, capsys) -> None:
+    """The exit code of a start-up error comes from its type (first match of ``error_codes``); ``between_spins``
+    runs outside the callbacks with the one executor, until ``done``."""
+    from hybrid_common.ros_runtime import run_node
+    from rclpy.node import Node
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain))
+
+    class Infeasible(RuntimeError):
+        pass
+
+    def failing() -> Node:
+        raise Infeasible("gamma1 cannot be met")
+
+    codes = (((Infeasible,), 3), ((RuntimeError,), 4))
+    assert run_node(failing, "probe", [], error_codes=codes) == 3
+    assert "probe: gamma1 cannot be met" in capsys.readouterr().err
+    assert run_node(failing, "probe", [], error_codes=codes[1:]) == 4
+    executors: list[object] = []
+    code = run_node(lambda: Node("run_node_probe"), "probe", [], done=lambda _: len(executors) >= 3,
+                    between_spins=lambda node, executor: executors.append(executor))
+    assert code == 0 and len(executors) == 3 and len({id(e) for e in executors}) == 1

@@ -1,19 +1,15 @@
-"""The controller's own accounting (ROS-free): latency histogram, CPU share, monitoring decimation, summary file.
+"""The controller's own accounting (ROS-free): latency histogram, CPU share, summary keys.
 
 Latency is the time from the sensor callback's entry to the command's publication (s in, us out).  It goes
 into a fixed histogram of 1 us bins (the run's percentiles, no allocation per sample) and a ring of the last
-``RING`` samples (the status topic's recent figures).  The summary file is JSON written atomically (temp file
-+ rename) with the keys :data:`SUMMARY_KEYS`.
+``RING`` samples (the status topic's recent figures).  The summary file has the keys :data:`SUMMARY_KEYS`
+(written by :func:`hybrid_common.atomic_files.write_json_atomically`).
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -25,13 +21,6 @@ SUMMARY_KEYS = ("node", "design_id", "samples", "commands", "valid", "latency_us
 HIST_US = 100_000
 #: Samples kept for the recent figures of the status topic.
 RING = 5000
-
-
-def decimation(monitor_rate: float, sample_rate: float) -> int:
-    """Publish monitoring every n-th sample: ``n = round(sample_rate / monitor_rate)`` (>= 1; 0 Hz = every)."""
-    if monitor_rate <= 0:
-        return 1
-    return max(1, int(round(float(sample_rate) / float(monitor_rate))))
 
 
 class Accounting:
@@ -84,14 +73,3 @@ class Accounting:
             return math.nan, 0.0
         wall = time.monotonic() - self._wall0
         return (100.0 * (time.process_time() - self._cpu0) / wall if wall > 0 else math.nan), wall
-
-
-def write_json_atomically(path: str | Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file in the same directory and a rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=1, allow_nan=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
@@ -53,7 +54,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from active_controller.accounting import Accounting, decimation, write_json_atomically
+from active_controller.accounting import Accounting
 from active_controller.core import (
     FAULT_REASONS,
     MALFORMED_REASONS,
@@ -146,7 +147,7 @@ class ActiveControllerNode(Node):
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.summary_file = values["summary_file"]
         self.monitor_rate = float(values["monitor_rate"])
-        self._monitor_every = decimation(self.monitor_rate, rate)
+        self._monitor_every = contract.monitor_every(self.monitor_rate, rate)
         self._monitor_count = 0
         # preallocated messages: the hot path fills their stamp and effort buffers (no per-sample allocation)
         self._msg_cmd, self._cmd_effort = _message(self.actuators.names)
@@ -295,7 +296,7 @@ class ActiveControllerNode(Node):
             notes.append(f"anti_windup {changes['anti_windup']}")
         if "monitor_rate" in changes or "sample_rate" in changes:
             self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
-            self._monitor_every = decimation(self.monitor_rate, rate_new)
+            self._monitor_every = contract.monitor_every(self.monitor_rate, rate_new)
             notes.append(f"monitoring every {self._monitor_every} sample(s)")
         if "future_stamp_periods" in changes:
             self.core.future_stamp_periods = float(changes["future_stamp_periods"])

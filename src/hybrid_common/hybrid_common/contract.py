@@ -53,6 +53,20 @@ STATUS_RATE_HZ = 1.0
 MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5}
 
 
+def monitor_every(monitor_rate_hz: float, sample_rate_hz: float) -> int:
+    """The decimation ``m`` of the monitoring topics: every m-th sample, ``m = round(sample_rate / monitor_rate)``
+    (>= 1; a ``monitor_rate`` of 0 Hz or less: every sample)."""
+    if monitor_rate_hz <= 0:
+        return 1
+    return max(1, round(float(sample_rate_hz) / float(monitor_rate_hz)))
+
+
+def stamp_parts(t: float) -> tuple[int, int]:
+    """A header stamp ``(sec, nanosec)`` for ``t`` seconds, rounded to the nearest nanosecond."""
+    ns = round(t * 1e9)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
 def monitor_due(k: int, every: int, topic: str) -> bool:
     """Whether monitoring topic ``topic`` is published at sample ``k`` when decimated to every ``every``-th sample
     (:data:`MONITOR_PHASE`)."""

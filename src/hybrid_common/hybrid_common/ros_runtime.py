@@ -13,7 +13,7 @@ import io
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -58,10 +58,13 @@ def make_executor(events: bool = False) -> Executor:
 
 
 def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = None,
-                        timeout_sec: float = 0.1) -> None:
-    """``spin_once`` until rclpy shuts down (SIGINT/SIGTERM) or ``done()`` is true; never raises for a signal."""
+                        timeout_sec: float = 0.1, between_spins: Callable[[], None] | None = None) -> None:
+    """``spin_once`` until rclpy shuts down (SIGINT/SIGTERM) or ``done()`` is true, calling ``between_spins()``
+    before each (outside every callback, so it may spin the executor itself); never raises for a signal."""
     try:
         while rclpy.ok() and not (done is not None and done()):
+            if between_spins is not None:
+                between_spins()
             executor.spin_once(timeout_sec=timeout_sec)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -72,9 +75,11 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
+             error_codes: Sequence[tuple[tuple[type[BaseException], ...], int]] = (),
              done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
              on_close: Callable[[Node], None] | None = None,
-             events_executor: bool | Callable[[Node], bool] = False) -> int:
+             events_executor: bool | Callable[[Node], bool] = False,
+             between_spins: Callable[[Node, Executor], None] | None = None) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
@@ -85,23 +90,34 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
 
     ``events_executor`` (or a function of the node deciding it): spin on rclpy's EventsExecutor instead (about
     a quarter of the CPU per received message, ``benchmarks/bench_cdr.py``), driven by the same ``spin_once``
-    loop so SIGINT/SIGTERM still end it.
+    loop so SIGINT/SIGTERM still end it.  ``error_codes`` and ``between_spins``: as :func:`run_nodes`.
     """
     events = (lambda nodes: events_executor(nodes[0])) if callable(events_executor) else events_executor
     return run_nodes(lambda: [make_node()], name, args, startup_errors=startup_errors, startup_code=startup_code,
+                     error_codes=error_codes,
                      done=(lambda nodes: done(nodes[0])) if done is not None else None, linger_s=linger_s,
                      on_close=(lambda nodes: on_close(nodes[0])) if on_close is not None else None,
-                     events_executor=events)
+                     events_executor=events,
+                     between_spins=(lambda nodes, ex: between_spins(nodes[0], ex)) if between_spins else None)
 
 
 def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] | None = None, *,
               startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
+              error_codes: Sequence[tuple[tuple[type[BaseException], ...], int]] = (),
               done: Callable[[list[Node]], bool] | None = None, linger_s: float = 0.0,
               on_close: Callable[[list[Node]], None] | None = None,
-              events_executor: bool | Callable[[list[Node]], bool] = False) -> int:
+              events_executor: bool | Callable[[list[Node]], bool] = False,
+              between_spins: Callable[[list[Node], Executor], None] | None = None) -> int:
     """:func:`run_node` for several nodes in one process (a composition, ``hybrid_testbed.control_host``): all on
     one executor; ``make_nodes`` must destroy the nodes it made before raising; ``done``/``on_close`` get the list
-    (``on_close`` runs before every ``destroy_node``)."""
+    (``on_close`` runs before every ``destroy_node``).
+
+    ``error_codes``: ``((exception types, exit code), ...)``, looked up first to last before ``startup_errors``
+    (each printed as ``name: message``); ``between_spins(nodes, executor)`` runs before every ``spin_once``,
+    outside any callback (the design node's pushes spin the executor until their answers arrive).  An exception
+    raised after a signal shut the context down (e.g. inside a long start-up computation) is the signal's: exit 0.
+    """
+    coded = tuple(t for types, _ in error_codes for t in types)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)
@@ -113,15 +129,19 @@ def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] |
         for node in nodes:
             executor.add_node(node)
         finished = (lambda: done(nodes)) if done is not None else None
-        spin_until_shutdown(executor, finished)
+        each = (lambda: between_spins(nodes, executor)) if between_spins is not None else None
+        spin_until_shutdown(executor, finished, between_spins=each)
         if linger_s > 0 and finished is not None and finished():
             end = time.monotonic() + linger_s
             spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (StartupError, *startup_errors) as exc:
+    except (*coded, StartupError, *startup_errors) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
-        code = startup_code
+        code = next((c for types, c in error_codes if isinstance(exc, types)), startup_code)
+    except Exception:
+        if rclpy.ok():
+            raise
     finally:
         if nodes:
             try:

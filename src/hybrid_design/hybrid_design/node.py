@@ -34,7 +34,8 @@ published); ``hybrid_design/design_id`` (``contract.DESIGN_ID``, ``std_msgs/Stri
 "state": "accepted" | "rejected" | "unavailable" | "skipped", "reason": str}`` (:func:`push_status`).
 
 Service calls never block a callback: pushes run from ``main`` with ``call_async`` and
-``spin_once``/``spin_until_future_complete`` on the one ``SingleThreadedExecutor``.
+``spin_once``/``spin_until_future_complete`` on the node's one executor, between its spins
+(:func:`hybrid_common.ros_runtime.run_node`'s ``between_spins``).
 
 Exit codes (as ``hybrid-design``): 0 normal end, SIGINT or SIGTERM; 2 invalid parameter (the message names it and
 the allowed range); 3 ``gamma1`` cannot be met; 4 solver or verification failure.
@@ -44,7 +45,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import tempfile
 import time
@@ -53,17 +53,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import declare_table
-from hybrid_common.ros_runtime import clean_stale_shm, refuse_undeclared_parameters
+from hybrid_common.ros_runtime import refuse_undeclared_parameters, run_node
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.exceptions import NameValidationException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
@@ -359,7 +358,7 @@ class HybridDesignNode(Node):
                             f"previous push: {self.last_push}")
         return response
 
-    def push(self, executor: SingleThreadedExecutor) -> bool:
+    def push(self, executor: Executor) -> bool:
         """Push to every target; call from ``main`` only (spins ``executor`` until answered or timed out).
         Logs one line per target and publishes the outcome on ``contract.PUSH_STATUS``."""
         self.push_requested = False
@@ -431,7 +430,7 @@ def push_status(design_id: str, targets: list[PushTarget], skipped: dict[str, st
     return {"design_id": design_id, "complete": complete, "targets": {k: out[k] for k in ("p", "K") if k in out}}
 
 
-def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeout: float) -> bool:
+def _spin_until(executor: Executor, cond: Callable[[], bool], timeout: float) -> bool:
     end = time.monotonic() + timeout
     while not cond():
         left = end - time.monotonic()
@@ -441,44 +440,19 @@ def _spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], time
     return True
 
 
+def _push_if_requested(node: HybridDesignNode, executor: Executor) -> None:
+    if node.push_requested:
+        node.push(executor)
+
+
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter)."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    clean_stale_shm()
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = HybridDesignNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            if node.push_requested:
-                node.push(executor)
-            executor.spin_once(timeout_sec=0.2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except InfeasibleGammaError as exc:
-        print(f"hybrid_design: {exc}", file=sys.stderr)
-        code = ExitCode.INFEASIBLE
-    except ControlRequiredError as exc:
-        print(f"hybrid_design: {exc}", file=sys.stderr)
-        code = ExitCode.INFEASIBLE
-    except (StartupError, ModelError, ParameterException, ValueError) as exc:
-        print(f"hybrid_design: invalid parameter: {exc}", file=sys.stderr)
-        code = ExitCode.INVALID_INPUT
-    except (SynthesisError, DesignError) as exc:
-        print(f"hybrid_design: {exc}", file=sys.stderr)
-        code = ExitCode.SOLVER_OR_INCOMPLETE
-    except Exception:
-        if rclpy.ok():
-            raise
-        # SIGINT/SIGTERM during the start-up computation: the context is gone, rclpy calls fail; a clean exit
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Entry point ``hybrid-design-node``; returns the exit code (0 on SIGINT/SIGTERM, 2 invalid parameter, 3
+    ``gamma1`` cannot be met, 4 solver or verification failure)."""
+    return run_node(HybridDesignNode, contract.NODE_DESIGN, args,
+                    startup_errors=(ModelError, ParameterException, ValueError),
+                    error_codes=(((InfeasibleGammaError, ControlRequiredError), ExitCode.INFEASIBLE),
+                                 ((SynthesisError, DesignError), ExitCode.SOLVER_OR_INCOMPLETE)),
+                    between_spins=_push_if_requested)
 
 
 if __name__ == "__main__":

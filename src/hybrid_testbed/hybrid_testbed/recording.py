@@ -502,8 +502,8 @@ def mcap_to_csv(path: str | Path, out_dir: str | Path, topics: Iterable[str] | N
 
 
 def _stamp(t: float) -> dict[str, int]:
-    ns = round(t * 1e9)
-    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+    sec, nanosec = contract.stamp_parts(t)
+    return {"sec": sec, "nanosec": nanosec}
 
 
 def _joint_state(t: float, names: list[str], position: Any = (), velocity: Any = (), effort: Any = ()) -> dict:

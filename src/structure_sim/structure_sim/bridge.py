@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
@@ -76,14 +77,9 @@ from .daq_protocol import (
 )
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import CommandInput, ground_message, response_message
-from .plant_record import ignore_stop_signals, write_json_atomic
+from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
+from .plant_record import ignore_stop_signals
 from .watchdog import CommandWatchdog
-
-
-def _stamp(t: float) -> tuple[int, int]:
-    ns = round(t * 1e9)
-    return ns // 1_000_000_000, ns % 1_000_000_000
 
 
 class TestbedBridgeNode(Node):
@@ -160,7 +156,7 @@ class TestbedBridgeNode(Node):
         self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed)
         #: composed: the in-process controller's serialized ``actuators/command``
         self.on_local_command = self.commands_in.on_serialized
-        self.monitor_every = self._monitor_every(pv["monitor_rate"])
+        self.monitor_every = contract.monitor_every(pv["monitor_rate"], 1.0 / self.dt)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
@@ -174,7 +170,6 @@ class TestbedBridgeNode(Node):
         self._last_sent = -math.inf
         self._zero = np.zeros(len(self.actuator_names))
         self._recent: OrderedDict[tuple[int, int], tuple[int, float]] = OrderedDict()
-        self._last_warn: dict[str, float] = {}
         self._seen_faults = 0
         self.poll_period = poll_period
         self.create_timer(self.keepalive_period, self._keepalive)
@@ -214,14 +209,11 @@ class TestbedBridgeNode(Node):
                 return SetParametersResult(successful=False, reason=reason)
             values[prm.name] = value
         if "monitor_rate" in values:
-            self.monitor_every = self._monitor_every(values["monitor_rate"])
+            self.monitor_every = contract.monitor_every(values["monitor_rate"], 1.0 / self.dt)
             self.get_logger().info(f"monitor_rate {values['monitor_rate']:g} Hz: response and ground acceleration "
                                    f"every {self.monitor_every} sample(s)")
         return SetParametersResult(successful=True)
 
-    def _monitor_every(self, rate_hz: float) -> int:
-        """Decimation of the monitoring topics: every m-th frame, ``m = round(sample_rate / monitor_rate)``."""
-        return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
 
     @staticmethod
     def _daq_source(host: str, port: int) -> tuple[str, int]:
@@ -232,11 +224,6 @@ class TestbedBridgeNode(Node):
             raise StartupError(f"daq_host: cannot resolve {host!r}: {exc}") from None
         return str(info[0][4][0]), int(port)
 
-    def _warn(self, key: str, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_warn.get(key, -math.inf) > 1.0:
-            self._last_warn[key] = now
-            self.get_logger().warning(text)
 
     # -- DAQ -> ROS ------------------------------------------------------------------------------
     def _wait_for_frames(self) -> None:
@@ -265,9 +252,11 @@ class TestbedBridgeNode(Node):
                     continue
                 if (source[0], source[1]) != self.daq_source:
                     self.counts["foreign"] += 1
-                    self._warn("foreign", f"datagrams from {source[0]}:{source[1]} dropped (not the DAQ "
-                                          f"{self.daq_source[0]}:{self.daq_source[1]}; {self.counts['foreign']} "
-                                          "foreign)")
+                    self.get_logger().warning(
+                        f"datagrams from {source[0]}:{source[1]} dropped (not the DAQ "
+                        f"{self.daq_source[0]}:{self.daq_source[1]}; {self.counts['foreign']} "
+                        "foreign)",
+                        throttle_duration_sec=WARN_INTERVAL_S)
                     continue
                 frame = self.rx.feed(data)
                 if frame is None:
@@ -278,8 +267,10 @@ class TestbedBridgeNode(Node):
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
                 self._seen_faults = faults
-                self._warn("faults", f"DAQ datagrams not used: {json.dumps(self.rx.counters.as_dict())} "
-                                     f"(last: {self.rx.last_error or 'duplicate/late'})")
+                self.get_logger().warning(
+                    f"DAQ datagrams not used: {json.dumps(self.rx.counters.as_dict())} "
+                    f"(last: {self.rx.last_error or 'duplicate/late'})",
+                    throttle_duration_sec=WARN_INTERVAL_S)
             now = time.monotonic()
             if self.last_frame is not None and not self.stale and now - self.last_frame > self.stale_timeout:
                 self.stale = True
@@ -289,12 +280,13 @@ class TestbedBridgeNode(Node):
                     f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
         except Exception as exc:  # noqa: BLE001 - never die on a datagram
             self.counts["internal_errors"] += 1
-            self._warn("internal", f"sensor frame handling failed: {exc!r}")
+            self.get_logger().warning(f"sensor frame handling failed: {exc!r}",
+                                      throttle_duration_sec=WARN_INTERVAL_S)
 
     def _publish(self, seq: int, daq_t: float, values: tuple[float, ...]) -> None:
         sample = self.cmap.sensors_from_raw(values)
         if self.clock_mode == "sim":
-            sec, nsec = _stamp(daq_t)
+            sec, nsec = contract.stamp_parts(daq_t)
         else:
             ns = self.get_clock().now().nanoseconds
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
@@ -343,9 +335,11 @@ class TestbedBridgeNode(Node):
             self._send(None, zero=True)
             self.counts["watchdog_frames"] += 1
             self._episodes_logged = self.watchdog.counters.episodes
-            self._warn("watchdog", f"command watchdog: no new command for more than "
-                                   f"{self.watchdog.timeout_samples} sensor frames: zero force sent to the DAQ "
-                                   f"until commands resume ({self.watchdog.counters.episodes} episodes)")
+            self.get_logger().warning(
+                f"command watchdog: no new command for more than "
+                f"{self.watchdog.timeout_samples} sensor frames: zero force sent to the DAQ "
+                f"until commands resume ({self.watchdog.counters.episodes} episodes)",
+                throttle_duration_sec=WARN_INTERVAL_S)
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
     def _forward(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
@@ -367,14 +361,18 @@ class TestbedBridgeNode(Node):
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
         if reason is not None:  # malformed: zero force goes out
-            self._warn("malformed", f"{self.commands_in.topic} ignored (zero force sent, {c.malformed} "
-                                    f"malformed): {reason}")
+            self.get_logger().warning(
+                f"{self.commands_in.topic} ignored (zero force sent, {c.malformed} "
+                f"malformed): {reason}",
+                throttle_duration_sec=WARN_INTERVAL_S)
             self._send(ref, zero=True)
             return
         if not fresh:  # well formed, but it answers no recent sensor frame: not forwarded
             c.stale += 1
-            self._warn("stale", f"{self.commands_in.topic} not forwarded ({c.stale} stale): it answers "
-                                + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"))
+            self.get_logger().warning(
+                f"{self.commands_in.topic} not forwarded ({c.stale} stale): it answers "
+                + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"),
+                throttle_duration_sec=WARN_INTERVAL_S)
             return
         self.received_seq = self._newest_seq
         self._send(ref)
@@ -390,7 +388,9 @@ class TestbedBridgeNode(Node):
             self.sock.sendto(data, self.daq_addr)
         except OSError as exc:
             self.counts["send_errors"] += 1
-            self._warn("send", f"cannot send the actuator frame to {self.daq_addr}: {exc}")
+            self.get_logger().warning(
+                f"cannot send the actuator frame to {self.daq_addr}: {exc}",
+                throttle_duration_sec=WARN_INTERVAL_S)
             return
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
 
@@ -429,7 +429,7 @@ def close_at_exit(node: TestbedBridgeNode) -> None:
     print("testbed_bridge summary: " + json.dumps(summary), flush=True)
     if node.summary_file:
         try:
-            write_json_atomic(node.summary_file, summary)
+            write_json_atomically(node.summary_file, summary, sort_keys=True)
         except OSError as exc:
             print(f"testbed_bridge: cannot write {node.summary_file}: {exc}", file=sys.stderr)
     node.close()

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model
@@ -63,7 +64,7 @@ from .daq_protocol import (
 )
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS
-from .plant_record import PlantRecord, ignore_stop_signals, realtime_summary, write_json_atomic
+from .plant_record import PlantRecord, ignore_stop_signals, realtime_summary
 from .simulation import StructureSimulator
 from .watchdog import CommandWatchdog
 
@@ -355,7 +356,7 @@ class FakeDaq:
         if self.args.record_file:
             self.record.save(self.args.record_file)
         if self.args.summary_file:
-            write_json_atomic(self.args.summary_file, self.summary())
+            write_json_atomically(self.args.summary_file, self.summary(), sort_keys=True)
 
     # -- run -------------------------------------------------------------------------------------
     def run(self) -> None:

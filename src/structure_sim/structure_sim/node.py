@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
@@ -44,16 +45,13 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import CommandInput, ground_message, response_message
-from .plant_record import ignore_stop_signals, realtime_summary, write_json_atomic
+from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
+from .plant_record import ignore_stop_signals, realtime_summary
 
 #: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
 MAX_CATCH_UP = 5
 
 
-def _stamp(t: float) -> tuple[int, int]:
-    ns = round(t * 1e9)
-    return ns // 1_000_000_000, ns % 1_000_000_000
 
 
 
@@ -127,14 +125,13 @@ class StructureSimNode(Node):
         self.on_local_command = self.commands_in.on_serialized
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.monitor_every = self._monitor_every(self.pv["monitor_rate"])
+        self.monitor_every = contract.monitor_every(self.pv["monitor_rate"], 1.0 / self.dt)
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.lockstep_timeouts = 0
         self._stamp_k: tuple[int, int] = (0, 0)
         self._stamp_to_k: OrderedDict[tuple[int, int], int] = OrderedDict()  # recent samples, for command ages
         self._recent_window = self.loop.watchdog.window_samples + 1
         self._episodes_logged = 0
-        self._last_warn_by: dict[str, float] = {}
         self._run_t0 = self._run_cpu0 = 0.0
         self._run_wall: float | None = None
         self._run_cpu: float | None = None
@@ -215,13 +212,10 @@ class StructureSimNode(Node):
     def _apply_dynamic(self, name: str, value: Any) -> None:
         """Apply a validated dynamic row (``monitor_rate``)."""
         if name == "monitor_rate":
-            self.monitor_every = self._monitor_every(value)
+            self.monitor_every = contract.monitor_every(value, 1.0 / self.dt)
             self.get_logger().info(f"monitor_rate {value:g} Hz: structure/response and ground_acceleration "
                                    f"every {self.monitor_every} sample(s)")
 
-    def _monitor_every(self, rate_hz: float) -> int:
-        """Decimation of the monitoring topics: every m-th sample, ``m = round(sample_rate / monitor_rate)``."""
-        return 1 if rate_hz <= 0 else max(1, round(1.0 / (self.dt * rate_hz)))
 
     def _ground_motion(self, seed: int) -> np.ndarray:
         gf = self.model.ground_filter
@@ -276,7 +270,7 @@ class StructureSimNode(Node):
 
     def _now_stamp(self) -> tuple[int, int]:
         if self.clock_mode == "sim":
-            return _stamp(self.loop.t)
+            return contract.stamp_parts(self.loop.t)
         ns = self.get_clock().now().nanoseconds
         return ns // 1_000_000_000, ns % 1_000_000_000
 
@@ -317,9 +311,11 @@ class StructureSimNode(Node):
         wd = self.loop.watchdog
         if wd.counters.episodes != self._episodes_logged:
             self._episodes_logged = wd.counters.episodes
-            self._warn(f"command watchdog: no new command for more than {wd.timeout_samples} samples at t = "
-                       f"{self.loop.t - self.dt:g} s: force {'ramped' if wd.ramp_time > 0 else 'set'} to zero "
-                       f"until commands resume ({wd.counters.episodes} episodes)", key="watchdog")
+            self.get_logger().warning(
+                f"command watchdog: no new command for more than {wd.timeout_samples} samples at t = "
+                f"{self.loop.t - self.dt:g} s: force {'ramped' if wd.ramp_time > 0 else 'set'} to zero "
+                f"until commands resume ({wd.counters.episodes} episodes)",
+                throttle_duration_sec=WARN_INTERVAL_S)
         if self.loop.done:
             self._finish()
             return
@@ -341,15 +337,18 @@ class StructureSimNode(Node):
         if behind > 0:  # a stall longer than the catch-up: the clock moves on from now
             self.tick_overruns += behind
             self._tick_t0 += behind * self._period
-            self._warn(f"free-running clock: {behind} sample periods lost to a stall ({self.tick_overruns} in all)",
-                       key="overrun")
+            self.get_logger().warning(
+                f"free-running clock: {behind} sample periods lost to a stall ({self.tick_overruns} in all)",
+                throttle_duration_sec=WARN_INTERVAL_S)
 
     def _on_lockstep_timeout(self) -> None:
         if self._running and self._waiting:
             self.lockstep_timeouts += 1
-            self._warn(f"lockstep: no command for t = {self.loop.t:g} s within {self.lockstep_timeout:g} s; "
-                       f"holding the last force (zero once the command watchdog times out; "
-                       f"{self.lockstep_timeouts} timeouts)", key="lockstep")
+            self.get_logger().warning(
+                f"lockstep: no command for t = {self.loop.t:g} s within {self.lockstep_timeout:g} s; "
+                f"holding the last force (zero once the command watchdog times out; "
+                f"{self.lockstep_timeouts} timeouts)",
+                throttle_duration_sec=WARN_INTERVAL_S)
             self._step_lockstep()
 
     def _step_lockstep(self) -> None:
@@ -368,20 +367,18 @@ class StructureSimNode(Node):
         reason = self.loop.set_command(names, effort, self._stamp_to_k.get(stamp))
         if reason is not None:
             if c.malformed != malformed:
-                self._warn(f"{self.commands_in.topic} ignored (force set to zero, {c.malformed} malformed): "
-                           f"{reason}", key="malformed")
+                self.get_logger().warning(
+                    f"{self.commands_in.topic} ignored (force set to zero, {c.malformed} malformed): "
+                    f"{reason}",
+                    throttle_duration_sec=WARN_INTERVAL_S)
             elif c.stale != stale:
-                self._warn(f"{self.commands_in.topic} not applied ({c.stale} stale): {reason}", key="stale")
+                self.get_logger().warning(
+                    f"{self.commands_in.topic} not applied ({c.stale} stale): {reason}",
+                    throttle_duration_sec=WARN_INTERVAL_S)
             return
         if self.lockstep and self._waiting and stamp == self._stamp_k:
             self._step_lockstep()
 
-    def _warn(self, text: str, key: str = "") -> None:
-        """A warning, at most one per second per ``key``."""
-        now = time.monotonic()
-        if now - self._last_warn_by.get(key, -math.inf) > 1.0:
-            self._last_warn_by[key] = now
-            self.get_logger().warning(text)
 
     def _finish(self) -> None:
         self._running = False
@@ -425,7 +422,7 @@ class StructureSimNode(Node):
             if self.record_file:
                 self.loop.record.save(self.record_file)
             if self.summary_file:
-                write_json_atomic(self.summary_file, self.summary())
+                write_json_atomically(self.summary_file, self.summary(), sort_keys=True)
         except (OSError, ValueError) as exc:
             self.get_logger().error(f"cannot write the summary/record file: {exc}")
 

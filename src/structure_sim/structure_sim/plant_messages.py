@@ -14,6 +14,10 @@ from sensor_msgs.msg import JointState
 
 from hybrid_common import contract
 
+#: Shortest interval between two warnings from one call site of the plant nodes (rclpy's ``throttle_duration_sec``,
+#: which throttles per call site), s: a fault that repeats every sample is logged once a second, counted always.
+WARN_INTERVAL_S = 1.0
+
 #: ``handler((sec, nanosec), names, effort)`` of a command (:class:`CommandInput`).
 CommandHandler = Callable[[tuple[int, int], Sequence[str], Sequence[float]], None]
 

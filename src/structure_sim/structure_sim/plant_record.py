@@ -4,18 +4,16 @@
   where the force is applied, written as ``.npz`` (atomically) at the end of the record or at exit.
 * :func:`realtime_summary`: ``hybrid_common.contract.REALTIME_KEYS`` from the record's ``command_index`` column
   (counted where the force is applied, so it holds for a real DAQ too).
-* :func:`write_json_atomic`: the plant summary file (temp file + ``os.replace``).
 """
 
 from __future__ import annotations
 
-import json
-import os
 import signal
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.atomic_files import atomic_open
 from hybrid_common.contract import PLANT_RECORD_FIELDS
 
 
@@ -58,12 +56,9 @@ class PlantRecord:
         return {f: getattr(self, f)[:self.rows] for f in PLANT_RECORD_FIELDS}
 
     def save(self, path: str | Path) -> None:
-        """Write the ``.npz`` atomically (temp file in the same directory, then ``os.replace``)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
+        """Write the ``.npz`` atomically (:func:`hybrid_common.atomic_files.atomic_open`)."""
+        with atomic_open(path, "wb") as fh:
             np.savez(fh, **self.arrays())
-        os.replace(tmp, path)
 
 
 def realtime_summary(command_index: np.ndarray, dt: float, wall_s: float, cpu_s: float,
@@ -94,14 +89,6 @@ def realtime_summary(command_index: np.ndarray, dt: float, wall_s: float, cpu_s:
         "plant_real_time_factor": (n * dt / wall_s) if wall_s > 0 else None,
         "plant_cpu_percent": (100.0 * cpu_s / wall_s) if wall_s > 0 else None,
     }
-
-
-def write_json_atomic(path: str | Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as JSON to ``path`` via a temp file in the same directory and ``os.replace``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    os.replace(tmp, path)
 
 
 def ignore_stop_signals() -> None:
