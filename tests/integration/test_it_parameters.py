@@ -3,6 +3,7 @@ invalid K is rejected with a reason and the old controller stays in force."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -31,6 +32,7 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
     ctrl = processes("active-controller", {"design_file": str(lab_active_design_b), "sample_rate": 50.0})
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ids = observer.subscribe("/hybrid_design/design_id", String, qos=latched)
+    push_status = observer.subscribe("/hybrid_design/push_status", String, qos=latched)
     p_names = [f"p.{n}" for n in hyb.model.device_names]
 
     def sim_p() -> np.ndarray:
@@ -39,13 +41,13 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
     assert np.allclose(sim_p(), 0.0), sim.output()   # before: bare sim
     assert observer.get_parameters("/active_controller", ["design_id"])["design_id"] != hyb.design_id
 
-    dnode = processes("hybrid-design-node", {"design_file": str(lab_hybrid_design)})
-    assert observer.spin_until(lambda: hyb.design_id in [m.data for m in ids], 40.0), dnode.output()
+    design_node = processes("hybrid-design-node", {"design_file": str(lab_hybrid_design)})
+    assert observer.spin_until(lambda: hyb.design_id in [m.data for m in ids], 40.0), design_node.output()
 
     def arrived() -> bool:
         return np.allclose(sim_p(), hyb.p, rtol=1e-12, atol=0)
 
-    assert observer.spin_until(arrived, 30.0), dnode.output() + sim.output()
+    assert observer.spin_until(arrived, 30.0), design_node.output() + sim.output()
     want = {k: np.asarray(getattr(hyb.controller, k), float) for k in MATS}
 
     def k_arrived() -> bool:
@@ -55,10 +57,17 @@ def test_design_node_pushes_p_to_sim_and_K_to_controller(processes, observer, la
         return all(list(vals[f"{k}_shape"]) == list(want[k].shape)
                    and np.allclose(vals[k], want[k].ravel(), rtol=1e-12) for k in MATS)
 
-    assert observer.spin_until(k_arrived, 30.0), dnode.output() + ctrl.output()
-    # the design node logs the outcome once the answer reached it, possibly just after K is visible in the controller
-    assert observer.spin_until(lambda: "accepted" in dnode.output(), 10.0), dnode.output()
-    assert sim.alive() and ctrl.alive() and dnode.alive()
+    assert observer.spin_until(k_arrived, 30.0), design_node.output() + ctrl.output()
+    # the design node publishes the outcome once both answers reached it, possibly just after K is visible
+
+    def both_accepted() -> bool:
+        pushes = [json.loads(m.data) for m in push_status]
+        return any(s["design_id"] == hyb.design_id and s["complete"]
+                   and {k: t["state"] for k, t in s["targets"].items()} == {"p": "accepted", "K": "accepted"}
+                   for s in pushes)
+
+    assert observer.spin_until(both_accepted, 10.0), [m.data for m in push_status] + [design_node.output()]
+    assert sim.alive() and ctrl.alive() and design_node.alive()
 
 
 @pytest.mark.timeout(90)

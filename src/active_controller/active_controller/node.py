@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.controller_params import MATRICES, SHAPES, controller_from_flat, controller_to_flat
 from hybrid_common.design_io import load_design
@@ -59,7 +60,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from active_controller.accounting import Accounting, decimation, write_json_atomically
+from active_controller.accounting import Accounting
 from active_controller.core import (
     FAULT_REASONS,
     MALFORMED_REASONS,
@@ -150,7 +151,7 @@ class ActiveControllerNode(Node):
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.summary_file = values["summary_file"]
         self.monitor_rate = float(values["monitor_rate"])
-        self._monitor_every = decimation(self.monitor_rate, rate)
+        self._monitor_every = contract.monitor_every(self.monitor_rate, rate)
         self._monitor_count = 0
         # preallocated messages: the hot path fills their stamp and effort buffers (no per-sample allocation)
         self._msg_cmd, self._cmd_effort = _message(self.actuators.names)
@@ -226,11 +227,10 @@ class ActiveControllerNode(Node):
         changes = {p.name: p.value for p in params}
         try:
             with self.lock:
-                reason = self._apply_changes(changes)
+                ok, reason = self._apply_changes(changes)
         except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
-            reason = f"rejected: {exc}"
+            ok, reason = False, f"rejected: {exc}"
             self.core.counts["rejected_K"] += any(k in DISCRETE_CONTROLLER_PARAMS for k in changes)
-        ok = not reason.startswith("rejected")
         with contextlib.suppress(Exception):  # logging must never take the node down
             text = f"parameters {sorted(changes)}: {reason}"
             if ok:
@@ -239,7 +239,8 @@ class ActiveControllerNode(Node):
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
-    def _apply_changes(self, changes: dict[str, Any]) -> str:
+    def _apply_changes(self, changes: dict[str, Any]) -> tuple[bool, str]:
+        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``."""
         for name in list(changes):
             spec = find(CONTROLLER_PARAMETERS, name)
             if spec is None:
@@ -247,7 +248,7 @@ class ActiveControllerNode(Node):
             value, reason = check(spec, changes[name])
             if reason:
                 self.core.counts["rejected_K"] += name in DISCRETE_CONTROLLER_PARAMS
-                return f"rejected: {reason}"
+                return False, f"rejected: {reason}"
             changes[name] = value
         rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
         stale_setting = float(changes.get("stale_timeout", self._stale_setting))
@@ -258,17 +259,17 @@ class ActiveControllerNode(Node):
             current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
             unknown = [k for k in changes if k.startswith("p.") and k[2:] not in current]
             if unknown:
-                return f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
+                return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
                 plant = PlantContext(self.model, self.model.p_from_dict(current))
             except (ModelError, ValueError) as exc:
-                return f"rejected: {exc}"
+                return False, f"rejected: {exc}"
         if "sample_rate" in changes:
             disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
             if disagree is not None:
                 self.core.counts["rejected_K"] += 1
-                return f"rejected: {disagree}"
+                return False, f"rejected: {disagree}"
         if any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or plant is not None:
             rate = rate_new
             method = str(changes.get("discretisation", self.core.method))
@@ -276,10 +277,10 @@ class ActiveControllerNode(Node):
                 K = controller_from_flat(self._flat(changes), self._shapes(changes))
             except ValueError as exc:
                 self.core.counts["rejected_K"] += 1
-                return f"rejected: {exc}"
+                return False, f"rejected: {exc}"
             v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"), plant=plant)
             if not v.ok:
-                return f"rejected: {v.reason}"
+                return False, f"rejected: {v.reason}"
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
@@ -288,7 +289,7 @@ class ActiveControllerNode(Node):
             try:
                 limits = self._limits(plaus, self.core.plant.p)
             except ValueError as exc:
-                return f"rejected: {exc}"
+                return False, f"rejected: {exc}"
             self.core.set_limits(limits)
             self._plausibility = plaus
             cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
@@ -299,7 +300,7 @@ class ActiveControllerNode(Node):
             notes.append(f"anti_windup {changes['anti_windup']}")
         if "monitor_rate" in changes or "sample_rate" in changes:
             self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
-            self._monitor_every = decimation(self.monitor_rate, rate_new)
+            self._monitor_every = contract.monitor_every(self.monitor_rate, rate_new)
             notes.append(f"monitoring every {self._monitor_every} sample(s)")
         if "future_stamp_periods" in changes:
             self.core.future_stamp_periods = float(changes["future_stamp_periods"])
@@ -315,7 +316,7 @@ class ActiveControllerNode(Node):
             self._make_stale_timer()
             notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
         self._stale_setting = stale_setting
-        return "; ".join(notes) or "accepted"
+        return True, "; ".join(notes) or "accepted"
 
     # --- timers ---------------------------------------------------------------------------
 

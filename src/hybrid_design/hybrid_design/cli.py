@@ -20,6 +20,7 @@ from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_termin
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, design_active
+from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, REDUCED_ORDER, EngineOptionError
 from .hybrid import design_hybrid
 from .margins import design_margins, margins_line
 from .passive import design_passive
@@ -29,6 +30,9 @@ from .results import DesignError, InfeasibleGammaError
 from .sizing import parse_memory
 from .sweep import sweep_gamma1
 from .synthesis import SynthesisError
+
+#: The flag that sets each engine option (:mod:`hybrid_design.engine_options`); errors name the flags.
+OPTION_FLAGS = {MEMORY_LIMIT: "--memory-limit", REDUCED_ORDER: "--reduced-order", GAIN_THRESHOLD: "--gain-threshold"}
 
 
 def _parse_p(items: list[str] | None) -> dict[str, float]:
@@ -53,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--p", nargs="*", metavar="NAME=VALUE",
                     help="fixed p (active mode) or start p (hybrid); missing devices are 0")
     ap.add_argument("--out", type=Path, help="design file (YAML) to write; plots and a ROS params file go beside it")
-    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout")
+    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout (on failure: "
+                    "{\"error\": kind, \"message\": text, ...} with the error's fields)")
     ap.add_argument("--solver", default="CLARABEL", help="cvxpy SDP solver (CLARABEL, SCS)")
     ap.add_argument("--max-iter", type=int, default=200, help="hybrid: iteration limit")
     ap.add_argument("--no-accelerate", action="store_true", help="hybrid: the plain iteration of the paper")
@@ -63,13 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=None, help="sweep: worker processes (default: all cores)")
     ap.add_argument("--scheduler", default="local",
                     help="sweep: 'local' (Dask LocalCluster), 'serial', or a Dask scheduler address")
-    ap.add_argument("--memory-limit", default=None, metavar="SIZE",
+    ap.add_argument(OPTION_FLAGS[MEMORY_LIMIT], default=None, metavar="SIZE",
                     help="largest memory one SDP may need, e.g. 8G or 500M (default: 50%% of available memory); a "
                          "larger problem is refused up front with its estimate (exit 2)")
-    ap.add_argument("--gain-threshold", type=float, default=0.01,
+    ap.add_argument(OPTION_FLAGS[GAIN_THRESHOLD], type=float, default=0.01,
                     help="hybrid: relative gain over the active design at the start p below which the summary says "
                          "hybrid gains nothing and the iteration stops as soon as it can tell (0: never stop early)")
-    ap.add_argument("--reduced-order", type=int, default=None, metavar="R",
+    ap.add_argument(OPTION_FLAGS[REDUCED_ORDER], type=int, default=None, metavar="R",
                     help="active/hybrid: synthesise on the lowest R modes; every design is checked and its bound "
                          "certified on the full model (for tall buildings)")
     ap.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
@@ -131,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     log = _log(args.quiet)
     memory_limit = None if args.memory_limit is None else parse_memory(args.memory_limit)
     if not np.isfinite(args.gain_threshold) or not 0 <= args.gain_threshold < 1:
-        raise ModelError(f"--gain-threshold: must be in [0, 1), got {args.gain_threshold}")
+        raise EngineOptionError(GAIN_THRESHOLD, f"must be in [0, 1), got {args.gain_threshold}")
     if args.mode == "sweep":
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
@@ -187,6 +192,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fail(args: argparse.Namespace, code: ExitCode, message: str, **fields: Any) -> int:  # noqa: ANN401
+    """Say why on stderr (and, with ``--json``, as ``{"error", "message", **fields}`` on stdout); the exit code."""
+    print(f"hybrid-design: {message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"error": code.name.lower(), "message": message, **fields}))
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-design``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
@@ -196,14 +209,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         return exit_interrupted(exc, stderr_say("hybrid-design"))
     except InfeasibleGammaError as exc:
-        print(f"hybrid-design: {exc}", file=sys.stderr)
-        return ExitCode.INFEASIBLE
+        return _fail(args, ExitCode.INFEASIBLE, str(exc), gamma1_min=exc.gamma1_min)
+    except EngineOptionError as exc:
+        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc.phrase(OPTION_FLAGS)}",
+                     option=OPTION_FLAGS[exc.option], limit=exc.limit)
     except (ModelError, ValueError) as exc:
-        print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
+        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc}")
     except (SynthesisError, RedesignError, DesignError) as exc:
-        print(f"hybrid-design: {exc}", file=sys.stderr)
-        return ExitCode.SOLVER_OR_INCOMPLETE
+        return _fail(args, ExitCode.SOLVER_OR_INCOMPLETE, str(exc))
 
 
 if __name__ == "__main__":
