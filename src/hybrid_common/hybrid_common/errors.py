@@ -37,6 +37,7 @@ class ExitCode(enum.IntEnum):
     INVALID_INPUT = 2
     INFEASIBLE = 3
     SOLVER_OR_INCOMPLETE = 4
+    CHECKS_FAILED = 5
     SIGINT = 130
     SIGTERM = 143
 
@@ -51,6 +52,9 @@ MEANINGS: dict[ExitCode, str] = {
                          "required)",
     ExitCode.SOLVER_OR_INCOMPLETE: "solver failure, a design that failed its own verification, or a run whose "
                                    "results are incomplete",
+    ExitCode.CHECKS_FAILED: "a pre-test check failed (`hybrid-testbed --plant daq`): the run was refused before any "
+                            "force was commanded; the `--json` summary's `checks` name the check, its value and "
+                            "limit",
     ExitCode.SIGINT: "a program with a result interrupted by SIGINT (Ctrl-C), after cleaning up",
     ExitCode.SIGTERM: "a program with a result interrupted by SIGTERM (the launcher: also SIGHUP), after cleaning "
                       "up",
@@ -91,7 +95,7 @@ CONSOLE_SCRIPTS: dict[str, ScriptExits] = {
     "active-controller": ScriptExits("node", _NODE, _E.OK, _E.OK),
     "hybrid-testbed": ScriptExits("tool", tuple(_E), _E.SIGINT, _E.SIGTERM,
                                   "1 when a child node failed; 4 also when the plant's record of the run is "
-                                  "incomplete"),
+                                  "incomplete; 5 when a pre-test check refused a DAQ-mode run"),
     "hybrid-evaluate": ScriptExits("tool", (_E.OK, _E.RUNTIME, _E.INVALID_INPUT, _E.SOLVER_OR_INCOMPLETE, _E.SIGINT,
                                             _E.SIGTERM), _E.SIGINT, _E.SIGTERM),
     "hybrid-record": ScriptExits("node", _NODE, _E.OK, _E.OK, "the MCAP file is finished on SIGINT/SIGTERM"),

@@ -10,13 +10,14 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate
 from hybrid_common.model import ModelError
 from structure_sim.ground_motion import make_ground_motion
 
 from .children import ChildFailed, child_env
-from .report import ReportInput, report
+from .report import MeasuredGroundMotion, ReportInput, report
 from .run import run_testbed
 from .testbed_config import (
     DEFAULT_CONFIG,
@@ -62,8 +63,23 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--discovery-range", default="LOCALHOST", type=str.upper, choices=DISCOVERY_RANGES,
                     help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (SUBNET for a real testbed)")
     ap.add_argument("--plant", choices=PLANTS, default=None,
-                    help=f"plant: structure-sim, or fake-daq behind testbed-bridge (default: ${PLANT_ENV}, else the "
-                    f"config's plant, else sim)")
+                    help=f"plant: structure-sim, fake-daq behind testbed-bridge, or daq: the bridge against a DAQ the "
+                    f"launcher does not start (--daq-host ...) (default: ${PLANT_ENV}, else the config's plant, else "
+                    f"sim)")
+    daq = ap.add_argument_group("DAQ mode (--plant daq: a DAQ the launcher does not start, docs/daq_protocol.md)")
+    daq.add_argument("--daq-host", metavar="H", help="address of the DAQ (actuator frames go there; default the "
+                     "config's daq_host, 127.0.0.1)")
+    daq.add_argument("--daq-port", type=int, metavar="P", help="UDP port the DAQ listens on for actuator frames")
+    daq.add_argument("--listen-host", metavar="L", help="address this PC receives sensor frames on (127.0.0.1)")
+    daq.add_argument("--listen-port", type=int, metavar="Q", help="UDP port this PC receives sensor frames on")
+    daq.add_argument("--channel-map", metavar="FILE", help="the DAQ's channel map (YAML, docs/daq_protocol.md); "
+                     "default the model's default map")
+    daq.add_argument("--allow-remote", action=argparse.BooleanOptionalAction, default=None,
+                     help="allow non-loopback DAQ / listen addresses (a DAQ on the network)")
+    daq.add_argument("--daq-end-gap", type=float, metavar="S", help="the run ends when the DAQ is silent this long "
+                     "(s; default 0.5); --duration also ends it (its run phase, s; 0 = until the DAQ stops)")
+    daq.add_argument("--check-s", type=float, metavar="S", help="length of the pre-test check phase at rest (s, 1)")
+    daq.add_argument("--tare-s", type=float, metavar="S", help="length of the tare at rest (s, 1)")
     ap.add_argument("--namespace", metavar="NS", help="run every node of the testbed in ROS namespace NS "
                     "(--ros-args -r __ns:=/NS; /clock remapped to /NS/clock): testbeds side by side in one domain")
     ap.add_argument("--cpu-affinity", action=argparse.BooleanOptionalAction, default=None,
@@ -128,6 +144,9 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
             f"plant {cfg.plant}")
         res = run_testbed(cfg, design_path, design, int(ag.size), child_env(args.discovery_range), workdir, log,
                           args.design_node, progress=not args.quiet)
+        if cfg.plant == "daq":  # the ground motion is the one the DAQ measured (run phase of the bridge's record)
+            ag = res.recorded.ground_accel if res.recorded is not None else np.zeros(0)
+            gm = MeasuredGroundMotion("measured by the DAQ", float(np.max(np.abs(ag))) if ag.size else 0.0)
     except BaseException:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

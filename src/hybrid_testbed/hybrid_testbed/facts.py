@@ -94,6 +94,31 @@ def bridge_facts(daq: dict[str, Any] | None, bridge: dict[str, Any] | None) -> d
     return out
 
 
+def daq_facts(bridge: dict[str, Any] | None) -> dict[str, Any]:
+    """The facts of :func:`sim_facts` for DAQ mode, all from the bridge's summary (the DAQ writes none):
+    ``sim_samples`` the run-phase frames of its record, the command counters, the bridge's watchdog."""
+    return _drop_none({
+        "sim_samples": _int(bridge, "realtime", "samples"), "lockstep_timeouts": 0,
+        "commands_accepted": _int(bridge, "commands", "accepted"),
+        "commands_malformed": _int(bridge, "commands", "malformed"),
+        "commands_clipped": _int(bridge, "commands", "clipped"),
+        "watchdog_episodes": _int(bridge, "watchdog", "episodes"),
+        "watchdog_zero_force_samples": _int(bridge, "watchdog", "samples_zero_force")})
+
+
+#: The pre-test keys of the bridge's summary that go to the testbed's ``--json`` summary as they are.
+PRETEST_SUMMARY_KEYS = ("checks", "tare", "noise_floor", "refused", "end_reason", "armed_at_sample",
+                        "disarmed_at_sample")
+
+
+def pretest_facts(bridge: dict[str, Any] | None) -> dict[str, Any]:
+    """:data:`PRETEST_SUMMARY_KEYS` of the bridge's summary (absent: ``None``; ``checks`` ``[]``)."""
+    b = bridge or {}
+    out = {k: b.get(k) for k in PRETEST_SUMMARY_KEYS}
+    out["checks"] = out["checks"] if isinstance(out["checks"], list) else []
+    return out
+
+
 def _finite(v: Any) -> float | int | None:
     """A finite number (an int stays an int), else None."""
     if isinstance(v, bool):
@@ -107,11 +132,12 @@ def _finite(v: Any) -> float | int | None:
     return f if math.isfinite(f) else None
 
 
-def realtime_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
-    """``REALTIME_KEYS`` of the plant summary's ``realtime`` (absent keys: None)."""
+def realtime_facts(summary: dict[str, Any] | None, keys: tuple[str, ...] = contract.REALTIME_KEYS) -> dict[str, Any]:
+    """``keys`` (``REALTIME_KEYS``; the bridge's: also ``CONTROL_REALTIME_KEYS``) of the plant summary's
+    ``realtime`` (absent keys: None)."""
     rt = (summary or {}).get("realtime")
     rt = rt if isinstance(rt, dict) else {}
-    return {k: _finite(rt.get(k)) for k in contract.REALTIME_KEYS}
+    return {k: _finite(rt.get(k)) for k in keys}
 
 
 def controller_facts(summary: dict[str, Any] | None) -> dict[str, Any]:

@@ -20,6 +20,14 @@ from .run import RunResult
 from .testbed_config import TestbedConfig
 
 
+@dataclass(frozen=True)
+class MeasuredGroundMotion:
+    """DAQ mode: the ground motion is what the DAQ measured (``ground.acceleration`` of the bridge's record)."""
+
+    name: str
+    pga: float
+
+
 @dataclass
 class ReportInput:
     """Everything the report is made of."""
@@ -57,7 +65,7 @@ def _saturated_samples(recorded: tsum.RecordedRun | None, design: Design) -> int
 def check_complete(ri: ReportInput) -> bool:
     """Whether the plant record holds every sample of the run; adds the failures that say what is missing."""
     recorded, res, cfg = ri.result.recorded, ri.result, ri.cfg
-    if not res.started:  # a start-up failure: its own message says what happened
+    if not res.started or res.pretest.get("refused"):  # a start-up failure or a refusal: its own message says it
         pass
     elif recorded is None or not recorded.record_file:
         res.failures.append("no plant record: the plant wrote no full-rate record (all "
@@ -104,13 +112,37 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "design": {"file": str(ri.design_path), "design_id": design.design_id, "mode": design.data.get("mode"),
                    "gamma1": design.gamma1, "p": design.model.p_to_dict(design.p),
                    "controller_states": int(design.controller.Ac.shape[0])},
-        "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))), **cfg.sim_ground_params()},
+        "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))) if ag.size else 0.0,
+                          **cfg.sim_ground_params()},
         "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
-        "duration": float((ag.size - 1) * ri.dt),
+        "duration": float(max(0, ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
+        **pretest_section(ri.result),
         "run": run_section(ri, complete),
     }
+
+
+def pretest_section(res: RunResult) -> dict[str, Any]:
+    """``checks`` (``{name, value, limit, ok, reason}``), ``tare`` (``{channel: offset}``), ``noise_floor``,
+    ``armed_at_sample``, ``disarmed_at_sample``, ``refused`` ('' or the reason) and ``end_reason`` of a DAQ-mode run
+    (other plants: no checks, no tare)."""
+    pt = res.pretest or {}
+    return {"checks": pt.get("checks") or [], "tare": pt.get("tare") or {}, "noise_floor": pt.get("noise_floor") or {},
+            "armed_at_sample": pt.get("armed_at_sample"), "disarmed_at_sample": pt.get("disarmed_at_sample"),
+            "refused": pt.get("refused") or "", "end_reason": pt.get("end_reason") or ""}
+
+
+def checks_line(summary: dict[str, Any]) -> str:
+    """The pre-test checks in one line (DAQ mode), and the tare's largest offset."""
+    checks = summary.get("checks") or []
+    parts = [f"{c['name']} {'ok' if c['ok'] else 'FAILED'}" for c in checks]
+    tare = summary.get("tare") or {}
+    worst = max(tare, key=lambda n: abs(tare[n])) if tare else None
+    return (f"pre-test checks: {', '.join(parts) or 'none'}"
+            + (f"; tare of {len(tare)} channels, largest {worst} {tare[worst]:.4g}" if worst else "")
+            + (f"; armed at DAQ sample {summary['armed_at_sample']}" if summary.get("armed_at_sample") is not None
+               else ""))
 
 
 def prediction_line(nrmse: list[float | None] | None) -> str:
@@ -129,12 +161,20 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
           f"{'m/s^2' if design.model.units == 'SI' else '(normalised)'}, {summary['duration']:g} s at "
           f"{cfg.sample_rate:g} Hz; design {design.design_id} ({design.data.get('mode')}, gamma1 "
           f"{design.gamma1:g})")
-    print(tsum.format_table(rows, design.model.units))
+    if rows:
+        print(tsum.format_table(rows, design.model.units))
+    if summary.get("checks"):
+        print(checks_line(summary))
+    if summary.get("refused"):
+        print(f"run refused: {summary['refused']} (no force was commanded)")
+        return
     if not res.started:
         print("hybrid row: none (the run did not start)")
         return
     rtf = summary["run"]["real_time_factor"]
-    print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
+    source = {"bridge": "fake DAQ behind testbed-bridge", "daq": "the control PC's, testbed-bridge"}.get(cfg.plant,
+                                                                                                       "sim")
+    print(f"hybrid row: the plant's record ({source}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
     print(prediction_line(summary["prediction_nrmse"]))
@@ -179,12 +219,14 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
             + f"; exit {int(code)}")
         return code
     child_failed = bool(res.failures)  # before the completeness check adds its own
-    complete = check_complete(ri)
+    refused = bool(res.pretest.get("refused"))
+    complete = check_complete(ri) and not refused
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
     predicted = prediction_of(ri, complete)
-    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
-                             predicted)
+    rows = ({} if not ri.ag.size else
+            tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
+                              predicted))
     summary = build_summary(ri, rows, complete, predicted)
     if write_files:
         write_outputs(ri, summary)
@@ -198,6 +240,8 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
         print(f"hybrid-testbed: {f}", file=sys.stderr)
     if child_failed:
         return ExitCode.RUNTIME
+    if refused:  # the summary (printed) names the failed check
+        return ExitCode.CHECKS_FAILED
     if not complete:  # no reduction from partial data: the table said how much is missing
         return ExitCode.SOLVER_OR_INCOMPLETE
     return ExitCode.RUNTIME if res.failures else ExitCode.OK

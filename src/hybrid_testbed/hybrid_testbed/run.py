@@ -6,6 +6,7 @@ sets a flag (:mod:`hybrid_testbed.graph`), and the run is then cleaned up and ma
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from hybrid_common.design_io import Design
 from hybrid_common.errors import Interrupted
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from structure_sim.pretest import channel_map_check
 
 from hybrid_common import contract
 
@@ -54,6 +56,7 @@ class RunResult:
     signum: int = 0  # the stop signal of an interrupted run
     cpu_affinity: dict[str, Any] = field(default_factory=dict)  # affinity.AffinityPlan.to_dict()
     started: bool = False  # the start gate was opened (the plant ran)
+    pretest: dict[str, Any] = field(default_factory=dict)  # DAQ mode: facts.PRETEST_SUMMARY_KEYS
 
 
 @dataclass
@@ -86,6 +89,8 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     names = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
     if composed:
         names = ("fake-daq",) if cfg.plant == "bridge" else ()
+    if cfg.plant == "daq":  # a DAQ the launcher does not start
+        names = ()
     plant = {name: find_exe(name) for name in names}
     missing = [name for name, exe in plant.items() if not exe] + ([] if ctrl else [ctrl_name])
     if missing:
@@ -113,7 +118,9 @@ class TestbedRun:
         self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
         self.use_design_node = use_design_node
         self.log_dir = workdir / "logs"
-        self.bridge_mode = cfg.plant == "bridge"
+        self.daq_mode = cfg.plant == "daq"  # the bridge against a DAQ the launcher does not start
+        self.bridge_mode = cfg.plant in ("bridge", "daq")  # testbed_bridge is the plant node
+        self.pretest: dict[str, Any] = {}
         self.composed = cfg.effective_composition()  # plant interface + controller in hybrid-control-host
         self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
         # the recorder's topics, relative (in the testbed's namespace)
@@ -158,7 +165,7 @@ class TestbedRun:
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
-            "monitor_rate": cfg.effective_monitor_rate()}
+            "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record"))}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
@@ -168,6 +175,23 @@ class TestbedRun:
                           + ["--summary-file", str(self.out_file("fake_daq", "summary")),
                              "--record-file", str(self.out_file("fake_daq", "record"))])
         self.children.plant, self.children.source = [daq, bridge], daq  # the fake DAQ is stopped after the bridge
+
+    def _start_daq_plant(self, executables: _Executables) -> None:
+        """DAQ mode: the control host's bridge at the DAQ's address, with the pre-test checks and the tare; the run
+        ends when the bridge says so (``run_s`` = the config's duration, ``end_gap_s``)."""
+        cfg = self.cfg
+        params: dict[str, Any] = {
+            "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
+            "listen_host": cfg.listen_host, "listen_port": cfg.listen_port, "daq_host": cfg.daq_host,
+            "daq_port": cfg.daq_port, "allow_remote": cfg.allow_remote, "channel_map": cfg.channel_map,
+            "wait_for_subscribers": self._n_wait(), "clock": "wall",
+            "summary_file": str(self.out_file(NODE_BRIDGE, "summary")), "monitor_rate": cfg.effective_monitor_rate(),
+            "record_file": str(self.out_file(NODE_BRIDGE, "record")), "pretest": True, "check_s": cfg.check_s,
+            "tare_s": cfg.tare_s, "tare_limit_position": cfg.tare_limit_position,
+            "tare_limit_velocity": cfg.tare_limit_velocity, "tare_limit_acceleration": cfg.tare_limit_acceleration,
+            "run_s": float(cfg.ground_motion.get("duration", 0.0) or 0.0), "end_gap_s": cfg.daq_end_gap}
+        host = self._start_host(executables, "bridge", NODE_BRIDGE, params)
+        self.children.plant, self.children.source = [host], host  # the host exits when the bridge ends the run
 
     def _start_sim_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
@@ -233,7 +257,9 @@ class TestbedRun:
             self.children.recorder = self._child("hybrid_record", executables.record,
                                                  {"output": self.cfg.record, "queue_depth": 2000})
             self.children.all.append(self.children.recorder)
-        (self._start_bridge_plant if self.bridge_mode else self._start_sim_plant)(executables)
+        start = (self._start_daq_plant if self.daq_mode else self._start_bridge_plant if self.bridge_mode
+                 else self._start_sim_plant)
+        start(executables)
         self.children.all += self.children.plant
         self._start_controller(executables)
         self._start_design_node(executables)
@@ -319,6 +345,9 @@ class TestbedRun:
 
     def _run_limit(self) -> float:
         cfg = self.cfg
+        if self.daq_mode:  # the DAQ's length is its own: the run phase's duration, else no limit
+            run_s = float(cfg.ground_motion.get("duration", 0.0) or 0.0)
+            return cfg.run_timeout or (60.0 + 3 * (cfg.check_s + cfg.tare_s) + 2 * run_s if run_s > 0 else math.inf)
         sim_dur = (self.n_samples - 1) / cfg.sample_rate
         return cfg.run_timeout or (60.0 + (sim_dur / cfg.real_time_factor if not cfg.lockstep else 0.0)
                                    + self.n_samples * 0.05)
@@ -326,8 +355,12 @@ class TestbedRun:
     def follow_run(self) -> None:
         """Spin until the plant ends the record (progress every 5 s); fail after the run timeout."""
         cfg, obs, source = self.cfg, self.observer, self.children.source
-        self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; running {self.n_samples} samples "
-                 f"({(self.n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)"
+        what = (f"running {self.n_samples} samples ({(self.n_samples - 1) / cfg.sample_rate:g} s of "
+                f"{'lock-step sim' if cfg.lockstep else 'wall'} time)" if not self.daq_mode else
+                f"DAQ at {cfg.daq_host}:{cfg.daq_port}: check {cfg.check_s:g} s, tare {cfg.tare_s:g} s, then the run "
+                f"until the DAQ is silent for {cfg.daq_end_gap:g} s"
+                + (f" or for {cfg.ground_motion['duration']:g} s" if cfg.ground_motion.get("duration") else ""))
+        self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; {what}"
                  + (f"; recording to {cfg.record}" if cfg.record else ""))
         self.t_run = time.monotonic()
         sim_dur, limit = (self.n_samples - 1) / cfg.sample_rate, self._run_limit()
@@ -348,8 +381,22 @@ class TestbedRun:
         if source.poll() != 0:
             self.failures.append(f"{source.name} exited with code {source.poll()}:\n{source.tail()}")
 
+    def _channel_map_refused(self) -> bool:
+        """DAQ mode, before anything starts: the channel map against the design's model (a failed ``channel_map``
+        check refuses the run)."""
+        check, _cmap = channel_map_check(self.cfg.channel_map, self.design.model)
+        if check.ok:
+            return False
+        self.pretest = {"checks": [check.to_dict()], "refused": f"pre-test check channel_map failed: {check.reason}",
+                        "end_reason": "refused", "tare": {}, "noise_floor": {}, "armed_at_sample": None,
+                        "disarmed_at_sample": None}
+        self.log(self.pretest["refused"])
+        return True
+
     def _steps(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.daq_mode and self._channel_map_refused():
+            return
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
@@ -430,8 +477,9 @@ class TestbedRun:
 
     @property
     def plant_source(self) -> str:
-        """The child that applies the force and keeps the full-rate record: ``structure_sim`` or ``fake_daq``."""
-        return "fake_daq" if self.bridge_mode else NODE_SIM
+        """The node whose record the table is made of: ``structure_sim``, ``fake_daq`` (it applies the force) or,
+        in DAQ mode, ``testbed_bridge`` (the control PC's own record: the DAQ writes none)."""
+        return NODE_BRIDGE if self.daq_mode else "fake_daq" if self.bridge_mode else NODE_SIM
 
     def facts(self) -> dict[str, Any]:
         """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
@@ -440,19 +488,38 @@ class TestbedRun:
         if src is None and not self.interrupted and self.t_run is not None:
             self.failures.append(f"{self.plant_source} wrote no summary file "
                                  f"{self.out_file(self.plant_source, 'summary')}")
-        if self.bridge_mode:
-            out = run_facts.bridge_facts(src, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")))
+        bridge = run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")) if self.bridge_mode else None
+        if self.daq_mode:
+            out = run_facts.daq_facts(bridge)
+            self.pretest = self.pretest or run_facts.pretest_facts(bridge)
+        elif self.bridge_mode:
+            out = run_facts.bridge_facts(src, bridge)
         else:
             out = run_facts.sim_facts(src)
-        rt = run_facts.realtime_facts(src)
+        rt = (run_facts.realtime_facts(bridge, contract.REALTIME_KEYS + contract.CONTROL_REALTIME_KEYS)
+              if self.daq_mode else run_facts.realtime_facts(src))
         rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
         out["realtime"] = rt
         out["composition"] = self.composed
         return out
 
     def recorded(self) -> tsum.RecordedRun:
-        """The hybrid run from the plant's full-rate record (``u`` from the observer where received)."""
+        """The hybrid run from the plant's full-rate record (``u`` from the observer where received); DAQ mode: from
+        the run phase of the bridge's record."""
         m = self.design.model
+        if self.daq_mode:
+            path = self.out_file(NODE_BRIDGE, "record")
+            rec = tsum.load_control_record(path)
+            if rec is None:
+                empty = {"t": np.zeros(0), "q": np.zeros((0, m.n_floors)), "qdot": np.zeros((0, m.n_floors)),
+                         "accel_abs": np.zeros((0, m.n_floors)), "a_g": np.zeros(0),
+                         "force": np.zeros((0, len(m.actuators))), "command_index": np.zeros(0, int)}
+                return tsum.run_from_plant_record(empty, 0, {}, len(m.control_floors),
+                                                  [f"floor_{i}" for i in range(1, m.n_floors + 1)],
+                                                  [a.name for a in m.actuators], m.input_names)
+            run = tsum.run_from_control_record(rec, [f"floor_{i}" for i in range(1, m.n_floors + 1)], m.input_names)
+            run.record_file = str(path)
+            return run
         path = self.out_file(self.plant_source, "record")
         record = tsum.load_plant_record(path)
         found = record is not None
@@ -493,8 +560,9 @@ class TestbedRun:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
         recording = self.cfg.record if self.children.recorder is not None and Path(self.cfg.record).is_file() else ""
-        return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, self.facts(), recording,
-                         self.signum, self.affinity.to_dict(), self.t_run is not None)
+        facts = self.facts()
+        return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, facts, recording,
+                         self.signum, self.affinity.to_dict(), self.t_run is not None, self.pretest)
 
 
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],

@@ -13,13 +13,23 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.model import ModelError, check_keys, load_model
+from hybrid_common.params import find
+from structure_sim.daq_network import is_loopback
+from structure_sim.parameters import BRIDGE_PARAMETERS
 
 DEFAULT_CONFIG = "lu-skelton-5story"
-PLANTS = ("sim", "bridge")
+PLANTS = ("sim", "bridge", "daq")
 PLANT_ENV = "HYBRID_TESTBED_PLANT"
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
+#: DAQ mode: how long the DAQ may be silent before the run ends (s), unless set (``daq_end_gap``).
+DEFAULT_DAQ_END_GAP_S = 0.5
+
+
+def _bridge_default(name: str) -> Any:  # noqa: ANN401 - the row's type
+    """The default of a ``testbed_bridge`` parameter (:data:`structure_sim.parameters.BRIDGE_PARAMETERS`)."""
+    return find(BRIDGE_PARAMETERS, name).default
 
 
 class ConfigError(ValueError):
@@ -62,6 +72,19 @@ class TestbedConfig:
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
     realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
     composition: bool | None = None  # plant interface + controller in one process; None = when free-running
+    # DAQ mode (plant daq): a DAQ the launcher does not start, known by its address
+    daq_host: str = "127.0.0.1"
+    daq_port: int = DEFAULT_DAQ_PORT
+    listen_host: str = "127.0.0.1"
+    listen_port: int = DEFAULT_BRIDGE_PORT
+    channel_map: str = ""  # '' = the model's default map
+    allow_remote: bool = False
+    daq_end_gap: float = DEFAULT_DAQ_END_GAP_S  # s of DAQ silence that end the run
+    check_s: float = field(default_factory=lambda: float(_bridge_default("check_s")))
+    tare_s: float = field(default_factory=lambda: float(_bridge_default("tare_s")))
+    tare_limit_position: float = field(default_factory=lambda: float(_bridge_default("tare_limit_position")))
+    tare_limit_velocity: float = field(default_factory=lambda: float(_bridge_default("tare_limit_velocity")))
+    tare_limit_acceleration: float = field(default_factory=lambda: float(_bridge_default("tare_limit_acceleration")))
     source: str = ""
 
     def effective_composition(self) -> bool:
@@ -121,8 +144,10 @@ class TestbedConfig:
 #: each (tests/test_testbed_config_strict.py checks both ways).
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
-               "cpu_affinity", "monitor_rate", "realtime_priority", "composition")
+               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "daq_host", "daq_port",
+               "listen_host", "listen_port", "channel_map", "allow_remote", "daq_end_gap", "pretest")
 DESIGN_KEYS = ("file", "mode", "gamma1")
+PRETEST_KEYS = ("check_s", "tare_s", "tare_limit_position", "tare_limit_velocity", "tare_limit_acceleration")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
 #: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader, not a key).
 FIELD_KEYS: dict[str, str | None] = {
@@ -132,7 +157,9 @@ FIELD_KEYS: dict[str, str | None] = {
     "discretisation": "discretisation", "startup_timeout": "startup_timeout", "run_timeout": "run_timeout",
     "plant": "plant", "record": "record", "namespace": "namespace", "cpu_affinity": "cpu_affinity",
     "monitor_rate": "monitor_rate", "realtime_priority": "realtime_priority", "composition": "composition",
-    "source": None}
+    "daq_host": "daq_host", "daq_port": "daq_port", "listen_host": "listen_host", "listen_port": "listen_port",
+    "channel_map": "channel_map", "allow_remote": "allow_remote", "daq_end_gap": "daq_end_gap",
+    **{k: f"pretest.{k}" for k in PRETEST_KEYS}, "source": None}
 
 
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
@@ -257,6 +284,10 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
     if model.endswith((".yaml", ".yml")):  # a model file: relative to the config, as design.file and record
         model = _resolve(model, base)
     opt = data.get
+    pretest = data.get("pretest", {}) or {}
+    if not isinstance(pretest, dict):
+        raise ConfigError(f"pretest: expected a mapping of {', '.join(PRETEST_KEYS)}, got {pretest!r}")
+    check_keys(pretest, PRETEST_KEYS, "pretest", error=ConfigError)
     gm = _check_ground_motion(gm)
     if gm.get("file"):  # a (t, a_g) file: relative to the config too
         gm["file"] = _resolve(gm["file"], base)
@@ -280,7 +311,17 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
                       else _pos(opt("monitor_rate"), "monitor_rate", allow_zero=True)),
         realtime_priority=(None if opt("realtime_priority") is None
                            else _int_in(opt("realtime_priority"), "realtime_priority", 0, 99)),
-        composition=_opt_bool(opt("composition"), "composition"))
+        composition=_opt_bool(opt("composition"), "composition"),
+        daq_host=_str(opt("daq_host", "127.0.0.1"), "daq_host", empty_ok=False),
+        daq_port=_int_in(opt("daq_port", DEFAULT_DAQ_PORT), "daq_port", 1, 65535),
+        listen_host=_str(opt("listen_host", "127.0.0.1"), "listen_host", empty_ok=False),
+        listen_port=_int_in(opt("listen_port", DEFAULT_BRIDGE_PORT), "listen_port", 1, 65535),
+        channel_map=_resolve(_str(opt("channel_map", ""), "channel_map"), base),
+        allow_remote=_bool(opt("allow_remote", False), "allow_remote"),
+        daq_end_gap=_pos(opt("daq_end_gap", DEFAULT_DAQ_END_GAP_S), "daq_end_gap"))
+    for key in PRETEST_KEYS:
+        if key in pretest:
+            setattr(cfg, key, _pos(pretest[key], f"pretest.{key}"))
     return cfg
 
 
@@ -304,7 +345,9 @@ def validate_config(cfg: TestbedConfig) -> None:
     if cfg.discretisation not in ("zoh", "tustin"):
         raise ConfigError(f"discretisation: must be zoh or tustin, got {cfg.discretisation!r}")
     if cfg.plant not in PLANTS:
-        raise ConfigError(f"plant: must be sim or bridge, got {cfg.plant!r}")
+        raise ConfigError(f"plant: must be sim, bridge or daq, got {cfg.plant!r}")
+    if cfg.plant == "daq":
+        _validate_daq(cfg)
     cfg.namespace = check_namespace(cfg.namespace, "namespace")
     if cfg.composition and cfg.lockstep:
         raise ConfigError("composition: true needs a free-running run (lockstep: false / --no-lockstep); a "
@@ -322,6 +365,21 @@ def validate_config(cfg: TestbedConfig) -> None:
         _pos(g["time_scale"], "ground_motion.time_scale")
     if g.get("pga") and g.get("pga_g"):
         raise ConfigError("ground_motion: give pga or pga_g, not both")
+
+
+def _validate_daq(cfg: TestbedConfig) -> None:
+    """DAQ mode: loopback addresses unless ``allow_remote``; a DAQ runs on its own clock (free-running, composed)."""
+    for key in ("daq_host", "listen_host"):
+        host = getattr(cfg, key)
+        if not cfg.allow_remote and not is_loopback(host):
+            raise ConfigError(f"{key}: {host!r} is not a loopback address; a DAQ on the network needs "
+                              "allow_remote: true (--allow-remote)")
+    if cfg.composition is False:
+        raise ConfigError("composition: plant daq runs the bridge and the controller in one process "
+                          "(composition: true or unset)")
+    cfg.lockstep = False  # a DAQ streams on its own clock: nothing waits for the command
+    if cfg.channel_map and not Path(cfg.channel_map).is_file():
+        raise ConfigError(f"channel_map: file {cfg.channel_map!r} does not exist")
 
 
 def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConfig:
@@ -361,7 +419,7 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.plant = args.plant
     elif env_plant:
         if env_plant not in PLANTS:
-            raise ConfigError(f"{PLANT_ENV}: must be sim or bridge, got {env_plant!r}")
+            raise ConfigError(f"{PLANT_ENV}: must be one of {', '.join(PLANTS)}, got {env_plant!r}")
         cfg.plant = env_plant
     if getattr(args, "cpu_affinity", None) is not None:
         cfg.cpu_affinity = bool(args.cpu_affinity)
@@ -377,5 +435,24 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:
         cfg.record = str(Path(args.record).resolve())
+    _apply_daq_overrides(cfg, args)
     validate_config(cfg)
     return cfg
+
+
+def _apply_daq_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> None:
+    """``--daq-host``, ``--daq-port``, ``--listen-host``, ``--listen-port``, ``--channel-map``, ``--allow-remote``,
+    ``--daq-end-gap``, ``--check-s``, ``--tare-s``."""
+    for key in ("daq_host", "listen_host"):
+        if getattr(args, key, None) is not None:
+            setattr(cfg, key, _str(getattr(args, key), f"--{key.replace('_', '-')}", empty_ok=False))
+    for key in ("daq_port", "listen_port"):
+        if getattr(args, key, None) is not None:
+            setattr(cfg, key, _int_in(getattr(args, key), f"--{key.replace('_', '-')}", 1, 65535))
+    if getattr(args, "channel_map", None) is not None:
+        cfg.channel_map = str(Path(args.channel_map).resolve()) if args.channel_map else ""
+    if getattr(args, "allow_remote", None) is not None:
+        cfg.allow_remote = bool(args.allow_remote)
+    for key in ("daq_end_gap", "check_s", "tare_s"):
+        if getattr(args, key, None) is not None:
+            setattr(cfg, key, _pos(getattr(args, key), f"--{key.replace('_', '-')}"))

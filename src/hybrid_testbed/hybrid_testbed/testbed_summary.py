@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from hybrid_common.contract import PLANT_RECORD_FIELDS
+from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS, PLANT_RECORD_FIELDS
 from hybrid_common.model import BuildingModel
 from structure_sim.simulation import simulate
 
@@ -205,6 +205,70 @@ def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_fo
     finite = run.usable() & np.isfinite(ag)
     run.missing = {"samples": max(0, int(expected) - n), "non_finite": int(n - finite.sum())}
     return run
+
+
+#: The names beside the fields of a control record (``hybrid_common.contract.CONTROL_RECORD_FIELDS``).
+CONTROL_RECORD_NAMES = ("value_names", "actuator_names", "tare_names", "tare")
+#: The modes of the run phase in a control record (the hybrid run is made of these rows).
+RUN_MODES = (CONTROL_MODES.index("run"), CONTROL_MODES.index("safe_hold"))
+
+
+def load_control_record(path: str | Path) -> dict[str, np.ndarray] | None:
+    """The bridge's record (the control PC's, ``hybrid_common.contract.CONTROL_RECORD_FIELDS`` and the names), or
+    None when the file is missing, unreadable or lacks a field."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            keys = (*CONTROL_RECORD_FIELDS, *CONTROL_RECORD_NAMES)
+            if any(f not in data for f in keys):
+                return None
+            return {f: np.asarray(data[f]) for f in keys}
+    except (OSError, ValueError):
+        return None
+
+
+def _held(force: np.ndarray) -> np.ndarray:
+    """The story forces in force at each row: the last command sent (ZOH; zero before the first)."""
+    out = np.zeros_like(force)
+    held = np.zeros(force.shape[1])
+    for k, row in enumerate(force):
+        if np.all(np.isfinite(row)):
+            held = row
+        out[k] = held
+    return out
+
+
+def run_from_control_record(record: dict[str, np.ndarray], floor_names: list[str],
+                            input_names: list[str]) -> RecordedRun:
+    """The hybrid run of the run-phase rows (``run``, ``safe_hold``) of the bridge's record: the tared values of the
+    response channels (``response.floor_<i>.position|velocity|acceleration``; NaN without them: the run is then
+    incomplete), ``ground.acceleration``, the story forces sent (held between commands, ZOH) and the sample each
+    answers; ``t`` the DAQ's stamps.  ``missing``: rows without a response value (``no_response``) or with a
+    non-finite one."""
+    run = np.isin(np.asarray(record["mode"]), RUN_MODES)
+    names = [str(n) for n in record["value_names"]]
+    vals = np.asarray(record["values"], float)[run]
+    n = int(run.sum())
+
+    def cols(quantity: str) -> np.ndarray:
+        out = np.full((n, len(floor_names)), np.nan)
+        for i, f in enumerate(floor_names):
+            name = f"response.{f}.{quantity}"
+            if name in names:
+                out[:, i] = vals[:, names.index(name)]
+        return out
+
+    q, qd, acc = cols("position"), cols("velocity"), cols("acceleration")
+    ag = vals[:, names.index("ground.acceleration")] if "ground.acceleration" in names else np.full(n, np.nan)
+    force = _held(np.asarray(record["force"], float)[run])
+    out = RecordedRun(np.asarray(record["stamp"], float)[run], q, qd, acc, ag, force,
+                      np.full((n, len(input_names)), np.nan), list(floor_names),
+                      [str(a) for a in record["actuator_names"]], list(input_names), source="control record",
+                      command_index=np.asarray(record["answers"])[run].astype(int),
+                      monitoring_missing={"floor_forces": n}, expected=n)
+    finite = out.usable() & np.isfinite(ag)
+    out.missing = {"samples": 0, "no_response": n if not np.isfinite(q).any() and n else 0,
+                   "non_finite": int(n - finite.sum())}
+    return out
 
 
 def incomplete_row(recorded: RecordedRun) -> dict[str, Any]:

@@ -22,6 +22,12 @@ QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 * once ``wait_for_subscribers`` subscribers are on ``structure/sensors`` (and, with ``lockstep``, a publisher
   on ``actuators/command``) a keep-alive frame (``NO_REF``, **zero** force, never a repeated one) goes out every
   ``keepalive_period`` s when nothing else went out meanwhile; the fake DAQ starts its record on the first.
+* with ``pretest``, once it is ready: the check and tare phases at rest (:mod:`.daq_session`, :mod:`.pretest`),
+  every frame answered with zero force and none handed to the controller; a failed check ends the run before
+  any force is commanded; then the frames go to the controller tared.  The run ends after ``run_s`` or when the
+  DAQ is silent for ``end_gap_s`` (the node then asks to exit, after one "no command" frame);
+* ``record_file``: the control PC's own record (:class:`~.control_record.ControlRecord`, one row per frame used),
+  written at exit, and its real-time accounting (``realtime``: host-late, DAQ-late) in the summary;
 * at exit: ``testbed_bridge summary: {...}`` on stdout and, with ``summary_file``, the same JSON written
   atomically (``hybrid_common.contract.PLANT_SUMMARY_KEYS``).
 
@@ -69,14 +75,17 @@ from sensor_msgs.msg import JointState
 
 from hybrid_common import contract
 
+from .control_record import ControlRecord, control_realtime
 from .daq_channels import ChannelMapError, load_channel_map
 from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
 from .daq_network import is_loopback
 from .daq_receiver import Receiver
+from .daq_session import DaqSession
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
 from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
 from .plant_record import ignore_stop_signals
+from .pretest import MODE_CHECK, MODE_TARE, TareLimits
 from .watchdog import CommandWatchdog
 
 
@@ -159,6 +168,7 @@ class TestbedBridgeNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
+        self.session = self._make_session(param_values)
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
@@ -188,6 +198,15 @@ class TestbedBridgeNode(Node):
             f"{self.watchdog.describe()}")
 
     # -- parameters ------------------------------------------------------------------------------
+    def _make_session(self, pv: dict[str, Any]) -> DaqSession:
+        """The run's phases (``pretest``, ``run_s``, ``end_gap_s``) and the control PC's record (``record_file``)."""
+        self.record_file = pv["record_file"]
+        record = (ControlRecord(self.cmap.n_sensor, self.cmap.value_names, self.actuator_names, 1.0 / self.dt)
+                  if self.record_file else None)
+        limits = TareLimits(pv["tare_limit_position"], pv["tare_limit_velocity"], pv["tare_limit_acceleration"])
+        return DaqSession(self.cmap, self.dt, pretest=pv["pretest"], check_s=pv["check_s"], tare_s=pv["tare_s"],
+                          run_s=pv["run_s"], end_gap_s=pv["end_gap_s"], limits=limits, record=record)
+
     def _load_model(self) -> BuildingModel:
         model, _, _, warning = resolve_model(self.param_values["model"], self.param_values["design_file"])
         if warning:
@@ -277,13 +296,27 @@ class TestbedBridgeNode(Node):
                 self.get_logger().warning(
                     f"DAQ stale: no sensor frame for {now - self.last_frame:.3f} s (> {self.stale_timeout:g} s); "
                     f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
+            self.session.poll(now, self.rx.counters)
+            if self.session.done and not self.exit_requested:  # the run is over: zero force, then exit
+                self.session.disarm()
+                self._send(None, zero=True)
+                self.exit_requested = True
+                self.get_logger().info(f"run ended ({self.session.end_reason})"
+                                       + (f": {self.session.refused}" if self.session.refused else ""))
         except Exception as exc:  # noqa: BLE001 - never die on a datagram
             self.counts["internal_errors"] += 1
             self.get_logger().warning(f"sensor frame handling failed: {exc!r}",
                                       throttle_duration_sec=WARN_INTERVAL_S)
 
     def _publish(self, seq: int, daq_t: float, values: tuple[float, ...]) -> None:
-        sample = self.cmap.sensors_from_raw(values)
+        raw = np.asarray(values, dtype=float)
+        phys = self.cmap.physical(raw)
+        mode = self.session.on_frame(seq, daq_t, raw, phys, time.monotonic(), self.watchdog.active,
+                                     self.rx.counters, self.rx.last_error)
+        if mode is None or mode in (MODE_CHECK, MODE_TARE):
+            self._hold_zero(seq, daq_t, mode)
+            return
+        sample = self.cmap.sample_from_physical(phys - self.session.tare)
         if self.clock_mode == "sim":
             sec, nsec = contract.stamp_parts(daq_t)
         else:
@@ -322,6 +355,16 @@ class TestbedBridgeNode(Node):
         if self.pub_response is not None and contract.monitor_due(k, every, contract.RESPONSE):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
                                                        sample.abs_acc))
+
+    def _hold_zero(self, seq: int, daq_t: float, mode: int | None) -> None:
+        """A frame no controller sees: in the check and tare phases it is answered with zero force (the DAQ's
+        watchdog and the round-trip check see an answer); before the start and after the end nothing goes out."""
+        self.last_daq_t = daq_t
+        self.last_frame = time.monotonic()
+        self.stale = False
+        if mode is not None:
+            self.received_seq = seq
+            self._send((seq, daq_t), zero=True)
 
     def _watch(self, seq: int) -> None:
         """The command watchdog, once per delivered sensor frame (the DAQ's sample clock): when no command was
@@ -392,6 +435,8 @@ class TestbedBridgeNode(Node):
                 throttle_duration_sec=WARN_INTERVAL_S)
             return
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
+        if ref is not None:
+            self.session.on_sent(ref_seq, forces, self._last_sent)
 
     def _keepalive(self) -> None:
         with self.lock:
@@ -404,7 +449,9 @@ class TestbedBridgeNode(Node):
             if not ok:
                 return
             self.ready = True
-            self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started")
+            self.session.start(time.monotonic(), self.rx.counters)
+            self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started"
+                                   + ("; check phase" if self.session.pretest else ""))
         if time.monotonic() - self._last_sent >= self.keepalive_period * 0.9:
             self._send(None, keepalive=True)
 
@@ -414,7 +461,10 @@ class TestbedBridgeNode(Node):
         return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
                 "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
-                **self.counts}
+                **self.counts, **self.session.summary(), "record_file": self.record_file,
+                **({"realtime": control_realtime(self.session.record.arrays(), self.dt,
+                                                 self.watchdog.counters.episodes)}
+                   if self.session.record is not None else {})}
 
     def close(self) -> None:
         self._closing.set()
@@ -424,7 +474,13 @@ class TestbedBridgeNode(Node):
 
 def close_at_exit(node: TestbedBridgeNode) -> None:
     ignore_stop_signals()
-    summary = node.summary()
+    with node.lock:  # the reader thread adds no row while the record is written
+        if node.session.record is not None:
+            try:
+                node.session.record.save(node.record_file, node.session.tare_offsets)
+            except OSError as exc:
+                print(f"testbed_bridge: cannot write {node.record_file}: {exc}", file=sys.stderr)
+        summary = node.summary()
     print("testbed_bridge summary: " + json.dumps(summary), flush=True)
     if node.summary_file:
         try:

@@ -3,7 +3,8 @@
 * :class:`ControlRecord`: one row per sensor frame the bridge used (``hybrid_common.contract.CONTROL_RECORD_FIELDS``):
   what arrived (the DAQ's sample index, sequence number and stamp, the arrival time, the raw and the tared
   values) and what went back (the story forces sent, when, the sample answered) and the bridge's mode.  Rows are
-  kept in preallocated chunks (no reallocation of the whole record mid-run) and written as ``.npz`` atomically.
+  kept in preallocated chunks (no reallocation of the whole record mid-run) and written as ``.npz`` atomically
+  (:func:`hybrid_common.atomic_files.atomic_open`).
 * :func:`control_realtime`: ``REALTIME_KEYS`` and ``CONTROL_REALTIME_KEYS`` of the run-phase rows.  The DAQ's
   nominal schedule on the PC's clock is ``stamp + offset`` with the offset the least delay seen within one second
   around each frame (a rolling minimum of ``t_arrival - stamp``: the two clocks may drift slowly).  A frame is
@@ -15,11 +16,11 @@
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.atomic_files import atomic_open
 from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS
 
 from .pretest import MODE_RUN, MODE_SAFE_HOLD
@@ -94,14 +95,11 @@ class ControlRecord:
     def save(self, path: str | Path, tare: dict[str, float]) -> None:
         """Write the ``.npz`` atomically (temp file in the same directory, then ``os.replace``), with the names,
         the tare (``tare_names``, ``tare``), the sample rate and the mode names."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
+        with atomic_open(path, "wb") as fh:
             np.savez(fh, **self.arrays(), value_names=np.array(self.value_names, dtype=str),
                      actuator_names=np.array(self.actuator_names, dtype=str),
                      tare_names=np.array(list(tare), dtype=str), tare=np.array(list(tare.values()), dtype=float),
                      sample_rate=np.array(self.sample_rate), mode_names=np.array(CONTROL_MODES, dtype=str))
-        os.replace(tmp, path)
 
 
 def _rolling_min(x: np.ndarray, half: int) -> np.ndarray:

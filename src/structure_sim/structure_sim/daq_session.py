@@ -7,7 +7,8 @@ the *tare* phase follows: ``tare_s`` seconds more at rest, zero force; the mean 
 subtracted from then on (refused beyond its tare limit).  Then the *run*: the frames, tared, go to the controller
 and its commands to the DAQ; rows where the bridge's command watchdog holds zero force are *safe hold*.  The run
 ends after ``run_s`` seconds of run phase (0: no limit) or when no frame came for ``end_gap_s`` (0: never),
-whichever comes first; the frame after the end is answered with zero force (``disarmed_at_sample``).  Without
+whichever comes first; then one "no command" frame (zero force) goes out: the DAQ applies it from its next
+sample (``disarmed_at_sample``).  Without
 ``pretest`` every frame is in the run phase from the first on, untared.
 
 Every frame used is a row of the :class:`~.control_record.ControlRecord` (when there is one).
@@ -115,8 +116,6 @@ class DaqSession:
         self.last_frame_t = t_arrival
         sample = self._unwrap(seq)
         if self.done:
-            if self.disarmed_at_sample is None and self.armed_at_sample is not None:
-                self.disarmed_at_sample = sample
             return None
         if self._phase_start is None:
             self._phase_start = sample
@@ -190,6 +189,11 @@ class DaqSession:
             return
         self.tare = offsets
         self.phase, self._phase_start, self._frames = MODE_RUN, None, PhaseFrames()
+
+    def disarm(self) -> None:
+        """The zero force of the end went out: the DAQ applies it from its next sample on."""
+        if self.armed_at_sample is not None and self.disarmed_at_sample is None:
+            self.disarmed_at_sample = self._sample + 1
 
     def _refuse(self, why: str) -> None:
         self.refused = why

@@ -106,4 +106,22 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     _SUMMARY, _TIMEOUT, _MONITOR,
     SERIALIZED_IO,
     EXECUTOR,
+    Param("record_file", "", "The control PC's record (.npz, hybrid_common.contract.CONTROL_RECORD_FIELDS): one row "
+                             "per sensor frame used, written at exit; '' = none."),
+    Param("pretest", False, "Pre-test checks then tare before the controller gets a sample (structure_sim.pretest): "
+                            "zero force answers each frame meanwhile; a failed check ends the run before any force "
+                            "is commanded."),
+    Param("check_s", 1.0, "Pretest: length of the check phase at rest.", "s", 0.01, 600.0),
+    Param("tare_s", 1.0, "Pretest: length of the tare phase at rest (the mean of each channel is the offset "
+                         "subtracted from then on).", "s", 0.001, 600.0),
+    Param("tare_limit_position", 0.02, "Pretest: largest position offset the tare accepts (model units, m).", "",
+          0.0, None),
+    Param("tare_limit_velocity", 0.05, "Pretest: largest velocity offset the tare accepts (model units, m/s).", "",
+          0.0, None),
+    Param("tare_limit_acceleration", 0.5, "Pretest: largest acceleration offset the tare accepts (model units, "
+                                          "m/s^2).", "", 0.0, None),
+    Param("run_s", 0.0, "Length of the run phase; then the bridge ends the run (exit).", "s", 0.0, None,
+          zero_means="no limit"),
+    Param("end_gap_s", 0.0, "No sensor frame for this long once frames came: the bridge ends the run (exit).", "s",
+          0.0, 3600.0, zero_means="never"),
 )
