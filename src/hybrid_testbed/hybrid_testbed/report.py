@@ -86,7 +86,8 @@ def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
             "missing": {} if recorded is None else recorded.missing,
             "monitoring_missing": {} if recorded is None else recorded.monitoring_missing,
             "record_file": (recorded.record_file or None) if recorded is not None else None, "wall_s": res.wall_s,
-            "real_time_factor": float(sim_s / res.wall_s) if res.wall_s > 0 else None,
+            "real_time_factor": (res.facts.get("realtime", {}).get("plant_real_time_factor") if ri.cfg.plant == "daq"
+                                 else float(sim_s / res.wall_s) if res.wall_s > 0 else None),
             "ground_accel_max_error": _ground_error(recorded, ri.ag),
             "saturated_samples": _saturated_samples(recorded, ri.design),
             "exit_codes": res.exit_codes, **res.facts, "cpu_affinity": res.cpu_affinity,

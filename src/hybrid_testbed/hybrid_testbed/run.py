@@ -371,7 +371,10 @@ class TestbedRun:
             now = time.monotonic()
             if now - self.t_run > limit:
                 raise ChildFailed(f"run: not finished after {limit:g} wall s")
-            if self.progress and now - last_progress > 5.0:
+            if self.progress and now - last_progress > 5.0 and self.daq_mode:
+                last_progress = now
+                self.log(f"  {now - self.t_run:.1f} wall s since the start gate")
+            elif self.progress and now - last_progress > 5.0:
                 last_progress = now
                 t_sim = obs.sim_time()
                 self.log(f"  t = {t_sim:.2f} / {sim_dur:g} s ({len(obs.response)} samples, "
