@@ -1,0 +1,188 @@
+"""DAQ mode (issue 15, items 1, 3, 4): ``hybrid-testbed --plant daq`` against a DAQ it does not start.
+
+The test starts ``fake-daq`` itself -- its own building (lab-5story-si with every story 15 % softer and sensor
+noise, a model file the launcher never sees), injected sensor offsets, a pre-roll at rest -- then runs the launcher
+knowing only the DAQ's address.  Checked against the fake DAQ's own truth (its record), never against the
+launcher's output alone: the checks pass, the tare equals the injected offsets, no force before the run phase,
+the bridge's record equals the truth sample by sample (the forces identical), the accounting adds up.  Each failed
+check (a dead channel, a wrong rate, an offset beyond the tare limit, a channel map that does not fit the design)
+refuses the run with its reason and exit code 5, no force ever commanded.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hybrid_common.errors import ExitCode
+from hybrid_testbed.testbed_summary import story_drifts
+from ros_harness import BIN, ProcessGroup, free_udp_ports
+from structure_sim.daq_channels import ChannelMap
+
+ROOT = Path(__file__).resolve().parents[2]
+MODEL = ROOT / "src" / "hybrid_common" / "hybrid_common" / "data" / "models" / "lab-5story-si.yaml"
+RATE = 500.0
+NOISE = 1e-5  # m, m/s: the fake building's sensor noise
+OFFSETS = {"floor_1.position": 0.004, "floor_3.velocity": -0.002, "ground.acceleration": 0.05,
+           "response.floor_2.position": 0.003}
+CHECKS = {"frame_rate", "frame_gap", "channel_count", "finite", "alive", "saturated", "noise_floor", "round_trip",
+          "tare"}
+#: real-time scheduling for the fake DAQ where permitted: it stands in for a DAQ's hardware clock (2 shared cores)
+CHRT = ["chrt", "-f", "50"] if shutil.which("chrt") and subprocess.run(
+    ["chrt", "-f", "50", "true"], capture_output=True).returncode == 0 else []
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _building(tmp: Path) -> Path:
+    """The fake DAQ's building: lab-5story-si, every story 15 % softer, sensor noise ``NOISE``."""
+    data = yaml.safe_load(MODEL.read_text())
+    data["name"] = "lab-table-as-built"
+    for floor in data["floors"]:
+        floor["story_stiffness"] = 0.85 * float(floor["story_stiffness"])
+    data["sensors"]["noise"] = NOISE
+    path = tmp / "as_built.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def _start_daq(group: ProcessGroup, tmp: Path, daq_port: int, bridge_port: int, *extra: str,
+               rate: float = RATE) -> None:
+    args = ["--model", str(_building(tmp)), "--sample-rate", repr(rate), "--ground-motion", "el_centro",
+            "--pga-g", "0.15", "--duration", "2", "--pre-roll", "3", "--port", str(daq_port), "--bridge-port",
+            str(bridge_port), "--exit-on-end", "--record-file", str(tmp / "fake.record.npz"),
+            "--summary-file", str(tmp / "fake.summary.json"), *extra]
+    proc = group.start("fake-daq", args=args)
+    if CHRT:
+        subprocess.run([*CHRT[:2], "-p", CHRT[2], str(proc.pid)], capture_output=True)
+
+
+def _launch(env: dict[str, str], tmp: Path, design: Path, daq_port: int, bridge_port: int,
+            *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
+    r = subprocess.run([str(BIN / "hybrid-testbed"), "lab-5story-si", "--plant", "daq", "--design", str(design),
+                        "--daq-port", str(daq_port), "--listen-port", str(bridge_port), "--duration", "0",
+                        "--json", "--quiet", "--out", str(tmp / "out"), *extra],
+                       env=env, capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
+    return r, (json.loads(r.stdout) if r.stdout.strip() else {})
+
+
+def _wait_daq(group: ProcessGroup) -> None:
+    assert group["fake-daq"].wait(60) == 0, group["fake-daq"].tail()
+
+
+def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs_truth(
+        tmp_path: Path, ros_env: dict[str, str], lab_active_design: Path) -> None:
+    daq_port, bridge_port = free_udp_ports(2)
+    with ProcessGroup(ros_env, tmp_path / "logs") as group:
+        _start_daq(group, tmp_path, daq_port, bridge_port, *[f"--offsets={k}={v!r}" for k, v in OFFSETS.items()])
+        r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port)
+        _wait_daq(group)
+    assert r.returncode == 0, r.stderr[-3000:]
+    # no fake-daq child: the launcher knew only the address
+    logs = tmp_path / "out" / "logs"
+    assert not (logs / "fake_daq.log").exists() and "fake_daq" not in s["run"]["exit_codes"]
+    assert {c["name"] for c in s["checks"]} == CHECKS and all(c["ok"] for c in s["checks"]), s["checks"]
+    assert all(set(c) >= {"name", "value", "limit", "ok"} for c in s["checks"])
+    assert s["refused"] == "" and s["end_reason"] == "daq_gap"
+    # the tare: the injected offsets (raw = physical with the default map), within the noise of a 1 s mean
+    for name, offset in s["tare"].items():
+        assert offset == pytest.approx(OFFSETS.get(name, 0.0), abs=5 * NOISE / np.sqrt(RATE) + 1e-12), name
+
+    rec = np.load(logs / "testbed_bridge.record.npz")
+    truth = np.load(tmp_path / "fake.record.npz")
+    assert {"sample", "seq", "t_arrival", "raw", "values", "force", "t_sent", "mode"} <= set(rec.files)
+    sample, mode, names = rec["sample"], rec["mode"], [str(n) for n in rec["value_names"]]
+    run = mode >= 2
+    armed = s["armed_at_sample"]
+    assert armed == int(sample[run][0]) and np.all(sample[~run] < armed)
+    assert np.bincount(mode[~run]).tolist() == [round(RATE), round(RATE)]  # 1 s check, 1 s tare
+    # no force before the run phase: the DAQ applied none (its own record)
+    assert np.all(truth["force"][:armed] == 0.0)
+    assert s["disarmed_at_sample"] is not None and s["disarmed_at_sample"] > int(sample[-1])
+    # the forces: each one the DAQ applied is the one the bridge recorded for the sample it answers
+    row_of = {int(k): i for i, k in enumerate(sample)}
+    ci = truth["command_index"]
+    applied = [k for k in range(ci.size) if ci[k] >= 0]
+    assert applied and all(int(ci[k]) in row_of for k in applied)
+    sent = np.array([rec["force"][row_of[int(ci[k])]] for k in applied])
+    assert np.array_equal(sent, truth["force"][applied])
+    # the tared values of the run: the DAQ's true response and ground (offsets removed)
+    ks = sample[run]
+    for quantity, field in (("position", "q"), ("velocity", "qdot")):
+        cols = [names.index(f"response.floor_{i}.{quantity}") for i in range(1, 6)]
+        off = np.array([s["tare"][names[c]] - OFFSETS.get(names[c], 0.0) for c in cols])
+        np.testing.assert_allclose(rec["values"][run][:, cols] + off, truth[field][ks], atol=1e-12)
+    ground = rec["values"][run][:, names.index("ground.acceleration")]
+    np.testing.assert_allclose(ground, truth["a_g"][ks], atol=1e-12)
+    # the hybrid row is the run phase of that record: peak drift from the truth
+    peak = float(np.max(np.abs(story_drifts(truth["q"][ks]))))
+    assert s["rows"]["hybrid"]["peak_drift"] == pytest.approx(peak, rel=1e-9)
+    assert s["rows"]["hybrid"]["samples"] == int(run.sum())
+    # the accounting: recomputed from the record, consistent with what the DAQ saw
+    rt, dt = s["run"]["realtime"], 1.0 / RATE
+    t_arr, t_sent = rec["t_arrival"][run], rec["t_sent"][run]
+    assert rt["samples"] == int(run.sum())
+    assert rt["commands_on_time"] + rt["commands_late"] + rt["commands_missing"] == rt["samples"]
+    assert rt["host_late"] == int(np.sum(t_sent - t_arr > dt)) and rt["host_late"] <= rt["commands_late"]
+    assert rt["daq_late"] is not None and 0 <= rt["daq_late"] <= rt["samples"]
+    assert rt["commands_missing"] == int(np.sum(~np.isfinite(t_sent)))
+    # every run sample whose own answer the DAQ applied on time was answered by the bridge
+    assert np.all(np.isfinite(t_sent[ci[ks] == ks]))
+
+
+def _dead_channel_maps(tmp: Path) -> tuple[Path, Path]:
+    """The fake DAQ sends floor_1.position on a 25th channel; the launcher's map reads it from channel 0, which
+    the DAQ leaves at 0: a dead channel."""
+    from hybrid_common.model import load_model
+
+    default = ChannelMap.default(load_model("lab-5story-si")).to_dict()
+    daq = json.loads(json.dumps(default))
+    daq["sensor_frame"]["channels"] = 25
+    daq["sensor_frame"]["map"][0]["channel"] = 24
+    host = json.loads(json.dumps(default))
+    host["sensor_frame"]["channels"] = 25
+    paths = tmp / "daq_map.yaml", tmp / "host_map.yaml"
+    paths[0].write_text(yaml.safe_dump(daq))
+    paths[1].write_text(yaml.safe_dump(host))
+    return paths
+
+
+@pytest.mark.parametrize("case", ["dead_channel", "wrong_rate", "offset_beyond_limit", "channel_map_mismatch"])
+def test_a_failed_check_refuses_the_run_with_its_reason_and_exit_5(tmp_path: Path, ros_env: dict[str, str],
+                                                                    lab_active_design: Path, case: str) -> None:
+    daq_port, bridge_port = free_udp_ports(2)
+    daq_args: list[str] = []
+    host_args: list[str] = []
+    rate = RATE
+    if case == "dead_channel":
+        daq_map, host_map = _dead_channel_maps(tmp_path)
+        daq_args, host_args = ["--channel-map", str(daq_map)], ["--channel-map", str(host_map)]
+        failed = "alive"
+    elif case == "wrong_rate":
+        rate, failed = 400.0, "frame_rate"
+    elif case == "offset_beyond_limit":
+        daq_args, failed = ["--offsets", "floor_2.position=0.05"], "tare"
+    else:
+        bad = tmp_path / "normalised_map.yaml"
+        bad.write_text("units: normalised\nsensor_frame: [floor_1.position]\nactuator_frame: [story_1.tendon]\n")
+        host_args, failed = ["--channel-map", str(bad)], "channel_map"
+        daq_args = ["--wait-timeout", "1"]  # no bridge ever comes: the DAQ runs its record alone
+    with ProcessGroup(ros_env, tmp_path / "logs") as group:
+        _start_daq(group, tmp_path, daq_port, bridge_port, *daq_args, rate=rate)
+        r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port, *host_args)
+        _wait_daq(group)
+    assert r.returncode == ExitCode.CHECKS_FAILED, r.stderr[-3000:]
+    bad_checks = [c for c in s["checks"] if not c["ok"]]
+    assert bad_checks and bad_checks[0]["name"] == failed, s["checks"]
+    assert s["refused"].startswith(f"pre-test check {failed} failed: ") and bad_checks[0]["reason"] in s["refused"]
+    assert s["armed_at_sample"] is None and "hybrid" not in s["rows"]
+    # no force ever commanded: the DAQ applied none
+    truth = np.load(tmp_path / "fake.record.npz")
+    assert np.all(truth["force"] == 0.0)
+    if case == "channel_map_mismatch":  # refused before anything started
+        assert "units" in s["refused"] and not (tmp_path / "out" / "logs" / "control_host.log").exists()
