@@ -20,6 +20,7 @@ from hybrid_testbed.testbed_config import (
     DESIGN_KEYS,
     FIELD_KEYS,
     GROUND_MOTION_KEYS,
+    PRETEST_KEYS,
     ConfigError,
     builtin_configs,
     load_config,
@@ -49,7 +50,13 @@ BAD = [
     ("ground_motion: {kind: 3}\n", "ground_motion.kind: expected a non-empty string, got 3"),
     ("design: {mode: hybird}\n", "design.mode: must be active, passive or hybrid, got 'hybird'"),
     ("discretisation: euler\n", "discretisation: must be zoh or tustin"),
-    ("plant: daq\n", "plant: must be sim or bridge"),
+    ("plant: rig\n", "plant: must be sim, bridge or daq"),
+    ("plant: daq\ndaq_host: 192.168.1.20\n", "daq_host: '192.168.1.20' is not a loopback address; a DAQ on the "
+                                             "network needs allow_remote: true"),
+    ("daq_port: 0\n", "daq_port: must be an integer in [1, 65535], got 0"),
+    ("pretest: {tare_ss: 1}\n", "pretest.tare_ss: unknown key; did you mean tare_s?"),
+    ("pretest: {tare_s: 0}\n", "pretest.tare_s: must be a finite number > 0"),
+    ("allow_remote: 1\n", "allow_remote: expected true or false, got 1"),
     ("model: 5\n", "model: expected a non-empty string, got 5"),
     ("- sample_rate\n", "expected a mapping of the keys of docs/config.md"),
 ]
@@ -81,13 +88,25 @@ def test_valid_config_with_every_key_loads(tmp_path):
         "sample_rate": 200, "lockstep": False, "lockstep_timeout": 1.0, "real_time_factor": 1.0,
         "discretisation": "tustin", "startup_timeout": 30, "run_timeout": 0, "plant": "bridge",
         "record": "run.mcap", "namespace": "lab1", "cpu_affinity": None, "monitor_rate": 0,
-        "realtime_priority": 10, "composition": True}))
+        "realtime_priority": 10, "composition": True, "daq_host": "::1", "daq_port": 40001,
+        "listen_host": "localhost", "listen_port": 40002, "channel_map": "", "allow_remote": False,
+        "daq_end_gap": 1.5, "pretest": {"check_s": 2, "tare_s": 0.5, "tare_limit_position": 0.01,
+                                         "tare_limit_velocity": 0.1, "tare_limit_acceleration": 1.0}}))
     cfg = load_config(str(path))
     assert set(yaml.safe_load(path.read_text())) == set(CONFIG_KEYS)
     assert cfg.design_mode == "active" and cfg.gamma1 == 4.0 and cfg.sample_rate == 200.0 and not cfg.lockstep
     assert cfg.ground_motion["file"] == str(tmp_path / "quake.csv") and cfg.record == str(tmp_path / "run.mcap")
     assert cfg.realtime_priority == 10 and cfg.effective_realtime_priority() == 10 and cfg.composition is True
+    assert (cfg.daq_host, cfg.daq_port, cfg.listen_host, cfg.listen_port) == ("::1", 40001, "localhost", 40002)
+    assert cfg.daq_end_gap == 1.5 and (cfg.check_s, cfg.tare_s, cfg.tare_limit_velocity) == (2.0, 0.5, 0.1)
 
+
+def test_daq_mode_is_free_running_and_a_remote_daq_needs_allow_remote(tmp_path):
+    path = tmp_path / "lab.yaml"
+    path.write_text("model: lab-5story-si\nplant: daq\nlockstep: true\ndaq_host: 192.168.1.20\n"
+                    "listen_host: 192.168.1.10\nallow_remote: true\n")
+    cfg = load_config(str(path))
+    assert cfg.plant == "daq" and not cfg.lockstep and cfg.effective_composition() and cfg.allow_remote
 
 def _run(args: list[str]) -> subprocess.CompletedProcess:
     return subprocess.run([EXE, *args], env=dict(os.environ), capture_output=True, text=True, timeout=60,
@@ -129,7 +148,7 @@ def test_every_field_of_testbed_config_is_documented_and_nothing_else():
     assert set(FIELD_KEYS) == fields  # each field says which key it comes from (or none: set by the loader)
     from_fields = {k for k in FIELD_KEYS.values() if k is not None}
     schema = ({*CONFIG_KEYS} | {f"design.{k}" for k in DESIGN_KEYS}
-              | {f"ground_motion.{k}" for k in GROUND_MOTION_KEYS})
+              | {f"ground_motion.{k}" for k in GROUND_MOTION_KEYS} | {f"pretest.{k}" for k in PRETEST_KEYS})
     assert from_fields <= schema
     assert set(documented) == schema | from_fields, (set(documented) ^ (schema | from_fields))
     assert {k.split(".")[0] for k in from_fields} == set(CONFIG_KEYS)  # every top-level key feeds a field
