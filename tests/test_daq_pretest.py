@@ -1,0 +1,187 @@
+"""The ROS-free cores of DAQ mode: the pre-test checks (``structure_sim.pretest``), the run's phases
+(``structure_sim.daq_session``), the control PC's record and its accounting (``structure_sim.control_record``),
+the channel map's units and ranges, the fake DAQ's offsets, and the shipped ``examples/`` -- each against numbers
+computed here by hand."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from active_controller.parameters import CONTROLLER_PARAMETERS
+from hybrid_common.contract import CONTROL_RECORD_FIELDS
+from hybrid_common.model import load_model
+from hybrid_testbed.testbed_config import load_config
+from structure_sim.control_record import CHUNK_ROWS, ControlRecord, control_realtime
+from structure_sim.daq_channels import ChannelMap, ChannelMapError, load_channel_map
+from structure_sim.daq_receiver import ReceiverCounters
+from structure_sim.daq_session import DaqSession
+from structure_sim.fake_daq import sensor_offsets
+from structure_sim.parameters import BRIDGE_PARAMETERS
+from structure_sim.pretest import (
+    MODE_CHECK,
+    MODE_RUN,
+    MODE_TARE,
+    TareLimits,
+    alive_check,
+    channel_map_check,
+    frame_rate_check,
+    gap_check,
+    round_trip_check,
+    saturation_check,
+    tare_check,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = load_model("lab-5story-si")
+LIMITS = TareLimits(0.02, 0.05, 0.5)
+
+
+def test_frame_rate_is_the_slope_of_the_arrivals_and_gaps_are_missing_samples():
+    k = np.arange(1000)
+    jitter = np.random.default_rng(1).uniform(0, 2e-4, k.size)
+    good = frame_rate_check(k, 10.0 + k / 500.0 + jitter, 500.0)
+    assert good.ok and good.value < 1e-4
+    slow = frame_rate_check(k, k / 497.0, 500.0)  # 0.6 % slow
+    assert not slow.ok and slow.value == pytest.approx(abs(497.0 / 500.0 - 1), rel=1e-9) and "497" in slow.reason
+    assert frame_rate_check(k[:5], k[:5] / 500.0, 500.0).value is None
+    assert gap_check(np.delete(k, [3, 4, 700])).value == 3 and gap_check(k).ok
+
+
+def test_alive_saturation_tare_and_round_trip():
+    cmap = load_channel_map(str(ROOT / "examples" / "lab_daq.yaml"), MODEL)
+    n = 200
+    raw = np.random.default_rng(2).normal(0.0, 0.01, (n, cmap.n_sensor))
+    raw[:, 2] = 0.25  # floor_3.position stuck
+    phys = np.array([cmap.physical(r) for r in raw])
+    check = alive_check(phys, cmap.value_names, list(MODEL.sensor_names))
+    assert check.value == 1 and "floor_3.position" in check.reason
+    raw[7, 8] = 2.0  # the table accelerometer at its +2 g end
+    sat = saturation_check(cmap, raw)
+    assert sat.value == 1 and "ground.acceleration" in sat.reason
+    tare = {"floor_1.position": 0.019, "floor_1.velocity": -0.06, "ground.acceleration": 0.1}
+    t = tare_check(tare, LIMITS)
+    assert not t.ok and t.value == pytest.approx(0.06 / 0.05) and "floor_1.velocity" in t.reason
+    assert "floor_1.position" not in t.reason
+    arr = np.arange(100) * 0.002
+    sent = arr + np.where(np.arange(100) < 98, 1e-4, 5e-3)  # 2 % of answers 5 ms late: p99 beyond dt/2
+    assert not round_trip_check(arr, sent, 0.002).ok
+    assert round_trip_check(arr, arr + 1e-4, 0.002).value == pytest.approx(1e-4)
+
+
+def test_channel_map_units_and_ranges_are_checked_against_the_model(tmp_path):
+    text = (ROOT / "examples" / "lab_daq.yaml").read_text()
+    cmap = load_channel_map(str(ROOT / "examples" / "lab_daq.yaml"), MODEL)
+    assert cmap.units == "SI" and cmap.ranges["floor_2.position"] == (-100.0, 100.0)
+    assert ChannelMap.from_dict(cmap.to_dict(), MODEL).to_dict() == cmap.to_dict()
+    bad = tmp_path / "normalised.yaml"
+    bad.write_text(text.replace("units: SI", "units: normalised"))
+    check, got = channel_map_check(str(bad), MODEL)
+    assert not check.ok and got is None and "units" in check.reason
+    with pytest.raises(ChannelMapError, match="range"):
+        ChannelMap.from_dict(yaml.safe_load(text.replace("[-1.0, 1.0]", "[1.0, -1.0]", 1)), MODEL)
+    missing = tmp_path / "missing.yaml"
+    missing.write_text(text.replace("    - {channel: 7, signal: floor_5.velocity, range: [-1.0, 1.0]}\n", ""))
+    check, _ = channel_map_check(str(missing), MODEL)
+    assert not check.ok and "floor_5.velocity" in check.reason
+
+
+def test_fake_daq_offsets_by_signal_or_channel():
+    cmap = ChannelMap.default(MODEL)
+    off = sensor_offsets(["floor_2.position=0.5", "8=-1.25", "floor_2.position=0.25"], cmap)
+    assert off[1] == 0.75 and off[8] == -1.25 and np.count_nonzero(off) == 2
+    with pytest.raises(ValueError, match="--offsets"):
+        sensor_offsets(["floor_9.position=1"], cmap)
+
+
+def _session(record: ControlRecord | None = None, **kw) -> DaqSession:
+    cmap = ChannelMap.default(MODEL)
+    args = {"pretest": True, "check_s": 0.1, "tare_s": 0.1, "run_s": 0.2, "end_gap_s": 0.05, "limits": LIMITS}
+    args.update(kw)
+    return DaqSession(cmap, 0.002, record=record, **args)
+
+
+def test_session_phases_tare_and_end_after_the_run_s():
+    cmap = ChannelMap.default(MODEL)
+    rec = ControlRecord(cmap.n_sensor, cmap.value_names, ["a"] * 5, 500.0)
+    s = _session(rec)
+    rx = ReceiverCounters()
+    assert s.on_frame(0, 0.0, np.zeros(24), np.zeros(24), 0.0, False, rx) is None  # not started
+    s.start(0.0, rx)
+    rng = np.random.default_rng(3)
+    offset = np.linspace(0.0, 0.01, 24)
+    modes = []
+    for k in range(1000):
+        phys = offset + rng.normal(0.0, 1e-5, 24)
+        m = s.on_frame(k, k * 0.002, phys, phys, 1.0 + k * 0.002, False, rx)
+        if m is None:
+            break
+        modes.append(m)
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4)
+    assert modes.count(MODE_CHECK) == 50 and modes.count(MODE_TARE) == 50 and modes.count(MODE_RUN) == 100
+    assert s.done and s.end_reason == "duration" and s.armed_at_sample == 100 and not s.refused
+    tare_rows = np.array([offset] * 50)  # the tare is the mean over the tare phase (rows 50..99)
+    assert np.allclose(list(s.tare_offsets.values()), tare_rows.mean(axis=0), atol=1e-5)
+    arrays = rec.arrays()
+    assert set(CONTROL_RECORD_FIELDS) <= set(arrays) and arrays["sample"].size == 200
+    np.testing.assert_allclose(arrays["values"][150], arrays["raw"][150] - s.tare)  # run rows tared
+    assert np.array_equal(arrays["values"][10], arrays["raw"][10])  # check rows not
+
+
+def test_session_refuses_a_dead_channel_and_a_silent_daq():
+    s = _session()
+    rx = ReceiverCounters()
+    s.start(0.0, rx)
+    for k in range(60):
+        s.on_frame(k, k * 0.002, np.zeros(24), np.zeros(24), k * 0.002, False, rx)
+    assert s.done and s.refused.startswith("pre-test check alive failed")
+    s = _session(pretest=False)
+    s.on_frame(0, 0.0, np.zeros(24), np.zeros(24), 5.0, False, rx)
+    s.poll(5.01, rx)
+    assert not s.done
+    s.poll(5.06, rx)
+    assert s.done and s.end_reason == "daq_gap" and s.armed_at_sample == 0
+
+
+def test_control_realtime_counts_host_late_and_daq_late_against_the_schedule():
+    dt, n = 0.001, 3000
+    k = np.arange(n)
+    stamp = k * dt
+    delay = np.full(n, 2e-4)
+    delay[[100, 2000]] += 3e-3  # two frames 3 ms late from the DAQ / network
+    t_arr = 50.0 + stamp + delay
+    t_sent = t_arr + 1e-4
+    t_sent[[500, 501]] += 2e-3  # two answers left 2 ms after their frame: host-late
+    t_sent[[700]] = np.nan  # one never answered
+    rec = {"mode": np.full(n, 2, np.int8), "stamp": stamp, "t_arrival": t_arr, "t_sent": t_sent}
+    rt = control_realtime(rec, dt, 0)
+    assert rt["host_late"] == 2 and rt["daq_late"] == 2 and rt["commands_missing"] == 1
+    # on time: left within a period of the scheduled arrival (stamp + 0.2 ms): all but the 4 late and the missing
+    assert rt["commands_on_time"] == n - 5 and rt["commands_late"] == 4 and rt["samples"] == n
+
+
+def test_record_chunks_and_find():
+    rec = ControlRecord(2, ["x", "y"], ["a"], 1000.0)
+    for k in range(CHUNK_ROWS + 10):
+        rec.append(k, k % 7, k * 1e-3, k * 1e-3, np.array([k, -k]), np.array([k, 0]), 2)
+    assert rec.find(3) == CHUNK_ROWS + 10 - 1 - ((CHUNK_ROWS + 9 - 3) % 7)
+    rec.answer(CHUNK_ROWS + 2, np.array([4.0]), 9.0)
+    rec.answer(CHUNK_ROWS + 2, np.array([5.0]), 10.0)  # a second answer is none of its own
+    a = rec.arrays()
+    assert a["force"][CHUNK_ROWS + 2, 0] == 4.0 and a["answers"][CHUNK_ROWS + 2] == CHUNK_ROWS + 2
+    assert a["raw"][-1, 1] == -(CHUNK_ROWS + 9)
+
+
+def test_examples_load_as_the_readme_shows_them():
+    cfg = load_config(str(ROOT / "examples" / "lab_daq_test.yaml"))
+    assert cfg.plant == "daq" and cfg.channel_map == str(ROOT / "examples" / "lab_daq.yaml")
+    load_channel_map(cfg.channel_map, load_model(cfg.model))
+    assert load_model(str(ROOT / "examples" / "lab_as_built.yaml")).story_stiffness == (1.87e5,) * 5
+    host = yaml.safe_load((ROOT / "examples" / "host.yaml").read_text())
+    declared = {"/testbed_bridge": {p.name for p in BRIDGE_PARAMETERS},
+                "/active_controller": {p.name for p in CONTROLLER_PARAMETERS}}
+    assert set(host) == set(declared)
+    for node, section in host.items():
+        assert set(section["ros__parameters"]) <= declared[node], node
