@@ -1,0 +1,100 @@
+"""Benchmark: a DAQ-mode run (``hybrid-testbed --plant daq``) at 1 kHz on lab-5story-si against a fake DAQ the
+launcher did not start, next to this machine's own wake-up floor measured in the same run.
+
+1. The floor: ``benchmarks/bench_wake_jitter.py``'s bare loops with the testbed's real-time settings (one per
+   hot-path core, ``SCHED_FIFO`` 50, pinned, 0 us wake-up latency), for ``--floor-seconds``.
+2. The run: ``fake-daq`` started here (at ``SCHED_FIFO`` 50 where permitted: it stands in for a DAQ's hardware
+   clock) with the lab model, ``--pre-roll`` covering the checks and the tare, ``--seconds`` of El Centro; then
+   ``hybrid-testbed lab-5story-si --plant daq`` at its address, ``--json``.  Printed: the checks, the on-time
+   fraction, host-late and DAQ-late counts (``run.realtime``, from the bridge's own record), the controller's
+   latency, and the floor's share of wake-ups later than a period -- what the machine alone explains.
+
+Usage: ``.venv/bin/python benchmarks/bench_daq_mode.py [--rate 1000] [--seconds 60] [--floor-seconds 20]``.
+Prints figures; not a test.  Machine load from other processes shows up in the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests"))
+
+import bench_wake_jitter  # noqa: E402
+from ros_harness import BIN, claim_domain, free_udp_ports, ros_env  # noqa: E402
+
+
+def floor(rate: float, seconds: float) -> list[tuple[int, float, int, int]]:
+    """Per core: (core, p99 lateness us, wake-ups later than a period, wake-ups) with the real-time settings."""
+    out = []
+    for core, late, _notes in bench_wake_jitter.run(True, rate, seconds, sorted(os.sched_getaffinity(0))[:2]):
+        out.append((core, float(np.percentile(late, 99)), int((late > 1e6 / rate).sum()), int(late.size)))
+    return out
+
+
+def daq_run(rate: float, seconds: float, tmp: Path) -> dict:
+    """The fake DAQ, then the launcher in DAQ mode; the launcher's ``--json`` summary."""
+    daq_port, bridge_port = free_udp_ports(2)
+    with claim_domain() as domain:
+        env = ros_env(tmp, domain, HYBRID_TESTBED_CACHE=str(tmp / "cache"))
+        chrt = ["chrt", "-f", "50"] if shutil.which("chrt") and subprocess.run(
+            ["chrt", "-f", "50", "true"], capture_output=True).returncode == 0 else []
+        daq = subprocess.Popen([*chrt, str(BIN / "fake-daq"), "--model", "lab-5story-si", "--sample-rate", repr(rate),
+                                "--ground-motion", "el_centro", "--pga-g", "0.15", "--duration", repr(seconds),
+                                "--pre-roll", "3", "--port", str(daq_port), "--bridge-port", str(bridge_port),
+                                "--offsets", "floor_1.position=0.002", "--exit-on-end",
+                                "--record-file", str(tmp / "fake.record.npz")],
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            r = subprocess.run([str(BIN / "hybrid-testbed"), "lab-5story-si", "--plant", "daq", "--mode", "active",
+                                "--gamma1", "5", "--sample-rate", repr(rate), "--daq-port", str(daq_port),
+                                "--listen-port", str(bridge_port), "--duration", "0", "--json", "--quiet",
+                                "--out", str(tmp / "out")],
+                               env=env, capture_output=True, text=True, timeout=240 + 3 * seconds)
+        finally:
+            daq.wait(timeout=60)
+    if not r.stdout.strip():
+        raise SystemExit(f"hybrid-testbed exit {r.returncode}: {r.stderr[-2000:]}")
+    return {"exit": r.returncode, **json.loads(r.stdout)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rate", type=float, default=1000.0, help="sample rate (Hz)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="ground motion after the pre-roll (s)")
+    ap.add_argument("--floor-seconds", type=float, default=20.0, help="duration of the wake-up floor run (s)")
+    args = ap.parse_args()
+    fl = floor(args.rate, args.floor_seconds)
+    with tempfile.TemporaryDirectory(prefix="bench-daq-mode-") as tmp:
+        s = daq_run(args.rate, args.seconds, Path(tmp))
+    rt = s["run"]["realtime"]
+    n = rt["samples"] or 0
+    lat = rt.get("controller_latency_us") or {}
+    print(f"DAQ mode, lab-5story-si, {args.rate:g} Hz, {args.seconds:g} s of El Centro after a 3 s pre-roll: exit "
+          f"{s['exit']}; checks {', '.join(c['name'] + (' ok' if c['ok'] else ' FAILED') for c in s['checks'])}")
+    print(f"  run phase {n} samples: on time {rt['commands_on_time']} ({100 * rt['on_time_fraction']:.3f} %), late "
+          f"{rt['commands_late']}, missing {rt['commands_missing']}; host-late {rt['host_late']} "
+          f"({100 * rt['host_late'] / max(n, 1):.3f} %), DAQ-late {rt['daq_late']} "
+          f"({100 * rt['daq_late'] / max(n, 1):.3f} %); controller p50/p99/max {lat.get('p50') or 0:.0f}/"
+          f"{lat.get('p99') or 0:.0f}/{lat.get('max') or 0:.0f} us")
+    for core, p99, missed, total in fl:
+        print(f"  floor (bench_wake_jitter, FIFO 50 + pin + 0 us, {args.floor_seconds:g} s) core {core}: p99 "
+              f"{p99:.0f} us, {missed} of {total} wake-ups later than a period ({100 * missed / total:.3f} %)")
+    worst = max(100 * m / t for _c, _p, m, t in fl)
+    print(f"  host-late beyond the floor: {100 * rt['host_late'] / max(n, 1) - worst:+.3f} % of samples "
+          f"(target <= 0.1 %)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
