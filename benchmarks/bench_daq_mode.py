@@ -42,6 +42,15 @@ def floor(rate: float, seconds: float) -> list[tuple[int, float, int, int]]:
     return out
 
 
+def daq_model(tmp: Path) -> Path:
+    """The fake DAQ's building: lab-5story-si with 10 um / 10 um/s sensor noise (a noise-free channel is constant
+    at rest, and the check ``alive`` refuses it)."""
+    text = (HERE.parent / "src/hybrid_common/hybrid_common/data/models/lab-5story-si.yaml").read_text()
+    path = tmp / "lab_noisy.yaml"
+    path.write_text(text.replace("  noise: 0.0", "  noise: 1.0e-5"))
+    return path
+
+
 def daq_run(rate: float, seconds: float, tmp: Path) -> dict:
     """The fake DAQ, then the launcher in DAQ mode; the launcher's ``--json`` summary."""
     daq_port, bridge_port = free_udp_ports(2)
@@ -49,8 +58,9 @@ def daq_run(rate: float, seconds: float, tmp: Path) -> dict:
         env = ros_env(tmp, domain, HYBRID_TESTBED_CACHE=str(tmp / "cache"))
         chrt = ["chrt", "-f", "50"] if shutil.which("chrt") and subprocess.run(
             ["chrt", "-f", "50", "true"], capture_output=True).returncode == 0 else []
-        daq = subprocess.Popen([*chrt, str(BIN / "fake-daq"), "--model", "lab-5story-si", "--sample-rate", repr(rate),
-                                "--ground-motion", "el_centro", "--pga-g", "0.15", "--duration", repr(seconds),
+        daq = subprocess.Popen([*chrt, str(BIN / "fake-daq"), "--model", str(daq_model(tmp)),
+                                "--sample-rate", repr(rate), "--ground-motion", "el_centro", "--pga-g", "0.15",
+                                "--duration", repr(seconds),
                                 "--pre-roll", "3", "--port", str(daq_port), "--bridge-port", str(bridge_port),
                                 "--offsets", "floor_1.position=0.002", "--exit-on-end",
                                 "--record-file", str(tmp / "fake.record.npz")],
