@@ -11,6 +11,7 @@ refuses the run with its reason and exit code 5, no force ever commanded.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -20,9 +21,11 @@ import numpy as np
 import pytest
 import yaml
 from hybrid_common.errors import ExitCode
+from hybrid_common.model import load_model
 from hybrid_testbed.testbed_summary import story_drifts
 from ros_harness import BIN, ProcessGroup, free_udp_ports
 from structure_sim.daq_channels import ChannelMap
+from structure_sim.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "src" / "hybrid_common" / "hybrid_common" / "data" / "models" / "lab-5story-si.yaml"
@@ -133,13 +136,19 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     assert rt["commands_missing"] == int(np.sum(~np.isfinite(t_sent)))
     # every run sample whose own answer the DAQ applied on time was answered by the bridge
     assert np.all(np.isfinite(t_sent[ci[ks] == ks]))
+    # hybrid-evaluate reads the same record: J1 = peak drift over the bare design model's under the measured motion
+    ev = subprocess.run([str(BIN / "hybrid-evaluate"), "--run", str(logs / "testbed_bridge.record.npz"), "--design",
+                         str(lab_active_design), "--json"], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert ev.returncode == 0, ev.stderr[-2000:]
+    model = load_model("lab-5story-si")
+    bare_q, _acc = simulate(dataclasses.replace(model, devices=()), truth["a_g"][ks], dt, None)
+    j1 = peak / float(np.max(np.abs(story_drifts(bare_q[:, :5]))))
+    assert json.loads(ev.stdout)["criteria"]["J1"] == pytest.approx(j1, rel=1e-9)
 
 
 def _dead_channel_maps(tmp: Path) -> tuple[Path, Path]:
     """The fake DAQ sends floor_1.position on a 25th channel; the launcher's map reads it from channel 0, which
     the DAQ leaves at 0: a dead channel."""
-    from hybrid_common.model import load_model
-
     default = ChannelMap.default(load_model("lab-5story-si")).to_dict()
     daq = json.loads(json.dumps(default))
     daq["sensor_frame"]["channels"] = 25

@@ -208,7 +208,7 @@ def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_fo
 
 
 #: The names beside the fields of a control record (``hybrid_common.contract.CONTROL_RECORD_FIELDS``).
-CONTROL_RECORD_NAMES = ("value_names", "actuator_names", "tare_names", "tare")
+CONTROL_RECORD_NAMES = ("value_names", "actuator_names", "tare_names", "tare", "sample_rate")
 #: The modes of the run phase in a control record (the hybrid run is made of these rows).
 RUN_MODES = (CONTROL_MODES.index("run"), CONTROL_MODES.index("safe_hold"))
 
