@@ -198,7 +198,9 @@ def realtime_line(rt: dict[str, Any]) -> str:
             f"{_num(rt.get('safe_hold_episodes'))} safe holds; plant {_num(rt.get('plant_real_time_factor'), '.3g')} x "
             f"real time, CPU {_num(rt.get('plant_cpu_percent'), '.3g')} %; controller latency p50/p99/max "
             f"{_num(lat.get('p50'), '.0f')}/{_num(lat.get('p99'), '.0f')}/{_num(lat.get('max'), '.0f')} us, CPU "
-            f"{_num(rt.get('controller_cpu_percent'), '.3g')} %")
+            f"{_num(rt.get('controller_cpu_percent'), '.3g')} %"
+            + (f"; host-late {rt['host_late']}, DAQ-late {_num(rt.get('daq_late'))} (the control PC's record)"
+               if rt.get("host_late") is not None else ""))
 
 
 def write_outputs(ri: ReportInput, summary: dict[str, Any]) -> None:

@@ -501,6 +501,8 @@ class TestbedRun:
             out = run_facts.sim_facts(src)
         rt = (run_facts.realtime_facts(bridge, contract.REALTIME_KEYS + contract.CONTROL_REALTIME_KEYS)
               if self.daq_mode else run_facts.realtime_facts(src))
+        if self.bridge_mode and not self.daq_mode and not self.cfg.lockstep:  # free-running: also the PC's view
+            rt.update(run_facts.realtime_facts(bridge, contract.CONTROL_REALTIME_KEYS))
         rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
         out["realtime"] = rt
         out["composition"] = self.composed
