@@ -33,6 +33,15 @@ config, ``--plant`` overrides both):
   as the sim's), not from ``structure/response``, whose acceleration at ``t_k`` is the one before that sample's
   command acts (docs/daq_protocol.md).
 
+* ``daq``: ``hybrid-control-host --plant bridge`` against a DAQ the launcher does not start, known by its address
+  (``--daq-host``, ``--daq-port``, ``--listen-host``, ``--listen-port``, ``--channel-map``, ``--allow-remote``; config
+  keys of the same names, docs/config.md "DAQ mode").  The channel map is checked against the design's model
+  first; the bridge then runs the pre-test checks and the tare at rest (zero force) before the controller gets a
+  sample (:mod:`structure_sim.daq_session`); a failed check refuses the run (exit 5, the ``--json`` summary's
+  ``checks``).  The run ends when the DAQ is silent for ``--daq-end-gap`` or after ``--duration`` s of run phase.
+  The table, the measured ground motion and ``run.realtime`` (``host_late``, ``daq_late``) come from the bridge's
+  own record (``logs/testbed_bridge.record.npz``).
+
 ``--record FILE.mcap`` (config key ``record``): ``hybrid-record`` writes the run's contract topics (the five of
 docs/topic_contract.md plus ``/actuators/tendon_tension``) to a crash-safe MCAP file; the run starts only once its
 subscriptions are matched (the plant also waits for its ``/structure/sensors`` subscription), and it is stopped
@@ -41,7 +50,7 @@ JSON summary).
 
 Exit codes (:class:`hybrid_common.errors.ExitCode`): 0 run complete; 1 a child failed; 2 invalid config or
 arguments; 3 ``gamma1`` infeasible (or, passive mode, control is required); 4 design failure, or the plant's record
-of the run is incomplete (the table says how much is missing);
+of the run is incomplete (the table says how much is missing); 5 a pre-test check refused a DAQ-mode run;
 130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM or SIGHUP, once everything is cleaned up (the message says so).
 
 The parts: :mod:`.testbed_config` (configs and overrides), :mod:`.testbed_design` (the design engine as a library,
