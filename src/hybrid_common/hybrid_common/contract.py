@@ -131,7 +131,7 @@ REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missi
 #: the frame's sequence number; ``stamp`` (n,) the frame's DAQ timestamp (s, DAQ clock); ``t_arrival`` (n,) when it
 #: arrived (s, the control PC's monotonic clock); ``raw`` (n, channels) the frame's raw channel values (DAQ units);
 #: ``values`` (n, len(value_names)) the physical values after the tare (model units, the channel map's contract
-#: order); ``force`` (n, n_act) the story forces of the command sent answering the frame (N; NaN: none sent);
+#: order; the check and tare rows, before the tare is known, untared); ``force`` (n, n_act) the story forces of the command sent answering the frame (N; NaN: none sent);
 #: ``t_sent`` (n,) when that command left (s, monotonic; NaN: none); ``answers`` (n,) int, the sample it answers
 #: (-1: none); ``mode`` (n,) int, :data:`CONTROL_MODES` index.  Beside them: ``value_names``, ``actuator_names``,
 #: ``tare_names`` and ``tare`` (the offsets subtracted, model units), ``sample_rate`` (Hz).
