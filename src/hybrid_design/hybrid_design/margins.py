@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.constants import DEFAULT_DISCRETISATION
 from hybrid_common.discretisation import DiscreteSystem, discretise
 from hybrid_common.model import BuildingModel
@@ -189,9 +190,19 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     """The ``margins`` of a design (module docstring) at ``sample_rate`` (Hz) with the controller discretised by
     ``method``.  Returns the summary block (keys ``sample_rate``, ``delay_s``, ``delay_s_perf``,
     ``actuator_bandwidth_hz``, ``actuator_bandwidth_hz_perf``, ``stiffness_factor``, ``damping_factor`` and what was
-    searched)."""
+    searched).
+
+    Runs with one BLAS thread (:func:`hybrid_common.blas_threads.numeric_blas_threads`): its matrices are small,
+    and OpenBLAS's threads on a loaded machine made the same search 7x slower (1.7 s vs 12.4 s measured on a
+    5-story design on 2 busy cores)."""
     if not (math.isfinite(sample_rate) and sample_rate > 0):
         raise ValueError(f"sample_rate: must be a finite number > 0 (Hz), got {sample_rate!r}")
+    with numeric_blas_threads():
+        return _design_margins(model, p, K, gamma1, sample_rate, method)
+
+
+def _design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: float, sample_rate: float,
+                    method: str) -> dict[str, Any]:
     T = 1.0 / float(sample_rate)
     loop = _Loop(model, p, K, T, method)
     limit = (1.0 + PERF_TOLERANCE) * float(gamma1)
