@@ -24,5 +24,6 @@ setup(
         "hybrid-evaluate = hybrid_testbed.evaluate_cli:main",
         "hybrid-record = hybrid_testbed.recorder_node:main",
         "hybrid-control-host = hybrid_testbed.control_host:main",
+        "hybrid-identify = hybrid_testbed.identify_cli:main",
     ]},
 )

@@ -214,6 +214,8 @@ class BuildingModel:
                 for a in self.actuators
             ],
         }
+        if "identification" in self.extra:
+            out["identification"] = self.extra["identification"]
         if self.ground_filter is not None:
             g = self.ground_filter
             out["ground_filter"] = {"type": "kanai_tajimi", "omega_g": g.omega_g, "zeta_g": g.zeta_g,
@@ -263,7 +265,7 @@ def _fmt(value: Any) -> str:
 # Allowed keys of every mapping of the file format (an unknown key is an error: a typo must not silently
 # design a different building).  ``story_heights`` is read by the testbed's evaluation (kept in ``extra``).
 TOP_LEVEL_KEYS = ("name", "description", "units", "floors", "devices", "sensors", "control", "performance",
-                  "actuators", "ground_filter", "story_heights")
+                  "actuators", "ground_filter", "story_heights", "identification")
 FLOOR_KEYS = ("mass", "story_stiffness", "story_damping")
 DEVICE_KEYS = ("kind", "story", "floor", "lower", "upper")
 SENSORS_KEYS = ("signals", "noise")
@@ -271,6 +273,12 @@ CONTROL_KEYS = ("floors", "weight")
 PERFORMANCE_KEYS = ("kind", "story", "floor", "weight", "reading")
 ACTUATOR_KEYS = ("story", "type", "angle_deg", "force_limit", "pretension")
 GROUND_FILTER_KEYS = ("type", "omega_g", "zeta_g", "intensity")
+# ``identification``: how ``hybrid-identify`` obtained the floors' values (kept in ``extra``; see
+# docs/identification.md).  ``parameters`` maps ``story_<i>.stiffness`` / ``story_<i>.damping`` / ``floor_<i>.mass``
+# to its value, nominal value and standard deviations (model units; ``.inf``: not identifiable).
+IDENTIFICATION_KEYS = ("record", "method", "nominal_model", "fitted", "samples", "parameters", "fit_quality",
+                       "modes", "warnings")
+IDENTIFIED_PARAMETER_KEYS = ("value", "nominal", "sigma", "sigma_bootstrap")
 
 
 def check_keys(mapping: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
@@ -443,6 +451,9 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
             _num(gf.get("intensity", 1.0), "ground_filter.intensity", positive=True),
         )
 
+    if data.get("identification") is not None:
+        _check_identification(data["identification"], masses, ks, ds)
+
     model = BuildingModel(
         name=name, units=units, masses=tuple(masses), story_stiffness=tuple(ks), story_damping=tuple(ds),
         devices=tuple(devices), sensors=tuple(sensors), control_floors=control_floors,
@@ -451,6 +462,39 @@ def model_from_dict(data: dict[str, Any]) -> BuildingModel:
         extra={k: v for k, v in data.items() if k not in _PARSED_KEYS},
     )
     return model
+
+
+def _check_identification(block: Any, masses: list[float], ks: list[float], ds: list[float]) -> None:
+    """Validate the ``identification`` block: known keys, and every identified parameter an existing story/floor
+    whose ``value`` is the one in ``floors``."""
+    if not isinstance(block, dict):
+        raise ModelError("identification: expected a mapping {record, method, parameters, fit_quality, ...}")
+    check_keys(block, IDENTIFICATION_KEYS, "identification")
+    params = block.get("parameters", {}) or {}
+    if not isinstance(params, dict):
+        raise ModelError("identification.parameters: expected a mapping {story_1.stiffness: {value, sigma, ...}}")
+    floors = {"stiffness": ks, "damping": ds, "mass": masses}
+    for pname, entry in params.items():
+        where = f"identification.parameters.{pname}"
+        head, _, kind = str(pname).partition(".")
+        prefix = "floor_" if kind == "mass" else "story_"
+        try:
+            loc = int(head[len(prefix):]) if head.startswith(prefix) else 0
+        except ValueError:
+            loc = 0
+        if kind not in floors or not 1 <= loc <= len(masses):
+            raise ModelError(f"{where}: not a parameter of this model (story_<1..{len(masses)}>.stiffness|damping "
+                             f"or floor_<1..{len(masses)}>.mass)")
+        if not isinstance(entry, dict):
+            raise ModelError(f"{where}: expected a mapping {{{', '.join(IDENTIFIED_PARAMETER_KEYS)}}}")
+        check_keys(entry, IDENTIFIED_PARAMETER_KEYS, where)
+        value = _num(entry.get("value"), f"{where}.value", positive=True)
+        if abs(value - floors[kind][loc - 1]) > 1e-9 * abs(value):
+            raise ModelError(f"{where}.value: {value} differs from floors[{loc}] ({floors[kind][loc - 1]})")
+        for key in ("nominal", "sigma", "sigma_bootstrap"):
+            v = entry.get(key)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0):
+                raise ModelError(f"{where}.{key}: must be a number >= 0 (.inf: not identifiable), got {_fmt(v)}")
 
 
 _PARSED_KEYS = {"name", "units", "floors", "devices", "sensors", "control", "performance", "actuators",

@@ -14,7 +14,9 @@ coordinates of ``A = W diag(lambda) W^-1``, ``x = W z``: per mode, over one samp
 
 (``u_k = [f_k, a_k]``, ``b'`` the mode's row of ``W^-1 [Bf, Bg]``), the same ``Phi, Gamma0, Gamma1`` as
 ``structure_sim.simulation.discretise`` without the matrix exponential.  Each mode's recursion runs in
-:func:`scipy.signal.lfilter`, so one response of 30 000 samples takes a few milliseconds.  The channels are ``q`` (m), ``qdot`` (m/s) and ``accel_abs = M^-1 (f - D qdot - K q)``
+:func:`scipy.signal.lfilter`, so one response of 30 000 samples takes a few milliseconds.
+
+The channels are ``q`` (m), ``qdot`` (m/s) and ``accel_abs = M^-1 (f - D qdot - K q)``
 (m/s^2), as the plant record stores them.
 """
 
