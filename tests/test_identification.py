@@ -1,7 +1,7 @@
 """hybrid-identify: output-error fit, subspace cross-check, record errors and the model file.
 
-The synthetic records come from an independent simulation: the building's M, D, K from ``tests/independent.py``
-and :func:`scipy.signal.lsim` (linear interpolation of the ground acceleration), not the project's simulator.
+The synthetic records come from an independent simulation (tests/identification_synthetic.py: scipy ``lsim`` of the
+perturbed building, not the project's simulator).
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.signal
 import yaml
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError, load_model, model_from_dict
@@ -20,57 +19,16 @@ from hybrid_testbed.identification_model import mac, model_modes, simulate_recor
 from hybrid_testbed.identification_record import RecordError, read_record, record_from_arrays
 from hybrid_testbed.output_error import fit_output_error
 from hybrid_testbed.subspace import identify_subspace
-from independent import building_mdk
+from identification_synthetic import (
+    DAMPING_FACTORS,
+    MODEL,
+    STIFFNESS_FACTORS,
+    synthetic_record,
+    true_frequencies,
+    true_system,
+)
 
-MODEL = "lab-5story-si"
-STIFFNESS_FACTORS = np.array([1.12, 0.90, 1.05, 0.86, 1.15])
-DAMPING_FACTORS = np.array([1.5, 0.6, 1.3, 0.75, 1.0])
-NOISE = 0.02  # RMS of the sensor noise, relative to each channel's RMS
 EXE = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "hybrid-identify"
-
-
-class _Truth:
-    """The perturbed building: story values only (no devices), as the test builds it."""
-
-    def __init__(self, nominal):  # noqa: ANN001
-        self.masses = nominal.masses
-        self.story_stiffness = tuple(np.array(nominal.story_stiffness) * STIFFNESS_FACTORS)
-        self.story_damping = tuple(np.array(nominal.story_damping) * DAMPING_FACTORS)
-        self.devices = ()
-
-
-def _true_system(nominal):  # noqa: ANN001, ANN202
-    M, D, K = building_mdk(_Truth(nominal), ())
-    n = M.shape[0]
-    Mi = np.linalg.inv(M)
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Mi @ K, -Mi @ D]])
-    Bg = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
-    return A, Bg
-
-
-def synthetic_record(seconds: float = 20.0, fs: float = 250.0, excite: bool = True, seed: int = 3
-                     ) -> dict[str, np.ndarray]:
-    """Plant-record arrays of the perturbed building under band-limited white noise (0.5-20 Hz), 2 % noise."""
-    nominal = load_model(MODEL)
-    A, Bg = _true_system(nominal)
-    n = int(seconds * fs) + 1
-    t = np.arange(n) / fs
-    rng = np.random.default_rng(seed)
-    b, a = scipy.signal.butter(4, [0.5, 20.0], btype="band", fs=fs)
-    ag = scipy.signal.lfilter(b, a, rng.standard_normal(n)) if excite else np.zeros(n)
-    ag *= 0.5 / ag.std() if excite else 1.0
-    N = nominal.n_floors
-    if excite:
-        sys = scipy.signal.StateSpace(A, Bg, np.eye(2 * N), np.zeros((2 * N, 1)))
-        _, _, x = scipy.signal.lsim(sys, ag, t, interp=True)
-    else:
-        x = np.zeros((n, 2 * N))
-    q, qdot = x[:, :N], x[:, N:]
-    level = (lambda y: y.std(axis=0)) if excite else (lambda y: np.full(N, 1e-4))
-    return {"t": t, "a_g": ag, "force": np.zeros((n, len(nominal.actuators))),
-            "q": q + NOISE * level(q) * rng.standard_normal(q.shape),
-            "qdot": qdot + NOISE * level(qdot) * rng.standard_normal(qdot.shape),
-            "command_index": np.arange(n)}
 
 
 @pytest.fixture(scope="module")
@@ -105,25 +63,17 @@ def test_fit_recovers_the_perturbed_building_within_its_reported_uncertainty(nom
 
 
 def test_fitted_frequencies_match_the_true_eigenvalues(nominal, fit) -> None:  # noqa: ANN001
-    A, _ = _true_system(nominal)
-    lam = np.linalg.eigvals(A)
-    lam = lam[lam.imag > 0]
-    f_true = np.sort(np.abs(lam)) / (2 * np.pi)
+    f_true, _ = true_frequencies(true_system(nominal)[0])
     assert np.allclose(model_modes(fit.model).frequencies_hz, f_true, rtol=2e-3)
 
 
 def test_subspace_frequencies_and_shapes(nominal, record, fit) -> None:  # noqa: ANN001
-    A, _ = _true_system(nominal)
-    lam = np.linalg.eigvals(A)
-    lam = lam[lam.imag > 0]
-    lam = lam[np.argsort(np.abs(lam))]
+    f_true, zeta_true = true_frequencies(true_system(nominal)[0])
     sub = identify_subspace(record, 2 * nominal.n_floors, 15.0)
     assert sub.frequencies_hz.shape == (5,)
-    assert np.allclose(sub.frequencies_hz, np.abs(lam) / (2 * np.pi), rtol=5e-3)
-    assert np.allclose(sub.damping_ratios[:3], -lam.real[:3] / np.abs(lam[:3]), rtol=0.25)
-    true_shapes = np.linalg.eig(A)[1]
+    assert np.allclose(sub.frequencies_hz, f_true, rtol=5e-3)
+    assert np.allclose(sub.damping_ratios[:3], zeta_true[:3], rtol=0.25)
     assert np.all(np.diag(mac(sub.shapes, model_modes(fit.model).shapes)) > 0.95)
-    assert true_shapes.shape == (10, 10)
 
 
 def test_modal_response_matches_the_project_simulator(nominal) -> None:  # noqa: ANN001
