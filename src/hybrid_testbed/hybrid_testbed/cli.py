@@ -14,7 +14,7 @@ from pathlib import Path
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import ModelError
-from structure_sim.ground_motion import make_ground_motion
+from structure_sim.ground_motion import EXCITATIONS, make_ground_motion
 
 from .children import ChildFailed, child_env
 from .graph import Interrupted, interrupted_exit_code, signal_name
@@ -47,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mode", choices=("active", "passive", "hybrid"), help="compute a design in this mode")
     ap.add_argument("--gamma1", type=float, help="H-infinity limit for a computed design")
     ap.add_argument("--ground-motion", help="record name or kanai_tajimi / sine / none")
+    ap.add_argument("--excitation", choices=EXCITATIONS,
+                    help="an identification run: this ground excitation on the bare building (p = 0) with the zero "
+                    "controller; the plant record (--out) is the input of hybrid-identify")
+    ap.add_argument("--band", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                    help="frequency band of --excitation (Hz; default 0.5 20)")
+    ap.add_argument("--rms", type=float, help="RMS ground acceleration of --excitation (model units; default 0.5)")
     ap.add_argument("--pga", type=float, help="peak ground acceleration in model units (m/s^2 for SI)")
     ap.add_argument("--pga-g", type=float, help="peak ground acceleration in g (SI models)")
     ap.add_argument("--time-scale", type=float, help="multiplies the record's time axis")

@@ -14,11 +14,14 @@ from typing import Any
 
 import yaml
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from structure_sim.ground_motion import EXCITATIONS
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 PLANTS = ("sim", "bridge")
 PLANT_ENV = "HYBRID_TESTBED_PLANT"
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
+#: ``identification``: the bare building (p = 0) with the zero controller, for ``hybrid-identify`` (``--excitation``)
+DESIGN_MODES = ("active", "passive", "hybrid", "identification")
 
 
 class ConfigError(ValueError):
@@ -97,7 +100,9 @@ class TestbedConfig:
         return {"dt": 1.0 / self.sample_rate, "duration": float(g.get("duration", 0.0) or 0.0),
                 "pga": pga if pga > 0 else None, "time_scale": float(g.get("time_scale", 1.0)),
                 "component": str(g.get("component", "hor1")), "seed": int(g.get("seed", 0)),
-                "path": str(g.get("file", "")), "file_units": str(g.get("file_units", "m/s^2"))}
+                "path": str(g.get("file", "")), "file_units": str(g.get("file_units", "m/s^2")),
+                **({"excitation_band": tuple(g["band"])} if "band" in g else {}),
+                **({"excitation_rms": float(g["rms"])} if "rms" in g else {})}
 
     def sim_ground_params(self) -> dict[str, Any]:
         g = self.ground_motion
@@ -109,6 +114,10 @@ class TestbedConfig:
             out["pga_g"] = float(g["pga_g"])
         elif g.get("pga"):
             out["pga"] = float(g["pga"])
+        if "band" in g:
+            out["excitation_band_low"], out["excitation_band_high"] = (float(f) for f in g["band"])
+        if "rms" in g:
+            out["excitation_rms"] = float(g["rms"])
         if g.get("file"):
             out["ground_motion_file"] = str(g["file"])
             out["file_units"] = str(g.get("file_units", "m/s^2"))
@@ -199,8 +208,8 @@ def check_namespace(ns: str, where: str) -> str:
 
 def validate_config(cfg: TestbedConfig) -> None:
     """Raise :class:`ConfigError` for an invalid field of ``cfg``."""
-    if cfg.design_mode not in ("active", "passive", "hybrid"):
-        raise ConfigError(f"design.mode: must be active, passive or hybrid, got {cfg.design_mode!r}")
+    if cfg.design_mode not in DESIGN_MODES:
+        raise ConfigError(f"design.mode: must be one of {list(DESIGN_MODES)}, got {cfg.design_mode!r}")
     if cfg.discretisation not in ("zoh", "tustin"):
         raise ConfigError(f"discretisation: must be zoh or tustin, got {cfg.discretisation!r}")
     if cfg.plant not in PLANTS:
@@ -222,6 +231,19 @@ def validate_config(cfg: TestbedConfig) -> None:
         _pos(g["time_scale"], "ground_motion.time_scale")
     if g.get("pga") and g.get("pga_g"):
         raise ConfigError("ground_motion: give pga or pga_g, not both")
+    if "band" in g:
+        band = g["band"]
+        if not isinstance(band, (list, tuple)) or len(band) != 2:
+            raise ConfigError(f"ground_motion.band: expected [low, high] in Hz, got {band!r}")
+        lo, hi = _pos(band[0], "ground_motion.band[0]"), _pos(band[1], "ground_motion.band[1]")
+        if not lo < hi < 0.5 * cfg.sample_rate:
+            raise ConfigError(f"ground_motion.band: must be 0 < low < high < {0.5 * cfg.sample_rate:g} Hz (half the "
+                              f"sample rate), got [{lo:g}, {hi:g}]")
+    if "rms" in g:
+        _pos(g["rms"], "ground_motion.rms")
+    if str(g.get("kind", "")) in EXCITATIONS and cfg.plant != "sim":
+        raise ConfigError(f"ground_motion.kind {g['kind']}: identification excitations run on plant sim only (the "
+                          "fake DAQ takes no excitation band or RMS)")
 
 
 def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConfig:
@@ -238,6 +260,14 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
             cfg.design_file = ""
     if args.ground_motion:
         cfg.ground_motion["kind"] = args.ground_motion
+    if getattr(args, "excitation", None):
+        # an identification run: the bare building, zero controller (hybrid-identify reads the plant record)
+        cfg.ground_motion["kind"] = args.excitation
+        cfg.design_mode, cfg.design_file = "identification", ""
+    if getattr(args, "band", None) is not None:
+        cfg.ground_motion["band"] = [float(f) for f in args.band]
+    if getattr(args, "rms", None) is not None:
+        cfg.ground_motion["rms"] = _pos(args.rms, "--rms")
     if args.pga is not None:
         cfg.ground_motion["pga"] = _pos(args.pga, "--pga", allow_zero=True)
         cfg.ground_motion.pop("pga_g", None)

@@ -12,8 +12,9 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from hybrid_common.design_io import load_design, save_design
+from hybrid_common.design_io import controller_to_dict, load_design, save_design
 from hybrid_common.model import BuildingModel, ModelError, load_model
+from hybrid_common.plant import Controller
 from hybrid_design.engine import DesignResult, InfeasibleGammaError, design_active, design_hybrid, design_passive
 from hybrid_design.report import summary_dict, write_ros_params
 
@@ -64,6 +65,17 @@ def write_design(result: DesignResult, out: Path) -> None:
             float(summary["gamma1_passive_min"]))
 
 
+def write_zero_design(model: BuildingModel, out: Path) -> None:
+    """A design file for an identification run: no passive devices (``p = 0``) and the zero controller (no state,
+    ``Dc = 0``), so the plant record holds the bare building's response to the ground excitation alone."""
+    ny, nu = len(model.sensor_names), len(model.input_names)
+    summary = {"design_id": f"identification-{model.name}", "model": model.name, "units": model.units,
+               "mode": "identification", "gamma1": float("inf"), "p": {},
+               "controller": controller_to_dict(Controller.zero(nu, ny), model.sensor_names, model.input_names)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_design(out, summary, model)
+
+
 def _cached(path: Path, log: Callable[[str], None]) -> bool:
     if not path.is_file():
         return False
@@ -93,6 +105,11 @@ def ensure_design(cfg: TestbedConfig, workdir: Path, use_cache: bool = True,
             raise ConfigError(f"design file {cfg.design_file!r} does not exist")
         return Path(cfg.design_file)
     model = load_model(cfg.model)
+    if cfg.design_mode == "identification":
+        out = workdir / "design.yaml"
+        write_zero_design(model, out)
+        log(f"design: identification run of {model.name}: bare building (p = 0), zero controller")
+        return out
     cached = cache_path(model, cfg.design_mode, cfg.gamma1)
     if use_cache and _cached(cached, log):
         return cached

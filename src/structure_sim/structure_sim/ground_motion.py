@@ -38,6 +38,8 @@ _ALIASES = {"elcentro": "el_centro", "el_centro_1940": "el_centro", "imperial_va
             "northridge_1994": "northridge", "loma_prieta_1989": "loma_prieta", "lomaprieta": "loma_prieta",
             "san_fernando_1971": "san_fernando", "sanfernando": "san_fernando"}
 SYNTHETIC = ("kanai_tajimi", "sine", "file", "none")
+#: identification excitations (:func:`excitation`): a broadband test of the bare building for ``hybrid-identify``
+EXCITATIONS = ("white_noise", "chirp", "sine_sweep")
 
 
 class GroundMotionError(ValueError):
@@ -213,6 +215,54 @@ def sine(amplitude: float, frequency: float, duration: float, dt: float, phase: 
     return GroundMotion(t, amplitude * np.sin(2 * np.pi * frequency * t + phase), f"sine({amplitude}, {frequency} Hz)")
 
 
+def excitation(kind: str, duration: float, dt: float, band: tuple[float, float] = (0.5, 20.0), rms: float = 0.5,
+               seed: int = 0) -> GroundMotion:
+    """An identification excitation over ``[0, duration]`` sampled every ``dt``, of RMS ``rms`` (m/s^2 or model
+    units), covering ``band = (f_low, f_high)`` (Hz, ``0 < f_low < f_high < 1 / (2 dt)``).
+
+    * ``white_noise``: Gaussian white noise through a 4th-order Butterworth band-pass (zero-phase), reproducible from
+      ``seed``;
+    * ``chirp``: a sine whose frequency rises linearly from ``f_low`` to ``f_high``;
+    * ``sine_sweep``: the same with a logarithmic (exponential) sweep, equal time per octave.
+
+    Each is tapered by 1 s half-cosine ramps at both ends (the building starts and ends at rest), then scaled to
+    ``rms`` exactly.
+    """
+    import scipy.signal
+
+    if kind not in EXCITATIONS:
+        raise GroundMotionError(f"excitation: must be one of {list(EXCITATIONS)}, got {kind!r}")
+    for field_, v in (("duration", duration), ("dt", dt), ("excitation_rms", rms)):
+        if not (np.isfinite(v) and v > 0):
+            raise GroundMotionError(f"{field_}: must be a finite number > 0, got {v!r}")
+    lo, hi = (float(band[0]), float(band[1]))
+    nyquist = 0.5 / dt
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi < nyquist):
+        raise GroundMotionError(f"excitation_band: must be 0 < low < high < {nyquist:g} Hz (Nyquist), got "
+                                f"[{lo!r}, {hi!r}]")
+    n = int(np.floor(duration / dt + 1e-9)) + 1
+    t = np.arange(n) * dt
+    if kind == "white_noise":
+        rng = np.random.default_rng([int(seed), 2])
+        sos = scipy.signal.butter(4, [lo, hi], btype="bandpass", fs=1.0 / dt, output="sos")
+        a = scipy.signal.sosfiltfilt(sos, rng.standard_normal(n))
+    else:
+        method = "linear" if kind == "chirp" else "logarithmic"
+        a = scipy.signal.chirp(t, lo, max(t[-1], dt), hi, method=method, phi=-90.0)
+    ramp = min(1.0, 0.25 * t[-1])
+    if ramp > 0:
+        taper = np.ones(n)
+        up = t < ramp
+        taper[up] = 0.5 - 0.5 * np.cos(np.pi * t[up] / ramp)
+        down = t > t[-1] - ramp
+        taper[down] = 0.5 - 0.5 * np.cos(np.pi * (t[-1] - t[down]) / ramp)
+        a = a * taper
+    level = float(np.sqrt(np.mean(a**2)))
+    if level == 0:
+        raise GroundMotionError(f"excitation: {kind} of duration {duration!r} s is identically zero")
+    return GroundMotion(t, a * (rms / level), f"{kind}({lo:g}-{hi:g} Hz, rms {rms:g}, seed {seed})")
+
+
 def load_file(path: str | Path, units: str = "m/s^2") -> GroundMotion:
     """A two-column text/CSV file of ``(t, a_g)``: separators comma, semicolon, tab or spaces; ``#`` comments and
     non-numeric header lines at the top are skipped.  ``units``: ``m/s^2`` (or model units) or ``g``."""
@@ -255,10 +305,13 @@ def make_ground_motion(kind: str, *, dt: float, duration: float = 0.0, pga: floa
                        time_scale: float = 1.0, component: str = "hor1", seed: int = 0, path: str = "",
                        file_units: str = "m/s^2", sine_amplitude: float = 1.0, sine_frequency: float = 1.0,
                        kt_omega_g: float = 15.6, kt_zeta_g: float = 0.6, kt_intensity: float = 1.0,
-                       default_duration: float = 20.0) -> tuple[GroundMotion, np.ndarray]:
+                       default_duration: float = 20.0, excitation_band: tuple[float, float] = (0.5, 20.0),
+                       excitation_rms: float = 0.5) -> tuple[GroundMotion, np.ndarray]:
     """Build a ground motion by kind and resample it at ``dt``; returns ``(motion, a_k)``.
 
-    ``kind``: a record name (:func:`record_names`), ``kanai_tajimi``, ``sine``, ``file`` or ``none`` (zero).
+    ``kind``: a record name (:func:`record_names`), ``kanai_tajimi``, ``sine``, ``file``, ``none`` (zero) or an
+    identification excitation of :data:`EXCITATIONS` (``excitation_band`` in Hz, ``excitation_rms``; ``pga``
+    ignored: the RMS sets the level).
     ``duration`` (s): 0 means the whole (time-scaled) record, or ``default_duration`` for synthetic motions.
     ``pga``: None keeps the amplitude; otherwise ``max |a_g|`` after scaling (>= 0).  ``time_scale`` (> 0)
     stretches record/file time axes; synthetic motions are generated directly on the final time axis.
@@ -274,6 +327,8 @@ def make_ground_motion(kind: str, *, dt: float, duration: float = 0.0, pga: floa
         return gm, gm.resample(dt, synth_duration)
     if k == "kanai_tajimi":
         gm = kanai_tajimi(synth_duration, dt, kt_omega_g, kt_zeta_g, kt_intensity, seed).scaled(pga)
+    elif k in EXCITATIONS:
+        gm = excitation(k, synth_duration, dt, excitation_band, excitation_rms, seed)
     elif k == "sine":
         gm = sine(sine_amplitude, sine_frequency, synth_duration, dt).scaled(pga)
     elif k == "file":
@@ -283,5 +338,6 @@ def make_ground_motion(kind: str, *, dt: float, duration: float = 0.0, pga: floa
     elif _ALIASES.get(k, k) in RECORDS:
         gm = load_record(k, component).scaled(pga, time_scale)
     else:
-        raise GroundMotionError(f"ground_motion: unknown kind {kind!r}; allowed: {record_names() + list(SYNTHETIC)}")
+        raise GroundMotionError(f"ground_motion: unknown kind {kind!r}; allowed: "
+                                f"{record_names() + list(SYNTHETIC) + list(EXCITATIONS)}")
     return gm, gm.resample(dt, duration if duration > 0 else gm.duration)

@@ -242,6 +242,8 @@ class StructureSimNode(Node):
             "kt_omega_g": v["kt_omega_g"] or (gf.omega_g if gf else KT_DEFAULTS[0]),
             "kt_zeta_g": v["kt_zeta_g"] or (gf.zeta_g if gf else KT_DEFAULTS[1]),
             "kt_intensity": v["kt_intensity"] or (gf.intensity if gf else KT_DEFAULTS[2]),
+            "excitation_band": (v["excitation_band_low"], v["excitation_band_high"]),
+            "excitation_rms": v["excitation_rms"],
         }
         gm, a_k = make_ground_motion(kind, **kw)
         self.ground_name = gm.name

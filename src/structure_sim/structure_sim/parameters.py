@@ -42,7 +42,7 @@ _MONITOR = Param("monitor_rate", 0.0, "Publishing rate of structure/response and
 SIM_PARAMETERS: tuple[Param, ...] = (
     _MODEL, _DESIGN, _RATE,
     Param("ground_motion", "el_centro", "el_centro | northridge | loma_prieta | san_fernando (or an alias) | "
-                                        "kanai_tajimi | sine | file | none."),
+                                        "kanai_tajimi | sine | file | none | white_noise | chirp | sine_sweep."),
     Param("component", "hor1", "Component of a recorded motion (hor1, hor2, up)."),
     Param("ground_motion_file", "", "Two-column (t, a) file for ground_motion 'file'."),
     Param("file_units", "m/s^2", "Units of the ground-motion file.", choices=("m/s^2", "g")),
@@ -62,6 +62,12 @@ SIM_PARAMETERS: tuple[Param, ...] = (
           zero_means=f"the model's ground_filter, else {KT_DEFAULTS[1]:g}"),
     Param("kt_intensity", 0.0, "Kanai-Tajimi intensity.", "", 1e-12, None,
           zero_means=f"the model's ground_filter, else {KT_DEFAULTS[2]:g}"),
+    Param("excitation_band_low", 0.5, "Lowest frequency of an identification excitation (white_noise, chirp, "
+                                      "sine_sweep).", "Hz", 1e-6, None),
+    Param("excitation_band_high", 20.0, "Highest frequency of an identification excitation (below Nyquist).", "Hz",
+          1e-6, None),
+    Param("excitation_rms", 0.5, "RMS ground acceleration of an identification excitation.", "model units", 1e-12,
+          None),
     _CLOCK,
     Param("real_time_factor", 1.0, "Sim clock, not lock-step: samples per wall second = factor x sample_rate.",
           "", 1e-6, 1e6),
