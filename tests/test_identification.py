@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ from identification_synthetic import (
     true_system,
 )
 
-EXE = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "hybrid-identify"
+EXE = Path(sys.executable).parent / "hybrid-identify"  # the console script of this environment
 
 
 @pytest.fixture(scope="module")
