@@ -5,8 +5,13 @@ damping by up to 50 %, 60 s of band-limited white-noise ground excitation at 500
 displacements and velocities; the record is simulated independently (scipy ``lsim``,
 tests/identification_synthetic.py).  Targets: story stiffness within 0.5 %, story damping within 5 %, natural
 frequencies within 0.2 % of the truth, under 30 s.  Prints the errors, the reported uncertainties and the time of
-the output-error fit (with ``--bootstrap`` refits) and of the subspace cross-check.  Usage:
-``python benchmarks/bench_identify.py [--seconds 60] [--rate 500] [--bootstrap 10] [--seed 3]``.  Not a test.
+the output-error fit (with ``--bootstrap`` refits) and of the subspace cross-check.
+
+``--design hybrid|active`` then makes a design at ``--gamma1`` from the nominal and from the identified model and
+checks each on the TRUE building independently (closed loop and ``||T1||inf`` from tests/independent.py): the
+one from the identified model should meet ``gamma1``, the nominal one may not.  Usage:
+``python benchmarks/bench_identify.py [--seconds 60] [--rate 500] [--bootstrap 10] [--seed 3] [--design hybrid]
+[--gamma1 10]``.  Not a test.
 """
 
 from __future__ import annotations
@@ -20,6 +25,25 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the independent synthetic record
 from identification_synthetic import MODEL, synthetic_record, true_frequencies, true_system  # noqa: E402
+from independent import peak_gain, shear_building_loop  # noqa: E402
+
+
+def check_designs(nominal, identified, truth, mode: str, gamma1: float) -> None:  # noqa: ANN001
+    """Design at ``gamma1`` from ``nominal`` and from ``identified``; each checked on ``truth`` (independently)."""
+    from hybrid_design.engine import design_active, design_hybrid
+
+    for label, model in (("nominal", nominal), ("identified", identified)):
+        t0 = time.perf_counter()
+        if mode == "active":
+            res = design_active(model, gamma1)
+        else:
+            res = design_hybrid(model, gamma1, None, solver="CLARABEL", max_iter=200, accelerate=True, progress=None)
+        A, B, C, D = shear_building_loop(truth, res.p, res.controller)
+        stable = bool(np.max(np.linalg.eigvals(A).real) < 0)
+        gain = peak_gain(A, B, C, D) if stable else float("inf")
+        ok = stable and gain <= gamma1 * (1 + 1e-6)
+        print(f"{mode} design from the {label:10s} model: ||T1||inf on the true building {gain:.5g} "
+              f"(gamma1 {gamma1:g}) {'meets' if ok else 'MISSES'}; design {time.perf_counter() - t0:.1f} s")
 
 
 def main() -> None:
@@ -28,10 +52,13 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=500.0, help="sample rate (Hz)")
     ap.add_argument("--bootstrap", type=int, default=10)
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--design", choices=("none", "active", "hybrid"), default="hybrid",
+                    help="check designs from the nominal and identified models on the true building")
+    ap.add_argument("--gamma1", type=float, default=10.0)
     args = ap.parse_args()
 
     from hybrid_common.model import load_model
-    from hybrid_testbed.identification_model import mac, model_modes
+    from hybrid_testbed.identification_model import mac, model_modes, model_with
     from hybrid_testbed.identification_record import record_from_arrays
     from hybrid_testbed.output_error import fit_output_error
     from hybrid_testbed.subspace import identify_subspace
@@ -78,6 +105,8 @@ def main() -> None:
           f"frequencies {100 * np.abs(f_err).max():.4f} % <= 0.2 % "
           f"{'ok' if np.abs(f_err).max() <= 0.002 else 'MISSED'}; time {total:.1f} s <= 30 s "
           f"{'ok' if total <= 30 else 'MISSED'}")
+    if args.design != "none":
+        check_designs(nominal, fit.model, model_with(nominal, fit.parameters, truth), args.design, args.gamma1)
 
 
 if __name__ == "__main__":
