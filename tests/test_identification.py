@@ -175,3 +175,15 @@ def test_model_schema_checks_the_identification_block() -> None:
     with pytest.raises(ModelError, match="sigma: must be a number >= 0"):
         model_from_dict({**data, "identification": {"parameters": {"story_1.stiffness": {"value": k1,
                                                                                         "sigma": -1}}}})
+
+
+def test_masses_from_ground_excitation_alone_are_flagged_and_kept_near_nominal(nominal, record) -> None:  # noqa: ANN001
+    fit = fit_output_error(nominal, record, ("stiffness", "damping", "mass"), bootstrap=0)
+    text = " ".join(fit.warnings)
+    assert "only their ratios are identifiable" in text and "ill-conditioned" in text
+    masses = fit.values[10:]
+    assert np.all(np.abs(masses / np.array(nominal.masses) - 1) < 0.1)  # the common scale held near nominal
+    # the ratios stiffness / mass are what the record determines: those match the truth
+    k_over_m = fit.values[:5] / masses.mean()
+    truth = np.array(nominal.story_stiffness) * STIFFNESS_FACTORS / np.mean(nominal.masses)
+    assert np.allclose(k_over_m, truth, rtol=0.01)

@@ -6,12 +6,15 @@ the record's measured ground acceleration and forces is compared with the measur
 
     r(theta) = (y - yhat(theta)) / s_c           (samples of the fit part, every channel c, s_c = RMS of y_c)
 
-is minimised by :func:`scipy.optimize.least_squares` (Levenberg-Marquardt of MINPACK, forward-difference
-Jacobian; the log scaling keeps every value positive).  From far off (15 % in stiffness) the simulated response
-drifts out of phase with the measured one within a few periods, so the fit is first made on the first 5 % and
-20 % of the record, each started where the last ended (a continuation: a short window has too little phase drift
-to fall into a wrong minimum), then on the whole fit part.
-Not an equation-error fit: the noise is on the outputs only, so the estimate is consistent.
+plus weak prior rows ``w theta`` (``w = PRIOR_WEIGHT = 1e-3``) that keep directions the record cannot see at the
+nominal model instead of letting them drift (against a data column of norm ``|J_j|``, about ``sqrt(m)`` for ``m``
+residuals, they move a parameter by ``(w / |J_j|)^2 theta_j``: nothing, for an excited record), is minimised by
+:func:`scipy.optimize.least_squares` (Levenberg-Marquardt of MINPACK, forward-difference Jacobian; the log scaling
+keeps every value positive).  From far off (15 % in stiffness) the simulated response drifts out of phase with the
+measured one within a few periods, so the fit is first made on the first 5 % and 20 % of the record, each started
+where the last ended (a continuation: a short window has too little phase drift to fall into a wrong minimum),
+then on the whole fit part.  Not an equation-error fit: the noise is on the outputs only, so the estimate is
+consistent.
 
 * **Uncertainty** (linearised): ``Cov(theta) = sigma^2 (J'J)^-1`` with ``sigma^2 = |r|^2 / (m - n_par)`` at the
   optimum; a value's standard deviation is ``value * sqrt(Cov_jj)`` (first order in ``theta``).  Directions of
@@ -22,6 +25,8 @@ Not an equation-error fit: the noise is on the outputs only, so the estimate is 
   deviation of the refitted values.
 * **Fit quality**: NRMSE ``|y_c - yhat_c| / |y_c - mean(y_c)|`` per channel on the held-out final part of the
   record (simulated through the whole record, fitted on the first part only), for the fitted and the nominal model.
+* **Masses** without applied forces: the common scale of all parameters is not identifiable; the result is moved
+  along that direction (exactly: the response does not change) to the nominal masses' geometric mean.
 * **Identifiability**: warnings for a record without excitation, for an ill-conditioned ``J'J`` (naming the
   parameters of the weakest direction) and for a parameter whose relative standard deviation exceeds 25 %.
 """
@@ -43,6 +48,10 @@ from .identification_model import (
 )
 from .identification_record import IdentificationRecord
 
+#: weight of the prior rows ``w theta`` at the nominal model: they hold a direction the record does not see (no
+#: excitation; the common scale of masses, stiffness and damping) at the nominal instead of letting it drift; against
+#: the data of any excited record their pull is negligible.  The reported uncertainty comes from the data alone.
+PRIOR_WEIGHT = 1e-3
 #: fractions of the fit part fitted first, in turn, each started where the last ended (then the whole fit part)
 CONTINUATION = (0.05, 0.2)
 #: fewest samples of a continuation window
@@ -52,8 +61,9 @@ CONDITION_LIMIT = 1e6
 #: relative standard deviation above which a parameter is reported as not identifiable
 RELATIVE_SIGMA_LIMIT = 0.25
 MASS_CAVEAT = ("masses fitted: with ground excitation alone, scaling every mass, stiffness and damping by one factor "
-               "leaves the response unchanged, so only their ratios are identifiable; absolute masses need a "
-               "measured applied force (an actuator force) in the record")
+               "leaves the response unchanged, so only their ratios are identifiable (the masses are then scaled to "
+               "the nominal masses' geometric mean, and the uncertainties hold for the ratios only); absolute masses "
+               "need a measured applied force (an actuator force) in the record")
 
 
 @dataclass
@@ -109,9 +119,11 @@ class _Problem:
         return np.hstack([sim[c] for c in self.rec.outputs])
 
     def residual(self, theta: np.ndarray, y: np.ndarray | None = None) -> np.ndarray:
+        """The data residual, then the weak prior rows ``PRIOR_WEIGHT * theta`` (last ``n_par`` entries)."""
         self.evaluations += 1
         y = self.y if y is None else y
-        return ((y[:self.n_fit] - self.response(theta)[:self.n_fit]) / self.scale).ravel()
+        data = ((y[:self.n_fit] - self.response(theta)[:self.n_fit]) / self.scale).ravel()
+        return np.concatenate([data, PRIOR_WEIGHT * theta])
 
     def solve(self, theta0: np.ndarray, y: np.ndarray | None = None, xtol: float = 1e-9
               ) -> scipy.optimize.OptimizeResult:
@@ -140,6 +152,13 @@ def _covariance(J: np.ndarray, sigma2: float) -> tuple[np.ndarray, float, np.nda
     wn, Vn = np.linalg.eigh(JtJ / np.outer(norms, norms))
     cond = float(np.sqrt(wn[-1] / wn[0])) if wn[0] > 0 else np.inf
     return std, cond, Vn[:, 0]
+
+
+def _hold_mass_scale(theta: np.ndarray, params: list[PhysicalParameter]) -> np.ndarray:
+    """``theta`` moved along the direction the response does not depend on without applied forces (every mass,
+    stiffness and damping times one factor, ``theta + c``) so that the masses' geometric mean is the nominal one's."""
+    masses = [j for j, p in enumerate(params) if p.kind == "mass"]
+    return theta - float(np.mean(theta[masses]))
 
 
 def fit_output_error(model: BuildingModel, rec: IdentificationRecord, kinds: tuple[str, ...] = ("stiffness",
@@ -172,10 +191,12 @@ def fit_output_error(model: BuildingModel, rec: IdentificationRecord, kinds: tup
             theta0 = stage.solve(theta0).x
             prob.evaluations += stage.evaluations
     res = prob.solve(theta0)
-    theta = res.x
-    m = res.fun.size
-    sigma2 = float(res.fun @ res.fun) / max(m - len(params), 1)
-    std_theta, cond, weak = _covariance(res.jac, sigma2)
+    scale_free = "mass" in kinds and not forces > 0
+    theta = _hold_mass_scale(res.x, params) if scale_free else res.x
+    n_par = len(params)
+    data_fun, data_jac = res.fun[:-n_par], res.jac[:-n_par]  # the uncertainty from the data alone, not the prior
+    sigma2 = float(data_fun @ data_fun) / max(data_fun.size - n_par, 1)
+    std_theta, cond, weak = _covariance(data_jac, sigma2)
     values = prob.values(theta)
     names = [p.name for p in params]
     if cond > CONDITION_LIMIT:
@@ -197,7 +218,8 @@ def fit_output_error(model: BuildingModel, rec: IdentificationRecord, kinds: tup
             rows = rng.integers(0, n_fit, n_fit)
             yb = yhat.copy()
             yb[:n_fit] += resid[rows]
-            thetas.append(prob.solve(theta, yb, xtol=1e-5).x)  # 1e-5: far below any sigma
+            th = prob.solve(theta, yb, xtol=1e-5).x  # 1e-5: far below any sigma
+            thetas.append(_hold_mass_scale(th, params) if scale_free else th)
         sigma_boot = values * np.std(np.array(thetas), axis=0, ddof=1) if bootstrap > 1 else np.full(len(params),
                                                                                                        np.nan)
     identified = model_with(model, params, values)
