@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default: every one the record holds)")
     ap.add_argument("--held-out", type=float, default=0.2,
                     help="final fraction of the record kept out of the fit, for the NRMSE (0 <= f < 0.9)")
-    ap.add_argument("--bootstrap", type=int, default=10, help="residual-bootstrap refits (0: none)")
+    ap.add_argument("--bootstrap", type=int, default=10, help="residual-bootstrap refits (0: none, else >= 2)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resampling")
     ap.add_argument("--name", help="name of the identified model (default <nominal>-identified)")
     ap.add_argument("--json", action="store_true", help="print a machine-readable summary to stdout")
@@ -147,8 +147,8 @@ def run(args: argparse.Namespace) -> int:
                              f"{list(rec.outputs)}")
         rec = rec.with_outputs({c: rec.outputs[c] for c in wanted})
     fit = fit_output_error(nominal, rec, kinds, held_out=args.held_out, bootstrap=args.bootstrap, seed=args.seed)
-    if not (np.all(np.isfinite(fit.values)) and all(map(math.isfinite, fit.nrmse.values()))):
-        print("hybrid-identify: the fit failed (non-finite values or response)", file=sys.stderr)
+    if not (np.all(np.isfinite(fit.values)) and np.all(fit.values > 0)):
+        print(f"hybrid-identify: the fit failed (non-finite values {fit.model.story_stiffness})", file=sys.stderr)
         return ExitCode.SOLVER_OR_INCOMPLETE
     sub = None
     try:

@@ -162,16 +162,16 @@ def _hold_mass_scale(theta: np.ndarray, params: list[PhysicalParameter]) -> np.n
 
 
 def fit_output_error(model: BuildingModel, rec: IdentificationRecord, kinds: tuple[str, ...] = ("stiffness",
-                     "damping"), held_out: float = 0.2, bootstrap: int = 20, seed: int = 0) -> OutputErrorFit:
+                     "damping"), held_out: float = 0.2, bootstrap: int = 10, seed: int = 0) -> OutputErrorFit:
     """Fit ``kinds`` of ``model``'s bare building to ``rec`` (see the module docstring).
 
     ``held_out``: the final fraction of the record kept out of the fit for the NRMSE (0 <= held_out < 0.9);
-    ``bootstrap``: number of residual-bootstrap refits (0: none); ``seed`` of the resampling.
+    ``bootstrap``: number of residual-bootstrap refits (0: none, else at least 2); ``seed`` of the resampling.
     """
     if not 0.0 <= held_out < 0.9:
         raise ValueError(f"held_out: must be in [0, 0.9), got {held_out!r}")
-    if bootstrap < 0:
-        raise ValueError(f"bootstrap: must be >= 0, got {bootstrap!r}")
+    if bootstrap < 0 or bootstrap == 1:
+        raise ValueError(f"bootstrap: must be 0 (none) or at least 2 refits, got {bootstrap!r}")
     start = time.perf_counter()
     params = parameter_layout(model, kinds)
     n_fit = int(round(rec.n_samples * (1.0 - held_out)))
@@ -218,10 +218,9 @@ def fit_output_error(model: BuildingModel, rec: IdentificationRecord, kinds: tup
             rows = rng.integers(0, n_fit, n_fit)
             yb = yhat.copy()
             yb[:n_fit] += resid[rows]
-            th = prob.solve(theta, yb, xtol=1e-5).x  # 1e-5: far below any sigma
+            th = prob.solve(theta, yb, xtol=1e-5).x  # steps below 1e-5 relative: well below any sigma
             thetas.append(_hold_mass_scale(th, params) if scale_free else th)
-        sigma_boot = values * np.std(np.array(thetas), axis=0, ddof=1) if bootstrap > 1 else np.full(len(params),
-                                                                                                       np.nan)
+        sigma_boot = values * np.std(np.array(thetas), axis=0, ddof=1)
     identified = model_with(model, params, values)
     channels = rec.channel_names()
     tail = slice(n_fit, None) if n_fit < rec.n_samples else slice(None)

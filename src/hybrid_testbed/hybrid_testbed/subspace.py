@@ -70,6 +70,8 @@ def po_moesp(u: np.ndarray, y: np.ndarray, order: int, block_rows: int = BLOCK_R
     a, b = s * m, s * m + s * (m + ly)
     L32 = L[b:, a:b]
     Us, sv, _ = np.linalg.svd(L32, full_matrices=False)
+    if not sv[0] > 0:
+        raise ValueError("subspace: the outputs hold nothing the past data explains (no excitation)")
     G = Us[:, :order] * np.sqrt(sv[:order])
     C = G[:ly]
     A = np.linalg.lstsq(G[:-ly], G[ly:], rcond=None)[0]
@@ -85,6 +87,8 @@ def identify_subspace(rec: IdentificationRecord, order: int, f_max_hz: float,
                                    if np.any(rec.floor_forces[:, j] != 0)]
     u = np.hstack(cols)
     y = rec.stacked_outputs()
+    if not np.any(u != 0) or not np.any(y != 0):
+        raise ValueError("subspace: the record has no excitation or no response")
     scale_u = np.where(u.std(axis=0) > 0, u.std(axis=0), 1.0)
     scale_y = np.where(y.std(axis=0) > 0, y.std(axis=0), 1.0)
     u, y = u / scale_u, y / scale_y
