@@ -141,7 +141,7 @@ def _covariance(J: np.ndarray, sigma2: float) -> tuple[np.ndarray, float, np.nda
     n = JtJ.shape[0]
     w, V = np.linalg.eigh(JtJ)
     if w[-1] <= 0:
-        return np.full(n, np.inf), np.inf, V[:, 0]
+        return np.full(n, np.inf), np.inf, np.ones(n)  # no direction is seen
     keep = w > 1e-12 * w[-1]
     var = (V[:, keep] ** 2 / w[keep]).sum(axis=1) * sigma2
     blind = (np.abs(V[:, ~keep]) > 1e-3).any(axis=1) if (~keep).any() else np.zeros(n, dtype=bool)
