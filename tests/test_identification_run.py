@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.signal
 from hybrid_common.design_io import load_design
+from hybrid_testbed.children import fake_daq_argv
 from hybrid_testbed.cli import build_parser
 from hybrid_testbed.testbed_config import ConfigError, apply_overrides, load_config
 from hybrid_testbed.testbed_design import ensure_design
@@ -54,8 +55,13 @@ def test_excitation_options_make_an_identification_run(tmp_path) -> None:
         _cfg("--excitation", "white_noise", "--band", "5", "600")  # above half the sample rate
     with pytest.raises(ConfigError, match="--rms"):
         _cfg("--excitation", "white_noise", "--rms", "-1")
-    with pytest.raises(ConfigError, match="plant sim only"):
-        _cfg("--excitation", "white_noise", "--plant", "bridge")
+    bridge = _cfg("--excitation", "sine_sweep", "--band", "1", "12", "--rms", "0.3", "--plant", "bridge")
+    argv = fake_daq_argv(bridge, load_design(ensure_design(bridge, tmp_path, use_cache=False, log=lambda _m: None)),
+                         tmp_path / "model.yaml", 1, 2)
+    i = argv.index("--excitation-band")
+    assert argv[argv.index("--ground-motion") + 1] == "sine_sweep"
+    assert [float(v) for v in argv[i + 1:i + 3]] == [1.0, 12.0]
+    assert float(argv[argv.index("--excitation-rms") + 1]) == 0.3
     design = load_design(ensure_design(cfg, tmp_path, use_cache=False, log=lambda _m: None))
     assert design.data["mode"] == "identification"
     assert np.all(design.p == 0)

@@ -165,6 +165,10 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
         argv += ["--pga", repr(g["pga"])]
     if "ground_motion_file" in g:
         argv += ["--ground-motion-file", g["ground_motion_file"], "--file-units", g["file_units"]]
+    if "excitation_band_low" in g:
+        argv += ["--excitation-band", repr(g["excitation_band_low"]), repr(g["excitation_band_high"])]
+    if "excitation_rms" in g:
+        argv += ["--excitation-rms", repr(g["excitation_rms"])]
     for name, value in design.model.p_to_dict(design.p).items():
         argv += ["--p", f"{name}={float(value)!r}"]
     if cfg.lockstep:

@@ -14,7 +14,6 @@ from typing import Any
 
 import yaml
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
-from structure_sim.ground_motion import EXCITATIONS
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 PLANTS = ("sim", "bridge")
@@ -241,9 +240,7 @@ def validate_config(cfg: TestbedConfig) -> None:
                               f"sample rate), got [{lo:g}, {hi:g}]")
     if "rms" in g:
         _pos(g["rms"], "ground_motion.rms")
-    if str(g.get("kind", "")) in EXCITATIONS and cfg.plant != "sim":
-        raise ConfigError(f"ground_motion.kind {g['kind']}: identification excitations run on plant sim only (the "
-                          "fake DAQ takes no excitation band or RMS)")
+
 
 
 def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConfig:

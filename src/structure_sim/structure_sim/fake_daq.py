@@ -88,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--kt-omega-g", type=float, default=None)
     ap.add_argument("--kt-zeta-g", type=float, default=None)
     ap.add_argument("--kt-intensity", type=float, default=None)
+    ap.add_argument("--excitation-band", type=float, nargs=2, default=(0.5, 20.0), metavar=("LOW", "HIGH"),
+                    help="Hz: band of an identification excitation (white_noise, chirp, sine_sweep)")
+    ap.add_argument("--excitation-rms", type=float, default=0.5, help="RMS of an identification excitation")
     ap.add_argument("--channel-map", default="", help="YAML channel map (default: derived from the model)")
     ap.add_argument("--no-response", action="store_true", help="default map without the true-response channels")
     ap.add_argument("--host", default="127.0.0.1", help="loopback address to listen on")
@@ -206,7 +209,8 @@ class FakeDaq:
             file_units=a.file_units, sine_amplitude=a.sine_amplitude, sine_frequency=a.sine_frequency,
             kt_omega_g=a.kt_omega_g if a.kt_omega_g is not None else (gf.omega_g if gf else KT_DEFAULTS[0]),
             kt_zeta_g=a.kt_zeta_g if a.kt_zeta_g is not None else (gf.zeta_g if gf else KT_DEFAULTS[1]),
-            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else KT_DEFAULTS[2]))
+            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else KT_DEFAULTS[2]),
+            excitation_band=tuple(a.excitation_band), excitation_rms=a.excitation_rms)
         return a_k
 
     # -- receive ---------------------------------------------------------------------------------
