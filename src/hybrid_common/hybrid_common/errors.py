@@ -94,6 +94,8 @@ CONSOLE_SCRIPTS: dict[str, ScriptExits] = {
                                   "incomplete"),
     "hybrid-evaluate": ScriptExits("tool", (_E.OK, _E.RUNTIME, _E.INVALID_INPUT, _E.SOLVER_OR_INCOMPLETE, _E.SIGINT,
                                             _E.SIGTERM), _E.SIGINT, _E.SIGTERM),
+    "hybrid-identify": ScriptExits("tool", (_E.OK, _E.RUNTIME, _E.INVALID_INPUT, _E.SOLVER_OR_INCOMPLETE, _E.SIGINT,
+                                            _E.SIGTERM), _E.SIGINT, _E.SIGTERM, "4 when the fit gives no finite model"),
     "hybrid-record": ScriptExits("node", _NODE, _E.OK, _E.OK, "the MCAP file is finished on SIGINT/SIGTERM"),
     "hybrid-control-host": ScriptExits("node", _NODE, _E.OK, _E.OK,
                                        "0 also at the plant's normal end (`exit_on_end`)"),
