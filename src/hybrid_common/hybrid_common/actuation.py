@@ -160,7 +160,7 @@ class ActuatorMap:
         Unlike :meth:`saturate` this is idempotent; the plant uses it on commands that are already saturated.
         """
         s = self._vec(s, len(self.names), "story forces s")
-        if self._max_story is None:
+        if self._max_story is None or self._neg_max_story is None:
             self._max_story = self.max_story_force
             self._neg_max_story = -self._max_story
         out = np.minimum(np.maximum(s, self._neg_max_story), self._max_story)  # np.clip, without its wrappers

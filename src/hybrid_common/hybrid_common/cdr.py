@@ -25,6 +25,10 @@ _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 
 
+FloatValues = Sequence[float] | np.ndarray
+"""A float64 field's values: any sequence of floats or a 1-D array."""
+
+
 class CdrError(ValueError):
     """A serialized message that is not a well-formed ``JointState``."""
 
@@ -40,7 +44,7 @@ def _string(buf: bytearray, text: str) -> None:
     buf += _U32.pack(len(data)) + data
 
 
-def _doubles(buf: bytearray, values: Sequence[float] | np.ndarray) -> int:
+def _doubles(buf: bytearray, values: FloatValues) -> int:
     """Append a float64 sequence; returns the buffer offset of its first element."""
     arr = np.asarray(values, dtype="<f8")
     buf += b"\0" * (_align(len(buf) - 4, 4) - (len(buf) - 4))
@@ -52,8 +56,8 @@ def _doubles(buf: bytearray, values: Sequence[float] | np.ndarray) -> int:
     return start
 
 
-def _encode(sec: int, nanosec: int, frame_id: str, names: Sequence[str], position: Sequence[float],
-            velocity: Sequence[float], effort: Sequence[float]) -> tuple[bytearray, dict[str, int]]:
+def _encode(sec: int, nanosec: int, frame_id: str, names: Sequence[str], position: FloatValues,
+            velocity: FloatValues, effort: FloatValues) -> tuple[bytearray, dict[str, int]]:
     buf = bytearray(ENCAPSULATION)
     buf += _STAMP.pack(sec, nanosec)
     _string(buf, frame_id)
@@ -67,8 +71,8 @@ def _encode(sec: int, nanosec: int, frame_id: str, names: Sequence[str], positio
 
 
 def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
-                       position: Sequence[float] = (), velocity: Sequence[float] = (),
-                       effort: Sequence[float] = ()) -> bytes:
+                       position: FloatValues = (), velocity: FloatValues = (),
+                       effort: FloatValues = ()) -> bytes:
     """One ``JointState`` as serialized CDR (the general, allocating encoder)."""
     return bytes(_encode(sec, nanosec, frame_id, names, position, velocity, effort)[0])
 
@@ -84,14 +88,14 @@ class JointStateTemplate:
         if field not in ("position", "effort"):
             raise ValueError(f"field: must be 'position' or 'effort', got {field!r}")
         self.n = len(names)
-        seqs = {"position": (), "velocity": (), "effort": ()}
+        seqs: dict[str, FloatValues] = {"position": (), "velocity": (), "effort": ()}
         seqs[field] = np.zeros(self.n)
         self._buf, offsets = _encode(0, 0, frame_id, list(names), seqs["position"], seqs["velocity"],
                                      seqs["effort"])
         self._offset = offsets[field]
         self._view = np.frombuffer(self._buf, dtype="<f8", count=self.n, offset=self._offset)
 
-    def encode(self, sec: int, nanosec: int, values: np.ndarray | Sequence[float]) -> bytes:
+    def encode(self, sec: int, nanosec: int, values: FloatValues) -> bytes:
         """The serialized message with this stamp and these ``n`` values."""
         _STAMP.pack_into(self._buf, 4, sec, nanosec)
         self._view[:] = values
@@ -172,7 +176,7 @@ class JointStateDecoder:
     def __init__(self, frame_id: str, names: Sequence[str], field: str = "position") -> None:
         if field not in ("position", "effort"):
             raise ValueError(f"field: must be 'position' or 'effort', got {field!r}")
-        seqs = {"position": (), "velocity": (), "effort": ()}
+        seqs: dict[str, FloatValues] = {"position": (), "velocity": (), "effort": ()}
         seqs[field] = np.zeros(len(names))
         ref, offsets = _encode(0, 0, frame_id, list(names), seqs["position"], seqs["velocity"], seqs["effort"])
         self.frame_id, self.names, self.field = frame_id, list(names), field

@@ -228,7 +228,7 @@ def _kind_entry(entry: Any, keys: Any, kinds: Any, where: str) -> str:
         raise ModelError(f"{where}: expected a mapping")
     check_keys(entry, keys, where)
     kind = entry.get("kind")
-    if kind not in kinds:
+    if not isinstance(kind, str) or kind not in kinds:
         raise ModelError(f"{where}.kind: must be one of {list(kinds)}, got {kind!r}")
     return kind
 

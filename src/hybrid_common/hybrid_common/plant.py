@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import BuildingModel
+from .model import BuildingModel, GroundFilter
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ def build_plant(model: BuildingModel) -> DescriptorPlant:
     plant = DescriptorPlant(E0, A0, tuple(E_i), tuple(A_i), B1, B2, G1, G2, Gw, C2, D22, M1, M2, Dv,
                             None, n)
     if model.ground_filter is not None:
-        plant = _with_ground_filter(plant, model)
+        plant = _with_ground_filter(plant, model.ground_filter)
     return plant
 
 
@@ -147,13 +147,12 @@ def kanai_tajimi_filter(omega_g: float, zeta_g: float, intensity: float = 1.0) -
     return Af, Bf, Cf
 
 
-def _with_ground_filter(plant: DescriptorPlant, model: BuildingModel) -> DescriptorPlant:
+def _with_ground_filter(plant: DescriptorPlant, g: GroundFilter) -> DescriptorPlant:
     """Append the Kanai-Tajimi states: ``a_g = Cf xf``, ``xf' = Af xf + Bf n`` drives the H2 channel.
 
     The structure row ``E(xs' - B1 w) = A xs + B2 u`` with ``w = -a_g = -Cf xf`` becomes
     ``E xs' = A xs - E B1 Cf xf + B2 u``, affine in ``p`` (the ``E_i`` part goes into ``A_i``).
     """
-    g = model.ground_filter
     Af, Bf, Cf = kanai_tajimi_filter(g.omega_g, g.zeta_g, g.intensity)
     n, nf = plant.n, 2
 

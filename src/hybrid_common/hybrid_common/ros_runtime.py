@@ -107,6 +107,7 @@ def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] |
     rclpy.init(args=args)
     nodes: list[Node] = []
     code: int = ExitCode.OK
+    caught_at_startup: tuple[type[BaseException], ...] = (StartupError, *startup_errors)
     try:
         nodes = make_nodes()
         executor = make_executor(events_executor(nodes) if callable(events_executor) else events_executor)
@@ -119,7 +120,7 @@ def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] |
             spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (StartupError, *startup_errors) as exc:
+    except caught_at_startup as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         code = startup_code
     finally:

@@ -91,7 +91,7 @@ def hinf_norm_sweep(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
     eig = np.linalg.eigvals(A)
     wmax = 10 * max(1.0, np.abs(eig).max())
     wmin = 1e-3 * max(1e-6, np.abs(eig).min())
-    grids = [np.logspace(np.log10(wmin), np.log10(wmax), n_points), [0.0]]
+    grids: list[np.ndarray] = [np.logspace(np.log10(wmin), np.log10(wmax), n_points), np.zeros(1)]
     for lam in eig:
         wn, sig = abs(lam), max(abs(lam.real), 1e-12)
         grids.append(abs(lam.imag) + sig * np.linspace(-5, 5, 201))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 import numpy as np
 
@@ -106,7 +106,8 @@ class McapRecorder:
         self._spool = _Spool()
         self._tail, self._footer0 = _summaryless_tail()
         self._tail_at = -1  # file offset of the summary-less tail (-1: nothing written yet)
-        self._w = Writer(self._spool, chunk_size=chunk_size, compression=comp[compression])
+        # Writer takes any object with write/tell/flush (all it calls); its annotation names the IO class
+        self._w = Writer(cast(IO[bytes], self._spool), chunk_size=chunk_size, compression=comp[compression])
         from mcap_ros2 import __version__ as ros2_version
 
         self._w.start(profile="ros2", library=f"hybrid_testbed.recording (mcap-ros2-support {ros2_version})")

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike
 
 from .daq_codec import MAX_CHANNELS
 
@@ -191,8 +192,8 @@ class ChannelMap:
         r = phys[ns + 1:]
         return SensorSample(y, ground, r[:N], r[N:2 * N], r[2 * N:])
 
-    def sensors_to_raw(self, y: Sequence[float], ground: float, q: Sequence[float] | None = None,
-                       qdot: Sequence[float] | None = None, abs_acc: Sequence[float] | None = None) -> np.ndarray:
+    def sensors_to_raw(self, y: ArrayLike, ground: float, q: ArrayLike | None = None,
+                       qdot: ArrayLike | None = None, abs_acc: ArrayLike | None = None) -> np.ndarray:
         """Raw sensor-frame values (what a DAQ sends); response channels need ``q``, ``qdot``, ``abs_acc``."""
         phys = [*np.asarray(y, dtype=float).reshape(-1), float(ground)]
         if self.has_response:

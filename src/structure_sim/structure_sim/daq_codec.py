@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import struct
 import zlib
-from collections.abc import Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 MAGIC = b"HSDQ"
@@ -62,7 +62,7 @@ class Frame:
     ref_seq: int = 0
 
 
-def encode(frame_type: int, seq: int, timestamp: float, values: Sequence[float], ref_seq: int | None = None) -> bytes:
+def encode(frame_type: int, seq: int, timestamp: float, values: Iterable[float], ref_seq: int | None = None) -> bytes:
     """Bytes of one frame.  Raises ``ValueError`` for an unknown type, a count beyond :data:`MAX_CHANNELS`,
     a sequence number outside uint32 or non-finite numbers (a sender never puts NaN on the wire)."""
     if frame_type not in FRAME_TYPES:

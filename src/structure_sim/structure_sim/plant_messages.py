@@ -8,14 +8,14 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.cdr import CdrError, JointStateDecoder, decode_joint_state
+from hybrid_common.cdr import CdrError, FloatValues, JointStateDecoder, decode_joint_state
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from hybrid_common import contract
 
 #: ``handler((sec, nanosec), names, effort)`` of a command (:class:`CommandInput`).
-CommandHandler = Callable[[tuple[int, int], Sequence[str], Sequence[float]], None]
+CommandHandler = Callable[[tuple[int, int], Sequence[str], FloatValues], None]
 
 #: ``header.frame_id`` of every plant-side message.
 FRAME_ID = "ground"

@@ -62,7 +62,9 @@ class PlantRecord:
         path = Path(path)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         with open(tmp, "wb") as fh:
-            np.savez(fh, **self.arrays())
+            # numpy's stub types **kwds as if a key could be savez's own allow_pickle (bool); the keys here are the
+            # PLANT_RECORD_FIELDS, none of which is a savez parameter
+            np.savez(fh, **self.arrays())  # type: ignore[arg-type]
         os.replace(tmp, path)
 
 
