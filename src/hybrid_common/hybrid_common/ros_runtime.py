@@ -15,13 +15,16 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from .errors import ExitCode, StartupError
+
+#: The node type a :func:`run_node`/:func:`run_nodes` caller builds (its ``done``/``on_close`` callbacks get it).
+NodeT = TypeVar("NodeT", bound=Node)
 
 
 def clean_stale_shm() -> str | None:
@@ -70,11 +73,11 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
             raise
 
 
-def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
+def run_node(make_node: Callable[[], NodeT], name: str, args: list[str] | None = None, *,
              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
-             done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
-             on_close: Callable[[Node], None] | None = None,
-             events_executor: bool | Callable[[Node], bool] = False) -> int:
+             done: Callable[[NodeT], bool] | None = None, linger_s: float = 0.0,
+             on_close: Callable[[NodeT], None] | None = None,
+             events_executor: bool | Callable[[NodeT], bool] = False) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
@@ -94,18 +97,18 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
                      events_executor=events)
 
 
-def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] | None = None, *,
+def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] | None = None, *,
               startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
-              done: Callable[[list[Node]], bool] | None = None, linger_s: float = 0.0,
-              on_close: Callable[[list[Node]], None] | None = None,
-              events_executor: bool | Callable[[list[Node]], bool] = False) -> int:
+              done: Callable[[list[NodeT]], bool] | None = None, linger_s: float = 0.0,
+              on_close: Callable[[list[NodeT]], None] | None = None,
+              events_executor: bool | Callable[[list[NodeT]], bool] = False) -> int:
     """:func:`run_node` for several nodes in one process (a composition, ``hybrid_testbed.control_host``): all on
     one executor; ``make_nodes`` must destroy the nodes it made before raising; ``done``/``on_close`` get the list
     (``on_close`` runs before every ``destroy_node``)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)
-    nodes: list[Node] = []
+    nodes: list[NodeT] = []
     code: int = ExitCode.OK
     caught_at_startup: tuple[type[BaseException], ...] = (StartupError, *startup_errors)
     try:

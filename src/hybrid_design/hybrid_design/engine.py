@@ -49,7 +49,9 @@ def min_reachable_gamma1(plant: DescriptorPlant, p: np.ndarray, solver: str = "C
     prob.solve(solver=solver, **solver_options(solver, step_a_size_of(sp).kkt_dim))
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise SynthesisError(f"min gamma1: solver {solver} returned status '{prob.status}'")
-    return float(np.sqrt(max(t.value, 0.0)))
+    gamma1_squared = t.value
+    assert gamma1_squared is not None  # an optimal solve sets every variable
+    return float(np.sqrt(max(float(gamma1_squared), 0.0)))
 
 
 def _step_a_or_explain(plant: DescriptorPlant, p: np.ndarray, gamma1: float, solver: str):  # noqa: ANN202
@@ -100,6 +102,9 @@ def check_sdp_size(plant: DescriptorPlant, p: np.ndarray, memory_limit: float | 
         sizes = [step_a_size_of(sp, what)]
     else:
         from .reduction import modal_plant
+
+        if model is None:
+            raise ValueError("check_sdp_size: reduced_order needs the model (its modes)")
 
         sp_r = standard_plant(modal_plant(plant, model, p, reduced_order), p)
         h, t = sp.hinf, sp.h2

@@ -155,15 +155,22 @@ def solve_step_a(sp: StandardPlant, gamma1: float, solver: str = "CLARABEL",
             f"Step A: solver {solver} returned status '{prob.status}' for gamma1 = {gamma1:g} "
             "(infeasible means no controller reaches this gamma1 at this p)")
 
-    Xv, Yv = _symv(X.value), _symv(Y.value)
-    Dk = Dh.value if direct else np.zeros((m, ny))
-    K, P = recover_controller(sp, Xv, Yv, Ah.value, Bh.value, Ch.value, Dk)
+    Xv, Yv = _symv(_solved(X)), _symv(_solved(Y))
+    Dk = _solved(Dh) if isinstance(Dh, cp.Variable) else np.zeros((m, ny))  # a variable when ``direct``
+    K, P = recover_controller(sp, Xv, Yv, _solved(Ah), _solved(Bh), _solved(Ch), Dk)
     if scaling is not None:  # back to the original units (module scaling)
         K, P = scaling.controller(K), scaling.lyapunov(P)
     cl = closed_loop(sp_orig, K)
     _, C2cl, _ = cl.h2
     bound = float(np.trace(C2cl @ P @ C2cl.T))
     return StepAResult(K, P, bound, float(prob.value), solver, str(prob.status), solve_s)
+
+
+def _solved(v: cp.Variable) -> np.ndarray:
+    """The value of a variable of a solved problem (an optimal solve sets every variable)."""
+    value = v.value
+    assert value is not None
+    return value
 
 
 def _symv(M: np.ndarray) -> np.ndarray:

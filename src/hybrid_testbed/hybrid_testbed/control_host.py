@@ -92,10 +92,19 @@ def make_nodes(plant: str) -> list[Node]:
     return [plant_node, controller]
 
 
+def _plant_and_controller(nodes: list[Node]) -> tuple[bridge.TestbedBridgeNode | node.StructureSimNode,
+                                                      ActiveControllerNode]:
+    """The two nodes :func:`make_nodes` built, with their types."""
+    plant_node, controller = nodes
+    assert isinstance(plant_node, bridge.TestbedBridgeNode | node.StructureSimNode)
+    assert isinstance(controller, ActiveControllerNode)
+    return plant_node, controller
+
+
 def _close(nodes: list[Node]) -> None:
     """The plant first (the bridge's reader thread stops: no frame reaches the controller afterwards), then the
     controller's summary."""
-    plant_node, controller = nodes
+    plant_node, controller = _plant_and_controller(nodes)
     if isinstance(plant_node, bridge.TestbedBridgeNode):
         bridge.close_at_exit(plant_node)
     else:
@@ -114,8 +123,9 @@ def main(args: list[str] | None = None) -> int:
     return run_nodes(lambda: make_nodes(plant), "hybrid-control-host", argv,
                      startup_errors=(StartupError, ModelError, ChannelMapError, GroundMotionError, ValueError,
                                      OSError),
-                     done=lambda nodes: nodes[0].exit_requested, linger_s=0.3 if plant == "sim" else 0.0,
-                     on_close=_close, events_executor=lambda nodes: nodes[0].use_events_executor)
+                     done=lambda nodes: _plant_and_controller(nodes)[0].exit_requested,
+                     linger_s=0.3 if plant == "sim" else 0.0, on_close=_close,
+                     events_executor=lambda nodes: _plant_and_controller(nodes)[0].use_events_executor)
 
 
 if __name__ == "__main__":

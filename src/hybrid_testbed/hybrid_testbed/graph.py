@@ -15,6 +15,7 @@ from typing import Any
 from hybrid_common.errors import ExitCode
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -100,7 +101,7 @@ class Observer(Node):
             self.create_subscription(JointState, contract.FLOOR_FORCES, self._on_u, self.qos),
         ]
         self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
-        self.gate = None
+        self.gate: Subscription | None = None
 
     @staticmethod
     def _ns(msg: Any) -> int:

@@ -207,7 +207,7 @@ class ChannelMap:
         raw[self._s_idx] = (phys_a - self._s_off) / self._s_scale
         return raw
 
-    def actuators_to_raw(self, story_forces: Sequence[float]) -> np.ndarray:
+    def actuators_to_raw(self, story_forces: ArrayLike) -> np.ndarray:
         """Raw actuator-frame values from story forces (N, model actuator order)."""
         s = np.asarray(story_forces, dtype=float).reshape(-1)
         if s.shape != self._a_idx.shape:

@@ -123,6 +123,7 @@ class PlantLoop:
             s = np.zeros(len(self.actuator_names))
             for n, e in zip(names, efforts):
                 s[self._index[n]] = float(e)
+        assert self.actuators is not None  # _validate refuses every command when the model has no actuators
         s, clipped = self.actuators.clip_physical(s)
         if clipped.any():
             self.counters.clipped += 1
