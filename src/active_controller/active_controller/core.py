@@ -74,9 +74,9 @@ def parse_sample(names: Sequence[str], values: Sequence[float], expected: Sequen
         if np.isfinite(y).all():
             return y
     names = list(names)
-    values = np.asarray(list(values), dtype=float) if len(values) else np.zeros(0)
-    if len(values) != len(names):
-        raise SampleError(FAULT_WRONG_LENGTH, f"{len(names)} names but {len(values)} values")
+    vals = np.asarray(list(values), dtype=float) if len(values) else np.zeros(0)
+    if len(vals) != len(names):
+        raise SampleError(FAULT_WRONG_LENGTH, f"{len(names)} names but {len(vals)} values")
     if len(set(names)) != len(names):
         dups = sorted({n for n in names if names.count(n) > 1})
         raise SampleError(FAULT_DUPLICATE_NAME, f"names listed more than once: {dups}")
@@ -86,11 +86,11 @@ def parse_sample(names: Sequence[str], values: Sequence[float], expected: Sequen
     missing = [n for n in expected if n not in names]
     if missing:
         raise SampleError(FAULT_MISSING_NAME, f"missing signal names {missing}")
-    if not np.all(np.isfinite(values)):
-        bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
+    if not np.all(np.isfinite(vals)):
+        bad = [n for n, v in zip(names, vals) if not math.isfinite(v)]
         raise SampleError(FAULT_NON_FINITE, f"NaN or inf in {bad}")
     index = {n: i for i, n in enumerate(names)}
-    return values[[index[n] for n in expected]]
+    return vals[[index[n] for n in expected]]
 
 
 ActuatorMap = Callable[[np.ndarray], Any]
@@ -167,6 +167,7 @@ class ControlCore:
         self.future_stamp_periods = float(future_stamp_periods)
         self.anti_windup = bool(anti_windup)
         self.validation = v
+        assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
         self.controller = DiscreteController(v.discrete, self.anti_windup)
         self.plausibility: PlausibilityCheck | None = None
         self.set_limits(limits)
@@ -228,6 +229,7 @@ class ControlCore:
         if design_id is not None:
             self.design_id = design_id
         self.validation = v
+        assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
         self._pending = (DiscreteController(v.discrete, self.anti_windup), self.design_id)  # gain computed here
         return v
 
@@ -306,6 +308,7 @@ class ControlCore:
                 # The same sample again (e.g. re-sent): answer with the command already given, no state update.
                 self.counts["repeated_stamp"] += 1
                 return StepResult(True, self.last_u.copy(), "", self._map(self.last_u), ["repeated stamp"])
+            assert self._lead_ref is not None  # set with last_stamp by every valid sample
             ahead = stamp - now - self._lead_ref
             if ahead > self.future_stamp_periods * self.T:
                 return self.fault(FAULT_STAMP_FUTURE, f"stamp {stamp:.9f} s is {ahead:.6g} s further ahead of the "
@@ -318,6 +321,7 @@ class ControlCore:
         if gap_stale:
             self.counts["stale"] += 1
         if fresh:
+            assert self.last_valid_now is not None  # both ways of being fresh need a previous valid sample
             gap = now - self.last_valid_now
             self.controller.reset()
             events.append(f"sensors resumed after {gap:.3f} s without valid samples: controller state reset to "

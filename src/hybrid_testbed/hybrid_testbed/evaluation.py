@@ -106,17 +106,19 @@ def assemble(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
     table, robust = [], []
     for name in names:
         nom = [r for r in results if r["design"] == name and r["perturbation"] == 0]
-        row = {"design": name, **_worst(nom), "hinf": hinf.get((name, 0), math.nan),
+        nominal = _worst(nom)
+        hinf_nominal = hinf.get((name, 0), math.nan)
+        row = {"design": name, **nominal, "hinf": hinf_nominal,
                "saturated_fraction": float(max(r["saturated_fraction"] for r in nom))}
         table.append(row)
         if cfg.perturbations and name != "uncontrolled":
             pert = [r for r in results if r["design"] == name and r["perturbation"] > 0]
             worst = _worst(pert)
             hs = [hinf[(name, i)] for i in range(1, cfg.perturbations + 1)]
-            rrow = {"design": name, **worst, "hinf_nominal": row["hinf"], "hinf_worst": float(max(hs)),
-                    "hinf_ratio": float(max(hs) / row["hinf"]) if row["hinf"] > 0 else math.nan,
-                    "J1_ratio": worst["J1"] / row["J1"] if row["J1"] > 0 else math.nan,
-                    "J2_ratio": worst["J2"] / row["J2"] if row["J2"] > 0 else math.nan,
+            rrow = {"design": name, **worst, "hinf_nominal": hinf_nominal, "hinf_worst": float(max(hs)),
+                    "hinf_ratio": float(max(hs) / hinf_nominal) if hinf_nominal > 0 else math.nan,
+                    "J1_ratio": worst["J1"] / nominal["J1"] if nominal["J1"] > 0 else math.nan,
+                    "J2_ratio": worst["J2"] / nominal["J2"] if nominal["J2"] > 0 else math.nan,
                     "unstable_draws": int(sum(1 for h in hs if not math.isfinite(h)))}
             robust.append(rrow)
     config = {"records": list(cfg.records), "scales": list(cfg.scales), "sample_rate": cfg.sample_rate,
