@@ -28,7 +28,21 @@ class StepBResult:
     free_directions: int  # dimension of the null space of sum dp_i N_i = 0
 
 
-def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> dict[str, object]:
+@dataclass(frozen=True)
+class StepBMatrices:
+    """The data of Step B at ``p`` for one controller (docs/method.md section 5): one ``U_i, V_i, N_i, W_i`` per
+    passive parameter, ``W0``, and the pseudo-inverses ``B2+`` and ``M1+``."""
+
+    U: list[np.ndarray]
+    V: list[np.ndarray]
+    N: list[np.ndarray]  # each flattened: its two blocks' entries in one vector
+    W: list[np.ndarray]
+    W0: np.ndarray
+    B2p: np.ndarray
+    M1p: np.ndarray
+
+
+def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> StepBMatrices:
     """``U_i, V_i, N_i, W_i, W0`` of docs/method.md section 5 at ``p`` for controller ``K`` (cases A5 and A6); each
     ``N_i`` is returned flattened (its two blocks' entries in one vector)."""
     Ek = plant.E(p)
@@ -43,7 +57,10 @@ def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> dic
     Ek_inv_B2Cc = np.linalg.solve(Ek, B2 @ K.Cc)
     a5 = plant.case == "A5"
     Ek_inv_Acl = np.linalg.solve(Ek, Ak + (B2 @ K.Dc @ M1 if a5 else 0.0))
-    U, V, N, W = [], [], [], []
+    U: list[np.ndarray] = []
+    V: list[np.ndarray] = []
+    N: list[np.ndarray] = []
+    W: list[np.ndarray] = []
     for Ei, Ai in zip(plant.E_i, plant.A_i):
         Ui = Ei @ Ek_inv_B2Cc
         Vi = Ei @ Ek_inv_Acl - Ai
@@ -60,17 +77,17 @@ def step_b_matrices(plant: DescriptorPlant, p: np.ndarray, K: Controller) -> dic
         N.append(Ni)
         W.append(Wi)
     W0 = np.hstack([C2 + (D22 @ K.Dc @ M1 if a5 else 0.0), D22 @ K.Cc])
-    return {"U": U, "V": V, "N": N, "W": W, "W0": W0, "B2p": B2p, "M1p": M1p}
+    return StepBMatrices(U, V, N, W, W0, B2p, M1p)
 
 
-def redesigned_controller(plant: DescriptorPlant, K: Controller, mats: dict[str, object],
+def redesigned_controller(plant: DescriptorPlant, K: Controller, mats: StepBMatrices,
                           dp: np.ndarray) -> Controller:
     """``Cc~ = Cc + B2+ sum U_i dp_i``, ``Dc~ = Dc + B2+ sum V_i M1+ dp_i`` (A5; ``Dc~ = 0`` in A6)."""
-    B2p, M1p = mats["B2p"], mats["M1p"]
-    dU = sum((d * Ui for d, Ui in zip(dp, mats["U"])), np.zeros_like(mats["U"][0]))
+    B2p, M1p = mats.B2p, mats.M1p
+    dU = sum((d * Ui for d, Ui in zip(dp, mats.U)), np.zeros_like(mats.U[0]))
     Cc = K.Cc + B2p @ dU
     if plant.case == "A5":
-        dV = sum((d * Vi for d, Vi in zip(dp, mats["V"])), np.zeros_like(mats["V"][0]))
+        dV = sum((d * Vi for d, Vi in zip(dp, mats.V)), np.zeros_like(mats.V[0]))
         Dc = K.Dc + B2p @ dV @ M1p
     else:
         Dc = K.Dc
@@ -105,10 +122,10 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
     mats = step_b_matrices(plant, p, K)
     # work in box-normalised increments ds = dp / width: stiffness and damping may differ by 1e3 in SI
     width = np.where(p_upper > p_lower, p_upper - p_lower, 1.0)
-    Nhat = np.column_stack([Ni.ravel() for Ni in mats["N"]]) if mats["N"] else np.zeros((0, 0))
+    Nhat = np.column_stack([Ni.ravel() for Ni in mats.N]) if mats.N else np.zeros((0, 0))
     Zb = width[:, None] * null_space(Nhat * width[None, :] if Nhat.size else Nhat)
     n_free = Zb.shape[1]
-    W0 = mats["W0"]
+    W0 = mats.W0
     P0 = 0.5 * (P0 + P0.T)
     w_, V_ = np.linalg.eigh(P0)
     L = V_ * np.sqrt(np.clip(w_, 0.0, None))  # P0 = L L'
@@ -117,7 +134,7 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
         dp = np.zeros(len(p))
     else:
         # C2cl(dp) L = W0 L + sum_i dp_i W_i L, dp = Zb t
-        G = np.column_stack([(Wi @ L).ravel() for Wi in mats["W"]]) @ Zb
+        G = np.column_stack([(Wi @ L).ravel() for Wi in mats.W]) @ Zb
         g0 = (W0 @ L).ravel()
         t = cp.Variable(n_free)
         norm = 1.0 / np.sqrt(base) if base > 0 else 1.0  # objective scaled to O(1)
@@ -137,16 +154,16 @@ def solve_step_b(plant: DescriptorPlant, p: np.ndarray, K: Controller, P0: np.nd
         p_new = np.clip(p + dp, p_lower, p_upper)
         snap = 1e-7 * np.maximum(p_upper - p_lower, 1e-300)
         # snap onto a bound only parameters that the equality constraint leaves individually free
-        free = np.array([not np.any(Ni) for Ni in mats["N"]])
+        free = np.array([not np.any(Ni) for Ni in mats.N])
         snapped = np.where(p_new - p_lower < snap, p_lower, np.where(p_upper - p_new < snap, p_upper, p_new))
         p_new = np.where(free, snapped, p_new)
         dp = p_new - p
         dp[np.abs(dp) < 1e-12 * np.maximum(1.0, p_upper - p_lower)] = 0.0
-        tol = 1e-9 * max(1.0, np.linalg.norm(Nhat)) * max(1.0, np.linalg.norm(dp))
+        tol = 1e-9 * max(1.0, float(np.linalg.norm(Nhat))) * max(1.0, float(np.linalg.norm(dp)))
         if Nhat.size and np.linalg.norm(Nhat @ dp) > tol:
             dp = Zb @ np.linalg.lstsq(Zb, dp, rcond=None)[0]
     K1 = redesigned_controller(plant, K, mats, dp)
-    C2cl = mats["W0"] + sum((d * Wi for d, Wi in zip(dp, mats["W"])), np.zeros_like(W0))
+    C2cl = mats.W0 + sum((d * Wi for d, Wi in zip(dp, mats.W)), np.zeros_like(W0))
     bound = float(np.trace(C2cl @ P0 @ C2cl.T))
     if bound > base:  # the QP never does worse than dp = 0
         dp, K1, bound = np.zeros(len(p)), K, base
