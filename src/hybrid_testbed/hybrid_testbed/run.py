@@ -82,12 +82,13 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     composed = cfg.effective_composition()
     ctrl_name = "hybrid-control-host" if composed else "active-controller"
     ctrl = find_exe(ctrl_name)
-    names = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
+    names: tuple[str, ...] = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
     if composed:
         names = ("fake-daq",) if cfg.plant == "bridge" else ()
-    plant = {name: find_exe(name) for name in names}
-    missing = [name for name, exe in plant.items() if not exe] + ([] if ctrl else [ctrl_name])
-    if missing:
+    found = {name: find_exe(name) for name in names}
+    plant = {name: exe for name, exe in found.items() if exe}
+    missing = [name for name in names if name not in plant] + ([] if ctrl else [ctrl_name])
+    if missing or not ctrl:
         raise ChildFailed(f"console scripts {' / '.join(missing)} not found (pip install -e src/...)")
     design = find_exe("hybrid-design-node") if use_design_node != "off" else None
     if use_design_node == "on" and not design:
@@ -97,7 +98,7 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
         record = find_exe("hybrid-record")
         if not record:
             raise ChildFailed("--record: console script hybrid-record not found (pip install -e src/hybrid_testbed)")
-    return _Executables(ctrl, plant, design, record, ctrl if composed else None)  # type: ignore[arg-type]
+    return _Executables(ctrl, plant, design, record, ctrl if composed else None)
 
 
 class TestbedRun:
@@ -193,8 +194,10 @@ class TestbedRun:
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
-        argv = ["--plant", plant, *ros_argv(executables.host, {}, ns)[1:], "--params-file", str(path)]
-        self.children.ctrl = self._child("control_host", executables.host, {}, argv=argv)
+        host = executables.host
+        assert host is not None  # _find_executables sets it for a composed run
+        argv = ["--plant", plant, *ros_argv(host, {}, ns)[1:], "--params-file", str(path)]
+        self.children.ctrl = self._child("control_host", host, {}, argv=argv)
         return self.children.ctrl
 
     def _start_controller(self, executables: _Executables) -> None:
@@ -228,6 +231,7 @@ class TestbedRun:
         """hybrid-record (stopped last, so started first), the plant, the controller, the design node."""
         executables = _find_executables(self.cfg, self.use_design_node)
         if self.cfg.record:
+            assert executables.record is not None  # _find_executables raises when hybrid-record is missing
             # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
             self.children.recorder = self._child("hybrid_record", executables.record,
                                                  {"output": self.cfg.record, "queue_depth": 2000})
@@ -250,8 +254,10 @@ class TestbedRun:
         """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`);
         with ``realtime`` (once the graph is ready: real-time threads would starve the start-up) also their
         ``SCHED_FIFO`` priority when requested."""
-        apply_affinity(self.affinity, [c.pid for c in self.children.plant if c is not self.children.ctrl],
-                       [self.children.ctrl.pid], realtime=realtime)
+        ctrl = self.children.ctrl
+        assert ctrl is not None  # started with (composed) or after the plant
+        apply_affinity(self.affinity, [c.pid for c in self.children.plant if c is not ctrl], [ctrl.pid],
+                       realtime=realtime)
         if realtime and self.cpu_latency is not None:
             self.cpu_latency.open()
             self.affinity.cpu_latency = self.cpu_latency.to_dict()
@@ -275,6 +281,11 @@ class TestbedRun:
 
     # -- start-up ------------------------------------------------------------------------------
 
+    def _observer(self) -> Observer:
+        """The observer node (made by :meth:`start_ros`)."""
+        assert self.observer is not None, "start_ros makes the observer"
+        return self.observer
+
     def start_ros(self) -> None:
         """rclpy (no signal handlers of its own), the observer and its executor."""
         self.ros_started = True
@@ -285,10 +296,11 @@ class TestbedRun:
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
+        obs = self._observer()
         while True:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
-            ok, missing = graph_ready(self.observer, plant_node=self.plant_node, record_topics=self.record_topics,
+            ok, missing = graph_ready(obs, plant_node=self.plant_node, record_topics=self.record_topics,
                                       composed=self.composed)
             if ok:
                 return
@@ -299,12 +311,13 @@ class TestbedRun:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
         switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
-        design_node, push_p = self.children.design_node, not self.bridge_mode
+        design_node, push_p, obs = self.children.design_node, not self.bridge_mode, self._observer()
+        assert design_node is not None  # called only when one was started
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
             if design_node.poll() not in (None, 0):
                 raise ChildFailed(f"hybrid_design_node exited with code {design_node.poll()}:\n{design_node.tail()}")
-            bad, done = run_facts.push_outcome(self.observer.push_status, self.design.design_id, push_p)
+            bad, done = run_facts.push_outcome(obs.push_status, self.design.design_id, push_p)
             if bad:
                 raise ChildFailed(f"hybrid_design_node: {bad}")
             if done:
@@ -312,7 +325,7 @@ class TestbedRun:
                          + "K to the controller (accepted)")
                 return
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
-                          f"on {self.observer.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
+                          f"on {obs.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -324,7 +337,8 @@ class TestbedRun:
 
     def follow_run(self) -> None:
         """Spin until the plant ends the record (progress every 5 s); fail after the run timeout."""
-        cfg, obs, source = self.cfg, self.observer, self.children.source
+        cfg, obs, source = self.cfg, self._observer(), self.children.source
+        assert source is not None  # start_children sets the plant's source child
         self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; running {self.n_samples} samples "
                  f"({(self.n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)"
                  + (f"; recording to {cfg.record}" if cfg.record else ""))
@@ -357,7 +371,7 @@ class TestbedRun:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
-        self.observer.open_gate()
+        self._observer().open_gate()
         self.follow_run()
 
     # -- stop ----------------------------------------------------------------------------------
@@ -366,7 +380,7 @@ class TestbedRun:
         """Messages hybrid-record must hold before it is stopped: every sample the plant took on
         ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
         the record ended), else what the observer received on ``structure/response``."""
-        obs = self.observer
+        obs = self._observer()
         if self.composed:  # structure/sensors and actuators/command are published at the monitoring rate
             return {obs.topic(contract.RESPONSE): len(obs.response)}
         summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
@@ -383,6 +397,7 @@ class TestbedRun:
         """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
         messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
         path, recorder, expected = self.cfg.record, self.children.recorder, self._record_expected()
+        assert recorder is not None  # called only for a recorded run
         end = time.monotonic() + timeout
         got: dict[str, int] = {}
         while recorder.poll() is None:
