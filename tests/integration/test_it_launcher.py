@@ -1,5 +1,6 @@
 """``hybrid-testbed`` process behaviour: Ctrl-C (SIGINT) and SIGTERM clean up every child and exit 130 / 143 saying
-so; a child that fails at start makes the launcher exit nonzero with its message; a bad config exits 2."""
+so; a child that fails at start makes the launcher exit nonzero with its message; a bad config exits 2; a free-running
+run reports real time and a predicted row equal to the plant's trajectory."""
 
 from __future__ import annotations
 
@@ -29,6 +30,14 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _children(pid: int) -> list[int]:
+    """Direct child processes of ``pid`` (Linux ``/proc/<pid>/task/<tid>/children``)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
 def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
     text, end = "", time.monotonic() + timeout
     while time.monotonic() < end:
@@ -54,7 +63,7 @@ def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, l
     try:
         text, m = _wait_for_line(proc, r"running \d+ samples", 60.0)
         assert m, text
-        pids = [int(p) for p in re.findall(r"\(pid (\d+)\)", text)]
+        pids = _children(proc.pid)  # the launcher's child processes, from the kernel (not from its log)
         assert len(pids) >= 2, text
         time.sleep(1.0)
         proc.send_signal(sig)
@@ -100,7 +109,14 @@ def test_free_running_run_reports_realtime_from_the_plant_and_controller(tmp_pat
     r = run_node(EXE, ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", str(rate),
                                      "--duration", str(duration), "--no-lockstep", "--json"], timeout=140)
     assert r.returncode == 0, r.stderr
-    run = json.loads(r.stdout)["run"]
+    summary = json.loads(r.stdout)
+    run = summary["run"]
+    # the predicted row: the design model driven by the record's a_g and applied forces is the sim's own trajectory
+    nrmse = summary["prediction_nrmse"]
+    assert len(nrmse) == 5 and max(nrmse) < 1e-9, nrmse
+    rows = summary["rows"]
+    assert rows["predicted"]["peak_drift"] == pytest.approx(rows["hybrid"]["peak_drift"], rel=1e-9)
+    assert rows["predicted"]["peak_force"] == rows["hybrid"]["peak_force"] > 0
     # the table comes from the plant's full-rate record: complete in free-running mode too
     assert run["complete"] and run["recorded_samples"] == n and run["missing"] == {"samples": 0, "non_finite": 0}
     rt = run["realtime"]

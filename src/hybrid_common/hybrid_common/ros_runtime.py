@@ -7,13 +7,14 @@ set).  All of them mean "exit normally" once the context is no longer ok.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib.util
 import io
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -21,7 +22,37 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from .errors import ExitCode, StartupError
+from .errors import CONSOLE_SCRIPTS, ExitCode, StartupError
+from .params import Param
+
+
+def node_argument_parser(prog: str, summary: str, parameters: Sequence[Param], epilog: str = "",
+                         description: str = "") -> argparse.ArgumentParser:
+    """The command line of node ``prog`` (its console script name) in front of its ROS arguments: only
+    ``-h``/``--help``, which prints ``summary`` (or ``description`` instead), the exit codes of
+    ``hybrid_common.errors.CONSOLE_SCRIPTS[prog]``, the parameter table and ``epilog``; every setting is a ROS
+    parameter after ``--ros-args``."""
+    rows = "\n".join(f"  {p.name} ({p.kind}, default {p.default!r}{', ' + p.unit if p.unit else ''}"
+                     f"{', ' + p.range_text() if p.range_text() else ''}): {p.description}" for p in parameters)
+    exits = CONSOLE_SCRIPTS.get(prog)
+    codes = "" if exits is None else (
+        f"\n\nExit codes: {', '.join(str(int(c)) for c in exits.codes)}; SIGINT / SIGTERM once running: "
+        f"{int(exits.on_sigint)} / {int(exits.on_sigterm)}; 2 for an invalid parameter (named, with its range).")
+    return argparse.ArgumentParser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        usage=f"{prog} [-h] [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE ...]",
+        description=(description or summary) + codes,
+        epilog=f"ROS parameters (after --ros-args, -p NAME:=VALUE; docs/parameters.md):\n{rows}"
+               + (f"\n\n{epilog}" if epilog else ""))
+
+
+def parse_node_command_line(parser: argparse.ArgumentParser, args: list[str] | None = None) -> None:
+    """Parse what comes before ``--ros-args`` in ``args`` (default ``sys.argv``; the program name first) with
+    ``parser`` (:func:`node_argument_parser`): ``--help`` prints and exits 0, any other argument exits 2 naming
+    it (argparse's ``SystemExit``), before rclpy starts."""
+    argv = list(sys.argv if args is None else args)
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    parser.parse_args(argv[1:cut])
 
 #: The node type a :func:`run_node`/:func:`run_nodes` caller builds (its ``done``/``on_close`` callbacks get it).
 NodeT = TypeVar("NodeT", bound=Node)
@@ -61,10 +92,13 @@ def make_executor(events: bool = False) -> Executor:
 
 
 def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = None,
-                        timeout_sec: float = 0.1) -> None:
-    """``spin_once`` until rclpy shuts down (SIGINT/SIGTERM) or ``done()`` is true; never raises for a signal."""
+                        timeout_sec: float = 0.1, between_spins: Callable[[], None] | None = None) -> None:
+    """``spin_once`` until rclpy shuts down (SIGINT/SIGTERM) or ``done()`` is true, calling ``between_spins()``
+    before each (outside every callback, so it may spin the executor itself); never raises for a signal."""
     try:
         while rclpy.ok() and not (done is not None and done()):
+            if between_spins is not None:
+                between_spins()
             executor.spin_once(timeout_sec=timeout_sec)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -75,9 +109,11 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
 
 def run_node(make_node: Callable[[], NodeT], name: str, args: list[str] | None = None, *,
              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
+             error_codes: Sequence[tuple[tuple[type[BaseException], ...], int]] = (),
              done: Callable[[NodeT], bool] | None = None, linger_s: float = 0.0,
              on_close: Callable[[NodeT], None] | None = None,
-             events_executor: bool | Callable[[NodeT], bool] = False) -> int:
+             events_executor: bool | Callable[[NodeT], bool] = False,
+             between_spins: Callable[[NodeT, Executor], None] | None = None) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
@@ -88,36 +124,48 @@ def run_node(make_node: Callable[[], NodeT], name: str, args: list[str] | None =
 
     ``events_executor`` (or a function of the node deciding it): spin on rclpy's EventsExecutor instead (about
     a quarter of the CPU per received message, ``benchmarks/bench_cdr.py``), driven by the same ``spin_once``
-    loop so SIGINT/SIGTERM still end it.
+    loop so SIGINT/SIGTERM still end it.  ``error_codes`` and ``between_spins``: as :func:`run_nodes`.
     """
     events = (lambda nodes: events_executor(nodes[0])) if callable(events_executor) else events_executor
     return run_nodes(lambda: [make_node()], name, args, startup_errors=startup_errors, startup_code=startup_code,
+                     error_codes=error_codes,
                      done=(lambda nodes: done(nodes[0])) if done is not None else None, linger_s=linger_s,
                      on_close=(lambda nodes: on_close(nodes[0])) if on_close is not None else None,
-                     events_executor=events)
+                     events_executor=events,
+                     between_spins=(lambda nodes, ex: between_spins(nodes[0], ex)) if between_spins else None)
 
 
 def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] | None = None, *,
               startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
+              error_codes: Sequence[tuple[tuple[type[BaseException], ...], int]] = (),
               done: Callable[[list[NodeT]], bool] | None = None, linger_s: float = 0.0,
               on_close: Callable[[list[NodeT]], None] | None = None,
-              events_executor: bool | Callable[[list[NodeT]], bool] = False) -> int:
+              events_executor: bool | Callable[[list[NodeT]], bool] = False,
+              between_spins: Callable[[list[NodeT], Executor], None] | None = None) -> int:
     """:func:`run_node` for several nodes in one process (a composition, ``hybrid_testbed.control_host``): all on
     one executor; ``make_nodes`` must destroy the nodes it made before raising; ``done``/``on_close`` get the list
-    (``on_close`` runs before every ``destroy_node``)."""
+    (``on_close`` runs before every ``destroy_node``).
+
+    ``error_codes``: ``((exception types, exit code), ...)``, looked up first to last before ``startup_errors``
+    (each printed as ``name: message``); ``between_spins(nodes, executor)`` runs before every ``spin_once``,
+    outside any callback (the design node's pushes spin the executor until their answers arrive).  An exception
+    raised after a signal shut the context down (e.g. inside a long start-up computation) is the signal's: exit 0.
+    """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)
     nodes: list[NodeT] = []
     code: int = ExitCode.OK
-    caught_at_startup: tuple[type[BaseException], ...] = (StartupError, *startup_errors)
+    coded = tuple(t for types, _ in error_codes for t in types)
+    caught_at_startup: tuple[type[BaseException], ...] = (*coded, StartupError, *startup_errors)
     try:
         nodes = make_nodes()
         executor = make_executor(events_executor(nodes) if callable(events_executor) else events_executor)
         for node in nodes:
             executor.add_node(node)
         finished = (lambda: done(nodes)) if done is not None else None
-        spin_until_shutdown(executor, finished)
+        each = (lambda: between_spins(nodes, executor)) if between_spins is not None else None
+        spin_until_shutdown(executor, finished, between_spins=each)
         if linger_s > 0 and finished is not None and finished():
             end = time.monotonic() + linger_s
             spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
@@ -125,7 +173,10 @@ def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] 
         pass
     except caught_at_startup as exc:
         print(f"{name}: {exc}", file=sys.stderr)
-        code = startup_code
+        code = next((c for types, c in error_codes if isinstance(exc, types)), startup_code)
+    except Exception:
+        if rclpy.ok():
+            raise
     finally:
         if nodes:
             try:

@@ -2,7 +2,7 @@
 
 Exit codes: 0 design written; 2 bad input (the message names the field and allowed range); 3 ``gamma1``
 cannot be met (below what any controller reaches, or -- passive mode -- control is required); 4 solver or
-verification failure.
+verification failure; 130 / 143 interrupted by SIGINT / SIGTERM (the table: ``hybrid_common.errors.CONSOLE_SCRIPTS``).
 """
 
 from __future__ import annotations
@@ -16,11 +16,13 @@ from typing import Any
 import numpy as np
 from hybrid_common.constants import DEFAULT_MODEL
 from hybrid_common.design_io import save_design
-from hybrid_common.errors import ExitCode
+from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, design_active
+from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, REDUCED_ORDER, EngineOptionError
 from .hybrid import design_hybrid
+from .margins import design_margins, margins_line
 from .passive import design_passive
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
@@ -28,6 +30,9 @@ from .results import DesignError, InfeasibleGammaError
 from .sizing import parse_memory
 from .sweep import sweep_gamma1
 from .synthesis import SynthesisError
+
+#: The flag that sets each engine option (:mod:`hybrid_design.engine_options`); errors name the flags.
+OPTION_FLAGS = {MEMORY_LIMIT: "--memory-limit", REDUCED_ORDER: "--reduced-order", GAIN_THRESHOLD: "--gain-threshold"}
 
 
 def _parse_p(items: list[str] | None) -> dict[str, float]:
@@ -52,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--p", nargs="*", metavar="NAME=VALUE",
                     help="fixed p (active mode) or start p (hybrid); missing devices are 0")
     ap.add_argument("--out", type=Path, help="design file (YAML) to write; plots and a ROS params file go beside it")
-    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout")
+    ap.add_argument("--json", action="store_true", help="print one machine-readable summary to stdout (on failure: "
+                    "{\"error\": kind, \"message\": text, ...} with the error's fields)")
     ap.add_argument("--solver", default="CLARABEL", help="cvxpy SDP solver (CLARABEL, SCS)")
     ap.add_argument("--max-iter", type=int, default=200, help="hybrid: iteration limit")
     ap.add_argument("--no-accelerate", action="store_true", help="hybrid: the plain iteration of the paper")
@@ -62,15 +68,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=None, help="sweep: worker processes (default: all cores)")
     ap.add_argument("--scheduler", default="local",
                     help="sweep: 'local' (Dask LocalCluster), 'serial', or a Dask scheduler address")
-    ap.add_argument("--memory-limit", default=None, metavar="SIZE",
+    ap.add_argument(OPTION_FLAGS[MEMORY_LIMIT], default=None, metavar="SIZE",
                     help="largest memory one SDP may need, e.g. 8G or 500M (default: 50%% of available memory); a "
                          "larger problem is refused up front with its estimate (exit 2)")
-    ap.add_argument("--gain-threshold", type=float, default=0.01,
+    ap.add_argument(OPTION_FLAGS[GAIN_THRESHOLD], type=float, default=0.01,
                     help="hybrid: relative gain over the active design at the start p below which the summary says "
                          "hybrid gains nothing and the iteration stops as soon as it can tell (0: never stop early)")
-    ap.add_argument("--reduced-order", type=int, default=None, metavar="R",
+    ap.add_argument(OPTION_FLAGS[REDUCED_ORDER], type=int, default=None, metavar="R",
                     help="active/hybrid: synthesise on the lowest R modes; every design is checked and its bound "
                          "certified on the full model (for tall buildings)")
+    ap.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
+                    help="rate the design's margins are computed at (default: the model's sample_rate, the rate the "
+                         "testbed runs it at)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return ap
 
@@ -119,12 +128,15 @@ def run(args: argparse.Namespace) -> int:
     args.solver = args.solver.upper()
     if not np.isfinite(args.gamma1) or args.gamma1 <= 0:
         raise ModelError(f"--gamma1: must be a positive number, got {args.gamma1}")
+    sample_rate = model.testbed_sample_rate if args.sample_rate is None else float(args.sample_rate)
+    if not (np.isfinite(sample_rate) and 0 < sample_rate <= 1e5):
+        raise ModelError(f"--sample-rate: must be in (0, 1e5] Hz, got {args.sample_rate}")
     p_given = model.p_from_dict(_parse_p(args.p)) if args.p else None
     progress = _progress(args.quiet)
     log = _log(args.quiet)
     memory_limit = None if args.memory_limit is None else parse_memory(args.memory_limit)
     if not np.isfinite(args.gain_threshold) or not 0 <= args.gain_threshold < 1:
-        raise ModelError(f"--gain-threshold: must be in [0, 1), got {args.gain_threshold}")
+        raise EngineOptionError(GAIN_THRESHOLD, f"must be in [0, 1), got {args.gain_threshold}")
     if args.mode == "sweep":
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
@@ -154,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
                                accelerate=not args.no_accelerate, progress=progress, memory_limit=memory_limit,
                                log=log, gain_threshold=args.gain_threshold, reduced_order=args.reduced_order)
     summary = summary_dict(result)
+    summary["margins"] = design_margins(model, result.p, result.controller, result.gamma1, sample_rate)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         save_design(args.out, summary, model, result.history)
@@ -169,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
               f"true energy {summary['energy_true']:.6g}, ||T1||inf {summary['hinf_true']:.6g}, "
               f"{summary['iterations']} iterations, {summary['wall_s']:.1f} s"
               + (f", stop: {summary['stop_reason']}" if "stop_reason" in summary else ""), file=sys.stderr)
+        print(margins_line(summary["margins"]), file=sys.stderr)
     for note in summary.get("notes", []):
         print(f"hybrid-design: note: {note}", file=sys.stderr)
     if result.mode == "passive" and summary.get("control_required"):
@@ -178,19 +192,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fail(args: argparse.Namespace, code: ExitCode, message: str, **fields: Any) -> int:  # noqa: ANN401
+    """Say why on stderr (and, with ``--json``, as ``{"error", "message", **fields}`` on stdout); the exit code."""
+    print(f"hybrid-design: {message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"error": code.name.lower(), "message": message, **fields}))
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``hybrid-design``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
     try:
-        return run(args)
+        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
+            return run(args)
+    except KeyboardInterrupt as exc:
+        return exit_interrupted(exc, stderr_say("hybrid-design"))
     except InfeasibleGammaError as exc:
-        print(f"hybrid-design: {exc}", file=sys.stderr)
-        return ExitCode.INFEASIBLE
+        return _fail(args, ExitCode.INFEASIBLE, str(exc), gamma1_min=exc.gamma1_min)
+    except EngineOptionError as exc:
+        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc.phrase(OPTION_FLAGS)}",
+                     option=OPTION_FLAGS[exc.option], limit=exc.limit)
     except (ModelError, ValueError) as exc:
-        print(f"hybrid-design: invalid input: {exc}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
+        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc}")
     except (SynthesisError, RedesignError, DesignError) as exc:
-        print(f"hybrid-design: {exc}", file=sys.stderr)
-        return ExitCode.SOLVER_OR_INCOMPLETE
+        return _fail(args, ExitCode.SOLVER_OR_INCOMPLETE, str(exc))
 
 
 if __name__ == "__main__":

@@ -46,8 +46,9 @@ compare directly with the nominal ones; the true ``||T1||inf`` of the perturbed 
 computed by :func:`hybrid_design.norms.hinf_norm`.
 
 Independent cases (design x record x scale x perturbation) run serially, on a ``dask.distributed.LocalCluster``
-(processes, one thread each) or on a running scheduler; every case is a pure function of its inputs, so the
-numbers are bit-identical whichever way they are run.
+(processes, one thread each) or on a running scheduler; every case is a pure function of its inputs and runs
+with the same BLAS thread count (:mod:`hybrid_common.blas_threads`), so the numbers are bit-identical whichever
+way they are run.
 
 Modules: inputs :mod:`~hybrid_testbed.eval_config`, the run :mod:`~hybrid_testbed.eval_simulation`, criteria
 :mod:`~hybrid_testbed.eval_criteria`, robustness draws :mod:`~hybrid_testbed.eval_perturbation`, cases and Dask
@@ -63,6 +64,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.model import BuildingModel, ModelError, check_p_in_box
 
 from .eval_config import DesignSpec, EvalConfig, EvaluationError, zero_controller
@@ -147,12 +149,13 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
             raise EvaluationError(f"design {d.name!r}: {exc}") from None
     jobs = make_jobs(model, designs, cfg)
     results = run_jobs(jobs, scheduler, n_workers, progress)
-    hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
-        model, np.zeros(len(model.devices)), zero_controller(model))}
-    for i in range(int(cfg.perturbations) + 1):
-        pm = perturbed_model(model, i, cfg.perturbation_size, cfg.seed)
-        for d in designs:
-            hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
+    with numeric_blas_threads():
+        hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
+            model, np.zeros(len(model.devices)), zero_controller(model))}
+        for i in range(int(cfg.perturbations) + 1):
+            pm = perturbed_model(model, i, cfg.perturbation_size, cfg.seed)
+            for d in designs:
+                hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
     ev = assemble(model, designs, cfg, results, hinf)
     ev.wall_s = time.perf_counter() - t0
     return ev
@@ -165,10 +168,11 @@ def histories(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConf
     dt = 1.0 / cfg.sample_rate
     ag = ground_acceleration(record, scale, dt, cfg.resolved_time_scale(model), cfg.duration, cfg.tail,
                              cfg.component)
-    out = {"uncontrolled": simulate_closed_loop(model, np.zeros(len(model.devices)), zero_controller(model), ag, dt,
-                                                cfg.method, cfg.saturation)}
-    for d in designs:
-        out[d.name] = simulate_closed_loop(model, d.p, d.controller, ag, dt, cfg.method, cfg.saturation)
+    with numeric_blas_threads():  # the same numbers as the cases of run_jobs
+        out = {"uncontrolled": simulate_closed_loop(model, np.zeros(len(model.devices)), zero_controller(model), ag,
+                                                    dt, cfg.method, cfg.saturation)}
+        for d in designs:
+            out[d.name] = simulate_closed_loop(model, d.p, d.controller, ag, dt, cfg.method, cfg.saturation)
     return out
 
 
