@@ -140,7 +140,7 @@ class _Loop:
         self._radius: dict[tuple[float, float], float] = {}  # spectral radius by (delay, tau), nominal building
 
     def system(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None
-               ) -> tuple[np.ndarray, ...]:
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         sp = self.sp if model is None else standard_plant(build_plant(model), self.p)
         return _sampled_loop(sp, self.Kd, delay, tau)
 
@@ -226,8 +226,9 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     bw_perf, bw_perf_all = _first_failure(bands, lambda f: meets(tau=tau(f)), log_scale=True)
     # model error: uniform factors on the bare building
     def scaled(kind: str, f: float) -> BuildingModel:
-        vals = model.story_stiffness if kind == "stiffness" else model.story_damping
-        return replace(model, **{f"story_{kind}": tuple(v * f for v in vals)})
+        if kind == "stiffness":
+            return replace(model, story_stiffness=tuple(v * f for v in model.story_stiffness))
+        return replace(model, story_damping=tuple(v * f for v in model.story_damping))
 
     k_grid = [1.0]
     while k_grid[-1] > STIFFNESS_SEARCH_MIN:
