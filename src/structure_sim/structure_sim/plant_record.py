@@ -58,7 +58,9 @@ class PlantRecord:
     def save(self, path: str | Path) -> None:
         """Write the ``.npz`` atomically (:func:`hybrid_common.atomic_files.atomic_open`)."""
         with atomic_open(path, "wb") as fh:
-            np.savez(fh, **self.arrays())
+            # numpy's stub types **kwds as if a key could be savez's own allow_pickle (bool); the keys here are the
+            # PLANT_RECORD_FIELDS, none of which is a savez parameter
+            np.savez(fh, **self.arrays())  # type: ignore[arg-type]
 
 
 def realtime_summary(command_index: np.ndarray, dt: float, wall_s: float, cpu_s: float,
