@@ -58,6 +58,7 @@ from hybrid_common.ros_runtime import (
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 
 from active_controller.accounting import Accounting
@@ -172,13 +173,14 @@ class ActiveControllerNode(Node):
         if not composed:  # composed, samples arrive in-process (on_local_sample)
             callback = self._on_sensors_raw if self.serialized_io else self._on_sensors
             self.create_subscription(JointState, contract.SENSORS, callback, qos, raw=self.serialized_io)
-        self._stale_timer = None
+        self._stale_timer: Timer | None = None
         self._make_stale_timer()
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
         self._last_period_warning = -math.inf
         self._last_fault_log = -math.inf
         self.counts_internal = 0
         v = self.core.validation
+        assert v.discrete is not None  # an accepted controller has its discretisation
         self.get_logger().info(
             f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
             f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}; "

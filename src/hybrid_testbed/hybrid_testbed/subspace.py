@@ -65,7 +65,7 @@ def po_moesp(u: np.ndarray, y: np.ndarray, order: int, block_rows: int = BLOCK_R
     Up, Uf = _hankel(u, 0, s, cols), _hankel(u, s, s, cols)
     Yp, Yf = _hankel(y, 0, s, cols), _hankel(y, s, s, cols)
     H = np.vstack([Uf, Up, Yp, Yf]) / np.sqrt(cols)
-    R = np.linalg.qr(H.T, mode="r")
+    R = np.asarray(np.linalg.qr(H.T, mode="r"))  # mode "r": R alone (the stub types it as the (Q, R) pair)
     L = R.T
     a, b = s * m, s * m + s * (m + ly)
     L32 = L[b:, a:b]

@@ -144,7 +144,7 @@ class RecordedRun:
         np.savez(npz, t=self.t, q=self.q, qdot=self.qdot, abs_acc=self.abs_acc, ground_accel=self.ground_accel,
                  story_forces=self.story_forces, floor_forces=self.floor_forces,
                  floor_names=np.array(self.floor_names), actuator_names=np.array(self.actuator_names),
-                 input_names=np.array(self.input_names), **extra)
+                 input_names=np.array(self.input_names), **extra)  # type: ignore[arg-type]  # numpy's stub: a key could be allow_pickle
         path = out / f"{stem}.csv"
         header = (["t", "ground_accel"] + [f"{f}.position" for f in self.floor_names]
                   + [f"{f}.velocity" for f in self.floor_names] + [f"{f}.abs_acceleration" for f in self.floor_names]

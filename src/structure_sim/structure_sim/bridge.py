@@ -319,7 +319,8 @@ class TestbedBridgeNode(Node):
         self.counts["published"] += 1
         if contract.monitor_due(k, every, contract.GROUND_ACCELERATION):
             self.pub_ground.publish(ground_message(sec, nsec, sample.ground))
-        if self.pub_response is not None and contract.monitor_due(k, every, contract.RESPONSE):
+        if (self.pub_response is not None and contract.monitor_due(k, every, contract.RESPONSE)
+                and sample.q is not None and sample.qdot is not None and sample.abs_acc is not None):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
                                                        sample.abs_acc))
 

@@ -42,6 +42,7 @@ from hybrid_common.ros_runtime import (
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -147,8 +148,8 @@ class StructureSimNode(Node):
         self._start_timer = self.create_timer(0.05, self._try_start)
         period = self.dt if self.clock_mode == "wall" else self.dt / rtf
         self._period = period
-        self._tick_timer = None
-        self._timeout_timer = None
+        self._tick_timer: Timer | None = None
+        self._timeout_timer: Timer | None = None
         self._tick_t0, self._ticks_done, self.tick_overruns = 0.0, 0, 0
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
