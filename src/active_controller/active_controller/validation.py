@@ -1,15 +1,7 @@
 """Validation of a continuous controller ``K`` before it is run digitally (ROS-free).
 
-Conventions are those of :mod:`hybrid_common.model`: the controller input ``y`` is the vector of measured
-signals in model order (``model.sensor_names``: floor displacements in m and velocities in m/s relative to
-the ground for SI models, normalised units otherwise); the controller output ``u`` is the vector of
-equivalent floor forces (N, or normalised) in ``model.input_names`` order.  Times are in seconds (one
-normalised time unit is one second, see docs/topic_contract.md).
-
-The continuous design ``K`` is ``xc' = Ac xc + Bc y``, ``u = Cc xc + Dc y``.  The digital controller runs the
-discrete system ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` obtained from ``K`` at the
-sample period ``T`` by zero-order hold (``'zoh'``) or by the Tustin / bilinear transform (``'tustin'``),
-docs/method.md section 9.  The command ``u[k]`` answers sample ``y[k]`` and is held constant until the next one.
+The signals, units and the discretisation of ``K`` are those of :mod:`hybrid_common.discretisation`
+(``y`` the measured signals in model order, ``u`` the equivalent floor forces, times in s).
 """
 
 from __future__ import annotations

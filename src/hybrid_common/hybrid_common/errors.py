@@ -176,3 +176,31 @@ def exit_interrupted(exc: KeyboardInterrupt, say: Callable[[str], None]) -> Exit
 def stderr_say(prog: str) -> Callable[[str], None]:
     """``say`` for :func:`exit_interrupted`: one line ``prog: message`` on stderr."""
     return lambda message: print(f"{prog}: {message}", file=sys.stderr)
+
+
+#: A failure a tool turns into an exit code: ``(exception types, handler(exception) -> exit code)``.
+ToolFailure = tuple[tuple[type[BaseException], ...], Callable[[BaseException], int]]
+
+
+def say_failure(prog: str, code: ExitCode, prefix: str = "") -> Callable[[BaseException], int]:
+    """A :data:`ToolFailure` handler that prints ``prog: <prefix><exception>`` on stderr and returns ``code``."""
+    def handle(exc: BaseException) -> int:
+        print(f"{prog}: {prefix}{exc}", file=sys.stderr)
+        return code
+    return handle
+
+
+def run_tool(prog: str, body: Callable[[], int], failures: tuple[ToolFailure, ...] = ()) -> int:
+    """The ``main`` of a program with a result: ``body()`` with SIGTERM/SIGHUP unwinding like Ctrl-C (exit
+    130/143 after cleaning up, no traceback); an exception of ``failures`` (first match) becomes its handler's exit
+    code; any other propagates."""
+    try:
+        with interrupt_on_terminate():
+            return body()
+    except KeyboardInterrupt as exc:
+        return exit_interrupted(exc, stderr_say(prog))
+    except Exception as exc:  # noqa: BLE001 - matched against the tool's table, re-raised otherwise
+        for types, handle in failures:
+            if isinstance(exc, types):
+                return handle(exc)
+        raise

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from hybrid_common.constants import DEFAULT_MODEL
 from hybrid_common.design_io import save_design
-from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
+from hybrid_common.errors import ExitCode, run_tool
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, design_active
@@ -203,20 +203,22 @@ def _fail(args: argparse.Namespace, code: ExitCode, message: str, **fields: Any)
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-design``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
-    try:
-        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
-            return run(args)
-    except KeyboardInterrupt as exc:
-        return exit_interrupted(exc, stderr_say("hybrid-design"))
-    except InfeasibleGammaError as exc:
+
+    def infeasible(exc: BaseException) -> int:
+        assert isinstance(exc, InfeasibleGammaError)
         return _fail(args, ExitCode.INFEASIBLE, str(exc), gamma1_min=exc.gamma1_min)
-    except EngineOptionError as exc:
+
+    def bad_option(exc: BaseException) -> int:
+        assert isinstance(exc, EngineOptionError)
         return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc.phrase(OPTION_FLAGS)}",
                      option=OPTION_FLAGS[exc.option], limit=exc.limit)
-    except (ModelError, ValueError) as exc:
-        return _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc}")
-    except (SynthesisError, RedesignError, DesignError) as exc:
-        return _fail(args, ExitCode.SOLVER_OR_INCOMPLETE, str(exc))
+
+    return run_tool("hybrid-design", lambda: run(args), (
+        ((InfeasibleGammaError,), infeasible),
+        ((EngineOptionError,), bad_option),
+        ((ModelError, ValueError), lambda exc: _fail(args, ExitCode.INVALID_INPUT, f"invalid input: {exc}")),
+        ((SynthesisError, RedesignError, DesignError),
+         lambda exc: _fail(args, ExitCode.SOLVER_OR_INCOMPLETE, str(exc)))))
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
-from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
+from hybrid_common.errors import ExitCode, run_tool, say_failure
 from hybrid_common.model import BuildingModel, ModelError, load_model
 from hybrid_design.engine import design_active
 from hybrid_design.hybrid import design_hybrid
@@ -209,17 +209,10 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-evaluate``; returns the exit code (``hybrid_common.errors.CONSOLE_SCRIPTS``)."""
     args = build_parser().parse_args(argv)
-    try:
-        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
-            return run(args)
-    except KeyboardInterrupt as exc:
-        return exit_interrupted(exc, stderr_say("hybrid-evaluate"))
-    except (EvaluationError, ModelError, ValueError) as exc:
-        print(f"hybrid-evaluate: invalid input: {exc}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
-    except (SynthesisError, DesignError) as exc:
-        print(f"hybrid-evaluate: {exc}", file=sys.stderr)
-        return ExitCode.SOLVER_OR_INCOMPLETE
+    prog = "hybrid-evaluate"
+    return run_tool(prog, lambda: run(args), (
+        ((EvaluationError, ModelError, ValueError), say_failure(prog, ExitCode.INVALID_INPUT, "invalid input: ")),
+        ((SynthesisError, DesignError), say_failure(prog, ExitCode.SOLVER_OR_INCOMPLETE))))
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate, stderr_say
+from hybrid_common.errors import ExitCode, run_tool, say_failure
 from hybrid_common.model import BuildingModel, ModelError, load_model, model_from_dict
 
 from .identification_model import FIT_KINDS, mac, model_modes
@@ -184,17 +184,10 @@ def _json_safe(x: Any) -> Any:
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-identify``; returns the exit code (:class:`hybrid_common.errors.ExitCode`)."""
     args = build_parser().parse_args(argv)
-    try:
-        with interrupt_on_terminate():  # SIGTERM/SIGHUP unwind like Ctrl-C: exit 130/143, no traceback
-            return run(args)
-    except KeyboardInterrupt as exc:
-        return exit_interrupted(exc, stderr_say("hybrid-identify"))
-    except (RecordError, ModelError, ValueError) as exc:
-        print(f"hybrid-identify: invalid input: {exc}", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
-    except OSError as exc:
-        print(f"hybrid-identify: {exc}", file=sys.stderr)
-        return ExitCode.RUNTIME
+    prog = "hybrid-identify"
+    return run_tool(prog, lambda: run(args), (
+        ((RecordError, ModelError, ValueError), say_failure(prog, ExitCode.INVALID_INPUT, "invalid input: ")),
+        ((OSError,), say_failure(prog, ExitCode.RUNTIME))))
 
 
 if __name__ == "__main__":
