@@ -31,7 +31,10 @@ DEFAULT_DAQ_END_GAP_S = 0.5
 
 def _bridge_default(name: str) -> Any:  # noqa: ANN401 - the row's type
     """The default of a ``testbed_bridge`` parameter (:data:`structure_sim.parameters.BRIDGE_PARAMETERS`)."""
-    return find(BRIDGE_PARAMETERS, name).default
+    row = find(BRIDGE_PARAMETERS, name)
+    if row is None:
+        raise KeyError(f"testbed_bridge has no parameter {name!r}")
+    return row.default
 
 
 class ConfigError(ValueError):

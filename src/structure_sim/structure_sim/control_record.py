@@ -93,13 +93,15 @@ class ControlRecord:
         return out
 
     def save(self, path: str | Path, tare: dict[str, float]) -> None:
-        """Write the ``.npz`` atomically (temp file in the same directory, then ``os.replace``), with the names,
-        the tare (``tare_names``, ``tare``), the sample rate and the mode names."""
+        """Write the ``.npz`` atomically (:func:`hybrid_common.atomic_files.atomic_open`), with the names, the tare
+        (``tare_names``, ``tare``), the sample rate and the mode names."""
+        arrays = {**self.arrays(), "value_names": np.array(self.value_names, dtype=str),
+                  "actuator_names": np.array(self.actuator_names, dtype=str),
+                  "tare_names": np.array(list(tare), dtype=str), "tare": np.array(list(tare.values()), dtype=float),
+                  "sample_rate": np.array(self.sample_rate), "mode_names": np.array(CONTROL_MODES, dtype=str)}
         with atomic_open(path, "wb") as fh:
-            np.savez(fh, **self.arrays(), value_names=np.array(self.value_names, dtype=str),
-                     actuator_names=np.array(self.actuator_names, dtype=str),
-                     tare_names=np.array(list(tare), dtype=str), tare=np.array(list(tare.values()), dtype=float),
-                     sample_rate=np.array(self.sample_rate), mode_names=np.array(CONTROL_MODES, dtype=str))
+            # numpy's stub types **kwds as if a key could be savez's own allow_pickle (bool): none here is
+            np.savez(fh, **arrays)  # type: ignore[arg-type]
 
 
 def _rolling_min(x: np.ndarray, half: int) -> np.ndarray:

@@ -98,7 +98,7 @@ class ChannelMap:
         #: the physical sensor values' names, in the order of :meth:`physical`
         self.value_names = order
         #: per name of :attr:`value_names`, the channel's full scale (raw units), where the map gives one
-        self.ranges = {n: by_sig[n].range for n in order if by_sig[n].range is not None}
+        self.ranges: dict[str, tuple[float, float]] = {n: r for n in order if (r := by_sig[n].range) is not None}
         self._s_idx = np.array([by_sig[n].channel for n in order], dtype=int)
         self._s_scale = np.array([by_sig[n].scale for n in order])
         self._s_off = np.array([by_sig[n].offset for n in order])
@@ -208,7 +208,7 @@ class ChannelMap:
         """Physical sensor sample from the raw values of a sensor frame (``n_sensor`` values)."""
         return self.sample_from_physical(self.physical(raw))
 
-    def physical(self, raw: Sequence[float]) -> np.ndarray:
+    def physical(self, raw: Sequence[float] | np.ndarray) -> np.ndarray:
         """The physical values (model units) of a sensor frame's raw values, in the order of :attr:`value_names`."""
         v = np.asarray(raw, dtype=float)
         if v.shape != (self.n_sensor,):
