@@ -126,16 +126,16 @@ REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missi
                  "max_command_age_samples", "safe_hold_episodes", "plant_real_time_factor", "plant_cpu_percent")
 
 #: The control PC's own record (``record_file`` parameter of ``testbed_bridge``; ``hybrid-testbed`` writes it as
-#: ``<out>/logs/testbed_bridge.record.npz``): an ``.npz`` written when the bridge exits, one row per sensor frame
-#: the bridge used: ``sample`` (n,) int, the DAQ's sample index (its sequence number, unwrapped); ``seq`` (n,) int,
-#: the frame's sequence number; ``stamp`` (n,) the frame's DAQ timestamp (s, DAQ clock); ``t_arrival`` (n,) when it
-#: arrived (s, the control PC's monotonic clock); ``raw`` (n, channels) the frame's raw channel values (DAQ units);
-#: ``values`` (n, len(value_names)) the physical values after the tare (model units, the channel map's contract
-#: order; the check and tare rows, before the tare is known, untared); ``force`` (n, n_act) the story forces of
-#: the command sent answering the frame (N; NaN: none sent);
-#: ``t_sent`` (n,) when that command left (s, monotonic; NaN: none); ``answers`` (n,) int, the sample it answers
-#: (-1: none); ``mode`` (n,) int, :data:`CONTROL_MODES` index.  Beside them: ``value_names``, ``actuator_names``,
-#: ``tare_names`` and ``tare`` (the offsets subtracted, model units), ``sample_rate`` (Hz).
+#: ``<out>/logs/testbed_bridge.record.npz``): an ``.npz`` written when the bridge exits, one row per sensor frame the
+#: bridge used: ``sample`` (n,) int, the DAQ's sample index (its sequence number, unwrapped); ``seq`` (n,) int, the
+#: frame's sequence number; ``stamp`` (n,) the frame's DAQ timestamp (s, DAQ clock); ``t_arrival`` (n,) when it reached
+#: the socket (s, the control PC's monotonic clock; the kernel's arrival stamp where it gives one); ``raw`` (n,
+#: channels) the frame's raw channel values (DAQ units); ``values`` (n, len(value_names)) the physical values after the
+#: tare (model units, the channel map's contract order; the check and tare rows, before the tare is known, untared);
+#: ``force`` (n, n_act) the story forces of the command sent answering the frame (N; NaN: none sent); ``t_sent`` (n,)
+#: when that command left (s, monotonic; NaN: none); ``answers`` (n,) int, the sample it answers (-1: none); ``mode``
+#: (n,) int, :data:`CONTROL_MODES` index.  Beside them: ``value_names``, ``actuator_names``, ``tare_names`` and ``tare``
+#: (the offsets subtracted, model units), ``sample_rate`` (Hz).
 CONTROL_RECORD_FIELDS = ("sample", "seq", "stamp", "t_arrival", "raw", "values", "force", "t_sent", "answers",
                          "mode")
 #: The bridge's mode per row of the control record (``mode`` = index): ``check`` (pre-test checks at rest, zero

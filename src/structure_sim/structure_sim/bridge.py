@@ -78,7 +78,7 @@ from hybrid_common import contract
 from .control_record import ControlRecord, control_realtime
 from .daq_channels import ChannelMapError, load_channel_map
 from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
-from .daq_network import is_loopback
+from .daq_network import enable_receive_timestamps, is_loopback, receive
 from .daq_receiver import Receiver
 from .daq_session import DaqSession
 from .parameters import BRIDGE_PARAMETERS
@@ -147,6 +147,7 @@ class TestbedBridgeNode(Node):
             self.sock.close()
             raise StartupError(f"listen_host/listen_port {listen}: cannot bind: {exc}") from None
         self.sock.setblocking(False)
+        self.stamped = enable_receive_timestamps(self.sock)  # arrival times from the kernel (the record's t_arrival)
         self.listen_addr = self.sock.getsockname()[:2]
 
         qos = contract.qos()
@@ -263,7 +264,7 @@ class TestbedBridgeNode(Node):
         try:
             for _ in range(1000):
                 try:
-                    data, source = self.sock.recvfrom(65535)
+                    data, source, t_arrival = receive(self.sock, self.stamped)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. ICMP port unreachable from an earlier send
@@ -280,7 +281,7 @@ class TestbedBridgeNode(Node):
                 if frame is None:
                     continue
                 self._newest_seq = frame.seq  # before publishing: a composed controller answers within it
-                self._publish(frame.seq, frame.timestamp, frame.values)
+                self._publish(frame.seq, frame.timestamp, frame.values, t_arrival)
                 self._watch(frame.seq)
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
@@ -308,10 +309,11 @@ class TestbedBridgeNode(Node):
             self.get_logger().warning(f"sensor frame handling failed: {exc!r}",
                                       throttle_duration_sec=WARN_INTERVAL_S)
 
-    def _publish(self, seq: int, daq_t: float, values: tuple[float, ...]) -> None:
+    def _publish(self, seq: int, daq_t: float, values: tuple[float, ...], t_arrival: float) -> None:
+        """One new sensor frame (``t_arrival``: when it reached the socket, monotonic s)."""
         raw = np.asarray(values, dtype=float)
         phys = self.cmap.physical(raw)
-        mode = self.session.on_frame(seq, daq_t, raw, phys, time.monotonic(), self.watchdog.active,
+        mode = self.session.on_frame(seq, daq_t, raw, phys, t_arrival, self.watchdog.active,
                                      self.rx.counters, self.rx.last_error)
         if mode is None or mode in (MODE_CHECK, MODE_TARE):
             self._hold_zero(seq, daq_t, mode)

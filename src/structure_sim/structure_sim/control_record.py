@@ -9,8 +9,9 @@
   nominal schedule on the PC's clock is ``stamp + offset`` with the offset the least delay seen within one second
   around each frame (a rolling minimum of ``t_arrival - stamp``: the two clocks may drift slowly).  A frame is
   *DAQ-late* when it arrived more than a period after that schedule, *host-late* when its answer left more than a
-  period after it arrived; its command is *on time* when it left within a period of the frame's nominal arrival
-  (before the DAQ's next sample reaches the PC), *late* when it left later, *missing* when none left.
+  period after it arrived (``t_arrival`` is the kernel's stamp: the wait for the reader thread is the host's);
+  its command is *on time* when it left within a period of the frame's nominal arrival (before the DAQ's next
+  sample reaches the PC), *late* when it left later, *missing* when none left.
 """
 
 from __future__ import annotations
