@@ -22,15 +22,22 @@ def _blas_threads() -> set[int]:
     return {d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"}
 
 
+def _blas_threads_by_library() -> dict[str, int]:
+    return {d["filepath"]: d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"}
+
+
 def test_sets_the_count_in_every_blas_and_restores_it() -> None:
+    """Inside the block every loaded BLAS runs NUMERIC_BLAS_THREADS threads; afterwards each has its count from
+    before again.  (A single-threaded build — SCS bundles one, loaded with cvxpy — stays at 1 under any limit.)"""
     with threadpool_limits(limits=OTHER):
-        assert _blas_threads() == {OTHER}
+        before = _blas_threads_by_library()
+        assert OTHER in before.values()  # numpy's OpenBLAS took the other count: the block has something to change
         with numeric_blas_threads():
             assert _blas_threads() == {NUMERIC_BLAS_THREADS}
             with numeric_blas_threads():  # re-entrant
                 assert _blas_threads() == {NUMERIC_BLAS_THREADS}
             assert _blas_threads() == {NUMERIC_BLAS_THREADS}
-        assert _blas_threads() == {OTHER}
+        assert _blas_threads_by_library() == before
         assert call_with_numeric_blas_threads(lambda _: _blas_threads(), None) == {NUMERIC_BLAS_THREADS}
 
 
