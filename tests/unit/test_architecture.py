@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "src"
 LAYER = {"hybrid_common": 0, "hybrid_design": 1, "structure_sim": 1, "active_controller": 1, "hybrid_testbed": 2}
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs", "rosgraph_msgs",

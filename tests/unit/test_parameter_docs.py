@@ -9,7 +9,7 @@ from hybrid_common.params import check
 
 from hybrid_testbed import parameter_docs
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
 
 
 def test_document_matches_the_tables():

@@ -26,7 +26,7 @@ from hybrid_testbed.testbed_config import (
 )
 from hybrid_testbed.testbed_config import TestbedConfig as Config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "config.md"
 MODEL_FILE = ROOT / "src" / "hybrid_common" / "hybrid_common" / "data" / "models" / "lab-5story-si.yaml"
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
