@@ -1,5 +1,6 @@
-"""Shared test set-up: the project's ROS defaults, ``tests/`` importable (:mod:`ros_harness`), a free ROS domain,
-the paper's active design computed once per session."""
+"""Shared test set-up: the project's ROS defaults, ``tests/`` importable (:mod:`ros_harness`, :mod:`independent`)
+from every folder, a marker per folder (``pytest -m unit``), a free ROS domain, the paper's active design computed
+once per session."""
 
 import os
 import subprocess
@@ -20,6 +21,19 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # The console scripts (structure-sim, active-controller, ...) live beside the interpreter running the tests.
 if str(BIN) not in os.environ.get("PATH", "").split(os.pathsep):
     os.environ["PATH"] = str(BIN) + os.pathsep + os.environ.get("PATH", "")
+
+
+#: folder of tests/ -> marker of every test in it (registered in pytest.ini)
+FOLDER_MARKERS = ("unit", "node", "integration", "conformance")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Marks each test with the name of its folder under ``tests/``."""
+    here = Path(_here)
+    for item in items:
+        path = Path(str(item.fspath)).resolve()
+        if here in path.parents and (folder := path.relative_to(here).parts[0]) in FOLDER_MARKERS:
+            item.add_marker(folder)
 
 
 @pytest.fixture

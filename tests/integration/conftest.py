@@ -51,7 +51,6 @@ def env_plants() -> tuple[str, ...]:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "integration: starts real ROS 2 node processes (tests/integration)")
     config.addinivalue_line("markers", "sim_only: uses interfaces only the structure-sim plant has (skipped for the "
                                        "bridge)")
 
@@ -81,13 +80,6 @@ def _skip_sim_only(request: pytest.FixtureRequest) -> None:
     if request.node.get_closest_marker("sim_only") and "plant" in request.fixturenames:
         if request.getfixturevalue("plant") != "sim":
             pytest.skip("uses the structure-sim node's own interfaces")
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    here = Path(__file__).parent
-    for item in items:
-        if here in Path(str(item.fspath)).parents:
-            item.add_marker(pytest.mark.integration)
 
 
 @pytest.fixture

@@ -1,26 +1,35 @@
-"""Node-level tests: the ``active-controller`` process against a test node on a private ROS domain.
+"""Node-level tests of ``active-controller``: the process against a tester node in the test's claimed ROS domain
+(``ros_domain``, tests/ros_harness.py): commands, malformed messages, controller switches, stale sensors and
+tendons; then its parameter table, namespaced topics, safety at runtime, monitoring and summary file.
 
-Expected commands are computed independently of the core: the design is discretised with
+Expected values are computed independently of the core: the design is discretised with
 ``scipy.signal.cont2discrete`` and stepped by hand; the story forces of the lu-skelton braces (angle 0, no
-limits) are the floor forces summed from the roof down (``s_i = u_i + s_{i+1}``).
+limits) are the floor forces summed from the roof down (``s_i = u_i + s_{i+1}``); ranges are read from the
+parameter descriptors.
 """
 
 from __future__ import annotations
 
+import json
 import signal
+import subprocess
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 import scipy.signal as ssig
 from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller, build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
+from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters, SetParametersAtomically
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from ros_harness import NodeProcess, TopicObserver, ros_env
 from sensor_msgs.msg import JointState
 
@@ -293,20 +302,17 @@ def test_stale_sensors_zero_force_then_resume(harness: Harness, designs: dict[st
 
 
 @pytest.mark.timeout(60)
-def test_si_tendon_model_saturation_and_tensions(tmp_path: Path, ros_domain: int) -> None:
+def test_si_tendon_model_saturation_and_tensions(lab_design: tuple[Path, Controller], tmp_path: Path,
+                                                ros_domain: int) -> None:
     """lab-5story-si: tendons at 30 deg, pretension 1 kN, limit 2 kN, 500 Hz; large requests saturate."""
     model = load_model("lab-5story-si")
-    p = np.zeros(len(model.devices))
-    K = solve_step_a(standard_plant(build_plant(model), p), 50.0).controller
-    summary = {"model": model.name, "mode": "active", "gamma1": 50.0, "design_id": "si-g50", "p": model.p_to_dict(p),
-               "controller": controller_to_dict(K, model.sensor_names, model.input_names)}
-    path = tmp_path / "si.yaml"
-    save_design(path, summary, model)
+    path, K = lab_design
     rate = 500.0
     ys = _samples(30, 6)
     ys *= 5000.0 / np.abs(story_forces_braces(K.Dc @ ys[0])).max()  # first request: |s| up to 5 kN
     # samples far beyond the building's plausible response, to drive the actuators into saturation: the
-    # plausibility check and the anti-windup (tests/test_controller_safety.py) are off, the plain linear law is checked
+    # plausibility check and the anti-windup (tests/unit/test_active_controller_core.py) are off, the plain linear
+    # law is checked
     h = Harness(path, tmp_path, ros_domain, rate=rate, model=model.name,
                 params={"plausibility": False, "anti_windup": "none"})
     try:
@@ -332,3 +338,293 @@ def test_si_tendon_model_saturation_and_tensions(tmp_path: Path, ros_domain: int
     finally:
         rc = h.close(signal.SIGTERM)
     assert rc == 0  # clean exit on SIGTERM too
+
+
+# ----------------------------------------------------------------------------------------------
+# Parameter table, namespaced topics, safety at runtime, monitoring
+# ----------------------------------------------------------------------------------------------
+
+
+def _design(tmp: Path, name: str, gamma: float) -> tuple[Path, Controller]:
+    model = load_model(name)
+    p = np.zeros(len(model.devices))
+    K = solve_step_a(standard_plant(build_plant(model), p), gamma).controller
+    summary = {"model": name, "mode": "active", "gamma1": gamma, "design_id": "ctl-test", "p": model.p_to_dict(p),
+               "controller": controller_to_dict(K, model.sensor_names, model.input_names)}
+    path = tmp / f"{name}.yaml"
+    save_design(path, summary, model)
+    return path, K
+
+
+@pytest.fixture(scope="module")
+def lab_design(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Controller]:
+    return _design(tmp_path_factory.mktemp("lab"), "lab-5story-si", 50.0)
+
+
+class NamespacedHarness:
+    """``active-controller`` as a subprocess in namespace ``ns`` plus a tester node publishing samples, with the
+    parameter services called directly (their raw replies are checked) and ``send`` waiting for the command only
+    (floor forces may be decimated)."""
+
+    def __init__(self, design_file: Path, tmp: Path, domain: int, params: dict[str, object] | None = None,
+                 ns: str = "/lab", model: str = MODEL, rate: float = RATE) -> None:
+        self.domain = domain
+        env = ros_env(tmp, domain)
+        args = ["active-controller", "--ros-args", "-r", f"__ns:={ns}", "-p", f"design_file:={design_file}",
+                "-p", f"sample_rate:={rate}"]
+        for k, v in (params or {}).items():
+            args += ["-p", f"{k}:={v}"]
+        self.ns, self.period = ns, 1.0 / rate
+        self.log = open(tmp / "node.log", "w")  # noqa: SIM115
+        self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain)
+        self.node = rclpy.create_node("controller_tester", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        qos = QoSProfile(depth=50)
+        self.pub = self.node.create_publisher(JointState, f"{ns}/structure/sensors", qos)
+        self.commands: dict[tuple[int, int], JointState] = {}
+        self.forces: dict[tuple[int, int], JointState] = {}
+        self.status: list[DiagnosticArray] = []
+        self.node.create_subscription(JointState, f"{ns}/actuators/command",
+                                      lambda m: self.commands.__setitem__(self.key(m), m), qos)
+        self.node.create_subscription(JointState, f"{ns}/controller/floor_forces",
+                                      lambda m: self.forces.__setitem__(self.key(m), m), qos)
+        self.node.create_subscription(DiagnosticArray, f"{ns}/controller/status", self.status.append, qos)
+        srv = f"{ns}/active_controller"
+        self.set_cli = self.node.create_client(SetParametersAtomically, f"{srv}/set_parameters_atomically")
+        self.set1_cli = self.node.create_client(SetParameters, f"{srv}/set_parameters")
+        self.list_cli = self.node.create_client(ListParameters, f"{srv}/list_parameters")
+        self.desc_cli = self.node.create_client(DescribeParameters, f"{srv}/describe_parameters")
+        self.names = load_model(model).sensor_names
+        self.k = 0
+        ok = self.spin_until(lambda: self.pub.get_subscription_count() > 0 and self.set_cli.service_is_ready()
+                             and self.node.count_publishers(f"{ns}/actuators/command") > 0, 20.0)
+        assert ok, f"node did not come up: {self.read_log()}"
+        time.sleep(0.3)
+
+    @staticmethod
+    def key(m: JointState) -> tuple[int, int]:
+        return (m.header.stamp.sec, m.header.stamp.nanosec)
+
+    def read_log(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.ex.spin_once(timeout_sec=0.01)
+        return cond()
+
+    def send(self, values: list[float], stamp_ns: int | None = None, wait: bool = True) -> tuple[int, int]:
+        """Publish one sample (next stamp unless given); wait for its command; return its stamp key."""
+        ns = 1000 * 10**9 + round(self.k * self.period * 1e9) if stamp_ns is None else stamp_ns
+        self.k += 1
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
+        msg.name = list(self.names)
+        msg.position = [float(v) for v in values]
+        key = self.key(msg)
+        self.pub.publish(msg)
+        if wait:
+            assert self.spin_until(lambda: key in self.commands, 5.0), f"no answer to {key}: {self.read_log()}"
+        return key
+
+    def call(self, cli: object, req: object, timeout: float = 10.0) -> object:
+        fut = cli.call_async(req)
+        assert self.spin_until(fut.done, timeout), "service call timed out"
+        return fut.result()
+
+    def set(self, params: list[Parameter]) -> object:
+        req = SetParametersAtomically.Request()
+        req.parameters = [p.to_parameter_msg() for p in params]
+        return self.call(self.set_cli, req).result
+
+    def last_status(self, cond: Callable[[dict[str, str]], bool], timeout: float = 4.0) -> dict[str, str]:
+        def values() -> dict[str, str]:
+            return {kv.key: kv.value for kv in self.status[-1].status[0].values} if self.status else {}
+        self.spin_until(lambda: bool(self.status) and cond(values()), timeout)
+        return values()
+
+    def close(self, sig: int = signal.SIGINT) -> int:
+        try:
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.ctx)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.send_signal(sig)
+            try:
+                rc = self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                rc = self.proc.wait()
+            self.log.close()
+        return rc
+
+
+@pytest.fixture()
+def node(design_file: Path, tmp_path: Path, ros_domain: int) -> Iterator[NamespacedHarness]:
+    n = NamespacedHarness(design_file, tmp_path, ros_domain)
+    yield n
+    assert n.close() == 0, n.read_log()
+
+
+@pytest.mark.timeout(60)
+def test_parameter_table_declared_ranges_and_refusals(node: NamespacedHarness) -> None:
+    from active_controller.parameters import CONTROLLER_PARAMETERS
+
+    req = ListParameters.Request()
+    listed = set(node.call(node.list_cli, req).result.names)
+    model = load_model(MODEL)
+    derived = {f"p.{d}" for d in model.device_names} | {f"{k}{s}" for k in ("Ac", "Bc", "Cc", "Dc")
+                                                         for s in ("", "_shape")}
+    table = {p.name for p in CONTROLLER_PARAMETERS}
+    assert listed - {"use_sim_time", "start_type_description_service"} == table | derived
+    dreq = DescribeParameters.Request()
+    dreq.names = ["stale_timeout", "sample_rate", "design_file"]
+    descs = node.call(node.desc_cli, dreq).descriptors
+    assert all(d.description for d in descs) and descs[2].read_only and not descs[0].read_only
+    assert descs[1].floating_point_range[0].to_value == 100000.0
+    # stale_timeout 1e9 would disable the watchdog: refused naming the range, old value kept
+    res = node.set([Parameter("stale_timeout", Parameter.Type.DOUBLE, 1e9)])
+    assert not res.successful and "stale_timeout" in res.reason and "[0.001, 10]" in res.reason, res.reason
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 1e12)])
+    assert not res.successful and "100000" in res.reason, res.reason
+    res = node.set([Parameter("discretisation", Parameter.Type.STRING, "euler")])
+    assert not res.successful and "'zoh', 'tustin'" in res.reason, res.reason
+    res = node.set([Parameter("design_file", Parameter.Type.STRING, "/tmp/x.yaml")])
+    assert not res.successful
+    # an unknown parameter is refused naming it (both services)
+    res = node.set([Parameter("stale_timout", Parameter.Type.DOUBLE, 1.0)])
+    assert not res.successful and "stale_timout" in res.reason, res.reason
+    sreq = SetParameters.Request()
+    sreq.parameters = [Parameter("sample_rat", Parameter.Type.DOUBLE, 1.0).to_parameter_msg()]
+    res = node.call(node.set1_cli, sreq).results[0]
+    assert not res.successful and "sample_rat" in res.reason, res.reason
+    res = node.set([Parameter("stale_timeout", Parameter.Type.DOUBLE, 2.0)])
+    assert res.successful, res.reason
+    # the namespace moved every topic: the relative contract names resolved under /lab
+    node.send([0.01] * 8)
+    assert node.node.count_subscribers("/structure/sensors") == 0
+    assert node.node.count_publishers("/lab/controller/floor_forces") == 1
+    assert node.node.count_publishers("/lab/controller/status") == 1
+
+
+def test_bad_start_parameter_exit_2(design_file: Path, tmp_path: Path, ros_domain: int) -> None:
+    env = ros_env(tmp_path, ros_domain)
+    out = subprocess.run(["active-controller", "--ros-args", "-p", f"design_file:={design_file}",
+                          "-p", "stale_timeout:=1e9"], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out.stderr
+    assert "stale_timeout" in out.stderr and "[0.001, 10]" in out.stderr, out.stderr
+
+
+def _lab_reference(K: object, Y: np.ndarray, rate: float) -> np.ndarray:
+    """Story forces of the lab tendons (30 deg, 1 kN pretension, 2 kN limit) from the scipy-discretised design."""
+    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), 1.0 / rate, method="zoh")
+    x, out, c = np.zeros(Ad.shape[0]), [], np.cos(np.deg2rad(30.0))
+    for y in Y:
+        s = np.cumsum((Cd @ x + Dd @ y)[::-1])[::-1]
+        out.append((np.clip(1000 + s / (2 * c), 0, 2000) - np.clip(1000 - s / (2 * c), 0, 2000)) * c)
+        x = Ad @ x + Bd @ y
+    return np.array(out)
+
+
+@pytest.mark.timeout(90)
+def test_lab_1e6_and_1e308_samples_leave_the_next_commands_normal(lab_design: tuple[Path, Controller],
+                                                                   tmp_path: Path, ros_domain: int) -> None:
+    path, K = lab_design
+    rate = 500.0
+    n = NamespacedHarness(path, tmp_path, ros_domain, model="lab-5story-si", rate=rate, params={"stale_timeout": 1.0})
+    try:
+        t = np.arange(80) / rate
+        w = 2 * np.pi * 1.5
+        Y = np.array([0.01 * np.sin(w * t + 0.1 * i) for i in range(5)]
+                     + [0.01 * w * np.cos(w * t + 0.2 * i) for i in range(3)]).T
+        glitches = {30: 1e6, 55: 1e308}
+        keys = [n.send(list(np.full(8, glitches[k]) if k in glitches else y)) for k, y in enumerate(Y)]
+        got = np.array([n.commands[key].effort for key in keys])
+        for k in glitches:
+            assert not np.any(got[k])
+        want = _lab_reference(K, np.delete(Y, list(glitches), axis=0), rate)  # the run without the glitches
+        np.testing.assert_allclose(np.delete(got, list(glitches), axis=0), want, rtol=1e-9, atol=1e-9)
+        st = n.last_status(lambda v: v.get("count.valid") == str(len(Y) - 2))
+        assert st["count.implausible_value"] == "2" and st["faults"] == "2" and st["malformed"] == "0", st
+        assert st["state"] == "running" and st["plausibility"] == "on"
+    finally:
+        assert n.close() == 0, n.read_log()
+
+
+@pytest.mark.timeout(60)
+def test_future_stamped_sample_does_not_blame_the_good_ones(node: NamespacedHarness) -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        node.send(list(0.01 * rng.standard_normal(8)))
+    future = node.send(list(0.01 * rng.standard_normal(8)), stamp_ns=2_000_000_000 * 10**9)
+    assert not np.any(node.commands[future].effort)
+    good = [node.send(list(0.01 * rng.standard_normal(8))) for _ in range(10)]
+    assert all(np.any(node.commands[k].effort) for k in good)
+    st = node.last_status(lambda v: v.get("count.valid") == "20")
+    assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st
+
+
+@pytest.mark.timeout(60)
+def test_runtime_sample_rate_must_agree_with_the_measured_rate(node: NamespacedHarness) -> None:
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 120.0)])  # nothing measured yet: validated only
+    assert res.successful, res.reason
+    node.period = 1.0 / 80.0  # the plant really samples at 80 Hz
+    for _ in range(30):
+        node.send([0.001] * 8)
+    st = node.last_status(lambda v: v.get("count.valid") == "30")
+    assert float(st["measured_rate"]) == pytest.approx(80.0, rel=1e-6) and "differs" in st["rate_warning"], st
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 1000.0)])
+    assert not res.successful and "1000 Hz" in res.reason and "80 Hz" in res.reason, res.reason
+    res = node.set([Parameter("sample_rate", Parameter.Type.DOUBLE, 85.0)])  # within 20 % of 80 Hz
+    assert res.successful, res.reason
+
+
+@pytest.mark.timeout(60)
+def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_path: Path, ros_domain: int) -> None:
+    summary = tmp_path / "ctl_summary.json"
+    n = NamespacedHarness(design_file, tmp_path, ros_domain,
+                          params={"monitor_rate": RATE / 5, "summary_file": str(summary), "stale_timeout": 10.0})
+    try:
+        keys = [n.send([0.001 * k] * 8) for k in range(40)]
+        keys.append(n.send([1e6] * 8))  # one implausible sample
+        n.spin_until(lambda: len(n.forces) >= 8, 3.0)
+        assert set(n.commands) >= set(keys)  # one command per sample
+        assert sorted(n.forces) == keys[4::5]  # floor forces for every 5th sample only
+        st = n.last_status(lambda v: v.get("samples") == "41")
+        assert st["monitor_every"] == "5" and st["commands"] == "41", st
+    finally:
+        rc = n.close(signal.SIGTERM)
+    assert rc == 0, n.read_log()
+    data = json.loads(summary.read_text())
+    from active_controller.accounting import SUMMARY_KEYS
+    assert set(data) == set(SUMMARY_KEYS)
+    assert data["samples"] == 41 and data["commands"] == 41 and data["valid"] == 40
+    assert data["faults"]["implausible_value"] == 1 and sum(data["faults"].values()) == 1
+    lat = data["latency_us"]
+    assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] + 1.0 < 1e6
+    assert 0 <= data["cpu_percent"] < 400 and data["node"] == "/lab/active_controller"
+    assert data["monitor_rate"] == RATE / 5 and data["sample_rate"] == RATE
+
+
+@pytest.mark.timeout(60)
+def test_plausibility_overrides_at_runtime(node: NamespacedHarness) -> None:
+    assert np.any(node.commands[node.send([0.05] * 8)].effort)  # normalised model: derived limits are huge
+    res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, 0.02)])
+    assert res.successful, res.reason
+    assert node.spin_until(lambda: "floor_1.position 0.02 " in node.read_log(), 3.0)  # the new limits, logged
+    assert not np.any(node.commands[node.send([0.05] * 8)].effort)
+    assert np.any(node.commands[node.send([0.01] * 8)].effort)
+    res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, -1.0)])
+    assert not res.successful and "position_limit" in res.reason and "derived from the model" in res.reason
+    res = node.set([Parameter("plausibility", Parameter.Type.BOOL, False)])
+    assert res.successful, res.reason
+    assert np.any(node.commands[node.send([0.05] * 8)].effort)
+    st = node.last_status(lambda v: v.get("plausibility") == "off" and v.get("count.valid") == "3")
+    assert st["count.implausible_value"] == "1" and st["plausibility"] == "off", st

@@ -20,7 +20,7 @@ import pytest
 from hybrid_common.errors import CONSOLE_SCRIPTS, ExitCode, exit_code_tables
 from ros_harness import BIN, NodeProcess, claim_domain, free_udp_ports, ros_env
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PARALLEL = 4  # processes at a time (2 shared cores: enough to overlap start-up waits)
 
 
