@@ -1,5 +1,5 @@
-"""MCAP recording: schema texts, CDR compatibility with rclpy, crash safety (SIGKILL), CSV export, and the
-``hybrid-record`` node on a private ROS domain (241-250)."""
+"""MCAP recording without ROS: schema texts, CDR compatibility with rclpy's serializer, crash safety (SIGKILL),
+CSV export.  The ``hybrid-record`` node itself: tests/node/test_record_node.py."""
 
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from hybrid_testbed.mcap_csv import mcap_to_csv
 from hybrid_testbed.mcap_reader import read_messages
 from hybrid_testbed.mcap_writer import McapRecorder
 from hybrid_testbed.message_definitions import RecordingError, message_definition
-from ros_harness import ros_env
 
 
 def _js(k: int, names=("floor_1.position", "floor_1.velocity")) -> dict:
@@ -228,117 +227,3 @@ def test_killed_inside_a_flush_leaves_a_readable_file(tmp_path: Path, monkeypatc
     first, both = [float(k) for k in range(30)], [float(k) for k in range(70)]
     assert got == (both if done >= 3 else first), (last, cut, len(got))
     assert read_messages(path).complete is False
-
-
-# ----------------------------------------------------------------------------------------------
-# The hybrid_record node
-# ----------------------------------------------------------------------------------------------
-#
-# Every process of these tests runs in the test's claimed domain (the ros_domain fixture, tests/ros_harness.py).
-
-PUBLISHER = textwrap.dedent("""
-    import sys, time
-    import rclpy
-    from geometry_msgs.msg import AccelStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile
-    from sensor_msgs.msg import JointState
-    n = int(sys.argv[1])
-    rclpy.init()
-    node = rclpy.create_node("hybrid_record_tester")
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    pj = node.create_publisher(JointState, "/structure/sensors", QoSProfile(depth=10))
-    pa = node.create_publisher(AccelStamped, "/structure/ground_acceleration", QoSProfile(depth=10))
-    end = time.monotonic() + 20
-    while (pj.get_subscription_count() == 0 or pa.get_subscription_count() == 0) and time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
-    if pj.get_subscription_count() == 0:
-        print("no subscriber", flush=True)
-        sys.exit(3)
-    time.sleep(0.3)
-    for k in range(n):
-        m = JointState()
-        m.header.stamp.sec, m.header.stamp.nanosec = 1000, k * 1000
-        m.header.frame_id = "ground"
-        m.name = ["floor_1.position", "floor_2.position"]
-        m.position = [0.001 * k, -0.002 * k]
-        pj.publish(m)
-        a = AccelStamped()
-        a.header = m.header
-        a.accel.linear.x = 0.1 * k
-        pa.publish(a)
-        ex.spin_once(timeout_sec=0.005)
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
-    print("published", n, flush=True)
-    node.destroy_node()
-    rclpy.try_shutdown()
-""")
-
-
-def _stop(proc: subprocess.Popen, sig: int) -> int:
-    if proc.poll() is None:
-        proc.send_signal(sig)
-    try:
-        return proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
-
-
-@pytest.mark.timeout(90)
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, sig: int, ros_domain: int) -> None:
-    env = ros_env(tmp_path, ros_domain)
-    out = tmp_path / "rec.mcap"
-    log = open(tmp_path / "node.log", "w")  # noqa: SIM115
-    rec = subprocess.Popen(["hybrid-record", "--ros-args", "-p", f"output:={out}", "-p", "flush_interval:=0.1"],
-                           env=env, stdout=log, stderr=subprocess.STDOUT)
-    pub = None
-    n = 40
-    try:
-        pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(n)], env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
-        pub_out, _ = pub.communicate(timeout=40)
-        assert pub.returncode == 0 and f"published {n}" in pub_out, pub_out
-        end = time.monotonic() + 10
-        while time.monotonic() < end:  # flushed while still running: readable before any shutdown
-            if out.is_file() and len(read_messages(out, decode=False).messages) >= 2 * n:
-                break
-            time.sleep(0.05)
-        assert len(read_messages(out, decode=False).messages) == 2 * n
-        rc = _stop(rec, sig)
-    finally:
-        if pub is not None and pub.poll() is None:
-            pub.kill()
-            pub.wait()
-        if rec.poll() is None:
-            rec.kill()
-            rec.wait()
-        log.close()
-    node_log = (tmp_path / "node.log").read_text()
-    assert rc == 0, node_log
-    res = read_messages(out)
-    assert res.complete, res.error  # summary and footer written on SIGINT/SIGTERM
-    js = res.topic("/structure/sensors")
-    acc = res.topic("/structure/ground_acceleration")
-    assert len(js) == n and len(acc) == n
-    np.testing.assert_allclose([m.decoded.position[0] for m in js], 0.001 * np.arange(n))
-    np.testing.assert_allclose([m.decoded.accel.linear.x for m in acc], 0.1 * np.arange(n))
-    assert [m.publish_time_ns for m in js] == [1000 * 10**9 + k * 1000 for k in range(n)]
-
-
-@pytest.mark.timeout(60)
-def test_record_node_rejects_unknown_topic(tmp_path: Path, ros_domain: int) -> None:
-    proc = subprocess.Popen(["hybrid-record", "--ros-args", "-p", f"output:={tmp_path / 'x.mcap'}",
-                             "-p", "topics:=['/not/a/contract/topic']"], env=ros_env(tmp_path, ros_domain),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        out, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 2 and "topics" in out, out
