@@ -2,7 +2,7 @@
 
 Two designs come from the ``hybrid-design`` CLI (active, gamma1 10 and 20).  The sim and the controller start with
 the gamma1 = 10 design (the sim with a non-default damper), the design node serves the gamma1 = 20 design; a test
-node (own context, private ROS domain) reads the other nodes' parameters through their parameter services.
+node (own context, the test's claimed ROS domain) reads the other nodes' parameters through their parameter services.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
 """The design node declares exactly its table (plus the parameters that describe the design), with the table's
-descriptors, and refuses every change; an in-process node on a private domain (161-190), no push targets."""
+descriptors, and refuses every change; an in-process node in the test's claimed ROS domain (``ros_domain``), no
+push targets."""
 
 from __future__ import annotations
 

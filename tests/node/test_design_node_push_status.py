@@ -1,10 +1,10 @@
 """The design node's push status (``hybrid_common.contract.PUSH_STATUS``) against a running ``hybrid-design-node``.
 
-The push targets are parameter services of test nodes (own rclpy context, private ROS domain): a ``structure_sim``
-that rejects every change with a known reason (later: accepts), an ``active_controller`` that accepts and keeps
-what it got, and decoys of the same names in the root namespace, which must receive nothing when the design node
-runs in ``/lab1`` with the default (relative) targets.  A second design node pushes to a node that does not
-exist.  The expected JSON is written out here from the contract's documentation, not taken from the node.
+The push targets are parameter services of test nodes (own rclpy context, the test's claimed ROS domain): a
+``structure_sim`` that rejects every change with a known reason (later: accepts), an ``active_controller`` that
+accepts and keeps what it got, and decoys of the same names in the root namespace, which must receive nothing when
+the design node runs in ``/lab1`` with the default (relative) targets. A second design node pushes to a node that
+does not exist. The expected JSON is written out here from the contract's documentation, not taken from the node.
 """
 
 from __future__ import annotations

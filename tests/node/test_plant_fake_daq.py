@@ -1,5 +1,5 @@
-"""``fake-daq`` never holds a force when the bridge goes silent (issue 8) and keeps its own full-rate record with the
-real-time accounting (issue 9).  The test plays the bridge on loopback UDP (no ROS): in lock-step it answers
+"""``fake-daq`` never holds a force when the bridge goes silent and keeps its own full-rate record with the
+real-time accounting.  The test plays the bridge on loopback UDP (no ROS): in lock-step it answers
 sensor frames 0..79 and 90.. with story forces ``S``, stays silent for 80..89, and meanwhile sends a stale frame
 (old ``ref_seq``), a "no command" frame carrying a force, and a frame from a foreign socket -- none may move the
 building.  Expected forces are worked out by hand; the record is checked against an offline simulation."""

@@ -1,4 +1,4 @@
-"""Node-level tests of the plant-side safety and accounting (issues 8 and 9), each against its own reasoning:
+"""Node-level tests of the plant-side safety and accounting, each against its own reasoning:
 
 * ``structure-sim`` in lock-step with a controller that falls silent for 10 samples: the force is held for
   ``command_timeout`` samples, then zero until commands resume (one watchdog episode); the plant's own record

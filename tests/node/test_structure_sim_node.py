@@ -1,5 +1,6 @@
 """Node-level tests of ``structure-sim``: contract topics and types, sensor names, rate, runtime p validation,
-lock-step closed loop with exit on end, exit code 0 on SIGINT.  Each test uses its own ROS domain."""
+lock-step closed loop with exit on end, exit code 0 on SIGINT.  Each test runs in its claimed ROS domain
+(``ros_domain``)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""The hybrid iteration's guarantees (issue 10): a bound that never rises (an injected inaccurate solve is
+"""The hybrid iteration's guarantees: a bound that never rises (an injected inaccurate solve is
 rejected), ``hybrid_gain`` against energies recomputed independently, the note when hybrid gains nothing, and the
-SDP size/memory estimate that refuses an oversized model up front (issue 8)."""
+SDP size/memory estimate that refuses an oversized model up front."""
 
 import json
 import pickle

@@ -1,4 +1,4 @@
-"""Reduced-order synthesis (issue 10): a controller designed on a few modes of a small generated SI building,
+"""Reduced-order synthesis: a controller designed on a few modes of a small generated SI building,
 verified on the full model against independent computations; balanced scaling leaves the paper's building
 untouched."""
 

@@ -1,4 +1,4 @@
-"""The report's ``predicted`` row (issue 15, item 6; hybrid_testbed.prediction): on a plant record of today's plant
+"""The report's ``predicted`` row (hybrid_testbed.prediction): on a plant record of today's plant
 (which simulates exactly the design model) the prediction error is ~0; on a building whose stiffness is 15 % off
 (simulated independently with scipy) the drift NRMSE is clearly non-zero and equals one computed in the test."""
 

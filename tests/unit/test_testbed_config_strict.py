@@ -1,4 +1,4 @@
-"""Strict testbed configs (issue 15, item 7): an unknown key names its place and the nearest valid key, a wrong type
+"""Strict testbed configs: an unknown key names its place and the nearest valid key, a wrong type
 or range names the field and the range, a model file given as a config is refused with the ``model:`` hint -- in
 :func:`load_config` and through the real ``hybrid-testbed`` console script (exit 2); docs/config.md documents every
 key of :class:`TestbedConfig` and no other, and its examples are the shipped built-in configs."""
