@@ -79,8 +79,8 @@ class Run:
     daq_faults: dict[str, float] = field(default_factory=dict)
     clock: str = "wall"
     # the plant's command watchdog (s): generous here because the responder is a Python test node that can stall
-    # for 100s of ms on a loaded machine; the watchdog itself is tested in tests/test_plant_watchdog.py and
-    # tests/test_plant_nodes.py
+    # for 100s of ms on a loaded machine; the watchdog itself is tested in tests/unit/test_plant_watchdog.py and
+    # tests/node/test_plant_nodes.py
     command_timeout: float = 1.0
 
 

@@ -21,7 +21,8 @@ from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.parameter import Parameter
 from ros_harness import ros_env, run_node
 
-GAMMA1 = 33.0  # reachable by a 2-mode controller on the generated 5-story building (tests/test_design_reduction.py)
+# reachable by a 2-mode controller on the generated 5-story building (tests/unit/test_design_reduction.py)
+GAMMA1 = 33.0
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ rclpy publishes a ``bytes`` object as an already-serialized message and delivers
 subscription; both skip the Python <-> C message conversion, which costs more than the control law itself.
 This module is the encoder/decoder for that: XCDR1 little-endian (encapsulation ``00 01 00 00``) as Fast DDS
 and every ROS 2 middleware write it, alignment counted from the first byte after the 4-byte encapsulation
-header.  ``tests/test_cdr.py`` checks it byte for byte against ``rclpy.serialization``.
+header.  ``tests/unit/test_cdr.py`` checks it byte for byte against ``rclpy.serialization``.
 
 Layout of ``JointState``: ``header`` (``stamp.sec`` int32, ``stamp.nanosec`` uint32, ``frame_id`` string),
 ``name`` (sequence of strings), ``position``, ``velocity``, ``effort`` (sequences of float64).  A string is a

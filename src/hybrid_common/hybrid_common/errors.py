@@ -2,7 +2,7 @@
 
 :class:`ExitCode` names the codes, :data:`MEANINGS` says what each means and :data:`CONSOLE_SCRIPTS` says, per
 console script, which codes it can return and what it returns when SIGINT or SIGTERM stops it once started.  The
-README's exit-code tables are :func:`exit_code_tables` (``tests/test_exit_codes.py`` checks the README against
+README's exit-code tables are :func:`exit_code_tables` (``tests/node/test_exit_codes.py`` checks the README against
 it, runs every script and checks the codes it documents).
 
 The signal convention:

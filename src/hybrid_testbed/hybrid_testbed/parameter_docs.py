@@ -1,7 +1,7 @@
 """``docs/parameters.md`` generated from the nodes' parameter tables (one table per node, one source of truth).
 
 ``python -m hybrid_testbed.parameter_docs --write docs/parameters.md`` rewrites the document;
-``tests/test_parameter_docs.py`` fails when the document and the tables differ.
+``tests/unit/test_parameter_docs.py`` fails when the document and the tables differ.
 """
 
 from __future__ import annotations

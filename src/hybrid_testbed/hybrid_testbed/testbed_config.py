@@ -118,7 +118,7 @@ class TestbedConfig:
 
 #: The keys of a testbed config file (an unknown key is an error naming the nearest valid one: a typo must not
 #: silently run the defaults), of its ``design:`` and its ``ground_motion:`` section.  docs/config.md documents
-#: each (tests/test_testbed_config_strict.py checks both ways).
+#: each (tests/unit/test_testbed_config_strict.py checks both ways).
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
                "cpu_affinity", "monitor_rate", "realtime_priority", "composition")
