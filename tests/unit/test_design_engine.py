@@ -46,6 +46,7 @@ def test_hybrid_gamma1000_is_practically_passive(lu):
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.regression_pin
 def test_passive_threshold_is_a_local_minimum_checked_by_sweep(lu):
     g, p = gamma1_passive_min(lu, starts=3)
     pl = build_plant(lu)
@@ -54,6 +55,7 @@ def test_passive_threshold_is_a_local_minimum_checked_by_sweep(lu):
     # the paper's gamma1 = 1000 passive design has ||T1||inf ~ 497 (docs/method.md section 10): ours must beat it
     p_paper = lu.p_from_dict({"story_5.stiffness": 0.0054, "story_4.stiffness": 0.0078, "story_3.stiffness": 0.0096,
                               "story_2.stiffness": 0.0101, "story_1.stiffness": 0.0088, "story_1.damping": 0.12726})
+    # regression pin: 497 is this tool's own earlier figure for the paper's p (docs/method.md section 10)
     assert abs(peak_gain(*shear_building_loop(lu, p_paper)) - 497) < 5
     assert g < 497
     # no corner of the box does better (1024 corners)
@@ -100,7 +102,7 @@ def test_cli_active_json_summary_and_files(tmp_path):
     for key in ("model", "mode", "gamma1", "p", "energy_bound", "energy_true", "hinf_true", "iterations",
                 "converged", "wall_s", "controller"):
         assert key in s
-    assert abs(s["energy_bound"] - 0.7263) < 0.0073
+    assert abs(s["energy_bound"] - 0.7263) < 0.0073  # the paper's Figure 4 starts at bound 0.852: 0.852^2
     K = s["controller"]
     assert np.array(K["Ac"]).shape == (10, 10) and np.array(K["Dc"]).shape == (5, 8)
     assert K["inputs"][0] == "floor_1.position" and K["outputs"][-1] == "floor_5.force"

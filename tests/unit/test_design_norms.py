@@ -1,6 +1,7 @@
 """H-infinity (Hamiltonian) and H2 (Lyapunov) norms against independent frequency-domain computations."""
 
 import numpy as np
+import pytest
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
 from hybrid_design.norms import h2_norm_squared, hinf_norm
@@ -47,11 +48,14 @@ def test_h2_norm_matches_frequency_integral():
     assert np.isclose(h2_norm_squared(A, B, C), val / (2 * np.pi), rtol=1e-6)
 
 
+@pytest.mark.regression_pin
 def test_bare_lu_skelton_building_peak():
-    """docs/method.md section 10: bare structure ||T1||inf = 2109.6 at 0.2013 rad/s (damping ratio ~0.003)."""
+    """Bare structure: ||T1||inf = 2109.6 (docs/method.md section 10, damping ratio ~0.003), at the first natural
+    frequency of the uniform fixed-free chain, 2 sqrt(k/m) sin(pi/22) = 0.2013 rad/s."""
     m = load_model("lu-skelton-5story")
     sp = standard_plant(build_plant(m), np.zeros(10))
     cl = closed_loop(sp, Controller.zero(5, 8))
     val, w = hinf_norm(cl.A, *cl.hinf)
+    # regression pin: 2109.6 is this tool's own earlier figure (the paper does not state it)
     assert abs(val - 2109.6) < 0.1
-    assert abs(w - 0.2013) < 1e-3
+    assert abs(w - 2 * np.sqrt(0.5) * np.sin(np.pi / 22)) < 1e-3

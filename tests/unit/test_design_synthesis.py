@@ -21,13 +21,15 @@ def lu():
     return m, pl, sp, solve_step_a(sp, 10.0)
 
 
+@pytest.mark.regression_pin
 def test_active_bound_reproduces_method_md(lu):
     _, _, sp, a = lu
-    assert abs(a.h2_bound_sq - 0.7263) / 0.7263 < 0.01  # docs/method.md: 0.852^2 = 0.7263
+    assert abs(a.h2_bound_sq - 0.7263) / 0.7263 < 0.01  # the paper's Figure 4 starts at bound 0.852: 0.852^2
     cl = closed_loop(sp, a.controller)
     true = h2_norm_squared(cl.A, *cl.h2)
     assert true <= a.h2_bound_sq
-    assert 0.55 < true < 0.65  # docs/method.md: about 0.605 (paper's controller: 0.5694)
+    # regression pin: about 0.605, this tool's own figure (docs/method.md; the paper's controller: 0.5694)
+    assert 0.55 < true < 0.65
     assert hinf_norm(cl.A, *cl.hinf)[0] <= 10.0
 
 
@@ -49,13 +51,16 @@ def test_recovered_controller_satisfies_closed_loop_lmi(lu):
     assert np.linalg.eigvalsh(P - Wc).min() > -1e-9
 
 
+@pytest.mark.regression_pin
 def test_step_a_at_paper_p(lu):
-    """docs/method.md: at the paper's p_opt Step A gives true energy 0.3728, ||T1||inf 9.955."""
+    """At the paper's p_opt Step A reproduces the paper's hybrid energy 0.3729; bound and ||T1||inf as before."""
     _, pl, _, _ = lu
     sp = standard_plant(pl, P_PAPER)
     a = solve_step_a(sp, 10.0)
     cl = closed_loop(sp, a.controller)
-    assert abs(h2_norm_squared(cl.A, *cl.h2) - 0.3728) < 0.004
+    assert abs(h2_norm_squared(cl.A, *cl.h2) - 0.3729) < 0.004  # the paper: 0.3729 at its p_opt
+    # regression pin: bound 0.4788 and ||T1||inf 9.955 are this tool's own figures (docs/method.md section 10;
+    # the paper states only <= 10)
     assert abs(a.h2_bound_sq - 0.4788) < 0.005
     assert abs(hinf_norm(cl.A, *cl.hinf)[0] - 9.955) < 0.02
 

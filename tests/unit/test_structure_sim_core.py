@@ -171,12 +171,16 @@ def test_set_p_keeps_state_and_changes_dynamics():
     np.testing.assert_allclose(sim.K, K)
 
 
-def test_lu_skelton_first_mode():
-    """Bare normalised building: first natural frequency 0.2013 rad/s (docs/method.md section 10)."""
+def test_lu_skelton_natural_frequencies():
+    """Bare normalised building (5 equal floors m = 1, stories k = 0.5, stiffness-proportional damping): the natural
+    frequencies of a fixed-free uniform chain, ``w_j = 2 sqrt(k/m) sin((2j-1) pi / (2(2n+1)))`` (the first 0.2013
+    rad/s, docs/method.md section 10); with proportional damping ``|lambda_j| = w_j`` exactly."""
     model = load_model("lu-skelton-5story")
     A, _, _ = continuous_matrices(model)
-    w = np.sort(np.abs(np.linalg.eigvals(A)))
-    assert abs(w[0] - 0.2013) < 5e-4
+    w = np.sort(np.abs(np.linalg.eigvals(A)))[::2]  # one of each complex-conjugate pair
+    n = 5
+    chain = 2 * np.sqrt(0.5 / 1.0) * np.sin((2 * np.arange(1, n + 1) - 1) * np.pi / (2 * (2 * n + 1)))
+    np.testing.assert_allclose(w, chain, rtol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------- ground motions
