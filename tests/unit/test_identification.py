@@ -161,7 +161,7 @@ def test_console_script_writes_a_strict_identified_model(tmp_path) -> None:
 
 
 def test_model_schema_checks_the_identification_block() -> None:
-    data = yaml.safe_load((Path(__file__).resolve().parents[1] / "src/hybrid_common/hybrid_common/data/models"
+    data = yaml.safe_load((Path(__file__).resolve().parents[2] / "src/hybrid_common/hybrid_common/data/models"
                            / f"{MODEL}.yaml").read_text())
     k1 = float(data["floors"][0]["story_stiffness"])  # YAML 1.1 reads 2.2e5 as a string
     ok = {"method": "output error", "parameters": {"story_1.stiffness": {"value": k1, "sigma": 1.0}}}
