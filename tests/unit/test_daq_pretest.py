@@ -34,7 +34,7 @@ from structure_sim.pretest import (
     tare_check,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL = load_model("lab-5story-si")
 LIMITS = TareLimits(0.02, 0.05, 0.5)
 
