@@ -31,7 +31,8 @@ config, ``--plant`` overrides both):
   runs with ``push_to_sim:=''`` (it pushes K only).  The record ends when the fake DAQ exits (``--exit-on-end``).
   The hybrid row comes from the fake DAQ's record (the acceleration with the force applied over ``[t_k, t_k+1)``,
   as the sim's), not from ``structure/response``, whose acceleration at ``t_k`` is the one before that sample's
-  command acts (docs/daq_protocol.md).
+  command acts (docs/daq_protocol.md).  The bridge writes its own record too (``logs/testbed_bridge.record.npz``);
+  free-running, ``run.realtime`` adds its ``host_late`` and ``daq_late``.
 
 * ``daq``: ``hybrid-control-host --plant bridge`` against a DAQ the launcher does not start, known by its address
   (``--daq-host``, ``--daq-port``, ``--listen-host``, ``--listen-port``, ``--channel-map``, ``--allow-remote``; config
