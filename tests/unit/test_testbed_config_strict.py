@@ -48,7 +48,7 @@ BAD = [
     ("ground_motion: {time_scale: 0}\n", "ground_motion.time_scale: must be a finite number > 0"),
     ("ground_motion: {pga: 1, pga_g: 0.1}\n", "ground_motion: give pga or pga_g, not both"),
     ("ground_motion: {kind: 3}\n", "ground_motion.kind: expected a non-empty string, got 3"),
-    ("design: {mode: hybird}\n", "design.mode: must be active, passive or hybrid, got 'hybird'"),
+    ("design: {mode: hybird}\n", "design.mode: must be one of ['active', 'passive', 'hybrid', 'identification'], got 'hybird'"),
     ("discretisation: euler\n", "discretisation: must be zoh or tustin"),
     ("plant: rig\n", "plant: must be sim, bridge or daq"),
     ("plant: daq\ndaq_host: 192.168.1.20\n", "daq_host: '192.168.1.20' is not a loopback address; a DAQ on the "
