@@ -35,6 +35,9 @@ import os
 import re
 from dataclasses import dataclass
 
+import numpy as np
+from hybrid_common.plant import StandardPlant
+
 from .engine_options import MEMORY_LIMIT, EngineOptionError
 
 MEMORY_FIXED_BYTES = 16 * 2**20
@@ -115,14 +118,12 @@ def step_a_size(n: int, m: int, ny: int, nw1: int, nz1: int, nz2: int, direct: b
     return SdpSize(what, int(n_vars), tuple(int(d) for d in dims))
 
 
-def step_a_size_of(sp: object, what: str = "Step A SDP") -> SdpSize:
+def step_a_size_of(sp: StandardPlant, what: str = "Step A SDP") -> SdpSize:
     """:func:`step_a_size` of a :class:`hybrid_common.plant.StandardPlant`."""
-    import numpy as np
-
-    h, t = sp.hinf, sp.h2  # type: ignore[attr-defined]
+    h, t = sp.hinf, sp.h2
     shared = t.Bw.shape == h.Bw.shape and np.array_equal(t.Bw, h.Bw) and np.array_equal(t.Dyw, h.Dyw)
-    return step_a_size(sp.A.shape[0], sp.Bu.shape[1], sp.Cy.shape[0], h.Bw.shape[1], h.Cz.shape[0],  # type: ignore
-                       t.Cz.shape[0], sp.case == "A5", None if shared else t.Bw.shape[1], what)  # type: ignore
+    return step_a_size(sp.A.shape[0], sp.Bu.shape[1], sp.Cy.shape[0], h.Bw.shape[1], h.Cz.shape[0],
+                       t.Cz.shape[0], sp.case == "A5", None if shared else t.Bw.shape[1], what)
 
 
 def analysis_size(n_cl: int, nw1: int, nz1: int, nz2: int, nw2_extra: int | None = None,
