@@ -100,8 +100,15 @@ PLANT_SUMMARY_KEYS = ("node", "samples", "lockstep_timeouts", "commands", "watch
 #: ``accel_abs`` (n, N) absolute floor acceleration (over ``[t_k, t_k+1)`` with the force applied there);
 #: ``a_g`` (n,) ground acceleration; ``force`` (n, n_act) the story force actually applied over
 #: ``[t_k, t_k+1)`` (N, after clipping and the watchdog); ``command_index`` (n,) int, the index of the sensor
-#: sample whose command produced that force (-1: none, zero force).  Model units throughout.
+#: sample whose command produced that force (-1: none, zero force).  Model units throughout.  With an evaluation
+#: model ``force`` is the command sent to its actuators (their dead band, limits, dynamics and delay act after it).
 PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_index")
+
+#: Which evaluation model the plant ran (docs/evaluation_model.md), when it ran one: an extra field of the plant's
+#: record ``.npz`` (a JSON string) and a key of the plant summary file, both holding
+#: ``structure_sim.evaluation_plant.EvaluationPlant.describe()`` (``evaluation_model`` name, the resolved
+#: ``building`` report, actuator and table orders, the delay).  Absent when the plant is the design model.
+PLANT_EVALUATION_KEY = "evaluation_model"
 
 #: Real-time accounting, counted on the plant side (where the force is applied), in the plant summary file as
 #: ``"realtime": {...}`` with these keys.  A command answering sample ``k`` is *on time* when it is applied

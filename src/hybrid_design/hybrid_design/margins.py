@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 from hybrid_common.constants import DEFAULT_DISCRETISATION
-from hybrid_common.discretisation import DiscreteSystem, discretise
+from hybrid_common.discretisation import discretise
 from hybrid_common.model import BuildingModel
-from hybrid_common.plant import Controller, StandardPlant, build_plant, standard_plant, structural_matrices
-from hybrid_common.sampled_delay import delay_augmented, sample_with_delay
+from hybrid_common.plant import Controller, build_plant, standard_plant, structural_matrices
+from hybrid_common.sampled_loop import first_order_actuator, sampled_loop, spectral_radius
 
 #: Longest delay searched, in sample periods.
 DELAY_SEARCH_SAMPLES = 32
@@ -50,56 +50,6 @@ STIFFNESS_SEARCH_MIN = 0.02
 RESOLUTION = 1e-2
 #: Frequencies of the ``||T1||inf`` grid (log-spaced up to Nyquist, plus the closed-loop pole angles).
 NORM_GRID = 160
-
-
-def _sampled_loop(sp: StandardPlant, Kd: DiscreteSystem, delay: float, tau: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, C, D)`` of the sampled closed loop from the H-infinity input (held) to ``z1`` at the samples.
-
-    State ``[x (, s); u_{k-1} .. u_{k-d-1}; xc]``; ``y_k = Cy x_k + Dyw w_k``; ``u_k = Cd xc_k + Dd y_k``.
-    """
-    if sp.Dyu.any():
-        raise ValueError("margins: measurements with feed-through from u (Dyu != 0) are not supported")
-    h = sp.hinf
-    n, m = sp.Bu.shape
-    if tau > 0:  # the actuator force s is a state; z1 sees it through Dzu
-        A = np.block([[sp.A, sp.Bu], [np.zeros((m, n)), -np.eye(m) / tau]])
-        Bu = np.vstack([np.zeros((n, m)), np.eye(m) / tau])
-        Bw = np.vstack([h.Bw, np.zeros((m, h.Bw.shape[1]))])
-        Cy = np.hstack([sp.Cy, np.zeros((sp.Cy.shape[0], m))])
-        Cz = np.hstack([h.Cz, h.Dzu])
-        Dzu = np.zeros_like(h.Dzu)
-    else:
-        A, Bu, Bw, Cy, Cz, Dzu = sp.A, sp.Bu, h.Bw, sp.Cy, h.Cz, h.Dzu
-    ds = sample_with_delay(A, Bu, Kd.T, delay, Bw)
-    aug = delay_augmented(ds)
-    N, na = aug.F.shape[0], A.shape[0]
-    Cy_x = np.hstack([Cy, np.zeros((Cy.shape[0], N - na))])
-    Cz_x = np.hstack([Cz, np.zeros((Cz.shape[0], N - na))])
-    # force acting at t_k+ (ideal actuator): u_{k-d-1} if f > 0, u_{k-d} if d > 0, else u_k itself
-    now_is_input = False
-    if Dzu.any():
-        if ds.frac > 0 or ds.d > 0:
-            age = ds.d + 1 if ds.frac > 0 else ds.d
-            start = na + (age - 1) * m
-            Cz_x[:, start:start + m] += Dzu
-        else:
-            now_is_input = True
-    Ad, Bd, Cd, Dd = Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd
-    Dyw = h.Dyw
-    Acl = np.block([[aug.F + aug.Gu @ Dd @ Cy_x, aug.Gu @ Cd], [Bd @ Cy_x, Ad]])
-    Bcl = np.vstack([aug.Gw0 + aug.Gu @ Dd @ Dyw, Bd @ Dyw])
-    Ccl = np.hstack([Cz_x, np.zeros((Cz.shape[0], Ad.shape[0]))])
-    Dcl = h.Dzw.copy()
-    if now_is_input:
-        Ccl = Ccl + Dzu @ np.hstack([Dd @ Cy_x, Cd])
-        Dcl = Dcl + Dzu @ Dd @ Dyw
-    return Acl, Bcl, Ccl, Dcl
-
-
-def spectral_radius(A: np.ndarray) -> float:
-    """Largest eigenvalue magnitude (0 for an empty matrix)."""
-    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
 def discrete_hinf(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, T: float) -> float:
@@ -142,7 +92,7 @@ class _Loop:
     def system(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None
                ) -> tuple[np.ndarray, ...]:
         sp = self.sp if model is None else standard_plant(build_plant(model), self.p)
-        return _sampled_loop(sp, self.Kd, delay, tau)
+        return sampled_loop(sp, self.Kd, delay, first_order_actuator(tau))
 
     def stable(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None) -> bool:
         if model is not None:

@@ -34,23 +34,9 @@ from hybrid_common.evaluation_model import EvaluationModel, resolve_building
 from hybrid_common.model import BuildingModel, ModelError, check_p_in_box
 from hybrid_common.plant import structural_matrices
 from hybrid_common.sampled_delay import delay_augmented, sample_with_delay
+from hybrid_common.sampled_loop import lowpass_filter
 
-from .simulation import Response, continuous_matrices
-
-
-def _filter(order: int, tau: float, omega: float, zeta: float, n_channels: int
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, C)`` of ``n_channels`` identical unit-gain low-pass filters (output = first state of each)."""
-    if order == 0:
-        return np.zeros((0, 0)), np.zeros((0, n_channels)), np.zeros((n_channels, 0))
-    eye = np.eye(n_channels)
-    if order == 1:
-        return -eye / tau, eye / tau, eye
-    Z = np.zeros((n_channels, n_channels))
-    A = np.block([[Z, eye], [-omega**2 * eye, -2.0 * zeta * omega * eye]])
-    B = np.vstack([Z, omega**2 * eye])
-    C = np.hstack([eye, Z])
-    return A, B, C
+from .simulation import Response, StructureSimulator, continuous_matrices
 
 
 class EvaluationPlant:
@@ -110,8 +96,8 @@ class EvaluationPlant:
         self._Minv = np.linalg.inv(self.M)
         Ab, Bf, Bg = continuous_matrices(self.building, self.p)
         a, t = self.actuator_spec, self.table_spec
-        Aa, Ba, Ca = _filter(a.order, a.tau, a.omega_n, a.zeta, self.n_act)
-        At, Bt, Ct = _filter(t.order, t.tau, t.omega_n, t.zeta, 1)
+        Aa, Ba, Ca = lowpass_filter(a.order, a.tau, a.omega_n, a.zeta, self.n_act)
+        At, Bt, Ct = lowpass_filter(t.order, t.tau, t.omega_n, t.zeta, 1)
         nb, na, nt = Ab.shape[0], Aa.shape[0], At.shape[0]
         n = nb + na + nt
         A = np.zeros((n, n))
@@ -289,3 +275,26 @@ class EvaluationPlant:
             "delay_samples": [self.delayed.d, self.delayed.frac],
             "sample_period_s": self.dt,
         }
+
+
+#: Either plant: the design model (:class:`StructureSimulator`) or an evaluation model (:class:`EvaluationPlant`).
+Plant = StructureSimulator | EvaluationPlant
+
+
+def make_plant(model: BuildingModel, dt: float, p: np.ndarray | None = None,
+               evaluation: EvaluationModel | None = None, noise_std: float | None = None, seed: int = 0,
+               building_seed: int | None = None) -> Plant:
+    """The plant a run meets: the design model with Gaussian sensor noise ``noise_std`` (default the model's
+    ``sensor_noise``) or, with ``evaluation``, its exact sampled plant (whose ``sensors`` section gives the sensor
+    model: ``noise_std`` must then be ``None``).  ``seed`` seeds the sensor generator, ``building_seed`` overrides
+    ``building.random.seed``."""
+    if evaluation is None:
+        return StructureSimulator(model, dt, p, noise_std=noise_std, seed=seed)
+    if noise_std is not None:
+        raise ValueError("noise_std: with an evaluation model the sensor noise is its sensors section's")
+    return EvaluationPlant(model, evaluation, dt, p, seed=seed, building_seed=building_seed)
+
+
+def plant_description(plant: Plant) -> dict[str, Any] | None:
+    """What the plant record says of the evaluation model that ran (``None``: the design model)."""
+    return plant.describe() if isinstance(plant, EvaluationPlant) else None

@@ -1,7 +1,11 @@
 """``fake-daq``: a simulated testbed behind the UDP DAQ protocol (plain Python, no ROS).
 
 The building is the ``structure_sim`` simulation core (:class:`~structure_sim.simulation.StructureSimulator`, exact
-ZOH force / FOH ground) under the ground motions of :mod:`structure_sim.ground_motion`.  Per sample ``k``
+ZOH force / FOH ground) under the ground motions of :mod:`structure_sim.ground_motion`, or with
+``--evaluation-model FILE|NAME`` the exact sampled plant of that evaluation model
+(:class:`~structure_sim.evaluation_plant.EvaluationPlant`: its building, sensors, actuators, delay and table;
+docs/evaluation_model.md), the frames unchanged; the record and summary files then say which one ran
+(``hybrid_common.contract.PLANT_EVALUATION_KEY``).  Per sample ``k``
 (``t_k = k dt`` on the DAQ clock) it sends one sensor frame (measured signals, ``a_g(t_k)`` and the true response,
 scaled to raw DAQ units by the channel map), then applies the actuator frames received over ``[t_k, t_{k+1})``
 (story forces held, ZOH, clipped to the actuators' physical range), through the same command watchdog as the
@@ -47,17 +51,19 @@ from typing import Any
 import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.contract import PLANT_EVALUATION_KEY
 from hybrid_common.errors import ExitCode
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, load_model
 
 from .daq_channels import ChannelMapError, load_channel_map
 from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
 from .daq_network import is_loopback
 from .daq_receiver import Receiver
+from .evaluation_plant import make_plant, plant_description
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS
 from .plant_record import PlantRecord, ignore_stop_signals, realtime_summary, write_json_atomic
-from .simulation import StructureSimulator
 from .watchdog import CommandWatchdog
 
 
@@ -76,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--time-scale", type=float, default=1.0)
     ap.add_argument("--duration", type=float, default=0.0, help="s; 0 = whole record (20 s for synthetic)")
     ap.add_argument("--seed", type=int, default=0, help="ground-motion and sensor-noise seed")
+    ap.add_argument("--evaluation-model", default="", metavar="FILE|NAME",
+                    help="run the plant of this evaluation model (built-in name or YAML file, "
+                         "docs/evaluation_model.md) instead of the design model; '' = the design model")
     ap.add_argument("--sine-amplitude", type=float, default=1.0)
     ap.add_argument("--sine-frequency", type=float, default=1.0, help="Hz")
     ap.add_argument("--kt-omega-g", type=float, default=None)
@@ -144,7 +153,8 @@ class FakeDaq:
                 p[name.strip()] = float(value)
             except ValueError:
                 raise ValueError(f"--p {item!r}: expected DEVICE=VALUE") from None
-        self.sim = StructureSimulator(self.model, self.dt, self.model.p_from_dict(p), seed=args.seed)
+        evaluation = load_evaluation_model(args.evaluation_model) if args.evaluation_model else None
+        self.sim = make_plant(self.model, self.dt, self.model.p_from_dict(p), evaluation, seed=args.seed)
         self.ag = self._ground_motion()
         self.cmap = load_channel_map(args.channel_map, self.model, with_response=not args.no_response)
         try:
@@ -158,7 +168,7 @@ class FakeDaq:
         self.applied = np.zeros(n_act)  # story forces applied over the last integrated sample
         self.commands = {"accepted": 0, "stale": 0, "no_command": 0}
         self.foreign = 0
-        self.record = PlantRecord(self.ag.size, self.model.n_floors, n_act)
+        self.record = PlantRecord(self.ag.size, self.model.n_floors, n_act, plant_description(self.sim))
         self._run_t0 = self._run_cpu0 = 0.0
         self._run_wall: float | None = None
         self._run_cpu: float | None = None
@@ -411,7 +421,8 @@ class FakeDaq:
                 "realtime": realtime_summary(self.record.command_index[:rows], self.dt, wall, cpu,
                                              self.watchdog.counters.episodes),
                 "timing": timing_summary(self.due_at[:rows], self.sent_at[:rows], self.answered_at[:rows]),
-                "record_file": self.args.record_file, "sample_rate": 1.0 / self.dt}
+                "record_file": self.args.record_file, "sample_rate": 1.0 / self.dt,
+                **({} if self.record.evaluation is None else {PLANT_EVALUATION_KEY: self.record.evaluation})}
 
     def close(self) -> None:
         self.sock.close()
@@ -471,8 +482,9 @@ def main(argv: list[str] | None = None) -> int:
             daq.close()
             return ExitCode.SIGTERM if stops.first == signal.SIGTERM else ExitCode.SIGINT
         stops.attach(daq)
-        print(f"fake_daq: model {daq.model.name}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor frames of "
-              f"{daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
+        ran = f" as evaluation model {daq.record.evaluation['evaluation_model']}" if daq.record.evaluation else ""
+        print(f"fake_daq: model {daq.model.name}{ran}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor "
+              f"frames of {daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
               f"{args.host}:{args.port}{', lockstep' if args.lockstep else ''}", flush=True)
         gc.freeze()  # start-up objects out of the collector's reach: no multi-ms full collections mid-run
         try:

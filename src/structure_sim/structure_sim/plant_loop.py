@@ -9,7 +9,9 @@ exactly (force ZOH, ground FOH) and moves to ``k + 1``.  After sample ``K`` the 
 Each held command carries the index of the sensor sample it answers (``command_index``, -1: none).  The
 :class:`~structure_sim.watchdog.CommandWatchdog` scales the held force to zero over a sample whose command is too
 old, and every advanced sample is a row of the :class:`~structure_sim.plant_record.PlantRecord` (the force
-actually applied and the command it came from).
+actually applied and the command it came from).  The plant is the design model or, with ``evaluation``, the exact
+sampled evaluation plant (:func:`structure_sim.evaluation_plant.make_plant`); the record then says which
+evaluation model ran.
 """
 
 from __future__ import annotations
@@ -19,10 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.evaluation_model import EvaluationModel
 from hybrid_common.model import BuildingModel
 
+from .evaluation_plant import make_plant, plant_description
 from .plant_record import PlantRecord
-from .simulation import Response, StructureSimulator
+from .simulation import Response
 from .watchdog import CommandWatchdog
 
 
@@ -43,13 +47,16 @@ class LoopCounters:
 
 
 class PlantLoop:
-    """The simulated plant's timeline.  ``ground_accel``: ``a_g`` at ``t_k = k dt`` (m/s^2 or model units)."""
+    """The simulated plant's timeline.  ``ground_accel``: ``a_g`` at ``t_k = k dt`` (m/s^2 or model units);
+    ``evaluation``: the evaluation model the plant is (``None``: the design model; ``building_seed`` overrides its
+    ``building.random.seed``)."""
 
     def __init__(self, model: BuildingModel, dt: float, ground_accel: np.ndarray, p: np.ndarray | None = None,
                  noise_std: float | None = None, seed: int = 0, command_timeout: float = 0.0,
-                 ramp_time: float = 0.0, record: bool = True) -> None:
+                 ramp_time: float = 0.0, record: bool = True, evaluation: EvaluationModel | None = None,
+                 building_seed: int | None = None) -> None:
         self.model = model
-        self.sim = StructureSimulator(model, dt, p, noise_std=noise_std, seed=seed)
+        self.sim = make_plant(model, dt, p, evaluation, noise_std, seed, building_seed)
         self.ag = np.asarray(ground_accel, dtype=float).reshape(-1)
         if self.ag.size < 1 or not np.all(np.isfinite(self.ag)):
             raise ValueError("ground_accel: needs at least one finite sample")
@@ -64,7 +71,8 @@ class PlantLoop:
         self.received_k: int | None = None  # the sample during which the last accepted command arrived
         self.counters = LoopCounters()
         self.watchdog = CommandWatchdog(dt, command_timeout, ramp_time)
-        self.record = PlantRecord(self.ag.size if record else 0, model.n_floors, len(self.actuator_names))
+        self.record = PlantRecord(self.ag.size if record else 0, model.n_floors, len(self.actuator_names),
+                                  plant_description(self.sim))
         self.applied = np.zeros(len(self.actuator_names))  # story forces applied over the last advanced sample
         self.done = False
 

@@ -1,7 +1,8 @@
 """The plant's own full-rate record, its real-time accounting and the plant summary file (ROS-free).
 
 * :class:`PlantRecord`: preallocated arrays of ``hybrid_common.contract.PLANT_RECORD_FIELDS``, one row per sample
-  where the force is applied, written as ``.npz`` (atomically) at the end of the record or at exit.
+  where the force is applied, written as ``.npz`` (atomically) at the end of the record or at exit; with an
+  evaluation model also the field ``PLANT_EVALUATION_KEY`` (which one ran, JSON; :func:`load_evaluation`).
 * :func:`realtime_summary`: ``hybrid_common.contract.REALTIME_KEYS`` from the record's ``command_index`` column
   (counted where the force is applied, so it holds for a real DAQ too).
 * :func:`write_json_atomic`: the plant summary file (temp file + ``os.replace``).
@@ -16,13 +17,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hybrid_common.contract import PLANT_RECORD_FIELDS
+from hybrid_common.contract import PLANT_EVALUATION_KEY, PLANT_RECORD_FIELDS
 
 
 class PlantRecord:
-    """``n_samples`` rows (the record's length), ``n_floors`` floors, ``n_actuators`` story forces."""
+    """``n_samples`` rows (the record's length), ``n_floors`` floors, ``n_actuators`` story forces; ``evaluation``:
+    what :meth:`structure_sim.evaluation_plant.EvaluationPlant.describe` says of the evaluation model that ran
+    (``None``: the design model)."""
 
-    def __init__(self, n_samples: int, n_floors: int, n_actuators: int) -> None:
+    def __init__(self, n_samples: int, n_floors: int, n_actuators: int,
+                 evaluation: dict[str, Any] | None = None) -> None:
+        self.evaluation = evaluation
         n = int(n_samples)
         self.t = np.zeros(n)
         self.q = np.zeros((n, n_floors))
@@ -54,8 +59,11 @@ class PlantRecord:
         self.rows = max(self.rows, k + 1)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The filled rows, by field name."""
-        return {f: getattr(self, f)[:self.rows] for f in PLANT_RECORD_FIELDS}
+        """The filled rows, by field name (and the evaluation model that ran, a JSON string, if one did)."""
+        out = {f: getattr(self, f)[:self.rows] for f in PLANT_RECORD_FIELDS}
+        if self.evaluation is not None:
+            out[PLANT_EVALUATION_KEY] = np.array(json.dumps(self.evaluation, sort_keys=True))
+        return out
 
     def save(self, path: str | Path) -> None:
         """Write the ``.npz`` atomically (temp file in the same directory, then ``os.replace``)."""
@@ -64,6 +72,12 @@ class PlantRecord:
         with open(tmp, "wb") as fh:
             np.savez(fh, **self.arrays())
         os.replace(tmp, path)
+
+
+def load_evaluation(path: str | Path) -> dict[str, Any] | None:
+    """The evaluation model a saved record ran (``PLANT_EVALUATION_KEY``), ``None`` for the design model."""
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(str(data[PLANT_EVALUATION_KEY])) if PLANT_EVALUATION_KEY in data else None
 
 
 def realtime_summary(command_index: np.ndarray, dt: float, wall_s: float, cpu_s: float,
