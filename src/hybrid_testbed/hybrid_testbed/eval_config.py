@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
-from hybrid_common.model import BuildingModel
+from hybrid_common.evaluation_model import load_evaluation_model
+from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.plant import Controller
 from structure_sim.ground_motion import GroundMotionError, record_names, record_path
 
@@ -29,7 +30,9 @@ class EvalConfig:
     content into the normalised building's modal band); ``duration`` (s after time scaling, 0 = whole record);
     ``tail`` (s) of free vibration after the record; ``method`` ``zoh``/``tustin`` controller discretisation;
     ``saturation`` applies the device limits; ``perturbations`` robustness draws of relative size
-    ``perturbation_size`` from ``seed``.
+    ``perturbation_size`` from ``seed``; ``evaluation_model`` (a built-in name or file, docs/evaluation_model.md;
+    '' = none) runs every case on its plant too, for its building and ``evaluation_draws`` more draws of its
+    ``building.random`` (the sensor generator seeded by ``seed``).
     """
 
     records: tuple[str, ...] = DEFAULT_RECORDS
@@ -44,6 +47,8 @@ class EvalConfig:
     perturbations: int = 0
     perturbation_size: float = 0.10
     seed: int = 0
+    evaluation_model: str = ""
+    evaluation_draws: int = 0
 
     def resolved_time_scale(self, model: BuildingModel) -> float:
         if self.time_scale is not None:
@@ -77,6 +82,18 @@ class EvalConfig:
             raise EvaluationError(f"perturbations: must be an integer in [0, 10000], got {self.perturbations!r}")
         if not (math.isfinite(self.perturbation_size) and 0 < self.perturbation_size < 1):
             raise EvaluationError(f"perturbation_size: must be in (0, 1), got {self.perturbation_size!r}")
+        if isinstance(self.evaluation_draws, bool) or not 0 <= int(self.evaluation_draws) <= 10000:
+            raise EvaluationError(f"evaluation_draws: must be an integer in [0, 10000], got {self.evaluation_draws!r}")
+        if self.evaluation_draws and not self.evaluation_model:
+            raise EvaluationError("evaluation_draws: needs an evaluation model (--evaluation-model)")
+        if self.evaluation_model:
+            try:
+                ev = load_evaluation_model(self.evaluation_model)
+            except ModelError as exc:
+                raise EvaluationError(f"evaluation_model: {exc}") from None
+            if self.evaluation_draws and not ev.building.cov:
+                raise EvaluationError(f"evaluation_draws: evaluation model {ev.name!r} has no random building "
+                                      "(building.random.cov) to draw from")
         return self
 
 

@@ -1,5 +1,6 @@
-"""The independent cases of an evaluation (design x record x scale x perturbation) and their execution,
-serial or on Dask (ROS-free).  Every case is a pure function of its job dict."""
+"""The independent cases of an evaluation (design x record x scale x perturbation, and with an evaluation model
+design x record x scale x building draw on its plant) and their execution, serial or on Dask (ROS-free).  Every
+case is a pure function of its job dict."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import BuildingModel, model_from_dict
 from hybrid_common.plant import Controller
 from hybrid_design.parallel import parallel_map
@@ -16,7 +18,10 @@ from hybrid_design.parallel import parallel_map
 from .eval_config import DesignSpec, EvalConfig, zero_controller
 from .eval_criteria import response_peaks, story_heights
 from .eval_perturbation import perturbed_model
-from .eval_simulation import ground_acceleration, simulate_closed_loop
+from .eval_simulation import ground_acceleration, simulate_closed_loop, simulate_on_evaluation_plant
+
+#: ``plant`` of a case: the design model or the evaluation model's plant.
+DESIGN_PLANT, EVALUATION_PLANT = "design", "evaluation"
 
 
 def run_case(job: dict[str, Any]) -> dict[str, Any]:
@@ -29,10 +34,18 @@ def run_case(job: dict[str, Any]) -> dict[str, Any]:
     dt = 1.0 / job["sample_rate"]
     ag = ground_acceleration(job["record"], job["scale"], dt, job["time_scale"], job["duration"], job["tail"],
                              job["component"])
-    r = simulate_closed_loop(model, p, K, ag, dt, job["method"], job["saturation"],
-                             job.get("force_stepwise", False))
+    plant = job.get("plant", DESIGN_PLANT)
+    if plant == EVALUATION_PLANT:
+        r = simulate_on_evaluation_plant(model, job["evaluation"], p, K, ag, dt, job["method"], job["saturation"],
+                                         job["sensor_seed"], job["building_seed"])
+        building = r.building
+    else:
+        r = simulate_closed_loop(model, p, K, ag, dt, job["method"], job["saturation"],
+                                 job.get("force_stepwise", False))
+        building = model
     out = {k: job[k] for k in ("design", "record", "scale", "perturbation")}
-    out.update(response_peaks(model, p, r, np.asarray(job["heights"], float)))
+    out.update(plant=plant, draw=int(job.get("draw", 0)))
+    out.update(response_peaks(building, p, r, np.asarray(job["heights"], float)))
     out.update({"path": r.path, "saturated_fraction": r.saturated, "stable": r.stable,
                 "spectral_radius": r.spectral_radius, "n_samples": int(ag.size), "wall_s": time.perf_counter() - t0})
     if job.get("keep_history"):
@@ -45,7 +58,10 @@ def _controller_dict(K: Controller) -> dict[str, np.ndarray]:
 
 
 def make_jobs(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfig) -> list[dict[str, Any]]:
-    """All cases: the uncontrolled building and every design, nominal and perturbed, x records x scales."""
+    """All cases: the uncontrolled building and every design, nominal and perturbed, x records x scales; with
+    ``cfg.evaluation_model`` also each of them on its plant, for the building as the file gives it (draw 0) and for
+    ``cfg.evaluation_draws`` more draws of its ``building.random`` (draw ``i``: building seed
+    ``building.random.seed + i``), the sensor generator seeded by ``cfg.seed``."""
     heights = story_heights(model).tolist()
     ts = cfg.resolved_time_scale(model)
     base = {"sample_rate": float(cfg.sample_rate), "time_scale": ts, "duration": float(cfg.duration),
@@ -61,6 +77,18 @@ def make_jobs(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConf
                     jobs.append(dict(base, model=mdict, design=d.name, p=np.asarray(d.p, float).tolist(),
                                      K=_controller_dict(d.controller), record=record_name, scale=float(sc),
                                      perturbation=i))
+    if cfg.evaluation_model:
+        evaluation = load_evaluation_model(cfg.evaluation_model)
+        mdict = model.to_dict()
+        for draw in range(int(cfg.evaluation_draws) + 1):
+            building_seed = None if draw == 0 else evaluation.building.seed + draw
+            for d in [unc, *designs]:
+                for record_name in cfg.records:
+                    for sc in cfg.scales:
+                        jobs.append(dict(base, model=mdict, design=d.name, p=np.asarray(d.p, float).tolist(),
+                                         K=_controller_dict(d.controller), record=record_name, scale=float(sc),
+                                         perturbation=0, plant=EVALUATION_PLANT, evaluation=evaluation, draw=draw,
+                                         building_seed=building_seed, sensor_seed=int(cfg.seed)))
     return jobs
 
 

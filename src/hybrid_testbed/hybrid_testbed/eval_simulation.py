@@ -1,5 +1,7 @@
 """The sampled closed loop of one design under one ground motion (ROS-free), run as the ROS nodes run it
-(linear fast path or stepwise node pipeline; see :mod:`hybrid_testbed.evaluation`)."""
+(linear fast path or stepwise node pipeline; see :mod:`hybrid_testbed.evaluation`), on the design model
+(:func:`simulate_closed_loop`) or on an evaluation model's exact sampled plant
+(:func:`simulate_on_evaluation_plant`)."""
 
 from __future__ import annotations
 
@@ -11,8 +13,11 @@ import numpy as np
 from active_controller.discrete_controller import DiscreteController
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.discretisation import discretise, sampled_closed_loop
+from hybrid_common.evaluation_model import EvaluationModel
 from hybrid_common.model import BuildingModel
 from hybrid_common.plant import Controller, build_plant, standard_plant
+from hybrid_common.sampled_loop import loop_radius
+from structure_sim.evaluation_plant import EvaluationPlant
 from structure_sim.ground_motion import load_record
 from structure_sim.simulation import StructureSimulator
 
@@ -40,7 +45,9 @@ class SimResult:
     ``abs_acc`` (K, N), ``u`` (K, n_u) requested design floor forces, ``s`` (K, n_act) achieved actuator story
     forces, ``f`` (K, N) applied floor forces, ``ag`` (K,) ground acceleration.  ``path`` is ``linear`` or
     ``stepwise``; ``saturated`` the fraction of samples where some device limit was active; ``stable`` False
-    when the sampled loop is unstable (histories then empty)."""
+    when the sampled loop is unstable (histories then empty).  On an evaluation plant ``building`` is the building
+    the run met and ``plant`` what the plant record says of it (:meth:`EvaluationPlant.describe`); ``s`` then holds
+    the forces the actuators really applied (after their dead band, limits, dynamics and delay)."""
 
     t: np.ndarray
     q: np.ndarray
@@ -54,6 +61,8 @@ class SimResult:
     saturated: float
     stable: bool = True
     spectral_radius: float = 0.0
+    building: BuildingModel | None = None
+    plant: dict[str, Any] | None = None
 
 
 def _linear_range(amap: Any) -> np.ndarray:
@@ -154,24 +163,34 @@ def _stepwise_run(sim: Any, ctrl: Any, amap: Any, S: np.ndarray, Tm: np.ndarray,
     for k in range(n):
         X[k] = sim.x
         y = sim.measure()
-        u = ctrl.output(y)
-        if amap is not None:
-            if saturation:  # as the node: the applied floor forces fed back into the state (anti-windup)
-                cmd = amap.command(u)
-                s, _ = amap.clip_physical(cmd.achieved)
-                sat += bool(cmd.saturated.any())
-                ctrl.advance(y, u, amap.Tc @ cmd.achieved)
-            else:
-                s = amap.story_forces(u)
-                ctrl.advance(y)
-            f = amap.floor_forces(s)
-        else:
-            s, f = np.zeros(0), np.zeros(N)
-            ctrl.advance(y)
+        u, s, f, saturated = _control(ctrl, amap, y, saturation, N)
+        sat += saturated
         U[k], Sa[k], Ff[k] = u, s, f
         if k + 1 < n:
             sim.step(f, ag[k], ag[k + 1])
     return _finish(sim, X, U, Sa, Ff, ag, t, "stepwise", sat / max(n, 1))
+
+
+def _control(ctrl: Any, amap: Any, y: np.ndarray, saturation: bool, N: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """One sample of the node pipeline: ``(u, s, f, saturated)`` for measurement ``y`` (controller output, story
+    forces, floor forces, whether a device limit was active), the controller state advanced."""
+    u = ctrl.output(y)
+    saturated = False
+    if amap is not None:
+        if saturation:  # as the node: the applied floor forces fed back into the state (anti-windup)
+            cmd = amap.command(u)
+            s, _ = amap.clip_physical(cmd.achieved)
+            saturated = bool(cmd.saturated.any())
+            ctrl.advance(y, u, amap.Tc @ cmd.achieved)
+        else:
+            s = amap.story_forces(u)
+            ctrl.advance(y)
+        f = amap.floor_forces(s)
+    else:
+        s, f = np.zeros(0), np.zeros(N)
+        ctrl.advance(y)
+    return u, s, f, saturated
 
 
 def _finish(sim: Any, X: np.ndarray, U: np.ndarray, Sa: np.ndarray, Ff: np.ndarray, ag: np.ndarray, t: np.ndarray,
@@ -181,3 +200,51 @@ def _finish(sim: Any, X: np.ndarray, U: np.ndarray, Sa: np.ndarray, Ff: np.ndarr
     # abs_acc = M^-1 (f - D qdot - K q), as StructureSimulator.response
     acc = (Ff - qd @ sim.D.T - q @ sim.K.T) @ np.linalg.inv(sim.M).T
     return SimResult(t, q, qd, acc, U, Sa, Ff, ag, path, sat)
+
+
+def simulate_on_evaluation_plant(model: BuildingModel, evaluation: EvaluationModel, p: np.ndarray, K: Controller,
+                                 ag: np.ndarray, dt: float, method: str = "zoh", saturation: bool = True,
+                                 seed: int = 0, building_seed: int | None = None) -> SimResult:
+    """The design ``(p, K)`` of ``model`` in closed loop with the exact sampled plant of ``evaluation``
+    (:class:`structure_sim.evaluation_plant.EvaluationPlant`; sensor generator ``seed``, ``building_seed``
+    overriding ``building.random.seed``) under ``ag`` at ``t_k = k dt``: stepwise through the node pipeline (the
+    controller, the actuator map with its saturation feedback), the plant's sensors, actuators, delay and table in
+    between.  A sample with a lost (NaN) channel is handled as the node handles a malformed one: zero force, not
+    entered into the controller state.  Unstable (histories empty) when the linear sampled loop of the building the
+    run meets with the evaluation model's actuators and delay is (:func:`hybrid_common.sampled_loop.loop_radius`).
+    """
+    p = np.asarray(p, dtype=float)
+    ag = np.asarray(ag, dtype=float).reshape(-1)
+    n, N = ag.size, model.n_floors
+    plant = EvaluationPlant(model, evaluation, dt, p, seed=seed, building_seed=building_seed)
+    Kd = discretise(K, dt, method)
+    nu = Kd.n_outputs
+    amap = ActuatorMap(model)
+    n_act = len(amap.names)
+    passive = Kd.n_states == 0 and not np.any(Kd.Dd)
+    rho = 0.0
+    if not passive:
+        rho = loop_radius(standard_plant(build_plant(plant.building), p), Kd, evaluation.delay, evaluation.actuators)
+        if not rho < 1.0:
+            e = np.zeros((0, N))
+            return SimResult(np.zeros(0), e, e, e, np.zeros((0, nu)), np.zeros((0, n_act)), e, np.zeros(0),
+                             "unstable", 0.0, False, rho, plant.building, plant.describe())
+    ctrl = DiscreteController(Kd, anti_windup=saturation)
+    Q, QD, ACC = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
+    U, Sa, Ff = np.zeros((n, nu)), np.zeros((n, n_act)), np.zeros((n, N))
+    zero_u, zero_f = np.zeros(nu), np.zeros(N)
+    sat = 0
+    for k in range(n):
+        y = plant.measure()
+        if passive or not np.isfinite(y).all():
+            u, f = zero_u, zero_f
+        else:
+            u, _, f, saturated = _control(ctrl, amap, y, saturation, N)
+            sat += saturated
+        r = plant.response(f)
+        Q[k], QD[k], ACC[k] = r.q, r.qdot, r.abs_acc
+        U[k], Ff[k], Sa[k] = u, f, plant.actuator_forces(f)
+        if k + 1 < n:
+            plant.step(f, ag[k], ag[k + 1])
+    return SimResult(np.arange(n) * dt, Q, QD, ACC, U, Sa, Ff, ag, "evaluation", sat / max(n, 1), True, rho,
+                     plant.building, plant.describe())

@@ -2,7 +2,10 @@
 
 Designs: ``--design FILE`` (a ``hybrid-design`` output: its ``p`` and ``K`` are the *hybrid* design) or
 ``--gamma1 G`` (the hybrid design is computed here).  The *passive* design is the hybrid ``p`` with ``K = 0``;
-the *active* design is Step A at ``p = 0`` and the same ``gamma1`` (``engine.design_active``).
+the *active* design is Step A at ``p = 0`` and the same ``gamma1`` (``engine.design_active``).  With
+``--evaluation-model FILE|NAME`` (docs/evaluation_model.md) every design also runs on that evaluation model's plant
+(and ``--evaluation-draws`` random draws of its building): a third table gives the criteria there next to the
+design model's and how much of the designed reduction survives.
 
 Exit codes: 0 done; 2 bad input (the message names the field and allowed range); 4 design failure; 130 / 143
 interrupted by SIGINT / SIGTERM (the table: ``hybrid_common.errors.CONSOLE_SCRIPTS``).
@@ -45,7 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="amplitude scale factors of the records")
     ap.add_argument("--perturbations", type=int, default=0, help="robustness draws (0 = none)")
     ap.add_argument("--perturbation-size", type=float, default=0.10, help="relative story k and d perturbation")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the perturbation draws")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the perturbation draws and of the evaluation "
+                    "plant's sensors")
+    ap.add_argument("--evaluation-model", default="", metavar="FILE|NAME",
+                    help="also run every design on this evaluation model's plant (built-in name or YAML file)")
+    ap.add_argument("--evaluation-draws", type=int, default=0, metavar="N",
+                    help="with --evaluation-model: N more random draws of its building (building.random)")
     ap.add_argument("--sample-rate", type=float, default=DEFAULT_SAMPLE_RATE_HZ, help="sampled loop rate (Hz)")
     ap.add_argument("--time-scale", type=float, default=None,
                     help="record time-axis factor (default 1 for SI models, 10 for normalised ones)")
@@ -114,14 +122,15 @@ def _designs(args: argparse.Namespace, log: Any) -> tuple[BuildingModel, list[De
 
 
 def write_outputs(ev: Evaluation, out: Path) -> list[Path]:
-    """``table.csv``, ``robust_table.csv`` (if any), ``cases.csv`` and ``evaluation.json`` in ``out``."""
+    """``table.csv``, ``robust_table.csv`` and ``evaluation_table.csv`` (if any), ``cases.csv`` and
+    ``evaluation.json`` in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
 
     def csv_rows(path: Path, rows: list[dict[str, Any]]) -> None:
         if not rows:
             return
-        keys = list(rows[0].keys())
+        keys = list(dict.fromkeys(k for r in rows for k in r))  # every column (evaluation cases have more)
         with path.open("w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             w.writeheader()
@@ -131,6 +140,7 @@ def write_outputs(ev: Evaluation, out: Path) -> list[Path]:
 
     csv_rows(out / "table.csv", ev.table)
     csv_rows(out / "robust_table.csv", ev.robust_table)
+    csv_rows(out / "evaluation_table.csv", ev.evaluation_table)
     cases = [{k: v for k, v in c.items() if k != "history"} for c in ev.cases]
     csv_rows(out / "cases.csv", cases)
     (out / "evaluation.json").write_text(json.dumps(_jsonable(ev.to_dict()), indent=1))
@@ -163,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = EvalConfig(records=tuple(args.records), scales=tuple(args.scales), sample_rate=args.sample_rate,
                      time_scale=args.time_scale, duration=args.duration, tail=args.tail, method=args.method,
                      saturation=not args.no_saturation, perturbations=args.perturbations,
-                     perturbation_size=args.perturbation_size, seed=args.seed).validate()
+                     perturbation_size=args.perturbation_size, seed=args.seed,
+                     evaluation_model=args.evaluation_model, evaluation_draws=args.evaluation_draws).validate()
     model, designs, _ = _designs(args, log)
     progress = None
     bar = None

@@ -45,6 +45,14 @@ devices unchanged.  The perturbed criteria are normalised by the *nominal* uncon
 compare directly with the nominal ones; the true ``||T1||inf`` of the perturbed continuous closed loop is
 computed by :func:`hybrid_design.norms.hinf_norm`.
 
+Evaluation model (``EvalConfig.evaluation_model``, docs/evaluation_model.md): every design and the uncontrolled
+building also run on the exact sampled plant of an evaluation model (the building as it is, its sensors,
+actuators, delay and table; :func:`~hybrid_testbed.eval_simulation.simulate_on_evaluation_plant`), for the
+building as the file gives it and for ``evaluation_draws`` more random draws of it.  There the criteria are
+normalised by the uncontrolled run of the *same* evaluation building (what control really achieves on it), and the
+share of the designed reduction that survives is ``kept = (1 - J_evaluation) / (1 - J_design)`` per record and
+scale (1: all of it; the table gives the smallest, ``nan`` when the design model shows no reduction).
+
 Independent cases (design x record x scale x perturbation) run serially, on a ``dask.distributed.LocalCluster``
 (processes, one thread each) or on a running scheduler; every case is a pure function of its inputs, so the
 numbers are bit-identical whichever way they are run.
@@ -63,11 +71,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from hybrid_common.evaluation_model import load_evaluation_model, resolve_building
 from hybrid_common.model import BuildingModel, ModelError, check_p_in_box
 
 from .eval_config import DesignSpec, EvalConfig, EvaluationError, zero_controller
 from .eval_criteria import CRITERIA, CRITERION_NAMES, normalised_criteria, seismic_weight, story_heights
-from .eval_jobs import make_jobs, run_jobs
+from .eval_jobs import DESIGN_PLANT, EVALUATION_PLANT, make_jobs, run_jobs
 from .eval_perturbation import closed_loop_hinf, perturbed_model
 from .eval_simulation import SimResult, ground_acceleration, simulate_closed_loop
 
@@ -84,11 +93,14 @@ class Evaluation:
     table: list[dict[str, Any]]
     robust_table: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
+    evaluation_table: list[dict[str, Any]] = field(default_factory=list)
+    evaluation: dict[str, Any] | None = None  # the evaluation model: name and the building of draw 0
 
     def to_dict(self) -> dict[str, Any]:
         cases = [{k: v for k, v in c.items() if k != "history"} for c in self.cases]
         return {"model": self.model, "units": self.units, "config": self.config, "designs": self.designs,
-                "table": self.table, "robust_table": self.robust_table, "cases": cases, "wall_s": self.wall_s}
+                "table": self.table, "robust_table": self.robust_table, "evaluation": self.evaluation,
+                "evaluation_table": self.evaluation_table, "cases": cases, "wall_s": self.wall_s}
 
 
 def _worst(rows: list[dict[str, Any]]) -> dict[str, float]:
@@ -97,20 +109,25 @@ def _worst(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 def assemble(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfig,
              results: list[dict[str, Any]], hinf: dict[tuple[str, int], float]) -> Evaluation:
-    """Normalise every case by the nominal uncontrolled run of the same record and scale; build the tables."""
-    unc = {(r["record"], r["scale"]): r for r in results if r["design"] == "uncontrolled"}
+    """Normalise every case by the nominal uncontrolled run of the same record and scale (on an evaluation plant:
+    of the same building draw); build the tables."""
+    def key(r: dict[str, Any]) -> tuple[Any, ...]:
+        return r.get("plant", DESIGN_PLANT), r.get("draw", 0), r["record"], r["scale"]
+
+    unc = {key(r): r for r in results if r["design"] == "uncontrolled" and r["perturbation"] == 0}
     W = seismic_weight(model)
     for r in results:
-        r.update(normalised_criteria(r, unc[(r["record"], r["scale"])], W))
+        r.update(normalised_criteria(r, unc[key(r)], W))
+    design_results = [r for r in results if r.get("plant", DESIGN_PLANT) == DESIGN_PLANT]
     names = ["uncontrolled"] + [d.name for d in designs]
     table, robust = [], []
     for name in names:
-        nom = [r for r in results if r["design"] == name and r["perturbation"] == 0]
+        nom = [r for r in design_results if r["design"] == name and r["perturbation"] == 0]
         row = {"design": name, **_worst(nom), "hinf": hinf.get((name, 0), math.nan),
                "saturated_fraction": float(max(r["saturated_fraction"] for r in nom))}
         table.append(row)
         if cfg.perturbations and name != "uncontrolled":
-            pert = [r for r in results if r["design"] == name and r["perturbation"] > 0]
+            pert = [r for r in design_results if r["design"] == name and r["perturbation"] > 0]
             worst = _worst(pert)
             hs = [hinf[(name, i)] for i in range(1, cfg.perturbations + 1)]
             rrow = {"design": name, **worst, "hinf_nominal": row["hinf"], "hinf_worst": float(max(hs)),
@@ -123,10 +140,53 @@ def assemble(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
               "time_scale": cfg.resolved_time_scale(model), "duration": cfg.duration, "tail": cfg.tail,
               "method": cfg.method, "saturation": cfg.saturation, "component": cfg.component,
               "perturbations": cfg.perturbations, "perturbation_size": cfg.perturbation_size, "seed": cfg.seed,
-              "story_heights": story_heights(model).tolist(), "seismic_weight": W}
+              "story_heights": story_heights(model).tolist(), "seismic_weight": W,
+              "evaluation_model": cfg.evaluation_model, "evaluation_draws": cfg.evaluation_draws}
     dinfo = {d.name: {"p": model.p_to_dict(d.p), "controller_states": int(d.controller.Ac.shape[0]),
                       "hinf_nominal": hinf.get((d.name, 0), math.nan), "note": d.note} for d in designs}
-    return Evaluation(model.name, model.units, config, dinfo, results, table, robust)
+    ev = Evaluation(model.name, model.units, config, dinfo, results, table, robust)
+    ev.evaluation_table = _evaluation_table(results, [d.name for d in designs])
+    return ev
+
+
+def _kept(j_eval: float, j_design: float) -> float:
+    """The share of the designed reduction ``1 - J_design`` that survives as ``1 - J_eval`` (nan: none designed)."""
+    if not (math.isfinite(j_eval) and math.isfinite(j_design)):
+        return -math.inf if not math.isfinite(j_eval) else math.nan
+    return (1.0 - j_eval) / (1.0 - j_design) if j_design < 1.0 else math.nan
+
+
+def _evaluation_table(results: list[dict[str, Any]], names: list[str]) -> list[dict[str, Any]]:
+    """Per design: the criteria on the evaluation plant (worst over records and scales, draw 0), the design
+    model's ``J1``/``J2`` beside them, the smallest share of the designed peak-drift / peak-acceleration reduction
+    kept, and over the random draws the worst ``J1``, the smallest share kept and the unstable draws.  Each
+    evaluation case gets its ``J1_design``, ``J2_design``, ``drift_reduction_kept`` and ``accel_reduction_kept``."""
+    evals = [r for r in results if r.get("plant") == EVALUATION_PLANT]
+    if not evals:
+        return []
+    design = {(r["design"], r["record"], r["scale"]): r for r in results
+              if r.get("plant", DESIGN_PLANT) == DESIGN_PLANT and r["perturbation"] == 0}
+    for r in evals:
+        d = design[(r["design"], r["record"], r["scale"])]
+        r.update(J1_design=d["J1"], J2_design=d["J2"], drift_reduction_kept=_kept(r["J1"], d["J1"]),
+                 accel_reduction_kept=_kept(r["J2"], d["J2"]))
+    rows = []
+    for name in names:
+        own = [r for r in evals if r["design"] == name and r["draw"] == 0]
+        row = {"design": name, **_worst(own),
+               "J1_design": float(max(r["J1_design"] for r in own)),
+               "J2_design": float(max(r["J2_design"] for r in own)),
+               "drift_reduction_kept": float(min(r["drift_reduction_kept"] for r in own)),
+               "accel_reduction_kept": float(min(r["accel_reduction_kept"] for r in own)),
+               "stable": all(r["stable"] for r in own),
+               "saturated_fraction": float(max(r["saturated_fraction"] for r in own))}
+        draws = [r for r in evals if r["design"] == name and r["draw"] > 0]
+        if draws:
+            row.update(J1_draws_worst=float(max(r["J1"] for r in draws)),
+                       drift_reduction_kept_draws=float(min(r["drift_reduction_kept"] for r in draws)),
+                       unstable_draws=len({r["draw"] for r in draws if not r["stable"]}))
+        rows.append(row)
+    return rows
 
 
 def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfig | None = None,
@@ -143,6 +203,16 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
             check_p_in_box(model, d.p)
         except ModelError as exc:
             raise EvaluationError(f"design {d.name!r}: {exc}") from None
+    evaluation = None
+    if cfg.evaluation_model:
+        evm = load_evaluation_model(cfg.evaluation_model)
+        try:
+            _, building = resolve_building(evm, model)
+        except ModelError as exc:
+            raise EvaluationError(f"evaluation_model: {exc}") from None
+        evaluation = {"name": evm.name, "source": cfg.evaluation_model, "building": building,
+                      "draws": int(cfg.evaluation_draws), "delay_s": evm.delay, "actuator_order": evm.actuators.order,
+                      "table_order": evm.table.order}
     jobs = make_jobs(model, designs, cfg)
     results = run_jobs(jobs, scheduler, n_workers, progress)
     hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
@@ -152,6 +222,7 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
         for d in designs:
             hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
     ev = assemble(model, designs, cfg, results, hinf)
+    ev.evaluation = evaluation
     ev.wall_s = time.perf_counter() - t0
     return ev
 
@@ -192,4 +263,23 @@ def format_table(ev: Evaluation) -> str:
             lines.append(f"{r['design']:<14}" + "".join(f"{r[j]:9.4f}" for j in CRITERIA)
                          + f"{r['hinf_nominal']:10.4g}{r['hinf_worst']:10.4g}{r['hinf_ratio']:7.3f}"
                          + f"{r['J1_ratio']:7.3f}{r['unstable_draws']:5d}")
+    if ev.evaluation_table:
+        e = ev.evaluation or {}
+        lines += ["", f"on evaluation model {e.get('name')} ({e.get('delay_s', 0) * 1e3:g} ms delay, actuators of "
+                      f"order {e.get('actuator_order')}, table of order {e.get('table_order')}): J normalised by the "
+                      "uncontrolled evaluation building; kept = (1 - J) / (1 - J on the design model), the "
+                      "smallest over records and scales"
+                  + (f"; {e['draws']} random building draws" if e.get("draws") else "")]
+        draws = any("J1_draws_worst" in r for r in ev.evaluation_table)
+        head = (f"{'design':<14}" + "".join(f"{j:>9}" for j in CRITERIA) + f"{'J1 design':>10}{'drift kept':>11}"
+                + f"{'acc kept':>9}{'stable':>7}" + (f"{'J1 draws':>9}{'kept draws':>11}{'unst':>5}" if draws else ""))
+        lines += [head, "-" * len(head)]
+        for r in ev.evaluation_table:
+            line = (f"{r['design']:<14}" + "".join(f"{r[j]:9.4f}" for j in CRITERIA) + f"{r['J1_design']:10.4f}"
+                    + f"{100 * r['drift_reduction_kept']:10.1f}%{100 * r['accel_reduction_kept']:8.1f}%"
+                    + f"{'yes' if r['stable'] else 'NO':>7}")
+            if draws:
+                line += (f"{r['J1_draws_worst']:9.4f}{100 * r['drift_reduction_kept_draws']:10.1f}%"
+                         f"{r['unstable_draws']:5d}")
+            lines.append(line)
     return "\n".join(lines)
