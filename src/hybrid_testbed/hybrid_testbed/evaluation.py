@@ -54,8 +54,9 @@ share of the designed reduction that survives is ``kept = (1 - J_evaluation) / (
 scale (1: all of it; the table gives the smallest, ``nan`` when the design model shows no reduction).
 
 Independent cases (design x record x scale x perturbation) run serially, on a ``dask.distributed.LocalCluster``
-(processes, one thread each) or on a running scheduler; every case is a pure function of its inputs, so the
-numbers are bit-identical whichever way they are run.
+(processes, one thread each) or on a running scheduler; every case is a pure function of its inputs and runs
+with the same BLAS thread count (:mod:`hybrid_common.blas_threads`), so the numbers are bit-identical whichever
+way they are run.
 
 Modules: inputs :mod:`~hybrid_testbed.eval_config`, the run :mod:`~hybrid_testbed.eval_simulation`, criteria
 :mod:`~hybrid_testbed.eval_criteria`, robustness draws :mod:`~hybrid_testbed.eval_perturbation`, cases and Dask
@@ -71,6 +72,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.evaluation_model import load_evaluation_model, resolve_building
 from hybrid_common.model import BuildingModel, ModelError, check_p_in_box
 
@@ -215,12 +217,13 @@ def evaluate(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConfi
                       "table_order": evm.table.order}
     jobs = make_jobs(model, designs, cfg)
     results = run_jobs(jobs, scheduler, n_workers, progress)
-    hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
-        model, np.zeros(len(model.devices)), zero_controller(model))}
-    for i in range(int(cfg.perturbations) + 1):
-        pm = perturbed_model(model, i, cfg.perturbation_size, cfg.seed)
-        for d in designs:
-            hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
+    with numeric_blas_threads():
+        hinf: dict[tuple[str, int], float] = {("uncontrolled", 0): closed_loop_hinf(
+            model, np.zeros(len(model.devices)), zero_controller(model))}
+        for i in range(int(cfg.perturbations) + 1):
+            pm = perturbed_model(model, i, cfg.perturbation_size, cfg.seed)
+            for d in designs:
+                hinf[(d.name, i)] = closed_loop_hinf(pm, d.p, d.controller)
     ev = assemble(model, designs, cfg, results, hinf)
     ev.evaluation = evaluation
     ev.wall_s = time.perf_counter() - t0
@@ -234,10 +237,11 @@ def histories(model: BuildingModel, designs: Sequence[DesignSpec], cfg: EvalConf
     dt = 1.0 / cfg.sample_rate
     ag = ground_acceleration(record, scale, dt, cfg.resolved_time_scale(model), cfg.duration, cfg.tail,
                              cfg.component)
-    out = {"uncontrolled": simulate_closed_loop(model, np.zeros(len(model.devices)), zero_controller(model), ag, dt,
-                                                cfg.method, cfg.saturation)}
-    for d in designs:
-        out[d.name] = simulate_closed_loop(model, d.p, d.controller, ag, dt, cfg.method, cfg.saturation)
+    with numeric_blas_threads():  # the same numbers as the cases of run_jobs
+        out = {"uncontrolled": simulate_closed_loop(model, np.zeros(len(model.devices)), zero_controller(model), ag,
+                                                    dt, cfg.method, cfg.saturation)}
+        for d in designs:
+            out[d.name] = simulate_closed_loop(model, d.p, d.controller, ag, dt, cfg.method, cfg.saturation)
     return out
 
 
