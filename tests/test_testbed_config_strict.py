@@ -73,6 +73,7 @@ def test_model_file_given_as_config_is_refused_with_the_model_hint():
 
 def test_valid_config_with_every_key_loads(tmp_path):
     (tmp_path / "quake.csv").write_text("0, 0\n1, 1\n")
+    (tmp_path / "table.yaml").write_text("name: table\ndesign_model: lab-5story-si\ndelay: 1.0e-3\n")
     path = tmp_path / "full.yaml"
     path.write_text(yaml.safe_dump({
         "name": "full", "model": "lab-5story-si", "design": {"mode": "active", "gamma1": 4},
@@ -81,12 +82,25 @@ def test_valid_config_with_every_key_loads(tmp_path):
         "sample_rate": 200, "lockstep": False, "lockstep_timeout": 1.0, "real_time_factor": 1.0,
         "discretisation": "tustin", "startup_timeout": 30, "run_timeout": 0, "plant": "bridge",
         "record": "run.mcap", "namespace": "lab1", "cpu_affinity": None, "monitor_rate": 0,
-        "realtime_priority": 10, "composition": True}))
+        "realtime_priority": 10, "composition": True, "evaluation_model": "table.yaml"}))
     cfg = load_config(str(path))
     assert set(yaml.safe_load(path.read_text())) == set(CONFIG_KEYS)
     assert cfg.design_mode == "active" and cfg.gamma1 == 4.0 and cfg.sample_rate == 200.0 and not cfg.lockstep
     assert cfg.ground_motion["file"] == str(tmp_path / "quake.csv") and cfg.record == str(tmp_path / "run.mcap")
     assert cfg.realtime_priority == 10 and cfg.effective_realtime_priority() == 10 and cfg.composition is True
+    assert cfg.evaluation_model == str(tmp_path / "table.yaml")  # relative to the config, like the model
+
+
+def test_evaluation_model_key_is_checked(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("model: lab-5story-si\nevaluation_model: no-such-table\n")
+    with pytest.raises(ConfigError, match="evaluation_model"):
+        load_config(str(path))
+    (tmp_path / "bad.yaml").write_text("name: bad\ndelay: -1\n")
+    path.write_text("model: lab-5story-si\nevaluation_model: bad.yaml\n")
+    with pytest.raises(ConfigError, match="evaluation_model: delay"):
+        load_config(str(path))
+    assert load_config("lab-5story-si").evaluation_model == ""
 
 
 def _run(args: list[str]) -> subprocess.CompletedProcess:

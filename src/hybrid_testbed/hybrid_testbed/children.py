@@ -167,6 +167,8 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
         argv += ["--ground-motion-file", g["ground_motion_file"], "--file-units", g["file_units"]]
     for name, value in design.model.p_to_dict(design.p).items():
         argv += ["--p", f"{name}={float(value)!r}"]
+    if cfg.evaluation_model:
+        argv += ["--evaluation-model", cfg.evaluation_model]
     if cfg.lockstep:
         argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]
     else:

@@ -72,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--composition", action=argparse.BooleanOptionalAction, default=None,
                     help="run the plant interface (bridge or sim) and the controller in one process, the hot path an "
                     "in-process call (hybrid-control-host; default: on free-running, off in lock-step)")
+    ap.add_argument("--evaluation-model", metavar="FILE|NAME",
+                    help="the plant runs this evaluation model (built-in name or file, docs/evaluation_model.md) "
+                         "instead of the design model, whichever plant runs; the controller validates K against its "
+                         "actuators and delay")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

@@ -4,7 +4,7 @@
   :func:`push_outcome`;
 * the plant summary files (``summary_file`` of ``structure_sim`` / ``testbed_bridge``, ``--summary-file`` of
   ``fake-daq``; JSON with ``PLANT_SUMMARY_KEYS`` and ``realtime``: ``REALTIME_KEYS``): :func:`sim_facts`,
-  :func:`bridge_facts`, :func:`realtime_facts`;
+  :func:`bridge_facts`, :func:`realtime_facts`, :func:`evaluation_facts`;
 * the controller summary file (``summary_file`` of ``active_controller``: ``latency_us {p50, p99, max}``,
   ``cpu_percent``): :func:`controller_facts`.
 
@@ -105,6 +105,13 @@ def _finite(v: Any) -> float | int | None:
     except (TypeError, ValueError):
         return None
     return f if math.isfinite(f) else None
+
+
+def evaluation_facts(summary: dict[str, Any] | None) -> dict[str, Any] | None:
+    """What the plant summary says of the evaluation model that ran (``contract.PLANT_EVALUATION_KEY``: name,
+    resolved building, actuator and table orders, delay); None for the design model or without a summary."""
+    ran = (summary or {}).get(contract.PLANT_EVALUATION_KEY)
+    return ran if isinstance(ran, dict) else None
 
 
 def realtime_facts(summary: dict[str, Any] | None) -> dict[str, Any]:

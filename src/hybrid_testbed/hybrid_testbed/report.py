@@ -13,6 +13,7 @@ import numpy as np
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.design_io import Design
 from hybrid_common.errors import ExitCode, interrupted_exit_code, signal_name
+from hybrid_common.evaluation_model import load_evaluation_model
 
 from . import testbed_summary as tsum
 from .prediction import Prediction, predict
@@ -105,7 +106,8 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
                    "gamma1": design.gamma1, "p": design.model.p_to_dict(design.p),
                    "controller_states": int(design.controller.Ac.shape[0])},
         "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))), **cfg.sim_ground_params()},
-        "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
+        "plant": cfg.plant, "evaluation_model": cfg.evaluation_model or None,
+        "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
         "duration": float((ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
@@ -137,6 +139,11 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
     print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
+    ran = summary["run"].get("evaluation_model")
+    if cfg.evaluation_model:
+        print(f"evaluation model {cfg.evaluation_model}: the plant ran "
+              f"{ran['evaluation_model'] if ran else '? (its summary does not say)'}; the uncontrolled and passive "
+              "rows are on its plant too")
     print(prediction_line(summary["prediction_nrmse"]))
     print(realtime_line(summary["run"].get("realtime") or {}))
     if res.recording:
@@ -183,8 +190,9 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
     predicted = prediction_of(ri, complete)
+    evaluation = load_evaluation_model(cfg.evaluation_model) if cfg.evaluation_model else None
     rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
-                             predicted)
+                             predicted, evaluation)
     summary = build_summary(ri, rows, complete, predicted)
     if write_files:
         write_outputs(ri, summary)

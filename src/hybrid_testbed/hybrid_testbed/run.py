@@ -177,6 +177,8 @@ class TestbedRun:
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
                                   "monitor_rate": cfg.effective_monitor_rate()}
+        if cfg.evaluation_model:
+            params["evaluation_model"] = cfg.evaluation_model
         if cfg.lockstep:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
@@ -211,6 +213,8 @@ class TestbedRun:
                                   "monitor_rate": self.cfg.effective_monitor_rate()}
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
+        if self.cfg.evaluation_model:  # a K its actuators and delay make unstable is refused
+            params["evaluation_model"] = self.cfg.evaluation_model
         return params
 
     def _start_design_node(self, executables: _Executables) -> None:
@@ -448,6 +452,7 @@ class TestbedRun:
         rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
         out["realtime"] = rt
         out["composition"] = self.composed
+        out["evaluation_model"] = run_facts.evaluation_facts(src)
         return out
 
     def recorded(self) -> tsum.RecordedRun:

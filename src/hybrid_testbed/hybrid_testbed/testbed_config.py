@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, check_keys, load_model
 
 DEFAULT_CONFIG = "lu-skelton-5story"
@@ -62,6 +63,7 @@ class TestbedConfig:
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
     realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
     composition: bool | None = None  # plant interface + controller in one process; None = when free-running
+    evaluation_model: str = ""  # evaluation model (built-in name or file) the plant runs; '' = the design model
     source: str = ""
 
     def effective_composition(self) -> bool:
@@ -121,7 +123,7 @@ class TestbedConfig:
 #: each (tests/test_testbed_config_strict.py checks both ways).
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
-               "cpu_affinity", "monitor_rate", "realtime_priority", "composition")
+               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "evaluation_model")
 DESIGN_KEYS = ("file", "mode", "gamma1")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
 #: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader, not a key).
@@ -132,7 +134,7 @@ FIELD_KEYS: dict[str, str | None] = {
     "discretisation": "discretisation", "startup_timeout": "startup_timeout", "run_timeout": "run_timeout",
     "plant": "plant", "record": "record", "namespace": "namespace", "cpu_affinity": "cpu_affinity",
     "monitor_rate": "monitor_rate", "realtime_priority": "realtime_priority", "composition": "composition",
-    "source": None}
+    "evaluation_model": "evaluation_model", "source": None}
 
 
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
@@ -280,8 +282,16 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
                       else _pos(opt("monitor_rate"), "monitor_rate", allow_zero=True)),
         realtime_priority=(None if opt("realtime_priority") is None
                            else _int_in(opt("realtime_priority"), "realtime_priority", 0, 99)),
-        composition=_opt_bool(opt("composition"), "composition"))
+        composition=_opt_bool(opt("composition"), "composition"),
+        evaluation_model=_evaluation_model_path(_str(opt("evaluation_model", ""), "evaluation_model"), base))
     return cfg
+
+
+def _evaluation_model_path(name_or_path: str, base: Path) -> str:
+    """An evaluation model file relative to ``base`` (the config's directory; a built-in name stays a name)."""
+    if name_or_path.endswith((".yaml", ".yml", ".json")):
+        return _resolve(name_or_path, base)
+    return name_or_path
 
 
 _NS_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
@@ -322,6 +332,11 @@ def validate_config(cfg: TestbedConfig) -> None:
         _pos(g["time_scale"], "ground_motion.time_scale")
     if g.get("pga") and g.get("pga_g"):
         raise ConfigError("ground_motion: give pga or pga_g, not both")
+    if cfg.evaluation_model:
+        try:
+            load_evaluation_model(cfg.evaluation_model)
+        except ModelError as exc:
+            raise ConfigError(f"evaluation_model: {exc}") from None
 
 
 def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConfig:
@@ -377,5 +392,7 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:
         cfg.record = str(Path(args.record).resolve())
+    if getattr(args, "evaluation_model", None):
+        cfg.evaluation_model = _evaluation_model_path(args.evaluation_model, Path.cwd())
     validate_config(cfg)
     return cfg

@@ -12,7 +12,8 @@ Metrics (units of the model: SI m, m/s^2, N; normalised otherwise):
 * ``peak_force``: ``max_{a,k} |s_a(t_k)|``; ``rms_force``: ``max_a sqrt(mean_k s_a(t_k)^2)`` (worst actuator).
 
 The uncontrolled (bare: the model without any added device) and passive-only (design ``p``, ``K = 0``) rows are
-simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion; the
+simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion (with an
+evaluation model, on its plant: :class:`structure_sim.evaluation_plant.EvaluationPlant`, zero commands); the
 ``predicted`` row is the design model driven by the recorded ground acceleration and applied forces
 (:mod:`hybrid_testbed.prediction`).
 """
@@ -29,7 +30,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from hybrid_common.contract import PLANT_RECORD_FIELDS
+from hybrid_common.evaluation_model import EvaluationModel
 from hybrid_common.model import BuildingModel
+from structure_sim.evaluation_plant import EvaluationPlant
 from structure_sim.simulation import simulate
 
 if TYPE_CHECKING:
@@ -79,13 +82,24 @@ def bare_model(model: BuildingModel) -> BuildingModel:
 
 
 def offline_open_loop(model: BuildingModel, ground_accel: np.ndarray, dt: float,
-                      p: np.ndarray | None) -> dict[str, np.ndarray]:
+                      p: np.ndarray | None, evaluation: EvaluationModel | None = None) -> dict[str, np.ndarray]:
     """Offline run with zero control force: ``p = None`` is the bare structure, else the passive design ``p``.
 
-    Uses the exact sampled core :func:`structure_sim.simulation.simulate` (force ZOH, ground FOH)."""
+    Uses the exact sampled core :func:`structure_sim.simulation.simulate` (force ZOH, ground FOH), or with
+    ``evaluation`` the exact sampled plant of that evaluation model (its building and table; zero commands)."""
     m = bare_model(model) if p is None else model
-    X, ACC = simulate(m, np.asarray(ground_accel, dtype=float), dt, None if p is None else np.asarray(p, float))
+    ag = np.asarray(ground_accel, dtype=float)
     N = model.n_floors
+    if evaluation is not None:
+        plant = EvaluationPlant(m, evaluation, dt, None if p is None else np.asarray(p, float))
+        Q, QD, ACC = (np.empty((ag.size, N)) for _ in range(3))
+        for k in range(ag.size):
+            r = plant.response(None)
+            Q[k], QD[k], ACC[k] = r.q, r.qdot, r.abs_acc
+            if k + 1 < ag.size:
+                plant.step(None, ag[k], ag[k + 1])
+        return {"q": Q, "qdot": QD, "abs_acc": ACC}
+    X, ACC = simulate(m, ag, dt, None if p is None else np.asarray(p, float))
     return {"q": X[:, :N], "qdot": X[:, N:], "abs_acc": ACC}
 
 
@@ -216,16 +230,18 @@ def incomplete_row(recorded: RecordedRun) -> dict[str, Any]:
 
 
 def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, dt: float,
-                 recorded: RecordedRun | None, predicted: Prediction | None = None) -> dict[str, dict[str, float]]:
+                 recorded: RecordedRun | None, predicted: Prediction | None = None,
+                 evaluation: EvaluationModel | None = None) -> dict[str, dict[str, float]]:
     """``{uncontrolled, passive, hybrid, predicted}`` metric rows; the hybrid row from ``recorded`` (omitted when
-    None), the predicted row from ``predicted`` (:func:`hybrid_testbed.prediction.predict`; omitted when None).
+    None), the predicted row from ``predicted`` (:func:`hybrid_testbed.prediction.predict`; omitted when None);
+    the uncontrolled and passive rows on the plant of ``evaluation`` when the run met one.
 
     A recorded run with missing data gets no metrics but :func:`incomplete_row` (a reduction computed from part of
     the run is no result)."""
     rows: dict[str, dict[str, float]] = {}
-    bare = offline_open_loop(model, ground_accel, dt, None)
+    bare = offline_open_loop(model, ground_accel, dt, None, evaluation)
     rows["uncontrolled"] = response_metrics(bare["q"], bare["abs_acc"])
-    pas = offline_open_loop(model, ground_accel, dt, p)
+    pas = offline_open_loop(model, ground_accel, dt, p, evaluation)
     rows["passive"] = response_metrics(pas["q"], pas["abs_acc"])
     if recorded is not None and (recorded.n or recorded.expected) and not recorded.complete():
         rows["hybrid"] = incomplete_row(recorded)

@@ -31,6 +31,7 @@ from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import (
@@ -93,11 +94,18 @@ class StructureSimNode(Node):
         seed = self.param_values["seed"]
         a_g = self._ground_motion(seed)
         try:
+            evaluation_model = self.param_values["evaluation_model"]
+            evaluation = load_evaluation_model(evaluation_model) if evaluation_model else None
             self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed,
                                   command_timeout=self.param_values["command_timeout"],
-                                  ramp_time=self.param_values["ramp_time"])
+                                  ramp_time=self.param_values["ramp_time"], evaluation=evaluation)
+        except ModelError as exc:  # an invalid evaluation model, or one of another design model
+            raise StartupError(f"evaluation_model: {exc}") from None
         except ValueError as exc:  # the watchdog's timeout below one sample period
             raise StartupError(str(exc)) from None
+        if evaluation is not None:
+            self.get_logger().info(f"plant: evaluation model {evaluation.name} "
+                                   f"(building {self.loop.record.evaluation['building']['factors']})")
         self.summary_file = self.param_values["summary_file"]
         self.record_file = self.param_values["record_file"]
 
@@ -421,7 +429,8 @@ class StructureSimNode(Node):
                     "ramp_time": self.loop.watchdog.ramp_time},
                 "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
-                "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns}
+                "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
+                **({} if plant_record.evaluation is None else {contract.PLANT_EVALUATION_KEY: plant_record.evaluation})}
 
     def write_files(self) -> None:
         """The summary file and the record file (when configured); never raises (a failure is logged)."""

@@ -54,6 +54,10 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     Param("duration", 0.0, "Length of the run.", "s", 0.0, None,
           zero_means="the whole record, 20 s for synthetic motions"),
     Param("seed", 0, "Ground-motion and sensor-noise seed.", "", 0, 2**31 - 1),
+    Param("evaluation_model", "", "Evaluation model (built-in name or YAML file, docs/evaluation_model.md): the "
+                                  "plant is its exact sampled plant (building, sensors, actuators, delay, table) "
+                                  "instead of the design model; the record and summary say which one ran; '' = the "
+                                  "design model."),
     Param("sine_amplitude", 1.0, "Amplitude of ground_motion 'sine'.", "model units"),
     Param("sine_frequency", 1.0, "Frequency of ground_motion 'sine'.", "Hz", 0.0, None),
     Param("kt_omega_g", 0.0, "Kanai-Tajimi ground frequency.", "rad/s", 1e-9, None,
