@@ -70,7 +70,7 @@ from active_controller.core import (
 )
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
-from active_controller.validation import PlantContext
+from active_controller.validation import PlantContext, actuator_and_delay, describe_actuator
 from hybrid_common import contract
 
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
@@ -134,12 +134,22 @@ class ActiveControllerNode(Node):
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
         stale = _stale_timeout(values["stale_timeout"], rate)
+        try:  # the actuator model and delay every K is validated with
+            self._actuator, self._delay = actuator_and_delay(
+                values["actuator_tau"], values["actuator_omega_n"], values["actuator_zeta"], values["transport_delay"],
+                values["evaluation_model"])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
+        if self._actuator.order or self._delay:
+            self.get_logger().info(f"K validated with {describe_actuator(self._actuator)} and a "
+                                   f"{self._delay * 1e3:.3g} ms transport delay")
         cap = story_force_capacity(model, p, self.actuators.max_story_force)
         self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
         self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
-            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate, values["discretisation"], stale,
+            validation_plant = PlantContext(model, p, self._actuator, self._delay)
+            self.core = ControlCore(validation_plant, K, 1.0 / rate, values["discretisation"], stale,
                                     values["design_id"], self.actuators.command,
                                     require_stable_controller=values["require_stable_controller"],
                                     limits=self._limits(self._plausibility, p), feedback=self._feedback,
@@ -262,7 +272,7 @@ class ActiveControllerNode(Node):
                 return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
-                plant = PlantContext(self.model, self.model.p_from_dict(current))
+                plant = PlantContext(self.model, self.model.p_from_dict(current), self._actuator, self._delay)
             except (ModelError, ValueError) as exc:
                 return False, f"rejected: {exc}"
         if "sample_rate" in changes:

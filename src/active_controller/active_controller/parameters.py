@@ -35,6 +35,17 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("discretisation", DEFAULT_DISCRETISATION,
           "Discretisation of the continuous design: zero-order hold or Tustin.",
           choices=("zoh", "tustin"), dynamic=True),
+    Param("actuator_tau", 0.0, "First-order actuator lag (tau s' + s = c) a new K is validated with: refused when the "
+          "sampled closed loop with it and transport_delay is unstable, naming the margin it misses (delay_s, "
+          "actuator_bandwidth_hz).", unit="s", low=1e-9, high=10.0, zero_means="ideal actuators"),
+    Param("actuator_omega_n", 0.0, "Second-order actuator (with actuator_zeta; not with actuator_tau) a new K is "
+          "validated with.", unit="rad/s", low=1e-6, high=1e7, zero_means="not second order"),
+    Param("actuator_zeta", 0.0, "Damping ratio of the second-order actuator.", low=1e-6, high=100.0,
+          zero_means="not second order"),
+    Param("transport_delay", 0.0, "Transport delay of the commands (fractional samples allowed) a new K is validated "
+          "with.", unit="s", low=1e-9, high=10.0, zero_means="none"),
+    Param("evaluation_model", "", "Evaluation model (built-in name or file, docs/evaluation_model.md) whose actuators "
+          "and delay a new K is validated with (not with actuator_* / transport_delay); '' = none."),
     Param("require_stable_controller", True, "Refuse controllers whose own Ac is unstable (they diverge whenever "
           "the loop opens).", dynamic=True),
     Param("stale_timeout", 0.0, "Sensors are stale (safe_hold, zero force, state reset on resumption) when no "

@@ -10,6 +10,12 @@ The continuous design ``K`` is ``xc' = Ac xc + Bc y``, ``u = Cc xc + Dc y``.  Th
 discrete system ``xc[k+1] = Ad xc[k] + Bd y[k]``, ``u[k] = Cd xc[k] + Dd y[k]`` obtained from ``K`` at the
 sample period ``T`` by zero-order hold (``'zoh'``) or by the Tustin / bilinear transform (``'tustin'``),
 docs/method.md section 9.  The command ``u[k]`` answers sample ``y[k]`` and is held constant until the next one.
+
+With an actuator model and a transport delay (:class:`PlantContext` ``actuator`` / ``delay``: the node's
+``actuator_*`` and ``transport_delay`` parameters or its ``evaluation_model``) the sampled closed loop is also
+checked with them (:func:`hybrid_common.sampled_loop.sampled_loop`: exact, the delay as a discrete-time
+augmentation), and an unstable one is refused naming the margin it misses (``delay_s`` or
+``actuator_bandwidth_hz``, the keys of the design summary's ``margins``).
 """
 
 from __future__ import annotations
@@ -21,8 +27,10 @@ from typing import Any
 
 import numpy as np
 from hybrid_common.discretisation import DiscreteSystem, check_method, check_period, discretise, sampled_closed_loop
-from hybrid_common.model import BuildingModel
+from hybrid_common.evaluation_model import ActuatorSpec, load_evaluation_model
+from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.plant import Controller, build_plant, closed_loop, standard_plant
+from hybrid_common.sampled_loop import IDEAL_ACTUATOR, largest_stable_delay, loop_radius
 
 
 @dataclass(frozen=True)
@@ -53,12 +61,17 @@ def _as_matrix(value: Any, name: str) -> np.ndarray:
 
 
 class PlantContext:
-    """The model at the design's passive parameters ``p``: standard plant used to validate controllers."""
+    """The model at the design's passive parameters ``p``: standard plant used to validate controllers; with the
+    ``actuator`` dynamics (the same on every actuator) and the transport ``delay`` (s) of the commands the sampled
+    loop is checked with (ideal and 0: none)."""
 
-    def __init__(self, model: BuildingModel, p: np.ndarray) -> None:
+    def __init__(self, model: BuildingModel, p: np.ndarray, actuator: ActuatorSpec = IDEAL_ACTUATOR,
+                 delay: float = 0.0) -> None:
         self.model = model
         self.p = np.asarray(p, dtype=float)
         self.sp = standard_plant(build_plant(model), self.p)
+        self.actuator = actuator
+        self.delay = float(delay)
 
     @property
     def ny(self) -> int:
@@ -67,6 +80,65 @@ class PlantContext:
     @property
     def nu(self) -> int:
         return len(self.model.input_names)
+
+
+def actuator_and_delay(tau: float = 0.0, omega_n: float = 0.0, zeta: float = 0.0, delay: float = 0.0,
+                       evaluation_model: str = "") -> tuple[ActuatorSpec, float]:
+    """The actuator model and transport delay (s) a controller is validated with, from the node's parameters
+    ``actuator_tau`` (s), ``actuator_omega_n`` (rad/s), ``actuator_zeta``, ``transport_delay`` (s) or its
+    ``evaluation_model`` (its ``actuators`` and ``delay``; not with the others).  Raises ``ValueError`` naming the
+    parameter."""
+    given = [n for n, v in (("actuator_tau", tau), ("actuator_omega_n", omega_n), ("actuator_zeta", zeta),
+                            ("transport_delay", delay)) if v]
+    if evaluation_model:
+        if given:
+            raise ValueError(f"evaluation_model: gives the actuators and the delay; not with {given}")
+        try:
+            ev = load_evaluation_model(evaluation_model)
+        except ModelError as exc:
+            raise ValueError(f"evaluation_model: {exc}") from None
+        return ev.actuators, ev.delay
+    for name, v in (("actuator_tau", tau), ("actuator_omega_n", omega_n), ("actuator_zeta", zeta),
+                    ("transport_delay", delay)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+    if tau and omega_n:
+        raise ValueError("actuator_tau, actuator_omega_n: give a first-order (actuator_tau) or a second-order "
+                         "(actuator_omega_n, actuator_zeta) actuator, not both")
+    if bool(omega_n) != bool(zeta):
+        raise ValueError("actuator_omega_n, actuator_zeta: a second-order actuator needs both (> 0)")
+    return ActuatorSpec(tau=float(tau), omega_n=float(omega_n), zeta=float(zeta)), float(delay)
+
+
+def describe_actuator(a: ActuatorSpec) -> str:
+    """``ideal actuators``, ``first-order actuators of 30 Hz (tau 5.3 ms)`` or ``second-order ... (zeta ..)``."""
+    if a.order == 1:
+        return f"first-order actuators of {1.0 / (2.0 * math.pi * a.tau):.3g} Hz (tau {a.tau * 1e3:.3g} ms)"
+    if a.order == 2:
+        return f"second-order actuators of {a.omega_n / (2.0 * math.pi):.3g} Hz (zeta {a.zeta:.3g})"
+    return "ideal actuators"
+
+
+def _actuated_check(plant: PlantContext, Kd: DiscreteSystem, info: dict[str, Any]) -> str | None:
+    """Why the sampled loop with the plant's actuators and delay is refused (None: it is stable); the margin it
+    misses: ``actuator_bandwidth_hz`` when the actuators alone make it unstable, else ``delay_s`` with the largest
+    delay these actuators stand."""
+    a, delay = plant.actuator, plant.delay
+    rho = loop_radius(plant.sp, Kd, delay, a)
+    info["actuated_cl_spectral_radius"] = rho
+    if rho < 1.0:
+        return None
+    what = f"{describe_actuator(a)} and a {delay * 1e3:.3g} ms transport delay"
+    head = f"sampled closed loop with {what} is unstable (spectral radius {rho:.6g} >= 1): "
+    if a.order and not loop_radius(plant.sp, Kd, 0.0, a) < 1.0:
+        info["misses"] = "actuator_bandwidth_hz"
+        return head + ("it misses the actuator bandwidth margin (actuator_bandwidth_hz): unstable with these "
+                       "actuators even without delay")
+    stands = largest_stable_delay(plant.sp, Kd, delay, a)
+    info["misses"] = "delay_s"
+    info["largest_stable_delay_s"] = stands
+    return head + (f"it misses the delay margin (delay_s): with {describe_actuator(a)} it stands "
+                   f"{0.0 if stands is None else stands * 1e3:.3g} ms of transport delay, {delay * 1e3:.3g} ms given")
 
 
 def validate_controller(K: Controller, plant: PlantContext, T: float, method: str = "zoh",
@@ -79,8 +151,10 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     the model's sensor / input counts; ``inputs`` / ``outputs`` (if given) equal the model's sensor and input
     names; the continuous closed loop with the model at ``p`` is stable (``hybrid_common.plant.closed_loop``;
     largest real part below ``-stability_margin``); the sampled closed loop (ZOH plant at ``T`` with the
-    discretised controller) has spectral radius < 1.  The controller's own stability is reported in ``info``
-    only (an optimal H2/H-infinity controller may itself be unstable).
+    discretised controller) has spectral radius < 1, and so has the one with the plant's actuator model and
+    transport delay if it has them (``info['actuated_cl_spectral_radius']``; refused naming the margin it
+    misses, ``info['misses']``).  The controller's own stability is reported in ``info`` only (an optimal
+    H2/H-infinity controller may itself be unstable).
     """
     info: dict[str, Any] = {}
     stability_margin = abs(float(stability_margin))
@@ -140,6 +214,10 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     if not rho < 1.0:
         return Validation(False, f"sampled closed loop ({method}, T={T:g} s) is unstable: spectral radius "
                                  f"{rho:.6g} >= 1 (sample faster or use another discretisation)", info, Kd)
+    if plant.actuator.order or plant.delay > 0:
+        refused = _actuated_check(plant, Kd, info)
+        if refused is not None:
+            return Validation(False, refused, info, Kd)
     stable_txt = "stable" if info["controller_stable"] else "unstable (allowed)"
     return Validation(True, f"ok: continuous closed loop max Re {max_real:.4g} 1/s, sampled closed loop "
                             f"spectral radius {rho:.6f}, controller itself {stable_txt}", info, Kd)
