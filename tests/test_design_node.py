@@ -7,6 +7,7 @@ node (own context, private ROS domain) reads the other nodes' parameters through
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import time
@@ -203,8 +204,17 @@ def test_compute_at_startup_without_other_nodes_then_sigterm(tmp_path: Path, ros
         design_files = [f for f in files if not f.name.endswith(".params.yaml")]
         assert len(design_files) == 1 and len(files) == 2, files
         d = load_design(design_files[0])
-        own = ros.get_parameters("/hybrid_design", ["design_id", "design_file", "mode", "gamma1", "Dc"])
+        own = ros.get_parameters("/hybrid_design", ["design_id", "design_file", "mode", "gamma1", "Dc", "margins"])
         assert own["design_id"] == d.design_id and own["mode"] == "active" and own["gamma1"] == 10.0
+        # the margins in the written design and on the node, at the model's rate, as hybrid-design computes them
+        from hybrid_design.margins import design_margins
+
+        assert json.loads(own["margins"]) == d.data["margins"]
+        ref = design_margins(d.model, d.p, d.controller, d.gamma1, d.model.testbed_sample_rate)
+        for key in ("delay_s", "delay_s_perf", "actuator_bandwidth_hz", "actuator_bandwidth_hz_perf",
+                    "stiffness_factor", "damping_factor"):
+            assert d.data["margins"][key] == pytest.approx(ref[key], rel=1e-6), key
+        assert d.data["margins"]["sample_rate"] == d.model.testbed_sample_rate and "margins at" in ros.log("design")
         assert Path(own["design_file"]) == design_files[0].resolve()
         assert np.array_equal(np.asarray(own["Dc"]), d.controller.Dc.ravel())
         # the missing nodes are warnings; the node stays up and answers ~/push

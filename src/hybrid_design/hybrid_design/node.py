@@ -24,7 +24,9 @@ Parameters (read at start-up; the table is :data:`hybrid_design.parameters.DESIG
 Declared on this node after start-up, describing the design (changes are rejected): ``p.<device>``, ``Ac``,
 ``Bc``, ``Cc``, ``Dc`` (row-major doubles), ``Ac_shape``.. (``[rows, cols]``), ``gamma1``, ``energy_bound``,
 ``energy_true``, ``hinf_true`` (NaN when the file lacks them), ``design_id``, ``mode``, ``model``, ``inputs``,
-``outputs``, plus the start-up parameters above.
+``outputs``, ``margins`` (JSON: the ``margins`` block of the design summary, :mod:`hybrid_design.margins`, at
+``sample_rate``; computed when the design file does not state them, written into a computed design's file like
+``hybrid-design`` does, and logged as one line), plus the start-up parameters above.
 
 Interfaces (topic names relative, from :mod:`hybrid_common.contract`): ``~/push`` (``std_srvs/Trigger``)
 schedules a new push (e.g. after the sim restarted; the answer is immediate, the outcome is logged and
@@ -80,6 +82,7 @@ from hybrid_common import contract
 from .engine import design_active
 from .engine_options import EngineOptionError
 from .hybrid import design_hybrid
+from .margins import design_margins, margins_line
 from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # noqa: F401 - NODE_MODES re-exported
 from .passive import design_passive
 from .report import ros_params, summary_dict, write_ros_params
@@ -169,6 +172,9 @@ class HybridDesignNode(Node):
         self.design, self.design_path = self._obtain_design()
         d = self.design
         self.summary = self._summary(d)
+        if not isinstance(self.summary.get("margins"), dict):  # a design file without them: as the CLI would
+            self.summary["margins"] = design_margins(d.model, d.p, d.controller, d.gamma1, self._margin_rate(d.model))
+        self.get_logger().info(margins_line(self.summary["margins"]))
         self.ros = ros_params(self.summary, self.design_path)
         params_file = str(self.start["params_file"])
         if params_file:
@@ -275,6 +281,8 @@ class HybridDesignNode(Node):
         except ModelError as exc:
             raise StartupError(str(exc)) from None
         summary = summary_dict(result)
+        summary["margins"] = design_margins(model, result.p, result.controller, result.gamma1,
+                                            self._margin_rate(model))
         save_design(path, summary, model, result.history)
         write_ros_params(path.with_name(path.stem + ".params.yaml"), summary, path)
         log.info(f"design {summary['design_id']} computed in {result.wall_s:.1f} s "
@@ -284,6 +292,10 @@ class HybridDesignNode(Node):
                 f"control is required: no passive design in the box meets gamma1 = {gamma1:g}; the smallest "
                 f"gamma1 a passive design meets is {summary['gamma1_passive_min']:.6g} (written to {path})")
         return load_design(path), path.resolve()
+
+    def _margin_rate(self, model: Any) -> float:  # noqa: ANN401
+        """Rate (Hz) of the margins: ``sample_rate``, else the model file's (the testbed's rate for it)."""
+        return float(self.start["sample_rate"]) or float(model.testbed_sample_rate)
 
     def _engine_options(self, model: Any, mode: str) -> tuple[float | None, int | None, float]:  # noqa: ANN401
         """``memory_limit`` (bytes; ``None`` = the engine's default), ``reduced_order`` (``None`` = full order,
@@ -331,7 +343,8 @@ class HybridDesignNode(Node):
         values.update({k: v for k, v in self.ros["active_controller"]["ros__parameters"].items()
                        if k in CONTROLLER_PARAMS})
         values.update(energy_bound=s["energy_bound"], energy_true=s["energy_true"], hinf_true=s["hinf_true"],
-                      design_id=d.design_id, inputs=list(d.inputs), outputs=list(d.outputs))
+                      design_id=d.design_id, inputs=list(d.inputs), outputs=list(d.outputs),
+                      margins=json.dumps(s["margins"], sort_keys=True))
         ro = ParameterDescriptor(read_only=True, description="describes the loaded design")
         for name, raw in values.items():
             value, typ = _typed(name, raw)

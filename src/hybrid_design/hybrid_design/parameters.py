@@ -1,8 +1,9 @@
 """The start-up parameter table of the ``hybrid_design`` node (one row per parameter it declares itself).
 
 The parameters that describe the loaded design (``p.<device>``, ``Ac``..``Dc``, ``*_shape``, ``energy_*``,
-``hinf_true``, ``design_id``, ``inputs``, ``outputs``) depend on the design and are declared by the node from
-the design itself (:meth:`hybrid_design.node.HybridDesignNode._declare_design_parameters`), not from this table.
+``hinf_true``, ``design_id``, ``inputs``, ``outputs``, ``margins`` as JSON) depend on the design and are declared
+by the node from the design itself (:meth:`hybrid_design.node.HybridDesignNode._declare_design_parameters`), not
+from this table.
 
 Nothing here is settable at runtime: the node rejects every change (restart it with another design).  The rows in
 :data:`DESCRIBING_ROWS` are start-up inputs that the node then sets to the loaded design's values (``gamma1``,
@@ -44,6 +45,9 @@ DESIGN_NODE_PARAMETERS: tuple[Param, ...] = (
     Param("out", "", "Directory (or *.yaml path) for a computed design and its .params.yaml ('' = a new "
           "temporary directory)."),
     Param("params_file", "", "Also write a ROS 2 --params-file YAML of the design there ('' = do not)."),
+    Param("sample_rate", 0.0, "Rate the design's margins are computed at (as 'hybrid-design --sample-rate'); a "
+          "design file that states its margins keeps them.", "Hz", low=1e-3, high=1e5,
+          zero_means="the model file's sample_rate, the rate the testbed runs it at"),
     Param("push_to_sim", contract.NODE_SIM, "Node whose set_parameters_atomically service receives p.<device>; "
           "a relative name resolves in this node's namespace, an absolute one is used as is; '' = no push."),
     Param("push_to_controller", contract.NODE_CONTROLLER, "Node whose set_parameters_atomically service receives "
