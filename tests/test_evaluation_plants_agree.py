@@ -102,3 +102,14 @@ def test_fake_daq_and_the_sim_core_give_the_same_record(tmp_path: Path, ros_doma
     assert ran == loop.record.evaluation and ran["evaluation_model"] == TABLE
     assert ran["building"]["factors"]["stiffness"] == [0.90, 0.92, 0.88, 0.95, 0.93]
     assert json.loads((tmp_path / "s.json").read_text())[PLANT_EVALUATION_KEY] == ran
+
+
+@pytest.mark.parametrize("table, field", [("no-such-table", "evaluation model"),
+                                          ("lab-5story-si-table", "design_model")])
+def test_fake_daq_refuses_a_bad_evaluation_model(table: str, field: str, capsys: pytest.CaptureFixture) -> None:
+    from structure_sim.fake_daq import main as fake_daq_main
+
+    model = MODEL.name if table == "no-such-table" else "lu-skelton-5story"  # the lab table is lab-5story-si's
+    rc = fake_daq_main(["--model", model, "--evaluation-model", table, "--ground-motion", "none", "--port", "0"])
+    err = capsys.readouterr().err
+    assert rc == 2 and field in err, err

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate
+from hybrid_common.evaluation_model import load_evaluation_model, resolve_building
 from hybrid_common.model import ModelError
 from structure_sim.ground_motion import make_ground_motion
 
@@ -124,6 +125,11 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
     try:
         design_path = ensure_design(cfg, workdir, use_cache=not args.no_cache, log=log)
         design = load_design(design_path)
+        if cfg.evaluation_model:  # one for another design model is refused here, not by a plant at start-up
+            try:
+                resolve_building(load_evaluation_model(cfg.evaluation_model), design.model)
+            except ModelError as exc:
+                raise ConfigError(f"evaluation_model: {exc}") from None
         if args.out and design_path.parent != workdir:
             shutil.copyfile(design_path, workdir / "design.yaml")
         log(f"config {cfg.source}: model {design.model.name}, design {design.design_id} "

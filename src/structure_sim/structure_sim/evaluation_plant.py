@@ -20,7 +20,9 @@ The non-linear parts act at the sample instants only: the command's dead band, f
 rate limit (:meth:`EvaluationPlant.process_command`, in that order) and the sensor model of
 :meth:`EvaluationPlant.measure` (bias, Gaussian noise, saturation and quantisation, dropout) from a seeded
 generator.  The interface is that of :class:`structure_sim.simulation.StructureSimulator` (``step``,
-``measure``, ``response``, ``set_p``, ``reset``, ``t``, ``k``, ``dt``, ``x``), so a plant loop can use either.
+``measure``, ``response``, ``set_p``, ``reset``, ``t``, ``k``, ``dt``, ``x``), so a plant loop can use either:
+:func:`make_plant` gives the one a run meets (``PlantLoop`` of ``structure-sim``, ``fake-daq``) and
+:func:`plant_description` what its record says of it.
 Units: those of the model (SI: m, m/s, m/s^2, N, s).
 """
 
