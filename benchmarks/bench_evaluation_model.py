@@ -117,6 +117,7 @@ def main() -> int:
     ap.add_argument("--cpu-duration", type=float, default=20.0, help="s of the free-running runs of part 2")
     ap.add_argument("--plants", nargs="*", default=["sim", "bridge"], choices=["sim", "bridge"])
     ap.add_argument("--no-cpu", action="store_true", help="skip part 2 (the ROS runs)")
+    ap.add_argument("--no-reduction", action="store_true", help="skip part 1 (the offline evaluation)")
     args = ap.parse_args()
     model = load_model(MODEL)
     t0 = time.perf_counter()
@@ -127,7 +128,8 @@ def main() -> int:
     print(f"hybrid {margins_line(margins)}")
     designs = [DesignSpec("hybrid", h.p, h.controller), DesignSpec("passive", h.p, zero_controller(model)),
                DesignSpec("active", a.p, a.controller)]
-    reduction_kept(designs, args.pga_g, args.duration)
+    if not args.no_reduction:
+        reduction_kept(designs, args.pga_g, args.duration)
     if not args.no_cpu:
         path = Path(tempfile.mkdtemp(prefix="bench-evaluation-design-")) / "hybrid.yaml"
         summary = summary_dict(h)
