@@ -42,14 +42,14 @@ def test_declared_parameters_are_the_table(design_file: Path, tmp_path: Path,
         # the design's own parameters, written out from the design file here
         design_own = {f"p.{n}" for n in d.model.device_names}
         design_own |= {m for m in ("Ac", "Bc", "Cc", "Dc")} | {f"{m}_shape" for m in ("Ac", "Bc", "Cc", "Dc")}
-        design_own |= {"energy_bound", "energy_true", "hinf_true", "design_id", "inputs", "outputs"}
+        design_own |= {"energy_bound", "energy_true", "hinf_true", "design_id", "inputs", "outputs", "margins"}
         assert names == table | design_own, (names - table - design_own, (table | design_own) - names)
 
         for row in DESIGN_NODE_PARAMETERS:
             desc = node.describe_parameter(row.name)
             assert row.description in desc.description, row.name
             assert desc.read_only == (row.name not in DESCRIBING_ROWS), row.name
-            if row.low is not None and row.high is not None:
+            if row.low is not None and row.high is not None and not row.zero_means:  # else no descriptor range
                 (rng,) = desc.floating_point_range
                 assert (rng.from_value, rng.to_value) == (row.low, row.high), row.name
         values = {p.name: p.value for p in node.get_parameters(sorted(table))}
