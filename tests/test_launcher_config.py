@@ -59,3 +59,5 @@ def test_design_written_by_the_engine_as_a_library(tmp_path):
     assert Path(out.with_name("design.params.yaml")).is_file()
     assert d.gamma1 == 5.0 and d.data["mode"] == "active" and d.controller.Ac.shape == result.controller.Ac.shape
     assert d.data["hinf_true"] <= 5.0
+    assert d.data["margins"]["sample_rate"] == model.testbed_sample_rate  # as hybrid-design states them
+    assert d.data["margins"]["stable_nominal"] and d.data["margins"]["delay_s"] > 0

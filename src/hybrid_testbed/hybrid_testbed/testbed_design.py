@@ -16,6 +16,7 @@ from hybrid_common.design_io import load_design, save_design
 from hybrid_common.model import BuildingModel, ModelError, load_model
 from hybrid_design.engine import design_active
 from hybrid_design.hybrid import design_hybrid
+from hybrid_design.margins import design_margins
 from hybrid_design.passive import design_passive
 from hybrid_design.report import summary_dict, write_ros_params
 from hybrid_design.results import DesignResult, InfeasibleGammaError
@@ -51,10 +52,13 @@ def compute_design(model: BuildingModel, mode: str, gamma1: float) -> DesignResu
 
 
 def write_design(result: DesignResult, out: Path) -> None:
-    """The design file ``out`` and its ROS parameter file ``<stem>.params.yaml`` beside it (no plots).
+    """The design file ``out`` and its ROS parameter file ``<stem>.params.yaml`` beside it (no plots), with the
+    design's ``margins`` at the rate the testbed runs the model at (as ``hybrid-design`` writes them).
 
     Raises :class:`InfeasibleGammaError` for a passive design that needs control."""
     summary = summary_dict(result)
+    summary["margins"] = design_margins(result.model, result.p, result.controller, result.gamma1,
+                                        result.model.testbed_sample_rate)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_design(out, summary, result.model, result.history)
     write_ros_params(out.with_name(out.stem + ".params.yaml"), summary, out)
