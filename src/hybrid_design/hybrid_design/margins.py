@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.constants import DEFAULT_DISCRETISATION
 from hybrid_common.discretisation import discretise
 from hybrid_common.model import BuildingModel
@@ -90,7 +91,7 @@ class _Loop:
         self._radius: dict[tuple[float, float], float] = {}  # spectral radius by (delay, tau), nominal building
 
     def system(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None
-               ) -> tuple[np.ndarray, ...]:
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         sp = self.sp if model is None else standard_plant(build_plant(model), self.p)
         return sampled_loop(sp, self.Kd, delay, first_order_actuator(tau))
 
@@ -139,9 +140,19 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     """The ``margins`` of a design (module docstring) at ``sample_rate`` (Hz) with the controller discretised by
     ``method``.  Returns the summary block (keys ``sample_rate``, ``delay_s``, ``delay_s_perf``,
     ``actuator_bandwidth_hz``, ``actuator_bandwidth_hz_perf``, ``stiffness_factor``, ``damping_factor`` and what was
-    searched)."""
+    searched).
+
+    Runs with one BLAS thread (:func:`hybrid_common.blas_threads.numeric_blas_threads`): its matrices are small,
+    and OpenBLAS's threads on a loaded machine made the same search 7x slower (1.7 s vs 12.4 s measured on a
+    5-story design on 2 busy cores)."""
     if not (math.isfinite(sample_rate) and sample_rate > 0):
         raise ValueError(f"sample_rate: must be a finite number > 0 (Hz), got {sample_rate!r}")
+    with numeric_blas_threads():
+        return _design_margins(model, p, K, gamma1, sample_rate, method)
+
+
+def _design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: float, sample_rate: float,
+                    method: str) -> dict[str, Any]:
     T = 1.0 / float(sample_rate)
     loop = _Loop(model, p, K, T, method)
     limit = (1.0 + PERF_TOLERANCE) * float(gamma1)
@@ -176,8 +187,9 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     bw_perf, bw_perf_all = _first_failure(bands, lambda f: meets(tau=tau(f)), log_scale=True)
     # model error: uniform factors on the bare building
     def scaled(kind: str, f: float) -> BuildingModel:
-        vals = model.story_stiffness if kind == "stiffness" else model.story_damping
-        return replace(model, **{f"story_{kind}": tuple(v * f for v in vals)})
+        if kind == "stiffness":
+            return replace(model, story_stiffness=tuple(v * f for v in model.story_stiffness))
+        return replace(model, story_damping=tuple(v * f for v in model.story_damping))
 
     k_grid = [1.0]
     while k_grid[-1] > STIFFNESS_SEARCH_MIN:
