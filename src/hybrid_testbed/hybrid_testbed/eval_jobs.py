@@ -38,7 +38,7 @@ def run_case(job: dict[str, Any]) -> dict[str, Any]:
     if plant == EVALUATION_PLANT:
         r = simulate_on_evaluation_plant(model, job["evaluation"], p, K, ag, dt, job["method"], job["saturation"],
                                          job["sensor_seed"], job["building_seed"])
-        building = r.building
+        building = model if r.building is None else r.building
     else:
         r = simulate_closed_loop(model, p, K, ag, dt, job["method"], job["saturation"],
                                  job.get("force_stepwise", False))

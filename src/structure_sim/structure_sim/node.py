@@ -104,9 +104,10 @@ class StructureSimNode(Node):
             raise StartupError(f"evaluation_model: {exc}") from None
         except ValueError as exc:  # the watchdog's timeout below one sample period
             raise StartupError(str(exc)) from None
-        if evaluation is not None:
-            self.get_logger().info(f"plant: evaluation model {evaluation.name} "
-                                   f"(building {self.loop.record.evaluation['building']['factors']})")
+        ran = self.loop.record.evaluation
+        if ran is not None:
+            self.get_logger().info(f"plant: evaluation model {ran['evaluation_model']} "
+                                   f"(building factors {ran['building']['factors']})")
         self.summary_file = self.param_values["summary_file"]
         self.record_file = self.param_values["record_file"]
 
