@@ -48,7 +48,8 @@ BAD = [
     ("ground_motion: {time_scale: 0}\n", "ground_motion.time_scale: must be a finite number > 0"),
     ("ground_motion: {pga: 1, pga_g: 0.1}\n", "ground_motion: give pga or pga_g, not both"),
     ("ground_motion: {kind: 3}\n", "ground_motion.kind: expected a non-empty string, got 3"),
-    ("design: {mode: hybird}\n", "design.mode: must be one of ['active', 'passive', 'hybrid', 'identification'], got 'hybird'"),
+    ("design: {mode: hybird}\n",
+     "design.mode: must be one of ['active', 'passive', 'hybrid', 'identification'], got 'hybird'"),
     ("discretisation: euler\n", "discretisation: must be zoh or tustin"),
     ("plant: rig\n", "plant: must be sim, bridge or daq"),
     ("plant: daq\ndaq_host: 192.168.1.20\n", "daq_host: '192.168.1.20' is not a loopback address; a DAQ on the "
@@ -80,6 +81,7 @@ def test_model_file_given_as_config_is_refused_with_the_model_hint():
 
 def test_valid_config_with_every_key_loads(tmp_path):
     (tmp_path / "quake.csv").write_text("0, 0\n1, 1\n")
+    (tmp_path / "table.yaml").write_text("name: table\ndesign_model: lab-5story-si\ndelay: 1.0e-3\n")
     path = tmp_path / "full.yaml"
     path.write_text(yaml.safe_dump({
         "name": "full", "model": "lab-5story-si", "design": {"mode": "active", "gamma1": 4},
@@ -91,7 +93,8 @@ def test_valid_config_with_every_key_loads(tmp_path):
         "realtime_priority": 10, "composition": True, "daq_host": "::1", "daq_port": 40001,
         "listen_host": "localhost", "listen_port": 40002, "channel_map": "", "allow_remote": False,
         "daq_end_gap": 1.5, "pretest": {"check_s": 2, "tare_s": 0.5, "tare_limit_position": 0.01,
-                                         "tare_limit_velocity": 0.1, "tare_limit_acceleration": 1.0}}))
+                                         "tare_limit_velocity": 0.1, "tare_limit_acceleration": 1.0},
+        "evaluation_model": "table.yaml"}))
     cfg = load_config(str(path))
     assert set(yaml.safe_load(path.read_text())) == set(CONFIG_KEYS)
     assert cfg.design_mode == "active" and cfg.gamma1 == 4.0 and cfg.sample_rate == 200.0 and not cfg.lockstep
@@ -99,6 +102,19 @@ def test_valid_config_with_every_key_loads(tmp_path):
     assert cfg.realtime_priority == 10 and cfg.effective_realtime_priority() == 10 and cfg.composition is True
     assert (cfg.daq_host, cfg.daq_port, cfg.listen_host, cfg.listen_port) == ("::1", 40001, "localhost", 40002)
     assert cfg.daq_end_gap == 1.5 and (cfg.check_s, cfg.tare_s, cfg.tare_limit_velocity) == (2.0, 0.5, 0.1)
+    assert cfg.evaluation_model == str(tmp_path / "table.yaml")  # relative to the config, like the model
+
+
+def test_evaluation_model_key_is_checked(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("model: lab-5story-si\nevaluation_model: no-such-table\n")
+    with pytest.raises(ConfigError, match="evaluation_model"):
+        load_config(str(path))
+    (tmp_path / "bad.yaml").write_text("name: bad\ndelay: -1\n")
+    path.write_text("model: lab-5story-si\nevaluation_model: bad.yaml\n")
+    with pytest.raises(ConfigError, match="evaluation_model: delay"):
+        load_config(str(path))
+    assert load_config("lab-5story-si").evaluation_model == ""
 
 
 def test_daq_mode_is_free_running_and_a_remote_daq_needs_allow_remote(tmp_path):

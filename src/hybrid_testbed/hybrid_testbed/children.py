@@ -171,6 +171,8 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
         argv += ["--excitation-rms", repr(g["excitation_rms"])]
     for name, value in design.model.p_to_dict(design.p).items():
         argv += ["--p", f"{name}={float(value)!r}"]
+    if cfg.evaluation_model:
+        argv += ["--evaluation-model", cfg.evaluation_model]
     if cfg.lockstep:
         argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]
     else:

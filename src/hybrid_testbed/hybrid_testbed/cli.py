@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate
+from hybrid_common.evaluation_model import load_evaluation_model, resolve_building
 from hybrid_common.model import ModelError
 from structure_sim.ground_motion import EXCITATIONS, make_ground_motion
 
@@ -94,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--composition", action=argparse.BooleanOptionalAction, default=None,
                     help="run the plant interface (bridge or sim) and the controller in one process, the hot path an "
                     "in-process call (hybrid-control-host; default: on free-running, off in lock-step)")
+    ap.add_argument("--evaluation-model", metavar="FILE|NAME",
+                    help="the plant runs this evaluation model (built-in name or file, docs/evaluation_model.md) "
+                         "instead of the design model, whichever plant runs; the controller validates K against its "
+                         "actuators and delay")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")
@@ -142,6 +147,11 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
     try:
         design_path = ensure_design(cfg, workdir, use_cache=not args.no_cache, log=log)
         design = load_design(design_path)
+        if cfg.evaluation_model:  # one for another design model is refused here, not by a plant at start-up
+            try:
+                resolve_building(load_evaluation_model(cfg.evaluation_model), design.model)
+            except ModelError as exc:
+                raise ConfigError(f"evaluation_model: {exc}") from None
         if args.out and design_path.parent != workdir:
             shutil.copyfile(design_path, workdir / "design.yaml")
         log(f"config {cfg.source}: model {design.model.name}, design {design.design_id} "

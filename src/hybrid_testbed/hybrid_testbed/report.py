@@ -13,6 +13,7 @@ import numpy as np
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.design_io import Design
 from hybrid_common.errors import ExitCode, interrupted_exit_code, signal_name
+from hybrid_common.evaluation_model import load_evaluation_model
 
 from . import testbed_summary as tsum
 from .prediction import Prediction, predict
@@ -115,7 +116,8 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
                    "controller_states": int(design.controller.Ac.shape[0])},
         "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))) if ag.size else 0.0,
                           **cfg.sim_ground_params()},
-        "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
+        "plant": cfg.plant, "evaluation_model": cfg.evaluation_model or None,
+        "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
         "duration": float(max(0, ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
@@ -178,6 +180,11 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
     print(f"hybrid row: the plant's record ({source}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
+    ran = summary["run"].get("evaluation_model")
+    if cfg.evaluation_model:
+        print(f"evaluation model {cfg.evaluation_model}: the plant ran "
+              f"{ran['evaluation_model'] if ran else '? (its summary does not say)'}; the uncontrolled and passive "
+              "rows are on its plant too")
     print(prediction_line(summary["prediction_nrmse"]))
     print(realtime_line(summary["run"].get("realtime") or {}))
     if res.recording:
@@ -227,9 +234,10 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
     predicted = prediction_of(ri, complete)
+    evaluation = load_evaluation_model(cfg.evaluation_model) if cfg.evaluation_model else None
     rows = ({} if not ri.ag.size else
             tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
-                              predicted))
+                              predicted, evaluation))
     summary = build_summary(ri, rows, complete, predicted)
     if write_files:
         write_outputs(ri, summary)

@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, check_keys, load_model
 from hybrid_common.params import find
 from structure_sim.daq_network import is_loopback
@@ -90,6 +91,7 @@ class TestbedConfig:
     tare_limit_position: float = field(default_factory=lambda: float(_bridge_default("tare_limit_position")))
     tare_limit_velocity: float = field(default_factory=lambda: float(_bridge_default("tare_limit_velocity")))
     tare_limit_acceleration: float = field(default_factory=lambda: float(_bridge_default("tare_limit_acceleration")))
+    evaluation_model: str = ""  # evaluation model (built-in name or file) the plant runs; '' = the design model
     source: str = ""
 
     def effective_composition(self) -> bool:
@@ -156,7 +158,8 @@ class TestbedConfig:
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
                "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "daq_host", "daq_port",
-               "listen_host", "listen_port", "channel_map", "allow_remote", "daq_end_gap", "pretest")
+               "listen_host", "listen_port", "channel_map", "allow_remote", "daq_end_gap", "pretest",
+               "evaluation_model")
 DESIGN_KEYS = ("file", "mode", "gamma1")
 PRETEST_KEYS = ("check_s", "tare_s", "tare_limit_position", "tare_limit_velocity", "tare_limit_acceleration")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
@@ -170,7 +173,8 @@ FIELD_KEYS: dict[str, str | None] = {
     "monitor_rate": "monitor_rate", "realtime_priority": "realtime_priority", "composition": "composition",
     "daq_host": "daq_host", "daq_port": "daq_port", "listen_host": "listen_host", "listen_port": "listen_port",
     "channel_map": "channel_map", "allow_remote": "allow_remote", "daq_end_gap": "daq_end_gap",
-    **{k: f"pretest.{k}" for k in PRETEST_KEYS}, "source": None}
+    **{k: f"pretest.{k}" for k in PRETEST_KEYS},
+    "evaluation_model": "evaluation_model", "source": None}
 
 
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
@@ -329,11 +333,19 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
         listen_port=_int_in(opt("listen_port", DEFAULT_BRIDGE_PORT), "listen_port", 1, 65535),
         channel_map=_resolve(_str(opt("channel_map", ""), "channel_map"), base),
         allow_remote=_bool(opt("allow_remote", False), "allow_remote"),
-        daq_end_gap=_pos(opt("daq_end_gap", DEFAULT_DAQ_END_GAP_S), "daq_end_gap"))
+        daq_end_gap=_pos(opt("daq_end_gap", DEFAULT_DAQ_END_GAP_S), "daq_end_gap"),
+        evaluation_model=_evaluation_model_path(_str(opt("evaluation_model", ""), "evaluation_model"), base))
     for key in PRETEST_KEYS:
         if key in pretest:
             setattr(cfg, key, _pos(pretest[key], f"pretest.{key}"))
     return cfg
+
+
+def _evaluation_model_path(name_or_path: str, base: Path) -> str:
+    """An evaluation model file relative to ``base`` (the config's directory; a built-in name stays a name)."""
+    if name_or_path.endswith((".yaml", ".yml", ".json")):
+        return _resolve(name_or_path, base)
+    return name_or_path
 
 
 _NS_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
@@ -386,6 +398,11 @@ def validate_config(cfg: TestbedConfig) -> None:
                               f"sample rate), got [{lo:g}, {hi:g}]")
     if "rms" in g:
         _pos(g["rms"], "ground_motion.rms")
+    if cfg.evaluation_model:
+        try:
+            load_evaluation_model(cfg.evaluation_model)
+        except ModelError as exc:
+            raise ConfigError(f"evaluation_model: {exc}") from None
 
 
 
@@ -466,6 +483,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
     if args.record:
         cfg.record = str(Path(args.record).resolve())
     _apply_daq_overrides(cfg, args)
+    if getattr(args, "evaluation_model", None):
+        cfg.evaluation_model = _evaluation_model_path(args.evaluation_model, Path.cwd())
     validate_config(cfg)
     return cfg
 
