@@ -156,6 +156,8 @@ def test_cli_sweep_trade_off_curve(tmp_path):
     pts = s["points"]
     assert [p["gamma1"] for p in pts] == [10.0, 40.0, 1000.0]
     assert all(p["hinf_true"] <= p["gamma1"] for p in pts)
+    # every design states its margins at the model's testbed rate (25 per time unit)
+    assert all(p["margins"]["sample_rate"] == 25.0 and p["margins"]["stable_nominal"] for p in pts)
     e = [p["energy_true"] for p in pts]
     assert e[0] > e[1] > e[2] and e[2] < 2e-4
     assert s["gamma1_passive_min"] < 497  # beats the paper's passive design (docs/method.md section 10)

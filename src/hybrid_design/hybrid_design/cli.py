@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
         res = sweep_gamma1(model, args.gammas, args.points, args.workers, args.solver, args.max_iter, progress,
-                           args.scheduler, memory_limit=memory_limit, log=log)
+                           args.scheduler, memory_limit=memory_limit, log=log, sample_rate=sample_rate)
         res.update({"model": model.name, "mode": "sweep", "units": model.units})
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)

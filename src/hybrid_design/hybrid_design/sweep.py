@@ -10,6 +10,7 @@ from hybrid_common.plant import build_plant
 
 from .engine import check_sdp_size, default_p, min_reachable_gamma1
 from .hybrid import design_hybrid
+from .margins import design_margins
 from .passive import gamma1_passive_min
 from .redesign import RedesignError
 from .results import DesignError, LogFn, ProgressFn
@@ -17,11 +18,12 @@ from .sizing import default_memory_limit
 from .synthesis import SynthesisError
 
 
-def _sweep_one(args: tuple[dict[str, Any], float, str, int, float]) -> dict[str, Any]:
-    """One point of the trade-off curve (runs in a worker process)."""
+def _sweep_one(args: tuple[dict[str, Any], float, str, int, float, float]) -> dict[str, Any]:
+    """One point of the trade-off curve (runs in a worker process), with the design's margins at
+    ``sample_rate`` (Hz)."""
     from hybrid_common.model import model_from_dict
 
-    model_data, gamma1, solver, max_iter, memory_limit = args
+    model_data, gamma1, solver, max_iter, memory_limit, sample_rate = args
     model = model_from_dict(model_data)
     try:
         r = design_hybrid(model, gamma1, solver=solver, max_iter=max_iter, memory_limit=memory_limit)
@@ -30,18 +32,21 @@ def _sweep_one(args: tuple[dict[str, Any], float, str, int, float]) -> dict[str,
     v = r.verification
     return {"gamma1": gamma1, "energy_bound": r.energy_bound, "energy_true": v.energy_true,
             "hinf_true": v.hinf_true, "p": model.p_to_dict(r.p), "iterations": r.iterations,
-            "converged": r.converged, "wall_s": r.wall_s}
+            "converged": r.converged, "wall_s": r.wall_s,
+            "margins": design_margins(model, r.p, r.controller, gamma1, sample_rate)}
 
 
 def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points: int = 8,
                  workers: int | None = None, solver: str = "CLARABEL", max_iter: int = 200,
                  progress: ProgressFn | None = None, scheduler: str = "local",
-                 memory_limit: float | None = None, log: LogFn | None = None) -> dict[str, Any]:
+                 memory_limit: float | None = None, log: LogFn | None = None,
+                 sample_rate: float | None = None) -> dict[str, Any]:
     """Trade-off curve of control energy against ``gamma1`` (hybrid designs), one case per ``gamma1`` through
     :func:`hybrid_design.parallel.parallel_map` (Dask ``LocalCluster`` by default, ``serial``, or an address).
 
     Default range: from just above the tightest ``gamma1`` any controller reaches at ``p0`` (x 1.05) to the
-    passive threshold ``gamma1_passive_min``, log-spaced.
+    passive threshold ``gamma1_passive_min``, log-spaced.  Every point states its design's ``margins``
+    (:func:`hybrid_design.margins.design_margins`) at ``sample_rate`` (Hz; default the model's testbed rate).
     """
     from .parallel import parallel_map
 
@@ -58,7 +63,8 @@ def sweep_gamma1(model: BuildingModel, gammas: list[float] | None = None, points
     for g in gammas:
         if not np.isfinite(g) or g <= 0:
             raise ValueError(f"gammas: every gamma1 must be a positive number, got {g!r}")
-    jobs = [(model.to_dict(), float(g), solver, max_iter, limit) for g in gammas]
+    rate = model.testbed_sample_rate if sample_rate is None else float(sample_rate)
+    jobs = [(model.to_dict(), float(g), solver, max_iter, limit, rate) for g in gammas]
     rows = parallel_map(_sweep_one, jobs, scheduler, workers,
                         None if progress is None else (lambda _i, _n, row: progress(row)))
     return {"gamma1_min_reachable": g_ctrl, "gamma1_passive_min": g_pass,
