@@ -13,7 +13,6 @@ naming the field; the floor forces ``f = T s`` come from the model's actuator in
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,7 +72,8 @@ class IdentificationRecord:
 def _field(data: dict[str, np.ndarray], name: str, where: str) -> np.ndarray:
     if name not in data:
         raise RecordError(f"{where}: missing field {name!r} (a plant record has {list(REQUIRED_FIELDS)} and any "
-                          f"of {list(CHANNELS)})")
+                          f"of {list(CHANNELS)}; the control PC's record 'sample', 'values', 'value_names', ...; "
+                          "or give an MCAP of the contract topics, *.mcap)")
     arr = np.asarray(data[name])
     if arr.dtype.kind not in "fiu":
         raise RecordError(f"{where}: field {name!r} must be numeric, got dtype {arr.dtype}")
@@ -121,14 +121,22 @@ def record_from_arrays(data: dict[str, np.ndarray], model: BuildingModel, source
 
 
 def read_record(path: str | Path, model: BuildingModel) -> IdentificationRecord:
-    """The plant record ``.npz`` at ``path``, checked against ``model`` (raises :class:`RecordError`)."""
+    """The record at ``path``, checked against ``model`` (raises :class:`RecordError`): the plant record ``.npz``,
+    the control PC's record ``.npz`` (told apart by its fields) or an MCAP of the contract topics (``.mcap``);
+    the last two through :mod:`hybrid_testbed.identification_sources`."""
+    from .identification_sources import SourceError, control_record_arrays, is_control_record, load_npz, mcap_arrays
+
     path = Path(path)
+    where = f"record {str(path)!r}"
     if not path.is_file():
         raise RecordError(f"record: file {str(path)!r} does not exist")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {name: npz[name] for name in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise RecordError(f"record {str(path)!r}: not a readable .npz plant record (truncated or malformed): "
-                          f"{exc}") from None
-    return record_from_arrays(data, model, source=f"record {str(path)!r}")
+        if path.suffix.lower() == ".mcap":
+            return record_from_arrays(mcap_arrays(path, model), model, source=f"{where} (MCAP)")
+        data = load_npz(path, where)
+        if is_control_record(list(data)):
+            return record_from_arrays(control_record_arrays(data, model, where), model,
+                                      source=f"{where} (control PC's record)")
+    except SourceError as exc:
+        raise RecordError(str(exc)) from None
+    return record_from_arrays(data, model, source=where)

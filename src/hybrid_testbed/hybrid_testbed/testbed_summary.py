@@ -240,7 +240,7 @@ def load_control_record(path: str | Path) -> dict[str, np.ndarray] | None:
         return None
 
 
-def _held(force: np.ndarray) -> np.ndarray:
+def held_forces(force: np.ndarray) -> np.ndarray:
     """The story forces in force at each row: the last command sent (ZOH; zero before the first)."""
     out = np.zeros_like(force)
     held = np.zeros(force.shape[1])
@@ -273,7 +273,7 @@ def run_from_control_record(record: dict[str, np.ndarray], floor_names: list[str
 
     q, qd, acc = cols("position"), cols("velocity"), cols("acceleration")
     ag = vals[:, names.index("ground.acceleration")] if "ground.acceleration" in names else np.full(n, np.nan)
-    force = _held(np.asarray(record["force"], float)[run])
+    force = held_forces(np.asarray(record["force"], float)[run])
     out = RecordedRun(np.asarray(record["stamp"], float)[run], q, qd, acc, ag, force,
                       np.full((n, len(input_names)), np.nan), list(floor_names),
                       [str(a) for a in record["actuator_names"]], list(input_names), source="control record",
