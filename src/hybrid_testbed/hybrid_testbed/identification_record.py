@@ -1,4 +1,5 @@
-"""Reading a run's record for identification (ROS-free): the plant record ``.npz`` of ``structure_sim``.
+"""Reading a run's record for identification (ROS-free): the plant record ``.npz`` of ``structure_sim`` (and, through
+:mod:`hybrid_testbed.identification_sources`, the control PC's record and an MCAP of the contract topics).
 
 The plant record (:class:`structure_sim.plant_record.PlantRecord`, fields
 ``hybrid_common.contract.PLANT_RECORD_FIELDS``) holds, one row per sample ``t_k = k dt``:

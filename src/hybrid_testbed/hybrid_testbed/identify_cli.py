@@ -2,11 +2,13 @@
 
 ``hybrid-identify RECORD --model NOMINAL --out identified.yaml [--fit stiffness,damping[,mass]] [--json]``
 
-Reads the plant record ``.npz`` (:mod:`hybrid_testbed.identification_record`), fits the bare building's physical
-parameters by output error (:mod:`hybrid_testbed.output_error`), cross-checks the modes with a subspace
-identification (:mod:`hybrid_testbed.subspace`) and writes a strict model file (``hybrid_common.model``) with the
-identified values and an ``identification`` block, ready for ``hybrid-design --model identified.yaml``.  Exit
-codes: :class:`hybrid_common.errors.ExitCode` (2: invalid record, model or argument; 4: the fit failed).
+Reads the run's record (:mod:`hybrid_testbed.identification_record`: the plant record ``.npz``; the control PC's
+record ``.npz`` or an MCAP of the contract topics through :mod:`hybrid_testbed.identification_sources`), fits the
+bare building's physical parameters by output error (:mod:`hybrid_testbed.output_error`), cross-checks the modes
+with a subspace identification (:mod:`hybrid_testbed.subspace`) and writes a strict model file
+(``hybrid_common.model``) with the identified values and an ``identification`` block, ready for ``hybrid-design
+--model identified.yaml``.  Exit codes: :class:`hybrid_common.errors.ExitCode` (2: invalid record, model or
+argument; 4: the fit failed).
 See docs/identification.md.
 """
 
@@ -38,7 +40,9 @@ METHOD = ("output error: exact sampled response (force ZOH, ground FOH) of the s
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hybrid-identify", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("record", help="the run's plant record (.npz with t, a_g, force and any of q, qdot, accel_abs)")
+    ap.add_argument("record", help="the run's record: the plant record (.npz with t, a_g, force and any of q, "
+                    "qdot, accel_abs), the control PC's record (testbed_bridge.record.npz) or an MCAP of the "
+                    "contract topics (.mcap)")
     ap.add_argument("--model", required=True, help="the NOMINAL model (built-in name or YAML/JSON path)")
     ap.add_argument("--out", required=True, type=Path, help="the identified model file to write (YAML)")
     ap.add_argument("--fit", default="stiffness,damping",
