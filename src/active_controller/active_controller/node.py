@@ -42,11 +42,13 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hybrid_common.actuation import ActuationError, ActuatorMap
+from hybrid_common.arming import SAFE_HOLD, ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.controller_params import MATRICES, SHAPES, controller_from_flat, controller_to_flat
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
+from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import (
@@ -56,7 +58,6 @@ from hybrid_common.ros_runtime import (
     run_node,
 )
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
@@ -80,7 +81,7 @@ PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velo
 DISCRETE_CONTROLLER_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 
 
-class ActiveControllerNode(Node):
+class ActiveControllerNode(ManagedNode):
     """The controller node (see module docstring)."""
 
     def __init__(self, composed: bool = False) -> None:
@@ -98,6 +99,12 @@ class ActiveControllerNode(Node):
         self._handoff_t = 0.0
         self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
         refuse_undeclared_parameters(self)
+        self.start()
+
+    def configure_node(self) -> None:
+        """Lifecycle configure: load the design (and the ``model`` override), check it against the model,
+        discretise and validate ``K``, declare the model-derived parameters and create the topics and timers."""
+        composed = self.composed
         first = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name in ("design_file", "model")])
         design_file, model_name = first["design_file"], first["model"]
         if not design_file:
@@ -119,7 +126,8 @@ class ActiveControllerNode(Node):
         self.acct = Accounting()
         self._n_reports = 0
         self._samples = 0
-        values = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name not in first],
+        values = declare_table(self, [r for r in CONTROLLER_PARAMETERS if r.name not in first
+                                      and r.name not in START_NAMES],
                                overrides={"design_id": design.design_id})
         rate = float(values["sample_rate"])
         # the passive parameters the controller is validated against (pushed with K by the design node)
@@ -164,8 +172,9 @@ class ActiveControllerNode(Node):
         self.pub_tension = self.create_publisher(JointState, contract.TENDON_TENSION, qos)
         self.pub_u = self.create_publisher(JointState, contract.FLOOR_FORCES, qos)
         self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
+        self.pub_shadow = self.create_publisher(JointState, contract.SHADOW_COMMAND, qos)
+        self.gate = ArmGate(ramp_samples(values["disarm_ramp_s"], rate))
         self.serialized_io = bool(values["serialized_io"])
-        self.use_events_executor = values["executor"] == "events"
         if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
             self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
             self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
@@ -183,6 +192,22 @@ class ActiveControllerNode(Node):
             f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
             f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}; "
             f"{self._limits_text()}")
+
+    # --- lifecycle: arming ------------------------------------------------------------------
+
+    def arm(self) -> None:
+        """Lifecycle activate: the law's commands go to the plant from the next sample."""
+        with self.lock:
+            self.gate.arm()
+
+    def disarm(self) -> None:
+        """Lifecycle deactivate: the commands ramp to zero over ``disarm_ramp_s``, then shadow."""
+        with self.lock:
+            self.gate.disarm()
+
+    def mode(self) -> str:
+        """``armed``, ``disarming``, ``shadow`` or ``safe_hold`` (the safety supervisor holds zero force)."""
+        return self.gate.mode if self.core.state == RUNNING else SAFE_HOLD
 
     # --- plausibility and saturation feedback --------------------------------------------------
 
@@ -372,7 +397,7 @@ class ActiveControllerNode(Node):
     def _status_values(self) -> dict[str, str]:
         """The core's state as the status topic's key/values (called under :attr:`lock`)."""
         c = self.core
-        values = {"state": c.state, "design_id": c.design_id, "hold_reason": c.hold_reason,
+        values = {"state": c.state, "mode": self.mode(), "design_id": c.design_id, "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
                   "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",
@@ -397,6 +422,8 @@ class ActiveControllerNode(Node):
         """Composed: one serialized ``structure/sensors`` sample from the in-process plant (its thread holds
         :attr:`lock`); the command goes back through :attr:`local_plant` before this returns.  The CPU time spent
         here, less the plant's own handling of the command, is the controller's (``cpu_percent``)."""
+        if not self.configured:  # unconfigured: no law to answer with (the plant's watchdog holds zero force)
+            return
         t0 = time.thread_time()
         self._plant_cpu_s = 0.0
         self._on_sensors_raw(data)
@@ -427,25 +454,32 @@ class ActiveControllerNode(Node):
             self.core.last_reason = f"internal error: {exc}"
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
+        factor = self.gate.step()  # 1 armed, 0 in shadow, the ramp while disarming
         try:
             try:
-                self._publish_command(r, sec, nanosec)
+                self._publish_command(r, sec, nanosec, factor)
             finally:
                 self.core.complete()  # the state update, now that the command is out
             # own latency: callback entry -> command published (composed: -> handed to the in-process plant)
             done = self._handoff_t if self.local_plant is not None else time.perf_counter()
             self.acct.record(done - t_arrival)
-            self._after_command(r)
+            self._after_command(r, factor)
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error while publishing: {exc}"
 
-    def _after_command(self, r: StepResult) -> None:
-        """Accounting, decimated monitoring and logging once the command is out."""
+    def _after_command(self, r: StepResult, factor: float = 1.0) -> None:
+        """Accounting, decimated monitoring (and, not armed, the shadow command) and logging once the command is
+        out."""
         if self._samples == 0:
             self.acct.start_window()
         self._samples += 1
-        self._publish_monitoring(r, self._monitor_count, self._monitor_every)
+        k, every = self._monitor_count, self._monitor_every
+        if factor != 1.0 and contract.monitor_due(k, every, contract.SHADOW_COMMAND):
+            self._cmd_effort[0][:] = r.actuators.achieved  # what the law would command (saturated story forces)
+            self._msg_cmd.effort = self._cmd_effort[1]
+            self.pub_shadow.publish(self._msg_cmd)
+        self._publish_monitoring(r, k, every, factor)
         self._monitor_count += 1
         self._report(r)
 
@@ -464,28 +498,30 @@ class ActiveControllerNode(Node):
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish_command(self, r: StepResult, sec: int, nanosec: int) -> None:
-        """``actuators/command`` (saturated story forces, N) with the sensor stamp: pre-serialized CDR with
-        ``serialized_io``, else the preallocated message."""
+    def _publish_command(self, r: StepResult, sec: int, nanosec: int, factor: float = 1.0) -> None:
+        """``actuators/command`` (saturated story forces, N, times the arming ``factor``) with the sensor stamp:
+        pre-serialized CDR with ``serialized_io``, else the preallocated message."""
+        forces = r.actuators.achieved if factor == 1.0 else r.actuators.achieved * factor
         m = self._msg_cmd
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec  # the stamp monitoring topics carry too
         if self.local_plant is not None:  # composed: handed to the plant in-process (published at monitor rate)
-            data = self._cmd_template.encode(sec, nanosec, r.actuators.achieved)
+            data = self._cmd_template.encode(sec, nanosec, forces)
             self._last_cmd_data = data
             self._handoff_t = time.perf_counter()
             t0 = time.thread_time()
             self.local_plant(data)
             self._plant_cpu_s = time.thread_time() - t0
         elif self.serialized_io:
-            self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, r.actuators.achieved))
+            self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, forces))
         else:
-            self._cmd_effort[0][:] = r.actuators.achieved
+            self._cmd_effort[0][:] = forces
             m.effort = self._cmd_effort[1]
             self.pub_cmd.publish(m)
         self.acct.commands += 1
 
-    def _publish_monitoring(self, r: StepResult, k: int = 0, every: int = 1) -> None:
-        """``controller/floor_forces`` (the design's u, N) and, for tendons, ``actuators/tendon_tension`` (N);
+    def _publish_monitoring(self, r: StepResult, k: int = 0, every: int = 1, factor: float = 1.0) -> None:
+        """``controller/floor_forces`` (the design's u, N, times the arming factor: what is commanded) and, for
+        tendons, ``actuators/tendon_tension`` (N);
         composed, also the command just handed to the plant on ``actuators/command``; at sample ``k`` of a
         decimation to every ``every``-th sample, each topic at its phase (``contract.monitor_due``)."""
         due = contract.monitor_due
@@ -501,7 +537,7 @@ class ActiveControllerNode(Node):
             self.pub_tension.publish(t)
         if not due(k, every, contract.FLOOR_FORCES):
             return
-        self._u_effort[0][:] = r.u
+        self._u_effort[0][:] = r.u if factor == 1.0 else r.u * factor
         f = self._msg_u
         f.header.stamp = stamp
         f.effort = self._u_effort[1]
@@ -525,11 +561,13 @@ class ActiveControllerNode(Node):
                 "rejected_K": c.counts["rejected_K"], "internal_errors": self.counts_internal,
                 "sample_rate": 1.0 / c.T,
                 "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
-                "monitor_rate": self.monitor_rate}
+                "monitor_rate": self.monitor_rate, "mode": self.mode(),
+                "armed_at_sample": self.gate.events.armed_at_sample,
+                "disarmed_at_sample": self.gate.events.disarmed_at_sample}
 
     def write_summary(self) -> None:
         """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""
-        if not self.summary_file:
+        if not self.configured or not self.summary_file:
             return
         try:
             write_json_atomically(self.summary_file, self.summary())

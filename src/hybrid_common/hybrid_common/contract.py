@@ -24,6 +24,11 @@ COMMAND = "actuators/command"
 TENDON_TENSION = "actuators/tendon_tension"
 #: The design's floor forces ``u``, controller -> monitoring.
 FLOOR_FORCES = "controller/floor_forces"
+#: What the controller would command while it is not armed (lifecycle inactive: shadow; and during the disarm
+#: ramp), controller -> monitoring (``sensor_msgs/JointState``: ``effort`` = the law's saturated story forces, N,
+#: stamp = the sensor sample's; ``actuators/command`` meanwhile carries them times the arming factor, zero in
+#: shadow; ``hybrid_common.arming``).
+SHADOW_COMMAND = "controller/shadow_command"
 #: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``).
 CONTROLLER_STATUS = "controller/status"
 #: Latched id of the design in force, design node -> anyone.
@@ -50,7 +55,8 @@ STATUS_RATE_HZ = 1.0
 #: Decimated monitoring (``monitor_rate``: every m-th sample) is staggered: topic T goes out at the samples
 #: ``k % m == MONITOR_PHASE[T] % m``, so a sample carries at most one monitoring publication (each costs more than
 #: the control law) and the next sample is not delayed by a burst.  With ``m = 1`` every topic goes every sample.
-MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5}
+MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5,
+                 SHADOW_COMMAND: 6}
 
 
 def monitor_every(monitor_rate_hz: float, sample_rate_hz: float) -> int:
@@ -90,6 +96,8 @@ TOPICS: tuple[Topic, ...] = (
     Topic(COMMAND, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
     Topic(TENDON_TENSION, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
     Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
+    Topic(SHADOW_COMMAND, "sensor_msgs/msg/JointState", "controller",
+          "one per sensor sample while not armed (monitor_rate when composed or decimated)"),
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),

@@ -16,6 +16,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from .arming import DISARM_RAMP_DEFAULT_S, DISARM_RAMP_RANGE_S
 from .errors import StartupError
 
 
@@ -187,3 +188,11 @@ SERIALIZED_IO = Param("serialized_io", True, "Hot path on serialized CDR (hybrid
 EXECUTOR = Param("executor", "events", "Executor: rclpy's EventsExecutor (less CPU per message) or the "
                  "SingleThreadedExecutor; both are driven by the signal-safe spin loop.",
                  choices=("events", "single_threaded"))
+#: The rows every managed (lifecycle) node shares (:mod:`hybrid_common.arming`, docs/running_a_test.md).
+AUTOSTART = Param("autostart", True, "Lifecycle: configure and activate (arm) at start, as a node that is not "
+                  "managed; false: start unconfigured and wait for the transitions on ~/change_state (the launcher, "
+                  "the control host or `ros2 lifecycle set`).")
+DISARM_RAMP = Param("disarm_ramp_s", DISARM_RAMP_DEFAULT_S, "Lifecycle deactivate (disarm): the force is ramped "
+                    "linearly to zero over this long (the j-th sample after the disarm passes 1 - j / "
+                    "round(disarm_ramp_s * sample_rate) of it), then zero.", unit="s", low=DISARM_RAMP_RANGE_S[0],
+                    high=DISARM_RAMP_RANGE_S[1])
