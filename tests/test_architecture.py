@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 LAYER = {"hybrid_common": 0, "hybrid_design": 1, "structure_sim": 1, "active_controller": 1, "hybrid_testbed": 2}
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs", "rosgraph_msgs",
-                "diagnostic_msgs", "builtin_interfaces", "rosidl_runtime_py", "rpyutils"}
+                "diagnostic_msgs", "builtin_interfaces", "rosidl_runtime_py", "rpyutils", "lifecycle_msgs"}
 #: Python import name -> the rosdep key a package.xml declares for it.
 THIRD_PARTY = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
                "matplotlib": "python3-matplotlib", "cvxpy": "python3-cvxpy-pip", "dask": "python3-dask",

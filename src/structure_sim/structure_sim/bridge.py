@@ -48,11 +48,13 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.arming import ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
+from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import (
@@ -62,7 +64,6 @@ from hybrid_common.ros_runtime import (
     run_node,
 )
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -80,8 +81,13 @@ from .plant_record import ignore_stop_signals
 from .watchdog import CommandWatchdog
 
 
-class TestbedBridgeNode(Node):
-    """The bridge (see module docstring)."""
+class TestbedBridgeNode(ManagedNode):
+    """The bridge (see module docstring).  A lifecycle node (:class:`hybrid_common.lifecycle.ManagedNode`):
+    configure loads the model and checks the channel map against it, binds the socket and starts the reader;
+    the commands' forces reach the DAQ only while it is active (armed; inactive: zero force); deactivated, they
+    ramp to zero over ``disarm_ramp_s`` (stepped per delivered sensor frame)."""
+
+    configure_errors = (StartupError, ModelError, ChannelMapError, ValueError, OSError)
 
     def __init__(self, composed: bool = False) -> None:
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sensor frame
@@ -95,7 +101,17 @@ class TestbedBridgeNode(Node):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self.param_values = param_values = declare_table(self, BRIDGE_PARAMETERS)
+        self._waiter: threading.Thread | None = None
+        self.sock: socket.socket | None = None
+        self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
+        self.start()
+
+    def configure_node(self) -> None:
+        """Lifecycle configure: the model, the channel map checked against it, the socket, the topics, the
+        reader thread."""
+        composed = self.composed
+        self.param_values = param_values = declare_table(
+            self, [r for r in BRIDGE_PARAMETERS if r.name not in START_NAMES])
         self.model = self._load_model()
         rate = param_values["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
@@ -109,6 +125,8 @@ class TestbedBridgeNode(Node):
         self.cmap = load_channel_map(param_values["channel_map"], self.model,
                                      with_response=param_values["response_channels"])
         self.stale_timeout = param_values["stale_periods"] * self.dt
+        self.gate = ArmGate(ramp_samples(param_values["disarm_ramp_s"], rate))
+        self._arm_factor = 0.0  # the gate's factor at the newest sensor frame
         self.clock_mode = param_values["clock"]
         self.lockstep = param_values["lockstep"]
         if self.lockstep:
@@ -147,7 +165,6 @@ class TestbedBridgeNode(Node):
                              if self.cmap.has_response else None)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
         self.serialized_io = param_values["serialized_io"]
-        self.use_events_executor = param_values["executor"] == "events"
         self.sensor_names = list(self.model.sensor_names)
         self.actuator_names = [a.name for a in self.model.actuators]
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
@@ -175,7 +192,6 @@ class TestbedBridgeNode(Node):
         # a sensor frame is handled when it arrives: a reader thread blocks on the socket (at most poll_period, then
         # the stale check runs) and drains it.  One lock serialises it with the executor's callbacks (commands,
         # keep-alives, parameters), so the bridge's state is never touched by two at once.
-        self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
         self._closing = threading.Event()
         self._waiter = threading.Thread(target=self._wait_for_frames, name="bridge_udp_waiter", daemon=True)
         self._waiter.start()
@@ -186,6 +202,17 @@ class TestbedBridgeNode(Node):
             f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}; "
             f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; "
             f"{self.watchdog.describe()}")
+
+    # -- lifecycle: arming ------------------------------------------------------------------------
+    def arm(self) -> None:
+        """Lifecycle activate: the commands' forces go to the DAQ from the next sensor frame."""
+        with self.lock:
+            self.gate.arm()
+
+    def disarm(self) -> None:
+        """Lifecycle deactivate: the forces sent ramp to zero over ``disarm_ramp_s``."""
+        with self.lock:
+            self.gate.disarm()
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> BuildingModel:
@@ -261,6 +288,7 @@ class TestbedBridgeNode(Node):
                 if frame is None:
                     continue
                 self._newest_seq = frame.seq  # before publishing: a composed controller answers within it
+                self._arm_factor = self.gate.step()
                 self._publish(frame.seq, frame.timestamp, frame.values)
                 self._watch(frame.seq)
             faults = self.rx.counters.dropped
@@ -379,7 +407,8 @@ class TestbedBridgeNode(Node):
     def _send(self, ref: tuple[int, float] | None, keepalive: bool = False, zero: bool = False) -> None:
         """One actuator frame: the held story forces answering ``ref`` (``(seq, daq_t)``), or zero force."""
         ref_seq, t = ref if ref is not None else (NO_REF, self.last_daq_t)
-        forces = self._zero if zero or keepalive else self.loop.story_forces
+        forces = self._zero if zero or keepalive or self._arm_factor == 0.0 else (
+            self.loop.story_forces if self._arm_factor == 1.0 else self.loop.story_forces * self._arm_factor)
         data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq)
         self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
         self._last_sent = time.monotonic()
@@ -414,16 +443,24 @@ class TestbedBridgeNode(Node):
         return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
                 "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
+                "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
+                           "disarmed_at_sample": self.gate.events.disarmed_at_sample},
                 **self.counts}
 
     def close(self) -> None:
-        self._closing.set()
-        self._waiter.join(timeout=1.0)
-        self.sock.close()
+        """Stop the reader thread and close the socket (nothing to do before configure)."""
+        if self._waiter is not None:
+            self._closing.set()
+            self._waiter.join(timeout=1.0)
+        if self.sock is not None:
+            self.sock.close()
 
 
 def close_at_exit(node: TestbedBridgeNode) -> None:
     ignore_stop_signals()
+    if not node.configured:
+        node.close()
+        return
     summary = node.summary()
     print("testbed_bridge summary: " + json.dumps(summary), flush=True)
     if node.summary_file:

@@ -26,11 +26,13 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.arming import ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
+from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import (
@@ -40,7 +42,6 @@ from hybrid_common.ros_runtime import (
     run_node,
 )
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -61,9 +62,14 @@ MAX_CATCH_UP = 5
 
 
 
-class StructureSimNode(Node):
+class StructureSimNode(ManagedNode):
     """Publishes ``structure/sensors``, ``structure/ground_acceleration``, ``structure/response`` (and
-    ``/clock`` in sim-clock mode); subscribes ``actuators/command``."""
+    ``/clock`` in sim-clock mode); subscribes ``actuators/command``.  A lifecycle node
+    (:class:`hybrid_common.lifecycle.ManagedNode`): configured, the run starts (once its subscribers are there) and
+    the commands are applied only while it is active (armed); deactivated, the applied force ramps to zero over
+    ``disarm_ramp_s``."""
+
+    configure_errors = (StartupError, ModelError, GroundMotionError, ValueError)
 
     def __init__(self, composed: bool = False) -> None:
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sample goes
@@ -76,7 +82,13 @@ class StructureSimNode(Node):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self.param_values = declare_table(self, SIM_PARAMETERS)
+        self.start()
+
+    def configure_node(self) -> None:
+        """Lifecycle configure: the model, the design's p, the ground motion and the plant loop; the topics; the
+        start timer (the run starts once the subscribers are there, armed or not)."""
+        composed = self.composed
+        self.param_values = declare_table(self, [r for r in SIM_PARAMETERS if r.name not in START_NAMES])
         self.model, p0, source = self._load_model()
         self.prefix = "p."
         p_values = []
@@ -98,6 +110,7 @@ class StructureSimNode(Node):
                                   ramp_time=self.param_values["ramp_time"])
         except ValueError as exc:  # the watchdog's timeout below one sample period
             raise StartupError(str(exc)) from None
+        self.gate = ArmGate(ramp_samples(self.param_values["disarm_ramp_s"], rate))
         self.summary_file = self.param_values["summary_file"]
         self.record_file = self.param_values["record_file"]
 
@@ -121,7 +134,6 @@ class StructureSimNode(Node):
         self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
         self.serialized_io = self.param_values["serialized_io"]
-        self.use_events_executor = self.param_values["executor"] == "events"
         self.sensor_names = self.model.sensor_names
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
@@ -155,6 +167,15 @@ class StructureSimNode(Node):
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
             f"(duration {(self.loop.n_samples - 1) * self.dt:g} s, PGA {np.abs(a_g).max():.4g}); clock "
             f"{self.clock_mode}{', lockstep' if self.lockstep else ''}; {self.loop.watchdog.describe()}")
+
+    # -- lifecycle: arming ------------------------------------------------------------------------
+    def arm(self) -> None:
+        """Lifecycle activate: commands are applied from the next sample."""
+        self.gate.arm()
+
+    def disarm(self) -> None:
+        """Lifecycle deactivate: the applied force ramps to zero over ``disarm_ramp_s``."""
+        self.gate.disarm()
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
@@ -311,6 +332,7 @@ class StructureSimNode(Node):
     def _advance(self) -> None:
         sec, nsec = self._stamp_k
         k = self.loop.k
+        self.loop.arm_factor = self.gate.step()
         _t, r = self.loop.advance()
         if contract.monitor_due(k, self.monitor_every, contract.RESPONSE):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, r.q, r.qdot, r.abs_acc))
@@ -421,7 +443,9 @@ class StructureSimNode(Node):
                     "ramp_time": self.loop.watchdog.ramp_time},
                 "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
-                "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns}
+                "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
+                "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
+                           "disarmed_at_sample": self.gate.events.disarmed_at_sample}}
 
     def write_files(self) -> None:
         """The summary file and the record file (when configured); never raises (a failure is logged)."""
@@ -438,7 +462,8 @@ def close_at_exit(node: StructureSimNode) -> None:
     """At exit: no second signal may interrupt the teardown (a test or launcher stopping a node that is already
     ending), then the summary and record files."""
     ignore_stop_signals()
-    node.write_files()
+    if node.configured:
+        node.write_files()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -66,6 +66,8 @@ class PlantLoop:
         self.watchdog = CommandWatchdog(dt, command_timeout, ramp_time)
         self.record = PlantRecord(self.ag.size if record else 0, model.n_floors, len(self.actuator_names))
         self.applied = np.zeros(len(self.actuator_names))  # story forces applied over the last advanced sample
+        #: the arming factor of the next advanced sample (``hybrid_common.arming.ArmGate``; 1 = armed)
+        self.arm_factor = 1.0
         self.done = False
 
     @property
@@ -165,7 +167,7 @@ class PlantLoop:
             raise RuntimeError("the run is finished")
         k, t = self.sim.k, self.sim.t
         ci = self.command_index
-        factor = self.watchdog.factor(None if self.received_k is None else k - self.received_k)
+        factor = self.watchdog.factor(None if self.received_k is None else k - self.received_k) * self.arm_factor
         if factor == 1.0:
             self.applied[:] = self.story_forces
         else:
