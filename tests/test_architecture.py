@@ -91,8 +91,9 @@ def test_no_undeclared_suite_dependency_is_missing_from_setup(pkg):
 
 
 def test_common_core_is_ros_free():
-    # only the ROS runtime helpers of hybrid_common import rclpy or message packages at module level
-    allowed = {"ros_runtime.py"}
+    # only the ROS runtime helpers of hybrid_common (the spin loop, the lifecycle node and client) import rclpy or
+    # message packages at module level
+    allowed = {"ros_runtime.py", "lifecycle.py"}
     for mod in _modules("hybrid_common"):
         if mod.name in allowed:
             continue
