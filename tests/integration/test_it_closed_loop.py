@@ -137,6 +137,9 @@ def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_acti
     assert run["lockstep_timeouts"] == 0 and run["commands_malformed"] == 0, run
     assert run["saturated_samples"] == 0, run
     assert all(c == 0 for c in run["exit_codes"].values()), run
+    # lifecycle: configured, then armed before the ground motion (--arm auto): the first command is armed
+    assert summary["arm"] == "auto" and summary["armed_at_sample"] == 0, summary
+    assert summary["disarmed_at_sample"] is None, summary
 
     rec = np.load(out / "hybrid_run.npz")
     np.testing.assert_allclose(rec["t"], np.arange(n) / RATE, atol=1e-9)

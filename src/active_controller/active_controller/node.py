@@ -99,7 +99,7 @@ class ActiveControllerNode(ManagedNode):
         self._handoff_t = 0.0
         self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
         refuse_undeclared_parameters(self)
-        self.start()
+        self.start_lifecycle(autostart=False if composed else None)
 
     def configure_node(self) -> None:
         """Lifecycle configure: load the design (and the ``model`` override), check it against the model,

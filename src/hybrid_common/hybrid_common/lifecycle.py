@@ -40,11 +40,14 @@ UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active"
 
 
 class ManagedNode(LifecycleNode):
-    """A lifecycle node of the suite (see the module docstring).  Subclasses implement :meth:`configure_node`,
-    :meth:`arm` and :meth:`disarm`, and call :meth:`start` at the end of their constructor."""
+    """A lifecycle node of the suite (see the module docstring).  Subclasses implement :meth:`configure_node`
+    (and, with a force, :meth:`arm` and :meth:`disarm`), and call :meth:`start_lifecycle` at the end of their
+    constructor."""
 
     #: exceptions of :meth:`configure_node` that mean "cannot configure" (logged, transition FAILURE)
     configure_errors: tuple[type[BaseException], ...] = (StartupError,)
+    #: the rows :meth:`start_lifecycle` declares (a subset of :data:`START_ROWS` with ``autostart``)
+    start_rows: tuple[Any, ...] = START_ROWS
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
@@ -58,26 +61,30 @@ class ManagedNode(LifecycleNode):
         raise NotImplementedError
 
     def arm(self) -> None:
-        """Let the force through from the next sample."""
-        raise NotImplementedError
+        """Let the force through from the next sample (a node without a force, the design node: nothing)."""
 
     def disarm(self) -> None:
-        """Ramp the force to zero (``disarm_ramp_s``), then shadow."""
-        raise NotImplementedError
+        """Ramp the force to zero (``disarm_ramp_s``), then shadow (a node without a force: nothing)."""
 
     # -- state machine -----------------------------------------------------------------------
-    def start(self) -> None:
-        """Declare :data:`START_ROWS` (``use_events_executor`` from ``executor``); with ``autostart`` configure
-        (raising its error) and activate now."""
-        values = declare_table(self, START_ROWS)
-        self.use_events_executor = values["executor"] == "events"
-        if not values["autostart"]:
-            self.get_logger().info("autostart false: unconfigured, waiting for ~/change_state")
+    def start_lifecycle(self, autostart: bool | None = None) -> None:
+        """Declare :attr:`start_rows` (``use_events_executor`` from ``executor``); with ``autostart`` (``None``:
+        the parameter's; a composed node gets ``False``, its host drives it) :meth:`configure_and_arm` now."""
+        values = declare_table(self, self.start_rows)
+        self.use_events_executor = values.get("executor") == "events"
+        if not (values["autostart"] if autostart is None else autostart):
+            self.get_logger().info("unconfigured: waiting for the transitions on ~/change_state")
             return
-        self.trigger_configure()
+        self.configure_and_arm()
+
+    def configure_and_arm(self, arm: bool = True) -> None:
+        """Configure in-process (raising the configure error) and, with ``arm``, activate."""
+        if not self.configured:
+            self.trigger_configure()
         if not self.configured:
             raise self.configure_error or StartupError("configure failed")
-        self.trigger_activate()
+        if arm:
+            self.trigger_activate()
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.configure_error is not None:

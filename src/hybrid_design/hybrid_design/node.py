@@ -57,8 +57,9 @@ from typing import Any
 from hybrid_common.controller_params import CONTROLLER_PARAMS, MATRICES
 from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
 from hybrid_common.errors import ExitCode, StartupError
+from hybrid_common.lifecycle import ManagedNode
 from hybrid_common.model import ModelError, load_model
-from hybrid_common.params import declare_table
+from hybrid_common.params import AUTOSTART, declare_table
 from hybrid_common.ros_runtime import (
     node_argument_parser,
     parse_node_command_line,
@@ -160,12 +161,23 @@ class PushTarget:
         return req
 
 
-class HybridDesignNode(Node):
-    """The design node (see module docstring).  Construction loads or computes the design (blocking)."""
+class HybridDesignNode(ManagedNode):
+    """The design node (see module docstring).  A lifecycle node: configure loads or computes the design (blocking)
+    and schedules the push; with ``autostart`` (default) that happens in the constructor."""
+
+    configure_errors = (StartupError, ModelError, ParameterException, ValueError, InfeasibleGammaError,
+                        ControlRequiredError, SynthesisError, DesignError)
+    start_rows = (AUTOSTART,)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("hybrid_design", **kwargs)
         refuse_undeclared_parameters(self)
+        self.push_requested = False
+        self.start_lifecycle()
+
+    def configure_node(self) -> None:
+        """Lifecycle configure: load or compute the design, declare its parameters, publish its id, schedule the
+        push."""
         self.design, self.design_path = self._obtain_design()
         d = self.design
         self.summary = self._summary(d)
@@ -217,7 +229,7 @@ class HybridDesignNode(Node):
 
     def _declare_start_parameters(self) -> dict[str, Any]:
         """Declare :data:`DESIGN_NODE_PARAMETERS` (validated: fails before any long computation)."""
-        values = declare_table(_DeclaringView(self), DESIGN_NODE_PARAMETERS)
+        values = declare_table(_DeclaringView(self), [r for r in DESIGN_NODE_PARAMETERS if r.name != AUTOSTART.name])
         for pname in ("push_to_sim", "push_to_controller"):
             if str(values[pname]).strip():
                 self._target_service(pname, str(values[pname]).strip())

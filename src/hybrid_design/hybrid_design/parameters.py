@@ -11,7 +11,7 @@ Nothing here is settable at runtime: the node rejects every change (restart it w
 
 from __future__ import annotations
 
-from hybrid_common.params import Param
+from hybrid_common.params import AUTOSTART, Param
 
 from hybrid_common import contract
 
@@ -51,6 +51,7 @@ DESIGN_NODE_PARAMETERS: tuple[Param, ...] = (
           "'' = no push."),
     Param("push_timeout", 10.0, "Longest wait for each target's service to appear and for its answer.", "s",
           low=0.001, high=3600.0),
+    AUTOSTART,
 )
 
 #: Start-up inputs the node overwrites with the loaded design's values (declared writable for the node itself;

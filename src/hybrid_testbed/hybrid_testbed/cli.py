@@ -19,6 +19,7 @@ from .children import ChildFailed, child_env
 from .report import ReportInput, report
 from .run import run_testbed
 from .testbed_config import (
+    ARM_MODES,
     DEFAULT_CONFIG,
     DISCOVERY_RANGES,
     PLANT_ENV,
@@ -72,6 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--composition", action=argparse.BooleanOptionalAction, default=None,
                     help="run the plant interface (bridge or sim) and the controller in one process, the hot path an "
                     "in-process call (hybrid-control-host; default: on free-running, off in lock-step)")
+    ap.add_argument("--arm", choices=ARM_MODES, default=None,
+                    help="auto: arm the plant and the controller before the first sample once configured; manual: "
+                    "run in shadow (zero force) until the operator arms (Enter on a TTY, or ros2 service call "
+                    "/<ns>/hybrid_testbed_recorder/arm std_srvs/srv/Trigger); default: the config's arm, auto")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

@@ -29,10 +29,18 @@ Everything else stays as it is when the nodes run apart:
 from outside the process can command the plant.  Lock-step runs keep separate processes (a lock-step plant steps
 on each command message).
 
+Lifecycle (both nodes are lifecycle nodes, ``hybrid_common.lifecycle``): with ``--lifecycle auto`` (the default)
+the host configures the plant interface and the controller, then activates (arms) the controller and the plant,
+before the first sample, so a standalone host runs as before; with ``--lifecycle managed`` both stay unconfigured
+and a manager drives them through their standard services (``/<ns>/<node>/change_state``): the launcher
+(``hybrid-testbed --arm auto|manual``) or an operator with ``ros2 lifecycle set``.  The ``autostart`` parameter of
+the two nodes is not used here: the host decides.
+
 Parameters: one ``--params-file`` with a section per node (``/<ns>/testbed_bridge`` or ``/<ns>/structure_sim``, and
 ``/<ns>/active_controller``), each node's own table (``docs/parameters.md``).
 
-Usage: ``hybrid-control-host --plant {bridge,sim} --ros-args --params-file FILE [-r __ns:=/NS ...]``.
+Usage: ``hybrid-control-host --plant {bridge,sim} [--lifecycle {auto,managed}] --ros-args --params-file FILE
+[-r __ns:=/NS ...]``.
 Exit codes: 0 on SIGINT/SIGTERM or the plant's normal end, 2 when a node cannot start.
 """
 
@@ -56,6 +64,8 @@ from structure_sim import bridge, node
 
 #: The plant interfaces the host can compose with the controller.
 PLANTS = ("bridge", "sim")
+#: ``--lifecycle``: the host configures and arms both nodes itself, or a manager does over the services.
+LIFECYCLE_MODES = ("auto", "managed")
 #: GIL hand-off interval (s) of the host (Python's default is 5 ms): the bridge's reader thread gets the interpreter
 #: back within this when an executor callback holds it.
 SWITCH_INTERVAL_S = 1e-4
@@ -74,8 +84,10 @@ def link(plant: Any, controller: ActiveControllerNode) -> None:
     plant.local_controller = controller.on_local_sample
 
 
-def make_nodes(plant: str) -> list[Node]:
-    """The plant interface then the controller, linked; a node already made is destroyed if a later one fails."""
+def make_nodes(plant: str, lifecycle: str = "auto") -> list[Node]:
+    """The plant interface then the controller, linked, and (``lifecycle`` auto) configured and armed: the plant
+    configured first, the controller armed before the plant, so the first sample is answered armed.  The nodes made
+    are destroyed if a later step fails."""
     if plant not in PLANTS:
         raise StartupError(f"--plant: {plant!r} is not one of {', '.join(PLANTS)}")
     plant_node: Any = bridge.TestbedBridgeNode(composed=True) if plant == "bridge" else node.StructureSimNode(
@@ -88,8 +100,24 @@ def make_nodes(plant: str) -> list[Node]:
         plant_node.destroy_node()
         raise
     link(plant_node, controller)
+    if lifecycle == "auto":
+        try:
+            plant_node.configure_and_arm(arm=False)
+            controller.configure_and_arm()
+            plant_node.configure_and_arm()
+        except BaseException:
+            _destroy([plant_node, controller])
+            raise
     gc.freeze()  # start-up objects out of the collector's reach: no multi-ms full collections mid-run
     return [plant_node, controller]
+
+
+def _destroy(nodes: list[Any]) -> None:
+    """Destroy nodes that were made (the bridge's socket and reader thread closed first)."""
+    for n in nodes:
+        if isinstance(n, bridge.TestbedBridgeNode):
+            n.close()
+        n.destroy_node()
 
 
 def _close(nodes: list[Node]) -> None:
@@ -108,10 +136,13 @@ def main(args: list[str] | None = None) -> int:
     argv = list(sys.argv if args is None else ["hybrid-control-host", *args])
     ap = argparse.ArgumentParser(prog="hybrid-control-host", description=__doc__.split("\n\n")[0])
     ap.add_argument("--plant", choices=PLANTS, required=True, help="the plant interface composed with the controller")
+    ap.add_argument("--lifecycle", choices=LIFECYCLE_MODES, default="auto",
+                    help="auto: configure and arm both nodes at start; managed: leave them unconfigured for a "
+                         "manager (the launcher, ros2 lifecycle set) on their ~/change_state services")
     opts = ap.parse_args(remove_ros_args(argv)[1:])
-    plant = opts.plant
+    plant, lifecycle = opts.plant, opts.lifecycle
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    return run_nodes(lambda: make_nodes(plant), "hybrid-control-host", argv,
+    return run_nodes(lambda: make_nodes(plant, lifecycle), "hybrid-control-host", argv,
                      startup_errors=(StartupError, ModelError, ChannelMapError, GroundMotionError, ValueError,
                                      OSError),
                      done=lambda nodes: nodes[0].exit_requested, linger_s=0.3 if plant == "sim" else 0.0,

@@ -114,6 +114,14 @@ def realtime_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
     return {k: _finite(rt.get(k)) for k in contract.REALTIME_KEYS}
 
 
+def arming_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
+    """The controller summary's arming: ``mode`` at the end and ``armed_at_sample`` / ``disarmed_at_sample`` (the
+    index of the sensor sample the first armed / first disarmed command answered, counted by the controller from
+    the first sample it answered; ``None``: never)."""
+    s = summary or {}
+    return {k: s.get(k) for k in ("mode", "armed_at_sample", "disarmed_at_sample")}
+
+
 def controller_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
     """``controller_latency_us {p50, p99, max}`` and ``controller_cpu_percent`` of the controller summary."""
     lat = (summary or {}).get("latency_us")

@@ -8,7 +8,10 @@ testbed's namespace sees that testbed's topics only; graph queries use :func:`hy
 from __future__ import annotations
 
 import json
+import select
+import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 from hybrid_common.errors import Interrupted
@@ -16,12 +19,17 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from hybrid_common import contract
 
 #: Reader history of the observer, deeper than the writers' (``contract.QOS_DEPTH``): the middleware buffers if
 #: Python falls behind.
 OBSERVER_DEPTH = 2000
+
+#: The launcher's arming service (``std_srvs/Trigger``, on the observer node: ``/<ns>/hybrid_testbed_recorder/arm``)
+#: for ``arm: manual``.
+ARM_SERVICE = "~/arm"
 
 _STOP_SIGNAL: list[int] = []  # set by request_stop while the nodes run
 
@@ -78,6 +86,16 @@ class Observer(Node):
         ]
         self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
         self.gate = None
+        self.arm_requested = False
+        self.create_service(Trigger, ARM_SERVICE, self._on_arm)
+
+    def _on_arm(self, _request: Any, response: Any) -> Any:
+        """``~/arm``: the operator's go (``arm: manual``); the launcher arms the nodes from its loop."""
+        already = self.arm_requested
+        self.arm_requested = True
+        response.success = True
+        response.message = "already requested" if already else "arming: activating the controller and the plant"
+        return response
 
     @staticmethod
     def _ns(msg: Any) -> int:
@@ -116,6 +134,23 @@ class Observer(Node):
     def topic(self, name: str) -> str:
         """The absolute name of a contract topic in this testbed's namespace."""
         return contract.resolve(self.namespace, name)
+
+
+def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None],
+                  check: Callable[[], None]) -> None:
+    """``arm: manual``: spin (running ``check()`` between steps) until the operator arms: a line on stdin when it
+    is a TTY (the prompt goes to stderr), or a call of the observer's :data:`ARM_SERVICE`."""
+    tty = sys.stdin is not None and sys.stdin.isatty()
+    service = observer.resolve_service_name(ARM_SERVICE, only_expand=True)
+    log("waiting for the operator to arm: " + ("press Enter here, or " if tty else "")
+        + f"ros2 service call {service} std_srvs/srv/Trigger")
+    while not observer.arm_requested:
+        spin_once(executor, 0.05)
+        check()
+        if tty and select.select([sys.stdin], [], [], 0.0)[0]:
+            sys.stdin.readline()
+            observer.arm_requested = True
+    log("operator armed")
 
 
 def parse_push_status(text: str) -> dict[str, Any] | None:

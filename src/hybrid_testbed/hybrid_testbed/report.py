@@ -109,6 +109,8 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "duration": float((ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
+        "arm": cfg.arm, **{k: (ri.result.facts.get("arming") or {}).get(k)
+                           for k in ("armed_at_sample", "disarmed_at_sample")},
         "run": run_section(ri, complete),
     }
 

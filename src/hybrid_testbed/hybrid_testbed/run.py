@@ -1,4 +1,13 @@
-"""One testbed run: start the children, wait for the graph, open the start gate, follow the run, stop everything.
+"""One testbed run: start the children, configure them, wait for the graph, arm, open the start gate, follow the
+run, stop everything.
+
+The plant interface and the controller are lifecycle nodes (``hybrid_common.lifecycle``), started unconfigured
+(``autostart:=false``; the control host with ``--lifecycle managed``) and driven through their standard services:
+configure both (a failure names the node; its log has the reason), then arm (activate the controller, then the
+plant).  ``arm: auto`` arms before the start gate opens, so the first sample is answered armed (lock-step runs
+are unchanged); ``arm: manual`` opens the gate first (sensors stream, the controller in shadow: a dry run) and
+arms when the operator says so: Enter at the prompt on a TTY, or ``ros2 service call /<ns>/hybrid_testbed_recorder/arm
+std_srvs/srv/Trigger`` (:data:`hybrid_testbed.graph.ARM_SERVICE`).
 
 :func:`run_testbed` returns a :class:`RunResult`; a stop signal (SIGINT, SIGTERM, SIGHUP) while the nodes run only
 sets a flag (:mod:`hybrid_testbed.graph`), and the run is then cleaned up and marked ``interrupted``.
@@ -18,6 +27,7 @@ import rclpy
 import yaml
 from hybrid_common.design_io import Design
 from hybrid_common.errors import Interrupted
+from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, LifecycleClient, LifecycleError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -28,7 +38,7 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
-from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
+from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
 from .mcap_reader import read_messages
 from .message_definitions import RecordingError
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
@@ -119,6 +129,8 @@ class TestbedRun:
         # the recorder's topics, relative (in the testbed's namespace)
         self.record_topics: tuple[str, ...] = tuple(t.lstrip("/") for t in RECORD_TOPICS) if cfg.record else ()
         self.children = _Children()
+        self.lc_plant: LifecycleClient | None = None  # the plant interface's and the controller's lifecycle
+        self.lc_ctrl: LifecycleClient | None = None
         self.failures: list[str] = []
         self.interrupted = False
         self.signum = 0
@@ -158,7 +170,7 @@ class TestbedRun:
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
-            "monitor_rate": cfg.effective_monitor_rate()}
+            "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
@@ -176,7 +188,7 @@ class TestbedRun:
                                   "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0,
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
-                                  "monitor_rate": cfg.effective_monitor_rate()}
+                                  "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
         if cfg.lockstep:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
@@ -194,7 +206,8 @@ class TestbedRun:
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
-        argv = ["--plant", plant, *ros_argv(executables.host, {}, ns)[1:], "--params-file", str(path)]
+        argv = ["--plant", plant, "--lifecycle", "managed", *ros_argv(executables.host, {}, ns)[1:],
+                "--params-file", str(path)]
         self.children.ctrl = self._child("control_host", executables.host, {}, argv=argv)
         return self.children.ctrl
 
@@ -208,7 +221,7 @@ class TestbedRun:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
-                                  "monitor_rate": self.cfg.effective_monitor_rate()}
+                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         return params
@@ -221,7 +234,7 @@ class TestbedRun:
         # the design's p already
         params: dict[str, Any] = {"design_file": str(self.design_path),
                                   "push_to_sim": "" if self.bridge_mode else contract.resolve(ns, NODE_SIM),
-                                  "push_to_controller": contract.resolve(ns, NODE_CTRL)}
+                                  "push_to_controller": contract.resolve(ns, NODE_CTRL), "autostart": False}
         self.children.design_node = self._child("hybrid_design_node", executables.design, params)
         self.children.all.append(self.children.design_node)
 
@@ -315,6 +328,40 @@ class TestbedRun:
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
                           f"on {self.observer.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
 
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    def _lifecycle(self, node_name: str) -> LifecycleClient:
+        return LifecycleClient(self.observer, contract.resolve(self.cfg.namespace, node_name),
+                               lambda t: spin_once(self.executor, t))
+
+    def _transition(self, client: LifecycleClient, transition: str, deadline: float) -> None:
+        """One transition through the node's ``change_state`` service; a failure is a :class:`ChildFailed` with
+        the log of the child that hosts the node."""
+        try:
+            client.change(transition, timeout_s=max(1.0, deadline - time.monotonic()))
+        except LifecycleError as exc:
+            self.check_children("start-up")
+            host = (self.children.ctrl if client is self.lc_ctrl or (self.composed and client is self.lc_plant)
+                    else self.children.plant[-1] if client is self.lc_plant else self.children.design_node)
+            raise ChildFailed(f"{exc}:\n{host.tail() if host is not None else ''}") from None
+
+    def configure_nodes(self, deadline: float) -> None:
+        """Configure the plant interface, then the controller (each loads and checks the design), then the design
+        node (its push lands on configured nodes)."""
+        self.lc_plant, self.lc_ctrl = self._lifecycle(self.plant_node), self._lifecycle(NODE_CTRL)
+        for client in (self.lc_plant, self.lc_ctrl):
+            self._transition(client, CONFIGURE, deadline)
+        if self.children.design_node is not None:
+            self._transition(self._lifecycle(contract.NODE_DESIGN), CONFIGURE, deadline)
+        self.log(f"configured {self.plant_node} and {NODE_CTRL} (inactive: zero force, controller in shadow)")
+
+    def arm(self) -> None:
+        """Activate the controller, then the plant interface: both armed."""
+        deadline = time.monotonic() + self.cfg.startup_timeout
+        for client in (self.lc_ctrl, self.lc_plant):
+            self._transition(client, ACTIVATE, deadline)
+        self.log(f"armed ({NODE_CTRL} and {self.plant_node} active)")
+
     # -- the run -------------------------------------------------------------------------------
 
     def _run_limit(self) -> float:
@@ -353,12 +400,20 @@ class TestbedRun:
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
+        self.configure_nodes(deadline)
         self.wait_graph(deadline)
         if self.children.design_node is not None:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
-        self.observer.open_gate()
+        if self.cfg.arm == "auto":  # armed before the first sample
+            self.arm()
+            self.observer.open_gate()
+        else:  # a dry run in shadow until the operator arms
+            self.observer.open_gate()
+            self.log("arm manual: the sensors stream and the controller runs in shadow (zero force)")
+            wait_operator(self.executor, self.observer, self.log, lambda: self.check_children("run"))
+            self.arm()
         self.follow_run()
 
     # -- stop ----------------------------------------------------------------------------------
@@ -445,7 +500,9 @@ class TestbedRun:
         else:
             out = run_facts.sim_facts(src)
         rt = run_facts.realtime_facts(src)
-        rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
+        ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
+        rt.update(run_facts.controller_facts(ctrl))
+        out["arming"] = run_facts.arming_facts(ctrl)
         out["realtime"] = rt
         out["composition"] = self.composed
         return out

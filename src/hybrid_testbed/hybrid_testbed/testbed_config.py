@@ -62,6 +62,7 @@ class TestbedConfig:
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
     realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
     composition: bool | None = None  # plant interface + controller in one process; None = when free-running
+    arm: str = "auto"  # ARM_MODES: arm when the checks pass, or wait for the operator (shadow meanwhile)
     source: str = ""
 
     def effective_composition(self) -> bool:
@@ -121,7 +122,7 @@ class TestbedConfig:
 #: each (tests/test_testbed_config_strict.py checks both ways).
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
-               "cpu_affinity", "monitor_rate", "realtime_priority", "composition")
+               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "arm")
 DESIGN_KEYS = ("file", "mode", "gamma1")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
 #: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader, not a key).
@@ -132,7 +133,10 @@ FIELD_KEYS: dict[str, str | None] = {
     "discretisation": "discretisation", "startup_timeout": "startup_timeout", "run_timeout": "run_timeout",
     "plant": "plant", "record": "record", "namespace": "namespace", "cpu_affinity": "cpu_affinity",
     "monitor_rate": "monitor_rate", "realtime_priority": "realtime_priority", "composition": "composition",
-    "source": None}
+    "arm": "arm", "source": None}
+#: Values of ``arm`` (``--arm``): ``auto`` arms the plant and the controller before the first sample once they are
+#: configured; ``manual`` runs in shadow until the operator arms (hybrid_testbed.run).
+ARM_MODES = ("auto", "manual")
 
 
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
@@ -280,8 +284,15 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
                       else _pos(opt("monitor_rate"), "monitor_rate", allow_zero=True)),
         realtime_priority=(None if opt("realtime_priority") is None
                            else _int_in(opt("realtime_priority"), "realtime_priority", 0, 99)),
-        composition=_opt_bool(opt("composition"), "composition"))
+        composition=_opt_bool(opt("composition"), "composition"),
+        arm=_choice(opt("arm", "auto"), "arm", ARM_MODES))
     return cfg
+
+
+def _choice(v: Any, where: str, choices: tuple[str, ...]) -> str:
+    if v not in choices:
+        raise ConfigError(f"{where}: must be one of {', '.join(choices)}, got {v!r}")
+    return str(v)
 
 
 _NS_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
@@ -373,6 +384,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.monitor_rate = _pos(args.monitor_rate, "--monitor-rate", allow_zero=True)
     if getattr(args, "composition", None) is not None:
         cfg.composition = bool(args.composition)
+    if getattr(args, "arm", None) is not None:
+        cfg.arm = _choice(args.arm, "--arm", ARM_MODES)
     if getattr(args, "namespace", None) is not None:
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:

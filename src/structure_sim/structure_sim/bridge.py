@@ -104,7 +104,7 @@ class TestbedBridgeNode(ManagedNode):
         self._waiter: threading.Thread | None = None
         self.sock: socket.socket | None = None
         self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
-        self.start()
+        self.start_lifecycle(autostart=False if composed else None)
 
     def configure_node(self) -> None:
         """Lifecycle configure: the model, the channel map checked against it, the socket, the topics, the
@@ -170,8 +170,6 @@ class TestbedBridgeNode(ManagedNode):
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
         self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed)
-        #: composed: the in-process controller's serialized ``actuators/command``
-        self.on_local_command = self.commands_in.on_serialized
         self.monitor_every = contract.monitor_every(param_values["monitor_rate"], 1.0 / self.dt)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -202,6 +200,10 @@ class TestbedBridgeNode(ManagedNode):
             f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}; "
             f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; "
             f"{self.watchdog.describe()}")
+
+    def on_local_command(self, data: bytes) -> None:
+        """Composed: the in-process controller's serialized ``actuators/command`` (answers the frame being read)."""
+        self.commands_in.on_serialized(data)
 
     # -- lifecycle: arming ------------------------------------------------------------------------
     def arm(self) -> None:

@@ -82,7 +82,7 @@ class StructureSimNode(ManagedNode):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self.start()
+        self.start_lifecycle(autostart=False if composed else None)
 
     def configure_node(self) -> None:
         """Lifecycle configure: the model, the design's p, the ground motion and the plant loop; the topics; the
@@ -139,8 +139,6 @@ class StructureSimNode(ManagedNode):
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
         self.commands_in = CommandInput(self, self.loop.actuator_names, self._on_command, qos, self.serialized_io,
                                         composed)
-        #: composed: the in-process controller's serialized ``actuators/command``
-        self.on_local_command = self.commands_in.on_serialized
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = contract.monitor_every(self.param_values["monitor_rate"], 1.0 / self.dt)
@@ -167,6 +165,10 @@ class StructureSimNode(ManagedNode):
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
             f"(duration {(self.loop.n_samples - 1) * self.dt:g} s, PGA {np.abs(a_g).max():.4g}); clock "
             f"{self.clock_mode}{', lockstep' if self.lockstep else ''}; {self.loop.watchdog.describe()}")
+
+    def on_local_command(self, data: bytes) -> None:
+        """Composed: the in-process controller's serialized ``actuators/command`` (answers the sample being taken)."""
+        self.commands_in.on_serialized(data)
 
     # -- lifecycle: arming ------------------------------------------------------------------------
     def arm(self) -> None:
