@@ -136,7 +136,7 @@ def test_deferred_fault_does_not_advance(lab: tuple[PlantContext, Controller]) -
 
 def test_monitor_due_every_sample_and_staggered() -> None:
     topics = list(contract.MONITOR_PHASE)
-    assert len(topics) == 6 and len(set(contract.MONITOR_PHASE.values())) == 6
+    assert len(topics) == 8 and len(set(contract.MONITOR_PHASE.values())) == 8
     for k in range(200):
         for t in topics:
             assert contract.monitor_due(k, 1, t) and contract.monitor_due(k, 0, t)

@@ -81,12 +81,14 @@ def test_valid_config_with_every_key_loads(tmp_path):
         "sample_rate": 200, "lockstep": False, "lockstep_timeout": 1.0, "real_time_factor": 1.0,
         "discretisation": "tustin", "startup_timeout": 30, "run_timeout": 0, "plant": "bridge",
         "record": "run.mcap", "namespace": "lab1", "cpu_affinity": None, "monitor_rate": 0,
-        "realtime_priority": 10, "composition": True}))
+        "realtime_priority": 10, "composition": True, "arm": "manual",
+        "passive": "emulated"}))
     cfg = load_config(str(path))
     assert set(yaml.safe_load(path.read_text())) == set(CONFIG_KEYS)
     assert cfg.design_mode == "active" and cfg.gamma1 == 4.0 and cfg.sample_rate == 200.0 and not cfg.lockstep
     assert cfg.ground_motion["file"] == str(tmp_path / "quake.csv") and cfg.record == str(tmp_path / "run.mcap")
     assert cfg.realtime_priority == 10 and cfg.effective_realtime_priority() == 10 and cfg.composition is True
+    assert cfg.arm == "manual" and cfg.passive == "emulated"
 
 
 def _run(args: list[str]) -> subprocess.CompletedProcess:

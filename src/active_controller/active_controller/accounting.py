@@ -16,7 +16,8 @@ import numpy as np
 #: Keys of the controller summary file (``summary_file`` parameter).
 SUMMARY_KEYS = ("node", "design_id", "samples", "commands", "valid", "latency_us", "cpu_percent", "cpu_window_s",
                 "faults", "stale_episodes", "saturated_samples", "state_resets", "rejected_K", "internal_errors",
-                "sample_rate", "measured_rate", "monitor_rate", "mode", "armed_at_sample", "disarmed_at_sample")
+                "sample_rate", "measured_rate", "monitor_rate", "mode", "armed_at_sample", "disarmed_at_sample",
+                "passive_emulation")
 #: Latency histogram range (1 us bins; the last bin collects everything from HIST_US on).
 HIST_US = 100_000
 #: Samples kept for the recent figures of the status topic.

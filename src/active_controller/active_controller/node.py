@@ -70,6 +70,7 @@ from active_controller.core import (
     StepResult,
 )
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
+from active_controller.passive_emulation import PassiveEmulator
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
 from active_controller.validation import PlantContext
 from hybrid_common import contract
@@ -173,6 +174,15 @@ class ActiveControllerNode(ManagedNode):
         self.pub_u = self.create_publisher(JointState, contract.FLOOR_FORCES, qos)
         self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
         self.pub_shadow = self.create_publisher(JointState, contract.SHADOW_COMMAND, qos)
+        self.emulator: PassiveEmulator | None = None
+        self._passive = np.zeros(len(self.actuators.names))
+        if values["passive_emulation"]:
+            try:
+                self.emulator = PassiveEmulator(model, p, values["passive_force_limit"] or math.inf)
+            except ValueError as exc:
+                raise StartupError(f"passive_emulation: {exc}") from None
+            self.pub_passive = self.create_publisher(JointState, contract.PASSIVE_FORCES, qos)
+            self._msg_passive, self._passive_effort = _message(self.actuators.names)
         self.gate = ArmGate(ramp_samples(values["disarm_ramp_s"], rate))
         self.serialized_io = bool(values["serialized_io"])
         if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
@@ -455,6 +465,8 @@ class ActiveControllerNode(ManagedNode):
             self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         factor = self.gate.step()  # 1 armed, 0 in shadow, the ramp while disarming
+        if self.emulator is not None:  # the emulated passive story forces of a valid sample (else none)
+            self._passive = self._emulated(r, names, values)
         try:
             try:
                 self._publish_command(r, sec, nanosec, factor)
@@ -480,8 +492,25 @@ class ActiveControllerNode(ManagedNode):
             self._msg_cmd.effort = self._cmd_effort[1]
             self.pub_shadow.publish(self._msg_cmd)
         self._publish_monitoring(r, k, every, factor)
+        if self.emulator is not None and contract.monitor_due(k, every, contract.PASSIVE_FORCES):
+            self._passive_effort[0][:] = self._passive * factor  # as commanded
+            self._msg_passive.header.stamp = self._msg_cmd.header.stamp
+            self._msg_passive.effort = self._passive_effort[1]
+            self.pub_passive.publish(self._msg_passive)
         self._monitor_count += 1
         self._report(r)
+
+    def _emulated(self, r: StepResult, names: Any, values: Any) -> np.ndarray:
+        """``passive_emulation``: the emulated story forces (N, per actuator) from a valid sample's values (zero for a
+        faulty one: its measurement is not trusted)."""
+        if not r.ok:
+            return np.zeros(len(self.actuators.names))
+        if names is self.model.sensor_names or list(names) == self.model.sensor_names:
+            y = np.asarray(values, dtype=float)
+        else:
+            by_name = dict(zip(names, values))
+            y = np.array([float(by_name[n]) for n in self.model.sensor_names])
+        return self.emulator.story_forces(y)
 
     def _report(self, r: StepResult) -> None:
         self._n_reports += 1
@@ -501,7 +530,8 @@ class ActiveControllerNode(ManagedNode):
     def _publish_command(self, r: StepResult, sec: int, nanosec: int, factor: float = 1.0) -> None:
         """``actuators/command`` (saturated story forces, N, times the arming ``factor``) with the sensor stamp:
         pre-serialized CDR with ``serialized_io``, else the preallocated message."""
-        forces = r.actuators.achieved if factor == 1.0 else r.actuators.achieved * factor
+        forces = r.actuators.achieved if self.emulator is None else r.actuators.achieved + self._passive
+        forces = forces if factor == 1.0 else forces * factor
         m = self._msg_cmd
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec  # the stamp monitoring topics carry too
         if self.local_plant is not None:  # composed: handed to the plant in-process (published at monitor rate)
@@ -563,7 +593,8 @@ class ActiveControllerNode(ManagedNode):
                 "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
                 "monitor_rate": self.monitor_rate, "mode": self.mode(),
                 "armed_at_sample": self.gate.events.armed_at_sample,
-                "disarmed_at_sample": self.gate.events.disarmed_at_sample}
+                "disarmed_at_sample": self.gate.events.disarmed_at_sample,
+                "passive_emulation": None if self.emulator is None else self.emulator.summary()}
 
     def write_summary(self) -> None:
         """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""

@@ -74,6 +74,12 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("summary_file", "", "JSON summary written atomically at exit: samples, latency_us {p50, p99, max} "
           "(sensor callback entry to command published), cpu_percent (of one core), faults by kind; '' = none.",
           unit="path"),
+    Param("passive_emulation", False, "passive: emulated: the actuators add the story forces of the design's "
+          "passive story devices, -k_i drift_i - c_i drift_rate_i from the measured signals (active_controller."
+          "passive_emulation), gated by the arming like the active force and published apart on "
+          "controller/passive_forces; the building is bare. false: the devices are installed."),
+    Param("passive_force_limit", 0.0, "passive_emulation: limit of each emulated story force, apart from the actuator "
+          "limits of the active force.", unit="N (model units)", low=1e-12, high=1e12, zero_means="no limit"),
     SERIALIZED_IO,
     EXECUTOR,
     AUTOSTART,

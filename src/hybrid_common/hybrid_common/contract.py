@@ -29,6 +29,10 @@ FLOOR_FORCES = "controller/floor_forces"
 #: stamp = the sensor sample's; ``actuators/command`` meanwhile carries them times the arming factor, zero in
 #: shadow; ``hybrid_common.arming``).
 SHADOW_COMMAND = "controller/shadow_command"
+#: ``passive_emulation``: the emulated passive story forces, controller -> monitoring (``sensor_msgs/JointState``:
+#: ``name`` = the actuator names, ``effort`` = ``-k_i drift_i - c_i drift_rate_i`` per story actuator, N, as
+#: commanded: times the arming factor; included in ``actuators/command``).
+PASSIVE_FORCES = "controller/passive_forces"
 #: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``).
 CONTROLLER_STATUS = "controller/status"
 #: Latched id of the design in force, design node -> anyone.
@@ -56,7 +60,7 @@ STATUS_RATE_HZ = 1.0
 #: ``k % m == MONITOR_PHASE[T] % m``, so a sample carries at most one monitoring publication (each costs more than
 #: the control law) and the next sample is not delayed by a burst.  With ``m = 1`` every topic goes every sample.
 MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5,
-                 SHADOW_COMMAND: 6}
+                 SHADOW_COMMAND: 6, PASSIVE_FORCES: 7}
 
 
 def monitor_every(monitor_rate_hz: float, sample_rate_hz: float) -> int:
@@ -98,6 +102,8 @@ TOPICS: tuple[Topic, ...] = (
     Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
     Topic(SHADOW_COMMAND, "sensor_msgs/msg/JointState", "controller",
           "one per sensor sample while not armed (monitor_rate when composed or decimated)"),
+    Topic(PASSIVE_FORCES, "sensor_msgs/msg/JointState", "controller",
+          "passive_emulation only: monitor_rate (default every sample)"),
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),

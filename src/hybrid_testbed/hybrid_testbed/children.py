@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from hybrid_common.design_io import Design
 
 from hybrid_common import contract
@@ -151,6 +152,12 @@ def free_udp_ports(n: int) -> list[int]:
             s.close()
 
 
+def installed_p(cfg: TestbedConfig, design: Design) -> np.ndarray:
+    """The passive devices in the (simulated) building: the design's ``p`` when ``passive: installed``, none (zeros)
+    when ``emulated`` (the controller adds their forces)."""
+    return np.asarray(design.p, dtype=float) if cfg.passive == "installed" else np.zeros(len(design.p))
+
+
 def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port: int, bridge_port: int) -> list[str]:
     """``fake-daq`` arguments for the run the sim would do: same model, design p, ground motion, rate, duration."""
     g = cfg.sim_ground_params()
@@ -165,7 +172,7 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
         argv += ["--pga", repr(g["pga"])]
     if "ground_motion_file" in g:
         argv += ["--ground-motion-file", g["ground_motion_file"], "--file-units", g["file_units"]]
-    for name, value in design.model.p_to_dict(design.p).items():
+    for name, value in design.model.p_to_dict(installed_p(cfg, design)).items():
         argv += ["--p", f"{name}={float(value)!r}"]
     if cfg.lockstep:
         argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]

@@ -22,6 +22,7 @@ from .testbed_config import (
     ARM_MODES,
     DEFAULT_CONFIG,
     DISCOVERY_RANGES,
+    PASSIVE_MODES,
     PLANT_ENV,
     PLANTS,
     ConfigError,
@@ -77,6 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="auto: arm the plant and the controller before the first sample once configured; manual: "
                     "run in shadow (zero force) until the operator arms (Enter on a TTY, or ros2 service call "
                     "/<ns>/hybrid_testbed_recorder/arm std_srvs/srv/Trigger); default: the config's arm, auto")
+    ap.add_argument("--passive", choices=PASSIVE_MODES, default=None,
+                    help="installed: the design's passive devices are in the building (the report lists them); "
+                    "emulated: the building is bare and the actuators add their forces from the measured signals; "
+                    "default: the config's passive, installed")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")

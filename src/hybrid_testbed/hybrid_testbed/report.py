@@ -15,6 +15,7 @@ from hybrid_common.design_io import Design
 from hybrid_common.errors import ExitCode, interrupted_exit_code, signal_name
 
 from . import testbed_summary as tsum
+from .children import installed_p
 from .prediction import Prediction, predict
 from .run import RunResult
 from .testbed_config import TestbedConfig
@@ -91,7 +92,7 @@ def prediction_of(ri: ReportInput, complete: bool) -> Prediction | None:
     rec = ri.result.recorded
     if not (ri.result.started and complete and rec is not None):
         return None
-    return predict(ri.design.model, ri.design.p, rec, ri.dt)
+    return predict(ri.design.model, installed_p(ri.cfg, ri.design), rec, ri.dt)  # the applied forces hold the rest
 
 
 def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: bool,
@@ -109,10 +110,31 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "duration": float((ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
+        "passive": passive_section(ri),
         "arm": cfg.arm, **{k: (ri.result.facts.get("arming") or {}).get(k)
                            for k in ("armed_at_sample", "disarmed_at_sample")},
         "run": run_section(ri, complete),
     }
+
+
+def passive_section(ri: ReportInput) -> dict[str, Any]:
+    """``summary["passive"]``: ``mode`` (installed / emulated), ``devices`` (the design's passive devices with a
+    value, by name, model units: what the operator installs, or what the actuators emulate) and, emulated, the
+    controller's ``emulation`` facts (stories, limit, samples_limited, peak)."""
+    m, p = ri.design.model, ri.design.p
+    out: dict[str, Any] = {"mode": ri.cfg.passive,
+                           "devices": {n: float(v) for n, v in m.p_to_dict(p).items() if float(v) != 0.0}}
+    if ri.cfg.passive == "emulated":
+        out["emulation"] = ri.result.facts.get("passive_emulation")
+    return out
+
+
+def passive_line(section: dict[str, Any]) -> str:
+    """The report's line on the passive devices."""
+    devices = ", ".join(f"{n} = {v:.6g}" for n, v in section["devices"].items()) or "none"
+    if section["mode"] == "installed":
+        return f"passive devices installed (the operator installs): {devices}"
+    return f"passive devices emulated by the actuators (the building is bare): {devices}"
 
 
 def prediction_line(nrmse: list[float | None] | None) -> str:
@@ -139,6 +161,7 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
     print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
+    print(passive_line(summary["passive"]))
     print(prediction_line(summary["prediction_nrmse"]))
     print(realtime_line(summary["run"].get("realtime") or {}))
     if res.recording:

@@ -37,7 +37,7 @@ from . import facts as run_facts
 from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
-from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
+from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
 from .mcap_reader import read_messages
 from .message_definitions import RecordingError
@@ -189,6 +189,9 @@ class TestbedRun:
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
                                   "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
+        if cfg.passive == "emulated":  # a bare building: the controller emulates the devices
+            params.update({f"p.{n}": float(v) for n, v in
+                           self.design.model.p_to_dict(installed_p(cfg, self.design)).items()})
         if cfg.lockstep:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
@@ -222,6 +225,8 @@ class TestbedRun:
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
                                   "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
+        if self.cfg.passive == "emulated":
+            params["passive_emulation"] = True
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         return params
@@ -233,7 +238,8 @@ class TestbedRun:
         # the push targets in the testbed's namespace; with the bridge there is no structure_sim: the fake DAQ has
         # the design's p already
         params: dict[str, Any] = {"design_file": str(self.design_path),
-                                  "push_to_sim": "" if self.bridge_mode else contract.resolve(ns, NODE_SIM),
+                                  "push_to_sim": "" if self.bridge_mode or self.cfg.passive == "emulated"
+                                  else contract.resolve(ns, NODE_SIM),
                                   "push_to_controller": contract.resolve(ns, NODE_CTRL), "autostart": False}
         self.children.design_node = self._child("hybrid_design_node", executables.design, params)
         self.children.all.append(self.children.design_node)
@@ -313,7 +319,7 @@ class TestbedRun:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
         switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
-        design_node, push_p = self.children.design_node, not self.bridge_mode
+        design_node, push_p = self.children.design_node, not (self.bridge_mode or self.cfg.passive == "emulated")
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
             if design_node.poll() not in (None, 0):
@@ -503,6 +509,7 @@ class TestbedRun:
         ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
         rt.update(run_facts.controller_facts(ctrl))
         out["arming"] = run_facts.arming_facts(ctrl)
+        out["passive_emulation"] = (ctrl or {}).get("passive_emulation")
         out["realtime"] = rt
         out["composition"] = self.composed
         return out

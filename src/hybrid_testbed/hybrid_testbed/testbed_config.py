@@ -63,6 +63,7 @@ class TestbedConfig:
     realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
     composition: bool | None = None  # plant interface + controller in one process; None = when free-running
     arm: str = "auto"  # ARM_MODES: arm when the checks pass, or wait for the operator (shadow meanwhile)
+    passive: str = "installed"  # PASSIVE_MODES: the design's devices installed, or emulated by the actuators
     source: str = ""
 
     def effective_composition(self) -> bool:
@@ -122,7 +123,8 @@ class TestbedConfig:
 #: each (tests/test_testbed_config_strict.py checks both ways).
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
-               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "arm")
+               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "arm",
+               "passive")
 DESIGN_KEYS = ("file", "mode", "gamma1")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
 #: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader, not a key).
@@ -133,10 +135,14 @@ FIELD_KEYS: dict[str, str | None] = {
     "discretisation": "discretisation", "startup_timeout": "startup_timeout", "run_timeout": "run_timeout",
     "plant": "plant", "record": "record", "namespace": "namespace", "cpu_affinity": "cpu_affinity",
     "monitor_rate": "monitor_rate", "realtime_priority": "realtime_priority", "composition": "composition",
-    "arm": "arm", "source": None}
+    "arm": "arm", "passive": "passive", "source": None}
 #: Values of ``arm`` (``--arm``): ``auto`` arms the plant and the controller before the first sample once they are
 #: configured; ``manual`` runs in shadow until the operator arms (hybrid_testbed.run).
 ARM_MODES = ("auto", "manual")
+#: Values of ``passive`` (``--passive``): the design's passive devices ``p`` are ``installed`` in the building (the
+#: sim and the fake DAQ simulate them; the report lists them for the operator), or ``emulated`` by the actuators
+#: (the building is bare; the controller adds ``-k_i drift_i - c_i drift_rate_i``, active_controller.passive_emulation).
+PASSIVE_MODES = ("installed", "emulated")
 
 
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
@@ -285,7 +291,8 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
         realtime_priority=(None if opt("realtime_priority") is None
                            else _int_in(opt("realtime_priority"), "realtime_priority", 0, 99)),
         composition=_opt_bool(opt("composition"), "composition"),
-        arm=_choice(opt("arm", "auto"), "arm", ARM_MODES))
+        arm=_choice(opt("arm", "auto"), "arm", ARM_MODES),
+        passive=_choice(opt("passive", "installed"), "passive", PASSIVE_MODES))
     return cfg
 
 
@@ -384,6 +391,8 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.monitor_rate = _pos(args.monitor_rate, "--monitor-rate", allow_zero=True)
     if getattr(args, "composition", None) is not None:
         cfg.composition = bool(args.composition)
+    if getattr(args, "passive", None) is not None:
+        cfg.passive = _choice(args.passive, "--passive", PASSIVE_MODES)
     if getattr(args, "arm", None) is not None:
         cfg.arm = _choice(args.arm, "--arm", ARM_MODES)
     if getattr(args, "namespace", None) is not None:
