@@ -7,7 +7,8 @@ ground for ``i = 1``) with added stiffness ``k_i`` and damping ``c_i`` gets the 
     ``s_i = -k_i d_i - c_i v_i``,  ``d_i = q_i - q_{i-1}``, ``v_i = qdot_i - qdot_{i-1}``
 
 (``+s_i`` acts on floor ``i``, ``-s_i`` on floor ``i-1``: the sign convention of ``actuators/command``), from the
-measured floor displacements and velocities relative to the ground, on the first actuator of that story, clipped
+measured floor displacements (needed where ``k_i`` is not zero) and velocities (where ``c_i`` is not zero)
+relative to the ground, on the first actuator of that story, clipped
 to its own limit ``passive_force_limit`` (N; infinite = none).  Added masses cannot be emulated (refused).
 """
 
@@ -40,7 +41,8 @@ class PassiveEmulator:
         self.n_actuators = len(actuators)
         self.limit = float(limit)
         self.stories = [i for i in range(n) if self.k[i] != 0.0 or self.c[i] != 0.0]
-        #: per emulated story: (actuator index, pos i, pos i-1, vel i, vel i-1); -1 = the ground (zero)
+        #: per emulated story: (actuator index, pos i, pos i-1, vel i, vel i-1); -1 = the ground or a signal whose
+        #: coefficient is zero (read as zero)
         self._rows: list[tuple[int, int, int, int, int]] = []
         for i in self.stories:
             story = i + 1
@@ -48,7 +50,8 @@ class PassiveEmulator:
                 raise ValueError(f"passive emulated: story_{story} has passive devices (stiffness {self.k[i]:g}, "
                                  f"damping {self.c[i]:g}) but no actuator; actuators on stories "
                                  f"{sorted(set(actuators))}")
-            needed = [f"floor_{f}.{q}" for q in ("position", "velocity") for f in (story, story - 1) if f > 0]
+            quantities = [q for q, coef in (("position", self.k[i]), ("velocity", self.c[i])) if coef != 0.0]
+            needed = [f"floor_{f}.{q}" for q in quantities for f in (story, story - 1) if f > 0]
             missing = [s for s in needed if s not in index]
             if missing:
                 raise ValueError(f"passive emulated: story_{story} needs the measured signals {missing}; the model "
