@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 import rclpy
 import yaml
+from hybrid_common.arming import DISARM_RAMP_DEFAULT_S
 from hybrid_common.design_io import Design
 from hybrid_common.errors import Interrupted
-from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, LifecycleClient, LifecycleError
+from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, DEACTIVATE, LifecycleClient, LifecycleError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -131,6 +132,7 @@ class TestbedRun:
         self.children = _Children()
         self.lc_plant: LifecycleClient | None = None  # the plant interface's and the controller's lifecycle
         self.lc_ctrl: LifecycleClient | None = None
+        self.armed = False
         self.failures: list[str] = []
         self.interrupted = False
         self.signum = 0
@@ -366,7 +368,29 @@ class TestbedRun:
         deadline = time.monotonic() + self.cfg.startup_timeout
         for client in (self.lc_ctrl, self.lc_plant):
             self._transition(client, ACTIVATE, deadline)
+        self.armed = True
         self.log(f"armed ({NODE_CTRL} and {self.plant_node} active)")
+
+    def disarm(self) -> None:
+        """A run stopped while armed: deactivate the controller (its command ramps to zero over
+        ``disarm_ramp_s``, the nodes' default), wait out the ramp, then the plant interface; before the children are
+        stopped.  Spins without the stop check (the stop request is why this runs); a failure is logged only."""
+        if not self.armed or self.observer is None:
+            return
+        self.armed = False
+        def spin(t: float) -> None:
+            self.executor.spin_once(timeout_sec=t)
+
+        try:
+            for name in (NODE_CTRL, self.plant_node):
+                LifecycleClient(self.observer, contract.resolve(self.cfg.namespace, name), spin).change(DEACTIVATE, 5.0)
+                if name == NODE_CTRL:
+                    end = time.monotonic() + DISARM_RAMP_DEFAULT_S
+                    while time.monotonic() < end:
+                        spin(0.05)
+            self.log(f"disarmed: force ramped to zero over {DISARM_RAMP_DEFAULT_S:g} s")
+        except Exception as exc:  # noqa: BLE001 - the children are stopped next anyway (their watchdogs zero the force)
+            self.log(f"warning: disarm failed ({exc}); stopping the nodes")
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -544,6 +568,7 @@ class TestbedRun:
             self.interrupted = True
             self.signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
             self.log("interrupted: stopping the nodes")
+            self.disarm()
         except ChildFailed as exc:
             self.failures.append(str(exc))
         finally:
