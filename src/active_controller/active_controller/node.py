@@ -469,7 +469,7 @@ class ActiveControllerNode(ManagedNode):
             self._passive = self._emulated(r, names, values)
         try:
             try:
-                self._publish_command(r, sec, nanosec, factor)
+                self._publish_command(r, sec, nanosec, factor, self._passive if self.emulator is not None else None)
             finally:
                 self.core.complete()  # the state update, now that the command is out
             # own latency: callback entry -> command published (composed: -> handed to the in-process plant)
@@ -527,10 +527,12 @@ class ActiveControllerNode(ManagedNode):
             self._last_period_warning = now
             self.get_logger().warning(warn)
 
-    def _publish_command(self, r: StepResult, sec: int, nanosec: int, factor: float = 1.0) -> None:
-        """``actuators/command`` (saturated story forces, N, times the arming ``factor``) with the sensor stamp:
-        pre-serialized CDR with ``serialized_io``, else the preallocated message."""
-        forces = r.actuators.achieved if self.emulator is None else r.actuators.achieved + self._passive
+    def _publish_command(self, r: StepResult, sec: int, nanosec: int, factor: float = 1.0,
+                         passive: np.ndarray | None = None) -> None:
+        """``actuators/command`` (saturated story forces, N, plus the emulated ``passive`` ones, times the arming
+        ``factor``) with the sensor stamp: pre-serialized CDR with ``serialized_io``, else the preallocated
+        message."""
+        forces = r.actuators.achieved if passive is None else r.actuators.achieved + passive
         forces = forces if factor == 1.0 else forces * factor
         m = self._msg_cmd
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec  # the stamp monitoring topics carry too

@@ -44,8 +44,6 @@ class ManagedNode(LifecycleNode):
     (and, with a force, :meth:`arm` and :meth:`disarm`), and call :meth:`start_lifecycle` at the end of their
     constructor."""
 
-    #: exceptions of :meth:`configure_node` that mean "cannot configure" (logged, transition FAILURE)
-    configure_errors: tuple[type[BaseException], ...] = (StartupError,)
     #: the rows :meth:`start_lifecycle` declares (a subset of :data:`START_ROWS` with ``autostart``)
     start_rows: tuple[Any, ...] = START_ROWS
 
@@ -57,7 +55,8 @@ class ManagedNode(LifecycleNode):
 
     # -- to implement ------------------------------------------------------------------------
     def configure_node(self) -> None:
-        """Load and check everything; create publishers, subscriptions and timers (raise ``configure_errors``)."""
+        """Load and check everything; create publishers, subscriptions and timers.  Any exception fails the
+        transition (logged; with ``autostart`` raised from the constructor: a :class:`StartupError` is exit 2)."""
         raise NotImplementedError
 
     def arm(self) -> None:
@@ -92,7 +91,7 @@ class ManagedNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         try:
             self.configure_node()
-        except self.configure_errors as exc:
+        except Exception as exc:  # noqa: BLE001 - any failure is a failed transition, never a dead node
             self.configure_error = exc
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE

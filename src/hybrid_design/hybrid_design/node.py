@@ -165,8 +165,6 @@ class HybridDesignNode(ManagedNode):
     """The design node (see module docstring).  A lifecycle node: configure loads or computes the design (blocking)
     and schedules the push; with ``autostart`` (default) that happens in the constructor."""
 
-    configure_errors = (StartupError, ModelError, ParameterException, ValueError, InfeasibleGammaError,
-                        ControlRequiredError, SynthesisError, DesignError)
     start_rows = (AUTOSTART,)
 
     def __init__(self, **kwargs: Any) -> None:

@@ -87,8 +87,6 @@ class TestbedBridgeNode(ManagedNode):
     the commands' forces reach the DAQ only while it is active (armed; inactive: zero force); deactivated, they
     ramp to zero over ``disarm_ramp_s`` (stepped per delivered sensor frame)."""
 
-    configure_errors = (StartupError, ModelError, ChannelMapError, ValueError, OSError)
-
     def __init__(self, composed: bool = False) -> None:
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sensor frame
         goes to :attr:`local_controller` on the reader thread, its command comes back through

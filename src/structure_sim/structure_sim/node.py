@@ -69,8 +69,6 @@ class StructureSimNode(ManagedNode):
     the commands are applied only while it is active (armed); deactivated, the applied force ramps to zero over
     ``disarm_ramp_s``."""
 
-    configure_errors = (StartupError, ModelError, GroundMotionError, ValueError)
-
     def __init__(self, composed: bool = False) -> None:
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sample goes
         to :attr:`local_controller` as it is taken and its command comes back through :meth:`on_local_command`
