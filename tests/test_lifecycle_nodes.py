@@ -6,6 +6,7 @@
   ``1 - j / N`` (``N = disarm_ramp_s * rate``), then zero.  Expected values are independent of the core: the
   design discretised with ``scipy.signal.cont2discrete`` and stepped by hand, the brace story forces summed from
   the roof down, the ramp factor computed here.
+* ``hybrid-design-node`` started unconfigured: nothing loaded or published until configure.
 * ``structure-sim`` in lock-step, driven by this test as its controller with a constant command: the force in its
   full-rate record is zero before activation, the command while active, and after deactivation the command times
   the same linear ramp, sample by sample.
@@ -28,6 +29,9 @@ from hybrid_design.synthesis import solve_step_a
 from lifecycle_msgs.srv import ChangeState, GetState
 from ros_harness import NodeProcess, TopicObserver, ros_env
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from hybrid_common import contract
 
 MODEL = "lu-skelton-5story"
 RATE = 100.0
@@ -59,7 +63,7 @@ class Lifecycle:
         self.obs = obs
         self.change_cli = obs.node.create_client(ChangeState, f"{node}/change_state")
         self.get_cli = obs.node.create_client(GetState, f"{node}/get_state")
-        assert obs.spin_until(lambda: self.change_cli.service_is_ready() and self.get_cli.service_is_ready(), 20.0)
+        assert obs.spin_until(lambda: self.change_cli.service_is_ready() and self.get_cli.service_is_ready(), 60.0)
 
     def _call(self, cli, req):  # noqa: ANN001, ANN202
         fut = cli.call_async(req)
@@ -215,3 +219,24 @@ def test_sim_applies_commands_only_while_active_and_ramps_them_out(design, tmp_p
         np.testing.assert_allclose(rec["force"][k], force * factor, rtol=1e-12, atol=1e-15, err_msg=f"sample {k}")
     arming = json.loads(summary_file.read_text())["arming"]
     assert arming == {"mode": "shadow", "armed_at_sample": 10, "disarmed_at_sample": 20}, arming
+
+
+@pytest.mark.timeout(120)
+def test_design_node_loads_its_design_in_configure(design, tmp_path: Path, ros_domain: int) -> None:
+    design_file, _ = design
+    proc = NodeProcess("hybrid-design-node", ros_env(tmp_path, ros_domain), tmp_path, name="design",
+                       params={"design_file": str(design_file), "autostart": False, "push_to_sim": "",
+                               "push_to_controller": ""})
+    obs = TopicObserver(ros_domain, "lifecycle_tester")
+    try:
+        lc = Lifecycle(obs, "/hybrid_design")
+        ids = obs.subscribe("/" + contract.DESIGN_ID, String, qos=contract.latched_qos())
+        obs.spin_for(1.0)
+        assert lc.state() == "unconfigured" and not ids  # constructed: nothing loaded, nothing published
+        assert lc.change("configure") and lc.state() == "inactive", proc.output()
+        assert obs.spin_until(lambda: bool(ids), 10.0), proc.output()
+        assert ids[-1].data == "life-test"
+    finally:
+        obs.close()
+        rc = proc.stop()
+    assert rc == 0, proc.output()

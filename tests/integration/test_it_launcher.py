@@ -83,11 +83,13 @@ def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, l
 
 @pytest.mark.timeout(90)
 def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
-    # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to start (exit 2)
+    # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to configure (the
+    # lifecycle transition fails with the node's reason in its log), and the launcher exits 1
     r = run_node(EXE, ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "2",
                                      "--duration", "1"], timeout=80)
     assert r.returncode == 1, r.stderr
-    assert "active_controller exited with code 2" in r.stderr and "cannot start" in r.stderr, r.stderr
+    assert "/active_controller: transition 'configure' failed" in r.stderr, r.stderr
+    assert "configure failed" in r.stderr and "unstable" in r.stderr, r.stderr
 
 
 @pytest.mark.timeout(30)
