@@ -129,3 +129,47 @@ def test_free_running_run_reports_realtime_from_the_plant_and_controller(tmp_pat
     assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] and rt["controller_cpu_percent"] > 0, rt
     aff = run["cpu_affinity"]
     assert aff["enabled"] == (len(os.sched_getaffinity(0)) >= 2) and not aff["errors"], aff
+
+
+@pytest.mark.timeout(200)
+def test_manual_arm_waits_in_shadow_for_the_operators_service_call(tmp_path, ros_env, lab_active_design):
+    """``--arm manual``: the run streams with zero force until the launcher's ``~/arm`` Trigger is called (here by
+    this test as the operator), then arms: the first armed command's sample is where the applied force starts."""
+    import numpy as np
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([EXE, "lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "200",
+                             "--duration", "6", "--no-lockstep", "--arm", "manual", "--json", "--out", str(out)],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    node = Node("operator", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        text, m = _wait_for_line(proc, r"waiting for the operator to arm", 120.0)
+        assert m, text
+        time.sleep(1.0)  # the run streams in shadow meanwhile
+        cli = node.create_client(Trigger, "/hybrid_testbed_recorder/arm")
+        assert cli.wait_for_service(timeout_sec=20.0)
+        fut = cli.call_async(Trigger.Request())
+        ex.spin_until_future_complete(fut, timeout_sec=20.0)
+        assert fut.result() is not None and fut.result().success
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, text + stderr
+    summary = json.loads(stdout)
+    k = summary["armed_at_sample"]
+    assert summary["arm"] == "manual" and k is not None and 0 < k < summary["samples"], summary
+    force = np.load(out / "hybrid_run.npz")["story_forces"]
+    assert np.all(force[:k] == 0.0)  # shadow: nothing applied before the first armed command
+    assert np.abs(force[k:]).max() > 0.0
