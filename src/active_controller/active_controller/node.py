@@ -503,7 +503,7 @@ class ActiveControllerNode(ManagedNode):
     def _emulated(self, r: StepResult, names: Any, values: Any) -> np.ndarray:
         """``passive_emulation``: the emulated story forces (N, per actuator) from a valid sample's values (zero for a
         faulty one: its measurement is not trusted)."""
-        if not r.ok:
+        if not r.ok or self.emulator is None:
             return np.zeros(len(self.actuators.names))
         if names is self.model.sensor_names or list(names) == self.model.sensor_names:
             y = np.asarray(values, dtype=float)

@@ -57,7 +57,7 @@ class PassiveEmulator:
                 raise ValueError(f"passive emulated: story_{story} needs the measured signals {missing}; the model "
                                  f"measures {names}")
             at = [index.get(f"floor_{f}.{q}", -1) for q in ("position", "velocity") for f in (story, story - 1)]
-            self._rows.append((actuators.index(story), *at))
+            self._rows.append((actuators.index(story), at[0], at[1], at[2], at[3]))
         self.samples_limited = 0
         self.peak = 0.0
 
@@ -83,7 +83,7 @@ class PassiveEmulator:
         self.samples_limited += limited
         return s
 
-    def summary(self) -> dict[str, float | int | list[str]]:
+    def summary(self) -> dict[str, float | int | list[str] | None]:
         """``stories`` emulated, ``limit`` (N; None = none), ``samples_limited``, ``peak`` (N, before the limit)."""
         return {"stories": [f"story_{i + 1}" for i in self.stories],
                 "limit": None if math.isinf(self.limit) else self.limit,

@@ -367,6 +367,8 @@ class TestbedRun:
         """Activate the controller, then the plant interface: both armed."""
         deadline = time.monotonic() + self.cfg.startup_timeout
         for client in (self.lc_ctrl, self.lc_plant):
+            if client is None:
+                raise ChildFailed("arm: the nodes were not configured")
             self._transition(client, ACTIVATE, deadline)
         self.armed = True
         self.log(f"armed ({NODE_CTRL} and {self.plant_node} active)")
@@ -375,11 +377,13 @@ class TestbedRun:
         """A run stopped while armed: deactivate the controller (its command ramps to zero over
         ``disarm_ramp_s``, the nodes' default), wait out the ramp, then the plant interface; before the children are
         stopped.  Spins without the stop check (the stop request is why this runs); a failure is logged only."""
-        if not self.armed or self.observer is None:
+        executor = self.executor
+        if not self.armed or self.observer is None or executor is None:
             return
         self.armed = False
+
         def spin(t: float) -> None:
-            self.executor.spin_once(timeout_sec=t)
+            executor.spin_once(timeout_sec=t)
 
         try:
             for name in (NODE_CTRL, self.plant_node):

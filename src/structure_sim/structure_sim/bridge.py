@@ -99,8 +99,7 @@ class TestbedBridgeNode(ManagedNode):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self._waiter: threading.Thread | None = None
-        self.sock: socket.socket | None = None
+        self._waiter: threading.Thread | None = None  # the reader thread, from configure on (with ``sock``)
         self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
         self.start_lifecycle(autostart=False if composed else None)
 
@@ -452,8 +451,9 @@ class TestbedBridgeNode(ManagedNode):
         if self._waiter is not None:
             self._closing.set()
             self._waiter.join(timeout=1.0)
-        if self.sock is not None:
-            self.sock.close()
+        sock = getattr(self, "sock", None)  # bound in configure
+        if sock is not None:
+            sock.close()
 
 
 def close_at_exit(node: TestbedBridgeNode) -> None:
