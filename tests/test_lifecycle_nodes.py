@@ -225,8 +225,8 @@ def test_sim_applies_commands_only_while_active_and_ramps_them_out(design, tmp_p
 def test_design_node_loads_its_design_in_configure(design, tmp_path: Path, ros_domain: int) -> None:
     design_file, _ = design
     proc = NodeProcess("hybrid-design-node", ros_env(tmp_path, ros_domain), tmp_path, name="design",
-                       params={"design_file": str(design_file), "autostart": False, "push_to_sim": "",
-                               "push_to_controller": ""})
+                       params={"design_file": str(design_file), "autostart": False, "push_to_sim": "''",
+                               "push_to_controller": "''"})  # '': no push
     obs = TopicObserver(ros_domain, "lifecycle_tester")
     try:
         lc = Lifecycle(obs, "/hybrid_design")
