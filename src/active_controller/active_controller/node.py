@@ -59,6 +59,7 @@ from hybrid_common.ros_runtime import (
 )
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 
 from active_controller.accounting import Accounting
@@ -72,7 +73,7 @@ from active_controller.core import (
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.passive_emulation import PassiveEmulator
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
-from active_controller.validation import PlantContext
+from active_controller.validation import PlantContext, actuator_and_delay, describe_actuator
 from hybrid_common import contract
 
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
@@ -143,12 +144,22 @@ class ActiveControllerNode(ManagedNode):
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
         stale = _stale_timeout(values["stale_timeout"], rate)
+        try:  # the actuator model and delay every K is validated with
+            self._actuator, self._delay = actuator_and_delay(
+                values["actuator_tau"], values["actuator_omega_n"], values["actuator_zeta"], values["transport_delay"],
+                values["evaluation_model"])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
+        if self._actuator.order or self._delay:
+            self.get_logger().info(f"K validated with {describe_actuator(self._actuator)} and a "
+                                   f"{self._delay * 1e3:.3g} ms transport delay")
         cap = story_force_capacity(model, p, self.actuators.max_story_force)
         self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
         self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
-            self.core = ControlCore(PlantContext(model, p), K, 1.0 / rate, values["discretisation"], stale,
+            validation_plant = PlantContext(model, p, self._actuator, self._delay)
+            self.core = ControlCore(validation_plant, K, 1.0 / rate, values["discretisation"], stale,
                                     values["design_id"], self.actuators.command,
                                     require_stable_controller=values["require_stable_controller"],
                                     limits=self._limits(self._plausibility, p), feedback=self._feedback,
@@ -191,13 +202,14 @@ class ActiveControllerNode(ManagedNode):
         if not composed:  # composed, samples arrive in-process (on_local_sample)
             callback = self._on_sensors_raw if self.serialized_io else self._on_sensors
             self.create_subscription(JointState, contract.SENSORS, callback, qos, raw=self.serialized_io)
-        self._stale_timer = None
+        self._stale_timer: Timer | None = None
         self._make_stale_timer()
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
         self._last_period_warning = -math.inf
         self._last_fault_log = -math.inf
         self.counts_internal = 0
         v = self.core.validation
+        assert v.discrete is not None  # an accepted controller has its discretisation
         self.get_logger().info(
             f"design {self.core.design_id!r} from {design_file}: model {model.name}, "
             f"{v.discrete.n_states} controller states, {self.core.method} at {rate:g} Hz; {v.reason}; "
@@ -297,7 +309,7 @@ class ActiveControllerNode(ManagedNode):
                 return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
-                plant = PlantContext(self.model, self.model.p_from_dict(current))
+                plant = PlantContext(self.model, self.model.p_from_dict(current), self._actuator, self._delay)
             except (ModelError, ValueError) as exc:
                 return False, f"rejected: {exc}"
         if "sample_rate" in changes:
@@ -594,8 +606,10 @@ class ActiveControllerNode(ManagedNode):
                 "sample_rate": 1.0 / c.T,
                 "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
                 "monitor_rate": self.monitor_rate, "mode": self.mode(),
-                "armed_at_sample": self.gate.events.armed_at_sample,
-                "disarmed_at_sample": self.gate.events.disarmed_at_sample,
+                # the controller's own input count (from its first sample), not the plant's sample index: the
+                # run's armed_at_sample / disarmed_at_sample are the plant interface's (its summary's ``arming``)
+                "armed_at_input": self.gate.events.armed_at_sample,
+                "disarmed_at_input": self.gate.events.disarmed_at_sample,
                 "passive_emulation": None if self.emulator is None else self.emulator.summary()}
 
     def write_summary(self) -> None:

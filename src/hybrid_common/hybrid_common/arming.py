@@ -44,8 +44,9 @@ def ramp_factor(j: int, n: int) -> float:
 
 @dataclass
 class ArmEvents:
-    """Sample indices (the gate's own count of :meth:`ArmGate.step` calls, 0-based) of the first armed and the
-    first disarmed sample (``None``: not yet)."""
+    """Sample indices of the first armed and the first disarmed command (``None``: not yet): the ``sample`` given to
+    :meth:`ArmGate.step` (the plant's sample index -- the DAQ's in bridge and DAQ mode), else the gate's own count
+    of its steps (0-based).  The ``armed_at_sample`` / ``disarmed_at_sample`` of every summary are these."""
 
     armed_at_sample: int | None = None
     disarmed_at_sample: int | None = None
@@ -83,9 +84,19 @@ class ArmGate:
             self._j = 0
             self._pending_disarm = True
 
-    def step(self) -> float:
-        """The factor of this sample; advances the ramp and records the first armed/disarmed sample."""
-        k = self.samples
+    def stop(self, sample: int) -> None:
+        """Zero force at once from ``sample`` on (the run's end, no frame left to ramp on): back in shadow; while
+        force was passing (armed at a step before), ``sample`` is the first disarmed one (unless a disarm came
+        earlier)."""
+        if self.passing and self.events.armed_at_sample is not None and self.events.disarmed_at_sample is None:
+            self.events.disarmed_at_sample = int(sample)
+        self.mode = SHADOW
+        self._pending_arm = self._pending_disarm = False
+
+    def step(self, sample: int | None = None) -> float:
+        """The factor of this sample (``sample``: its index, recorded in :attr:`events`; ``None``: the gate's own
+        count); advances the ramp and records the first armed/disarmed sample."""
+        k = self.samples if sample is None else int(sample)
         self.samples += 1
         if self._pending_arm:
             self._pending_arm = False

@@ -128,8 +128,15 @@ PLANT_SUMMARY_KEYS = ("node", "samples", "lockstep_timeouts", "commands", "watch
 #: ``accel_abs`` (n, N) absolute floor acceleration (over ``[t_k, t_k+1)`` with the force applied there);
 #: ``a_g`` (n,) ground acceleration; ``force`` (n, n_act) the story force actually applied over
 #: ``[t_k, t_k+1)`` (N, after clipping and the watchdog); ``command_index`` (n,) int, the index of the sensor
-#: sample whose command produced that force (-1: none, zero force).  Model units throughout.
+#: sample whose command produced that force (-1: none, zero force).  Model units throughout.  With an evaluation
+#: model ``force`` is the command sent to its actuators (their dead band, limits, dynamics and delay act after it).
 PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_index")
+
+#: Which evaluation model the plant ran (docs/evaluation_model.md), when it ran one: an extra field of the plant's
+#: record ``.npz`` (a JSON string) and a key of the plant summary file, both holding
+#: ``structure_sim.evaluation_plant.EvaluationPlant.describe()`` (``evaluation_model`` name, the resolved
+#: ``building`` report, actuator and table orders, the delay).  Absent when the plant is the design model.
+PLANT_EVALUATION_KEY = "evaluation_model"
 
 #: Real-time accounting, counted on the plant side (where the force is applied), in the plant summary file as
 #: ``"realtime": {...}`` with these keys.  A command answering sample ``k`` is *on time* when it is applied
@@ -138,6 +145,33 @@ PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_i
 #: the watchdog episodes (no fresh command within the timeout -> zero force).
 REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
                  "max_command_age_samples", "safe_hold_episodes", "plant_real_time_factor", "plant_cpu_percent")
+
+#: The control PC's own record (``record_file`` parameter of ``testbed_bridge``; ``hybrid-testbed`` writes it as
+#: ``<out>/logs/testbed_bridge.record.npz``): an ``.npz`` written when the bridge exits, one row per sensor frame the
+#: bridge used: ``sample`` (n,) int, the DAQ's sample index (its sequence number, unwrapped); ``seq`` (n,) int, the
+#: frame's sequence number; ``stamp`` (n,) the frame's DAQ timestamp (s, DAQ clock); ``t_arrival`` (n,) when it reached
+#: the socket (s, the control PC's monotonic clock; the kernel's arrival stamp where it gives one); ``raw`` (n,
+#: channels) the frame's raw channel values (DAQ units); ``values`` (n, len(value_names)) the physical values after the
+#: tare (model units, the channel map's contract order; the check and tare rows, before the tare is known, untared);
+#: ``force`` (n, n_act) the story forces of the command sent answering the frame (N; NaN: none sent); ``t_sent`` (n,)
+#: when that command left (s, monotonic; NaN: none); ``answers`` (n,) int, the sample it answers (-1: none); ``mode``
+#: (n,) int, :data:`CONTROL_MODES` index.  Beside them: ``value_names``, ``actuator_names``, ``tare_names`` and ``tare``
+#: (the offsets subtracted, model units), ``sample_rate`` (Hz).
+CONTROL_RECORD_FIELDS = ("sample", "seq", "stamp", "t_arrival", "raw", "values", "force", "t_sent", "answers",
+                         "mode")
+#: The bridge's mode per row of the control record (``mode`` = index, docs/daq_protocol.md): ``check`` (pre-test
+#: checks at rest, zero force sent), ``tare`` (sensor offsets measured at rest, zero force sent), then the run phase
+#: (the frame handed to the controller): ``armed`` (the controller's command sent), ``safe_hold`` (the bridge's
+#: command watchdog holds zero force), ``shadow`` (not armed: the controller runs in shadow, zero force sent),
+#: ``disarming`` (the disarm ramp: the command times the ramp's factor sent).
+CONTROL_MODES = ("check", "tare", "armed", "safe_hold", "shadow", "disarming")
+#: The modes of the run phase (a frame handed to the controller, whatever force went back).
+CONTROL_RUN_MODES = ("armed", "safe_hold", "shadow", "disarming")
+#: Real-time accounting of the control PC (``realtime`` of the bridge's summary file, from its record), beside
+#: ``REALTIME_KEYS``: ``host_late`` frames whose answer left more than a period after the frame arrived (the
+#: control PC was late), ``daq_late`` frames that arrived more than a period after the DAQ's nominal schedule
+#: (the DAQ or the network was late).
+CONTROL_REALTIME_KEYS = ("host_late", "daq_late")
 
 #: name -> ROS type string, for every contract topic.
 TOPIC_TYPES: dict[str, str] = {t.name: t.type for t in TOPICS}

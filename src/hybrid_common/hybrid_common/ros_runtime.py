@@ -16,7 +16,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -53,6 +53,9 @@ def parse_node_command_line(parser: argparse.ArgumentParser, args: list[str] | N
     argv = list(sys.argv if args is None else args)
     cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     parser.parse_args(argv[1:cut])
+
+#: The node type a :func:`run_node`/:func:`run_nodes` caller builds (its ``done``/``on_close`` callbacks get it).
+NodeT = TypeVar("NodeT", bound=Node)
 
 
 def clean_stale_shm() -> str | None:
@@ -104,13 +107,13 @@ def spin_until_shutdown(executor: Executor, done: Callable[[], bool] | None = No
             raise
 
 
-def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, *,
+def run_node(make_node: Callable[[], NodeT], name: str, args: list[str] | None = None, *,
              startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
              error_codes: Sequence[tuple[tuple[type[BaseException], ...], int]] = (),
-             done: Callable[[Node], bool] | None = None, linger_s: float = 0.0,
-             on_close: Callable[[Node], None] | None = None,
-             events_executor: bool | Callable[[Node], bool] = False,
-             between_spins: Callable[[Node, Executor], None] | None = None) -> int:
+             done: Callable[[NodeT], bool] | None = None, linger_s: float = 0.0,
+             on_close: Callable[[NodeT], None] | None = None,
+             events_executor: bool | Callable[[NodeT], bool] = False,
+             between_spins: Callable[[NodeT, Executor], None] | None = None) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
@@ -132,13 +135,13 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
                      between_spins=(lambda nodes, ex: between_spins(nodes[0], ex)) if between_spins else None)
 
 
-def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] | None = None, *,
+def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] | None = None, *,
               startup_errors: tuple[type[BaseException], ...] = (), startup_code: int = ExitCode.INVALID_INPUT,
               error_codes: Sequence[tuple[tuple[type[BaseException], ...], int]] = (),
-              done: Callable[[list[Node]], bool] | None = None, linger_s: float = 0.0,
-              on_close: Callable[[list[Node]], None] | None = None,
-              events_executor: bool | Callable[[list[Node]], bool] = False,
-              between_spins: Callable[[list[Node], Executor], None] | None = None) -> int:
+              done: Callable[[list[NodeT]], bool] | None = None, linger_s: float = 0.0,
+              on_close: Callable[[list[NodeT]], None] | None = None,
+              events_executor: bool | Callable[[list[NodeT]], bool] = False,
+              between_spins: Callable[[list[NodeT], Executor], None] | None = None) -> int:
     """:func:`run_node` for several nodes in one process (a composition, ``hybrid_testbed.control_host``): all on
     one executor; ``make_nodes`` must destroy the nodes it made before raising; ``done``/``on_close`` get the list
     (``on_close`` runs before every ``destroy_node``).
@@ -148,12 +151,13 @@ def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] |
     outside any callback (the design node's pushes spin the executor until their answers arrive).  An exception
     raised after a signal shut the context down (e.g. inside a long start-up computation) is the signal's: exit 0.
     """
-    coded = tuple(t for types, _ in error_codes for t in types)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     clean_stale_shm()
     rclpy.init(args=args)
-    nodes: list[Node] = []
+    nodes: list[NodeT] = []
     code: int = ExitCode.OK
+    coded = tuple(t for types, _ in error_codes for t in types)
+    caught_at_startup: tuple[type[BaseException], ...] = (*coded, StartupError, *startup_errors)
     try:
         nodes = make_nodes()
         executor = make_executor(events_executor(nodes) if callable(events_executor) else events_executor)
@@ -167,7 +171,7 @@ def run_nodes(make_nodes: Callable[[], list[Node]], name: str, args: list[str] |
             spin_until_shutdown(executor, lambda: time.monotonic() >= end, 0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (*coded, StartupError, *startup_errors) as exc:
+    except caught_at_startup as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         code = next((c for types, c in error_codes if isinstance(exc, types)), startup_code)
     except Exception:

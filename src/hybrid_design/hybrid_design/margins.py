@@ -31,11 +31,12 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.constants import DEFAULT_DISCRETISATION
-from hybrid_common.discretisation import DiscreteSystem, discretise
+from hybrid_common.discretisation import discretise
 from hybrid_common.model import BuildingModel
-from hybrid_common.plant import Controller, StandardPlant, build_plant, standard_plant, structural_matrices
-from hybrid_common.sampled_delay import delay_augmented, sample_with_delay
+from hybrid_common.plant import Controller, build_plant, standard_plant, structural_matrices
+from hybrid_common.sampled_loop import first_order_actuator, sampled_loop, spectral_radius
 
 #: Longest delay searched, in sample periods.
 DELAY_SEARCH_SAMPLES = 32
@@ -50,56 +51,6 @@ STIFFNESS_SEARCH_MIN = 0.02
 RESOLUTION = 1e-2
 #: Frequencies of the ``||T1||inf`` grid (log-spaced up to Nyquist, plus the closed-loop pole angles).
 NORM_GRID = 160
-
-
-def _sampled_loop(sp: StandardPlant, Kd: DiscreteSystem, delay: float, tau: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, C, D)`` of the sampled closed loop from the H-infinity input (held) to ``z1`` at the samples.
-
-    State ``[x (, s); u_{k-1} .. u_{k-d-1}; xc]``; ``y_k = Cy x_k + Dyw w_k``; ``u_k = Cd xc_k + Dd y_k``.
-    """
-    if sp.Dyu.any():
-        raise ValueError("margins: measurements with feed-through from u (Dyu != 0) are not supported")
-    h = sp.hinf
-    n, m = sp.Bu.shape
-    if tau > 0:  # the actuator force s is a state; z1 sees it through Dzu
-        A = np.block([[sp.A, sp.Bu], [np.zeros((m, n)), -np.eye(m) / tau]])
-        Bu = np.vstack([np.zeros((n, m)), np.eye(m) / tau])
-        Bw = np.vstack([h.Bw, np.zeros((m, h.Bw.shape[1]))])
-        Cy = np.hstack([sp.Cy, np.zeros((sp.Cy.shape[0], m))])
-        Cz = np.hstack([h.Cz, h.Dzu])
-        Dzu = np.zeros_like(h.Dzu)
-    else:
-        A, Bu, Bw, Cy, Cz, Dzu = sp.A, sp.Bu, h.Bw, sp.Cy, h.Cz, h.Dzu
-    ds = sample_with_delay(A, Bu, Kd.T, delay, Bw)
-    aug = delay_augmented(ds)
-    N, na = aug.F.shape[0], A.shape[0]
-    Cy_x = np.hstack([Cy, np.zeros((Cy.shape[0], N - na))])
-    Cz_x = np.hstack([Cz, np.zeros((Cz.shape[0], N - na))])
-    # force acting at t_k+ (ideal actuator): u_{k-d-1} if f > 0, u_{k-d} if d > 0, else u_k itself
-    now_is_input = False
-    if Dzu.any():
-        if ds.frac > 0 or ds.d > 0:
-            age = ds.d + 1 if ds.frac > 0 else ds.d
-            start = na + (age - 1) * m
-            Cz_x[:, start:start + m] += Dzu
-        else:
-            now_is_input = True
-    Ad, Bd, Cd, Dd = Kd.Ad, Kd.Bd, Kd.Cd, Kd.Dd
-    Dyw = h.Dyw
-    Acl = np.block([[aug.F + aug.Gu @ Dd @ Cy_x, aug.Gu @ Cd], [Bd @ Cy_x, Ad]])
-    Bcl = np.vstack([aug.Gw0 + aug.Gu @ Dd @ Dyw, Bd @ Dyw])
-    Ccl = np.hstack([Cz_x, np.zeros((Cz.shape[0], Ad.shape[0]))])
-    Dcl = h.Dzw.copy()
-    if now_is_input:
-        Ccl = Ccl + Dzu @ np.hstack([Dd @ Cy_x, Cd])
-        Dcl = Dcl + Dzu @ Dd @ Dyw
-    return Acl, Bcl, Ccl, Dcl
-
-
-def spectral_radius(A: np.ndarray) -> float:
-    """Largest eigenvalue magnitude (0 for an empty matrix)."""
-    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
 def discrete_hinf(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, T: float) -> float:
@@ -140,9 +91,9 @@ class _Loop:
         self._radius: dict[tuple[float, float], float] = {}  # spectral radius by (delay, tau), nominal building
 
     def system(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None
-               ) -> tuple[np.ndarray, ...]:
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         sp = self.sp if model is None else standard_plant(build_plant(model), self.p)
-        return _sampled_loop(sp, self.Kd, delay, tau)
+        return sampled_loop(sp, self.Kd, delay, first_order_actuator(tau))
 
     def stable(self, delay: float = 0.0, tau: float = 0.0, model: BuildingModel | None = None) -> bool:
         if model is not None:
@@ -189,9 +140,19 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     """The ``margins`` of a design (module docstring) at ``sample_rate`` (Hz) with the controller discretised by
     ``method``.  Returns the summary block (keys ``sample_rate``, ``delay_s``, ``delay_s_perf``,
     ``actuator_bandwidth_hz``, ``actuator_bandwidth_hz_perf``, ``stiffness_factor``, ``damping_factor`` and what was
-    searched)."""
+    searched).
+
+    Runs with one BLAS thread (:func:`hybrid_common.blas_threads.numeric_blas_threads`): its matrices are small,
+    and OpenBLAS's threads on a loaded machine made the same search 7x slower (1.7 s vs 12.4 s measured on a
+    5-story design on 2 busy cores)."""
     if not (math.isfinite(sample_rate) and sample_rate > 0):
         raise ValueError(f"sample_rate: must be a finite number > 0 (Hz), got {sample_rate!r}")
+    with numeric_blas_threads():
+        return _design_margins(model, p, K, gamma1, sample_rate, method)
+
+
+def _design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: float, sample_rate: float,
+                    method: str) -> dict[str, Any]:
     T = 1.0 / float(sample_rate)
     loop = _Loop(model, p, K, T, method)
     limit = (1.0 + PERF_TOLERANCE) * float(gamma1)
@@ -226,8 +187,9 @@ def design_margins(model: BuildingModel, p: np.ndarray, K: Controller, gamma1: f
     bw_perf, bw_perf_all = _first_failure(bands, lambda f: meets(tau=tau(f)), log_scale=True)
     # model error: uniform factors on the bare building
     def scaled(kind: str, f: float) -> BuildingModel:
-        vals = model.story_stiffness if kind == "stiffness" else model.story_damping
-        return replace(model, **{f"story_{kind}": tuple(v * f for v in vals)})
+        if kind == "stiffness":
+            return replace(model, story_stiffness=tuple(v * f for v in model.story_stiffness))
+        return replace(model, story_damping=tuple(v * f for v in model.story_damping))
 
     k_grid = [1.0]
     while k_grid[-1] > STIFFNESS_SEARCH_MIN:

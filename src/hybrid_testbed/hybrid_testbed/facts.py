@@ -4,7 +4,7 @@
   :func:`push_outcome`;
 * the plant summary files (``summary_file`` of ``structure_sim`` / ``testbed_bridge``, ``--summary-file`` of
   ``fake-daq``; JSON with ``PLANT_SUMMARY_KEYS`` and ``realtime``: ``REALTIME_KEYS``): :func:`sim_facts`,
-  :func:`bridge_facts`, :func:`realtime_facts`;
+  :func:`bridge_facts`, :func:`realtime_facts`, :func:`evaluation_facts`;
 * the controller summary file (``summary_file`` of ``active_controller``: ``latency_us {p50, p99, max}``,
   ``cpu_percent``): :func:`controller_facts`.
 
@@ -94,6 +94,30 @@ def bridge_facts(daq: dict[str, Any] | None, bridge: dict[str, Any] | None) -> d
     return out
 
 
+def daq_facts(bridge: dict[str, Any] | None) -> dict[str, Any]:
+    """The facts of :func:`sim_facts` for DAQ mode, all from the bridge's summary (the DAQ writes none):
+    ``sim_samples`` the run-phase frames of its record, the command counters, the bridge's watchdog."""
+    return _drop_none({
+        "sim_samples": _int(bridge, "realtime", "samples"), "lockstep_timeouts": 0,
+        "commands_accepted": _int(bridge, "commands", "accepted"),
+        "commands_malformed": _int(bridge, "commands", "malformed"),
+        "commands_clipped": _int(bridge, "commands", "clipped"),
+        "watchdog_episodes": _int(bridge, "watchdog", "episodes"),
+        "watchdog_zero_force_samples": _int(bridge, "watchdog", "samples_zero_force")})
+
+
+#: The pre-test keys of the bridge's summary that go to the testbed's ``--json`` summary as they are.
+PRETEST_SUMMARY_KEYS = ("checks", "tare", "noise_floor", "refused", "end_reason")
+
+
+def pretest_facts(bridge: dict[str, Any] | None) -> dict[str, Any]:
+    """:data:`PRETEST_SUMMARY_KEYS` of the bridge's summary (absent: ``None``; ``checks`` ``[]``)."""
+    b = bridge or {}
+    out = {k: b.get(k) for k in PRETEST_SUMMARY_KEYS}
+    out["checks"] = out["checks"] if isinstance(out["checks"], list) else []
+    return out
+
+
 def _finite(v: Any) -> float | int | None:
     """A finite number (an int stays an int), else None."""
     if isinstance(v, bool):
@@ -107,19 +131,30 @@ def _finite(v: Any) -> float | int | None:
     return f if math.isfinite(f) else None
 
 
-def realtime_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
-    """``REALTIME_KEYS`` of the plant summary's ``realtime`` (absent keys: None)."""
+def evaluation_facts(summary: dict[str, Any] | None) -> dict[str, Any] | None:
+    """What the plant summary says of the evaluation model that ran (``contract.PLANT_EVALUATION_KEY``: name,
+    resolved building, actuator and table orders, delay); None for the design model or without a summary."""
+    ran = (summary or {}).get(contract.PLANT_EVALUATION_KEY)
+    return ran if isinstance(ran, dict) else None
+
+
+def realtime_facts(summary: dict[str, Any] | None, keys: tuple[str, ...] = contract.REALTIME_KEYS) -> dict[str, Any]:
+    """``keys`` (``REALTIME_KEYS``; the bridge's: also ``CONTROL_REALTIME_KEYS``) of the plant summary's
+    ``realtime`` (absent keys: None)."""
     rt = (summary or {}).get("realtime")
     rt = rt if isinstance(rt, dict) else {}
-    return {k: _finite(rt.get(k)) for k in contract.REALTIME_KEYS}
+    return {k: _finite(rt.get(k)) for k in keys}
 
 
-def arming_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
-    """The controller summary's arming: ``mode`` at the end and ``armed_at_sample`` / ``disarmed_at_sample`` (the
-    index of the sensor sample the first armed / first disarmed command answered, counted by the controller from
-    the first sample it answered; ``None``: never)."""
-    s = summary or {}
-    return {k: s.get(k) for k in ("mode", "armed_at_sample", "disarmed_at_sample")}
+def arming_facts(plant: dict[str, Any] | None, controller: dict[str, Any] | None) -> dict[str, Any]:
+    """The run's arming: ``mode`` (the controller's at the end: shadow, armed, disarming, safe_hold) and, from the
+    plant interface's summary (``arming`` of the sim's or the bridge's: the gate that passes the force),
+    ``armed_at_sample`` / ``disarmed_at_sample``: the plant's sample index (the DAQ's in bridge and DAQ mode) of the
+    first armed and the first disarmed command (``None``: never)."""
+    gate = (plant or {}).get("arming")
+    gate = gate if isinstance(gate, dict) else {}
+    return {"mode": (controller or {}).get("mode"), "armed_at_sample": gate.get("armed_at_sample"),
+            "disarmed_at_sample": gate.get("disarmed_at_sample")}
 
 
 def controller_facts(summary: dict[str, Any] | None) -> dict[str, Any]:

@@ -13,12 +13,21 @@ import numpy as np
 from hybrid_common.actuation import ActuatorMap
 from hybrid_common.design_io import Design
 from hybrid_common.errors import ExitCode, interrupted_exit_code, signal_name
+from hybrid_common.evaluation_model import load_evaluation_model
 
 from . import testbed_summary as tsum
 from .children import installed_p
 from .prediction import Prediction, predict
 from .run import RunResult
 from .testbed_config import TestbedConfig
+
+
+@dataclass(frozen=True)
+class MeasuredGroundMotion:
+    """DAQ mode: the ground motion is what the DAQ measured (``ground.acceleration`` of the bridge's record)."""
+
+    name: str
+    pga: float
 
 
 @dataclass
@@ -58,7 +67,7 @@ def _saturated_samples(recorded: tsum.RecordedRun | None, design: Design) -> int
 def check_complete(ri: ReportInput) -> bool:
     """Whether the plant record holds every sample of the run; adds the failures that say what is missing."""
     recorded, res, cfg = ri.result.recorded, ri.result, ri.cfg
-    if not res.started:  # a start-up failure: its own message says what happened
+    if not res.started or res.pretest.get("refused"):  # a start-up failure or a refusal: its own message says it
         pass
     elif recorded is None or not recorded.record_file:
         res.failures.append("no plant record: the plant wrote no full-rate record (all "
@@ -79,7 +88,8 @@ def run_section(ri: ReportInput, complete: bool) -> dict[str, Any]:
             "missing": {} if recorded is None else recorded.missing,
             "monitoring_missing": {} if recorded is None else recorded.monitoring_missing,
             "record_file": (recorded.record_file or None) if recorded is not None else None, "wall_s": res.wall_s,
-            "real_time_factor": float(sim_s / res.wall_s) if res.wall_s > 0 else None,
+            "real_time_factor": (res.facts.get("realtime", {}).get("plant_real_time_factor") if ri.cfg.plant == "daq"
+                                 else float(sim_s / res.wall_s) if res.wall_s > 0 else None),
             "ground_accel_max_error": _ground_error(recorded, ri.ag),
             "saturated_samples": _saturated_samples(recorded, ri.design),
             "exit_codes": res.exit_codes, **res.facts, "cpu_affinity": res.cpu_affinity,
@@ -105,14 +115,15 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "design": {"file": str(ri.design_path), "design_id": design.design_id, "mode": design.data.get("mode"),
                    "gamma1": design.gamma1, "p": design.model.p_to_dict(design.p),
                    "controller_states": int(design.controller.Ac.shape[0])},
-        "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))), **cfg.sim_ground_params()},
-        "plant": cfg.plant, "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
-        "duration": float((ag.size - 1) * ri.dt),
+        "ground_motion": {"name": ri.ground_motion.name, "pga": float(np.max(np.abs(ag))) if ag.size else 0.0,
+                          **cfg.sim_ground_params()},
+        "plant": cfg.plant, "evaluation_model": cfg.evaluation_model or None,
+        "sample_rate": cfg.sample_rate, "lockstep": cfg.lockstep, "samples": int(ag.size),
+        "duration": float(max(0, ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
-        "passive": passive_section(ri),
-        "arm": cfg.arm, **{k: (ri.result.facts.get("arming") or {}).get(k)
-                           for k in ("armed_at_sample", "disarmed_at_sample")},
+        "passive": passive_section(ri), "arm": cfg.arm,
+        **pretest_section(ri.result),
         "run": run_section(ri, complete),
     }
 
@@ -137,6 +148,29 @@ def passive_line(section: dict[str, Any]) -> str:
     return f"passive devices emulated by the actuators (the building is bare): {devices}"
 
 
+def pretest_section(res: RunResult) -> dict[str, Any]:
+    """``checks`` (``{name, value, limit, ok, reason}``), ``tare`` (``{channel: offset}``), ``noise_floor``,
+    ``refused`` ('' or the reason) and ``end_reason`` of a DAQ-mode run (other plants: no checks, no tare), and of any
+    run ``armed_at_sample`` / ``disarmed_at_sample`` (the plant's sample index -- the DAQ's in bridge and DAQ mode --
+    of the first armed and the first disarmed command, from the plant's arming gate: ``facts["arming"]``)."""
+    pt, arming = res.pretest or {}, res.facts.get("arming") or {}
+    return {"checks": pt.get("checks") or [], "tare": pt.get("tare") or {}, "noise_floor": pt.get("noise_floor") or {},
+            "armed_at_sample": arming.get("armed_at_sample"), "disarmed_at_sample": arming.get("disarmed_at_sample"),
+            "refused": pt.get("refused") or "", "end_reason": pt.get("end_reason") or ""}
+
+
+def checks_line(summary: dict[str, Any]) -> str:
+    """The pre-test checks in one line (DAQ mode), and the tare's largest offset."""
+    checks = summary.get("checks") or []
+    parts = [f"{c['name']} {'ok' if c['ok'] else 'FAILED'}" for c in checks]
+    tare = summary.get("tare") or {}
+    worst = max(tare, key=lambda n: abs(tare[n])) if tare else None
+    return (f"pre-test checks: {', '.join(parts) or 'none'}"
+            + (f"; tare of {len(tare)} channels, largest {worst} {tare[worst]:.4g}" if worst else "")
+            + (f"; armed at DAQ sample {summary['armed_at_sample']}" if summary.get("armed_at_sample") is not None
+               else ""))
+
+
 def prediction_line(nrmse: list[float | None] | None) -> str:
     """The predicted row's error in one line: drift NRMSE per story (``?``: not finite)."""
     if nrmse is None:
@@ -153,15 +187,28 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
           f"{'m/s^2' if design.model.units == 'SI' else '(normalised)'}, {summary['duration']:g} s at "
           f"{cfg.sample_rate:g} Hz; design {design.design_id} ({design.data.get('mode')}, gamma1 "
           f"{design.gamma1:g})")
-    print(tsum.format_table(rows, design.model.units))
+    if rows:
+        print(tsum.format_table(rows, design.model.units))
+    if summary.get("checks"):
+        print(checks_line(summary))
+    if summary.get("refused"):
+        print(f"run refused: {summary['refused']} (no force was commanded)")
+        return
     if not res.started:
         print("hybrid row: none (the run did not start)")
         return
     rtf = summary["run"]["real_time_factor"]
-    print(f"hybrid row: the plant's record ({'fake DAQ behind testbed-bridge' if cfg.plant == 'bridge' else 'sim'}), "
+    source = {"bridge": "fake DAQ behind testbed-bridge", "daq": "the control PC's, testbed-bridge"}.get(cfg.plant,
+                                                                                                       "sim")
+    print(f"hybrid row: the plant's record ({source}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
     print(passive_line(summary["passive"]))
+    ran = summary["run"].get("evaluation_model")
+    if cfg.evaluation_model:
+        print(f"evaluation model {cfg.evaluation_model}: the plant ran "
+              f"{ran['evaluation_model'] if ran else '? (its summary does not say)'}; the uncontrolled and passive "
+              "rows are on its plant too")
     print(prediction_line(summary["prediction_nrmse"]))
     print(realtime_line(summary["run"].get("realtime") or {}))
     if res.recording:
@@ -182,7 +229,9 @@ def realtime_line(rt: dict[str, Any]) -> str:
             f"{_num(rt.get('safe_hold_episodes'))} safe holds; plant {_num(rt.get('plant_real_time_factor'), '.3g')} x "
             f"real time, CPU {_num(rt.get('plant_cpu_percent'), '.3g')} %; controller latency p50/p99/max "
             f"{_num(lat.get('p50'), '.0f')}/{_num(lat.get('p99'), '.0f')}/{_num(lat.get('max'), '.0f')} us, CPU "
-            f"{_num(rt.get('controller_cpu_percent'), '.3g')} %")
+            f"{_num(rt.get('controller_cpu_percent'), '.3g')} %"
+            + (f"; host-late {rt['host_late']}, DAQ-late {_num(rt.get('daq_late'))} (the control PC's record)"
+               if rt.get("host_late") is not None else ""))
 
 
 def write_outputs(ri: ReportInput, summary: dict[str, Any]) -> None:
@@ -204,12 +253,15 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
             + f"; exit {int(code)}")
         return code
     child_failed = bool(res.failures)  # before the completeness check adds its own
-    complete = check_complete(ri)
+    refused = bool(res.pretest.get("refused"))
+    complete = check_complete(ri) and not refused
     if cfg.lockstep and res.facts.get("lockstep_timeouts", 0):
         log(f"warning: {res.facts['lockstep_timeouts']} lock-step timeouts (the sim held the force without an answer)")
     predicted = prediction_of(ri, complete)
-    rows = tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
-                             predicted)
+    evaluation = load_evaluation_model(cfg.evaluation_model) if cfg.evaluation_model else None
+    rows = ({} if not ri.ag.size else
+            tsum.summary_rows(ri.design.model, ri.design.p, ri.ag, ri.dt, res.recorded if res.started else None,
+                              predicted, evaluation))
     summary = build_summary(ri, rows, complete, predicted)
     if write_files:
         write_outputs(ri, summary)
@@ -223,6 +275,8 @@ def report(ri: ReportInput, as_json: bool, write_files: bool, log: Callable[[str
         print(f"hybrid-testbed: {f}", file=sys.stderr)
     if child_failed:
         return ExitCode.RUNTIME
+    if refused:  # the summary (printed) names the failed check
+        return ExitCode.CHECKS_FAILED
     if not complete:  # no reduction from partial data: the table said how much is missing
         return ExitCode.SOLVER_OR_INCOMPLETE
     return ExitCode.RUNTIME if res.failures else ExitCode.OK

@@ -15,6 +15,7 @@ sets a flag (:mod:`hybrid_testbed.graph`), and the run is then cleaned up and ma
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from collections.abc import Callable
@@ -31,6 +32,7 @@ from hybrid_common.errors import Interrupted
 from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, DEACTIVATE, LifecycleClient, LifecycleError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from structure_sim.pretest import channel_map_check
 
 from hybrid_common import contract
 
@@ -65,6 +67,7 @@ class RunResult:
     signum: int = 0  # the stop signal of an interrupted run
     cpu_affinity: dict[str, Any] = field(default_factory=dict)  # affinity.AffinityPlan.to_dict()
     started: bool = False  # the start gate was opened (the plant ran)
+    pretest: dict[str, Any] = field(default_factory=dict)  # DAQ mode: facts.PRETEST_SUMMARY_KEYS
 
 
 @dataclass
@@ -94,12 +97,15 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     composed = cfg.effective_composition()
     ctrl_name = "hybrid-control-host" if composed else "active-controller"
     ctrl = find_exe(ctrl_name)
-    names = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
+    names: tuple[str, ...] = ("fake-daq", "testbed-bridge") if cfg.plant == "bridge" else ("structure-sim",)
     if composed:
         names = ("fake-daq",) if cfg.plant == "bridge" else ()
-    plant = {name: find_exe(name) for name in names}
-    missing = [name for name, exe in plant.items() if not exe] + ([] if ctrl else [ctrl_name])
-    if missing:
+    if cfg.plant == "daq":  # a DAQ the launcher does not start
+        names = ()
+    found = {name: find_exe(name) for name in names}
+    plant = {name: exe for name, exe in found.items() if exe}
+    missing = [name for name in names if name not in plant] + ([] if ctrl else [ctrl_name])
+    if missing or not ctrl:
         raise ChildFailed(f"console scripts {' / '.join(missing)} not found (pip install -e src/...)")
     design = find_exe("hybrid-design-node") if use_design_node != "off" else None
     if use_design_node == "on" and not design:
@@ -109,7 +115,7 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
         record = find_exe("hybrid-record")
         if not record:
             raise ChildFailed("--record: console script hybrid-record not found (pip install -e src/hybrid_testbed)")
-    return _Executables(ctrl, plant, design, record, ctrl if composed else None)  # type: ignore[arg-type]
+    return _Executables(ctrl, plant, design, record, ctrl if composed else None)
 
 
 class TestbedRun:
@@ -124,7 +130,9 @@ class TestbedRun:
         self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
         self.use_design_node = use_design_node
         self.log_dir = workdir / "logs"
-        self.bridge_mode = cfg.plant == "bridge"
+        self.daq_mode = cfg.plant == "daq"  # the bridge against a DAQ the launcher does not start
+        self.bridge_mode = cfg.plant in ("bridge", "daq")  # testbed_bridge is the plant node
+        self.pretest: dict[str, Any] = {}
         self.composed = cfg.effective_composition()  # plant interface + controller in hybrid-control-host
         self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
         # the recorder's topics, relative (in the testbed's namespace)
@@ -172,7 +180,8 @@ class TestbedRun:
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
-            "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
+            "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record")),
+            "autostart": False}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
@@ -183,6 +192,23 @@ class TestbedRun:
                              "--record-file", str(self.out_file("fake_daq", "record"))])
         self.children.plant, self.children.source = [daq, bridge], daq  # the fake DAQ is stopped after the bridge
 
+    def _start_daq_plant(self, executables: _Executables) -> None:
+        """DAQ mode: the control host's bridge at the DAQ's address, with the pre-test checks and the tare; the run
+        ends when the bridge says so (``run_s`` = the config's duration, ``end_gap_s``)."""
+        cfg = self.cfg
+        params: dict[str, Any] = {
+            "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
+            "listen_host": cfg.listen_host, "listen_port": cfg.listen_port, "daq_host": cfg.daq_host,
+            "daq_port": cfg.daq_port, "allow_remote": cfg.allow_remote, "channel_map": cfg.channel_map,
+            "wait_for_subscribers": self._n_wait(), "clock": "wall",
+            "summary_file": str(self.out_file(NODE_BRIDGE, "summary")), "monitor_rate": cfg.effective_monitor_rate(),
+            "record_file": str(self.out_file(NODE_BRIDGE, "record")), "pretest": True, "check_s": cfg.check_s,
+            "tare_s": cfg.tare_s, "tare_limit_position": cfg.tare_limit_position,
+            "tare_limit_velocity": cfg.tare_limit_velocity, "tare_limit_acceleration": cfg.tare_limit_acceleration,
+            "run_s": float(cfg.ground_motion.get("duration", 0.0) or 0.0), "end_gap_s": cfg.daq_end_gap}
+        host = self._start_host(executables, "bridge", NODE_BRIDGE, params)
+        self.children.plant, self.children.source = [host], host  # the host exits when the bridge ends the run
+
     def _start_sim_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
@@ -191,6 +217,8 @@ class TestbedRun:
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
                                   "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
+        if cfg.evaluation_model:
+            params["evaluation_model"] = cfg.evaluation_model
         if cfg.passive == "emulated":  # a bare building: the controller emulates the devices
             params.update({f"p.{n}": float(v) for n, v in
                            self.design.model.p_to_dict(installed_p(cfg, self.design)).items()})
@@ -211,9 +239,10 @@ class TestbedRun:
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
-        argv = ["--plant", plant, "--lifecycle", "managed", *ros_argv(executables.host, {}, ns)[1:],
-                "--params-file", str(path)]
-        self.children.ctrl = self._child("control_host", executables.host, {}, argv=argv)
+        host = executables.host
+        assert host is not None  # _find_executables sets it for a composed run
+        argv = ["--plant", plant, "--lifecycle", "managed", *ros_argv(host, {}, ns)[1:], "--params-file", str(path)]
+        self.children.ctrl = self._child("control_host", host, {}, argv=argv)
         return self.children.ctrl
 
     def _start_controller(self, executables: _Executables) -> None:
@@ -231,6 +260,8 @@ class TestbedRun:
             params["passive_emulation"] = True
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
+        if self.cfg.evaluation_model:  # a K its actuators and delay make unstable is refused
+            params["evaluation_model"] = self.cfg.evaluation_model
         return params
 
     def _start_design_node(self, executables: _Executables) -> None:
@@ -250,11 +281,14 @@ class TestbedRun:
         """hybrid-record (stopped last, so started first), the plant, the controller, the design node."""
         executables = _find_executables(self.cfg, self.use_design_node)
         if self.cfg.record:
+            assert executables.record is not None  # _find_executables raises when hybrid-record is missing
             # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
             self.children.recorder = self._child("hybrid_record", executables.record,
                                                  {"output": self.cfg.record, "queue_depth": 2000})
             self.children.all.append(self.children.recorder)
-        (self._start_bridge_plant if self.bridge_mode else self._start_sim_plant)(executables)
+        start = (self._start_daq_plant if self.daq_mode else self._start_bridge_plant if self.bridge_mode
+                 else self._start_sim_plant)
+        start(executables)
         self.children.all += self.children.plant
         self._start_controller(executables)
         self._start_design_node(executables)
@@ -272,8 +306,10 @@ class TestbedRun:
         """The plant's processes on the plant's core, the controller on its own (:mod:`hybrid_testbed.affinity`);
         with ``realtime`` (once the graph is ready: real-time threads would starve the start-up) also their
         ``SCHED_FIFO`` priority when requested."""
-        apply_affinity(self.affinity, [c.pid for c in self.children.plant if c is not self.children.ctrl],
-                       [self.children.ctrl.pid], realtime=realtime)
+        ctrl = self.children.ctrl
+        assert ctrl is not None  # started with (composed) or after the plant
+        apply_affinity(self.affinity, [c.pid for c in self.children.plant if c is not ctrl], [ctrl.pid],
+                       realtime=realtime)
         if realtime and self.cpu_latency is not None:
             self.cpu_latency.open()
             self.affinity.cpu_latency = self.cpu_latency.to_dict()
@@ -297,6 +333,11 @@ class TestbedRun:
 
     # -- start-up ------------------------------------------------------------------------------
 
+    def _observer(self) -> Observer:
+        """The observer node (made by :meth:`start_ros`)."""
+        assert self.observer is not None, "start_ros makes the observer"
+        return self.observer
+
     def start_ros(self) -> None:
         """rclpy (no signal handlers of its own), the observer and its executor."""
         self.ros_started = True
@@ -307,10 +348,11 @@ class TestbedRun:
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
+        obs = self._observer()
         while True:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
-            ok, missing = graph_ready(self.observer, plant_node=self.plant_node, record_topics=self.record_topics,
+            ok, missing = graph_ready(obs, plant_node=self.plant_node, record_topics=self.record_topics,
                                       composed=self.composed)
             if ok:
                 return
@@ -321,12 +363,14 @@ class TestbedRun:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
         switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
-        design_node, push_p = self.children.design_node, not (self.bridge_mode or self.cfg.passive == "emulated")
+        design_node, obs = self.children.design_node, self._observer()
+        push_p = not (self.bridge_mode or self.cfg.passive == "emulated")
+        assert design_node is not None  # called only when one was started
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
             if design_node.poll() not in (None, 0):
                 raise ChildFailed(f"hybrid_design_node exited with code {design_node.poll()}:\n{design_node.tail()}")
-            bad, done = run_facts.push_outcome(self.observer.push_status, self.design.design_id, push_p)
+            bad, done = run_facts.push_outcome(obs.push_status, self.design.design_id, push_p)
             if bad:
                 raise ChildFailed(f"hybrid_design_node: {bad}")
             if done:
@@ -334,7 +378,7 @@ class TestbedRun:
                          + "K to the controller (accepted)")
                 return
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
-                          f"on {self.observer.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
+                          f"on {obs.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -400,15 +444,23 @@ class TestbedRun:
 
     def _run_limit(self) -> float:
         cfg = self.cfg
+        if self.daq_mode:  # the DAQ's length is its own: the run phase's duration, else no limit
+            run_s = float(cfg.ground_motion.get("duration", 0.0) or 0.0)
+            return cfg.run_timeout or (60.0 + 3 * (cfg.check_s + cfg.tare_s) + 2 * run_s if run_s > 0 else math.inf)
         sim_dur = (self.n_samples - 1) / cfg.sample_rate
         return cfg.run_timeout or (60.0 + (sim_dur / cfg.real_time_factor if not cfg.lockstep else 0.0)
                                    + self.n_samples * 0.05)
 
     def follow_run(self) -> None:
         """Spin until the plant ends the record (progress every 5 s); fail after the run timeout."""
-        cfg, obs, source = self.cfg, self.observer, self.children.source
-        self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; running {self.n_samples} samples "
-                 f"({(self.n_samples - 1) / cfg.sample_rate:g} s of {'lock-step sim' if cfg.lockstep else 'wall'} time)"
+        cfg, obs, source = self.cfg, self._observer(), self.children.source
+        assert source is not None  # start_children sets the plant's source child
+        what = (f"running {self.n_samples} samples ({(self.n_samples - 1) / cfg.sample_rate:g} s of "
+                f"{'lock-step sim' if cfg.lockstep else 'wall'} time)" if not self.daq_mode else
+                f"DAQ at {cfg.daq_host}:{cfg.daq_port}: check {cfg.check_s:g} s, tare {cfg.tare_s:g} s, then the run "
+                f"until the DAQ is silent for {cfg.daq_end_gap:g} s"
+                + (f" or for {cfg.ground_motion['duration']:g} s" if cfg.ground_motion.get("duration") else ""))
+        self.log(f"graph ready after {time.monotonic() - self.t_start:.1f} s; {what}"
                  + (f"; recording to {cfg.record}" if cfg.record else ""))
         self.t_run = time.monotonic()
         sim_dur, limit = (self.n_samples - 1) / cfg.sample_rate, self._run_limit()
@@ -419,7 +471,10 @@ class TestbedRun:
             now = time.monotonic()
             if now - self.t_run > limit:
                 raise ChildFailed(f"run: not finished after {limit:g} wall s")
-            if self.progress and now - last_progress > 5.0:
+            if self.progress and now - last_progress > 5.0 and self.daq_mode:
+                last_progress = now
+                self.log(f"  {now - self.t_run:.1f} wall s since the start gate")
+            elif self.progress and now - last_progress > 5.0:
                 last_progress = now
                 t_sim = obs.sim_time()
                 self.log(f"  t = {t_sim:.2f} / {sim_dur:g} s ({len(obs.response)} samples, "
@@ -429,8 +484,21 @@ class TestbedRun:
         if source.poll() != 0:
             self.failures.append(f"{source.name} exited with code {source.poll()}:\n{source.tail()}")
 
+    def _channel_map_refused(self) -> bool:
+        """DAQ mode, before anything starts: the channel map against the design's model (a failed ``channel_map``
+        check refuses the run)."""
+        check, _cmap = channel_map_check(self.cfg.channel_map, self.design.model)
+        if check.ok:
+            return False
+        self.pretest = {"checks": [check.to_dict()], "refused": f"pre-test check channel_map failed: {check.reason}",
+                        "end_reason": "refused", "tare": {}, "noise_floor": {}}
+        self.log(self.pretest["refused"])
+        return True
+
     def _steps(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.daq_mode and self._channel_map_refused():
+            return
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
@@ -442,11 +510,11 @@ class TestbedRun:
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
         if self.cfg.arm == "auto":  # armed before the first sample
             self.arm()
-            self.observer.open_gate()
+            self._observer().open_gate()
         else:  # a dry run in shadow until the operator arms
-            self.observer.open_gate()
+            self._observer().open_gate()
             self.log("arm manual: the sensors stream and the controller runs in shadow (zero force)")
-            wait_operator(self.executor, self.observer, self.log, lambda: self.check_children("run"))
+            wait_operator(self.executor, self._observer(), self.log, lambda: self.check_children("run"))
             self.arm()
         self.follow_run()
 
@@ -456,7 +524,7 @@ class TestbedRun:
         """Messages hybrid-record must hold before it is stopped: every sample the plant took on
         ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
         the record ended), else what the observer received on ``structure/response``."""
-        obs = self.observer
+        obs = self._observer()
         if self.composed:  # structure/sensors and actuators/command are published at the monitoring rate
             return {obs.topic(contract.RESPONSE): len(obs.response)}
         summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
@@ -473,6 +541,7 @@ class TestbedRun:
         """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
         messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
         path, recorder, expected = self.cfg.record, self.children.recorder, self._record_expected()
+        assert recorder is not None  # called only for a recorded run
         end = time.monotonic() + timeout
         got: dict[str, int] = {}
         while recorder.poll() is None:
@@ -519,8 +588,9 @@ class TestbedRun:
 
     @property
     def plant_source(self) -> str:
-        """The child that applies the force and keeps the full-rate record: ``structure_sim`` or ``fake_daq``."""
-        return "fake_daq" if self.bridge_mode else NODE_SIM
+        """The node whose record the table is made of: ``structure_sim``, ``fake_daq`` (it applies the force) or,
+        in DAQ mode, ``testbed_bridge`` (the control PC's own record: the DAQ writes none)."""
+        return NODE_BRIDGE if self.daq_mode else "fake_daq" if self.bridge_mode else NODE_SIM
 
     def facts(self) -> dict[str, Any]:
         """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
@@ -529,22 +599,44 @@ class TestbedRun:
         if src is None and not self.interrupted and self.t_run is not None:
             self.failures.append(f"{self.plant_source} wrote no summary file "
                                  f"{self.out_file(self.plant_source, 'summary')}")
-        if self.bridge_mode:
-            out = run_facts.bridge_facts(src, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")))
+        bridge = run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")) if self.bridge_mode else None
+        if self.daq_mode:
+            out = run_facts.daq_facts(bridge)
+            self.pretest = self.pretest or run_facts.pretest_facts(bridge)
+        elif self.bridge_mode:
+            out = run_facts.bridge_facts(src, bridge)
         else:
             out = run_facts.sim_facts(src)
-        rt = run_facts.realtime_facts(src)
+        rt = (run_facts.realtime_facts(bridge, contract.REALTIME_KEYS + contract.CONTROL_REALTIME_KEYS)
+              if self.daq_mode else run_facts.realtime_facts(src))
+        if self.bridge_mode and not self.daq_mode and not self.cfg.lockstep:  # free-running: also the PC's view
+            rt.update(run_facts.realtime_facts(bridge, contract.CONTROL_REALTIME_KEYS))
         ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
         rt.update(run_facts.controller_facts(ctrl))
-        out["arming"] = run_facts.arming_facts(ctrl)
+        out["arming"] = run_facts.arming_facts(bridge if self.bridge_mode else src, ctrl)
         out["passive_emulation"] = (ctrl or {}).get("passive_emulation")
         out["realtime"] = rt
         out["composition"] = self.composed
+        out["evaluation_model"] = run_facts.evaluation_facts(src)
         return out
 
     def recorded(self) -> tsum.RecordedRun:
-        """The hybrid run from the plant's full-rate record (``u`` from the observer where received)."""
+        """The hybrid run from the plant's full-rate record (``u`` from the observer where received); DAQ mode: from
+        the run phase of the bridge's record."""
         m = self.design.model
+        if self.daq_mode:
+            path = self.out_file(NODE_BRIDGE, "record")
+            rec = tsum.load_control_record(path)
+            if rec is None:
+                empty = {"t": np.zeros(0), "q": np.zeros((0, m.n_floors)), "qdot": np.zeros((0, m.n_floors)),
+                         "accel_abs": np.zeros((0, m.n_floors)), "a_g": np.zeros(0),
+                         "force": np.zeros((0, len(m.actuators))), "command_index": np.zeros(0, int)}
+                return tsum.run_from_plant_record(empty, 0, {}, len(m.control_floors),
+                                                  [f"floor_{i}" for i in range(1, m.n_floors + 1)],
+                                                  [a.name for a in m.actuators], m.input_names)
+            run = tsum.run_from_control_record(rec, [f"floor_{i}" for i in range(1, m.n_floors + 1)], m.input_names)
+            run.record_file = str(path)
+            return run
         path = self.out_file(self.plant_source, "record")
         record = tsum.load_plant_record(path)
         found = record is not None
@@ -586,8 +678,9 @@ class TestbedRun:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
         recording = self.cfg.record if self.children.recorder is not None and Path(self.cfg.record).is_file() else ""
-        return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, self.facts(), recording,
-                         self.signum, self.affinity.to_dict(), self.t_run is not None)
+        facts = self.facts()
+        return RunResult(self.recorded(), wall, codes, self.failures, self.interrupted, facts, recording,
+                         self.signum, self.affinity.to_dict(), self.t_run is not None, self.pretest)
 
 
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],

@@ -12,7 +12,8 @@ Metrics (units of the model: SI m, m/s^2, N; normalised otherwise):
 * ``peak_force``: ``max_{a,k} |s_a(t_k)|``; ``rms_force``: ``max_a sqrt(mean_k s_a(t_k)^2)`` (worst actuator).
 
 The uncontrolled (bare: the model without any added device) and passive-only (design ``p``, ``K = 0``) rows are
-simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion; the
+simulated offline with :func:`structure_sim.simulation.simulate` on the same sampled ground motion (with an
+evaluation model, on its plant: :class:`structure_sim.evaluation_plant.EvaluationPlant`, zero commands); the
 ``predicted`` row is the design model driven by the recorded ground acceleration and applied forces
 (:mod:`hybrid_testbed.prediction`).
 """
@@ -28,8 +29,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from hybrid_common.contract import PLANT_RECORD_FIELDS
+from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS, CONTROL_RUN_MODES, PLANT_RECORD_FIELDS
+from hybrid_common.evaluation_model import EvaluationModel
 from hybrid_common.model import BuildingModel
+from structure_sim.evaluation_plant import EvaluationPlant
 from structure_sim.simulation import simulate
 
 if TYPE_CHECKING:
@@ -79,13 +82,24 @@ def bare_model(model: BuildingModel) -> BuildingModel:
 
 
 def offline_open_loop(model: BuildingModel, ground_accel: np.ndarray, dt: float,
-                      p: np.ndarray | None) -> dict[str, np.ndarray]:
+                      p: np.ndarray | None, evaluation: EvaluationModel | None = None) -> dict[str, np.ndarray]:
     """Offline run with zero control force: ``p = None`` is the bare structure, else the passive design ``p``.
 
-    Uses the exact sampled core :func:`structure_sim.simulation.simulate` (force ZOH, ground FOH)."""
+    Uses the exact sampled core :func:`structure_sim.simulation.simulate` (force ZOH, ground FOH), or with
+    ``evaluation`` the exact sampled plant of that evaluation model (its building and table; zero commands)."""
     m = bare_model(model) if p is None else model
-    X, ACC = simulate(m, np.asarray(ground_accel, dtype=float), dt, None if p is None else np.asarray(p, float))
+    ag = np.asarray(ground_accel, dtype=float)
     N = model.n_floors
+    if evaluation is not None:
+        plant = EvaluationPlant(m, evaluation, dt, None if p is None else np.asarray(p, float))
+        Q, QD, ACC = (np.empty((ag.size, N)) for _ in range(3))
+        for k in range(ag.size):
+            r = plant.response(None)
+            Q[k], QD[k], ACC[k] = r.q, r.qdot, r.abs_acc
+            if k + 1 < ag.size:
+                plant.step(None, ag[k], ag[k + 1])
+        return {"q": Q, "qdot": QD, "abs_acc": ACC}
+    X, ACC = simulate(m, ag, dt, None if p is None else np.asarray(p, float))
     return {"q": X[:, :N], "qdot": X[:, N:], "abs_acc": ACC}
 
 
@@ -144,7 +158,7 @@ class RecordedRun:
         np.savez(npz, t=self.t, q=self.q, qdot=self.qdot, abs_acc=self.abs_acc, ground_accel=self.ground_accel,
                  story_forces=self.story_forces, floor_forces=self.floor_forces,
                  floor_names=np.array(self.floor_names), actuator_names=np.array(self.actuator_names),
-                 input_names=np.array(self.input_names), **extra)
+                 input_names=np.array(self.input_names), **extra)  # type: ignore[arg-type]  # numpy's stub: a key could be allow_pickle
         path = out / f"{stem}.csv"
         header = (["t", "ground_accel"] + [f"{f}.position" for f in self.floor_names]
                   + [f"{f}.velocity" for f in self.floor_names] + [f"{f}.abs_acceleration" for f in self.floor_names]
@@ -207,6 +221,70 @@ def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_fo
     return run
 
 
+#: The names beside the fields of a control record (``hybrid_common.contract.CONTROL_RECORD_FIELDS``).
+CONTROL_RECORD_NAMES = ("value_names", "actuator_names", "tare_names", "tare", "sample_rate")
+#: The modes of the run phase in a control record (the hybrid run is made of these rows).
+RUN_MODES = tuple(CONTROL_MODES.index(m) for m in CONTROL_RUN_MODES)
+
+
+def load_control_record(path: str | Path) -> dict[str, np.ndarray] | None:
+    """The bridge's record (the control PC's, ``hybrid_common.contract.CONTROL_RECORD_FIELDS`` and the names), or
+    None when the file is missing, unreadable or lacks a field."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            keys = (*CONTROL_RECORD_FIELDS, *CONTROL_RECORD_NAMES)
+            if any(f not in data for f in keys):
+                return None
+            return {f: np.asarray(data[f]) for f in keys}
+    except (OSError, ValueError):
+        return None
+
+
+def _held(force: np.ndarray) -> np.ndarray:
+    """The story forces in force at each row: the last command sent (ZOH; zero before the first)."""
+    out = np.zeros_like(force)
+    held = np.zeros(force.shape[1])
+    for k, row in enumerate(force):
+        if np.all(np.isfinite(row)):
+            held = row
+        out[k] = held
+    return out
+
+
+def run_from_control_record(record: dict[str, np.ndarray], floor_names: list[str],
+                            input_names: list[str]) -> RecordedRun:
+    """The hybrid run of the run-phase rows (``run``, ``safe_hold``) of the bridge's record: the tared values of the
+    response channels (``response.floor_<i>.position|velocity|acceleration``; NaN without them: the run is then
+    incomplete), ``ground.acceleration``, the story forces sent (held between commands, ZOH) and the sample each
+    answers; ``t`` the DAQ's stamps.  ``missing``: rows without a response value (``no_response``) or with a
+    non-finite one."""
+    run = np.isin(np.asarray(record["mode"]), RUN_MODES)
+    names = [str(n) for n in record["value_names"]]
+    vals = np.asarray(record["values"], float)[run]
+    n = int(run.sum())
+
+    def cols(quantity: str) -> np.ndarray:
+        out = np.full((n, len(floor_names)), np.nan)
+        for i, f in enumerate(floor_names):
+            name = f"response.{f}.{quantity}"
+            if name in names:
+                out[:, i] = vals[:, names.index(name)]
+        return out
+
+    q, qd, acc = cols("position"), cols("velocity"), cols("acceleration")
+    ag = vals[:, names.index("ground.acceleration")] if "ground.acceleration" in names else np.full(n, np.nan)
+    force = _held(np.asarray(record["force"], float)[run])
+    out = RecordedRun(np.asarray(record["stamp"], float)[run], q, qd, acc, ag, force,
+                      np.full((n, len(input_names)), np.nan), list(floor_names),
+                      [str(a) for a in record["actuator_names"]], list(input_names), source="control record",
+                      command_index=np.asarray(record["answers"])[run].astype(int),
+                      monitoring_missing={"floor_forces": n}, expected=n)
+    finite = out.usable() & np.isfinite(ag)
+    out.missing = {"samples": 0, "no_response": n if not np.isfinite(q).any() and n else 0,
+                   "non_finite": int(n - finite.sum())}
+    return out
+
+
 def incomplete_row(recorded: RecordedRun) -> dict[str, Any]:
     """The hybrid row of a run with missing data: no metrics, how much is missing."""
     row: dict[str, Any] = {m: float("nan") for m in METRICS}
@@ -216,16 +294,18 @@ def incomplete_row(recorded: RecordedRun) -> dict[str, Any]:
 
 
 def summary_rows(model: BuildingModel, p: np.ndarray, ground_accel: np.ndarray, dt: float,
-                 recorded: RecordedRun | None, predicted: Prediction | None = None) -> dict[str, dict[str, float]]:
+                 recorded: RecordedRun | None, predicted: Prediction | None = None,
+                 evaluation: EvaluationModel | None = None) -> dict[str, dict[str, float]]:
     """``{uncontrolled, passive, hybrid, predicted}`` metric rows; the hybrid row from ``recorded`` (omitted when
-    None), the predicted row from ``predicted`` (:func:`hybrid_testbed.prediction.predict`; omitted when None).
+    None), the predicted row from ``predicted`` (:func:`hybrid_testbed.prediction.predict`; omitted when None);
+    the uncontrolled and passive rows on the plant of ``evaluation`` when the run met one.
 
     A recorded run with missing data gets no metrics but :func:`incomplete_row` (a reduction computed from part of
     the run is no result)."""
     rows: dict[str, dict[str, float]] = {}
-    bare = offline_open_loop(model, ground_accel, dt, None)
+    bare = offline_open_loop(model, ground_accel, dt, None, evaluation)
     rows["uncontrolled"] = response_metrics(bare["q"], bare["abs_acc"])
-    pas = offline_open_loop(model, ground_accel, dt, p)
+    pas = offline_open_loop(model, ground_accel, dt, p, evaluation)
     rows["passive"] = response_metrics(pas["q"], pas["abs_acc"])
     if recorded is not None and (recorded.n or recorded.expected) and not recorded.complete():
         rows["hybrid"] = incomplete_row(recorded)

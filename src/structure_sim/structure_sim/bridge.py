@@ -22,6 +22,12 @@ QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 * once ``wait_for_subscribers`` subscribers are on ``structure/sensors`` (and, with ``lockstep``, a publisher
   on ``actuators/command``) a keep-alive frame (``NO_REF``, **zero** force, never a repeated one) goes out every
   ``keepalive_period`` s when nothing else went out meanwhile; the fake DAQ starts its record on the first.
+* with ``pretest``, once it is ready: the check and tare phases at rest (:mod:`.daq_session`, :mod:`.pretest`),
+  every frame answered with zero force and none handed to the controller; a failed check ends the run before
+  any force is commanded; then the frames go to the controller tared.  The run ends after ``run_s`` or when the
+  DAQ is silent for ``end_gap_s`` (the node then asks to exit, after one "no command" frame);
+* ``record_file``: the control PC's own record (:class:`~.control_record.ControlRecord`, one row per frame used),
+  written at exit, and its real-time accounting (``realtime``: host-late, DAQ-late) in the summary;
 * at exit: ``testbed_bridge summary: {...}`` on stdout and, with ``summary_file``, the same JSON written
   atomically (``hybrid_common.contract.PLANT_SUMMARY_KEYS``).
 
@@ -48,7 +54,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.arming import ArmGate, ramp_samples
+from hybrid_common.arming import ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
@@ -70,14 +76,17 @@ from sensor_msgs.msg import JointState
 
 from hybrid_common import contract
 
+from .control_record import ControlRecord, control_realtime
 from .daq_channels import ChannelMapError, load_channel_map
 from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
-from .daq_network import is_loopback
+from .daq_network import enable_receive_timestamps, is_loopback, receive
 from .daq_receiver import Receiver
+from .daq_session import DaqSession
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
 from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
 from .plant_record import ignore_stop_signals
+from .pretest import MODE_CHECK, MODE_TARE, TareLimits
 from .watchdog import CommandWatchdog
 
 
@@ -85,7 +94,8 @@ class TestbedBridgeNode(ManagedNode):
     """The bridge (see module docstring).  A lifecycle node (:class:`hybrid_common.lifecycle.ManagedNode`):
     configure loads the model and checks the channel map against it, binds the socket and starts the reader;
     the commands' forces reach the DAQ only while it is active (armed; inactive: zero force); deactivated, they
-    ramp to zero over ``disarm_ramp_s`` (stepped per delivered sensor frame)."""
+    ramp to zero over ``disarm_ramp_s``.  The gate is the session's (:attr:`DaqSession.gate`), stepped per run-phase
+    sensor frame with the DAQ's sample index: with ``pretest`` the checks and the tare come first, zero force."""
 
     def __init__(self, composed: bool = False) -> None:
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sensor frame
@@ -122,8 +132,6 @@ class TestbedBridgeNode(ManagedNode):
         self.cmap = load_channel_map(param_values["channel_map"], self.model,
                                      with_response=param_values["response_channels"])
         self.stale_timeout = param_values["stale_periods"] * self.dt
-        self.gate = ArmGate(ramp_samples(param_values["disarm_ramp_s"], rate))
-        self._arm_factor = 0.0  # the gate's factor at the newest sensor frame
         self.clock_mode = param_values["clock"]
         self.lockstep = param_values["lockstep"]
         if self.lockstep:
@@ -153,6 +161,7 @@ class TestbedBridgeNode(ManagedNode):
             self.sock.close()
             raise StartupError(f"listen_host/listen_port {listen}: cannot bind: {exc}") from None
         self.sock.setblocking(False)
+        self.stamped = enable_receive_timestamps(self.sock)  # arrival times from the kernel (the record's t_arrival)
         self.listen_addr = self.sock.getsockname()[:2]
 
         qos = contract.qos()
@@ -171,6 +180,7 @@ class TestbedBridgeNode(ManagedNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
+        self.session = self._make_session(param_values)
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
@@ -204,16 +214,27 @@ class TestbedBridgeNode(ManagedNode):
 
     # -- lifecycle: arming ------------------------------------------------------------------------
     def arm(self) -> None:
-        """Lifecycle activate: the commands' forces go to the DAQ from the next sensor frame."""
+        """Lifecycle activate: the commands' forces go to the DAQ from the next run-phase sensor frame (with
+        ``pretest``: once the checks and the tare passed; never when a check refused the run)."""
         with self.lock:
-            self.gate.arm()
+            self.session.gate.arm()
 
     def disarm(self) -> None:
         """Lifecycle deactivate: the forces sent ramp to zero over ``disarm_ramp_s``."""
         with self.lock:
-            self.gate.disarm()
+            self.session.gate.disarm()
 
     # -- parameters ------------------------------------------------------------------------------
+    def _make_session(self, pv: dict[str, Any]) -> DaqSession:
+        """The run's phases (``pretest``, ``run_s``, ``end_gap_s``) and the control PC's record (``record_file``)."""
+        self.record_file = pv["record_file"]
+        record = (ControlRecord(self.cmap.n_sensor, self.cmap.value_names, self.actuator_names, 1.0 / self.dt)
+                  if self.record_file else None)
+        limits = TareLimits(pv["tare_limit_position"], pv["tare_limit_velocity"], pv["tare_limit_acceleration"])
+        return DaqSession(self.cmap, self.dt, pretest=pv["pretest"], check_s=pv["check_s"], tare_s=pv["tare_s"],
+                          run_s=pv["run_s"], end_gap_s=pv["end_gap_s"], limits=limits, record=record,
+                          ramp_n=ramp_samples(pv["disarm_ramp_s"], 1.0 / self.dt))
+
     def _load_model(self) -> BuildingModel:
         model, _, _, warning = resolve_model(self.param_values["model"], self.param_values["design_file"])
         if warning:
@@ -270,7 +291,7 @@ class TestbedBridgeNode(ManagedNode):
         try:
             for _ in range(1000):
                 try:
-                    data, source = self.sock.recvfrom(65535)
+                    data, source, t_arrival = receive(self.sock, self.stamped)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. ICMP port unreachable from an earlier send
@@ -287,8 +308,7 @@ class TestbedBridgeNode(ManagedNode):
                 if frame is None:
                     continue
                 self._newest_seq = frame.seq  # before publishing: a composed controller answers within it
-                self._arm_factor = self.gate.step()
-                self._publish(frame.seq, frame.timestamp, frame.values)
+                self._publish(frame.seq, frame.timestamp, frame.values, t_arrival)
                 self._watch(frame.seq)
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
@@ -304,13 +324,28 @@ class TestbedBridgeNode(ManagedNode):
                 self.get_logger().warning(
                     f"DAQ stale: no sensor frame for {now - self.last_frame:.3f} s (> {self.stale_timeout:g} s); "
                     f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
+            self.session.poll(now, self.rx.counters)
+            if self.session.done and not self.exit_requested:  # the run is over: zero force, then exit
+                self.session.disarm()
+                self._send(None, zero=True)
+                self.exit_requested = True
+                self.get_logger().info(f"run ended ({self.session.end_reason})"
+                                       + (f": {self.session.refused}" if self.session.refused else ""))
         except Exception as exc:  # noqa: BLE001 - never die on a datagram
             self.counts["internal_errors"] += 1
             self.get_logger().warning(f"sensor frame handling failed: {exc!r}",
                                       throttle_duration_sec=WARN_INTERVAL_S)
 
-    def _publish(self, seq: int, daq_t: float, values: tuple[float, ...]) -> None:
-        sample = self.cmap.sensors_from_raw(values)
+    def _publish(self, seq: int, daq_t: float, values: tuple[float, ...], t_arrival: float) -> None:
+        """One new sensor frame (``t_arrival``: when it reached the socket, monotonic s)."""
+        raw = np.asarray(values, dtype=float)
+        phys = self.cmap.physical(raw)
+        mode = self.session.on_frame(seq, daq_t, raw, phys, t_arrival, self.watchdog.active,
+                                     self.rx.counters, self.rx.last_error)
+        if mode is None or mode in (MODE_CHECK, MODE_TARE):
+            self._hold_zero(seq, daq_t, mode)
+            return
+        sample = self.cmap.sample_from_physical(phys - self.session.tare)
         if self.clock_mode == "sim":
             sec, nsec = contract.stamp_parts(daq_t)
         else:
@@ -346,9 +381,20 @@ class TestbedBridgeNode(ManagedNode):
         self.counts["published"] += 1
         if contract.monitor_due(k, every, contract.GROUND_ACCELERATION):
             self.pub_ground.publish(ground_message(sec, nsec, sample.ground))
-        if self.pub_response is not None and contract.monitor_due(k, every, contract.RESPONSE):
+        if (self.pub_response is not None and contract.monitor_due(k, every, contract.RESPONSE)
+                and sample.q is not None and sample.qdot is not None and sample.abs_acc is not None):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
                                                        sample.abs_acc))
+
+    def _hold_zero(self, seq: int, daq_t: float, mode: int | None) -> None:
+        """A frame no controller sees: in the check and tare phases it is answered with zero force (the DAQ's
+        watchdog and the round-trip check see an answer); before the start and after the end nothing goes out."""
+        self.last_daq_t = daq_t
+        self.last_frame = time.monotonic()
+        self.stale = False
+        if mode is not None:
+            self.received_seq = seq
+            self._send((seq, daq_t), zero=True)
 
     def _watch(self, seq: int) -> None:
         """The command watchdog, once per delivered sensor frame (the DAQ's sample clock): when no command was
@@ -406,8 +452,9 @@ class TestbedBridgeNode(ManagedNode):
     def _send(self, ref: tuple[int, float] | None, keepalive: bool = False, zero: bool = False) -> None:
         """One actuator frame: the held story forces answering ``ref`` (``(seq, daq_t)``), or zero force."""
         ref_seq, t = ref if ref is not None else (NO_REF, self.last_daq_t)
-        forces = self._zero if zero or keepalive or self._arm_factor == 0.0 else (
-            self.loop.story_forces if self._arm_factor == 1.0 else self.loop.story_forces * self._arm_factor)
+        factor = self.session.factor  # the arming gate's, at the newest run-phase frame
+        forces = self._zero if zero or keepalive or factor == 0.0 else (
+            self.loop.story_forces if factor == 1.0 else self.loop.story_forces * factor)
         data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq)
         self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
         self._last_sent = time.monotonic()
@@ -420,6 +467,8 @@ class TestbedBridgeNode(ManagedNode):
                 throttle_duration_sec=WARN_INTERVAL_S)
             return
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
+        if ref is not None:
+            self.session.on_sent(ref_seq, forces, self._last_sent)
 
     def _keepalive(self) -> None:
         with self.lock:
@@ -432,7 +481,9 @@ class TestbedBridgeNode(ManagedNode):
             if not ok:
                 return
             self.ready = True
-            self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started")
+            self.session.start(time.monotonic(), self.rx.counters)
+            self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started"
+                                   + ("; check phase" if self.session.pretest else ""))
         if time.monotonic() - self._last_sent >= self.keepalive_period * 0.9:
             self._send(None, keepalive=True)
 
@@ -442,9 +493,10 @@ class TestbedBridgeNode(ManagedNode):
         return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
                 "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
-                "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
-                           "disarmed_at_sample": self.gate.events.disarmed_at_sample},
-                **self.counts}
+                **self.counts, **self.session.summary(), "record_file": self.record_file,
+                **({"realtime": control_realtime(self.session.record.arrays(), self.dt,
+                                                 self.watchdog.counters.episodes)}
+                   if self.session.record is not None else {})}
 
     def close(self) -> None:
         """Stop the reader thread and close the socket (nothing to do before configure)."""
@@ -461,7 +513,13 @@ def close_at_exit(node: TestbedBridgeNode) -> None:
     if not node.configured:
         node.close()
         return
-    summary = node.summary()
+    with node.lock:  # the reader thread adds no row while the record is written
+        if node.session.record is not None:
+            try:
+                node.session.record.save(node.record_file, node.session.tare_offsets)
+            except OSError as exc:
+                print(f"testbed_bridge: cannot write {node.record_file}: {exc}", file=sys.stderr)
+        summary = node.summary()
     print("testbed_bridge summary: " + json.dumps(summary), flush=True)
     if node.summary_file:
         try:

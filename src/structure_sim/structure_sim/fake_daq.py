@@ -1,7 +1,11 @@
 """``fake-daq``: a simulated testbed behind the UDP DAQ protocol (plain Python, no ROS).
 
 The building is the ``structure_sim`` simulation core (:class:`~structure_sim.simulation.StructureSimulator`, exact
-ZOH force / FOH ground) under the ground motions of :mod:`structure_sim.ground_motion`.  Per sample ``k``
+ZOH force / FOH ground) under the ground motions of :mod:`structure_sim.ground_motion`, or with
+``--evaluation-model FILE|NAME`` the exact sampled plant of that evaluation model
+(:class:`~structure_sim.evaluation_plant.EvaluationPlant`: its building, sensors, actuators, delay and table;
+docs/evaluation_model.md), the frames unchanged; the record and summary files then say which one ran
+(``hybrid_common.contract.PLANT_EVALUATION_KEY``).  Per sample ``k``
 (``t_k = k dt`` on the DAQ clock) it sends one sensor frame (measured signals, ``a_g(t_k)`` and the true response,
 scaled to raw DAQ units by the channel map), then applies the actuator frames received over ``[t_k, t_{k+1})``
 (story forces held, ZOH, clipped to the actuators' physical range), through the same command watchdog as the
@@ -18,6 +22,9 @@ Frames from any address but the bridge's (``--bridge-host`` : ``--bridge-port``)
 * ``--wait-for-bridge`` (default): the record starts at the first actuator frame received (the bridge sends a
   keep-alive frame once it has its subscribers), or after ``--wait-timeout`` (0 = wait forever).
 * After the record the ground is at rest and the DAQ keeps streaming, unless ``--exit-on-end``.
+* ``--pre-roll S``: the table at rest for ``S`` s before the ground motion starts (as a table waits for its
+  operator; part of the record).  ``--offsets CHANNEL=VALUE`` (repeatable): a sensor offset added to the raw
+  value of a sensor-frame channel (a signal name of the channel map or a channel index, raw DAQ units).
 * Fault injection on sensor frames, seeded (``--fault-seed``): ``--drop``, ``--duplicate``, ``--reorder`` (sent
   after the next frame), ``--corrupt`` fractions; the last two frames of an ``--exit-on-end`` run are never
   faulted.  ``--stats-file`` gets a JSON summary (sequence numbers of every injected fault) at exit.
@@ -48,17 +55,19 @@ import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.contract import PLANT_EVALUATION_KEY
 from hybrid_common.errors import ExitCode
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, load_model
 
 from .daq_channels import ChannelMapError, load_channel_map
 from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
 from .daq_network import is_loopback
 from .daq_receiver import Receiver
+from .evaluation_plant import make_plant, plant_description
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS
 from .plant_record import PlantRecord, ignore_stop_signals, realtime_summary
-from .simulation import StructureSimulator
 from .watchdog import CommandWatchdog
 
 
@@ -77,11 +86,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--time-scale", type=float, default=1.0)
     ap.add_argument("--duration", type=float, default=0.0, help="s; 0 = whole record (20 s for synthetic)")
     ap.add_argument("--seed", type=int, default=0, help="ground-motion and sensor-noise seed")
+    ap.add_argument("--evaluation-model", default="", metavar="FILE|NAME",
+                    help="run the plant of this evaluation model (built-in name or YAML file, "
+                         "docs/evaluation_model.md) instead of the design model; '' = the design model")
     ap.add_argument("--sine-amplitude", type=float, default=1.0)
     ap.add_argument("--sine-frequency", type=float, default=1.0, help="Hz")
     ap.add_argument("--kt-omega-g", type=float, default=None)
     ap.add_argument("--kt-zeta-g", type=float, default=None)
     ap.add_argument("--kt-intensity", type=float, default=None)
+    ap.add_argument("--excitation-band", type=float, nargs=2, default=(0.5, 20.0), metavar=("LOW", "HIGH"),
+                    help="Hz: band of an identification excitation (white_noise, chirp, sine_sweep)")
+    ap.add_argument("--excitation-rms", type=float, default=0.5, help="RMS of an identification excitation")
     ap.add_argument("--channel-map", default="", help="YAML channel map (default: derived from the model)")
     ap.add_argument("--no-response", action="store_true", help="default map without the true-response channels")
     ap.add_argument("--host", default="127.0.0.1", help="loopback address to listen on")
@@ -109,7 +124,31 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--command-timeout", type=float, default=0.0,
                     help="s; no accepted command for this long -> zero force (0 = max(3 sample periods, 0.1 s))")
     ap.add_argument("--ramp-time", type=float, default=0.0, help="s; ramp to zero force once timed out (0 = step)")
+    ap.add_argument("--pre-roll", type=float, default=0.0, metavar="S",
+                    help="s at rest before the ground motion starts (part of the record), 0-3600")
+    ap.add_argument("--offsets", action="append", default=[], metavar="CHANNEL=VALUE",
+                    help="sensor offset added to a sensor-frame channel's raw value (CHANNEL: a signal name of the "
+                         "channel map or a channel index; raw DAQ units; repeatable)")
     return ap
+
+
+def sensor_offsets(items: list[str], cmap: Any) -> np.ndarray:
+    """The raw offset of every sensor-frame channel from ``--offsets CHANNEL=VALUE`` items (0 where none)."""
+    out = np.zeros(cmap.n_sensor)
+    by_name = {c.signal: c.channel for c in cmap.sensors}
+    for item in items:
+        name, _, value = item.partition("=")
+        name = name.strip()
+        try:
+            v = float(value)
+            ch = by_name[name] if name in by_name else int(name)
+        except (ValueError, KeyError):
+            raise ValueError(f"--offsets {item!r}: expected CHANNEL=VALUE with CHANNEL a signal of the channel map "
+                             f"({', '.join(by_name)}) or a channel index, VALUE a number") from None
+        if not (0 <= ch < cmap.n_sensor and math.isfinite(v)):
+            raise ValueError(f"--offsets {item!r}: channel in [0, {cmap.n_sensor}) and a finite value")
+        out[ch] += v
+    return out
 
 
 class FakeDaq:
@@ -145,9 +184,13 @@ class FakeDaq:
                 p[name.strip()] = float(value)
             except ValueError:
                 raise ValueError(f"--p {item!r}: expected DEVICE=VALUE") from None
-        self.sim = StructureSimulator(self.model, self.dt, self.model.p_from_dict(p), seed=args.seed)
-        self.ag = self._ground_motion()
+        evaluation = load_evaluation_model(args.evaluation_model) if args.evaluation_model else None
+        self.sim = make_plant(self.model, self.dt, self.model.p_from_dict(p), evaluation, seed=args.seed)
+        if not (math.isfinite(args.pre_roll) and 0.0 <= args.pre_roll <= 3600.0):
+            raise ValueError(f"--pre-roll: must be in [0, 3600] s, got {args.pre_roll}")
+        self.ag = np.concatenate([np.zeros(round(args.pre_roll / self.dt)), self._ground_motion()])
         self.cmap = load_channel_map(args.channel_map, self.model, with_response=not args.no_response)
+        self.offsets = sensor_offsets(args.offsets, self.cmap)
         try:
             self.actuators: ActuatorMap | None = ActuatorMap(self.model)
         except ActuationError:
@@ -159,7 +202,7 @@ class FakeDaq:
         self.applied = np.zeros(n_act)  # story forces applied over the last integrated sample
         self.commands = {"accepted": 0, "stale": 0, "no_command": 0}
         self.foreign = 0
-        self.record = PlantRecord(self.ag.size, self.model.n_floors, n_act)
+        self.record = PlantRecord(self.ag.size, self.model.n_floors, n_act, plant_description(self.sim))
         self._run_t0 = self._run_cpu0 = 0.0
         self._run_wall: float | None = None
         self._run_cpu: float | None = None
@@ -200,7 +243,8 @@ class FakeDaq:
             file_units=a.file_units, sine_amplitude=a.sine_amplitude, sine_frequency=a.sine_frequency,
             kt_omega_g=a.kt_omega_g if a.kt_omega_g is not None else (gf.omega_g if gf else KT_DEFAULTS[0]),
             kt_zeta_g=a.kt_zeta_g if a.kt_zeta_g is not None else (gf.zeta_g if gf else KT_DEFAULTS[1]),
-            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else KT_DEFAULTS[2]))
+            kt_intensity=a.kt_intensity if a.kt_intensity is not None else (gf.intensity if gf else KT_DEFAULTS[2]),
+            excitation_band=tuple(a.excitation_band), excitation_rms=a.excitation_rms)
         return a_k
 
     # -- receive ---------------------------------------------------------------------------------
@@ -291,7 +335,7 @@ class FakeDaq:
         ag = float(self.ag[self.k]) if self.k < self.ag.size else 0.0
         f = self._floor_forces(self.applied)  # what an accelerometer reads at t_k: the force held before
         r = self.sim.response(f)
-        raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc)
+        raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc) + self.offsets
         data = encode(SENSOR_FRAME, seq, self.k * self.dt, raw)
         if self._pending is not None:  # a held-back frame goes out after this one
             self._send(data)
@@ -412,7 +456,8 @@ class FakeDaq:
                 "realtime": realtime_summary(self.record.command_index[:rows], self.dt, wall, cpu,
                                              self.watchdog.counters.episodes),
                 "timing": timing_summary(self.due_at[:rows], self.sent_at[:rows], self.answered_at[:rows]),
-                "record_file": self.args.record_file, "sample_rate": 1.0 / self.dt}
+                "record_file": self.args.record_file, "sample_rate": 1.0 / self.dt,
+                **({} if self.record.evaluation is None else {PLANT_EVALUATION_KEY: self.record.evaluation})}
 
     def close(self) -> None:
         self.sock.close()
@@ -472,8 +517,9 @@ def main(argv: list[str] | None = None) -> int:
             daq.close()
             return ExitCode.SIGTERM if stops.first == signal.SIGTERM else ExitCode.SIGINT
         stops.attach(daq)
-        print(f"fake_daq: model {daq.model.name}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor frames of "
-              f"{daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
+        ran = f" as evaluation model {daq.record.evaluation['evaluation_model']}" if daq.record.evaluation else ""
+        print(f"fake_daq: model {daq.model.name}{ran}, {daq.ag.size} samples at {1.0 / daq.dt:g} Hz, sensor "
+              f"frames of {daq.cmap.n_sensor} channels to {daq.dest[0]}:{daq.dest[1]}, actuator frames on "
               f"{args.host}:{args.port}{', lockstep' if args.lockstep else ''}", flush=True)
         gc.freeze()  # start-up objects out of the collector's reach: no multi-ms full collections mid-run
         try:

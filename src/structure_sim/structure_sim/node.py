@@ -32,6 +32,7 @@ from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
+from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
@@ -43,6 +44,7 @@ from hybrid_common.ros_runtime import (
 )
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -103,12 +105,20 @@ class StructureSimNode(ManagedNode):
         seed = self.param_values["seed"]
         a_g = self._ground_motion(seed)
         try:
+            evaluation_model = self.param_values["evaluation_model"]
+            evaluation = load_evaluation_model(evaluation_model) if evaluation_model else None
             self.loop = PlantLoop(self.model, self.dt, a_g, p, seed=seed,
                                   command_timeout=self.param_values["command_timeout"],
-                                  ramp_time=self.param_values["ramp_time"])
+                                  ramp_time=self.param_values["ramp_time"], evaluation=evaluation)
+        except ModelError as exc:  # an invalid evaluation model, or one of another design model
+            raise StartupError(f"evaluation_model: {exc}") from None
         except ValueError as exc:  # the watchdog's timeout below one sample period
             raise StartupError(str(exc)) from None
         self.gate = ArmGate(ramp_samples(self.param_values["disarm_ramp_s"], rate))
+        ran = self.loop.record.evaluation
+        if ran is not None:
+            self.get_logger().info(f"plant: evaluation model {ran['evaluation_model']} "
+                                   f"(building factors {ran['building']['factors']})")
         self.summary_file = self.param_values["summary_file"]
         self.record_file = self.param_values["record_file"]
 
@@ -155,8 +165,8 @@ class StructureSimNode(ManagedNode):
         self._start_timer = self.create_timer(0.05, self._try_start)
         period = self.dt if self.clock_mode == "wall" else self.dt / rtf
         self._period = period
-        self._tick_timer = None
-        self._timeout_timer = None
+        self._tick_timer: Timer | None = None
+        self._timeout_timer: Timer | None = None
         self._tick_t0, self._ticks_done, self.tick_overruns = 0.0, 0, 0
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
@@ -263,6 +273,8 @@ class StructureSimNode(ManagedNode):
             "kt_omega_g": v["kt_omega_g"] or (gf.omega_g if gf else KT_DEFAULTS[0]),
             "kt_zeta_g": v["kt_zeta_g"] or (gf.zeta_g if gf else KT_DEFAULTS[1]),
             "kt_intensity": v["kt_intensity"] or (gf.intensity if gf else KT_DEFAULTS[2]),
+            "excitation_band": (v["excitation_band_low"], v["excitation_band_high"]),
+            "excitation_rms": v["excitation_rms"],
         }
         gm, a_k = make_ground_motion(kind, **kw)
         self.ground_name = gm.name
@@ -332,7 +344,7 @@ class StructureSimNode(ManagedNode):
     def _advance(self) -> None:
         sec, nsec = self._stamp_k
         k = self.loop.k
-        self.loop.arm_factor = self.gate.step()
+        self.loop.arm_factor = self.gate.step(k)  # k: the sim's sample index (armed_at_sample, ...)
         _t, r = self.loop.advance()
         if contract.monitor_due(k, self.monitor_every, contract.RESPONSE):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, r.q, r.qdot, r.abs_acc))
@@ -445,7 +457,8 @@ class StructureSimNode(ManagedNode):
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
                 "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
-                           "disarmed_at_sample": self.gate.events.disarmed_at_sample}}
+                           "disarmed_at_sample": self.gate.events.disarmed_at_sample},
+                **({} if plant_record.evaluation is None else {contract.PLANT_EVALUATION_KEY: plant_record.evaluation})}
 
     def write_files(self) -> None:
         """The summary file and the record file (when configured); never raises (a failure is logged)."""

@@ -42,7 +42,7 @@ _MONITOR = Param("monitor_rate", 0.0, "Publishing rate of structure/response and
 SIM_PARAMETERS: tuple[Param, ...] = (
     _MODEL, _DESIGN, _RATE,
     Param("ground_motion", "el_centro", "el_centro | northridge | loma_prieta | san_fernando (or an alias) | "
-                                        "kanai_tajimi | sine | file | none."),
+                                        "kanai_tajimi | sine | file | none | white_noise | chirp | sine_sweep."),
     Param("component", "hor1", "Component of a recorded motion (hor1, hor2, up)."),
     Param("ground_motion_file", "", "Two-column (t, a) file for ground_motion 'file'."),
     Param("file_units", "m/s^2", "Units of the ground-motion file.", choices=("m/s^2", "g")),
@@ -54,6 +54,10 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     Param("duration", 0.0, "Length of the run.", "s", 0.0, None,
           zero_means="the whole record, 20 s for synthetic motions"),
     Param("seed", 0, "Ground-motion and sensor-noise seed.", "", 0, 2**31 - 1),
+    Param("evaluation_model", "", "Evaluation model (built-in name or YAML file, docs/evaluation_model.md): the "
+                                  "plant is its exact sampled plant (building, sensors, actuators, delay, table) "
+                                  "instead of the design model; the record and summary say which one ran; '' = the "
+                                  "design model."),
     Param("sine_amplitude", 1.0, "Amplitude of ground_motion 'sine'.", "model units"),
     Param("sine_frequency", 1.0, "Frequency of ground_motion 'sine'.", "Hz", 0.0, None),
     Param("kt_omega_g", 0.0, "Kanai-Tajimi ground frequency.", "rad/s", 1e-9, None,
@@ -62,6 +66,12 @@ SIM_PARAMETERS: tuple[Param, ...] = (
           zero_means=f"the model's ground_filter, else {KT_DEFAULTS[1]:g}"),
     Param("kt_intensity", 0.0, "Kanai-Tajimi intensity.", "", 1e-12, None,
           zero_means=f"the model's ground_filter, else {KT_DEFAULTS[2]:g}"),
+    Param("excitation_band_low", 0.5, "Lowest frequency of an identification excitation (white_noise, chirp, "
+                                      "sine_sweep).", "Hz", 1e-6, None),
+    Param("excitation_band_high", 20.0, "Highest frequency of an identification excitation (below Nyquist).", "Hz",
+          1e-6, None),
+    Param("excitation_rms", 0.5, "RMS ground acceleration of an identification excitation.", "model units", 1e-12,
+          None),
     _CLOCK,
     Param("real_time_factor", 1.0, "Sim clock, not lock-step: samples per wall second = factor x sample_rate.",
           "", 1e-6, 1e6),
@@ -108,6 +118,24 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     _SUMMARY, _TIMEOUT, _MONITOR,
     SERIALIZED_IO,
     EXECUTOR,
+    Param("record_file", "", "The control PC's record (.npz, hybrid_common.contract.CONTROL_RECORD_FIELDS): one row "
+                             "per sensor frame used, written at exit; '' = none."),
+    Param("pretest", False, "Pre-test checks then tare before the controller gets a sample (structure_sim.pretest): "
+                            "zero force answers each frame meanwhile; a failed check ends the run before any force "
+                            "is commanded."),
+    Param("check_s", 1.0, "Pretest: length of the check phase at rest.", "s", 0.01, 600.0),
+    Param("tare_s", 1.0, "Pretest: length of the tare phase at rest (the mean of each channel is the offset "
+                         "subtracted from then on).", "s", 0.001, 600.0),
+    Param("tare_limit_position", 0.02, "Pretest: largest position offset the tare accepts (model units, m).", "",
+          0.0, None),
+    Param("tare_limit_velocity", 0.05, "Pretest: largest velocity offset the tare accepts (model units, m/s).", "",
+          0.0, None),
+    Param("tare_limit_acceleration", 0.5, "Pretest: largest acceleration offset the tare accepts (model units, "
+                                          "m/s^2).", "", 0.0, None),
+    Param("run_s", 0.0, "Length of the run phase; then the bridge ends the run (exit).", "s", 0.0, None,
+          zero_means="no limit"),
+    Param("end_gap_s", 0.0, "No sensor frame for this long once frames came: the bridge ends the run (exit).", "s",
+          0.0, 3600.0, zero_means="never"),
     AUTOSTART,
     DISARM_RAMP,
 )
