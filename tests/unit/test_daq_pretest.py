@@ -21,8 +21,10 @@ from structure_sim.daq_session import DaqSession
 from structure_sim.fake_daq import sensor_offsets
 from structure_sim.parameters import BRIDGE_PARAMETERS
 from structure_sim.pretest import (
+    MODE_ARMED,
     MODE_CHECK,
-    MODE_RUN,
+    MODE_DISARMING,
+    MODE_SHADOW,
     MODE_TARE,
     TareLimits,
     alive_check,
@@ -110,6 +112,7 @@ def test_session_phases_tare_and_end_after_the_run_s():
     rx = ReceiverCounters()
     assert s.on_frame(0, 0.0, np.zeros(24), np.zeros(24), 0.0, False, rx) is None  # not started
     s.start(0.0, rx)
+    s.gate.arm()  # activated before the checks (--arm auto): armed from the first run-phase frame
     rng = np.random.default_rng(3)
     offset = np.linspace(0.0, 0.01, 24)
     modes = []
@@ -120,8 +123,11 @@ def test_session_phases_tare_and_end_after_the_run_s():
             break
         modes.append(m)
         s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4)
-    assert modes.count(MODE_CHECK) == 50 and modes.count(MODE_TARE) == 50 and modes.count(MODE_RUN) == 100
-    assert s.done and s.end_reason == "duration" and s.armed_at_sample == 100 and not s.refused
+    assert modes == [MODE_CHECK] * 50 + [MODE_TARE] * 50 + [MODE_ARMED] * 100
+    assert s.done and s.end_reason == "duration" and not s.refused
+    s.disarm()  # the end's zero frame left after the newest frame (200, unused): the DAQ applies it from 201 on
+    assert s.summary()["arming"] == {"mode": "shadow", "armed_at_sample": 100, "disarmed_at_sample": 201}
+    assert s.factor == 0.0
     tare_rows = np.array([offset] * 50)  # the tare is the mean over the tare phase (rows 50..99)
     assert np.allclose(list(s.tare_offsets.values()), tare_rows.mean(axis=0), atol=1e-5)
     arrays = rec.arrays()
@@ -138,11 +144,44 @@ def test_session_refuses_a_dead_channel_and_a_silent_daq():
         s.on_frame(k, k * 0.002, np.zeros(24), np.zeros(24), k * 0.002, False, rx)
     assert s.done and s.refused.startswith("pre-test check alive failed")
     s = _session(pretest=False)
+    s.gate.arm()
     s.on_frame(0, 0.0, np.zeros(24), np.zeros(24), 5.0, False, rx)
     s.poll(5.01, rx)
     assert not s.done
     s.poll(5.06, rx)
-    assert s.done and s.end_reason == "daq_gap" and s.armed_at_sample == 0
+    assert s.done and s.end_reason == "daq_gap" and s.gate.events.armed_at_sample == 0
+
+
+def test_session_modes_follow_the_arming_gate_on_the_daq_sample_index():
+    """Not armed: shadow rows at zero factor; armed mid-run at DAQ seq 1003 (the DAQ's index, not the frame count);
+    a disarm ramp of 4 samples: factors 3/4, 2/4, 1/4, then zero (shadow); the end adds no second disarm sample;
+    a refused run is never armed."""
+    cmap = ChannelMap.default(MODEL)
+    rec = ControlRecord(cmap.n_sensor, cmap.value_names, ["a"] * 5, 500.0)
+    s = _session(rec, pretest=False, run_s=0.0, ramp_n=4)
+    rx = ReceiverCounters()
+    seq0 = 1000  # the DAQ's first sequence number
+    modes, factors = [], []
+    for j in range(12):
+        if j == 3:
+            s.gate.arm()
+        if j == 6:
+            s.gate.disarm()
+        modes.append(s.on_frame(seq0 + j, j * 0.002, np.zeros(24), np.zeros(24), j * 0.002, False, rx))
+        factors.append(s.factor)
+    assert modes == [MODE_SHADOW] * 3 + [MODE_ARMED] * 3 + [MODE_DISARMING] * 3 + [MODE_SHADOW] * 3
+    assert factors == [0.0] * 3 + [1.0] * 3 + [0.75, 0.5, 0.25] + [0.0] * 3
+    s.disarm()
+    assert s.summary()["arming"] == {"mode": "shadow", "armed_at_sample": 1003, "disarmed_at_sample": 1006}
+    assert list(rec.arrays()["mode"]) == modes and list(rec.arrays()["sample"]) == list(range(1000, 1012))
+    refused = _session()
+    refused.start(0.0, rx)
+    refused.gate.arm()
+    for k in range(60):
+        refused.on_frame(k, k * 0.002, np.zeros(24), np.zeros(24), k * 0.002, False, rx)
+    refused.disarm()
+    assert refused.refused and refused.summary()["arming"]["armed_at_sample"] is None
+    assert refused.summary()["arming"]["disarmed_at_sample"] is None and refused.factor == 0.0
 
 
 def test_control_realtime_counts_host_late_and_daq_late_against_the_schedule():

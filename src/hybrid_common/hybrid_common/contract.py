@@ -24,6 +24,15 @@ COMMAND = "actuators/command"
 TENDON_TENSION = "actuators/tendon_tension"
 #: The design's floor forces ``u``, controller -> monitoring.
 FLOOR_FORCES = "controller/floor_forces"
+#: What the controller would command while it is not armed (lifecycle inactive: shadow; and during the disarm
+#: ramp), controller -> monitoring (``sensor_msgs/JointState``: ``effort`` = the law's saturated story forces, N,
+#: stamp = the sensor sample's; ``actuators/command`` meanwhile carries them times the arming factor, zero in
+#: shadow; ``hybrid_common.arming``).
+SHADOW_COMMAND = "controller/shadow_command"
+#: ``passive_emulation``: the emulated passive story forces, controller -> monitoring (``sensor_msgs/JointState``:
+#: ``name`` = the actuator names, ``effort`` = ``-k_i drift_i - c_i drift_rate_i`` per story actuator, N, as
+#: commanded: times the arming factor; included in ``actuators/command``).
+PASSIVE_FORCES = "controller/passive_forces"
 #: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``).
 CONTROLLER_STATUS = "controller/status"
 #: Latched id of the design in force, design node -> anyone.
@@ -50,7 +59,8 @@ STATUS_RATE_HZ = 1.0
 #: Decimated monitoring (``monitor_rate``: every m-th sample) is staggered: topic T goes out at the samples
 #: ``k % m == MONITOR_PHASE[T] % m``, so a sample carries at most one monitoring publication (each costs more than
 #: the control law) and the next sample is not delayed by a burst.  With ``m = 1`` every topic goes every sample.
-MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5}
+MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5,
+                 SHADOW_COMMAND: 6, PASSIVE_FORCES: 7}
 
 
 def monitor_every(monitor_rate_hz: float, sample_rate_hz: float) -> int:
@@ -90,6 +100,10 @@ TOPICS: tuple[Topic, ...] = (
     Topic(COMMAND, "sensor_msgs/msg/JointState", "controller", "one per sensor sample"),
     Topic(TENDON_TENSION, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
     Topic(FLOOR_FORCES, "sensor_msgs/msg/JointState", "controller", "monitor_rate (default every sample)"),
+    Topic(SHADOW_COMMAND, "sensor_msgs/msg/JointState", "controller",
+          "one per sensor sample while not armed (monitor_rate when composed or decimated)"),
+    Topic(PASSIVE_FORCES, "sensor_msgs/msg/JointState", "controller",
+          "passive_emulation only: monitor_rate (default every sample)"),
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),
@@ -145,10 +159,14 @@ REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missi
 #: (the offsets subtracted, model units), ``sample_rate`` (Hz).
 CONTROL_RECORD_FIELDS = ("sample", "seq", "stamp", "t_arrival", "raw", "values", "force", "t_sent", "answers",
                          "mode")
-#: The bridge's mode per row of the control record (``mode`` = index): ``check`` (pre-test checks at rest, zero
-#: force sent), ``tare`` (sensor offsets measured at rest, zero force sent), ``run`` (the controller's command
-#: sent), ``safe_hold`` (the bridge's command watchdog holds zero force).
-CONTROL_MODES = ("check", "tare", "run", "safe_hold")
+#: The bridge's mode per row of the control record (``mode`` = index, docs/daq_protocol.md): ``check`` (pre-test
+#: checks at rest, zero force sent), ``tare`` (sensor offsets measured at rest, zero force sent), then the run phase
+#: (the frame handed to the controller): ``armed`` (the controller's command sent), ``safe_hold`` (the bridge's
+#: command watchdog holds zero force), ``shadow`` (not armed: the controller runs in shadow, zero force sent),
+#: ``disarming`` (the disarm ramp: the command times the ramp's factor sent).
+CONTROL_MODES = ("check", "tare", "armed", "safe_hold", "shadow", "disarming")
+#: The modes of the run phase (a frame handed to the controller, whatever force went back).
+CONTROL_RUN_MODES = ("armed", "safe_hold", "shadow", "disarming")
 #: Real-time accounting of the control PC (``realtime`` of the bridge's summary file, from its record), beside
 #: ``REALTIME_KEYS``: ``host_late`` frames whose answer left more than a period after the frame arrived (the
 #: control PC was late), ``daq_late`` frames that arrived more than a period after the DAQ's nominal schedule

@@ -21,8 +21,10 @@ from .children import ChildFailed, child_env
 from .report import MeasuredGroundMotion, ReportInput, report
 from .run import run_testbed
 from .testbed_config import (
+    ARM_MODES,
     DEFAULT_CONFIG,
     DISCOVERY_RANGES,
+    PASSIVE_MODES,
     PLANT_ENV,
     PLANTS,
     ConfigError,
@@ -95,6 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--composition", action=argparse.BooleanOptionalAction, default=None,
                     help="run the plant interface (bridge or sim) and the controller in one process, the hot path an "
                     "in-process call (hybrid-control-host; default: on free-running, off in lock-step)")
+    ap.add_argument("--arm", choices=ARM_MODES, default=None,
+                    help="auto: arm the plant and the controller before the first sample once configured; manual: "
+                    "run in shadow (zero force) until the operator arms (Enter on a TTY, or ros2 service call "
+                    "/<ns>/hybrid_testbed_recorder/arm std_srvs/srv/Trigger); default: the config's arm, auto")
+    ap.add_argument("--passive", choices=PASSIVE_MODES, default=None,
+                    help="installed: the design's passive devices are in the building (the report lists them); "
+                    "emulated: the building is bare and the actuators add their forces from the measured signals; "
+                    "default: the config's passive, installed")
     ap.add_argument("--evaluation-model", metavar="FILE|NAME",
                     help="the plant runs this evaluation model (built-in name or file, docs/evaluation_model.md) "
                          "instead of the design model, whichever plant runs; the controller validates K against its "

@@ -107,8 +107,7 @@ def daq_facts(bridge: dict[str, Any] | None) -> dict[str, Any]:
 
 
 #: The pre-test keys of the bridge's summary that go to the testbed's ``--json`` summary as they are.
-PRETEST_SUMMARY_KEYS = ("checks", "tare", "noise_floor", "refused", "end_reason", "armed_at_sample",
-                        "disarmed_at_sample")
+PRETEST_SUMMARY_KEYS = ("checks", "tare", "noise_floor", "refused", "end_reason")
 
 
 def pretest_facts(bridge: dict[str, Any] | None) -> dict[str, Any]:
@@ -145,6 +144,17 @@ def realtime_facts(summary: dict[str, Any] | None, keys: tuple[str, ...] = contr
     rt = (summary or {}).get("realtime")
     rt = rt if isinstance(rt, dict) else {}
     return {k: _finite(rt.get(k)) for k in keys}
+
+
+def arming_facts(plant: dict[str, Any] | None, controller: dict[str, Any] | None) -> dict[str, Any]:
+    """The run's arming: ``mode`` (the controller's at the end: shadow, armed, disarming, safe_hold) and, from the
+    plant interface's summary (``arming`` of the sim's or the bridge's: the gate that passes the force),
+    ``armed_at_sample`` / ``disarmed_at_sample``: the plant's sample index (the DAQ's in bridge and DAQ mode) of the
+    first armed and the first disarmed command (``None``: never)."""
+    gate = (plant or {}).get("arming")
+    gate = gate if isinstance(gate, dict) else {}
+    return {"mode": (controller or {}).get("mode"), "armed_at_sample": gate.get("armed_at_sample"),
+            "disarmed_at_sample": gate.get("disarmed_at_sample")}
 
 
 def controller_facts(summary: dict[str, Any] | None) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from hybrid_common.errors import ExitCode, interrupted_exit_code, signal_name
 from hybrid_common.evaluation_model import load_evaluation_model
 
 from . import testbed_summary as tsum
+from .children import installed_p
 from .prediction import Prediction, predict
 from .run import RunResult
 from .testbed_config import TestbedConfig
@@ -101,7 +102,7 @@ def prediction_of(ri: ReportInput, complete: bool) -> Prediction | None:
     rec = ri.result.recorded
     if not (ri.result.started and complete and rec is not None):
         return None
-    return predict(ri.design.model, ri.design.p, rec, ri.dt)
+    return predict(ri.design.model, installed_p(ri.cfg, ri.design), rec, ri.dt)  # the applied forces hold the rest
 
 
 def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: bool,
@@ -121,18 +122,40 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "duration": float(max(0, ag.size - 1) * ri.dt),
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
+        "passive": passive_section(ri), "arm": cfg.arm,
         **pretest_section(ri.result),
         "run": run_section(ri, complete),
     }
 
 
+def passive_section(ri: ReportInput) -> dict[str, Any]:
+    """``summary["passive"]``: ``mode`` (installed / emulated), ``devices`` (the design's passive devices with a
+    value, by name, model units: what the operator installs, or what the actuators emulate) and, emulated, the
+    controller's ``emulation`` facts (stories, limit, samples_limited, peak)."""
+    m, p = ri.design.model, ri.design.p
+    out: dict[str, Any] = {"mode": ri.cfg.passive,
+                           "devices": {n: float(v) for n, v in m.p_to_dict(p).items() if float(v) != 0.0}}
+    if ri.cfg.passive == "emulated":
+        out["emulation"] = ri.result.facts.get("passive_emulation")
+    return out
+
+
+def passive_line(section: dict[str, Any]) -> str:
+    """The report's line on the passive devices."""
+    devices = ", ".join(f"{n} = {v:.6g}" for n, v in section["devices"].items()) or "none"
+    if section["mode"] == "installed":
+        return f"passive devices installed (the operator installs): {devices}"
+    return f"passive devices emulated by the actuators (the building is bare): {devices}"
+
+
 def pretest_section(res: RunResult) -> dict[str, Any]:
     """``checks`` (``{name, value, limit, ok, reason}``), ``tare`` (``{channel: offset}``), ``noise_floor``,
-    ``armed_at_sample``, ``disarmed_at_sample``, ``refused`` ('' or the reason) and ``end_reason`` of a DAQ-mode run
-    (other plants: no checks, no tare)."""
-    pt = res.pretest or {}
+    ``refused`` ('' or the reason) and ``end_reason`` of a DAQ-mode run (other plants: no checks, no tare), and of any
+    run ``armed_at_sample`` / ``disarmed_at_sample`` (the plant's sample index -- the DAQ's in bridge and DAQ mode --
+    of the first armed and the first disarmed command, from the plant's arming gate: ``facts["arming"]``)."""
+    pt, arming = res.pretest or {}, res.facts.get("arming") or {}
     return {"checks": pt.get("checks") or [], "tare": pt.get("tare") or {}, "noise_floor": pt.get("noise_floor") or {},
-            "armed_at_sample": pt.get("armed_at_sample"), "disarmed_at_sample": pt.get("disarmed_at_sample"),
+            "armed_at_sample": arming.get("armed_at_sample"), "disarmed_at_sample": arming.get("disarmed_at_sample"),
             "refused": pt.get("refused") or "", "end_reason": pt.get("end_reason") or ""}
 
 
@@ -180,6 +203,7 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
     print(f"hybrid row: the plant's record ({source}), "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
+    print(passive_line(summary["passive"]))
     ran = summary["run"].get("evaluation_model")
     if cfg.evaluation_model:
         print(f"evaluation model {cfg.evaluation_model}: the plant ran "

@@ -1,4 +1,13 @@
-"""One testbed run: start the children, wait for the graph, open the start gate, follow the run, stop everything.
+"""One testbed run: start the children, configure them, wait for the graph, arm, open the start gate, follow the
+run, stop everything.
+
+The plant interface and the controller are lifecycle nodes (``hybrid_common.lifecycle``), started unconfigured
+(``autostart:=false``; the control host with ``--lifecycle managed``) and driven through their standard services:
+configure both (a failure names the node; its log has the reason), then arm (activate the controller, then the
+plant).  ``arm: auto`` arms before the start gate opens, so the first sample is answered armed (lock-step runs
+are unchanged); ``arm: manual`` opens the gate first (sensors stream, the controller in shadow: a dry run) and
+arms when the operator says so: Enter at the prompt on a TTY, or ``ros2 service call /<ns>/hybrid_testbed_recorder/arm
+std_srvs/srv/Trigger`` (:data:`hybrid_testbed.graph.ARM_SERVICE`).
 
 :func:`run_testbed` returns a :class:`RunResult`; a stop signal (SIGINT, SIGTERM, SIGHUP) while the nodes run only
 sets a flag (:mod:`hybrid_testbed.graph`), and the run is then cleaned up and marked ``interrupted``.
@@ -17,8 +26,10 @@ from typing import Any
 import numpy as np
 import rclpy
 import yaml
+from hybrid_common.arming import DISARM_RAMP_DEFAULT_S
 from hybrid_common.design_io import Design
 from hybrid_common.errors import Interrupted
+from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, DEACTIVATE, LifecycleClient, LifecycleError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from structure_sim.pretest import channel_map_check
@@ -29,8 +40,8 @@ from . import facts as run_facts
 from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
-from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, ros_argv
-from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once
+from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, ros_argv
+from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
 from .mcap_reader import read_messages
 from .message_definitions import RecordingError
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
@@ -127,6 +138,9 @@ class TestbedRun:
         # the recorder's topics, relative (in the testbed's namespace)
         self.record_topics: tuple[str, ...] = tuple(t.lstrip("/") for t in RECORD_TOPICS) if cfg.record else ()
         self.children = _Children()
+        self.lc_plant: LifecycleClient | None = None  # the plant interface's and the controller's lifecycle
+        self.lc_ctrl: LifecycleClient | None = None
+        self.armed = False
         self.failures: list[str] = []
         self.interrupted = False
         self.signum = 0
@@ -166,7 +180,8 @@ class TestbedRun:
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
-            "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record"))}
+            "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record")),
+            "autostart": False}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
@@ -201,9 +216,12 @@ class TestbedRun:
                                   "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0,
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
-                                  "monitor_rate": cfg.effective_monitor_rate()}
+                                  "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
         if cfg.evaluation_model:
             params["evaluation_model"] = cfg.evaluation_model
+        if cfg.passive == "emulated":  # a bare building: the controller emulates the devices
+            params.update({f"p.{n}": float(v) for n, v in
+                           self.design.model.p_to_dict(installed_p(cfg, self.design)).items()})
         if cfg.lockstep:
             params.update(lockstep=True, lockstep_timeout=float(cfg.lockstep_timeout), clock="sim")
         elif cfg.real_time_factor != 1.0:
@@ -223,7 +241,7 @@ class TestbedRun:
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
         host = executables.host
         assert host is not None  # _find_executables sets it for a composed run
-        argv = ["--plant", plant, *ros_argv(host, {}, ns)[1:], "--params-file", str(path)]
+        argv = ["--plant", plant, "--lifecycle", "managed", *ros_argv(host, {}, ns)[1:], "--params-file", str(path)]
         self.children.ctrl = self._child("control_host", host, {}, argv=argv)
         return self.children.ctrl
 
@@ -237,7 +255,9 @@ class TestbedRun:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
-                                  "monitor_rate": self.cfg.effective_monitor_rate()}
+                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
+        if self.cfg.passive == "emulated":
+            params["passive_emulation"] = True
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         if self.cfg.evaluation_model:  # a K its actuators and delay make unstable is refused
@@ -251,8 +271,9 @@ class TestbedRun:
         # the push targets in the testbed's namespace; with the bridge there is no structure_sim: the fake DAQ has
         # the design's p already
         params: dict[str, Any] = {"design_file": str(self.design_path),
-                                  "push_to_sim": "" if self.bridge_mode else contract.resolve(ns, NODE_SIM),
-                                  "push_to_controller": contract.resolve(ns, NODE_CTRL)}
+                                  "push_to_sim": "" if self.bridge_mode or self.cfg.passive == "emulated"
+                                  else contract.resolve(ns, NODE_SIM),
+                                  "push_to_controller": contract.resolve(ns, NODE_CTRL), "autostart": False}
         self.children.design_node = self._child("hybrid_design_node", executables.design, params)
         self.children.all.append(self.children.design_node)
 
@@ -342,7 +363,8 @@ class TestbedRun:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
         switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
-        design_node, push_p, obs = self.children.design_node, not self.bridge_mode, self._observer()
+        design_node, obs = self.children.design_node, self._observer()
+        push_p = not (self.bridge_mode or self.cfg.passive == "emulated")
         assert design_node is not None  # called only when one was started
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
@@ -357,6 +379,66 @@ class TestbedRun:
                 return
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
                           f"on {obs.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")
+
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    def _lifecycle(self, node_name: str) -> LifecycleClient:
+        return LifecycleClient(self.observer, contract.resolve(self.cfg.namespace, node_name),
+                               lambda t: spin_once(self.executor, t))
+
+    def _transition(self, client: LifecycleClient, transition: str, deadline: float) -> None:
+        """One transition through the node's ``change_state`` service; a failure is a :class:`ChildFailed` with
+        the log of the child that hosts the node."""
+        try:
+            client.change(transition, timeout_s=max(1.0, deadline - time.monotonic()))
+        except LifecycleError as exc:
+            self.check_children("start-up")
+            host = (self.children.ctrl if client is self.lc_ctrl or (self.composed and client is self.lc_plant)
+                    else self.children.plant[-1] if client is self.lc_plant else self.children.design_node)
+            raise ChildFailed(f"{exc}:\n{host.tail() if host is not None else ''}") from None
+
+    def configure_nodes(self, deadline: float) -> None:
+        """Configure the plant interface, then the controller (each loads and checks the design), then the design
+        node (its push lands on configured nodes)."""
+        self.lc_plant, self.lc_ctrl = self._lifecycle(self.plant_node), self._lifecycle(NODE_CTRL)
+        for client in (self.lc_plant, self.lc_ctrl):
+            self._transition(client, CONFIGURE, deadline)
+        if self.children.design_node is not None:
+            self._transition(self._lifecycle(contract.NODE_DESIGN), CONFIGURE, deadline)
+        self.log(f"configured {self.plant_node} and {NODE_CTRL} (inactive: zero force, controller in shadow)")
+
+    def arm(self) -> None:
+        """Activate the controller, then the plant interface: both armed."""
+        deadline = time.monotonic() + self.cfg.startup_timeout
+        for client in (self.lc_ctrl, self.lc_plant):
+            if client is None:
+                raise ChildFailed("arm: the nodes were not configured")
+            self._transition(client, ACTIVATE, deadline)
+        self.armed = True
+        self.log(f"armed ({NODE_CTRL} and {self.plant_node} active)")
+
+    def disarm(self) -> None:
+        """A run stopped while armed: deactivate the controller (its command ramps to zero over
+        ``disarm_ramp_s``, the nodes' default), wait out the ramp, then the plant interface; before the children are
+        stopped.  Spins without the stop check (the stop request is why this runs); a failure is logged only."""
+        executor = self.executor
+        if not self.armed or self.observer is None or executor is None:
+            return
+        self.armed = False
+
+        def spin(t: float) -> None:
+            executor.spin_once(timeout_sec=t)
+
+        try:
+            for name in (NODE_CTRL, self.plant_node):
+                LifecycleClient(self.observer, contract.resolve(self.cfg.namespace, name), spin).change(DEACTIVATE, 5.0)
+                if name == NODE_CTRL:
+                    end = time.monotonic() + DISARM_RAMP_DEFAULT_S
+                    while time.monotonic() < end:
+                        spin(0.05)
+            self.log(f"disarmed: force ramped to zero over {DISARM_RAMP_DEFAULT_S:g} s")
+        except Exception as exc:  # noqa: BLE001 - the children are stopped next anyway (their watchdogs zero the force)
+            self.log(f"warning: disarm failed ({exc}); stopping the nodes")
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -409,8 +491,7 @@ class TestbedRun:
         if check.ok:
             return False
         self.pretest = {"checks": [check.to_dict()], "refused": f"pre-test check channel_map failed: {check.reason}",
-                        "end_reason": "refused", "tare": {}, "noise_floor": {}, "armed_at_sample": None,
-                        "disarmed_at_sample": None}
+                        "end_reason": "refused", "tare": {}, "noise_floor": {}}
         self.log(self.pretest["refused"])
         return True
 
@@ -421,12 +502,20 @@ class TestbedRun:
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
+        self.configure_nodes(deadline)
         self.wait_graph(deadline)
         if self.children.design_node is not None:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
-        self._observer().open_gate()
+        if self.cfg.arm == "auto":  # armed before the first sample
+            self.arm()
+            self._observer().open_gate()
+        else:  # a dry run in shadow until the operator arms
+            self._observer().open_gate()
+            self.log("arm manual: the sensors stream and the controller runs in shadow (zero force)")
+            wait_operator(self.executor, self._observer(), self.log, lambda: self.check_children("run"))
+            self.arm()
         self.follow_run()
 
     # -- stop ----------------------------------------------------------------------------------
@@ -522,7 +611,10 @@ class TestbedRun:
               if self.daq_mode else run_facts.realtime_facts(src))
         if self.bridge_mode and not self.daq_mode and not self.cfg.lockstep:  # free-running: also the PC's view
             rt.update(run_facts.realtime_facts(bridge, contract.CONTROL_REALTIME_KEYS))
-        rt.update(run_facts.controller_facts(run_facts.read_json(self.out_file(NODE_CTRL, "summary"))))
+        ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
+        rt.update(run_facts.controller_facts(ctrl))
+        out["arming"] = run_facts.arming_facts(bridge if self.bridge_mode else src, ctrl)
+        out["passive_emulation"] = (ctrl or {}).get("passive_emulation")
         out["realtime"] = rt
         out["composition"] = self.composed
         out["evaluation_model"] = run_facts.evaluation_facts(src)
@@ -572,6 +664,7 @@ class TestbedRun:
             self.interrupted = True
             self.signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
             self.log("interrupted: stopping the nodes")
+            self.disarm()
         except ChildFailed as exc:
             self.failures.append(str(exc))
         finally:

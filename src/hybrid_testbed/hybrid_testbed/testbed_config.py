@@ -78,6 +78,8 @@ class TestbedConfig:
     monitor_rate: float | None = None  # Hz of the monitoring topics; 0 = every sample; None = automatic
     realtime_priority: int | None = None  # SCHED_FIFO priority (1-99) of the plant/controller threads; 0 = off
     composition: bool | None = None  # plant interface + controller in one process; None = when free-running
+    arm: str = "auto"  # ARM_MODES: arm when the checks pass, or wait for the operator (shadow meanwhile)
+    passive: str = "installed"  # PASSIVE_MODES: the design's devices installed, or emulated by the actuators
     # DAQ mode (plant daq): a DAQ the launcher does not start, known by its address
     daq_host: str = "127.0.0.1"
     daq_port: int = DEFAULT_DAQ_PORT
@@ -157,8 +159,8 @@ class TestbedConfig:
 #: each (tests/unit/test_testbed_config_strict.py checks both ways).
 CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "lockstep", "lockstep_timeout",
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
-               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "daq_host", "daq_port",
-               "listen_host", "listen_port", "channel_map", "allow_remote", "daq_end_gap", "pretest",
+               "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "arm", "passive", "daq_host",
+               "daq_port", "listen_host", "listen_port", "channel_map", "allow_remote", "daq_end_gap", "pretest",
                "evaluation_model")
 DESIGN_KEYS = ("file", "mode", "gamma1")
 PRETEST_KEYS = ("check_s", "tare_s", "tare_limit_position", "tare_limit_velocity", "tare_limit_acceleration")
@@ -174,7 +176,14 @@ FIELD_KEYS: dict[str, str | None] = {
     "daq_host": "daq_host", "daq_port": "daq_port", "listen_host": "listen_host", "listen_port": "listen_port",
     "channel_map": "channel_map", "allow_remote": "allow_remote", "daq_end_gap": "daq_end_gap",
     **{k: f"pretest.{k}" for k in PRETEST_KEYS},
-    "evaluation_model": "evaluation_model", "source": None}
+    "evaluation_model": "evaluation_model", "arm": "arm", "passive": "passive", "source": None}
+#: Values of ``arm`` (``--arm``): ``auto`` arms the plant and the controller before the first sample once they are
+#: configured; ``manual`` runs in shadow until the operator arms (hybrid_testbed.run).
+ARM_MODES = ("auto", "manual")
+#: Values of ``passive`` (``--passive``): the design's passive devices ``p`` are ``installed`` in the building (the
+#: sim and the fake DAQ simulate them; the report lists them for the operator), or ``emulated`` by the actuators
+#: (the building is bare; the controller adds ``-k_i drift_i - c_i drift_rate_i``, active_controller.passive_emulation).
+PASSIVE_MODES = ("installed", "emulated")
 
 
 def _pos(v: Any, where: str, allow_zero: bool = False) -> float:
@@ -334,7 +343,9 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
         channel_map=_resolve(_str(opt("channel_map", ""), "channel_map"), base),
         allow_remote=_bool(opt("allow_remote", False), "allow_remote"),
         daq_end_gap=_pos(opt("daq_end_gap", DEFAULT_DAQ_END_GAP_S), "daq_end_gap"),
-        evaluation_model=_evaluation_model_path(_str(opt("evaluation_model", ""), "evaluation_model"), base))
+        evaluation_model=_evaluation_model_path(_str(opt("evaluation_model", ""), "evaluation_model"), base),
+        arm=_choice(opt("arm", "auto"), "arm", ARM_MODES),
+        passive=_choice(opt("passive", "installed"), "passive", PASSIVE_MODES))
     for key in PRETEST_KEYS:
         if key in pretest:
             setattr(cfg, key, _pos(pretest[key], f"pretest.{key}"))
@@ -346,6 +357,12 @@ def _evaluation_model_path(name_or_path: str, base: Path) -> str:
     if name_or_path.endswith((".yaml", ".yml", ".json")):
         return _resolve(name_or_path, base)
     return name_or_path
+
+
+def _choice(v: Any, where: str, choices: tuple[str, ...]) -> str:
+    if v not in choices:
+        raise ConfigError(f"{where}: must be one of {', '.join(choices)}, got {v!r}")
+    return str(v)
 
 
 _NS_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
@@ -478,6 +495,10 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.monitor_rate = _pos(args.monitor_rate, "--monitor-rate", allow_zero=True)
     if getattr(args, "composition", None) is not None:
         cfg.composition = bool(args.composition)
+    if getattr(args, "passive", None) is not None:
+        cfg.passive = _choice(args.passive, "--passive", PASSIVE_MODES)
+    if getattr(args, "arm", None) is not None:
+        cfg.arm = _choice(args.arm, "--arm", ARM_MODES)
     if getattr(args, "namespace", None) is not None:
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:

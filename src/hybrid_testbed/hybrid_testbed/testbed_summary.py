@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS, PLANT_RECORD_FIELDS
+from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS, CONTROL_RUN_MODES, PLANT_RECORD_FIELDS
 from hybrid_common.evaluation_model import EvaluationModel
 from hybrid_common.model import BuildingModel
 from structure_sim.evaluation_plant import EvaluationPlant
@@ -224,7 +224,7 @@ def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_fo
 #: The names beside the fields of a control record (``hybrid_common.contract.CONTROL_RECORD_FIELDS``).
 CONTROL_RECORD_NAMES = ("value_names", "actuator_names", "tare_names", "tare", "sample_rate")
 #: The modes of the run phase in a control record (the hybrid run is made of these rows).
-RUN_MODES = (CONTROL_MODES.index("run"), CONTROL_MODES.index("safe_hold"))
+RUN_MODES = tuple(CONTROL_MODES.index(m) for m in CONTROL_RUN_MODES)
 
 
 def load_control_record(path: str | Path) -> dict[str, np.ndarray] | None:

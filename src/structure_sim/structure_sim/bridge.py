@@ -54,11 +54,13 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped
+from hybrid_common.arming import ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
+from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find
 from hybrid_common.ros_runtime import (
@@ -68,7 +70,6 @@ from hybrid_common.ros_runtime import (
     run_node,
 )
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -89,8 +90,12 @@ from .pretest import MODE_CHECK, MODE_TARE, TareLimits
 from .watchdog import CommandWatchdog
 
 
-class TestbedBridgeNode(Node):
-    """The bridge (see module docstring)."""
+class TestbedBridgeNode(ManagedNode):
+    """The bridge (see module docstring).  A lifecycle node (:class:`hybrid_common.lifecycle.ManagedNode`):
+    configure loads the model and checks the channel map against it, binds the socket and starts the reader;
+    the commands' forces reach the DAQ only while it is active (armed; inactive: zero force); deactivated, they
+    ramp to zero over ``disarm_ramp_s``.  The gate is the session's (:attr:`DaqSession.gate`), stepped per run-phase
+    sensor frame with the DAQ's sample index: with ``pretest`` the checks and the tare come first, zero force."""
 
     def __init__(self, composed: bool = False) -> None:
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sensor frame
@@ -104,7 +109,16 @@ class TestbedBridgeNode(Node):
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
-        self.param_values = param_values = declare_table(self, BRIDGE_PARAMETERS)
+        self._waiter: threading.Thread | None = None  # the reader thread, from configure on (with ``sock``)
+        self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
+        self.start_lifecycle(autostart=False if composed else None)
+
+    def configure_node(self) -> None:
+        """Lifecycle configure: the model, the channel map checked against it, the socket, the topics, the
+        reader thread."""
+        composed = self.composed
+        self.param_values = param_values = declare_table(
+            self, [r for r in BRIDGE_PARAMETERS if r.name not in START_NAMES])
         self.model = self._load_model()
         rate = param_values["sample_rate"] or DEFAULT_SAMPLE_RATE_HZ
         self.dt = 1.0 / rate
@@ -157,14 +171,11 @@ class TestbedBridgeNode(Node):
                              if self.cmap.has_response else None)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
         self.serialized_io = param_values["serialized_io"]
-        self.use_events_executor = param_values["executor"] == "events"
         self.sensor_names = list(self.model.sensor_names)
         self.actuator_names = [a.name for a in self.model.actuators]
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
         self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed)
-        #: composed: the in-process controller's serialized ``actuators/command``
-        self.on_local_command = self.commands_in.on_serialized
         self.monitor_every = contract.monitor_every(param_values["monitor_rate"], 1.0 / self.dt)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -186,7 +197,6 @@ class TestbedBridgeNode(Node):
         # a sensor frame is handled when it arrives: a reader thread blocks on the socket (at most poll_period, then
         # the stale check runs) and drains it.  One lock serialises it with the executor's callbacks (commands,
         # keep-alives, parameters), so the bridge's state is never touched by two at once.
-        self.lock = threading.RLock()  # re-entered when composed: frame -> controller -> command -> DAQ
         self._closing = threading.Event()
         self._waiter = threading.Thread(target=self._wait_for_frames, name="bridge_udp_waiter", daemon=True)
         self._waiter.start()
@@ -198,6 +208,22 @@ class TestbedBridgeNode(Node):
             f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; "
             f"{self.watchdog.describe()}")
 
+    def on_local_command(self, data: bytes) -> None:
+        """Composed: the in-process controller's serialized ``actuators/command`` (answers the frame being read)."""
+        self.commands_in.on_serialized(data)
+
+    # -- lifecycle: arming ------------------------------------------------------------------------
+    def arm(self) -> None:
+        """Lifecycle activate: the commands' forces go to the DAQ from the next run-phase sensor frame (with
+        ``pretest``: once the checks and the tare passed; never when a check refused the run)."""
+        with self.lock:
+            self.session.gate.arm()
+
+    def disarm(self) -> None:
+        """Lifecycle deactivate: the forces sent ramp to zero over ``disarm_ramp_s``."""
+        with self.lock:
+            self.session.gate.disarm()
+
     # -- parameters ------------------------------------------------------------------------------
     def _make_session(self, pv: dict[str, Any]) -> DaqSession:
         """The run's phases (``pretest``, ``run_s``, ``end_gap_s``) and the control PC's record (``record_file``)."""
@@ -206,7 +232,8 @@ class TestbedBridgeNode(Node):
                   if self.record_file else None)
         limits = TareLimits(pv["tare_limit_position"], pv["tare_limit_velocity"], pv["tare_limit_acceleration"])
         return DaqSession(self.cmap, self.dt, pretest=pv["pretest"], check_s=pv["check_s"], tare_s=pv["tare_s"],
-                          run_s=pv["run_s"], end_gap_s=pv["end_gap_s"], limits=limits, record=record)
+                          run_s=pv["run_s"], end_gap_s=pv["end_gap_s"], limits=limits, record=record,
+                          ramp_n=ramp_samples(pv["disarm_ramp_s"], 1.0 / self.dt))
 
     def _load_model(self) -> BuildingModel:
         model, _, _, warning = resolve_model(self.param_values["model"], self.param_values["design_file"])
@@ -425,7 +452,9 @@ class TestbedBridgeNode(Node):
     def _send(self, ref: tuple[int, float] | None, keepalive: bool = False, zero: bool = False) -> None:
         """One actuator frame: the held story forces answering ``ref`` (``(seq, daq_t)``), or zero force."""
         ref_seq, t = ref if ref is not None else (NO_REF, self.last_daq_t)
-        forces = self._zero if zero or keepalive else self.loop.story_forces
+        factor = self.session.factor  # the arming gate's, at the newest run-phase frame
+        forces = self._zero if zero or keepalive or factor == 0.0 else (
+            self.loop.story_forces if factor == 1.0 else self.loop.story_forces * factor)
         data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq)
         self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
         self._last_sent = time.monotonic()
@@ -470,13 +499,20 @@ class TestbedBridgeNode(Node):
                    if self.session.record is not None else {})}
 
     def close(self) -> None:
-        self._closing.set()
-        self._waiter.join(timeout=1.0)
-        self.sock.close()
+        """Stop the reader thread and close the socket (nothing to do before configure)."""
+        if self._waiter is not None:
+            self._closing.set()
+            self._waiter.join(timeout=1.0)
+        sock = getattr(self, "sock", None)  # bound in configure
+        if sock is not None:
+            sock.close()
 
 
 def close_at_exit(node: TestbedBridgeNode) -> None:
     ignore_stop_signals()
+    if not node.configured:
+        node.close()
+        return
     with node.lock:  # the reader thread adds no row while the record is written
         if node.session.record is not None:
             try:

@@ -24,7 +24,7 @@ import numpy as np
 from hybrid_common.atomic_files import atomic_open
 from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS
 
-from .pretest import MODE_RUN, MODE_SAFE_HOLD
+from .pretest import RUN_MODES
 
 #: Rows per preallocated chunk of :class:`ControlRecord`.
 CHUNK_ROWS = 4096
@@ -122,10 +122,10 @@ def schedule_lateness(stamp: np.ndarray, t_arrival: np.ndarray, dt: float) -> tu
 
 
 def control_realtime(rec: dict[str, np.ndarray], dt: float, safe_hold_episodes: int) -> dict[str, Any]:
-    """``REALTIME_KEYS`` + ``CONTROL_REALTIME_KEYS`` of the run-phase rows (``mode`` run or safe hold) of a control
+    """``REALTIME_KEYS`` + ``CONTROL_REALTIME_KEYS`` of the run-phase rows (``mode`` in ``RUN_MODES``) of a control
     record's arrays (see the module docstring); ``plant_cpu_percent`` is None (the DAQ is not this PC's)."""
     mode = np.asarray(rec["mode"])
-    run = (mode == MODE_RUN) | (mode == MODE_SAFE_HOLD)
+    run = np.isin(mode, RUN_MODES)
     stamp, t_arr, t_sent = (np.asarray(rec[k], float)[run] for k in ("stamp", "t_arrival", "t_sent"))
     n = int(stamp.size)
     nominal, late_by = schedule_lateness(stamp, t_arr, dt)

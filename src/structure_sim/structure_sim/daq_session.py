@@ -5,11 +5,14 @@ With ``pretest`` the bridge starts in the *check* phase once it is ready (its su
 A failed check *refuses* the run (no force is ever commanded; :attr:`DaqSession.refused` says why).  Otherwise
 the *tare* phase follows: ``tare_s`` seconds more at rest, zero force; the mean of each channel is the offset
 subtracted from then on (refused beyond its tare limit).  Then the *run*: the frames, tared, go to the controller
-and its commands to the DAQ; rows where the bridge's command watchdog holds zero force are *safe hold*.  The run
-ends after ``run_s`` seconds of run phase (0: no limit) or when no frame came for ``end_gap_s`` (0: never),
-whichever comes first; then one "no command" frame (zero force) goes out: the DAQ applies it from its next
-sample (``disarmed_at_sample``).  Without
-``pretest`` every frame is in the run phase from the first on, untared.
+and its commands to the DAQ through the arming gate (:class:`hybrid_common.arming.ArmGate`, :attr:`DaqSession.gate`,
+stepped once per run-phase frame with the DAQ's sample index): ``shadow`` until the bridge is activated (zero force),
+``armed``, ``disarming`` (the disarm ramp); rows where the bridge's command watchdog holds zero force are *safe
+hold*.  The gate is stepped only in the run phase, so a bridge activated during the checks is armed from the first
+run-phase frame, and never when a check refuses the run.  The run ends after ``run_s`` seconds of run phase (0: no
+limit) or when no frame came for ``end_gap_s`` (0: never), whichever comes first; then one "no command" frame (zero
+force) goes out: the DAQ applies it from its next sample (the gate's ``disarmed_at_sample`` unless a disarm ramp
+came first).  Without ``pretest`` every frame is in the run phase from the first on, untared.
 
 Every frame used is a row of the :class:`~.control_record.ControlRecord` (when there is one).
 """
@@ -20,6 +23,7 @@ import math
 from typing import Any
 
 import numpy as np
+from hybrid_common.arming import ArmGate
 
 from .control_record import ControlRecord
 from .daq_channels import ChannelMap
@@ -27,9 +31,11 @@ from .daq_codec import SEQ_MOD
 from .daq_receiver import ReceiverCounters
 from .pretest import (
     MIN_CHECK_FRAMES,
+    MODE_ARMED,
     MODE_CHECK,
-    MODE_RUN,
+    MODE_DISARMING,
     MODE_SAFE_HOLD,
+    MODE_SHADOW,
     MODE_TARE,
     Check,
     PhaseFrames,
@@ -49,6 +55,8 @@ from .pretest import (
 
 #: Wall s beyond ``2 check_s`` the check phase waits for its frames before it is judged on what came.
 CHECK_GRACE_S = 1.0
+#: :attr:`DaqSession.phase` of the run (the frames go to the controller; their rows' modes are the gate's).
+PHASE_RUN = -1
 
 
 class DaqSession:
@@ -56,7 +64,8 @@ class DaqSession:
     :meth:`on_frame` per delivered sensor frame, :meth:`on_sent` per command sent and :meth:`poll` now and then."""
 
     def __init__(self, cmap: ChannelMap, dt: float, *, pretest: bool, check_s: float, tare_s: float, run_s: float,
-                 end_gap_s: float, limits: TareLimits, record: ControlRecord | None) -> None:
+                 end_gap_s: float, limits: TareLimits, record: ControlRecord | None, ramp_n: int = 0) -> None:
+        """``ramp_n``: samples of the arming gate's disarm ramp (``hybrid_common.arming.ramp_samples``)."""
         self.cmap, self.dt, self.pretest, self.limits, self.record = cmap, float(dt), bool(pretest), limits, record
         self.check_n = max(MIN_CHECK_FRAMES, round(check_s / dt))
         self.tare_n = max(1, round(tare_s / dt))
@@ -71,9 +80,10 @@ class DaqSession:
         self.refused = ""
         self.end_reason = ""
         self.done = False
-        self.armed_at_sample: int | None = None
-        self.disarmed_at_sample: int | None = None
-        self.phase = MODE_CHECK if self.pretest else MODE_RUN
+        self.gate = ArmGate(ramp_n)
+        #: the gate's force factor of the newest run-phase frame (0 before the run phase and after its end)
+        self.factor = 0.0
+        self.phase = MODE_CHECK if self.pretest else PHASE_RUN
         self._t_ready: float | None = None
         self._last_seq: int | None = None
         self._sample = 0
@@ -120,10 +130,10 @@ class DaqSession:
         if self._phase_start is None:
             self._phase_start = sample
         mode = self.phase
-        if mode == MODE_RUN:
-            if self.armed_at_sample is None:
-                self.armed_at_sample, self._phase_start = sample, sample
-            mode = MODE_SAFE_HOLD if safe_hold else MODE_RUN
+        if mode == PHASE_RUN:
+            self.factor = self.gate.step(sample)
+            mode = (MODE_SAFE_HOLD if safe_hold else MODE_SHADOW if self.factor == 0.0
+                    else MODE_ARMED if self.factor == 1.0 else MODE_DISARMING)
         values = phys - self.tare
         if self.record is not None:
             self.record.append(sample, seq, stamp, t_arrival, raw, values, mode)
@@ -135,7 +145,7 @@ class DaqSession:
             self._end_check(rx)
         elif self.phase == MODE_TARE and sample - self._phase_start + 1 >= self.tare_n:
             self._end_tare()
-        elif self.phase == MODE_RUN and self.run_n and sample - self._phase_start + 1 >= self.run_n:
+        elif self.phase == PHASE_RUN and self.run_n and sample - self._phase_start + 1 >= self.run_n:
             self._finish("duration")
         return mode
 
@@ -188,12 +198,12 @@ class DaqSession:
             self._refuse(refusal([check]))
             return
         self.tare = offsets
-        self.phase, self._phase_start, self._frames = MODE_RUN, None, PhaseFrames()
+        self.phase, self._phase_start, self._frames = PHASE_RUN, None, PhaseFrames()
 
     def disarm(self) -> None:
-        """The zero force of the end went out: the DAQ applies it from its next sample on."""
-        if self.armed_at_sample is not None and self.disarmed_at_sample is None:
-            self.disarmed_at_sample = self._sample + 1
+        """The zero force of the end went out: the DAQ applies it from its next sample on (the gate stops there)."""
+        self.gate.stop(self._sample + 1)
+        self.factor = 0.0
 
     def _refuse(self, why: str) -> None:
         self.refused = why
@@ -203,8 +213,9 @@ class DaqSession:
         self.done, self.end_reason = True, reason
 
     def summary(self) -> dict[str, Any]:
-        """``checks``, ``tare``, ``noise_floor``, ``refused``, ``end_reason``, ``armed_at_sample``,
-        ``disarmed_at_sample`` (the keys of the bridge's summary file)."""
+        """``checks``, ``tare``, ``noise_floor``, ``refused``, ``end_reason`` and ``arming`` (the gate's ``mode``,
+        ``armed_at_sample``, ``disarmed_at_sample``: DAQ sample indices) -- keys of the bridge's summary file."""
         return {"pretest": self.pretest, "checks": [c.to_dict() for c in self.checks], "tare": self.tare_offsets,
                 "noise_floor": self.noise, "refused": self.refused, "end_reason": self.end_reason,
-                "armed_at_sample": self.armed_at_sample, "disarmed_at_sample": self.disarmed_at_sample}
+                "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
+                           "disarmed_at_sample": self.gate.events.disarmed_at_sample}}

@@ -9,7 +9,7 @@ model (declared separately, box-checked).  Units are the model's (SI: m, N, s) u
 from __future__ import annotations
 
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
-from hybrid_common.params import EXECUTOR, SERIALIZED_IO, Param
+from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, SERIALIZED_IO, Param
 
 #: Kanai-Tajimi ``(omega_g rad/s, zeta_g, intensity)`` when the model has no ``ground_filter``.
 KT_DEFAULTS = (15.6, 0.6, 1.0)
@@ -88,6 +88,8 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     _MONITOR,
     SERIALIZED_IO,
     EXECUTOR,
+    AUTOSTART,
+    DISARM_RAMP,
 )
 
 BRIDGE_PARAMETERS: tuple[Param, ...] = (
@@ -134,4 +136,6 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
           zero_means="no limit"),
     Param("end_gap_s", 0.0, "No sensor frame for this long once frames came: the bridge ends the run (exit).", "s",
           0.0, 3600.0, zero_means="never"),
+    AUTOSTART,
+    DISARM_RAMP,
 )

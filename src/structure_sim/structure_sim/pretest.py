@@ -32,12 +32,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from hybrid_common.contract import CONTROL_MODES
+from hybrid_common.contract import CONTROL_MODES, CONTROL_RUN_MODES
 
 from .daq_channels import ChannelMap, ChannelMapError, load_channel_map
 
-MODE_CHECK, MODE_TARE, MODE_RUN, MODE_SAFE_HOLD = (CONTROL_MODES.index(m) for m in
-                                                   ("check", "tare", "run", "safe_hold"))
+MODE_CHECK, MODE_TARE, MODE_ARMED, MODE_SAFE_HOLD, MODE_SHADOW, MODE_DISARMING = (
+    CONTROL_MODES.index(m) for m in ("check", "tare", "armed", "safe_hold", "shadow", "disarming"))
+#: The mode indices of the run phase (``hybrid_common.contract.CONTROL_RUN_MODES``).
+RUN_MODES = tuple(CONTROL_MODES.index(m) for m in CONTROL_RUN_MODES)
 #: Largest relative deviation of the measured frame rate from ``sample_rate``.
 RATE_TOLERANCE = 0.005
 #: Fewest frames the rate and noise checks need.
