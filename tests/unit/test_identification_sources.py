@@ -50,7 +50,7 @@ def control_arrays(plant: dict, nominal, drop_answer: int = 40) -> dict:  # noqa
     force = np.vstack([np.zeros((1, plant["force"].shape[1])), plant["force"]])
     t_sent = stamp + 0.05 + 1e-3
     force[1 + drop_answer], t_sent[1 + drop_answer] = np.nan, np.nan
-    mode = np.r_[CONTROL_MODES.index("check"), np.full(n, CONTROL_MODES.index("run"))]
+    mode = np.r_[CONTROL_MODES.index("check"), np.full(n, CONTROL_MODES.index("armed"))]
     return {"sample": sample, "seq": sample, "stamp": stamp, "t_arrival": stamp + 0.05,
             "raw": np.vstack([np.zeros((1, len(names))), values]), "values": np.vstack([np.ones((1, len(names))),
                                                                                        values]),
