@@ -37,3 +37,16 @@ def test_cli_box_error_plain_number():
     r = _cli("--mode", "active", "--p", "story_1.damping=5", "--quiet")
     assert r.returncode == 2
     assert "p[story_1.damping] = 5.0 is outside its box" in r.stderr and "np.float64" not in r.stderr
+
+
+def test_binary_model_and_evaluation_model_files_are_invalid_input(tmp_path):
+    """A binary file given as a model or an evaluation model is an input error naming it, not a codec crash."""
+    from hybrid_common.evaluation_model import load_evaluation_model
+    from hybrid_common.model import ModelError
+
+    path = tmp_path / "photo.yaml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
+    with pytest.raises(ModelError, match=r"^model: .*photo.yaml' is not a text file"):
+        load_model(path)
+    with pytest.raises(ModelError, match=r"^evaluation model: .*photo.yaml' is not a text file"):
+        load_evaluation_model(path)

@@ -19,7 +19,6 @@ Units are those of the design model (SI: m, m/s, N, s; rad/s for ``omega_n``).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -27,9 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from .model import BuildingModel, ModelError, _fmt, _num, check_keys, load_model
+from .model import BuildingModel, ModelError, _fmt, _num, check_keys, load_model, read_named_document
 
 SENSOR_KINDS = ("position", "velocity")
 DROPOUT_VALUES = ("hold", "nan")
@@ -280,23 +278,8 @@ def builtin_evaluation_model_names() -> list[str]:
 
 def load_evaluation_model(name_or_path: str | Path) -> EvaluationModel:
     """Load a built-in evaluation model by name (e.g. ``lab-5story-si-table``) or a YAML/JSON file by path."""
-    s = str(name_or_path)
-    path = Path(s)
-    if path.suffix in (".yaml", ".yml", ".json") or path.exists():
-        if not path.is_file():
-            raise ModelError(f"evaluation model: file {s!r} does not exist")
-        text = path.read_text()
-    else:
-        res = resources.files("hybrid_common") / "data" / EVALUATION_MODEL_DIR / f"{s}.yaml"
-        if not res.is_file():
-            raise ModelError(f"evaluation model: {s!r} is neither a file nor a built-in evaluation model "
-                             f"({builtin_evaluation_model_names()})")
-        text = res.read_text()
-    try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-    except (yaml.YAMLError, json.JSONDecodeError) as exc:
-        raise ModelError(f"evaluation model: cannot parse {s!r}: {exc}") from None
-    return evaluation_model_from_dict(data)
+    return evaluation_model_from_dict(read_named_document(name_or_path, EVALUATION_MODEL_DIR, "evaluation model",
+                                                          builtin_evaluation_model_names))
 
 
 # ----------------------------------------------------------------------------------------------

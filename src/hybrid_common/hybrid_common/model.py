@@ -22,6 +22,7 @@ Conventions (written once, used by every package):
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -521,22 +522,31 @@ def builtin_model_names() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
-def load_model(name_or_path: str | Path) -> BuildingModel:
-    """Load a built-in model by name (e.g. ``lu-skelton-5story``) or a YAML/JSON file by path."""
-    text: str
+def read_named_document(name_or_path: str | Path, data_dir: str, what: str, builtin_names: Callable[[], list[str]]
+                        ) -> Any:  # noqa: ANN401 - the parsed YAML/JSON document
+    """The parsed document of a built-in file ``hybrid_common/data/<data_dir>/<name>.yaml`` (by name) or of a
+    YAML/JSON file (by path); :class:`ModelError` naming ``what`` for a missing, unreadable (binary) or
+    unparseable file."""
     s = str(name_or_path)
     path = Path(s)
-    if path.suffix in (".yaml", ".yml", ".json") or path.exists():
-        if not path.is_file():
-            raise ModelError(f"model: file {s!r} does not exist")
-        text = path.read_text()
-    else:
-        res = resources.files("hybrid_common") / "data" / "models" / f"{s}.yaml"
-        if not res.is_file():
-            raise ModelError(f"model: {s!r} is neither a file nor a built-in model ({builtin_model_names()})")
-        text = res.read_text()
     try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        if path.suffix in (".yaml", ".yml", ".json") or path.exists():
+            if not path.is_file():
+                raise ModelError(f"{what}: file {s!r} does not exist")
+            text = path.read_text()
+        else:
+            res = resources.files("hybrid_common") / "data" / data_dir / f"{s}.yaml"
+            if not res.is_file():
+                raise ModelError(f"{what}: {s!r} is neither a file nor a built-in {what} ({builtin_names()})")
+            text = res.read_text()
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"{what}: {s!r} is not a text file ({exc.reason} at byte {exc.start})") from None
+    try:
+        return json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     except (yaml.YAMLError, json.JSONDecodeError) as exc:
-        raise ModelError(f"model: cannot parse {s!r}: {exc}") from None
-    return model_from_dict(data)
+        raise ModelError(f"{what}: cannot parse {s!r}: {exc}") from None
+
+
+def load_model(name_or_path: str | Path) -> BuildingModel:
+    """Load a built-in model by name (e.g. ``lu-skelton-5story``) or a YAML/JSON file by path."""
+    return model_from_dict(read_named_document(name_or_path, "models", "model", builtin_model_names))
