@@ -154,13 +154,15 @@ def raise_interrupted(signum: int, _frame: FrameType | None) -> None:
 
 @contextlib.contextmanager
 def interrupt_on_terminate() -> Iterator[None]:
-    """Within the block SIGTERM and SIGHUP raise :class:`Interrupted`, as SIGINT raises ``KeyboardInterrupt``; the
-    previous handlers come back after it.  Outside the main thread (where Python runs no signal handlers) it does
-    nothing."""
+    """Within the block SIGTERM and SIGHUP raise :class:`Interrupted`, and SIGINT raises ``KeyboardInterrupt`` even
+    when the process inherited it ignored (a program started with ``&`` from a script without job control: Python
+    then leaves SIGINT ignored, and ``kill -INT`` would be lost); the previous handlers come back after it.  Outside
+    the main thread (where Python runs no signal handlers) it does nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = {sig: signal.signal(sig, raise_interrupted) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    old[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         yield
     finally:
