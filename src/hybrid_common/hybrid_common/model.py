@@ -45,6 +45,12 @@ class ModelError(ValueError):
     """A model file or model dictionary is invalid; the message names the field and the allowed range."""
 
 
+def parameter_name(kind: str, location: int) -> str:
+    """The name of a story (stiffness, damping) or floor (mass) parameter: ``story_2.damping``, ``floor_1.mass``."""
+    prefix = "floor" if kind == "mass" else "story"
+    return f"{prefix}_{location}.{kind}"
+
+
 @dataclass(frozen=True)
 class PassiveDevice:
     """A designable passive device: added story stiffness/damping or added floor mass.
@@ -59,8 +65,7 @@ class PassiveDevice:
 
     @property
     def name(self) -> str:
-        prefix = "floor" if self.kind == "mass" else "story"
-        return f"{prefix}_{self.location}.{self.kind}"
+        return parameter_name(self.kind, self.location)
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from hybrid_common.model import BuildingModel
+from hybrid_common.model import BuildingModel, parameter_name
 from hybrid_common.plant import structural_matrices
 from structure_sim.simulation import continuous_matrices
 
@@ -48,8 +48,7 @@ class PhysicalParameter:
 
     @property
     def name(self) -> str:
-        prefix = "floor" if self.kind == "mass" else "story"
-        return f"{prefix}_{self.location}.{self.kind}"
+        return parameter_name(self.kind, self.location)
 
 
 def parameter_layout(model: BuildingModel, kinds: tuple[str, ...]) -> list[PhysicalParameter]:
