@@ -302,6 +302,7 @@ class ActiveControllerNode(ManagedNode):
         stale = _stale_timeout(stale_setting, rate_new)
         notes = []
         plant = None
+        emulator: PassiveEmulator | None = None
         if any(k.startswith("p.") for k in changes):
             current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
             unknown = [k for k in changes if k.startswith("p.") and k[2:] not in current]
@@ -310,6 +311,8 @@ class ActiveControllerNode(ManagedNode):
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
                 plant = PlantContext(self.model, self.model.p_from_dict(current), self._actuator, self._delay)
+                # passive_emulation: the emulated devices are the new p's (an added mass is refused here)
+                emulator = None if self.emulator is None else self.emulator.rebuilt(self.model, plant.p)
             except (ModelError, ValueError) as exc:
                 return False, f"rejected: {exc}"
         if "sample_rate" in changes:
@@ -329,6 +332,10 @@ class ActiveControllerNode(ManagedNode):
             if not v.ok:
                 return False, f"rejected: {v.reason}"
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
+            if plant is not None and emulator is not None:
+                self.emulator = emulator
+                stories = ", ".join(f"story_{i + 1}" for i in emulator.stories) or "none"
+                notes.append(f"passive emulation rebuilt for p ({stories})")
         elif "design_id" in changes:
             self.core.design_id = str(changes["design_id"])
         plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}

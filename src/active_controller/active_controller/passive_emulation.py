@@ -61,6 +61,13 @@ class PassiveEmulator:
         self.samples_limited = 0
         self.peak = 0.0
 
+    def rebuilt(self, model: BuildingModel, p: np.ndarray) -> PassiveEmulator:
+        """An emulator of new passive parameters ``p`` (a design push) with this one's limit, keeping its counters
+        (``samples_limited``, ``peak``: of the whole run); ``ValueError`` as the constructor."""
+        new = PassiveEmulator(model, p, self.limit)
+        new.samples_limited, new.peak = self.samples_limited, self.peak
+        return new
+
     @property
     def active(self) -> bool:
         """Some story force is emulated (``p`` has a story device)."""
