@@ -14,7 +14,9 @@ discretised with ``scipy.signal.cont2discrete(..., 'zoh')``; ``u_k = Cd xc_k + D
 ``[t_k, t_{k+1})``.  Tolerance: 1e-6 of each signal's peak (round-off is ~1e-12).
 
 Runs for both plants (tests/integration/conftest.py; ``hybrid-testbed`` gets the plant through
-``HYBRID_TESTBED_PLANT``): ``structure-sim``, and ``fake-daq`` (lock-step) behind ``testbed-bridge``.
+``HYBRID_TESTBED_PLANT``): ``structure-sim``, and ``fake-daq`` (lock-step) behind ``testbed-bridge``, whose table
+is the bridge's own record (the control PC's): the same samples, its accelerometers read at ``t_k`` with the force
+held before ``u_k`` acts.
 """
 
 from __future__ import annotations
@@ -146,13 +148,25 @@ def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_acti
     ag = rec["ground_accel"]
     assert abs(np.max(np.abs(ag)) - PGA_G * 9.80665) < 1e-9  # the record scaled to 0.15 g within these 5 s
     ref = offline_closed_loop(lab_active_design, ag, 1.0 / RATE)
-    # The table comes from the plant's own full-rate record (the sim's, or the fake DAQ's behind the bridge): its
-    # absolute acceleration over [t_k, t_k+1) has the force applied there, u_k, for both plants.
-    for key, ref_key in (("q", "q"), ("qdot", "qdot"), ("abs_acc", "abs_acc"), ("floor_forces", "u"),
+    # The table comes from the plant interface's own full-rate record: the sim's, whose absolute acceleration over
+    # [t_k, t_k+1) has the force applied there, u_k; or behind the bridge the control PC's (the DAQ's frames), whose
+    # accelerometer reads at t_k, with the force held before u_k acts.
+    acc = "abs_acc_before" if plant == "bridge" else "abs_acc"
+    assert run["record_file"].endswith("testbed_bridge.record.npz" if plant == "bridge" else "structure_sim.record.npz")
+    for key, ref_key in (("q", "q"), ("qdot", "qdot"), ("abs_acc", acc), ("floor_forces", "u"),
                          ("story_forces", "s")):
         err = np.max(np.abs(rec[key] - ref[ref_key]))
         peak = np.max(np.abs(ref[ref_key]))
         assert peak > 0 and err <= TOL * peak, f"{key}: max error {err:.3g} vs peak {peak:.3g}"
+    if plant == "bridge":  # the cross-check: the bridge's record is the fake DAQ's truth, sample by sample
+        logs = out / "logs"
+        bridge, truth = np.load(logs / "testbed_bridge.record.npz"), np.load(logs / "fake_daq.record.npz")
+        names = [str(v) for v in bridge["value_names"]]
+        assert np.array_equal(bridge["sample"], np.arange(n)) and np.array_equal(truth["command_index"], np.arange(n))
+        for quantity, field in (("position", "q"), ("velocity", "qdot")):
+            cols = [names.index(f"response.floor_{i}.{quantity}") for i in range(1, 6)]
+            np.testing.assert_array_equal(bridge["values"][:, cols], truth[field])
+        np.testing.assert_array_equal(bridge["force"], truth["force"])  # lock-step: answer k applied over [t_k, t_k+1)
     # tendons not saturated (linear loop): every story force below the 1.732 kN limit
     assert np.max(np.abs(ref["s"])) < 2000.0 * np.cos(np.deg2rad(30.0))
 

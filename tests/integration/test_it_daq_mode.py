@@ -1,12 +1,15 @@
-"""DAQ mode (issue 15, items 1, 3, 4): ``hybrid-testbed --plant daq`` against a DAQ it does not start.
+"""DAQ mode (issue 15, items 1-4): ``hybrid-testbed --plant daq`` against a DAQ it does not start.
 
 The test starts ``fake-daq`` itself -- its own building (lab-5story-si with every story 15 % softer and sensor
 noise, a model file the launcher never sees), injected sensor offsets, a pre-roll at rest -- then runs the launcher
 knowing only the DAQ's address.  Checked against the fake DAQ's own truth (its record), never against the
-launcher's output alone: the checks pass, the tare equals the injected offsets, no force before the run phase,
-the bridge's record equals the truth sample by sample (the forces identical), the accounting adds up.  Each failed
-check (a dead channel, a wrong rate, an offset beyond the tare limit, a channel map that does not fit the design)
-refuses the run with its reason and exit code 5, no force ever commanded.
+launcher's output alone: the checks pass, the tare equals the injected offsets, the launcher arms only after them
+(no force before: shadow rows), the run ends at ``--duration`` with the disarm ramp (the ``j``-th answer the law's
+command times ``1 - j / round(disarm_ramp_s * rate)``, computed here), the bridge's record equals the truth sample
+by sample (the forces identical), the accounting adds up.  With ``--arm manual`` the operator's go is refused until
+the checks and the tare passed, and a run ended by the DAQ's silence sends one zero frame.  Each failed check (a
+dead channel, a wrong rate, an offset beyond the tare limit, a channel map that does not fit the design) refuses
+to arm with its reason and exit code 5, no force ever commanded.
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ import dataclasses
 import json
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from hybrid_common.contract import CONTROL_MODES
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from hybrid_testbed.testbed_summary import story_drifts
@@ -30,6 +35,9 @@ from structure_sim.simulation import simulate
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "src" / "hybrid_common" / "hybrid_common" / "data" / "models" / "lab-5story-si.yaml"
 RATE = 500.0
+PRE_ROLL_S = 3.0  # the fake DAQ's table at rest before the ground motion (check 1 s + tare 1 s + arming)
+RUN_S = 1.5  # the launcher's --duration: the run phase ends during the ground motion
+RAMP_N = 250  # round(disarm_ramp_s * RATE) samples of the default 0.5 s ramp, by hand
 NOISE = 1e-5  # m, m/s: the fake building's sensor noise
 OFFSETS = {"floor_1.position": 0.004, "floor_3.velocity": -0.002, "ground.acceleration": 0.05,
            "response.floor_2.position": 0.003}
@@ -57,19 +65,22 @@ def _building(tmp: Path) -> Path:
 def _start_daq(group: ProcessGroup, tmp: Path, daq_port: int, bridge_port: int, *extra: str,
                rate: float = RATE) -> None:
     args = ["--model", str(_building(tmp)), "--sample-rate", repr(rate), "--ground-motion", "el_centro",
-            "--pga-g", "0.15", "--duration", "2", "--pre-roll", "3", "--port", str(daq_port), "--bridge-port",
-            str(bridge_port), "--exit-on-end", "--record-file", str(tmp / "fake.record.npz"),
+            "--pga-g", "0.15", "--duration", "2", "--pre-roll", repr(PRE_ROLL_S), "--port", str(daq_port),
+            "--bridge-port", str(bridge_port), "--exit-on-end", "--record-file", str(tmp / "fake.record.npz"),
             "--summary-file", str(tmp / "fake.summary.json"), *extra]
     proc = group.start("fake-daq", args=args)
     if CHRT:
         subprocess.run([*CHRT[:2], "-p", CHRT[2], str(proc.pid)], capture_output=True)
 
 
+def _argv(tmp: Path, design: Path, daq_port: int, bridge_port: int, *extra: str) -> list[str]:
+    return [str(BIN / "hybrid-testbed"), "lab-5story-si", "--plant", "daq", "--design", str(design), "--daq-port",
+            str(daq_port), "--listen-port", str(bridge_port), "--json", "--out", str(tmp / "out"), *extra]
+
+
 def _launch(env: dict[str, str], tmp: Path, design: Path, daq_port: int, bridge_port: int,
-            *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
-    r = subprocess.run([str(BIN / "hybrid-testbed"), "lab-5story-si", "--plant", "daq", "--design", str(design),
-                        "--daq-port", str(daq_port), "--listen-port", str(bridge_port), "--duration", "0",
-                        "--json", "--quiet", "--out", str(tmp / "out"), *extra],
+            *extra: str, duration: float = 0.0) -> tuple[subprocess.CompletedProcess, dict]:
+    r = subprocess.run(_argv(tmp, design, daq_port, bridge_port, "--duration", repr(duration), "--quiet", *extra),
                        env=env, capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
     return r, (json.loads(r.stdout) if r.stdout.strip() else {})
 
@@ -83,7 +94,7 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     daq_port, bridge_port = free_udp_ports(2)
     with ProcessGroup(ros_env, tmp_path / "logs") as group:
         _start_daq(group, tmp_path, daq_port, bridge_port, *[f"--offsets={k}={v!r}" for k, v in OFFSETS.items()])
-        r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port)
+        r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port, duration=RUN_S)
         _wait_daq(group)
     assert r.returncode == 0, r.stderr[-3000:]
     # no fake-daq child: the launcher knew only the address
@@ -91,7 +102,7 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     assert not (logs / "fake_daq.log").exists() and "fake_daq" not in s["run"]["exit_codes"]
     assert {c["name"] for c in s["checks"]} == CHECKS and all(c["ok"] for c in s["checks"]), s["checks"]
     assert all(set(c) >= {"name", "value", "limit", "ok"} for c in s["checks"])
-    assert s["refused"] == "" and s["end_reason"] == "daq_gap"
+    assert s["refused"] == "" and s["end_reason"] == "duration"
     # the tare: the injected offsets (raw = physical with the default map), within the noise of a 1 s mean
     for name, offset in s["tare"].items():
         assert offset == pytest.approx(OFFSETS.get(name, 0.0), abs=5 * NOISE / np.sqrt(RATE) + 1e-12), name
@@ -102,11 +113,27 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     sample, mode, names = rec["sample"], rec["mode"], [str(n) for n in rec["value_names"]]
     run = mode >= 2
     armed = s["armed_at_sample"]
-    assert armed == int(sample[run][0]) and np.all(sample[~run] < armed)
     assert np.bincount(mode[~run]).tolist() == [round(RATE), round(RATE)]  # 1 s check, 1 s tare
-    # no force before the run phase: the DAQ applied none (its own record)
+    # armed only after the checks and the tare passed (the launcher waits for the bridge's pre-test status): the
+    # first run rows are in shadow, zero force sent; armed at rest, before the ground motion starts
+    first_run = int(sample[run][0])
+    assert first_run < armed < PRE_ROLL_S * RATE, (first_run, armed)  # the DAQ's sample 0 starts its pre-roll
+    shadow = run & (sample < armed)
+    assert np.all(mode[shadow] == CONTROL_MODES.index("shadow")) and np.all(rec["force"][shadow] == 0.0)
+    # no force before the arming: the DAQ applied none (its own record)
     assert np.all(truth["force"][:armed] == 0.0)
-    assert s["disarmed_at_sample"] is not None and s["disarmed_at_sample"] > int(sample[-1])
+    # the end at --duration: RUN_S of run phase, then the disarm ramp on the frames that follow
+    ramp = run & (sample >= first_run + round(RUN_S * RATE))
+    j = sample[ramp] - (first_run + round(RUN_S * RATE)) + 1
+    assert j.tolist() == list(range(1, RAMP_N + 1)) and s["disarmed_at_sample"] == int(sample[ramp][0])
+    assert int(sample[-1]) == int(sample[ramp][-1])  # the run ended where the ramp reached zero
+    assert np.all(mode[ramp][:-1] == CONTROL_MODES.index("disarming"))
+    factor = 1.0 - j / RAMP_N  # the law's command (the controller's) times the ramp, zero at the N-th
+    np.testing.assert_allclose(rec["force"][ramp], rec["command"][ramp] * factor[:, None], rtol=1e-12, atol=0)
+    assert np.all(rec["force"][ramp][-1] == 0.0) and np.abs(rec["command"][ramp][:5]).max() > 0.0
+    armed_rows = run & (sample >= armed) & ~ramp
+    assert np.all(mode[armed_rows] == CONTROL_MODES.index("armed"))
+    np.testing.assert_array_equal(rec["force"][armed_rows], rec["command"][armed_rows])
     # the forces: each one the DAQ applied is the one the bridge recorded for the sample it answers
     row_of = {int(k): i for i, k in enumerate(sample)}
     ci = truth["command_index"]
@@ -144,6 +171,79 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     bare_q, _acc = simulate(dataclasses.replace(model, devices=()), truth["a_g"][ks], dt, None)
     j1 = peak / float(np.max(np.abs(story_drifts(bare_q[:, :5]))))
     assert json.loads(ev.stdout)["criteria"]["J1"] == pytest.approx(j1, rel=1e-9)
+
+
+def _read_until(proc: subprocess.Popen, pattern: str, timeout: float) -> str:
+    """The launcher's stderr up to the first line with ``pattern`` ('' when it never came)."""
+    text, end = "", time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        if not line and proc.poll() is not None:
+            break
+        text += line
+        if pattern in line:
+            return text
+    return ""
+
+
+def test_manual_arm_is_refused_until_the_checks_passed_and_a_silent_daq_ends_the_run(
+        tmp_path: Path, ros_env: dict[str, str], lab_active_design: Path) -> None:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    daq_port, bridge_port = free_udp_ports(2)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    node = Node("operator", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    cli = node.create_client(Trigger, "/hybrid_testbed_recorder/arm")
+
+    def go() -> Trigger.Response:
+        fut = cli.call_async(Trigger.Request())
+        ex.spin_until_future_complete(fut, timeout_sec=20.0)
+        assert fut.result() is not None
+        return fut.result()
+
+    with ProcessGroup(ros_env, tmp_path / "logs") as group:
+        _start_daq(group, tmp_path, daq_port, bridge_port)
+        proc = subprocess.Popen(_argv(tmp_path, lab_active_design, daq_port, bridge_port, "--arm", "manual"),
+                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                stdin=subprocess.DEVNULL)
+        try:
+            text = _read_until(proc, "pre-test: checks", 120.0)
+            assert text, proc.stderr.read() if proc.poll() is not None else "no pre-test line"
+            assert cli.wait_for_service(timeout_sec=20.0)
+            early = go()  # during the checks: no prompt yet, the go is refused and says why
+            assert not early.success and "pre-test checks" in early.message, early.message
+            text += _read_until(proc, "waiting for the operator to arm", 60.0)
+            assert "pre-test checks and tare passed" in text and "waiting for the operator" in text, text
+            assert text.index("pre-test checks and tare passed") < text.index("waiting for the operator"), text
+            late = go()
+            assert late.success, late.message
+            stdout, stderr = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+        _wait_daq(group)
+    assert proc.returncode == 0, text + stderr[-3000:]
+    s = json.loads(stdout)
+    assert s["arm"] == "manual" and s["end_reason"] == "daq_gap" and all(c["ok"] for c in s["checks"])
+    rec = np.load(tmp_path / "out" / "logs" / "testbed_bridge.record.npz")
+    truth = np.load(tmp_path / "fake.record.npz")
+    sample, mode = rec["sample"], rec["mode"]
+    armed = s["armed_at_sample"]
+    run = mode >= 2
+    assert int(sample[run][0]) < armed < PRE_ROLL_S * RATE  # armed by the operator, after the checks, at rest
+    assert np.all(rec["force"][run & (sample < armed)] == 0.0) and np.all(truth["force"][:armed] == 0.0)
+    # the DAQ went silent (its record ended): no frame left to ramp on, one zero frame, applied from its next sample
+    assert s["disarmed_at_sample"] == int(sample[-1]) + 1 and np.all(mode[run & (sample >= armed)] == 2)
 
 
 def _dead_channel_maps(tmp: Path) -> tuple[Path, Path]:

@@ -122,7 +122,7 @@ def test_session_phases_tare_and_end_after_the_run_s():
         if m is None:
             break
         modes.append(m)
-        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4)
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
     assert modes == [MODE_CHECK] * 50 + [MODE_TARE] * 50 + [MODE_ARMED] * 100
     assert s.done and s.end_reason == "duration" and not s.refused
     s.disarm()  # the end's zero frame left after the newest frame (200, unused): the DAQ applies it from 201 on
@@ -201,15 +201,40 @@ def test_control_realtime_counts_host_late_and_daq_late_against_the_schedule():
     assert rt["commands_on_time"] == n - 5 and rt["commands_late"] == 4 and rt["samples"] == n
 
 
+def test_a_run_ending_armed_at_run_s_is_ramped_out_on_the_frames_that_follow():
+    """run_s reached while armed: N = 10 frames more, the j-th answer's factor 1 - j / N (by hand), the N-th the
+    first at zero force; the run ends there; disarmed_at_sample is the first ramped frame."""
+    cmap = ChannelMap.default(MODEL)
+    s = _session(None, ramp_n=10)
+    rx = ReceiverCounters()
+    s.start(0.0, rx)
+    s.gate.arm()
+    modes, factors = [], []
+    for k in range(1000):
+        phys = np.linspace(0.0, 0.01, cmap.n_sensor) + np.random.default_rng(k).normal(0.0, 1e-5, cmap.n_sensor)
+        m = s.on_frame(k, k * 0.002, phys, phys, 1.0 + k * 0.002, False, rx)
+        if m is None:
+            break
+        modes.append(m)
+        factors.append(s.factor)
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
+    assert modes == [MODE_CHECK] * 50 + [MODE_TARE] * 50 + [MODE_ARMED] * 100 + [MODE_DISARMING] * 9 + [MODE_SHADOW]
+    assert factors[200:] == [max(0.0, 1.0 - j / 10) for j in range(1, 11)] and factors[100:200] == [1.0] * 100
+    assert s.done and s.end_reason == "duration"
+    s.disarm()
+    assert s.summary()["arming"] == {"mode": "shadow", "armed_at_sample": 100, "disarmed_at_sample": 200}
+
+
 def test_record_chunks_and_find():
     rec = ControlRecord(2, ["x", "y"], ["a"], 1000.0)
     for k in range(CHUNK_ROWS + 10):
         rec.append(k, k % 7, k * 1e-3, k * 1e-3, np.array([k, -k]), np.array([k, 0]), 2)
     assert rec.find(3) == CHUNK_ROWS + 10 - 1 - ((CHUNK_ROWS + 9 - 3) % 7)
-    rec.answer(CHUNK_ROWS + 2, np.array([4.0]), 9.0)
-    rec.answer(CHUNK_ROWS + 2, np.array([5.0]), 10.0)  # a second answer is none of its own
+    rec.answer(CHUNK_ROWS + 2, np.array([4.0]), 9.0, np.array([8.0]))
+    rec.answer(CHUNK_ROWS + 2, np.array([5.0]), 10.0, np.array([5.0]))  # a second answer is none of its own
     a = rec.arrays()
     assert a["force"][CHUNK_ROWS + 2, 0] == 4.0 and a["answers"][CHUNK_ROWS + 2] == CHUNK_ROWS + 2
+    assert a["command"][CHUNK_ROWS + 2, 0] == 8.0 and np.isnan(a["command"][CHUNK_ROWS + 1, 0])
     assert a["raw"][-1, 1] == -(CHUNK_ROWS + 9)
 
 

@@ -55,7 +55,7 @@ def control_arrays(plant: dict, nominal, drop_answer: int = 40) -> dict:  # noqa
             "raw": np.vstack([np.zeros((1, len(names))), values]), "values": np.vstack([np.ones((1, len(names))),
                                                                                        values]),
             "force": force, "t_sent": t_sent, "answers": np.where(np.isfinite(t_sent), sample, -1), "mode": mode,
-            "value_names": np.array(names), "actuator_names": np.array([a.name for a in nominal.actuators]),
+            "command": force.copy(), "value_names": np.array(names), "actuator_names": np.array([a.name for a in nominal.actuators]),
             "tare_names": np.array(names), "tare": np.zeros(len(names)), "sample_rate": np.array(RATE),
             "mode_names": np.array(CONTROL_MODES)}
 
@@ -79,7 +79,7 @@ def test_control_record_maps_onto_the_plant_record(nominal, plant, tmp_path) -> 
 def test_control_record_with_a_gap_a_late_command_or_a_missing_field_is_refused(nominal, plant, tmp_path) -> None:  # noqa: ANN001
     good = control_arrays(plant, nominal)
     cases = {"gap": ({k: (np.delete(v, 100, axis=0) if k in ("sample", "seq", "stamp", "t_arrival", "raw", "values",
-                                                                "force", "t_sent", "answers", "mode") else v)
+                                                                "force", "t_sent", "answers", "mode", "command") else v)
                       for k, v in good.items()}, "'sample'.*not consecutive"),
              "late": (dict(good, t_sent=np.where(np.arange(good["mode"].size) == 60, good["stamp"] + 0.2,
                                                  good["t_sent"])), "'t_sent'.*1 non-zero commands"),

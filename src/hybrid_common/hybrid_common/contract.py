@@ -39,6 +39,9 @@ CONTROLLER_STATUS = "controller/status"
 DESIGN_ID = "hybrid_design/design_id"
 #: Latched result of the design node's last push (``std_msgs/String`` holding JSON, see ``PUSH_STATUS_KEYS``).
 PUSH_STATUS = "hybrid_design/push_status"
+#: Latched phase of the bridge's pre-test checks (``pretest``), bridge -> launcher (``std_msgs/String`` holding JSON,
+#: see ``PRETEST_STATUS_KEYS``): the launcher arms only once it says the checks and the tare passed.
+PRETEST_STATUS = "testbed_bridge/pretest"
 #: Simulation time (global by ROS convention: ``/clock`` is not namespaced).
 CLOCK = "/clock"
 
@@ -107,12 +110,21 @@ TOPICS: tuple[Topic, ...] = (
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),
+    Topic(PRETEST_STATUS, "std_msgs/msg/String", "plant", "latched, at every phase change (pretest only)"),
 )
 
 #: The JSON of ``PUSH_STATUS``: ``{"design_id": str, "complete": bool, "targets": {"p": T, "K": T}}`` with
 #: ``T = {"node": absolute node name, "state": "accepted" | "rejected" | "unavailable" | "skipped",
 #: "reason": str}``; ``complete`` is true once every target that is not skipped has answered.
 PUSH_STATUS_KEYS = ("design_id", "complete", "targets")
+
+#: The JSON of ``PRETEST_STATUS``: ``{"phase": P, "checks": [{name, value, limit, ok, reason}], "tare": {channel:
+#: offset}, "refused": str}`` with ``P`` one of :data:`PRETEST_PHASES`: ``check`` (at rest, zero force), ``tare``
+#: (the checks passed; offsets being measured), ``passed`` (checks and tare passed: the frames go to the
+#: controller, which may be armed now), ``refused`` (a check failed: ``refused`` says which and why; the bridge ends
+#: the run without a force).
+PRETEST_STATUS_KEYS = ("phase", "checks", "tare", "refused")
+PRETEST_PHASES = ("check", "tare", "passed", "refused")
 
 #: The plant summary file (``summary_file`` parameter of ``structure_sim`` and ``testbed_bridge``,
 #: ``--summary-file`` of ``fake-daq``): JSON written atomically (temp file + rename) when the record ends or the
@@ -155,10 +167,12 @@ REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missi
 #: tare (model units, the channel map's contract order; the check and tare rows, before the tare is known, untared);
 #: ``force`` (n, n_act) the story forces of the command sent answering the frame (N; NaN: none sent); ``t_sent`` (n,)
 #: when that command left (s, monotonic; NaN: none); ``answers`` (n,) int, the sample it answers (-1: none); ``mode``
-#: (n,) int, :data:`CONTROL_MODES` index.  Beside them: ``value_names``, ``actuator_names``, ``tare_names`` and ``tare``
-#: (the offsets subtracted, model units), ``sample_rate`` (Hz).
+#: (n,) int, :data:`CONTROL_MODES` index; ``command`` (n, n_act) the controller's story forces that answer was made
+#: of, before the arming gate's factor (N; zero for the bridge's own zero-force answers; NaN: none sent): ``force`` is
+#: ``command`` times the gate's factor (1 armed, the ramp while disarming, 0 in shadow).  Beside them: ``value_names``,
+#: ``actuator_names``, ``tare_names`` and ``tare`` (the offsets subtracted, model units), ``sample_rate`` (Hz).
 CONTROL_RECORD_FIELDS = ("sample", "seq", "stamp", "t_arrival", "raw", "values", "force", "t_sent", "answers",
-                         "mode")
+                         "mode", "command")
 #: The bridge's mode per row of the control record (``mode`` = index, docs/daq_protocol.md): ``check`` (pre-test
 #: checks at rest, zero force sent), ``tare`` (sensor offsets measured at rest, zero force sent), then the run phase
 #: (the frame handed to the controller): ``armed`` (the controller's command sent), ``safe_hold`` (the bridge's

@@ -86,12 +86,23 @@ class Observer(Node):
             self.create_subscription(JointState, contract.FLOOR_FORCES, self._on_u, self.qos),
         ]
         self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
+        self.pretest: dict[str, Any] | None = None  # the bridge's latched pre-test phase (DAQ mode)
+        self.create_subscription(String, contract.PRETEST_STATUS, self._on_pretest, contract.latched_qos())
         self.gate: Subscription | None = None
         self.arm_requested = False
+        #: the launcher waits for the operator (``arm: manual``, after the pre-test checks): ``~/arm`` is refused
+        #: before
+        self.arm_open = False
         self.create_service(Trigger, ARM_SERVICE, self._on_arm)
 
     def _on_arm(self, _request: Any, response: Any) -> Any:
-        """``~/arm``: the operator's go (``arm: manual``); the launcher arms the nodes from its loop."""
+        """``~/arm``: the operator's go (``arm: manual``); the launcher arms the nodes from its loop.  Refused until
+        the launcher waits for it (in DAQ mode: until the pre-test checks and the tare passed)."""
+        if not self.arm_open:
+            response.success = False
+            response.message = ("not ready to arm: the pre-test checks and the tare have not passed"
+                                if self.pretest is not None else "not ready to arm: the nodes are starting")
+            return response
         already = self.arm_requested
         self.arm_requested = True
         response.success = True
@@ -119,6 +130,11 @@ class Observer(Node):
     def _on_push_status(self, msg: Any) -> None:
         self.push_status = parse_push_status(msg.data)
 
+    def _on_pretest(self, msg: Any) -> None:
+        status = parse_json_status(msg.data, contract.PRETEST_STATUS_KEYS)
+        if status is not None and status["phase"] in contract.PRETEST_PHASES:
+            self.pretest = status
+
     def sim_time(self) -> float:
         """Simulated seconds covered by the responses received so far."""
         return (self.last_stamp_ns - (self.first_stamp_ns or 0)) * 1e-9 if self.response else 0.0
@@ -143,6 +159,7 @@ def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None],
     is a TTY (the prompt goes to stderr), or a call of the observer's :data:`ARM_SERVICE`."""
     tty = sys.stdin is not None and sys.stdin.isatty()
     service = observer.resolve_service_name(ARM_SERVICE, only_expand=True)
+    observer.arm_open = True
     log("waiting for the operator to arm: " + ("press Enter here, or " if tty else "")
         + f"ros2 service call {service} std_srvs/srv/Trigger")
     while not observer.arm_requested:
@@ -154,15 +171,20 @@ def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None],
     log("operator armed")
 
 
-def parse_push_status(text: str) -> dict[str, Any] | None:
-    """The JSON of a ``PUSH_STATUS`` message, or None when it is not a JSON object with ``PUSH_STATUS_KEYS``."""
+def parse_json_status(text: str, keys: tuple[str, ...]) -> dict[str, Any] | None:
+    """The JSON object of a latched status message, or None when it is not a JSON object with ``keys``."""
     try:
         status = json.loads(text)
     except ValueError:
         return None
-    if not isinstance(status, dict) or any(k not in status for k in contract.PUSH_STATUS_KEYS):
+    if not isinstance(status, dict) or any(k not in status for k in keys):
         return None
     return status
+
+
+def parse_push_status(text: str) -> dict[str, Any] | None:
+    """The JSON of a ``PUSH_STATUS`` message, or None when it is not a JSON object with ``PUSH_STATUS_KEYS``."""
+    return parse_json_status(text, contract.PUSH_STATUS_KEYS)
 
 
 def _node_set(infos: Any, namespace: str) -> set[str]:

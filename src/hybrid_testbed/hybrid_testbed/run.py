@@ -161,6 +161,11 @@ class TestbedRun:
         return Child(name, exe, params, self.env, self.log_dir, argv=argv, namespace=self.cfg.namespace)
 
     @property
+    def clock_is_daqs(self) -> bool:
+        """The bridge stamps its samples with the DAQ's sample time (``clock: sim``), not the wall clock."""
+        return self.bridge_mode and not self.daq_mode and self.sim_clock
+
+    @property
     def sim_clock(self) -> bool:
         """The nodes run on the simulation clock (lock-step, or a free-running sim off real time)."""
         return self.cfg.lockstep or self.cfg.real_time_factor != 1.0
@@ -508,15 +513,50 @@ class TestbedRun:
             self.wait_design_node(deadline)
         spin_for(self.executor, 0.5)  # both sides of every endpoint match (discovery is not simultaneous)
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
-        if self.cfg.arm == "auto":  # armed before the first sample
+        if self.daq_mode:  # the checks and the tare first: armed only once they passed
+            self._observer().open_gate()
+            if self.wait_pretest():
+                self._arm_when_told()
+        elif self.cfg.arm == "auto":  # armed before the first sample
             self.arm()
             self._observer().open_gate()
         else:  # a dry run in shadow until the operator arms
             self._observer().open_gate()
+            self._arm_when_told()
+        self.follow_run()
+
+    def _arm_when_told(self) -> None:
+        """``arm: auto``: arm now; ``manual``: the controller in shadow until the operator's go, then arm."""
+        if self.cfg.arm == "manual":
             self.log("arm manual: the sensors stream and the controller runs in shadow (zero force)")
             wait_operator(self.executor, self._observer(), self.log, lambda: self.check_children("run"))
-            self.arm()
-        self.follow_run()
+        self.arm()
+
+    def wait_pretest(self) -> bool:
+        """DAQ mode: spin until the bridge's latched pre-test status (``contract.PRETEST_STATUS``) says the checks
+        and the tare passed (True) or refused the run (False; the bridge then ends the run without a force, and
+        the summary names the failed check), or the control host exited (False)."""
+        obs, source = self._observer(), self.children.source
+        assert source is not None  # start_children sets the plant's source child
+        end = time.monotonic() + self._run_limit()
+        self.log(f"pre-test: checks for {self.cfg.check_s:g} s and tare for {self.cfg.tare_s:g} s at rest, "
+                 "zero force (not armed before they pass)")
+        while source.poll() is None:
+            spin_once(self.executor, 0.05)
+            self.check_children("run")
+            status = obs.pretest or {}
+            phase = status.get("phase")
+            if phase == "passed":
+                self.log("pre-test checks and tare passed: " + ", ".join(
+                    f"{c['name']} {c['value']:.3g} <= {c['limit']:g}" for c in status["checks"]
+                    if c.get("value") is not None))
+                return True
+            if phase == "refused":
+                self.log(f"arming refused: {status['refused']}")
+                return False
+            if time.monotonic() > end:
+                raise ChildFailed(f"pre-test: no outcome after {self._run_limit():g} wall s")
+        return False
 
     # -- stop ----------------------------------------------------------------------------------
 
@@ -588,9 +628,16 @@ class TestbedRun:
 
     @property
     def plant_source(self) -> str:
-        """The node whose record the table is made of: ``structure_sim``, ``fake_daq`` (it applies the force) or,
-        in DAQ mode, ``testbed_bridge`` (the control PC's own record: the DAQ writes none)."""
+        """The node whose summary has the plant's counters: ``structure_sim``, ``fake_daq`` (it applies the force)
+        or, in DAQ mode, ``testbed_bridge`` (the DAQ writes none)."""
         return NODE_BRIDGE if self.daq_mode else "fake_daq" if self.bridge_mode else NODE_SIM
+
+    @property
+    def record_source(self) -> str:
+        """The node whose full-rate record the table is made of: ``structure_sim``, or with the bridge (bridge and
+        DAQ mode) ``testbed_bridge``: the control PC's own record, as a real DAQ writes none (the fake DAQ's record
+        is a cross-check in the tests)."""
+        return NODE_BRIDGE if self.bridge_mode else NODE_SIM
 
     def facts(self) -> dict[str, Any]:
         """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
@@ -607,10 +654,10 @@ class TestbedRun:
             out = run_facts.bridge_facts(src, bridge)
         else:
             out = run_facts.sim_facts(src)
+        # the control PC's accounting from its record (host-late, DAQ-late), but in lock-step: there the DAQ waits
+        # for each answer, so the accounting is the fake DAQ's (no deadline, every command on time or a timeout)
         rt = (run_facts.realtime_facts(bridge, contract.REALTIME_KEYS + contract.CONTROL_REALTIME_KEYS)
-              if self.daq_mode else run_facts.realtime_facts(src))
-        if self.bridge_mode and not self.daq_mode and not self.cfg.lockstep:  # free-running: also the PC's view
-            rt.update(run_facts.realtime_facts(bridge, contract.CONTROL_REALTIME_KEYS))
+              if self.bridge_mode and not self.cfg.lockstep else run_facts.realtime_facts(src))
         ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
         rt.update(run_facts.controller_facts(ctrl))
         out["arming"] = run_facts.arming_facts(bridge if self.bridge_mode else src, ctrl)
@@ -621,10 +668,10 @@ class TestbedRun:
         return out
 
     def recorded(self) -> tsum.RecordedRun:
-        """The hybrid run from the plant's full-rate record (``u`` from the observer where received); DAQ mode: from
-        the run phase of the bridge's record."""
+        """The hybrid run from the plant's full-rate record (``u`` from the observer where received); with the bridge
+        (bridge and DAQ mode): from the run phase of the bridge's record (:attr:`record_source`)."""
         m = self.design.model
-        if self.daq_mode:
+        if self.bridge_mode:
             path = self.out_file(NODE_BRIDGE, "record")
             rec = tsum.load_control_record(path)
             if rec is None:
@@ -634,10 +681,13 @@ class TestbedRun:
                 return tsum.run_from_plant_record(empty, 0, {}, len(m.control_floors),
                                                   [f"floor_{i}" for i in range(1, m.n_floors + 1)],
                                                   [a.name for a in m.actuators], m.input_names)
-            run = tsum.run_from_control_record(rec, [f"floor_{i}" for i in range(1, m.n_floors + 1)], m.input_names)
+            run = tsum.run_from_control_record(rec, [f"floor_{i}" for i in range(1, m.n_floors + 1)], m.input_names,
+                                               0 if self.daq_mode else self.n_samples)
+            if self.observer is not None and self.clock_is_daqs:  # u where its stamp is the DAQ's sample time
+                tsum.fill_floor_forces(run, self.observer.floor_forces)
             run.record_file = str(path)
             return run
-        path = self.out_file(self.plant_source, "record")
+        path = self.out_file(NODE_SIM, "record")
         record = tsum.load_plant_record(path)
         found = record is not None
         if record is None:

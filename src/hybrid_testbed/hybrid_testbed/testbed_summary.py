@@ -196,6 +196,16 @@ def _rows(x: Any, n: int) -> np.ndarray:
     return x.reshape(n, -1) if n else x.reshape(0, x.shape[-1] if x.ndim == 2 else 1)
 
 
+def fill_floor_forces(run: RecordedRun, floor_forces: dict[int, list[float]]) -> None:
+    """``run.floor_forces`` from the design's ``u`` received by stamp (integer ns, :func:`stamp_key` of ``run.t``);
+    ``monitoring_missing["floor_forces"]`` the samples without one."""
+    got = 0
+    for i, k in enumerate(stamp_key(v) for v in run.t):
+        if k in floor_forces:
+            run.floor_forces[i], got = floor_forces[k], got + 1
+    run.monitoring_missing = {"floor_forces": run.n - got}
+
+
 def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_forces: dict[int, list[float]],
                           n_inputs: int, floor_names: list[str], actuator_names: list[str],
                           input_names: list[str]) -> RecordedRun:
@@ -208,14 +218,10 @@ def run_from_plant_record(record: dict[str, np.ndarray], expected: int, floor_fo
     n = t.size
     q, qd, acc, s = (_rows(record[k], n) for k in ("q", "qdot", "accel_abs", "force"))
     ag = np.asarray(record["a_g"], float).reshape(-1)
-    u = np.full((n, n_inputs), np.nan)
-    got = 0
-    for i, k in enumerate(stamp_key(v) for v in t):
-        if k in floor_forces:
-            u[i], got = floor_forces[k], got + 1
-    run = RecordedRun(t, q, qd, acc, ag, s, u, list(floor_names), list(actuator_names), list(input_names),
-                      command_index=np.asarray(record["command_index"]).astype(int),
-                      monitoring_missing={"floor_forces": n - got}, expected=int(expected))
+    run = RecordedRun(t, q, qd, acc, ag, s, np.full((n, n_inputs), np.nan), list(floor_names), list(actuator_names),
+                      list(input_names), command_index=np.asarray(record["command_index"]).astype(int),
+                      expected=int(expected))
+    fill_floor_forces(run, floor_forces)
     finite = run.usable() & np.isfinite(ag)
     run.missing = {"samples": max(0, int(expected) - n), "non_finite": int(n - finite.sum())}
     return run
@@ -252,12 +258,13 @@ def held_forces(force: np.ndarray) -> np.ndarray:
 
 
 def run_from_control_record(record: dict[str, np.ndarray], floor_names: list[str],
-                            input_names: list[str]) -> RecordedRun:
+                            input_names: list[str], expected: int = 0) -> RecordedRun:
     """The hybrid run of the run-phase rows (``run``, ``safe_hold``) of the bridge's record: the tared values of the
     response channels (``response.floor_<i>.position|velocity|acceleration``; NaN without them: the run is then
     incomplete), ``ground.acceleration``, the story forces sent (held between commands, ZOH) and the sample each
-    answers; ``t`` the DAQ's stamps.  ``missing``: rows without a response value (``no_response``) or with a
-    non-finite one."""
+    answers; ``t`` the DAQ's stamps.  ``missing``: rows without a response value (``no_response``), with a
+    non-finite one, and ``samples`` the run's ``expected`` samples (0: the rows are the run, as in DAQ mode) the
+    record lacks (frames lost on the way)."""
     run = np.isin(np.asarray(record["mode"]), RUN_MODES)
     names = [str(n) for n in record["value_names"]]
     vals = np.asarray(record["values"], float)[run]
@@ -278,9 +285,9 @@ def run_from_control_record(record: dict[str, np.ndarray], floor_names: list[str
                       np.full((n, len(input_names)), np.nan), list(floor_names),
                       [str(a) for a in record["actuator_names"]], list(input_names), source="control record",
                       command_index=np.asarray(record["answers"])[run].astype(int),
-                      monitoring_missing={"floor_forces": n}, expected=n)
+                      monitoring_missing={"floor_forces": n}, expected=max(n, int(expected)))
     finite = out.usable() & np.isfinite(ag)
-    out.missing = {"samples": 0, "no_response": n if not np.isfinite(q).any() and n else 0,
+    out.missing = {"samples": max(0, int(expected) - n), "no_response": n if not np.isfinite(q).any() and n else 0,
                    "non_finite": int(n - finite.sum())}
     return out
 

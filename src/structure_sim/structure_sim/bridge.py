@@ -73,6 +73,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from hybrid_common import contract
 
@@ -181,6 +182,10 @@ class TestbedBridgeNode(ManagedNode):
 
         self.floor_names = [f"floor_{i}" for i in range(1, self.model.n_floors + 1)]
         self.session = self._make_session(param_values)
+        # with pretest: its phase, latched for the launcher (it arms only once the checks and the tare passed)
+        self.pub_pretest = (self.create_publisher(String, contract.PRETEST_STATUS, contract.latched_qos())
+                            if self.session.pretest else None)
+        self._pretest_phase = ""
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
@@ -325,6 +330,7 @@ class TestbedBridgeNode(ManagedNode):
                     f"DAQ stale: no sensor frame for {now - self.last_frame:.3f} s (> {self.stale_timeout:g} s); "
                     f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
             self.session.poll(now, self.rx.counters)
+            self._publish_pretest()
             if self.session.done and not self.exit_requested:  # the run is over: zero force, then exit
                 self.session.disarm()
                 self._send(None, zero=True)
@@ -344,7 +350,10 @@ class TestbedBridgeNode(ManagedNode):
                                      self.rx.counters, self.rx.last_error)
         if mode is None or mode in (MODE_CHECK, MODE_TARE):
             self._hold_zero(seq, daq_t, mode)
+            self._publish_pretest()
             return
+        if self.pub_pretest is not None and self._pretest_phase != "passed":
+            self._publish_pretest()  # the first run-phase frame: the checks and the tare passed
         sample = self.cmap.sample_from_physical(phys - self.session.tare)
         if self.clock_mode == "sim":
             sec, nsec = contract.stamp_parts(daq_t)
@@ -385,6 +394,18 @@ class TestbedBridgeNode(ManagedNode):
                 and sample.q is not None and sample.qdot is not None and sample.abs_acc is not None):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
                                                        sample.abs_acc))
+
+    def _publish_pretest(self) -> None:
+        """With ``pretest``: the session's phase on ``PRETEST_STATUS`` when it changed (latched)."""
+        if self.pub_pretest is None or self.session.pretest_phase == self._pretest_phase:
+            return
+        status = self.session.pretest_status()
+        self._pretest_phase = status["phase"]
+        msg = String()
+        msg.data = json.dumps(status)
+        self.pub_pretest.publish(msg)
+        self.get_logger().info(f"pre-test: {status['phase']}" + (f" ({status['refused']})" if status["refused"]
+                                                                  else ""))
 
     def _hold_zero(self, seq: int, daq_t: float, mode: int | None) -> None:
         """A frame no controller sees: in the check and tare phases it is answered with zero force (the DAQ's
@@ -468,7 +489,8 @@ class TestbedBridgeNode(ManagedNode):
             return
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
         if ref is not None:
-            self.session.on_sent(ref_seq, forces, self._last_sent)
+            self.session.on_sent(ref_seq, forces, self._last_sent,
+                                 self._zero if zero or keepalive else self.loop.story_forces)
 
     def _keepalive(self) -> None:
         with self.lock:
@@ -482,6 +504,7 @@ class TestbedBridgeNode(ManagedNode):
                 return
             self.ready = True
             self.session.start(time.monotonic(), self.rx.counters)
+            self._publish_pretest()
             self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started"
                                    + ("; check phase" if self.session.pretest else ""))
         if time.monotonic() - self._last_sent >= self.keepalive_period * 0.9:

@@ -46,7 +46,7 @@ class ControlRecord:
         return {"sample": np.zeros(n, np.int64), "seq": np.zeros(n, np.int64), "stamp": np.zeros(n),
                 "t_arrival": np.zeros(n), "raw": np.zeros((n, self.n_raw)), "values": np.zeros((n, nv)),
                 "force": np.full((n, na), np.nan), "t_sent": np.full(n, np.nan),
-                "answers": np.full(n, -1, np.int64), "mode": np.zeros(n, np.int8)}
+                "answers": np.full(n, -1, np.int64), "mode": np.zeros(n, np.int8), "command": np.full((n, na), np.nan)}
 
     def append(self, sample: int, seq: int, stamp: float, t_arrival: float, raw: np.ndarray, values: np.ndarray,
                mode: int) -> int:
@@ -68,14 +68,15 @@ class ControlRecord:
                 return row
         return -1
 
-    def answer(self, row: int, force: np.ndarray, t_sent: float) -> None:
-        """The command sent answering row ``row`` (the first one only: a later one is no answer of its own)."""
+    def answer(self, row: int, force: np.ndarray, t_sent: float, command: np.ndarray) -> None:
+        """The command sent answering row ``row`` (the first one only: a later one is no answer of its own):
+        ``force`` sent, made of the controller's ``command`` (before the arming gate)."""
         if not 0 <= row < self.rows:
             return
         i, j = divmod(row, CHUNK_ROWS)
         c = self._chunks[i]
         if math.isnan(c["t_sent"][j]):
-            c["force"][j], c["t_sent"][j], c["answers"][j] = force, t_sent, c["sample"][j]
+            c["force"][j], c["t_sent"][j], c["answers"][j], c["command"][j] = force, t_sent, c["sample"][j], command
 
     def mode_of(self, row: int) -> int:
         i, j = divmod(row, CHUNK_ROWS)

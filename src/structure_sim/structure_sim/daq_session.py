@@ -10,9 +10,12 @@ stepped once per run-phase frame with the DAQ's sample index): ``shadow`` until 
 ``armed``, ``disarming`` (the disarm ramp); rows where the bridge's command watchdog holds zero force are *safe
 hold*.  The gate is stepped only in the run phase, so a bridge activated during the checks is armed from the first
 run-phase frame, and never when a check refuses the run.  The run ends after ``run_s`` seconds of run phase (0: no
-limit) or when no frame came for ``end_gap_s`` (0: never), whichever comes first; then one "no command" frame (zero
-force) goes out: the DAQ applies it from its next sample (the gate's ``disarmed_at_sample`` unless a disarm ramp
-came first).  Without ``pretest`` every frame is in the run phase from the first on, untared.
+limit) or when no frame came for ``end_gap_s`` (0: never), whichever comes first.  At ``run_s`` a run still armed
+is disarmed with the gate's ramp first (``disarm_ramp_s``: its ``N`` frames more, in mode ``disarming``, the ``j``-th
+answer the command times ``1 - j / N``; ``disarmed_at_sample`` the first of them), and ends at the frame whose
+factor reaches zero; after a gap there is no frame left to ramp on.  Then one "no command" frame (zero force) goes
+out: the DAQ applies it from its next sample (the gate's ``disarmed_at_sample`` unless the ramp came first).
+Without ``pretest`` every frame is in the run phase from the first on, untared.
 
 Every frame used is a row of the :class:`~.control_record.ControlRecord` (when there is one).
 """
@@ -23,7 +26,7 @@ import math
 from typing import Any
 
 import numpy as np
-from hybrid_common.arming import ArmGate
+from hybrid_common.arming import ARMED, ArmGate
 
 from .control_record import ControlRecord
 from .daq_channels import ChannelMap
@@ -84,6 +87,7 @@ class DaqSession:
         #: the gate's force factor of the newest run-phase frame (0 before the run phase and after its end)
         self.factor = 0.0
         self.phase = MODE_CHECK if self.pretest else PHASE_RUN
+        self._ramp_end = ""  # the end reason of a run being ramped out (``run_s`` reached while armed)
         self._t_ready: float | None = None
         self._last_seq: int | None = None
         self._sample = 0
@@ -145,14 +149,22 @@ class DaqSession:
             self._end_check(rx)
         elif self.phase == MODE_TARE and sample - self._phase_start + 1 >= self.tare_n:
             self._end_tare()
+        elif self.phase == PHASE_RUN and self._ramp_end:
+            if not self.gate.passing:  # this frame's factor reached zero: the ramp is over
+                self._finish(self._ramp_end)
         elif self.phase == PHASE_RUN and self.run_n and sample - self._phase_start + 1 >= self.run_n:
-            self._finish("duration")
+            if self.gate.mode == ARMED and self.gate.ramp_n > 0:  # ramp out on the frames to come
+                self.gate.disarm()
+                self._ramp_end = "duration"
+            else:
+                self._finish("duration")
         return mode
 
-    def on_sent(self, ref_seq: int, force: np.ndarray, t_sent: float) -> None:
-        """A command (or the zero force of the check and tare phases) answering the frame ``ref_seq`` left."""
+    def on_sent(self, ref_seq: int, force: np.ndarray, t_sent: float, command: np.ndarray) -> None:
+        """A command (or the zero force of the check and tare phases) answering the frame ``ref_seq`` left:
+        ``force`` sent, made of the controller's ``command`` (story forces before the gate's factor)."""
         if self.record is not None:
-            self.record.answer(self.record.find(ref_seq), force, t_sent)
+            self.record.answer(self.record.find(ref_seq), force, t_sent, command)
         if self.phase == MODE_CHECK and self._last_seq == ref_seq:
             self._sent[self._sample] = t_sent
 
@@ -211,6 +223,19 @@ class DaqSession:
 
     def _finish(self, reason: str) -> None:
         self.done, self.end_reason = True, reason
+
+    @property
+    def pretest_phase(self) -> str:
+        """``hybrid_common.contract.PRETEST_PHASES``: ``check``, ``tare``, ``passed`` (the run phase) or
+        ``refused``."""
+        if self.refused:
+            return "refused"
+        return "check" if self.phase == MODE_CHECK else "tare" if self.phase == MODE_TARE else "passed"
+
+    def pretest_status(self) -> dict[str, Any]:
+        """The JSON object of ``hybrid_common.contract.PRETEST_STATUS`` (``PRETEST_STATUS_KEYS``)."""
+        return {"phase": self.pretest_phase, "checks": [c.to_dict() for c in self.checks], "tare": self.tare_offsets,
+                "refused": self.refused}
 
     def summary(self) -> dict[str, Any]:
         """``checks``, ``tare``, ``noise_floor``, ``refused``, ``end_reason`` and ``arming`` (the gate's ``mode``,
