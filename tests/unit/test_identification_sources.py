@@ -55,7 +55,8 @@ def control_arrays(plant: dict, nominal, drop_answer: int = 40) -> dict:  # noqa
             "raw": np.vstack([np.zeros((1, len(names))), values]), "values": np.vstack([np.ones((1, len(names))),
                                                                                        values]),
             "force": force, "t_sent": t_sent, "answers": np.where(np.isfinite(t_sent), sample, -1), "mode": mode,
-            "command": force.copy(), "value_names": np.array(names), "actuator_names": np.array([a.name for a in nominal.actuators]),
+            "command": force.copy(), "value_names": np.array(names),
+            "actuator_names": np.array([a.name for a in nominal.actuators]),
             "tare_names": np.array(names), "tare": np.zeros(len(names)), "sample_rate": np.array(RATE),
             "mode_names": np.array(CONTROL_MODES)}
 
