@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import select
 import sys
+import termios
 import time
 from collections.abc import Callable
 from typing import Any
@@ -23,6 +24,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from hybrid_common import contract
+
+from .children import ChildFailed
 
 #: Reader history of the observer, deeper than the writers' (``contract.QOS_DEPTH``): the middleware buffers if
 #: Python falls behind.
@@ -153,22 +156,54 @@ class Observer(Node):
         return contract.resolve(self.namespace, name)
 
 
-def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None],
-                  check: Callable[[], None]) -> None:
-    """``arm: manual``: spin (running ``check()`` between steps) until the operator arms: a line on stdin when it
-    is a TTY (the prompt goes to stderr), or a call of the observer's :data:`ARM_SERVICE`."""
+def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None], check: Callable[[], None],
+                  running: Callable[[], bool]) -> bool:
+    """``arm: manual``: spin (running ``check()`` between steps) until the operator arms (True): a line on stdin
+    when it is a TTY (the prompt goes to stderr; what was typed before it is discarded), or a call of the observer's
+    :data:`ARM_SERVICE`; False when ``running()`` turns false first (the plant ended the run unarmed)."""
     tty = sys.stdin is not None and sys.stdin.isatty()
     service = observer.resolve_service_name(ARM_SERVICE, only_expand=True)
+    if tty:  # an Enter pressed before the prompt is no go: discard what was typed meanwhile
+        termios.tcflush(sys.stdin.fileno(), termios.TCIFLUSH)
     observer.arm_open = True
     log("waiting for the operator to arm: " + ("press Enter here, or " if tty else "")
         + f"ros2 service call {service} std_srvs/srv/Trigger")
     while not observer.arm_requested:
+        if not running():
+            observer.arm_open = False
+            log("the run ended before the operator armed: nothing was armed")
+            return False
         spin_once(executor, 0.05)
         check()
         if tty and select.select([sys.stdin], [], [], 0.0)[0]:
             sys.stdin.readline()
             observer.arm_requested = True
     log("operator armed")
+    return True
+
+
+def wait_pretest(executor: Any, observer: Observer, log: Callable[[str], None], check: Callable[[], None],
+                 running: Callable[[], bool], limit_s: float) -> bool:
+    """DAQ mode: spin (running ``check()`` between steps) until the bridge's latched pre-test status
+    (``contract.PRETEST_STATUS``) says the checks and the tare passed (True) or refused the run (False: the bridge
+    then ends the run without a force, its summary names the failed check), or ``running()`` turns false (the
+    control host exited: False); :class:`~.children.ChildFailed` after ``limit_s`` wall s without an outcome."""
+    end = time.monotonic() + limit_s
+    while running():
+        spin_once(executor, 0.05)
+        check()
+        status = observer.pretest or {}
+        if status.get("phase") == "passed":
+            log("pre-test checks and tare passed: " + ", ".join(
+                f"{c['name']} {c['value']:.3g} <= {c['limit']:g}" for c in status["checks"]
+                if c.get("value") is not None))
+            return True
+        if status.get("phase") == "refused":
+            log(f"arming refused: {status['refused']}")
+            return False
+        if time.monotonic() > end:
+            raise ChildFailed(f"pre-test: no outcome after {limit_s:g} wall s")
+    return False
 
 
 def parse_json_status(text: str, keys: tuple[str, ...]) -> dict[str, Any] | None:

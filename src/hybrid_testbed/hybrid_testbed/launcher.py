@@ -29,17 +29,21 @@ config, ``--plant`` overrides both):
   lock-step) and ``testbed-bridge`` (node ``testbed_bridge``) pointing at it over loopback UDP ports chosen free.
   There is no ``/structure_sim`` node: the fake DAQ takes ``p`` from the design file at start and the design node
   runs with ``push_to_sim:=''`` (it pushes K only).  The record ends when the fake DAQ exits (``--exit-on-end``).
-  The hybrid row comes from the fake DAQ's record (the acceleration with the force applied over ``[t_k, t_k+1)``,
-  as the sim's), not from ``structure/response``, whose acceleration at ``t_k`` is the one before that sample's
-  command acts (docs/daq_protocol.md).  The bridge writes its own record too (``logs/testbed_bridge.record.npz``);
-  free-running, ``run.realtime`` adds its ``host_late`` and ``daq_late``.
+  The hybrid row comes from the bridge's own record (``logs/testbed_bridge.record.npz``, the control PC's, as in DAQ
+  mode: a real DAQ writes none; its accelerometers read at ``t_k``, with the force held before that sample's command
+  acts, docs/daq_protocol.md); the fake DAQ's record (``logs/fake_daq.record.npz``) stays as the tests'
+  cross-check.  Free-running, ``run.realtime`` is the bridge's accounting (with ``host_late`` and ``daq_late``);
+  lock-step, the fake DAQ's (it waits for every answer).
 
 * ``daq``: ``hybrid-control-host --plant bridge`` against a DAQ the launcher does not start, known by its address
   (``--daq-host``, ``--daq-port``, ``--listen-host``, ``--listen-port``, ``--channel-map``, ``--allow-remote``; config
   keys of the same names, docs/config.md "DAQ mode").  The channel map is checked against the design's model
   first; the bridge then runs the pre-test checks and the tare at rest (zero force) before the controller gets a
-  sample (:mod:`structure_sim.daq_session`); a failed check refuses the run (exit 5, the ``--json`` summary's
-  ``checks``).  The run ends when the DAQ is silent for ``--daq-end-gap`` or after ``--duration`` s of run phase.
+  sample (:mod:`structure_sim.daq_session`), publishing its phase (latched ``testbed_bridge/pretest``); the launcher
+  arms only once it says they passed (``--arm auto``: then; ``manual``: the operator's go is asked for then, and
+  refused before).  A failed check refuses to arm (exit 5, the ``--json`` summary's ``checks`` and ``refused``).
+  The run ends when the DAQ is silent for ``--daq-end-gap`` (one zero-force frame) or after ``--duration`` s of
+  run phase (ramped out over ``disarm_ramp_s`` first, on the frames that follow).
   The table, the measured ground motion and ``run.realtime`` (``host_late``, ``daq_late``) come from the bridge's
   own record (``logs/testbed_bridge.record.npz``).
 

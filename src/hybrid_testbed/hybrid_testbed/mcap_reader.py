@@ -3,7 +3,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -84,3 +85,22 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None, decode:
                     msg.decoded = dec(record.data) if dec is not None else None
                 out.append(msg)
     return ReadResult(out, bool(state["complete"]), state["error"])
+
+
+def wait_for_messages(path: str | Path, expected: dict[str, int], alive: Callable[[], bool],
+                      timeout: float) -> dict[str, str]:
+    """Poll a (flushed, still unfinished) MCAP file until it holds ``expected`` messages per topic (its writer may
+    lag behind), while ``alive()`` and at most ``timeout`` s; the topics still short then (``{topic: "got of n"}``,
+    empty when none)."""
+    end = time.monotonic() + timeout
+    got: dict[str, int] = {}
+    while alive():
+        try:
+            msgs = read_messages(path, list(expected), decode=False).messages
+            got = {t: sum(1 for m in msgs if m.topic == t) for t in expected}
+        except (RecordingError, OSError, ValueError):
+            got = {}
+        if all(got.get(t, 0) >= n for t, n in expected.items()) or time.monotonic() > end:
+            break
+        time.sleep(0.25)  # hybrid-record flushes every 0.25 s
+    return {t: f"{got.get(t, 0)} of {n}" for t, n in expected.items() if got.get(t, 0) < n}

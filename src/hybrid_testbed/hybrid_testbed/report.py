@@ -198,9 +198,9 @@ def print_table(ri: ReportInput, summary: dict[str, Any], rows: dict[str, dict[s
         print("hybrid row: none (the run did not start)")
         return
     rtf = summary["run"]["real_time_factor"]
-    source = {"bridge": "fake DAQ behind testbed-bridge", "daq": "the control PC's, testbed-bridge"}.get(cfg.plant,
-                                                                                                       "sim")
-    print(f"hybrid row: the plant's record ({source}), "
+    source = {"bridge": "the control PC's record (testbed-bridge; the fake DAQ behind it)",
+              "daq": "the control PC's record (testbed-bridge)"}.get(cfg.plant, "the plant's record (sim)")
+    print(f"hybrid row: {source}, "
           f"{summary['run']['recorded_samples']} samples, {res.wall_s:.1f} wall s ({rtf:.2f} x real time)"
           if rtf else "")
     print(passive_line(summary["passive"]))

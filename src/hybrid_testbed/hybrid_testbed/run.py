@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import rclpy
 import yaml
 from hybrid_common.arming import DISARM_RAMP_DEFAULT_S
@@ -41,9 +40,8 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, ros_argv
-from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
-from .mcap_reader import read_messages
-from .message_definitions import RecordingError
+from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
+from .mcap_reader import wait_for_messages
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
 from .testbed_config import TestbedConfig
 
@@ -515,7 +513,12 @@ class TestbedRun:
         self.pin_hot_path(realtime=True)  # again: the threads the nodes started since
         if self.daq_mode:  # the checks and the tare first: armed only once they passed
             self._observer().open_gate()
-            if self.wait_pretest():
+            source = self.children.source
+            assert source is not None  # start_children sets the plant's source child
+            self.log(f"pre-test: checks for {self.cfg.check_s:g} s and tare for {self.cfg.tare_s:g} s at rest, "
+                     "zero force (not armed before they pass)")
+            if wait_pretest(self.executor, self._observer(), self.log, lambda: self.check_children("run"),
+                            lambda: source.poll() is None, self._run_limit()):
                 self._arm_when_told()
         elif self.cfg.arm == "auto":  # armed before the first sample
             self.arm()
@@ -526,37 +529,16 @@ class TestbedRun:
         self.follow_run()
 
     def _arm_when_told(self) -> None:
-        """``arm: auto``: arm now; ``manual``: the controller in shadow until the operator's go, then arm."""
+        """``arm: auto``: arm now; ``manual``: the controller in shadow until the operator's go, then arm (not when
+        the plant ended the run first)."""
+        source = self.children.source
+        assert source is not None  # start_children sets the plant's source child
         if self.cfg.arm == "manual":
             self.log("arm manual: the sensors stream and the controller runs in shadow (zero force)")
-            wait_operator(self.executor, self._observer(), self.log, lambda: self.check_children("run"))
+            if not wait_operator(self.executor, self._observer(), self.log, lambda: self.check_children("run"),
+                                 lambda: source.poll() is None):
+                return
         self.arm()
-
-    def wait_pretest(self) -> bool:
-        """DAQ mode: spin until the bridge's latched pre-test status (``contract.PRETEST_STATUS``) says the checks
-        and the tare passed (True) or refused the run (False; the bridge then ends the run without a force, and
-        the summary names the failed check), or the control host exited (False)."""
-        obs, source = self._observer(), self.children.source
-        assert source is not None  # start_children sets the plant's source child
-        end = time.monotonic() + self._run_limit()
-        self.log(f"pre-test: checks for {self.cfg.check_s:g} s and tare for {self.cfg.tare_s:g} s at rest, "
-                 "zero force (not armed before they pass)")
-        while source.poll() is None:
-            spin_once(self.executor, 0.05)
-            self.check_children("run")
-            status = obs.pretest or {}
-            phase = status.get("phase")
-            if phase == "passed":
-                self.log("pre-test checks and tare passed: " + ", ".join(
-                    f"{c['name']} {c['value']:.3g} <= {c['limit']:g}" for c in status["checks"]
-                    if c.get("value") is not None))
-                return True
-            if phase == "refused":
-                self.log(f"arming refused: {status['refused']}")
-                return False
-            if time.monotonic() > end:
-                raise ChildFailed(f"pre-test: no outcome after {self._run_limit():g} wall s")
-        return False
 
     # -- stop ----------------------------------------------------------------------------------
 
@@ -580,22 +562,11 @@ class TestbedRun:
     def _wait_recording(self, timeout: float = 15.0) -> None:
         """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
         messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
-        path, recorder, expected = self.cfg.record, self.children.recorder, self._record_expected()
+        recorder = self.children.recorder
         assert recorder is not None  # called only for a recorded run
-        end = time.monotonic() + timeout
-        got: dict[str, int] = {}
-        while recorder.poll() is None:
-            try:
-                msgs = read_messages(path, list(expected), decode=False).messages
-                got = {t: sum(1 for m in msgs if m.topic == t) for t in expected}
-            except (RecordingError, OSError, ValueError):
-                got = {}
-            if all(got.get(t, 0) >= n for t, n in expected.items()) or time.monotonic() > end:
-                break
-            time.sleep(0.25)  # the recorder flushes every 0.25 s
-        short = {t: f"{got.get(t, 0)} of {n}" for t, n in expected.items() if got.get(t, 0) < n}
+        short = wait_for_messages(self.cfg.record, self._record_expected(), lambda: recorder.poll() is None, timeout)
         if short:
-            self.log(f"warning: hybrid-record has {short} messages in {path} when stopped")
+            self.log(f"warning: hybrid-record has {short} messages in {self.cfg.record} when stopped")
 
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
@@ -668,39 +639,24 @@ class TestbedRun:
         return out
 
     def recorded(self) -> tsum.RecordedRun:
-        """The hybrid run from the plant's full-rate record (``u`` from the observer where received); with the bridge
-        (bridge and DAQ mode): from the run phase of the bridge's record (:attr:`record_source`)."""
-        m = self.design.model
+        """The hybrid run from the full-rate record of :attr:`record_source`: the sim's (``u`` from the observer where
+        received), or with the bridge (bridge and DAQ mode) the run phase of the control PC's record."""
+        m, obs = self.design.model, self.observer
+        floors, path = [f"floor_{i}" for i in range(1, m.n_floors + 1)], self.out_file(self.record_source, "record")
+        rec = tsum.load_control_record(path) if self.bridge_mode else tsum.load_plant_record(path)
+        if rec is None:  # none written: an empty run (the report says the record is missing)
+            return tsum.run_from_plant_record(tsum.empty_plant_record(m.n_floors, len(m.actuators)), 0 if
+                                              self.bridge_mode else self.n_samples, {}, len(m.control_floors),
+                                              floors, [a.name for a in m.actuators], m.input_names)
         if self.bridge_mode:
-            path = self.out_file(NODE_BRIDGE, "record")
-            rec = tsum.load_control_record(path)
-            if rec is None:
-                empty = {"t": np.zeros(0), "q": np.zeros((0, m.n_floors)), "qdot": np.zeros((0, m.n_floors)),
-                         "accel_abs": np.zeros((0, m.n_floors)), "a_g": np.zeros(0),
-                         "force": np.zeros((0, len(m.actuators))), "command_index": np.zeros(0, int)}
-                return tsum.run_from_plant_record(empty, 0, {}, len(m.control_floors),
-                                                  [f"floor_{i}" for i in range(1, m.n_floors + 1)],
-                                                  [a.name for a in m.actuators], m.input_names)
-            run = tsum.run_from_control_record(rec, [f"floor_{i}" for i in range(1, m.n_floors + 1)], m.input_names,
-                                               0 if self.daq_mode else self.n_samples)
-            if self.observer is not None and self.clock_is_daqs:  # u where its stamp is the DAQ's sample time
-                tsum.fill_floor_forces(run, self.observer.floor_forces)
-            run.record_file = str(path)
-            return run
-        path = self.out_file(NODE_SIM, "record")
-        record = tsum.load_plant_record(path)
-        found = record is not None
-        if record is None:
-            N, A = m.n_floors, len(m.actuators)
-            record = {"t": np.zeros(0), "q": np.zeros((0, N)), "qdot": np.zeros((0, N)),
-                      "accel_abs": np.zeros((0, N)), "a_g": np.zeros(0), "force": np.zeros((0, A)),
-                      "command_index": np.zeros(0, int)}
-        obs = self.observer
-        run = tsum.run_from_plant_record(
-            record, self.n_samples, obs.floor_forces if obs else {}, len(m.control_floors),
-            [f"floor_{i}" for i in range(1, m.n_floors + 1)], [a.name for a in m.actuators],
-            (obs.input_names if obs else []) or m.input_names)
-        run.record_file = str(path) if found else ""
+            run = tsum.run_from_control_record(rec, floors, m.input_names, 0 if self.daq_mode else self.n_samples)
+            if obs is not None and self.clock_is_daqs:  # u where its stamp is the DAQ's sample time
+                tsum.fill_floor_forces(run, obs.floor_forces)
+        else:
+            run = tsum.run_from_plant_record(rec, self.n_samples, obs.floor_forces if obs else {},
+                                             len(m.control_floors), floors, [a.name for a in m.actuators],
+                                             (obs.input_names if obs else []) or m.input_names)
+        run.record_file = str(path)
         return run
 
     def run(self) -> RunResult:

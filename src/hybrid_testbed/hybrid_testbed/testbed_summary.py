@@ -190,6 +190,14 @@ def load_plant_record(path: str | Path) -> dict[str, np.ndarray] | None:
         return None
 
 
+def empty_plant_record(n_floors: int, n_actuators: int) -> dict[str, np.ndarray]:
+    """A plant record without a sample (the fields :func:`run_from_plant_record` reads): for a run whose record is
+    missing."""
+    return {"t": np.zeros(0), "q": np.zeros((0, n_floors)), "qdot": np.zeros((0, n_floors)),
+            "accel_abs": np.zeros((0, n_floors)), "a_g": np.zeros(0), "force": np.zeros((0, n_actuators)),
+            "command_index": np.zeros(0, int)}
+
+
 def _rows(x: Any, n: int) -> np.ndarray:
     """``x`` as ``(n, width)`` (a 1-D ``x`` is one column)."""
     x = np.asarray(x, dtype=float)
