@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from active_controller.parameters import CONTROLLER_PARAMETERS
-from hybrid_common.contract import CONTROL_RECORD_FIELDS
+from hybrid_common.contract import CONTROL_RECORD_FIELDS, PRETEST_PHASES, PRETEST_STATUS_KEYS
 from hybrid_common.model import load_model
 from hybrid_testbed.testbed_config import load_config
 from structure_sim.control_record import CHUNK_ROWS, ControlRecord, control_realtime
@@ -223,6 +223,50 @@ def test_a_run_ending_armed_at_run_s_is_ramped_out_on_the_frames_that_follow():
     assert s.done and s.end_reason == "duration"
     s.disarm()
     assert s.summary()["arming"] == {"mode": "shadow", "armed_at_sample": 100, "disarmed_at_sample": 200}
+
+
+def _phases(s: DaqSession, offset: np.ndarray, n: int = 1000) -> list[str]:
+    """The pre-test status's phase after each frame (its JSON as the bridge publishes it: ``PRETEST_STATUS_KEYS``)."""
+    rx = ReceiverCounters()
+    s.start(0.0, rx)
+    rng = np.random.default_rng(5)
+    out = [s.pretest_status()["phase"]]
+    for k in range(n):
+        phys = offset + rng.normal(0.0, 1e-5, offset.size)
+        if s.on_frame(k, k * 0.002, phys, phys, 1.0 + k * 0.002, False, rx) is None:
+            break
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
+        status = s.pretest_status()
+        assert tuple(status) == PRETEST_STATUS_KEYS and status["phase"] in PRETEST_PHASES
+        out.append(status["phase"])
+    return out
+
+
+def test_pretest_status_goes_check_tare_passed_and_carries_the_checks_and_the_tare():
+    """50 check frames, 50 tare frames (0.1 s each at 500 Hz); the status before the first frame, then after each:
+    ``check`` until the 50th frame ends the checks, ``tare`` until the 100th ends the tare, then ``passed`` (what the
+    launcher waits for before it arms)."""
+    s = _session()
+    offset = np.linspace(0.0, 0.01, 24)  # within every tare limit
+    phases = _phases(s, offset)
+    assert phases[:101] == ["check"] * 50 + ["tare"] * 50 + ["passed"] and set(phases[101:]) == {"passed"}
+    status = s.pretest_status()
+    assert status["refused"] == "" and status["checks"] and all(c["ok"] for c in status["checks"])
+    assert {c["name"] for c in status["checks"]} >= {"frame_rate", "alive", "tare", "round_trip"}
+    names = ChannelMap.default(MODEL).value_names
+    assert status["tare"][names[3]] == pytest.approx(offset[3], abs=1e-5)
+
+
+def test_pretest_status_is_refused_when_the_tare_is_beyond_its_limit():
+    s = _session()
+    offset = np.zeros(24)
+    offset[ChannelMap.default(MODEL).value_names.index("floor_2.position")] = 0.05  # > tare_limit_position 0.02
+    phases = _phases(s, offset)
+    # the status before the first frame, then after each: the 100th frame ends the tare, refused there
+    assert phases == ["check"] * 50 + ["tare"] * 50 + ["refused"]
+    status = s.pretest_status()
+    assert status["refused"].startswith("pre-test check tare failed") and "floor_2.position" in status["refused"]
+    assert s.done and s.end_reason == "refused" and s.gate.events.armed_at_sample is None
 
 
 def test_record_chunks_and_find():
