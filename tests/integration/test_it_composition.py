@@ -194,7 +194,9 @@ def test_launcher_free_running_is_composed(tmp_path: Path, ros_env: dict[str, st
     n = 401
     run = _launcher_run(tmp_path, ros_env, lab_active_design, plant)
     assert run["composition"] is True, run
-    assert run["complete"] and run["recorded_samples"] == n and run["missing"] == {"samples": 0, "non_finite": 0}
+    # nothing missing (behind the bridge the control PC's record also counts rows without a response value)
+    assert run["complete"] and run["recorded_samples"] == n and run["missing"]["samples"] == 0, run
+    assert set(run["missing"]) >= {"samples", "non_finite"} and not any(run["missing"].values()), run["missing"]
     rt = run["realtime"]
     assert rt["samples"] == n and rt["commands_on_time"] + rt["commands_late"] + rt["commands_missing"] == n, rt
     if plant == "sim":  # in-process, in the sample's own timer callback: every command answers its sample in time

@@ -120,7 +120,9 @@ def test_free_running_run_reports_realtime_from_the_plant_and_controller(tmp_pat
     assert rows["predicted"]["peak_drift"] == pytest.approx(rows["hybrid"]["peak_drift"], rel=1e-9)
     assert rows["predicted"]["peak_force"] == rows["hybrid"]["peak_force"] > 0
     # the table comes from the plant's full-rate record: complete in free-running mode too
-    assert run["complete"] and run["recorded_samples"] == n and run["missing"] == {"samples": 0, "non_finite": 0}
+    # nothing missing (behind the bridge the control PC's record also counts rows without a response value)
+    assert run["complete"] and run["recorded_samples"] == n and run["missing"]["samples"] == 0, run
+    assert set(run["missing"]) >= {"samples", "non_finite"} and not any(run["missing"].values()), run["missing"]
     rt = run["realtime"]
     assert set(REALTIME_KEYS) | {"controller_latency_us", "controller_cpu_percent"} == set(rt), rt
     assert rt["samples"] == n and rt["commands_on_time"] + rt["commands_late"] + rt["commands_missing"] == n, rt
