@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from active_controller.parameters import CONTROLLER_PARAMETERS
-from hybrid_common.contract import CONTROL_RECORD_FIELDS
+from hybrid_common.contract import CONTROL_RECORD_FIELDS, PRETEST_PHASES, PRETEST_STATUS_KEYS
 from hybrid_common.model import load_model
 from hybrid_testbed.testbed_config import load_config
 from structure_sim.control_record import CHUNK_ROWS, ControlRecord, control_realtime
@@ -122,7 +122,7 @@ def test_session_phases_tare_and_end_after_the_run_s():
         if m is None:
             break
         modes.append(m)
-        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4)
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
     assert modes == [MODE_CHECK] * 50 + [MODE_TARE] * 50 + [MODE_ARMED] * 100
     assert s.done and s.end_reason == "duration" and not s.refused
     s.disarm()  # the end's zero frame left after the newest frame (200, unused): the DAQ applies it from 201 on
@@ -201,15 +201,84 @@ def test_control_realtime_counts_host_late_and_daq_late_against_the_schedule():
     assert rt["commands_on_time"] == n - 5 and rt["commands_late"] == 4 and rt["samples"] == n
 
 
+def test_a_run_ending_armed_at_run_s_is_ramped_out_on_the_frames_that_follow():
+    """run_s reached while armed: N = 10 frames more, the j-th answer's factor 1 - j / N (by hand), the N-th the
+    first at zero force; the run ends there; disarmed_at_sample is the first ramped frame."""
+    cmap = ChannelMap.default(MODEL)
+    s = _session(None, ramp_n=10)
+    rx = ReceiverCounters()
+    s.start(0.0, rx)
+    s.gate.arm()
+    modes, factors = [], []
+    for k in range(1000):
+        phys = np.linspace(0.0, 0.01, cmap.n_sensor) + np.random.default_rng(k).normal(0.0, 1e-5, cmap.n_sensor)
+        m = s.on_frame(k, k * 0.002, phys, phys, 1.0 + k * 0.002, False, rx)
+        if m is None:
+            break
+        modes.append(m)
+        factors.append(s.factor)
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
+    assert modes == [MODE_CHECK] * 50 + [MODE_TARE] * 50 + [MODE_ARMED] * 100 + [MODE_DISARMING] * 9 + [MODE_SHADOW]
+    assert factors[200:] == [max(0.0, 1.0 - j / 10) for j in range(1, 11)] and factors[100:200] == [1.0] * 100
+    assert s.done and s.end_reason == "duration"
+    s.disarm()
+    assert s.summary()["arming"] == {"mode": "shadow", "armed_at_sample": 100, "disarmed_at_sample": 200}
+
+
+def _phases(s: DaqSession, offset: np.ndarray, n: int = 1000) -> list[str]:
+    """The pre-test status's phase after each frame (its JSON as the bridge publishes it: ``PRETEST_STATUS_KEYS``)."""
+    rx = ReceiverCounters()
+    s.start(0.0, rx)
+    rng = np.random.default_rng(5)
+    out = [s.pretest_status()["phase"]]
+    for k in range(n):
+        phys = offset + rng.normal(0.0, 1e-5, offset.size)
+        if s.on_frame(k, k * 0.002, phys, phys, 1.0 + k * 0.002, False, rx) is None:
+            break
+        s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
+        status = s.pretest_status()
+        assert tuple(status) == PRETEST_STATUS_KEYS and status["phase"] in PRETEST_PHASES
+        out.append(status["phase"])
+    return out
+
+
+def test_pretest_status_goes_check_tare_passed_and_carries_the_checks_and_the_tare():
+    """50 check frames, 50 tare frames (0.1 s each at 500 Hz); the status before the first frame, then after each:
+    ``check`` until the 50th frame ends the checks, ``tare`` until the 100th ends the tare, then ``passed`` (what the
+    launcher waits for before it arms)."""
+    s = _session()
+    offset = np.linspace(0.0, 0.01, 24)  # within every tare limit
+    phases = _phases(s, offset)
+    assert phases[:101] == ["check"] * 50 + ["tare"] * 50 + ["passed"] and set(phases[101:]) == {"passed"}
+    status = s.pretest_status()
+    assert status["refused"] == "" and status["checks"] and all(c["ok"] for c in status["checks"])
+    assert {c["name"] for c in status["checks"]} >= {"frame_rate", "alive", "tare", "round_trip"}
+    names = ChannelMap.default(MODEL).value_names
+    assert status["tare"][names[3]] == pytest.approx(offset[3], abs=1e-5)
+
+
+def test_pretest_status_is_refused_when_the_tare_is_beyond_its_limit():
+    s = _session()
+    offset = np.zeros(24)
+    offset[ChannelMap.default(MODEL).value_names.index("floor_2.position")] = 0.05  # > tare_limit_position 0.02
+    phases = _phases(s, offset)
+    # the status before the first frame, then after each: the 100th frame ends the tare, refused there
+    assert phases == ["check"] * 50 + ["tare"] * 50 + ["refused"]
+    status = s.pretest_status()
+    assert status["refused"].startswith("pre-test check tare failed") and "floor_2.position" in status["refused"]
+    assert s.done and s.end_reason == "refused" and s.gate.events.armed_at_sample is None
+
+
 def test_record_chunks_and_find():
     rec = ControlRecord(2, ["x", "y"], ["a"], 1000.0)
     for k in range(CHUNK_ROWS + 10):
         rec.append(k, k % 7, k * 1e-3, k * 1e-3, np.array([k, -k]), np.array([k, 0]), 2)
     assert rec.find(3) == CHUNK_ROWS + 10 - 1 - ((CHUNK_ROWS + 9 - 3) % 7)
-    rec.answer(CHUNK_ROWS + 2, np.array([4.0]), 9.0)
-    rec.answer(CHUNK_ROWS + 2, np.array([5.0]), 10.0)  # a second answer is none of its own
+    rec.answer(CHUNK_ROWS + 2, np.array([4.0]), 9.0, np.array([8.0]))
+    rec.answer(CHUNK_ROWS + 2, np.array([5.0]), 10.0, np.array([5.0]))  # a second answer is none of its own
     a = rec.arrays()
     assert a["force"][CHUNK_ROWS + 2, 0] == 4.0 and a["answers"][CHUNK_ROWS + 2] == CHUNK_ROWS + 2
+    assert a["command"][CHUNK_ROWS + 2, 0] == 8.0 and np.isnan(a["command"][CHUNK_ROWS + 1, 0])
     assert a["raw"][-1, 1] == -(CHUNK_ROWS + 9)
 
 

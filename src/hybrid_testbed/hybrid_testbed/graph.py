@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import select
 import sys
+import termios
 import time
 from collections.abc import Callable
 from typing import Any
@@ -23,6 +24,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from hybrid_common import contract
+
+from .children import ChildFailed
 
 #: Reader history of the observer, deeper than the writers' (``contract.QOS_DEPTH``): the middleware buffers if
 #: Python falls behind.
@@ -86,12 +89,23 @@ class Observer(Node):
             self.create_subscription(JointState, contract.FLOOR_FORCES, self._on_u, self.qos),
         ]
         self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
+        self.pretest: dict[str, Any] | None = None  # the bridge's latched pre-test phase (DAQ mode)
+        self.create_subscription(String, contract.PRETEST_STATUS, self._on_pretest, contract.latched_qos())
         self.gate: Subscription | None = None
         self.arm_requested = False
+        #: the launcher waits for the operator (``arm: manual``, after the pre-test checks): ``~/arm`` is refused
+        #: before
+        self.arm_open = False
         self.create_service(Trigger, ARM_SERVICE, self._on_arm)
 
     def _on_arm(self, _request: Any, response: Any) -> Any:
-        """``~/arm``: the operator's go (``arm: manual``); the launcher arms the nodes from its loop."""
+        """``~/arm``: the operator's go (``arm: manual``); the launcher arms the nodes from its loop.  Refused until
+        the launcher waits for it (in DAQ mode: until the pre-test checks and the tare passed)."""
+        if not self.arm_open:
+            response.success = False
+            response.message = ("not ready to arm: the pre-test checks and the tare have not passed"
+                                if self.pretest is not None else "not ready to arm: the nodes are starting")
+            return response
         already = self.arm_requested
         self.arm_requested = True
         response.success = True
@@ -119,6 +133,11 @@ class Observer(Node):
     def _on_push_status(self, msg: Any) -> None:
         self.push_status = parse_push_status(msg.data)
 
+    def _on_pretest(self, msg: Any) -> None:
+        status = parse_json_status(msg.data, contract.PRETEST_STATUS_KEYS)
+        if status is not None and status["phase"] in contract.PRETEST_PHASES:
+            self.pretest = status
+
     def sim_time(self) -> float:
         """Simulated seconds covered by the responses received so far."""
         return (self.last_stamp_ns - (self.first_stamp_ns or 0)) * 1e-9 if self.response else 0.0
@@ -137,32 +156,70 @@ class Observer(Node):
         return contract.resolve(self.namespace, name)
 
 
-def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None],
-                  check: Callable[[], None]) -> None:
-    """``arm: manual``: spin (running ``check()`` between steps) until the operator arms: a line on stdin when it
-    is a TTY (the prompt goes to stderr), or a call of the observer's :data:`ARM_SERVICE`."""
+def wait_operator(executor: Any, observer: Observer, log: Callable[[str], None], check: Callable[[], None],
+                  running: Callable[[], bool]) -> bool:
+    """``arm: manual``: spin (running ``check()`` between steps) until the operator arms (True): a line on stdin
+    when it is a TTY (the prompt goes to stderr; what was typed before it is discarded), or a call of the observer's
+    :data:`ARM_SERVICE`; False when ``running()`` turns false first (the plant ended the run unarmed)."""
     tty = sys.stdin is not None and sys.stdin.isatty()
     service = observer.resolve_service_name(ARM_SERVICE, only_expand=True)
+    if tty:  # an Enter pressed before the prompt is no go: discard what was typed meanwhile
+        termios.tcflush(sys.stdin.fileno(), termios.TCIFLUSH)
+    observer.arm_open = True
     log("waiting for the operator to arm: " + ("press Enter here, or " if tty else "")
         + f"ros2 service call {service} std_srvs/srv/Trigger")
     while not observer.arm_requested:
+        if not running():
+            observer.arm_open = False
+            log("the run ended before the operator armed: nothing was armed")
+            return False
         spin_once(executor, 0.05)
         check()
         if tty and select.select([sys.stdin], [], [], 0.0)[0]:
             sys.stdin.readline()
             observer.arm_requested = True
     log("operator armed")
+    return True
 
 
-def parse_push_status(text: str) -> dict[str, Any] | None:
-    """The JSON of a ``PUSH_STATUS`` message, or None when it is not a JSON object with ``PUSH_STATUS_KEYS``."""
+def wait_pretest(executor: Any, observer: Observer, log: Callable[[str], None], check: Callable[[], None],
+                 running: Callable[[], bool], limit_s: float) -> bool:
+    """DAQ mode: spin (running ``check()`` between steps) until the bridge's latched pre-test status
+    (``contract.PRETEST_STATUS``) says the checks and the tare passed (True) or refused the run (False: the bridge
+    then ends the run without a force, its summary names the failed check), or ``running()`` turns false (the
+    control host exited: False); :class:`~.children.ChildFailed` after ``limit_s`` wall s without an outcome."""
+    end = time.monotonic() + limit_s
+    while running():
+        spin_once(executor, 0.05)
+        check()
+        status = observer.pretest or {}
+        if status.get("phase") == "passed":
+            log("pre-test checks and tare passed: " + ", ".join(
+                f"{c['name']} {c['value']:.3g} <= {c['limit']:g}" for c in status["checks"]
+                if c.get("value") is not None))
+            return True
+        if status.get("phase") == "refused":
+            log(f"arming refused: {status['refused']}")
+            return False
+        if time.monotonic() > end:
+            raise ChildFailed(f"pre-test: no outcome after {limit_s:g} wall s")
+    return False
+
+
+def parse_json_status(text: str, keys: tuple[str, ...]) -> dict[str, Any] | None:
+    """The JSON object of a latched status message, or None when it is not a JSON object with ``keys``."""
     try:
         status = json.loads(text)
     except ValueError:
         return None
-    if not isinstance(status, dict) or any(k not in status for k in contract.PUSH_STATUS_KEYS):
+    if not isinstance(status, dict) or any(k not in status for k in keys):
         return None
     return status
+
+
+def parse_push_status(text: str) -> dict[str, Any] | None:
+    """The JSON of a ``PUSH_STATUS`` message, or None when it is not a JSON object with ``PUSH_STATUS_KEYS``."""
+    return parse_json_status(text, contract.PUSH_STATUS_KEYS)
 
 
 def _node_set(infos: Any, namespace: str) -> set[str]:
