@@ -27,7 +27,8 @@ class Param:
     ``default`` fixes the type (``bool``, ``int``, ``float``, ``str``, or a list of those).  A numeric row accepts
     an integer or a float on the command line (``sample_rate:=500`` or ``500.0``).  ``low``/``high`` bound a
     numeric value (inclusive, ``None`` = unbounded); ``zero_means`` documents a zero that stands for a default
-    (``0`` is then accepted below ``low``); ``choices`` restricts a string.
+    (``0`` is then accepted below ``low``); ``choices`` restricts a string; ``int_as_text``: a string row that
+    also takes an integer (``reduced_order:=4`` as well as ``reduced_order:=auto``), kept as its decimal text.
     """
 
     name: str
@@ -39,6 +40,7 @@ class Param:
     choices: tuple[str, ...] = ()
     dynamic: bool = False
     zero_means: str = ""
+    int_as_text: bool = False
 
     @property
     def kind(self) -> str:
@@ -96,6 +98,8 @@ def check(spec: Param, value: Any) -> tuple[Any, str | None]:
             return value, f"{where}: expected true or false, got {value!r}"
         return value, None
     if kind == "str":
+        if spec.int_as_text and isinstance(value, int) and not isinstance(value, bool):
+            value = str(value)
         if not isinstance(value, str):
             return value, f"{where}: expected a string, got {value!r}"
         if spec.choices and value not in spec.choices:
@@ -137,7 +141,7 @@ def declare_table(node: Any, table: Iterable[Param], overrides: dict[str, Any] |
                                                                     to_value=float(spec.high), step=0.0)]
         if spec.choices:
             desc.additional_constraints = spec.range_text()
-        if kind == "list":
+        if kind == "list" or spec.int_as_text:
             desc.dynamic_typing = True
         try:
             raw = node.declare_parameter(spec.name, default, desc).value

@@ -20,9 +20,10 @@ from hybrid_common.errors import ExitCode, run_tool
 from hybrid_common.model import ModelError, load_model
 
 from .engine import MODES, design_active
-from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, REDUCED_ORDER, EngineOptionError
+from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, ORDER_BUDGET, ORDER_TOL, REDUCED_ORDER, EngineOptionError
 from .hybrid import design_hybrid
 from .margins import design_margins, margins_line
+from .order import DEFAULT_ORDER_BUDGET_S, DEFAULT_ORDER_TOL, check_order_options, check_passive_order
 from .passive import design_passive
 from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
@@ -32,7 +33,8 @@ from .sweep import sweep_gamma1
 from .synthesis import SynthesisError
 
 #: The flag that sets each engine option (:mod:`hybrid_design.engine_options`); errors name the flags.
-OPTION_FLAGS = {MEMORY_LIMIT: "--memory-limit", REDUCED_ORDER: "--reduced-order", GAIN_THRESHOLD: "--gain-threshold"}
+OPTION_FLAGS = {MEMORY_LIMIT: "--memory-limit", REDUCED_ORDER: "--reduced-order", GAIN_THRESHOLD: "--gain-threshold",
+                ORDER_TOL: "--order-tol", ORDER_BUDGET: "--order-budget"}
 
 
 def _parse_p(items: list[str] | None) -> dict[str, float]:
@@ -74,9 +76,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(OPTION_FLAGS[GAIN_THRESHOLD], type=float, default=0.01,
                     help="hybrid: relative gain over the active design at the start p below which the summary says "
                          "hybrid gains nothing and the iteration stops as soon as it can tell (0: never stop early)")
-    ap.add_argument(OPTION_FLAGS[REDUCED_ORDER], type=int, default=None, metavar="R",
-                    help="active/hybrid: synthesise on the lowest R modes; every design is checked and its bound "
-                         "certified on the full model (for tall buildings)")
+    ap.add_argument(OPTION_FLAGS[REDUCED_ORDER], default=None, metavar="auto|full|R",
+                    help="model order of the synthesis (active, hybrid, sweep): 'full'; R = the lowest R modes (close "
+                         "pairs kept together), every design checked and its bound certified on the full model; "
+                         "'auto' = add modes until the certified bound changes by less than --order-tol; not given: "
+                         "'auto' when the full-order Step A is estimated over --order-budget, else 'full' "
+                         "(docs/method.md section 11)")
+    ap.add_argument(OPTION_FLAGS[ORDER_TOL], type=float, default=DEFAULT_ORDER_TOL, metavar="REL",
+                    help="auto order: relative change of the certified bound between orders that stops adding modes; "
+                         "also the modal/certified bound gap above which the summary warns")
+    ap.add_argument(OPTION_FLAGS[ORDER_BUDGET], type=float, default=DEFAULT_ORDER_BUDGET_S, metavar="S",
+                    help="estimated time of one SDP solve (s) above which an order does not fit: the full order is "
+                         "not the default and auto adds no mode past it")
     ap.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
                     help="rate the design's margins are computed at (default: the model's sample_rate, the rate the "
                          "testbed runs it at)")
@@ -137,11 +148,13 @@ def run(args: argparse.Namespace) -> int:
     memory_limit = None if args.memory_limit is None else parse_memory(args.memory_limit)
     if not np.isfinite(args.gain_threshold) or not 0 <= args.gain_threshold < 1:
         raise EngineOptionError(GAIN_THRESHOLD, f"must be in [0, 1), got {args.gain_threshold}")
+    check_order_options(args.order_tol, args.order_budget)
+    order = dict(reduced_order=args.reduced_order, order_tol=args.order_tol, order_budget=args.order_budget)
     if args.mode == "sweep":
         if args.points < 2:
             raise ModelError(f"--points: must be >= 2, got {args.points}")
         res = sweep_gamma1(model, args.gammas, args.points, args.workers, args.solver, args.max_iter, progress,
-                           args.scheduler, memory_limit=memory_limit, log=log, sample_rate=sample_rate)
+                           args.scheduler, memory_limit=memory_limit, log=log, sample_rate=sample_rate, **order)
         res.update({"model": model.name, "mode": "sweep", "units": model.units})
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -158,13 +171,14 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.mode == "active":
         result = design_active(model, args.gamma1, p_given, solver=args.solver, memory_limit=memory_limit, log=log,
-                               reduced_order=args.reduced_order)
+                               **order)
     elif args.mode == "passive":
+        check_passive_order(args.reduced_order)
         result = design_passive(model, args.gamma1)
     else:
         result = design_hybrid(model, args.gamma1, p_given, solver=args.solver, max_iter=args.max_iter,
                                accelerate=not args.no_accelerate, progress=progress, memory_limit=memory_limit,
-                               log=log, gain_threshold=args.gain_threshold, reduced_order=args.reduced_order)
+                               log=log, gain_threshold=args.gain_threshold, **order)
     summary = summary_dict(result)
     summary["margins"] = design_margins(model, result.p, result.controller, result.gamma1, sample_rate)
     if args.out:

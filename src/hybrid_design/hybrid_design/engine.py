@@ -16,9 +16,18 @@ import numpy as np
 from hybrid_common.model import BuildingModel, check_p_in_box
 from hybrid_common.plant import DescriptorPlant, build_plant, standard_plant
 
+from .order import (
+    DEFAULT_ORDER_BUDGET_S,
+    DEFAULT_ORDER_TOL,
+    OrderChoice,
+    parse_order,
+    resolve_order,
+    synthesis_sizes,
+    with_truncation,
+)
 from .results import DesignResult, InfeasibleGammaError, LogFn, history_entry
 from .scaling import scaled_plant, scaling_for
-from .sizing import SdpSize, analysis_size, check_fits, default_memory_limit, format_bytes, step_a_size_of
+from .sizing import SdpSize, check_fits, default_memory_limit, format_bytes, step_a_size_of
 from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a, solver_options
 from .verification import require_verified, verify_design
 
@@ -71,19 +80,36 @@ def _step_a_or_explain(plant: DescriptorPlant, p: np.ndarray, gamma1: float, sol
 
 def design_active(model: BuildingModel, gamma1: float, p: np.ndarray | None = None,
                   solver: str = "CLARABEL", *, memory_limit: float | None = None,
-                  log: LogFn | None = None, reduced_order: int | None = None) -> DesignResult:
-    """Step A at fixed ``p`` (default: the bare structure ``p = 0`` clipped into the box); ``reduced_order = r``:
-    synthesis on ``r`` modes, checked and certified on the full model (:mod:`hybrid_design.reduction`)."""
+                  log: LogFn | None = None, reduced_order: int | str | None = None,
+                  order_tol: float = DEFAULT_ORDER_TOL, order_budget: float = DEFAULT_ORDER_BUDGET_S) -> DesignResult:
+    """Step A at fixed ``p`` (default: the bare structure ``p = 0`` clipped into the box) at the order
+    ``reduced_order`` means (:mod:`hybrid_design.order`: ``'full'``, ``R`` modes, ``'auto'``, ``None`` = the default
+    rule); a reduced-order design is checked and certified on the full model (:mod:`hybrid_design.reduction`)."""
     t0 = time.perf_counter()
     plant = build_plant(model)
     p = default_p(model) if p is None else np.asarray(p, dtype=float)
     check_p_in_box(model, p)
-    size = check_sdp_size(plant, p, memory_limit, log, model=model, reduced_order=reduced_order)
-    a = step_a_function(plant, model, gamma1, solver, reduced_order)(p, True)
+    choice = choose_synthesis_order(plant, model, p, gamma1, solver, reduced_order, order_tol, order_budget,
+                                    memory_limit, log)
+    size = check_sdp_size(plant, p, memory_limit, log, model=model, reduced_order=choice.modes)
+    a = choice.first if choice.first is not None else step_a_function(plant, model, gamma1, solver,
+                                                                       choice.modes)(p, True)
+    report = with_truncation(choice, a, order_tol)
     v = require_verified(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "active design")
     hist = [history_entry(0, p, a.h2_bound_sq, None, v, model, time.perf_counter() - t0, 1.0, True)]
+    extra: dict[str, Any] = {"sdp_size": size.as_dict(), "reduced_order": report}
+    if choice.notes:
+        extra["notes"] = list(choice.notes)
     return DesignResult(model, "active", gamma1, p, a.controller, a.h2_bound_sq, v, 1, True,
-                        time.perf_counter() - t0, hist, {"sdp_size": size.as_dict(), "reduced_order": reduced_order})
+                        time.perf_counter() - t0, hist, extra)
+
+
+def choose_synthesis_order(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, gamma1: float, solver: str,
+                           reduced_order: int | str | None, order_tol: float, order_budget: float,
+                           memory_limit: float | None, log: LogFn | None) -> OrderChoice:
+    """:func:`hybrid_design.order.resolve_order` of a front end's ``reduced_order`` value (one meaning for all)."""
+    return resolve_order(parse_order(reduced_order), plant, model, p, gamma1, solver, order_tol=order_tol,
+                         order_budget=order_budget, memory_limit=memory_limit, log=log)
 
 
 def default_p(model: BuildingModel) -> np.ndarray:
@@ -97,25 +123,14 @@ def check_sdp_size(plant: DescriptorPlant, p: np.ndarray, memory_limit: float | 
     """Estimate the SDPs before building them; refuse over the memory limit, else say the estimates.  Returns the
     largest one."""
     limit = default_memory_limit() if memory_limit is None else memory_limit
-    sp = standard_plant(plant, p)
     if reduced_order is None:
-        sizes = [step_a_size_of(sp, what)]
+        sizes = [step_a_size_of(standard_plant(plant, p), what)]
     else:
-        from .reduction import modal_plant
-
         if model is None:
             raise ValueError("check_sdp_size: reduced_order needs the model (its modes)")
-
-        sp_r = standard_plant(modal_plant(plant, model, p, reduced_order), p)
-        h, t = sp.hinf, sp.h2
-        shared = t.Bw.shape == h.Bw.shape and np.array_equal(t.Bw, h.Bw)
-        sizes = [step_a_size_of(sp_r, f"{what} on {reduced_order} modes")]
-        if shared:
-            if log:
-                log("full-model certificate: stabilising solution of a Riccati equation (no SDP)")
-        else:
-            sizes.append(analysis_size(sp.A.shape[0] + 2 * reduced_order, h.Bw.shape[1], h.Cz.shape[0],
-                                       t.Cz.shape[0], t.Bw.shape[1], "full-model analysis SDP"))
+        sizes = synthesis_sizes(plant, model, p, reduced_order, what)
+        if len(sizes) == 1 and log:
+            log("full-model certificate: stabilising solution of a Riccati equation (no SDP)")
     for size in sizes:
         check_fits(size, memory_limit)
         if log:

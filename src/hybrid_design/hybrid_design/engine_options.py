@@ -1,7 +1,8 @@
 """The engine's options and the errors about them, as data each front end phrases in its own terms.
 
 The engine (:mod:`hybrid_design.engine`, :mod:`~hybrid_design.sizing`, :mod:`~hybrid_design.reduction`) takes
-``memory_limit``, ``reduced_order`` and ``gain_threshold``.  ``hybrid-design`` sets them with flags
+``memory_limit``, ``reduced_order``, ``gain_threshold``, ``order_tol`` and ``order_budget``
+(:mod:`hybrid_design.order`).  ``hybrid-design`` sets them with flags
 (:data:`hybrid_design.cli.OPTION_FLAGS`), the design node with parameters of the same names as the options.  An
 :class:`EngineOptionError` carries which option, what is wrong with it, the limit and a hint; the hint may
 name other options as ``{memory_limit}``-style fields, filled in by :meth:`EngineOptionError.phrase`.
@@ -16,8 +17,10 @@ from hybrid_common.model import ModelError
 MEMORY_LIMIT = "memory_limit"
 REDUCED_ORDER = "reduced_order"
 GAIN_THRESHOLD = "gain_threshold"
+ORDER_TOL = "order_tol"
+ORDER_BUDGET = "order_budget"
 #: Every engine option, by the name the engine (and the design node's parameters) give it.
-ENGINE_OPTIONS = (MEMORY_LIMIT, REDUCED_ORDER, GAIN_THRESHOLD)
+ENGINE_OPTIONS = (MEMORY_LIMIT, REDUCED_ORDER, GAIN_THRESHOLD, ORDER_TOL, ORDER_BUDGET)
 
 
 class EngineOptionError(ModelError):

@@ -10,8 +10,9 @@ import numpy as np
 from hybrid_common.model import BuildingModel, check_p_in_box
 from hybrid_common.plant import Controller, build_plant
 
-from .engine import check_sdp_size, default_p, step_a_function
+from .engine import check_sdp_size, choose_synthesis_order, default_p, step_a_function
 from .iteration import Candidate, eta_seconds, gain_note, hybrid_gain, projected_gain
+from .order import DEFAULT_ORDER_BUDGET_S, DEFAULT_ORDER_TOL, with_truncation
 from .redesign import RedesignError, StepBResult, solve_step_b
 from .results import DesignError, DesignResult, LogFn, ProgressFn, history_entry
 from .synthesis import SynthesisError
@@ -30,8 +31,10 @@ class HybridIteration:
                  rtol: float = 1e-4, window: int = 4, max_scale: float = 4096.0,
                  progress: ProgressFn | None = None, memory_limit: float | None = None,
                  log: LogFn | None = None, gain_threshold: float = 0.01,
-                 reduced_order: int | None = None) -> None:
+                 reduced_order: int | str | None = None, order_tol: float = DEFAULT_ORDER_TOL,
+                 order_budget: float = DEFAULT_ORDER_BUDGET_S) -> None:
         self.model, self.gamma1, self.p0 = model, gamma1, p0
+        self.order_tol, self.order_budget = order_tol, order_budget
         self.solver, self.max_iter, self.accelerate = solver, max_iter, accelerate
         self.rtol, self.window, self.max_scale = rtol, window, max_scale
         self.progress, self.memory_limit, self.log = progress, memory_limit, log
@@ -56,12 +59,15 @@ class HybridIteration:
         self.box_width = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
         p = default_p(model) if self.p0 is None else np.asarray(self.p0, dtype=float)
         check_p_in_box(model, p)
+        choice = choose_synthesis_order(self.plant, model, p, self.gamma1, self.solver, self.reduced_order,
+                                        self.order_tol, self.order_budget, self.memory_limit, self.log)
         self.sdp_size = check_sdp_size(self.plant, p, self.memory_limit, self.log, model=model,
-                                       reduced_order=self.reduced_order)
-        self.step_a = step_a_function(self.plant, model, self.gamma1, self.solver, self.reduced_order)
+                                       reduced_order=choice.modes)
+        self.step_a = step_a_function(self.plant, model, self.gamma1, self.solver, choice.modes)
         self.say = self.log or (lambda _m: None)
         self.iteration_started_at = time.perf_counter()
-        first = self.step_a(p, True)
+        first = choice.first if choice.first is not None else self.step_a(p, True)
+        self.order_report = with_truncation(choice, first, self.order_tol)
         verified = require_verified(verify_design(self.plant, model, p, first.controller, self.gamma1,
                                                   first.h2_bound_sq), "hybrid design at the start p")
         self.current = Candidate(p, first.controller, first.P, first.h2_bound_sq, verified, "step_a")
@@ -71,7 +77,7 @@ class HybridIteration:
         self.scale = 2.0  # scale of the accelerated step
         self.converged = False
         self.stop_reason = "max_iter"
-        self.notes: list[str] = []
+        self.notes: list[str] = list(choice.notes)
         self.sdp_solves = 1
         self.plain_streak = 0  # plain steps in a row
         self.iteration_times: list[float] = []  # s
@@ -249,7 +255,7 @@ class HybridIteration:
         n_accepted = sum(1 for e in self.history if e.get("accepted"))
         extra: dict[str, Any] = {"hybrid_gain": gain, "stop_reason": self.stop_reason, "sdp_solves": self.sdp_solves,
                                  "sdp_size": self.sdp_size.as_dict(), "rejected_steps": len(self.history) - n_accepted,
-                                 "reduced_order": self.reduced_order}
+                                 "reduced_order": self.order_report}
         if self.notes:
             extra["notes"] = self.notes
         return DesignResult(self.model, "hybrid", self.gamma1, cur.p, cur.controller, cur.bound, verified, n_accepted,
@@ -277,7 +283,8 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
                   rtol: float = 1e-4, window: int = 4, max_scale: float = 4096.0,
                   progress: ProgressFn | None = None, memory_limit: float | None = None,
                   log: LogFn | None = None, gain_threshold: float = 0.01,
-                  reduced_order: int | None = None) -> DesignResult:
+                  reduced_order: int | str | None = None, order_tol: float = DEFAULT_ORDER_TOL,
+                  order_budget: float = DEFAULT_ORDER_BUDGET_S) -> DesignResult:
     """The hybrid iteration (docs/method.md section 6), accelerated, with a bound that never rises.
 
     Each iteration solves the Step B QP from the current design ``(p^k, K^k, P^k)``, which gives a direction
@@ -292,9 +299,13 @@ def design_hybrid(model: BuildingModel, gamma1: float, p0: np.ndarray | None = N
     or (``gain_threshold > 0``) the projected total gain against the start stays below ``gain_threshold``
     (``stop_reason: no_gain``); or Step A cannot beat the Step B design (``solver_accuracy``); or ``max_iter``.
 
-    ``reduced_order = r``: every Step A is the reduced-order synthesis of :mod:`hybrid_design.reduction` (``r``
-    modes), certified on the full model; Step B and the verification run on the full model as always.
+    ``reduced_order`` (:mod:`hybrid_design.order`: ``'full'``, ``R`` modes, ``'auto'``, ``None`` = the default
+    rule), ``order_tol``, ``order_budget``: the order is chosen once, at the start ``p`` (the automatic choice's
+    design there is the iteration's first design); with ``r`` modes every Step A is the reduced-order synthesis of
+    :mod:`hybrid_design.reduction`, certified on the full model; Step B and the verification run on the full
+    model as always.
     """
     return HybridIteration(model, gamma1, p0, solver=solver, max_iter=max_iter, accelerate=accelerate, rtol=rtol,
                            window=window, max_scale=max_scale, progress=progress, memory_limit=memory_limit, log=log,
-                           gain_threshold=gain_threshold, reduced_order=reduced_order).run()
+                           gain_threshold=gain_threshold, reduced_order=reduced_order, order_tol=order_tol,
+                           order_budget=order_budget).run()

@@ -9,10 +9,11 @@ Parameters (read at start-up; the table is :data:`hybrid_design.parameters.DESIG
 * ``design_file``: a design written by ``hybrid-design --out``; or ``model`` (built-in name or file), ``gamma1``
   (> 0) and ``mode`` (``active`` | ``passive`` | ``hybrid``) to compute one (progress is logged).  With
   ``design_file`` the other three are ignored (a warning when they disagree with the file).
-* ``memory_limit`` (bytes, 0 = 50 % of the memory available), ``reduced_order`` (modes, 0 = full order),
+* ``memory_limit`` (bytes, 0 = 50 % of the memory available), ``reduced_order`` (``'auto'``, ``'full'``, a number
+  of modes, ``''`` = the default rule; :mod:`hybrid_design.order`), ``order_tol``, ``order_budget``,
   ``gain_threshold`` (hybrid, default 0.01): the engine options of ``hybrid-design --memory-limit``,
-  ``--reduced-order``, ``--gain-threshold`` for a computed design; the engine's messages (SDP size estimates,
-  rejected steps) go to this node's log.
+  ``--reduced-order``, ``--order-tol``, ``--order-budget``, ``--gain-threshold`` for a computed design; the
+  engine's messages (SDP size estimates, rejected steps) go to this node's log.
 * ``out``: directory (or ``*.yaml`` path) for a computed design and its ``.params.yaml`` (default: a new temp dir).
 * ``params_file``: also write a ROS 2 ``--params-file`` YAML there, so the other nodes can start without this one.
 * ``push_to_sim`` (default ``structure_sim``), ``push_to_controller`` (default ``active_controller``): nodes
@@ -84,6 +85,7 @@ from .engine import design_active
 from .engine_options import EngineOptionError
 from .hybrid import design_hybrid
 from .margins import design_margins, margins_line
+from .order import check_passive_order
 from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # noqa: F401 - NODE_MODES re-exported
 from .passive import design_passive
 from .report import ros_params, summary_dict, write_ros_params
@@ -275,17 +277,17 @@ class HybridDesignNode(ManagedNode):
         except OSError as exc:
             raise StartupError(f"out {out!r}: cannot create the directory: {exc}") from None
         log = self.get_logger()
-        memory_limit, reduced_order, gain_threshold = self._engine_options(model, mode)
+        memory_limit, order, gain_threshold = self._engine_options()
         log.info(f"computing the {mode} design of {model.name} for gamma1 = {gamma1:g} ...")
         try:
             if mode == "active":
-                result = design_active(model, gamma1, memory_limit=memory_limit, log=self._log,
-                                       reduced_order=reduced_order)
+                result = design_active(model, gamma1, memory_limit=memory_limit, log=self._log, **order)
             elif mode == "passive":
+                check_passive_order(order["reduced_order"])
                 result = design_passive(model, gamma1)
             else:
                 result = design_hybrid(model, gamma1, progress=self._progress, memory_limit=memory_limit,
-                                       log=self._log, gain_threshold=gain_threshold, reduced_order=reduced_order)
+                                       log=self._log, gain_threshold=gain_threshold, **order)
         except EngineOptionError as exc:  # refused up front (too large for memory_limit, reduced_order not applicable)
             raise StartupError(exc.phrase()) from None  # by the engine's names: those of this node's parameters
         except ModelError as exc:
@@ -307,20 +309,14 @@ class HybridDesignNode(ManagedNode):
         """Rate (Hz) of the margins: ``sample_rate``, else the model file's (the testbed's rate for it)."""
         return float(self.start["sample_rate"]) or float(model.testbed_sample_rate)
 
-    def _engine_options(self, model: Any, mode: str) -> tuple[float | None, int | None, float]:  # noqa: ANN401
-        """``memory_limit`` (bytes; ``None`` = the engine's default), ``reduced_order`` (``None`` = full order,
-        checked against the model's floors) and ``gain_threshold`` for the engine."""
+    def _engine_options(self) -> tuple[float | None, dict[str, Any], float]:
+        """``memory_limit`` (bytes; ``None`` = the engine's default), the order options (``reduced_order``,
+        ``order_tol``, ``order_budget``: the engine checks them, :mod:`hybrid_design.order`) and
+        ``gain_threshold`` for the engine."""
         memory_limit = float(self.start["memory_limit"]) or None
-        reduced_order = int(self.start["reduced_order"]) or None
-        if reduced_order is not None:
-            if reduced_order > model.n_floors:
-                raise StartupError(f"reduced_order: must be an integer in [1, {model.n_floors}] (modes of model "
-                                   f"{model.name!r}) or 0 (full order), got {reduced_order}")
-            if mode == "passive":
-                self.get_logger().warning(f"reduced_order {reduced_order} ignored: a passive design has no "
-                                          "controller")
-                reduced_order = None
-        return memory_limit, reduced_order, float(self.start["gain_threshold"])
+        order = {"reduced_order": str(self.start["reduced_order"]), "order_tol": float(self.start["order_tol"]),
+                 "order_budget": float(self.start["order_budget"])}
+        return memory_limit, order, float(self.start["gain_threshold"])
 
     def _log(self, message: str) -> None:
         """The engine's ``log`` callable: its messages in this node's log."""

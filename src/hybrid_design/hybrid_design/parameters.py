@@ -16,7 +16,9 @@ from hybrid_common.params import AUTOSTART, Param
 
 from hybrid_common import contract
 
-from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, REDUCED_ORDER  # the engine options' rows carry their names
+# the engine options' rows carry their names
+from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, ORDER_BUDGET, ORDER_TOL, REDUCED_ORDER
+from .order import DEFAULT_ORDER_BUDGET_S, DEFAULT_ORDER_TOL
 
 #: Modes the node can compute a design in at start-up.
 NODE_MODES = ("active", "passive", "hybrid")
@@ -34,10 +36,18 @@ DESIGN_NODE_PARAMETERS: tuple[Param, ...] = (
           "--memory-limit' given in bytes, e.g. 8589934592 = 8 GiB); a larger problem is refused at start with its "
           "estimate (exit 2; docs/method.md section 12). Ignored with design_file.", "B", low=1.0,
           zero_means="the default: 50 % of the memory available at start"),
-    Param(REDUCED_ORDER, 0, "Active/hybrid: synthesise the controller on the lowest R modes (as 'hybrid-design "
-          "--reduced-order R'; at most the model's number of floors); every design is verified and its bound "
-          "certified on the full model (docs/method.md section 11). Ignored with design_file.", low=1,
-          zero_means="full order"),
+    Param(REDUCED_ORDER, "", "Model order of the synthesis, as 'hybrid-design --reduced-order': 'full'; an integer "
+          "R in [1, floors] = the lowest R modes (close pairs kept together), every design verified and its bound "
+          "certified on the full model; 'auto' = modes added until the certified bound changes by less than "
+          "order_tol; '' = 'auto' when the full-order Step A is estimated over order_budget, else 'full' (0 is an "
+          "error; a passive design takes only '' or 'full'; docs/method.md section 11). Ignored with design_file.",
+          int_as_text=True),
+    Param(ORDER_TOL, DEFAULT_ORDER_TOL, "Automatic order: relative change of the certified bound between orders "
+          "that stops adding modes, and the modal/certified gap above which the design notes a truncation loss (as "
+          "'hybrid-design --order-tol'). Ignored with design_file.", low=1e-9, high=0.999),
+    Param(ORDER_BUDGET, DEFAULT_ORDER_BUDGET_S, "Estimated time of one SDP solve above which an order does not fit: "
+          "the full order is then not the default and the automatic order adds no mode past it (as 'hybrid-design "
+          "--order-budget'). Ignored with design_file.", "s", low=1e-6, high=1e6),
     Param(GAIN_THRESHOLD, 0.01, "Hybrid: relative gain over the active design at the start p below which the "
           "design notes that hybrid gains nothing and the iteration stops as soon as it can tell (as "
           "'hybrid-design --gain-threshold'; 0 = never stop early). Ignored with design_file.",

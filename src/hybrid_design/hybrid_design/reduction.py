@@ -23,7 +23,9 @@ the full model.  Here:
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
@@ -35,6 +37,18 @@ from .engine_options import REDUCED_ORDER, EngineOptionError
 from .norms import hinf_norm, is_stable
 from .sizing import analysis_size
 from .synthesis import STRICT_MARGIN, StepAResult, SynthesisError, solve_step_a, solver_options
+
+#: What to try when a reduced-order synthesis fails (options named by their engine names).
+MORE_MODES_HINT = "try more modes (a larger reduced_order, or 'auto') or the full order (reduced_order 'full')"
+
+
+@dataclass(frozen=True)
+class ReducedStepAResult(StepAResult):
+    """A reduced-order Step A: ``h2_bound_sq`` is the full model's certificate, ``modal_bound_sq`` the modal model's
+    own Step A bound (their difference is the truncation loss), ``modes`` the modes kept."""
+
+    modal_bound_sq: float = math.nan
+    modes: int = 0
 
 
 def modal_plant(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, r: int) -> DescriptorPlant:
@@ -130,7 +144,7 @@ def analysis_bound(cl: ClosedLoop, gamma1: float, solver: str = "CLARABEL",
 
 
 def solve_step_a_reduced(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, gamma1: float, r: int,
-                         solver: str = "CLARABEL", retries: int = 3) -> StepAResult:
+                         solver: str = "CLARABEL", retries: int = 3) -> ReducedStepAResult:
     """Step A on the ``r``-mode model, checked and certified on the full model (module docstring).
 
     The result's ``P`` is the full closed loop's Lyapunov matrix (order ``n + 2 r``) and ``h2_bound_sq`` its
@@ -141,7 +155,10 @@ def solve_step_a_reduced(plant: DescriptorPlant, model: BuildingModel, p: np.nda
     g_r = float(gamma1)
     last = ""
     for _ in range(retries + 1):
-        a = solve_step_a(standard_plant(reduced, p), g_r, solver=solver)
+        try:
+            a = solve_step_a(standard_plant(reduced, p), g_r, solver=solver)
+        except SynthesisError as exc:
+            raise SynthesisError(f"reduced-order Step A ({r} modes): {exc}; {MORE_MODES_HINT}") from None
         cl = closed_loop(sp_full, a.controller)
         if not is_stable(cl.A):
             last = "the full closed loop is unstable"
@@ -160,7 +177,12 @@ def solve_step_a_reduced(plant: DescriptorPlant, model: BuildingModel, p: np.nda
             except SynthesisError:
                 P = None
         if P is None:
-            P, bound = analysis_bound(cl, gamma1, solver)
-        return StepAResult(a.controller, P, bound, a.sdp_value, solver, a.status, time.perf_counter() - t0)
+            try:
+                P, bound = analysis_bound(cl, gamma1, solver)
+            except SynthesisError as exc:
+                raise SynthesisError(f"reduced-order Step A ({r} modes), full-model certificate: {exc}; "
+                                     f"{MORE_MODES_HINT}") from None
+        return ReducedStepAResult(a.controller, P, bound, a.sdp_value, solver, a.status, time.perf_counter() - t0,
+                                  a.h2_bound_sq, r)
     raise SynthesisError(f"reduced-order Step A ({r} modes): no controller designed on the modal model meets "
-                         f"gamma1 = {gamma1:g} on the full model ({last}); use more modes or the full order")
+                         f"gamma1 = {gamma1:g} on the full model ({last}); {MORE_MODES_HINT}")
