@@ -8,9 +8,13 @@ the synthesis (full, or ``r`` modes), SDP solves, time per SDP (wall / solves), 
 resident memory of the process (VmHWM) and the engine's own estimate, the bound, the true energy and
 ``||T1||inf`` on the full model.
 
-Run: ``.venv/bin/python benchmarks/bench_design_scaling.py --sizes 5 10 --modes active hybrid``
-(``--reduced-order auto`` = full order up to 10 stories, 6 modes above; ``--reduced-order 0`` = always full).
-Targets (issue 10, 2 shared cores): 10 stories hybrid < 60 s, 20 stories active < 5 min.
+Run: ``.venv/bin/python benchmarks/bench_design_scaling.py --sizes 5 10 12 15 20 --modes active hybrid``
+(``--reduced-order default``: the engine's rule, full order where the full-order Step A is estimated within
+``order_budget``, the automatic order above; ``auto``, ``full`` or a number of modes force one; the full order
+runs side by side where it finishes: active up to ``--full-up-to`` stories, hybrid at 5).  Printed also: the
+orders the automatic choice tried and why it stopped.
+Targets (issue 20, 2 shared cores): 12- and 20-story hybrid with the automatic order each < 60 s, the certified
+bound within 1 % of the best order tried, verified on the full model.
 
 Measured 2026-12-16 on this 2-core machine (load average 2-4 from other sessions), after the Riccati certificate of
 :mod:`hybrid_design.reduction` replaced the full-model analysis SDP:
@@ -49,8 +53,9 @@ def _hwm_bytes() -> float:
     return float("nan")
 
 
-def one(stories: int, mode: str, order: int, gamma1: float | None) -> dict:
-    """One design in this process; returns the measured figures."""
+def one(stories: int, mode: str, order: str, gamma1: float | None) -> dict:
+    """One design in this process (``order``: ``default``, ``auto``, ``full`` or a number of modes); returns the
+    measured figures."""
     import numpy as np
     from hybrid_common.model import model_from_dict
     from hybrid_common.plant import build_plant
@@ -62,20 +67,27 @@ def one(stories: int, mode: str, order: int, gamma1: float | None) -> dict:
     model = model_from_dict(si_building(stories))
     if gamma1 is None:
         gamma1 = float(f"{0.6 * passive_hinf(build_plant(model), np.zeros(len(model.devices))):.4g}")
-    red = order if order > 0 else None
+    red = None if order == "default" else order
     t0 = time.perf_counter()
     if mode == "active":
         r = design_active(model, gamma1, reduced_order=red)
-        solves = 1 if red is None else 2
+        solves = 1
     else:
         r = design_hybrid(model, gamma1, reduced_order=red)
-        solves = int(r.extra["sdp_solves"]) * (1 if red is None else 2)
+        solves = int(r.extra["sdp_solves"])
     wall = time.perf_counter() - t0
     v = r.verification
-    out = {"stories": stories, "mode": mode, "order": "full" if red is None else f"{red} modes", "gamma1": gamma1,
+    rep = r.extra["reduced_order"]
+    tried = rep.get("tried", [])
+    solves += max(0, len(tried) - 1)  # the automatic choice's other orders
+    chosen = rep["chosen"]
+    best_tried = min((t["bound"] for t in tried if t["bound"] is not None), default=None)
+    out = {"stories": stories, "mode": mode, "order": "full" if chosen == "full" else f"{chosen} modes",
+           "tried": [t["R"] for t in tried], "reason": rep["reason"], "gamma1": gamma1,
            "sdp_solves": solves, "s_per_sdp": wall / solves, "iterations": r.iterations, "wall_s": wall,
            "peak_rss_mib": _hwm_bytes() / 2**20, "estimate_mib": r.extra["sdp_size"]["memory_bytes"] / 2**20,
-           "energy_bound": r.energy_bound, "energy_true": v.energy_true, "hinf_true": v.hinf_true}
+           "energy_bound": r.energy_bound, "energy_true": v.energy_true, "hinf_true": v.hinf_true,
+           "verified": v.ok, "start_bound": rep.get("certified_bound"), "best_tried_bound": best_tried}
     if mode == "hybrid":
         g = r.extra["hybrid_gain"]
         out.update(stop_reason=r.extra["stop_reason"], bound_reduction=g["bound_reduction"],
@@ -85,39 +97,53 @@ def one(stories: int, mode: str, order: int, gamma1: float | None) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 15, 20])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 12, 15, 20])
     ap.add_argument("--modes", nargs="+", choices=("active", "hybrid"), default=["active", "hybrid"])
-    ap.add_argument("--reduced-order", default="auto", help="'auto', 0 (full order) or a number of modes")
+    ap.add_argument("--reduced-order", default="default",
+                    help="'default' (the engine's rule), 'auto', 'full' or a number of modes")
+    ap.add_argument("--full-up-to", type=int, default=10, metavar="STORIES",
+                    help="also run the full order side by side (active up to this many stories, hybrid up to 5)")
     ap.add_argument("--gamma1", type=float, default=None, help="default: 0.6 x the bare ||T1||inf")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
     ap.add_argument("--one", nargs=4, metavar=("STORIES", "MODE", "ORDER", "GAMMA1"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         s, mode, order, g = args.one
-        print(json.dumps(one(int(s), mode, int(order), None if g == "none" else float(g))))
+        print(json.dumps(one(int(s), mode, order, None if g == "none" else float(g))))
         return
-    print(f"{'stories':>7} {'mode':>6} {'order':>8} {'gamma1':>7} {'SDPs':>5} {'s/SDP':>7} {'iter':>5} "
-          f"{'wall s':>8} {'peak MiB':>9} {'est MiB':>8} {'bound':>11} {'energy':>11} {'hinf':>7}  gain/stop")
+    print(f"{'stories':>7} {'mode':>6} {'order':>8} {'tried':>10} {'gamma1':>7} {'SDPs':>5} {'s/SDP':>7} "
+          f"{'iter':>5} {'wall s':>8} {'peak MiB':>9} {'bound':>11} {'energy':>11} {'hinf':>7}  reason/gain/stop")
     for n in args.sizes:
-        order = (0 if n <= 10 else min(6, n)) if args.reduced_order == "auto" else int(args.reduced_order)
         for mode in args.modes:
-            cmd = [sys.executable, __file__, "--one", str(n), mode, str(order),
-                   "none" if args.gamma1 is None else str(args.gamma1)]
-            try:
-                p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
-            except subprocess.TimeoutExpired:
-                print(f"{n:>7} {mode:>6}  timed out after {args.timeout:.0f} s", flush=True)
-                continue
-            if p.returncode != 0:
-                print(f"{n:>7} {mode:>6}  failed (exit {p.returncode}): {p.stderr.strip().splitlines()[-1:]}",
-                      flush=True)
-                continue
-            r = json.loads(p.stdout.strip().splitlines()[-1])
-            tail = (f"  bound -{100 * r['bound_reduction']:.1f} %, energy -{100 * r['energy_reduction']:.1f} %, "
-                    f"{r['stop_reason']}" if mode == "hybrid" else "")
-            print(f"{n:>7} {mode:>6} {r['order']:>8} {r['gamma1']:>7.4g} {r['sdp_solves']:>5} {r['s_per_sdp']:>7.2f} "
-                  f"{r['iterations']:>5} {r['wall_s']:>8.1f} {r['peak_rss_mib']:>9.0f} {r['estimate_mib']:>8.0f} "
-                  f"{r['energy_bound']:>11.5g} {r['energy_true']:>11.5g} {r['hinf_true']:>7.4g}{tail}", flush=True)
+            orders = [args.reduced_order]
+            if args.reduced_order != "full" and (n <= 5 if mode == "hybrid" else n <= args.full_up_to):
+                orders.append("full")
+            for order in orders:
+                _run(n, mode, order, args)
+
+
+def _run(n: int, mode: str, order: str, args: argparse.Namespace) -> None:
+    cmd = [sys.executable, __file__, "--one", str(n), mode, order, "none" if args.gamma1 is None else str(args.gamma1)]
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+    except subprocess.TimeoutExpired:
+        print(f"{n:>7} {mode:>6} {order:>8}  timed out after {args.timeout:.0f} s", flush=True)
+        return
+    if p.returncode != 0:
+        print(f"{n:>7} {mode:>6} {order:>8}  failed (exit {p.returncode}): {p.stderr.strip().splitlines()[-1:]}",
+              flush=True)
+        return
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    tail = f"  {r['reason']}"
+    if mode == "hybrid":
+        tail += (f", bound -{100 * r['bound_reduction']:.1f} %, energy -{100 * r['energy_reduction']:.1f} %, "
+                 f"{r['stop_reason']}")
+    if not r["verified"]:
+        tail += ", NOT VERIFIED"
+    tried = ",".join(str(t) for t in r["tried"]) or "-"
+    print(f"{n:>7} {mode:>6} {r['order']:>8} {tried:>10} {r['gamma1']:>7.4g} {r['sdp_solves']:>5} "
+          f"{r['s_per_sdp']:>7.2f} {r['iterations']:>5} {r['wall_s']:>8.1f} {r['peak_rss_mib']:>9.0f} "
+          f"{r['energy_bound']:>11.5g} {r['energy_true']:>11.5g} {r['hinf_true']:>7.4g}{tail}", flush=True)
 
 
 if __name__ == "__main__":

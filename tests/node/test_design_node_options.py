@@ -38,6 +38,8 @@ def test_invalid_options_exit_2_naming_the_parameter(si5_file: Path, tmp_path: P
     cases = [  # (parameter, values, text the message must contain)
         ("reduced_order", {"reduced_order": 6}, "[1, 5]"),  # more modes than floors
         ("reduced_order", {"reduced_order": -1}, "full order"),  # below the table's range
+        ("reduced_order", {"reduced_order": 0}, "'auto', 'full' or a number of modes >= 1"),  # 0: as the CLI
+        ("reduced_order", {"mode": "passive", "reduced_order": "auto"}, "passive"),  # never silently ignored
         ("gain_threshold", {"mode": "hybrid", "gain_threshold": 1.5}, "[0, 0.999]"),
         ("memory_limit", {"memory_limit": 1000.0}, "exceeds the memory limit"),  # refused before any SDP
     ]
@@ -108,7 +110,8 @@ def test_cli_defaults_match_the_node_table() -> None:
     rows = {p.name: p.default for p in DESIGN_NODE_PARAMETERS}
     assert rows["gain_threshold"] == args.gain_threshold
     assert args.memory_limit is None and rows["memory_limit"] == 0.0  # both: the engine's default
-    assert args.reduced_order is None and rows["reduced_order"] == 0  # both: full order
+    assert args.reduced_order is None and rows["reduced_order"] == ""  # both: the default rule
+    assert args.order_tol == rows["order_tol"] and args.order_budget == rows["order_budget"]
 
 
 def test_every_engine_option_has_a_flag_and_a_node_parameter() -> None:

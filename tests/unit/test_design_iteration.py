@@ -148,7 +148,8 @@ def test_cli_refuses_a_40_floor_model_quickly(tmp_path, mode, limit):
     f = tmp_path / "b40.yaml"
     f.write_text(yaml.safe_dump(si_building(40)))
     t0 = time.perf_counter()
-    args = ["--model", str(f), "--mode", mode, "--gamma1", "100", "--quiet", "--json"]
+    # the full order forced: by default the engine would choose a reduced order for it (test_design_order.py)
+    args = ["--model", str(f), "--mode", mode, "--gamma1", "100", "--reduced-order", "full", "--quiet", "--json"]
     r = subprocess.run([sys.executable, "-m", "hybrid_design.cli", *args,
                         *(["--memory-limit", limit] if limit else [])], capture_output=True, text=True, timeout=100)
     assert r.returncode == 2, r.stderr

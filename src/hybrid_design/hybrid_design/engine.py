@@ -22,6 +22,7 @@ from .order import (
     OrderChoice,
     parse_order,
     resolve_order,
+    small_numerics,
     synthesis_sizes,
     with_truncation,
 )
@@ -92,10 +93,11 @@ def design_active(model: BuildingModel, gamma1: float, p: np.ndarray | None = No
     choice = choose_synthesis_order(plant, model, p, gamma1, solver, reduced_order, order_tol, order_budget,
                                     memory_limit, log)
     size = check_sdp_size(plant, p, memory_limit, log, model=model, reduced_order=choice.modes)
-    a = choice.first if choice.first is not None else step_a_function(plant, model, gamma1, solver,
-                                                                       choice.modes)(p, True)
+    with small_numerics(choice.modes):
+        a = choice.first if choice.first is not None else step_a_function(plant, model, gamma1, solver,
+                                                                           choice.modes)(p, True)
+        v = require_verified(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "active design")
     report = with_truncation(choice, a, order_tol)
-    v = require_verified(verify_design(plant, model, p, a.controller, gamma1, a.h2_bound_sq), "active design")
     hist = [history_entry(0, p, a.h2_bound_sq, None, v, model, time.perf_counter() - t0, 1.0, True)]
     extra: dict[str, Any] = {"sdp_size": size.as_dict(), "reduced_order": report}
     if choice.notes:

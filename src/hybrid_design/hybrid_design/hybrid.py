@@ -12,7 +12,7 @@ from hybrid_common.plant import Controller, build_plant
 
 from .engine import check_sdp_size, choose_synthesis_order, default_p, step_a_function
 from .iteration import Candidate, eta_seconds, gain_note, hybrid_gain, projected_gain
-from .order import DEFAULT_ORDER_BUDGET_S, DEFAULT_ORDER_TOL, with_truncation
+from .order import DEFAULT_ORDER_BUDGET_S, DEFAULT_ORDER_TOL, small_numerics, with_truncation
 from .redesign import RedesignError, StepBResult, solve_step_b
 from .results import DesignError, DesignResult, LogFn, ProgressFn, history_entry
 from .synthesis import SynthesisError
@@ -45,10 +45,11 @@ class HybridIteration:
     def run(self) -> DesignResult:
         """The verified hybrid design (see :func:`design_hybrid`)."""
         self._start()
-        for k in range(self.max_iter):
-            if self._iterate(k):
-                break
-        return self._result()
+        with small_numerics(self.modes):
+            for k in range(self.max_iter):
+                if self._iterate(k):
+                    break
+            return self._result()
 
     def _start(self) -> None:
         """Step A at the start ``p`` (verified), and the empty bookkeeping of the iteration."""
@@ -66,10 +67,12 @@ class HybridIteration:
         self.step_a = step_a_function(self.plant, model, self.gamma1, self.solver, choice.modes)
         self.say = self.log or (lambda _m: None)
         self.iteration_started_at = time.perf_counter()
-        first = choice.first if choice.first is not None else self.step_a(p, True)
+        self.modes = choice.modes
+        with small_numerics(self.modes):
+            first = choice.first if choice.first is not None else self.step_a(p, True)
+            verified = require_verified(verify_design(self.plant, model, p, first.controller, self.gamma1,
+                                                      first.h2_bound_sq), "hybrid design at the start p")
         self.order_report = with_truncation(choice, first, self.order_tol)
-        verified = require_verified(verify_design(self.plant, model, p, first.controller, self.gamma1,
-                                                  first.h2_bound_sq), "hybrid design at the start p")
         self.current = Candidate(p, first.controller, first.P, first.h2_bound_sq, verified, "step_a")
         self.start_bound, self.start_energy = self.current.bound, verified.energy_true
         self.history: list[dict[str, Any]] = []

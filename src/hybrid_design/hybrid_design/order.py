@@ -30,14 +30,17 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+from hybrid_common.blas_threads import numeric_blas_threads
 from hybrid_common.model import BuildingModel
 from hybrid_common.plant import DescriptorPlant, standard_plant, structural_matrices
 
+from .compression import compress
 from .engine_options import ORDER_BUDGET, ORDER_TOL, REDUCED_ORDER, EngineOptionError
 from .reduction import ReducedStepAResult, modal_plant, solve_step_a_reduced
 from .results import LogFn
@@ -51,6 +54,16 @@ DEFAULT_ORDER_TOL = 0.005  # relative change of the certified bound between orde
 DEFAULT_ORDER_BUDGET_S = 10.0
 CLOSE_MODE_GAP = 0.06  # relative gap of natural frequencies below which two neighbouring modes are kept together
 AUTO_START_MODES = 2
+
+
+def small_numerics(modes: int | None) -> AbstractContextManager[None]:
+    """The numerics of a reduced-order design (``modes`` not ``None``) with one BLAS thread
+    (:func:`hybrid_common.blas_threads.numeric_blas_threads`): its matrices are small (the full plant, order
+    ``2 N``, and the modal SDP), and OpenBLAS's threads on a loaded 2-core machine made them many times slower
+    (a thin SVD of Step B's 1840 x 40 constraint matrix of a 20-story building: 0.39 s with 2 threads against
+    0.024 s with 1, measured at load average 12).  The full order keeps the process's threads (unchanged
+    results for the paper's building)."""
+    return nullcontext() if modes is None else numeric_blas_threads()
 
 
 @dataclass(frozen=True)
@@ -116,11 +129,12 @@ def keep_close_pairs(freqs: np.ndarray, r: int, gap: float = CLOSE_MODE_GAP) -> 
 def synthesis_sizes(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, reduced_order: int | None,
                     what: str = "Step A SDP") -> list[SdpSize]:
     """The SDPs a Step A at ``p`` builds: the full-order Step A, or (``reduced_order = r``) Step A on ``r`` modes
-    and, when the Riccati certificate does not apply (own H2 input), the full-model analysis SDP."""
+    (signals compressed, :mod:`hybrid_design.compression`) and, when the Riccati certificate does not apply (own
+    H2 input), the full-model analysis SDP."""
     sp = standard_plant(plant, p)
     if reduced_order is None:
         return [step_a_size_of(sp, what)]
-    sp_r = standard_plant(modal_plant(plant, model, p, reduced_order), p)
+    sp_r, _ = compress(standard_plant(modal_plant(plant, model, p, reduced_order), p))
     h, t = sp.hinf, sp.h2
     sizes = [step_a_size_of(sp_r, f"{what} on {reduced_order} modes")]
     if not (t.Bw.shape == h.Bw.shape and np.array_equal(t.Bw, h.Bw)):
@@ -221,6 +235,14 @@ def choose_order(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, ga
     """The automatic order (module docstring): Step A on ``R, R+1, ...`` modes at ``p`` (close pairs kept), each
     certified on the full model; stops on convergence of the certified bound, the budget or all modes.  The
     chosen design (lowest certified bound) is returned as ``first``: the design at ``p``, not computed again."""
+    with numeric_blas_threads():  # small matrices only (small_numerics)
+        return _choose_order(plant, model, p, gamma1, solver, order_tol, order_budget, memory_limit, log, detail,
+                             start)
+
+
+def _choose_order(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, gamma1: float, solver: str,
+                  order_tol: float, order_budget: float, memory_limit: float | None, log: LogFn | None, detail: str,
+                  start: int) -> OrderChoice:
     check_order_options(order_tol, order_budget)
     say = log or (lambda _m: None)
     N = model.n_floors

@@ -98,7 +98,9 @@ def null_space(Nhat: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
     """Orthonormal basis of ``{dp : Nhat dp = 0}`` (columns)."""
     if Nhat.size == 0:
         return np.eye(Nhat.shape[1])
-    _, s, Vt = np.linalg.svd(Nhat, full_matrices=True)
+    # the right singular vectors are all there with the thin SVD when Nhat has at least as many rows as columns
+    # (it has n x (n + nc) per parameter: the full U would be a square of that side)
+    _, s, Vt = np.linalg.svd(Nhat, full_matrices=Nhat.shape[0] < Nhat.shape[1])
     tol = rtol * max(1.0, s.max(initial=0.0))
     rank = int(np.sum(s > tol))
     return Vt[rank:].T

@@ -10,9 +10,13 @@ the full model.  Here:
    ``p``, the ground input becomes the participation factors ``mu^-1 Phi_r' M 1``, and drifts,
    accelerations (``G2 V xi'``) and measurements are those of the retained modes.  Mass devices would make the
    ground input depend on ``p`` and are not supported.
-2. **Step A** on the modal model gives a controller of order ``2 r`` with the same inputs and outputs.
+2. **Step A** on the modal model, its signals compressed exactly (:mod:`hybrid_design.compression`: only the
+   measurement, input and output directions the ``r`` modes see), gives a controller of order ``2 r`` with the
+   same inputs and outputs.
 3. **Full-model check**: the closed loop with the full plant must be stable with true ``||T1||inf <= gamma1``;
-   if not, Step A is repeated at ``gamma1 * (gamma1 / ||T1||inf) * 0.995`` (at most 3 times).
+   if not, Step A is repeated at ``gamma1 * (gamma1 / ||T1||inf) * 0.995`` (at most 3 times).  A Riccati
+   certificate (step 4) that satisfies the H-inf LMI proves ``||T1||inf < gamma1`` (bounded-real lemma), so the
+   norm is computed (Hamiltonian) only when there is none; the design's verification computes it anyway.
 4. **Certified bound on the full model**: the smallest ``trace(Ccl2 P Ccl2')`` over the ``P`` satisfying the
    H-inf LMI of docs/method.md section 3 on the full closed loop.  When both channels share their input (no ground
    filter) that ``P`` is the stabilising solution of the LMI's Riccati equation (:func:`riccati_bound`,
@@ -33,6 +37,7 @@ import scipy.linalg as sla
 from hybrid_common.model import BuildingModel
 from hybrid_common.plant import ClosedLoop, DescriptorPlant, closed_loop, standard_plant, structural_matrices
 
+from .compression import compress
 from .engine_options import REDUCED_ORDER, EngineOptionError
 from .norms import hinf_norm, is_stable
 from .sizing import analysis_size
@@ -150,39 +155,40 @@ def solve_step_a_reduced(plant: DescriptorPlant, model: BuildingModel, p: np.nda
     The result's ``P`` is the full closed loop's Lyapunov matrix (order ``n + 2 r``) and ``h2_bound_sq`` its
     certified bound, so it can replace a full-order Step A anywhere (Step B, verification)."""
     t0 = time.perf_counter()
-    reduced = modal_plant(plant, model, p, r)
+    sp_modal, signals = compress(standard_plant(modal_plant(plant, model, p, r), p))
     sp_full = standard_plant(plant, p)
     g_r = float(gamma1)
     last = ""
     for _ in range(retries + 1):
         try:
-            a = solve_step_a(standard_plant(reduced, p), g_r, solver=solver)
+            a = solve_step_a(sp_modal, g_r, solver=solver)
         except SynthesisError as exc:
             raise SynthesisError(f"reduced-order Step A ({r} modes): {exc}; {MORE_MODES_HINT}") from None
-        cl = closed_loop(sp_full, a.controller)
+        controller = signals.controller(a.controller)
+        cl = closed_loop(sp_full, controller)
         if not is_stable(cl.A):
             last = "the full closed loop is unstable"
             g_r *= 0.9
             continue
-        h, _ = hinf_norm(cl.A, *cl.hinf)
-        if h > gamma1 * (1 - 1e-6):
-            last = f"true ||T1||inf {h:.6g} on the full model"
-            g_r *= (gamma1 / h) * 0.995
-            continue
         B1, B2 = cl.hinf[0], cl.h2[0]
         P = None
         if B1.shape == B2.shape and np.array_equal(B1, B2):  # shared input: the Riccati certificate, no SDP
-            try:
+            try:  # its P satisfies the H-inf LMI (checked there): ||T1||inf < gamma1 without a norm computation
                 P, bound = riccati_bound(cl, gamma1)
             except SynthesisError:
                 P = None
         if P is None:
+            h, _ = hinf_norm(cl.A, *cl.hinf)
+            if h > gamma1 * (1 - 1e-6):
+                last = f"true ||T1||inf {h:.6g} on the full model"
+                g_r *= (gamma1 / h) * 0.995
+                continue
             try:
                 P, bound = analysis_bound(cl, gamma1, solver)
             except SynthesisError as exc:
                 raise SynthesisError(f"reduced-order Step A ({r} modes), full-model certificate: {exc}; "
                                      f"{MORE_MODES_HINT}") from None
-        return ReducedStepAResult(a.controller, P, bound, a.sdp_value, solver, a.status, time.perf_counter() - t0,
+        return ReducedStepAResult(controller, P, bound, a.sdp_value, solver, a.status, time.perf_counter() - t0,
                                   a.h2_bound_sq, r)
     raise SynthesisError(f"reduced-order Step A ({r} modes): no controller designed on the modal model meets "
                          f"gamma1 = {gamma1:g} on the full model ({last}); {MORE_MODES_HINT}")
