@@ -1,12 +1,12 @@
-"""Benchmark: the design engine on generated 5-, 10-, 15- and 20-story SI buildings (issue 10).
+"""Benchmark: the design engine on generated 5-, 10-, 12-, 15- and 20-story SI buildings (issues 10 and 20).
 
 Buildings from :func:`hybrid_design.buildings.si_building` (issue 10's description: masses 2.2-3.2e5 kg, story
 stiffness 4.0-1.6e8 N/m, 2 % damping, a stiffness and a damper device on every story, all displacements and every
 other velocity measured, z1 = drifts (x100) and accelerations, control weight 1e-6); ``gamma1`` = 0.6 x the bare
 building's ``||T1||inf`` unless given.  Each (size, mode) runs in its own process; printed per run: the order of
-the synthesis (full, or ``r`` modes), SDP solves, time per SDP (wall / solves), iterations, wall time, peak
-resident memory of the process (VmHWM) and the engine's own estimate, the bound, the true energy and
-``||T1||inf`` on the full model.
+the synthesis (full, or ``r`` modes) and the orders tried, SDP solves, time per SDP (wall / solves), iterations,
+wall time, peak resident memory of the process (VmHWM), the bound, the true energy and ``||T1||inf`` on the full
+model, and why the order was chosen (``default_full``, ``given``, ``converged``, ``budget``, ``all_modes``).
 
 Run: ``.venv/bin/python benchmarks/bench_design_scaling.py --sizes 5 10 12 15 20 --modes active hybrid``
 (``--reduced-order default``: the engine's rule, full order where the full-order Step A is estimated within
@@ -15,6 +15,27 @@ runs side by side where it finishes: active up to ``--full-up-to`` stories, hybr
 orders the automatic choice tried and why it stopped.
 Targets (issue 20, 2 shared cores): 12- and 20-story hybrid with the automatic order each < 60 s, the certified
 bound within 1 % of the best order tried, verified on the full model.
+
+Measured 2026-12-24 on this 2-core machine (load average 8-9 from other sessions), default order, after the signal
+compression and the other changes of issue 20 item 2 (docs/method.md section 11)::
+
+    stories mode   order   tried gamma1 SDPs s/SDP iter wall s MiB bound      energy     hinf  reason, stop
+    5       active full    -     33.01  1    2.01  1    2.0    154 0.026053   0.015688   32.3  default_full
+    5       active full    -     33.01  1    2.86  1    2.9    154 0.026053   0.015688   32.3  given
+    5       hybrid full    -     33.01  14   2.41  13   33.7   156 1.05e-09   6.3036e-11 32.2  default_full, solver_acc.
+    5       hybrid full    -     33.01  14   0.75  13   10.5   154 1.05e-09   6.3036e-11 32.2  given, solver_accuracy
+    10      active 3 modes 2,3   49.76  2    0.17  1    0.3    142 0.026666   0.01608    48.69 converged
+    10      active full    -     49.76  1    24.74 1    24.7   387 0.02668    0.016076   48.69 given
+    10      hybrid 3 modes 2,3   49.76  11   0.37  10   4.0    143 3.2673e-10 1.9823e-10 48.6  converged, no_descent
+    12      active 3 modes 2,3   56.92  2    0.40  1    0.8    141 0.02733    0.016483   55.7  converged
+    12      hybrid 3 modes 2,3   56.92  12   0.38  11   4.5    143 9.1802e-12 5.9942e-12 54.41 converged, no_descent
+    15      active 3 modes 2,3   68.24  2    0.82  1    1.6    142 0.027772   0.016754   66.77 converged
+    15      hybrid 3 modes 2,3   68.24  13   0.45  12   5.8    143 5.6757e-12 4.7725e-12 64.32 converged, no_descent
+    20      active 3 modes 2,3   88.35  2    0.40  1    0.8    143 0.02722    0.016428   86.45 converged
+    20      hybrid 3 modes 2,3   88.35  16   0.64  14   10.3   146 5.536e-11  5.0597e-11 81.46 converged, solver_acc.
+
+(MiB: peak resident memory; the two 5-story hybrid runs are the same design, 3x apart from the load alone).  The
+full-order Step A of 12, 15, 20 stories is estimated at 53 s, 3.3 min, 18 min (4.5 GiB): not started.
 
 Measured 2026-12-16 on this 2-core machine (load average 2-4 from other sessions), after the Riccati certificate of
 :mod:`hybrid_design.reduction` replaced the full-model analysis SDP:
