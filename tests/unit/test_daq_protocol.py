@@ -22,6 +22,8 @@ from structure_sim.daq_codec import (
     DecodeError,
     decode,
     encode,
+    load_key,
+    new_link_id,
 )
 from structure_sim.daq_network import is_loopback
 from structure_sim.daq_receiver import Receiver
@@ -31,15 +33,16 @@ MODEL = load_model("lab-5story-si")
 
 def test_round_trip_and_layout() -> None:
     vals = [1.5, -2.25, 1e-300, 3.0e8]
-    data = encode(SENSOR_FRAME, 7, 0.125, vals)
-    assert len(data) == 28 + 8 * len(vals)
-    # the documented layout, byte by byte
+    data = encode(SENSOR_FRAME, 7, 0.125, vals, link=0xDEADBEEF)
+    assert len(data) == 32 + 8 * len(vals)
+    # the documented layout (version 2), byte by byte
     assert data[:4] == MAGIC == b"HSDQ"
-    assert struct.unpack_from("<BBHIId", data, 4) == (1, SENSOR_FRAME, 4, 7, 0, 0.125)
-    assert struct.unpack_from("<4d", data, 24) == tuple(vals)
-    assert struct.unpack_from("<I", data, 56)[0] == zlib.crc32(data[:56])
+    assert struct.unpack_from("<BBHIIId", data, 4) == (2, SENSOR_FRAME, 4, 0xDEADBEEF, 7, 0, 0.125)
+    assert struct.unpack_from("<4d", data, 28) == tuple(vals)
+    assert struct.unpack_from("<I", data, 60)[0] == zlib.crc32(data[:60])
     f = decode(data)
-    assert (f.type, f.seq, f.timestamp, f.values, f.ref_seq) == (SENSOR_FRAME, 7, 0.125, tuple(vals), 0)
+    assert (f.type, f.seq, f.timestamp, f.values, f.ref_seq, f.link) == (SENSOR_FRAME, 7, 0.125, tuple(vals), 0,
+                                                                          0xDEADBEEF)
     a = decode(encode(ACTUATOR_FRAME, SEQ_MOD - 1, 2.0, [], ref_seq=5))
     assert (a.type, a.seq, a.values, a.ref_seq) == (ACTUATOR_FRAME, SEQ_MOD - 1, (), 5)
     assert decode(encode(ACTUATOR_FRAME, 0, 0.0, [1.0])).ref_seq == NO_REF
@@ -61,16 +64,16 @@ def _expect_reason(data: bytes, reason: str) -> None:
 
 def test_decode_errors_named() -> None:
     good = encode(SENSOR_FRAME, 1, 0.5, [1.0, 2.0])
-    _expect_reason(good[:27], "short")
+    _expect_reason(good[:31], "short")
     _expect_reason(b"XXXX" + good[4:], "magic")
-    _expect_reason(good[:4] + b"\x02" + good[5:], "version")
+    _expect_reason(good[:4] + b"\x01" + good[5:], "version")
     _expect_reason(good[:5] + b"\x09" + good[6:], "type")
     _expect_reason(good + b"\x00", "length")
     _expect_reason(good[:-8], "length")
     _expect_reason(good[:30] + bytes([good[30] ^ 1]) + good[31:], "checksum")
-    body = struct.pack("<4sBBHIId", MAGIC, 1, 1, 1, 0, 0, float("nan")) + struct.pack("<d", 1.0)
+    body = struct.pack("<4sBBHIIId", MAGIC, 2, 1, 1, 9, 0, 0, float("nan")) + struct.pack("<d", 1.0)
     _expect_reason(body + struct.pack("<I", zlib.crc32(body)), "timestamp")
-    body = struct.pack("<4sBBHIId", MAGIC, 1, 1, 1, 0, 0, 0.0) + struct.pack("<d", float("inf"))
+    body = struct.pack("<4sBBHIIId", MAGIC, 2, 1, 1, 9, 0, 0, 0.0) + struct.pack("<d", float("inf"))
     _expect_reason(body + struct.pack("<I", zlib.crc32(body)), "value")
 
 
@@ -106,8 +109,8 @@ def test_fuzz_random_and_mutated_bytes_never_crash() -> None:
             decode(junk)  # type: ignore[arg-type]
 
 
-def _frames(seqs: list[int], n: int = 2) -> list[bytes]:
-    return [encode(SENSOR_FRAME, s % SEQ_MOD, s * 0.01, [float(s)] * n) for s in seqs]
+def _frames(seqs: list[int], n: int = 2, link: int = 0, key: bytes | None = None) -> list[bytes]:
+    return [encode(SENSOR_FRAME, s % SEQ_MOD, s * 0.01, [float(s)] * n, link=link, key=key) for s in seqs]
 
 
 def _deliver(rx: Receiver, datagrams: list[bytes]) -> list[int]:
@@ -138,10 +141,71 @@ def test_receiver_wraparound_and_restart() -> None:
     assert got == [SEQ_MOD - 2, SEQ_MOD - 1, 1]
     assert rx.counters.reordered == 1 and rx.counters.lost == 0
     rx = Receiver(SENSOR_FRAME, window=16, max_gap=8)
-    got = _deliver(rx, _frames([1000, 1001, 0, 1, 2, 3, 3]))  # sender restarted from 0: 3 in-order frames confirm
-    assert got == [1000, 1001, 2, 3]
+    # the sender restarted from 0 with a new link id: 3 in-order frames of it confirm
+    got = _deliver(rx, _frames([1000, 1001], link=7) + _frames([0, 1, 2, 3, 3], link=8))
+    assert got == [1000, 1001, 2, 3] and rx.link == 8
     c = rx.counters
-    assert (c.resyncs, c.unconfirmed, c.duplicated, c.lost) == (1, 2, 1, 0)
+    assert (c.restarts, c.resyncs, c.unconfirmed, c.duplicated, c.lost) == (1, 0, 2, 1, 0)
+    # from now on the old link's frames are replays, whatever their numbers
+    assert _deliver(rx, _frames([1002, 1003, 1004, 1005], link=7)) == [] and c.replayed == 4
+    # the same link going back beyond the window (no restart without a new link id) is a replay too
+    assert _deliver(rx, _frames(list(range(4, 41)) + [0, 1, 2, 3, 4, 5], link=8)) == list(range(4, 41))
+    assert c.replayed == 4 + 6 and c.restarts == 1
+
+
+def test_receiver_replay_burst_of_the_live_link_is_not_a_restart() -> None:
+    """50 old frames of the live link sent in one burst between two live frames (consecutive, in order among
+    themselves: what an old receiver took as a restart) are refused; the live stream goes on."""
+    rx = Receiver(SENSOR_FRAME, 2, resync_frames=3)
+    live = list(range(5000, 5100))
+    stream = _frames(live[:50], link=0x1234) + _frames(list(range(100, 150)), link=0x1234) \
+        + _frames(live[50:], link=0x1234)
+    assert _deliver(rx, stream) == live
+    c = rx.counters
+    assert (c.replayed, c.restarts, c.resyncs, c.unconfirmed, c.lost) == (50, 0, 0, 0, 0)
+
+
+def test_receiver_bound_to_its_first_link() -> None:
+    """``accept_new_links=False`` (the DAQ's actuator side): another sender on the same address, with its own
+    link id and in-order numbers, is never obeyed."""
+    rx = Receiver(ACTUATOR_FRAME, 1, accept_new_links=False)
+    mine = [encode(ACTUATOR_FRAME, s, 0.0, [0.0], s, link=11) for s in range(5)]
+    other = [encode(ACTUATOR_FRAME, s, 0.0, [1500.0], s, link=12) for s in range(100)]
+    assert [f.seq for d in mine[:3] + other + mine[3:] if (f := rx.feed(d)) is not None] == list(range(5))
+    assert rx.counters.foreign_link == 100 and rx.counters.restarts == 0 and rx.link == 11
+
+
+def test_authenticated_link(tmp_path) -> None:
+    """HMAC-SHA256 tag: the right key decodes; no tag, another key's tag, or a tampered datagram re-checksummed
+    (so the CRC is right) is dropped, counted by reason; the tag is HMAC-SHA256 of the first 32 + 8 n bytes."""
+    import hashlib
+    import hmac
+
+    key, other = b"k" * 32, b"x" * 32
+    data = encode(SENSOR_FRAME, 3, 0.5, [1.0, 2.0], key=key, link=5)
+    assert len(data) == 32 + 16 + 32 and data[48:] == hmac.new(key, data[:48], hashlib.sha256).digest()
+    assert decode(data, key).values == (1.0, 2.0)
+    body = bytearray(data[:44])
+    body[28:36] = struct.pack("<d", 1500.0)  # forged value, valid CRC, old tag
+    forged = bytes(body) + struct.pack("<I", zlib.crc32(bytes(body))) + data[48:]
+    rx = Receiver(SENSOR_FRAME, 2, key=key)
+    sent = [encode(SENSOR_FRAME, 4, 0.5, [1.0, 2.0]), encode(SENSOR_FRAME, 4, 0.5, [1.0, 2.0], key=other), forged]
+    assert _deliver(rx, sent + _frames([5, 6], key=key)) == [5, 6]
+    assert rx.counters.corrupt["unauthenticated"] == 1 and rx.counters.corrupt["forged"] == 2
+    with pytest.raises(DecodeError) as exc:
+        decode(data)  # a receiver without the key: the tag makes the length wrong
+    assert exc.value.reason == "length" and "authentication tag" in str(exc.value)
+    (tmp_path / "k").write_text("  " + "ab" * 16 + "\n")
+    assert load_key(str(tmp_path / "k")) == b"ab" * 16
+    (tmp_path / "short").write_text("abc")
+    for path in (tmp_path / "short", tmp_path / "missing"):
+        with pytest.raises(ValueError, match="daq_key_file"):
+            load_key(str(path), "daq_key_file")
+
+
+def test_link_ids_random_non_zero_uint32() -> None:
+    ids = {new_link_id() for _ in range(200)}
+    assert len(ids) > 190 and all(0 < i < SEQ_MOD for i in ids)
 
 
 def test_receiver_replayed_and_forged_frames_never_delivered() -> None:
@@ -157,7 +221,7 @@ def test_receiver_replayed_and_forged_frames_never_delivered() -> None:
     assert got == list(range(100, 150))
     c = rx.counters
     assert c.lost == 0 and c.resyncs == 0 and c.accepted == 50
-    assert c.unconfirmed + c.reordered + c.duplicated == len(stream) - 50
+    assert c.unconfirmed + c.reordered + c.duplicated + c.replayed == len(stream) - 50
 
 
 def test_receiver_forward_resync_counts_the_gap() -> None:

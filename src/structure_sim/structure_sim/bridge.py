@@ -78,7 +78,7 @@ from hybrid_common import contract
 
 from .control_record import ControlRecord, control_realtime
 from .daq_channels import ChannelMapError, load_channel_map
-from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
+from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode, load_key, new_link_id
 from .daq_network import enable_receive_timestamps, is_loopback, receive
 from .daq_receiver import Receiver
 from .daq_session import DaqSession
@@ -153,7 +153,14 @@ class TestbedBridgeNode(ManagedNode):
         self._episodes_logged = 0
         self.summary_file = param_values["summary_file"]
         self.daq_source = self._daq_source(self.daq_addr[0], param_values["daq_source_port"] or self.daq_addr[1])
-        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor, resync_frames=param_values["resync_frames"])
+        key_file = param_values["daq_key_file"]
+        try:
+            self.key = load_key(key_file, "daq_key_file") if key_file else None
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.link = new_link_id()  # this bridge's link id, in every actuator frame (docs/daq_protocol.md)
+        self.rx = Receiver(SENSOR_FRAME, self.cmap.n_sensor, resync_frames=param_values["resync_frames"],
+                           key=self.key)
         self.sock = socket.socket(socket.AF_INET6 if ":" in listen[0] else socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(listen)
@@ -205,7 +212,8 @@ class TestbedBridgeNode(ManagedNode):
             f"udp {self.listen_addr[0]}:{self.listen_addr[1]}, actuator frames of {self.cmap.n_actuator} channels "
             f"to {self.daq_addr[0]}:{self.daq_addr[1]}; {rate:g} Hz, stale after {self.stale_timeout:g} s; clock "
             f"{self.clock_mode}; response {'from the DAQ' if self.cmap.has_response else 'not provided'}; "
-            f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; "
+            f"sensor frames accepted from {self.daq_source[0]}:{self.daq_source[1]} only; link id {self.link:#010x}"
+            f"{', authenticated (HMAC-SHA256)' if self.key is not None else ''}; "
             f"{self.watchdog.describe()}")
 
     def on_local_command(self, data: bytes) -> None:
@@ -455,7 +463,8 @@ class TestbedBridgeNode(ManagedNode):
         factor = self.session.factor  # the arming gate's, at the newest run-phase frame
         forces = self._zero if zero or keepalive or factor == 0.0 else (
             self.loop.story_forces if factor == 1.0 else self.loop.story_forces * factor)
-        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq)
+        data = encode(ACTUATOR_FRAME, self.tx_seq, t, self.cmap.actuators_to_raw(forces), ref_seq, link=self.link,
+                      key=self.key)
         self.tx_seq = (self.tx_seq + 1) % SEQ_MOD
         self._last_sent = time.monotonic()
         try:
@@ -490,7 +499,8 @@ class TestbedBridgeNode(ManagedNode):
     def summary(self) -> dict[str, Any]:
         """The bridge's summary (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` without ``samples`` and
         ``lockstep_timeouts``, which are the DAQ's)."""
-        return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
+        return {"node": self.get_fully_qualified_name(), "link": {"id": self.link, "daq": self.rx.link,
+                "authenticated": self.key is not None}, "sensor_frames": {**self.rx.counters.as_dict(),
                 "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
                 **self.counts, **self.session.summary(), "record_file": self.record_file,

@@ -13,7 +13,11 @@ simulator (:class:`~structure_sim.watchdog.CommandWatchdog`): a frame is a comma
 answers one of the last ``max(64, timeout)`` samples (older: counted stale, not applied; ``NO_REF``: "no
 command", nothing applied); with no new command for ``--command-timeout`` the force ramps to zero over
 ``--ramp-time`` and stays zero until commands resume -- the DAQ never holds a force when the bridge goes silent.
-Frames from any address but the bridge's (``--bridge-host`` : ``--bridge-port``) are dropped (counted).
+Frames from any address but the bridge's (``--bridge-host`` : ``--bridge-port``) are dropped (counted), and so are
+frames of any link id but the first bridge's (``foreign_link``: a process that took over the bridge's port after
+it died is not obeyed; restart the DAQ for a new bridge).  Its own link id is chosen at start.  ``--key-file``: the
+link's shared key (HMAC-SHA256 over every datagram, docs/daq_protocol.md): its frames carry the tag, actuator
+frames without the right one are dropped (counted).
 
 * Real-time mode (default): one sample every ``dt / real_time_factor`` wall seconds.
 * ``--lockstep``: integrate ``[t_k, t_{k+1})`` only once the actuator frame answering sensor frame ``k``
@@ -61,7 +65,7 @@ from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, load_model
 
 from .daq_channels import ChannelMapError, load_channel_map
-from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode
+from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode, load_key, new_link_id
 from .daq_network import is_loopback
 from .daq_receiver import Receiver
 from .evaluation_plant import make_plant, plant_description
@@ -103,6 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--port", type=int, default=DEFAULT_DAQ_PORT, help="UDP port for actuator frames")
     ap.add_argument("--bridge-host", default="127.0.0.1", help="loopback address of the bridge")
     ap.add_argument("--bridge-port", type=int, default=DEFAULT_BRIDGE_PORT, help="UDP port for sensor frames")
+    ap.add_argument("--key-file", default="", metavar="FILE",
+                    help="the link's shared key (16-1024 bytes): every datagram authenticated with HMAC-SHA256")
     ap.add_argument("--real-time-factor", type=float, default=1.0)
     ap.add_argument("--spin-us", type=float, default=200.0,
                     help="us before each sample time spent polling instead of sleeping (a wake-up from sleep comes "
@@ -206,7 +212,10 @@ class FakeDaq:
         self._run_t0 = self._run_cpu0 = 0.0
         self._run_wall: float | None = None
         self._run_cpu: float | None = None
-        self.receiver = Receiver(ACTUATOR_FRAME, self.cmap.n_actuator)
+        self.key = load_key(args.key_file, "--key-file") if args.key_file else None
+        self.link = new_link_id()
+        # bound to the first bridge's link: a process that takes the bridge's port later is not obeyed
+        self.receiver = Receiver(ACTUATOR_FRAME, self.cmap.n_actuator, key=self.key, accept_new_links=False)
         self.rng = np.random.default_rng([int(args.fault_seed), 7])
         self.faults: dict[str, list[int]] = {"dropped": [], "duplicated": [], "reordered": [], "corrupted": []}
         self._pending: tuple[int, bytes] | None = None
@@ -336,7 +345,7 @@ class FakeDaq:
         f = self._floor_forces(self.applied)  # what an accelerometer reads at t_k: the force held before
         r = self.sim.response(f)
         raw = self.cmap.sensors_to_raw(y, ag, r.q, r.qdot, r.abs_acc) + self.offsets
-        data = encode(SENSOR_FRAME, seq, self.k * self.dt, raw)
+        data = encode(SENSOR_FRAME, seq, self.k * self.dt, raw, link=self.link, key=self.key)
         if self._pending is not None:  # a held-back frame goes out after this one
             self._send(data)
             self._send(self._pending[1])
@@ -445,7 +454,8 @@ class FakeDaq:
         wall = self._run_wall if self._run_wall is not None else (time.monotonic() - self._run_t0 if started else 0.0)
         cpu = self._run_cpu if self._run_cpu is not None else (
             time.process_time() - self._run_cpu0 if started else 0.0)
-        return {"node": "fake_daq", "samples": max(self.k, rows), "record_samples": int(self.ag.size),
+        return {"node": "fake_daq", "link": {"id": self.link, "bridge": self.receiver.link,
+                                             "authenticated": self.key is not None}, "samples": max(self.k, rows), "record_samples": int(self.ag.size),
                 "complete": rows == self.record.capacity, "sent": self.sent, "faults": self.faults,
                 "fault_counts": {k: len(v) for k, v in self.faults.items()},
                 "lockstep_timeouts": self.lockstep_timeouts, "overruns": self.overruns, "clipped": self.clipped,

@@ -109,7 +109,9 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("stale_periods", 5.0, "No sensor frame for this many sample periods: DAQ stale (counted).", "periods",
           1e-3, 1e6),
     Param("resync_frames", 3, "Consecutive in-order frames needed to accept a jump in the DAQ's sequence "
-                              "numbers (DAQ restart, long outage).", "", 1, 1000),
+                              "numbers (long outage) or a new link id (DAQ restart).", "", 1, 1000),
+    Param("daq_key_file", "", "File with the DAQ link's shared key (16-1024 bytes): every datagram is "
+                              "authenticated with HMAC-SHA256, untagged or forged ones are dropped; '' = none."),
     _CLOCK, _LOCKSTEP, _WAIT_FOR,
     Param("keepalive_period", 0.1, "Keep-alive actuator frame (zero force, ref_seq 'no command') when nothing "
                                    "went out for this long.", "s", 1e-4, 60.0),
