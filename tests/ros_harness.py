@@ -116,14 +116,15 @@ def udp_socket(blocking: bool = False) -> socket.socket:
     return s
 
 
-def drain_frames(sock: socket.socket) -> list[Any]:
-    """Every datagram waiting on the non-blocking ``sock``, decoded (``structure_sim.daq_codec.decode``)."""
+def drain_frames(sock: socket.socket, key: bytes | None = None) -> list[Any]:
+    """Every datagram waiting on the non-blocking ``sock``, decoded (``structure_sim.daq_codec.decode``; ``key``:
+    the link's shared key, when it is authenticated)."""
     from structure_sim.daq_codec import decode
 
     frames = []
     while True:
         try:
-            frames.append(decode(sock.recv(65535)))
+            frames.append(decode(sock.recv(65535), key))
         except BlockingIOError:
             return frames
 

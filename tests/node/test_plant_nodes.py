@@ -127,6 +127,9 @@ def test_sim_monitor_rate_decimates_response_and_ground(tmp_path: Path, ros_doma
 
 @pytest.mark.timeout(90)
 def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path, ros_domain: int) -> None:
+    """An authenticated link (``daq_key_file``): only the DAQ's tagged, fresh frames of its link are published; a
+    foreign sender, replayed old frames (also a burst of 50, not a restart) and untagged or forged datagrams from
+    the DAQ's own address are counted and dropped; the bridge's frames carry the tag."""
     rate = 100.0
     cmap = ChannelMap.default(MODEL)
     daq, foreign = udp_socket(), udp_socket()
@@ -134,22 +137,24 @@ def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path, ros
     (listen_port,) = free_udp_ports(1)
     n_live, answered = 60, 30
     received: list = []
-    sent = {"foreign": 0, "replayed": 0}
+    sent = {"foreign": 0, "replayed": 0, "burst": 0, "forged": 0}
+    key = b"a shared key of the DAQ link, 40 bytes.."
+    (tmp_path / "daq.key").write_bytes(key)
 
-    def sensor_frame(seq: int, t: float, value: float) -> bytes:
+    def sensor_frame(seq: int, t: float, value: float, with_key: bytes | None = key) -> bytes:
         y = np.full(len(MODEL.sensor_names), value)
         z = np.zeros(MODEL.n_floors)
-        return encode(SENSOR_FRAME, seq, t, cmap.sensors_to_raw(y, 0.0, z, z, z))
+        return encode(SENSOR_FRAME, seq, t, cmap.sensors_to_raw(y, 0.0, z, z, z), link=0xABC, key=with_key)
 
     def drain() -> None:
-        received.extend(drain_frames(daq))
+        received.extend(drain_frames(daq, key))
 
     try:
         with ProcessGroup(ros_env(tmp_path, ros_domain), tmp_path) as group:
             proc = group.start("testbed-bridge", {
                 "model": "lab-5story-si", "sample_rate": rate, "listen_port": listen_port, "daq_port": daq_port,
                 "clock": "sim", "command_timeout": 0.1, "keepalive_period": 0.05,
-                "summary_file": str(tmp_path / "b.json")})
+                "summary_file": str(tmp_path / "b.json"), "daq_key_file": str(tmp_path / "daq.key")})
             with _plant_observer(ros_domain, rate, answer=lambda k: k < answered) as obs:
                 assert obs.wait_matched(20.0, subscribed=[SENSORS], published=[COMMAND]), proc.output()
                 # the bridge's first keep-alive: it has matched our subscriber too (frames before are not observed)
@@ -157,12 +162,21 @@ def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path, ros
                 assert received[0].ref_seq == NO_REF and not np.any(cmap.actuators_from_raw(received[0].values))
                 dest = ("127.0.0.1", listen_port)
                 for i in range(n_live):
-                    seq = 1000 + i
+                    seq = 3000 + i
                     daq.sendto(sensor_frame(seq, i / rate, 1e-3 * (i + 1)), dest)
                     foreign.sendto(sensor_frame(seq + 1, (i + 1) / rate, 1e300), dest)  # in order, wrong sender
+                    # the next frame, in order, from the DAQ's address: without a tag, or with another key's
+                    daq.sendto(sensor_frame(seq + 1, (i + 1) / rate, 1e300, None), dest)
+                    daq.sendto(sensor_frame(seq + 1, (i + 1) / rate, 1e300, b"another key" * 2), dest)
+                    sent["forged"] += 1
                     for r in (5 + 3 * i, 6 + 3 * i, 7 + 3 * i):  # a replayed run, valid CRC, old numbers, DAQ port
                         daq.sendto(sensor_frame(r, r / rate, 1e300), dest)
                         sent["replayed"] += 1
+                    if i == n_live // 2:  # a burst of 50 old frames of this link between two live ones
+                        for r in range(1000, 1050):
+                            daq.sendto(sensor_frame(r, r / rate, 1e300), dest)
+                            sent["replayed"] += 1
+                            sent["burst"] += 1
                     sent["foreign"] += 1
                     obs.spin_for(1.0 / rate)
                     drain()
@@ -183,13 +197,17 @@ def test_bridge_fresh_frames_only_and_zero_force_when_silent(tmp_path: Path, ros
     b = json.loads((tmp_path / "b.json").read_text())
     f = b["sensor_frames"]
     assert f["foreign"] == sent["foreign"] and f["accepted"] == n_live and f["lost"] == 0, f
-    assert f["resyncs"] == 0 and f["unconfirmed"] + f["reordered"] + f["duplicated"] == sent["replayed"], f
+    # the burst is not taken as a DAQ restart (same link id, numbers going back): refused as replayed
+    assert f["resyncs"] == 0 and f["restarts"] == 0 and f["replayed"] >= sent["burst"] == 50, f
+    assert f["unconfirmed"] + f["reordered"] + f["duplicated"] + f["replayed"] == sent["replayed"], f
+    assert f["corrupt_by_reason"] == {"unauthenticated": sent["forged"], "forged": sent["forged"]}, f
+    assert b["link"]["daq"] == 0xABC and b["link"]["authenticated"], b["link"]
     # actuator frames: commands answer live frames with S; after the controller went silent only "no command"
     # frames with zero force, never a repeated force
     cmds = [fr for fr in received if fr.type == ACTUATOR_FRAME and fr.ref_seq != NO_REF]
     none = [fr for fr in received if fr.type == ACTUATOR_FRAME and fr.ref_seq == NO_REF]
     assert cmds and none, received
-    assert all(1000 <= fr.ref_seq < 1000 + answered for fr in cmds)
+    assert all(3000 <= fr.ref_seq < 3000 + answered for fr in cmds)
     for fr in cmds:
         np.testing.assert_allclose(cmap.actuators_from_raw(fr.values), S)
     assert all(not np.any(cmap.actuators_from_raw(fr.values)) for fr in none)
@@ -205,6 +223,9 @@ def test_bad_watchdog_parameters_and_summary_at_sigint(tmp_path: Path, ros_domai
     assert r.returncode == 2 and "command_timeout" in r.stderr and "0.01" in r.stderr, r.stderr
     r = run_node("testbed-bridge", env, {"resync_frames": 0}, timeout=30)
     assert r.returncode == 2 and "resync_frames" in r.stderr and "[1, 1000]" in r.stderr, r.stderr
+    (tmp_path / "short.key").write_text("too short")
+    r = run_node("testbed-bridge", env, {"daq_key_file": str(tmp_path / "short.key")}, timeout=30)
+    assert r.returncode == 2 and "daq_key_file" in r.stderr and "16 to 1024 bytes" in r.stderr, r.stderr
     # stopped mid-run: the summary file is still written, and says the record is incomplete
     with ProcessGroup(env, tmp_path) as group:
         proc = group.start("structure-sim", {"model": "lab-5story-si", "sample_rate": 100.0,
