@@ -61,3 +61,19 @@ def test_design_written_by_the_engine_as_a_library(tmp_path):
     assert d.data["hinf_true"] <= 5.0
     assert d.data["margins"]["sample_rate"] == model.testbed_sample_rate  # as hybrid-design states them
     assert d.data["margins"]["stable_nominal"] and d.data["margins"]["delay_s"] > 0
+
+
+def test_daq_key_file_option_only_checked_and_never_a_config_key(tmp_path):
+    """``--daq-key-file``: the key checked at once (exit 2 naming the option), the path made absolute for the
+    children; a config file cannot hold it (a secret does not travel with the config)."""
+    assert _cfg().daq_key_file == ""
+    (tmp_path / "daq.key").write_text("0123456789abcdef" * 2)
+    assert _cfg("--daq-key-file", str(tmp_path / "daq.key")).daq_key_file == str((tmp_path / "daq.key").resolve())
+    (tmp_path / "short.key").write_text("abc")
+    for bad in ("short.key", "missing.key"):
+        with pytest.raises(ConfigError, match="--daq-key-file"):
+            _cfg("--daq-key-file", str(tmp_path / bad))
+    path = tmp_path / "c.yaml"
+    path.write_text(f"model: lab-5story-si\ndaq_key_file: {tmp_path / 'daq.key'}\n")
+    with pytest.raises(ConfigError, match="daq_key_file"):
+        load_config(str(path))

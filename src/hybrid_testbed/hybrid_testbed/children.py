@@ -180,6 +180,8 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
         argv += ["--p", f"{name}={float(value)!r}"]
     if cfg.evaluation_model:
         argv += ["--evaluation-model", cfg.evaluation_model]
+    if cfg.daq_key_file:
+        argv += ["--key-file", cfg.daq_key_file]
     if cfg.lockstep:
         argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]
     else:

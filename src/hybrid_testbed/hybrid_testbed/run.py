@@ -181,7 +181,7 @@ class TestbedRun:
             "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
             "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record")),
-            "autostart": False}
+            "autostart": False, "daq_key_file": cfg.daq_key_file}
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
@@ -205,7 +205,8 @@ class TestbedRun:
             "record_file": str(self.out_file(NODE_BRIDGE, "record")), "pretest": True, "check_s": cfg.check_s,
             "tare_s": cfg.tare_s, "tare_limit_position": cfg.tare_limit_position,
             "tare_limit_velocity": cfg.tare_limit_velocity, "tare_limit_acceleration": cfg.tare_limit_acceleration,
-            "run_s": float(cfg.ground_motion.get("duration", 0.0) or 0.0), "end_gap_s": cfg.daq_end_gap}
+            "run_s": float(cfg.ground_motion.get("duration", 0.0) or 0.0), "end_gap_s": cfg.daq_end_gap,
+            "daq_key_file": cfg.daq_key_file}
         host = self._start_host(executables, "bridge", NODE_BRIDGE, params)
         self.children.plant, self.children.source = [host], host  # the host exits when the bridge ends the run
 

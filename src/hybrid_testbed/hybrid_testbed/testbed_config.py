@@ -17,6 +17,7 @@ from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAU
 from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, check_keys, load_model
 from hybrid_common.params import find
+from structure_sim.daq_codec import load_key
 from structure_sim.daq_network import is_loopback
 from structure_sim.parameters import BRIDGE_PARAMETERS
 
@@ -88,6 +89,7 @@ class TestbedConfig:
     channel_map: str = ""  # '' = the model's default map
     allow_remote: bool = False
     daq_end_gap: float = DEFAULT_DAQ_END_GAP_S  # s of DAQ silence that end the run
+    daq_key_file: str = ""  # the DAQ link's shared key file: --daq-key-file only, never a config key
     check_s: float = field(default_factory=lambda: float(_bridge_default("check_s")))
     tare_s: float = field(default_factory=lambda: float(_bridge_default("tare_s")))
     tare_limit_position: float = field(default_factory=lambda: float(_bridge_default("tare_limit_position")))
@@ -165,7 +167,8 @@ CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "locks
 DESIGN_KEYS = ("file", "mode", "gamma1")
 PRETEST_KEYS = ("check_s", "tare_s", "tare_limit_position", "tare_limit_velocity", "tare_limit_acceleration")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
-#: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader, not a key).
+#: :class:`TestbedConfig` field -> the config key it comes from (``None``: set by the loader or a command-line option
+#: only, not a key: ``daq_key_file``, a secret, is never in a config file).
 FIELD_KEYS: dict[str, str | None] = {
     "name": "name", "model": "model", "design_file": "design.file", "design_mode": "design.mode",
     "gamma1": "design.gamma1", "ground_motion": "ground_motion", "sample_rate": "sample_rate", "lockstep": "lockstep",
@@ -176,7 +179,8 @@ FIELD_KEYS: dict[str, str | None] = {
     "daq_host": "daq_host", "daq_port": "daq_port", "listen_host": "listen_host", "listen_port": "listen_port",
     "channel_map": "channel_map", "allow_remote": "allow_remote", "daq_end_gap": "daq_end_gap",
     **{k: f"pretest.{k}" for k in PRETEST_KEYS},
-    "evaluation_model": "evaluation_model", "arm": "arm", "passive": "passive", "source": None}
+    "evaluation_model": "evaluation_model", "arm": "arm", "passive": "passive", "source": None,
+    "daq_key_file": None}
 #: Values of ``arm`` (``--arm``): ``auto`` arms the plant and the controller before the first sample once they are
 #: configured; ``manual`` runs in shadow until the operator arms (hybrid_testbed.run).
 ARM_MODES = ("auto", "manual")
@@ -512,7 +516,7 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
 
 def _apply_daq_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> None:
     """``--daq-host``, ``--daq-port``, ``--listen-host``, ``--listen-port``, ``--channel-map``, ``--allow-remote``,
-    ``--daq-end-gap``, ``--check-s``, ``--tare-s``."""
+    ``--daq-end-gap``, ``--check-s``, ``--tare-s``, ``--daq-key-file`` (checked here: a key of 16-1024 bytes)."""
     for key in ("daq_host", "listen_host"):
         if getattr(args, key, None) is not None:
             setattr(cfg, key, _str(getattr(args, key), f"--{key.replace('_', '-')}", empty_ok=False))
@@ -526,3 +530,9 @@ def _apply_daq_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> None:
     for key in ("daq_end_gap", "check_s", "tare_s"):
         if getattr(args, key, None) is not None:
             setattr(cfg, key, _pos(getattr(args, key), f"--{key.replace('_', '-')}"))
+    if getattr(args, "daq_key_file", None):
+        try:
+            load_key(args.daq_key_file, "--daq-key-file")
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        cfg.daq_key_file = str(Path(args.daq_key_file).resolve())
