@@ -26,6 +26,7 @@ from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller, build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
+from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -191,13 +192,29 @@ def test_malformed_messages_zero_force_counted_and_node_survives(harness: Harnes
     assert st["malformed"] == "4" and st["state"] == "running"
 
 
-def _k_params(K: Controller) -> list[Parameter]:
+def _k_params(K: Controller, design_id: str | None = "pushed", model: str = MODEL) -> list[Parameter]:
+    """``K`` as parameters, with a ``design_id`` (None: none) and the fingerprint of ``model`` at p = 0 with it
+    (computed here from its definition: SHA-256 of the JSON of model name, p and K, 16 hex digits)."""
     out = []
     for k in ("Ac", "Bc", "Cc", "Dc"):
         M = np.asarray(getattr(K, k), float)
         out.append(Parameter(k, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in M.ravel()]))
         out.append(Parameter(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, [int(s) for s in M.shape]))
+    if design_id is not None:
+        out.append(Parameter("design_id", Parameter.Type.STRING, design_id))
+        out.append(Parameter("design_fingerprint", Parameter.Type.STRING, _fingerprint(K, model)))
     return out
+
+
+def _fingerprint(K: Controller, model: str = MODEL) -> str:
+    import hashlib
+
+    m = load_model(model)
+    mats = {k: np.asarray(getattr(K, k), float) for k in ("Ac", "Bc", "Cc", "Dc")}
+    key = json.dumps({"model": model, "p": {d: 0.0 for d in m.device_names},
+                      "K": {k: [float(v) for v in M.ravel()] for k, M in mats.items()},
+                      "shapes": {k: list(M.shape) for k, M in mats.items()}}, sort_keys=True)
+    return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
 def _set(h: Harness, params: list[Parameter]) -> object:
@@ -223,9 +240,7 @@ def test_invalid_K_rejected_old_K_kept_then_valid_K_switches_bumplessly(harness:
     Anan[0, 0] = np.nan
     res = _set(harness, _k_params(Controller(Anan, K10.Bc, K10.Cc, K10.Dc)))
     assert not res.successful and "NaN" in res.reason
-    params = _k_params(K10)
-    params[3] = Parameter("Bc_shape", Parameter.Type.INTEGER_ARRAY, [8, 10])
-    res = _set(harness, params)
+    res = _set(harness, _k_params(Controller(K10.Ac, K10.Bc.reshape(8, 10), K10.Cc, K10.Dc)))  # Bc_shape [8, 10]
     assert not res.successful and "Bc" in res.reason
     res = _set(harness, [Parameter("sample_rate", Parameter.Type.DOUBLE, 0.2)])  # far too slow
     assert not res.successful and "sampled closed loop" in res.reason
@@ -248,13 +263,26 @@ def test_invalid_K_rejected_old_K_kept_then_valid_K_switches_bumplessly(harness:
         np.testing.assert_allclose(forces.effort, last, rtol=1e-9, atol=1e-12)
         st = harness.last_status(lambda v: v.get("count.rejected_K") == "4", timeout=0.05)
     assert st["count.rejected_K"] == "4" and st["design_id"] == "node-test-g10"
+    assert st["design_fingerprint"] == _fingerprint(K10), st
+    # Refused before any validation: K = 0; a new K under the running id or none; another model's fingerprint
+    # (a K of the same shape made for another building); the running design renamed
+    zero = Controller(np.zeros_like(K20.Ac), np.zeros_like(K20.Bc), np.zeros_like(K20.Cc), np.zeros_like(K20.Dc))
+    res = _set(harness, _k_params(zero, "zero"))
+    assert not res.successful and "all zero" in res.reason, res.reason
+    for did in (None, "node-test-g10"):
+        res = _set(harness, _k_params(K20, did))
+        assert not res.successful and "its own design_id" in res.reason, res.reason
+    res = _set(harness, _k_params(K20, "node-test-g20", model="lab-5story-si"))
+    assert not res.successful and "design_fingerprint" in res.reason and "another model or p" in res.reason
+    res = _set(harness, [Parameter("design_id", Parameter.Type.STRING, "renamed")])
+    assert not res.successful and "changes only with a new K" in res.reason, res.reason
     # A valid new K with a new id: accepted, first command after the switch equals the last one before it.
-    res = _set(harness, _k_params(K20) + [Parameter("design_id", Parameter.Type.STRING, "node-test-g20")])
+    res = _set(harness, _k_params(K20, "node-test-g20"))
     assert res.successful, res.reason
     _, forces = harness.send(list(ys[20]))
     np.testing.assert_allclose(forces.effort, last, rtol=0, atol=1e-9 * np.abs(last).max())
     st = harness.last_status(lambda v: v.get("design_id") == "node-test-g20")
-    assert st["design_id"] == "node-test-g20"
+    assert st["design_id"] == "node-test-g20" and st["design_fingerprint"] == _fingerprint(K20)
     # Afterwards the outputs obey K20's difference equation (and not K10's) from some state, once the
     # transfer offset (if any, at most 50 samples) has faded: fit the state, check the residual.
     ys_after = _samples(70, 5)
@@ -439,6 +467,14 @@ class NamespacedHarness:
         assert self.spin_until(fut.done, timeout), "service call timed out"
         return fut.result()
 
+    def change_state(self, label: str) -> bool:
+        """A lifecycle transition (``activate`` = arm, ``deactivate`` = disarm) through ``~/change_state``."""
+        cli = self.node.create_client(ChangeState, f"{self.ns}/active_controller/change_state")
+        assert self.spin_until(cli.service_is_ready, 10.0), "no lifecycle service"
+        req = ChangeState.Request()
+        req.transition.label = label
+        return bool(self.call(cli, req).success)
+
     def set(self, params: list[Parameter]) -> object:
         req = SetParametersAtomically.Request()
         req.parameters = [p.to_parameter_msg() for p in params]
@@ -468,7 +504,7 @@ class NamespacedHarness:
 
 @pytest.fixture()
 def node(design_file: Path, tmp_path: Path, ros_domain: int) -> Iterator[NamespacedHarness]:
-    n = NamespacedHarness(design_file, tmp_path, ros_domain)
+    n = NamespacedHarness(design_file, tmp_path, ros_domain, params={"disarm_ramp_s": 0.0})
     yield n
     assert n.close() == 0, n.read_log()
 
@@ -505,7 +541,9 @@ def test_parameter_table_declared_ranges_and_refusals(node: NamespacedHarness) -
     sreq.parameters = [Parameter("sample_rat", Parameter.Type.DOUBLE, 1.0).to_parameter_msg()]
     res = node.call(node.set1_cli, sreq).results[0]
     assert not res.successful and "sample_rat" in res.reason, res.reason
-    res = node.set([Parameter("stale_timeout", Parameter.Type.DOUBLE, 2.0)])
+    res = node.set([Parameter("stale_timeout", Parameter.Type.DOUBLE, 2.0)])  # valid, but armed: a safety row
+    assert not res.successful and "stale_timeout" in res.reason and "while armed" in res.reason, res.reason
+    res = node.set([Parameter("monitor_rate", Parameter.Type.DOUBLE, 50.0)])  # not a safety row
     assert res.successful, res.reason
     # the namespace moved every topic: the relative contract names resolved under /lab
     node.send([0.01] * 8)
@@ -615,16 +653,33 @@ def test_monitoring_decimated_and_summary_file_at_exit(design_file: Path, tmp_pa
 
 @pytest.mark.timeout(60)
 def test_plausibility_overrides_at_runtime(node: NamespacedHarness) -> None:
+    """The plausibility settings change at runtime only while disarmed (safety rows: refused while armed)."""
     assert np.any(node.commands[node.send([0.05] * 8)].effort)  # normalised model: derived limits are huge
+    res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, 0.02)])
+    assert not res.successful and "position_limit" in res.reason and "while armed" in res.reason, res.reason
+    for name, value in (("plausibility", False), ("anti_windup", "none"), ("fault_reset_samples", 7)):
+        typ = Parameter.Type.BOOL if isinstance(value, bool) else (
+            Parameter.Type.STRING if isinstance(value, str) else Parameter.Type.INTEGER)
+        res = node.set([Parameter(name, typ, value)])
+        assert not res.successful and "while armed" in res.reason, (name, res.reason)
+
+    def disarmed() -> None:
+        assert node.change_state("deactivate"), node.read_log()
+        node.send([0.0] * 8)  # the disarm ramp (disarm_ramp_s 0): zero force from this sample, then shadow
+
+    disarmed()
     res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, 0.02)])
     assert res.successful, res.reason
     assert node.spin_until(lambda: "floor_1.position 0.02 " in node.read_log(), 3.0)  # the new limits, logged
-    assert not np.any(node.commands[node.send([0.05] * 8)].effort)
-    assert np.any(node.commands[node.send([0.01] * 8)].effort)
     res = node.set([Parameter("position_limit", Parameter.Type.DOUBLE, -1.0)])
     assert not res.successful and "position_limit" in res.reason and "derived from the model" in res.reason
+    assert node.change_state("activate")
+    assert not np.any(node.commands[node.send([0.05] * 8)].effort)
+    assert np.any(node.commands[node.send([0.01] * 8)].effort)
+    disarmed()
     res = node.set([Parameter("plausibility", Parameter.Type.BOOL, False)])
     assert res.successful, res.reason
+    assert node.change_state("activate")
     assert np.any(node.commands[node.send([0.05] * 8)].effort)
-    st = node.last_status(lambda v: v.get("plausibility") == "off" and v.get("count.valid") == "3")
+    st = node.last_status(lambda v: v.get("plausibility") == "off" and v.get("count.valid") == "5")
     assert st["count.implausible_value"] == "1" and st["plausibility"] == "off", st

@@ -3,8 +3,9 @@ authenticated link (``--key-file``), the test playing the bridge on loopback UDP
 (link id 11) answers samples 0..29 with story forces ``S``; meanwhile a forged datagram (another key's tag) and an
 unauthenticated one (no tag) carrying a force come from the bridge's own port; at sample 30 the bridge's socket
 closes and another local process binds its port -- it even has the key and continues the sequence numbers -- and
-commands 1500 N per story (link id 12).  Only the bridge's commands may move the building: by hand, ``S`` over 0..32 (the command of 29 is held for
-the 3-sample command timeout), zero from 33 on; the sensor frames carry the key's tag."""
+commands 1500 N per story (link id 12).  Only the bridge's commands may move the building: by hand, ``S`` over
+0..32 (the command of 29 is held for the 3-sample command timeout), zero from 33 on; the sensor frames carry the
+key's tag."""
 
 from __future__ import annotations
 

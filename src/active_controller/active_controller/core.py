@@ -226,11 +226,11 @@ class ControlCore:
             return v
         self.plant = ctx
         self.K, self.T, self.method = K, float(T), str(method).lower()
-        if design_id is not None:
-            self.design_id = design_id
         self.validation = v
         assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
-        self._pending = (DiscreteController(v.discrete, self.anti_windup), self.design_id)  # gain computed here
+        # gain computed here; the design id is the running one's from the swap on (the status names what runs)
+        did = self.design_id if design_id is None else design_id
+        self._pending = (DiscreteController(v.discrete, self.anti_windup), did)
         return v
 
     def _apply_pending(self, y: np.ndarray, events: list[str]) -> None:
@@ -238,6 +238,7 @@ class ControlCore:
             return
         new, did = self._pending
         self._pending = None
+        self.design_id = did
         system = new.system
         if self.state == RUNNING:
             res = new.initialise_bumpless(y, self.last_u, self.blend_steps)

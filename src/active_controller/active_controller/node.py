@@ -45,7 +45,13 @@ from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.arming import SAFE_HOLD, ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
-from hybrid_common.controller_params import MATRICES, SHAPES, controller_from_flat, controller_to_flat
+from hybrid_common.controller_params import (
+    MATRICES,
+    SHAPES,
+    controller_from_flat,
+    controller_to_flat,
+    design_fingerprint,
+)
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
@@ -73,7 +79,7 @@ from active_controller.core import (
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.passive_emulation import PassiveEmulator
 from active_controller.plausibility import Limits, derive_limits, story_force_capacity
-from active_controller.validation import PlantContext, actuator_and_delay, describe_actuator
+from active_controller.validation import PlantContext, actuator_and_delay, describe_actuator, design_change_refusal
 from hybrid_common import contract
 
 PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
@@ -168,6 +174,11 @@ class ActiveControllerNode(ManagedNode):
                                     future_stamp_periods=values["future_stamp_periods"])
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
+        self.fingerprint = design_fingerprint(model.name, model.p_to_dict(p), K)  # of the design in force
+        if values["design_fingerprint"] not in ("", self.fingerprint):
+            raise StartupError(f"design_fingerprint {values['design_fingerprint']!r}: the design in force (model "
+                               f"{model.name}, its p and K) has {self.fingerprint}")
+        self.set_parameters([Parameter("design_fingerprint", Parameter.Type.STRING, self.fingerprint)])
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.summary_file = values["summary_file"]
         self.monitor_rate = float(values["monitor_rate"])
@@ -287,7 +298,9 @@ class ActiveControllerNode(ManagedNode):
         return SetParametersResult(successful=ok, reason=reason)
 
     def _apply_changes(self, changes: dict[str, Any]) -> tuple[bool, str]:
-        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``."""
+        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``.  The
+        safety rows (``Param.safety``) are refused while armed; a new design is checked by
+        :func:`~active_controller.validation.design_change_refusal` before its validation."""
         for name in list(changes):
             spec = find(CONTROLLER_PARAMETERS, name)
             if spec is None:
@@ -297,6 +310,10 @@ class ActiveControllerNode(ManagedNode):
                 self.core.counts["rejected_K"] += name in DISCRETE_CONTROLLER_PARAMS
                 return False, f"rejected: {reason}"
             changes[name] = value
+        locked = sorted(n for n in changes if (row := find(CONTROLLER_PARAMETERS, n)) is not None and row.safety)
+        if locked and self.gate.passing:
+            return False, (f"rejected: {', '.join(locked)}: read only while armed (safety settings of the running "
+                           "test); disarm first")
         rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
         stale_setting = float(changes.get("stale_timeout", self._stale_setting))
         stale = _stale_timeout(stale_setting, rate_new)
@@ -325,12 +342,20 @@ class ActiveControllerNode(ManagedNode):
             except ValueError as exc:
                 self.core.counts["rejected_K"] += 1
                 return False, f"rejected: {exc}"
+            p_new = (plant or self.core.plant).p
+            why = self._design_refusal(K, p_new, changes)
+            if why:
+                self.core.counts["rejected_K"] += 1
+                return False, f"rejected: {why}"
             v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"), plant=plant)
             if not v.ok:
                 return False, f"rejected: {v.reason}"
+            self.fingerprint = design_fingerprint(self.model.name, self.model.p_to_dict(p_new), K)
             notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
-        elif "design_id" in changes:
-            self.core.design_id = str(changes["design_id"])
+        elif "design_id" in changes or "design_fingerprint" in changes:
+            why = self._design_refusal(self.core.K, self.core.plant.p, changes)
+            if why:
+                return False, f"rejected: {why}"
         plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}
         if plaus != self._plausibility or plant is not None:
             try:
@@ -364,6 +389,12 @@ class ActiveControllerNode(ManagedNode):
             notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
         self._stale_setting = stale_setting
         return True, "; ".join(notes) or "accepted"
+
+    def _design_refusal(self, K: Any, p_new: np.ndarray, changes: dict[str, Any]) -> str | None:
+        did, fp = changes.get("design_id"), changes.get("design_fingerprint")
+        return design_change_refusal(self.model, K, p_new, self.core.K, self.core.plant.p, self.core.design_id,
+                                     self.fingerprint, None if did is None else str(did),
+                                     None if fp is None else str(fp))
 
     # --- timers ---------------------------------------------------------------------------
 
@@ -419,7 +450,8 @@ class ActiveControllerNode(ManagedNode):
     def _status_values(self) -> dict[str, str]:
         """The core's state as the status topic's key/values (called under :attr:`lock`)."""
         c = self.core
-        values = {"state": c.state, "mode": self.mode(), "design_id": c.design_id, "hold_reason": c.hold_reason,
+        values = {"state": c.state, "mode": self.mode(), "design_id": c.design_id,
+                  "design_fingerprint": self.fingerprint, "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
                   "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",

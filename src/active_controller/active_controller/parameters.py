@@ -27,7 +27,10 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("model", "", "Built-in model name or model file overriding the design's embedded model (its sensor and "
           "input names must equal the design's); '' = the design's model."),
     Param("design_id", "", "Id of the design in force (reported in the status); '' at start = the design file's "
-          "id.", dynamic=True),
+          "id. Changes only together with a new K (or p), to an id other than the running one.", dynamic=True),
+    Param("design_fingerprint", "", "Fingerprint of the model, p and K in force (hybrid_common.controller_params."
+          "design_fingerprint), computed at start; a new K or p is accepted only with the fingerprint of the model "
+          "and p in force with that K (a design of another model or p is refused).", dynamic=True),
     Param("sample_rate", DEFAULT_SAMPLE_RATE_HZ, "Rate the controller is discretised at; must equal the plant's "
           "sensor rate. A runtime change is refused (with both numbers) unless it agrees within 20 % with the "
           "sensor rate measured from the stamps, once 20 periods are measured.", unit="Hz", low=0.01,
@@ -47,38 +50,40 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("evaluation_model", "", "Evaluation model (built-in name or file, docs/evaluation_model.md) whose actuators "
           "and delay a new K is validated with (not with actuator_* / transport_delay); '' = none."),
     Param("require_stable_controller", True, "Refuse controllers whose own Ac is unstable (they diverge whenever "
-          "the loop opens).", dynamic=True),
+          "the loop opens).", dynamic=True, safety=True),
     Param("stale_timeout", 0.0, "Sensors are stale (safe_hold, zero force, state reset on resumption) when no "
           "valid sample arrived for this long.", unit="s", low=0.001, high=10.0,
-          dynamic=True, zero_means="5 sample periods"),
+          dynamic=True, safety=True, zero_means="5 sample periods"),
     Param("future_stamp_periods", 10.0, "A sample whose stamp leads the receiving clock by more than this many sample "
           "periods beyond the largest lead of the valid samples so far is a stamp_future fault (zero force; it "
           "does not become the reference for the next stamps).", unit="sample periods", low=2.0, high=1e6,
-          dynamic=True),
+          dynamic=True, safety=True),
     Param("fault_reset_samples", 5, "After this many consecutive faulty samples (malformed, implausible, stamp, "
           "overflow) the controller state is reset to zero at the next valid sample; a shorter fault episode leaves "
-          "the state as it was before the fault.", unit="samples", low=1, high=100000, dynamic=True),
+          "the state as it was before the fault.", unit="samples", low=1, high=100000, dynamic=True, safety=True),
     Param("plausibility", True, "Check every sample against the plausibility limits (value and rate of change per "
           "signal); an implausible sample is a fault: zero force, not entered into the controller state.",
-          dynamic=True),
+          dynamic=True, safety=True),
     Param("plausibility_pga", DEFAULT_PLAUSIBILITY_PGA, "Reference ground acceleration of the model-derived "
           "plausibility limits: each limit is this amplitude times the peak gain (over frequency) from ground "
           "acceleration to that signal of the uncontrolled structure at the design's p (a resonant sine of this "
           "amplitude); default 2 g.", unit="model acceleration units (m/s^2 for SI)", low=1e-9, high=1e6,
-          dynamic=True),
+          dynamic=True, safety=True),
     Param("position_limit", 0.0, "Largest plausible |floor displacement| (every position signal).",
-          unit="m (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
+          unit="m (model units)", low=1e-12, high=1e9, dynamic=True, safety=True,
+          zero_means="derived from the model per floor"),
     Param("velocity_limit", 0.0, "Largest plausible |floor velocity| (every velocity signal).",
-          unit="m/s (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
+          unit="m/s (model units)", low=1e-12, high=1e9, dynamic=True, safety=True,
+          zero_means="derived from the model per floor"),
     Param("position_rate_limit", 0.0, "Largest plausible change of a displacement signal between two consecutive "
           "valid samples, per second of their stamp difference.", unit="m/s (model units)", low=1e-12, high=1e12,
-          dynamic=True, zero_means="the derived velocity limit of that floor"),
+          dynamic=True, safety=True, zero_means="the derived velocity limit of that floor"),
     Param("velocity_rate_limit", 0.0, "Largest plausible change of a velocity signal between two consecutive valid "
           "samples, per second of their stamp difference.", unit="m/s^2 (model units)", low=1e-12, high=1e12,
-          dynamic=True, zero_means="the derived acceleration limit of that floor"),
+          dynamic=True, safety=True, zero_means="the derived acceleration limit of that floor"),
     Param("anti_windup", "conditioning", "Actuator saturation fed back into the controller state: 'conditioning' "
           "updates the state with the applied (saturated) floor forces through a back-calculation gain, 'none' "
-          "runs the linear controller.", choices=ANTI_WINDUP, dynamic=True),
+          "runs the linear controller.", choices=ANTI_WINDUP, dynamic=True, safety=True),
     Param("monitor_rate", 0.0, "Rate of the monitoring topics controller/floor_forces and actuators/tendon_tension "
           "(every n-th sample, n = round(sample_rate / monitor_rate)); actuators/command is always published for "
           "every sample.", unit="Hz", low=0.001, high=100000.0, dynamic=True, zero_means="every sample"),

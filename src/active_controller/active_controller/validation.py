@@ -213,3 +213,45 @@ def validate_controller(K: Controller, plant: PlantContext, T: float, method: st
     stable_txt = "stable" if info["controller_stable"] else "unstable (allowed)"
     return Validation(True, f"ok: continuous closed loop max Re {max_real:.4g} 1/s, sampled closed loop "
                             f"spectral radius {rho:.6f}, controller itself {stable_txt}", info, Kd)
+
+
+def _same_controller(a: Controller, b: Controller) -> bool:
+    return all(np.shape(getattr(a, k)) == np.shape(getattr(b, k)) and np.array_equal(getattr(a, k), getattr(b, k))
+               for k in ("Ac", "Bc", "Cc", "Dc"))
+
+
+def design_change_refusal(model: BuildingModel, K_new: Controller, p_new: np.ndarray, K_old: Controller,
+                          p_old: np.ndarray, running_id: str, running_fingerprint: str, new_id: str | None,
+                          fingerprint: str | None) -> str | None:
+    """Why a runtime change of the design in force is refused (``None``: it may go on to the validation).
+
+    ``K_new``/``p_new`` (model units) are what the change leaves in force, ``K_old``/``p_old`` what runs;
+    ``new_id`` / ``fingerprint`` the ``design_id`` / ``design_fingerprint`` given with it (``None``: not given).
+    A new ``K`` that is all zero (``Cc = Dc = 0``: it never commands a force) is refused -- disarm to stop the
+    force.  A new ``K`` or ``p`` needs a ``design_id`` other than the running one (else the status and every record
+    would name the wrong design) and the fingerprint of this model and ``p_new`` with ``K_new``
+    (:func:`hybrid_common.controller_params.design_fingerprint`): a design made for another model or another ``p``
+    is refused.  Without a new ``K`` or ``p`` neither the id nor the fingerprint can change (a rename of the
+    running design is refused).
+    """
+    from hybrid_common.controller_params import design_fingerprint
+
+    k_changed = not _same_controller(K_new, K_old)
+    if not k_changed and np.array_equal(p_new, p_old):
+        if new_id is not None and new_id != running_id:
+            return (f"design_id {new_id!r}: the running design is {running_id!r}; the id changes only with a new "
+                    "K or p")
+        if fingerprint is not None and fingerprint != running_fingerprint:
+            return (f"design_fingerprint {fingerprint!r}: the running design's is {running_fingerprint!r}; it "
+                    "changes only with a new K or p")
+        return None
+    if k_changed and not (np.any(K_new.Cc) or np.any(K_new.Dc)):
+        return "K is all zero (Cc = 0 and Dc = 0: it never commands a force); to stop the force, disarm"
+    if not new_id or new_id == running_id:
+        return (f"a new K or p needs its own design_id (given {new_id!r}, running {running_id!r}): else the status "
+                "and the records name the wrong design")
+    expected = design_fingerprint(model.name, model.p_to_dict(p_new), K_new)
+    if fingerprint != expected:
+        return (f"design_fingerprint {fingerprint!r} is not the one of model {model.name} at the p in force with "
+                f"this K ({expected}): a design for another model or p")
+    return None

@@ -7,6 +7,8 @@ holding its values row-major, beside an integer-array parameter ``<name>_shape``
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -72,3 +74,13 @@ def controller_to_params(K: Controller | Mapping[str, Any]) -> dict[str, list]:
         params[key] = flat[key]
         params[shape_param(key)] = shapes[key]
     return params
+
+
+def design_fingerprint(model_name: str, p: Mapping[str, float], K: Controller | Mapping[str, Any]) -> str:
+    """16 hex digits of SHA-256 over the model's name, the passive parameters ``p`` (device name -> value, model
+    units) and ``K`` (row-major values and shapes): what a pushed controller is checked against -- a ``K`` made
+    for another model or another ``p`` has another fingerprint (the controller's ``design_fingerprint``)."""
+    flat, shapes = controller_to_flat(K)
+    key = json.dumps({"model": str(model_name), "p": {str(k): float(v) for k, v in p.items()},
+                      "K": flat, "shapes": shapes}, sort_keys=True)
+    return hashlib.sha256(key.encode()).hexdigest()[:16]

@@ -27,7 +27,8 @@ class Param:
     ``default`` fixes the type (``bool``, ``int``, ``float``, ``str``, or a list of those).  A numeric row accepts
     an integer or a float on the command line (``sample_rate:=500`` or ``500.0``).  ``low``/``high`` bound a
     numeric value (inclusive, ``None`` = unbounded); ``zero_means`` documents a zero that stands for a default
-    (``0`` is then accepted below ``low``); ``choices`` restricts a string.
+    (``0`` is then accepted below ``low``); ``choices`` restricts a string.  ``safety``: a dynamic row that is a
+    safety setting -- the node refuses to change it while it is armed (force passing; disarm first).
     """
 
     name: str
@@ -39,6 +40,12 @@ class Param:
     choices: tuple[str, ...] = ()
     dynamic: bool = False
     zero_means: str = ""
+    safety: bool = False
+
+    @property
+    def runtime_text(self) -> str:
+        """When the row can be set: ``yes``, ``no`` or ``not while armed`` (``safety``)."""
+        return "not while armed" if self.dynamic and self.safety else "yes" if self.dynamic else "no"
 
     @property
     def kind(self) -> str:
@@ -160,7 +167,8 @@ def _description(spec: Param) -> str:
     rng = spec.range_text()
     if rng:
         parts.append(f"Range: {rng}.")
-    parts.append("Settable at runtime." if spec.dynamic else "Read only after start.")
+    parts.append("Settable at runtime, but not while armed (a safety setting)." if spec.dynamic and spec.safety
+                 else "Settable at runtime." if spec.dynamic else "Read only after start.")
     return " ".join(parts)
 
 
@@ -177,7 +185,7 @@ def table_markdown(title: str, table: Sequence[Param], intro: str = "") -> str:
             default = str(p.default).lower()
         rng = p.range_text().replace("|", "\\|")
         lines.append(f"| `{p.name}` | {p.kind} | `{default}` | {p.unit} | {rng} | "
-                     f"{'yes' if p.dynamic else 'no'} | {p.description.replace('|', '/')} |")
+                     f"{p.runtime_text} | {p.description.replace('|', '/')} |")
     return "\n".join(lines) + "\n"
 
 

@@ -16,7 +16,7 @@ Parameters (read at start-up; the table is :data:`hybrid_design.parameters.DESIG
 * ``out``: directory (or ``*.yaml`` path) for a computed design and its ``.params.yaml`` (default: a new temp dir).
 * ``params_file``: also write a ROS 2 ``--params-file`` YAML there, so the other nodes can start without this one.
 * ``push_to_sim`` (default ``structure_sim``), ``push_to_controller`` (default ``active_controller``): nodes
-  whose parameter services receive ``p.<device>`` and ``Ac``..``Dc_shape`` + ``design_id``
+  whose parameter services receive ``p.<device>`` and ``Ac``..``Dc_shape`` + ``design_id`` + ``design_fingerprint``
   (``set_parameters_atomically``); a relative name resolves in this node's namespace (in ``/lab1``:
   ``/lab1/structure_sim``), an absolute one is used as is; ``''`` disables a push.  ``push_timeout`` (s, default
   10) bounds the wait for each service and for its answer; a node that is not running is a warning, not an error.
@@ -56,7 +56,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hybrid_common.controller_params import CONTROLLER_PARAMS, MATRICES
+from hybrid_common.controller_params import CONTROLLER_PARAMS, MATRICES, design_fingerprint
 from hybrid_common.design_io import Design, controller_to_dict, load_design, save_design
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.lifecycle import ManagedNode
@@ -204,6 +204,8 @@ class HybridDesignNode(ManagedNode):
         ctrl_keys = (*CONTROLLER_PARAMS, *(k for k in ctrl_src if k.startswith("p.")))
         ctrl_params = {k: _typed(k, ctrl_src[k]) for k in ctrl_keys}
         ctrl_params["design_id"] = (d.design_id, Parameter.Type.STRING)
+        ctrl_params["design_fingerprint"] = (design_fingerprint(d.model.name, d.model.p_to_dict(d.p), d.controller),
+                                             Parameter.Type.STRING)
         self.targets: list[PushTarget] = []
         self.skipped: dict[str, str] = {}  # status key -> why (the push parameter is '')
         for what, pname, params in (("sim", "push_to_sim", sim_params),

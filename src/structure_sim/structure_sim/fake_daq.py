@@ -455,7 +455,8 @@ class FakeDaq:
         cpu = self._run_cpu if self._run_cpu is not None else (
             time.process_time() - self._run_cpu0 if started else 0.0)
         return {"node": "fake_daq", "link": {"id": self.link, "bridge": self.receiver.link,
-                                             "authenticated": self.key is not None}, "samples": max(self.k, rows), "record_samples": int(self.ag.size),
+                                             "authenticated": self.key is not None},
+                "samples": max(self.k, rows), "record_samples": int(self.ag.size),
                 "complete": rows == self.record.capacity, "sent": self.sent, "faults": self.faults,
                 "fault_counts": {k: len(v) for k, v in self.faults.items()},
                 "lockstep_timeouts": self.lockstep_timeouts, "overruns": self.overruns, "clipped": self.clipped,
