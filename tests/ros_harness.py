@@ -3,7 +3,8 @@
 * :func:`claim_domain` / :class:`DomainClaim`: a random ``ROS_DOMAIN_ID`` (1..232: RTPS port arithmetic allows no
   id above 232) that no UDP socket on this machine uses and that no other harness user holds (a lock file per
   domain, released with the claim or the process);
-* :func:`ros_env`: the environment of every child process: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the
+* :func:`ros_env`: the environment of every child process: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` with the
+  suite's loopback-only Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, ``FASTDDS_DEFAULT_PROFILES_FILE``), the
   domain, ``ROS_LOG_DIR`` in the test's tmp dir, the console scripts (beside ``sys.executable``) first on
   ``PATH``, ``MPLBACKEND=Agg``, unbuffered Python output; the rest of ``os.environ`` unchanged;
 * :class:`NodeProcess`: a console script (``structure-sim`` ...) with ``--ros-args``, output to a log file, stopped
@@ -130,8 +131,11 @@ def drain_frames(sock: socket.socket, key: bytes | None = None) -> list[Any]:
 
 
 def use_localhost_discovery() -> None:
-    """The test process' own nodes discover on loopback only (read by ``rclpy.init``)."""
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    """The test process' own nodes discover on loopback only, with the suite's loopback-only Fast DDS profile
+    (read by ``rclpy.init``; :func:`hybrid_common.dds_profile.apply_profile`)."""
+    from hybrid_common.dds_profile import apply_profile
+
+    apply_profile(os.environ, "LOCALHOST")
 
 
 def ros_env(tmp: Path, domain: int, **extra: str) -> dict[str, str]:
@@ -140,8 +144,11 @@ def ros_env(tmp: Path, domain: int, **extra: str) -> dict[str, str]:
     path = env.get("PATH", "")
     if str(BIN) not in path.split(os.pathsep):
         path = str(BIN) + (os.pathsep + path if path else "")
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(Path(tmp) / "ros_log"),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PATH=path, MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(Path(tmp) / "ros_log"), PATH=path, MPLBACKEND="Agg",
+               PYTHONUNBUFFERED="1")
+    from hybrid_common.dds_profile import apply_profile
+
+    apply_profile(env, "LOCALHOST")  # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the loopback-only profile
     env.update(extra)
     return env
 

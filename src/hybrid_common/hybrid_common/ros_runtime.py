@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from .dds_profile import configure_process
 from .errors import CONSOLE_SCRIPTS, ExitCode, StartupError
 from .params import Param
 
@@ -116,7 +117,8 @@ def run_node(make_node: Callable[[], NodeT], name: str, args: list[str] | None =
              between_spins: Callable[[NodeT, Executor], None] | None = None) -> int:
     """The ``main()`` of every node of the suite; returns the process exit code.
 
-    Loopback-only DDS discovery unless the caller's environment says otherwise; Fast DDS's zombie
+    DDS on loopback and shared memory only (the suite's Fast DDS profile,
+    :func:`hybrid_common.dds_profile.configure_process`) unless the caller's environment opens it; Fast DDS's zombie
     shared-memory files removed (:func:`clean_stale_shm`); ``rclpy.init``; the node on a SingleThreadedExecutor
     until SIGINT/SIGTERM (exit 0) or ``done(node)`` (then ``linger_s`` more seconds so the last reliable messages
     go out); a :class:`StartupError` or ``startup_errors`` exception is printed as ``name: message`` and
@@ -151,7 +153,7 @@ def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] 
     outside any callback (the design node's pushes spin the executor until their answers arrive).  An exception
     raised after a signal shut the context down (e.g. inside a long start-up computation) is the signal's: exit 0.
     """
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    configure_process(os.environ)  # loopback + shared memory only unless the environment opens it (dds_profile)
     clean_stale_shm()
     rclpy.init(args=args)
     nodes: list[NodeT] = []

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybrid_common.dds_profile import apply_profile
 from hybrid_common.design_io import Design
 
 from hybrid_common import contract
@@ -190,9 +191,11 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
 
 
 def child_env(discovery_range: str) -> dict[str, str]:
-    """The caller's environment with ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and unbuffered Python output."""
+    """The caller's environment with ``ROS_AUTOMATIC_DISCOVERY_RANGE``, the suite's loopback-only Fast DDS profile
+    for ``LOCALHOST`` / ``OFF`` (none for ``SUBNET``; :func:`hybrid_common.dds_profile.apply_profile`) and
+    unbuffered Python output."""
     env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
+    apply_profile(env, discovery_range)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

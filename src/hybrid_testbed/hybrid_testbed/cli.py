@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from hybrid_common.dds_profile import RANGE_ENV, configure_process, open_range_warning
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate
 from hybrid_common.evaluation_model import load_evaluation_model, resolve_building
@@ -70,7 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rate of the monitoring topics (response, ground acceleration, floor forces, tensions); "
                          "0 = every sample; default every sample in lock-step, 50 Hz free-running")
     ap.add_argument("--discovery-range", default="LOCALHOST", type=str.upper, choices=DISCOVERY_RANGES,
-                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (SUBNET for a real testbed)")
+                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes; LOCALHOST and OFF use the suite's Fast DDS "
+                    "profile (loopback and shared memory only); SUBNET (a real multi-host testbed) opens DDS to "
+                    "the network, with a warning")
     ap.add_argument("--plant", choices=PLANTS, default=None,
                     help=f"plant: structure-sim, fake-daq behind testbed-bridge, or daq: the bridge against a DAQ the "
                     f"launcher does not start (--daq-host ...) (default: ${PLANT_ENV}, else the config's plant, else "
@@ -153,7 +156,10 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
     from .testbed_design import ensure_design  # the engine (cvxpy, ~2 s) only when a run starts
 
     cfg = apply_overrides(load_config(args.config_opt or args.config or DEFAULT_CONFIG), args)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
+    if (warning := open_range_warning(args.discovery_range)) is not None:
+        print(f"hybrid-testbed: {warning}", file=sys.stderr, flush=True)
+    os.environ[RANGE_ENV] = args.discovery_range
+    configure_process(os.environ)  # the launcher's own node too (the children: child_env)
     gm, ag = _ground_motion(cfg)
     workdir, tmp = _workdir(args.out)
     try:
