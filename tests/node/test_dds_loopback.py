@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from hybrid_common.dds_profile import PROFILE_ENV_VARS, profile_path
-from ros_harness import NodeProcess, TopicObserver, ros_env
+from ros_harness import NodeProcess, TopicObserver, ros_env, run_node
 from sensor_msgs.msg import JointState
 
 SIM = {"model": "lab-5story-si", "sample_rate": 50.0, "ground_motion": "sine", "duration": 120.0,
@@ -103,3 +103,16 @@ def test_subnet_opt_out_binds_beyond_loopback(tmp_path: Path, ros_domain: int) -
     finally:
         obs.close()
         assert proc.stop() == 0, proc.tail()
+
+
+@pytest.mark.timeout(120)
+def test_launcher_warns_on_subnet(tmp_path: Path, ros_domain: int) -> None:
+    """``hybrid-testbed --discovery-range SUBNET`` warns before anything starts (here a bad ground motion ends the
+    run at once, exit 2); ``LOCALHOST`` (the default) does not."""
+    env = ros_env(tmp_path, ros_domain)
+    args = ["--ground-motion", "no_such_record", "--quiet"]
+    res = run_node("hybrid-testbed", env, args=[*args, "--discovery-range", "SUBNET"], timeout=100)
+    assert res.returncode == 2, res.stderr
+    assert "warning: --discovery-range SUBNET" in res.stderr and "every network interface" in res.stderr
+    res = run_node("hybrid-testbed", env, args=args, timeout=100)
+    assert res.returncode == 2 and "warning" not in res.stderr, res.stderr
