@@ -111,3 +111,17 @@ def tendon_story_forces(u: np.ndarray) -> np.ndarray:
     """Story forces of one horizontal actuator per story for floor forces ``u`` (last axis: floors 1..N): story
     ``i`` carries the sum of the floor forces of floors ``i..N``."""
     return np.cumsum(u[..., ::-1], axis=-1)[..., ::-1]
+
+
+def design_fingerprint(model_name: str, p: dict[str, float], mats: dict[str, np.ndarray]) -> str:
+    """The controller's ``design_fingerprint`` from its definition (docs/parameters.md): the first 16 hex digits of
+    SHA-256 over the sorted-key JSON of the model name, ``p`` (device -> value) and the four matrices ``Ac``..``Dc``
+    (row-major values and shapes)."""
+    import hashlib
+    import json
+
+    arrays = {k: np.asarray(mats[k], dtype=float) for k in ("Ac", "Bc", "Cc", "Dc")}
+    key = json.dumps({"model": model_name, "p": {str(d): float(v) for d, v in p.items()},
+                      "K": {k: [float(v) for v in M.ravel()] for k, M in arrays.items()},
+                      "shapes": {k: list(M.shape) for k, M in arrays.items()}}, sort_keys=True)
+    return hashlib.sha256(key.encode()).hexdigest()[:16]

@@ -26,6 +26,7 @@ from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller, build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
+from independent import design_fingerprint
 from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
@@ -207,14 +208,8 @@ def _k_params(K: Controller, design_id: str | None = "pushed", model: str = MODE
 
 
 def _fingerprint(K: Controller, model: str = MODEL) -> str:
-    import hashlib
-
-    m = load_model(model)
     mats = {k: np.asarray(getattr(K, k), float) for k in ("Ac", "Bc", "Cc", "Dc")}
-    key = json.dumps({"model": model, "p": {d: 0.0 for d in m.device_names},
-                      "K": {k: [float(v) for v in M.ravel()] for k, M in mats.items()},
-                      "shapes": {k: list(M.shape) for k, M in mats.items()}}, sort_keys=True)
-    return hashlib.sha256(key.encode()).hexdigest()[:16]
+    return design_fingerprint(model, {d: 0.0 for d in load_model(model).device_names}, mats)
 
 
 def _set(h: Harness, params: list[Parameter]) -> object:

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 from hybrid_common.design_io import Design, load_design
+from independent import design_fingerprint
 from rcl_interfaces.srv import GetParameters
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import BIN, NodeProcess, ProcessGroup, TopicObserver, ros_env, run_node
@@ -161,7 +162,10 @@ def test_push_repush_rejection_and_sigint(designs: dict[str, tuple[Path, Design]
 
         # a destabilising K is rejected by the controller with the reason; the pushed K stays
         bad = dict(K, Dc=[1e3] * len(K["Dc"]))
-        res = ros.set_parameters_atomically("/active_controller", {**bad, "design_id": "destabilising"})
+        mats = {k: np.reshape(bad[k], bad[f"{k}_shape"]) for k in MATRICES}  # of the model and p in force
+        fp = design_fingerprint(d20.model.name, dict(zip(d20.model.device_names, map(float, d20.p))), mats)
+        res = ros.set_parameters_atomically("/active_controller", {**bad, "design_id": "destabilising",
+                                                                   "design_fingerprint": fp})
         assert not res.successful
         assert "unstable" in res.reason, res.reason
         after = ros.get_parameters("/active_controller", ["Dc", "design_id"])
