@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from hybrid_common.dds_profile import RANGE_ENV, configure_process, open_range_warning
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode, exit_interrupted, interrupt_on_terminate
 from hybrid_common.evaluation_model import load_evaluation_model, resolve_building
@@ -70,7 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rate of the monitoring topics (response, ground acceleration, floor forces, tensions); "
                          "0 = every sample; default every sample in lock-step, 50 Hz free-running")
     ap.add_argument("--discovery-range", default="LOCALHOST", type=str.upper, choices=DISCOVERY_RANGES,
-                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (SUBNET for a real testbed)")
+                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes; LOCALHOST and OFF use the suite's Fast DDS "
+                    "profile (loopback and shared memory only); SUBNET (a real multi-host testbed) opens DDS to "
+                    "the network, with a warning")
     ap.add_argument("--plant", choices=PLANTS, default=None,
                     help=f"plant: structure-sim, fake-daq behind testbed-bridge, or daq: the bridge against a DAQ the "
                     f"launcher does not start (--daq-host ...) (default: ${PLANT_ENV}, else the config's plant, else "
@@ -87,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="allow non-loopback DAQ / listen addresses (a DAQ on the network)")
     daq.add_argument("--daq-end-gap", type=float, metavar="S", help="the run ends when the DAQ is silent this long "
                      "(s; default 0.5); --duration also ends it (its run phase, s; 0 = until the DAQ stops)")
+    daq.add_argument("--daq-key-file", metavar="FILE", help="the DAQ link's shared key (16-1024 bytes; "
+                     "docs/daq_protocol.md): every datagram authenticated with HMAC-SHA256 (also --plant bridge)")
     daq.add_argument("--check-s", type=float, metavar="S", help="length of the pre-test check phase at rest (s, 1)")
     daq.add_argument("--tare-s", type=float, metavar="S", help="length of the tare at rest (s, 1)")
     ap.add_argument("--namespace", metavar="NS", help="run every node of the testbed in ROS namespace NS "
@@ -151,7 +156,10 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
     from .testbed_design import ensure_design  # the engine (cvxpy, ~2 s) only when a run starts
 
     cfg = apply_overrides(load_config(args.config_opt or args.config or DEFAULT_CONFIG), args)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
+    if (warning := open_range_warning(args.discovery_range)) is not None:
+        print(f"hybrid-testbed: {warning}", file=sys.stderr, flush=True)
+    os.environ[RANGE_ENV] = args.discovery_range
+    configure_process(os.environ)  # the launcher's own node too (the children: child_env)
     gm, ag = _ground_motion(cfg)
     workdir, tmp = _workdir(args.out)
     try:
