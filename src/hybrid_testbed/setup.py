@@ -25,5 +25,6 @@ setup(
         "hybrid-record = hybrid_testbed.recorder_node:main",
         "hybrid-control-host = hybrid_testbed.control_host:main",
         "hybrid-identify = hybrid_testbed.identify_cli:main",
+        "hybrid-live = hybrid_testbed.live_node:main",
     ]},
 )

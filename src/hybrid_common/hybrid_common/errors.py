@@ -103,6 +103,8 @@ CONSOLE_SCRIPTS: dict[str, ScriptExits] = {
     "hybrid-record": ScriptExits("node", _NODE, _E.OK, _E.OK, "the MCAP file is finished on SIGINT/SIGTERM"),
     "hybrid-control-host": ScriptExits("node", _NODE, _E.OK, _E.OK,
                                        "0 also at the plant's normal end (`exit_on_end`)"),
+    "hybrid-live": ScriptExits("node", _NODE, _E.OK, _E.OK,
+                               "also `--replay FILE.mcap` (no ROS); 2 for an address in use (docs/live.md)"),
 }
 
 

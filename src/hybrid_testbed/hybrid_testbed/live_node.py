@@ -1,0 +1,218 @@
+"""``hybrid-live``: watch a test live, in Foxglove / Lichtblick or in the built-in page (docs/live.md).
+
+Live (default): the rclpy node ``hybrid_live`` subscribes to the contract's monitoring topics
+(:data:`hybrid_testbed.live_feed.LIVE_TOPICS`, in its namespace, ``raw=True``: the CDR bytes are passed on, never
+decoded) with the contract's QoS and hands them to the feed (:class:`hybrid_testbed.live_feed.LiveFeed`: decimated
+to ``--rate``, slow clients dropped).  It is a process of its own, subscribing over DDS like any observer: nothing
+of it runs on the control host's hot path.  ``--replay FILE.mcap`` serves a recording instead (no ROS), with
+play / pause / speed.  Both print the two addresses at start: the WebSocket (``ws://HOST:PORT``, subprotocol
+``foxglove.sdk.v1``) and the page (``http://HOST:PAGE_PORT/``).  SIGINT / SIGTERM stop it (exit 0); invalid input
+exits 2 naming the option and its range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from hybrid_common.errors import CONSOLE_SCRIPTS, ExitCode
+from hybrid_common.model import BuildingModel, ModelError, load_model
+
+from hybrid_common import contract
+
+from .live_feed import (
+    DEFAULT_BACKLOG,
+    DEFAULT_DRIFT_LIMIT_RATIO,
+    DEFAULT_PORT,
+    DEFAULT_RATE_HZ,
+    LIVE_TOPICS,
+    SUBPROTOCOL,
+    LiveError,
+    LiveFeed,
+    PageServer,
+    channel_table,
+    check_rate,
+    page_config,
+    parse_address,
+)
+
+NODE_NAME = "hybrid_live"
+PROG = "hybrid-live"
+#: Topics published once and latched (subscribed transient local).
+LATCHED = frozenset({contract.DESIGN_ID})
+
+
+@dataclass
+class LiveSettings:
+    """The command line of ``hybrid-live``, checked."""
+
+    host: str
+    port: int
+    page_port: int
+    rate: float
+    backlog: int
+    model: BuildingModel
+    drift_limit_ratio: float
+    replay: str
+    speed: float
+    paused: bool
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``hybrid-live`` (in front of ``--ros-args``)."""
+    exits = CONSOLE_SCRIPTS[PROG]
+    ap = argparse.ArgumentParser(
+        prog=PROG, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Serve the contract's monitoring topics live over the Foxglove WebSocket protocol (subprotocol "
+                    f"{SUBPROTOCOL}) and a built-in page over HTTP; --replay serves a recording instead. "
+                    f"Exit codes: {', '.join(str(int(c)) for c in exits.codes)}; SIGINT / SIGTERM: 0. "
+                    "ROS arguments (e.g. --ros-args -r __ns:=/lab1) follow --ros-args.",
+        epilog="example: hybrid-live --live 127.0.0.1:8765 --model lab-5story-si   (page: http://127.0.0.1:8766/)")
+    ap.add_argument("--live", default=f"127.0.0.1:{DEFAULT_PORT}", metavar="[HOST:]PORT",
+                    help="address of the WebSocket server (0 = any free port)")
+    ap.add_argument("--live-page", type=int, default=None, metavar="PORT",
+                    help="port of the page (same host; default PORT + 1, any free port when PORT is 0)")
+    ap.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
+                    help="display rate of every channel (0 = every message)")
+    ap.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG, metavar="N",
+                    help="messages queued per client; the oldest is dropped when a client does not read")
+    ap.add_argument("--model", default="lu-skelton-5story", help="the building (model name or file) the page draws")
+    ap.add_argument("--drift-limit-ratio", type=float, default=DEFAULT_DRIFT_LIMIT_RATIO, metavar="R",
+                    help="drift limit shown per story, as a fraction of its height")
+    ap.add_argument("--replay", default="", metavar="FILE.mcap", help="serve this recording instead of the topics")
+    ap.add_argument("--speed", type=float, default=1.0, help="--replay: speed (factor of the recorded pace)")
+    ap.add_argument("--paused", action="store_true", help="--replay: start paused")
+    return ap
+
+
+def parse_settings(argv: list[str]) -> LiveSettings:
+    """The settings from ``argv`` (without the program name; what follows ``--ros-args`` is ROS's)."""
+    from .live_replay import check_speed
+
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    a = build_parser().parse_args(argv[:cut])
+    host, port = parse_address(a.live, "--live")
+    page_port = a.live_page if a.live_page is not None else (port + 1 if port else 0)
+    if not 0 <= page_port <= 65535 or (port and page_port == port):
+        raise LiveError(f"--live-page: must be a port 0..65535 other than the WebSocket port {port}, got {page_port}")
+    if not 1 <= a.backlog <= 1_000_000:
+        raise LiveError(f"--backlog: must be an integer 1..1000000 messages, got {a.backlog}")
+    try:
+        model = load_model(a.model)
+    except (ModelError, OSError) as exc:
+        raise LiveError(f"--model: {exc}") from None
+    return LiveSettings(host, port, page_port, check_rate(a.rate), a.backlog, model, float(a.drift_limit_ratio),
+                        a.replay, check_speed(a.speed), a.paused)
+
+
+def _announce(feed: LiveFeed, page: PageServer, what: str) -> None:
+    print(f"{PROG}: {what}: feed ws://{feed.host}:{feed.port} ({SUBPROTOCOL}), page http://{feed.host}:{page.port}/",
+          flush=True)
+
+
+def make_node(settings: LiveSettings) -> Any:  # noqa: ANN401 - an rclpy Node subclass
+    """The ``hybrid_live`` node: one raw subscription per feed channel, the feed and the page."""
+    from hybrid_common.ros_runtime import refuse_undeclared_parameters
+    from rclpy.node import Node
+
+    class LiveNode(Node):
+        def __init__(self) -> None:
+            super().__init__(NODE_NAME)
+            refuse_undeclared_parameters(self)
+            ns = self.get_namespace()
+            channels = channel_table(ns)
+            self.feed = LiveFeed(channels, settings.host, settings.port, settings.rate, settings.backlog)
+            try:
+                self.page = PageServer(settings.host, settings.page_port,
+                                       page_config(settings.model, self.feed.port, settings.drift_limit_ratio, ns))
+            except LiveError:
+                self.feed.close()
+                raise
+            self.subs = []
+            for name, ch in zip(LIVE_TOPICS, channels):
+                qos = contract.latched_qos() if name in LATCHED else contract.qos()
+                self.subs.append(self.create_subscription(contract.message_class(ch.type_name), ch.topic,
+                                                          self._callback(ch.topic), qos, raw=True))
+            _announce(self.feed, self.page, f"live {ns}")
+
+        def _callback(self, topic: str) -> Any:  # noqa: ANN401 - the subscription callback
+            publish = self.feed.publish
+
+            def cb(data: bytes) -> None:
+                publish(topic, data, time.time_ns())
+            return cb
+
+        def close(self) -> None:
+            self.page.close()
+            self.feed.close()
+
+    return LiveNode()
+
+
+def serve_replay(settings: LiveSettings) -> int:
+    """``--replay``: serve the recording until SIGINT / SIGTERM (exit 0)."""
+    import signal
+
+    from .live_replay import Replay, load_recording
+
+    messages, channels, ns = load_recording(settings.replay)
+    replay_ref: list[Replay] = []
+
+    def on_playback(command: str, speed: float) -> None:
+        if replay_ref:
+            replay_ref[0].control(command, speed)
+
+    t0, t1 = messages[0].log_time_ns, messages[-1].log_time_ns
+    feed = LiveFeed(channels, settings.host, settings.port, settings.rate, settings.backlog,
+                    time_range=(t0, max(t1, t0 + 1)), on_playback=on_playback)
+    replay = Replay(messages, feed, settings.speed, playing=not settings.paused)
+    replay_ref.append(replay)
+    try:
+        page = PageServer(settings.host, settings.page_port,
+                          page_config(settings.model, feed.port, settings.drift_limit_ratio, ns, replay=True),
+                          on_control=replay.control)
+    except LiveError:
+        feed.close()
+        raise
+    stop: list[int] = []
+    old = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        replay.start()
+        _announce(feed, page, f"replay {settings.replay} ({len(messages)} messages, speed {settings.speed:g})")
+        while not stop:
+            time.sleep(0.1)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        replay.close()
+        page.close()
+        feed.close()
+    return ExitCode.OK
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``hybrid-live``: 0 on SIGINT / SIGTERM, 2 for invalid input, 1 for a runtime failure."""
+    argv = list(sys.argv if args is None else args)
+    try:
+        settings = parse_settings(argv[1:])
+    except LiveError as exc:
+        print(f"{PROG}: invalid input: {exc}", file=sys.stderr)
+        return ExitCode.INVALID_INPUT
+    if settings.replay:
+        try:
+            return serve_replay(settings)
+        except LiveError as exc:
+            print(f"{PROG}: invalid input: {exc}", file=sys.stderr)
+            return ExitCode.INVALID_INPUT
+    from hybrid_common.ros_runtime import run_node
+
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    return run_node(lambda: make_node(settings), NODE_NAME, [argv[0], *argv[cut:]], startup_errors=(LiveError,),
+                    on_close=lambda node: node.close(), events_executor=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
