@@ -51,7 +51,11 @@ function connect() {
 function onMessage(topic, m) {
   live.count++;
   live.last[topic] = m;
-  if (topic === topicOf("structure/response")) live.t = m.header.stamp;
+  if (topic === topicOf("structure/response")) {  // run time: from the first sample (again when stamps go back)
+    if (live.t0 === undefined || m.header.stamp < live.tLast) live.t0 = m.header.stamp;
+    live.tLast = m.header.stamp;
+    live.t = m.header.stamp - live.t0;
+  }
   if (topic === topicOf("structure/ground_acceleration")) {
     live.ag.push([m.header.stamp, m.accel.linear.x]);
     while (live.ag.length > 2 && live.ag[live.ag.length - 1][0] - live.ag[0][0] > 10) live.ag.shift();
@@ -123,9 +127,10 @@ function drawElevation(q) {
   const c = el("elevation"), ctx = c.getContext("2d"), W = c.width, H = c.height, N = live.cfg.floors;
   ctx.clearRect(0, 0, W, H);
   const totalH = live.cfg.story_heights.reduce((a, b) => a + b, 0);
-  const lim = Math.max(...live.cfg.drift_limits) * N;
-  const scale = (W / 4) / lim;  // the limit drift in every story moves the roof a quarter of the width
-  el("scale").textContent = fmt(scale * totalH / (H - 40));
+  // exaggerated so that the largest displacement seen so far moves a floor a quarter of the width
+  if (q) live.peak = Math.max(live.peak || 0, ...q.map(Math.abs));
+  const scale = (W / 4) / Math.max(live.peak || 0, 1e-3 * Math.max(...live.cfg.drift_limits));
+  el("scale").textContent = fmt(scale / ((H - 40) / totalH));
   const yOf = (z) => H - 20 - z / totalH * (H - 40), x0 = W / 2;
   let z = 0; const pts = [[x0, yOf(0)]];
   for (let i = 0; i < N; i++) { z += live.cfg.story_heights[i]; pts.push([x0 + (q ? q[i] : 0) * scale, yOf(z)]); }
@@ -152,7 +157,7 @@ function drawGround() {
 
 function draw() {
   const cfg = live.cfg, N = cfg.floors, q = floors();
-  el("t").textContent = fmt(live.t); el("count").textContent = live.count;
+  el("t").textContent = live.t === null ? "-" : live.t.toFixed(3); el("count").textContent = live.count;
   drawElevation(q);
   const drift = [], labels = [];
   for (let i = 0; i < N; i++) { drift.push(q ? q[i] - (i ? q[i - 1] : 0) : NaN); labels.push(`story ${i + 1}`); }
