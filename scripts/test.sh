@@ -5,6 +5,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/bootstrap.sh
+bash scripts/test_deps.sh  # chromium for the live page test
 source scripts/env.sh
 .venv/bin/ruff check src tests benchmarks scripts
 .venv/bin/mypy --config-file mypy.ini

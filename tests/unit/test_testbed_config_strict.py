@@ -94,13 +94,14 @@ def test_valid_config_with_every_key_loads(tmp_path):
         "listen_host": "localhost", "listen_port": 40002, "channel_map": "", "allow_remote": False,
         "daq_end_gap": 1.5, "pretest": {"check_s": 2, "tare_s": 0.5, "tare_limit_position": 0.01,
                                          "tare_limit_velocity": 0.1, "tare_limit_acceleration": 1.0},
-        "evaluation_model": "table.yaml", "arm": "manual", "passive": "emulated"}))
+        "evaluation_model": "table.yaml", "arm": "manual", "passive": "emulated", "live": "0.0.0.0:9100",
+        "live_page": 9200}))
     cfg = load_config(str(path))
     assert set(yaml.safe_load(path.read_text())) == set(CONFIG_KEYS)
     assert cfg.design_mode == "active" and cfg.gamma1 == 4.0 and cfg.sample_rate == 200.0 and not cfg.lockstep
     assert cfg.ground_motion["file"] == str(tmp_path / "quake.csv") and cfg.record == str(tmp_path / "run.mcap")
     assert cfg.realtime_priority == 10 and cfg.effective_realtime_priority() == 10 and cfg.composition is True
-    assert cfg.arm == "manual" and cfg.passive == "emulated"
+    assert cfg.arm == "manual" and cfg.passive == "emulated" and (cfg.live, cfg.live_page) == ("0.0.0.0:9100", 9200)
     assert (cfg.daq_host, cfg.daq_port, cfg.listen_host, cfg.listen_port) == ("::1", 40001, "localhost", 40002)
     assert cfg.daq_end_gap == 1.5 and (cfg.check_s, cfg.tare_s, cfg.tare_limit_velocity) == (2.0, 0.5, 0.1)
     assert cfg.evaluation_model == str(tmp_path / "table.yaml")  # relative to the config, like the model

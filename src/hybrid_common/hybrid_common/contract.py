@@ -48,6 +48,7 @@ NODE_BRIDGE = "testbed_bridge"
 NODE_CONTROLLER = "active_controller"
 NODE_DESIGN = "hybrid_design"
 NODE_RECORDER = "hybrid_record"
+NODE_LIVE = "hybrid_live"
 
 #: QoS of every contract topic: reliable, keep-last, volatile.  A keep-last writer overwrites samples a reliable
 #: reader has not acknowledged once this many are newer, so the depth is the slack a slow subscriber (a recorder

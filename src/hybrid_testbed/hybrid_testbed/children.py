@@ -57,6 +57,20 @@ def ros_argv(exe: str, params: dict[str, Any], namespace: str = "") -> list[str]
     return args
 
 
+def live_argv(cfg: TestbedConfig) -> tuple[str, list[str], dict[str, Any]]:
+    """``hybrid-live`` for ``--live`` / ``--live-page`` (docs/live.md): its executable, its arguments (the feed's and
+    the page's address, the run's model, the testbed's namespace) and the two addresses
+    (:func:`hybrid_testbed.live_feed.live_addresses`)."""
+    from .live_feed import live_addresses
+
+    exe, addr = find_exe("hybrid-live"), live_addresses(cfg.live, cfg.live_page)
+    if not exe:
+        raise ChildFailed("--live: console script hybrid-live not found (pip install -e src/hybrid_testbed)")
+    argv = ["--live", f"{addr['host']}:{addr['port']}", "--live-page", str(addr["page_port"]), "--model", cfg.model,
+            *ros_argv(exe, {}, cfg.namespace)[1:]]
+    return exe, argv, addr
+
+
 class Child:
     """A node process started through its console script, output to a log file, in its own session."""
 

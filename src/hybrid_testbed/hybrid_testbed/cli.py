@@ -110,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "instead of the design model, whichever plant runs; the controller validates K against its "
                          "actuators and delay")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run's contract topics to MCAP (hybrid-record)")
+    ap.add_argument("--live", metavar="[HOST:]PORT",
+                    help="watch the run live: start hybrid-live, a Foxglove-protocol feed on HOST:PORT (127.0.0.1 "
+                         "unless given; Foxglove's default port is 8765) and its page on PORT + 1 (docs/live.md)")
+    ap.add_argument("--live-page", type=int, metavar="PORT", help="port of the live page (default: --live's PORT + 1)")
     ap.add_argument("--design-node", choices=("auto", "on", "off"), default="auto",
                     help="start hybrid-design-node (auto: when installed)")
     ap.add_argument("--out", type=Path, help="directory for the recorded run (CSV, NPZ), summary.json and logs")

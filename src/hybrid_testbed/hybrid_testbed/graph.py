@@ -171,12 +171,12 @@ def _node_set(infos: Any, namespace: str) -> set[str]:
 
 
 def graph_ready(node: Observer, plant_node: str = contract.NODE_SIM,
-                record_topics: tuple[str, ...] = (), composed: bool = False) -> tuple[bool, str]:
+                record_topics: tuple[str, ...] = (), composed: bool = False, live: bool = False) -> tuple[bool, str]:
     """Every endpoint of the run is in the graph (publishers/subscriptions by node name, in the observer's
     namespace); returns (ok, missing).  ``plant_node``: ``structure_sim`` or ``testbed_bridge``; ``record_topics``:
     contract topics ``hybrid_record`` must subscribe, each with a publisher in the graph; ``composed``: plant and
     controller in one process, whose hot path is a call (no ``actuators/command`` subscription at the plant, no
-    ``structure/sensors`` one at the controller)."""
+    ``structure/sensors`` one at the controller); ``live``: ``hybrid_live`` subscribes ``structure/response``."""
     def pubs(topic: str) -> set[str]:
         return _node_set(node.get_publishers_info_by_topic(node.topic(topic)), node.namespace)
 
@@ -197,5 +197,8 @@ def graph_ready(node: Observer, plant_node: str = contract.NODE_SIM,
     for topic in record_topics:
         need.append((contract.NODE_RECORDER in subs(topic) and bool(pubs(topic)),
                      f"{contract.NODE_RECORDER} subscription {node.topic(topic)} matched"))
+    if live:
+        need.append((contract.NODE_LIVE in subs(contract.RESPONSE),
+                     f"{contract.NODE_LIVE} subscription {node.topic(contract.RESPONSE)}"))
     missing = [what for ok, what in need if not ok]
     return not missing, ", ".join(missing)

@@ -7,7 +7,7 @@ WebSocket server and the built-in page's HTTP server (docs/live.md).
   ``cdr``: Foxglove and Lichtblick decode them as they decode a ROS 2 recording.  The payload is the CDR bytes as
   they came from the middleware (or the recording): never decoded, never re-encoded.
 * **Decimation** (:class:`Decimator`): per channel, the first message of every ``1 / rate`` window of its
-  ``header.stamp`` goes out (window ``floor(stamp_ns * rate / 1e9)``; a stamp that goes back starts over); types
+  ``header.stamp`` goes out (window ``floor(stamp_ns / round(1e9 / rate))``; a stamp that goes back starts over); types
   without a header (``std_msgs/String``) go out as they come.  ``rate`` 0: every message.
 * **Slow clients** are never waited for: :meth:`LiveFeed.publish` hands the bytes to the SDK's server
   (``foxglove-sdk``, subprotocol ``foxglove.sdk.v1``), which queues at most ``backlog`` messages per client and
@@ -74,6 +74,20 @@ def parse_address(text: str, field: str = "--live") -> tuple[str, int]:
     return host, port
 
 
+def live_addresses(live: str, page_port: int = 0, field: str = "live") -> dict[str, Any]:
+    """The two addresses of ``--live [HOST:]PORT`` / ``--live-page PORT`` (``page_port`` 0: PORT + 1), as the
+    launcher prints them at start and puts them in its summary (``live``): ``host``, ``port``, ``page_port``,
+    ``feed`` (``ws://HOST:PORT``), ``page`` (``http://HOST:PAGE_PORT/``) and ``subprotocol``."""
+    host, port = parse_address(live, field)
+    page = int(page_port) or port + 1
+    if not 1 <= port <= 65535 or not 1 <= page <= 65535 or page == port:
+        raise LiveError(f"{field}: the feed's PORT and the page's port must be two different ports 1..65535, got "
+                        f"{port} and {page}")
+    h = f"[{host}]" if ":" in host else host
+    return {"host": host, "port": port, "page_port": page, "feed": f"ws://{h}:{port}", "page": f"http://{h}:{page}/",
+            "subprotocol": SUBPROTOCOL}
+
+
 def check_rate(rate_hz: float, field: str = "--rate") -> float:
     """A display rate in Hz: finite, >= 0 (0 = every message), at most 10 kHz."""
     r = float(rate_hz)
@@ -111,11 +125,14 @@ class Decimator:
 
     def __init__(self, rate_hz: float) -> None:
         self.rate_hz = check_rate(rate_hz)
+        #: the window length (ns): integer arithmetic, as a float product of a stamp since 1970 (~1.7e18 ns) and
+        #: the rate would round to ~10 us and misplace window edges
+        self.period_ns = round(1e9 / self.rate_hz) if self.rate_hz > 0 else 0
         self._last: dict[str, int] = {}
 
     def window(self, stamp_ns: int) -> int:
-        """The display window of a stamp: ``floor(stamp_ns * rate / 1e9)``."""
-        return int(stamp_ns * self.rate_hz) // 1_000_000_000
+        """The display window of a stamp: ``floor(stamp_ns / period_ns)``, ``period_ns = round(1e9 / rate)``."""
+        return int(stamp_ns) // self.period_ns
 
     def admit(self, topic: str, stamp_ns: int | None) -> bool:
         """Whether the message of ``topic`` stamped ``stamp_ns`` (None: no header) goes out."""
@@ -146,7 +163,8 @@ class LiveFeed:
             raise LiveError(f"--backlog: must be an integer 1..1000000 messages, got {backlog!r}")
         self.decimator = Decimator(rate_hz)
         self.context = foxglove.Context()
-        listener = _PlaybackListener(on_playback) if on_playback is not None else None
+        # duck-typed foxglove.websocket.ServerListener (the SDK is imported only here)
+        listener: Any = _PlaybackListener(on_playback) if on_playback is not None else None
         try:
             self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
                                                 message_backlog_size=int(backlog), server_listener=listener,

@@ -17,6 +17,7 @@ from hybrid_common.evaluation_model import load_evaluation_model
 
 from . import testbed_summary as tsum
 from .children import installed_p
+from .live_feed import live_addresses
 from .prediction import Prediction, predict
 from .run import RunResult
 from .testbed_config import TestbedConfig
@@ -123,6 +124,7 @@ def build_summary(ri: ReportInput, rows: dict[str, dict[str, float]], complete: 
         "rows": rows, "reduction_vs_uncontrolled": tsum.reductions(rows),
         "prediction_nrmse": None if predicted is None else [float(v) for v in predicted.nrmse],
         "passive": passive_section(ri), "arm": cfg.arm,
+        "live": live_addresses(cfg.live, cfg.live_page) if cfg.live else None,  # hybrid-live's two addresses
         **pretest_section(ri.result),
         "run": run_section(ri, complete),
     }

@@ -40,7 +40,7 @@ from . import facts as run_facts
 from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
-from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, ros_argv
+from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
 from .mcap_reader import read_messages
 from .message_definitions import RecordingError
@@ -91,6 +91,7 @@ class _Children:
     ctrl: Child | None = None  # composed: the control host (also in ``plant``)
     design_node: Child | None = None  # hybrid-design-node
     recorder: Child | None = None  # hybrid-record
+    live: Child | None = None  # hybrid-live
 
 
 def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
@@ -286,6 +287,11 @@ class TestbedRun:
             self.children.recorder = self._child("hybrid_record", executables.record,
                                                  {"output": self.cfg.record, "queue_depth": 2000})
             self.children.all.append(self.children.recorder)
+        if self.cfg.live:  # hybrid-live (docs/live.md): its own process, subscribing over DDS like any observer
+            exe, argv, addr = live_argv(self.cfg)
+            self.children.live = self._child("hybrid_live", exe, {}, argv=argv)
+            self.children.all.append(self.children.live)
+            self.log(f"live feed {addr['feed']} ({addr['subprotocol']}), page {addr['page']} (docs/live.md)")
         start = (self._start_daq_plant if self.daq_mode else self._start_bridge_plant if self.bridge_mode
                  else self._start_sim_plant)
         start(executables)
@@ -318,7 +324,7 @@ class TestbedRun:
         """Raise :class:`ChildFailed` for a child that exited when it should not have (``phase``: start-up/run);
         a recorder lost during the run is a failure of the recording only."""
         k = self.children
-        for c in k.all:
+        for c in list(k.all):
             rc = c.poll()
             if rc is None or (c is k.source and phase == "run") or (c is k.design_node and rc == 0):
                 continue
@@ -328,6 +334,10 @@ class TestbedRun:
                     self.failures.append(f"hybrid_record exited with code {rc} during the run: the recording "
                                          f"{self.cfg.record} ends there:\n{c.tail()}")
                     self.log(f"warning: hybrid-record exited with code {rc}; the run continues without it")
+                continue
+            if c is k.live and phase == "run":  # watching ends there, the test goes on
+                k.all.remove(c)
+                self.log(f"warning: hybrid-live exited with code {rc}; the run continues without the live feed")
                 continue
             raise ChildFailed(f"{c.name} exited with code {rc} during {phase}:\n{c.tail()}")
 
@@ -353,7 +363,7 @@ class TestbedRun:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
             ok, missing = graph_ready(obs, plant_node=self.plant_node, record_topics=self.record_topics,
-                                      composed=self.composed)
+                                      composed=self.composed, live=bool(self.cfg.live))
             if ok:
                 return
             if time.monotonic() > deadline:

@@ -94,6 +94,8 @@ class TestbedConfig:
     tare_limit_velocity: float = field(default_factory=lambda: float(_bridge_default("tare_limit_velocity")))
     tare_limit_acceleration: float = field(default_factory=lambda: float(_bridge_default("tare_limit_acceleration")))
     evaluation_model: str = ""  # evaluation model (built-in name or file) the plant runs; '' = the design model
+    live: str = ""  # [HOST:]PORT of hybrid-live's WebSocket feed (docs/live.md); '' = no live feed
+    live_page: int = 0  # port of its page; 0 = the feed's PORT + 1
     source: str = ""
 
     def effective_composition(self) -> bool:
@@ -161,7 +163,7 @@ CONFIG_KEYS = ("name", "model", "design", "ground_motion", "sample_rate", "locks
                "real_time_factor", "discretisation", "startup_timeout", "run_timeout", "plant", "record", "namespace",
                "cpu_affinity", "monitor_rate", "realtime_priority", "composition", "arm", "passive", "daq_host",
                "daq_port", "listen_host", "listen_port", "channel_map", "allow_remote", "daq_end_gap", "pretest",
-               "evaluation_model")
+               "evaluation_model", "live", "live_page")
 DESIGN_KEYS = ("file", "mode", "gamma1")
 PRETEST_KEYS = ("check_s", "tare_s", "tare_limit_position", "tare_limit_velocity", "tare_limit_acceleration")
 GROUND_MOTION_KEYS = ("kind", "component", "pga", "pga_g", "time_scale", "duration", "seed", "file", "file_units")
@@ -176,7 +178,8 @@ FIELD_KEYS: dict[str, str | None] = {
     "daq_host": "daq_host", "daq_port": "daq_port", "listen_host": "listen_host", "listen_port": "listen_port",
     "channel_map": "channel_map", "allow_remote": "allow_remote", "daq_end_gap": "daq_end_gap",
     **{k: f"pretest.{k}" for k in PRETEST_KEYS},
-    "evaluation_model": "evaluation_model", "arm": "arm", "passive": "passive", "source": None}
+    "evaluation_model": "evaluation_model", "arm": "arm", "passive": "passive", "live": "live",
+    "live_page": "live_page", "source": None}
 #: Values of ``arm`` (``--arm``): ``auto`` arms the plant and the controller before the first sample once they are
 #: configured; ``manual`` runs in shadow until the operator arms (hybrid_testbed.run).
 ARM_MODES = ("auto", "manual")
@@ -345,7 +348,8 @@ def _config_from_mapping(data: dict[str, Any], stem: str, base: Path) -> Testbed
         daq_end_gap=_pos(opt("daq_end_gap", DEFAULT_DAQ_END_GAP_S), "daq_end_gap"),
         evaluation_model=_evaluation_model_path(_str(opt("evaluation_model", ""), "evaluation_model"), base),
         arm=_choice(opt("arm", "auto"), "arm", ARM_MODES),
-        passive=_choice(opt("passive", "installed"), "passive", PASSIVE_MODES))
+        passive=_choice(opt("passive", "installed"), "passive", PASSIVE_MODES),
+        live=_str(opt("live", ""), "live"), live_page=_int_in(opt("live_page", 0), "live_page", 0, 65535))
     for key in PRETEST_KEYS:
         if key in pretest:
             setattr(cfg, key, _pos(pretest[key], f"pretest.{key}"))
@@ -392,6 +396,7 @@ def validate_config(cfg: TestbedConfig) -> None:
     if cfg.composition and cfg.lockstep:
         raise ConfigError("composition: true needs a free-running run (lockstep: false / --no-lockstep); a "
                           "lock-step plant steps on each command message, so lock-step runs use separate processes")
+    _validate_live(cfg)
     if cfg.record:
         if not cfg.record.endswith(".mcap"):
             raise ConfigError(f"record: expected a FILE.mcap path, got {cfg.record!r}")
@@ -503,11 +508,29 @@ def apply_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> TestbedConf
         cfg.namespace = check_namespace(args.namespace, "--namespace")
     if args.record:
         cfg.record = str(Path(args.record).resolve())
+    if getattr(args, "live", None) is not None:
+        cfg.live = str(args.live)
+    if getattr(args, "live_page", None) is not None:
+        cfg.live_page = _int_in(args.live_page, "--live-page", 1, 65535)
     _apply_daq_overrides(cfg, args)
     if getattr(args, "evaluation_model", None):
         cfg.evaluation_model = _evaluation_model_path(args.evaluation_model, Path.cwd())
     validate_config(cfg)
     return cfg
+
+
+def _validate_live(cfg: TestbedConfig) -> None:
+    """``live`` is ``''`` or ``[HOST:]PORT`` (PORT 1..65535); ``live_page`` is 0 (PORT + 1) or another port."""
+    from .live_feed import LiveError, live_addresses
+
+    if not cfg.live:
+        if cfg.live_page:
+            raise ConfigError(f"live_page: needs live ([HOST:]PORT of the feed), got live_page {cfg.live_page}")
+        return
+    try:
+        live_addresses(cfg.live, cfg.live_page)
+    except LiveError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _apply_daq_overrides(cfg: TestbedConfig, args: argparse.Namespace) -> None:
