@@ -12,8 +12,11 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import re
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -22,18 +25,22 @@ from typing import Any
 import pytest
 from geometry_msgs.msg import AccelStamped
 from headless_browser import Browser
+from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, LifecycleClient
 from hybrid_common.model import load_model
-from ros_harness import ProcessGroup, TopicObserver, claim_domain
-from ros_harness import ros_env as harness_env
+from hybrid_testbed.live_feed import LIVE_TOPICS
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
+from ros_harness import ProcessGroup, TopicObserver, claim_domain
+from ros_harness import ros_env as harness_env
 from sensor_msgs.msg import JointState
 
 from hybrid_common import contract
 
 RATE = 50.0
+PERIOD_NS = 20_000_000  # 1 / RATE
 DT = 0.005
 RUN_S = 3.0
+SHADOW_S = 2.5
 FED = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION, contract.COMMAND,
        contract.FLOOR_FORCES)
 
@@ -50,47 +57,72 @@ def _stamp_ns(cdr: bytes) -> int:
 
 
 class FoxgloveClient:
-    """A real ``foxglove.sdk.v1`` client on its own thread: subscribes to every advertised channel and keeps
-    ``(topic, payload)`` of every message; ``read=False``: subscribes, then never reads again."""
+    """A real ``foxglove.sdk.v1`` client on its own thread: connects (retrying until the server is up, for at most
+    ``connect_s``), subscribes to every advertised channel and keeps ``(topic, payload)`` of every message and its
+    arrival time (``times``, monotonic s); ``read=False``: subscribes, then never reads again.  The server closing
+    the connection ends the reading (``closed``)."""
 
-    def __init__(self, port: int, read: bool = True) -> None:
-        self.port, self.read = port, read
+    def __init__(self, port: int, read: bool = True, connect_s: float = 10.0) -> None:
+        self.port, self.read, self.connect_s = port, read, connect_s
         self.messages: list[tuple[str, bytes]] = []
+        self.times: list[float] = []
         self.channels: dict[int, dict[str, Any]] = {}
         self.subscribed = threading.Event()
+        self.closed = threading.Event()
         self.stop = threading.Event()
         self.thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
         self.thread.start()
 
+    async def _connect(self) -> Any:  # noqa: ANN401 - a websockets connection
+        import websockets
+
+        end = time.monotonic() + self.connect_s
+        while True:
+            try:
+                return await websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"],
+                                                max_size=None, max_queue=None if self.read else 1)
+            except OSError:
+                if time.monotonic() > end or self.stop.is_set():
+                    raise
+                await asyncio.sleep(0.1)
+
     async def _run(self) -> None:
         import websockets
 
-        async with websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"],
-                                      max_size=None, max_queue=None if self.read else 1) as ws:
-            assert ws.subprotocol == "foxglove.sdk.v1"
-            subs: dict[int, str] = {}
-            while not self.subscribed.is_set():
-                msg = json.loads(await ws.recv())
-                if msg["op"] == "advertise":
-                    for i, ch in enumerate(msg["channels"], start=1):
-                        self.channels[ch["id"]] = ch
-                        subs[i] = ch["topic"]
-                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                        {"id": i, "channelId": ch["id"]} for i, ch in enumerate(msg["channels"], start=1)]}))
-                    self.subscribed.set()
-            if not self.read:
-                ws.transport.pause_reading()  # the stalled client: the server's writes back up
-                while not self.stop.is_set():
-                    await asyncio.sleep(0.05)
-                return
+        try:
+            async with await self._connect() as ws:
+                await self._session(ws)
+        except websockets.ConnectionClosed:
+            pass
+        finally:
+            self.closed.set()
+
+    async def _session(self, ws: Any) -> None:  # noqa: ANN401
+        assert ws.subprotocol == "foxglove.sdk.v1"
+        subs: dict[int, str] = {}
+        while not self.subscribed.is_set():
+            msg = json.loads(await ws.recv())
+            if msg["op"] == "advertise":
+                for i, ch in enumerate(msg["channels"], start=1):
+                    self.channels[ch["id"]] = ch
+                    subs[i] = ch["topic"]
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": i, "channelId": ch["id"]} for i, ch in enumerate(msg["channels"], start=1)]}))
+                self.subscribed.set()
+        if not self.read:
+            ws.transport.pause_reading()  # the stalled client: the server's writes back up
             while not self.stop.is_set():
-                try:
-                    data = await asyncio.wait_for(ws.recv(), 0.1)
-                except asyncio.TimeoutError:
-                    continue
-                if isinstance(data, bytes) and data[0] == 1:
-                    (sub,) = struct.unpack_from("<I", data, 1)
-                    self.messages.append((subs[sub], data[13:]))
+                await asyncio.sleep(0.05)
+            return
+        while not self.stop.is_set():
+            try:
+                data = await asyncio.wait_for(ws.recv(), 0.1)
+            except TimeoutError:
+                continue
+            if isinstance(data, bytes) and data[0] == 1:
+                (sub,) = struct.unpack_from("<I", data, 1)
+                self.messages.append((subs[sub], data[13:]))
+                self.times.append(time.monotonic())
 
     def close(self) -> None:
         self.stop.set()
@@ -105,10 +137,14 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
     out: dict[str, Any] = {"tmp": tmp, "page": []}
     with claim_domain() as domain, ProcessGroup(harness_env(tmp, domain), tmp / "logs") as group, \
             TopicObserver(domain, "live_observer") as obs:
+        # a managed start (autostart false): configured -> shadow for SHADOW_S, then activated -> armed for RUN_S
         ctrl = group.start("active-controller", {"design_file": str(lab_active_design), "sample_rate": 1 / DT,
-                                                 "stale_timeout": 0.3})
+                                                 "stale_timeout": 0.3, "autostart": False})
         live = group.start("hybrid-live", args=["--live", f"127.0.0.1:{ws_port}", "--live-page", str(page_port),
                                                 "--model", "lab-5story-si", "--rate", str(RATE)])
+        lc = LifecycleClient(obs.node, "/active_controller", obs.spin_for)
+        lc.wait(30.0)
+        lc.change(CONFIGURE)
         # the record: what the test published (serialized as the middleware sends it) and, for the controller's
         # topics, what a raw subscription with a deep history received
         record: dict[str, list[bytes]] = {f"/{t}": [] for t in (*FED, contract.CONTROLLER_STATUS)}
@@ -131,15 +167,20 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
             clients = [FoxgloveClient(ws_port), FoxgloveClient(ws_port, read=False)]
             assert all(c.subscribed.wait(10) for c in clients)
             obs.spin_for(0.5)  # the server's subscriptions are in place
-            t0_stamp = time.time_ns()
+            stamp0 = time.time_ns()
+            n_shadow, n = int(SHADOW_S / DT), int(RUN_S / DT)
+            t0_stamp = stamp0 + round(n_shadow * DT * 1e9)  # the armed run's first sample
             t_wall = time.monotonic()
-            n = int(RUN_S / DT)
-            for k in range(n):
+            for k in range(n_shadow + n):
+                if k == n_shadow:  # the page in shadow (status at 1 Hz: SHADOW_S holds two), then arm
+                    out["page_shadow"] = _page_state(browser)
+                    lc.change(ACTIVATE)
+                    t_wall = time.monotonic() - k * DT
                 t = k * DT
                 q = [0.002 * (i + 1) * math.sin(2 * math.pi * 1.5 * t) for i in range(model.n_floors)]
                 v = [0.002 * (i + 1) * 2 * math.pi * 1.5 * math.cos(2 * math.pi * 1.5 * t)
                      for i in range(model.n_floors)]
-                stamp = contract.stamp_parts(t0_stamp / 1e9 + t)
+                stamp = contract.stamp_parts(stamp0 / 1e9 + t)
                 s = JointState()
                 s.header.stamp.sec, s.header.stamp.nanosec = stamp
                 s.header.frame_id = "ground"
@@ -160,14 +201,14 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
                 a.accel.linear.x = 0.5 * math.sin(2 * math.pi * 1.5 * t)
                 pubs[contract.GROUND_ACCELERATION].publish(a)
                 record[f"/{contract.GROUND_ACCELERATION}"].append(serialize_message(a))
-                if k in (n // 3, 2 * n // 3):  # the page during the run
+                if k in (n_shadow + n // 3, n_shadow + 2 * n // 3):  # the page during the armed run
                     out["page"].append(browser.evaluate(
                         "({t: document.getElementById('t').textContent, "
                         "drift: document.getElementById('drift-table-1').textContent, "
                         "mode: document.getElementById('mode').textContent})"))
                 while time.monotonic() < t_wall + (k + 1) * DT:
                     obs.spin_once(0.0005)
-            out["publish_wall_s"] = time.monotonic() - t_wall
+            out["publish_wall_s"] = time.monotonic() - t_wall - n_shadow * DT
             status_modes = [_status(b) for b in record["/controller/status"]]
             out["run_mode"] = status_modes[-1]["mode"]
             out["page_run_lights"] = browser.evaluate(
@@ -193,6 +234,12 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
         out["channels"] = clients[0].channels
         out["t0"] = t0_stamp
     return out
+
+
+def _page_state(browser: Browser) -> dict[str, str]:
+    return browser.evaluate(
+        "({mode: document.getElementById('mode').textContent, "
+        "lights: Object.fromEntries([...document.querySelectorAll('.light')].map(e => [e.id, e.dataset.on]))})")
 
 
 def _status(cdr: bytes) -> dict[str, str]:
@@ -221,19 +268,23 @@ def test_client_gets_95_percent_of_the_decimated_record_with_equal_values(live_r
         topic = f"/{t}"
         t0, t1 = live_run["t0"], live_run["t0"] + round(RUN_S * 1e9)  # the samples of the run
         recorded = [b for b in live_run["record"][topic] if t0 <= _stamp_ns(b) < t1]
-        windows = {int(_stamp_ns(b) * RATE) // 1_000_000_000 for b in recorded}
+        windows = {_stamp_ns(b) // PERIOD_NS for b in recorded}
         received = [b for b in got.get(topic, []) if t0 <= _stamp_ns(b) < t1]
         if t in (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION):  # published by the test
             assert abs(len(windows) - RUN_S * RATE) <= 1, (topic, len(windows))  # t0 is not on a window edge
         else:  # the controller answers every sample
-            assert len(windows) >= 0.95 * RUN_S * RATE, (topic, len(windows))
+            every = sorted((_stamp_ns(b) - t0) / 1e9 for b in live_run["record"][topic])
+            cl = sorted((_stamp_ns(b) - t0) / 1e9 for b in got.get(topic, []))
+            st = [_status(b) for b in live_run["record"]["/controller/status"]]
+            assert len(windows) >= 0.95 * RUN_S * RATE, (topic, len(windows), len(every), every[:3], every[-3:],
+                                                         len(cl), cl[-3:], [(x["mode"], x["commands"]) for x in st])
         # values equal to the record: the message of that stamp, decoded (the wire may pad what serialize_message
         # does not, so bytes are not compared)
         cls = contract.message_class(contract.TOPIC_TYPES[t])
         by_stamp = {_stamp_ns(b): deserialize_message(b, cls) for b in recorded}
         for b in received:
             assert deserialize_message(b, cls) == by_stamp.get(_stamp_ns(b)), f"{topic}: differs from the record"
-        rec_windows = [int(_stamp_ns(b) * RATE) // 1_000_000_000 for b in received]
+        rec_windows = [_stamp_ns(b) // PERIOD_NS for b in received]
         assert len(rec_windows) == len(set(rec_windows)), f"{topic}: two messages in one 1/{RATE:g} s window"
         assert len(received) >= 0.95 * len(windows), (topic, len(received), len(windows))
 
@@ -242,9 +293,13 @@ def test_page_shows_changing_values_and_the_controller_modes(live_run: dict[str,
     first, second = live_run["page"]
     assert first["t"] != "-" and first["t"] != second["t"], live_run["page"]
     assert first["drift"] != second["drift"], live_run["page"]
-    assert live_run["run_mode"] in ("armed", "shadow") and second["mode"] == live_run["run_mode"]
+    shadow = live_run["page_shadow"]  # configured, not activated: the law runs, no force
+    assert shadow["mode"] == "shadow", shadow
+    assert shadow["lights"]["light-shadow"] == "1" and shadow["lights"]["light-armed"] == "0", shadow
+    assert shadow["lights"]["light-safe_hold"] == "0", shadow
+    assert live_run["run_mode"] == "armed" and second["mode"] == "armed", (live_run["run_mode"], second)
     lights = live_run["page_run_lights"]
-    assert lights[f"light-{'armed' if live_run['run_mode'] == 'armed' else 'shadow'}"] == "1", lights
+    assert lights["light-armed"] == "1" and lights["light-shadow"] == "0", lights
     assert lights["light-safe_hold"] == "0", lights
     assert live_run["fault_mode"] == "safe_hold"
     assert live_run["safe_hold_shown"], live_run["page_after"]
@@ -257,3 +312,148 @@ def test_a_client_that_never_reads_does_not_slow_the_host(live_run: dict[str, An
     # the publishing loop kept its pace and the feed stayed up while one client read nothing
     assert live_run["publish_wall_s"] < RUN_S * 1.5, live_run["publish_wall_s"]
     assert live_run["live_alive"]
+
+
+def _decimated(messages: list[tuple[str, bytes]], topic: str) -> list[bytes]:
+    """The test's own decimation of ``topic``'s messages (in order) to RATE: the first of each 1/RATE window of
+    its header stamp."""
+    out, last = [], None
+    for t, data in messages:
+        if t != topic:
+            continue
+        w = _stamp_ns(data) // PERIOD_NS
+        if w != last:
+            out.append(data)
+            last = w
+    return out
+
+
+def _wait_stderr(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
+    text, end = "", time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        text += line
+        m = re.search(pattern, text)
+        if m:
+            return text, m
+    return text, None
+
+
+@pytest.mark.timeout(300)
+def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path, ros_env: dict[str, str],
+                                                                   lab_active_design: Path) -> None:
+    """``hybrid-testbed --live HOST:PORT --live-page PORT --record``: both addresses at start and in the --json
+    summary; a client connected during the run gets >= 95 % of the recording's decimated messages, equal.  Then
+    ``hybrid-live --replay`` of that recording, steered from its page in headless Chromium: nothing while paused,
+    speed 2 plays two recorded seconds per second, pause stops it, play at speed 1 plays the rest at the recorded
+    pace, and the client gets every decimated message of the recording, byte for byte."""
+    from hybrid_testbed.mcap_reader import read_messages
+
+    ws_port, page_port = _free_tcp_port(), _free_tcp_port()
+    mcap = tmp_path / "run.mcap"
+    exe = str(Path(sys.executable).with_name("hybrid-testbed"))
+    proc = subprocess.Popen([exe, "lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "200",
+                             "--duration", "4", "--no-lockstep", "--live", f"127.0.0.1:{ws_port}", "--live-page",
+                             str(page_port), "--record", str(mcap), "--json", "--out", str(tmp_path / "run")],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    client = None
+    try:
+        text, m = _wait_stderr(proc, r"live feed (\S+) \((\S+)\), page (\S+) ", 60.0)
+        assert m, text
+        assert m.groups() == (f"ws://127.0.0.1:{ws_port}", "foxglove.sdk.v1", f"http://127.0.0.1:{page_port}/"), text
+        client = FoxgloveClient(ws_port, connect_s=30.0)
+        assert client.subscribed.wait(30), text
+        out, err = proc.communicate(timeout=200)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        if client is not None:
+            client.close()
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["live"] == {"host": "127.0.0.1", "port": ws_port, "page_port": page_port,
+                               "feed": f"ws://127.0.0.1:{ws_port}", "page": f"http://127.0.0.1:{page_port}/",
+                               "subprotocol": "foxglove.sdk.v1"}, summary["live"]
+    assert summary["run"]["complete"], summary["run"]["failures"]
+    recorded = [(m.topic, m.data) for m in read_messages(mcap, decode=False).messages]
+    for t in (contract.SENSORS, contract.RESPONSE, contract.COMMAND):  # hybrid-record's file is the record
+        topic = f"/{t}"
+        expected = _decimated(recorded, topic)
+        cls = contract.message_class(contract.TOPIC_TYPES[t])
+        by_stamp = {_stamp_ns(b): deserialize_message(b, cls) for b in expected}
+        got = [b for tt, b in client.messages if tt == topic]
+        assert len(expected) >= 0.9 * 4 * RATE, (topic, len(expected))
+        assert len([b for b in got if _stamp_ns(b) in by_stamp]) >= 0.95 * len(expected), \
+            (topic, len(got), len(expected))
+        for b in got:
+            if _stamp_ns(b) in by_stamp:
+                assert deserialize_message(b, cls) == by_stamp[_stamp_ns(b)], f"{topic}: differs from the record"
+
+    # the replay of that recording, steered from its page
+    feed_topics = {f"/{t}" for t in LIVE_TOPICS}
+    log_time = {m.data: m.log_time_ns for m in read_messages(mcap, decode=False).messages if m.topic in feed_topics}
+    expected_replay = {topic: (_decimated(recorded, topic) if contract.TOPIC_TYPES[topic[1:]] != "std_msgs/msg/String"
+                               else [b for tt, b in recorded if tt == topic]) for topic in feed_topics}
+    rec_t0 = min(log_time.values())  # the pace's origin: the first message; the last one that goes out:
+    rec_t1 = max(log_time[b] for msgs in expected_replay.values() for b in msgs)
+    ws2, page2 = _free_tcp_port(), _free_tcp_port()
+    with ProcessGroup(ros_env, tmp_path / "logs") as group:
+        rp = group.start("hybrid-live", args=["--replay", str(mcap), "--paused", "--live", f"127.0.0.1:{ws2}",
+                                              "--live-page", str(page2), "--model", "lab-5story-si"])
+        end = time.monotonic() + 30
+        while "hybrid-live: replay" not in rp.output() and rp.alive() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert f"feed ws://127.0.0.1:{ws2} (foxglove.sdk.v1), page http://127.0.0.1:{page2}/" in rp.output(), \
+            rp.output()
+        client = FoxgloveClient(ws2)
+        browser = Browser(tmp_path)
+        try:
+            assert client.subscribed.wait(10)
+            browser.open(f"http://127.0.0.1:{page2}/")
+            assert browser.wait_for("!document.getElementById('replay').hidden", 20)
+            time.sleep(1.0)
+            assert client.messages == [], "messages while paused"
+            browser.evaluate("document.getElementById('speed').value = '2'; document.getElementById('play').click()")
+            t_play = time.monotonic()
+            time.sleep(1.0)
+            browser.evaluate("document.getElementById('pause').click()")
+            t_pause = time.monotonic()
+            assert browser.wait_for("document.getElementById('replay-state').textContent.startsWith('paused x2')", 5), \
+                browser.evaluate("document.getElementById('replay-state').textContent")
+            time.sleep(0.3)  # in flight
+            n_paused = len(client.messages)
+            advanced = (max(log_time[b] for _, b in client.messages) - rec_t0) / 1e9
+            time.sleep(1.0)
+            assert len(client.messages) == n_paused, "messages after pause"
+            # speed 2 for (t_pause - t_play) s: two recorded seconds per second (the clicks' latency aside)
+            assert 1.4 <= advanced / (t_pause - t_play) <= 2.3, (advanced, t_pause - t_play)
+            browser.evaluate("document.getElementById('speed').value = '1'; document.getElementById('play').click()")
+            t_resume = time.monotonic()
+            assert browser.wait_for("document.getElementById('replay-state').textContent.startsWith('playing x1')", 5)
+            rec_span = (rec_t1 - rec_t0) / 1e9
+            end = time.monotonic() + rec_span + 20
+            while time.monotonic() < end and max(log_time[b] for _, b in client.messages) < rec_t1:
+                time.sleep(0.1)
+            t_end = client.times[-1]
+            n = -1
+            while n != len(client.messages):  # the rest in flight (the server's channels are not one queue)
+                n = len(client.messages)
+                time.sleep(0.5)
+            # speed 1: the rest of the recording at its own pace
+            rest = rec_span - advanced
+            assert 0.7 <= (t_end - t_resume) / rest <= 1.4, (t_end - t_resume, rest)
+            page_count = browser.evaluate("window.hybridLive.count")
+        finally:
+            client.close()
+            browser.close()
+        assert rp.stop() == 0, rp.output()
+    assert page_count > 0
+    for topic, expected in expected_replay.items():  # every decimated message of the recording, in order, as is
+        got = [b for tt, b in client.messages if tt == topic]
+        assert got == expected, (topic, len(got), len(expected))
