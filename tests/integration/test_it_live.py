@@ -216,7 +216,18 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
             # the fault: the sensors stop; the controller goes to safe hold within stale_timeout + its status period
             out["safe_hold_shown"] = browser.wait_for(
                 "document.getElementById('light-safe_hold').dataset.on === '1'", 6.0)
-            obs.spin_for(0.3)
+            # the observer's queue drained (it spins only between samples: a loaded machine leaves a backlog): until
+            # no message of the run arrives in 0.5 s (safe hold keeps publishing, stamped after the run)
+            t_end = t0_stamp + round(RUN_S * 1e9)
+
+            def in_run() -> int:
+                return sum(1 for v in record.values() for b in v if _stamp_ns(b) < t_end)
+
+            for _ in range(40):
+                n_before = in_run()
+                obs.spin_for(0.5)
+                if in_run() == n_before:
+                    break
             out["page_after"] = browser.evaluate(
                 "({mode: document.getElementById('mode').textContent, "
                 "armed: document.getElementById('light-armed').dataset.on, "
@@ -273,11 +284,7 @@ def test_client_gets_95_percent_of_the_decimated_record_with_equal_values(live_r
         if t in (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION):  # published by the test
             assert abs(len(windows) - RUN_S * RATE) <= 1, (topic, len(windows))  # t0 is not on a window edge
         else:  # the controller answers every sample
-            every = sorted((_stamp_ns(b) - t0) / 1e9 for b in live_run["record"][topic])
-            cl = sorted((_stamp_ns(b) - t0) / 1e9 for b in got.get(topic, []))
-            st = [_status(b) for b in live_run["record"]["/controller/status"]]
-            assert len(windows) >= 0.95 * RUN_S * RATE, (topic, len(windows), len(every), every[:3], every[-3:],
-                                                         len(cl), cl[-3:], [(x["mode"], x["commands"]) for x in st])
+            assert len(windows) >= 0.95 * RUN_S * RATE, (topic, len(windows), len(live_run["record"][topic]))
         # values equal to the record: the message of that stamp, decoded (the wire may pad what serialize_message
         # does not, so bytes are not compared)
         cls = contract.message_class(contract.TOPIC_TYPES[t])
