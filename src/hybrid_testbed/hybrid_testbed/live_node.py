@@ -1,9 +1,12 @@
 """``hybrid-live``: watch a test live, in Foxglove / Lichtblick or in the built-in page (docs/live.md).
 
 Live (default): the rclpy node ``hybrid_live`` subscribes to the contract's monitoring topics
-(:data:`hybrid_testbed.live_feed.LIVE_TOPICS`, in its namespace, ``raw=True``: the CDR bytes are passed on, never
-decoded) with the contract's QoS and hands them to the feed (:class:`hybrid_testbed.live_feed.LiveFeed`: decimated
-to ``--rate``, slow clients dropped).  It is a process of its own, subscribing over DDS like any observer: nothing
+(:data:`hybrid_testbed.live_feed.LIVE_TOPICS`, in its namespace, raw: the CDR bytes are passed on, never decoded)
+and hands them to the feed (:class:`hybrid_testbed.live_feed.LiveFeed`: decimated to ``--rate``, slow clients
+dropped).  The executor does not wake per message (:class:`Inbox`): the subscriptions are kept outside its wait
+set, each with a KEEP_LAST queue of :data:`INBOX_DEPTH` messages, and a timer drains them all at the display rate
+(:func:`drain_period_s`), decimating before any other work.
+It is a process of its own, subscribing over DDS like any observer: nothing
 of it runs on the control host's hot path.  ``--replay FILE.mcap`` serves a recording instead (no ROS), with
 play / pause / speed.  Both print the two addresses at start: the WebSocket (``ws://HOST:PORT``, subprotocol
 ``foxglove.sdk.v1``) and the page (``http://HOST:PAGE_PORT/``).  SIGINT / SIGTERM stop it (exit 0); invalid input
@@ -43,6 +46,66 @@ NODE_NAME = "hybrid_live"
 PROG = "hybrid-live"
 #: Topics published once and latched (subscribed transient local).
 LATCHED = frozenset({contract.DESIGN_ID})
+#: KEEP_LAST depth (messages) of each feed subscription between two drains: more than two of the longest drain
+#: periods (50 ms) at a sample rate of 10 kHz, twenty at 1 kHz (the contract's own depth is 100).
+INBOX_DEPTH = 500
+#: Bounds of the drain period (s): the display period ``1 / rate`` clipped to them; ``rate`` 0 drains every 20 ms.
+DRAIN_PERIOD_MIN_S, DRAIN_PERIOD_MAX_S, DRAIN_PERIOD_EVERY_S = 0.01, 0.05, 0.02
+
+
+def drain_period_s(rate_hz: float) -> float:
+    """How often (s) the feed's subscriptions are drained: ``1 / rate_hz`` clipped to [10 ms, 50 ms]; 20 ms for
+    ``rate_hz`` 0 (every message).  Decimation goes by stamp, so a drain period shorter than the display period
+    changes nothing that goes out, only how late (at most one drain period) it goes."""
+    if rate_hz <= 0:
+        return DRAIN_PERIOD_EVERY_S
+    return min(max(1.0 / rate_hz, DRAIN_PERIOD_MIN_S), DRAIN_PERIOD_MAX_S)
+
+
+class Inbox:
+    """Raw subscriptions of ``node`` that no executor waits on: the middleware queues what arrives (KEEP_LAST
+    ``depth``, the contract's reliability and durability otherwise) and :meth:`drain` takes it all.
+
+    rclpy 7 waits on (and wakes per message for) every subscription in ``Node.subscriptions``; these are made on the
+    node's handle as ``Node.create_subscription`` makes them but not added to that list, so they are in the ROS graph
+    as the node's subscriptions while the executor wakes only for the drain timer."""
+
+    def __init__(self, node: Any, topics: list[tuple[str, str, Any]], depth: int = INBOX_DEPTH) -> None:  # noqa: ANN401
+        """``topics``: ``(absolute topic, pkg/msg/Type, QoSProfile)``; the profile's depth is raised to ``depth``."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+
+        self.subs: list[tuple[str, Any, Any]] = []
+        try:
+            for topic, type_name, qos in topics:
+                msg_type = contract.message_class(type_name)
+                check_is_valid_msg_type(msg_type)  # imports the type support
+                qos.depth = max(int(qos.depth), int(depth))
+                with node.handle:
+                    handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+                self.subs.append((topic, msg_type, handle))
+        except BaseException:
+            self.close()
+            raise
+
+    def drain(self, deliver: Any) -> int:  # noqa: ANN401 - deliver(topic, cdr bytes, log_time_ns)
+        """Take every queued message, topic by topic, and ``deliver(topic, data, received_ns)``; the count taken."""
+        n = 0
+        for topic, msg_type, handle in self.subs:
+            with handle:
+                while True:
+                    got = handle.take_message(msg_type, True)
+                    if got is None:
+                        break
+                    data, info = got
+                    deliver(topic, data, int(info.get("received_timestamp") or 0) or time.time_ns())
+                    n += 1
+        return n
+
+    def close(self) -> None:
+        for _, _, handle in self.subs:
+            handle.destroy_when_not_in_use()
+        self.subs = []
 
 
 @dataclass
@@ -131,21 +194,22 @@ def make_node(settings: LiveSettings) -> Any:  # noqa: ANN401 - an rclpy Node su
             except LiveError:
                 self.feed.close()
                 raise
-            self.subs = []
-            for name, ch in zip(LIVE_TOPICS, channels):
-                qos = contract.latched_qos() if name in LATCHED else contract.qos()
-                self.subs.append(self.create_subscription(contract.message_class(ch.type_name), ch.topic,
-                                                          self._callback(ch.topic), qos, raw=True))
+            try:
+                self.inbox = Inbox(self, [(ch.topic, ch.type_name,
+                                           contract.latched_qos() if name in LATCHED else contract.qos())
+                                          for name, ch in zip(LIVE_TOPICS, channels)])
+            except BaseException:
+                self.page.close()
+                self.feed.close()
+                raise
+            self.drain_timer = self.create_timer(drain_period_s(settings.rate), self.drain)
             _announce(self.feed, self.page, f"live {ns}")
 
-        def _callback(self, topic: str) -> Any:  # noqa: ANN401 - the subscription callback
-            publish = self.feed.publish
-
-            def cb(data: bytes) -> None:
-                publish(topic, data, time.time_ns())
-            return cb
+        def drain(self) -> None:
+            self.inbox.drain(self.feed.publish)
 
         def close(self) -> None:
+            self.inbox.close()
             self.page.close()
             self.feed.close()
 

@@ -1,0 +1,106 @@
+"""The feed's subscriptions are drained, not dispatched (issue 19, cost): :class:`hybrid_testbed.live_node.Inbox`
+keeps raw subscriptions of a node outside the executor's wait set, with a KEEP_LAST queue deeper than the
+contract's, and :meth:`~hybrid_testbed.live_node.Inbox.drain` takes every queued message.
+
+Checked in one process over DDS (the test's own domain, loopback discovery): the subscription is in the graph as
+the node's; 400 messages published while nobody drains (more than the contract's depth of 100) all come out of
+one drain, in order, the raw CDR bytes decoding (``rclpy.serialization``) to what was published; an executor
+spinning that node is not woken by them (``spin_once`` waits its whole timeout);
+the drain period follows the display rate within its bounds."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+import rclpy
+from hybrid_testbed.live_node import (
+    DRAIN_PERIOD_EVERY_S,
+    DRAIN_PERIOD_MAX_S,
+    DRAIN_PERIOD_MIN_S,
+    INBOX_DEPTH,
+    Inbox,
+    drain_period_s,
+)
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message, serialize_message
+from ros_harness import use_localhost_discovery
+from sensor_msgs.msg import JointState
+
+from hybrid_common import contract
+
+TOPIC = "/structure/response"
+N = 400
+
+
+def test_drain_period_follows_the_display_rate_within_bounds() -> None:
+    assert drain_period_s(50.0) == pytest.approx(0.02)
+    assert drain_period_s(25.0) == pytest.approx(0.04)
+    assert drain_period_s(1000.0) == DRAIN_PERIOD_MIN_S == 0.01
+    assert drain_period_s(1.0) == DRAIN_PERIOD_MAX_S == 0.05
+    assert drain_period_s(0.0) == DRAIN_PERIOD_EVERY_S
+    assert INBOX_DEPTH > contract.QOS_DEPTH
+
+
+def _message(k: int) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = 1000 + k // 1000, (k % 1000) * 1_000_000
+    m.header.frame_id = "ground"
+    m.name = [f"floor_{i}" for i in range(1, 6)]
+    m.position = [0.001 * k + i for i in range(5)]
+    m.velocity = [-0.5 * k] * 5
+    m.effort = [float(k)] * 5
+    return m
+
+
+def test_inbox_queues_what_arrives_and_one_drain_takes_it_all(ros_domain: int, monkeypatch) -> None:
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain))
+    use_localhost_discovery()
+    assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        reader = rclpy.create_node("hybrid_live", context=ctx)
+        writer = rclpy.create_node("writer", context=ctx)
+        inbox = Inbox(reader, [(TOPIC, "sensor_msgs/msg/JointState", contract.qos())])
+        pub = writer.create_publisher(JointState, TOPIC, contract.qos())
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(reader)
+        assert not list(reader.subscriptions)  # outside the executor's wait set
+        end = time.monotonic() + 20
+        while pub.get_subscription_count() < 1 or "hybrid_live" not in {
+                i.node_name for i in writer.get_subscriptions_info_by_topic(TOPIC)}:
+            assert time.monotonic() < end, "the inbox's subscription never matched"
+            time.sleep(0.05)
+
+        sent = []
+        for k in range(N):
+            m = _message(k)
+            pub.publish(m)
+            sent.append(m)
+            if k % 50 == 49:
+                time.sleep(0.01)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        executor.spin_once(timeout_sec=0.5)  # nothing of the reader's is ready: waits the whole timeout
+        assert time.monotonic() - t0 >= 0.4
+
+        got: list[tuple[str, bytes, int]] = []
+        end = time.monotonic() + 10
+        while len(got) < N and time.monotonic() < end:
+            inbox.drain(lambda topic, data, ns: got.append((topic, bytes(data), ns)))
+            time.sleep(0.05)
+        assert len(got) == N  # more than the contract's depth (100): the inbox's depth holds them
+        assert [deserialize_message(d, JointState) for _, d, _ in got] == sent
+        assert all(d[:4] == serialize_message(sent[0])[:4] for _, d, _ in got)  # CDR, as it came
+        assert {t for t, _, _ in got} == {TOPIC}
+        now = time.time_ns()
+        assert all(now - 60e9 < ns <= now for _, _, ns in got)  # the reception time (wall clock, ns)
+        assert inbox.drain(lambda *_: None) == 0
+        inbox.close()
+        executor.shutdown()
+        writer.destroy_node()
+        reader.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
