@@ -6,7 +6,8 @@ Checked in one process over DDS (the test's own domain, loopback discovery): the
 the node's; 400 messages published while nobody drains (more than the contract's depth of 100) all come out of
 one drain, in order, the raw CDR bytes decoding (``rclpy.serialization``) to what was published; an executor
 spinning that node is not woken by them (``spin_once`` waits its whole timeout);
-the drain period follows the display rate within its bounds."""
+the drain period follows the display rate within its bounds; the feed's QoS is best effort but for latched
+topics."""
 
 from __future__ import annotations
 
@@ -22,8 +23,10 @@ from hybrid_testbed.live_node import (
     INBOX_DEPTH,
     Inbox,
     drain_period_s,
+    feed_qos,
 )
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from ros_harness import use_localhost_discovery
 from sensor_msgs.msg import JointState
@@ -41,6 +44,14 @@ def test_drain_period_follows_the_display_rate_within_bounds() -> None:
     assert drain_period_s(1.0) == DRAIN_PERIOD_MAX_S == 0.05
     assert drain_period_s(0.0) == DRAIN_PERIOD_EVERY_S
     assert INBOX_DEPTH > contract.QOS_DEPTH
+
+
+def test_feed_qos_best_effort_except_latched_topics() -> None:
+    for name in (contract.SENSORS, contract.RESPONSE, contract.COMMAND, contract.CONTROLLER_STATUS):
+        q = feed_qos(name)
+        assert q.reliability == ReliabilityPolicy.BEST_EFFORT and q.durability == DurabilityPolicy.VOLATILE
+    q = feed_qos(contract.DESIGN_ID)
+    assert q.reliability == ReliabilityPolicy.RELIABLE and q.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
 
 def _message(k: int) -> JointState:
@@ -63,7 +74,7 @@ def test_inbox_queues_what_arrives_and_one_drain_takes_it_all(ros_domain: int, m
     try:
         reader = rclpy.create_node("hybrid_live", context=ctx)
         writer = rclpy.create_node("writer", context=ctx)
-        inbox = Inbox(reader, [(TOPIC, "sensor_msgs/msg/JointState", contract.qos())])
+        inbox = Inbox(reader, [(TOPIC, "sensor_msgs/msg/JointState", feed_qos(contract.RESPONSE))])
         pub = writer.create_publisher(JointState, TOPIC, contract.qos())
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(reader)

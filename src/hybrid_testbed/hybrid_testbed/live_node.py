@@ -53,6 +53,20 @@ INBOX_DEPTH = 500
 DRAIN_PERIOD_MIN_S, DRAIN_PERIOD_MAX_S, DRAIN_PERIOD_EVERY_S = 0.01, 0.05, 0.02
 
 
+def feed_qos(name: str) -> Any:  # noqa: ANN401 - an rclpy QoSProfile
+    """The QoS of the feed's subscription to contract topic ``name``: latched topics as the contract latches them
+    (reliable, transient local); every other one best effort (the contract's writers are reliable: compatible), so
+    the control host's writers send to the feed without waiting for, or resending on, its acknowledgements; a
+    message lost on the way is one frame less on a display."""
+    from rclpy.qos import ReliabilityPolicy
+
+    if name in LATCHED:
+        return contract.latched_qos()
+    qos = contract.qos()
+    qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return qos
+
+
 def drain_period_s(rate_hz: float) -> float:
     """How often (s) the feed's subscriptions are drained: ``1 / rate_hz`` clipped to [10 ms, 50 ms]; 20 ms for
     ``rate_hz`` 0 (every message).  Decimation goes by stamp, so a drain period shorter than the display period
@@ -195,8 +209,7 @@ def make_node(settings: LiveSettings) -> Any:  # noqa: ANN401 - an rclpy Node su
                 self.feed.close()
                 raise
             try:
-                self.inbox = Inbox(self, [(ch.topic, ch.type_name,
-                                           contract.latched_qos() if name in LATCHED else contract.qos())
+                self.inbox = Inbox(self, [(ch.topic, ch.type_name, feed_qos(name))
                                           for name, ch in zip(LIVE_TOPICS, channels)])
             except BaseException:
                 self.page.close()
