@@ -10,7 +10,7 @@ against, model units) and the controller matrices ``Ac``, ``Bc``, ``Cc``, ``Dc``
 from __future__ import annotations
 
 from hybrid_common.constants import DEFAULT_DISCRETISATION, DEFAULT_SAMPLE_RATE_HZ, G_STD
-from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, SERIALIZED_IO, Param
+from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, RUN_ID_PARAM, SERIALIZED_IO, Param
 
 #: Tolerance of the agreement between ``sample_rate`` and the measured sensor rate (fraction).
 RATE_TOLERANCE = 0.2
@@ -95,4 +95,5 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     EXECUTOR,
     AUTOSTART,
     DISARM_RAMP,
+    RUN_ID_PARAM,
 )

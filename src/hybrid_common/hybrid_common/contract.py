@@ -49,6 +49,43 @@ NODE_CONTROLLER = "active_controller"
 NODE_DESIGN = "hybrid_design"
 NODE_RECORDER = "hybrid_record"
 
+#: Runs that cannot cross: every node of a testbed run gets the run's id as its ``run_id`` parameter
+#: (:data:`hybrid_common.params.RUN_ID_PARAM`; ``hybrid-testbed`` makes one per run, :func:`new_run_id`).  It is in
+#: the controller's status (key ``run_id``), the design node's push status (``"run_id"``), the plant's and the
+#: controller's summary files, the recorder's MCAP metadata and summary; and in every ``actuators/command``:
+#: ``header.frame_id`` = :func:`command_frame_id` (the run id; ``ground`` without one).  A plant with a run id
+#: takes only the commands of its own run: another run's are counted (``commands.foreign``) and ignored.
+RUN_ID_KEY = "run_id"
+#: ``header.frame_id`` of a command of a run without an id (and of every plant-side message).
+FRAME_ID = "ground"
+#: Allowed characters of a run id (it goes into a frame id and file names): letters, digits, ``-``, ``_``, ``.``.
+RUN_ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
+#: Longest run id.
+RUN_ID_MAX = 64
+
+
+def command_frame_id(run_id: str) -> str:
+    """``header.frame_id`` of the commands of run ``run_id``: the run id itself, ``ground`` when it is empty."""
+    return run_id or FRAME_ID
+
+
+def check_run_id(run_id: str) -> str:
+    """``run_id`` if valid (at most :data:`RUN_ID_MAX` characters of :data:`RUN_ID_CHARS`, or empty), else raise
+    ``ValueError`` naming the field and the allowed range."""
+    bad = sorted(set(run_id) - RUN_ID_CHARS)
+    if len(run_id) > RUN_ID_MAX or bad:
+        raise ValueError(f"run_id: must be at most {RUN_ID_MAX} characters from letters, digits, '-', '_', '.', "
+                         f"got {run_id!r}")
+    return run_id
+
+
+def new_run_id() -> str:
+    """A fresh run id: UTC time to the second, then 8 random hex digits (``20261224T221500Z-3fa2c91b``)."""
+    import secrets
+    import time
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + secrets.token_hex(4)
+
+
 #: QoS of every contract topic: reliable, keep-last, volatile.  A keep-last writer overwrites samples a reliable
 #: reader has not acknowledged once this many are newer, so the depth is the slack a slow subscriber (a recorder
 #: behind a lock-step burst) has before it loses messages: 100 samples (it was 10, and hybrid-record lost commands).

@@ -196,3 +196,21 @@ DISARM_RAMP = Param("disarm_ramp_s", DISARM_RAMP_DEFAULT_S, "Lifecycle deactivat
                     "linearly to zero over this long (the j-th sample after the disarm passes 1 - j / "
                     "round(disarm_ramp_s * sample_rate) of it), then zero.", unit="s", low=DISARM_RAMP_RANGE_S[0],
                     high=DISARM_RAMP_RANGE_S[1])
+
+
+#: The ``run_id`` parameter every node of a testbed run declares (``hybrid_common.contract.RUN_ID_KEY``).
+RUN_ID_PARAM = Param("run_id", "", "Id of the testbed run this node belongs to (hybrid-testbed sets one per run; "
+                     "letters, digits, '-', '_', '.', at most 64): in the status, summary and record files, in "
+                     "the commands' header.frame_id; a plant with a run id ignores (and counts) commands of another "
+                     "run.  '' = no run id.")
+
+
+def run_id_value(values: dict[str, Any]) -> str:
+    """The validated ``run_id`` of a node's declared values (:data:`RUN_ID_PARAM`), or raise :class:`StartupError`
+    naming the field and the allowed characters."""
+    from .contract import check_run_id
+
+    try:
+        return check_run_id(str(values.get(RUN_ID_PARAM.name, "")))
+    except ValueError as exc:
+        raise StartupError(str(exc)) from exc

@@ -12,7 +12,7 @@ Nothing here is settable at runtime: the node rejects every change (restart it w
 
 from __future__ import annotations
 
-from hybrid_common.params import AUTOSTART, Param
+from hybrid_common.params import AUTOSTART, RUN_ID_PARAM, Param
 
 from hybrid_common import contract
 
@@ -56,6 +56,7 @@ DESIGN_NODE_PARAMETERS: tuple[Param, ...] = (
     Param("push_timeout", 10.0, "Longest wait for each target's service to appear and for its answer.", "s",
           low=0.001, high=3600.0),
     AUTOSTART,
+    RUN_ID_PARAM,
 )
 
 #: Start-up inputs the node overwrites with the loaded design's values (declared writable for the node itself;

@@ -17,6 +17,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import os
 import time
 from pathlib import Path
@@ -56,6 +59,29 @@ class _Spool:
         self.offset += len(data)
         self.buf.clear()
         return data
+
+
+class RecordingWriteError(RecordingError):
+    """Writing the output failed (disk full, file size limit, I/O error): the recording ends; the file stays
+    readable up to the last flush.  ``hybrid-record`` exits 1 (``ExitCode.RUNTIME``)."""
+
+
+def take_exclusively(path: Path) -> int:
+    """Open ``path`` for writing, created if need be, holding an exclusive ``flock`` for the life of the file
+    descriptor, then truncate it; a file another process holds (another recorder writing it) is refused with
+    :class:`RecordingError` (``hybrid-record``: exit 2) and left untouched."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise RecordingError(f"output: cannot open {path}: {exc.strerror}") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        os.close(fd)
+        raise RecordingError(f"output: {path} is being written by another process (it holds the file's lock); "
+                             f"give another output file") from exc
+    os.ftruncate(fd, 0)
+    return fd
 
 
 def _summaryless_tail() -> tuple[bytes, bytes]:
@@ -102,7 +128,7 @@ class McapRecorder:
             raise RecordingError(f"compression: must be one of {list(comp)}, got {compression!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._fd = take_exclusively(self.path)
         self._spool = _Spool()
         self._tail, self._footer0 = _summaryless_tail()
         self._tail_at = -1  # file offset of the summary-less tail (-1: nothing written yet)
@@ -124,6 +150,7 @@ class McapRecorder:
         self.count = 0
         self.flushed_count = 0
         self.closed = False
+        self.failed = ""  # the write error that ended the recording ('' = none)
         self._commit(self._spool.take() + self._tail)  # header (+ metadata): a valid empty file from the start
 
     # -- registration ----------------------------------------------------------------------------
@@ -151,8 +178,8 @@ class McapRecorder:
     def write_raw(self, topic: str, type_name: str, data: bytes, log_time_ns: int | None = None,
                   publish_time_ns: int | None = None) -> None:
         """Write CDR-serialised bytes (e.g. from an rclpy ``raw=True`` subscription)."""
-        if self.closed:
-            raise RecordingError("recorder: already closed")
+        if self.closed or self.failed:
+            raise RecordingError(f"recorder: {self.failed or 'already closed'}")
         cid = self.channel(topic, type_name)
         log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
         pub = header_stamp_ns(data) if publish_time_ns is None else int(publish_time_ns)
@@ -177,10 +204,16 @@ class McapRecorder:
         """Encode ``message`` (dict or object) with ``mcap_ros2``'s CDR encoder and write it."""
         self.write_raw(topic, type_name, self.encode(type_name, message), log_time_ns, publish_time_ns)
 
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record ``name`` (string -> string), written with the next flush (e.g. counts at close)."""
+        if self.closed or self.failed:
+            raise RecordingError(f"recorder: {self.failed or 'already closed'}")
+        self._w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     def flush(self) -> None:
         """Finish the current chunk and write it to the file, followed by the summary-less tail (and fsync if
         configured): from then on the standard readers see every message written so far."""
-        if self.closed:
+        if self.closed or self.failed:
             return
         self._w.flush()
         data = self._spool.take()
@@ -201,21 +234,38 @@ class McapRecorder:
         one small write; (d) ``new``'s own footer, when it is not the summary-less one (``close``).  Only (a),
         (c), (d) change what a reader sees; each is one write of at most 50 bytes, which a SIGKILL does not
         split (unless it straddles a page boundary and the signal lands inside that system call).
+
+        A write that fails (disk full: ``ENOSPC``; the file size limit: ``EFBIG``; any ``OSError``) ends the
+        recording: the file is cut back to its old end (the old tail, still intact: (c) is an overwrite of
+        bytes already on disk), so it stays the valid MCAP of the last successful flush, and
+        :class:`RecordingWriteError` names the file, the error and the messages it holds.
         """
         footer = self._footer0
         x = self._tail_at
-        if x < 0 or len(new) < len(self._tail) + len(footer):  # the first write (or a tiny one): one write
-            _pwrite(self._fd, new, max(x, 0))
-        else:
-            end = x + len(new) - len(footer)
-            _pwrite(self._fd, footer, end)  # (a)
-            _pwrite(self._fd, new[len(self._tail):len(new) - len(footer)], x + len(self._tail))  # (b)
-            _pwrite(self._fd, new[:len(self._tail)], x)  # (c)
-            if new[-len(footer):] != footer:
-                _pwrite(self._fd, new[-len(footer):], end)  # (d)
+        valid_end = x + len(self._tail) if x >= 0 else 0  # where the valid file ends if a write fails now
+        try:
+            if x < 0 or len(new) < len(self._tail) + len(footer):  # the first write (or a tiny one): one write
+                _pwrite(self._fd, new, max(x, 0))
+            else:
+                end = x + len(new) - len(footer)
+                _pwrite(self._fd, footer, end)  # (a)
+                _pwrite(self._fd, new[len(self._tail):len(new) - len(footer)], x + len(self._tail))  # (b)
+                _pwrite(self._fd, new[:len(self._tail)], x)  # (c)
+                valid_end = end + len(footer)  # the new data, ending with the summary-less footer
+                if new[-len(footer):] != footer:
+                    _pwrite(self._fd, new[-len(footer):], end)  # (d)
+            if self.fsync:
+                os.fsync(self._fd)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, valid_end)
+            what = {errno.ENOSPC: "disk full", errno.EFBIG: "file size limit reached",
+                    errno.EDQUOT: "disk quota exceeded"}.get(exc.errno or 0, "write failed")
+            self.failed = (f"output: cannot write {self.path}: {what} ({exc.strerror}); the recording ends there: "
+                           f"the file holds the {self.flushed_count} messages flushed before (a valid MCAP "
+                           f"without summary)")
+            raise RecordingWriteError(self.failed) from exc
         self._tail_at = self._spool.offset
-        if self.fsync:
-            os.fsync(self._fd)
 
     def maybe_flush(self) -> None:
         """Flush if ``flush_interval`` has passed since the last flush (call from a timer)."""
@@ -227,8 +277,9 @@ class McapRecorder:
         if self.closed:
             return
         try:
-            self._w.finish()
-            self._commit(self._spool.take())
+            if not self.failed:
+                self._w.finish()
+                self._commit(self._spool.take())
         finally:
             os.close(self._fd)
             self.closed = True

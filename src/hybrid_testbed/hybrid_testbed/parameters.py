@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from hybrid_common.params import Param
+from hybrid_common.params import RUN_ID_PARAM, Param
+
+from hybrid_common import contract
 
 from .mcap_writer import DEFAULT_RECORD_TOPICS
 
@@ -10,8 +12,9 @@ from .mcap_writer import DEFAULT_RECORD_TOPICS
 TIME_SOURCES = ("receive", "header")
 
 RECORDER_PARAMETERS: tuple[Param, ...] = (
-    Param("output", "", "MCAP file to write (parent directories are created; '' = hybrid_record_<UTC time>.mcap "
-          "in the working directory)."),
+    Param("output", "", "MCAP file to write (parent directories are created; '' = "
+          "hybrid_record_<UTC time, microseconds>Z_<pid>.mcap in the working directory).  The file is held with an "
+          "exclusive lock while recording: a second recorder on the same file is refused (exit 2)."),
     Param("topics", list(DEFAULT_RECORD_TOPICS), "Contract topics to record (hybrid_common.contract names)."),
     Param("flush_every", 200, "Finish the chunk and flush the file after this many messages.", "messages",
           low=1, high=1_000_000),
@@ -20,7 +23,10 @@ RECORDER_PARAMETERS: tuple[Param, ...] = (
     Param("time_source", "receive", "Log time of a message: its receive time on the node's clock, or its "
           "header.stamp (e.g. for lock-step sim-time runs).", choices=TIME_SOURCES),
     Param("fsync", False, "Also fsync the file at every flush."),
-    Param("queue_depth", 10, "Keep-last depth of the subscriptions (the contract's is 10; a deeper history lets "
-          "the middleware buffer while Python falls behind a fast run; reliability and durability stay the "
-          "contract's).", "messages", low=1, high=100_000),
+    Param("queue_depth", 1000, f"Keep-last depth of the subscriptions (the contract's is {contract.QOS_DEPTH}, "
+          "hybrid_common.contract.QOS_DEPTH; a deeper reader history lets the middleware buffer while Python falls "
+          "behind a fast run; reliability and durability stay the contract's).", "messages", low=1, high=100_000),
+    Param("summary_file", "", "JSON written at exit with what was received and lost per topic "
+          "(hybrid_testbed.record_accounting.RECORD_SUMMARY_KEYS; '' = <output>.summary.json)."),
+    RUN_ID_PARAM,
 )

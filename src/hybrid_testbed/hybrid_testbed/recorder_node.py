@@ -17,17 +17,22 @@ Parameters: :data:`hybrid_testbed.parameters.RECORDER_PARAMETERS` (``hybrid-reco
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from typing import Any
 
-from hybrid_common.params import declare_table
+from hybrid_common.atomic_files import write_json_atomically
+from hybrid_common.errors import ExitCode
+from hybrid_common.params import declare_table, run_id_value
 
 from hybrid_common import contract
 
 from .mcap_writer import DEFAULT_RECORD_TOPICS, McapRecorder
 from .message_definitions import RecordingError, has_header, header_stamp_ns
 from .parameters import RECORDER_PARAMETERS
+from .record_accounting import RecordCounts, lost_text
+from .record_writer import RecordWriter
 
 #: Recordable topics (every contract topic, relative name) -> ROS 2 type.
 TOPIC_TYPES: dict[str, str] = dict(contract.TOPIC_TYPES)
@@ -46,6 +51,14 @@ def contract_topic(topic: str) -> str:
     return name
 
 
+def default_output() -> str:
+    """The default output name: ``hybrid_record_<UTC time to the microsecond>Z_<pid>.mcap`` (two recorders started
+    in the same second, or microsecond, get different names)."""
+    now = time.time()
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now)) + f".{int(now % 1 * 1e6):06d}"
+    return f"hybrid_record_{stamp}Z_{os.getpid()}.mcap"
+
+
 def make_node() -> Any:
     from hybrid_common.ros_runtime import refuse_undeclared_parameters
     from rclpy.node import Node
@@ -56,7 +69,7 @@ def make_node() -> Any:
             super().__init__(contract.NODE_RECORDER)
             refuse_undeclared_parameters(self)
             values = declare_table(self, RECORDER_PARAMETERS)
-            output = str(values["output"]) or f"hybrid_record_{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}.mcap"
+            output = str(values["output"]) or default_output()
             topics = [str(t) for t in values["topics"]]
             if not topics:
                 raise RecordingError(f"topics: empty; give contract topics, e.g. {DEFAULT_TOPICS}")
@@ -68,11 +81,15 @@ def make_node() -> Any:
             if dup:
                 raise RecordingError(f"topics: {dup} given twice")
             self.time_source = str(values["time_source"])
+            self.run_id = run_id_value(values)
+            self.summary_file = str(values["summary_file"]) or f"{output}.summary.json"
             flush_interval = float(values["flush_interval"])
+            self.counts = RecordCounts(resolved)
             self.recorder = McapRecorder(output, flush_every=int(values["flush_every"]),
                                          flush_interval=flush_interval, fsync=bool(values["fsync"]),
                                          metadata={"node": self.get_fully_qualified_name(),
-                                                   "topics": ",".join(resolved)})
+                                                   "topics": ",".join(resolved), "run_id": self.run_id})
+            self.writer = RecordWriter(self.recorder, self.counts, flush_interval)
             depth = int(values["queue_depth"])
             self.subs = []
             for name, topic in zip(names, resolved):
@@ -84,25 +101,75 @@ def make_node() -> Any:
                 cb = self._callback(topic, type_name)
                 self.subs.append(self.create_subscription(contract.message_class(type_name), topic, cb, qos,
                                                           raw=True))
-            self.timer = self.create_timer(min(flush_interval, 0.5), self.recorder.maybe_flush)
-            self.get_logger().info(f"recording {resolved} to {self.recorder.path}")
+            self.writer.start()
+            self.get_logger().info(f"recording {resolved} to {self.recorder.path}"
+                                   + (f" (run {self.run_id})" if self.run_id else ""))
 
         def _callback(self, topic: str, type_name: str) -> Any:
             stamped = has_header(type_name)
+            count = self.counts.topics[topic]
+            header_time = self.time_source == "header"
+            clock = self.get_clock()
+            put = self.writer.put
 
-            def cb(data: bytes) -> None:
+            def cb(data: bytes, info: dict[str, Any]) -> None:
+                missing = count.update(info.get("publication_sequence_number"))
+                if missing:
+                    self.get_logger().warning(f"{topic}: {missing} messages lost before sequence number "
+                                              f"{count.last_sequence} ({count.gaps} so far)",
+                                              throttle_duration_sec=1.0)
                 stamp = header_stamp_ns(data) if stamped else None
-                if self.time_source == "header" and stamp is not None:
-                    log_time = stamp
-                else:
-                    log_time = self.get_clock().now().nanoseconds
-                self.recorder.write_raw(topic, type_name, data, log_time, stamp if stamped else log_time)
+                log_time = stamp if header_time and stamp is not None else clock.now().nanoseconds
+                put((topic, type_name, data, log_time, log_time if stamp is None else stamp))
             return cb
 
+        def failed(self) -> bool:
+            """The writer stopped on a write error (disk full): the node ends (exit 1)."""
+            return bool(self.writer.error)
+
         def close(self) -> None:
-            self.recorder.close()
+            """Drain the queue, finish the file, write the summary file; sets :attr:`exit_code`."""
+            for sub in self.subs:  # nothing more comes in while the queue drains
+                self.destroy_subscription(sub)
+            self.subs = []
+            self.writer.stop()
+            error = self.writer.error
+            try:
+                if not error:
+                    self.recorder.add_metadata("hybrid_record.counts", _flat_counts(self.counts))
+            finally:
+                try:
+                    self.recorder.close()
+                except RecordingError as exc:  # the summary did not fit: the flushed data stays readable
+                    error = str(exc)
+            summary = self.counts.summary(self.get_fully_qualified_name(), str(self.recorder.path), self.run_id,
+                                          error)
+            try:
+                write_json_atomically(self.summary_file, summary, sort_keys=True)
+            except OSError as exc:
+                print(f"hybrid_record: cannot write summary_file {self.summary_file}: {exc}", file=sys.stderr)
+            if error:
+                print(f"hybrid_record: {error}", file=sys.stderr)
+                self.exit_code = int(ExitCode.RUNTIME)
+            elif self.counts.lost:
+                print(f"hybrid_record: incomplete recording {self.recorder.path}: {lost_text(self.counts)} "
+                      f"(summary: {self.summary_file})", file=sys.stderr)
+                self.exit_code = int(ExitCode.SOLVER_OR_INCOMPLETE)
+            else:
+                print(f"hybrid_record: {self.counts.written} messages written to {self.recorder.path}, none lost "
+                      f"(summary: {self.summary_file})", file=sys.stderr)
+
+        exit_code = int(ExitCode.OK)
 
     return RecorderNode()
+
+
+def _flat_counts(counts: RecordCounts) -> dict[str, str]:
+    """MCAP metadata (string -> string) of the counts: ``lost``, ``written`` and ``<topic>.<key>``."""
+    out = {"lost": str(counts.lost), "written": str(counts.written)}
+    for topic, c in counts.topics.items():
+        out.update({f"{topic}.{k}": str(v) for k, v in c.as_dict().items()})
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,13 +186,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``hybrid-record``; exit code 0 on SIGINT/SIGTERM (and ``--help``), 2 on bad parameters."""
+    """Entry point of ``hybrid-record``: 0 on SIGINT/SIGTERM (and ``--help``) with nothing lost; 4 when messages
+    were lost (the count on stderr and in the summary file); 1 on a write error (disk full); 2 on bad parameters
+    or an output file another recorder holds."""
     from hybrid_common.ros_runtime import parse_node_command_line, run_node
 
     argv = list(sys.argv if args is None else args)
     parse_node_command_line(build_parser(), argv)  # --help exits 0 here; anything else before --ros-args: exit 2
-    return run_node(make_node, contract.NODE_RECORDER, argv, startup_errors=(RecordingError, ValueError),
-                    on_close=lambda node: node.close())
+    made: list[Any] = []
+
+    def make() -> Any:
+        made.append(make_node())
+        return made[0]
+
+    code = run_node(make, contract.NODE_RECORDER, argv, startup_errors=(RecordingError, ValueError),
+                    done=lambda node: node.failed(), on_close=lambda node: node.close())
+    return code if code != ExitCode.OK or not made else made[0].exit_code
 
 
 if __name__ == "__main__":

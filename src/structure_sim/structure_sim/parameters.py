@@ -9,7 +9,7 @@ model (declared separately, box-checked).  Units are the model's (SI: m, N, s) u
 from __future__ import annotations
 
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
-from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, SERIALIZED_IO, Param
+from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, RUN_ID_PARAM, SERIALIZED_IO, Param
 
 #: Kanai-Tajimi ``(omega_g rad/s, zeta_g, intensity)`` when the model has no ``ground_filter``.
 KT_DEFAULTS = (15.6, 0.6, 1.0)
@@ -90,6 +90,7 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     EXECUTOR,
     AUTOSTART,
     DISARM_RAMP,
+    RUN_ID_PARAM,
 )
 
 BRIDGE_PARAMETERS: tuple[Param, ...] = (
@@ -138,4 +139,5 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
           0.0, 3600.0, zero_means="never"),
     AUTOSTART,
     DISARM_RAMP,
+    RUN_ID_PARAM,
 )
