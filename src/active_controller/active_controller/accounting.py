@@ -14,7 +14,8 @@ import time
 import numpy as np
 
 #: Keys of the controller summary file (``summary_file`` parameter).
-SUMMARY_KEYS = ("node", "design_id", "samples", "commands", "valid", "latency_us", "cpu_percent", "cpu_window_s",
+SUMMARY_KEYS = ("node", "design_id", "run_id", "samples", "commands", "valid", "latency_us", "cpu_percent",
+                "cpu_window_s",
                 "faults", "stale_episodes", "saturated_samples", "state_resets", "rejected_K", "internal_errors",
                 "sample_rate", "measured_rate", "monitor_rate", "mode", "armed_at_input", "disarmed_at_input",
                 "passive_emulation")

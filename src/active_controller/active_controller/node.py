@@ -50,7 +50,7 @@ from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import ModelError, load_model
-from hybrid_common.params import check, declare_table, find
+from hybrid_common.params import check, declare_table, find, run_id_value
 from hybrid_common.ros_runtime import (
     node_argument_parser,
     parse_node_command_line,
@@ -170,11 +170,13 @@ class ActiveControllerNode(ManagedNode):
             raise StartupError(str(exc)) from exc
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.summary_file = values["summary_file"]
+        self.run_id = run_id_value(values)
+        frame_id = contract.command_frame_id(self.run_id)  # the commands carry the run id (docs/topic_contract.md)
         self.monitor_rate = float(values["monitor_rate"])
         self._monitor_every = contract.monitor_every(self.monitor_rate, rate)
         self._monitor_count = 0
         # preallocated messages: the hot path fills their stamp and effort buffers (no per-sample allocation)
-        self._msg_cmd, self._cmd_effort = _message(self.actuators.names)
+        self._msg_cmd, self._cmd_effort = _message(self.actuators.names, frame_id)
         self._msg_u, self._u_effort = _message(model.input_names)
         self._msg_tension, self._tension_effort = _message(self.actuators.tendon_names)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -193,12 +195,12 @@ class ActiveControllerNode(ManagedNode):
             except ValueError as exc:
                 raise StartupError(f"passive_emulation: {exc}") from None
             self.pub_passive = self.create_publisher(JointState, contract.PASSIVE_FORCES, qos)
-            self._msg_passive, self._passive_effort = _message(self.actuators.names)
+            self._msg_passive, self._passive_effort = _message(self.actuators.names, frame_id)
         self.gate = ArmGate(ramp_samples(values["disarm_ramp_s"], rate))
         self.serialized_io = bool(values["serialized_io"])
         if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
             self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
-            self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
+            self._cmd_template = JointStateTemplate(frame_id, self.actuators.names, "effort")
         if not composed:  # composed, samples arrive in-process (on_local_sample)
             callback = self._on_sensors_raw if self.serialized_io else self._on_sensors
             self.create_subscription(JointState, contract.SENSORS, callback, qos, raw=self.serialized_io)
@@ -419,7 +421,8 @@ class ActiveControllerNode(ManagedNode):
     def _status_values(self) -> dict[str, str]:
         """The core's state as the status topic's key/values (called under :attr:`lock`)."""
         c = self.core
-        values = {"state": c.state, "mode": self.mode(), "design_id": c.design_id, "hold_reason": c.hold_reason,
+        values = {"state": c.state, "mode": self.mode(), "design_id": c.design_id, contract.RUN_ID_KEY: self.run_id,
+                  "hold_reason": c.hold_reason,
                   "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
                   "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
                   "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",
@@ -596,7 +599,8 @@ class ActiveControllerNode(ManagedNode):
         if self.composed and window:  # the process is the plant's too: the hot path's own CPU time
             cpu = 100.0 * self._cpu_own_s / window
         lat = self.acct.percentiles_us()
-        return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, "samples": self._samples,
+        return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, contract.RUN_ID_KEY: self.run_id,
+                "samples": self._samples,
                 "commands": self.acct.commands, "valid": c.counts["valid"],
                 "latency_us": {k: _finite_or_none(v) for k, v in lat.items()},
                 "cpu_percent": _finite_or_none(cpu), "cpu_window_s": window,
@@ -622,10 +626,11 @@ class ActiveControllerNode(ManagedNode):
             print(f"active_controller: cannot write summary_file {self.summary_file!r}: {exc}", file=sys.stderr)
 
 
-def _message(names: list[str]) -> tuple[JointState, tuple[np.ndarray, array.array]]:
-    """A JointState with ``names`` and frame ``ground``, and its effort buffer (numpy view, array.array)."""
+def _message(names: list[str], frame_id: str = contract.FRAME_ID) -> tuple[JointState, tuple[np.ndarray, array.array]]:
+    """A JointState with ``names`` and ``frame_id`` (``ground``; commands: the run's,
+    ``contract.command_frame_id``), and its effort buffer (numpy view, array.array)."""
     m = JointState()
-    m.header.frame_id = "ground"
+    m.header.frame_id = frame_id
     m.name = list(names)
     buf = array.array("d", bytes(8 * len(names)))
     return m, (np.frombuffer(buf, dtype=float), buf)

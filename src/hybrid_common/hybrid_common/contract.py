@@ -54,7 +54,8 @@ NODE_RECORDER = "hybrid_record"
 #: the controller's status (key ``run_id``), the design node's push status (``"run_id"``), the plant's and the
 #: controller's summary files, the recorder's MCAP metadata and summary; and in every ``actuators/command``:
 #: ``header.frame_id`` = :func:`command_frame_id` (the run id; ``ground`` without one).  A plant with a run id
-#: takes only the commands of its own run: another run's are counted (``commands.foreign``) and ignored.
+#: takes only the commands of its own run: another run's are counted (``commands.foreign_run`` of its summary) and
+#: ignored.
 RUN_ID_KEY = "run_id"
 #: ``header.frame_id`` of a command of a run without an id (and of every plant-side message).
 FRAME_ID = "ground"
@@ -146,10 +147,11 @@ TOPICS: tuple[Topic, ...] = (
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),
 )
 
-#: The JSON of ``PUSH_STATUS``: ``{"design_id": str, "complete": bool, "targets": {"p": T, "K": T}}`` with
+#: The JSON of ``PUSH_STATUS``: ``{"design_id": str, "complete": bool, "targets": {"p": T, "K": T}, "run_id": str}``
+#: (``run_id``: :data:`RUN_ID_KEY`, the design node's run) with
 #: ``T = {"node": absolute node name, "state": "accepted" | "rejected" | "unavailable" | "skipped",
 #: "reason": str}``; ``complete`` is true once every target that is not skipped has answered.
-PUSH_STATUS_KEYS = ("design_id", "complete", "targets")
+PUSH_STATUS_KEYS = ("design_id", "complete", "targets", "run_id")
 
 #: The plant summary file (``summary_file`` parameter of ``structure_sim`` and ``testbed_bridge``,
 #: ``--summary-file`` of ``fake-daq``): JSON written atomically (temp file + rename) when the record ends or the

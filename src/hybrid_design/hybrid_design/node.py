@@ -61,7 +61,7 @@ from hybrid_common.design_io import Design, controller_to_dict, load_design, sav
 from hybrid_common.errors import ExitCode, StartupError
 from hybrid_common.lifecycle import ManagedNode
 from hybrid_common.model import ModelError, load_model
-from hybrid_common.params import AUTOSTART, declare_table
+from hybrid_common.params import AUTOSTART, declare_table, run_id_value
 from hybrid_common.ros_runtime import (
     node_argument_parser,
     parse_node_command_line,
@@ -237,6 +237,7 @@ class HybridDesignNode(ManagedNode):
         for pname in ("push_to_sim", "push_to_controller"):
             if str(values[pname]).strip():
                 self._target_service(pname, str(values[pname]).strip())
+        self.run_id = run_id_value(values)
         return values
 
     def _target_service(self, pname: str, target: str) -> str:
@@ -444,22 +445,24 @@ class HybridDesignNode(ManagedNode):
 
     def publish_status(self) -> dict[str, Any]:
         """Publish (latched) and return the outcome of the last push (``contract.PUSH_STATUS``)."""
-        status = push_status(self.design.design_id, self.targets, self.skipped)
+        status = push_status(self.design.design_id, self.targets, self.skipped, self.run_id)
         self.pub_status.publish(String(data=json.dumps(status)))
         return status
 
 
-def push_status(design_id: str, targets: list[PushTarget], skipped: dict[str, str]) -> dict[str, Any]:
-    """The JSON of ``contract.PUSH_STATUS`` after a push: ``{"design_id", "complete", "targets": {"p", "K"}}``;
-    each target ``{"node", "state", "reason"}``; ``complete``: every target not skipped answered (accepted or
-    rejected)."""
+def push_status(design_id: str, targets: list[PushTarget], skipped: dict[str, str], run_id: str = ""
+                ) -> dict[str, Any]:
+    """The JSON of ``contract.PUSH_STATUS`` after a push: ``{"design_id", "complete", "targets": {"p", "K"},
+    "run_id"}``; each target ``{"node", "state", "reason"}``; ``complete``: every target not skipped answered
+    (accepted or rejected); ``run_id``: the node's run (``contract.RUN_ID_KEY``, '' without one)."""
     out: dict[str, dict[str, str]] = {}
     for key, why in skipped.items():
         out[key] = {"node": "", "state": SKIPPED, "reason": why}
     for t in targets:
         out[STATUS_KEY[t.what]] = {"node": t.node_name, "state": t.state or UNAVAILABLE, "reason": t.reason}
     complete = all(v["state"] in (ACCEPTED, REJECTED) for v in out.values() if v["state"] != SKIPPED)
-    return {"design_id": design_id, "complete": complete, "targets": {k: out[k] for k in ("p", "K") if k in out}}
+    return {"design_id": design_id, "complete": complete, "targets": {k: out[k] for k in ("p", "K") if k in out},
+            contract.RUN_ID_KEY: run_id}
 
 
 def _spin_until(executor: Executor, cond: Callable[[], bool], timeout: float) -> bool:

@@ -62,7 +62,7 @@ from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
-from hybrid_common.params import check, declare_table, find
+from hybrid_common.params import check, declare_table, find, run_id_value
 from hybrid_common.ros_runtime import (
     node_argument_parser,
     parse_node_command_line,
@@ -175,7 +175,9 @@ class TestbedBridgeNode(ManagedNode):
         self.actuator_names = [a.name for a in self.model.actuators]
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
-        self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed)
+        self.run_id = run_id_value(param_values)
+        self.commands_in = CommandInput(self, self.actuator_names, self._forward, qos, self.serialized_io, composed,
+                                        self.run_id)
         self.monitor_every = contract.monitor_every(param_values["monitor_rate"], 1.0 / self.dt)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -490,8 +492,9 @@ class TestbedBridgeNode(ManagedNode):
     def summary(self) -> dict[str, Any]:
         """The bridge's summary (``hybrid_common.contract.PLANT_SUMMARY_KEYS`` without ``samples`` and
         ``lockstep_timeouts``, which are the DAQ's)."""
-        return {"node": self.get_fully_qualified_name(), "sensor_frames": {**self.rx.counters.as_dict(),
-                "foreign": self.counts["foreign"]}, "commands": self.loop.counters.as_dict(),
+        return {"node": self.get_fully_qualified_name(), contract.RUN_ID_KEY: self.run_id,
+                "sensor_frames": {**self.rx.counters.as_dict(), "foreign": self.counts["foreign"]},
+                "commands": {**self.loop.counters.as_dict(), "foreign_run": self.commands_in.foreign},
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
                 **self.counts, **self.session.summary(), "record_file": self.record_file,
                 **({"realtime": control_realtime(self.session.record.arrays(), self.dt,

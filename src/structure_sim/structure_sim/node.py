@@ -35,7 +35,7 @@ from hybrid_common.errors import StartupError
 from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
-from hybrid_common.params import check, declare_table, find
+from hybrid_common.params import check, declare_table, find, run_id_value
 from hybrid_common.ros_runtime import (
     node_argument_parser,
     parse_node_command_line,
@@ -145,8 +145,9 @@ class StructureSimNode(ManagedNode):
         self.sensor_names = self.model.sensor_names
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
+        self.run_id = run_id_value(self.param_values)
         self.commands_in = CommandInput(self, self.loop.actuator_names, self._on_command, qos, self.serialized_io,
-                                        composed)
+                                        composed, self.run_id)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = contract.monitor_every(self.param_values["monitor_rate"], 1.0 / self.dt)
@@ -447,10 +448,10 @@ class StructureSimNode(ManagedNode):
         cpu = self._run_cpu if self._run_cpu is not None else (
             time.process_time() - self._run_cpu0 if started else 0.0)
         plant_record = self.loop.record
-        return {"node": self.get_fully_qualified_name(), "samples": plant_record.rows,
+        return {"node": self.get_fully_qualified_name(), contract.RUN_ID_KEY: self.run_id, "samples": plant_record.rows,
                 "record_samples": self.loop.n_samples,
                 "complete": self.loop.done, "lockstep_timeouts": self.lockstep_timeouts,
-                "commands": self.loop.counters.as_dict(), "watchdog": {
+                "commands": {**self.loop.counters.as_dict(), "foreign_run": self.commands_in.foreign}, "watchdog": {
                     **self.loop.watchdog.counters.as_dict(), "timeout_samples": self.loop.watchdog.timeout_samples,
                     "ramp_time": self.loop.watchdog.ramp_time},
                 "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,

@@ -22,7 +22,7 @@ WARN_INTERVAL_S = 1.0
 CommandHandler = Callable[[tuple[int, int], Sequence[str], FloatValues], None]
 
 #: ``header.frame_id`` of every plant-side message.
-FRAME_ID = "ground"
+FRAME_ID = contract.FRAME_ID
 
 
 def ground_message(sec: int, nanosec: int, ground_acceleration: float) -> AccelStamped:
@@ -59,10 +59,16 @@ class CommandInput:
     """
 
     def __init__(self, node: Node, actuator_names: Sequence[str], handler: CommandHandler, qos: Any,
-                 serialized: bool = True, composed: bool = False) -> None:
+                 serialized: bool = True, composed: bool = False, run_id: str = "") -> None:
         self.handler = handler
         self.names = list(actuator_names)
-        self._decoder = JointStateDecoder(FRAME_ID, self.names, "effort")
+        self.node = node
+        # a run id: only this run's commands (header.frame_id = the run id, contract.command_frame_id); without one,
+        # any frame id
+        self.run_id = run_id
+        self.frame_id = contract.command_frame_id(run_id)
+        self.foreign = 0  # commands of another run (ignored)
+        self._decoder = JointStateDecoder(self.frame_id, self.names, "effort")
         self.subscription = None
         if composed:
             self.topic = f"{contract.COMMAND} (in-process)"
@@ -82,11 +88,25 @@ class CommandInput:
         except CdrError:
             self.handler((-1, 0), [], [])
             return
-        self.handler((d.sec, d.nanosec), d.names, d.effort)
+        if self._own(d.frame_id):
+            self.handler((d.sec, d.nanosec), d.names, d.effort)
 
     def on_message(self, msg: JointState) -> None:
         """One ``actuators/command`` message object."""
-        self.handler((msg.header.stamp.sec, msg.header.stamp.nanosec), list(msg.name), list(msg.effort))
+        if self._own(msg.header.frame_id):
+            self.handler((msg.header.stamp.sec, msg.header.stamp.nanosec), list(msg.name), list(msg.effort))
+
+    def _own(self, frame_id: str) -> bool:
+        """Whether a command with ``frame_id`` belongs to this run (always, without a run id); another run's is
+        counted and logged (once a second), never applied."""
+        if not self.run_id or frame_id == self.frame_id:
+            return True
+        self.foreign += 1
+        self.node.get_logger().warning(
+            f"{self.topic}: command of another run ignored (frame_id {frame_id!r}, this run {self.run_id!r}; "
+            f"{self.foreign} ignored): two testbeds in one domain and namespace?",
+            throttle_duration_sec=WARN_INTERVAL_S)
+        return False
 
     def publisher_count(self) -> int | None:
         """Publishers matched on the subscription (``None`` when composed: there is none)."""
