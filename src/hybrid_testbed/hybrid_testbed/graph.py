@@ -28,6 +28,9 @@ from hybrid_common import contract
 #: Python falls behind.
 OBSERVER_DEPTH = 2000
 
+#: The launcher's own node (the observer).
+OBSERVER_NAME = "hybrid_testbed_recorder"
+
 #: The launcher's arming service (``std_srvs/Trigger``, on the observer node: ``/<ns>/hybrid_testbed_recorder/arm``)
 #: for ``arm: manual``.
 ARM_SERVICE = "~/arm"
@@ -72,7 +75,7 @@ class Observer(Node):
     it).  The results come from the plant's own record, not from here."""
 
     def __init__(self, namespace: str = "") -> None:
-        super().__init__("hybrid_testbed_recorder", namespace="/" + namespace.strip("/"))
+        super().__init__(OBSERVER_NAME, namespace="/" + namespace.strip("/"))
         self.namespace = namespace.strip("/")
         self.qos = QoSProfile(depth=OBSERVER_DEPTH)
         self.response: set[int] = set()  # stamps (ns) of the responses received
@@ -199,3 +202,21 @@ def graph_ready(node: Observer, plant_node: str = contract.NODE_SIM,
                      f"{contract.NODE_RECORDER} subscription {node.topic(topic)} matched"))
     missing = [what for ok, what in need if not ok]
     return not missing, ", ".join(missing)
+
+
+#: The node names of one testbed (the launcher's observer among them); two of one name in a namespace are two
+#: testbeds (``hybrid_record`` is not one: a recorder started by hand beside a run is allowed).
+TESTBED_NODES = (contract.NODE_SIM, contract.NODE_BRIDGE, contract.NODE_CONTROLLER, contract.NODE_DESIGN,
+                 OBSERVER_NAME)
+
+
+def other_testbed(node: Observer, own: dict[str, int]) -> list[str]:
+    """The testbed nodes in the observer's namespace beyond this launcher's own (``own``: name -> how many of it
+    this launcher started, the observer counts itself): the fully qualified names of another testbed's nodes, or
+    ``[]``."""
+    ns = "/" + node.namespace if node.namespace else "/"
+    seen: dict[str, int] = {}
+    for name, namespace in node.get_node_names_and_namespaces():
+        if namespace == ns and name in TESTBED_NODES:
+            seen[name] = seen.get(name, 0) + 1
+    return sorted(contract.resolve(node.namespace, n) for n, k in seen.items() if k > own.get(n, 0))

@@ -41,7 +41,17 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, ros_argv
-from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
+from .graph import (
+    OBSERVER_NAME,
+    Observer,
+    clear_stop,
+    graph_ready,
+    other_testbed,
+    request_stop,
+    spin_for,
+    spin_once,
+    wait_operator,
+)
 from .mcap_reader import read_messages
 from .message_definitions import RecordingError
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
@@ -129,6 +139,7 @@ class TestbedRun:
         self.cfg, self.design_path, self.design, self.n_samples = cfg, design_path, design, n_samples
         self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
         self.use_design_node = use_design_node
+        self.run_id = contract.new_run_id()  # every node of the run gets it (docs/topic_contract.md)
         self.log_dir = workdir / "logs"
         self.daq_mode = cfg.plant == "daq"  # the bridge against a DAQ the launcher does not start
         self.bridge_mode = cfg.plant in ("bridge", "daq")  # testbed_bridge is the plant node
@@ -158,6 +169,8 @@ class TestbedRun:
     # -- children ------------------------------------------------------------------------------
 
     def _child(self, name: str, exe: str, params: dict[str, Any], argv: list[str] | None = None) -> Child:
+        if argv is None:  # a node: it gets the run id (the fake DAQ and the control host take argv)
+            params = {**params, contract.RUN_ID_KEY: self.run_id}
         return Child(name, exe, params, self.env, self.log_dir, argv=argv, namespace=self.cfg.namespace)
 
     @property
@@ -235,7 +248,8 @@ class TestbedRun:
         """``hybrid-control-host --plant PLANT``: the plant interface and the controller in one process, their
         parameters in one file with a section per node (fully qualified names in the testbed's namespace)."""
         ns = self.cfg.namespace
-        sections = {contract.resolve(ns, plant_node): {"ros__parameters": plant_params},
+        sections = {contract.resolve(ns, plant_node): {"ros__parameters": {**plant_params,
+                                                                           contract.RUN_ID_KEY: self.run_id}},
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
@@ -255,7 +269,8 @@ class TestbedRun:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
-                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
+                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False,
+                                  contract.RUN_ID_KEY: self.run_id}
         if self.cfg.passive == "emulated":
             params["passive_emulation"] = True
         if self.sim_clock:
@@ -284,7 +299,9 @@ class TestbedRun:
             assert executables.record is not None  # _find_executables raises when hybrid-record is missing
             # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
             self.children.recorder = self._child("hybrid_record", executables.record,
-                                                 {"output": self.cfg.record, "queue_depth": 2000})
+                                                 {"output": self.cfg.record, "queue_depth": 2000,
+                                                  "summary_file": str(self.out_file(contract.NODE_RECORDER,
+                                                                                    "summary"))})
             self.children.all.append(self.children.recorder)
         start = (self._start_daq_plant if self.daq_mode else self._start_bridge_plant if self.bridge_mode
                  else self._start_sim_plant)
@@ -299,7 +316,7 @@ class TestbedRun:
         self.log(f"started {started}"
                  + (f", hybrid-design-node (pid {design_node.pid})" if design_node
                     else " (no hybrid-design-node installed: p and K from the design file)")
-                 + f"; plant {self.cfg.plant}"
+                 + f"; plant {self.cfg.plant}; run {self.run_id}"
                  + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
 
     def pin_hot_path(self, realtime: bool = False) -> None:
@@ -345,6 +362,27 @@ class TestbedRun:
         self.observer = Observer(self.cfg.namespace)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.observer)
+
+    def refuse_other_testbed(self, deadline: float) -> None:
+        """Before any node is configured: spin until this launcher's nodes are in the graph (discovery has had the
+        time to show what ran before) and raise :class:`ChildFailed`, naming them, if another testbed's nodes are
+        there too (same domain and namespace: its commands, services and pushes would cross this run's)."""
+        own = {OBSERVER_NAME: 1, self.plant_node: 1, NODE_CTRL: 1}
+        if self.children.design_node is not None:
+            own[contract.NODE_DESIGN] = 1
+        obs, t0 = self._observer(), time.monotonic()
+        while time.monotonic() < deadline:
+            spin_once(self.executor, 0.05)
+            self.check_children("start-up")
+            other = other_testbed(obs, own)
+            if other:
+                raise ChildFailed(
+                    f"start-up refused: another testbed runs in namespace '/{self.cfg.namespace}' of ROS_DOMAIN_ID "
+                    f"{self.env.get('ROS_DOMAIN_ID', '0')}: {', '.join(other)} (beside this launcher's own nodes); "
+                    f"stop it, or run this one in another namespace (--namespace) or domain")
+            names = [n for n, ns in obs.get_node_names_and_namespaces() if ns == obs.get_namespace()]
+            if time.monotonic() - t0 >= 0.25 and all(names.count(n) >= k for n, k in own.items()):
+                return
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
@@ -502,6 +540,7 @@ class TestbedRun:
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
+        self.refuse_other_testbed(deadline)
         self.configure_nodes(deadline)
         self.wait_graph(deadline)
         if self.children.design_node is not None:
@@ -535,6 +574,11 @@ class TestbedRun:
         out = {obs.topic(contract.SENSORS): counts["sim_samples"]}
         if "commands_accepted" in counts:
             out[obs.topic(contract.COMMAND)] = counts["commands_accepted"]
+        if not self.bridge_mode:  # the sim's monitoring topics: one per due sample (contract.monitor_due)
+            every = contract.monitor_every(self.cfg.effective_monitor_rate(), self.cfg.sample_rate)
+            for topic in (contract.RESPONSE, contract.GROUND_ACCELERATION):
+                out[obs.topic(topic)] = sum(1 for k in range(counts["sim_samples"])
+                                            if contract.monitor_due(k, every, topic))
         return out
 
     def _wait_recording(self, timeout: float = 15.0) -> None:
@@ -555,7 +599,21 @@ class TestbedRun:
             time.sleep(0.25)  # the recorder flushes every 0.25 s
         short = {t: f"{got.get(t, 0)} of {n}" for t, n in expected.items() if got.get(t, 0) < n}
         if short:
-            self.log(f"warning: hybrid-record has {short} messages in {path} when stopped")
+            self.failures.append(f"hybrid-record has {short} messages in {path} when stopped: the recording is "
+                                 f"incomplete")
+
+    def check_recording(self) -> None:
+        """After hybrid-record stopped: its summary file (``hybrid_testbed.record_accounting``) must say that no
+        message of any recorded topic was lost (publication sequence numbers without a gap, everything written)."""
+        path = self.out_file(contract.NODE_RECORDER, "summary")
+        summary = run_facts.read_json(path)
+        if summary is None:
+            self.failures.append(f"hybrid_record wrote no summary file {path}: the recording is not verified")
+            return
+        lost = {t: c.get("gaps", 0) for t, c in summary.get("topics", {}).items() if c.get("gaps", 0)}
+        if summary.get("lost", 0) or summary.get("error"):
+            self.failures.append(f"the recording {self.cfg.record} is incomplete: {summary.get('lost', 0)} messages "
+                                 f"lost {lost or ''} {summary.get('error', '')} (hybrid_record summary {path})")
 
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
@@ -569,6 +627,8 @@ class TestbedRun:
                 self.failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
             elif c is self.children.recorder and was_dead and not self.recorder_lost and codes[c.name] != 0:
                 self.failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
+            if c is self.children.recorder and not self.recorder_lost and not self.interrupted:
+                self.check_recording()
         return codes
 
     def stop_ros(self) -> None:
@@ -618,6 +678,7 @@ class TestbedRun:
         out["realtime"] = rt
         out["composition"] = self.composed
         out["evaluation_model"] = run_facts.evaluation_facts(src)
+        out[contract.RUN_ID_KEY] = self.run_id
         return out
 
     def recorded(self) -> tsum.RecordedRun:
