@@ -42,6 +42,8 @@ BAD = [
     ("lockstep: 'no'\n", "lockstep: expected true or false, got 'no'"),
     ("sample_rate: -5\n", "sample_rate: must be a finite number > 0, got -5"),
     ("sample_rate: true\n", "sample_rate: expected a number, got True"),
+    ("sample_rate: 1000000\n", "sample_rate: must be in [0.01, 100000] Hz (the plant's and the controller's "
+                               "range), got 1e+06"),
     ("run_timeout: -1\n", "run_timeout: must be a finite number >= 0, got -1"),
     ("realtime_priority: 120\n", "realtime_priority: must be an integer in [0, 99], got 120"),
     ("ground_motion: {seed: 1.5}\n", "ground_motion.seed: must be an integer >= 0, got 1.5"),
@@ -139,6 +141,41 @@ def test_console_script_exits_2_naming_the_key(tmp_path):
     assert f"invalid input: config {path}: lockstepp: unknown key; did you mean lockstep?" in r.stderr, r.stderr
     r = _run([str(MODEL_FILE), "--quiet"])
     assert r.returncode == 2 and "building model file" in r.stderr and f"model: {MODEL_FILE}" in r.stderr, r.stderr
+
+
+def test_sample_rate_range_is_the_nodes_own():
+    """The launcher's range is the plant's and the controller's parameter ranges, intersected (read independently
+    from their tables here)."""
+    from active_controller.parameters import CONTROLLER_PARAMETERS
+    from hybrid_testbed.testbed_config import sample_rate_range
+    from structure_sim.parameters import SIM_PARAMETERS
+
+    (sim,) = [p for p in SIM_PARAMETERS if p.name == "sample_rate"]
+    (ctrl,) = [p for p in CONTROLLER_PARAMETERS if p.name == "sample_rate"]
+    assert sample_rate_range() == (max(sim.low, ctrl.low), min(sim.high, ctrl.high)) == (0.01, 1e5)
+
+
+def test_binary_config_is_a_config_error(tmp_path):
+    path = tmp_path / "photo.yaml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
+    with pytest.raises(ConfigError, match=r"^config: .*photo.yaml' is not a text file"):
+        load_config(str(path))
+
+
+@pytest.mark.timeout(120)
+def test_console_script_exits_2_for_binary_inputs_and_an_impossible_rate(tmp_path):
+    """A binary config, model or design file and a 1e6 Hz rate: exit 2 with the field named, before any design is
+    computed or any node started (issue 18: they gave exit 4, or failed only once the nodes refused the rate)."""
+    blob = tmp_path / "photo.yaml"
+    blob.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
+    for args, needle in (([str(blob)], "is not a text file"),
+                         (["lab-5story-si", "--model", str(blob)], "is not a text file"),
+                         (["lab-5story-si", "--design", str(blob)], "is not a text file"),
+                         (["lab-5story-si", "--sample-rate", "1e6"], "sample_rate: must be in [0.01, 100000] Hz")):
+        r = _run([*args, "--out", str(tmp_path / "out")])
+        assert r.returncode == 2, (args, r.returncode, r.stderr)
+        assert "invalid input: " in r.stderr and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert "started" not in r.stderr and "design" not in r.stdout, r.stderr  # nothing ran
 
 
 # -- docs/config.md --------------------------------------------------------------------------------------------

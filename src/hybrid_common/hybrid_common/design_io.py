@@ -78,9 +78,16 @@ def save_design(path: str | Path, summary: dict[str, Any], model: BuildingModel,
 
 
 def load_design(path: str | Path) -> Design:
-    """Load a design file written by :func:`save_design`."""
-    text = Path(path).read_text()
-    data = yaml.safe_load(text)
+    """Load a design file written by :func:`save_design`; :class:`ModelError` for a binary (not UTF-8) or
+    unparseable file."""
+    try:
+        text = Path(path).read_text()
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"design file {path} is not a text file ({exc.reason} at byte {exc.start})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ModelError(f"design file {path}: cannot parse: {exc}") from None
     if not isinstance(data, dict):
         raise ModelError(f"design file {path}: expected a mapping")
     model = model_from_dict(data["model_data"]) if "model_data" in data else load_model(data["model"])

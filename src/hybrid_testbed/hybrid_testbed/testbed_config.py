@@ -13,12 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from active_controller.parameters import CONTROLLER_PARAMETERS
 from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.evaluation_model import load_evaluation_model
 from hybrid_common.model import ModelError, check_keys, load_model
 from hybrid_common.params import find
 from structure_sim.daq_network import is_loopback
-from structure_sim.parameters import BRIDGE_PARAMETERS
+from structure_sim.parameters import BRIDGE_PARAMETERS, SIM_PARAMETERS
 
 DEFAULT_CONFIG = "lu-skelton-5story"
 PLANTS = ("sim", "bridge", "daq")
@@ -249,7 +250,11 @@ def _read_mapping(name_or_path: str) -> tuple[dict[str, Any], str, Path]:
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():
             raise ConfigError(f"config: file {name_or_path!r} does not exist")
-        text, src, base = path.read_text(), str(path), path.resolve().parent
+        try:
+            text, src, base = path.read_text(), str(path), path.resolve().parent
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"config: {name_or_path!r} is not a text file ({exc.reason} at byte {exc.start})"
+                              ) from None
     else:
         res = resources.files("hybrid_testbed") / "data" / "testbed" / f"{name_or_path}.yaml"
         if not res.is_file():
@@ -378,8 +383,21 @@ def check_namespace(ns: str, where: str) -> str:
     return ns
 
 
+def sample_rate_range() -> tuple[float, float]:
+    """The sample rates (Hz) every node of a run takes: the intersection of the ``sample_rate`` ranges of the
+    plant (``structure_sim``) and the controller (``active_controller``), from their parameter tables."""
+    rows = [find(SIM_PARAMETERS, "sample_rate"), find(CONTROLLER_PARAMETERS, "sample_rate")]
+    lows = [float(r.low) for r in rows if r is not None and r.low is not None]
+    highs = [float(r.high) for r in rows if r is not None and r.high is not None]
+    return max(lows), min(highs)
+
+
 def validate_config(cfg: TestbedConfig) -> None:
     """Raise :class:`ConfigError` for an invalid field of ``cfg``."""
+    lo, hi = sample_rate_range()
+    if not lo <= cfg.sample_rate <= hi:  # at once, not when a node refuses it after the design (issue 18)
+        raise ConfigError(f"sample_rate: must be in [{lo:g}, {hi:g}] Hz (the plant's and the controller's range), "
+                          f"got {cfg.sample_rate:g}")
     if cfg.design_mode not in DESIGN_MODES:
         raise ConfigError(f"design.mode: must be one of {list(DESIGN_MODES)}, got {cfg.design_mode!r}")
     if cfg.discretisation not in ("zoh", "tustin"):
