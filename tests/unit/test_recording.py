@@ -227,3 +227,64 @@ def test_killed_inside_a_flush_leaves_a_readable_file(tmp_path: Path, monkeypatc
     first, both = [float(k) for k in range(30)], [float(k) for k in range(70)]
     assert got == (both if done >= 3 else first), (last, cut, len(got))
     assert read_messages(path).complete is False
+
+
+def _sensor(k: int) -> dict:
+    return {"header": {"stamp": {"sec": k, "nanosec": 0}, "frame_id": "ground"}, "name": ["a", "b"],
+            "position": [float(k), 2.0 * k], "velocity": [], "effort": []}
+
+
+def test_output_file_is_taken_exclusively(tmp_path: Path) -> None:
+    """A second recorder on a file another one writes is refused (``hybrid-record``: exit 2) and the file is left
+    as the first one writes it; once the first closed it, the file can be taken again."""
+    path = tmp_path / "one.mcap"
+    first = McapRecorder(path, flush_every=10)
+    for k in range(25):
+        first.write("/structure/sensors", "sensor_msgs/msg/JointState", _sensor(k), log_time_ns=k + 1)
+    first.flush()
+    size = path.stat().st_size
+    with pytest.raises(RecordingError, match=r"one.mcap is being written by another process"):
+        McapRecorder(path)
+    assert path.stat().st_size == size  # not truncated by the refused one
+    first.close()
+    res = read_messages(path)
+    assert res.complete and [m.decoded.position[0] for m in res.messages] == [float(k) for k in range(25)]
+    McapRecorder(path).close()  # free again
+
+
+FULL_DISK_WRITER = textwrap.dedent("""
+    import resource, sys
+    from hybrid_testbed.mcap_writer import McapRecorder, RecordingWriteError
+    resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), int(sys.argv[2])))
+    rec = McapRecorder(sys.argv[1], flush_every=100, compression="none")
+    k = 0
+    try:
+        while True:
+            rec.write("/structure/sensors", "sensor_msgs/msg/JointState",
+                      {"header": {"stamp": {"sec": k, "nanosec": 0}, "frame_id": "ground"}, "name": ["a", "b"],
+                       "position": [float(k), 2.0 * k], "velocity": [], "effort": []}, log_time_ns=k + 1)
+            k += 1
+    except RecordingWriteError as exc:
+        print(rec.flushed_count, k, exc, flush=True)
+    rec.close()
+""")
+
+
+@pytest.mark.timeout(60)
+def test_full_disk_ends_with_a_clear_error_and_a_file_readable_to_the_last_flush(tmp_path: Path) -> None:
+    """The file size limit (``RLIMIT_FSIZE``: EFBIG, as ENOSPC on a full disk) mid-recording: a
+    :class:`RecordingWriteError` naming it and the messages the file holds; the file, cut back to the last flush,
+    opens with the standard reader and holds exactly those messages, in order."""
+    from mcap.reader import make_reader
+
+    path, limit = tmp_path / "full.mcap", 40_000
+    r = subprocess.run([sys.executable, "-c", FULL_DISK_WRITER, str(path), str(limit)], capture_output=True,
+                       text=True, timeout=50)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    flushed, written, message = r.stdout.split(" ", 2)
+    assert 0 < int(flushed) < int(written)
+    assert "file size limit reached" in message and f"the file holds the {flushed} messages flushed" in message
+    assert path.stat().st_size <= limit
+    with path.open("rb") as fh:
+        got = [m.log_time for _, _, m in make_reader(fh).iter_messages(log_time_order=False)]
+    assert got == list(range(1, int(flushed) + 1))

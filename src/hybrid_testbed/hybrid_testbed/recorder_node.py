@@ -84,7 +84,7 @@ def make_node() -> Any:
             self.run_id = run_id_value(values)
             self.summary_file = str(values["summary_file"]) or f"{output}.summary.json"
             flush_interval = float(values["flush_interval"])
-            self.counts = RecordCounts(resolved)
+            self.counts = RecordCounts(resolved, frozenset(r for r, n in zip(resolved, names) if n in LATCHED_TOPICS))
             self.recorder = McapRecorder(output, flush_every=int(values["flush_every"]),
                                          flush_interval=flush_interval, fsync=bool(values["fsync"]),
                                          metadata={"node": self.get_fully_qualified_name(),
