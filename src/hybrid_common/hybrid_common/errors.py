@@ -100,7 +100,11 @@ CONSOLE_SCRIPTS: dict[str, ScriptExits] = {
                                             _E.SIGTERM), _E.SIGINT, _E.SIGTERM),
     "hybrid-identify": ScriptExits("tool", (_E.OK, _E.RUNTIME, _E.INVALID_INPUT, _E.SOLVER_OR_INCOMPLETE, _E.SIGINT,
                                             _E.SIGTERM), _E.SIGINT, _E.SIGTERM, "4 when the fit gives no finite model"),
-    "hybrid-record": ScriptExits("node", _NODE, _E.OK, _E.OK, "the MCAP file is finished on SIGINT/SIGTERM"),
+    "hybrid-record": ScriptExits("node", (*_NODE, _E.SOLVER_OR_INCOMPLETE), _E.OK, _E.OK,
+                                 "the MCAP file is finished on SIGINT/SIGTERM; 0 only when nothing was lost: 4 when "
+                                 "messages were lost (counted per topic from the publication sequence numbers), 1 "
+                                 "on a write error (disk full: the file holds what was flushed), 2 also when "
+                                 "another recorder holds the output file"),
     "hybrid-control-host": ScriptExits("node", _NODE, _E.OK, _E.OK,
                                        "0 also at the plant's normal end (`exit_on_end`)"),
 }

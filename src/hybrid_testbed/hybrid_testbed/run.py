@@ -41,20 +41,9 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, ros_argv
-from .graph import (
-    OBSERVER_NAME,
-    Observer,
-    clear_stop,
-    graph_ready,
-    other_testbed,
-    request_stop,
-    spin_for,
-    spin_once,
-    wait_operator,
-)
-from .mcap_reader import read_messages
-from .message_definitions import RecordingError
+from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
+from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, wait_recording
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
@@ -128,6 +117,12 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     return _Executables(ctrl, plant, design, record, ctrl if composed else None)
 
 
+#: Discovery time (s) before the launcher trusts that the graph shows every testbed already running in its domain
+#: and namespace, and the 1 Hz controller status of a running one had two chances to arrive (its children start
+#: meanwhile, which takes longer: no cost to a run).
+DISCOVERY_WINDOW_S = 3.0
+
+
 class TestbedRun:
     """The state of one run; :meth:`run` does it all."""
 
@@ -158,6 +153,8 @@ class TestbedRun:
         self.recorder_lost = False
         self.observer: Observer | None = None
         self.ros_started = False
+        self.t_ros = 0.0  # when the observer joined the graph
+        self.other_watch: OtherTestbedWatch | None = None
         self.executor: SingleThreadedExecutor | None = None
         self.t_start = time.monotonic()
         self.t_run: float | None = None
@@ -360,28 +357,21 @@ class TestbedRun:
         self.ros_started = True
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.observer = Observer(self.cfg.namespace)
+        self.t_ros = time.monotonic()
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.observer)
 
-    def refuse_other_testbed(self, deadline: float) -> None:
-        """Before any node is configured: spin until this launcher's nodes are in the graph (discovery has had the
-        time to show what ran before) and raise :class:`ChildFailed`, naming them, if another testbed's nodes are
-        there too (same domain and namespace: its commands, services and pushes would cross this run's)."""
-        own = {OBSERVER_NAME: 1, self.plant_node: 1, NODE_CTRL: 1}
-        if self.children.design_node is not None:
-            own[contract.NODE_DESIGN] = 1
-        obs, t0 = self._observer(), time.monotonic()
+    def refuse_other_testbed(self, deadline: float, window: float = DISCOVERY_WINDOW_S) -> None:
+        """Before any node is configured: spin until this launcher's nodes are in the graph and ``window`` s have
+        passed since the observer joined (discovery shows what ran before; the children start meanwhile), and raise
+        :class:`ChildFailed` naming it if another testbed runs in the domain and namespace
+        (:class:`hybrid_testbed.run_guards.OtherTestbedWatch`); :meth:`wait_graph` checks again."""
+        self.other_watch = OtherTestbedWatch(self)
         while time.monotonic() < deadline:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
-            other = other_testbed(obs, own)
-            if other:
-                raise ChildFailed(
-                    f"start-up refused: another testbed runs in namespace '/{self.cfg.namespace}' of ROS_DOMAIN_ID "
-                    f"{self.env.get('ROS_DOMAIN_ID', '0')}: {', '.join(other)} (beside this launcher's own nodes); "
-                    f"stop it, or run this one in another namespace (--namespace) or domain")
-            names = [n for n, ns in obs.get_node_names_and_namespaces() if ns == obs.get_namespace()]
-            if time.monotonic() - t0 >= 0.25 and all(names.count(n) >= k for n, k in own.items()):
+            self.other_watch.check(deadline)
+            if time.monotonic() - self.t_ros >= window and own_nodes_visible(self):
                 return
 
     def wait_graph(self, deadline: float) -> None:
@@ -392,7 +382,11 @@ class TestbedRun:
             self.check_children("start-up")
             ok, missing = graph_ready(obs, plant_node=self.plant_node, record_topics=self.record_topics,
                                       composed=self.composed)
+            if self.other_watch is not None:  # again, now that every node of this run is in the graph
+                self.other_watch.check(deadline, configured=True)
             if ok:
+                if self.other_watch is not None:
+                    self.other_watch.close()
                 return
             if time.monotonic() > deadline:
                 raise ChildFailed(f"start-up: not ready after {self.cfg.startup_timeout:g} s, missing: {missing}")
@@ -559,76 +553,20 @@ class TestbedRun:
 
     # -- stop ----------------------------------------------------------------------------------
 
-    def _record_expected(self) -> dict[str, int]:
-        """Messages hybrid-record must hold before it is stopped: every sample the plant took on
-        ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
-        the record ended), else what the observer received on ``structure/response``."""
-        obs = self._observer()
-        if self.composed:  # structure/sensors and actuators/command are published at the monitoring rate
-            return {obs.topic(contract.RESPONSE): len(obs.response)}
-        summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
-        counts = run_facts.bridge_facts(summary, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary"))) \
-            if self.bridge_mode else run_facts.sim_facts(summary)
-        if "sim_samples" not in counts:
-            return {obs.topic(contract.RESPONSE): len(obs.response)}
-        out = {obs.topic(contract.SENSORS): counts["sim_samples"]}
-        if "commands_accepted" in counts:
-            out[obs.topic(contract.COMMAND)] = counts["commands_accepted"]
-        if not self.bridge_mode:  # the sim's monitoring topics: one per due sample (contract.monitor_due)
-            every = contract.monitor_every(self.cfg.effective_monitor_rate(), self.cfg.sample_rate)
-            for topic in (contract.RESPONSE, contract.GROUND_ACCELERATION):
-                out[obs.topic(topic)] = sum(1 for k in range(counts["sim_samples"])
-                                            if contract.monitor_due(k, every, topic))
-        return out
-
-    def _wait_recording(self, timeout: float = 15.0) -> None:
-        """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
-        messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
-        path, recorder, expected = self.cfg.record, self.children.recorder, self._record_expected()
-        assert recorder is not None  # called only for a recorded run
-        end = time.monotonic() + timeout
-        got: dict[str, int] = {}
-        while recorder.poll() is None:
-            try:
-                msgs = read_messages(path, list(expected), decode=False).messages
-                got = {t: sum(1 for m in msgs if m.topic == t) for t in expected}
-            except (RecordingError, OSError, ValueError):
-                got = {}
-            if all(got.get(t, 0) >= n for t, n in expected.items()) or time.monotonic() > end:
-                break
-            time.sleep(0.25)  # the recorder flushes every 0.25 s
-        short = {t: f"{got.get(t, 0)} of {n}" for t, n in expected.items() if got.get(t, 0) < n}
-        if short:
-            self.failures.append(f"hybrid-record has {short} messages in {path} when stopped: the recording is "
-                                 f"incomplete")
-
-    def check_recording(self) -> None:
-        """After hybrid-record stopped: its summary file (``hybrid_testbed.record_accounting``) must say that no
-        message of any recorded topic was lost (publication sequence numbers without a gap, everything written)."""
-        path = self.out_file(contract.NODE_RECORDER, "summary")
-        summary = run_facts.read_json(path)
-        if summary is None:
-            self.failures.append(f"hybrid_record wrote no summary file {path}: the recording is not verified")
-            return
-        lost = {t: c.get("gaps", 0) for t, c in summary.get("topics", {}).items() if c.get("gaps", 0)}
-        if summary.get("lost", 0) or summary.get("error"):
-            self.failures.append(f"the recording {self.cfg.record} is incomplete: {summary.get('lost', 0)} messages "
-                                 f"lost {lost or ''} {summary.get('error', '')} (hybrid_record summary {path})")
-
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
         codes: dict[str, int | None] = {}
         for c in reversed(self.children.all):
             was_dead = c.poll() is not None
             if c is self.children.recorder and not was_dead and not self.interrupted and self.observer is not None:
-                self._wait_recording()
+                wait_recording(self)
             codes[c.name] = c.stop()
             if c.stopped_by_us and codes[c.name] not in (0, -signal.SIGINT):
                 self.failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
             elif c is self.children.recorder and was_dead and not self.recorder_lost and codes[c.name] != 0:
                 self.failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
             if c is self.children.recorder and not self.recorder_lost and not self.interrupted:
-                self.check_recording()
+                check_recording(self)
         return codes
 
     def stop_ros(self) -> None:
