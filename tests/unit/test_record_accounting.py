@@ -81,3 +81,25 @@ def test_record_counts_sum_topics_and_unwritten() -> None:
     clean = RecordCounts(["/a"])
     clean.topics["/a"].update(1)
     assert clean.summary("/n", "y.mcap")["complete"] and clean.lost == 0
+
+
+def test_default_output_names_cannot_collide() -> None:
+    """The default file name has the time to the microsecond and the process id: two recorders started in the
+    same second (the old name's resolution) get two files."""
+    import calendar
+    import os
+    import re
+    import time
+
+    from hybrid_testbed.recorder_node import default_output
+
+    before = time.time()
+    name = default_output()
+    m = re.fullmatch(r"hybrid_record_(\d{8}T\d{6})\.(\d{6})Z_(\d+)\.mcap", name)
+    assert m and int(m.group(3)) == os.getpid(), name
+    stamp = calendar.timegm(time.strptime(m.group(1), "%Y%m%dT%H%M%S")) + int(m.group(2)) * 1e-6  # UTC
+    assert before - 1e-6 <= stamp <= time.time() + 1e-6
+    later = name
+    while later == name:  # the same process a moment later: another name too
+        later = default_output()
+    assert later > name
