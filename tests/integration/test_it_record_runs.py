@@ -3,13 +3,14 @@
 One module-scoped run of ``hybrid-testbed`` (lab-5story-si, active design, 1 kHz lock-step, El Centro at 0.15 g)
 with, beside it:
 
-* recorder A, started by hand before the run: complete, or it exits 4 with a gap count that matches the plant's
-  own record (``n`` samples on every plant topic: received + gaps = n);
+* recorder A, started by hand before the run: complete, or it exits 4 with a count of what it lost that matches
+  what the nodes say they published (per topic: received + lost = published; the plant's and controller's
+  summaries);
 * recorder B on A's file: refused at once (exit 2), A's file unharmed;
 * recorder C under a 64 KiB file size limit (``RLIMIT_FSIZE``, the disk-full path without a root mount): exit 1, a
   clear error, the file readable by the standard reader up to its last flush;
 * a second ``hybrid-testbed`` in the same domain and namespace, started while the first runs: refused at start,
-  naming the running testbed's nodes;
+  naming the running testbed by its run id;
 * a process publishing commands of another run (``header.frame_id`` another run id, 50 kN per story) on the run's
   ``actuators/command`` while it runs: every one ignored and counted by the plant (``commands.foreign_run``), and
   none applied: the force in the plant's record at every sample is its own run's command answering that sample.

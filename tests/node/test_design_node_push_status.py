@@ -131,11 +131,12 @@ def test_push_status_rejected_accepted_in_namespace_and_unavailable(design_file:
                                    contract.latched_qos())
 
         # 1. in /lab1 with the default targets: the sim rejects (with its reason), the controller accepts
-        h.start("lab", f"design_file:={design_file}", "push_timeout:=30.0", namespace="/lab1")
+        h.start("lab", f"design_file:={design_file}", "push_timeout:=30.0", "run_id:=lab-run-1", namespace="/lab1")
         assert h.spin_until(lambda: bool(lab) or h.procs["lab"].poll() is not None, 60.0), h.log("lab")
         assert lab[-1] == {"design_id": d.design_id, "complete": True, "targets": {
             "p": {"node": "/lab1/structure_sim", "state": "rejected", "reason": REJECT_REASON},
-            "K": {"node": "/lab1/active_controller", "state": "accepted", "reason": ""}}}, lab[-1]
+            "K": {"node": "/lab1/active_controller", "state": "accepted", "reason": ""}},
+            "run_id": "lab-run-1"}, lab[-1]  # the node's run (contract.RUN_ID_KEY)
         assert h.spin_until(lambda: d.design_id in ids, 10.0), ids
         assert all(not t.calls for t in decoys)  # nothing went to the root namespace
         got = ctrl.calls[-1]  # the controller received the file's K (row-major) and the design id
@@ -168,7 +169,7 @@ def test_push_status_rejected_accepted_in_namespace_and_unavailable(design_file:
                 "push_timeout:=1.0")
         assert h.spin_until(lambda: bool(root) or h.procs["root"].poll() is not None, 60.0), h.log("root")
         status = root[-1]
-        assert status["design_id"] == d.design_id and status["complete"] is False
+        assert status["design_id"] == d.design_id and status["complete"] is False and status["run_id"] == ""
         assert status["targets"]["K"] == {"node": "", "state": "skipped", "reason": "push_to_controller is ''"}
         p = status["targets"]["p"]
         assert p["node"] == "/no_such_sim" and p["state"] == "unavailable" and "not available within 1 s" in p["reason"]

@@ -12,7 +12,7 @@ from hybrid_testbed import facts
 def _status(design_id="abc", complete=True, p="accepted", k="accepted", reason=""):
     return {"design_id": design_id, "complete": complete,
             "targets": {"p": {"node": "/lab1/structure_sim", "state": p, "reason": reason if p != "accepted" else ""},
-                        "K": {"node": "/lab1/active_controller", "state": k, "reason": ""}}}
+                        "K": {"node": "/lab1/active_controller", "state": k, "reason": ""}}, "run_id": "run-1"}
 
 
 def test_push_outcome_accepted_pending_and_other_design():
