@@ -227,6 +227,9 @@ def test_full_disk_gives_a_clear_error_and_a_readable_file(session):
     assert n == int(m.group(1)) > 0
     summary = s.summary("rec_c")
     assert "file size limit" in summary["error"] and not summary["complete"]
+    # every message received is in the file or counted as lost
+    unwritten = summary["lost"] - sum(c["lost"] for c in summary["topics"].values())
+    assert summary["written"] == n and summary["received"] == n + unwritten and unwritten > 0, summary
 
 
 def test_second_testbed_in_the_same_domain_and_namespace_is_refused(session):

@@ -288,3 +288,47 @@ def test_full_disk_ends_with_a_clear_error_and_a_file_readable_to_the_last_flush
     with path.open("rb") as fh:
         got = [m.log_time for _, _, m in make_reader(fh).iter_messages(log_time_order=False)]
     assert got == list(range(1, int(flushed) + 1))
+
+
+FULL_DISK_RECORD_WRITER = textwrap.dedent("""
+    import resource, sys
+    from hybrid_testbed.mcap_writer import McapRecorder
+    from hybrid_testbed.record_accounting import RecordCounts
+    from hybrid_testbed.record_writer import RecordWriter
+    resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), int(sys.argv[2])))
+    rec = McapRecorder(sys.argv[1], flush_every=100, compression="none")
+    counts = RecordCounts(["/structure/sensors"])
+    w = RecordWriter(rec, counts, 0.25)
+    w.start()
+    from mcap_ros2.writer import serialize_dynamic
+    from hybrid_testbed.message_definitions import message_definition
+    enc = serialize_dynamic("sensor_msgs/JointState", message_definition("sensor_msgs/JointState"))
+    enc = enc["sensor_msgs/JointState"]
+    n = 3000
+    for k in range(n):
+        data = enc({"header": {"stamp": {"sec": k, "nanosec": 0}, "frame_id": "ground"}, "name": ["a", "b"],
+                    "position": [float(k), 2.0 * k], "velocity": [], "effort": []})
+        counts.topics["/structure/sensors"].update(k + 1)
+        w.put(("/structure/sensors", "sensor_msgs/msg/JointState", data, k + 1, k + 1))
+    w.stop()
+    rec.close()
+    print(n, counts.written, counts.not_written, rec.flushed_count, bool(w.error), flush=True)
+""")
+
+
+@pytest.mark.timeout(60)
+def test_writer_thread_counts_what_the_full_file_does_not_hold(tmp_path: Path) -> None:
+    """After a write error the writer thread's ``written`` is what the file holds (its last flush) and every other
+    message received is counted as not written: nothing disappears from the count."""
+    from mcap.reader import make_reader
+
+    path = tmp_path / "full.mcap"
+    r = subprocess.run([sys.executable, "-c", FULL_DISK_RECORD_WRITER, str(path), "40000"], capture_output=True,
+                       text=True, timeout=50)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    n, written, not_written, flushed, failed = r.stdout.split()
+    assert failed == "True" and int(written) == int(flushed) > 0
+    assert int(written) + int(not_written) == int(n)
+    with path.open("rb") as fh:
+        got = [m.log_time for _, _, m in make_reader(fh).iter_messages(log_time_order=False)]
+    assert got == list(range(1, int(written) + 1))

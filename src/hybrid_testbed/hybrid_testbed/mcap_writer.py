@@ -280,10 +280,10 @@ class McapRecorder:
             if not self.failed:
                 self._w.finish()
                 self._commit(self._spool.take())
-        finally:
+                self.flushed_count = self.count
+        finally:  # after a failed write the file holds the flushed_count messages of the last flush
             os.close(self._fd)
             self.closed = True
-            self.flushed_count = self.count
 
     def __enter__(self) -> McapRecorder:
         return self

@@ -4,8 +4,9 @@ writes them to the MCAP file (:class:`hybrid_testbed.mcap_writer.McapRecorder`),
 Why a thread: finishing a chunk (zstd) and writing it takes milliseconds, during which a recorder writing on the
 executor thread takes no message; at 1 kHz the publishers' history (the contract's keep-last depth) overflows in
 bursts and messages are lost.  The compression releases the GIL, so the executor keeps taking messages meanwhile.
-A write error (disk full) ends the thread with :attr:`RecordWriter.error` set; messages queued or arriving after it
-are counted in :attr:`hybrid_testbed.record_accounting.RecordCounts.not_written`.
+A write error (disk full) ends the thread with :attr:`RecordWriter.error` set; ``counts.written`` is then what the
+file holds (the messages flushed before), and the messages of the unfinished chunk, the one being written and those
+queued or arriving after it are counted in :attr:`hybrid_testbed.record_accounting.RecordCounts.not_written`.
 """
 
 from __future__ import annotations
@@ -56,6 +57,10 @@ class RecordWriter:
                 self.counts.written += 1
         except RecordingError as exc:
             self.error = str(exc)
+            # the file holds what was flushed: the rest of the chunk and the message being written are lost too
+            held = self.recorder.flushed_count
+            self.counts.not_written += self.counts.written - held + 1
+            self.counts.written = held
             self._drop_queued()
 
     def _drop_queued(self) -> None:

@@ -140,8 +140,11 @@ def make_node() -> Any:
             finally:
                 try:
                     self.recorder.close()
-                except RecordingError as exc:  # the summary did not fit: the flushed data stays readable
+                except RecordingError as exc:  # the last chunk did not fit: the flushed data stays readable
                     error = str(exc)
+                    held = self.recorder.flushed_count
+                    self.counts.not_written += max(0, self.counts.written - held)
+                    self.counts.written = held
             summary = self.counts.summary(self.get_fully_qualified_name(), str(self.recorder.path), self.run_id,
                                           error)
             try:
