@@ -43,8 +43,9 @@ PLANT_TOPICS = ("/structure/sensors", "/structure/response", "/structure/ground_
 CONTROLLER_TOPICS = ("/actuators/command", "/controller/floor_forces", "/actuators/tendon_tension")
 
 
-#: Publishes FOREIGN commands of run "foreign-run-1" on /actuators/command once argv[2] subscriptions matched (the
-#: plant's and the recorders': a recorder cannot count the messages of a writer it never matched); prints how many
+#: Publishes FOREIGN commands of run "foreign-run-1" on /actuators/command while the run runs: once a
+#: /structure/response arrived (the lock-step run has started) and at least argv[2] subscriptions matched (the
+#: plant's and recorder A's: a recorder cannot count the messages of a writer it never matched); prints how many
 #: it published.
 FOREIGN_PUBLISHER = f"""
 import sys, time
@@ -54,10 +55,12 @@ from sensor_msgs.msg import JointState
 rclpy.init()
 node = rclpy.create_node("foreign_commander")
 pub = node.create_publisher(JointState, "/actuators/command", QoSProfile(depth=100))
-end = time.monotonic() + 20
-while pub.get_subscription_count() < int(sys.argv[2]) and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(0.5)  # every subscriber (the plant, the recorders still recording) matched
+seen = []
+node.create_subscription(JointState, "/structure/response", lambda m: seen.append(1), QoSProfile(depth=10))
+print("waiting", flush=True)
+end = time.monotonic() + 120
+while (not seen or pub.get_subscription_count() < int(sys.argv[2])) and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.01)
 names = sys.argv[1].split(",")
 for k in range({FOREIGN}):
     m = JointState()
@@ -66,11 +69,11 @@ for k in range({FOREIGN}):
     m.name = names
     m.effort = [5.0e4] * len(names)
     pub.publish(m)
-    time.sleep(0.005)
+    time.sleep(0.001)
 end = time.monotonic() + 1.0
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
-print("published", {FOREIGN}, flush=True)
+print("published", {FOREIGN}, "after", len(seen), "responses", flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -144,13 +147,12 @@ def session(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) -
             rec_b = s.recorder("rec_b", tmp / "a.mcap")  # the same file, while A writes it
             s.codes["rec_b"] = rec_b.wait(timeout=30)
             _wait_text(tmp / "rec_c.log", r"recording \[", 30, rec_c)
+            foreign = s.start("foreign", [sys.executable, "-c", FOREIGN_PUBLISHER, ",".join(s.actuators), "2"])
+            _wait_text(tmp / "foreign.log", "waiting", 30, foreign)
             run_a = s.testbed("run_a")
             text = _wait_text(tmp / "run_a.log", r"running \d+ samples", 120, run_a)
             assert re.search(r"running \d+ samples", text), text
             run_b = s.testbed("run_b")  # the same domain and namespace, while A runs
-            subscribers = 2 + (rec_c.poll() is None)  # the plant, recorder A and (unless its file is full) C
-            foreign = s.start("foreign", [sys.executable, "-c", FOREIGN_PUBLISHER, ",".join(s.actuators),
-                                          str(subscribers)])
             s.codes["foreign"] = foreign.wait(timeout=60)
             s.codes["run_b"] = run_b.wait(timeout=120)
             s.codes["run_a_alive_after_b"] = run_a.poll()  # None: B was refused while A ran
@@ -249,6 +251,8 @@ def test_second_testbed_in_the_same_domain_and_namespace_is_refused(session):
     plant = json.loads((logs / "structure_sim.summary.json").read_text())
     ctrl = json.loads((logs / "active_controller.summary.json").read_text())
     assert plant["run_id"] == ctrl["run_id"] == run_id.group(1)
+    with np.load(logs / "structure_sim.record.npz") as record:  # the plant's own record names its run too
+        assert str(record["run_id"]) == run_id.group(1)
     assert plant["commands"]["malformed"] == 0, plant
     assert plant["samples"] == N and plant["commands"]["accepted"] == ctrl["commands"], (plant, ctrl)
     # run B configured none of its nodes (nor, by name, run A's) before it was refused
@@ -275,5 +279,10 @@ def test_commands_of_another_run_are_ignored_and_counted(session):
     rec = np.load(s.tmp / "run_a" / "hybrid_run.npz")
     assert rec["q"].shape[0] == N and len(own) >= N - 1 - s.summary("rec_a")["topics"]["/actuators/command"]["lost"]
     k = np.array([round((c.header.stamp.sec + c.header.stamp.nanosec * 1e-9) * RATE) for c in own])
-    np.testing.assert_array_equal(np.array([list(c.effort) for c in own]), rec["story_forces"][k])
+    commanded, applied = np.array([list(c.effort) for c in own]), rec["story_forces"][k]
+    # equal, except zero force at the arming edge: before the plant's own arming gate opened (it is activated just
+    # after the controller), the first armed commands are held at zero
+    differ = np.flatnonzero(np.any(commanded != applied, axis=1))
+    first_force = np.flatnonzero(np.any(applied != 0.0, axis=1))[0]
+    assert np.all(applied[differ] == 0.0) and np.all(differ < first_force) and differ.size <= 5, differ
     assert np.max(np.abs(rec["story_forces"])) < 5.0e4

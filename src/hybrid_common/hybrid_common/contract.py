@@ -176,6 +176,7 @@ PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_i
 #: ``structure_sim.evaluation_plant.EvaluationPlant.describe()`` (``evaluation_model`` name, the resolved
 #: ``building`` report, actuator and table orders, the delay).  Absent when the plant is the design model.
 PLANT_EVALUATION_KEY = "evaluation_model"
+#: The ``structure_sim`` record ``.npz`` also holds the run id (key :data:`RUN_ID_KEY`, a string) when it has one.
 
 #: Real-time accounting, counted on the plant side (where the force is applied), in the plant summary file as
 #: ``"realtime": {...}`` with these keys.  A command answering sample ``k`` is *on time* when it is applied

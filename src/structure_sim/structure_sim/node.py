@@ -146,6 +146,7 @@ class StructureSimNode(ManagedNode):
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
         self._sensor_template = JointStateTemplate("ground", self.sensor_names, "position")
         self.run_id = run_id_value(self.param_values)
+        self.loop.record.run_id = self.run_id  # in the saved record too
         self.commands_in = CommandInput(self, self.loop.actuator_names, self._on_command, qos, self.serialized_io,
                                         composed, self.run_id)
         self.add_on_set_parameters_callback(self._on_set_parameters)

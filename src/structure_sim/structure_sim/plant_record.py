@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 from hybrid_common.atomic_files import atomic_open
-from hybrid_common.contract import PLANT_EVALUATION_KEY, PLANT_RECORD_FIELDS
+from hybrid_common.contract import PLANT_EVALUATION_KEY, PLANT_RECORD_FIELDS, RUN_ID_KEY
 
 
 class PlantRecord:
@@ -27,6 +27,7 @@ class PlantRecord:
     def __init__(self, n_samples: int, n_floors: int, n_actuators: int,
                  evaluation: dict[str, Any] | None = None) -> None:
         self.evaluation = evaluation
+        self.run_id = ""  # the testbed run (hybrid_common.contract.RUN_ID_KEY), saved when set
         n = int(n_samples)
         self.t = np.zeros(n)
         self.q = np.zeros((n, n_floors))
@@ -58,10 +59,13 @@ class PlantRecord:
         self.rows = max(self.rows, k + 1)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The filled rows, by field name (and the evaluation model that ran, a JSON string, if one did)."""
+        """The filled rows, by field name (and the evaluation model that ran, a JSON string, if one did; the run id,
+        if there is one)."""
         out = {f: getattr(self, f)[:self.rows] for f in PLANT_RECORD_FIELDS}
         if self.evaluation is not None:
             out[PLANT_EVALUATION_KEY] = np.array(json.dumps(self.evaluation, sort_keys=True))
+        if self.run_id:
+            out[RUN_ID_KEY] = np.array(self.run_id)
         return out
 
     def save(self, path: str | Path) -> None:
