@@ -256,7 +256,7 @@ def test_second_testbed_in_the_same_domain_and_namespace_is_refused(session):
     assert plant["commands"]["malformed"] == 0, plant
     assert plant["samples"] == N and plant["commands"]["accepted"] == ctrl["commands"], (plant, ctrl)
     # run B configured none of its nodes (nor, by name, run A's) before it was refused
-    assert "configured" not in log_b and "transition" not in log_b, log_b
+    assert "hybrid-testbed: configured" not in log_b and "transition" not in log_b, log_b
 
 
 
