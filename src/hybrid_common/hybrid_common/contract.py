@@ -53,6 +53,44 @@ NODE_DESIGN = "hybrid_design"
 NODE_RECORDER = "hybrid_record"
 NODE_LIVE = "hybrid_live"
 
+#: Runs that cannot cross: every node of a testbed run gets the run's id as its ``run_id`` parameter
+#: (:data:`hybrid_common.params.RUN_ID_PARAM`; ``hybrid-testbed`` makes one per run, :func:`new_run_id`).  It is in
+#: the controller's status (key ``run_id``), the design node's push status (``"run_id"``), the plant's and the
+#: controller's summary files, the recorder's MCAP metadata and summary; and in every ``actuators/command``:
+#: ``header.frame_id`` = :func:`command_frame_id` (the run id; ``ground`` without one).  A plant with a run id
+#: takes only the commands of its own run: another run's are counted (``commands.foreign_run`` of its summary) and
+#: ignored.
+RUN_ID_KEY = "run_id"
+#: ``header.frame_id`` of a command of a run without an id (and of every plant-side message).
+FRAME_ID = "ground"
+#: Allowed characters of a run id (it goes into a frame id and file names): letters, digits, ``-``, ``_``, ``.``.
+RUN_ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
+#: Longest run id.
+RUN_ID_MAX = 64
+
+
+def command_frame_id(run_id: str) -> str:
+    """``header.frame_id`` of the commands of run ``run_id``: the run id itself, ``ground`` when it is empty."""
+    return run_id or FRAME_ID
+
+
+def check_run_id(run_id: str) -> str:
+    """``run_id`` if valid (at most :data:`RUN_ID_MAX` characters of :data:`RUN_ID_CHARS`, or empty), else raise
+    ``ValueError`` naming the field and the allowed range."""
+    bad = sorted(set(run_id) - RUN_ID_CHARS)
+    if len(run_id) > RUN_ID_MAX or bad:
+        raise ValueError(f"run_id: must be at most {RUN_ID_MAX} characters from letters, digits, '-', '_', '.', "
+                         f"got {run_id!r}")
+    return run_id
+
+
+def new_run_id() -> str:
+    """A fresh run id: UTC time to the second, then 8 random hex digits (``20261224T221500Z-3fa2c91b``)."""
+    import secrets
+    import time
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + secrets.token_hex(4)
+
+
 #: QoS of every contract topic: reliable, keep-last, volatile.  A keep-last writer overwrites samples a reliable
 #: reader has not acknowledged once this many are newer, so the depth is the slack a slow subscriber (a recorder
 #: behind a lock-step burst) has before it loses messages: 100 samples (it was 10, and hybrid-record lost commands).
@@ -114,10 +152,11 @@ TOPICS: tuple[Topic, ...] = (
     Topic(PRETEST_STATUS, "std_msgs/msg/String", "plant", "latched, at every phase change (pretest only)"),
 )
 
-#: The JSON of ``PUSH_STATUS``: ``{"design_id": str, "complete": bool, "targets": {"p": T, "K": T}}`` with
+#: The JSON of ``PUSH_STATUS``: ``{"design_id": str, "complete": bool, "targets": {"p": T, "K": T}, "run_id": str}``
+#: (``run_id``: :data:`RUN_ID_KEY`, the design node's run) with
 #: ``T = {"node": absolute node name, "state": "accepted" | "rejected" | "unavailable" | "skipped",
 #: "reason": str}``; ``complete`` is true once every target that is not skipped has answered.
-PUSH_STATUS_KEYS = ("design_id", "complete", "targets")
+PUSH_STATUS_KEYS = ("design_id", "complete", "targets", "run_id")
 
 #: The JSON of ``PRETEST_STATUS``: ``{"phase": P, "checks": [{name, value, limit, ok, reason}], "tare": {channel:
 #: offset}, "refused": str}`` with ``P`` one of :data:`PRETEST_PHASES`: ``check`` (at rest, zero force), ``tare``
@@ -150,6 +189,7 @@ PLANT_RECORD_FIELDS = ("t", "q", "qdot", "accel_abs", "a_g", "force", "command_i
 #: ``structure_sim.evaluation_plant.EvaluationPlant.describe()`` (``evaluation_model`` name, the resolved
 #: ``building`` report, actuator and table orders, the delay).  Absent when the plant is the design model.
 PLANT_EVALUATION_KEY = "evaluation_model"
+#: The ``structure_sim`` record ``.npz`` also holds the run id (key :data:`RUN_ID_KEY`, a string) when it has one.
 
 #: Real-time accounting, counted on the plant side (where the force is applied), in the plant summary file as
 #: ``"realtime": {...}`` with these keys.  A command answering sample ``k`` is *on time* when it is applied

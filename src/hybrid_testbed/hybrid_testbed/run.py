@@ -41,8 +41,8 @@ from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
-from .mcap_reader import wait_for_messages
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
+from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, wait_recording
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
@@ -117,6 +117,12 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     return _Executables(ctrl, plant, design, record, ctrl if composed else None)
 
 
+#: Discovery time (s) before the launcher trusts that the graph shows every testbed already running in its domain
+#: and namespace, and the 1 Hz controller status of a running one had two chances to arrive (its children start
+#: meanwhile, which takes longer: no cost to a run).
+DISCOVERY_WINDOW_S = 3.0
+
+
 class TestbedRun:
     """The state of one run; :meth:`run` does it all."""
 
@@ -128,6 +134,7 @@ class TestbedRun:
         self.cfg, self.design_path, self.design, self.n_samples = cfg, design_path, design, n_samples
         self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
         self.use_design_node = use_design_node
+        self.run_id = contract.new_run_id()  # every node of the run gets it (docs/topic_contract.md)
         self.log_dir = workdir / "logs"
         self.daq_mode = cfg.plant == "daq"  # the bridge against a DAQ the launcher does not start
         self.bridge_mode = cfg.plant in ("bridge", "daq")  # testbed_bridge is the plant node
@@ -146,6 +153,8 @@ class TestbedRun:
         self.recorder_lost = False
         self.observer: Observer | None = None
         self.ros_started = False
+        self.t_ros = 0.0  # when the observer joined the graph
+        self.other_watch: OtherTestbedWatch | None = None
         self.executor: SingleThreadedExecutor | None = None
         self.t_start = time.monotonic()
         self.t_run: float | None = None
@@ -157,6 +166,8 @@ class TestbedRun:
     # -- children ------------------------------------------------------------------------------
 
     def _child(self, name: str, exe: str, params: dict[str, Any], argv: list[str] | None = None) -> Child:
+        if argv is None:  # a node: it gets the run id (the fake DAQ and the control host take argv)
+            params = {**params, contract.RUN_ID_KEY: self.run_id}
         return Child(name, exe, params, self.env, self.log_dir, argv=argv, namespace=self.cfg.namespace)
 
     @property
@@ -240,7 +251,8 @@ class TestbedRun:
         """``hybrid-control-host --plant PLANT``: the plant interface and the controller in one process, their
         parameters in one file with a section per node (fully qualified names in the testbed's namespace)."""
         ns = self.cfg.namespace
-        sections = {contract.resolve(ns, plant_node): {"ros__parameters": plant_params},
+        sections = {contract.resolve(ns, plant_node): {"ros__parameters": {**plant_params,
+                                                                           contract.RUN_ID_KEY: self.run_id}},
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
@@ -260,7 +272,8 @@ class TestbedRun:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
-                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
+                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False,
+                                  contract.RUN_ID_KEY: self.run_id}
         if self.cfg.passive == "emulated":
             params["passive_emulation"] = True
         if self.sim_clock:
@@ -289,7 +302,9 @@ class TestbedRun:
             assert executables.record is not None  # _find_executables raises when hybrid-record is missing
             # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
             self.children.recorder = self._child("hybrid_record", executables.record,
-                                                 {"output": self.cfg.record, "queue_depth": 2000})
+                                                 {"output": self.cfg.record, "queue_depth": 2000,
+                                                  "summary_file": str(self.out_file(contract.NODE_RECORDER,
+                                                                                    "summary"))})
             self.children.all.append(self.children.recorder)
         if self.cfg.live:  # hybrid-live (docs/live.md): its own process, subscribing over DDS like any observer
             exe, argv, addr = live_argv(self.cfg)
@@ -309,7 +324,7 @@ class TestbedRun:
         self.log(f"started {started}"
                  + (f", hybrid-design-node (pid {design_node.pid})" if design_node
                     else " (no hybrid-design-node installed: p and K from the design file)")
-                 + f"; plant {self.cfg.plant}"
+                 + f"; plant {self.cfg.plant}; run {self.run_id}"
                  + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
 
     def pin_hot_path(self, realtime: bool = False) -> None:
@@ -357,8 +372,22 @@ class TestbedRun:
         self.ros_started = True
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.observer = Observer(self.cfg.namespace)
+        self.t_ros = time.monotonic()
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.observer)
+
+    def refuse_other_testbed(self, deadline: float, window: float = DISCOVERY_WINDOW_S) -> None:
+        """Before any node is configured: spin until this launcher's nodes are in the graph and ``window`` s have
+        passed since the observer joined (discovery shows what ran before; the children start meanwhile), and raise
+        :class:`ChildFailed` naming it if another testbed runs in the domain and namespace
+        (:class:`hybrid_testbed.run_guards.OtherTestbedWatch`); :meth:`wait_graph` checks again."""
+        self.other_watch = OtherTestbedWatch(self)
+        while time.monotonic() < deadline:
+            spin_once(self.executor, 0.05)
+            self.check_children("start-up")
+            self.other_watch.check(deadline)
+            if time.monotonic() - self.t_ros >= window and own_nodes_visible(self):
+                return
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
@@ -368,7 +397,11 @@ class TestbedRun:
             self.check_children("start-up")
             ok, missing = graph_ready(obs, plant_node=self.plant_node, record_topics=self.record_topics,
                                       composed=self.composed, live=bool(self.cfg.live))
+            if self.other_watch is not None:  # again, now that every node of this run is in the graph
+                self.other_watch.check(deadline, configured=True)
             if ok:
+                if self.other_watch is not None:
+                    self.other_watch.close()
                 return
             if time.monotonic() > deadline:
                 raise ChildFailed(f"start-up: not ready after {self.cfg.startup_timeout:g} s, missing: {missing}")
@@ -516,6 +549,7 @@ class TestbedRun:
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
+        self.refuse_other_testbed(deadline)
         self.configure_nodes(deadline)
         self.wait_graph(deadline)
         if self.children.design_node is not None:
@@ -553,44 +587,20 @@ class TestbedRun:
 
     # -- stop ----------------------------------------------------------------------------------
 
-    def _record_expected(self) -> dict[str, int]:
-        """Messages hybrid-record must hold before it is stopped: every sample the plant took on
-        ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
-        the record ended), else what the observer received on ``structure/response``."""
-        obs = self._observer()
-        if self.composed:  # structure/sensors and actuators/command are published at the monitoring rate
-            return {obs.topic(contract.RESPONSE): len(obs.response)}
-        summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
-        counts = run_facts.bridge_facts(summary, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary"))) \
-            if self.bridge_mode else run_facts.sim_facts(summary)
-        if "sim_samples" not in counts:
-            return {obs.topic(contract.RESPONSE): len(obs.response)}
-        out = {obs.topic(contract.SENSORS): counts["sim_samples"]}
-        if "commands_accepted" in counts:
-            out[obs.topic(contract.COMMAND)] = counts["commands_accepted"]
-        return out
-
-    def _wait_recording(self, timeout: float = 15.0) -> None:
-        """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
-        messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
-        recorder = self.children.recorder
-        assert recorder is not None  # called only for a recorded run
-        short = wait_for_messages(self.cfg.record, self._record_expected(), lambda: recorder.poll() is None, timeout)
-        if short:
-            self.log(f"warning: hybrid-record has {short} messages in {self.cfg.record} when stopped")
-
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
         codes: dict[str, int | None] = {}
         for c in reversed(self.children.all):
             was_dead = c.poll() is not None
             if c is self.children.recorder and not was_dead and not self.interrupted and self.observer is not None:
-                self._wait_recording()
+                wait_recording(self)
             codes[c.name] = c.stop()
             if c.stopped_by_us and codes[c.name] not in (0, -signal.SIGINT):
                 self.failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
             elif c is self.children.recorder and was_dead and not self.recorder_lost and codes[c.name] != 0:
                 self.failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
+            if c is self.children.recorder and not self.recorder_lost and not self.interrupted:
+                check_recording(self)
         return codes
 
     def stop_ros(self) -> None:
@@ -647,6 +657,7 @@ class TestbedRun:
         out["realtime"] = rt
         out["composition"] = self.composed
         out["evaluation_model"] = run_facts.evaluation_facts(src)
+        out[contract.RUN_ID_KEY] = self.run_id
         return out
 
     def recorded(self) -> tsum.RecordedRun:
