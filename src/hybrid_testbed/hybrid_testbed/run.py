@@ -36,6 +36,7 @@ from structure_sim.pretest import channel_map_check
 from hybrid_common import contract
 
 from . import facts as run_facts
+from . import run_results
 from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
@@ -632,54 +633,12 @@ class TestbedRun:
         return NODE_BRIDGE if self.bridge_mode else NODE_SIM
 
     def facts(self) -> dict[str, Any]:
-        """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
-        ``realtime`` (plant side, plus the controller's latency and CPU from its summary file)."""
-        src = run_facts.read_json(self.out_file(self.plant_source, "summary"))
-        if src is None and not self.interrupted and self.t_run is not None:
-            self.failures.append(f"{self.plant_source} wrote no summary file "
-                                 f"{self.out_file(self.plant_source, 'summary')}")
-        bridge = run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")) if self.bridge_mode else None
-        if self.daq_mode:
-            out = run_facts.daq_facts(bridge)
-            self.pretest = self.pretest or run_facts.pretest_facts(bridge)
-        elif self.bridge_mode:
-            out = run_facts.bridge_facts(src, bridge)
-        else:
-            out = run_facts.sim_facts(src)
-        # the control PC's accounting from its record (host-late, DAQ-late), but in lock-step: there the DAQ waits
-        # for each answer, so the accounting is the fake DAQ's (no deadline, every command on time or a timeout)
-        rt = (run_facts.realtime_facts(bridge, contract.REALTIME_KEYS + contract.CONTROL_REALTIME_KEYS)
-              if self.bridge_mode and not self.cfg.lockstep else run_facts.realtime_facts(src))
-        ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
-        rt.update(run_facts.controller_facts(ctrl))
-        out["arming"] = run_facts.arming_facts(bridge if self.bridge_mode else src, ctrl)
-        out["passive_emulation"] = (ctrl or {}).get("passive_emulation")
-        out["realtime"] = rt
-        out["composition"] = self.composed
-        out["evaluation_model"] = run_facts.evaluation_facts(src)
-        out[contract.RUN_ID_KEY] = self.run_id
-        return out
+        """The plant's, the controller's and the run's facts (:func:`hybrid_testbed.run_results.collect_facts`)."""
+        return run_results.collect_facts(self)
 
     def recorded(self) -> tsum.RecordedRun:
-        """The hybrid run from the full-rate record of :attr:`record_source`: the sim's (``u`` from the observer where
-        received), or with the bridge (bridge and DAQ mode) the run phase of the control PC's record."""
-        m, obs = self.design.model, self.observer
-        floors, path = [f"floor_{i}" for i in range(1, m.n_floors + 1)], self.out_file(self.record_source, "record")
-        rec = tsum.load_control_record(path) if self.bridge_mode else tsum.load_plant_record(path)
-        if rec is None:  # none written: an empty run (the report says the record is missing)
-            return tsum.run_from_plant_record(tsum.empty_plant_record(m.n_floors, len(m.actuators)), 0 if
-                                              self.bridge_mode else self.n_samples, {}, len(m.control_floors),
-                                              floors, [a.name for a in m.actuators], m.input_names)
-        if self.bridge_mode:
-            run = tsum.run_from_control_record(rec, floors, m.input_names, 0 if self.daq_mode else self.n_samples)
-            if obs is not None and self.clock_is_daqs:  # u where its stamp is the DAQ's sample time
-                tsum.fill_floor_forces(run, obs.floor_forces)
-        else:
-            run = tsum.run_from_plant_record(rec, self.n_samples, obs.floor_forces if obs else {},
-                                             len(m.control_floors), floors, [a.name for a in m.actuators],
-                                             (obs.input_names if obs else []) or m.input_names)
-        run.record_file = str(path)
-        return run
+        """The hybrid run from the full-rate record (:func:`hybrid_testbed.run_results.recorded_run`)."""
+        return run_results.recorded_run(self)
 
     def run(self) -> RunResult:
         """Start, run, stop; never raises for a failed child or a stop signal (see :class:`RunResult`)."""
