@@ -5,6 +5,11 @@ from __future__ import annotations
 #: Standard gravity (m/s^2 per g).
 G_STD: float = 9.80665
 
+#: Kanai-Tajimi ground motion ``(omega_g rad/s, zeta_g, intensity)`` of a model without a ``ground_filter``: the
+#: simulator's synthetic ground motion and the shape of the design ground motion the controller's plausibility
+#: limits are derived for.
+KANAI_TAJIMI_DEFAULTS: tuple[float, float, float] = (15.6, 0.6, 1.0)
+
 #: Default sample rate of the plant and the controller (Hz) when a config or parameter gives none (or 0).
 DEFAULT_SAMPLE_RATE_HZ: float = 500.0
 

@@ -8,11 +8,16 @@ model (declared separately, box-checked).  Units are the model's (SI: m, N, s) u
 
 from __future__ import annotations
 
-from hybrid_common.constants import DEFAULT_BRIDGE_PORT, DEFAULT_DAQ_PORT, DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.constants import (
+    DEFAULT_BRIDGE_PORT,
+    DEFAULT_DAQ_PORT,
+    DEFAULT_SAMPLE_RATE_HZ,
+    KANAI_TAJIMI_DEFAULTS,
+)
 from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, SERIALIZED_IO, Param
 
 #: Kanai-Tajimi ``(omega_g rad/s, zeta_g, intensity)`` when the model has no ``ground_filter``.
-KT_DEFAULTS = (15.6, 0.6, 1.0)
+KT_DEFAULTS = KANAI_TAJIMI_DEFAULTS
 
 #: ``sample_rate``: 0 stands for the contract default (``hybrid_common.constants.DEFAULT_SAMPLE_RATE_HZ``).
 _RATE = Param("sample_rate", DEFAULT_SAMPLE_RATE_HZ, "Sample rate of the plant; must equal the controller's.", "Hz",

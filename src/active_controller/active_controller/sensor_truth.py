@@ -1,0 +1,230 @@
+"""Sensors that stop telling the truth: stuck channels, a frozen stream, sign or scale faults (ROS-free).
+
+Three detectors run on every sample that passed the other checks (parsed, finite, stamps in order, plausible);
+each answers with a fault kind (zero force, counted) and a detail naming the signal:
+
+* ``stuck_channel``: a signal has not changed by more than its noise floor for ``stuck_time`` s while the structure
+  moves (another signal changed by more than its motion threshold within the same ``stuck_time``).  Detected at the
+  first sample ``stuck_time`` s after the channel's last change; clears when the channel changes again.
+* ``frozen_sensors``: no signal changed by more than its noise floor for ``frozen_time`` s while frames keep
+  coming, and the freeze is physically impossible: it began while the structure moved (a signal changed by more
+  than its motion threshold within ``frozen_time`` s before the last change) or a velocity signal reads beyond its
+  motion threshold (a structure cannot hold a nonzero velocity).  A structure at rest (no motion before the last
+  change, zero velocity) is not a fault.  Detected at the first sample ``frozen_time`` s after the last change;
+  clears when a signal changes again.
+* ``inconsistent_sensors``: for every floor whose displacement *and* velocity are measured, the change of the
+  displacement over the last ``consistency_window`` s, ``dx``, is compared with the trapezoidal integral of the
+  velocity over the same samples, ``dv``: ``|dx - dv| > tolerance * max(|dx|, |dv|) + allowance`` (the allowance
+  covers the sensor noise and the floor's noise floor) is a fault.  A sign flip gives ``|dx - dv| = 2 |dx|``, a
+  scale error ``a`` gives ``|1 - a| / max(1, |a|)`` of the larger change: both caught once the floor moves by more
+  than ``allowance / (2 - tolerance)`` within the window.  Detected at most ``consistency_window`` s after the
+  fault begins (the window then holds only faulty samples); latched (a sign or gain error does not heal by itself)
+  until :meth:`SensorTruth.reset` (a new stream after stale sensors, or new settings).
+
+Thresholds (model units, m or m/s): ``noise_floor_i = max(noise_sigmas * sensor_noise, resolution * limit_i)`` with
+``limit_i`` the signal's plausibility limit (so a noise-free model still has a floor far below any real motion),
+``motion_i = motion_factor * noise_floor_i``.  Times are stamp times (s).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+FAULT_STUCK_CHANNEL = "stuck_channel"
+FAULT_FROZEN_SENSORS = "frozen_sensors"
+FAULT_INCONSISTENT_SENSORS = "inconsistent_sensors"
+#: The sensor-truth fault kinds (keys of the controller's counts).
+TRUTH_FAULTS = (FAULT_STUCK_CHANNEL, FAULT_FROZEN_SENSORS, FAULT_INCONSISTENT_SENSORS)
+
+
+@dataclass(frozen=True)
+class TruthSettings:
+    """Settings of :class:`SensorTruth` (times in s; a time of 0 turns that detector off).
+
+    ``noise_floor`` and ``motion`` are per signal (model sensor order, model units); ``pairs`` the
+    ``(displacement index, velocity index, floor)`` of every floor with both measured; ``noise`` the sensor noise
+    standard deviation (model units) the consistency allowance covers.
+    """
+
+    names: tuple[str, ...]
+    noise_floor: np.ndarray
+    motion: np.ndarray
+    is_velocity: np.ndarray
+    pairs: tuple[tuple[int, int, int], ...]
+    stuck_time: float
+    frozen_time: float
+    consistency_window: float
+    consistency_tolerance: float
+    noise: float = 0.0
+
+    def describe(self) -> str:
+        """One line for the start-up log and the status."""
+        parts = [f"stuck_time {self.stuck_time:g} s" if self.stuck_time else "stuck check off",
+                 f"frozen_time {self.frozen_time:g} s" if self.frozen_time else "frozen check off"]
+        if self.consistency_window and self.pairs:
+            parts.append(f"displacement/velocity consistency on floors {[f for _, _, f in self.pairs]} over "
+                         f"{self.consistency_window:g} s (tolerance {self.consistency_tolerance:g})")
+        else:
+            parts.append("consistency check off" + ("" if self.pairs else " (no floor has both measured)"))
+        return "; ".join(parts)
+
+
+def truth_settings(names: Sequence[str], quantities: Sequence[str], floors: Sequence[int], limits: np.ndarray,
+                   sensor_noise: float, stuck_time: float, frozen_time: float, consistency_window: float,
+                   consistency_tolerance: float, noise_sigmas: float = 1.0, resolution: float = 1e-6,
+                   motion_factor: float = 10.0) -> TruthSettings:
+    """Settings for sensors ``names`` (``quantities`` 'position' / 'velocity', ``floors`` 1-based) with
+    plausibility ``limits`` (model units) by the rules of the module docstring.  Raises ``ValueError`` naming the
+    parameter for a negative time or a tolerance outside (0, 1)."""
+    for name, v in (("stuck_time", stuck_time), ("frozen_time", frozen_time),
+                    ("consistency_window", consistency_window)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}: must be a finite number >= 0 s (0 = off), got {v!r}")
+    if not (0.0 < consistency_tolerance < 1.0):
+        raise ValueError(f"consistency_tolerance: must be in (0, 1), got {consistency_tolerance!r}")
+    limits = np.asarray(limits, dtype=float)
+    floor = np.maximum(noise_sigmas * float(sensor_noise), resolution * limits)
+    pos = {f: i for i, (q, f) in enumerate(zip(quantities, floors)) if q == "position"}
+    pairs = tuple((pos[f], i, f) for i, (q, f) in enumerate(zip(quantities, floors)) if q == "velocity" and f in pos)
+    return TruthSettings(tuple(names), floor, motion_factor * floor,
+                         np.array([q == "velocity" for q in quantities]), pairs, float(stuck_time),
+                         float(frozen_time), float(consistency_window), float(consistency_tolerance),
+                         float(sensor_noise))
+
+
+class SensorTruth:
+    """The three detectors of the module docstring over one stream of samples (model sensor order)."""
+
+    def __init__(self, settings: TruthSettings) -> None:
+        self.settings = settings
+        n = len(settings.names)
+        self._n = n
+        self._changed = np.zeros(n, dtype=bool)
+        self._diff = np.zeros(n)
+        self._ix = np.array([ix for ix, _, _ in settings.pairs], dtype=int)
+        self._iv = np.array([iv for _, iv, _ in settings.pairs], dtype=int)
+        self._check_consistency = bool(settings.consistency_window and settings.pairs)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (a new one starts: after stale sensors, a restart or new settings)."""
+        n = self._n
+        self._ref = np.zeros(n)
+        self._motion_ref = np.zeros(n)
+        self._t_change = np.full(n, -math.inf)
+        self._t_motion = np.full(n, -math.inf)
+        self._started = False
+        self._t_prev = 0.0
+        self._v_prev = np.zeros(len(self.settings.pairs))
+        self._integral = np.zeros(len(self.settings.pairs))
+        self._hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # (stamp, displacements, integrals)
+        self.latched: tuple[str, str] | None = None
+
+    def update(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
+        """Feed sample ``y`` (model units) stamped ``t`` (s, increasing); ``None`` or ``(fault kind, detail)``."""
+        s = self.settings
+        if not self._started:
+            self._started = True
+            self._ref[:] = y
+            self._motion_ref[:] = y
+            self._t_change[:] = t
+            self._t_prev = t
+            self._v_prev = y[self._iv]
+            self._push_history(t, y)
+            return self.latched
+        np.subtract(y, self._ref, out=self._diff)
+        np.abs(self._diff, out=self._diff)
+        np.greater(self._diff, s.noise_floor, out=self._changed)
+        if self._changed.any():
+            self._ref[self._changed] = y[self._changed]
+            self._t_change[self._changed] = t
+        np.subtract(y, self._motion_ref, out=self._diff)
+        np.abs(self._diff, out=self._diff)
+        np.greater(self._diff, s.motion, out=self._changed)
+        if self._changed.any():
+            self._motion_ref[self._changed] = y[self._changed]
+            self._t_motion[self._changed] = t
+        bad = self._consistency(y, t)
+        if bad is not None and self.latched is None:
+            self.latched = bad
+        if self.latched is not None:
+            return self.latched
+        return self._frozen(y, t) or self._stuck(t)
+
+    def _frozen(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
+        s = self.settings
+        if not s.frozen_time:
+            return None
+        last_change = float(self._t_change.max())
+        if t - last_change < s.frozen_time:
+            return None
+        moving_before = float(self._t_motion.max()) >= last_change - s.frozen_time
+        vel = np.abs(y) > s.motion
+        vel &= s.is_velocity
+        if not (moving_before or vel.any()):
+            return None
+        why = ("the structure was moving when they stopped" if moving_before else
+               f"{s.names[int(np.argmax(vel))]} reads {y[int(np.argmax(vel))]:.6g} (a velocity cannot stay nonzero)")
+        return FAULT_FROZEN_SENSORS, (f"no signal changed beyond its noise floor for {t - last_change:.3f} s "
+                                      f"(frozen_time {s.frozen_time:g} s) while frames keep coming; {why}")
+
+    def _stuck(self, t: float) -> tuple[str, str] | None:
+        s = self.settings
+        if not s.stuck_time:
+            return None
+        quiet = t - self._t_change >= s.stuck_time
+        if not quiet.any():
+            return None
+        moving = t - self._t_motion <= s.stuck_time
+        for i in np.flatnonzero(quiet):
+            others = moving.copy()
+            others[i] = False
+            if others.any():
+                j = int(np.argmax(others))
+                return FAULT_STUCK_CHANNEL, (f"{s.names[i]} has not changed beyond its noise floor "
+                                             f"{s.noise_floor[i]:.3g} for {t - self._t_change[i]:.3f} s (stuck_time "
+                                             f"{s.stuck_time:g} s) while {s.names[j]} moves")
+        return None
+
+    def _push_history(self, t: float, y: np.ndarray) -> None:
+        """Keep the samples of the last ``consistency_window`` s (the oldest one at least that old)."""
+        if not self._check_consistency:
+            return
+        hist = self._hist
+        hist.append((t, y[self._ix], self._integral.copy()))
+        window = self.settings.consistency_window
+        while len(hist) > 2 and t - hist[1][0] >= window:
+            hist.popleft()
+
+    def _consistency(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
+        s = self.settings
+        if not self._check_consistency:
+            return None
+        v = y[self._iv]
+        self._integral += 0.5 * (v + self._v_prev) * (t - self._t_prev)
+        self._v_prev, self._t_prev = v, t
+        self._push_history(t, y)
+        t0, x0, c0 = self._hist[0]
+        span = t - t0
+        if span < s.consistency_window:
+            return None
+        dx = y[self._ix] - x0
+        dv = self._integral - c0
+        n = len(self._hist)
+        allowance = np.array([4.0 * (math.sqrt(2.0) * s.noise + s.noise * span / math.sqrt(n))
+                              + 2.0 * s.noise_floor[ix] for ix, _, _ in s.pairs])
+        excess = np.abs(dx - dv) - (s.consistency_tolerance * np.maximum(np.abs(dx), np.abs(dv)) + allowance)
+        if not (excess > 0).any():
+            return None
+        k = int(np.argmax(excess))
+        ix, iv, floor = s.pairs[k]
+        ratio = dv[k] / dx[k] if dx[k] else math.inf
+        return FAULT_INCONSISTENT_SENSORS, (
+            f"floor {floor}: {s.names[ix]} changed by {dx[k]:.6g} in {span:.3f} s but the integral of {s.names[iv]} "
+            f"is {dv[k]:.6g} (ratio {ratio:.3g}; a sign or scale fault of one of them; tolerance "
+            f"{s.consistency_tolerance:g})")
