@@ -36,6 +36,11 @@ from sensor_msgs.msg import JointState
 RATE = 100.0
 T = 1.0 / RATE
 MODEL = "lu-skelton-5story"
+#: The samples here are synthetic (random, constant or ramps), not the motion of a structure: the sensor-truth
+#: checks (a random displacement disagrees with its random velocity) are off and the plausibility limits are those of
+#: a 4 g design PGA (white noise jumps from sample to sample as no floor does);
+#: tests/node/test_controller_sensor_faults.py runs the checks at the design PGA on a simulated building.
+SYNTHETIC = {"sensor_checks": False, "plausibility_pga": 4.0 * 9.80665}
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +87,7 @@ class Harness(TopicObserver):
         self.period = 1.0 / rate
         self.process = NodeProcess("active-controller", ros_env(tmp, domain), tmp, name="node",
                                    params={"design_file": str(design_file), "sample_rate": rate,
-                                           "stale_timeout": 1.0, **(params or {})})
+                                           "stale_timeout": 1.0, **SYNTHETIC, **(params or {})})
         super().__init__(domain, "active_controller_tester")
         self.commands: dict[tuple[int, int], JointState] = {}
         self.forces: dict[tuple[int, int], JointState] = {}
@@ -372,7 +377,7 @@ class NamespacedHarness:
         env = ros_env(tmp, domain)
         args = ["active-controller", "--ros-args", "-r", f"__ns:={ns}", "-p", f"design_file:={design_file}",
                 "-p", f"sample_rate:={rate}"]
-        for k, v in (params or {}).items():
+        for k, v in {**SYNTHETIC, **(params or {})}.items():
             args += ["-p", f"{k}:={v}"]
         self.ns, self.period = ns, 1.0 / rate
         self.log = open(tmp / "node.log", "w")  # noqa: SIM115

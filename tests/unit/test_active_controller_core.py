@@ -18,7 +18,6 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg as sla
-import scipy.optimize as sopt
 import scipy.signal as ssig
 from active_controller.core import RUNNING, SAFE_HOLD, ControlCore
 from active_controller.discrete_controller import DiscreteController
@@ -470,24 +469,18 @@ def _run(core: ControlCore, Y: np.ndarray, glitch: dict[int, np.ndarray] | None 
     return np.array(out), results
 
 
-def test_derived_limits_follow_the_documented_rule(lab: tuple[PlantContext, Controller]) -> None:
-    """Each limit is 2 g times the peak |G(jw)| of the uncontrolled plant (python-control, refined by scipy)."""
-    ctx, _ = lab
-    sp = ctx.sp
+def test_derived_limits_overrides_replace_one_kind(lab: tuple[PlantContext, Controller]) -> None:
+    """The rule itself is checked against a frequency-domain integral in test_sensor_supervision.py; here: the
+    structure alone gives wider limits than the closed loop, and an override replaces every signal of its kind."""
+    ctx, K = lab
     lim = derive_limits(ctx.model, ctx.p, 2 * G_STD)
-    sys = control.ss(sp.A, sp.hinf.Bw[:, :1], sp.Cy, np.zeros((8, 1)))
-    w_n = np.abs(np.linalg.eigvals(sp.A))
-    for i in range(8):
-        def gain(w: float, i: int = i) -> float:
-            return -float(np.abs(control.frequency_response(sys[i, 0], [w]).magnitude).ravel()[0])
-        peak = max(-sopt.minimize_scalar(gain, bounds=(0.95 * w, 1.05 * w), method="bounded").fun for w in w_n)
-        assert lim.value[i] == pytest.approx(2 * G_STD * peak, rel=2e-3)
-    # the rate limit of a displacement is the velocity limit of its floor (floors 1, 3, 5 are measured)
-    np.testing.assert_allclose(lim.rate[[0, 2, 4]], lim.value[5:], rtol=1e-12)
-    assert lim.value[4] > 1.0  # generous: metres for a lab building at 2 g, so real motion is never refused
+    closed = derive_limits(ctx.model, ctx.p, 2 * G_STD, controller=K)
+    assert np.all(closed.value < lim.value)  # control reduces the response
     over = derive_limits(ctx.model, ctx.p, 2 * G_STD, position_limit=0.5, velocity_rate_limit=30.0)
     assert np.all(over.value[:5] == 0.5) and np.all(over.rate[5:] == 30.0)
     np.testing.assert_array_equal(over.value[5:], lim.value[5:])
+    with pytest.raises(ValueError, match="plausibility_margin"):
+        derive_limits(ctx.model, ctx.p, 2 * G_STD, margin=0.5)
 
 
 def test_one_1e6_sample_leaves_the_next_commands_normal(lab: tuple[PlantContext, Controller]) -> None:

@@ -24,6 +24,7 @@ from active_controller.plausibility import (
     Limits,
     PlausibilityCheck,
 )
+from active_controller.sensor_truth import TRUTH_FAULTS, SensorTruth, TruthSettings
 from active_controller.validation import PlantContext, Validation, validate_controller
 
 RUNNING = "running"
@@ -45,7 +46,7 @@ MALFORMED_REASONS = (FAULT_WRONG_LENGTH, FAULT_DUPLICATE_NAME, FAULT_UNKNOWN_NAM
                      FAULT_NON_FINITE)
 #: Every fault of a sample (zero force for that sample, counted; the ``faults`` status key sums these).
 FAULT_REASONS = (*MALFORMED_REASONS, FAULT_STAMP_BACKWARDS, FAULT_STAMP_FUTURE, FAULT_IMPLAUSIBLE_VALUE,
-                 FAULT_IMPLAUSIBLE_RATE, FAULT_OVERFLOW)
+                 FAULT_IMPLAUSIBLE_RATE, FAULT_OVERFLOW, *TRUTH_FAULTS)
 #: Requested story forces beyond this multiple of the actuators' capacity are an ``overflow`` fault.
 WINDUP_RATIO = 100.0
 
@@ -119,6 +120,19 @@ ActuatorFeedback = Callable[[Any], tuple[np.ndarray, float]]
 (:func:`active_controller.plausibility.story_force_capacity`)."""
 
 
+@dataclass(frozen=True)
+class PreparedController:
+    """A validated controller ready to be switched to (:meth:`ControlCore.prepare`, off the hot path): installing it
+    (:meth:`ControlCore.install`) only swaps references."""
+
+    K: Controller
+    T: float
+    method: str
+    plant: PlantContext
+    validation: Validation
+    controller: DiscreteController
+
+
 class ControlCore:
     """Digital controller with safety supervision, bumpless controller switching and the actuator map.
 
@@ -171,6 +185,7 @@ class ControlCore:
         self.controller = DiscreteController(v.discrete, self.anti_windup)
         self.plausibility: PlausibilityCheck | None = None
         self.set_limits(limits)
+        self.truth: SensorTruth | None = None
         self.state = SAFE_HOLD
         self.hold_reason = "waiting for the first valid sensor sample"
         self.counts: dict[str, int] = {r: 0 for r in FAULT_REASONS}
@@ -198,6 +213,19 @@ class ControlCore:
             raise ValueError(f"plausibility limits for {list(limits.names)}, but the sensors are {self._sensor_names}")
         self.plausibility = PlausibilityCheck(limits) if limits is not None else None
 
+    def set_truth(self, settings: TruthSettings | None, restart: bool = True) -> None:
+        """Sensor-truth detectors (:mod:`active_controller.sensor_truth`, model sensor order), ``None``: off.  With
+        ``restart`` they start from a fresh stream (a latched consistency fault is cleared); without, the running
+        detectors keep what they saw and take the new thresholds (a new controller or new limits)."""
+        if settings is not None and list(settings.names) != self._sensor_names:
+            raise ValueError(f"sensor checks for {list(settings.names)}, but the sensors are {self._sensor_names}")
+        if settings is None:
+            self.truth = None
+        elif restart or self.truth is None or self.truth.settings.pairs != settings.pairs:
+            self.truth = SensorTruth(settings)
+        else:
+            self.truth.settings = settings
+
     def set_anti_windup(self, on: bool) -> None:
         """Feed the saturation back into the state update (or not) from the next sample on."""
         self.complete()
@@ -208,30 +236,47 @@ class ControlCore:
 
     # --- controller changes -----------------------------------------------------------------
 
-    def propose(self, K: Controller, sample_period: float | None = None, method: str | None = None,
-                design_id: str | None = None, plant: PlantContext | None = None) -> Validation:
-        """Validate a new controller (and/or rate, discretisation, plant ``p``); on success switch bumplessly
-        at the next sample.  ``plant`` (the model at a new design's ``p``) replaces the validation plant only
-        when the controller is accepted with it.
-
-        On rejection the running controller is kept and ``counts['rejected_K']`` is incremented.
-        """
-        self.complete()
+    def prepare(self, K: Controller, sample_period: float | None = None, method: str | None = None,
+                plant: PlantContext | None = None) -> PreparedController | Validation:
+        """Validate and discretise a new controller (and/or rate, discretisation, plant ``p``) without touching the
+        running one: the expensive part of a switch, safe to run off the hot path (it only reads the settings).
+        Returns the :class:`PreparedController` or the refusing :class:`Validation`."""
         T = self.T if sample_period is None else sample_period
         method = self.method if method is None else method
         ctx = self.plant if plant is None else plant
         v = validate_controller(K, ctx, T, method, require_stable_controller=self.require_stable_controller)
         if not v.ok:
-            self.counts["rejected_K"] += 1
             return v
-        self.plant = ctx
-        self.K, self.T, self.method = K, float(T), str(method).lower()
+        assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
+        return PreparedController(K, float(T), str(method).lower(), ctx, v,
+                                  DiscreteController(v.discrete, self.anti_windup))  # gain computed here
+
+    def install(self, prepared: PreparedController, design_id: str | None = None) -> None:
+        """Switch to a prepared controller bumplessly at the next sample (reference swaps only: the hot path's
+        cost of a switch)."""
+        self.complete()
+        self.plant = prepared.plant
+        self.K, self.T, self.method = prepared.K, prepared.T, prepared.method
         if design_id is not None:
             self.design_id = design_id
-        self.validation = v
-        assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
-        self._pending = (DiscreteController(v.discrete, self.anti_windup), self.design_id)  # gain computed here
-        return v
+        self.validation = prepared.validation
+        prepared.controller.set_anti_windup(self.anti_windup)
+        self._pending = (prepared.controller, self.design_id)
+
+    def propose(self, K: Controller, sample_period: float | None = None, method: str | None = None,
+                design_id: str | None = None, plant: PlantContext | None = None) -> Validation:
+        """Validate a new controller (and/or rate, discretisation, plant ``p``); on success switch bumplessly
+        at the next sample (:meth:`prepare` then :meth:`install`).  ``plant`` (the model at a new design's ``p``)
+        replaces the validation plant only when the controller is accepted with it.
+
+        On rejection the running controller is kept and ``counts['rejected_K']`` is incremented.
+        """
+        prepared = self.prepare(K, sample_period, method, plant)
+        if isinstance(prepared, Validation):
+            self.counts["rejected_K"] += 1
+            return prepared
+        self.install(prepared, design_id)
+        return prepared.validation
 
     def _apply_pending(self, y: np.ndarray, events: list[str]) -> None:
         if self._pending is None:
@@ -318,6 +363,11 @@ class ControlCore:
                 bad = check.check(y, self.last_y, max(stamp - self.last_stamp, self.T))
                 if bad is not None:
                     return self.fault(*bad)
+        truth = self.truth
+        if truth is not None:  # fed every plausible sample in stamp order, also while it holds a fault
+            bad = truth.update(y, stamp)
+            if bad is not None:
+                return self.fault(*bad)
         if gap_stale:
             self.counts["stale"] += 1
         if fresh:

@@ -68,16 +68,24 @@ from active_controller.core import (
     MALFORMED_REASONS,
     RUNNING,
     ControlCore,
+    PreparedController,
     StepResult,
 )
+from active_controller.off_hot_path import run_beside_hot_path
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.passive_emulation import PassiveEmulator
-from active_controller.plausibility import Limits, derive_limits, story_force_capacity
-from active_controller.validation import PlantContext, actuator_and_delay, describe_actuator
+from active_controller.plausibility import story_force_capacity
+from active_controller.supervision import (
+    SUPERVISION_KEYS,
+    TRUTH_KEYS,
+    Supervision,
+    derive_supervision,
+    limits_report,
+    limits_text,
+)
+from active_controller.validation import PlantContext, Validation, actuator_and_delay, describe_actuator
 from hybrid_common import contract
 
-PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
-                     "velocity_rate_limit")
 #: The parameters that define the running discrete controller: ``K`` (matrices and shapes) and how it is sampled
 #: (``sample_rate``, ``discretisation``); a change re-validates the controller and switches to it bumplessly.
 DISCRETE_CONTROLLER_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
@@ -155,17 +163,19 @@ class ActiveControllerNode(ManagedNode):
                                    f"{self._delay * 1e3:.3g} ms transport delay")
         cap = story_force_capacity(model, p, self.actuators.max_story_force)
         self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
-        self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
+        self._supervision = {k: values[k] for k in SUPERVISION_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
             validation_plant = PlantContext(model, p, self._actuator, self._delay)
+            sup = derive_supervision(validation_plant, K, 1.0 / rate, self._supervision)
             self.core = ControlCore(validation_plant, K, 1.0 / rate, values["discretisation"], stale,
                                     values["design_id"], self.actuators.command,
                                     require_stable_controller=values["require_stable_controller"],
-                                    limits=self._limits(self._plausibility, p), feedback=self._feedback,
+                                    limits=sup.limits, feedback=self._feedback,
                                     anti_windup=values["anti_windup"] == "conditioning",
                                     fault_reset_samples=values["fault_reset_samples"],
                                     future_stamp_periods=values["future_stamp_periods"])
+            self.core.set_truth(sup.truth)
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
@@ -199,9 +209,11 @@ class ActiveControllerNode(ManagedNode):
         if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
             self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
             self._cmd_template = JointStateTemplate("ground", self.actuators.names, "effort")
+        self._sensor_sub: Any = None  # composed: none (the hot path is on the plant's thread)
         if not composed:  # composed, samples arrive in-process (on_local_sample)
             callback = self._on_sensors_raw if self.serialized_io else self._on_sensors
-            self.create_subscription(JointState, contract.SENSORS, callback, qos, raw=self.serialized_io)
+            self._sensor_sub = self.create_subscription(JointState, contract.SENSORS, callback, qos,
+                                                        raw=self.serialized_io)
         self._stale_timer: Timer | None = None
         self._make_stale_timer()
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
@@ -233,21 +245,10 @@ class ActiveControllerNode(ManagedNode):
 
     # --- plausibility and saturation feedback --------------------------------------------------
 
-    def _limits(self, settings: dict[str, Any], p: np.ndarray) -> Limits | None:
-        """Plausibility limits for the settings (``PLAUSIBILITY_KEYS``) at passive parameters ``p``."""
-        if not settings["plausibility"]:
-            return None
-        return derive_limits(self.model, p, settings["plausibility_pga"], settings["position_limit"],
-                             settings["velocity_limit"], settings["position_rate_limit"],
-                             settings["velocity_rate_limit"])
-
     def _limits_text(self) -> str:
-        check = self.core.plausibility
-        if check is None:
-            return "plausibility checks off"
-        lim = check.limits
-        return ("plausibility limits " + ", ".join(f"{n} {v:.4g} ({r:.4g}/s)" for n, v, r in
-                                                   zip(lim.names, lim.value, lim.rate)) + f" [{lim.rule}]")
+        truth = self.core.truth
+        return (limits_text(self.core.plausibility.limits if self.core.plausibility is not None else None)
+                + "; sensor checks: " + (truth.settings.describe() if truth is not None else "off"))
 
     def _feedback(self, cmd: Any) -> tuple[np.ndarray, float]:
         """Applied floor forces (control floors, N) of a saturated command, and its overload ratio."""
@@ -273,11 +274,10 @@ class ActiveControllerNode(ManagedNode):
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
         try:
-            with self.lock:
-                ok, reason = self._apply_changes(changes)
+            ok, reason = self._apply_changes(changes)
         except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
             ok, reason = False, f"rejected: {exc}"
-            self.core.counts["rejected_K"] += any(k in DISCRETE_CONTROLLER_PARAMS for k in changes)
+            self._count_rejected(any(k in DISCRETE_CONTROLLER_PARAMS for k in changes))
         with contextlib.suppress(Exception):  # logging must never take the node down
             text = f"parameters {sorted(changes)}: {reason}"
             if ok:
@@ -286,22 +286,31 @@ class ActiveControllerNode(ManagedNode):
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
+    def _count_rejected(self, counted: bool = True) -> None:
+        if counted:
+            with self.lock:
+                self.core.counts["rejected_K"] += 1
+
     def _apply_changes(self, changes: dict[str, Any]) -> tuple[bool, str]:
-        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``."""
+        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``.
+
+        The expensive part (a new controller's validation and discretisation, the supervision's derivation) is
+        prepared beside the hot path (:func:`active_controller.off_hot_path.run_beside_hot_path`, without the lock
+        the plant's thread answers samples under); the switch then takes the lock for reference swaps only."""
         for name in list(changes):
             spec = find(CONTROLLER_PARAMETERS, name)
             if spec is None:
                 continue
             value, reason = check(spec, changes[name])
             if reason:
-                self.core.counts["rejected_K"] += name in DISCRETE_CONTROLLER_PARAMS
+                self._count_rejected(name in DISCRETE_CONTROLLER_PARAMS)
                 return False, f"rejected: {reason}"
             changes[name] = value
-        rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
+        core = self.core
+        rate_new = float(changes.get("sample_rate", 1.0 / core.T))
         stale_setting = float(changes.get("stale_timeout", self._stale_setting))
         stale = _stale_timeout(stale_setting, rate_new)
-        notes = []
-        plant = None
+        p_new = None
         if any(k.startswith("p.") for k in changes):
             current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
             unknown = [k for k in changes if k.startswith("p.") and k[2:] not in current]
@@ -309,61 +318,97 @@ class ActiveControllerNode(ManagedNode):
                 return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
-                plant = PlantContext(self.model, self.model.p_from_dict(current), self._actuator, self._delay)
+                p_new = self.model.p_from_dict(current)
             except (ModelError, ValueError) as exc:
                 return False, f"rejected: {exc}"
         if "sample_rate" in changes:
-            disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
+            disagree = core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
             if disagree is not None:
-                self.core.counts["rejected_K"] += 1
+                self._count_rejected()
                 return False, f"rejected: {disagree}"
-        if any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or plant is not None:
-            rate = rate_new
-            method = str(changes.get("discretisation", self.core.method))
+        new_controller = any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or p_new is not None
+        K = core.K
+        if new_controller:
             try:
                 K = controller_from_flat(self._flat(changes), self._shapes(changes))
             except ValueError as exc:
-                self.core.counts["rejected_K"] += 1
+                self._count_rejected()
                 return False, f"rejected: {exc}"
-            v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"), plant=plant)
-            if not v.ok:
-                return False, f"rejected: {v.reason}"
-            notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
-        elif "design_id" in changes:
-            self.core.design_id = str(changes["design_id"])
-        plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}
-        if plaus != self._plausibility or plant is not None:
+        settings = {k: changes.get(k, v) for k, v in self._supervision.items()}
+        new_supervision = new_controller or settings != self._supervision
+        notes = []
+        prepared: PreparedController | None = None
+        sup: Supervision | None = None
+        inv_capacity: np.ndarray | None = None
+        if new_supervision:
+            method = str(changes.get("discretisation", core.method))
+
+            def prepare() -> tuple[PreparedController | Validation | None, Supervision | None, np.ndarray | None]:
+                """The expensive part, beside the hot path (reads the running core, changes nothing)."""
+                if not new_controller:
+                    return None, derive_supervision(core.plant, core.K, core.T, settings), None
+                plant = (PlantContext(self.model, p_new, self._actuator, self._delay) if p_new is not None
+                         else None)
+                ready = core.prepare(K, 1.0 / rate_new, method, plant)
+                if isinstance(ready, Validation):
+                    return ready, None, None
+                inv = None
+                if p_new is not None:  # the actuators' capacity at the new p (a frequency sweep: not under the lock)
+                    cap = story_force_capacity(self.model, p_new, self.actuators.max_story_force)
+                    inv = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+                return ready, derive_supervision(ready.plant, ready.K, ready.T, settings), inv
+
             try:
-                limits = self._limits(plaus, self.core.plant.p)
+                ready, sup, inv_capacity = run_beside_hot_path(prepare, self._sensor_sub)
             except ValueError as exc:
                 return False, f"rejected: {exc}"
-            self.core.set_limits(limits)
-            self._plausibility = plaus
-            cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
-            self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+            if isinstance(ready, Validation):
+                self._count_rejected()
+                return False, f"rejected: {ready.reason}"
+            if ready is not None:
+                prepared = ready
+                notes.append(f"accepted, switching bumplessly at the next sample: {ready.validation.reason}")
+        with self.lock:  # the switch: reference swaps between two samples
+            if inv_capacity is not None:
+                self._inv_capacity = inv_capacity
+            self._commit(changes, prepared, sup, settings, rate_new, stale, notes)
+        self._stale_setting = stale_setting
+        return True, "; ".join(notes) or "accepted"
+
+    def _commit(self, changes: dict[str, Any], prepared: PreparedController | None, sup: Supervision | None,
+                settings: dict[str, Any], rate_new: float, stale: float, notes: list[str]) -> None:
+        """Install what :meth:`_apply_changes` prepared and the cheap changes (under :attr:`lock`)."""
+        core = self.core
+        if prepared is not None:
+            core.install(prepared, changes.get("design_id"))
+        elif "design_id" in changes:
+            core.design_id = str(changes["design_id"])
+        if sup is not None:
+            restart = any(settings[k] != self._supervision[k] for k in TRUTH_KEYS)
+            core.set_limits(sup.limits)
+            core.set_truth(sup.truth, restart=restart)
+            self._supervision = settings
             notes.append(self._limits_text())
         if "anti_windup" in changes:
-            self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
+            core.set_anti_windup(changes["anti_windup"] == "conditioning")
             notes.append(f"anti_windup {changes['anti_windup']}")
         if "monitor_rate" in changes or "sample_rate" in changes:
             self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
             self._monitor_every = contract.monitor_every(self.monitor_rate, rate_new)
             notes.append(f"monitoring every {self._monitor_every} sample(s)")
         if "future_stamp_periods" in changes:
-            self.core.future_stamp_periods = float(changes["future_stamp_periods"])
-            notes.append(f"future_stamp_periods {self.core.future_stamp_periods:g}")
+            core.future_stamp_periods = float(changes["future_stamp_periods"])
+            notes.append(f"future_stamp_periods {core.future_stamp_periods:g}")
         if "fault_reset_samples" in changes:
-            self.core.fault_reset_samples = int(changes["fault_reset_samples"])
-            notes.append(f"fault_reset_samples {self.core.fault_reset_samples}")
+            core.fault_reset_samples = int(changes["fault_reset_samples"])
+            notes.append(f"fault_reset_samples {core.fault_reset_samples}")
         if "require_stable_controller" in changes:
-            self.core.require_stable_controller = bool(changes["require_stable_controller"])
-            notes.append(f"require_stable_controller {self.core.require_stable_controller}")
-        if stale != self.core.stale_timeout:
-            self.core.stale_timeout = stale
+            core.require_stable_controller = bool(changes["require_stable_controller"])
+            notes.append(f"require_stable_controller {core.require_stable_controller}")
+        if stale != core.stale_timeout:
+            core.stale_timeout = stale
             self._make_stale_timer()
-            notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
-        self._stale_setting = stale_setting
-        return True, "; ".join(notes) or "accepted"
+            notes.append(f"stale_timeout {core.stale_timeout:g} s")
 
     # --- timers ---------------------------------------------------------------------------
 
@@ -429,8 +474,13 @@ class ActiveControllerNode(ManagedNode):
                   "faults": str(sum(c.counts[r] for r in FAULT_REASONS)),
                   "plausibility": "on" if c.plausibility is not None else "off",
                   "anti_windup": "conditioning" if c.anti_windup else "none",
-                  "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
+                  "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}",
+                  "sensor_checks": c.truth.settings.describe() if c.truth is not None else "off"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
+        if c.plausibility is not None:  # the limits in force (model units): value and rate of change per signal
+            lim = c.plausibility.limits
+            values.update({f"limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.value)})
+            values.update({f"rate_limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.rate)})
         return values
 
     # --- samples --------------------------------------------------------------------------
@@ -610,7 +660,9 @@ class ActiveControllerNode(ManagedNode):
                 # run's armed_at_sample / disarmed_at_sample are the plant interface's (its summary's ``arming``)
                 "armed_at_input": self.gate.events.armed_at_sample,
                 "disarmed_at_input": self.gate.events.disarmed_at_sample,
-                "passive_emulation": None if self.emulator is None else self.emulator.summary()}
+                "passive_emulation": None if self.emulator is None else self.emulator.summary(),
+                "plausibility": limits_report(c.plausibility.limits if c.plausibility is not None else None,
+                                              c.truth.settings if c.truth is not None else None)}
 
     def write_summary(self) -> None:
         """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""

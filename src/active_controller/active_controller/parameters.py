@@ -12,14 +12,17 @@ from __future__ import annotations
 from hybrid_common.constants import DEFAULT_DISCRETISATION, DEFAULT_SAMPLE_RATE_HZ, G_STD
 from hybrid_common.params import AUTOSTART, DISARM_RAMP, EXECUTOR, SERIALIZED_IO, Param
 
+from active_controller.plausibility import DEFAULT_MARGIN
+
 #: Tolerance of the agreement between ``sample_rate`` and the measured sensor rate (fraction).
 RATE_TOLERANCE = 0.2
 #: Sensor periods that must be measured before a runtime ``sample_rate`` is checked against them.
 RATE_MIN_SAMPLES = 20
 #: Choices of ``anti_windup``.
 ANTI_WINDUP = ("conditioning", "none")
-#: Default reference ground acceleration of the plausibility limits (2 g, model acceleration units).
-DEFAULT_PLAUSIBILITY_PGA = 2.0 * G_STD
+#: Default design PGA of the plausibility limits when the run gives none (1 g, model acceleration units; the
+#: testbed launcher passes the run's ground-motion PGA).
+DEFAULT_PLAUSIBILITY_PGA = 1.0 * G_STD
 
 CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("design_file", "", "Design file (YAML or JSON written by hybrid-design) holding the model, p and the "
@@ -61,11 +64,29 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
     Param("plausibility", True, "Check every sample against the plausibility limits (value and rate of change per "
           "signal); an implausible sample is a fault: zero force, not entered into the controller state.",
           dynamic=True),
-    Param("plausibility_pga", DEFAULT_PLAUSIBILITY_PGA, "Reference ground acceleration of the model-derived "
-          "plausibility limits: each limit is this amplitude times the peak gain (over frequency) from ground "
-          "acceleration to that signal of the uncontrolled structure at the design's p (a resonant sine of this "
-          "amplitude); default 2 g.", unit="model acceleration units (m/s^2 for SI)", low=1e-9, high=1e6,
-          dynamic=True),
+    Param("plausibility_pga", DEFAULT_PLAUSIBILITY_PGA, "Design PGA of the plausibility limits: each limit is "
+          "plausibility_margin times the expected peak response of that signal in the closed loop (the model at the "
+          "design's p with the running K) to Kanai-Tajimi ground motion of this peak (closed-loop covariance, "
+          "active_controller.plausibility); hybrid-testbed sets it to the run's ground-motion PGA; default 1 g.",
+          unit="model acceleration units (m/s^2 for SI)", low=1e-9, high=1e6, dynamic=True),
+    Param("plausibility_margin", DEFAULT_MARGIN, "Multiple of the expected peak response at plausibility_pga a "
+          "plausibility limit allows (value and rate of change).", low=1.0, high=1e6, dynamic=True),
+    Param("sensor_checks", True, "Detect sensors that stop telling the truth (active_controller.sensor_truth): a "
+          "stuck channel, a frozen stream, displacement/velocity sign or scale faults; each is a fault (zero force, "
+          "counted as stuck_channel, frozen_sensors, inconsistent_sensors). A change restarts the detectors (clears "
+          "a latched inconsistent_sensors).", dynamic=True),
+    Param("stuck_time", 0.25, "A signal that has not changed beyond its noise floor for this long while another "
+          "signal moves is a stuck_channel fault (zero force from the first sample after this time).", unit="s",
+          low=0.001, high=60.0, dynamic=True, zero_means="off"),
+    Param("frozen_time", 0.1, "No signal changed beyond its noise floor for this long while frames keep coming, and "
+          "the structure was moving (or a velocity reads nonzero): a frozen_sensors fault.", unit="s", low=0.001,
+          high=60.0, dynamic=True, zero_means="off"),
+    Param("consistency_window", 0.1, "Window of the displacement/velocity cross-check of every floor with both "
+          "measured: the displacement change against the integrated velocity (inconsistent_sensors, latched).",
+          unit="s", low=0.001, high=60.0, dynamic=True, zero_means="off"),
+    Param("consistency_tolerance", 0.3, "Largest relative disagreement of the displacement change and the integrated "
+          "velocity over consistency_window (a sign flip disagrees by 2, a gain error a by |1 - a| / max(1, |a|)).",
+          low=0.01, high=0.99, dynamic=True),
     Param("position_limit", 0.0, "Largest plausible |floor displacement| (every position signal).",
           unit="m (model units)", low=1e-12, high=1e9, dynamic=True, zero_means="derived from the model per floor"),
     Param("velocity_limit", 0.0, "Largest plausible |floor velocity| (every velocity signal).",

@@ -48,7 +48,9 @@ class TruthSettings:
 
     ``noise_floor`` and ``motion`` are per signal (model sensor order, model units); ``pairs`` the
     ``(displacement index, velocity index, floor)`` of every floor with both measured; ``noise`` the sensor noise
-    standard deviation (model units) the consistency allowance covers.
+    standard deviation (model units) the consistency allowance covers; ``period`` the sample period (s): the
+    velocity is integrated on the sample clock (``period`` times the whole number of periods between two stamps),
+    so stamp jitter and bursts of late samples do not look like a scale fault.
     """
 
     names: tuple[str, ...]
@@ -60,6 +62,7 @@ class TruthSettings:
     frozen_time: float
     consistency_window: float
     consistency_tolerance: float
+    period: float
     noise: float = 0.0
 
     def describe(self) -> str:
@@ -76,11 +79,11 @@ class TruthSettings:
 
 def truth_settings(names: Sequence[str], quantities: Sequence[str], floors: Sequence[int], limits: np.ndarray,
                    sensor_noise: float, stuck_time: float, frozen_time: float, consistency_window: float,
-                   consistency_tolerance: float, noise_sigmas: float = 1.0, resolution: float = 1e-6,
-                   motion_factor: float = 10.0) -> TruthSettings:
+                   consistency_tolerance: float, period: float, noise_sigmas: float = 1.0,
+                   resolution: float = 1e-6, motion_factor: float = 10.0) -> TruthSettings:
     """Settings for sensors ``names`` (``quantities`` 'position' / 'velocity', ``floors`` 1-based) with
-    plausibility ``limits`` (model units) by the rules of the module docstring.  Raises ``ValueError`` naming the
-    parameter for a negative time or a tolerance outside (0, 1)."""
+    plausibility ``limits`` (model units) at sample ``period`` (s) by the rules of the module docstring.  Raises
+    ``ValueError`` naming the parameter for a negative time or a tolerance outside (0, 1)."""
     for name, v in (("stuck_time", stuck_time), ("frozen_time", frozen_time),
                     ("consistency_window", consistency_window)):
         if not (math.isfinite(v) and v >= 0):
@@ -94,7 +97,7 @@ def truth_settings(names: Sequence[str], quantities: Sequence[str], floors: Sequ
     return TruthSettings(tuple(names), floor, motion_factor * floor,
                          np.array([q == "velocity" for q in quantities]), pairs, float(stuck_time),
                          float(frozen_time), float(consistency_window), float(consistency_tolerance),
-                         float(sensor_noise))
+                         float(period), float(sensor_noise))
 
 
 class SensorTruth:
@@ -120,14 +123,20 @@ class SensorTruth:
         self._t_motion = np.full(n, -math.inf)
         self._started = False
         self._t_prev = 0.0
+        self._clock = 0.0  # the sample clock of the consistency check (s)
         self._v_prev = np.zeros(len(self.settings.pairs))
         self._integral = np.zeros(len(self.settings.pairs))
-        self._hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # (stamp, displacements, integrals)
+        self._path = np.zeros(len(self.settings.pairs))  # integral of |velocity| (m)
+        self._live_since = np.zeros(len(self.settings.pairs))  # sample clock since which both channels change (s)
+        # (sample clock s, displacements, velocity integrals, |velocity| integrals)
+        self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
         self.latched: tuple[str, str] | None = None
 
     def update(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
         """Feed sample ``y`` (model units) stamped ``t`` (s, increasing); ``None`` or ``(fault kind, detail)``."""
         s = self.settings
+        if self._started and t < self._t_prev:  # stamps went back: a new stream (plant or DAQ restart)
+            self.reset()
         if not self._started:
             self._started = True
             self._ref[:] = y
@@ -135,7 +144,7 @@ class SensorTruth:
             self._t_change[:] = t
             self._t_prev = t
             self._v_prev = y[self._iv]
-            self._push_history(t, y)
+            self._push_history(y)
             return self.latched
         np.subtract(y, self._ref, out=self._diff)
         np.abs(self._diff, out=self._diff)
@@ -150,6 +159,7 @@ class SensorTruth:
             self._motion_ref[self._changed] = y[self._changed]
             self._t_motion[self._changed] = t
         bad = self._consistency(y, t)
+        self._t_prev = t
         if bad is not None and self.latched is None:
             self.latched = bad
         if self.latched is not None:
@@ -161,7 +171,7 @@ class SensorTruth:
         if not s.frozen_time:
             return None
         last_change = float(self._t_change.max())
-        if t - last_change < s.frozen_time:
+        if t - last_change < s.frozen_time - 1e-6 * s.period:  # (stamps are sums of periods: round-off)
             return None
         moving_before = float(self._t_motion.max()) >= last_change - s.frozen_time
         vel = np.abs(y) > s.motion
@@ -177,7 +187,7 @@ class SensorTruth:
         s = self.settings
         if not s.stuck_time:
             return None
-        quiet = t - self._t_change >= s.stuck_time
+        quiet = t - self._t_change >= s.stuck_time - 1e-6 * s.period
         if not quiet.any():
             return None
         moving = t - self._t_motion <= s.stuck_time
@@ -191,12 +201,13 @@ class SensorTruth:
                                              f"{s.stuck_time:g} s) while {s.names[j]} moves")
         return None
 
-    def _push_history(self, t: float, y: np.ndarray) -> None:
-        """Keep the samples of the last ``consistency_window`` s (the oldest one at least that old)."""
+    def _push_history(self, y: np.ndarray) -> None:
+        """Keep the samples of the last ``consistency_window`` s of the sample clock (the oldest at least that old)."""
         if not self._check_consistency:
             return
         hist = self._hist
-        hist.append((t, y[self._ix], self._integral.copy()))
+        t = self._clock
+        hist.append((t, y[self._ix], self._integral.copy(), self._path.copy()))
         window = self.settings.consistency_window
         while len(hist) > 2 and t - hist[1][0] >= window:
             hist.popleft()
@@ -206,19 +217,29 @@ class SensorTruth:
         if not self._check_consistency:
             return None
         v = y[self._iv]
-        self._integral += 0.5 * (v + self._v_prev) * (t - self._t_prev)
-        self._v_prev, self._t_prev = v, t
-        self._push_history(t, y)
-        t0, x0, c0 = self._hist[0]
-        span = t - t0
+        dt = s.period * max(1.0, round((t - self._t_prev) / s.period))
+        self._clock += dt
+        self._integral += 0.5 * (v + self._v_prev) * dt
+        self._path += 0.5 * (np.abs(v) + np.abs(self._v_prev)) * dt
+        self._v_prev = v
+        self._push_history(y)
+        live = (t - self._t_change[self._ix] <= 2.5 * s.period) & (t - self._t_change[self._iv] <= 2.5 * s.period)
+        self._live_since[~live] = self._clock
+        t0, x0, c0, path0 = self._hist[0]
+        span = self._clock - t0
         if span < s.consistency_window:
             return None
         dx = y[self._ix] - x0
         dv = self._integral - c0
+        travel = self._path - path0
         n = len(self._hist)
         allowance = np.array([4.0 * (math.sqrt(2.0) * s.noise + s.noise * span / math.sqrt(n))
                               + 2.0 * s.noise_floor[ix] for ix, _, _ in s.pairs])
-        excess = np.abs(dx - dv) - (s.consistency_tolerance * np.maximum(np.abs(dx), np.abs(dv)) + allowance)
+        scale = np.maximum(np.maximum(np.abs(dx), np.abs(dv)), travel)
+        excess = np.abs(dx - dv) - (s.consistency_tolerance * scale + allowance)
+        # a channel that repeats its value is judged by the stuck and frozen checks; a floor is judged again once a
+        # whole window lies after its channels changed again (a window over a freeze is no evidence of a sign fault)
+        excess[~(live & (t0 >= self._live_since - 1e-6 * s.period))] = -1.0
         if not (excess > 0).any():
             return None
         k = int(np.argmax(excess))

@@ -169,7 +169,7 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
             f"{ag.size} samples at {cfg.sample_rate:g} Hz, {'lock-step' if cfg.lockstep else 'free-running'}, "
             f"plant {cfg.plant}")
         res = run_testbed(cfg, design_path, design, int(ag.size), child_env(args.discovery_range), workdir, log,
-                          args.design_node, progress=not args.quiet)
+                          args.design_node, progress=not args.quiet, design_pga=float(gm.pga))
         if cfg.plant == "daq":  # the ground motion is the one the DAQ measured (run phase of the bridge's record)
             ag = res.recorded.ground_accel if res.recorded is not None else np.zeros(0)
             gm = MeasuredGroundMotion("measured by the DAQ", float(np.max(np.abs(ag))) if ag.size else 0.0)

@@ -125,8 +125,11 @@ class TestbedRun:
 
     def __init__(self, cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
                  workdir: Path, log: Callable[[str], None] = print, use_design_node: str = "auto",
-                 progress: bool = True) -> None:
+                 progress: bool = True, design_pga: float = 0.0) -> None:
+        """``design_pga``: the run's ground-motion PGA (model units), the controller's ``plausibility_pga`` (0: the
+        controller's default)."""
         self.cfg, self.design_path, self.design, self.n_samples = cfg, design_path, design, n_samples
+        self.design_pga = float(design_pga)
         self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
         self.use_design_node = use_design_node
         self.log_dir = workdir / "logs"
@@ -258,6 +261,8 @@ class TestbedRun:
                                   "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
         if self.cfg.passive == "emulated":
             params["passive_emulation"] = True
+        if self.design_pga > 0:  # the plausibility limits are a small multiple of the response at the run's PGA
+            params["plausibility_pga"] = self.design_pga
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         if self.cfg.evaluation_model:  # a K its actuators and delay make unstable is refused
@@ -685,6 +690,8 @@ class TestbedRun:
 
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
                 workdir: Path, log: Callable[[str], None] = print, use_design_node: str = "auto",
-                progress: bool = True) -> RunResult:
-    """Start the children, record the run, stop everything.  Catches Ctrl-C (``interrupted``)."""
-    return TestbedRun(cfg, design_path, design, n_samples, env, workdir, log, use_design_node, progress).run()
+                progress: bool = True, design_pga: float = 0.0) -> RunResult:
+    """Start the children, record the run, stop everything.  Catches Ctrl-C (``interrupted``).  ``design_pga``:
+    the run's ground-motion PGA (model units; the controller's plausibility limits follow it)."""
+    return TestbedRun(cfg, design_path, design, n_samples, env, workdir, log, use_design_node, progress,
+                      design_pga).run()
