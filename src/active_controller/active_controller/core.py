@@ -133,6 +133,19 @@ class PreparedController:
     controller: DiscreteController
 
 
+def prepare_controller(K: Controller, T: float, method: str, plant: PlantContext, require_stable_controller: bool,
+                       anti_windup: bool) -> PreparedController | Validation:
+    """Validate ``K`` with ``plant`` at sample period ``T`` (s) and discretise it (``method``): the
+    :class:`PreparedController`, or the refusing :class:`Validation` (:meth:`ControlCore.prepare`; a pure function,
+    also run in :mod:`active_controller.off_hot_path`'s worker process)."""
+    v = validate_controller(K, plant, T, method, require_stable_controller=require_stable_controller)
+    if not v.ok:
+        return v
+    assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
+    return PreparedController(K, float(T), str(method).lower(), plant, v,
+                              DiscreteController(v.discrete, anti_windup))  # gain computed here
+
+
 class ControlCore:
     """Digital controller with safety supervision, bumpless controller switching and the actuator map.
 
@@ -241,15 +254,9 @@ class ControlCore:
         """Validate and discretise a new controller (and/or rate, discretisation, plant ``p``) without touching the
         running one: the expensive part of a switch, safe to run off the hot path (it only reads the settings).
         Returns the :class:`PreparedController` or the refusing :class:`Validation`."""
-        T = self.T if sample_period is None else sample_period
-        method = self.method if method is None else method
-        ctx = self.plant if plant is None else plant
-        v = validate_controller(K, ctx, T, method, require_stable_controller=self.require_stable_controller)
-        if not v.ok:
-            return v
-        assert v.discrete is not None  # an accepted controller (v.ok) carries its discretisation
-        return PreparedController(K, float(T), str(method).lower(), ctx, v,
-                                  DiscreteController(v.discrete, self.anti_windup))  # gain computed here
+        return prepare_controller(K, self.T if sample_period is None else sample_period,
+                                  self.method if method is None else method, self.plant if plant is None else plant,
+                                  self.require_stable_controller, self.anti_windup)
 
     def install(self, prepared: PreparedController, design_id: str | None = None) -> None:
         """Switch to a prepared controller bumplessly at the next sample (reference swaps only: the hot path's

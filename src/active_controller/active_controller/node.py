@@ -15,9 +15,8 @@ Topics, units and QoS follow docs/topic_contract.md; names are the RELATIVE name
 * writes ``summary_file`` (JSON, :data:`active_controller.accounting.SUMMARY_KEYS`) at exit.
 
 Composed with the plant interface in one process (``composed=True``, :mod:`hybrid_testbed.control_host`), samples
-come in through :meth:`ActiveControllerNode.on_local_sample` and commands go back through ``local_plant`` (the
-same serialized messages, no DDS); ``actuators/command`` is then published at the monitoring rate, and
-``cpu_percent`` is the hot path's own thread CPU time (the process is the plant's too).
+come in through :meth:`ActiveControllerNode.on_local_sample`, commands go back through ``local_plant`` (the same
+serialized messages, no DDS) and ``actuators/command`` is published at the monitoring rate.
 
 Parameters: the table :data:`active_controller.parameters.CONTROLLER_PARAMETERS` (names, units, ranges,
 descriptions; read-only rows are refused at runtime by rclpy, dynamic rows validated in the on-set callback),
@@ -25,7 +24,7 @@ plus the model-derived ``p.<device>`` and ``Ac``/``Bc``/``Cc``/``Dc`` (row-major
 ``Ac_shape``... (``[rows, cols]``).  A new controller (set the eight matrix parameters together with
 ``set_parameters_atomically``), rate or discretisation is validated (continuous and sampled closed loop with the
 model at the design's ``p``) and either rejected with the reason, keeping the old one, or switched to bumplessly
-at the next sample.  Setting an undeclared parameter is refused naming it.
+at the next sample; the preparation runs beside the hot path (:mod:`active_controller.off_hot_path`).
 """
 
 from __future__ import annotations
@@ -71,7 +70,7 @@ from active_controller.core import (
     PreparedController,
     StepResult,
 )
-from active_controller.off_hot_path import run_beside_hot_path
+from active_controller.off_hot_path import Preparer, SwitchJob, wait_beside_hot_path
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.passive_emulation import PassiveEmulator
 from active_controller.plausibility import story_force_capacity
@@ -108,6 +107,7 @@ class ActiveControllerNode(ManagedNode):
         self._plant_cpu_s = 0.0
         self._handoff_t = 0.0
         self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
+        self._preparer: Preparer | None = None
         refuse_undeclared_parameters(self)
         self.start_lifecycle(autostart=False if composed else None)
 
@@ -178,6 +178,10 @@ class ActiveControllerNode(ManagedNode):
             self.core.set_truth(sup.truth)
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
+        if self._preparer is None:  # the worker process of controller switches (started now: imports take ~1 s)
+            self._preparer = Preparer()
+            if self._preparer.fallback_reason:
+                self.get_logger().warning(self._preparer.fallback_reason)
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.summary_file = values["summary_file"]
         self.monitor_rate = float(values["monitor_rate"])
@@ -341,26 +345,13 @@ class ActiveControllerNode(ManagedNode):
         sup: Supervision | None = None
         inv_capacity: np.ndarray | None = None
         if new_supervision:
-            method = str(changes.get("discretisation", core.method))
-
-            def prepare() -> tuple[PreparedController | Validation | None, Supervision | None, np.ndarray | None]:
-                """The expensive part, beside the hot path (reads the running core, changes nothing)."""
-                if not new_controller:
-                    return None, derive_supervision(core.plant, core.K, core.T, settings), None
-                plant = (PlantContext(self.model, p_new, self._actuator, self._delay) if p_new is not None
-                         else None)
-                ready = core.prepare(K, 1.0 / rate_new, method, plant)
-                if isinstance(ready, Validation):
-                    return ready, None, None
-                inv = None
-                if p_new is not None:  # the actuators' capacity at the new p (a frequency sweep: not under the lock)
-                    cap = story_force_capacity(self.model, p_new, self.actuators.max_story_force)
-                    inv = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
-                return ready, derive_supervision(ready.plant, ready.K, ready.T, settings), inv
-
+            job = SwitchJob(self.model, core.plant, core.K, K if new_controller else None, p_new, self._actuator,
+                            self._delay, 1.0 / rate_new, str(changes.get("discretisation", core.method)),
+                            core.require_stable_controller, core.anti_windup, settings, self.actuators.max_story_force)
             try:
-                ready, sup, inv_capacity = run_beside_hot_path(prepare, self._sensor_sub)
-            except ValueError as exc:
+                assert self._preparer is not None  # made at configure
+                ready, sup, inv_capacity = wait_beside_hot_path(self._preparer.submit(job), self._sensor_sub)
+            except (ValueError, RuntimeError) as exc:
                 return False, f"rejected: {exc}"
             if isinstance(ready, Validation):
                 self._count_rejected()
@@ -396,15 +387,11 @@ class ActiveControllerNode(ManagedNode):
             self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
             self._monitor_every = contract.monitor_every(self.monitor_rate, rate_new)
             notes.append(f"monitoring every {self._monitor_every} sample(s)")
-        if "future_stamp_periods" in changes:
-            core.future_stamp_periods = float(changes["future_stamp_periods"])
-            notes.append(f"future_stamp_periods {core.future_stamp_periods:g}")
-        if "fault_reset_samples" in changes:
-            core.fault_reset_samples = int(changes["fault_reset_samples"])
-            notes.append(f"fault_reset_samples {core.fault_reset_samples}")
-        if "require_stable_controller" in changes:
-            core.require_stable_controller = bool(changes["require_stable_controller"])
-            notes.append(f"require_stable_controller {core.require_stable_controller}")
+        for name, kind in (("future_stamp_periods", float), ("fault_reset_samples", int),
+                           ("require_stable_controller", bool)):  # the core's own settings, taken as they are
+            if name in changes:
+                setattr(core, name, kind(changes[name]))
+                notes.append(f"{name} {getattr(core, name):g}" if kind is float else f"{name} {getattr(core, name)}")
         if stale != core.stale_timeout:
             core.stale_timeout = stale
             self._make_stale_timer()
@@ -475,7 +462,8 @@ class ActiveControllerNode(ManagedNode):
                   "plausibility": "on" if c.plausibility is not None else "off",
                   "anti_windup": "conditioning" if c.anti_windup else "none",
                   "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}",
-                  "sensor_checks": c.truth.settings.describe() if c.truth is not None else "off"}
+                  "sensor_checks": c.truth.settings.describe() if c.truth is not None else "off",
+                  "switch_worker": self._preparer.state() if self._preparer is not None else "none"}
         values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
         if c.plausibility is not None:  # the limits in force (model units): value and rate of change per signal
             lim = c.plausibility.limits
@@ -663,6 +651,12 @@ class ActiveControllerNode(ManagedNode):
                 "passive_emulation": None if self.emulator is None else self.emulator.summary(),
                 "plausibility": limits_report(c.plausibility.limits if c.plausibility is not None else None,
                                               c.truth.settings if c.truth is not None else None)}
+
+    def destroy_node(self) -> None:
+        """Stop the preparing worker process, then destroy the node."""
+        if self._preparer is not None:
+            self._preparer.shutdown()
+        super().destroy_node()
 
     def write_summary(self) -> None:
         """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""

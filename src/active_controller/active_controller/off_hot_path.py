@@ -1,27 +1,150 @@
 """Expensive work of a parameter change (K validation, discretisation, limit derivation) beside the hot path.
 
-rclpy answers a ``set_parameters`` request synchronously in the executor's thread, the thread that also answers the
-sensor samples of a controller in its own process.  :func:`run_beside_hot_path` runs the work on a worker thread
-and, until it is done, keeps taking the samples waiting on the sensor subscription and answering them with the
-running controller (the work only reads it); the caller then swaps the prepared objects in between two samples.
-While the worker runs the interpreter's thread switch interval is lowered to ``SWITCH_INTERVAL_S`` so a sample
-waits at most about that long for the interpreter.  Composed with the plant (the samples arrive on the plant's
-thread) there is no subscription: the work runs in the calling thread, outside the plant's lock.
+A design push (new ``K``, ``p`` and ``design_id``) makes the controller rebuild the validation plant, validate and
+discretise the new ``K`` (continuous and sampled closed loop), derive the plausibility limits and the sensor
+checks (a Lyapunov equation) and, for a new ``p``, the actuators' capacity (a frequency sweep): 0.1-1 s of CPU.
+None of it may stall the samples.
+
+* :func:`prepare_switch` does the work for a :class:`SwitchJob` (pure, ROS-free; it only reads its inputs).
+* :class:`Preparer` runs it in a worker process (``spawn``, started at configure, so its imports are done before
+  the run; ``nice`` 19, so on a busy machine the hot path gets the CPU first): a thread would share the
+  interpreter lock with the hot path and slow every sample down while it runs.
+  While the worker is still starting, or should the process pool fail, the work runs in a thread instead.
+* :func:`wait_beside_hot_path` waits for the result in the thread that answers the samples (rclpy answers a
+  ``set_parameters`` request in the executor's thread, which also answers the sensor subscription of a controller
+  in its own process): until the result is there it keeps taking the samples waiting on the sensor subscription and
+  answering them with the running controller.  Composed with the plant (samples on the plant's thread) there is no
+  subscription: it just waits, outside the plant's lock.
+
+The caller then swaps the prepared objects in between two samples, under its lock (reference swaps only).
 """
 
 from __future__ import annotations
 
-import sys
+import concurrent.futures as cf
+import contextlib
+import multiprocessing
+import os
 import threading
-from collections.abc import Callable
-from typing import Any, TypeVar
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
-T = TypeVar("T")
+import numpy as np
+from hybrid_common.evaluation_model import ActuatorSpec
+from hybrid_common.model import BuildingModel
+from hybrid_common.plant import Controller
 
-#: Thread switch interval (s) while the worker runs.
-SWITCH_INTERVAL_S = 1e-4
-#: Longest wait (s) for the worker between two looks at the subscription.
+from active_controller.core import PreparedController, prepare_controller
+from active_controller.plausibility import story_force_capacity
+from active_controller.supervision import Supervision, derive_supervision
+from active_controller.validation import PlantContext, Validation
+
+#: Longest wait (s) for the result between two looks at the sensor subscription.
 POLL_S = 5e-5
+#: ``nice`` increment of the worker process (the lowest priority).
+WORKER_NICE = 19
+
+
+@dataclass(frozen=True)
+class SwitchJob:
+    """What a parameter change needs prepared.  ``K`` None: the controller stays (only the supervision is derived
+    again, for ``plant``, ``K_running`` at ``T``); ``p_new`` None: the plant stays ``plant``."""
+
+    model: BuildingModel
+    plant: PlantContext
+    K_running: Controller
+    K: Controller | None
+    p_new: np.ndarray | None
+    actuator: ActuatorSpec
+    delay: float
+    T: float
+    method: str
+    require_stable_controller: bool
+    anti_windup: bool
+    settings: Mapping[str, Any]
+    max_story_force: np.ndarray
+
+
+#: :func:`prepare_switch`'s answer: the prepared controller (or the refusing validation, or None: none asked for), the
+#: supervision (None when refused) and the inverse actuator capacity at the new ``p`` (None: unchanged).
+SwitchResult = tuple[PreparedController | Validation | None, Supervision | None, np.ndarray | None]
+
+
+def prepare_switch(job: SwitchJob) -> SwitchResult:
+    """The expensive part of a parameter change (see the module docstring).  Raises ``ValueError`` naming the
+    parameter for a bad supervision setting."""
+    if job.K is None:
+        return None, derive_supervision(job.plant, job.K_running, job.T, job.settings), None
+    plant = (PlantContext(job.model, job.p_new, job.actuator, job.delay) if job.p_new is not None else job.plant)
+    ready = prepare_controller(job.K, job.T, job.method, plant, job.require_stable_controller, job.anti_windup)
+    if isinstance(ready, Validation):
+        return ready, None, None
+    inv = None
+    if job.p_new is not None:
+        cap = story_force_capacity(job.model, job.p_new, job.max_story_force)
+        inv = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+    return ready, derive_supervision(ready.plant, ready.K, ready.T, job.settings), inv
+
+
+def _warm_up() -> bool:
+    return True
+
+
+def _lower_priority() -> None:
+    """The worker's initializer: the lowest CPU priority (``nice`` 19), so on a busy machine the hot path's thread
+    runs first and the preparation takes the idle time."""
+    tasks = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") else [0]
+    for tid in tasks:  # every thread (Linux: nice is per thread; the BLAS threads started with numpy's import)
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, tid, WORKER_NICE)
+
+
+class Preparer:
+    """Runs :func:`prepare_switch` in one worker process (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self._warm: cf.Future[bool] | None = None
+        self.fallback_reason = ""
+        try:
+            self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=_lower_priority)
+            self._warm = self._pool.submit(_warm_up)  # start the worker now: its imports take a second or more
+        except (OSError, RuntimeError, ValueError) as exc:
+            self.fallback_reason = f"no worker process ({exc}); preparing in a thread"
+
+    def submit(self, job: SwitchJob) -> cf.Future[SwitchResult]:
+        """The job's future (in the worker process; in a thread while it is still starting or when the process
+        pool is not available: a push right at start must not wait seconds for the worker's imports)."""
+        if self._pool is not None and self.state() == "ready":
+            try:
+                return self._pool.submit(prepare_switch, job)
+            except (cf.BrokenExecutor, RuntimeError, OSError) as exc:
+                self.fallback_reason = f"worker process failed ({exc}); preparing in a thread"
+                self._pool = None
+        fut: cf.Future[SwitchResult] = cf.Future()
+
+        def run() -> None:
+            try:
+                fut.set_result(prepare_switch(job))
+            except BaseException as exc:  # noqa: BLE001 - handed back to the caller
+                fut.set_exception(exc)
+
+        threading.Thread(target=run, name="controller-prepare", daemon=True).start()
+        return fut
+
+    def state(self) -> str:
+        """``ready`` (the worker process is up), ``starting`` or ``thread`` (no worker process: the fallback)."""
+        if self._pool is None:
+            return "thread"
+        return "ready" if self._warm is not None and self._warm.done() else "starting"
+
+    def shutdown(self) -> None:
+        """Stop the worker process (no wait)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
 
 def take_and_answer(subscription: Any) -> bool:
@@ -34,29 +157,14 @@ def take_and_answer(subscription: Any) -> bool:
     return True
 
 
-def run_beside_hot_path(work: Callable[[], T], subscription: Any | None) -> T:
-    """``work()``'s result (or its exception), computed while the samples on ``subscription`` keep being answered
-    (see the module docstring; ``subscription`` None: computed in this thread)."""
-    if subscription is None:
-        return work()
-    box: dict[str, Any] = {}
-
-    def run() -> None:
-        try:
-            box["value"] = work()
-        except BaseException as exc:  # noqa: BLE001 - handed back to the caller
-            box["error"] = exc
-
-    worker = threading.Thread(target=run, name="controller-prepare", daemon=True)
-    interval = sys.getswitchinterval()
-    sys.setswitchinterval(min(interval, SWITCH_INTERVAL_S))
-    try:
-        worker.start()
-        while worker.is_alive():
+def wait_beside_hot_path(future: cf.Future[SwitchResult], subscription: Any | None) -> SwitchResult:
+    """``future``'s result (or its exception), while the samples on ``subscription`` keep being answered (see the
+    module docstring; ``subscription`` None: just wait).  A worker process that died is a ``RuntimeError``."""
+    if subscription is not None:
+        while not future.done():
             if not take_and_answer(subscription):
-                worker.join(POLL_S)
-    finally:
-        sys.setswitchinterval(interval)
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
+                cf.wait([future], timeout=POLL_S)
+    try:
+        return future.result()
+    except cf.BrokenExecutor as exc:
+        raise RuntimeError(f"the preparing worker process failed: {exc}") from exc

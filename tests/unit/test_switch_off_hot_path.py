@@ -1,0 +1,146 @@
+"""A controller switch (new K and p: validation, discretisation, limits, capacity) costs the hot path at most one
+sample: the work runs in :class:`active_controller.off_hot_path.Preparer`'s worker process and only the swap takes
+the lock the hot path answers under (issue 18, item 4).
+
+A hot-path thread answers a 500 Hz sample clock with :meth:`ControlCore.on_sample` under a lock, the way the
+bridge's reader thread does composed with the plant.  A sample is *made late by the switch* when it waited for the
+lock longer than one sample period (on a busy machine samples are also late for reasons of the machine's own; those
+are reported, not counted against the switch).  At most one may be.  The same switch done the old way, prepared
+under the lock, holds the hot path for the whole preparation: the test can tell.  ``benchmarks/bench_design_push.py``
+prints the figures at several rates.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from active_controller.core import ControlCore, PreparedController
+from active_controller.off_hot_path import Preparer, SwitchJob, prepare_switch
+from active_controller.parameters import CONTROLLER_PARAMETERS
+from active_controller.validation import PlantContext
+from hybrid_common.actuation import ActuatorMap
+from hybrid_common.model import load_model
+from hybrid_common.plant import build_plant, standard_plant
+from hybrid_design.synthesis import solve_step_a
+
+RATE = 500.0
+T = 1.0 / RATE
+SETTINGS = {r.name: r.default for r in CONTROLLER_PARAMETERS}
+
+
+def motion(k: int, amp: float = 0.004) -> np.ndarray:
+    """Floor motion (m, m/s) at sample k: displacements of floors 1-5 at 1.5 Hz, exact velocities of 1, 3, 5."""
+    w, t = 2 * math.pi * 1.5, k * T
+    x = [amp * (1 + 0.2 * i) * math.sin(w * t + 0.1 * i) for i in range(5)]
+    v = [amp * (1 + 0.2 * i) * w * math.cos(w * t + 0.1 * i) for i in (0, 2, 4)]
+    return np.array(x + v)
+
+
+class HotPath:
+    """A thread answering the sample clock under ``lock`` (see the module docstring)."""
+
+    def __init__(self, core: ControlCore, lock: threading.Lock, n: int) -> None:
+        self.core, self.lock, self.n = core, lock, n
+        self.lateness = np.full(n, math.inf)
+        self.wait = np.zeros(n)  # time each sample waited for the lock (s)
+        self.t0 = 0.0
+        self.ok = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        names = self.core.plant.model.sensor_names
+        for k in range(self.n):
+            if self.stop.is_set():
+                self.n = k
+                break
+            due = self.t0 + k * T
+            if (left := due - time.perf_counter()) > 0:
+                time.sleep(left)
+            before = time.perf_counter()
+            with self.lock:
+                self.wait[k] = time.perf_counter() - before
+                r = self.core.on_sample(names, motion(k), k * T, k * T)
+            self.ok += r.ok
+            self.lateness[k] = time.perf_counter() - due
+
+    def start(self) -> None:
+        self.t0 = time.perf_counter() + 0.05
+        self.thread.start()
+
+    def sample_at(self, t: float) -> int:
+        return max(0, math.floor((t - self.t0) / T))
+
+    def late(self, first: int, last: int) -> int:
+        return int(np.sum(self.lateness[first:last + 1] > T))
+
+
+def _switch_under_load(prepare: Callable[[], object], lock: threading.Lock, core: ControlCore,
+                       in_lock: bool) -> tuple[int, int, int, HotPath]:
+    """Samples from 1.5 s before a switch to 0.2 s after it; (samples the switch made late: they waited for the
+    lock longer than a period, late samples of the machine's own expected in as many at the rate of the 1.4 s
+    before it (reported), samples the switch took, the hot path)."""
+    hot = HotPath(core, lock, round(60 * RATE))
+    hot.start()
+    time.sleep(1.55)
+    t_start = time.perf_counter()
+    if in_lock:  # the old way: the whole preparation under the hot path's lock
+        with lock:
+            ready, sup, inv = prepare()  # type: ignore[misc]
+            assert isinstance(ready, PreparedController) and sup is not None
+            core.install(ready, "switched")
+            core.set_limits(sup.limits)
+            core.set_truth(sup.truth, restart=False)
+    else:
+        ready, sup, inv = prepare()  # type: ignore[misc]
+        assert isinstance(ready, PreparedController) and sup is not None
+        with lock:  # reference swaps only
+            core.install(ready, "switched")
+            core.set_limits(sup.limits)
+            core.set_truth(sup.truth, restart=False)
+    t_end = time.perf_counter()
+    time.sleep(0.2)
+    hot.stop.set()
+    hot.thread.join(10.0)
+    k0, k1 = hot.sample_at(t_start), hot.sample_at(t_end) + 2
+    first = round(0.1 * RATE)
+    rate = hot.late(first, k0 - 1) / (k0 - first)  # the machine's own late samples per sample
+    return int(np.sum(hot.wait[k0:k1 + 1] > T)), math.ceil(rate * (k1 - k0 + 1)), k1 - k0, hot
+
+
+@pytest.mark.timeout(120)
+def test_a_switch_prepared_in_the_worker_costs_the_hot_path_at_most_one_sample() -> None:
+    model = load_model("lab-5story-si")
+    ctx = PlantContext(model, np.zeros(len(model.devices)))
+    K_a = solve_step_a(ctx.sp, 50.0).controller
+    p_b = np.array([0.1 * d.upper for d in model.devices])
+    K_b = solve_step_a(standard_plant(build_plant(model), p_b), 40.0).controller
+    job = SwitchJob(model, ctx, K_a, K_b, p_b, ctx.actuator, ctx.delay, T, "zoh", True, True, SETTINGS,
+                    ActuatorMap(model).max_story_force)
+    preparer = Preparer()
+    try:
+        end = time.monotonic() + 60.0
+        while preparer.state() == "starting" and time.monotonic() < end:
+            time.sleep(0.05)
+        assert preparer.state() == "ready"
+        lock = threading.Lock()
+        core = ControlCore(ctx, K_a, T)
+        late, base, took, hot = _switch_under_load(lambda: preparer.submit(job).result(timeout=60), lock, core,
+                                                   in_lock=False)
+        print(f"worker: switch took {took} samples, {late} made late by it (lock wait > T), max lock wait "
+              f"{hot.wait.max() * 1e3:.3f} ms; the machine's own late samples expected in as many: {base}")
+        assert took >= 3, "the preparation was too quick to tell"
+        assert late <= 1, (late, took)
+        assert core.design_id == "switched" and core.plant.p is not ctx.p and hot.ok == hot.n
+        # the same switch prepared under the lock: the hot path waits for all of it
+        core = ControlCore(ctx, K_a, T)
+        late_old, _, took_old, hot_old = _switch_under_load(lambda: prepare_switch(job), lock, core, in_lock=True)
+        print(f"under the lock: switch took {took_old} samples, max lock wait {hot_old.wait.max() * 1e3:.1f} ms")
+        assert hot_old.wait.max() > 0.5 * took_old * T and late_old >= 1, (late_old, took_old)
+    finally:
+        preparer.shutdown()
