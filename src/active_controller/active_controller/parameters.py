@@ -71,7 +71,7 @@ CONTROLLER_PARAMETERS: tuple[Param, ...] = (
           unit="model acceleration units (m/s^2 for SI)", low=1e-9, high=1e6, dynamic=True),
     Param("plausibility_margin", DEFAULT_MARGIN, "Multiple of the expected peak response at plausibility_pga a "
           "plausibility limit allows (value and rate of change).", low=1.0, high=1e6, dynamic=True),
-    Param("sensor_checks", True, "Detect sensors that stop telling the truth (active_controller.sensor_truth): a "
+    Param("sensor_checks", True, "Detect sensors that stop telling the truth (docs/sensor_supervision.md): a "
           "stuck channel, a frozen stream, displacement/velocity sign or scale faults; each is a fault (zero force, "
           "counted as stuck_channel, frozen_sensors, inconsistent_sensors). A change restarts the detectors (clears "
           "a latched inconsistent_sensors).", dynamic=True),

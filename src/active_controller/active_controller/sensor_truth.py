@@ -18,7 +18,9 @@ each answers with a fault kind (zero force, counted) and a detail naming the sig
   covers the sensor noise and the floor's noise floor) is a fault.  A sign flip gives ``|dx - dv| = 2 |dx|``, a
   scale error ``a`` gives ``|1 - a| / max(1, |a|)`` of the larger change: both caught once the floor moves by more
   than ``allowance / (2 - tolerance)`` within the window.  Detected at most ``consistency_window`` s after the
-  fault begins (the window then holds only faulty samples); latched (a sign or gain error does not heal by itself)
+  fault begins (the window then holds only faulty samples); a floor is judged only while both its channels changed
+  beyond their noise floor within the last 2.5 sample periods, and for a whole window since (a channel that repeats
+  its value is the stuck and frozen checks' case, and a window over a freeze is no evidence of a sign fault); latched (a sign or gain error does not heal by itself)
   until :meth:`SensorTruth.reset` (a new stream after stale sensors, or new settings).
 
 Thresholds (model units, m or m/s): ``noise_floor_i = max(noise_sigmas * sensor_noise, resolution * limit_i)`` with
