@@ -20,8 +20,9 @@ each answers with a fault kind (zero force, counted) and a detail naming the sig
   than ``allowance / (2 - tolerance)`` within the window.  Detected at most ``consistency_window`` s after the
   fault begins (the window then holds only faulty samples); a floor is judged only while both its channels changed
   beyond their noise floor within the last 2.5 sample periods, and for a whole window since (a channel that repeats
-  its value is the stuck and frozen checks' case, and a window over a freeze is no evidence of a sign fault); latched (a sign or gain error does not heal by itself)
-  until :meth:`SensorTruth.reset` (a new stream after stale sensors, or new settings).
+  its value is the stuck and frozen checks' case, and a window over a freeze is no evidence of a sign fault);
+  latched (a sign or gain error does not heal by itself) until :meth:`SensorTruth.reset` (a new stream after stale
+  sensors, or new settings).
 
 Thresholds (model units, m or m/s): ``noise_floor_i = max(noise_sigmas * sensor_noise, resolution * limit_i)`` with
 ``limit_i`` the signal's plausibility limit (so a noise-free model still has a floor far below any real motion),
