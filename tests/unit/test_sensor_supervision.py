@@ -207,3 +207,22 @@ def test_the_core_answers_a_sensor_truth_fault_with_zero_force(lab) -> None:  # 
     assert all(not r.ok and not np.any(r.u) for r in results[first:])
     assert core.counts[FAULT_INCONSISTENT_SENSORS] == len(results) - first
     assert np.any(results[first - 1].u)  # it was commanding before
+
+
+def test_sensors_resuming_after_a_stale_gap_start_a_new_stream(lab) -> None:  # noqa: ANN001
+    """After a gap longer than stale_timeout the detectors start afresh: the velocity integrated across the gap
+    (consistent motion on both sides) is no evidence of a sign fault, a value repeated from before it no stuck one."""
+    ctx, K = lab
+    sup = derive_supervision(ctx, K, T, SETTINGS)
+    core = ControlCore(ctx, K, T, stale_timeout=0.05, limits=None)
+    core.set_truth(sup.truth)
+    Y = _motion(3000, amp=0.002)
+    names = ctx.model.sensor_names
+    ks = list(range(0, 500)) + list(range(1700, 3000))  # 2.4 s without samples
+    results = [core.on_sample(names, Y[k], k * T, k * T) for k in ks]
+    assert all(r.ok for r in results), next(r.reason for r in results if not r.ok)
+    assert core.counts["stale"] == 1
+    # the same gap without the reset: the integral over the gap disagrees with the displacement change
+    truth = _truth(ctx)
+    bad = [truth.update(Y[k], k * T) for k in ks]
+    assert any(b is not None and b[0] == FAULT_INCONSISTENT_SENSORS for b in bad)

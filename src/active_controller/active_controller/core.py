@@ -372,6 +372,8 @@ class ControlCore:
                     return self.fault(*bad)
         truth = self.truth
         if truth is not None:  # fed every plausible sample in stamp order, also while it holds a fault
+            if fresh:  # a new stream after stale sensors: what came before the gap says nothing about it
+                truth.reset()
             bad = truth.update(y, stamp)
             if bad is not None:
                 return self.fault(*bad)
