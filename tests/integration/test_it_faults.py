@@ -30,8 +30,10 @@ def _state(status: list) -> str | None:
 def test_malformed_and_stale_sensors_give_zero_force(processes, observer, lab_active_design):
     model = load_model("lab-5story-si")
     names = model.sensor_names
+    # (synthetic samples: a displacement unrelated to its floor's velocity; the sensor checks are tested on a
+    # simulated building in tests/unit/test_sensor_faults_closed_loop.py)
     ctrl = processes("active-controller", {"design_file": str(lab_active_design), "sample_rate": 1 / DT,
-                                           "stale_timeout": 0.3})
+                                           "stale_timeout": 0.3, "sensor_checks": False})
     qos = QoSProfile(depth=100)
     cmds: dict[int, list[float]] = {}
     u: dict[int, list[float]] = {}
