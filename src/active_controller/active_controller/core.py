@@ -199,6 +199,7 @@ class ControlCore:
         self.plausibility: PlausibilityCheck | None = None
         self.set_limits(limits)
         self.truth: SensorTruth | None = None
+        self._truth_stamp = math.inf  # stamp of the last sample the sensor-truth detectors saw (s)
         self.state = SAFE_HOLD
         self.hold_reason = "waiting for the first valid sensor sample"
         self.counts: dict[str, int] = {r: 0 for r in FAULT_REASONS}
@@ -372,8 +373,9 @@ class ControlCore:
                     return self.fault(*bad)
         truth = self.truth
         if truth is not None:  # fed every plausible sample in stamp order, also while it holds a fault
-            if fresh:  # a new stream after stale sensors: what came before the gap says nothing about it
-                truth.reset()
+            if stamp - self._truth_stamp > self.stale_timeout:  # a new stream after a gap in the samples: what
+                truth.reset()  # came before it says nothing about it (faulty samples are no gap: a latch holds)
+            self._truth_stamp = stamp
             bad = truth.update(y, stamp)
             if bad is not None:
                 return self.fault(*bad)

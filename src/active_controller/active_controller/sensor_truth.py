@@ -17,7 +17,8 @@ each answers with a fault kind (zero force, counted) and a detail naming the sig
   velocity over the same samples, ``dv``: ``|dx - dv| > tolerance * max(|dx|, |dv|) + allowance`` (the allowance
   covers the sensor noise and the floor's noise floor) is a fault.  A sign flip gives ``|dx - dv| = 2 |dx|``, a
   scale error ``a`` gives ``|1 - a| / max(1, |a|)`` of the larger change: both caught once the floor moves by more
-  than ``allowance / (2 - tolerance)`` within the window.  Detected at most ``consistency_window`` s after the
+  than ``allowance / (2 - tolerance)`` and ``CONSISTENCY_MIN_FRACTION`` of its plausibility limit within the
+  window.  Detected at most ``consistency_window`` s after the
   fault begins (the window then holds only faulty samples); a floor is judged only while both its channels changed
   beyond their noise floor within the last 2.5 sample periods, and for a whole window since (a channel that repeats
   its value is the stuck and frozen checks' case, and a window over a freeze is no evidence of a sign fault);
@@ -34,7 +35,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,6 +44,9 @@ FAULT_FROZEN_SENSORS = "frozen_sensors"
 FAULT_INCONSISTENT_SENSORS = "inconsistent_sensors"
 #: The sensor-truth fault kinds (keys of the controller's counts).
 TRUTH_FAULTS = (FAULT_STUCK_CHANNEL, FAULT_FROZEN_SENSORS, FAULT_INCONSISTENT_SENSORS)
+#: A consistency window is judged only when the displacement or the integrated velocity changed by more than this
+#: fraction of the displacement's plausibility limit.
+CONSISTENCY_MIN_FRACTION = 0.005
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,9 @@ class TruthSettings:
     ``(displacement index, velocity index, floor)`` of every floor with both measured; ``noise`` the sensor noise
     standard deviation (model units) the consistency allowance covers; ``period`` the sample period (s): the
     velocity is integrated on the sample clock (``period`` times the whole number of periods between two stamps),
-    so stamp jitter and bursts of late samples do not look like a scale fault.
+    so stamp jitter and bursts of late samples do not look like a scale fault; ``min_change`` per pair the
+    displacement change (model units) below which a window is not judged (``CONSISTENCY_MIN_FRACTION`` of the
+    displacement's plausibility limit: sensor noise the model does not know of, at rest, is no sign fault).
     """
 
     names: tuple[str, ...]
@@ -67,6 +73,7 @@ class TruthSettings:
     consistency_tolerance: float
     period: float
     noise: float = 0.0
+    min_change: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def describe(self) -> str:
         """One line for the start-up log and the status."""
@@ -83,7 +90,8 @@ class TruthSettings:
 def truth_settings(names: Sequence[str], quantities: Sequence[str], floors: Sequence[int], limits: np.ndarray,
                    sensor_noise: float, stuck_time: float, frozen_time: float, consistency_window: float,
                    consistency_tolerance: float, period: float, noise_sigmas: float = 1.0,
-                   resolution: float = 1e-6, motion_factor: float = 10.0) -> TruthSettings:
+                   resolution: float = 1e-6, motion_factor: float = 10.0,
+                   min_fraction: float | None = None) -> TruthSettings:
     """Settings for sensors ``names`` (``quantities`` 'position' / 'velocity', ``floors`` 1-based) with
     plausibility ``limits`` (model units) at sample ``period`` (s) by the rules of the module docstring.  Raises
     ``ValueError`` naming the parameter for a negative time or a tolerance outside (0, 1)."""
@@ -100,7 +108,9 @@ def truth_settings(names: Sequence[str], quantities: Sequence[str], floors: Sequ
     return TruthSettings(tuple(names), floor, motion_factor * floor,
                          np.array([q == "velocity" for q in quantities]), pairs, float(stuck_time),
                          float(frozen_time), float(consistency_window), float(consistency_tolerance),
-                         float(period), float(sensor_noise))
+                         float(period), float(sensor_noise),
+                         np.array([(CONSISTENCY_MIN_FRACTION if min_fraction is None else min_fraction) * limits[ix]
+                                   for ix, _, _ in pairs]))
 
 
 class SensorTruth:
@@ -243,6 +253,7 @@ class SensorTruth:
         # a channel that repeats its value is judged by the stuck and frozen checks; a floor is judged again once a
         # whole window lies after its channels changed again (a window over a freeze is no evidence of a sign fault)
         excess[~(live & (t0 >= self._live_since - 1e-6 * s.period))] = -1.0
+        excess[np.maximum(np.abs(dx), np.abs(dv)) <= s.min_change] = -1.0  # too little motion to judge
         if not (excess > 0).any():
             return None
         k = int(np.argmax(excess))
