@@ -94,16 +94,16 @@ def test_limits_accept_a_real_earthquake_at_the_design_pga_and_are_millimetres(l
     assert lim.value[0] < 0.1  # centimetres (the old 2 g resonant-sine rule of the structure alone: 7.8 m)
 
 
-def _truth(ctx: PlantContext, **over: float) -> SensorTruth:
+def _truth(ctx: PlantContext, K: Controller, **over: float) -> SensorTruth:
     m = ctx.model
     s = {**SETTINGS, **over}
-    lim = derive_limits(m, ctx.p, PGA)
+    lim = derive_limits(m, ctx.p, PGA, controller=K)  # as the node derives them: the closed loop's
     return SensorTruth(truth_settings(m.sensor_names, [x.quantity for x in m.sensors], [x.floor for x in m.sensors],
                                       lim.value, m.sensor_noise, s["stuck_time"], s["frozen_time"],
                                       s["consistency_window"], s["consistency_tolerance"], T))
 
 
-def _motion(n: int, amp: float = 0.004, f: float = 1.7) -> np.ndarray:
+def _motion(n: int, amp: float = 0.02, f: float = 1.7) -> np.ndarray:
     """Consistent floor motion (m, m/s): displacements of floors 1-5 and the exact velocities of floors 1, 3, 5."""
     t = np.arange(n) * T
     w = 2 * math.pi * f
@@ -122,35 +122,35 @@ def _first_fault(truth: SensorTruth, Y: np.ndarray) -> tuple[int | None, str]:
 
 
 def test_consistent_motion_rest_and_decay_raise_nothing(lab) -> None:  # noqa: ANN001
-    ctx, _ = lab
-    assert _first_fault(_truth(ctx), _motion(5000)) == (None, "")
-    assert _first_fault(_truth(ctx), np.zeros((2000, 8))) == (None, "")  # at rest: identical frames, no fault
+    ctx, K = lab
+    assert _first_fault(_truth(ctx, K), _motion(5000)) == (None, "")
+    assert _first_fault(_truth(ctx, K), np.zeros((2000, 8))) == (None, "")  # at rest: identical frames, no fault
     t = np.arange(4000) * T
     Y = _motion(4000)
     decay = Y * np.exp(-3.0 * t)[:, None]
     decay[:, 5:] -= 3.0 * decay[:, [0, 2, 4]]  # the exact velocities of the decaying displacements
-    assert _first_fault(_truth(ctx), decay) == (None, "")
+    assert _first_fault(_truth(ctx, K), decay) == (None, "")
 
 
 @pytest.mark.parametrize("channel", [1, 6])
 def test_a_stuck_channel_is_found_stuck_time_after_its_last_change(lab, channel: int) -> None:  # noqa: ANN001
-    ctx, _ = lab
+    ctx, K = lab
     Y = _motion(1000)
     k0 = 300
     Y[k0:, channel] = Y[k0 - 1, channel]  # from sample k0 on the channel repeats its last value
-    k, kind = _first_fault(_truth(ctx, consistency_window=0.0), Y)
+    k, kind = _first_fault(_truth(ctx, K, consistency_window=0.0), Y)
     expected = (k0 - 1) + math.ceil(0.25 / T - 1e-9)  # first sample stuck_time after the last change
     assert kind == FAULT_STUCK_CHANNEL and k == expected
 
 
 def test_a_frozen_stream_is_found_frozen_time_after_the_last_change(lab) -> None:  # noqa: ANN001
-    ctx, _ = lab
+    ctx, K = lab
     Y = _motion(1000)
     k0 = 400
     Y[k0:] = Y[k0 - 1]
-    k, kind = _first_fault(_truth(ctx), Y)
+    k, kind = _first_fault(_truth(ctx, K), Y)
     assert kind == FAULT_FROZEN_SENSORS and k == (k0 - 1) + math.ceil(0.1 / T - 1e-9)
-    truth = _truth(ctx)
+    truth = _truth(ctx, K)
     for i, y in enumerate(Y[:700]):
         truth.update(y, i * T)
     assert truth.update(Y[700] + 1e-4, 700 * T) is None  # a change ends the freeze
@@ -163,11 +163,11 @@ def test_sign_and_scale_faults_are_found_within_the_window(lab, channel: int, ga
     """A sign flip or a gain error beyond the tolerance (|1 - a| / max(1, |a|) > 0.3) is found once a window of
     one-way motion lies after it begins (here, 1.7 Hz motion, within two windows) and latched; a gain error inside
     the tolerance is not a fault."""
-    ctx, _ = lab
+    ctx, K = lab
     Y = _motion(2000)
     k0 = 500
     Y[k0:, channel] *= gain
-    truth = _truth(ctx)
+    truth = _truth(ctx, K)
     k, kind = _first_fault(truth, Y)
     if not caught:
         assert k is None
@@ -177,10 +177,10 @@ def test_sign_and_scale_faults_are_found_within_the_window(lab, channel: int, ga
 
 
 def test_noise_does_not_trip_the_detectors_and_a_noisy_stuck_channel_is_still_caught(lab) -> None:  # noqa: ANN001
-    ctx, _ = lab
+    ctx, K = lab
     m = ctx.model
     sigma = 2e-5
-    lim = derive_limits(m, ctx.p, PGA)
+    lim = derive_limits(m, ctx.p, PGA, controller=K)
     settings = truth_settings(m.sensor_names, [x.quantity for x in m.sensors], [x.floor for x in m.sensors],
                               lim.value, sigma, 0.25, 0.1, 0.1, 0.3, T)
     rng = np.random.default_rng(3)
@@ -196,7 +196,7 @@ def test_the_core_answers_a_sensor_truth_fault_with_zero_force(lab) -> None:  # 
     sup = derive_supervision(ctx, K, T, SETTINGS)
     core = ControlCore(ctx, K, T, limits=sup.limits)
     core.set_truth(sup.truth)
-    Y = _motion(1000, amp=0.002)
+    Y = _motion(1000, amp=0.01)
     k0 = 400 + int(np.argmin(np.abs(Y[400:500, 6])))  # the flip at a zero of the velocity (no jump: plausible)
     Y[k0:, 6] *= -1.0
     names = ctx.model.sensor_names
@@ -216,13 +216,13 @@ def test_sensors_resuming_after_a_stale_gap_start_a_new_stream(lab) -> None:  # 
     sup = derive_supervision(ctx, K, T, SETTINGS)
     core = ControlCore(ctx, K, T, stale_timeout=0.05, limits=None)
     core.set_truth(sup.truth)
-    Y = _motion(3000, amp=0.002)
+    Y = _motion(3000, amp=0.01)
     names = ctx.model.sensor_names
     ks = list(range(0, 500)) + list(range(1700, 3000))  # 2.4 s without samples
     results = [core.on_sample(names, Y[k], k * T, k * T) for k in ks]
     assert all(r.ok for r in results), next(r.reason for r in results if not r.ok)
     assert core.counts["stale"] == 1
     # the same gap without the reset: the integral over the gap disagrees with the displacement change
-    truth = _truth(ctx)
+    truth = _truth(ctx, K)
     bad = [truth.update(Y[k], k * T) for k in ks]
     assert any(b is not None and b[0] == FAULT_INCONSISTENT_SENSORS for b in bad)

@@ -45,8 +45,9 @@ FAULT_INCONSISTENT_SENSORS = "inconsistent_sensors"
 #: The sensor-truth fault kinds (keys of the controller's counts).
 TRUTH_FAULTS = (FAULT_STUCK_CHANNEL, FAULT_FROZEN_SENSORS, FAULT_INCONSISTENT_SENSORS)
 #: A consistency window is judged only when the displacement or the integrated velocity changed by more than this
-#: fraction of the displacement's plausibility limit.
-CONSISTENCY_MIN_FRACTION = 0.005
+#: fraction of the displacement's plausibility limit (about a sixth of the expected peak at the design PGA: real
+#: sensors' noise and bias, which the model does not know of, stay well inside the tolerance of such a change).
+CONSISTENCY_MIN_FRACTION = 0.05
 
 
 @dataclass(frozen=True)
