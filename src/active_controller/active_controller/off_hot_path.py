@@ -25,6 +25,7 @@ import concurrent.futures as cf
 import contextlib
 import multiprocessing
 import os
+import signal
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -93,7 +94,9 @@ def _warm_up() -> bool:
 
 def _lower_priority() -> None:
     """The worker's initializer: the lowest CPU priority (``nice`` 19), so on a busy machine the hot path's thread
-    runs first and the preparation takes the idle time."""
+    runs first and the preparation takes the idle time; Ctrl-C (SIGINT to the terminal's process group) is the
+    node's to handle: the worker ends with the node's pool."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     tasks = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") else [0]
     for tid in tasks:  # every thread (Linux: nice is per thread; the BLAS threads started with numpy's import)
         with contextlib.suppress(OSError, AttributeError):
