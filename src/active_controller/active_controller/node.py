@@ -15,9 +15,8 @@ Topics, units and QoS follow docs/topic_contract.md; names are the RELATIVE name
 * writes ``summary_file`` (JSON, :data:`active_controller.accounting.SUMMARY_KEYS`) at exit.
 
 Composed with the plant interface in one process (``composed=True``, :mod:`hybrid_testbed.control_host`), samples
-come in through :meth:`ActiveControllerNode.on_local_sample` and commands go back through ``local_plant`` (the
-same serialized messages, no DDS); ``actuators/command`` is then published at the monitoring rate, and
-``cpu_percent`` is the hot path's own thread CPU time (the process is the plant's too).
+come in through :meth:`ActiveControllerNode.on_local_sample`, commands go back through ``local_plant`` (the same
+serialized messages, no DDS) and ``actuators/command`` is published at the monitoring rate.
 
 Parameters: the table :data:`active_controller.parameters.CONTROLLER_PARAMETERS` (names, units, ranges,
 descriptions; read-only rows are refused at runtime by rclpy, dynamic rows validated in the on-set callback),
@@ -25,7 +24,7 @@ plus the model-derived ``p.<device>`` and ``Ac``/``Bc``/``Cc``/``Dc`` (row-major
 ``Ac_shape``... (``[rows, cols]``).  A new controller (set the eight matrix parameters together with
 ``set_parameters_atomically``), rate or discretisation is validated (continuous and sampled closed loop with the
 model at the design's ``p``) and either rejected with the reason, keeping the old one, or switched to bumplessly
-at the next sample.  Setting an undeclared parameter is refused naming it.
+at the next sample; the preparation runs beside the hot path (:mod:`active_controller.off_hot_path`).
 """
 
 from __future__ import annotations
@@ -68,22 +67,34 @@ from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 
+from active_controller import node_reports
 from active_controller.accounting import Accounting
 from active_controller.core import (
-    FAULT_REASONS,
-    MALFORMED_REASONS,
     RUNNING,
     ControlCore,
+    PreparedController,
     StepResult,
 )
+from active_controller.off_hot_path import Preparer, SwitchJob, wait_beside_hot_path
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.passive_emulation import PassiveEmulator
-from active_controller.plausibility import Limits, derive_limits, story_force_capacity
-from active_controller.validation import PlantContext, actuator_and_delay, describe_actuator, design_change_refusal
+from active_controller.plausibility import story_force_capacity
+from active_controller.supervision import (
+    SUPERVISION_KEYS,
+    TRUTH_KEYS,
+    Supervision,
+    derive_supervision,
+    limits_text,
+)
+from active_controller.validation import (
+    PlantContext,
+    Validation,
+    actuator_and_delay,
+    describe_actuator,
+    design_change_refusal,
+)
 from hybrid_common import contract
 
-PLAUSIBILITY_KEYS = ("plausibility", "plausibility_pga", "position_limit", "velocity_limit", "position_rate_limit",
-                     "velocity_rate_limit")
 #: The parameters that define the running discrete controller: ``K`` (matrices and shapes) and how it is sampled
 #: (``sample_rate``, ``discretisation``); a change re-validates the controller and switches to it bumplessly.
 DISCRETE_CONTROLLER_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
@@ -106,6 +117,7 @@ class ActiveControllerNode(ManagedNode):
         self._plant_cpu_s = 0.0
         self._handoff_t = 0.0
         self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
+        self._preparer: Preparer | None = None
         refuse_undeclared_parameters(self)
         self.start_lifecycle(autostart=False if composed else None)
 
@@ -161,17 +173,19 @@ class ActiveControllerNode(ManagedNode):
                                    f"{self._delay * 1e3:.3g} ms transport delay")
         cap = story_force_capacity(model, p, self.actuators.max_story_force)
         self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
-        self._plausibility = {k: values[k] for k in PLAUSIBILITY_KEYS}
+        self._supervision = {k: values[k] for k in SUPERVISION_KEYS}
         try:
             K = controller_from_flat(self._flat(), self._shapes())
             validation_plant = PlantContext(model, p, self._actuator, self._delay)
+            sup = derive_supervision(validation_plant, K, 1.0 / rate, self._supervision)
             self.core = ControlCore(validation_plant, K, 1.0 / rate, values["discretisation"], stale,
                                     values["design_id"], self.actuators.command,
                                     require_stable_controller=values["require_stable_controller"],
-                                    limits=self._limits(self._plausibility, p), feedback=self._feedback,
+                                    limits=sup.limits, feedback=self._feedback,
                                     anti_windup=values["anti_windup"] == "conditioning",
                                     fault_reset_samples=values["fault_reset_samples"],
                                     future_stamp_periods=values["future_stamp_periods"])
+            self.core.set_truth(sup.truth)
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         self.fingerprint = design_fingerprint(model.name, model.p_to_dict(p), K)  # of the design in force
@@ -179,6 +193,10 @@ class ActiveControllerNode(ManagedNode):
             raise StartupError(f"design_fingerprint {values['design_fingerprint']!r}: the design in force (model "
                                f"{model.name}, its p and K) has {self.fingerprint}")
         self.set_parameters([Parameter("design_fingerprint", Parameter.Type.STRING, self.fingerprint)])
+        if self._preparer is None:  # the worker process of controller switches (started now: imports take ~1 s)
+            self._preparer = Preparer()
+            if self._preparer.fallback_reason:
+                self.get_logger().warning(self._preparer.fallback_reason)
         self._stale_setting = float(values["stale_timeout"])  # 0 = 5 sample periods, follows sample_rate
         self.summary_file = values["summary_file"]
         self.run_id = run_id_value(values)
@@ -212,9 +230,11 @@ class ActiveControllerNode(ManagedNode):
         if self.serialized_io or composed:  # raw CDR in and out: no message conversion (benchmarks/bench_cdr.py)
             self._sensor_decoder = JointStateDecoder("ground", model.sensor_names)
             self._cmd_template = JointStateTemplate(frame_id, self.actuators.names, "effort")
+        self._sensor_sub: Any = None  # composed: none (the hot path is on the plant's thread)
         if not composed:  # composed, samples arrive in-process (on_local_sample)
             callback = self._on_sensors_raw if self.serialized_io else self._on_sensors
-            self.create_subscription(JointState, contract.SENSORS, callback, qos, raw=self.serialized_io)
+            self._sensor_sub = self.create_subscription(JointState, contract.SENSORS, callback, qos,
+                                                        raw=self.serialized_io)
         self._stale_timer: Timer | None = None
         self._make_stale_timer()
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
@@ -246,21 +266,10 @@ class ActiveControllerNode(ManagedNode):
 
     # --- plausibility and saturation feedback --------------------------------------------------
 
-    def _limits(self, settings: dict[str, Any], p: np.ndarray) -> Limits | None:
-        """Plausibility limits for the settings (``PLAUSIBILITY_KEYS``) at passive parameters ``p``."""
-        if not settings["plausibility"]:
-            return None
-        return derive_limits(self.model, p, settings["plausibility_pga"], settings["position_limit"],
-                             settings["velocity_limit"], settings["position_rate_limit"],
-                             settings["velocity_rate_limit"])
-
     def _limits_text(self) -> str:
-        check = self.core.plausibility
-        if check is None:
-            return "plausibility checks off"
-        lim = check.limits
-        return ("plausibility limits " + ", ".join(f"{n} {v:.4g} ({r:.4g}/s)" for n, v, r in
-                                                   zip(lim.names, lim.value, lim.rate)) + f" [{lim.rule}]")
+        truth = self.core.truth
+        return (limits_text(self.core.plausibility.limits if self.core.plausibility is not None else None)
+                + "; sensor checks: " + (truth.settings.describe() if truth is not None else "off"))
 
     def _feedback(self, cmd: Any) -> tuple[np.ndarray, float]:
         """Applied floor forces (control floors, N) of a saturated command, and its overload ratio."""
@@ -286,11 +295,10 @@ class ActiveControllerNode(ManagedNode):
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
         try:
-            with self.lock:
-                ok, reason = self._apply_changes(changes)
+            ok, reason = self._apply_changes(changes)
         except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
             ok, reason = False, f"rejected: {exc}"
-            self.core.counts["rejected_K"] += any(k in DISCRETE_CONTROLLER_PARAMS for k in changes)
+            self._count_rejected(any(k in DISCRETE_CONTROLLER_PARAMS for k in changes))
         with contextlib.suppress(Exception):  # logging must never take the node down
             text = f"parameters {sorted(changes)}: {reason}"
             if ok:
@@ -299,28 +307,37 @@ class ActiveControllerNode(ManagedNode):
                 self.get_logger().warning(text)
         return SetParametersResult(successful=ok, reason=reason)
 
+    def _count_rejected(self, counted: bool = True) -> None:
+        if counted:
+            with self.lock:
+                self.core.counts["rejected_K"] += 1
+
     def _apply_changes(self, changes: dict[str, Any]) -> tuple[bool, str]:
-        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``.  The
-        safety rows (``Param.safety``) are refused while armed; a new design is checked by
-        :func:`~active_controller.validation.design_change_refusal` before its validation."""
+        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``.
+
+        The safety rows (``Param.safety``) are refused while armed; a new design is checked by
+        :func:`~active_controller.validation.design_change_refusal` first.  The expensive part (a new controller's
+        validation and discretisation, the supervision's derivation) is prepared beside the hot path
+        (:func:`active_controller.off_hot_path.wait_beside_hot_path`, without the lock the plant's thread answers
+        samples under); the switch then takes the lock for reference swaps only."""
         for name in list(changes):
             spec = find(CONTROLLER_PARAMETERS, name)
             if spec is None:
                 continue
             value, reason = check(spec, changes[name])
             if reason:
-                self.core.counts["rejected_K"] += name in DISCRETE_CONTROLLER_PARAMS
+                self._count_rejected(name in DISCRETE_CONTROLLER_PARAMS)
                 return False, f"rejected: {reason}"
             changes[name] = value
         locked = sorted(n for n in changes if (row := find(CONTROLLER_PARAMETERS, n)) is not None and row.safety)
         if locked and self.gate.passing:
             return False, (f"rejected: {', '.join(locked)}: read only while armed (safety settings of the running "
                            "test); disarm first")
-        rate_new = float(changes.get("sample_rate", 1.0 / self.core.T))
+        core = self.core
+        rate_new = float(changes.get("sample_rate", 1.0 / core.T))
         stale_setting = float(changes.get("stale_timeout", self._stale_setting))
         stale = _stale_timeout(stale_setting, rate_new)
-        notes = []
-        plant = None
+        p_new = None
         emulator: PassiveEmulator | None = None
         if any(k.startswith("p.") for k in changes):
             current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
@@ -329,75 +346,91 @@ class ActiveControllerNode(ManagedNode):
                 return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
             current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
             try:
-                plant = PlantContext(self.model, self.model.p_from_dict(current), self._actuator, self._delay)
+                p_new = self.model.p_from_dict(current)
                 # passive_emulation: the emulated devices are the new p's (an added mass is refused here)
-                emulator = None if self.emulator is None else self.emulator.rebuilt(self.model, plant.p)
+                emulator = None if self.emulator is None else self.emulator.rebuilt(self.model, p_new)
             except (ModelError, ValueError) as exc:
                 return False, f"rejected: {exc}"
         if "sample_rate" in changes:
-            disagree = self.core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
+            disagree = core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
             if disagree is not None:
-                self.core.counts["rejected_K"] += 1
+                self._count_rejected()
                 return False, f"rejected: {disagree}"
-        if any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or plant is not None:
-            rate = rate_new
-            method = str(changes.get("discretisation", self.core.method))
+        new_controller = any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or p_new is not None
+        K = core.K
+        if new_controller:
             try:
                 K = controller_from_flat(self._flat(changes), self._shapes(changes))
             except ValueError as exc:
-                self.core.counts["rejected_K"] += 1
+                self._count_rejected()
                 return False, f"rejected: {exc}"
-            p_new = (plant or self.core.plant).p
-            why = self._design_refusal(K, p_new, changes)
+        if new_controller or "design_id" in changes or "design_fingerprint" in changes:
+            why = self._design_refusal(K, core.plant.p if p_new is None else p_new, changes)
             if why:
-                self.core.counts["rejected_K"] += 1
+                self._count_rejected(new_controller)
                 return False, f"rejected: {why}"
-            v = self.core.propose(K, 1.0 / rate, method, changes.get("design_id"), plant=plant)
-            if not v.ok:
-                return False, f"rejected: {v.reason}"
-            self.fingerprint = design_fingerprint(self.model.name, self.model.p_to_dict(p_new), K)
-            notes.append(f"accepted, switching bumplessly at the next sample: {v.reason}")
-            if plant is not None and emulator is not None:
+        settings = {k: changes.get(k, v) for k, v in self._supervision.items()}
+        new_supervision = new_controller or settings != self._supervision
+        notes = []
+        prepared: PreparedController | None = None
+        sup: Supervision | None = None
+        inv_capacity: np.ndarray | None = None
+        if new_supervision:
+            job = SwitchJob(self.model, core.plant, core.K, K if new_controller else None, p_new, self._actuator,
+                            self._delay, 1.0 / rate_new, str(changes.get("discretisation", core.method)),
+                            core.require_stable_controller, core.anti_windup, settings, self.actuators.max_story_force)
+            try:
+                assert self._preparer is not None  # made at configure
+                ready, sup, inv_capacity = wait_beside_hot_path(self._preparer.submit(job), self._sensor_sub)
+            except (ValueError, RuntimeError) as exc:
+                return False, f"rejected: {exc}"
+            if isinstance(ready, Validation):
+                self._count_rejected()
+                return False, f"rejected: {ready.reason}"
+            if ready is not None:
+                prepared = ready
+                notes.append(f"accepted, switching bumplessly at the next sample: {ready.validation.reason}")
+        with self.lock:  # the switch: reference swaps between two samples
+            if inv_capacity is not None:
+                self._inv_capacity = inv_capacity
+            self._commit(changes, prepared, sup, settings, rate_new, stale, notes, emulator)
+        self._stale_setting = stale_setting
+        return True, "; ".join(notes) or "accepted"
+
+    def _commit(self, changes: dict[str, Any], prepared: PreparedController | None, sup: Supervision | None,
+                settings: dict[str, Any], rate_new: float, stale: float, notes: list[str],
+                emulator: PassiveEmulator | None = None) -> None:
+        """Install what :meth:`_apply_changes` prepared and the cheap changes (under :attr:`lock`)."""
+        core = self.core
+        if prepared is not None:
+            core.install(prepared, changes.get("design_id"))
+            self.fingerprint = design_fingerprint(self.model.name, self.model.p_to_dict(prepared.plant.p), prepared.K)
+            if emulator is not None:
                 self.emulator = emulator
                 stories = ", ".join(f"story_{i + 1}" for i in emulator.stories) or "none"
                 notes.append(f"passive emulation rebuilt for p ({stories})")
-        elif "design_id" in changes or "design_fingerprint" in changes:
-            why = self._design_refusal(self.core.K, self.core.plant.p, changes)
-            if why:
-                return False, f"rejected: {why}"
-        plaus = {k: changes.get(k, v) for k, v in self._plausibility.items()}
-        if plaus != self._plausibility or plant is not None:
-            try:
-                limits = self._limits(plaus, self.core.plant.p)
-            except ValueError as exc:
-                return False, f"rejected: {exc}"
-            self.core.set_limits(limits)
-            self._plausibility = plaus
-            cap = story_force_capacity(self.model, self.core.plant.p, self.actuators.max_story_force)
-            self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
+        if sup is not None:
+            restart = any(settings[k] != self._supervision[k] for k in TRUTH_KEYS)
+            core.set_limits(sup.limits)
+            core.set_truth(sup.truth, restart=restart)
+            self._supervision = settings
             notes.append(self._limits_text())
         if "anti_windup" in changes:
-            self.core.set_anti_windup(changes["anti_windup"] == "conditioning")
+            core.set_anti_windup(changes["anti_windup"] == "conditioning")
             notes.append(f"anti_windup {changes['anti_windup']}")
         if "monitor_rate" in changes or "sample_rate" in changes:
             self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
             self._monitor_every = contract.monitor_every(self.monitor_rate, rate_new)
             notes.append(f"monitoring every {self._monitor_every} sample(s)")
-        if "future_stamp_periods" in changes:
-            self.core.future_stamp_periods = float(changes["future_stamp_periods"])
-            notes.append(f"future_stamp_periods {self.core.future_stamp_periods:g}")
-        if "fault_reset_samples" in changes:
-            self.core.fault_reset_samples = int(changes["fault_reset_samples"])
-            notes.append(f"fault_reset_samples {self.core.fault_reset_samples}")
-        if "require_stable_controller" in changes:
-            self.core.require_stable_controller = bool(changes["require_stable_controller"])
-            notes.append(f"require_stable_controller {self.core.require_stable_controller}")
-        if stale != self.core.stale_timeout:
-            self.core.stale_timeout = stale
+        for name, kind in (("future_stamp_periods", float), ("fault_reset_samples", int),
+                           ("require_stable_controller", bool)):  # the core's own settings, taken as they are
+            if name in changes:
+                setattr(core, name, kind(changes[name]))
+                notes.append(f"{name} {getattr(core, name):g}" if kind is float else f"{name} {getattr(core, name)}")
+        if stale != core.stale_timeout:
+            core.stale_timeout = stale
             self._make_stale_timer()
-            notes.append(f"stale_timeout {self.core.stale_timeout:g} s")
-        self._stale_setting = stale_setting
-        return True, "; ".join(notes) or "accepted"
+            notes.append(f"stale_timeout {core.stale_timeout:g} s")
 
     def _design_refusal(self, K: Any, p_new: np.ndarray, changes: dict[str, Any]) -> str | None:
         did, fp = changes.get("design_id"), changes.get("design_fingerprint")
@@ -457,23 +490,9 @@ class ActiveControllerNode(ManagedNode):
         self.pub_status.publish(msg)
 
     def _status_values(self) -> dict[str, str]:
-        """The core's state as the status topic's key/values (called under :attr:`lock`)."""
-        c = self.core
-        values = {"state": c.state, "mode": self.mode(), "design_id": c.design_id,
-                  "design_fingerprint": self.fingerprint, contract.RUN_ID_KEY: self.run_id,
-                  "hold_reason": c.hold_reason,
-                  "sample_rate": f"{1.0 / c.T:g}", "discretisation": c.method,
-                  "measured_period": "" if c.measured_period is None else f"{c.measured_period:.6g}",
-                  "measured_rate": "" if not c.measured_period else f"{1.0 / c.measured_period:.6g}",
-                  "rate_warning": c.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES) or "",
-                  "last_fault": c.last_reason, "internal_errors": str(self.counts_internal),
-                  "malformed": str(sum(c.counts[r] for r in MALFORMED_REASONS)),
-                  "faults": str(sum(c.counts[r] for r in FAULT_REASONS)),
-                  "plausibility": "on" if c.plausibility is not None else "off",
-                  "anti_windup": "conditioning" if c.anti_windup else "none",
-                  "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}"}
-        values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
-        return values
+        """The core's state as the status topic's key/values (called under :attr:`lock`;
+        :func:`active_controller.node_reports.status_values`)."""
+        return node_reports.status_values(self)
 
     # --- samples --------------------------------------------------------------------------
 
@@ -632,28 +651,14 @@ class ActiveControllerNode(ManagedNode):
     # --- summary ----------------------------------------------------------------------------
 
     def summary(self) -> dict[str, Any]:
-        """The run's facts for the summary file (keys ``accounting.SUMMARY_KEYS``)."""
-        c = self.core
-        cpu, window = self.acct.cpu()
-        if self.composed and window:  # the process is the plant's too: the hot path's own CPU time
-            cpu = 100.0 * self._cpu_own_s / window
-        lat = self.acct.percentiles_us()
-        return {"node": self.get_fully_qualified_name(), "design_id": c.design_id, contract.RUN_ID_KEY: self.run_id,
-                "samples": self._samples,
-                "commands": self.acct.commands, "valid": c.counts["valid"],
-                "latency_us": {k: _finite_or_none(v) for k, v in lat.items()},
-                "cpu_percent": _finite_or_none(cpu), "cpu_window_s": window,
-                "faults": {k: c.counts[k] for k in FAULT_REASONS}, "stale_episodes": c.counts["stale"],
-                "saturated_samples": c.counts["saturated"], "state_resets": c.counts["state_reset"],
-                "rejected_K": c.counts["rejected_K"], "internal_errors": self.counts_internal,
-                "sample_rate": 1.0 / c.T,
-                "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
-                "monitor_rate": self.monitor_rate, "mode": self.mode(),
-                # the controller's own input count (from its first sample), not the plant's sample index: the
-                # run's armed_at_sample / disarmed_at_sample are the plant interface's (its summary's ``arming``)
-                "armed_at_input": self.gate.events.armed_at_sample,
-                "disarmed_at_input": self.gate.events.disarmed_at_sample,
-                "passive_emulation": None if self.emulator is None else self.emulator.summary()}
+        """The run's facts for the summary file (:func:`active_controller.node_reports.summary`)."""
+        return node_reports.summary(self)
+
+    def destroy_node(self) -> None:
+        """Stop the preparing worker process, then destroy the node."""
+        if self._preparer is not None:
+            self._preparer.shutdown()
+        super().destroy_node()
 
     def write_summary(self) -> None:
         """Write the summary file (if ``summary_file`` is set); a failure is logged, never raised."""
@@ -673,10 +678,6 @@ def _message(names: list[str], frame_id: str = contract.FRAME_ID) -> tuple[Joint
     m.name = list(names)
     buf = array.array("d", bytes(8 * len(names)))
     return m, (np.frombuffer(buf, dtype=float), buf)
-
-
-def _finite_or_none(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
 
 
 def _stale_timeout(setting: float, rate: float) -> float:
