@@ -11,6 +11,7 @@ from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
 from hybrid_common.plant import build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
+from independent import design_fingerprint
 from ros_harness import NodeProcess, TopicObserver, ros_env
 from sensor_msgs.msg import JointState
 
@@ -52,7 +53,9 @@ def test_emulated_passive_forces_are_rebuilt_when_p_is_pushed(tmp_path, ros_doma
                          "controller": controller_to_dict(K, model.sensor_names, model.input_names)}, model)
     proc = NodeProcess("active-controller", ros_env(tmp_path, ros_domain), tmp_path, name="controller",
                        params={"design_file": str(design), "sample_rate": RATE, "stale_timeout": 10.0,
-                               "passive_emulation": True})
+                               "passive_emulation": True,
+                               # the samples are random numbers, not a moving structure: no sensor-truth checks
+                               "sensor_checks": False, "plausibility": False})
     obs = TopicObserver(ros_domain, "passive_push_tester")
     try:
         passive: dict[tuple[int, int], JointState] = {}
@@ -89,6 +92,10 @@ def test_emulated_passive_forces_are_rebuilt_when_p_is_pushed(tmp_path, ros_doma
         p1[_device(model, "stiffness", 2)] = 0.05
         p1[_device(model, "damping", 1)] = 0.0
         pushed = {f"p.{n}": float(v) for n, v in model.p_to_dict(p1).items()}
+        # a new p is a new design: its own id and the fingerprint of the model at p1 with the K in force
+        pushed["design_id"] = "emulated-push-2"
+        pushed["design_fingerprint"] = design_fingerprint(MODEL, model.p_to_dict(p1),
+                                                          {"Ac": K.Ac, "Bc": K.Bc, "Cc": K.Cc, "Dc": K.Dc})
         results = obs.set_parameters_atomically("/active_controller", pushed)
         assert results.successful, results.reason
 
