@@ -30,6 +30,7 @@ from hybrid_common.design_io import controller_to_dict, save_design
 from hybrid_common.model import load_model
 from hybrid_common.plant import Controller, build_plant, standard_plant
 from hybrid_design.synthesis import solve_step_a
+from independent import design_fingerprint
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from ros_harness import NodeProcess, TopicObserver, ros_env
@@ -43,7 +44,8 @@ MONITOR_EVERY = 10
 
 
 def design_push_params(model_name: str, K: Controller, p: np.ndarray, design_id: str) -> list[Parameter]:
-    """The parameters ``hybrid-design-node`` pushes to the controller: K (flattened, with shapes), p, design_id."""
+    """The parameters ``hybrid-design-node`` pushes to the controller: K (flattened, with shapes), p, design_id and
+    the design fingerprint (computed independently, ``tests/independent.py``)."""
     model = load_model(model_name)
     out = []
     for k in ("Ac", "Bc", "Cc", "Dc"):
@@ -52,6 +54,9 @@ def design_push_params(model_name: str, K: Controller, p: np.ndarray, design_id:
         out.append(Parameter(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, [int(s) for s in M.shape]))
     out += [Parameter(f"p.{n}", Parameter.Type.DOUBLE, float(v)) for n, v in model.p_to_dict(p).items()]
     out.append(Parameter("design_id", Parameter.Type.STRING, design_id))
+    out.append(Parameter("design_fingerprint", Parameter.Type.STRING,
+                         design_fingerprint(model.name, model.p_to_dict(p),
+                                            {k: np.asarray(getattr(K, k), float) for k in ("Ac", "Bc", "Cc", "Dc")})))
     return out
 
 
