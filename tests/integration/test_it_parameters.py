@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import scipy.signal as ssig
 from hybrid_common.design_io import load_design
+from independent import design_fingerprint
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -80,14 +81,20 @@ def test_invalid_K_rejected_with_reason_old_K_stays(processes, observer, lab_act
     ready = observer.parameter_client("/active_controller").services_are_ready
     assert observer.spin_until(ready, 30.0), ctrl.output()
     nc = K.Ac.shape[0]
+    unstable = K.Ac + 1e3 * np.eye(nc)
     bad_requests = [
         # wrong length: Ac has one value too few for its declared shape
         [Parameter("Ac", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in K.Ac.ravel()[:-1]])],
         # shapes that do not fit the model (a 3-input controller for 8 sensors)
         [Parameter("Bc", Parameter.Type.DOUBLE_ARRAY, [0.0] * (nc * 3)),
          Parameter("Bc_shape", Parameter.Type.INTEGER_ARRAY, [nc, 3])],
-        # destabilising: a strongly unstable controller
-        [Parameter("Ac", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in (K.Ac + 1e3 * np.eye(nc)).ravel()])],
+        # destabilising: a strongly unstable controller, as a new design with its own id and fingerprint (so that
+        # it is the validation that refuses it, not the design check)
+        [Parameter("Ac", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in unstable.ravel()]),
+         Parameter("design_id", Parameter.Type.STRING, "unstable"),
+         Parameter("design_fingerprint", Parameter.Type.STRING,
+                   design_fingerprint(design.model.name, design.model.p_to_dict(design.p),
+                                      {"Ac": unstable, "Bc": K.Bc, "Cc": K.Cc, "Dc": K.Dc}))],
         # NaN
         [Parameter("Dc", Parameter.Type.DOUBLE_ARRAY, [float("nan")] * K.Dc.size)],
     ]
@@ -95,6 +102,8 @@ def test_invalid_K_rejected_with_reason_old_K_stays(processes, observer, lab_act
         res = observer.set_parameters_atomically("/active_controller", req)
         assert not res.successful, [p.name for p in req]
         assert res.reason.startswith("rejected") and len(res.reason) > 15, res.reason
+        if any(p.name == "design_fingerprint" for p in req):
+            assert "stab" in res.reason, res.reason  # refused by the validation, for its instability
     # the parameters still hold the design's K
     got = observer.get_parameters("/active_controller", MATS)
     for k in MATS:
