@@ -36,13 +36,14 @@ from structure_sim.pretest import channel_map_check
 from hybrid_common import contract
 
 from . import facts as run_facts
+from . import run_results
 from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
-from .mcap_reader import wait_for_messages
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
+from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, wait_recording
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
@@ -117,6 +118,12 @@ def _find_executables(cfg: TestbedConfig, use_design_node: str) -> _Executables:
     return _Executables(ctrl, plant, design, record, ctrl if composed else None)
 
 
+#: Discovery time (s) before the launcher trusts that the graph shows every testbed already running in its domain
+#: and namespace, and the 1 Hz controller status of a running one had two chances to arrive (its children start
+#: meanwhile, which takes longer: no cost to a run).
+DISCOVERY_WINDOW_S = 3.0
+
+
 class TestbedRun:
     """The state of one run; :meth:`run` does it all."""
 
@@ -124,10 +131,14 @@ class TestbedRun:
 
     def __init__(self, cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
                  workdir: Path, log: Callable[[str], None] = print, use_design_node: str = "auto",
-                 progress: bool = True) -> None:
+                 progress: bool = True, design_pga: float = 0.0) -> None:
+        """``design_pga``: the run's ground-motion PGA (model units), the controller's ``plausibility_pga`` (0: the
+        controller's default)."""
         self.cfg, self.design_path, self.design, self.n_samples = cfg, design_path, design, n_samples
+        self.design_pga = float(design_pga)
         self.env, self.workdir, self.log, self.progress = env, workdir, log, progress
         self.use_design_node = use_design_node
+        self.run_id = contract.new_run_id()  # every node of the run gets it (docs/topic_contract.md)
         self.log_dir = workdir / "logs"
         self.daq_mode = cfg.plant == "daq"  # the bridge against a DAQ the launcher does not start
         self.bridge_mode = cfg.plant in ("bridge", "daq")  # testbed_bridge is the plant node
@@ -146,6 +157,8 @@ class TestbedRun:
         self.recorder_lost = False
         self.observer: Observer | None = None
         self.ros_started = False
+        self.t_ros = 0.0  # when the observer joined the graph
+        self.other_watch: OtherTestbedWatch | None = None
         self.executor: SingleThreadedExecutor | None = None
         self.t_start = time.monotonic()
         self.t_run: float | None = None
@@ -157,6 +170,8 @@ class TestbedRun:
     # -- children ------------------------------------------------------------------------------
 
     def _child(self, name: str, exe: str, params: dict[str, Any], argv: list[str] | None = None) -> Child:
+        if argv is None:  # a node: it gets the run id (the fake DAQ and the control host take argv)
+            params = {**params, contract.RUN_ID_KEY: self.run_id}
         return Child(name, exe, params, self.env, self.log_dir, argv=argv, namespace=self.cfg.namespace)
 
     @property
@@ -240,7 +255,8 @@ class TestbedRun:
         """``hybrid-control-host --plant PLANT``: the plant interface and the controller in one process, their
         parameters in one file with a section per node (fully qualified names in the testbed's namespace)."""
         ns = self.cfg.namespace
-        sections = {contract.resolve(ns, plant_node): {"ros__parameters": plant_params},
+        sections = {contract.resolve(ns, plant_node): {"ros__parameters": {**plant_params,
+                                                                           contract.RUN_ID_KEY: self.run_id}},
                     contract.resolve(ns, NODE_CTRL): {"ros__parameters": self._controller_params()}}
         path = self.log_dir / "control_host.params.yaml"
         path.write_text(yaml.safe_dump(sections, sort_keys=False))
@@ -260,9 +276,12 @@ class TestbedRun:
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(self.cfg.sample_rate),
                                   "discretisation": self.cfg.discretisation,
                                   "summary_file": str(self.out_file(NODE_CTRL, "summary")),
-                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False}
+                                  "monitor_rate": self.cfg.effective_monitor_rate(), "autostart": False,
+                                  contract.RUN_ID_KEY: self.run_id}
         if self.cfg.passive == "emulated":
             params["passive_emulation"] = True
+        if self.design_pga > 0:  # the plausibility limits are a small multiple of the response at the run's PGA
+            params["plausibility_pga"] = self.design_pga
         if self.sim_clock:
             params["use_sim_time"] = True  # staleness is judged on the simulation clock
         if self.cfg.evaluation_model:  # a K its actuators and delay make unstable is refused
@@ -289,7 +308,9 @@ class TestbedRun:
             assert executables.record is not None  # _find_executables raises when hybrid-record is missing
             # a deep reader history (the launcher's own recorder has 2000 too): no drops when Python falls behind
             self.children.recorder = self._child("hybrid_record", executables.record,
-                                                 {"output": self.cfg.record, "queue_depth": 2000})
+                                                 {"output": self.cfg.record, "queue_depth": 2000,
+                                                  "summary_file": str(self.out_file(contract.NODE_RECORDER,
+                                                                                    "summary"))})
             self.children.all.append(self.children.recorder)
         if self.cfg.live:  # hybrid-live (docs/live.md): its own process, subscribing over DDS like any observer
             exe, argv, addr = live_argv(self.cfg)
@@ -309,7 +330,7 @@ class TestbedRun:
         self.log(f"started {started}"
                  + (f", hybrid-design-node (pid {design_node.pid})" if design_node
                     else " (no hybrid-design-node installed: p and K from the design file)")
-                 + f"; plant {self.cfg.plant}"
+                 + f"; plant {self.cfg.plant}; run {self.run_id}"
                  + (f"; namespace /{self.cfg.namespace}" if self.cfg.namespace else "") + f"; logs in {self.log_dir}")
 
     def pin_hot_path(self, realtime: bool = False) -> None:
@@ -357,8 +378,22 @@ class TestbedRun:
         self.ros_started = True
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.observer = Observer(self.cfg.namespace)
+        self.t_ros = time.monotonic()
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.observer)
+
+    def refuse_other_testbed(self, deadline: float, window: float = DISCOVERY_WINDOW_S) -> None:
+        """Before any node is configured: spin until this launcher's nodes are in the graph and ``window`` s have
+        passed since the observer joined (discovery shows what ran before; the children start meanwhile), and raise
+        :class:`ChildFailed` naming it if another testbed runs in the domain and namespace
+        (:class:`hybrid_testbed.run_guards.OtherTestbedWatch`); :meth:`wait_graph` checks again."""
+        self.other_watch = OtherTestbedWatch(self)
+        while time.monotonic() < deadline:
+            spin_once(self.executor, 0.05)
+            self.check_children("start-up")
+            self.other_watch.check(deadline)
+            if time.monotonic() - self.t_ros >= window and own_nodes_visible(self):
+                return
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
@@ -368,7 +403,11 @@ class TestbedRun:
             self.check_children("start-up")
             ok, missing = graph_ready(obs, plant_node=self.plant_node, record_topics=self.record_topics,
                                       composed=self.composed, live=bool(self.cfg.live))
+            if self.other_watch is not None:  # again, now that every node of this run is in the graph
+                self.other_watch.check(deadline, configured=True)
             if ok:
+                if self.other_watch is not None:
+                    self.other_watch.close()
                 return
             if time.monotonic() > deadline:
                 raise ChildFailed(f"start-up: not ready after {self.cfg.startup_timeout:g} s, missing: {missing}")
@@ -516,6 +555,7 @@ class TestbedRun:
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout
+        self.refuse_other_testbed(deadline)
         self.configure_nodes(deadline)
         self.wait_graph(deadline)
         if self.children.design_node is not None:
@@ -553,44 +593,20 @@ class TestbedRun:
 
     # -- stop ----------------------------------------------------------------------------------
 
-    def _record_expected(self) -> dict[str, int]:
-        """Messages hybrid-record must hold before it is stopped: every sample the plant took on
-        ``structure/sensors`` and every command it accepted on ``actuators/command`` (its summary file, written when
-        the record ended), else what the observer received on ``structure/response``."""
-        obs = self._observer()
-        if self.composed:  # structure/sensors and actuators/command are published at the monitoring rate
-            return {obs.topic(contract.RESPONSE): len(obs.response)}
-        summary = run_facts.read_json(self.out_file(self.plant_source, "summary"))
-        counts = run_facts.bridge_facts(summary, run_facts.read_json(self.out_file(NODE_BRIDGE, "summary"))) \
-            if self.bridge_mode else run_facts.sim_facts(summary)
-        if "sim_samples" not in counts:
-            return {obs.topic(contract.RESPONSE): len(obs.response)}
-        out = {obs.topic(contract.SENSORS): counts["sim_samples"]}
-        if "commands_accepted" in counts:
-            out[obs.topic(contract.COMMAND)] = counts["commands_accepted"]
-        return out
-
-    def _wait_recording(self, timeout: float = 15.0) -> None:
-        """Before hybrid-record is stopped: poll its (flushed, still unfinished) MCAP file until it holds the
-        messages of :meth:`_record_expected` (it may lag behind the run), at most ``timeout`` s."""
-        recorder = self.children.recorder
-        assert recorder is not None  # called only for a recorded run
-        short = wait_for_messages(self.cfg.record, self._record_expected(), lambda: recorder.poll() is None, timeout)
-        if short:
-            self.log(f"warning: hybrid-record has {short} messages in {self.cfg.record} when stopped")
-
     def stop_children(self) -> dict[str, int | None]:
         """Stop the children in reverse start order (hybrid-record last: it gets every message in flight)."""
         codes: dict[str, int | None] = {}
         for c in reversed(self.children.all):
             was_dead = c.poll() is not None
             if c is self.children.recorder and not was_dead and not self.interrupted and self.observer is not None:
-                self._wait_recording()
+                wait_recording(self)
             codes[c.name] = c.stop()
             if c.stopped_by_us and codes[c.name] not in (0, -signal.SIGINT):
                 self.failures.append(f"{c.name} exited with code {codes[c.name]} after SIGINT:\n{c.tail()}")
             elif c is self.children.recorder and was_dead and not self.recorder_lost and codes[c.name] != 0:
                 self.failures.append(f"hybrid_record exited with code {codes[c.name]}:\n{c.tail()}")
+            if c is self.children.recorder and not self.recorder_lost and not self.interrupted:
+                check_recording(self)
         return codes
 
     def stop_ros(self) -> None:
@@ -622,53 +638,12 @@ class TestbedRun:
         return NODE_BRIDGE if self.bridge_mode else NODE_SIM
 
     def facts(self) -> dict[str, Any]:
-        """The plant's counters (samples, lock-step timeouts, commands, watchdog) from its summary file(s),
-        ``realtime`` (plant side, plus the controller's latency and CPU from its summary file)."""
-        src = run_facts.read_json(self.out_file(self.plant_source, "summary"))
-        if src is None and not self.interrupted and self.t_run is not None:
-            self.failures.append(f"{self.plant_source} wrote no summary file "
-                                 f"{self.out_file(self.plant_source, 'summary')}")
-        bridge = run_facts.read_json(self.out_file(NODE_BRIDGE, "summary")) if self.bridge_mode else None
-        if self.daq_mode:
-            out = run_facts.daq_facts(bridge)
-            self.pretest = self.pretest or run_facts.pretest_facts(bridge)
-        elif self.bridge_mode:
-            out = run_facts.bridge_facts(src, bridge)
-        else:
-            out = run_facts.sim_facts(src)
-        # the control PC's accounting from its record (host-late, DAQ-late), but in lock-step: there the DAQ waits
-        # for each answer, so the accounting is the fake DAQ's (no deadline, every command on time or a timeout)
-        rt = (run_facts.realtime_facts(bridge, contract.REALTIME_KEYS + contract.CONTROL_REALTIME_KEYS)
-              if self.bridge_mode and not self.cfg.lockstep else run_facts.realtime_facts(src))
-        ctrl = run_facts.read_json(self.out_file(NODE_CTRL, "summary"))
-        rt.update(run_facts.controller_facts(ctrl))
-        out["arming"] = run_facts.arming_facts(bridge if self.bridge_mode else src, ctrl)
-        out["passive_emulation"] = (ctrl or {}).get("passive_emulation")
-        out["realtime"] = rt
-        out["composition"] = self.composed
-        out["evaluation_model"] = run_facts.evaluation_facts(src)
-        return out
+        """The plant's, the controller's and the run's facts (:func:`hybrid_testbed.run_results.collect_facts`)."""
+        return run_results.collect_facts(self)
 
     def recorded(self) -> tsum.RecordedRun:
-        """The hybrid run from the full-rate record of :attr:`record_source`: the sim's (``u`` from the observer where
-        received), or with the bridge (bridge and DAQ mode) the run phase of the control PC's record."""
-        m, obs = self.design.model, self.observer
-        floors, path = [f"floor_{i}" for i in range(1, m.n_floors + 1)], self.out_file(self.record_source, "record")
-        rec = tsum.load_control_record(path) if self.bridge_mode else tsum.load_plant_record(path)
-        if rec is None:  # none written: an empty run (the report says the record is missing)
-            return tsum.run_from_plant_record(tsum.empty_plant_record(m.n_floors, len(m.actuators)), 0 if
-                                              self.bridge_mode else self.n_samples, {}, len(m.control_floors),
-                                              floors, [a.name for a in m.actuators], m.input_names)
-        if self.bridge_mode:
-            run = tsum.run_from_control_record(rec, floors, m.input_names, 0 if self.daq_mode else self.n_samples)
-            if obs is not None and self.clock_is_daqs:  # u where its stamp is the DAQ's sample time
-                tsum.fill_floor_forces(run, obs.floor_forces)
-        else:
-            run = tsum.run_from_plant_record(rec, self.n_samples, obs.floor_forces if obs else {},
-                                             len(m.control_floors), floors, [a.name for a in m.actuators],
-                                             (obs.input_names if obs else []) or m.input_names)
-        run.record_file = str(path)
-        return run
+        """The hybrid run from the full-rate record (:func:`hybrid_testbed.run_results.recorded_run`)."""
+        return run_results.recorded_run(self)
 
     def run(self) -> RunResult:
         """Start, run, stop; never raises for a failed child or a stop signal (see :class:`RunResult`)."""
@@ -702,6 +677,8 @@ class TestbedRun:
 
 def run_testbed(cfg: TestbedConfig, design_path: Path, design: Design, n_samples: int, env: dict[str, str],
                 workdir: Path, log: Callable[[str], None] = print, use_design_node: str = "auto",
-                progress: bool = True) -> RunResult:
-    """Start the children, record the run, stop everything.  Catches Ctrl-C (``interrupted``)."""
-    return TestbedRun(cfg, design_path, design, n_samples, env, workdir, log, use_design_node, progress).run()
+                progress: bool = True, design_pga: float = 0.0) -> RunResult:
+    """Start the children, record the run, stop everything.  Catches Ctrl-C (``interrupted``).  ``design_pga``:
+    the run's ground-motion PGA (model units; the controller's plausibility limits follow it)."""
+    return TestbedRun(cfg, design_path, design, n_samples, env, workdir, log, use_design_node, progress,
+                      design_pga).run()
