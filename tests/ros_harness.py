@@ -109,6 +109,13 @@ def free_udp_ports(n: int) -> list[int]:
     return launcher_free_udp_ports(n)
 
 
+def free_tcp_port() -> int:
+    """A loopback TCP port the kernel had free a moment ago (for a server the test starts: a live feed, a page)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def udp_socket(blocking: bool = False) -> socket.socket:
     """A loopback UDP socket on a free port: the test's end of the DAQ protocol (a DAQ, or a bridge)."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

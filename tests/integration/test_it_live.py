@@ -13,7 +13,6 @@ import asyncio
 import json
 import math
 import re
-import socket
 import struct
 import subprocess
 import sys
@@ -30,7 +29,7 @@ from hybrid_common.model import load_model
 from hybrid_testbed.live_feed import LIVE_TOPICS
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_harness import ProcessGroup, TopicObserver, claim_domain
+from ros_harness import ProcessGroup, TopicObserver, claim_domain, free_tcp_port
 from ros_harness import ros_env as harness_env
 from sensor_msgs.msg import JointState
 
@@ -43,12 +42,6 @@ RUN_S = 3.0
 SHADOW_S = 2.5
 FED = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION, contract.COMMAND,
        contract.FLOOR_FORCES)
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _stamp_ns(cdr: bytes) -> int:
@@ -133,7 +126,7 @@ class FoxgloveClient:
 def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("live")
     model = load_model("lab-5story-si")
-    ws_port, page_port = _free_tcp_port(), _free_tcp_port()
+    ws_port, page_port = free_tcp_port(), free_tcp_port()
     out: dict[str, Any] = {"tmp": tmp, "page": []}
     with claim_domain() as domain, ProcessGroup(harness_env(tmp, domain), tmp / "logs") as group, \
             TopicObserver(domain, "live_observer") as obs:
@@ -360,7 +353,7 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
     pace, and the client gets every decimated message of the recording, byte for byte."""
     from hybrid_testbed.mcap_reader import read_messages
 
-    ws_port, page_port = _free_tcp_port(), _free_tcp_port()
+    ws_port, page_port = free_tcp_port(), free_tcp_port()
     mcap = tmp_path / "run.mcap"
     exe = str(Path(sys.executable).with_name("hybrid-testbed"))
     proc = subprocess.Popen([exe, "lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "200",
@@ -409,7 +402,7 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
                                else [b for tt, b in recorded if tt == topic]) for topic in feed_topics}
     rec_t0 = min(log_time.values())  # the pace's origin: the first message; the last one that goes out:
     rec_t1 = max(log_time[b] for msgs in expected_replay.values() for b in msgs)
-    ws2, page2 = _free_tcp_port(), _free_tcp_port()
+    ws2, page2 = free_tcp_port(), free_tcp_port()
     with ProcessGroup(ros_env, tmp_path / "logs") as group:
         rp = group.start("hybrid-live", args=["--replay", str(mcap), "--paused", "--live", f"127.0.0.1:{ws2}",
                                               "--live-page", str(page2), "--model", "lab-5story-si"])

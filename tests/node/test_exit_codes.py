@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from hybrid_common.errors import CONSOLE_SCRIPTS, ExitCode, exit_code_tables
 from identification_synthetic import synthetic_record
-from ros_harness import BIN, NodeProcess, claim_domain, free_udp_ports, ros_env
+from ros_harness import BIN, NodeProcess, claim_domain, free_tcp_port, free_udp_ports, ros_env
 
 ROOT = Path(__file__).resolve().parents[2]
 PARALLEL = 4  # processes at a time (2 shared cores: enough to overlap start-up waits)
@@ -89,6 +89,7 @@ INVALID: dict[str, tuple[list[str], str]] = {
     "hybrid-identify": (["missing.npz", "--model", "lab-5story-si", "--out", "identified.yaml"], "record"),
     "hybrid-record": (["--ros-args", "-p", "flush_every:=0"], "flush_every"),
     "hybrid-control-host": (["--plant", "sim", "--ros-args", "-p", "sample_rate:=-5.0"], "sample_rate"),
+    "hybrid-live": (["--rate", "-5"], "--rate"),
 }
 
 
@@ -146,6 +147,8 @@ RUNNING: dict[str, Running] = {
     "hybrid-record": Running(lambda tmp, d: ["--ros-args", "-p", f"output:={tmp / 'rec.mcap'}"], r"recording "),
     "hybrid-control-host": Running(lambda tmp, d: ["--plant", "sim", "--ros-args", "-p", f"design_file:={d}"],
                                    r"\[active_controller\]"),
+    "hybrid-live": Running(lambda tmp, d: ["--live", f"127.0.0.1:{free_tcp_port()}", "--live-page",
+                                           str(free_tcp_port()), "--model", "lu-skelton-5story"], r"feed ws://"),
 }
 
 

@@ -52,6 +52,21 @@ def test_frame_rate_is_the_slope_of_the_arrivals_and_gaps_are_missing_samples():
     assert gap_check(np.delete(k, [3, 4, 700])).value == 3 and gap_check(k).ok
 
 
+def test_frame_rate_ignores_a_burst_of_late_frames_caught_up_but_not_a_wrong_rate():
+    """The OS or the network holds 60 frames near the end of a 1 s check phase at 500 Hz for up to 30 ms, then
+    they arrive at once: a least-squares line through the arrivals (computed here) reads the DAQ 0.6 % slow, the
+    check's median slope does not; a DAQ at 497 Hz with the same burst still fails."""
+    k = np.arange(500)
+    t = k / 500.0
+    late = (k >= 420) & (k < 480)
+    t_burst = np.where(late, np.maximum(t, t[479]), t)  # held, then delivered together with frame 479
+    lsq_rate = 1.0 / np.polyfit(k, t_burst, 1)[0]
+    assert abs(lsq_rate / 500.0 - 1) > 0.005  # what a least-squares line would refuse (the limit: 0.5 %)
+    assert frame_rate_check(k, t_burst, 500.0).ok
+    slow = frame_rate_check(k, np.where(late, np.maximum(k / 497.0, 479 / 497.0), k / 497.0), 500.0)
+    assert not slow.ok and slow.value == pytest.approx(abs(497.0 / 500.0 - 1), rel=1e-6)
+
+
 def test_alive_saturation_tare_and_round_trip():
     cmap = load_channel_map(str(ROOT / "examples" / "lab_daq.yaml"), MODEL)
     n = 200

@@ -6,7 +6,9 @@ answered with zero force.  Each check is a :class:`Check` ``{name, value, limit,
 limit`` (``value`` None: it could not be measured, not ok) and a ``reason`` when it fails:
 
 * ``frame_rate``: ``|f / sample_rate - 1|`` with ``f`` the frame rate the control PC measured (the inverse slope
-  of a least-squares line through the arrival times over the sample index), limit :data:`RATE_TOLERANCE` (0.5 %);
+  of a Theil-Sen line -- the median of the pairwise slopes -- through the arrival times over the sample index:
+  a burst of frames delayed by the network or the OS and then caught up does not tilt it, a DAQ running at
+  another rate does), limit :data:`RATE_TOLERANCE` (0.5 %);
 * ``frame_gap``: sample indices missing in the check phase (lost frames), limit 0;
 * ``channel_count``: frames refused for another channel count than the channel map's, limit 0;
 * ``finite``: frames refused for a non-finite value or timestamp, limit 0;
@@ -44,6 +46,8 @@ RUN_MODES = tuple(CONTROL_MODES.index(m) for m in CONTROL_RUN_MODES)
 RATE_TOLERANCE = 0.005
 #: Fewest frames the rate and noise checks need.
 MIN_CHECK_FRAMES = 10
+#: Frames (evenly spread over the check phase) the frame rate's Theil-Sen line is fitted through.
+RATE_FIT_POINTS = 400
 KINDS = ("position", "velocity", "acceleration")
 
 
@@ -91,7 +95,11 @@ def frame_rate_check(sample: np.ndarray, t_arrival: np.ndarray, sample_rate: flo
     """``frame_rate`` from the arrival times (s) of the frames with DAQ sample indices ``sample``."""
     if sample.size < MIN_CHECK_FRAMES:
         return _check("frame_rate", None, RATE_TOLERANCE, f"only {sample.size} frames arrived in the check phase")
-    slope = float(np.polyfit(sample.astype(float) - sample[0], t_arrival - t_arrival[0], 1)[0])
+    from scipy.stats import theilslopes
+
+    # at most RATE_FIT_POINTS frames, evenly spread over the phase (the pairwise slopes grow with the square)
+    pick = np.unique(np.linspace(0, sample.size - 1, min(sample.size, RATE_FIT_POINTS)).round().astype(int))
+    slope = float(theilslopes(t_arrival[pick] - t_arrival[0], sample[pick].astype(float) - sample[0])[0])
     rate = 1.0 / slope if slope > 0 else math.inf
     dev = abs(rate / sample_rate - 1.0)
     return _check("frame_rate", dev, RATE_TOLERANCE, f"the DAQ's frames arrive at {rate:.6g} Hz, not "
