@@ -23,6 +23,7 @@ import contextlib
 import fcntl
 import os
 import random
+import re
 import shutil
 import signal
 import socket
@@ -114,6 +115,23 @@ def free_tcp_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def wait_for_stderr(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
+    """Read ``proc``'s stderr (text mode) line by line until ``pattern`` matches what was read, the process ends
+    or ``timeout`` s pass: (the text read, the match or None)."""
+    text, end = "", time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        text += line
+        m = re.search(pattern, text)
+        if m:
+            return text, m
+    return text, None
 
 
 def udp_socket(blocking: bool = False) -> socket.socket:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -14,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_harness import run_node
+from ros_harness import run_node, wait_for_stderr
 
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
 
@@ -38,21 +37,6 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
-    text, end = "", time.monotonic() + timeout
-    while time.monotonic() < end:
-        line = proc.stderr.readline()
-        if not line:
-            if proc.poll() is not None:
-                break
-            continue
-        text += line
-        m = re.search(pattern, text)
-        if m:
-            return text, m
-    return text, None
-
-
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, lab_active_design, sig):
@@ -61,7 +45,7 @@ def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, l
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     pids: list[int] = []
     try:
-        text, m = _wait_for_line(proc, r"running \d+ samples", 60.0)
+        text, m = wait_for_stderr(proc, r"running \d+ samples", 60.0)
         assert m, text
         pids = _children(proc.pid)  # the launcher's child processes, from the kernel (not from its log)
         assert len(pids) >= 2, text
@@ -154,7 +138,7 @@ def test_manual_arm_waits_in_shadow_for_the_operators_service_call(tmp_path, ros
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        text, m = _wait_for_line(proc, r"waiting for the operator to arm", 120.0)
+        text, m = wait_for_stderr(proc, r"waiting for the operator to arm", 120.0)
         assert m, text
         time.sleep(1.0)  # the run streams in shadow meanwhile
         cli = node.create_client(Trigger, "/hybrid_testbed_recorder/arm")

@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import re
 import struct
 import subprocess
 import sys
@@ -29,7 +28,7 @@ from hybrid_common.model import load_model
 from hybrid_testbed.live_feed import LIVE_TOPICS
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_harness import ProcessGroup, TopicObserver, claim_domain, free_tcp_port
+from ros_harness import ProcessGroup, TopicObserver, claim_domain, free_tcp_port, wait_for_stderr
 from ros_harness import ros_env as harness_env
 from sensor_msgs.msg import JointState
 
@@ -328,21 +327,6 @@ def _decimated(messages: list[tuple[str, bytes]], topic: str) -> list[bytes]:
     return out
 
 
-def _wait_stderr(proc: subprocess.Popen, pattern: str, timeout: float) -> tuple[str, re.Match | None]:
-    text, end = "", time.monotonic() + timeout
-    while time.monotonic() < end:
-        line = proc.stderr.readline()
-        if not line:
-            if proc.poll() is not None:
-                break
-            continue
-        text += line
-        m = re.search(pattern, text)
-        if m:
-            return text, m
-    return text, None
-
-
 @pytest.mark.timeout(300)
 def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path, ros_env: dict[str, str],
                                                                    lab_active_design: Path) -> None:
@@ -363,7 +347,7 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
                             start_new_session=True)
     client = None
     try:
-        text, m = _wait_stderr(proc, r"live feed (\S+) \((\S+)\), page (\S+) ", 60.0)
+        text, m = wait_for_stderr(proc, r"live feed (\S+) \((\S+)\), page (\S+) ", 60.0)
         assert m, text
         assert m.groups() == (f"ws://127.0.0.1:{ws_port}", "foxglove.sdk.v1", f"http://127.0.0.1:{page_port}/"), text
         client = FoxgloveClient(ws_port, connect_s=30.0)
