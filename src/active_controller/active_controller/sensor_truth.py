@@ -126,6 +126,8 @@ class SensorTruth:
         self._ix = np.array([ix for ix, _, _ in settings.pairs], dtype=int)
         self._iv = np.array([iv for _, iv, _ in settings.pairs], dtype=int)
         self._check_consistency = bool(settings.consistency_window and settings.pairs)
+        # the noise-floor part of each floor's allowance (constant; the rest depends on the window's span)
+        self._floor_allowance = np.array([2.0 * settings.noise_floor[ix] for ix, _, _ in settings.pairs])
         self.reset()
 
     def reset(self) -> None:
@@ -247,8 +249,7 @@ class SensorTruth:
         dv = self._integral - c0
         travel = self._path - path0
         n = len(self._hist)
-        allowance = np.array([4.0 * (math.sqrt(2.0) * s.noise + s.noise * span / math.sqrt(n))
-                              + 2.0 * s.noise_floor[ix] for ix, _, _ in s.pairs])
+        allowance = 4.0 * (math.sqrt(2.0) * s.noise + s.noise * span / math.sqrt(n)) + self._floor_allowance
         scale = np.maximum(np.maximum(np.abs(dx), np.abs(dv)), travel)
         excess = np.abs(dx - dv) - (s.consistency_tolerance * scale + allowance)
         # a channel that repeats its value is judged by the stuck and frozen checks; a floor is judged again once a
