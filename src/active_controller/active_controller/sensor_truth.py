@@ -115,153 +115,193 @@ def truth_settings(names: Sequence[str], quantities: Sequence[str], floors: Sequ
 
 
 class SensorTruth:
-    """The three detectors of the module docstring over one stream of samples (model sensor order)."""
+    """The three detectors of the module docstring over one stream of samples (model sensor order).
+
+    The state is kept in Python floats and lists, not arrays: a sample costs a few microseconds for a lab
+    building (8 signals), where the same work in small NumPy operations (one to three microseconds each, whatever
+    the size) cost 50-60 us, on the path that answers the sample.  The consistency window is a deque of the
+    samples' running integrals, so a sample adds one entry and drops the ones that left the window (O(1)
+    amortised), and a window is judged in full only when its displacement and integrated velocity differ by more
+    than the allowance (the fault's necessary condition).
+    """
 
     def __init__(self, settings: TruthSettings) -> None:
         self.settings = settings
-        n = len(settings.names)
-        self._n = n
-        self._changed = np.zeros(n, dtype=bool)
-        self._diff = np.zeros(n)
-        self._ix = np.array([ix for ix, _, _ in settings.pairs], dtype=int)
-        self._iv = np.array([iv for _, iv, _ in settings.pairs], dtype=int)
-        self._check_consistency = bool(settings.consistency_window and settings.pairs)
-        # the noise-floor part of each floor's allowance (constant; the rest depends on the window's span)
-        self._floor_allowance = np.array([2.0 * settings.noise_floor[ix] for ix, _, _ in settings.pairs])
         self.reset()
+
+    @property
+    def settings(self) -> TruthSettings:
+        """The settings in force; setting new ones (same ``pairs``) keeps what the detectors saw."""
+        return self._settings
+
+    @settings.setter
+    def settings(self, settings: TruthSettings) -> None:
+        s = settings
+        self._settings = s
+        self._n = len(s.names)
+        self._floor = [float(v) for v in s.noise_floor]
+        self._motion = [float(v) for v in s.motion]
+        self._velocity = [i for i, q in enumerate(s.is_velocity) if q]
+        self._ix = [ix for ix, _, _ in s.pairs]
+        self._iv = [iv for _, iv, _ in s.pairs]
+        self._check_consistency = bool(s.consistency_window and s.pairs)
+        # the noise-floor part of each floor's allowance (constant; the rest depends on the window's span)
+        self._floor_allowance = [2.0 * self._floor[ix] for ix in self._ix]
+        self._min_change = [float(v) for v in s.min_change] if len(s.min_change) else [0.0] * len(s.pairs)
+        self._eps = 1e-6 * s.period  # stamps and the sample clock are sums of periods: round-off
 
     def reset(self) -> None:
         """Forget the stream (a new one starts: after stale sensors, a restart or new settings)."""
-        n = self._n
-        self._ref = np.zeros(n)
-        self._motion_ref = np.zeros(n)
-        self._t_change = np.full(n, -math.inf)
-        self._t_motion = np.full(n, -math.inf)
+        n, m = self._n, len(self._ix)
+        self._ref = [0.0] * n
+        self._motion_ref = [0.0] * n
+        self._t_change = [-math.inf] * n
+        self._t_motion = [-math.inf] * n
+        self._last_change = -math.inf  # the last stamp at which any signal changed beyond its noise floor (s)
+        self._last_motion = -math.inf  # ... beyond its motion threshold (s)
         self._started = False
         self._t_prev = 0.0
         self._clock = 0.0  # the sample clock of the consistency check (s)
-        self._v_prev = np.zeros(len(self.settings.pairs))
-        self._integral = np.zeros(len(self.settings.pairs))
-        self._path = np.zeros(len(self.settings.pairs))  # integral of |velocity| (m)
-        self._live_since = np.zeros(len(self.settings.pairs))  # sample clock since which both channels change (s)
+        self._v_prev = [0.0] * m
+        self._integral = [0.0] * m
+        self._path = [0.0] * m  # integral of |velocity| (m)
+        self._live_since = [0.0] * m  # sample clock since which both channels change (s)
         # (sample clock s, displacements, velocity integrals, |velocity| integrals)
-        self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
+        self._hist: deque[tuple[float, list[float], list[float], list[float]]] = deque()
         self.latched: tuple[str, str] | None = None
 
     def update(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
         """Feed sample ``y`` (model units) stamped ``t`` (s, increasing); ``None`` or ``(fault kind, detail)``."""
-        s = self.settings
+        yl: list[float] = y.tolist()
         if self._started and t < self._t_prev:  # stamps went back: a new stream (plant or DAQ restart)
             self.reset()
         if not self._started:
             self._started = True
-            self._ref[:] = y
-            self._motion_ref[:] = y
-            self._t_change[:] = t
+            self._ref = yl[:]
+            self._motion_ref = yl[:]
+            self._t_change = [t] * self._n
+            self._last_change = t
             self._t_prev = t
-            self._v_prev = y[self._iv]
-            self._push_history(y)
+            self._v_prev = [yl[iv] for iv in self._iv]
+            self._push_history(yl)
             return self.latched
-        np.subtract(y, self._ref, out=self._diff)
-        np.abs(self._diff, out=self._diff)
-        np.greater(self._diff, s.noise_floor, out=self._changed)
-        if self._changed.any():
-            self._ref[self._changed] = y[self._changed]
-            self._t_change[self._changed] = t
-        np.subtract(y, self._motion_ref, out=self._diff)
-        np.abs(self._diff, out=self._diff)
-        np.greater(self._diff, s.motion, out=self._changed)
-        if self._changed.any():
-            self._motion_ref[self._changed] = y[self._changed]
-            self._t_motion[self._changed] = t
-        bad = self._consistency(y, t)
+        ref, mref, floor, motion = self._ref, self._motion_ref, self._floor, self._motion
+        t_change, t_motion = self._t_change, self._t_motion
+        for i in range(self._n):
+            yi = yl[i]
+            if abs(yi - ref[i]) > floor[i]:
+                ref[i] = yi
+                t_change[i] = t
+                self._last_change = t
+            if abs(yi - mref[i]) > motion[i]:
+                mref[i] = yi
+                t_motion[i] = t
+                self._last_motion = t
+        oldest_change = min(t_change)
+        bad = self._consistency(yl, t, oldest_change) if self._check_consistency else None
         self._t_prev = t
         if bad is not None and self.latched is None:
             self.latched = bad
         if self.latched is not None:
             return self.latched
-        return self._frozen(y, t) or self._stuck(t)
+        return self._frozen(yl, t) or self._stuck(t, oldest_change)
 
-    def _frozen(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
+    def _frozen(self, yl: list[float], t: float) -> tuple[str, str] | None:
         s = self.settings
         if not s.frozen_time:
             return None
-        last_change = float(self._t_change.max())
-        if t - last_change < s.frozen_time - 1e-6 * s.period:  # (stamps are sums of periods: round-off)
+        last_change = self._last_change
+        if t - last_change < s.frozen_time - self._eps:
             return None
-        moving_before = float(self._t_motion.max()) >= last_change - s.frozen_time
-        vel = np.abs(y) > s.motion
-        vel &= s.is_velocity
-        if not (moving_before or vel.any()):
+        moving_before = self._last_motion >= last_change - s.frozen_time
+        moving = [i for i in self._velocity if abs(yl[i]) > self._motion[i]]
+        if not (moving_before or moving):
             return None
         why = ("the structure was moving when they stopped" if moving_before else
-               f"{s.names[int(np.argmax(vel))]} reads {y[int(np.argmax(vel))]:.6g} (a velocity cannot stay nonzero)")
+               f"{s.names[moving[0]]} reads {yl[moving[0]]:.6g} (a velocity cannot stay nonzero)")
         return FAULT_FROZEN_SENSORS, (f"no signal changed beyond its noise floor for {t - last_change:.3f} s "
                                       f"(frozen_time {s.frozen_time:g} s) while frames keep coming; {why}")
 
-    def _stuck(self, t: float) -> tuple[str, str] | None:
+    def _stuck(self, t: float, oldest_change: float) -> tuple[str, str] | None:
         s = self.settings
-        if not s.stuck_time:
+        stuck_time = s.stuck_time
+        if not stuck_time or t - oldest_change < stuck_time - self._eps:
             return None
-        quiet = t - self._t_change >= s.stuck_time - 1e-6 * s.period
-        if not quiet.any():
-            return None
-        moving = t - self._t_motion <= s.stuck_time
-        for i in np.flatnonzero(quiet):
-            others = moving.copy()
-            others[i] = False
-            if others.any():
-                j = int(np.argmax(others))
+        t_change, t_motion = self._t_change, self._t_motion
+        moving = [j for j in range(self._n) if t - t_motion[j] <= stuck_time]
+        for i in range(self._n):
+            if t - t_change[i] < stuck_time - self._eps:
+                continue
+            others = [j for j in moving if j != i]
+            if others:
+                j = others[0]
                 return FAULT_STUCK_CHANNEL, (f"{s.names[i]} has not changed beyond its noise floor "
-                                             f"{s.noise_floor[i]:.3g} for {t - self._t_change[i]:.3f} s (stuck_time "
-                                             f"{s.stuck_time:g} s) while {s.names[j]} moves")
+                                             f"{s.noise_floor[i]:.3g} for {t - t_change[i]:.3f} s (stuck_time "
+                                             f"{stuck_time:g} s) while {s.names[j]} moves")
         return None
 
-    def _push_history(self, y: np.ndarray) -> None:
+    def _push_history(self, yl: list[float]) -> None:
         """Keep the samples of the last ``consistency_window`` s of the sample clock (the oldest at least that old)."""
         if not self._check_consistency:
             return
         hist = self._hist
         t = self._clock
-        hist.append((t, y[self._ix], self._integral.copy(), self._path.copy()))
+        hist.append((t, [yl[ix] for ix in self._ix], self._integral[:], self._path[:]))
         window = self.settings.consistency_window
         while len(hist) > 2 and t - hist[1][0] >= window:
             hist.popleft()
 
-    def _consistency(self, y: np.ndarray, t: float) -> tuple[str, str] | None:
+    def _consistency(self, yl: list[float], t: float, oldest_change: float) -> tuple[str, str] | None:
         s = self.settings
-        if not self._check_consistency:
-            return None
-        v = y[self._iv]
-        dt = s.period * max(1.0, round((t - self._t_prev) / s.period))
+        period = s.period
+        dt = period * max(1.0, round((t - self._t_prev) / period))
         self._clock += dt
-        self._integral += 0.5 * (v + self._v_prev) * dt
-        self._path += 0.5 * (np.abs(v) + np.abs(self._v_prev)) * dt
-        self._v_prev = v
-        self._push_history(y)
-        live = (t - self._t_change[self._ix] <= 2.5 * s.period) & (t - self._t_change[self._iv] <= 2.5 * s.period)
-        self._live_since[~live] = self._clock
+        half = 0.5 * dt
+        integral, path, v_prev = self._integral, self._path, self._v_prev
+        for k, iv in enumerate(self._iv):
+            v, vp = yl[iv], v_prev[k]
+            integral[k] += half * (v + vp)
+            path[k] += half * (abs(v) + abs(vp))
+            v_prev[k] = v
+        self._push_history(yl)
+        live_for = 2.5 * period
+        if t - oldest_change > live_for:  # some signal repeats its value: is a pair's channel among them?
+            t_change = self._t_change
+            for k, (ix, iv) in enumerate(zip(self._ix, self._iv)):
+                if not (t - t_change[ix] <= live_for and t - t_change[iv] <= live_for):
+                    self._live_since[k] = self._clock
         t0, x0, c0, path0 = self._hist[0]
         span = self._clock - t0
         if span < s.consistency_window:
             return None
-        dx = y[self._ix] - x0
-        dv = self._integral - c0
-        travel = self._path - path0
-        n = len(self._hist)
-        allowance = 4.0 * (math.sqrt(2.0) * s.noise + s.noise * span / math.sqrt(n)) + self._floor_allowance
-        scale = np.maximum(np.maximum(np.abs(dx), np.abs(dv)), travel)
-        excess = np.abs(dx - dv) - (s.consistency_tolerance * scale + allowance)
-        # a channel that repeats its value is judged by the stuck and frozen checks; a floor is judged again once a
-        # whole window lies after its channels changed again (a window over a freeze is no evidence of a sign fault)
-        excess[~(live & (t0 >= self._live_since - 1e-6 * s.period))] = -1.0
-        excess[np.maximum(np.abs(dx), np.abs(dv)) <= s.min_change] = -1.0  # too little motion to judge
-        if not (excess > 0).any():
+        noise_allowance = 4.0 * (math.sqrt(2.0) * s.noise + s.noise * span / math.sqrt(len(self._hist)))
+        x_now = self._hist[-1][1]
+        worst, worst_k = 0.0, -1
+        for k in range(len(self._ix)):
+            dx = x_now[k] - x0[k]
+            dv = integral[k] - c0[k]
+            miss = abs(dx - dv)
+            allowance = noise_allowance + self._floor_allowance[k]
+            if miss <= allowance:  # the fault's necessary condition (the tolerance term is >= 0)
+                continue
+            # a channel that repeats its value is judged by the stuck and frozen checks; a floor is judged again once
+            # a whole window lies after its channels changed again (a window over a freeze is no evidence of a sign
+            # fault); too little motion is not judged
+            if t - self._t_change[self._ix[k]] > live_for or t - self._t_change[self._iv[k]] > live_for:
+                continue
+            if t0 < self._live_since[k] - 1e-6 * period or max(abs(dx), abs(dv)) <= self._min_change[k]:
+                continue
+            scale = max(abs(dx), abs(dv), path[k] - path0[k])
+            excess = miss - (s.consistency_tolerance * scale + allowance)
+            if excess > 0 and (worst_k < 0 or excess > worst):
+                worst, worst_k = excess, k
+        if worst_k < 0:
             return None
-        k = int(np.argmax(excess))
+        k = worst_k
+        dx, dv = x_now[k] - x0[k], integral[k] - c0[k]
         ix, iv, floor = s.pairs[k]
-        ratio = dv[k] / dx[k] if dx[k] else math.inf
+        ratio = dv / dx if dx else math.inf
         return FAULT_INCONSISTENT_SENSORS, (
-            f"floor {floor}: {s.names[ix]} changed by {dx[k]:.6g} in {span:.3f} s but the integral of {s.names[iv]} "
-            f"is {dv[k]:.6g} (ratio {ratio:.3g}; a sign or scale fault of one of them; tolerance "
+            f"floor {floor}: {s.names[ix]} changed by {dx:.6g} in {span:.3f} s but the integral of {s.names[iv]} "
+            f"is {dv:.6g} (ratio {ratio:.3g}; a sign or scale fault of one of them; tolerance "
             f"{s.consistency_tolerance:g})")
