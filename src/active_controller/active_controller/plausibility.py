@@ -165,14 +165,14 @@ def story_force_capacity(model: BuildingModel, p: np.ndarray, max_story_force: n
 
 
 class PlausibilityCheck:
-    """Checks a sample against :class:`Limits`; preallocated buffers, no allocation on the good path."""
+    """Checks a sample against :class:`Limits`; the bounds kept as Python floats (a few small NumPy operations
+    per sample cost more than the comparisons themselves), no allocation beyond the sample's list."""
 
     def __init__(self, limits: Limits) -> None:
         self.limits = limits
-        n = len(limits.names)
-        self._abs = np.zeros(n)
-        self._bad = np.zeros(n, dtype=bool)
-        self._bound = np.zeros(n)
+        self._value = [float(v) for v in limits.value]
+        self._rate = [float(v) for v in limits.rate]
+        self._allowance = [float(v) for v in limits.allowance]
 
     def check(self, y: np.ndarray, y_prev: np.ndarray | None, dt: float) -> tuple[str, str] | None:
         """``None`` if plausible, else ``(fault kind, detail naming the signal, value and limit)``.
@@ -180,20 +180,15 @@ class PlausibilityCheck:
         ``y_prev`` is the previous valid sample (``None``: no rate check) and ``dt`` the stamp difference (s).
         """
         lim = self.limits
-        np.abs(y, out=self._abs)
-        np.greater(self._abs, lim.value, out=self._bad)
-        if self._bad.any():
-            i = int(np.argmax(self._bad))
-            return FAULT_IMPLAUSIBLE_VALUE, (f"{lim.names[i]} = {y[i]:.6g} beyond the plausible +-{lim.value[i]:.6g}")
+        yl: list[float] = y.tolist()
+        for i, (v, bound) in enumerate(zip(yl, self._value)):
+            if abs(v) > bound:
+                return FAULT_IMPLAUSIBLE_VALUE, (f"{lim.names[i]} = {y[i]:.6g} beyond the plausible "
+                                                 f"+-{lim.value[i]:.6g}")
         if y_prev is None:
             return None
-        np.subtract(y, y_prev, out=self._abs)
-        np.abs(self._abs, out=self._abs)
-        np.multiply(lim.rate, dt, out=self._bound)
-        self._bound += lim.allowance
-        np.greater(self._abs, self._bound, out=self._bad)
-        if self._bad.any():
-            i = int(np.argmax(self._bad))
-            return FAULT_IMPLAUSIBLE_RATE, (f"{lim.names[i]} changed by {y[i] - y_prev[i]:.6g} in {dt:.6g} s, "
-                                            f"beyond the plausible {lim.rate[i]:.6g}/s")
+        for i, (v, vp, rate, allowance) in enumerate(zip(yl, y_prev.tolist(), self._rate, self._allowance)):
+            if abs(v - vp) > rate * dt + allowance:
+                return FAULT_IMPLAUSIBLE_RATE, (f"{lim.names[i]} changed by {y[i] - y_prev[i]:.6g} in {dt:.6g} s, "
+                                                f"beyond the plausible {lim.rate[i]:.6g}/s")
         return None
