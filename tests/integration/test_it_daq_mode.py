@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import re
 import shutil
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -24,9 +27,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hybrid_common.constants import G_STD
 from hybrid_common.contract import CONTROL_MODES
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
+from hybrid_testbed.testbed_config import PLANT_ENV
 from hybrid_testbed.testbed_summary import story_drifts
 from ros_harness import BIN, ProcessGroup, free_udp_ports
 from structure_sim.daq_channels import ChannelMap
@@ -295,3 +300,69 @@ def test_a_failed_check_refuses_the_run_with_its_reason_and_exit_5(tmp_path: Pat
     assert np.all(truth["force"] == 0.0)
     if case == "channel_map_mismatch":  # refused before anything started
         assert "units" in s["refused"] and not (tmp_path / "out" / "logs" / "control_host.log").exists()
+
+
+def _readme_commands(marker: str) -> list[str]:
+    """The commands of the README's first ``bash`` block after ``marker``: comments dropped, continued lines
+    joined, otherwise verbatim."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```bash", text.index(marker)) + len("```bash")
+    commands, line_so_far = [], ""
+    for line in text[start:text.index("```", start)].splitlines():
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        line_so_far += line.rstrip()
+        if line_so_far.endswith("\\"):
+            line_so_far = line_so_far[:-1]
+            continue
+        commands.append(" ".join(line_so_far.split()))
+        line_so_far = ""
+    return commands
+
+
+def test_the_readme_two_terminal_example_runs_as_written(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """The README's DAQ example, its two commands run as written (in a directory whose ``examples`` is the
+    repository's, so ``out/`` is the test's): both exit 0, the checks pass, the tare is the offsets the DAQ command
+    injects (raw units converted here: mm -> m, g -> m/s^2), and the table as built (15 % softer) shows in the
+    prediction error, as the README says."""
+    commands = _readme_commands("Two terminals, from the repository's root")
+    assert [c.split()[0] for c in commands] == ["fake-daq", "hybrid-testbed"], commands
+    daq_cmd, host_cmd = commands
+    config = yaml.safe_load((ROOT / "examples" / "lab_daq_test.yaml").read_text())
+    for port in (config["daq_port"], config["listen_port"]):  # fixed ports: say so if something else holds one
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError as exc:
+                pytest.fail(f"UDP port {port} of the README example is in use on this machine: {exc}")
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    env = {k: v for k, v in ros_env.items() if k != PLANT_ENV}  # as a user runs it: the config's plant
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', os.environ.get('PATH', ''))}"
+    daq = subprocess.Popen(["bash", "-c", daq_cmd], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    try:
+        host = subprocess.run(["bash", "-c", host_cmd + " --json"], cwd=tmp_path, env=env, capture_output=True,
+                              text=True, timeout=240, stdin=subprocess.DEVNULL)
+        try:
+            daq_out, _ = daq.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            daq_out = ""
+    finally:
+        if daq.poll() is None:
+            daq.kill()
+            daq_out += daq.communicate()[0]
+    assert host.returncode == 0, host.stderr[-3000:]
+    assert daq.returncode == 0, f"the DAQ: {daq_out[-2000:]}\nthe host: {host.stderr[-2000:]}"
+    s = json.loads(host.stdout)
+    assert json.loads((tmp_path / "out" / "daq_run" / "summary.json").read_text())["tare"] == s["tare"]
+    assert s["plant"] == "daq" and s["refused"] == "" and all(c["ok"] for c in s["checks"]), s["checks"]
+    offsets = dict(a.split("=", 1) for a in re.findall(r"--offsets (\S+)", daq_cmd))
+    assert set(offsets) == {"floor_1.position", "ground.acceleration"}, offsets
+    assert s["tare"]["floor_1.position"] == pytest.approx(float(offsets["floor_1.position"]) * 1e-3, abs=5e-5)
+    assert s["tare"]["ground.acceleration"] == pytest.approx(float(offsets["ground.acceleration"]) * G_STD,
+                                                             abs=5e-3)
+    untouched = [v for k, v in s["tare"].items() if k not in offsets and not k.endswith("acceleration")]
+    assert max(abs(v) for v in untouched) < 5e-5, s["tare"]  # the as-built's sensor noise only
+    # the design model is not the table: a 15 % softer building is a visible prediction error on every story
+    assert len(s["prediction_nrmse"]) == 5 and min(s["prediction_nrmse"]) > 0.05, s["prediction_nrmse"]
+    assert s["rows"]["hybrid"]["peak_drift"] < s["rows"]["uncontrolled"]["peak_drift"], s["rows"]
