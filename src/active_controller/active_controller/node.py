@@ -30,7 +30,6 @@ at the next sample; the preparation runs beside the hot path (:mod:`active_contr
 from __future__ import annotations
 
 import array
-import contextlib
 import math
 import sys
 import threading
@@ -46,7 +45,6 @@ from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
 from hybrid_common.controller_params import (
     MATRICES,
-    SHAPES,
     controller_from_flat,
     controller_to_flat,
     design_fingerprint,
@@ -55,49 +53,43 @@ from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import ModelError, load_model
-from hybrid_common.params import check, declare_table, find, run_id_value
+from hybrid_common.params import declare_table, run_id_value
 from hybrid_common.ros_runtime import (
     node_argument_parser,
     parse_node_command_line,
     refuse_undeclared_parameters,
     run_node,
 )
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 
-from active_controller import node_reports
+from active_controller import node_parameters, node_reports
 from active_controller.accounting import Accounting
 from active_controller.core import (
     RUNNING,
     ControlCore,
-    PreparedController,
     StepResult,
 )
-from active_controller.off_hot_path import Preparer, SwitchJob, wait_beside_hot_path
+from active_controller.node_parameters import stale_timeout_s
+from active_controller.off_hot_path import (
+    PendingSwitch,
+    Preparer,
+)
 from active_controller.parameters import CONTROLLER_PARAMETERS, RATE_MIN_SAMPLES, RATE_TOLERANCE
 from active_controller.passive_emulation import PassiveEmulator
 from active_controller.plausibility import story_force_capacity
 from active_controller.supervision import (
     SUPERVISION_KEYS,
-    TRUTH_KEYS,
-    Supervision,
     derive_supervision,
     limits_text,
 )
 from active_controller.validation import (
     PlantContext,
-    Validation,
     actuator_and_delay,
     describe_actuator,
-    design_change_refusal,
 )
 from hybrid_common import contract
-
-#: The parameters that define the running discrete controller: ``K`` (matrices and shapes) and how it is sampled
-#: (``sample_rate``, ``discretisation``); a change re-validates the controller and switches to it bumplessly.
-DISCRETE_CONTROLLER_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
 
 
 class ActiveControllerNode(ManagedNode):
@@ -118,6 +110,12 @@ class ActiveControllerNode(ManagedNode):
         self._handoff_t = 0.0
         self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
         self._preparer: Preparer | None = None
+        self._pending: PendingSwitch | None = None  # composed: the switch being prepared (answered already)
+        self._switch_timer: Timer | None = None
+        self._restoring = False
+        #: the last switch: (``off_hot_path.SWITCH_STATES`` entry, its design id, the refusal's reason)
+        self._switch_state = ("none", "", "")
+        self._switch_stats = (0.0, 0)  # the last switch: wall time (s) from push to outcome, samples answered meanwhile
         refuse_undeclared_parameters(self)
         self.start_lifecycle(autostart=False if composed else None)
 
@@ -161,7 +159,7 @@ class ActiveControllerNode(ManagedNode):
         for k in MATRICES:
             self._declare_typed(k, Parameter.Type.DOUBLE_ARRAY, flat[k])
             self._declare_typed(f"{k}_shape", Parameter.Type.INTEGER_ARRAY, shapes[k])
-        stale = _stale_timeout(values["stale_timeout"], rate)
+        stale = stale_timeout_s(values["stale_timeout"], rate)
         try:  # the actuator model and delay every K is validated with
             self._actuator, self._delay = actuator_and_delay(
                 values["actuator_tau"], values["actuator_omega_n"], values["actuator_zeta"], values["transport_delay"],
@@ -175,7 +173,7 @@ class ActiveControllerNode(ManagedNode):
         self._inv_capacity = np.divide(1.0, cap, out=np.zeros_like(cap), where=cap > 0)
         self._supervision = {k: values[k] for k in SUPERVISION_KEYS}
         try:
-            K = controller_from_flat(self._flat(), self._shapes())
+            K = controller_from_flat(node_parameters.flat(self), node_parameters.shapes(self))
             validation_plant = PlantContext(model, p, self._actuator, self._delay)
             sup = derive_supervision(validation_plant, K, 1.0 / rate, self._supervision)
             self.core = ControlCore(validation_plant, K, 1.0 / rate, values["discretisation"], stale,
@@ -208,7 +206,7 @@ class ActiveControllerNode(ManagedNode):
         self._msg_cmd, self._cmd_effort = _message(self.actuators.names, frame_id)
         self._msg_u, self._u_effort = _message(model.input_names)
         self._msg_tension, self._tension_effort = _message(self.actuators.tendon_names)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(lambda params: node_parameters.on_set_parameters(self, params))
 
         qos = contract.qos()
         self.pub_cmd = self.create_publisher(JointState, contract.COMMAND, qos)
@@ -282,161 +280,6 @@ class ActiveControllerNode(ManagedNode):
         param = self.declare_parameter(name, typ)
         if param.value is None:  # no override given: the design's value
             self.set_parameters([Parameter(name, typ, list(default))])
-
-    def _flat(self, changes: dict[str, Any] | None = None) -> dict[str, list[float]]:
-        changes = changes or {}
-        return {k: list(changes.get(k, self.get_parameter(k).value) or []) for k in MATRICES}
-
-    def _shapes(self, changes: dict[str, Any] | None = None) -> dict[str, list[int]]:
-        changes = changes or {}
-        return {k: list(changes.get(f"{k}_shape", self.get_parameter(f"{k}_shape").value) or [])
-                for k in MATRICES}
-
-    def _on_set_parameters(self, params: list) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
-        try:
-            ok, reason = self._apply_changes(changes)
-        except Exception as exc:  # noqa: BLE001 - any failure is a rejection, never a crash
-            ok, reason = False, f"rejected: {exc}"
-            self._count_rejected(any(k in DISCRETE_CONTROLLER_PARAMS for k in changes))
-        with contextlib.suppress(Exception):  # logging must never take the node down
-            text = f"parameters {sorted(changes)}: {reason}"
-            if ok:
-                self.get_logger().info(text)
-            else:
-                self.get_logger().warning(text)
-        return SetParametersResult(successful=ok, reason=reason)
-
-    def _count_rejected(self, counted: bool = True) -> None:
-        if counted:
-            with self.lock:
-                self.core.counts["rejected_K"] += 1
-
-    def _apply_changes(self, changes: dict[str, Any]) -> tuple[bool, str]:
-        """Apply ``changes`` (validated here) or none of them: ``(accepted, what was done or why not)``.
-
-        The safety rows (``Param.safety``) are refused while armed; a new design is checked by
-        :func:`~active_controller.validation.design_change_refusal` first.  The expensive part (a new controller's
-        validation and discretisation, the supervision's derivation) is prepared beside the hot path
-        (:func:`active_controller.off_hot_path.wait_beside_hot_path`, without the lock the plant's thread answers
-        samples under); the switch then takes the lock for reference swaps only."""
-        for name in list(changes):
-            spec = find(CONTROLLER_PARAMETERS, name)
-            if spec is None:
-                continue
-            value, reason = check(spec, changes[name])
-            if reason:
-                self._count_rejected(name in DISCRETE_CONTROLLER_PARAMS)
-                return False, f"rejected: {reason}"
-            changes[name] = value
-        locked = sorted(n for n in changes if (row := find(CONTROLLER_PARAMETERS, n)) is not None and row.safety)
-        if locked and self.gate.passing:
-            return False, (f"rejected: {', '.join(locked)}: read only while armed (safety settings of the running "
-                           "test); disarm first")
-        core = self.core
-        rate_new = float(changes.get("sample_rate", 1.0 / core.T))
-        stale_setting = float(changes.get("stale_timeout", self._stale_setting))
-        stale = _stale_timeout(stale_setting, rate_new)
-        p_new = None
-        emulator: PassiveEmulator | None = None
-        if any(k.startswith("p.") for k in changes):
-            current = {n: float(self.get_parameter(f"p.{n}").value) for n in self.model.device_names}
-            unknown = [k for k in changes if k.startswith("p.") and k[2:] not in current]
-            if unknown:
-                return False, f"rejected: unknown device parameter(s) {unknown}; allowed: p.<{self.model.device_names}>"
-            current.update({k[2:]: float(v) for k, v in changes.items() if k.startswith("p.")})
-            try:
-                p_new = self.model.p_from_dict(current)
-                # passive_emulation: the emulated devices are the new p's (an added mass is refused here)
-                emulator = None if self.emulator is None else self.emulator.rebuilt(self.model, p_new)
-            except (ModelError, ValueError) as exc:
-                return False, f"rejected: {exc}"
-        if "sample_rate" in changes:
-            disagree = core.rate_disagreement(rate_new, RATE_TOLERANCE, RATE_MIN_SAMPLES)
-            if disagree is not None:
-                self._count_rejected()
-                return False, f"rejected: {disagree}"
-        new_controller = any(k in DISCRETE_CONTROLLER_PARAMS for k in changes) or p_new is not None
-        K = core.K
-        if new_controller:
-            try:
-                K = controller_from_flat(self._flat(changes), self._shapes(changes))
-            except ValueError as exc:
-                self._count_rejected()
-                return False, f"rejected: {exc}"
-        if new_controller or "design_id" in changes or "design_fingerprint" in changes:
-            why = self._design_refusal(K, core.plant.p if p_new is None else p_new, changes)
-            if why:
-                self._count_rejected(new_controller)
-                return False, f"rejected: {why}"
-        settings = {k: changes.get(k, v) for k, v in self._supervision.items()}
-        new_supervision = new_controller or settings != self._supervision
-        notes = []
-        prepared: PreparedController | None = None
-        sup: Supervision | None = None
-        inv_capacity: np.ndarray | None = None
-        if new_supervision:
-            job = SwitchJob(self.model, core.plant, core.K, K if new_controller else None, p_new, self._actuator,
-                            self._delay, 1.0 / rate_new, str(changes.get("discretisation", core.method)),
-                            core.require_stable_controller, core.anti_windup, settings, self.actuators.max_story_force)
-            try:
-                assert self._preparer is not None  # made at configure
-                ready, sup, inv_capacity = wait_beside_hot_path(self._preparer.submit(job), self._sensor_sub)
-            except (ValueError, RuntimeError) as exc:
-                return False, f"rejected: {exc}"
-            if isinstance(ready, Validation):
-                self._count_rejected()
-                return False, f"rejected: {ready.reason}"
-            if ready is not None:
-                prepared = ready
-                notes.append(f"accepted, switching bumplessly at the next sample: {ready.validation.reason}")
-        with self.lock:  # the switch: reference swaps between two samples
-            if inv_capacity is not None:
-                self._inv_capacity = inv_capacity
-            self._commit(changes, prepared, sup, settings, rate_new, stale, notes, emulator)
-        self._stale_setting = stale_setting
-        return True, "; ".join(notes) or "accepted"
-
-    def _commit(self, changes: dict[str, Any], prepared: PreparedController | None, sup: Supervision | None,
-                settings: dict[str, Any], rate_new: float, stale: float, notes: list[str],
-                emulator: PassiveEmulator | None = None) -> None:
-        """Install what :meth:`_apply_changes` prepared and the cheap changes (under :attr:`lock`)."""
-        core = self.core
-        if prepared is not None:
-            core.install(prepared, changes.get("design_id"))
-            self.fingerprint = design_fingerprint(self.model.name, self.model.p_to_dict(prepared.plant.p), prepared.K)
-            if emulator is not None:
-                self.emulator = emulator
-                stories = ", ".join(f"story_{i + 1}" for i in emulator.stories) or "none"
-                notes.append(f"passive emulation rebuilt for p ({stories})")
-        if sup is not None:
-            restart = any(settings[k] != self._supervision[k] for k in TRUTH_KEYS)
-            core.set_limits(sup.limits)
-            core.set_truth(sup.truth, restart=restart)
-            self._supervision = settings
-            notes.append(self._limits_text())
-        if "anti_windup" in changes:
-            core.set_anti_windup(changes["anti_windup"] == "conditioning")
-            notes.append(f"anti_windup {changes['anti_windup']}")
-        if "monitor_rate" in changes or "sample_rate" in changes:
-            self.monitor_rate = float(changes.get("monitor_rate", self.monitor_rate))
-            self._monitor_every = contract.monitor_every(self.monitor_rate, rate_new)
-            notes.append(f"monitoring every {self._monitor_every} sample(s)")
-        for name, kind in (("future_stamp_periods", float), ("fault_reset_samples", int),
-                           ("require_stable_controller", bool)):  # the core's own settings, taken as they are
-            if name in changes:
-                setattr(core, name, kind(changes[name]))
-                notes.append(f"{name} {getattr(core, name):g}" if kind is float else f"{name} {getattr(core, name)}")
-        if stale != core.stale_timeout:
-            core.stale_timeout = stale
-            self._make_stale_timer()
-            notes.append(f"stale_timeout {core.stale_timeout:g} s")
-
-    def _design_refusal(self, K: Any, p_new: np.ndarray, changes: dict[str, Any]) -> str | None:
-        did, fp = changes.get("design_id"), changes.get("design_fingerprint")
-        return design_change_refusal(self.model, K, p_new, self.core.K, self.core.plant.p, self.core.design_id,
-                                     self.fingerprint, None if did is None else str(did),
-                                     None if fp is None else str(fp))
 
     # --- timers ---------------------------------------------------------------------------
 
@@ -679,10 +522,6 @@ def _message(names: list[str], frame_id: str = contract.FRAME_ID) -> tuple[Joint
     buf = array.array("d", bytes(8 * len(names)))
     return m, (np.frombuffer(buf, dtype=float), buf)
 
-
-def _stale_timeout(setting: float, rate: float) -> float:
-    """The stale timeout (s) for the ``stale_timeout`` setting (0 = 5 sample periods at ``rate`` Hz)."""
-    return float(setting) if setting > 0 else 5.0 / rate
 
 
 def main(args: list[str] | None = None) -> int:

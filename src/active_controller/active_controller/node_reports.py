@@ -36,7 +36,11 @@ def status_values(node: ActiveControllerNode) -> dict[str, str]:
               "anti_windup": "conditioning" if c.anti_windup else "none",
               "sampled_cl_spectral_radius": f"{c.validation.info.get('sampled_cl_spectral_radius', 0):.9f}",
               "sensor_checks": c.truth.settings.describe() if c.truth is not None else "off",
-              "switch_worker": node._preparer.state() if node._preparer is not None else "none"}
+              "switch_worker": node._preparer.state() if node._preparer is not None else "none",
+              # the last controller switch (off_hot_path.SWITCH_STATES), its design id and a refusal's reason
+              "switch": node._switch_state[0], "switch_design_id": node._switch_state[1],
+              "switch_reason": node._switch_state[2], "switch_prepare_s": f"{node._switch_stats[0]:.4f}",
+              "switch_samples": str(node._switch_stats[1])}
     values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
     if c.plausibility is not None:  # the limits in force (model units): value and rate of change per signal
         lim = c.plausibility.limits

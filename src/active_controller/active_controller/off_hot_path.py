@@ -14,7 +14,8 @@ None of it may stall the samples.
   ``set_parameters`` request in the executor's thread, which also answers the sensor subscription of a controller
   in its own process): until the result is there it keeps taking the samples waiting on the sensor subscription and
   answering them with the running controller.  Composed with the plant (samples on the plant's thread) there is no
-  subscription: it just waits, outside the plant's lock.
+  subscription: the node does not wait at all (the push is answered "accepted, switching"; a timer on the executor
+  picks the result up, :class:`PendingSwitch`).
 
 The caller then swaps the prepared objects in between two samples, under its lock (reference swaps only).
 """
@@ -167,7 +168,38 @@ def wait_beside_hot_path(future: cf.Future[SwitchResult], subscription: Any | No
         while not future.done():
             if not take_and_answer(subscription):
                 cf.wait([future], timeout=POLL_S)
+    return switch_result(future)
+
+
+def switch_result(future: cf.Future[SwitchResult]) -> SwitchResult:
+    """The result of a done ``future`` (its exception raised; a worker process that died is a ``RuntimeError``)."""
     try:
         return future.result()
     except cf.BrokenExecutor as exc:
         raise RuntimeError(f"the preparing worker process failed: {exc}") from exc
+
+
+#: :attr:`PendingSwitch` states reported on ``controller/status`` (key ``switch``): none pushed yet, being prepared
+#: (composed: the push was answered "accepted, switching"), installed (running), refused (the old one kept).
+SWITCH_STATES = ("none", "preparing", "switched", "refused")
+
+
+@dataclass
+class PendingSwitch:
+    """A parameter change whose preparation runs (the ``future``): what to install once it is ready (the checked
+    ``changes``, the supervision ``settings``, the new rate (Hz), stale timeout (s) and its setting, the rebuilt
+    passive ``emulator``) and, composed (answered before the preparation is done), the ``previous`` parameter values
+    to restore if it is refused; ``t_submit`` (``time.monotonic``, s) and ``samples_at_submit`` (the node's sample
+    count then): how long it took and how many samples were answered meanwhile."""
+
+    future: cf.Future[SwitchResult]
+    changes: dict[str, Any]
+    settings: dict[str, Any]
+    rate: float
+    stale: float
+    stale_setting: float
+    emulator: Any
+    design_id: str
+    previous: list[Any]
+    t_submit: float = 0.0
+    samples_at_submit: int = 0

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_common.errors import Interrupted
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -92,6 +93,11 @@ class Observer(Node):
             self.create_subscription(JointState, contract.FLOOR_FORCES, self._on_u, self.qos),
         ]
         self.create_subscription(String, contract.PUSH_STATUS, self._on_push_status, contract.latched_qos())
+        #: the controller's last switch from its status (``switch``, ``switch_design_id``, ``switch_reason``): a
+        #: composed controller answers a push "accepted, switching" and installs it once prepared
+        self.controller_switch: dict[str, str] = {}
+        self.create_subscription(DiagnosticArray, contract.CONTROLLER_STATUS, self._on_controller_status,
+                                 contract.qos())
         self.pretest: dict[str, Any] | None = None  # the bridge's latched pre-test phase (DAQ mode)
         self.create_subscription(String, contract.PRETEST_STATUS, self._on_pretest, contract.latched_qos())
         self.gate: Subscription | None = None
@@ -135,6 +141,11 @@ class Observer(Node):
 
     def _on_push_status(self, msg: Any) -> None:
         self.push_status = parse_push_status(msg.data)
+
+    def _on_controller_status(self, msg: Any) -> None:
+        for st in msg.status[:1]:
+            values = {kv.key: kv.value for kv in st.values}
+            self.controller_switch = {k: values.get(k, "") for k in ("switch", "switch_design_id", "switch_reason")}
 
     def _on_pretest(self, msg: Any) -> None:
         status = parse_json_status(msg.data, contract.PRETEST_STATUS_KEYS)

@@ -415,7 +415,8 @@ class TestbedRun:
     def wait_design_node(self, deadline: float) -> None:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
-        switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
+        switch mid-run would change the trajectory) and the controller's status the switch made (``switch``: composed,
+        it answers "accepted, switching" and prepares it after the answer).  Bridge plant: only the K push."""
         design_node, obs = self.children.design_node, self._observer()
         push_p = not (self.bridge_mode or self.cfg.passive == "emulated")
         assert design_node is not None  # called only when one was started
@@ -426,9 +427,15 @@ class TestbedRun:
             bad, done = run_facts.push_outcome(obs.push_status, self.design.design_id, push_p)
             if bad:
                 raise ChildFailed(f"hybrid_design_node: {bad}")
-            if done:
+            if done:  # accepted; then the controller's status says when its switch is made (or refused)
+                switch = obs.controller_switch
+                if switch.get("switch_design_id") != self.design.design_id or switch.get("switch") == "preparing":
+                    continue
+                if switch.get("switch") != "switched":
+                    raise ChildFailed(f"{NODE_CTRL}: the switch to design {self.design.design_id} was refused: "
+                                      f"{switch.get('switch_reason', '')}")
                 self.log("design node pushed " + ("p to the sim and " if push_p else "")
-                         + "K to the controller (accepted)")
+                         + "K to the controller (accepted, running)")
                 return
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
                           f"on {obs.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")

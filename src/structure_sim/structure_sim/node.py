@@ -169,7 +169,7 @@ class StructureSimNode(ManagedNode):
         self._period = period
         self._tick_timer: Timer | None = None
         self._timeout_timer: Timer | None = None
-        self._tick_t0, self._ticks_done, self.tick_overruns = 0.0, 0, 0
+        self._tick_t0, self._ticks_done, self.tick_overruns, self.samples_late = 0.0, 0, 0, 0
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
@@ -365,13 +365,17 @@ class StructureSimNode(ManagedNode):
 
     def _on_tick(self) -> None:
         """Free-running: the sample clock is the wall clock, as a DAQ's — sample ``k`` is taken at ``t0 + k T``.
-        A tick that comes late takes the samples that are due (up to ``MAX_CATCH_UP`` at once); a longer stall
-        re-anchors the clock and is counted (``tick_overruns``, samples not taken on time)."""
+        A tick that comes late takes the samples that are due (up to ``MAX_CATCH_UP`` at once; those taken more
+        than a period after they were due are counted, ``samples_late``); a longer stall re-anchors the clock and is
+        counted (``tick_overruns``, samples not taken on time)."""
         if not self._running:
             return
-        due = int((time.monotonic() - self._tick_t0) / self._period) + 1
+        now = time.monotonic()
+        due = int((now - self._tick_t0) / self._period) + 1
         taken = 0
         while self._running and self._ticks_done < due and taken < MAX_CATCH_UP:
+            if now - self._tick_t0 - self._ticks_done * self._period > self._period:  # due more than a period ago
+                self.samples_late += 1
             self._advance()
             self._ticks_done += 1
             taken += 1
@@ -458,6 +462,7 @@ class StructureSimNode(ManagedNode):
                 "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
+                "samples_late": self.samples_late,
                 "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
                            "disarmed_at_sample": self.gate.events.disarmed_at_sample},
                 **({} if plant_record.evaluation is None else {contract.PLANT_EVALUATION_KEY: plant_record.evaluation})}
