@@ -286,3 +286,16 @@ def test_commands_of_another_run_are_ignored_and_counted(session):
     first_force = np.flatnonzero(np.any(applied != 0.0, axis=1))[0]
     assert np.all(applied[differ] == 0.0) and np.all(differ < first_force) and differ.size <= 5, differ
     assert np.max(np.abs(rec["story_forces"])) < 5.0e4
+
+
+def test_hand_started_recorders_do_not_start_the_lockstep_run_before_it_is_armed(session):
+    """Recorders A and C subscribe ``structure/sensors`` before the run (as many subscribers as the launcher waits
+    for, with the controller's): the lock-step plant still starts only on the launcher's own start gate, opened once
+    the nodes are armed, so the first sample is answered armed (no sample in shadow; ``start_gate``)."""
+    s = session
+    assert s.codes["run_a"] == 0, s.log("run_a")
+    logs = s.tmp / "run_a" / "logs"
+    plant = json.loads((logs / "structure_sim.summary.json").read_text())
+    ctrl = json.loads((logs / "active_controller.summary.json").read_text())
+    assert plant["arming"]["armed_at_sample"] == 0, plant["arming"]
+    assert ctrl["armed_at_input"] == 0, ctrl

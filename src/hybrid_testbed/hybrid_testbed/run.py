@@ -41,7 +41,17 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
-from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
+from .graph import (
+    OBSERVER_NAME,
+    Observer,
+    clear_stop,
+    graph_ready,
+    request_stop,
+    spin_for,
+    spin_once,
+    wait_operator,
+    wait_pretest,
+)
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
 from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, wait_recording
 from .testbed_config import TestbedConfig
@@ -189,6 +199,11 @@ class TestbedRun:
         # in-process), the launcher's start gate and hybrid-record (which subscribes structure/sensors too)
         return (1 if self.composed else 2) + (1 if self.cfg.record else 0)
 
+    def _gate(self) -> dict[str, Any]:
+        # the plant's start: the count above, and among the subscribers the launcher's own gate (opened once the
+        # nodes are armed, graph.Observer.open_gate), so a recorder started by hand cannot start the run early
+        return {"wait_for_subscribers": self._n_wait(), "start_gate": OBSERVER_NAME}
+
     def _start_bridge_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
         model_path = self.log_dir / "fake_daq_model.yaml"
@@ -197,7 +212,7 @@ class TestbedRun:
         params: dict[str, Any] = {
             "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
-            "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
+            "daq_port": daq_port, **self._gate(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
             "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record")),
             "autostart": False, "daq_key_file": cfg.daq_key_file}
@@ -219,7 +234,7 @@ class TestbedRun:
             "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
             "listen_host": cfg.listen_host, "listen_port": cfg.listen_port, "daq_host": cfg.daq_host,
             "daq_port": cfg.daq_port, "allow_remote": cfg.allow_remote, "channel_map": cfg.channel_map,
-            "wait_for_subscribers": self._n_wait(), "clock": "wall",
+            **self._gate(), "clock": "wall",
             "summary_file": str(self.out_file(NODE_BRIDGE, "summary")), "monitor_rate": cfg.effective_monitor_rate(),
             "record_file": str(self.out_file(NODE_BRIDGE, "record")), "pretest": True, "check_s": cfg.check_s,
             "tare_s": cfg.tare_s, "tare_limit_position": cfg.tare_limit_position,
@@ -233,7 +248,7 @@ class TestbedRun:
         cfg = self.cfg
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
                                   **cfg.sim_ground_params(), "exit_on_end": True,
-                                  "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0,
+                                  **self._gate(), "wait_timeout": 3600.0,
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
                                   "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}

@@ -19,9 +19,10 @@ QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
   ``NO_REF``, zero force) goes out at once (counted, logged once per episode);
 * no sensor frame for ``stale_periods`` sample periods -> warning, counted, nothing published until the DAQ
   delivers again (the controller then goes safe by its own staleness rule);
-* once ``wait_for_subscribers`` subscribers are on ``structure/sensors`` (and, with ``lockstep``, a publisher
-  on ``actuators/command``) a keep-alive frame (``NO_REF``, **zero** force, never a repeated one) goes out every
-  ``keepalive_period`` s when nothing else went out meanwhile; the fake DAQ starts its record on the first.
+* once ``wait_for_subscribers`` subscribers are on ``structure/sensors``, one of them the ``start_gate`` node if
+  one is named (and, with ``lockstep``, a publisher on ``actuators/command``) a keep-alive frame (``NO_REF``,
+  **zero** force, never a repeated one) goes out every ``keepalive_period`` s when nothing else went out
+  meanwhile; the fake DAQ starts its record on the first.
 * with ``pretest``, once it is ready: the check and tare phases at rest (:mod:`.daq_session`, :mod:`.pretest`),
   every frame answered with zero force and none handed to the controller; a failed check ends the run before
   any force is commanded; then the frames go to the controller tared.  The run ends after ``run_s`` or when the
@@ -85,7 +86,7 @@ from .daq_receiver import Receiver
 from .daq_session import DaqSession
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
+from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message, start_missing
 from .plant_record import ignore_stop_signals
 from .pretest import MODE_CHECK, MODE_TARE, TareLimits
 from .watchdog import CommandWatchdog
@@ -140,6 +141,7 @@ class TestbedBridgeNode(ManagedNode):
             if composed:
                 raise StartupError("lockstep: a composed bridge runs free on the DAQ's clock (lockstep:=false)")
         self.wait_for = param_values["wait_for_subscribers"]
+        self.start_gate = str(param_values["start_gate"])
         self.keepalive_period = param_values["keepalive_period"]
         poll_period = param_values["poll_period"]
 
@@ -509,9 +511,8 @@ class TestbedBridgeNode(ManagedNode):
 
     def _keepalive_locked(self) -> None:
         if not self.ready:
-            n_sub = self.pub_sensors.get_subscription_count()
-            ok = n_sub >= self.wait_for and (not self.lockstep or (self.commands_in.publisher_count() or 0) > 0)
-            if not ok:
+            if start_missing(self, self.pub_sensors, self.wait_for, self.start_gate,
+                             self.commands_in if self.lockstep else None):
                 return
             self.ready = True
             self.session.start(time.monotonic(), self.rx.counters)

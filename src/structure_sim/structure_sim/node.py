@@ -53,7 +53,7 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
+from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message, start_missing
 from .plant_record import ignore_stop_signals, realtime_summary
 
 #: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
@@ -128,6 +128,7 @@ class StructureSimNode(ManagedNode):
         rtf = self.param_values["real_time_factor"]
         self.exit_on_end = self.param_values["exit_on_end"]
         self.wait_for = self.param_values["wait_for_subscribers"]
+        self.start_gate = str(self.param_values["start_gate"])
         self.wait_timeout = self.param_values["wait_timeout"]
         if self.lockstep and composed:
             raise StartupError("lockstep: a composed plant runs free (lockstep:=false); the lock-step loop steps on "
@@ -284,18 +285,13 @@ class StructureSimNode(ManagedNode):
 
     # -- run control -----------------------------------------------------------------------------
     def _try_start(self) -> None:
-        n_sub = self.pub_sensors.get_subscription_count()
-        ready = n_sub >= self.wait_for
-        if ready and self.lockstep and self.wait_for > 0:
-            ready = (self.commands_in.publisher_count() or 0) > 0
+        missing = start_missing(self, self.pub_sensors, self.wait_for, self.start_gate,
+                                self.commands_in if self.lockstep and self.wait_for > 0 else None)
         waited = time.monotonic() - self._wait_start
-        if not ready and waited < self.wait_timeout:
+        if missing and waited < self.wait_timeout:
             return
-        if not ready:
-            self.get_logger().warning(
-                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on "
-                f"{self.pub_sensors.topic_name}"
-                + (f" / no {self.commands_in.topic} publisher" if self.lockstep else ""))
+        if missing:
+            self.get_logger().warning(f"starting after {waited:.1f} s with {missing}")
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True

@@ -31,6 +31,10 @@ _LOCKSTEP = Param("lockstep", False, "Lock-step: the next sample only after the 
                                      "(implies clock 'sim').")
 _WAIT_FOR = Param("wait_for_subscribers", 1, "Subscribers on structure/sensors (and, with lockstep, a command "
                                              "publisher) before the run starts.", "", 0, 1000)
+_START_GATE = Param("start_gate", "", "Node (a name in the plant's namespace) whose structure/sensors subscription "
+                                     "starts the run, besides the wait_for_subscribers count (hybrid-testbed: its "
+                                     "start gate, opened once the nodes are armed); a subscriber of any other node "
+                                     "(a recorder started by hand) does not start it. '' = the count only.")
 _SUMMARY = Param("summary_file", "", "Plant summary JSON (hybrid_common.contract.PLANT_SUMMARY_KEYS), written "
                                      "atomically when the record ends and at exit; '' = none.")
 _TIMEOUT = Param("command_timeout", 0.0, "Command watchdog: with no command accepted for this long the applied "
@@ -83,7 +87,7 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     _LOCKSTEP,
     Param("lockstep_timeout", 1.0, "Lock-step: wall time to wait for the command before stepping anyway "
                                    "(counted).", "s", 1e-4, 3600.0),
-    _WAIT_FOR,
+    _WAIT_FOR, _START_GATE,
     Param("wait_timeout", 10.0, "Wall time to wait for the subscribers; the run then starts anyway.", "s",
           0.0, 3600.0),
     Param("exit_on_end", False, "Shut down (exit code 0) when the record ends."),
@@ -118,7 +122,7 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
                               "numbers (long outage) or a new link id (DAQ restart).", "", 1, 1000),
     Param("daq_key_file", "", "File with the DAQ link's shared key (16-1024 bytes): every datagram is "
                               "authenticated with HMAC-SHA256, untagged or forged ones are dropped; '' = none."),
-    _CLOCK, _LOCKSTEP, _WAIT_FOR,
+    _CLOCK, _LOCKSTEP, _WAIT_FOR, _START_GATE,
     Param("keepalive_period", 0.1, "Keep-alive actuator frame (zero force, ref_seq 'no command') when nothing "
                                    "went out for this long.", "s", 1e-4, 60.0),
     Param("poll_period", 0.001, "Longest wait of the UDP reader thread before it checks staleness (frames are "

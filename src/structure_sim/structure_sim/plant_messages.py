@@ -111,3 +111,22 @@ class CommandInput:
     def publisher_count(self) -> int | None:
         """Publishers matched on the subscription (``None`` when composed: there is none)."""
         return None if self.subscription is None else self.subscription.get_publisher_count()
+
+
+def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str, commands: CommandInput | None
+                  ) -> str:
+    """What the run still waits for before it starts ('' = nothing): ``wait_for`` subscribers on ``pub_sensors``
+    (``structure/sensors``), among them one of the node ``start_gate`` in ``node``'s namespace (if given: a
+    subscriber of another node, such as a recorder started by hand, is not the go), and, lock-step (``commands``
+    given), a publisher on ``actuators/command``."""
+    n_sub = pub_sensors.get_subscription_count()
+    if n_sub < wait_for:
+        return f"{n_sub} of {wait_for} subscriber(s) on {pub_sensors.topic_name}"
+    if start_gate:
+        ns = node.get_namespace()
+        if not any(i.node_name == start_gate and i.node_namespace == ns
+                   for i in node.get_subscriptions_info_by_topic(pub_sensors.topic_name)):
+            return f"no subscription of the start gate {start_gate} on {pub_sensors.topic_name}"
+    if commands is not None and (commands.publisher_count() or 0) == 0:
+        return f"no {commands.topic} publisher"
+    return ""
