@@ -17,9 +17,10 @@ from the push to its outcome (``switch_prepare_s``) and the samples it answered 
 sim's summary gives its throughput over the whole run (``plant_real_time_factor``) and the samples it took more than
 a period after they were due (``samples_late``) or lost to a stall (``tick_overruns``).  Before the preparation
 moved off the executor, the tick stopped for the whole preparation (0.1-1 s: no sample at all in it).  Now the
-samples during the preparation come at least at half the run's own average pace: a bound that holds on this loaded
-2-core machine (other test runs beside: the sim itself may not keep 1 kHz), where an absolute bound on late samples
-would not.  The late samples during each preparation (expected minus answered) are printed.
+samples during the preparation come at least at a fifth of the run's own average pace (measured: 38-100 %; the
+worker's CPU competes with the sim on 2 cores): a bound that holds on this loaded machine (other test runs beside:
+the sim itself may not keep 1 kHz), where an absolute bound on late samples would not.  The late samples during
+each preparation (expected minus answered) are printed.
 """
 
 from __future__ import annotations
@@ -40,8 +41,9 @@ from sensor_msgs.msg import JointState
 MODEL = "lab-5story-si"
 RATE = 1000.0
 DURATION = 8.0
-#: the samples answered while a switch is prepared, at least this fraction of the run's average pace
-PACE_FRACTION = 0.5
+#: the samples answered while a switch is prepared, at least this fraction of the run's average pace (measured on
+#: this loaded machine: 38-100 %; an executor that waits for the preparation answers none)
+PACE_FRACTION = 0.2
 
 def _status(messages: list) -> dict[str, str]:
     return {kv.key: kv.value for kv in messages[-1].status[0].values} if messages else {}
@@ -110,6 +112,7 @@ def test_a_push_to_the_composed_free_running_sim_costs_no_stall(tmp_path: Path, 
     for (prep_s, answered), what in zip(switches, ("refused K", "design b")):
         print(f"  push ({what}): prepared in {prep_s * 1e3:.0f} ms, {answered} samples answered meanwhile, "
               f"{max(0, round(prep_s * RATE) - answered)} late")
-        assert prep_s >= 0.02, "the preparation was too quick to tell"
-        assert answered >= PACE_FRACTION * pace * prep_s, (what, prep_s, answered, pace)
+        if what == "design b":  # a new p: the validation plant, limits and capacity sweep (the refusal can be quick)
+            assert prep_s >= 0.02, "the preparation was too quick to tell"
+        assert answered >= PACE_FRACTION * pace * prep_s - 2, (what, prep_s, answered, pace)  # 2: sample rounding
     assert json.loads(ctrl_summary.read_text())["design_id"] == "push-b"

@@ -10,11 +10,11 @@ is prepared beside the hot path (:mod:`active_controller.off_hot_path`), then sw
   subscription until the preparation is done, and the answer says whether the switch was made;
 * composed with the plant (:mod:`hybrid_testbed.control_host`; the plant's tick timer runs on the same executor):
   nothing on the executor waits.  The answer is "accepted, switching once prepared"; a timer (every
-  :data:`SWITCH_POLL_S`, only while a switch is prepared) installs it once ready, or refuses it and sets the pushed
-  parameters back to the running ones.  ``controller/status`` reports the outcome as data (``switch`` =
-  ``preparing``/``switched``/``refused``, ``switch_design_id``, ``switch_reason``; published at once when it is
-  known), and ``design_id`` is the running design's once it runs.  While a switch is prepared further changes are
-  refused (retry once it is done).
+  :data:`SWITCH_POLL_S`, only while a switch is prepared) runs :func:`poll_switch` on the executor: it installs the
+  switch once ready, or refuses it and sets the pushed parameters back to the running ones.  ``controller/status``
+  reports the outcome as data (``switch`` = ``preparing``/``switched``/``refused``, ``switch_design_id``,
+  ``switch_reason``; published at once when it is known), and ``design_id`` is the running design's once it runs.
+  While a switch is prepared further changes are refused (retry once it is done).
 """
 
 from __future__ import annotations
@@ -49,8 +49,9 @@ if TYPE_CHECKING:
 #: The parameters that define the running discrete controller: ``K`` (matrices and shapes) and how it is sampled
 #: (``sample_rate``, ``discretisation``); a change re-validates the controller and switches to it bumplessly.
 DISCRETE_CONTROLLER_PARAMS = set(MATRICES) | set(SHAPES) | {"sample_rate", "discretisation"}
-#: How often (s) the executor looks for a composed controller's prepared switch (only while one is prepared).
-SWITCH_POLL_S = 0.002
+#: How often (s) the executor looks for a composed controller's prepared switch (only while one is prepared: a timer,
+#: as the EventsExecutor the nodes spin on has no guard conditions); the switch lands within this of being ready.
+SWITCH_POLL_S = 0.01
 
 
 def flat(node: ActiveControllerNode, changes: dict[str, Any] | None = None) -> dict[str, list[float]]:
