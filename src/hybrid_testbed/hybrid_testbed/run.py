@@ -41,19 +41,9 @@ from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
-from .graph import (
-    OBSERVER_NAME,
-    Observer,
-    clear_stop,
-    graph_ready,
-    request_stop,
-    spin_for,
-    spin_once,
-    wait_operator,
-    wait_pretest,
-)
+from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
-from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, wait_recording
+from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, start_gate_params, wait_recording
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
@@ -194,15 +184,8 @@ class TestbedRun:
         """The nodes run on the simulation clock (lock-step, or a free-running sim off real time)."""
         return self.cfg.lockstep or self.cfg.real_time_factor != 1.0
 
-    def _n_wait(self) -> int:
-        # subscribers on structure/sensors before the plant starts: the controller (not when composed: it is called
-        # in-process), the launcher's start gate and hybrid-record (which subscribes structure/sensors too)
-        return (1 if self.composed else 2) + (1 if self.cfg.record else 0)
-
     def _gate(self) -> dict[str, Any]:
-        # the plant's start: the count above, and among the subscribers the launcher's own gate (opened once the
-        # nodes are armed, graph.Observer.open_gate), so a recorder started by hand cannot start the run early
-        return {"wait_for_subscribers": self._n_wait(), "start_gate": OBSERVER_NAME}
+        return start_gate_params(self.composed, bool(self.cfg.record))
 
     def _start_bridge_plant(self, executables: _Executables) -> None:
         cfg = self.cfg

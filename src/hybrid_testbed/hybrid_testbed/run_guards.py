@@ -177,3 +177,12 @@ def check_recording(run: TestbedRun) -> None:
              if got.get(t, 0) != c.get("received", 0)}
     if short:
         run.failures.append(f"the recording {run.cfg.record} does not hold what hybrid_record received: {short}")
+
+
+def start_gate_params(composed: bool, record: bool) -> dict[str, int | str]:
+    """The plant's start parameters: ``wait_for_subscribers``, the subscribers on ``structure/sensors`` before it
+    starts (the controller, not when composed: it is called in-process; the launcher's start gate; hybrid-record,
+    which subscribes ``structure/sensors`` too, with ``record``), and ``start_gate``, the launcher's observer:
+    among them its gate, opened once the nodes are armed, so that a recorder started by hand cannot start the run
+    early."""
+    return {"wait_for_subscribers": (1 if composed else 2) + (1 if record else 0), "start_gate": OBSERVER_NAME}
