@@ -43,7 +43,7 @@ from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
 from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
-from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, wait_recording
+from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, start_gate_params, wait_recording
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
@@ -184,10 +184,8 @@ class TestbedRun:
         """The nodes run on the simulation clock (lock-step, or a free-running sim off real time)."""
         return self.cfg.lockstep or self.cfg.real_time_factor != 1.0
 
-    def _n_wait(self) -> int:
-        # subscribers on structure/sensors before the plant starts: the controller (not when composed: it is called
-        # in-process), the launcher's start gate and hybrid-record (which subscribes structure/sensors too)
-        return (1 if self.composed else 2) + (1 if self.cfg.record else 0)
+    def _gate(self) -> dict[str, Any]:
+        return start_gate_params(self.composed, bool(self.cfg.record))
 
     def _start_bridge_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
@@ -197,7 +195,7 @@ class TestbedRun:
         params: dict[str, Any] = {
             "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
             "listen_host": "127.0.0.1", "listen_port": bridge_port, "daq_host": "127.0.0.1",
-            "daq_port": daq_port, "wait_for_subscribers": self._n_wait(), "clock": "sim" if self.sim_clock else "wall",
+            "daq_port": daq_port, **self._gate(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
             "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record")),
             "autostart": False, "daq_key_file": cfg.daq_key_file}
@@ -219,7 +217,7 @@ class TestbedRun:
             "design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
             "listen_host": cfg.listen_host, "listen_port": cfg.listen_port, "daq_host": cfg.daq_host,
             "daq_port": cfg.daq_port, "allow_remote": cfg.allow_remote, "channel_map": cfg.channel_map,
-            "wait_for_subscribers": self._n_wait(), "clock": "wall",
+            **self._gate(), "clock": "wall",
             "summary_file": str(self.out_file(NODE_BRIDGE, "summary")), "monitor_rate": cfg.effective_monitor_rate(),
             "record_file": str(self.out_file(NODE_BRIDGE, "record")), "pretest": True, "check_s": cfg.check_s,
             "tare_s": cfg.tare_s, "tare_limit_position": cfg.tare_limit_position,
@@ -233,7 +231,7 @@ class TestbedRun:
         cfg = self.cfg
         params: dict[str, Any] = {"design_file": str(self.design_path), "sample_rate": float(cfg.sample_rate),
                                   **cfg.sim_ground_params(), "exit_on_end": True,
-                                  "wait_for_subscribers": self._n_wait(), "wait_timeout": 3600.0,
+                                  **self._gate(), "wait_timeout": 3600.0,
                                   "summary_file": str(self.out_file(NODE_SIM, "summary")),
                                   "record_file": str(self.out_file(NODE_SIM, "record")),
                                   "monitor_rate": cfg.effective_monitor_rate(), "autostart": False}
@@ -415,7 +413,8 @@ class TestbedRun:
     def wait_design_node(self, deadline: float) -> None:
         """With a design node: wait until its latched push status (``hybrid_design/push_status``) reports both
         start-up pushes (p to the sim, K to the controller) accepted, so that they land before the first sample (a K
-        switch mid-run would change the trajectory).  Bridge plant (``push_to_sim:=''``): only the K push."""
+        switch mid-run would change the trajectory) and the controller's status the switch made (``switch``: composed,
+        it answers "accepted, switching" and prepares it after the answer).  Bridge plant: only the K push."""
         design_node, obs = self.children.design_node, self._observer()
         push_p = not (self.bridge_mode or self.cfg.passive == "emulated")
         assert design_node is not None  # called only when one was started
@@ -426,9 +425,15 @@ class TestbedRun:
             bad, done = run_facts.push_outcome(obs.push_status, self.design.design_id, push_p)
             if bad:
                 raise ChildFailed(f"hybrid_design_node: {bad}")
-            if done:
+            if done:  # accepted; then the controller's status says when its switch is made (or refused)
+                switch = obs.controller_switch
+                if switch.get("switch_design_id") != self.design.design_id or switch.get("switch") == "preparing":
+                    continue
+                if switch.get("switch") != "switched":
+                    raise ChildFailed(f"{NODE_CTRL}: the switch to design {self.design.design_id} was refused: "
+                                      f"{switch.get('switch_reason', '')}")
                 self.log("design node pushed " + ("p to the sim and " if push_p else "")
-                         + "K to the controller (accepted)")
+                         + "K to the controller (accepted, running)")
                 return
         raise ChildFailed(f"start-up: the design node published no push status of design {self.design.design_id} "
                           f"on {obs.topic(contract.PUSH_STATUS)}:\n{design_node.tail()}")

@@ -53,7 +53,7 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
+from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message, start_missing
 from .plant_record import ignore_stop_signals, realtime_summary
 
 #: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
@@ -128,6 +128,7 @@ class StructureSimNode(ManagedNode):
         rtf = self.param_values["real_time_factor"]
         self.exit_on_end = self.param_values["exit_on_end"]
         self.wait_for = self.param_values["wait_for_subscribers"]
+        self.start_gate = str(self.param_values["start_gate"])
         self.wait_timeout = self.param_values["wait_timeout"]
         if self.lockstep and composed:
             raise StartupError("lockstep: a composed plant runs free (lockstep:=false); the lock-step loop steps on "
@@ -169,7 +170,7 @@ class StructureSimNode(ManagedNode):
         self._period = period
         self._tick_timer: Timer | None = None
         self._timeout_timer: Timer | None = None
-        self._tick_t0, self._ticks_done, self.tick_overruns = 0.0, 0, 0
+        self._tick_t0, self._ticks_done, self.tick_overruns, self.samples_late = 0.0, 0, 0, 0
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
@@ -284,18 +285,13 @@ class StructureSimNode(ManagedNode):
 
     # -- run control -----------------------------------------------------------------------------
     def _try_start(self) -> None:
-        n_sub = self.pub_sensors.get_subscription_count()
-        ready = n_sub >= self.wait_for
-        if ready and self.lockstep and self.wait_for > 0:
-            ready = (self.commands_in.publisher_count() or 0) > 0
+        missing = start_missing(self, self.pub_sensors, self.wait_for, self.start_gate,
+                                self.commands_in if self.lockstep and self.wait_for > 0 else None)
         waited = time.monotonic() - self._wait_start
-        if not ready and waited < self.wait_timeout:
+        if missing and waited < self.wait_timeout:
             return
-        if not ready:
-            self.get_logger().warning(
-                f"starting after {waited:.1f} s with {n_sub} of {self.wait_for} subscriber(s) on "
-                f"{self.pub_sensors.topic_name}"
-                + (f" / no {self.commands_in.topic} publisher" if self.lockstep else ""))
+        if missing:
+            self.get_logger().warning(f"starting after {waited:.1f} s with {missing}")
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self._running = True
@@ -365,13 +361,17 @@ class StructureSimNode(ManagedNode):
 
     def _on_tick(self) -> None:
         """Free-running: the sample clock is the wall clock, as a DAQ's — sample ``k`` is taken at ``t0 + k T``.
-        A tick that comes late takes the samples that are due (up to ``MAX_CATCH_UP`` at once); a longer stall
-        re-anchors the clock and is counted (``tick_overruns``, samples not taken on time)."""
+        A tick that comes late takes the samples that are due (up to ``MAX_CATCH_UP`` at once; those taken more
+        than a period after they were due are counted, ``samples_late``); a longer stall re-anchors the clock and is
+        counted (``tick_overruns``, samples not taken on time)."""
         if not self._running:
             return
-        due = int((time.monotonic() - self._tick_t0) / self._period) + 1
+        now = time.monotonic()
+        due = int((now - self._tick_t0) / self._period) + 1
         taken = 0
         while self._running and self._ticks_done < due and taken < MAX_CATCH_UP:
+            if now - self._tick_t0 - self._ticks_done * self._period > self._period:  # due more than a period ago
+                self.samples_late += 1
             self._advance()
             self._ticks_done += 1
             taken += 1
@@ -458,6 +458,7 @@ class StructureSimNode(ManagedNode):
                 "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
+                "samples_late": self.samples_late,
                 "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
                            "disarmed_at_sample": self.gate.events.disarmed_at_sample},
                 **({} if plant_record.evaluation is None else {contract.PLANT_EVALUATION_KEY: plant_record.evaluation})}
