@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from headless_browser import Browser
 from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, LifecycleClient
@@ -220,6 +221,22 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
                 obs.spin_for(0.5)
                 if in_run() == n_before:
                     break
+            # the plant's real-time figures (structure/realtime_status, published here as a plant would): a status
+            # whose interval was all on time lights "on time", one with a late sample turns it off; the page shows
+            # the fraction so far
+            pub_rt = obs.node.create_publisher(DiagnosticArray, f"/{contract.REALTIME_STATUS}", contract.qos())
+            assert obs.spin_until(lambda: pub_rt.get_subscription_count() >= 1, 20.0), live.output()
+            out["page_realtime"] = []
+            for samples, on_time, interval_on_time in ((400, 400, 20), (420, 419, 19)):
+                pub_rt.publish(_realtime_status(time.time_ns(), samples, on_time, interval_on_time))
+                light = "1" if interval_on_time == 20 else "0"
+                shown = browser.wait_for(f"document.getElementById('light-on_time').dataset.on === '{light}' && "
+                                         f"document.getElementById('on-time').textContent === "
+                                         f"'{100 * on_time / samples:.3f} %'", 5.0)
+                out["page_realtime"].append((shown, browser.evaluate(
+                    "[document.getElementById('light-on_time').dataset.on, "
+                    "document.getElementById('on-time').textContent, "
+                    "document.getElementById('realtime-table').textContent]")))
             out["page_after"] = browser.evaluate(
                 "({mode: document.getElementById('mode').textContent, "
                 "armed: document.getElementById('light-armed').dataset.on, "
@@ -227,7 +244,7 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
             out["fault_mode"] = _status(record["/controller/status"][-1])["mode"]
             out["screenshot"] = browser.screenshot(tmp / "hybrid_live_page.png")
             print(f"\nscreenshot: {out['screenshot']}")
-            out["live_alive"] = live.alive and ctrl.alive
+            out["live_alive"] = live.alive() and ctrl.alive()
         finally:
             for c in clients:
                 c.close()
@@ -243,6 +260,21 @@ def _page_state(browser: Browser) -> dict[str, str]:
     return browser.evaluate(
         "({mode: document.getElementById('mode').textContent, "
         "lights: Object.fromEntries([...document.querySelectorAll('.light')].map(e => [e.id, e.dataset.on]))})")
+
+
+def _realtime_status(stamp_ns: int, samples: int, on_time: int, interval_on_time: int) -> DiagnosticArray:
+    """A plant's ``structure/realtime_status`` (contract.REALTIME_STATUS_KEYS) after ``samples`` samples, ``on_time``
+    of them on time, the others late; an interval of 20 samples, ``interval_on_time`` of them on time."""
+    st = DiagnosticStatus(name="/structure_sim", level=DiagnosticStatus.OK if interval_on_time == 20 else
+                          DiagnosticStatus.WARN)
+    values = {"samples": samples, "commands_on_time": on_time, "commands_late": samples - on_time,
+              "commands_missing": 0, "on_time_fraction": repr(on_time / samples), "max_command_age_samples": 1,
+              "safe_hold_episodes": 0, "command_age_samples": 0 if interval_on_time == 20 else 1,
+              "interval_samples": 20, "interval_on_time": interval_on_time, "tick_overruns": 0}
+    st.values = [KeyValue(key=k, value=str(values[k])) for k in contract.REALTIME_STATUS_KEYS]
+    msg = DiagnosticArray(status=[st])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    return msg
 
 
 def _status(cdr: bytes) -> dict[str, str]:
@@ -303,6 +335,11 @@ def test_page_shows_changing_values_and_the_controller_modes(live_run: dict[str,
     assert live_run["fault_mode"] == "safe_hold"
     assert live_run["safe_hold_shown"], live_run["page_after"]
     assert live_run["page_after"] == {"mode": "safe_hold", "armed": "0", "safe_hold": "1"}
+    # the plant's real-time figures: on time lit by an all-on-time interval, off after a late one; the fraction shown
+    (ok_shown, ok_page), (late_shown, late_page) = live_run["page_realtime"]
+    assert ok_shown and ok_page[:2] == ["1", "100.000 %"], ok_page
+    assert late_shown and late_page[:2] == ["0", "99.762 %"], late_page  # 419 / 420
+    assert "late / missing1 / 0" in late_page[2] and "419 of 420 samples" in late_page[2], late_page
     shot = live_run["screenshot"]
     assert shot.is_file() and shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 5000
 
@@ -365,6 +402,25 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
                                "feed": f"ws://127.0.0.1:{ws_port}", "page": f"http://127.0.0.1:{page_port}/",
                                "subprotocol": "foxglove.sdk.v1"}, summary["live"]
     assert summary["run"]["complete"], summary["run"]["failures"]
+    # the plant's real-time figures during the run (structure/realtime_status, 10 Hz of sample time: every 20th
+    # sample at 200 Hz, the sample k with k % 20 == 8), the last one those of the whole record: the summary's
+    rt = summary["run"]["realtime"]
+    statuses = [_status(b) for tt, b in client.messages if tt == f"/{contract.REALTIME_STATUS}"]
+    assert statuses, [tt for tt, _ in client.messages][-5:]
+    n = rt["samples"]
+    periodic = [s for s in statuses if int(s["samples"]) % 20 == 9]
+    assert len(periodic) >= 0.95 * len(range(8, n, 20)), (len(periodic), n)
+    samples = [int(s["samples"]) for s in statuses]
+    assert samples == sorted(samples) and samples[-1] == n, samples
+    last = statuses[-1]
+    for key in ("samples", "commands_on_time", "commands_late", "commands_missing", "max_command_age_samples",
+                "safe_hold_episodes"):
+        assert last[key] == ("" if rt[key] is None else str(rt[key])), (key, last[key], rt[key])
+    assert float(last["on_time_fraction"]) == rt["on_time_fraction"], (last, rt)
+    for s in periodic:  # so far = the count of the samples taken up to there; the fraction is theirs
+        assert int(s["commands_on_time"]) + int(s["commands_late"]) + int(s["commands_missing"]) == int(s["samples"])
+        assert float(s["on_time_fraction"]) == int(s["commands_on_time"]) / int(s["samples"])
+
     recorded = [(m.topic, m.data) for m in read_messages(mcap, decode=False).messages]
     for t in (contract.SENSORS, contract.RESPONSE, contract.COMMAND):  # hybrid-record's file is the record
         topic = f"/{t}"

@@ -136,7 +136,7 @@ def test_deferred_fault_does_not_advance(lab: tuple[PlantContext, Controller]) -
 
 def test_monitor_due_every_sample_and_staggered() -> None:
     topics = list(contract.MONITOR_PHASE)
-    assert len(topics) == 8 and len(set(contract.MONITOR_PHASE.values())) == 8
+    assert len(topics) == 9 and len(set(contract.MONITOR_PHASE.values())) == 9
     for k in range(200):
         for t in topics:
             assert contract.monitor_due(k, 1, t) and contract.monitor_due(k, 0, t)
@@ -148,6 +148,10 @@ def test_monitor_due_every_sample_and_staggered() -> None:
         assert sum(contract.monitor_due(k, every, t) for t in topics) <= 1, k
     # every 4th: the phases wrap, and 4 topics cover every sample exactly once
     assert [k for k in range(12) if contract.monitor_due(k, 4, contract.TENDON_TENSION)] == [1, 5, 9]
+    # the plant's real-time status (10 Hz: every 100th sample at 1 kHz) falls on a sample no monitoring topic takes
+    status = [k for k in range(1000) if contract.monitor_due(k, 100, contract.REALTIME_STATUS)]
+    assert status == list(range(8, 1000, 100))
+    assert not any(contract.monitor_due(k, every, t) for k in status for t in topics if t != contract.REALTIME_STATUS)
     with pytest.raises(KeyError):
         contract.monitor_due(0, 20, "not/a/topic")
 

@@ -14,9 +14,12 @@ from hybrid_testbed.children import live_argv
 from hybrid_testbed.cli import build_parser
 from hybrid_testbed.live_feed import (
     PAGE_FILES,
+    UNDECIMATED,
     Decimator,
     LiveError,
+    LiveFeed,
     PageServer,
+    channel_table,
     live_addresses,
     page_config,
     parse_address,
@@ -24,6 +27,8 @@ from hybrid_testbed.live_feed import (
 from hybrid_testbed.live_replay import Replay, check_speed
 from hybrid_testbed.mcap_reader import RecordedMessage
 from hybrid_testbed.testbed_config import ConfigError, apply_overrides, load_config
+
+from hybrid_common import contract
 
 
 def _cfg(*argv: str):  # noqa: ANN202
@@ -86,6 +91,30 @@ def test_decimation_keeps_the_first_message_of_each_window_by_stamp():
     assert all(every.admit("/a", t0) for _ in range(5))
     with pytest.raises(LiveError, match="--rate"):
         Decimator(-1.0)
+
+
+def test_status_topics_go_out_as_they_come_the_others_decimated():
+    """Two messages 5 ms apart (one 20 ms window at 50 Hz): a monitoring topic's second is dropped, every message of
+    the status topics goes out (the plant's last real-time status of a run follows its previous one closely)."""
+    import struct
+
+    assert UNDECIMATED == {contract.CONTROLLER_STATUS, contract.REALTIME_STATUS}
+    channels = channel_table("lab1")
+    assert {c.topic for c in channels if not c.decimated} == {"/lab1/controller/status",
+                                                              "/lab1/structure/realtime_status"}
+    feed = LiveFeed(channels, port=0, rate_hz=50.0)
+    try:
+        t0 = 1_700_000_000_000_000_000
+
+        def cdr(stamp_ns: int) -> bytes:  # the encapsulation header, then header.stamp (what the decimation reads)
+            return b"\x00\x01\x00\x00" + struct.pack("<iI", *divmod(stamp_ns, 1_000_000_000)) + bytes(8)
+
+        sent = {t: [feed.publish(t, cdr(t0 + dt), t0 + dt) for dt in (0, 5_000_000)]
+                for t in ("/lab1/structure/response", "/lab1/structure/realtime_status", "/lab1/controller/status")}
+        assert sent == {"/lab1/structure/response": [True, False], "/lab1/structure/realtime_status": [True, True],
+                        "/lab1/controller/status": [True, True]}
+    finally:
+        feed.close()
 
 
 def test_page_config_and_its_http_server():

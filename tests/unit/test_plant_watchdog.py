@@ -11,7 +11,7 @@ from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.contract import PLANT_RECORD_FIELDS, REALTIME_KEYS
 from hybrid_common.model import load_model
 from structure_sim.plant_loop import PlantLoop
-from structure_sim.plant_record import PlantRecord, realtime_summary
+from structure_sim.plant_record import PlantRecord, RealtimeCounter, realtime_summary
 from structure_sim.watchdog import CommandWatchdog
 
 MODEL = load_model("lab-5story-si")
@@ -90,6 +90,43 @@ def test_late_and_stale_commands_counted():
     # 8 arrives with 9's command before the advance of 9, and 9 replaces it: never applied -> missing
     assert (rt["commands_on_time"], rt["commands_late"], rt["commands_missing"]) == (96, 1, 3)
     assert rt["max_command_age_samples"] == 1
+
+
+def test_realtime_counter_counts_as_the_summary_chunk_by_chunk():
+    """The live count (structure/realtime_status), updated every few rows, equals the hand count of the late and
+    stale run above at the end, and at every update the summary of the rows so far."""
+    n = 100
+    loop = PlantLoop(MODEL, DT, np.zeros(n), command_timeout=0.03)
+    _run(loop, set(range(n)) - {5}, {7: 1, 8: 1, 12: 70})
+    c = loop.record.command_index
+    counter = RealtimeCounter(n)
+    for rows in (3, 8, 9, 13, 50, 50, 99, 100):
+        counter.update(c, rows)
+        d = counter.as_dict()
+        prefix = realtime_summary(c[:rows], DT, 1.0, 0.0, 0)
+        assert {k: d[k] for k in prefix if k in d} == {k: prefix[k] for k in d if k in prefix}, rows
+        assert d["command_age_samples"] == rows - 1 - c[rows - 1]
+    assert (d["commands_on_time"], d["commands_late"], d["commands_missing"]) == (96, 1, 3)  # the hand count
+    assert d["samples"] == 100 and d["max_command_age_samples"] == 1 and d["command_age_samples"] == 0
+    # random histories a plant can produce (the force at row k answers a sample j <= k, or none), random chunks
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        m = int(rng.integers(1, 400))
+        idx = np.full(m, -1, dtype=np.int64)
+        held = -1
+        for k in range(m):
+            u = rng.random()
+            held = k if u < 0.7 else max(held, k - int(rng.integers(1, 6))) if u < 0.85 else held if u < 0.95 else -1
+            idx[k] = held
+        counter = RealtimeCounter(m)
+        rows = 0
+        while rows < m:
+            rows = min(m, rows + int(rng.integers(1, 60)))
+            counter.update(idx, rows)
+        d, ref = counter.as_dict(), realtime_summary(idx, DT, 1.0, 0.0, 0)
+        for k in ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
+                  "max_command_age_samples"):
+            assert d[k] == ref[k], (k, d[k], ref[k], idx.tolist())
 
 
 def test_steadily_late_commands_are_applied_and_counted_late():

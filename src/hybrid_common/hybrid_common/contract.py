@@ -35,6 +35,9 @@ SHADOW_COMMAND = "controller/shadow_command"
 PASSIVE_FORCES = "controller/passive_forces"
 #: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``).
 CONTROLLER_STATUS = "controller/status"
+#: The plant's real-time figures so far (``diagnostic_msgs/DiagnosticArray``, ``REALTIME_STATUS_RATE_HZ`` of sample
+#: time and once more when the record ends; keys :data:`REALTIME_STATUS_KEYS`), plant -> monitoring.
+REALTIME_STATUS = "structure/realtime_status"
 #: Latched id of the design in force, design node -> anyone.
 DESIGN_ID = "hybrid_design/design_id"
 #: Latched result of the design node's last push (``std_msgs/String`` holding JSON, see ``PUSH_STATUS_KEYS``).
@@ -97,12 +100,15 @@ def new_run_id() -> str:
 QOS_DEPTH = 100
 #: Status topics' rate (Hz).
 STATUS_RATE_HZ = 1.0
+#: Rate (Hz, of sample time: every ``round(sample_rate / REALTIME_STATUS_RATE_HZ)``-th sample) of
+#: ``REALTIME_STATUS``.
+REALTIME_STATUS_RATE_HZ = 10.0
 
 #: Decimated monitoring (``monitor_rate``: every m-th sample) is staggered: topic T goes out at the samples
 #: ``k % m == MONITOR_PHASE[T] % m``, so a sample carries at most one monitoring publication (each costs more than
 #: the control law) and the next sample is not delayed by a burst.  With ``m = 1`` every topic goes every sample.
 MONITOR_PHASE = {SENSORS: 0, GROUND_ACCELERATION: 1, RESPONSE: 2, COMMAND: 3, FLOOR_FORCES: 4, TENDON_TENSION: 5,
-                 SHADOW_COMMAND: 6, PASSIVE_FORCES: 7}
+                 SHADOW_COMMAND: 6, PASSIVE_FORCES: 7, REALTIME_STATUS: 8}
 
 
 def monitor_every(monitor_rate_hz: float, sample_rate_hz: float) -> int:
@@ -147,6 +153,8 @@ TOPICS: tuple[Topic, ...] = (
     Topic(PASSIVE_FORCES, "sensor_msgs/msg/JointState", "controller",
           "passive_emulation only: monitor_rate (default every sample)"),
     Topic(CONTROLLER_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "controller", "1 Hz"),
+    Topic(REALTIME_STATUS, "diagnostic_msgs/msg/DiagnosticArray", "plant",
+          "10 Hz of sample time, and once when the record ends (structure_sim)"),
     Topic(DESIGN_ID, "std_msgs/msg/String", "design", "latched"),
     Topic(PUSH_STATUS, "std_msgs/msg/String", "design", "latched, after every push"),
     Topic(PRETEST_STATUS, "std_msgs/msg/String", "plant", "latched, at every phase change (pretest only)"),
@@ -198,6 +206,18 @@ PLANT_EVALUATION_KEY = "evaluation_model"
 #: the watchdog episodes (no fresh command within the timeout -> zero force).
 REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
                  "max_command_age_samples", "safe_hold_episodes", "plant_real_time_factor", "plant_cpu_percent")
+
+#: The key/values of ``REALTIME_STATUS`` (one ``DiagnosticStatus`` named after the plant node, values as text,
+#: ``""`` for none; ``header.stamp`` = the stamp of the last sample counted): the counts of :data:`REALTIME_KEYS` over
+#: the samples taken so far (``samples``, ``commands_on_time``, ``commands_late``, ``commands_missing``,
+#: ``on_time_fraction``, ``max_command_age_samples``, ``safe_hold_episodes``), as the plant summary's ``realtime``
+#: gives them at the end, plus ``command_age_samples`` (``k - command_index`` of the last sample: 0 when its own
+#: command was applied in time), ``interval_samples`` and ``interval_on_time`` (the samples since the previous
+#: status and how many of them had their command on time) and ``tick_overruns`` (free-running sample periods lost to
+#: a stall).  Level OK when every sample of the interval was on time, else WARN.
+REALTIME_STATUS_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
+                        "max_command_age_samples", "safe_hold_episodes", "command_age_samples", "interval_samples",
+                        "interval_on_time", "tick_overruns")
 
 #: The control PC's own record (``record_file`` parameter of ``testbed_bridge``; ``hybrid-testbed`` writes it as
 #: ``<out>/logs/testbed_bridge.record.npz``): an ``.npz`` written when the bridge exits, one row per sensor frame the

@@ -8,7 +8,8 @@ WebSocket server and the built-in page's HTTP server (docs/live.md).
   they came from the middleware (or the recording): never decoded, never re-encoded.
 * **Decimation** (:class:`Decimator`): per channel, the first message of every ``1 / rate`` window of its
   ``header.stamp`` goes out (window ``floor(stamp_ns / round(1e9 / rate))``; a stamp that goes back starts over); types
-  without a header (``std_msgs/String``) go out as they come.  ``rate`` 0: every message.
+  without a header (``std_msgs/String``) and the status topics (:data:`UNDECIMATED`) go out as they come.  ``rate``
+  0: every message.
 * **Slow clients** are never waited for: :meth:`LiveFeed.publish` hands the bytes to the SDK's server
   (``foxglove-sdk``, subprotocol ``foxglove.sdk.v1``), which queues at most ``backlog`` messages per client and
   drops the oldest when a client does not read (a client whose control queue fills is disconnected).
@@ -50,7 +51,12 @@ DEFAULT_DRIFT_LIMIT_RATIO = 0.02
 #: The contract topics the feed publishes (relative names, resolved in the feed's namespace).
 LIVE_TOPICS: tuple[str, ...] = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION, contract.COMMAND,
                                 contract.SHADOW_COMMAND, contract.FLOOR_FORCES, contract.TENDON_TENSION,
-                                contract.PASSIVE_FORCES, contract.CONTROLLER_STATUS, contract.DESIGN_ID)
+                                contract.PASSIVE_FORCES, contract.CONTROLLER_STATUS, contract.REALTIME_STATUS,
+                                contract.DESIGN_ID)
+#: Topics that go out as they come, not decimated: the status topics, published at their own low rates (at most
+#: ``contract.REALTIME_STATUS_RATE_HZ``), whose last message of a run (the plant's figures of the whole record)
+#: would otherwise share a display window with the one before it.
+UNDECIMATED: frozenset[str] = frozenset({contract.CONTROLLER_STATUS, contract.REALTIME_STATUS})
 #: The page's files (package data of ``hybrid_testbed``, ``data/live/``) -> content type.
 PAGE_FILES = {"index.html": "text/html; charset=utf-8", "live.js": "text/javascript; charset=utf-8",
               "cdr.js": "text/javascript; charset=utf-8", "live.css": "text/css; charset=utf-8"}
@@ -103,6 +109,8 @@ class LiveChannel:
     topic: str
     type_name: str
     schema: str
+    #: decimated to the display rate (else every message goes out: :data:`UNDECIMATED`)
+    decimated: bool = True
 
     @property
     def stamped(self) -> bool:
@@ -116,7 +124,7 @@ def channel_table(namespace: str = "", topics: tuple[str, ...] = LIVE_TOPICS) ->
     for t in topics:
         type_name = contract.TOPIC_TYPES[t]
         topic = contract.resolve(ns, t)
-        out.append(LiveChannel(topic, type_name, message_definition(type_name)))
+        out.append(LiveChannel(topic, type_name, message_definition(type_name), t not in UNDECIMATED))
     return out
 
 
@@ -190,7 +198,7 @@ class LiveFeed:
         ch = self.channels.get(topic)
         if ch is None:
             return False
-        stamp = header_stamp_ns(data) if ch.stamped else None
+        stamp = header_stamp_ns(data) if ch.stamped and ch.decimated else None
         with self._lock:
             self.received[topic] += 1
             if not self.decimator.admit(topic, stamp):

@@ -16,9 +16,9 @@ from typing import Any
 
 from hybrid_common import contract
 
-from .live_feed import LIVE_TOPICS, LiveChannel, LiveError, LiveFeed
+from .live_feed import LIVE_TOPICS, LiveChannel, LiveError, LiveFeed, channel_table
 from .mcap_reader import RecordedMessage, read_messages
-from .message_definitions import RecordingError, message_definition
+from .message_definitions import RecordingError
 
 #: Allowed replay speeds (factor of the recorded pace).
 SPEED_RANGE = (0.01, 100.0)
@@ -54,8 +54,8 @@ def load_recording(path: str | Path) -> tuple[list[RecordedMessage], list[LiveCh
     if not msgs:
         raise LiveError(f"--replay: {str(path)!r} holds no message of the feed's topics {sorted(wanted)} "
                         f"(found {topics})")
-    channels = [LiveChannel(t, wanted[t], message_definition(wanted[t])) for t in wanted
-                if any(m.topic == t for m in msgs)]
+    present = {m.topic for m in msgs}
+    channels = [c for c in channel_table(ns) if c.topic in present]
     return msgs, channels, ns
 
 

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.arming import ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
@@ -53,8 +54,8 @@ from hybrid_common import contract
 from .ground_motion import GroundMotionError, make_ground_motion
 from .parameters import KT_DEFAULTS, SIM_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message
-from .plant_record import ignore_stop_signals, realtime_summary
+from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, realtime_status_message, response_message
+from .plant_record import RealtimeCounter, ignore_stop_signals, realtime_summary
 
 #: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
 MAX_CATCH_UP = 5
@@ -141,6 +142,11 @@ class StructureSimNode(ManagedNode):
         self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
         self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
+        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
+        #: the real-time figures so far (structure/realtime_status every ``realtime_every`` samples)
+        self.realtime = RealtimeCounter(self.loop.n_samples)
+        self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, rate)
+        self._realtime_prev = (0, 0)  # (samples, on time) at the previous status
         self.serialized_io = self.param_values["serialized_io"]
         self.sensor_names = self.model.sensor_names
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
@@ -350,6 +356,8 @@ class StructureSimNode(ManagedNode):
         _t, r = self.loop.advance()
         if contract.monitor_due(k, self.monitor_every, contract.RESPONSE):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, r.q, r.qdot, r.abs_acc))
+        if contract.monitor_due(k, self.realtime_every, contract.REALTIME_STATUS):
+            self._publish_realtime(sec, nsec)
         wd = self.loop.watchdog
         if wd.counters.episodes != self._episodes_logged:
             self._episodes_logged = wd.counters.episodes
@@ -436,9 +444,23 @@ class StructureSimNode(ManagedNode):
             f"record finished: {self.loop.n_samples} samples, t_end = {self.loop.t:g} s; commands accepted "
             f"{c.accepted}, malformed {c.malformed}, clipped {c.clipped}, stale {c.stale}; watchdog episodes "
             f"{w.episodes} ({w.samples_zero_force} samples at zero force); lockstep timeouts {self.lockstep_timeouts}")
+        self._publish_realtime(*self._stamp_k)  # the figures of the whole record: the summary's
         self.write_files()
         if self.exit_on_end:
             self.exit_requested = True
+
+    def _publish_realtime(self, sec: int, nsec: int) -> None:
+        """``structure/realtime_status``: the real-time figures of the samples applied so far (stamped with the last
+        one's stamp, ``sec``/``nsec``); a few rows of numpy since the previous status."""
+        rec = self.loop.record
+        self.realtime.update(rec.command_index, rec.rows)
+        figures = self.realtime.as_dict()
+        n0, on0 = self._realtime_prev
+        self._realtime_prev = (figures["samples"], figures["commands_on_time"])
+        figures.update({"safe_hold_episodes": self.loop.watchdog.counters.episodes,
+                        "interval_samples": figures["samples"] - n0,
+                        "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": self.tick_overruns})
+        self.pub_realtime.publish(realtime_status_message(sec, nsec, self.get_fully_qualified_name(), figures))
 
     # -- facts as data ---------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:

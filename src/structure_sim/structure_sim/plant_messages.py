@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.cdr import CdrError, FloatValues, JointStateDecoder, decode_joint_state
 from rclpy.node import Node
@@ -44,6 +45,27 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
     r.name = list(floor_names)
     r.position, r.velocity, r.effort = q.tolist(), qdot.tolist(), abs_acc.tolist()
     return r
+
+
+def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> DiagnosticArray:
+    """``structure/realtime_status``: one ``DiagnosticStatus`` named ``node`` with the key/values of
+    ``contract.REALTIME_STATUS_KEYS`` from ``figures`` (text: integers as such, ``on_time_fraction`` with every
+    digit of the float, ``""`` for ``None``); level OK when every sample of the interval was on time, else WARN;
+    the message says the on-time percentage so far."""
+    def text(v: Any) -> str:  # noqa: ANN401 - int, float or None
+        return "" if v is None else repr(float(v)) if isinstance(v, float) else str(int(v))
+
+    st = DiagnosticStatus()
+    st.name = node
+    ok = figures["interval_on_time"] == figures["interval_samples"]
+    st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
+    st.message = f"on time {100.0 * figures['on_time_fraction']:.3f} % of {figures['samples']} samples"
+    st.values = [KeyValue(key=k, value=text(figures[k])) for k in contract.REALTIME_STATUS_KEYS]
+    msg = DiagnosticArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.header.frame_id = FRAME_ID
+    msg.status = [st]
+    return msg
 
 
 class CommandInput:

@@ -5,6 +5,8 @@
   evaluation model also the field ``PLANT_EVALUATION_KEY`` (which one ran, JSON; :func:`load_evaluation`).
 * :func:`realtime_summary`: ``hybrid_common.contract.REALTIME_KEYS`` from the record's ``command_index`` column
   (counted where the force is applied, so it holds for a real DAQ too).
+* :class:`RealtimeCounter`: the same counts kept up to date during the run, from the rows added since its last
+  update (the plant's ``structure/realtime_status``, ``hybrid_common.contract.REALTIME_STATUS_KEYS``).
 """
 
 from __future__ import annotations
@@ -110,6 +112,54 @@ def realtime_summary(command_index: np.ndarray, dt: float, wall_s: float, cpu_s:
         "plant_real_time_factor": (n * dt / wall_s) if wall_s > 0 else None,
         "plant_cpu_percent": (100.0 * cpu_s / wall_s) if wall_s > 0 else None,
     }
+
+
+class RealtimeCounter:
+    """:func:`realtime_summary`'s command counts of the rows filled so far, updated incrementally: each
+    :meth:`update` looks only at the rows added since the previous one (plus a mark per applied sample), so a status
+    at 10 Hz costs the same at the end of a long run as at its start.
+
+    Exact because a force applied at row ``k`` answers a sample ``j <= k`` (a command answers a sample already
+    taken), so row ``j``'s own ``command_index`` is final when ``j`` is first seen applied."""
+
+    def __init__(self, capacity: int) -> None:
+        self._applied = np.zeros(int(capacity), dtype=bool)
+        self.rows = 0
+        self.on_time = 0
+        self.late = 0
+        self.max_age: int | None = None
+        #: ``k - command_index[k]`` of the last row (samples; ``None``: no force applied there)
+        self.last_age: int | None = None
+
+    def update(self, command_index: np.ndarray, rows: int) -> None:
+        """Count rows ``self.rows .. rows - 1`` of ``command_index`` (-1: no command applied at that row)."""
+        r0, r1 = self.rows, min(int(rows), self._applied.size)
+        if r1 <= r0:
+            return
+        c = np.asarray(command_index[r0:r1], dtype=np.int64)
+        k = np.arange(r0, r1)
+        self.on_time += int((c == k).sum())
+        used = c >= 0
+        if used.any():
+            applied = np.unique(c[used])
+            applied = applied[applied < self._applied.size]
+            new = applied[~self._applied[applied]]
+            self._applied[new] = True
+            full = np.asarray(command_index, dtype=np.int64)
+            self.late += int((full[new] != new).sum())
+            age = int((k - c)[used].max())
+            self.max_age = age if self.max_age is None else max(self.max_age, age)
+        self.last_age = int(k[-1] - c[-1]) if c[-1] >= 0 else None
+        self.rows = r1
+
+    def as_dict(self) -> dict[str, Any]:
+        """``samples``, ``commands_on_time``, ``commands_late``, ``commands_missing``, ``on_time_fraction``,
+        ``max_command_age_samples`` (as :func:`realtime_summary` over the rows counted) and ``command_age_samples``
+        (the last row's)."""
+        n = self.rows
+        return {"samples": n, "commands_on_time": self.on_time, "commands_late": self.late,
+                "commands_missing": n - self.on_time - self.late, "on_time_fraction": self.on_time / n if n else 0.0,
+                "max_command_age_samples": self.max_age, "command_age_samples": self.last_age}
 
 
 def ignore_stop_signals() -> None:

@@ -3,7 +3,7 @@
 // building's elevation, drifts and forces against their limits, the ground acceleration and the status lights.
 "use strict";
 const live = { cfg: null, channels: {}, subs: {}, count: 0, last: {}, ag: [], status: {}, t: null,
-               lastStatusWall: 0, lastCmdWall: 0 };
+               lastStatusWall: 0, lastCmdWall: 0, realtime: {}, lastRealtimeWall: 0, realtimeOnTime: false };
 window.hybridLive = live;  // for tests and the console
 
 function el(id) { return document.getElementById(id); }
@@ -66,6 +66,13 @@ function onMessage(topic, m) {
     live.status = Object.fromEntries(m.status[0].values.map((kv) => [kv.key, kv.value]));
     live.lastStatusWall = Date.now();
   }
+  if (topic === topicOf("structure/realtime_status") && m.status.length) {  // the plant's count
+    live.realtime = Object.fromEntries(m.status[0].values.map((kv) => [kv.key, kv.value]));
+    live.lastRealtimeWall = Date.now();
+    // on time now: every sample since the previous status had its command applied in time (level OK); a status
+    // that counts no new sample (the record's last) leaves the light as it was
+    if (parseInt(live.realtime.interval_samples, 10) > 0) live.realtimeOnTime = m.status[0].level === 0;
+  }
 }
 
 function floors() {  // q (relative displacement) per floor, from the true response or else the sensors
@@ -90,7 +97,10 @@ function lights() {
   const mode = fresh ? st.mode : undefined;
   const period_us = live.cfg.sample_rate ? 1e6 / live.cfg.sample_rate : Infinity;
   const p99 = parseFloat(st["latency_us.p99"]);
-  const onTime = fresh && st.state === "running" && !st.rate_warning && (!isFinite(p99) || p99 < period_us)
+  const rt = live.realtime, rtFresh = Date.now() - live.lastRealtimeWall < 3000;
+  // the plant's own count when it publishes one (structure/realtime_status), else the controller's view
+  const onTime = rtFresh ? live.realtimeOnTime
+               : fresh && st.state === "running" && !st.rate_warning && (!isFinite(p99) || p99 < period_us)
                  && Date.now() - live.lastCmdWall < 1000;
   const set = (id, on) => { el("light-" + id).dataset.on = on ? "1" : "0"; };
   set("armed", mode === "armed"); set("shadow", mode === "shadow" || mode === "disarming");
@@ -98,6 +108,15 @@ function lights() {
   el("mode").textContent = mode || "-"; el("state").textContent = fresh ? (st.state || "-") : "-";
   const rows = Object.entries(st).filter(([k]) => /^(latency_us|count\.|faults|samples|commands|measured_rate|hold_reason|design_id)/.test(k));
   el("status-table").innerHTML = rows.map(([k, v]) => `<tr><td>${k}</td><td>${v}</td></tr>`).join("");
+  const frac = parseFloat(rt.on_time_fraction);
+  el("on-time").textContent = isFinite(frac) ? `${(100 * frac).toFixed(3)} %` : "-";
+  const age = (v) => (v === undefined || v === "" ? "-" : `${v} samples`);
+  const rtRows = rt.samples === undefined ? [] : [
+    ["on time so far", `${el("on-time").textContent} (${rt.commands_on_time} of ${rt.samples} samples)`],
+    ["late / missing", `${rt.commands_late} / ${rt.commands_missing}`],
+    ["command age (last / max)", `${age(rt.command_age_samples)} / ${age(rt.max_command_age_samples)}`],
+    ["safe hold episodes", rt.safe_hold_episodes], ["tick overruns", rt.tick_overruns]];
+  el("realtime-table").innerHTML = rtRows.map(([k, v]) => `<tr><td>${k}</td><td>${v}</td></tr>`).join("");
 }
 
 function bars(canvas, values, limits, labels) {
