@@ -402,6 +402,9 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
                                "feed": f"ws://127.0.0.1:{ws_port}", "page": f"http://127.0.0.1:{page_port}/",
                                "subprotocol": "foxglove.sdk.v1"}, summary["live"]
     assert summary["run"]["complete"], summary["run"]["failures"]
+    # hybrid-live's structure/sensors subscription does not open the plant's start gate: the run starts only once
+    # the launcher armed it (--arm auto: the first command armed), as without --live
+    assert summary["arm"] == "auto" and summary["armed_at_sample"] == 0, (summary["arm"], summary["armed_at_sample"])
     # the plant's real-time figures during the run (structure/realtime_status, 10 Hz of sample time: every 20th
     # sample at 200 Hz, the sample k with k % 20 == 8), the last one those of the whole record: the summary's
     rt = summary["run"]["realtime"]

@@ -186,8 +186,10 @@ class TestbedRun:
 
     def _n_wait(self) -> int:
         # subscribers on structure/sensors before the plant starts: the controller (not when composed: it is called
-        # in-process), the launcher's start gate and hybrid-record (which subscribes structure/sensors too)
-        return (1 if self.composed else 2) + (1 if self.cfg.record else 0)
+        # in-process), the launcher's start gate, hybrid-record and hybrid-live (both subscribe structure/sensors
+        # too: uncounted, either would stand in for the gate, and the plant would start before the launcher armed
+        # the run and gave the hot path its cores and real-time priority)
+        return (1 if self.composed else 2) + (1 if self.cfg.record else 0) + (1 if self.cfg.live else 0)
 
     def _start_bridge_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
