@@ -6,7 +6,9 @@ page in headless Chromium, as an operator watches; ``--client ws``: a Foxglove-p
 every channel), ``--runs`` times each, and prints side by side, per run: the on-time fraction counted at the
 plant, the controller's own p99 latency, and with the feed the CPU share of a core of the ``hybrid-live``
 process over the run (utime + stime from ``/proc``, sampled every 0.5 s from the launcher's "running" line to
-the process's end).  Then the spread (min..max) of the runs without the feed against the runs with it.
+the process's end) and, with the page, that of the browser (every process of its tree).  Then the spread
+(min..max) of the runs without the feed against the runs with it, and the load average at the start and the end
+(other processes of the machine show up in the figures).
 
 Targets: with the feed, the on-time fraction and the controller p99 within the run-to-run spread of the runs
 without it; the feed under 5 % of a core.
@@ -136,7 +138,7 @@ def run(rate: float, duration: float, live: bool, client: str, tmp: Path, domain
 
     reader = threading.Thread(target=read_err, daemon=True)
     reader.start()
-    browser, ws, cpu = None, None, []
+    browser, ws, cpu, client_cpu = None, None, [], []
     try:
         if live:
             end = time.monotonic() + 120
@@ -156,6 +158,9 @@ def run(rate: float, duration: float, live: bool, client: str, tmp: Path, domain
                 if c is None:
                     break
                 cpu.append((time.monotonic(), c))
+                if browser is not None:  # the browser's whole process tree (renderer, GPU process, ...)
+                    tree = [browser.proc.pid, *_descendants(browser.proc.pid)]
+                    client_cpu.append((time.monotonic(), sum(_cpu_s(p) or 0.0 for p in tree)))
                 time.sleep(0.5)
         stdout, _ = proc.communicate(timeout=120 + 5 * duration)
     finally:
@@ -173,9 +178,13 @@ def run(rate: float, duration: float, live: bool, client: str, tmp: Path, domain
     except (IndexError, json.JSONDecodeError):
         return {"exit": proc.returncode, "error": "".join(err[-3:])}
     rt = summary.get("run", {}).get("realtime") or {}
-    share = ((cpu[-1][1] - cpu[0][1]) / (cpu[-1][0] - cpu[0][0])) if len(cpu) >= 2 else None
+    def share_of(samples: list[tuple[float, float]]) -> float | None:
+        return (samples[-1][1] - samples[0][1]) / (samples[-1][0] - samples[0][0]) if len(samples) >= 2 else None
+
+    share = share_of(cpu)
     return {"exit": proc.returncode, "on_time": rt.get("on_time_fraction"),
             "p99": (rt.get("controller_latency_us") or {}).get("p99"), "feed_cpu": share, "received": count,
+            "client_cpu": share_of(client_cpu),
             "complete": summary.get("run", {}).get("complete")}
 
 
@@ -193,9 +202,10 @@ def main() -> int:
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-live-"))
     claim = claim_domain()
-    print(f"lab-5story-si, free-running {args.rate:g} Hz, {args.duration:g} s of El Centro, client {args.client}")
+    print(f"lab-5story-si, free-running {args.rate:g} Hz, {args.duration:g} s of El Centro, client {args.client}; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"{'run':>3s} {'feed':>5s} {'exit':>4s} {'complete':>8s} {'on time':>9s} {'ctrl p99 us':>11s} "
-          f"{'feed CPU':>8s} {'client got':>10s}")
+          f"{'feed CPU':>8s} {'client got':>10s} {'page CPU':>8s}")
     res: dict[bool, list[dict[str, Any]]] = {False: [], True: []}
     for i in range(args.runs):
         for live in (False, True):
@@ -207,7 +217,8 @@ def main() -> int:
             print(f"{i + 1:3d} {'on' if live else 'off':>5s} {r['exit']:4d} {str(r['complete']):>8s} "
                   f"{_f(None if r['on_time'] is None else 100 * r['on_time'], '8.3f')}% {_f(r['p99'], '11.0f')} "
                   f"{_f(None if r['feed_cpu'] is None else 100 * r['feed_cpu'], '7.2f')}% "
-                  f"{_f(r['received'], '10d')}", flush=True)
+                  f"{_f(r['received'], '10d')} "
+                  f"{_f(None if r.get('client_cpu') is None else 100 * r['client_cpu'], '7.2f')}%", flush=True)
 
     def spread(live: bool, key: str) -> tuple[float, float] | None:
         v = [r[key] for r in res[live] if r.get(key) is not None]
@@ -225,6 +236,10 @@ def main() -> int:
     cpu = spread(True, "feed_cpu")
     if cpu is not None:
         print(f"feed CPU: {100 * cpu[0]:.2f}..{100 * cpu[1]:.2f} % of a core (target < 5 %)")
+    page = spread(True, "client_cpu")
+    if page is not None:
+        print(f"page CPU (headless Chromium, all its processes): {100 * page[0]:.2f}..{100 * page[1]:.2f} % of a core")
+    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 
