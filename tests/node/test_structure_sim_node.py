@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.actuation import incidence_matrix
 from hybrid_common.model import load_model
@@ -24,7 +25,8 @@ CONTRACT = {
     "/structure/response": "sensor_msgs/msg/JointState",
     "/actuators/command": "sensor_msgs/msg/JointState",
 }
-TOPICS = {"/structure/response": JointState, "/structure/ground_acceleration": AccelStamped, "/clock": Clock}
+TOPICS = {"/structure/response": JointState, "/structure/ground_acceleration": AccelStamped, "/clock": Clock,
+          "/structure/realtime_status": DiagnosticArray}
 
 
 class Harness(TopicObserver):
@@ -134,6 +136,21 @@ def test_lockstep_closed_loop_matches_core_and_exits(tmp_path, ros_domain):
     np.testing.assert_allclose(Q, X[:, :5], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(A, ACC, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose([g.accel.linear.x for g in h.ground], a_k, atol=1e-12)
+    # the real-time status: every 10th sample at 100 Hz (10 Hz of sample time: k = 8, 18, ..., 98), then once at the
+    # end of the record (k = 100); lock-step answers every sample before the next: all on time, age 0
+    rts = h.messages["/structure/realtime_status"]
+    got = [(round((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) * 100), m.status[0].level,
+            {kv.key: kv.value for kv in m.status[0].values}) for m in rts]
+    ks = [*range(8, 100, 10), 100]
+    assert [k for k, _, _ in got] == ks, [k for k, _, _ in got]
+    prev = 0
+    for k, level, v in got:
+        assert v == {"samples": str(k + 1), "commands_on_time": str(k + 1), "commands_late": "0",
+                     "commands_missing": "0", "on_time_fraction": "1.0", "max_command_age_samples": "0",
+                     "safe_hold_episodes": "0", "command_age_samples": "0", "interval_samples": str(k + 1 - prev),
+                     "interval_on_time": str(k + 1 - prev), "tick_overruns": "0"}, (k, v)
+        assert level == DiagnosticStatus.OK and rts[0].status[0].name == "/structure_sim"
+        prev = k + 1
 
 
 @pytest.mark.timeout(30)
