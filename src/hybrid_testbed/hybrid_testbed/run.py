@@ -185,7 +185,7 @@ class TestbedRun:
         return self.cfg.lockstep or self.cfg.real_time_factor != 1.0
 
     def _gate(self) -> dict[str, Any]:
-        return start_gate_params(self.composed, bool(self.cfg.record))
+        return start_gate_params(self.composed, bool(self.cfg.record), bool(self.cfg.live))
 
     def _start_bridge_plant(self, executables: _Executables) -> None:
         cfg = self.cfg
