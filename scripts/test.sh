@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The whole test suite from a fresh clone: bootstrap .venv, lint (ruff, then mypy on src/ per mypy.ini), build with
-# colcon, run pytest.  Without arguments the ROS-free unit tests run first on two pytest-xdist workers (CPU-bound
-# numerics, independent of each other), then the node, integration and conformance tests one at a time (they run
-# real ROS processes with real-time loops, so they get the machine to themselves).  Arguments go to one pytest run.
+# colcon, run pytest.  Without arguments two phases: first the ROS-free unit tests together with the ROS process
+# tests marked `parallel` (lock-step runs or no real-time loop, exact results: each claims its own ROS domain and
+# log dir through tests/ros_harness.py) on two pytest-xdist workers; then every other node, integration and
+# conformance test one at a time (free-running real-time loops and timing checks get the machine to themselves).
+# Arguments go to one pytest run.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -16,6 +18,7 @@ if [ "$#" -gt 0 ]; then
   exec .venv/bin/python -m pytest -q "$@"
 fi
 status=0
-.venv/bin/python -m pytest -q -n 2 tests/unit || status=$?
-.venv/bin/python -m pytest -q tests/node tests/integration tests/conformance || status=$?
+ros_tests=(tests/node tests/integration tests/conformance)
+.venv/bin/python -m pytest -q -n 2 -m "unit or parallel" tests/unit "${ros_tests[@]}" || status=$?
+.venv/bin/python -m pytest -q -m "not unit and not parallel" "${ros_tests[@]}" || status=$?
 exit "$status"

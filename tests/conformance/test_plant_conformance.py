@@ -208,6 +208,7 @@ def test_stale_source_no_more_samples_and_controller_goes_safe(plant: Plant, obs
         assert plant.bridge_summary()["stale"] >= 1
 
 
+@pytest.mark.parallel  # may run beside another test (pytest.ini): lock-step (2 s timeout), exact loop
 @pytest.mark.timeout(90)
 def test_lockstep_closed_loop_equals_sampled_model(plant: Plant, observer: Observer) -> None:
     """Lock-step: controller <-> plant gives exactly the sampled closed loop (here a constant story force)."""

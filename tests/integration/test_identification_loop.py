@@ -7,10 +7,14 @@ from __future__ import annotations
 import subprocess
 
 import numpy as np
+import pytest
 import yaml
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from ros_harness import BIN, claim_domain, ros_env
+
+# may run beside another test (pytest.ini, marker parallel): a lock-step launcher run, exact identification
+pytestmark = pytest.mark.parallel
 
 K_FACTORS = np.array([1.10, 0.92, 1.04, 0.88, 1.13])
 D_FACTORS = np.array([1.4, 0.7, 1.2, 0.8, 1.0])

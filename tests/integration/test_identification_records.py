@@ -14,10 +14,14 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from ros_harness import BIN, claim_domain, ros_env
+
+# may run beside another test (pytest.ini, marker parallel): lock-step launcher runs, identification from the records
+pytestmark = pytest.mark.parallel
 
 K_FACTORS = [1.10, 0.92, 1.04, 0.88, 1.13]
 EVALUATION = {"name": "ident-truth", "design_model": "lab-5story-si", "building": {"factors": {"stiffness": K_FACTORS}},

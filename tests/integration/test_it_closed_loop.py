@@ -31,6 +31,9 @@ import scipy.signal as ssig
 import yaml
 from ros_harness import run_node
 
+# may run beside another test (pytest.ini, marker parallel): a lock-step launcher run against the offline loop
+pytestmark = pytest.mark.parallel
+
 RATE = 200.0
 DURATION = 5.0
 PGA_G = 0.15

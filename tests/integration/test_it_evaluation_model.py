@@ -15,6 +15,9 @@ from hybrid_common.evaluation_model import load_evaluation_model
 from ros_harness import run_node
 from structure_sim.plant_record import load_evaluation
 
+# may run beside another test (pytest.ini, marker parallel): a lock-step launcher run
+pytestmark = pytest.mark.parallel
+
 TABLE = "lab-5story-si-table"
 
 

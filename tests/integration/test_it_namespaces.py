@@ -20,6 +20,9 @@ from hybrid_common.design_io import load_design
 from hybrid_testbed.eval_simulation import simulate_closed_loop
 from hybrid_testbed.mcap_reader import read_messages
 
+# may run beside another test (pytest.ini, marker parallel): two lock-step launcher runs against the offline loop
+pytestmark = pytest.mark.parallel
+
 EXE = str(Path(sys.executable).with_name("hybrid-testbed"))
 RATE, DURATION, PGA_G = 200.0, 2.0, 0.15
 TOL = 1e-9  # relative to the peak: the lock-step run is the sampled closed loop (float64 through CDR)

@@ -17,6 +17,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+# may run beside another test (pytest.ini, marker parallel): parameter pushes, samples sent by the test, exact commands
+pytestmark = pytest.mark.parallel
+
 BIN = Path(sys.executable).parent
 
 MATS = ("Ac", "Bc", "Cc", "Dc")

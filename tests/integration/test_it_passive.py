@@ -25,6 +25,9 @@ from hybrid_common.model import load_model
 from hybrid_common.plant import Controller
 from ros_harness import run_node
 
+# may run beside another test (pytest.ini, marker parallel): lock-step launcher runs, forces checked sample by sample
+pytestmark = pytest.mark.parallel
+
 MODEL = "lab-5story-si"
 RATE, DURATION, PGA_G = 200.0, 3.0, 0.15
 P = {"story_1.stiffness": 50000.0, "story_3.stiffness": 50000.0, "story_1.damping": 1500.0}

@@ -47,6 +47,7 @@ def _response_arrays(messages: list) -> dict[str, np.ndarray]:  # noqa: ANN001
             "abs_acc": np.array([list(m.effort) for m in d])}
 
 
+@pytest.mark.parallel  # may run beside another test (pytest.ini): a lock-step run, recorded message for message
 @pytest.mark.timeout(180)
 def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, plant):
     duration = 2.0

@@ -26,6 +26,9 @@ from ros_harness import BIN, NodeProcess, ProcessGroup, TopicObserver, ros_env, 
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+# may run beside another test (pytest.ini, marker parallel): parameters and services, no real-time check
+pytestmark = pytest.mark.parallel
+
 RATE = 50.0  # sim and controller: low rate keeps the shared CPU free
 SIM_DAMPING = 0.05  # p.story_1.damping the sim starts with (design value: 0)
 MATRICES = ("Ac", "Bc", "Cc", "Dc")

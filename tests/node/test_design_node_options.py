@@ -21,6 +21,9 @@ from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.parameter import Parameter
 from ros_harness import ros_env, run_node
 
+# may run beside another test (pytest.ini, marker parallel): design computations and exit codes, no real-time check
+pytestmark = pytest.mark.parallel
+
 # reachable by a 2-mode controller on the generated 5-story building (tests/unit/test_design_reduction.py)
 GAMMA1 = 33.0
 

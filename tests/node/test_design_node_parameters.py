@@ -13,6 +13,9 @@ from hybrid_common.design_io import load_design
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
+# may run beside another test (pytest.ini, marker parallel): declared parameters, no real-time check
+pytestmark = pytest.mark.parallel
+
 BIN = Path(sys.executable).parent
 RCLPY_OWN = {"use_sim_time", "start_type_description_service"}  # every rclpy node declares these
 

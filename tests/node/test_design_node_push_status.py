@@ -33,6 +33,9 @@ from std_srvs.srv import Trigger
 
 from hybrid_common import contract
 
+# may run beside another test (pytest.ini, marker parallel): pushes to test nodes' services, no real-time check
+pytestmark = pytest.mark.parallel
+
 BIN = Path(sys.executable).parent
 REJECT_REASON = "p.story_1.damping: this test sim refuses every change"
 

@@ -26,6 +26,9 @@ from structure_sim.ground_motion import make_ground_motion
 from structure_sim.plant_loop import PlantLoop
 from structure_sim.plant_record import load_evaluation
 
+# may run beside another test (pytest.ini, marker parallel): lock-step against the test, exact records
+pytestmark = pytest.mark.parallel
+
 MODEL = load_model("lab-5story-si")
 TABLE = "lab-5story-si-table"
 RATE, DURATION, SEED = 500.0, 0.4, 7

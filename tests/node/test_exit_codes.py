@@ -22,6 +22,9 @@ from hybrid_common.errors import CONSOLE_SCRIPTS, ExitCode, exit_code_tables
 from identification_synthetic import synthetic_record
 from ros_harness import BIN, NodeProcess, claim_domain, free_tcp_port, free_udp_ports, ros_env
 
+# may run beside another test (pytest.ini, marker parallel): exit codes, generous readiness waits
+pytestmark = pytest.mark.parallel
+
 ROOT = Path(__file__).resolve().parents[2]
 PARALLEL = 4  # processes at a time (2 shared cores: enough to overlap start-up waits)
 

@@ -15,6 +15,9 @@ from independent import design_fingerprint
 from ros_harness import NodeProcess, TopicObserver, ros_env
 from sensor_msgs.msg import JointState
 
+# may run beside another test (pytest.ini, marker parallel): samples sent by the test, exact forces
+pytestmark = pytest.mark.parallel
+
 MODEL = "lu-skelton-5story"
 RATE = 100.0
 

@@ -21,6 +21,9 @@ import rclpy
 from hybrid_testbed.mcap_reader import read_messages
 from ros_harness import ros_env
 
+# may run beside another test (pytest.ini, marker parallel): recorded messages counted exactly, no real-time check
+pytestmark = pytest.mark.parallel
+
 RCLPY_OWN = {"use_sim_time", "start_type_description_service"}  # every rclpy node declares these
 
 
