@@ -37,6 +37,7 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+@pytest.mark.parallel  # may run beside another test (pytest.ini): a lock-step run interrupted, exit codes
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, lab_active_design, sig):
@@ -65,6 +66,7 @@ def test_interrupt_stops_children_and_exits_128_plus_signal(tmp_path, ros_env, l
     assert not any(_alive(p) for p in pids), "children left running"
 
 
+@pytest.mark.parallel  # may run beside another test (pytest.ini): a refused configure, no real-time loop
 @pytest.mark.timeout(90)
 def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
     # at 2 Hz the sampled closed loop of this design is unstable: the controller refuses to configure (the
@@ -76,13 +78,14 @@ def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
     assert "configure failed" in r.stderr and "unstable" in r.stderr, r.stderr
 
 
-@pytest.mark.timeout(30)
+@pytest.mark.parallel  # may run beside another test (pytest.ini): exit codes, no run
+@pytest.mark.timeout(120)
 def test_bad_config_exits_2(tmp_path, ros_env):
-    r = run_node(EXE, ros_env, args=["lab-5story-si", "--sample-rate", "-5"], timeout=25)
+    r = run_node(EXE, ros_env, args=["lab-5story-si", "--sample-rate", "-5"], timeout=35)
     assert r.returncode == 2 and "--sample-rate" in r.stderr, r.stderr
-    r = run_node(EXE, ros_env, args=["lab-5story-si", "--ground-motion", "no_such_quake"], timeout=25)
+    r = run_node(EXE, ros_env, args=["lab-5story-si", "--ground-motion", "no_such_quake"], timeout=35)
     assert r.returncode == 2 and "no_such_quake" in r.stderr, r.stderr
-    r = run_node(EXE, ros_env, args=[str(tmp_path / "missing.yaml")], timeout=25)
+    r = run_node(EXE, ros_env, args=[str(tmp_path / "missing.yaml")], timeout=35)
     assert r.returncode == 2 and "does not exist" in r.stderr, r.stderr
 
 

@@ -105,6 +105,7 @@ def test_subnet_opt_out_binds_beyond_loopback(tmp_path: Path, ros_domain: int) -
         assert proc.stop() == 0, proc.tail()
 
 
+@pytest.mark.parallel  # may run beside another test (pytest.ini): exit codes and a warning, no run
 @pytest.mark.timeout(120)
 def test_launcher_warns_on_subnet(tmp_path: Path, ros_domain: int) -> None:
     """``hybrid-testbed --discovery-range SUBNET`` warns before anything starts (here a bad ground motion ends the

@@ -101,6 +101,7 @@ def test_contract_topics_rate_params_and_sigint(tmp_path, ros_domain):
     assert "ignored" in out
 
 
+@pytest.mark.parallel  # may run beside another test (pytest.ini): lock-step (2 s timeout), exact
 @pytest.mark.timeout(60)
 def test_lockstep_closed_loop_matches_core_and_exits(tmp_path, ros_domain):
     domain = ros_domain
@@ -151,8 +152,9 @@ def test_sigterm_exits_zero(tmp_path, ros_domain):
     assert rc == 0, out
 
 
-@pytest.mark.timeout(30)
+@pytest.mark.parallel  # may run beside another test (pytest.ini): an exit code, no run
+@pytest.mark.timeout(60)
 def test_bad_parameter_exits_with_message(tmp_path, ros_domain):
     r = run_node("structure-sim", ros_env(tmp_path, ros_domain), {"ground_motion": "el_centro", "pga": -1.0},
-                 timeout=20)
+                 timeout=40)
     assert r.returncode == 2 and "pga" in r.stdout + r.stderr
