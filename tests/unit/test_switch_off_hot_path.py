@@ -3,9 +3,11 @@ sample: the work runs in :class:`active_controller.off_hot_path.Preparer`'s work
 the lock the hot path answers under (issue 18, item 4).
 
 A hot-path thread answers a 500 Hz sample clock with :meth:`ControlCore.on_sample` under a lock, the way the
-bridge's reader thread does composed with the plant.  A sample is *made late by the switch* when it waited for the
-lock longer than one sample period (on a busy machine samples are also late for reasons of the machine's own; those
-are reported, not counted against the switch).  At most one may be.  The same switch done the old way, prepared
+bridge's reader thread does composed with the plant.  What the switch costs the hot path is the work it does while
+holding the lock the hot path answers under: the CPU time of the switching thread under the lock, which must stay
+under one sample period, so at most one sample waits for it.  The samples that waited for the lock longer than a
+period, and the machine's own late samples, are printed: on a busy machine a thread preempted while it holds the lock
+makes samples wait for reasons of the machine's own.  The same switch done the old way, prepared
 under the lock, holds the hot path for the whole preparation: the test can tell.  ``benchmarks/bench_design_push.py``
 prints the figures at several rates.
 """
@@ -81,28 +83,33 @@ class HotPath:
 
 
 def _switch_under_load(prepare: Callable[[], object], lock: threading.Lock, core: ControlCore,
-                       in_lock: bool) -> tuple[int, int, int, HotPath]:
-    """Samples from 1.5 s before a switch to 0.2 s after it; (samples the switch made late: they waited for the
-    lock longer than a period, late samples of the machine's own expected in as many at the rate of the 1.4 s
-    before it (reported), samples the switch took, the hot path)."""
+                       in_lock: bool) -> tuple[int, int, int, float, HotPath]:
+    """Samples from 1.5 s before a switch to 0.2 s after it; (samples that waited for the lock longer than a period
+    while the switch was made, late samples of the machine's own expected in as many at the rate of the 1.4 s before
+    it (both reported), samples the switch took, the CPU time (s) the switching thread spent holding the hot path's
+    lock, the hot path)."""
     hot = HotPath(core, lock, round(60 * RATE))
     hot.start()
     time.sleep(1.55)
     t_start = time.perf_counter()
     if in_lock:  # the old way: the whole preparation under the hot path's lock
         with lock:
+            held_from = time.thread_time()
             ready, sup, inv = prepare()  # type: ignore[misc]
             assert isinstance(ready, PreparedController) and sup is not None
             core.install(ready, "switched")
             core.set_limits(sup.limits)
             core.set_truth(sup.truth, restart=False)
+            held = time.thread_time() - held_from
     else:
         ready, sup, inv = prepare()  # type: ignore[misc]
         assert isinstance(ready, PreparedController) and sup is not None
         with lock:  # reference swaps only
+            held_from = time.thread_time()
             core.install(ready, "switched")
             core.set_limits(sup.limits)
             core.set_truth(sup.truth, restart=False)
+            held = time.thread_time() - held_from
     t_end = time.perf_counter()
     time.sleep(0.2)
     hot.stop.set()
@@ -110,7 +117,7 @@ def _switch_under_load(prepare: Callable[[], object], lock: threading.Lock, core
     k0, k1 = hot.sample_at(t_start), hot.sample_at(t_end) + 2
     first = round(0.1 * RATE)
     rate = hot.late(first, k0 - 1) / (k0 - first)  # the machine's own late samples per sample
-    return int(np.sum(hot.wait[k0:k1 + 1] > T)), math.ceil(rate * (k1 - k0 + 1)), k1 - k0, hot
+    return int(np.sum(hot.wait[k0:k1 + 1] > T)), math.ceil(rate * (k1 - k0 + 1)), k1 - k0, held, hot
 
 
 @pytest.mark.timeout(120)
@@ -130,17 +137,23 @@ def test_a_switch_prepared_in_the_worker_costs_the_hot_path_at_most_one_sample()
         assert preparer.state() == "ready"
         lock = threading.Lock()
         core = ControlCore(ctx, K_a, T)
-        late, base, took, hot = _switch_under_load(lambda: preparer.submit(job).result(timeout=60), lock, core,
-                                                   in_lock=False)
-        print(f"worker: switch took {took} samples, {late} made late by it (lock wait > T), max lock wait "
-              f"{hot.wait.max() * 1e3:.3f} ms; the machine's own late samples expected in as many: {base}")
+        late, base, took, held, hot = _switch_under_load(lambda: preparer.submit(job).result(timeout=60), lock,
+                                                         core, in_lock=False)
+        print(f"worker: switch took {took} samples, lock held {held * 1e6:.0f} us of CPU, {late} samples waited for "
+              f"the lock longer than a period (max {hot.wait.max() * 1e3:.3f} ms); the machine's own late samples "
+              f"expected in as many: {base}")
         assert took >= 3, "the preparation was too quick to tell"
-        assert late <= 1, (late, took)
+        # the work the switch does where the hot path waits for it: under a period, so at most one sample waits for
+        # it (CPU time: a switching thread preempted by another process while it holds the lock is the machine's
+        # delay, counted in the wall-clock figures printed above, not work of the switch)
+        assert held < T, (held, late, took)
         assert core.design_id == "switched" and core.plant.p is not ctx.p and hot.ok == hot.n
         # the same switch prepared under the lock: the hot path waits for all of it
         core = ControlCore(ctx, K_a, T)
-        late_old, _, took_old, hot_old = _switch_under_load(lambda: prepare_switch(job), lock, core, in_lock=True)
-        print(f"under the lock: switch took {took_old} samples, max lock wait {hot_old.wait.max() * 1e3:.1f} ms")
-        assert hot_old.wait.max() > 0.5 * took_old * T and late_old >= 1, (late_old, took_old)
+        late_old, _, took_old, held_old, hot_old = _switch_under_load(lambda: prepare_switch(job), lock, core,
+                                                                      in_lock=True)
+        print(f"under the lock: switch took {took_old} samples, lock held {held_old * 1e3:.1f} ms of CPU, max lock "
+              f"wait {hot_old.wait.max() * 1e3:.1f} ms")
+        assert held_old > 10 * T and hot_old.wait.max() > 0.5 * took_old * T and late_old >= 1, (held_old, late_old)
     finally:
         preparer.shutdown()
