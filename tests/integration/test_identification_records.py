@@ -14,14 +14,13 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from ros_harness import BIN, claim_domain, ros_env
 
-# may run beside another test (pytest.ini, marker parallel): lock-step launcher runs, identification from the records
-pytestmark = pytest.mark.parallel
+# alone (not marked parallel): the runs record every contract topic with hybrid-record, and beside another test
+# under a load average of 9-11 the recorder once missed the controller's first 23 messages of a lock-step run
 
 K_FACTORS = [1.10, 0.92, 1.04, 0.88, 1.13]
 EVALUATION = {"name": "ident-truth", "design_model": "lab-5story-si", "building": {"factors": {"stiffness": K_FACTORS}},

@@ -27,15 +27,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_common.constants import G_STD
 from hybrid_common.contract import CONTROL_MODES
 from hybrid_common.errors import ExitCode
 from hybrid_common.model import load_model
 from hybrid_testbed.testbed_config import PLANT_ENV
 from hybrid_testbed.testbed_summary import story_drifts
-from ros_harness import BIN, ProcessGroup, free_udp_ports
+from ros_harness import BIN, ProcessGroup, TopicObserver, free_udp_ports
 from structure_sim.daq_channels import ChannelMap
 from structure_sim.simulation import simulate
+
+from hybrid_common import contract
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "src" / "hybrid_common" / "hybrid_common" / "data" / "models" / "lab-5story-si.yaml"
@@ -338,16 +341,25 @@ def test_the_readme_two_terminal_example_runs_as_written(tmp_path: Path, ros_env
     (tmp_path / "examples").symlink_to(ROOT / "examples")
     env = {k: v for k, v in ros_env.items() if k != PLANT_ENV}  # as a user runs it: the config's plant
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', os.environ.get('PATH', ''))}"
+    # the control PC's live real-time figures (structure/realtime_status), watched as hybrid-live would
+    observer = TopicObserver(int(ros_env["ROS_DOMAIN_ID"]), "realtime_watch",
+                             {f"/{contract.REALTIME_STATUS}": DiagnosticArray}, qos=contract.qos())
     daq = subprocess.Popen(["bash", "-c", daq_cmd], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
     try:
-        host = subprocess.run(["bash", "-c", host_cmd + " --json"], cwd=tmp_path, env=env, capture_output=True,
-                              text=True, timeout=240, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(["bash", "-c", host_cmd + " --json"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        # (the launcher's output is small: it fits the pipes while the observer spins)
+        observer.spin_until(lambda: proc.poll() is not None, 240.0)
+        observer.spin_for(0.5)
+        out, err = proc.communicate(timeout=30)
+        host = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
         try:
             daq_out, _ = daq.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             daq_out = ""
     finally:
+        observer.close()
         if daq.poll() is None:
             daq.kill()
             daq_out += daq.communicate()[0]
@@ -366,3 +378,18 @@ def test_the_readme_two_terminal_example_runs_as_written(tmp_path: Path, ros_env
     # the design model is not the table: a 15 % softer building is a visible prediction error on every story
     assert len(s["prediction_nrmse"]) == 5 and min(s["prediction_nrmse"]) > 0.05, s["prediction_nrmse"]
     assert s["rows"]["hybrid"]["peak_drift"] < s["rows"]["uncontrolled"]["peak_drift"], s["rows"]
+    # the live figures: so far as they went (each a count of the same samples), the last one the summary's
+    rt = s["run"]["realtime"]
+    statuses = [{kv.key: kv.value for kv in m.status[0].values}
+                for m in observer.messages[f"/{contract.REALTIME_STATUS}"]]
+    assert len(statuses) >= 0.9 * 10.0 * (rt["samples"] / 500.0 - 1.0), (len(statuses), rt["samples"])
+    samples = [int(st["samples"]) for st in statuses]
+    assert samples == sorted(samples), samples
+    for st in statuses:
+        assert int(st["commands_on_time"]) + int(st["commands_late"]) + int(st["commands_missing"]) \
+            == int(st["samples"]), st
+    last = statuses[-1]
+    for key in ("samples", "commands_on_time", "commands_late", "commands_missing", "max_command_age_samples",
+                "host_late", "daq_late"):
+        assert last[key] == ("" if rt[key] is None else str(rt[key])), (key, last[key], rt[key])
+    assert float(last["on_time_fraction"]) == rt["on_time_fraction"], (last, rt)

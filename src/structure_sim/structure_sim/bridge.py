@@ -54,6 +54,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from hybrid_common.arming import ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
@@ -78,7 +79,7 @@ from std_msgs.msg import String
 
 from hybrid_common import contract
 
-from .control_record import ControlRecord, control_realtime
+from .control_record import ControlRealtimeCounter, ControlRecord, control_realtime
 from .daq_channels import ChannelMapError, load_channel_map
 from .daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, SEQ_MOD, encode, load_key, new_link_id
 from .daq_network import enable_receive_timestamps, is_loopback, receive
@@ -86,7 +87,14 @@ from .daq_receiver import Receiver
 from .daq_session import DaqSession
 from .parameters import BRIDGE_PARAMETERS
 from .plant_loop import PlantLoop
-from .plant_messages import WARN_INTERVAL_S, CommandInput, ground_message, response_message, start_missing
+from .plant_messages import (
+    WARN_INTERVAL_S,
+    CommandInput,
+    ground_message,
+    realtime_status_message,
+    response_message,
+    start_missing,
+)
 from .plant_record import ignore_stop_signals
 from .pretest import MODE_CHECK, MODE_TARE, TareLimits
 from .watchdog import CommandWatchdog
@@ -197,6 +205,12 @@ class TestbedBridgeNode(ManagedNode):
         self.pub_pretest = (self.create_publisher(String, contract.PRETEST_STATUS, contract.latched_qos())
                             if self.session.pretest else None)
         self._pretest_phase = ""
+        # the control PC's real-time figures so far, from its own record (structure/realtime_status)
+        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
+        self.realtime = ControlRealtimeCounter(self.dt)
+        self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, 1.0 / self.dt)
+        self._realtime_prev = (0, 0)  # (samples, on time) at the previous status
+        self._last_stamp = (0, 0)  # header stamp of the last sensor message published
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
@@ -346,6 +360,7 @@ class TestbedBridgeNode(ManagedNode):
             if self.session.done and not self.exit_requested:  # the run is over: zero force, then exit
                 self.session.disarm()
                 self._send(None, zero=True)
+                self._publish_realtime(*self._last_stamp, final=True)
                 self.exit_requested = True
                 self.get_logger().info(f"run ended ({self.session.end_reason})"
                                        + (f": {self.session.refused}" if self.session.refused else ""))
@@ -373,6 +388,7 @@ class TestbedBridgeNode(ManagedNode):
             ns = self.get_clock().now().nanoseconds
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
         self._recent[(sec, nsec)] = (seq, daq_t)
+        self._last_stamp = (sec, nsec)
         while len(self._recent) > self.watchdog.window_samples + 1:
             self._recent.popitem(last=False)
         self.last_daq_t = daq_t
@@ -406,6 +422,22 @@ class TestbedBridgeNode(ManagedNode):
                 and sample.q is not None and sample.qdot is not None and sample.abs_acc is not None):
             self.pub_response.publish(response_message(sec, nsec, self.floor_names, sample.q, sample.qdot,
                                                        sample.abs_acc))
+        if contract.monitor_due(k, self.realtime_every, contract.REALTIME_STATUS):
+            self._publish_realtime(sec, nsec)
+
+    def _publish_realtime(self, sec: int, nsec: int, final: bool = False) -> None:
+        """``structure/realtime_status`` from the control PC's record (:class:`ControlRealtimeCounter`: the rows
+        decided so far, about a second behind the newest frame; ``final``: all, the summary's figures)."""
+        record = self.session.record
+        if record is None:
+            return
+        figures = dict(self.realtime.update(record, final))
+        n0, on0 = self._realtime_prev
+        self._realtime_prev = (figures["samples"], figures["commands_on_time"])
+        figures.update({"safe_hold_episodes": self.watchdog.counters.episodes,
+                        "interval_samples": figures["samples"] - n0,
+                        "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": None})
+        self.pub_realtime.publish(realtime_status_message(sec, nsec, self.get_fully_qualified_name(), figures))
 
     def _publish_pretest(self) -> None:
         """With ``pretest``: the session's phase on ``PRETEST_STATUS`` when it changed (latched)."""

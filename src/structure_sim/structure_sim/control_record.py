@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from hybrid_common.atomic_files import atomic_open
 from hybrid_common.contract import CONTROL_MODES, CONTROL_RECORD_FIELDS
+from scipy.ndimage import minimum_filter1d
 
 from .pretest import RUN_MODES
 
@@ -94,6 +95,17 @@ class ControlRecord:
             out[f] = np.concatenate(parts)[:self.rows] if parts else self._new_chunk()[f][:0]
         return out
 
+    def rows_of(self, lo: int, hi: int, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Rows ``lo .. hi - 1`` (clipped to the filled ones) of ``fields``, copied out of the chunks."""
+        lo, hi = max(0, int(lo)), min(self.rows, int(hi))
+        out = {}
+        for f in fields:
+            parts = [c[f][max(0, lo - i * CHUNK_ROWS):max(0, hi - i * CHUNK_ROWS)]
+                     for i, c in enumerate(self._chunks[lo // CHUNK_ROWS:(hi - 1) // CHUNK_ROWS + 1 if hi > lo else 0],
+                                           start=lo // CHUNK_ROWS)]
+            out[f] = np.concatenate(parts) if parts else self._new_chunk()[f][:0]
+        return out
+
     def save(self, path: str | Path, tare: dict[str, float]) -> None:
         """Write the ``.npz`` atomically (:func:`hybrid_common.atomic_files.atomic_open`), with the names, the tare
         (``tare_names``, ``tare``), the sample rate and the mode names."""
@@ -107,12 +119,11 @@ class ControlRecord:
 
 
 def _rolling_min(x: np.ndarray, half: int) -> np.ndarray:
-    """Minimum of ``x`` over ``[k - half, k + half]`` (clipped to the ends)."""
+    """Minimum of ``x`` over ``[k - half, k + half]`` (clipped to the ends), in O(len(x))."""
     if x.size == 0:
         return x
     half = max(0, min(int(half), x.size))
-    padded = np.concatenate([np.full(half, np.inf), x, np.full(half, np.inf)])
-    return np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).min(axis=1)
+    return minimum_filter1d(np.asarray(x, float), 2 * half + 1, mode="constant", cval=np.inf)
 
 
 def schedule_lateness(stamp: np.ndarray, t_arrival: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -141,3 +152,58 @@ def control_realtime(rec: dict[str, np.ndarray], dt: float, safe_hold_episodes: 
             "safe_hold_episodes": int(safe_hold_episodes),
             "plant_real_time_factor": n * dt / wall if wall > 0 else None, "plant_cpu_percent": None,
             "host_late": int((answered & (t_sent - t_arr > dt)).sum()), "daq_late": int((late_by > dt).sum())}
+
+
+class ControlRealtimeCounter:
+    """:func:`control_realtime`'s counts, kept up as the record grows (the bridge's ``structure/realtime_status``).
+
+    A row is counted once, when what decides it is there: its answer (a command answers one of the last
+    :data:`FIND_WINDOW` frames) and the frames of the second after it (the nominal schedule's rolling minimum), so
+    the figures lag the newest frame by about a second; :meth:`update` with ``final`` counts the rest.  Each update
+    looks at the new rows and a second of rows on either side (the cost does not grow with the run), and over a
+    contiguous run phase the totals are exactly those of :func:`control_realtime` over the same rows."""
+
+    def __init__(self, dt: float) -> None:
+        self.dt = float(dt)
+        self.half = round(1.0 / dt) if dt > 0 else 0
+        self.counted = 0  # rows [0, counted) are counted
+        self.figures: dict[str, Any] = {"samples": 0, "commands_on_time": 0, "commands_late": 0,
+                                        "commands_missing": 0, "on_time_fraction": 0.0,
+                                        "max_command_age_samples": None, "command_age_samples": None,
+                                        "host_late": 0, "daq_late": 0}
+
+    def update(self, record: ControlRecord, final: bool = False) -> dict[str, Any]:
+        """Count the rows now decided (``final``: all of them); the figures so far (``REALTIME_KEYS`` names, plus
+        ``command_age_samples`` of the last counted run row, ``host_late`` and ``daq_late``)."""
+        rows = record.rows
+        r0, r1 = self.counted, rows if final else rows - max(self.half, FIND_WINDOW)
+        if r1 <= r0:
+            return self.figures
+        lo, hi = max(0, r0 - self.half), min(rows, r1 + self.half)
+        a = record.rows_of(lo, hi, ("mode", "stamp", "t_arrival", "t_sent"))
+        run = np.isin(a["mode"], RUN_MODES)
+        index = np.arange(lo, hi)[run]
+        stamp, t_arr, t_sent = a["stamp"][run], a["t_arrival"][run], a["t_sent"][run]
+        nominal, late_by = schedule_lateness(stamp, t_arr, self.dt)
+        new = (index >= r0) & (index < r1)
+        answered = np.isfinite(t_sent) & new
+        on_time = answered & (t_sent - nominal <= self.dt)
+        f = self.figures
+        f["samples"] += int(new.sum())
+        f["commands_on_time"] += int(on_time.sum())
+        f["commands_late"] += int((answered & ~on_time).sum())
+        f["commands_missing"] += int((new & ~np.isfinite(t_sent)).sum())
+        f["on_time_fraction"] = f["commands_on_time"] / f["samples"] if f["samples"] else 0.0
+        if answered.any():
+            ages = np.floor((t_sent[answered] - nominal[answered]) / self.dt)
+            age = int(max(0.0, ages.max()))
+            f["max_command_age_samples"] = age if f["max_command_age_samples"] is None else max(
+                f["max_command_age_samples"], age)
+        if new.any():
+            last = int(np.flatnonzero(new)[-1])
+            f["command_age_samples"] = (int(max(0.0, math.floor((t_sent[last] - nominal[last]) / self.dt)))
+                                        if math.isfinite(t_sent[last]) else None)
+        f["host_late"] += int((answered & (t_sent - t_arr > self.dt)).sum())
+        f["daq_late"] += int((new & (late_by > self.dt)).sum())
+        self.counted = r1
+        return f

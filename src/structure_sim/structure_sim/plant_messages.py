@@ -50,7 +50,8 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
 def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> DiagnosticArray:
     """``structure/realtime_status``: one ``DiagnosticStatus`` named ``node`` with the key/values of
     ``contract.REALTIME_STATUS_KEYS`` from ``figures`` (text: integers as such, ``on_time_fraction`` with every
-    digit of the float, ``""`` for ``None``); level OK when every sample of the interval was on time, else WARN;
+    digit of the float, ``""`` for ``None``; behind the bridge also ``contract.CONTROL_REALTIME_KEYS``, host-late and
+    DAQ-late); level OK when every sample of the interval was on time, else WARN;
     the message says the on-time percentage so far."""
     def text(v: Any) -> str:  # noqa: ANN401 - int, float or None
         return "" if v is None else repr(float(v)) if isinstance(v, float) else str(int(v))
@@ -60,7 +61,8 @@ def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str
     ok = figures["interval_on_time"] == figures["interval_samples"]
     st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
     st.message = f"on time {100.0 * figures['on_time_fraction']:.3f} % of {figures['samples']} samples"
-    st.values = [KeyValue(key=k, value=text(figures[k])) for k in contract.REALTIME_STATUS_KEYS]
+    keys = contract.REALTIME_STATUS_KEYS + tuple(k for k in contract.CONTROL_REALTIME_KEYS if k in figures)
+    st.values = [KeyValue(key=k, value=text(figures[k])) for k in keys]
     msg = DiagnosticArray()
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     msg.header.frame_id = FRAME_ID
