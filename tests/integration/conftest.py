@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from free_running import FreeRunningRuns
 from ros_harness import BIN, NodeProcess, ProcessGroup, TopicObserver, free_udp_ports
 from ros_harness import ros_env as harness_env
 
@@ -240,3 +241,17 @@ def lab_active_design_b(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def lab_hybrid_design(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``hybrid-design --model lab-5story-si --mode hybrid --gamma1 5``: nonzero p (story-1 damper) and a K."""
     return _design(tmp_path_factory.mktemp("design") / "lab_hybrid_g5.yaml", "--mode", "hybrid", "--gamma1", "5")
+
+
+@pytest.fixture(scope="session")
+def free_running_runs(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) -> FreeRunningRuns:
+    """The shared free-running launcher runs (:class:`FreeRunningRuns`), one per plant, each run once."""
+    return FreeRunningRuns(tmp_path_factory.mktemp("free_running"), lab_active_design)
+
+
+@pytest.fixture
+def free_running_run(free_running_runs: FreeRunningRuns, plant: str) -> tuple[subprocess.CompletedProcess, Path]:
+    """(the launcher's completed process, its ``--out`` directory) of the shared free-running run with the test's
+    plant (``HYBRID_IT_PLANT``; each plant for a test naming ``plant`` itself)."""
+    return free_running_runs.get(plant)
+

@@ -14,16 +14,18 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from free_running import FreeRunningRuns
 from hybrid_common.contract import COMMAND, FLOOR_FORCES, MONITOR_PHASE, SENSORS
 from hybrid_common.design_io import load_design
 from independent import tendon_story_forces, zoh_controller_outputs
-from ros_harness import BIN, ProcessGroup, TopicObserver, drain_frames, free_udp_ports, run_node, udp_socket
+from ros_harness import ProcessGroup, TopicObserver, drain_frames, free_udp_ports, udp_socket
 from sensor_msgs.msg import JointState
 from structure_sim.daq_channels import ChannelMap
 from structure_sim.daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, encode
@@ -179,20 +181,15 @@ def test_control_host_bridge_answers_every_frame_with_the_designed_force(tmp_pat
     assert b["watchdog"]["episodes"] == 0, b
 
 
-def _launcher_run(tmp_path: Path, ros_env: dict[str, str], design: Path, plant: str) -> dict:
-    r = run_node(str(BIN / "hybrid-testbed"), ros_env,
-                 args=["lab-5story-si", "--design", str(design), "--no-lockstep", "--plant", plant,
-                       "--sample-rate", "200", "--duration", "2", "--json", "--out", str(tmp_path / "run")],
-                 timeout=100)
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)["run"]
-
-
 @pytest.mark.timeout(120)
-def test_launcher_free_running_is_composed(tmp_path: Path, ros_env: dict[str, str], lab_active_design: Path,
+def test_launcher_free_running_is_composed(free_running_run: tuple[subprocess.CompletedProcess, Path],
                                           plant: str) -> None:
-    n = 401
-    run = _launcher_run(tmp_path, ros_env, lab_active_design, plant)
+    """On the free-running run shared with test_it_launcher (conftest ``free_running_run``: 200 Hz, 2 s)."""
+    r, out = free_running_run
+    assert r.returncode == 0, r.stderr
+    run = json.loads(r.stdout)["run"]
+    n = 401  # 200 Hz x 2 s + 1
+    assert (FreeRunningRuns.RATE, FreeRunningRuns.DURATION) == (200.0, 2.0)
     assert run["composition"] is True, run
     # nothing missing (behind the bridge the control PC's record also counts rows without a response value)
     assert run["complete"] and run["recorded_samples"] == n and run["missing"]["samples"] == 0, run
@@ -201,7 +198,7 @@ def test_launcher_free_running_is_composed(tmp_path: Path, ros_env: dict[str, st
     assert rt["samples"] == n and rt["commands_on_time"] + rt["commands_late"] + rt["commands_missing"] == n, rt
     if plant == "sim":  # in-process, in the sample's own timer callback: every command answers its sample in time
         assert rt["commands_on_time"] == rt["samples"], rt
-    logs = tmp_path / "run" / "logs"
+    logs = out / "logs"
     assert (logs / "control_host.params.yaml").is_file(), sorted(p.name for p in logs.iterdir())
 
 

@@ -90,13 +90,14 @@ def test_bad_config_exits_2(tmp_path, ros_env):
 
 
 @pytest.mark.timeout(150)
-def test_free_running_run_reports_realtime_from_the_plant_and_controller(tmp_path, ros_env, lab_active_design):
+def test_free_running_run_reports_realtime_from_the_plant_and_controller(free_running_run):
+    """On the free-running run shared with test_it_composition (conftest ``free_running_run``: 200 Hz, 2 s)."""
+    from free_running import FreeRunningRuns
     from hybrid_common.contract import REALTIME_KEYS
 
-    rate, duration = 200.0, 2.0
-    n = int(rate * duration) + 1
-    r = run_node(EXE, ros_env, args=["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", str(rate),
-                                     "--duration", str(duration), "--no-lockstep", "--json"], timeout=140)
+    n = 401  # 200 Hz x 2 s + 1
+    assert (FreeRunningRuns.RATE, FreeRunningRuns.DURATION) == (200.0, 2.0)
+    r, _out = free_running_run
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     run = summary["run"]
