@@ -68,9 +68,9 @@ def _building(tmp: Path) -> Path:
 
 
 def _start_daq(group: ProcessGroup, tmp: Path, daq_port: int, bridge_port: int, *extra: str,
-               rate: float = RATE) -> None:
+               rate: float = RATE, pre_roll: float = PRE_ROLL_S, duration: float = 2.0) -> None:
     args = ["--model", str(_building(tmp)), "--sample-rate", repr(rate), "--ground-motion", "el_centro",
-            "--pga-g", "0.15", "--duration", "2", "--pre-roll", repr(PRE_ROLL_S), "--port", str(daq_port),
+            "--pga-g", "0.15", "--duration", repr(duration), "--pre-roll", repr(pre_roll), "--port", str(daq_port),
             "--bridge-port", str(bridge_port), "--exit-on-end", "--record-file", str(tmp / "fake.record.npz"),
             "--summary-file", str(tmp / "fake.summary.json"), *extra]
     proc = group.start("fake-daq", args=args)
@@ -273,6 +273,7 @@ def test_a_failed_check_refuses_the_run_with_its_reason_and_exit_5(tmp_path: Pat
     daq_args: list[str] = []
     host_args: list[str] = []
     rate = RATE
+    record: dict[str, float] = {}  # the fake DAQ's pre-roll and duration, when not the defaults
     if case == "dead_channel":
         daq_map, host_map = _dead_channel_maps(tmp_path)
         daq_args, host_args = ["--channel-map", str(daq_map)], ["--channel-map", str(host_map)]
@@ -286,8 +287,10 @@ def test_a_failed_check_refuses_the_run_with_its_reason_and_exit_5(tmp_path: Pat
         bad.write_text("units: normalised\nsensor_frame: [floor_1.position]\nactuator_frame: [story_1.tendon]\n")
         host_args, failed = ["--channel-map", str(bad)], "channel_map"
         daq_args = ["--wait-timeout", "1"]  # no bridge ever comes: the DAQ runs its record alone
+        # refused before anything starts: no check needs the pre-roll, a short record (0.7 s, not 5 s) to wait for
+        record = {"pre_roll": 0.5, "duration": 0.2}
     with ProcessGroup(ros_env, tmp_path / "logs") as group:
-        _start_daq(group, tmp_path, daq_port, bridge_port, *daq_args, rate=rate)
+        _start_daq(group, tmp_path, daq_port, bridge_port, *daq_args, rate=rate, **record)
         r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port, *host_args)
         _wait_daq(group)
     assert r.returncode == ExitCode.CHECKS_FAILED, r.stderr[-3000:]
