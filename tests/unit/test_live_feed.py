@@ -5,6 +5,7 @@ replay's play / pause / speed control."""
 from __future__ import annotations
 
 import json
+import re
 import urllib.request
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from hybrid_testbed.live_feed import (
     channel_table,
     live_addresses,
     page_config,
+    page_file,
     parse_address,
 )
 from hybrid_testbed.live_replay import Replay, check_speed
@@ -126,6 +128,11 @@ def test_page_config_and_its_http_server():
     assert cfg["ws_port"] == 9999 and cfg["subprotocol"] == "foxglove.sdk.v1"
     assert cfg["topics"]["controller/status"] == "/controller/status"
     assert page_config(model, 1, namespace="lab1")["topics"]["structure/sensors"] == "/lab1/structure/sensors"
+    # the page subscribes only to what it draws: exactly the topics its script reads (topicOf("...")), resolved
+    used = set(re.findall(r'topicOf\("([^"]+)"\)', page_file("live.js").decode()))
+    assert used and used <= set(cfg["topics"])
+    assert sorted(page_config(model, 1, namespace="lab1")["shown"]) == sorted(f"/lab1/{t}" for t in used)
+    assert "/controller/floor_forces" not in cfg["shown"] and "/hybrid_design/design_id" not in cfg["shown"]
     with pytest.raises(LiveError, match="--drift-limit-ratio"):
         page_config(model, 1, 0.0)
     page = PageServer("127.0.0.1", 0, cfg)

@@ -21,6 +21,7 @@ WebSocket server and the built-in page's HTTP server (docs/live.md).
 from __future__ import annotations
 
 import json
+import struct
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,9 +58,17 @@ LIVE_TOPICS: tuple[str, ...] = (contract.SENSORS, contract.RESPONSE, contract.GR
 #: ``contract.REALTIME_STATUS_RATE_HZ``), whose last message of a run (the plant's figures of the whole record)
 #: would otherwise share a display window with the one before it.
 UNDECIMATED: frozenset[str] = frozenset({contract.CONTROLLER_STATUS, contract.REALTIME_STATUS})
+#: The topics the built-in page draws, the only channels it subscribes to (``/config.json``'s ``shown``): a channel
+#: no client subscribes to costs the server nothing per message.
+PAGE_TOPICS: tuple[str, ...] = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION, contract.COMMAND,
+                                contract.SHADOW_COMMAND, contract.CONTROLLER_STATUS, contract.REALTIME_STATUS)
 #: The page's files (package data of ``hybrid_testbed``, ``data/live/``) -> content type.
 PAGE_FILES = {"index.html": "text/html; charset=utf-8", "live.js": "text/javascript; charset=utf-8",
               "cdr.js": "text/javascript; charset=utf-8", "live.css": "text/css; charset=utf-8"}
+
+
+#: ``header.stamp`` (sec int32, nanosec uint32) of a little-endian CDR message, after the 4-byte encapsulation
+_STAMP_LE = struct.Struct("<iI")
 
 
 class LiveError(ValueError):
@@ -185,6 +194,8 @@ class LiveFeed:
                                                schema=foxglove.Schema(name=c.type_name, encoding="ros2msg",
                                                                       data=c.schema.encode()))
                      for c in channels}
+        #: per topic: whether it is decimated by stamp (stamped and not :data:`UNDECIMATED`)
+        self._decimate = {c.topic: c.stamped and c.decimated for c in channels}
         self.received = dict.fromkeys(self.channels, 0)
         self.published = dict.fromkeys(self.channels, 0)
         self._lock = threading.Lock()
@@ -194,15 +205,26 @@ class LiveFeed:
         return int(self.server.port)
 
     def publish(self, topic: str, data: bytes, log_time_ns: int) -> bool:
-        """Offer one CDR message of ``topic`` (decimated by its header stamp); True when it went out."""
-        ch = self.channels.get(topic)
-        if ch is None:
+        """Offer one CDR message of ``topic`` (decimated by its header stamp); True when it went out.
+
+        Called for every message of a 1 kHz topic, most of them dropped: the drop path is :meth:`Decimator.admit`
+        inlined (no call, no stamp parsed twice), :func:`header_stamp_ns` inlined for little-endian CDR."""
+        decimate = self._decimate.get(topic)
+        if decimate is None:
             return False
-        stamp = header_stamp_ns(data) if ch.stamped and ch.decimated else None
+        dec = self.decimator
         with self._lock:
             self.received[topic] += 1
-            if not self.decimator.admit(topic, stamp):
-                return False
+            if decimate and dec.period_ns:
+                if len(data) >= 12 and data[1] == 0x01:  # little-endian CDR: header.stamp at bytes 4..11
+                    sec, nsec = _STAMP_LE.unpack_from(data, 4)
+                    w = (sec * 1_000_000_000 + nsec) // dec.period_ns
+                    last = dec._last.get(topic)
+                    if last is not None and w == last:
+                        return False
+                    dec._last[topic] = w
+                elif not dec.admit(topic, header_stamp_ns(data)):
+                    return False
             self.published[topic] += 1
         self._fox[topic].log(bytes(data), log_time=int(log_time_ns))
         return True
@@ -235,7 +257,8 @@ def page_config(model: BuildingModel, ws_port: int, drift_limit_ratio: float = D
                 namespace: str = "", replay: bool = False) -> dict[str, Any]:
     """What the page needs to draw the building (``/config.json``): model name and units, floors, story heights
     ``h_i`` and drift limits ``drift_limit_ratio * h_i``, actuators (name, story, force limit; null = none), the
-    sample rate, the WebSocket port and subprotocol, the topics, whether it is a replay."""
+    sample rate, the WebSocket port and subprotocol, the topics, those the page draws and subscribes to (``shown``:
+    :data:`PAGE_TOPICS`), whether it is a replay."""
     if not (drift_limit_ratio == drift_limit_ratio and 0.0 < drift_limit_ratio <= 1.0):
         raise LiveError(f"--drift-limit-ratio: must be in (0, 1] (a fraction of the story height), "
                         f"got {drift_limit_ratio!r}")
@@ -250,6 +273,7 @@ def page_config(model: BuildingModel, ws_port: int, drift_limit_ratio: float = D
         "sample_rate": float(model.testbed_sample_rate),
         "ws_port": int(ws_port), "subprotocol": SUBPROTOCOL, "replay": bool(replay),
         "topics": {t: contract.resolve(ns, t) for t in LIVE_TOPICS},
+        "shown": [contract.resolve(ns, t) for t in PAGE_TOPICS],
     }
 
 

@@ -1,5 +1,5 @@
 // The built-in page of hybrid-live (docs/live.md): connects to the feed (Foxglove WebSocket protocol,
-// subprotocol foxglove.sdk.v1), subscribes to every channel, decodes the CDR messages (cdr.js) and draws the
+// subprotocol foxglove.sdk.v1), subscribes to the channels it draws (config.json's "shown"), decodes the CDR messages (cdr.js) and draws the
 // building's elevation, drifts and forces against their limits, the ground acceleration and the status lights.
 "use strict";
 const live = { cfg: null, channels: {}, subs: {}, count: 0, last: {}, ag: [], status: {}, t: null,
@@ -29,8 +29,10 @@ function connect() {
       const msg = JSON.parse(ev.data);
       if (msg.op === "advertise") {
         const subs = [];
+        const shown = new Set(live.cfg.shown);
         for (const ch of msg.channels) {
           live.channels[ch.id] = ch;
+          if (!shown.has(ch.topic)) continue;  // not drawn: not sent
           const id = nextSub++;
           live.subs[id] = ch;
           subs.push({ id: id, channelId: ch.id });
