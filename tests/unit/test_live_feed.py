@@ -119,6 +119,32 @@ def test_status_topics_go_out_as_they_come_the_others_decimated():
         feed.close()
 
 
+def test_publish_decimates_little_and_big_endian_cdr_as_the_stamp_windows_say():
+    """``LiveFeed.publish`` (its inlined drop path): 1 kHz stamps, little-endian CDR then big-endian, then a stamp
+    that goes back: what goes out is, by hand, the first message of each 20 ms window (samples 0, 20, 40, ...)."""
+    import struct
+
+    feed = LiveFeed(channel_table(""), port=0, rate_hz=50.0)
+    topic = "/structure/sensors"
+    try:
+        t0 = 1_700_000_000_000_000_000 + 7_000_000  # 7 ms past a 20 ms edge
+
+        def cdr(stamp_ns: int, little: bool) -> bytes:
+            sec, nsec = divmod(stamp_ns, 1_000_000_000)
+            head = b"\x00\x01\x00\x00" if little else b"\x00\x00\x00\x00"
+            return head + struct.pack("<iI" if little else ">iI", sec, nsec) + bytes(8)
+
+        out = [k for k in range(200) if feed.publish(topic, cdr(t0 + k * 1_000_000, k < 100), 0)]
+        assert out == [0, 13, 33, 53, 73, 93, 113, 133, 153, 173, 193]  # window edges at k = 13 + 20 j
+        assert feed.publish(topic, cdr(t0, True), 0)  # went back: starts over
+        assert not feed.publish(topic, cdr(t0 + 1_000_000, True), 0)
+        assert feed.received[topic] == 202 and feed.published[topic] == 12
+        assert feed.publish(topic, b"\x00\x01", 0)  # too short for a stamp: goes out as it comes
+        assert not feed.publish("/not/a/channel", cdr(t0, True), 0)
+    finally:
+        feed.close()
+
+
 def test_page_config_and_its_http_server():
     model = load_model("lab-5story-si")
     cfg = page_config(model, 9999, 0.01)
