@@ -150,7 +150,7 @@ def test_a_design_push_mid_run_is_prepared_while_the_samples_are_answered(tmp_pa
         while "k1" not in push and stream.k < 40 * RATE:  # a loaded machine: the stream runs on until it is answered
             stream.run(round(0.5 * RATE), start_push)
         assert "k1" in push, f"the push was not answered within 35 s of the stream: {proc.tail()}"
-        stream.run(round(1.5 * RATE))  # samples after the switch for the check below
+        stream.run(round(2.5 * RATE))  # samples after the switch for the check below (>= 38 with floor forces)
         res = push["future"].result().result
         assert res.successful, res.reason
         obs.spin_for(0.2)
