@@ -150,7 +150,6 @@ class StructureSimNode(ManagedNode):
         self.pub_ground = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION, qos)
         self.pub_response = self.create_publisher(JointState, contract.RESPONSE, qos)
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK, qos) if self.clock_mode == "sim" else None
-        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
         #: the real-time figures so far (structure/realtime_status every ``realtime_every`` samples)
         self.realtime = RealtimeCounter(self.loop.n_samples)
         self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, rate)
@@ -163,6 +162,8 @@ class StructureSimNode(ManagedNode):
         self.loop.record.run_id = self.run_id  # in the saved record too
         self.commands_in = CommandInput(self, self.loop.actuator_names, self._on_command, qos, self.serialized_io,
                                         composed, self.run_id)
+        # after the hot path's endpoints (sensors out, commands in): discovery announces them first
+        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = contract.monitor_every(self.param_values["monitor_rate"], 1.0 / self.dt)
