@@ -91,7 +91,7 @@ from .plant_messages import (
     WARN_INTERVAL_S,
     CommandInput,
     ground_message,
-    realtime_status_message,
+    realtime_status,
     response_message,
     start_missing,
 )
@@ -431,13 +431,10 @@ class TestbedBridgeNode(ManagedNode):
         record = self.session.record
         if record is None:
             return
-        figures = dict(self.realtime.update(record, final))
-        n0, on0 = self._realtime_prev
-        self._realtime_prev = (figures["samples"], figures["commands_on_time"])
-        figures.update({"safe_hold_episodes": self.watchdog.counters.episodes,
-                        "interval_samples": figures["samples"] - n0,
-                        "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": None})
-        self.pub_realtime.publish(realtime_status_message(sec, nsec, self.get_fully_qualified_name(), figures))
+        msg, self._realtime_prev = realtime_status(sec, nsec, self.get_fully_qualified_name(),
+                                                   self.realtime.update(record, final), self._realtime_prev,
+                                                   self.watchdog.counters.episodes, None)
+        self.pub_realtime.publish(msg)
 
     def _publish_pretest(self) -> None:
         """With ``pretest``: the session's phase on ``PRETEST_STATUS`` when it changed (latched)."""

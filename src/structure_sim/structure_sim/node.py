@@ -58,7 +58,7 @@ from .plant_messages import (
     WARN_INTERVAL_S,
     CommandInput,
     ground_message,
-    realtime_status_message,
+    realtime_status,
     response_message,
     start_missing,
 )
@@ -462,13 +462,10 @@ class StructureSimNode(ManagedNode):
         one's stamp, ``sec``/``nsec``); a few rows of numpy since the previous status."""
         rec = self.loop.record
         self.realtime.update(rec.command_index, rec.rows)
-        figures = self.realtime.as_dict()
-        n0, on0 = self._realtime_prev
-        self._realtime_prev = (figures["samples"], figures["commands_on_time"])
-        figures.update({"safe_hold_episodes": self.loop.watchdog.counters.episodes,
-                        "interval_samples": figures["samples"] - n0,
-                        "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": self.tick_overruns})
-        self.pub_realtime.publish(realtime_status_message(sec, nsec, self.get_fully_qualified_name(), figures))
+        msg, self._realtime_prev = realtime_status(sec, nsec, self.get_fully_qualified_name(), self.realtime.as_dict(),
+                                                   self._realtime_prev, self.loop.watchdog.counters.episodes,
+                                                   self.tick_overruns)
+        self.pub_realtime.publish(msg)
 
     # -- facts as data ---------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:

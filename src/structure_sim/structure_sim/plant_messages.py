@@ -47,6 +47,18 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
     return r
 
 
+def realtime_status(sec: int, nanosec: int, node: str, figures: dict[str, Any], previous: tuple[int, int],
+                    safe_hold_episodes: int, tick_overruns: int | None) -> tuple[DiagnosticArray, tuple[int, int]]:
+    """A plant's ``structure/realtime_status`` (:func:`realtime_status_message`) from its ``figures`` so far and
+    ``previous`` (samples, commands on time) of its last status: the interval since then added; the message and the
+    new ``previous``."""
+    n0, on0 = previous
+    out = {**figures, "safe_hold_episodes": safe_hold_episodes, "interval_samples": figures["samples"] - n0,
+           "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": tick_overruns}
+    return (realtime_status_message(sec, nanosec, node, out),
+            (int(figures["samples"]), int(figures["commands_on_time"])))
+
+
 def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> DiagnosticArray:
     """``structure/realtime_status``: one ``DiagnosticStatus`` named ``node`` with the key/values of
     ``contract.REALTIME_STATUS_KEYS`` from ``figures`` (text: integers as such, ``on_time_fraction`` with every
