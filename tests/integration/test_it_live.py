@@ -228,11 +228,15 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
             assert obs.spin_until(lambda: pub_rt.get_subscription_count() >= 1, 20.0), live.output()
             out["page_realtime"] = []
             for samples, on_time, interval_on_time in ((400, 400, 20), (420, 419, 19)):
-                pub_rt.publish(_realtime_status(time.time_ns(), samples, on_time, interval_on_time))
                 light = "1" if interval_on_time == 20 else "0"
-                shown = browser.wait_for(f"document.getElementById('light-on_time').dataset.on === '{light}' && "
-                                         f"document.getElementById('on-time').textContent === "
-                                         f"'{100 * on_time / samples:.3f} %'", 5.0)
+                shown_js = (f"document.getElementById('light-on_time').dataset.on === '{light}' && "
+                            f"document.getElementById('on-time').textContent === '{100 * on_time / samples:.3f} %'")
+                # sent at 10 Hz until shown, as a plant sends it: the publisher sees the feed's reader matched
+                # before the feed's side has matched the publisher, so a single first message can be lost
+                shown, t_give_up = False, time.monotonic() + 5.0
+                while not shown and time.monotonic() < t_give_up:
+                    pub_rt.publish(_realtime_status(time.time_ns(), samples, on_time, interval_on_time))
+                    shown = browser.wait_for(shown_js, 0.1)
                 out["page_realtime"].append((shown, browser.evaluate(
                     "[document.getElementById('light-on_time').dataset.on, "
                     "document.getElementById('on-time').textContent, "
