@@ -7,11 +7,14 @@ the node's; 400 messages published while nobody drains (more than the contract's
 one drain, in order, the raw CDR bytes decoding (``rclpy.serialization``) to what was published; an executor
 spinning that node is not woken by them (``spin_once`` waits its whole timeout);
 the drain period follows the display rate within its bounds; the feed's QoS is best effort but for latched
-topics."""
+topics.  :class:`~hybrid_testbed.live_node.DrainThread` drains on a thread of its own (not an executor timer): it
+survives a failing drain (counted, reported), stops on close; an inbox drained by it while an executor spins the
+same node in the main thread delivers every message, in order, from the drain thread."""
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 
 import pytest
@@ -21,6 +24,7 @@ from hybrid_testbed.live_node import (
     DRAIN_PERIOD_MAX_S,
     DRAIN_PERIOD_MIN_S,
     INBOX_DEPTH,
+    DrainThread,
     Inbox,
     drain_period_s,
     feed_qos,
@@ -100,7 +104,7 @@ def test_inbox_queues_what_arrives_and_one_drain_takes_it_all(ros_domain: int, m
         got: list[tuple[str, bytes, int]] = []
         end = time.monotonic() + 10
         while len(got) < N and time.monotonic() < end:
-            inbox.drain(lambda topic, data, ns: got.append((topic, bytes(data), ns)))
+            inbox.drain(lambda topic, batch: got.extend((topic, bytes(d), ns) for d, ns in batch))
             time.sleep(0.05)
         assert len(got) == N  # more than the contract's depth (100): the inbox's depth holds them
         assert [deserialize_message(d, JointState) for _, d, _ in got] == sent
@@ -109,6 +113,76 @@ def test_inbox_queues_what_arrives_and_one_drain_takes_it_all(ros_domain: int, m
         now = time.time_ns()
         assert all(now - 60e9 < ns <= now for _, _, ns in got)  # the reception time (wall clock, ns)
         assert inbox.drain(lambda *_: None) == 0
+        inbox.close()
+        executor.shutdown()
+        writer.destroy_node()
+        reader.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_drain_thread_drains_on_its_own_thread_survives_errors_and_stops_on_close() -> None:
+    calls: list[int] = []
+    errors: list[BaseException] = []
+
+    def drain() -> None:
+        calls.append(threading.get_ident())
+        if len(calls) == 2:
+            raise RuntimeError("boom")
+
+    with pytest.raises(ValueError, match="period_s"):
+        DrainThread(drain, 0.0)
+    d = DrainThread(drain, 0.01, errors.append)
+    end = time.monotonic() + 20
+    while len(calls) < 5:
+        assert time.monotonic() < end, "the drain thread did not tick"
+        time.sleep(0.01)
+    d.close()
+    assert not d.thread.is_alive()
+    n = len(calls)
+    time.sleep(0.05)
+    assert len(calls) == n  # nothing after close
+    assert set(calls) == {d.thread.ident} and d.thread.ident != threading.get_ident()
+    assert d.errors == 1 and [str(e) for e in errors] == ["boom"]  # the third drain came after the failing one
+    assert d.ticks == n
+
+
+def test_inbox_drained_by_its_thread_while_an_executor_spins_the_node(ros_domain: int, monkeypatch) -> None:
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain))
+    use_localhost_discovery()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        reader = rclpy.create_node("hybrid_live", context=ctx)
+        writer = rclpy.create_node("writer", context=ctx)
+        inbox = Inbox(reader, [(TOPIC, "sensor_msgs/msg/JointState", feed_qos(contract.RESPONSE))])
+        pub = writer.create_publisher(JointState, TOPIC, contract.qos())
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(reader)  # its parameter services spin in this (the main) thread
+        end = time.monotonic() + 20
+        while pub.get_subscription_count() < 1 or "hybrid_live" not in {
+                i.node_name for i in writer.get_subscriptions_info_by_topic(TOPIC)}:
+            assert time.monotonic() < end, "the inbox's subscription never matched"
+            time.sleep(0.05)
+        time.sleep(0.3)  # the reader's side matched too
+        got: list[tuple[int, bytes]] = []
+        drainer = DrainThread(lambda: inbox.drain(lambda _t, batch: got.extend((threading.get_ident(), bytes(d))
+                                                                               for d, _ in batch)), 0.02)
+        sent = []
+        try:
+            for k in range(N):
+                m = _message(k)
+                pub.publish(m)
+                sent.append(m)
+                executor.spin_once(timeout_sec=0.002)
+            end = time.monotonic() + 10
+            while len(got) < N and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            drainer.close()
+        assert len(got) == N
+        assert [deserialize_message(d, JointState) for _, d in got] == sent
+        assert {i for i, _ in got} == {drainer.thread.ident} != {threading.get_ident()}
         inbox.close()
         executor.shutdown()
         writer.destroy_node()

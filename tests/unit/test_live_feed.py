@@ -145,6 +145,43 @@ def test_publish_decimates_little_and_big_endian_cdr_as_the_stamp_windows_say():
         feed.close()
 
 
+def test_publish_batch_goes_out_as_the_stamp_windows_say_whatever_the_batches():
+    """``LiveFeed.publish_batch`` (what a drain hands over): the same 1 kHz stamps as above, little-endian then
+    big-endian CDR, cut into batches of 1, 7, 20 and 33 messages (a window spanning two batches, a batch spanning
+    the switch of byte order), then a batch whose stamps go back and one too short for a stamp: by hand, the first
+    message of each 20 ms window goes out, with its own log time, in order, and the counts add up."""
+    import struct
+
+    t0 = 1_700_000_000_000_000_000 + 7_000_000  # 7 ms past a 20 ms edge
+    topic = "/structure/sensors"
+
+    def cdr(stamp_ns: int, little: bool) -> bytes:
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        head = b"\x00\x01\x00\x00" if little else b"\x00\x00\x00\x00"
+        return head + struct.pack("<iI" if little else ">iI", sec, nsec) + bytes(8)
+
+    msgs = [(cdr(t0 + k * 1_000_000, k < 100), 1000 + k) for k in range(200)]
+    for size in (1, 7, 20, 33):
+        feed = LiveFeed(channel_table(""), port=0, rate_hz=50.0)
+        logged: list[tuple[bytes, int]] = []
+
+        class Sdk:  # in place of the SDK's channel: what goes out to it
+            def log(self, data: bytes, log_time: int, _l: list[tuple[bytes, int]] = logged) -> None:
+                _l.append((data, log_time))
+
+        feed._fox[topic] = Sdk()  # type: ignore[assignment]
+        try:
+            n = sum(feed.publish_batch(topic, msgs[i:i + size]) for i in range(0, len(msgs), size))
+            assert n == 11 and [t - 1000 for _, t in logged] == [0, 13, 33, 53, 73, 93, 113, 133, 153, 173, 193]
+            assert [d for d, _ in logged] == [msgs[t - 1000][0] for _, t in logged]
+            back = feed.publish_batch(topic, [(cdr(t0, True), 1), (cdr(t0 + 1_000_000, True), 2), (b"\x00\x01", 3)])
+            assert back == 2 and [t for _, t in logged[-2:]] == [1, 3]  # went back: starts over; too short: out
+            assert feed.received[topic] == 203 and feed.published[topic] == 13
+            assert feed.publish_batch("/not/a/channel", msgs[:3]) == 0
+        finally:
+            feed.close()
+
+
 def test_page_config_and_its_http_server():
     model = load_model("lab-5story-si")
     cfg = page_config(model, 9999, 0.01)

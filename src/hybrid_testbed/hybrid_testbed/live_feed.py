@@ -205,29 +205,51 @@ class LiveFeed:
         return int(self.server.port)
 
     def publish(self, topic: str, data: bytes, log_time_ns: int) -> bool:
-        """Offer one CDR message of ``topic`` (decimated by its header stamp); True when it went out.
+        """Offer one CDR message of ``topic`` (decimated by its header stamp); True when it went out."""
+        return self.publish_batch(topic, [(data, log_time_ns)]) == 1
 
-        Called for every message of a 1 kHz topic, most of them dropped: the drop path is :meth:`Decimator.admit`
-        inlined (no call, no stamp parsed twice), :func:`header_stamp_ns` inlined for little-endian CDR."""
+    def publish_batch(self, topic: str, messages: list[tuple[bytes, int]]) -> int:
+        """Offer the CDR messages ``(data, log_time_ns)`` of ``topic``, in arrival order, each decimated by its
+        header stamp as :meth:`Decimator.admit` says; the number that went out.
+
+        A drain hands every message of a 1 kHz topic taken since the last one, most of them dropped: the drop path
+        is one loop iteration (the stamp read in place for little-endian CDR, the last window kept in a local), one
+        lock and one count per batch, not per message."""
         decimate = self._decimate.get(topic)
         if decimate is None:
-            return False
+            return 0
         dec = self.decimator
+        period = dec.period_ns
         with self._lock:
-            self.received[topic] += 1
-            if decimate and dec.period_ns:
-                if len(data) >= 12 and data[1] == 0x01:  # little-endian CDR: header.stamp at bytes 4..11
-                    sec, nsec = _STAMP_LE.unpack_from(data, 4)
-                    w = (sec * 1_000_000_000 + nsec) // dec.period_ns
-                    last = dec._last.get(topic)
-                    if last is not None and w == last:
-                        return False
-                    dec._last[topic] = w
-                elif not dec.admit(topic, header_stamp_ns(data)):
-                    return False
-            self.published[topic] += 1
-        self._fox[topic].log(bytes(data), log_time=int(log_time_ns))
-        return True
+            self.received[topic] += len(messages)
+            if decimate and period:
+                out = []
+                last = dec._last.get(topic)
+                unpack = _STAMP_LE.unpack_from
+                for m in messages:
+                    data = m[0]
+                    if len(data) >= 12 and data[1] == 0x01:  # little-endian CDR: header.stamp at bytes 4..11
+                        sec, nsec = unpack(data, 4)
+                        w = (sec * 1_000_000_000 + nsec) // period
+                    else:
+                        stamp = header_stamp_ns(data)
+                        if stamp is None:  # too short for a stamp: goes out as it comes
+                            out.append(m)
+                            continue
+                        w = stamp // period
+                    if w == last:
+                        continue
+                    last = w  # a new window, or a stamp that went back (a new run): starts over
+                    out.append(m)
+                if last is not None:
+                    dec._last[topic] = last
+            else:
+                out = messages
+            self.published[topic] += len(out)
+        channel = self._fox[topic]
+        for data, log_time_ns in out:
+            channel.log(bytes(data), log_time=int(log_time_ns))
+        return len(out)
 
     def broadcast_playback(self, playing: bool, current_ns: int, speed: float, ended: bool = False) -> None:
         """Tell the clients the replay's state (Foxglove's playback bar)."""

@@ -3,9 +3,10 @@
 Live (default): the rclpy node ``hybrid_live`` subscribes to the contract's monitoring topics
 (:data:`hybrid_testbed.live_feed.LIVE_TOPICS`, in its namespace, raw: the CDR bytes are passed on, never decoded)
 and hands them to the feed (:class:`hybrid_testbed.live_feed.LiveFeed`: decimated to ``--rate``, slow clients
-dropped).  The executor does not wake per message (:class:`Inbox`): the subscriptions are kept outside its wait
-set, each with a KEEP_LAST queue of :data:`INBOX_DEPTH` messages, and a timer drains them all at the display rate
-(:func:`drain_period_s`), decimating before any other work.
+dropped).  The executor does not wake for them at all (:class:`Inbox`): the subscriptions are kept outside its
+wait set, each with a KEEP_LAST queue of :data:`INBOX_DEPTH` messages, and a plain thread of the feed's own
+(:class:`DrainThread`, not an executor timer) takes them all at the display rate (:func:`drain_period_s`).  The
+executor (in the main thread) spins only the node's parameter services.
 It is a process of its own, subscribing over DDS like any observer: nothing
 of it runs on the control host's hot path.  ``--replay FILE.mcap`` serves a recording instead (no ROS), with
 play / pause / speed.  Both print the two addresses at start: the WebSocket (``ws://HOST:PORT``, subprotocol
@@ -17,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,7 +85,8 @@ class Inbox:
 
     rclpy 7 waits on (and wakes per message for) every subscription in ``Node.subscriptions``; these are made on the
     node's handle as ``Node.create_subscription`` makes them but not added to that list, so they are in the ROS graph
-    as the node's subscriptions while the executor wakes only for the drain timer."""
+    as the node's subscriptions while no executor wakes for them: only :meth:`drain` (one thread: :class:`DrainThread`)
+    takes from them."""
 
     def __init__(self, node: Any, topics: list[tuple[str, str, Any]], depth: int = INBOX_DEPTH) -> None:  # noqa: ANN401
         """``topics``: ``(absolute topic, pkg/msg/Type, QoSProfile)``; the profile's depth is raised to ``depth``."""
@@ -102,24 +106,76 @@ class Inbox:
             self.close()
             raise
 
-    def drain(self, deliver: Any) -> int:  # noqa: ANN401 - deliver(topic, cdr bytes, log_time_ns)
-        """Take every queued message, topic by topic, and ``deliver(topic, data, received_ns)``; the count taken."""
+    def drain(self, deliver: Callable[[str, list[tuple[bytes, int]]], object]) -> int:
+        """Take every queued message, topic by topic, and ``deliver(topic, [(cdr bytes, received_ns), ...])`` (in
+        arrival order; not called for a topic with nothing queued); the count taken.  ``received_ns``: the
+        middleware's reception time (wall clock), the drain's time when it gives none."""
         n = 0
+        now_ns = 0
         for topic, msg_type, handle in self.subs:
+            batch: list[tuple[bytes, int]] = []
             with handle:
-                while True:
-                    got = handle.take_message(msg_type, True)
-                    if got is None:
-                        break
+                take = handle.take_message
+                while (got := take(msg_type, True)) is not None:
                     data, info = got
-                    deliver(topic, data, int(info.get("received_timestamp") or 0) or time.time_ns())
-                    n += 1
+                    ns = info.get("received_timestamp")
+                    if not ns:
+                        now_ns = now_ns or time.time_ns()
+                        ns = now_ns
+                    batch.append((data, ns))
+            if batch:
+                n += len(batch)
+                deliver(topic, batch)
         return n
 
     def close(self) -> None:
         for _, _, handle in self.subs:
             handle.destroy_when_not_in_use()
         self.subs = []
+
+
+class DrainThread:
+    """Calls ``drain()`` every ``period_s`` seconds on a daemon thread of its own until :meth:`close`.
+
+    Not an executor timer: an rclpy executor wake-up costs about 150 us of Python (the timer's event, the callback's
+    dispatch), a plain thread's wait on an :class:`threading.Event` a few microseconds.  The ticks follow a fixed
+    schedule (``start + k * period_s``, monotonic clock; a tick that is late by more than a period is skipped, not
+    caught up).  ``drain`` raising does not end the thread: ``on_error(exc)`` is called (counted in :attr:`errors`)
+    and the next tick drains again.  The subscriptions drained must be kept out of every executor
+    (:class:`Inbox`): this thread is then the only one taking from them."""
+
+    def __init__(self, drain: Callable[[], object], period_s: float,
+                 on_error: Callable[[BaseException], None] | None = None) -> None:
+        if not (period_s == period_s and 0.0 < period_s <= 1.0):
+            raise ValueError(f"period_s: must be in (0, 1] s, got {period_s!r}")
+        self.drain, self.period_s, self.on_error = drain, float(period_s), on_error
+        self.ticks = 0
+        self.errors = 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="live-drain", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        period, stop = self.period_s, self._stop
+        due = time.monotonic() + period
+        while not stop.wait(max(0.0, due - time.monotonic())):
+            try:
+                self.drain()
+            except Exception as exc:  # noqa: BLE001 - logged and counted; the feed goes on
+                self.errors += 1
+                if self.on_error is not None:
+                    self.on_error(exc)
+            self.ticks += 1
+            due += period
+            now = time.monotonic()
+            if due < now:  # late by more than a period (a loaded machine): the next tick one period from now
+                due = now + period
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the thread and wait (at most ``timeout_s``) for a drain in progress to finish."""
+        self._stop.set()
+        if self.thread is not threading.current_thread():
+            self.thread.join(timeout=timeout_s)
 
 
 @dataclass
@@ -215,13 +271,20 @@ def make_node(settings: LiveSettings) -> Any:  # noqa: ANN401 - an rclpy Node su
                 self.page.close()
                 self.feed.close()
                 raise
-            self.drain_timer = self.create_timer(drain_period_s(settings.rate), self.drain)
+            self.drain_errors = 0
+            self.drainer = DrainThread(self.drain, drain_period_s(settings.rate), self._drain_failed)
             _announce(self.feed, self.page, f"live {ns}")
 
         def drain(self) -> None:
-            self.inbox.drain(self.feed.publish)
+            self.inbox.drain(self.feed.publish_batch)
+
+        def _drain_failed(self, exc: BaseException) -> None:
+            self.drain_errors += 1
+            if self.drain_errors <= 10:  # every one counted, the first ten logged
+                self.get_logger().error(f"drain failed ({self.drain_errors} so far): {exc!r}")
 
         def close(self) -> None:
+            self.drainer.close()  # before the subscriptions go: no take in progress on a destroyed handle
             self.inbox.close()
             self.page.close()
             self.feed.close()
