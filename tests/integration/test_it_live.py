@@ -26,7 +26,7 @@ from geometry_msgs.msg import AccelStamped
 from headless_browser import Browser
 from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, LifecycleClient
 from hybrid_common.model import load_model
-from hybrid_testbed.live_feed import LIVE_TOPICS
+from hybrid_testbed.live_feed import LIVE_TOPICS, PAGE_TOPICS
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from ros_harness import ProcessGroup, TopicObserver, claim_domain, free_tcp_port, wait_for_stderr
@@ -246,6 +246,7 @@ def live_run(tmp_path_factory: pytest.TempPathFactory, lab_active_design: Path) 
                 "armed: document.getElementById('light-armed').dataset.on, "
                 "safe_hold: document.getElementById('light-safe_hold').dataset.on})")
             out["fault_mode"] = _status(record["/controller/status"][-1])["mode"]
+            out["page_subscribed"] = browser.evaluate("Object.values(window.hybridLive.subs).map(c => c.topic)")
             out["screenshot"] = browser.screenshot(tmp / "hybrid_live_page.png")
             print(f"\nscreenshot: {out['screenshot']}")
             out["live_alive"] = live.alive() and ctrl.alive()
@@ -325,6 +326,8 @@ def test_client_gets_95_percent_of_the_decimated_record_with_equal_values(live_r
 
 
 def test_page_shows_changing_values_and_the_controller_modes(live_run: dict[str, Any]) -> None:
+    # the page subscribes to what it draws; the sensors (the floors' fallback) only until the true response came
+    assert sorted(live_run["page_subscribed"]) == sorted(f"/{t}" for t in PAGE_TOPICS if t != contract.SENSORS)
     first, second = live_run["page"]
     assert first["t"] != "-" and first["t"] != second["t"], live_run["page"]
     assert first["drift"] != second["drift"], live_run["page"]

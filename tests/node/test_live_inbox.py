@@ -189,3 +189,58 @@ def test_inbox_drained_by_its_thread_while_an_executor_spins_the_node(ros_domain
         reader.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_inbox_leaves_unwanted_topics_unread_drops_their_stale_backlog_and_delivers_a_latched_one(
+        ros_domain: int, monkeypatch) -> None:
+    """``drain(deliver, wanted)``: a topic no client wants is not taken; once wanted, what it received before is
+    dropped (stale), what comes after is delivered; a latched topic's queue (the state in force) is delivered."""
+    from std_msgs.msg import String
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain))
+    use_localhost_discovery()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    latched = "/hybrid_design/design_id"
+    try:
+        reader = rclpy.create_node("hybrid_live", context=ctx)
+        writer = rclpy.create_node("writer", context=ctx)
+        inbox = Inbox(reader, [(TOPIC, "sensor_msgs/msg/JointState", feed_qos(contract.RESPONSE)),
+                               (latched, "std_msgs/msg/String", feed_qos(contract.DESIGN_ID))])
+        assert inbox.latched == {latched}
+        pub = writer.create_publisher(JointState, TOPIC, contract.qos())
+        pub_id = writer.create_publisher(String, latched, contract.latched_qos())
+        end = time.monotonic() + 20
+        while pub.get_subscription_count() < 1 or pub_id.get_subscription_count() < 1:
+            assert time.monotonic() < end, "the inbox's subscriptions never matched"
+            time.sleep(0.05)
+        time.sleep(0.3)
+        wanted: set[str] = set()
+        got: list[tuple[str, bytes]] = []
+
+        def drain() -> int:
+            return inbox.drain(lambda t, batch: got.extend((t, bytes(d)) for d, _ in batch), wanted.__contains__)
+
+        assert drain() == 0
+        pub_id.publish(String(data="design-1"))
+        for k in range(50):
+            pub.publish(_message(k))
+            if k % 25 == 24:
+                time.sleep(0.01)
+        time.sleep(0.5)
+        assert drain() == 0 and not got  # nobody wants them: not even taken
+        wanted.update({TOPIC, latched})
+        assert drain() == 51 and [(t, deserialize_message(d, String).data) for t, d in got] == [(latched, "design-1")]
+        got.clear()
+        for k in range(50, 80):
+            pub.publish(_message(k))
+        end = time.monotonic() + 10
+        while len(got) < 30 and time.monotonic() < end:
+            drain()
+            time.sleep(0.05)
+        assert [deserialize_message(d, JointState) for _, d in got] == [_message(k) for k in range(50, 80)]
+        inbox.close()
+        writer.destroy_node()
+        reader.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -182,6 +182,50 @@ def test_publish_batch_goes_out_as_the_stamp_windows_say_whatever_the_batches():
             feed.close()
 
 
+def test_a_channel_is_wanted_while_a_client_subscribes_to_it():
+    """``LiveFeed.wanted`` (what the drain asks before reading a topic), with a real ``foxglove.sdk.v1`` client:
+    no channel is wanted while no client subscribes (connected or not), the one subscribed is while it is."""
+    import asyncio
+
+    import websockets
+
+    feed = LiveFeed(channel_table(""), port=0, rate_hz=50.0)
+    seen: dict[str, set[str]] = {}
+
+    def wanted() -> set[str]:
+        return {t for t in feed.channels if feed.wanted(t)}
+
+    async def client() -> None:
+        async with websockets.connect(f"ws://127.0.0.1:{feed.port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+            channels = None
+            while channels is None:
+                m = json.loads(await ws.recv())
+                channels = m["channels"] if m.get("op") == "advertise" else None
+            await asyncio.sleep(0.2)
+            seen["connected"] = wanted()
+            cid = next(c["id"] for c in channels if c["topic"] == "/structure/response")
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": cid}]}))
+            for _ in range(100):
+                await asyncio.sleep(0.05)
+                if wanted():
+                    break
+            seen["subscribed"] = wanted()
+            await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [1]}))
+            for _ in range(100):
+                await asyncio.sleep(0.05)
+                if not wanted():
+                    break
+            seen["unsubscribed"] = wanted()
+
+    try:
+        assert wanted() == set()
+        asyncio.run(client())
+        assert seen == {"connected": set(), "subscribed": {"/structure/response"}, "unsubscribed": set()}
+        assert not feed.wanted("/not/a/channel")
+    finally:
+        feed.close()
+
+
 def test_page_config_and_its_http_server():
     model = load_model("lab-5story-si")
     cfg = page_config(model, 9999, 0.01)

@@ -204,6 +204,11 @@ class LiveFeed:
     def port(self) -> int:
         return int(self.server.port)
 
+    def wanted(self, topic: str) -> bool:
+        """Whether a client subscribes to the channel of ``topic`` (False for a topic that is not a channel)."""
+        ch = self._fox.get(topic)
+        return ch is not None and bool(ch.has_sinks())
+
     def publish(self, topic: str, data: bytes, log_time_ns: int) -> bool:
         """Offer one CDR message of ``topic`` (decimated by its header stamp); True when it went out."""
         return self.publish_batch(topic, [(data, log_time_ns)]) == 1

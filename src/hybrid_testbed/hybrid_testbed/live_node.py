@@ -5,8 +5,9 @@ Live (default): the rclpy node ``hybrid_live`` subscribes to the contract's moni
 and hands them to the feed (:class:`hybrid_testbed.live_feed.LiveFeed`: decimated to ``--rate``, slow clients
 dropped).  The executor does not wake for them at all (:class:`Inbox`): the subscriptions are kept outside its
 wait set, each with a KEEP_LAST queue of :data:`INBOX_DEPTH` messages, and a plain thread of the feed's own
-(:class:`DrainThread`, not an executor timer) takes them all at the display rate (:func:`drain_period_s`).  The
-executor (in the main thread) spins only the node's parameter services.
+(:class:`DrainThread`, not an executor timer) takes them all at the display rate (:func:`drain_period_s`), but those
+whose channel no client subscribes to (:meth:`LiveFeed.wanted`), which are not read at all.  The executor (in the
+main thread) spins only the node's parameter services.
 It is a process of its own, subscribing over DDS like any observer: nothing
 of it runs on the control host's hot path.  ``--replay FILE.mcap`` serves a recording instead (no ROS), with
 play / pause / speed.  Both print the two addresses at start: the WebSocket (``ws://HOST:PORT``, subprotocol
@@ -91,9 +92,13 @@ class Inbox:
     def __init__(self, node: Any, topics: list[tuple[str, str, Any]], depth: int = INBOX_DEPTH) -> None:  # noqa: ANN401
         """``topics``: ``(absolute topic, pkg/msg/Type, QoSProfile)``; the profile's depth is raised to ``depth``."""
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.qos import DurabilityPolicy
         from rclpy.type_support import check_is_valid_msg_type
 
         self.subs: list[tuple[str, Any, Any]] = []
+        #: the transient-local (latched) topics
+        self.latched: set[str] = {t for t, _, qos in topics if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
+        self._idle: set[str] = set()
         try:
             for topic, type_name, qos in topics:
                 msg_type = contract.message_class(type_name)
@@ -106,25 +111,43 @@ class Inbox:
             self.close()
             raise
 
-    def drain(self, deliver: Callable[[str, list[tuple[bytes, int]]], object]) -> int:
+    def drain(self, deliver: Callable[[str, list[tuple[bytes, int]]], object],
+              wanted: Callable[[str], bool] | None = None) -> int:
         """Take every queued message, topic by topic, and ``deliver(topic, [(cdr bytes, received_ns), ...])`` (in
-        arrival order; not called for a topic with nothing queued); the count taken.  ``received_ns``: the
-        middleware's reception time (wall clock), the drain's time when it gives none."""
+        arrival order; not called for a topic with nothing to deliver); the count taken.  ``received_ns``: the
+        middleware's reception time (wall clock), the drain's time when it gives none.
+
+        ``wanted(topic)`` (None: every topic): a topic not wanted (no client subscribes to its channel) is not
+        taken at all, its messages left to the middleware's KEEP_LAST queue.  When it is wanted again, what it
+        received before (stale by then) is taken and dropped, unless it is latched (transient local: the queue holds
+        the state in force, e.g. the design id), which is delivered."""
         n = 0
         now_ns = 0
+        idle = self._idle
         for topic, msg_type, handle in self.subs:
+            since = 0
+            if wanted is not None:
+                if not wanted(topic):
+                    idle.add(topic)
+                    continue
+                if topic in idle:
+                    idle.discard(topic)
+                    if topic not in self.latched:
+                        now_ns = now_ns or time.time_ns()
+                        since = now_ns
             batch: list[tuple[bytes, int]] = []
             with handle:
                 take = handle.take_message
                 while (got := take(msg_type, True)) is not None:
+                    n += 1
                     data, info = got
                     ns = info.get("received_timestamp")
                     if not ns:
                         now_ns = now_ns or time.time_ns()
                         ns = now_ns
-                    batch.append((data, ns))
+                    if ns >= since:
+                        batch.append((data, ns))
             if batch:
-                n += len(batch)
                 deliver(topic, batch)
         return n
 
@@ -276,7 +299,7 @@ def make_node(settings: LiveSettings) -> Any:  # noqa: ANN401 - an rclpy Node su
             _announce(self.feed, self.page, f"live {ns}")
 
         def drain(self) -> None:
-            self.inbox.drain(self.feed.publish_batch)
+            self.inbox.drain(self.feed.publish_batch, self.feed.wanted)
 
         def _drain_failed(self, exc: BaseException) -> None:
             self.drain_errors += 1

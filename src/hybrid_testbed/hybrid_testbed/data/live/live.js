@@ -24,6 +24,7 @@ function connect() {
   let nextSub = 1;
   ws.onopen = () => { el("link").textContent = "connected"; };
   ws.onclose = () => { el("link").textContent = "disconnected"; setTimeout(connect, 1000); };
+  live.ws = ws;
   ws.onmessage = (ev) => {
     if (typeof ev.data === "string") {
       const msg = JSON.parse(ev.data);
@@ -50,9 +51,19 @@ function connect() {
   };
 }
 
+function unsubscribe(topic) {  // a channel no longer drawn: the feed stops reading it (docs/live.md)
+  const ids = Object.keys(live.subs).filter((id) => live.subs[id].topic === topic).map(Number);
+  if (!ids.length || !live.ws || live.ws.readyState !== WebSocket.OPEN) return;
+  ids.forEach((id) => { delete live.subs[id]; });
+  live.ws.send(JSON.stringify({ op: "unsubscribe", subscriptionIds: ids }));
+}
+
 function onMessage(topic, m) {
   live.count++;
   live.last[topic] = m;
+  // once the true response comes, the floors are drawn from it for good (floors()): the sensors, its fallback,
+  // are no longer needed (a 1 kHz topic the feed then does not read)
+  if (topic === topicOf("structure/response")) unsubscribe(topicOf("structure/sensors"));
   if (topic === topicOf("structure/response")) {  // run time: from the first sample (again when stamps go back)
     if (live.t0 === undefined || m.header.stamp < live.tLast) live.t0 = m.header.stamp;
     live.tLast = m.header.stamp;
