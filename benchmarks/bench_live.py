@@ -6,7 +6,8 @@ page in headless Chromium, as an operator watches; ``--client ws``: a Foxglove-p
 every channel), ``--runs`` times each, and prints side by side, per run: the on-time fraction counted at the
 plant, the controller's own p99 latency, and with the feed the CPU share of a core of the ``hybrid-live``
 process over the run (utime + stime from ``/proc``, sampled every 0.5 s from the launcher's "running" line to
-the process's end) and, with the page, that of the browser (every process of its tree).  Then the spread
+the process's end), split by thread group (the Python threads, the middleware's, the SDK's server: per thread
+from ``/proc/PID/task``) and, with the page, that of the browser (every process of its tree).  Then the spread
 (min..max) of the runs without the feed against the runs with it, and the load average at the start and the end
 (other processes of the machine show up in the figures).
 
@@ -52,6 +53,49 @@ def _cpu_s(pid: int) -> float | None:
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+#: The ``hybrid-live`` thread groups of the per-thread CPU figures, by thread name: the middleware's (Fast DDS
+#: names its threads ``dds.*``), the SDK's WebSocket server (``tokio-*``), the rest (the Python threads: the main
+#: thread with the executor, the drain thread, the page's HTTP server).
+THREAD_GROUPS = (("dds", "dds."), ("sdk", "tokio"), ("python", ""))
+
+
+def _thread_cpu_s(pid: int) -> dict[int, tuple[str, float]]:
+    """Per live thread of ``pid``: its :data:`THREAD_GROUPS` group and utime + stime (s)."""
+    out: dict[int, tuple[str, float]] = {}
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return out
+    for task in tasks:
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat.rsplit(")", 1)[1].split()
+        group = next(g for g, prefix in THREAD_GROUPS if name.startswith(prefix))
+        out[int(task.name)] = (group, (int(fields[11]) + int(fields[12])) / CLK_TCK)
+    return out
+
+
+def _group_shares(samples: list[tuple[float, dict[int, tuple[str, float]]]]) -> dict[str, float] | None:
+    """CPU share of a core per thread group between the first and the last sample: per thread, its last value
+    seen less its first (a thread that ends keeps what it used until its last sample)."""
+    if len(samples) < 2 or samples[-1][0] <= samples[0][0]:
+        return None
+    first: dict[int, tuple[str, float]] = {}
+    last: dict[int, float] = {}
+    for _, threads in samples:
+        for tid, (group, c) in threads.items():
+            first.setdefault(tid, (group, c))
+            last[tid] = c
+    out = dict.fromkeys((g for g, _ in THREAD_GROUPS), 0.0)
+    for tid, (group, c0) in first.items():
+        out[group] += last[tid] - c0
+    span = samples[-1][0] - samples[0][0]
+    return {g: v / span for g, v in out.items()}
 
 
 def _descendants(pid: int) -> list[int]:
@@ -139,6 +183,7 @@ def run(rate: float, duration: float, live: bool, client: str, tmp: Path, domain
     reader = threading.Thread(target=read_err, daemon=True)
     reader.start()
     browser, ws, cpu, client_cpu = None, None, [], []
+    threads: list[tuple[float, dict[int, tuple[str, float]]]] = []
     try:
         if live:
             end = time.monotonic() + 120
@@ -158,6 +203,7 @@ def run(rate: float, duration: float, live: bool, client: str, tmp: Path, domain
                 if c is None:
                     break
                 cpu.append((time.monotonic(), c))
+                threads.append((time.monotonic(), _thread_cpu_s(pid)))
                 if browser is not None:  # the browser's whole process tree (renderer, GPU process, ...)
                     tree = [browser.proc.pid, *_descendants(browser.proc.pid)]
                     client_cpu.append((time.monotonic(), sum(_cpu_s(p) or 0.0 for p in tree)))
@@ -182,7 +228,8 @@ def run(rate: float, duration: float, live: bool, client: str, tmp: Path, domain
         return (samples[-1][1] - samples[0][1]) / (samples[-1][0] - samples[0][0]) if len(samples) >= 2 else None
 
     share = share_of(cpu)
-    return {"exit": proc.returncode, "on_time": rt.get("on_time_fraction"),
+    return {"threads": _group_shares(threads),
+            "exit": proc.returncode, "on_time": rt.get("on_time_fraction"),
             "p99": (rt.get("controller_latency_us") or {}).get("p99"), "feed_cpu": share, "received": count,
             "client_cpu": share_of(client_cpu),
             "complete": summary.get("run", {}).get("complete")}
@@ -205,7 +252,7 @@ def main() -> int:
     print(f"lab-5story-si, free-running {args.rate:g} Hz, {args.duration:g} s of El Centro, client {args.client}; "
           f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"{'run':>3s} {'feed':>5s} {'exit':>4s} {'complete':>8s} {'on time':>9s} {'ctrl p99 us':>11s} "
-          f"{'feed CPU':>8s} {'client got':>10s} {'page CPU':>8s}")
+          f"{'feed CPU':>8s} {'client got':>10s} {'page CPU':>8s}  feed CPU per thread group (python / dds / sdk)")
     res: dict[bool, list[dict[str, Any]]] = {False: [], True: []}
     for i in range(args.runs):
         for live in (False, True):
@@ -218,7 +265,9 @@ def main() -> int:
                   f"{_f(None if r['on_time'] is None else 100 * r['on_time'], '8.3f')}% {_f(r['p99'], '11.0f')} "
                   f"{_f(None if r['feed_cpu'] is None else 100 * r['feed_cpu'], '7.2f')}% "
                   f"{_f(r['received'], '10d')} "
-                  f"{_f(None if r.get('client_cpu') is None else 100 * r['client_cpu'], '7.2f')}%", flush=True)
+                  f"{_f(None if r.get('client_cpu') is None else 100 * r['client_cpu'], '7.2f')}%  "
+                  + (" / ".join(f"{100 * r['threads'][g]:.2f}" for g, _ in THREAD_GROUPS) + " %"
+                     if r.get("threads") else ""), flush=True)
 
     def spread(live: bool, key: str) -> tuple[float, float] | None:
         v = [r[key] for r in res[live] if r.get(key) is not None]
