@@ -98,3 +98,44 @@ def test_truncated_message_raises():
     for cut in range(0, len(data) - 1):
         with pytest.raises(CdrError):
             decode_joint_state(data[:cut])
+
+
+def _diagnostic(sec, nsec, frame, statuses):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    m = DiagnosticArray()
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, nsec, frame
+    for level, name, message, hw, values in statuses:
+        st = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hw)
+        st.values = [KeyValue(key=k, value=v) for k, v in values]
+        m.status.append(st)
+    return m
+
+
+DIAGNOSTIC_CASES = [
+    (5, 6, "", [(0, "/active_controller", "running", "design-1", [("state", "running"), ("count.valid", "12345")])]),
+    (0, 0, "x", []),
+    (-1, 999999999, "structure", [(1, "a", "", "", []), (2, "bb", "warn: Ümlaut é", "hw", [("", ""), ("k", "vvv")]),
+                                  (3, "ccc", "m" * 7, "", [(f"key_{i}", "v" * (i % 5)) for i in range(70)])]),
+]
+
+
+@pytest.mark.parametrize("case", DIAGNOSTIC_CASES)
+def test_diagnostic_array_encoder_against_rclpy(case):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from hybrid_common.cdr import StatusEntry, encode_diagnostic_array
+
+    sec, nsec, frame, statuses = case
+    data = encode_diagnostic_array(sec, nsec, frame, [StatusEntry(*st) for st in statuses])
+    back = deserialize_message(data, DiagnosticArray)
+    assert back == _diagnostic(*case)
+    # rclpy's own bytes have the same length and the same content wherever CDR defines it (padding aside, the
+    # strings and counts sit at the same offsets: decoding ours gave the same message)
+    assert len(serialize_message(_diagnostic(*case))) == len(data)
+
+
+def test_diagnostic_level_must_be_a_byte():
+    from hybrid_common.cdr import StatusEntry, encode_diagnostic_array
+
+    with pytest.raises(ValueError, match="level: must be 0-255"):
+        encode_diagnostic_array(0, 0, "", [StatusEntry(256, "n", "", "", [])])

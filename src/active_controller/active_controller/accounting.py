@@ -66,8 +66,8 @@ class Accounting:
         if self.n == 0:
             return None
         lat = self.ring[:min(self.n, RING)] * 1e6
-        return {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
-                "samples": float(len(lat))}
+        p50, p99 = np.percentile(lat, (50, 99))  # one call: one partition of the ring for both
+        return {"p50": float(p50), "p99": float(p99), "max": float(lat.max()), "samples": float(len(lat))}
 
     def cpu(self) -> tuple[float, float]:
         """``(cpu percent of one core, window s)`` since :meth:`start_window` (NaN, 0 before it)."""

@@ -38,11 +38,18 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hybrid_common.actuation import ActuationError, ActuatorMap
 from hybrid_common.arming import SAFE_HOLD, ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
-from hybrid_common.cdr import CdrError, JointStateDecoder, JointStateTemplate, decode_joint_state
+from hybrid_common.cdr import (
+    CdrError,
+    JointStateDecoder,
+    JointStateTemplate,
+    StatusEntry,
+    decode_joint_state,
+    encode_diagnostic_array,
+)
 from hybrid_common.controller_params import (
     MATRICES,
     controller_from_flat,
@@ -312,7 +319,9 @@ class ActiveControllerNode(ManagedNode):
 
     def _publish_status(self) -> None:
         """``controller/status``: the core's state read under :attr:`lock`, the latency figures and the publication
-        outside it (composed, the hot path waits for the lock)."""
+        outside it (composed, the hot path waits for the lock), serialized here (:func:`encode_diagnostic_array`:
+        the thread that answers the samples waits for whatever holds the interpreter, and rclpy's conversion of a
+        message object of 60-70 key/values took 0.3-0.7 ms)."""
         with self.lock:
             values = self._status_values()
         recent = self.acct.recent_us()
@@ -321,16 +330,12 @@ class ActiveControllerNode(ManagedNode):
                            for k, v in recent.items()})
         values.update({"samples": str(self._samples), "commands": str(self.acct.commands),
                        "monitor_every": str(self._monitor_every)})
-        st = DiagnosticStatus()
-        st.name = "active_controller"
-        st.hardware_id = values["design_id"]
-        st.level = DiagnosticStatus.OK if values["state"] == RUNNING else DiagnosticStatus.WARN
-        st.message = values["state"] if values["state"] == RUNNING else f"{values['state']}: {values['hold_reason']}"
-        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [st]
-        self.pub_status.publish(msg)
+        running = values["state"] == RUNNING
+        status = StatusEntry(ord(DiagnosticStatus.OK if running else DiagnosticStatus.WARN), "active_controller",
+                             values["state"] if running else f"{values['state']}: {values['hold_reason']}",
+                             values["design_id"], list(values.items()))
+        ns = self.get_clock().now().nanoseconds
+        self.pub_status.publish(encode_diagnostic_array(ns // 1_000_000_000, ns % 1_000_000_000, "", [status]))
 
     def _status_values(self) -> dict[str, str]:
         """The core's state as the status topic's key/values (called under :attr:`lock`;

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from active_controller.core import FAULT_REASONS, MALFORMED_REASONS
 from active_controller.parameters import RATE_MIN_SAMPLES, RATE_TOLERANCE
+from active_controller.plausibility import Limits
 from active_controller.supervision import limits_report
 from hybrid_common import contract
 
@@ -43,10 +44,24 @@ def status_values(node: ActiveControllerNode) -> dict[str, str]:
               "switch_samples": str(node._switch_stats[1])}
     values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
     if c.plausibility is not None:  # the limits in force (model units): value and rate of change per signal
-        lim = c.plausibility.limits
-        values.update({f"limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.value)})
-        values.update({f"rate_limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.rate)})
+        values.update(_limit_texts(c.plausibility.limits))
     return values
+
+
+_LIMIT_TEXTS: dict[int, tuple[Limits, dict[str, str]]] = {}
+
+
+def _limit_texts(lim: Limits) -> dict[str, str]:
+    """The status texts of the limits ``lim`` (kept for the limits object in force: they change only with a
+    switch, and formatting them every second is interpreter time the samples wait for)."""
+    hit = _LIMIT_TEXTS.get(id(lim))
+    if hit is not None and hit[0] is lim:
+        return hit[1]
+    texts = {f"limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.value)}
+    texts.update({f"rate_limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.rate)})
+    _LIMIT_TEXTS.clear()
+    _LIMIT_TEXTS[id(lim)] = (lim, texts)
+    return texts
 
 
 def summary(node: ActiveControllerNode) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""Serialized CDR for the hot path's one message type, ``sensor_msgs/msg/JointState`` (ROS-free).
+"""Serialized CDR for the hot path's message type, ``sensor_msgs/msg/JointState``, and an encoder for the status
+topics' ``diagnostic_msgs/msg/DiagnosticArray`` (ROS-free).
 
 rclpy publishes a ``bytes`` object as an already-serialized message and delivers one to a ``raw=True``
 subscription; both skip the Python <-> C message conversion, which costs more than the control law itself.
@@ -10,10 +11,17 @@ Layout of ``JointState``: ``header`` (``stamp.sec`` int32, ``stamp.nanosec`` uin
 ``name`` (sequence of strings), ``position``, ``velocity``, ``effort`` (sequences of float64).  A string is a
 uint32 length counting its terminating NUL, the bytes and the NUL; a sequence is a uint32 count then its
 elements; float64 elements are aligned to 8.
+
+Layout of ``DiagnosticArray``: ``header``, then ``status`` (a sequence of ``DiagnosticStatus``: ``level`` one
+byte, ``name``, ``message``, ``hardware_id`` strings, ``values`` a sequence of ``KeyValue``, each two strings
+``key`` and ``value``).  A status message of 60-70 key/values built as message objects and converted by rclpy
+costs 0.3-0.7 ms of interpreter time (``benchmarks/bench_status_publish.py``), which a thread answering samples
+at 1 kHz waits for; :func:`encode_diagnostic_array` writes the same bytes in about a tenth of that.
 """
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,6 +50,55 @@ def _string(buf: bytearray, text: str) -> None:
     data = text.encode() + b"\0"
     buf += b"\0" * (_align(len(buf) - 4, 4) - (len(buf) - 4))
     buf += _U32.pack(len(data)) + data
+
+
+#: Zero bytes that pad a string of ``n`` bytes (NUL counted) to a multiple of 4, by ``n % 4``.
+_END_PAD = (b"", b"\0\0\0", b"\0\0", b"\0")
+
+
+@functools.lru_cache(maxsize=4096)
+def _string_chunk(text: str) -> bytes:
+    """A string starting at an offset that is a multiple of 4: length, bytes, NUL and the zero padding up to the
+    next multiple of 4 (a status's keys and most of its values repeat from one message to the next)."""
+    data = text.encode()
+    n = len(data) + 1
+    return _U32.pack(n) + data + b"\0" + _END_PAD[n % 4]
+
+
+@dataclass(frozen=True)
+class StatusEntry:
+    """One ``diagnostic_msgs/msg/DiagnosticStatus``: ``level`` (0 OK, 1 WARN, 2 ERROR, 3 STALE), ``name``,
+    ``message``, ``hardware_id`` and the ``values`` as ``(key, value)`` text pairs, in order."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: Sequence[tuple[str, str]]
+
+
+def encode_diagnostic_array(sec: int, nanosec: int, frame_id: str, statuses: Sequence[StatusEntry]) -> bytes:
+    """One ``DiagnosticArray`` as serialized CDR (what ``rclpy.serialization.serialize_message`` gives for the same
+    message, up to padding bytes); raises ``ValueError`` for a ``level`` outside 0-255.  Every string and count
+    starts at a multiple of 4: each string is padded up to the next one, the level byte by three zero bytes, and
+    the padding after the last string is cut off."""
+    parts = [ENCAPSULATION, _STAMP.pack(sec, nanosec), _string_chunk(frame_id), _U32.pack(len(statuses))]
+    for st in statuses:
+        if not 0 <= st.level <= 255:
+            raise ValueError(f"level: must be 0-255 (a byte), got {st.level}")
+        parts += (bytes((st.level, 0, 0, 0)), _string_chunk(st.name), _string_chunk(st.message),
+                  _string_chunk(st.hardware_id), _U32.pack(len(st.values)))
+        parts += [_string_chunk(text) for pair in st.values for text in pair]
+    data = b"".join(parts)
+    if statuses and statuses[-1].values:  # the message ends with a string: without its padding
+        data = data[:len(data) - _trailing_pad(parts[-1])]
+    return data
+
+
+def _trailing_pad(chunk: bytes) -> int:
+    """The zero padding at the end of a :func:`_string_chunk` (0-3 bytes)."""
+    (n,) = _U32.unpack_from(chunk, 0)
+    return len(chunk) - 4 - n
 
 
 def _doubles(buf: bytearray, values: FloatValues) -> int:

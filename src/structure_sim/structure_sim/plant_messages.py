@@ -7,9 +7,16 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.cdr import CdrError, FloatValues, JointStateDecoder, decode_joint_state
+from hybrid_common.cdr import (
+    CdrError,
+    FloatValues,
+    JointStateDecoder,
+    StatusEntry,
+    decode_joint_state,
+    encode_diagnostic_array,
+)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -48,7 +55,7 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
 
 
 def realtime_status(sec: int, nanosec: int, node: str, figures: dict[str, Any], previous: tuple[int, int],
-                    safe_hold_episodes: int, tick_overruns: int | None) -> tuple[DiagnosticArray, tuple[int, int]]:
+                    safe_hold_episodes: int, tick_overruns: int | None) -> tuple[bytes, tuple[int, int]]:
     """A plant's ``structure/realtime_status`` (:func:`realtime_status_message`) from its ``figures`` so far and
     ``previous`` (samples, commands on time) of its last status: the interval since then added; the message and the
     new ``previous``."""
@@ -59,8 +66,9 @@ def realtime_status(sec: int, nanosec: int, node: str, figures: dict[str, Any], 
             (int(figures["samples"]), int(figures["commands_on_time"])))
 
 
-def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> DiagnosticArray:
-    """``structure/realtime_status``: one ``DiagnosticStatus`` named ``node`` with the key/values of
+def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> bytes:
+    """``structure/realtime_status`` (a serialized ``DiagnosticArray``, published as it is: no message conversion
+    on the thread that answers the samples): one ``DiagnosticStatus`` named ``node`` with the key/values of
     ``contract.REALTIME_STATUS_KEYS`` from ``figures`` (text: integers as such, ``on_time_fraction`` with every
     digit of the float, ``""`` for ``None``; behind the bridge also ``contract.CONTROL_REALTIME_KEYS``, host-late and
     DAQ-late); level OK when every sample of the interval was on time, else WARN;
@@ -68,18 +76,12 @@ def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str
     def text(v: Any) -> str:  # noqa: ANN401 - int, float or None
         return "" if v is None else repr(float(v)) if isinstance(v, float) else str(int(v))
 
-    st = DiagnosticStatus()
-    st.name = node
     ok = figures["interval_on_time"] == figures["interval_samples"]
-    st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
-    st.message = f"on time {100.0 * figures['on_time_fraction']:.3f} % of {figures['samples']} samples"
     keys = contract.REALTIME_STATUS_KEYS + tuple(k for k in contract.CONTROL_REALTIME_KEYS if k in figures)
-    st.values = [KeyValue(key=k, value=text(figures[k])) for k in keys]
-    msg = DiagnosticArray()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-    msg.header.frame_id = FRAME_ID
-    msg.status = [st]
-    return msg
+    status = StatusEntry(ord(DiagnosticStatus.OK if ok else DiagnosticStatus.WARN), node,
+                         f"on time {100.0 * figures['on_time_fraction']:.3f} % of {figures['samples']} samples", "",
+                         [(k, text(figures[k])) for k in keys])
+    return encode_diagnostic_array(sec, nanosec, FRAME_ID, [status])
 
 
 class CommandInput:
