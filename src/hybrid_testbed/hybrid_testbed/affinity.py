@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hybrid_common.hot_path_thread import HOT_PATH_THREAD_NAME, thread_name
+
 
 @dataclass
 class AffinityPlan:
@@ -81,14 +83,22 @@ def pin(pid: int, cores: list[int]) -> str:
     return "; ".join(errors)
 
 
+def thread_priority(pid: int, tid: int, priority: int) -> int:
+    """The ``SCHED_FIFO`` priority of thread ``tid`` of process ``pid`` in a run at ``priority``: one step higher
+    (at most 99) for the hot-path thread (:func:`hybrid_common.hot_path_thread.mark_hot_path_thread`)."""
+    return min(priority + 1, 99) if thread_name(pid, tid) == HOT_PATH_THREAD_NAME else priority
+
+
 def set_fifo(pid: int, priority: int) -> str:
-    """``SCHED_FIFO`` at ``priority`` for every thread of process ``pid``; '' or the error (e.g. not permitted)."""
+    """``SCHED_FIFO`` at ``priority`` for every thread of process ``pid``, one step higher (at most 99) for a thread
+    named :data:`hybrid_common.hot_path_thread.HOT_PATH_THREAD_NAME` (the one answering the samples: it preempts
+    the process's other threads on their shared core); '' or the error (e.g. not permitted)."""
     if not hasattr(os, "SCHED_FIFO"):
         return "SCHED_FIFO is not available on this system"
     errors = []
     for tid in _threads(pid):
         try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(thread_priority(pid, tid, priority)))
         except OSError as exc:
             if Path(f"/proc/{pid}").exists():
                 errors.append(f"pid {pid} thread {tid}: {exc.strerror}")

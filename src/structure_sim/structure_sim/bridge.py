@@ -62,6 +62,7 @@ from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
+from hybrid_common.hot_path_thread import mark_hot_path_thread
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find, run_id_value
@@ -306,6 +307,9 @@ class TestbedBridgeNode(ManagedNode):
     def _wait_for_frames(self) -> None:
         """Reader thread: when the socket is readable, or every ``poll_period`` s, drain it and check staleness
         (:meth:`_poll`, under the lock)."""
+        why = mark_hot_path_thread()  # the launcher gives it a priority above the process's other threads
+        if why:
+            self.get_logger().info(f"the reader thread is not marked as the hot path ({why})")
         while not self._closing.is_set():
             try:
                 select.select([self.sock], [], [], self.poll_period)
