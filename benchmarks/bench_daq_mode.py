@@ -3,8 +3,8 @@ launcher did not start, next to this machine's own wake-up floor measured in the
 
 1. The floor: ``benchmarks/bench_wake_jitter.py``'s bare loops with the testbed's real-time settings (one per
    hot-path core, ``SCHED_FIFO`` 50, pinned, 0 us wake-up latency), for ``--floor-seconds``.
-2. The run: ``fake-daq`` started here (at ``SCHED_FIFO`` 50 where permitted: it stands in for a DAQ's hardware
-   clock) with the lab model, ``--pre-roll`` covering the checks and the tare, ``--seconds`` of El Centro; then
+2. The run: ``fake-daq`` started here (at ``SCHED_FIFO`` 50 where permitted, on the first core: it stands in for a
+   DAQ's hardware clock) with the lab model, ``--pre-roll`` covering the checks and the tare, ``--seconds`` of El Centro; then
    ``hybrid-testbed lab-5story-si --plant daq`` at its address, ``--json``.  Printed: the checks, the on-time
    fraction, host-late and DAQ-late counts (``run.realtime``, from the bridge's own record), the controller's
    latency, and the floor's share of wake-ups later than a period -- what the machine alone explains.
@@ -51,6 +51,13 @@ def daq_model(tmp: Path) -> Path:
     return path
 
 
+def _on_plant_core() -> None:
+    """The fake DAQ on the first core, where the launcher puts a plant (it stands in for a DAQ computer of its own:
+    unpinned, a real-time DAQ process could land on the control host's core)."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
 def daq_run(rate: float, seconds: float, tmp: Path) -> dict:
     """The fake DAQ, then the launcher in DAQ mode; the launcher's ``--json`` summary."""
     daq_port, bridge_port = free_udp_ports(2)
@@ -64,7 +71,8 @@ def daq_run(rate: float, seconds: float, tmp: Path) -> dict:
                                 "--pre-roll", "3", "--port", str(daq_port), "--bridge-port", str(bridge_port),
                                 "--offsets", "floor_1.position=0.002", "--exit-on-end",
                                 "--record-file", str(tmp / "fake.record.npz")],
-                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                               preexec_fn=_on_plant_core)
         try:
             r = subprocess.run([str(BIN / "hybrid-testbed"), "lab-5story-si", "--plant", "daq", "--mode", "active",
                                 "--gamma1", "5", "--sample-rate", repr(rate), "--daq-port", str(daq_port),

@@ -10,10 +10,10 @@ finish, and then for the interpreter lock.  So:
   ``prctl(PR_SET_NAME)``; the name shows in ``/proc/PID/task/TID/comm``, ``top -H``, ``ps -L``), where the
   launcher finds it and gives it one priority step above the process's other threads: a frame's arrival preempts
   whatever else runs on that core;
-* and shortens the interpreter's switch interval (:data:`HOT_PATH_SWITCH_INTERVAL_S`, ``sys.setswitchinterval``;
-  CPython's default is 5 ms): a thread that waits for the interpreter lock asks its holder to hand it over after
-  that long, so the hot path waits at most about that, plus the C call the holder is in, instead of a whole
-  callback of another thread.
+* and shortens the interpreter's switch interval to at most :data:`HOT_PATH_SWITCH_INTERVAL_S`
+  (``sys.setswitchinterval``; CPython's default is 5 ms): a thread that waits for the interpreter lock asks its
+  holder to hand it over after that long, so the hot path waits at most about that, plus the C call the holder is
+  in, instead of a whole callback of another thread.
 """
 
 from __future__ import annotations
@@ -25,14 +25,14 @@ import sys
 #: The operating-system name of the hot-path thread (Linux keeps 15 bytes).
 HOT_PATH_THREAD_NAME = "hybrid_hot_path"
 #: The interpreter switch interval (s) of a process with a hot-path thread.
-HOT_PATH_SWITCH_INTERVAL_S = 2e-4
+HOT_PATH_SWITCH_INTERVAL_S = 1e-4
 _PR_SET_NAME = 15
 
 
 def mark_hot_path_thread() -> str:
-    """Name the calling thread :data:`HOT_PATH_THREAD_NAME` and set the process's switch interval; '' or why the
-    name could not be set (not Linux, no ``prctl``)."""
-    sys.setswitchinterval(HOT_PATH_SWITCH_INTERVAL_S)
+    """Name the calling thread :data:`HOT_PATH_THREAD_NAME` and shorten the process's switch interval to at most
+    :data:`HOT_PATH_SWITCH_INTERVAL_S`; '' or why the name could not be set (not Linux, no ``prctl``)."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), HOT_PATH_SWITCH_INTERVAL_S))
     if not sys.platform.startswith("linux"):
         return f"thread names are not set on {sys.platform}"
     try:

@@ -83,22 +83,32 @@ def pin(pid: int, cores: list[int]) -> str:
     return "; ".join(errors)
 
 
-def thread_priority(pid: int, tid: int, priority: int) -> int:
-    """The ``SCHED_FIFO`` priority of thread ``tid`` of process ``pid`` in a run at ``priority``: one step higher
-    (at most 99) for the hot-path thread (:func:`hybrid_common.hot_path_thread.mark_hot_path_thread`)."""
-    return min(priority + 1, 99) if thread_name(pid, tid) == HOT_PATH_THREAD_NAME else priority
+def hot_path_tid(pid: int) -> int:
+    """The thread of process ``pid`` that answers the samples: the one named
+    :data:`hybrid_common.hot_path_thread.HOT_PATH_THREAD_NAME` (the bridge's DAQ reader), else the main thread (the
+    sim's ticks, a controller's sensor callback and the fake DAQ's clock run on the executor's, the main, thread)."""
+    for tid in _threads(pid):
+        if thread_name(pid, tid) == HOT_PATH_THREAD_NAME:
+            return tid
+    return pid
+
+
+def thread_priority(tid: int, hot_tid: int, priority: int) -> int:
+    """The ``SCHED_FIFO`` priority of thread ``tid`` in a run at ``priority``: one step higher (at most 99) for the
+    hot path ``hot_tid`` (:func:`hot_path_tid`), so it preempts the other threads of its process on their core."""
+    return min(priority + 1, 99) if tid == hot_tid else priority
 
 
 def set_fifo(pid: int, priority: int) -> str:
-    """``SCHED_FIFO`` at ``priority`` for every thread of process ``pid``, one step higher (at most 99) for a thread
-    named :data:`hybrid_common.hot_path_thread.HOT_PATH_THREAD_NAME` (the one answering the samples: it preempts
-    the process's other threads on their shared core); '' or the error (e.g. not permitted)."""
+    """``SCHED_FIFO`` at ``priority`` for every thread of process ``pid``, the hot path one step higher
+    (:func:`thread_priority`); '' or the error (e.g. not permitted)."""
     if not hasattr(os, "SCHED_FIFO"):
         return "SCHED_FIFO is not available on this system"
     errors = []
+    hot = hot_path_tid(pid)
     for tid in _threads(pid):
         try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(thread_priority(pid, tid, priority)))
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(thread_priority(tid, hot, priority)))
         except OSError as exc:
             if Path(f"/proc/{pid}").exists():
                 errors.append(f"pid {pid} thread {tid}: {exc.strerror}")

@@ -53,6 +53,7 @@ from typing import Any
 
 from active_controller.node import ActiveControllerNode
 from hybrid_common.errors import StartupError
+from hybrid_common.hot_path_thread import HOT_PATH_SWITCH_INTERVAL_S
 from hybrid_common.model import ModelError
 from hybrid_common.ros_runtime import run_nodes
 from rclpy.node import Node
@@ -66,9 +67,6 @@ from structure_sim import bridge, node
 PLANTS = ("bridge", "sim")
 #: ``--lifecycle``: the host configures and arms both nodes itself, or a manager does over the services.
 LIFECYCLE_MODES = ("auto", "managed")
-#: GIL hand-off interval (s) of the host (Python's default is 5 ms): the bridge's reader thread gets the interpreter
-#: back within this when an executor callback holds it.
-SWITCH_INTERVAL_S = 1e-4
 
 
 def link(plant: Any, controller: ActiveControllerNode) -> None:
@@ -150,7 +148,9 @@ def main(args: list[str] | None = None) -> int:
                          "manager (the launcher, ros2 lifecycle set) on their ~/change_state services")
     opts = ap.parse_args(remove_ros_args(argv)[1:])
     plant, lifecycle = opts.plant, opts.lifecycle
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    # the GIL hand-off interval (Python's default is 5 ms): the hot path gets the interpreter back within it when
+    # another thread holds it
+    sys.setswitchinterval(HOT_PATH_SWITCH_INTERVAL_S)
     return run_nodes(lambda: make_nodes(plant, lifecycle), "hybrid-control-host", argv,
                      startup_errors=(StartupError, ModelError, ChannelMapError, GroundMotionError, ValueError,
                                      OSError),
