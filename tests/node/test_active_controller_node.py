@@ -597,16 +597,24 @@ def test_lab_1e6_and_1e308_samples_leave_the_next_commands_normal(lab_design: tu
 
 
 @pytest.mark.timeout(60)
-def test_future_stamped_sample_does_not_blame_the_good_ones(node: NamespacedHarness) -> None:
-    rng = np.random.default_rng(7)
-    for _ in range(10):
-        node.send(list(0.01 * rng.standard_normal(8)))
-    future = node.send(list(0.01 * rng.standard_normal(8)), stamp_ns=2_000_000_000 * 10**9)
-    assert not np.any(node.commands[future].effort)
-    good = [node.send(list(0.01 * rng.standard_normal(8))) for _ in range(10)]
-    assert all(np.any(node.commands[k].effort) for k in good)
-    st = node.last_status(lambda v: v.get("count.valid") == "20")
-    assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st
+def test_future_stamped_sample_does_not_blame_the_good_ones(design_file: Path, tmp_path: Path,
+                                                            ros_domain: int) -> None:
+    # stale_timeout 1 s: the test sends a sample once the previous one is answered, and on a loaded machine that
+    # can take longer than the default 5 periods; after a stale period any stamp is taken as a plant restart
+    node = NamespacedHarness(design_file, tmp_path, ros_domain, params={"disarm_ramp_s": 0.0, "stale_timeout": 1.0})
+    try:
+        rng = np.random.default_rng(7)
+        for _ in range(10):
+            node.send(list(0.01 * rng.standard_normal(8)))
+        future = node.send(list(0.01 * rng.standard_normal(8)), stamp_ns=2_000_000_000 * 10**9)
+        assert not np.any(node.commands[future].effort)
+        good = [node.send(list(0.01 * rng.standard_normal(8))) for _ in range(10)]
+        assert all(np.any(node.commands[k].effort) for k in good)
+        st = node.last_status(lambda v: v.get("count.valid") == "20")
+        assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st
+        assert st["count.stale"] == "0", st
+    finally:
+        assert node.close() == 0, node.read_log()
 
 
 @pytest.mark.timeout(60)
