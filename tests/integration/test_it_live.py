@@ -26,7 +26,7 @@ from geometry_msgs.msg import AccelStamped
 from headless_browser import Browser
 from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, LifecycleClient
 from hybrid_common.model import load_model
-from hybrid_testbed.live_feed import LIVE_TOPICS
+from hybrid_testbed.live_feed import LIVE_TOPICS, UNDECIMATED
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from ros_harness import ProcessGroup, TopicObserver, claim_domain, free_tcp_port, wait_for_stderr
@@ -281,6 +281,12 @@ def _realtime_status(stamp_ns: int, samples: int, on_time: int, interval_on_time
     return msg
 
 
+def _level(cdr: bytes) -> int:
+    """The level of a ``diagnostic_msgs/DiagnosticArray``'s first status (0 OK, 1 WARN...)."""
+    level = deserialize_message(cdr, DiagnosticArray).status[0].level
+    return level[0] if isinstance(level, bytes) else int(level)
+
+
 def _status(cdr: bytes) -> dict[str, str]:
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -429,6 +435,22 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
         assert float(s["on_time_fraction"]) == int(s["commands_on_time"]) / int(s["samples"])
 
     recorded = [(m.topic, m.data) for m in read_messages(mcap, decode=False).messages]
+    # the recording holds the status topics (every contract topic is recorded): the plant's real-time figures at
+    # 10 Hz of sample time, the last one the --json summary's, and the controller's status with its modes
+    rec_rt = [_status(b) for tt, b in recorded if tt == f"/{contract.REALTIME_STATUS}"]
+    assert [int(s["samples"]) for s in rec_rt] == [k + 1 for k in range(8, n, 20)] + [n], \
+        [s["samples"] for s in rec_rt]
+    for key in ("samples", "commands_on_time", "commands_late", "commands_missing", "max_command_age_samples",
+                "safe_hold_episodes"):
+        assert rec_rt[-1][key] == ("" if rt[key] is None else str(rt[key])), (key, rec_rt[-1], rt)
+    assert float(rec_rt[-1]["on_time_fraction"]) == rt["on_time_fraction"], (rec_rt[-1], rt)
+    rec_status = [_status(b) for tt, b in recorded if tt == f"/{contract.CONTROLLER_STATUS}"]
+    ctrl_summary = json.loads((tmp_path / "run" / "logs" / "active_controller.summary.json").read_text())
+    assert len(rec_status) == ctrl_summary["status_published"], (len(rec_status), ctrl_summary["status_published"])
+    assert {s["run_id"] for s in rec_status} == {ctrl_summary["run_id"]} != {""}, rec_status
+    # armed before the first sample (--arm auto): armed while the samples come
+    assert {s["mode"] for s in rec_status if 0 < int(s["samples"]) < n} == {"armed"}, \
+        [(s["samples"], s["mode"]) for s in rec_status]
     for t in (contract.SENSORS, contract.RESPONSE, contract.COMMAND):  # hybrid-record's file is the record
         topic = f"/{t}"
         expected = _decimated(recorded, topic)
@@ -442,11 +464,13 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
             if _stamp_ns(b) in by_stamp:
                 assert deserialize_message(b, cls) == by_stamp[_stamp_ns(b)], f"{topic}: differs from the record"
 
-    # the replay of that recording, steered from its page
+    # the replay of that recording, steered from its page; the status topics and the untimed ones go out undecimated
     feed_topics = {f"/{t}" for t in LIVE_TOPICS}
     log_time = {m.data: m.log_time_ns for m in read_messages(mcap, decode=False).messages if m.topic in feed_topics}
     expected_replay = {topic: (_decimated(recorded, topic) if contract.TOPIC_TYPES[topic[1:]] != "std_msgs/msg/String"
-                               else [b for tt, b in recorded if tt == topic]) for topic in feed_topics}
+                               and topic[1:] not in UNDECIMATED else [b for tt, b in recorded if tt == topic])
+                       for topic in feed_topics}
+    assert all(expected_replay[f"/{t}"] for t in UNDECIMATED), {t: len(expected_replay[f"/{t}"]) for t in UNDECIMATED}
     rec_t0 = min(log_time.values())  # the pace's origin: the first message; the last one that goes out:
     rec_t1 = max(log_time[b] for msgs in expected_replay.values() for b in msgs)
     ws2, page2 = free_tcp_port(), free_tcp_port()
@@ -485,7 +509,13 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
             assert browser.wait_for("document.getElementById('replay-state').textContent.startsWith('playing x1')", 5)
             rec_span = (rec_t1 - rec_t0) / 1e9
             end = time.monotonic() + rec_span + 20
+            seen: list[dict[str, Any]] = []  # what the page shows while the rest plays: mode, lights, real time
             while time.monotonic() < end and max(log_time[b] for _, b in client.messages) < rec_t1:
+                seen.append(browser.evaluate(
+                    "({mode: document.getElementById('mode').textContent, "
+                    "on: document.getElementById('light-on_time').dataset.on, "
+                    "onTime: document.getElementById('on-time').textContent, "
+                    "table: document.getElementById('realtime-table').textContent})"))
                 time.sleep(0.1)
             t_end = client.times[-1]
             n = -1
@@ -496,11 +526,26 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
             rest = rec_span - advanced
             assert 0.7 <= (t_end - t_resume) / rest <= 1.4, (t_end - t_resume, rest)
             page_count = browser.evaluate("window.hybridLive.count")
+            # the recorded run's real-time figures, as the page shows them once the last status was replayed
+            final_on_time = browser.evaluate("document.getElementById('on-time').textContent")
+            final_table = browser.evaluate("document.getElementById('realtime-table').textContent")
         finally:
             client.close()
             browser.close()
         assert rp.stop() == 0, rp.output()
     assert page_count > 0
+    # the page shows the recorded on-time fraction (the --json summary's) and counts, the modes of the recorded
+    # controller status, and the on-time light of the recorded plant status
+    assert final_on_time == f"{100 * rt['on_time_fraction']:.3f} %", (final_on_time, rt)
+    assert f"({rt['commands_on_time']} of {rt['samples']} samples)" in final_table, final_table
+    t_resumed = rec_t0 + round(advanced * 1e9)
+    statuses = [(log_time[b], _status(b)) for b in expected_replay[f"/{contract.CONTROLLER_STATUS}"]]
+    shown = {v["mode"] for v in seen} - {"-"}
+    assert shown and shown <= {s["mode"] for _, s in statuses}, (shown, statuses)
+    assert {s["mode"] for t, s in statuses if t > t_resumed} <= shown, (shown, statuses)
+    rt_after = [_level(b) for b in expected_replay[f"/{contract.REALTIME_STATUS}"] if log_time[b] > t_resumed]
+    if rt_after and all(level == 0 for level in rt_after):  # every interval on time: the light was on
+        assert any(v["on"] == "1" for v in seen), seen
     for topic, expected in expected_replay.items():  # every decimated message of the recording, in order, as is
         got = [b for tt, b in client.messages if tt == topic]
         assert got == expected, (topic, len(got), len(expected))

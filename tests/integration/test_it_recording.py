@@ -10,6 +10,7 @@ needs a longer run and runs for one plant (``HYBRID_IT_PLANT``, default sim).
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -29,6 +30,17 @@ PGA_G = 0.15
 RESPONSE = "/structure/response"
 TOPICS = {"/structure/sensors", "/structure/response", "/structure/ground_acceleration", "/actuators/command",
           "/controller/floor_forces", "/actuators/tendon_tension"}
+#: the status topics (recorded since issue 19: a replay shows the modes and the real-time figures) and the design
+#: node's latched ones (the run has a design node: it pushes p and K)
+STATUS_TOPICS = {"/controller/status", "/structure/realtime_status", "/hybrid_design/design_id",
+                 "/hybrid_design/push_status"}
+#: the plant's summary's real-time figures that structure/realtime_status carries as well
+REALTIME_FIGURES = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
+                    "max_command_age_samples", "safe_hold_episodes")
+
+
+def _values(msg) -> dict[str, str]:  # noqa: ANN001 - a decoded diagnostic_msgs/DiagnosticArray
+    return {kv.key: kv.value for kv in msg.status[0].values}
 
 
 def _stamp_ns(msg) -> int:  # noqa: ANN001
@@ -49,7 +61,7 @@ def _response_arrays(messages: list) -> dict[str, np.ndarray]:  # noqa: ANN001
 
 @pytest.mark.parallel  # may run beside another test (pytest.ini): a lock-step run, recorded message for message
 @pytest.mark.timeout(180)
-def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, plant):
+def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, plant, plant_node):
     duration = 2.0
     n = int(duration * RATE) + 1
     mcap = tmp_path / "rec" / "run.mcap"
@@ -72,7 +84,7 @@ def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, 
     assert rec["q"].shape[0] == n
     res = read_messages(mcap)
     assert res.complete and not res.error, res.error  # SIGINT at the end: summary and footer written
-    assert {m.topic for m in res.messages} == TOPICS
+    assert {m.topic for m in res.messages} == TOPICS | STATUS_TOPICS
     resp = res.topic(RESPONSE)
     assert len(resp) == n and all(m.type_name == "sensor_msgs/JointState" for m in resp)
     got = _response_arrays(resp)
@@ -91,10 +103,42 @@ def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, 
     ground = res.topic("/structure/ground_acceleration")
     np.testing.assert_array_equal(np.array([m.decoded.accel.linear.x for m in ground]), rec["ground_accel"])
     assert len(res.topic("/structure/sensors")) == n
+    _check_status_topics(res, tmp_path / "run" / "logs", plant, plant_node, n)
     # and the run is the design's closed loop (p reached the plant): offline scipy reference
     ref = offline_closed_loop(lab_hybrid_design, rec["ground_accel"], 1.0 / RATE)
     err = np.max(np.abs(got["q"] - ref["q"]))
     assert err <= 1e-6 * np.max(np.abs(ref["q"])), err
+
+
+def _check_status_topics(res, logs: Path, plant: str, plant_node: str, n: int) -> None:  # noqa: ANN001
+    """The recorded status topics against their publishers' own accounts (summary files, plant record)."""
+    plant_summary = json.loads((logs / f"{plant_node}.summary.json").read_text())
+    ctrl_summary = json.loads((logs / "active_controller.summary.json").read_text())
+    rt = [_values(m.decoded) for m in res.topic("/structure/realtime_status")]
+    # every structure/realtime_status the plant interface published, counts so far that add up
+    assert len(rt) == plant_summary["realtime_status_published"] >= 1, (len(rt), plant_summary)
+    samples = [int(v["samples"]) for v in rt]
+    assert samples == sorted(samples) and samples[-1] <= n, samples
+    for v in rt:
+        assert int(v["commands_on_time"]) + int(v["commands_late"]) + int(v["commands_missing"]) == int(v["samples"])
+    if plant == "sim":
+        # the last one is the figures of the whole record, the summary's (the bridge sends that one only when the
+        # run ends by itself, DAQ mode: here the launcher stops it once the fake DAQ is done; docs/topic_contract.md)
+        for key in REALTIME_FIGURES:
+            v = plant_summary["realtime"][key]
+            assert rt[-1][key] == ("" if v is None else str(v)), (key, rt[-1], plant_summary["realtime"])
+        # 10 Hz of sample time: the samples k with k % 20 == 8 at 200 Hz (contract.MONITOR_PHASE), then the final one
+        assert samples == [k + 1 for k in range(8, n, 20)] + [n], samples
+        # on time: the force over [t_k, t_k+1) is the answer to sample k (the plant's record, counted here)
+        cmd_index = np.load(logs / "structure_sim.record.npz")["command_index"]
+        assert int(rt[-1]["commands_on_time"]) == int(np.sum(cmd_index == np.arange(len(cmd_index))))
+    # every controller/status, of this run and design; armed (arm auto) from the first sample on
+    status = [_values(m.decoded) for m in res.topic("/controller/status")]
+    assert len(status) == ctrl_summary["status_published"] >= 1, (len(status), ctrl_summary["status_published"])
+    assert {(v["run_id"], v["design_id"]) for v in status} == {(plant_summary["run_id"], ctrl_summary["design_id"])}
+    assert ctrl_summary["armed_at_input"] == 0
+    running = [v["mode"] for v in status if int(v["samples"]) > 0]
+    assert running and set(running) == {"armed"}, [(v["samples"], v["mode"]) for v in status]
 
 
 @pytest.mark.timeout(180)
@@ -148,7 +192,8 @@ def test_recorder_killed_midrun_leaves_readable_prefix(tmp_path, ros_env, lab_ac
         np.testing.assert_array_equal(got[key], rec[key][:k], err_msg=key)
     # every message before the cut decodes, on every topic
     assert all(m.decoded is not None for m in res.messages)
-    assert {m.topic for m in res.messages} == TOPICS
+    # the status topics too (controller/status: 1 Hz of sim time, maybe none before the kill)
+    assert TOPICS | {"/structure/realtime_status"} <= {m.topic for m in res.messages} <= TOPICS | STATUS_TOPICS
     # the standard reader alone (seeking make_reader + mcap_ros2's decoder) opens the killed file, with the same
     # gap-free prefix of the run
     from mcap.reader import make_reader
@@ -157,6 +202,6 @@ def test_recorder_killed_midrun_leaves_readable_prefix(tmp_path, ros_env, lab_ac
     with mcap.open("rb") as fh:
         std = [(c.topic, d) for _, c, _, d in make_reader(fh, decoder_factories=[DecoderFactory()])
                .iter_decoded_messages(log_time_order=False)]
-    assert len(std) == len(res.messages) and {t for t, _ in std} == TOPICS
+    assert len(std) == len(res.messages) and {t for t, _ in std} == {m.topic for m in res.messages}
     std_resp = [d for t, d in std if t == RESPONSE]
     np.testing.assert_array_equal(np.array([list(d.position) for d in std_resp]), rec["q"][:k])

@@ -65,6 +65,12 @@ def test_latched_topic_does_not_count_what_came_before_and_no_sequence_is_counte
     c.update(None)
     c.update(0)
     assert (c.received, c.no_sequence, c.lost) == (3, 2, 0)
+    c.update(10)  # 8 and 9 superseded by the keep-last-1 writer before the recorder acknowledged them: counted
+    assert (c.gaps, c.gap_events, c.lost) == (2, 1, 0)
+    plain = TopicCount()
+    for s in (7, 10):  # the same numbers on a topic that is not latched: 6 before the start and 2 in a gap
+        plain.update(s)
+    assert (plain.before_start, plain.gaps, plain.lost) == (6, 2, 8)
 
 
 def test_record_counts_sum_topics_and_unwritten() -> None:

@@ -18,7 +18,7 @@ SUMMARY_KEYS = ("node", "design_id", "run_id", "samples", "commands", "valid", "
                 "cpu_window_s",
                 "faults", "stale_episodes", "saturated_samples", "state_resets", "rejected_K", "internal_errors",
                 "sample_rate", "measured_rate", "monitor_rate", "mode", "armed_at_input", "disarmed_at_input",
-                "passive_emulation", "plausibility")
+                "passive_emulation", "plausibility", "status_published")
 #: Latency histogram range (1 us bins; the last bin collects everything from HIST_US on).
 HIST_US = 100_000
 #: Samples kept for the recent figures of the status topic.

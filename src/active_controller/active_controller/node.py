@@ -235,6 +235,9 @@ class ActiveControllerNode(ManagedNode):
                                                         raw=self.serialized_io)
         self._stale_timer: Timer | None = None
         self._make_stale_timer()
+        #: ``controller/status`` messages published (the summary's ``status_published``: the launcher checks a
+        #: recording against it)
+        self.status_published = 0
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
         self._last_period_warning = -math.inf
         self._last_fault_log = -math.inf
@@ -331,6 +334,7 @@ class ActiveControllerNode(ManagedNode):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [st]
         self.pub_status.publish(msg)
+        self.status_published += 1
 
     def _status_values(self) -> dict[str, str]:
         """The core's state as the status topic's key/values (called under :attr:`lock`;

@@ -66,7 +66,7 @@ def summary(node: ActiveControllerNode) -> dict[str, Any]:
             "rejected_K": c.counts["rejected_K"], "internal_errors": node.counts_internal,
             "sample_rate": 1.0 / c.T,
             "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
-            "monitor_rate": node.monitor_rate, "mode": node.mode(),
+            "monitor_rate": node.monitor_rate, "mode": node.mode(), "status_published": node.status_published,
             # the controller's own input count (from its first sample), not the plant's sample index: the
             # run's armed_at_sample / disarmed_at_sample are the plant interface's (its summary's ``arming``)
             "armed_at_input": node.gate.events.armed_at_sample,

@@ -31,9 +31,13 @@ from hybrid_common import contract
 
 from .message_definitions import RecordingError, header_stamp_ns, message_definition, short_type_name
 
-#: The contract topics recorded by default (relative names: ``hybrid-record`` records them in its namespace).
-DEFAULT_RECORD_TOPICS: tuple[str, ...] = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION,
-                                          contract.COMMAND, contract.FLOOR_FORCES, contract.TENDON_TENSION)
+#: The contract topics recorded by default (relative names: ``hybrid-record`` records them in its namespace): every
+#: topic of the contract (``contract.TOPICS``), the hot ones and the monitoring ones, the status topics
+#: (``controller/status``: the controller's mode and counters; ``structure/realtime_status``: the plant's real-time
+#: figures) and the latched ones among them, so that a recording is the run as it was watched
+#: (``hybrid-live --replay``, docs/live.md).  A topic nobody publishes in a run (``controller/passive_forces``
+#: without passive emulation, ``testbed_bridge/pretest`` outside DAQ mode) is simply empty.
+DEFAULT_RECORD_TOPICS: tuple[str, ...] = tuple(t.name for t in contract.TOPICS)
 
 
 class _Spool:

@@ -11,11 +11,14 @@ shows): the testbed has one writer per topic, and a foreign or restarted one sta
 Messages a publisher sent before the recorder matched it
 (``first_sequence - 1`` of each stream, e.g. a recorder started by hand mid-run, or one the plant did not wait
 for) are ``before_start``: missing from the recording too, so they count as lost, except on the latched topics
-(``hybrid_design/*``: the last value is what is recorded).
+(``hybrid_design/*``, ``testbed_bridge/pretest``: the last value is what is recorded).  On a latched topic a gap is
+not a loss either: its writer keeps the last value only (keep-last 1, ``contract.latched_qos``) and by design replaces
+one the recorder has not acknowledged yet (a push status superseded within milliseconds); such gaps are counted
+(``gaps``) but the topic's ``lost`` stays 0.
 
 The summary (:func:`summary`, keys :data:`RECORD_SUMMARY_KEYS`) is the JSON ``hybrid-record`` writes at exit
 (``summary_file``) and stores in the MCAP file (metadata ``hybrid_record.counts``); its ``lost`` is the sum of
-the gaps, of ``before_start`` (topics not latched) and of the messages received but not written (disk full).
+the gaps and of ``before_start`` (topics not latched) and of the messages received but not written (disk full).
 ``hybrid-record`` exits ``ExitCode.SOLVER_OR_INCOMPLETE`` (4) when ``lost > 0``.
 """
 
@@ -43,13 +46,14 @@ class TopicCount:
     first_sequence: int | None = None
     last_sequence: int | None = None
     no_sequence: int = 0  # messages without a sequence number (the middleware gave none: gaps not countable)
-    latched: bool = False  # a latched topic: what came before the recorder is not lost (the last value is kept)
+    latched: bool = False  # a latched topic: what came before the recorder, or was superseded, is not lost
     streams: list[int] = field(default_factory=list)  # the last sequence number of each stream (writer)
 
     @property
     def lost(self) -> int:
-        """Messages of the publishers seen that the recording misses."""
-        return self.gaps + (0 if self.latched else self.before_start)
+        """Messages of the publishers seen that the recording misses (a latched topic: none, its writer keeps only
+        the last value, see the module docstring)."""
+        return 0 if self.latched else self.gaps + self.before_start
 
     def update(self, sequence: int | None) -> int:
         """Account for one received message with publication sequence number ``sequence`` (``None``/0: unknown);

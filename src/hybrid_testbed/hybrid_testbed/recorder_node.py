@@ -3,13 +3,16 @@
 Topics are the contract's relative names (:mod:`hybrid_common.contract`), subscribed in the node's namespace
 (``--ros-args -r __ns:=/lab1`` records ``/lab1/structure/sensors``...); each MCAP channel is named by the
 resolved (absolute) topic.  A ``topics`` entry with a leading ``/`` (``/structure/sensors``) is that absolute
-topic.  Subscriptions are ``raw=True`` (the CDR bytes straight from the middleware are written, no
-decode/encode) with the contract QoS (reliable, keep-last ``queue_depth``, volatile; transient local for the
-latched design-node topics).  Log time = receive time (``time_source: receive``, the node's clock) or the
-message's ``header.stamp`` (``time_source: header``, e.g. for lock-step sim-time runs); publish time =
+topic.  By default every contract topic is recorded (:data:`hybrid_testbed.mcap_writer.DEFAULT_RECORD_TOPICS`: the
+hot topics, the monitoring ones, ``controller/status`` and ``structure/realtime_status``, the latched ones).
+Subscriptions are ``raw=True`` (the CDR bytes straight from the middleware are written, no decode/encode) with the
+contract QoS (reliable, keep-last ``queue_depth``, volatile; transient local for the latched topics: the design
+node's and the bridge's pre-test phase).  Log time = receive time (``time_source: receive``, the node's clock) or
+the message's ``header.stamp`` (``time_source: header``, e.g. for lock-step sim-time runs); publish time =
 ``header.stamp`` (receive time for types without a header).  The file is flushed every ``flush_every`` messages
 or ``flush_interval`` seconds and is a valid MCAP after every flush (:mod:`hybrid_testbed.recording`), so a
-crash loses at most that much; SIGINT/SIGTERM finish the file (summary + footer) and exit 0.
+crash loses at most that much; SIGINT/SIGTERM finish the file (summary + footer) and exit 0.  What was received
+and lost, per topic, from the publication sequence numbers: :mod:`hybrid_testbed.record_accounting`.
 
 Parameters: :data:`hybrid_testbed.parameters.RECORDER_PARAMETERS` (``hybrid-record --help`` lists them).
 """
@@ -38,8 +41,9 @@ from .record_writer import RecordWriter
 TOPIC_TYPES: dict[str, str] = dict(contract.TOPIC_TYPES)
 #: What ``hybrid-record`` records by default (relative names; the launcher waits for these subscriptions).
 DEFAULT_TOPICS: list[str] = list(DEFAULT_RECORD_TOPICS)
-#: Latched contract topics (subscribed transient local, so the last value published before is recorded too).
-LATCHED_TOPICS = frozenset({contract.DESIGN_ID, contract.PUSH_STATUS})
+#: Latched contract topics (subscribed transient local, so the last value published before is recorded too; their
+#: gaps are not losses: ``hybrid_testbed.record_accounting``).
+LATCHED_TOPICS = frozenset({contract.DESIGN_ID, contract.PUSH_STATUS, contract.PRETEST_STATUS})
 
 
 def contract_topic(topic: str) -> str:

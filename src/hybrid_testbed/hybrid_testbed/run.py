@@ -36,13 +36,12 @@ from structure_sim.pretest import channel_map_check
 from hybrid_common import contract
 
 from . import facts as run_facts
-from . import run_results
+from . import run_guards, run_results
 from . import testbed_summary as tsum
 from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
-from .recorder_node import DEFAULT_TOPICS as RECORD_TOPICS
 from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, start_gate_params, wait_recording
 from .testbed_config import TestbedConfig
 
@@ -145,8 +144,8 @@ class TestbedRun:
         self.pretest: dict[str, Any] = {}
         self.composed = cfg.effective_composition()  # plant interface + controller in hybrid-control-host
         self.plant_node = NODE_BRIDGE if self.bridge_mode else NODE_SIM
-        # the recorder's topics, relative (in the testbed's namespace)
-        self.record_topics: tuple[str, ...] = tuple(t.lstrip("/") for t in RECORD_TOPICS) if cfg.record else ()
+        # the recorded topics the launcher waits for (relative, in the testbed's namespace): those this run publishes
+        self.record_topics: tuple[str, ...] = run_guards.record_wait_topics(self) if cfg.record else ()
         self.children = _Children()
         self.lc_plant: LifecycleClient | None = None  # the plant interface's and the controller's lifecycle
         self.lc_ctrl: LifecycleClient | None = None

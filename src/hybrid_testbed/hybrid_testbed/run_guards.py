@@ -2,9 +2,12 @@
 
 * :class:`OtherTestbedWatch`: another testbed in the same ``ROS_DOMAIN_ID`` and namespace (its commands, services
   and design pushes would cross this run's) refuses the start, naming it by its run id.
-* :func:`wait_recording` / :func:`check_recording`: with ``--record``, the MCAP file holds every message the plant
-  counted on its topics, the recorder's summary says no message of any recorded topic was lost (publication
-  sequence numbers without a gap: ``hybrid_testbed.record_accounting``) and the finished file holds, per topic,
+* :func:`wait_recording` / :func:`check_recording`: with ``--record`` (every contract topic,
+  ``hybrid_testbed.mcap_writer.DEFAULT_RECORD_TOPICS``), the MCAP file holds every message the plant counted on its
+  topics and every status message its publisher counted (``structure/realtime_status``: the plant's summary
+  ``realtime_status_published``; ``controller/status``: the controller's ``status_published``), the recorder's
+  summary says no message of any recorded topic was lost (publication sequence numbers without a gap, none before
+  the recorder matched the writer: ``hybrid_testbed.record_accounting``) and the finished file holds, per topic,
   what the recorder says it received.  A shortfall is a failure of the run (exit 1).
 """
 
@@ -110,11 +113,47 @@ class OtherTestbedWatch:
             self.sub = None
 
 
+#: Recorded topics whose publishers exist from the configure transition on in every run (the launcher waits until
+#: hybrid-record subscribes each and a publisher is in the graph: published before the recorder matched, a message
+#: would be lost to the recording).
+RECORD_WAIT_TOPICS: tuple[str, ...] = (contract.SENSORS, contract.RESPONSE, contract.GROUND_ACCELERATION,
+                                       contract.COMMAND, contract.FLOOR_FORCES, contract.TENDON_TENSION,
+                                       contract.SHADOW_COMMAND, contract.CONTROLLER_STATUS, contract.REALTIME_STATUS)
+
+
+def record_wait_topics(run: TestbedRun) -> tuple[str, ...]:
+    """The recorded topics (relative) the launcher waits for before the run starts (:data:`RECORD_WAIT_TOPICS`, and
+    ``controller/passive_forces`` with passive emulation).  The latched ones are not waited for: a transient-local
+    subscription gets their last value whenever it matches."""
+    return RECORD_WAIT_TOPICS + ((contract.PASSIVE_FORCES,) if run.cfg.passive == "emulated" else ())
+
+
+def status_expected(run: TestbedRun) -> dict[str, int]:
+    """The status messages the publishers counted (their summary files, written at exit: hybrid-record is stopped
+    last): ``structure/realtime_status`` (the plant interface's ``realtime_status_published``: the sim's, or the
+    bridge's with a bridge plant) and ``controller/status`` (the controller's ``status_published``); a count the
+    summary does not give is left out."""
+    obs = run._observer()
+    sources = ((contract.REALTIME_STATUS, run.plant_node, "realtime_status_published"),
+               (contract.CONTROLLER_STATUS, contract.NODE_CONTROLLER, "status_published"))
+    out = {}
+    for topic, node, key in sources:
+        value = (run_facts.read_json(run.out_file(node, "summary")) or {}).get(key)
+        if isinstance(value, int) and not isinstance(value, bool):
+            out[obs.topic(topic)] = value
+    return out
+
+
 def record_expected(run: TestbedRun) -> dict[str, int]:
     """Messages hybrid-record must hold before it is stopped: every sample the plant took on ``structure/sensors``,
     every command it accepted on ``actuators/command`` and (the sim) every due ``structure/response`` and
     ``structure/ground_acceleration`` (its summary file, written when the record ended), else what the observer
-    received on ``structure/response``."""
+    received on ``structure/response``; and every status message counted by its publisher (:func:`status_expected`)."""
+    return {**_samples_expected(run), **status_expected(run)}
+
+
+def _samples_expected(run: TestbedRun) -> dict[str, int]:
+    """The sample-indexed part of :func:`record_expected`."""
     obs = run._observer()
     if run.composed:  # structure/sensors and actuators/command are published at the monitoring rate
         return {obs.topic(contract.RESPONSE): len(obs.response)}

@@ -210,6 +210,7 @@ class TestbedBridgeNode(ManagedNode):
         self.realtime = ControlRealtimeCounter(self.dt)
         self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, 1.0 / self.dt)
         self._realtime_prev = (0, 0)  # (samples, on time) at the previous status
+        self.realtime_published = 0  # structure/realtime_status messages (the summary's realtime_status_published)
         self._last_stamp = (0, 0)  # header stamp of the last sensor message published
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
@@ -435,6 +436,7 @@ class TestbedBridgeNode(ManagedNode):
                                                    self.realtime.update(record, final), self._realtime_prev,
                                                    self.watchdog.counters.episodes, None)
         self.pub_realtime.publish(msg)
+        self.realtime_published += 1
 
     def _publish_pretest(self) -> None:
         """With ``pretest``: the session's phase on ``PRETEST_STATUS`` when it changed (latched)."""
@@ -560,6 +562,7 @@ class TestbedBridgeNode(ManagedNode):
                 "commands": {**self.loop.counters.as_dict(), "foreign_run": self.commands_in.foreign},
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
                 **self.counts, **self.session.summary(), "record_file": self.record_file,
+                "realtime_status_published": self.realtime_published,
                 **({"realtime": control_realtime(self.session.record.arrays(), self.dt,
                                                  self.watchdog.counters.episodes)}
                    if self.session.record is not None else {})}

@@ -154,6 +154,7 @@ class StructureSimNode(ManagedNode):
         self.realtime = RealtimeCounter(self.loop.n_samples)
         self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, rate)
         self._realtime_prev = (0, 0)  # (samples, on time) at the previous status
+        self.realtime_published = 0  # structure/realtime_status messages (the summary's realtime_status_published)
         self.serialized_io = self.param_values["serialized_io"]
         self.sensor_names = self.model.sensor_names
         # raw CDR in and out (hybrid_common.cdr, benchmarks/bench_cdr.py); composed, the commands come in-process
@@ -466,6 +467,7 @@ class StructureSimNode(ManagedNode):
                                                    self._realtime_prev, self.loop.watchdog.counters.episodes,
                                                    self.tick_overruns)
         self.pub_realtime.publish(msg)
+        self.realtime_published += 1
 
     # -- facts as data ---------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
@@ -485,7 +487,7 @@ class StructureSimNode(ManagedNode):
                 "realtime": realtime_summary(plant_record.command_index[:plant_record.rows], self.dt, wall, cpu,
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
-                "samples_late": self.samples_late,
+                "samples_late": self.samples_late, "realtime_status_published": self.realtime_published,
                 "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
                            "disarmed_at_sample": self.gate.events.disarmed_at_sample},
                 **({} if plant_record.evaluation is None else {contract.PLANT_EVALUATION_KEY: plant_record.evaluation})}
