@@ -33,10 +33,12 @@ SHADOW_COMMAND = "controller/shadow_command"
 #: ``name`` = the actuator names, ``effort`` = ``-k_i drift_i - c_i drift_rate_i`` per story actuator, N, as
 #: commanded: times the arming factor; included in ``actuators/command``).
 PASSIVE_FORCES = "controller/passive_forces"
-#: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``).
+#: Controller status (``diagnostic_msgs/DiagnosticArray``, ``STATUS_RATE_HZ``, and at once after a switch's outcome);
+#: the controller's summary file counts what it sent (``status_published``).
 CONTROLLER_STATUS = "controller/status"
 #: The plant's real-time figures so far (``diagnostic_msgs/DiagnosticArray``, ``REALTIME_STATUS_RATE_HZ`` of sample
-#: time and once more when the record ends; keys :data:`REALTIME_STATUS_KEYS`), plant -> monitoring.
+#: time and once more when the record ends; keys :data:`REALTIME_STATUS_KEYS`), plant -> monitoring; the plant
+#: interface's summary file counts what it sent (``realtime_status_published``).
 REALTIME_STATUS = "structure/realtime_status"
 #: Latched id of the design in force, design node -> anyone.
 DESIGN_ID = "hybrid_design/design_id"
@@ -179,7 +181,9 @@ PRETEST_PHASES = ("check", "tare", "passed", "refused")
 #: node exits, with at least ``{"node": str, "samples": int, "lockstep_timeouts": int, "commands": {"accepted":
 #: int, "malformed": int, "clipped": int}, "watchdog": {"episodes": int, "samples_zero_force": int}}`` (the
 #: bridge: no ``samples``/``lockstep_timeouts`` of its own, those are the DAQ's; the fake DAQ: no
-#: ``commands.malformed``/``clipped``, those are the bridge's).  The launcher reads the run's facts from it.
+#: ``commands.malformed``/``clipped``, those are the bridge's).  The launcher reads the run's facts from it.  The sim's
+#: and the bridge's also give ``realtime_status_published``, the :data:`REALTIME_STATUS` messages they sent (the
+#: launcher checks a recording against it).
 PLANT_SUMMARY_KEYS = ("node", "samples", "lockstep_timeouts", "commands", "watchdog")
 
 #: The plant's own full-rate record (``record_file`` parameter of ``structure_sim``, ``--record-file`` of
