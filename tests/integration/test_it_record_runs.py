@@ -183,6 +183,10 @@ def test_hand_started_recorder_is_complete_or_counts_every_gap(session):
     assert plant["samples"] == N and plant["commands"]["accepted"] == ctrl["commands"] >= N - 1, (plant, ctrl)
     published = {**{t: N for t in PLANT_TOPICS}, **{t: ctrl["commands"] for t in CONTROLLER_TOPICS}}
     published["/actuators/command"] += FOREIGN  # the foreign run's commands: a second stream on the topic
+    # the status topics (recorded by default too; no sample index): what their publishers counted they sent
+    published.update({"/structure/realtime_status": plant["realtime_status_published"],
+                      "/controller/status": ctrl["status_published"]})
+    assert plant["realtime_status_published"] == len(range(8, N, 100)) + 1  # 10 Hz of 1 kHz samples, and the last
     for t, n in published.items():
         c = topics[t]
         assert c["restarts"] == (t == "/actuators/command"), (t, c)  # one stream per publisher
@@ -196,7 +200,7 @@ def test_hand_started_recorder_is_complete_or_counts_every_gap(session):
         assert f"{summary['lost']} messages lost" in s.log("rec_a"), s.log("rec_a")
     res = read_messages(s.tmp / "a.mcap", decode=False)
     assert res.complete and not res.error, res.error
-    for t in PLANT_TOPICS + CONTROLLER_TOPICS:
+    for t in published:
         assert len(res.topic(t)) == topics[t]["received"], t
     assert summary["written"] == summary["received"] == len(res.messages)
 

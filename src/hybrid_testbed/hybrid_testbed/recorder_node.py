@@ -39,7 +39,8 @@ from .record_writer import RecordWriter
 
 #: Recordable topics (every contract topic, relative name) -> ROS 2 type.
 TOPIC_TYPES: dict[str, str] = dict(contract.TOPIC_TYPES)
-#: What ``hybrid-record`` records by default (relative names; the launcher waits for these subscriptions).
+#: What ``hybrid-record`` records by default: every contract topic (relative names; the launcher waits for the ones its
+#: run publishes, ``hybrid_testbed.run_guards.record_wait_topics``).
 DEFAULT_TOPICS: list[str] = list(DEFAULT_RECORD_TOPICS)
 #: Latched contract topics (subscribed transient local, so the last value published before is recorded too; their
 #: gaps are not losses: ``hybrid_testbed.record_accounting``).
