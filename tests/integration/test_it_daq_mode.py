@@ -102,7 +102,8 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     daq_port, bridge_port = free_udp_ports(2)
     with ProcessGroup(ros_env, tmp_path / "logs") as group:
         _start_daq(group, tmp_path, daq_port, bridge_port, *[f"--offsets={k}={v!r}" for k, v in OFFSETS.items()])
-        r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port, duration=RUN_S)
+        r, s = _launch(ros_env, tmp_path, lab_active_design, daq_port, bridge_port, "--record",
+                       str(tmp_path / "run.mcap"), duration=RUN_S)
         _wait_daq(group)
     assert r.returncode == 0, r.stderr[-3000:]
     # no fake-daq child: the launcher knew only the address
@@ -171,6 +172,7 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     assert rt["commands_missing"] == int(np.sum(~np.isfinite(t_sent)))
     # every run sample whose own answer the DAQ applied on time was answered by the bridge
     assert np.all(np.isfinite(t_sent[ci[ks] == ks]))
+    _check_recorded_status(tmp_path / "run.mcap", logs, s)
     # hybrid-evaluate reads the same record: J1 = peak drift over the bare design model's under the measured motion
     ev = subprocess.run([str(BIN / "hybrid-evaluate"), "--run", str(logs / "testbed_bridge.record.npz"), "--design",
                          str(lab_active_design), "--json"], env=ros_env, capture_output=True, text=True, timeout=120)
@@ -179,6 +181,28 @@ def test_daq_mode_checks_pass_tare_equals_the_offsets_and_the_record_is_the_daqs
     bare_q, _acc = simulate(dataclasses.replace(model, devices=()), truth["a_g"][ks], dt, None)
     j1 = peak / float(np.max(np.abs(story_drifts(bare_q[:, :5]))))
     assert json.loads(ev.stdout)["criteria"]["J1"] == pytest.approx(j1, rel=1e-9)
+
+
+def _check_recorded_status(mcap: Path, logs: Path, s: dict) -> None:
+    """The --record file of a DAQ-mode run: the pre-test phases (latched), every structure/realtime_status the bridge
+    sent, the last one the --json summary's figures (sent when the run ended), and the controller's modes (not armed
+    during the checks and the tare, armed after)."""
+    from hybrid_testbed.mcap_reader import read_messages
+
+    res = read_messages(mcap)
+    assert res.complete and not res.error, res.error
+    phases = [json.loads(m.decoded.data)["phase"] for m in res.topic("/testbed_bridge/pretest")]
+    assert phases == ["check", "tare", "passed"], phases
+    rt = [{kv.key: kv.value for kv in m.decoded.status[0].values} for m in res.topic("/structure/realtime_status")]
+    bridge = json.loads((logs / "testbed_bridge.summary.json").read_text())
+    assert len(rt) == bridge["realtime_status_published"] >= 2, (len(rt), bridge["realtime_status_published"])
+    for key in ("samples", "commands_on_time", "commands_late", "commands_missing", "max_command_age_samples",
+                "safe_hold_episodes", "host_late", "daq_late"):
+        v = s["run"]["realtime"][key]
+        assert rt[-1][key] == ("" if v is None else str(v)), (key, rt[-1], s["run"]["realtime"])
+    assert float(rt[-1]["on_time_fraction"]) == s["run"]["realtime"]["on_time_fraction"]
+    modes = [kv.value for m in res.topic("/controller/status") for kv in m.decoded.status[0].values if kv.key == "mode"]
+    assert modes and modes[0] != "armed" and "armed" in modes, modes
 
 
 def _read_until(proc: subprocess.Popen, pattern: str, timeout: float) -> str:
