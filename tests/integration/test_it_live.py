@@ -448,9 +448,17 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
     ctrl_summary = json.loads((tmp_path / "run" / "logs" / "active_controller.summary.json").read_text())
     assert len(rec_status) == ctrl_summary["status_published"], (len(rec_status), ctrl_summary["status_published"])
     assert {s["run_id"] for s in rec_status} == {ctrl_summary["run_id"]} != {""}, rec_status
-    # armed before the first sample (--arm auto): armed while the samples come
-    assert {s["mode"] for s in rec_status if 0 < int(s["samples"]) < n} == {"armed"}, \
-        [(s["samples"], s["mode"]) for s in rec_status]
+    # armed before the first sample (--arm auto): armed while the samples come (from the controller's first input to
+    # the plant's last status, sent when the record ended; the launcher disarms after that), but for a safe hold
+    t_ended = max(m.log_time_ns for m in read_messages(mcap, [f"/{contract.REALTIME_STATUS}"], decode=False).messages)
+    during = [(m.log_time_ns, _status(m.data)) for m in read_messages(mcap, [f"/{contract.CONTROLLER_STATUS}"],
+                                                                      decode=False).messages]
+    modes = {s["mode"] for t, s in during if t < t_ended and int(s["samples"]) > 0}
+    # a safe hold during the run (a stale or inconsistent sensor stream on a loaded machine) is in the controller's
+    # own counts too; without one, armed throughout
+    held = ctrl_summary["stale_episodes"] + sum(ctrl_summary["faults"].values())
+    assert "armed" in modes and modes <= ({"armed", "safe_hold"} if held else {"armed"}), \
+        ([(t, s["samples"], s["mode"]) for t, s in during], held)
     for t in (contract.SENSORS, contract.RESPONSE, contract.COMMAND):  # hybrid-record's file is the record
         topic = f"/{t}"
         expected = _decimated(recorded, topic)
@@ -510,18 +518,24 @@ def test_launcher_live_feed_then_replay_with_play_pause_and_speed(tmp_path: Path
             rec_span = (rec_t1 - rec_t0) / 1e9
             end = time.monotonic() + rec_span + 20
             seen: list[dict[str, Any]] = []  # what the page shows while the rest plays: mode, lights, real time
-            while time.monotonic() < end and max(log_time[b] for _, b in client.messages) < rec_t1:
+
+            def look() -> None:
                 seen.append(browser.evaluate(
                     "({mode: document.getElementById('mode').textContent, "
                     "on: document.getElementById('light-on_time').dataset.on, "
                     "onTime: document.getElementById('on-time').textContent, "
                     "table: document.getElementById('realtime-table').textContent})"))
+
+            while time.monotonic() < end and max(log_time[b] for _, b in client.messages) < rec_t1:
+                look()
                 time.sleep(0.1)
             t_end = client.times[-1]
             n = -1
             while n != len(client.messages):  # the rest in flight (the server's channels are not one queue)
                 n = len(client.messages)
-                time.sleep(0.5)
+                for _ in range(5):  # the page gets the last messages too (its own connection): 0.5 s of looks
+                    look()
+                    time.sleep(0.1)
             # speed 1: the rest of the recording at its own pace
             rest = rec_span - advanced
             assert 0.7 <= (t_end - t_resume) / rest <= 1.4, (t_end - t_resume, rest)

@@ -132,13 +132,15 @@ def _check_status_topics(res, logs: Path, plant: str, plant_node: str, n: int) -
         # on time: the force over [t_k, t_k+1) is the answer to sample k (the plant's record, counted here)
         cmd_index = np.load(logs / "structure_sim.record.npz")["command_index"]
         assert int(rt[-1]["commands_on_time"]) == int(np.sum(cmd_index == np.arange(len(cmd_index))))
-    # every controller/status, of this run and design; armed (arm auto) from the first sample on
+    # every controller/status, of this run and design; armed (arm auto) from the first sample on, but for a safe hold
     status = [_values(m.decoded) for m in res.topic("/controller/status")]
     assert len(status) == ctrl_summary["status_published"] >= 1, (len(status), ctrl_summary["status_published"])
     assert {(v["run_id"], v["design_id"]) for v in status} == {(plant_summary["run_id"], ctrl_summary["design_id"])}
     assert ctrl_summary["armed_at_input"] == 0
-    running = [v["mode"] for v in status if int(v["samples"]) > 0]
-    assert running and set(running) == {"armed"}, [(v["samples"], v["mode"]) for v in status]
+    running = {v["mode"] for v in status if int(v["samples"]) > 0}
+    held = ctrl_summary["stale_episodes"] + sum(ctrl_summary["faults"].values())  # a safe hold is in its counts too
+    assert "armed" in running and running <= ({"armed", "safe_hold"} if held else {"armed"}), \
+        ([(v["samples"], v["mode"]) for v in status], held)
 
 
 @pytest.mark.timeout(180)
