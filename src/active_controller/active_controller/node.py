@@ -242,6 +242,9 @@ class ActiveControllerNode(ManagedNode):
                                                         raw=self.serialized_io)
         self._stale_timer: Timer | None = None
         self._make_stale_timer()
+        #: ``controller/status`` messages published (the summary's ``status_published``: the launcher checks a
+        #: recording against it)
+        self.status_published = 0
         self.create_timer(1.0 / contract.STATUS_RATE_HZ, self._publish_status)
         self._last_period_warning = -math.inf
         self._last_fault_log = -math.inf
@@ -336,6 +339,7 @@ class ActiveControllerNode(ManagedNode):
                              values["design_id"], list(values.items()))
         ns = self.get_clock().now().nanoseconds
         self.pub_status.publish(encode_diagnostic_array(ns // 1_000_000_000, ns % 1_000_000_000, "", [status]))
+        self.status_published += 1
 
     def _status_values(self) -> dict[str, str]:
         """The core's state as the status topic's key/values (called under :attr:`lock`;
