@@ -4,7 +4,8 @@ launcher did not start, next to this machine's own wake-up floor measured in the
 1. The floor: ``benchmarks/bench_wake_jitter.py``'s bare loops with the testbed's real-time settings (one per
    hot-path core, ``SCHED_FIFO`` 50, pinned, 0 us wake-up latency), for ``--floor-seconds``.
 2. The run: ``fake-daq`` started here (at ``SCHED_FIFO`` 50 where permitted, on the first core: it stands in for a
-   DAQ's hardware clock) with the lab model, ``--pre-roll`` covering the checks and the tare, ``--seconds`` of El Centro; then
+   DAQ's hardware clock) with the lab model, ``--pre-roll`` covering the checks and the tare, ``--seconds`` of El
+   Centro; then
    ``hybrid-testbed lab-5story-si --plant daq`` at its address, ``--json``.  Printed: the checks, the on-time
    fraction, host-late and DAQ-late counts (``run.realtime``, from the bridge's own record), the controller's
    latency, and the floor's share of wake-ups later than a period -- what the machine alone explains.
