@@ -223,6 +223,17 @@ class Observer(TopicObserver):
         return {kv.key: kv.value for kv in self.status[-1].status[0].values}
 
 
+def without_start_repeats(sensors: list[tuple[float, JointState]]) -> list[JointState]:
+    """The sensor messages with the lock-step start handshake's copies of the first sample (same stamp and
+    values, sent until its answer got through) collapsed to one; any other repeat is kept (and fails the test)."""
+    msgs = [m for _, m in sensors]
+    n = 1
+    while n < len(msgs) and msgs[n].header.stamp == msgs[0].header.stamp and list(msgs[n].position) == list(
+            msgs[0].position):
+        n += 1
+    return msgs[n - 1:]
+
+
 def command(names: list[str], efforts: list[float]) -> JointState:
     msg = JointState()
     msg.header.frame_id = "ground"

@@ -23,6 +23,7 @@ from plant_harness import (
     ros_env,
     stamp_s,
     static_deflection,
+    without_start_repeats,
 )
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from structure_sim.ground_motion import make_ground_motion
@@ -221,10 +222,11 @@ def test_lockstep_closed_loop_equals_sampled_model(plant: Plant, observer: Obser
               exit_on_end=True, clock="sim")
     _start(plant, observer, run)
     n = int(round(duration * rate)) + 1
-    ok = observer.spin_until(lambda: len(observer.response) >= n and len(observer.sensors) >= n, 40.0)
+    ok = observer.spin_until(lambda: len(observer.response) >= n and len(without_start_repeats(observer.sensors)) >= n,
+                             40.0)
     observer.spin_for(0.2)
     assert ok, (len(observer.sensors), len(observer.response), plant.output())
-    sens = [m for _, m in observer.sensors[:n]]
+    sens = without_start_repeats(observer.sensors)[:n]  # the start handshake may repeat sample 0 until answered
     resp = observer.response[:n]
     np.testing.assert_allclose([stamp_s(m) for m in sens], np.arange(n) / rate, atol=1e-9)
     np.testing.assert_allclose([stamp_s(m) for m in resp], np.arange(n) / rate, atol=1e-9)

@@ -117,7 +117,8 @@ def test_sim_monitor_rate_decimates_response_and_ground(tmp_path: Path, ros_doma
             rc = proc.stop()
             sensors, response, ground = (obs.messages[t] for t in (SENSORS, RESPONSE, GROUND_ACCELERATION))
     assert ok and rc == 0, proc.output()
-    assert [round(_stamp_s(m) * rate) for m in sensors] == list(range(n))
+    ks = [round(_stamp_s(m) * rate) for m in sensors]
+    assert ks[ks.index(1) - 1:] == list(range(n)) and set(ks[:ks.index(1)]) == {0}  # sample 0 may repeat (start)
     # every 4th sample, each topic at its own phase (a sample carries at most one monitoring publication)
     phase = {t: MONITOR_PHASE[t] % 4 for t in (RESPONSE, GROUND_ACCELERATION)}
     assert [round(_stamp_s(m) * rate) for m in response] == list(range(phase[RESPONSE], n, 4))

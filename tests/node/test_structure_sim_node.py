@@ -123,10 +123,14 @@ def test_lockstep_closed_loop_matches_core_and_exits(tmp_path, ros_domain):
     assert ok, out
     assert rc == 0, out
     assert "record finished: 101 samples" in out and "lockstep timeouts 0" in out, out
-    assert len(h.sensors) == 101 and len(h.response) == 101
-    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in h.sensors]
+    assert len(h.response) == 101
+    # the start handshake may repeat sample 0 (same stamp and values) until our answer got through; then 1 .. 100
+    sensors = [m for _, m in h.sensors]
+    copies = next(i for i, m in enumerate(sensors) if m.header.stamp != sensors[0].header.stamp)
+    assert all(list(m.position) == list(sensors[0].position) for m in sensors[:copies])
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in sensors[copies - 1:]]
     np.testing.assert_allclose(stamps, np.arange(101) * 0.01, atol=1e-9)
-    assert len(h.clock) == 101
+    assert len(h.clock) == 101  # /clock once per sample: not repeated
     # node output vs an offline run of the core with the same (held) story forces -> floor forces T s
     _, a_k = make_ground_motion("sine", dt=0.01, duration=1.0, sine_amplitude=0.5, sine_frequency=2.0)
     p = model.p_from_dict({"story_2.stiffness": 1.0e5})

@@ -353,6 +353,31 @@ def test_first_sample_leaves_safe_hold_and_repeated_stamp(plant: PlantContext, K
     np.testing.assert_array_equal(c.controller.xc, xc)
 
 
+def test_start_handshake_repeats_answered_once_and_older_samples_stay_faults(plant: PlantContext,
+                                                                             K10: Controller) -> None:
+    """A lock-step plant repeats sample 0 until its answer arrives: each copy gets the same command, the state is
+    advanced once (the commands of the samples after it equal those of a core that saw sample 0 once), the copies
+    are counted; sample 0 again after sample 1 is an old sample: zero force, a fault."""
+    names = plant.model.sensor_names
+    rng = np.random.default_rng(3)
+    ys = rng.normal(0.0, 1e-3, (4, 8))
+    once, repeated = ControlCore(plant, K10, T_SAMPLE), ControlCore(plant, K10, T_SAMPLE)
+    ref = [once.on_sample(names, ys[k], k * T_SAMPLE, k * T_SAMPLE).u for k in range(4)]
+    first = repeated.on_sample(names, ys[0], 0.0, 0.0)
+    for _ in range(3):  # the copies, sim clock frozen during the handshake
+        r = repeated.on_sample(names, ys[0].copy(), 0.0, 0.0)
+        assert r.ok and "repeat answered" in r.events
+        np.testing.assert_array_equal(r.u, first.u)
+    assert repeated.counts["repeats_answered"] == 3 and repeated.counts["repeated_stamp"] == 0
+    got = [first.u] + [repeated.on_sample(names, ys[k], k * T_SAMPLE, k * T_SAMPLE).u for k in (1, 2, 3)]
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-15)
+    assert np.abs(ref[3]).max() > 0 and not np.allclose(ref[3], ref[0])  # the state matters: a real check
+    assert repeated.counts["valid"] == 4 and repeated.counts["state_reset"] == 0
+    old = repeated.on_sample(names, ys[0], 0.0, 4 * T_SAMPLE)  # a replay of sample 0 once the run advanced
+    assert not old.ok and np.all(old.u == 0.0) and repeated.counts["stamp_backwards"] == 1
+    assert repeated.counts["repeats_answered"] == 3
+
+
 def test_rejected_proposal_keeps_old_controller(running_core: ControlCore, K10: Controller) -> None:
     c = running_core
     D = np.zeros((5, 8))

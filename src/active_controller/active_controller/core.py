@@ -160,7 +160,10 @@ class ControlCore:
     advanced over the episode).  Sensors are stale when no valid sample arrived for ``stale_timeout`` seconds
     (default 5 sample periods); on the next valid sample the controller state is reset to zero, because it was not
     advanced with the measurements of the gap and would otherwise start from a state that does not match the
-    structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).
+    structure.  After a stale period a stamp earlier than the last one is accepted (plant restart).  The last
+    answered sample again (its stamp; a lock-step plant's start handshake repeats sample 0 until its answer
+    arrives) is answered with the command already given, the state not advanced twice (``repeats_answered``, or
+    ``repeated_stamp`` when the values differ); an older stamp is a fault.
 
     Saturation is fed back (``anti_windup``): the state update uses the applied floor forces from ``feedback``
     (:func:`active_controller.anti_windup.conditioning_gain`).  A command that is not finite, or whose story forces
@@ -203,7 +206,8 @@ class ControlCore:
         self.state = SAFE_HOLD
         self.hold_reason = "waiting for the first valid sensor sample"
         self.counts: dict[str, int] = {r: 0 for r in FAULT_REASONS}
-        self.counts.update({"stale": 0, "rejected_K": 0, "valid": 0, "repeated_stamp": 0, "saturated": 0,
+        self.counts.update({"stale": 0, "rejected_K": 0, "valid": 0, "repeated_stamp": 0, "repeats_answered": 0,
+                            "saturated": 0,
                             "state_reset": 0})
         self.last_u = np.zeros(plant.nu)
         self._zero_u = np.zeros(plant.nu)
@@ -358,9 +362,14 @@ class ControlCore:
             if stamp < self.last_stamp:
                 return self.fault(FAULT_STAMP_BACKWARDS, f"stamp {stamp:.9f} s before previous {self.last_stamp:.9f} s")
             if stamp == self.last_stamp:
-                # The same sample again (e.g. re-sent): answer with the command already given, no state update.
-                self.counts["repeated_stamp"] += 1
-                return StepResult(True, self.last_u.copy(), "", self._map(self.last_u), ["repeated stamp"])
+                # The last answered sample again: answer with the command already given, no state update.  The
+                # very same sample (values too; a lock-step plant repeats sample 0 until its answer arrives, the
+                # start handshake) is counted ``repeats_answered``; another sample with that stamp
+                # ``repeated_stamp``.  An older stamp stays a fault (zero force, stamp_backwards).
+                exact = self.last_y is not None and np.array_equal(y, self.last_y)
+                self.counts["repeats_answered" if exact else "repeated_stamp"] += 1
+                return StepResult(True, self.last_u.copy(), "", self._map(self.last_u),
+                                  ["repeat answered" if exact else "repeated stamp"])
             assert self._lead_ref is not None  # set with last_stamp by every valid sample
             ahead = stamp - now - self._lead_ref
             if ahead > self.future_stamp_periods * self.T:

@@ -20,9 +20,11 @@ QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 * no sensor frame for ``stale_periods`` sample periods -> warning, counted, nothing published until the DAQ
   delivers again (the controller then goes safe by its own staleness rule);
 * once ``wait_for_subscribers`` subscribers are on ``structure/sensors``, one of them the ``start_gate`` node if
-  one is named (and, with ``lockstep``, a publisher on ``actuators/command``) a keep-alive frame (``NO_REF``,
-  **zero** force, never a repeated one) goes out every ``keepalive_period`` s when nothing else went out
-  meanwhile; the fake DAQ starts its record on the first.
+  one is named, a keep-alive frame (``NO_REF``, **zero** force, never a repeated one) goes out every
+  ``keepalive_period`` s when nothing else went out meanwhile; the fake DAQ starts its record on the first.
+  With ``lockstep``, the start handshake (:class:`~.plant_messages.StartHandshake`): the first sensor sample is
+  published again every ``start_repeat_period`` s until this run's answer to it is forwarded (later answers to
+  its copies are counted, not forwarded) or the DAQ sends its next frame;
 * with ``pretest``, once it is ready: the check and tare phases at rest (:mod:`.daq_session`, :mod:`.pretest`),
   every frame answered with zero force and none handed to the controller; a failed check ends the run before
   any force is commanded; then the frames go to the controller tared.  The run ends after ``run_s`` or when the
@@ -90,6 +92,7 @@ from .plant_loop import PlantLoop
 from .plant_messages import (
     WARN_INTERVAL_S,
     CommandInput,
+    StartHandshake,
     ground_message,
     realtime_status,
     response_message,
@@ -151,6 +154,9 @@ class TestbedBridgeNode(ManagedNode):
         self.wait_for = param_values["wait_for_subscribers"]
         self.start_gate = str(param_values["start_gate"])
         self.keepalive_period = param_values["keepalive_period"]
+        # lock-step: the first sample again until this run's answer; bounded by the DAQ (its next frame)
+        self.handshake = StartHandshake(param_values["start_repeat_period"], math.inf)
+        self._last_sensors: Any = None  # the last structure/sensors message published (bytes or JointState)
         poll_period = param_values["poll_period"]
 
         # command validation, clipping and the held force: exactly the simulator's (no integration used)
@@ -215,6 +221,7 @@ class TestbedBridgeNode(ManagedNode):
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
         self.stale = False
         self.ready = False
+        self.command_publishers_at_start: int | None = None
         self.last_frame: float | None = None
         self.last_daq_t = 0.0
         self.tx_seq = 0
@@ -224,6 +231,8 @@ class TestbedBridgeNode(ManagedNode):
         self._seen_faults = 0
         self.poll_period = poll_period
         self.create_timer(self.keepalive_period, self._keepalive)
+        self._repeat_timer = (self.create_timer(self.handshake.period, self._repeat_start_sample)
+                              if self.lockstep else None)
         # a sensor frame is handled when it arrives: a reader thread blocks on the socket (at most poll_period, then
         # the stale check runs) and drains it.  One lock serialises it with the executor's callbacks (commands,
         # keep-alives, parameters), so the bridge's state is never touched by two at once.
@@ -349,7 +358,8 @@ class TestbedBridgeNode(ManagedNode):
                     f"(last: {self.rx.last_error or 'duplicate/late'})",
                     throttle_duration_sec=WARN_INTERVAL_S)
             now = time.monotonic()
-            if self.last_frame is not None and not self.stale and now - self.last_frame > self.stale_timeout:
+            if (self.last_frame is not None and not self.stale and not self.handshake.active
+                    and now - self.last_frame > self.stale_timeout):  # the handshake: the DAQ awaits the answer
                 self.stale = True
                 self.counts["stale"] += 1
                 self.get_logger().warning(
@@ -387,6 +397,11 @@ class TestbedBridgeNode(ManagedNode):
         else:
             ns = self.get_clock().now().nanoseconds
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
+        if self.lockstep:
+            if self.handshake.stamp is None:
+                self.handshake.begin((sec, nsec), time.monotonic())
+            elif self.handshake.active:  # the DAQ moved on without the answer (its own start timeout)
+                self._end_handshake("the DAQ sent its next frame first")
         self._recent[(sec, nsec)] = (seq, daq_t)
         self._last_stamp = (sec, nsec)
         while len(self._recent) > self.watchdog.window_samples + 1:
@@ -407,13 +422,15 @@ class TestbedBridgeNode(ManagedNode):
             if contract.monitor_due(k, every, contract.SENSORS):
                 self.pub_sensors.publish(data)
         elif self.serialized_io:
-            self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, sample.y))
+            self._last_sensors = self._sensor_template.encode(sec, nsec, sample.y)
+            self.pub_sensors.publish(self._last_sensors)
         else:
             msg = JointState()
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
             msg.header.frame_id = "ground"
             msg.name = self.sensor_names
             msg.position = sample.y.tolist()
+            self._last_sensors = msg
             self.pub_sensors.publish(msg)
         self.counts["published"] += 1
         if contract.monitor_due(k, every, contract.GROUND_ACCELERATION):
@@ -475,6 +492,21 @@ class TestbedBridgeNode(ManagedNode):
                 f"until commands resume ({self.watchdog.counters.episodes} episodes)",
                 throttle_duration_sec=WARN_INTERVAL_S)
 
+    def _repeat_start_sample(self) -> None:
+        """Lock-step start handshake tick: the first sensor sample once more (the very message: same index,
+        values and stamp; counted, ``start_handshake.repeats``)."""
+        with self.lock:
+            if self.handshake.active and self.handshake.due(time.monotonic()) == "repeat" and not self.exit_requested:
+                self.pub_sensors.publish(self._last_sensors)
+
+    def _end_handshake(self, why: str) -> None:
+        """The start handshake is over (``why``): no more repeats."""
+        self.handshake.active = False
+        if self._repeat_timer is not None:
+            self._repeat_timer.cancel()
+        self.get_logger().info(f"lock-step start handshake over: {why} ({self.handshake.repeats} repeats of the "
+                               "first sample)")
+
     # -- ROS -> DAQ ------------------------------------------------------------------------------
     def _forward(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
         with self.lock:
@@ -482,6 +514,10 @@ class TestbedBridgeNode(ManagedNode):
 
     def _forward_locked(self, stamp: tuple[int, int], cmd_names: Any, cmd_efforts: Any) -> None:
         c = self.loop.counters
+        hs = self.handshake
+        if stamp == hs.stamp and hs.answered and self.loop.validate(list(cmd_names), list(cmd_efforts)) is None:
+            hs.extra(stamp)  # an answer to a copy of the first sample, which was answered once: counted, not sent
+            return
         ref = self._recent.get(stamp)
         age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
         fresh = age is not None and self.watchdog.accepts(age)
@@ -510,6 +546,8 @@ class TestbedBridgeNode(ManagedNode):
             return
         self.received_seq = self._newest_seq
         self._send(ref)
+        if hs.answer(stamp):
+            self._end_handshake("this run's answer forwarded")
 
     def _send(self, ref: tuple[int, float] | None, keepalive: bool = False, zero: bool = False) -> None:
         """One actuator frame: the held story forces answering ``ref`` (``(seq, daq_t)``), or zero force."""
@@ -540,13 +578,14 @@ class TestbedBridgeNode(ManagedNode):
 
     def _keepalive_locked(self) -> None:
         if not self.ready:
-            if start_missing(self, self.pub_sensors, self.wait_for, self.start_gate,
-                             self.commands_in if self.lockstep else None):
+            if start_missing(self, self.pub_sensors, self.wait_for, self.start_gate):
                 return
             self.ready = True
             self.session.start(time.monotonic(), self.rx.counters)
             self._publish_pretest()
-            self.get_logger().info("subscribers matched: keep-alive actuator frames to the DAQ started"
+            self.command_publishers_at_start = self.commands_in.publisher_count()  # a fact, not a condition
+            self.get_logger().info(f"subscribers matched ({self.command_publishers_at_start} publisher(s) on "
+                                   f"{self.commands_in.topic}): keep-alive actuator frames to the DAQ started"
                                    + ("; check phase" if self.session.pretest else ""))
         if time.monotonic() - self._last_sent >= self.keepalive_period * 0.9:
             self._send(None, keepalive=True)
@@ -559,6 +598,8 @@ class TestbedBridgeNode(ManagedNode):
                 "sensor_frames": {**self.rx.counters.as_dict(), "foreign": self.counts["foreign"]},
                 "commands": {**self.loop.counters.as_dict(), "foreign_run": self.commands_in.foreign},
                 "watchdog": {**self.watchdog.counters.as_dict(), "timeout_samples": self.watchdog.timeout_samples},
+                "start_handshake": {**self.handshake.as_dict(), "lockstep": self.lockstep,
+                                    "command_publishers_at_start": self.command_publishers_at_start},
                 **self.counts, **self.session.summary(), "record_file": self.record_file,
                 **({"realtime": control_realtime(self.session.record.arrays(), self.dt,
                                                  self.watchdog.counters.episodes)}

@@ -22,7 +22,8 @@ frames without the right one are dropped (counted).
 * Real-time mode (default): one sample every ``dt / real_time_factor`` wall seconds.
 * ``--lockstep``: integrate ``[t_k, t_{k+1})`` only once the actuator frame answering sensor frame ``k``
   (``ref_seq == seq_k``) arrived, or after ``--lockstep-timeout`` wall seconds (counted; the held force stays
-  until the watchdog times out).
+  until the watchdog times out).  Frame 0 waits up to ``--start-timeout`` instead (the start handshake: the
+  bridge publishes the first sample again until the controller's answer gets through discovery).
 * ``--wait-for-bridge`` (default): the record starts at the first actuator frame received (the bridge sends a
   keep-alive frame once it has its subscribers), or after ``--wait-timeout`` (0 = wait forever).
 * After the record the ground is at rest and the DAQ keeps streaming, unless ``--exit-on-end``.
@@ -115,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "50-250 us late here; a DAQ's hardware clock does not), 0-1000 (0 = sleep to the tick)")
     ap.add_argument("--lockstep", action="store_true")
     ap.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall s")
+    ap.add_argument("--start-timeout", type=float, default=10.0,
+                    help="lock-step: wall s frame 0 waits for its answer (the start handshake), then a lock-step "
+                         "timeout")
     ap.add_argument("--wait-for-bridge", dest="wait_for_bridge", action="store_true", default=True)
     ap.add_argument("--no-wait-for-bridge", dest="wait_for_bridge", action="store_false")
     ap.add_argument("--wait-timeout", type=float, default=0.0, help="wall s; 0 = forever")
@@ -174,8 +178,8 @@ class FakeDaq:
                 raise ValueError(f"--{name}: a fraction in [0, 1], got {v}")
         if args.drop + args.duplicate + args.reorder + args.corrupt > 1.0:
             raise ValueError("--drop + --duplicate + --reorder + --corrupt must be <= 1")
-        if not (args.lockstep_timeout > 0 and args.real_time_factor > 0):
-            raise ValueError("--lockstep-timeout and --real-time-factor must be > 0")
+        if not (args.lockstep_timeout > 0 and args.real_time_factor > 0 and args.start_timeout > 0):
+            raise ValueError("--lockstep-timeout, --start-timeout and --real-time-factor must be > 0")
         if not 0.0 <= args.spin_us <= 1000.0:
             raise ValueError(f"--spin-us: must be in [0, 1000] us, got {args.spin_us}")
         if not 0.0 <= args.command_timeout <= 1.0 or not 0.0 <= args.ramp_time <= 1.0:
@@ -425,7 +429,8 @@ class FakeDaq:
             if row is not None:  # the previous sample's row, now that this sample's frame is out
                 self._record_row(*row)
             if a.lockstep:
-                if not self._wait(time.monotonic() + a.lockstep_timeout, stop_when_answered=True) and not self.stop:
+                wait = a.start_timeout if self.k == 0 else a.lockstep_timeout  # frame 0: the start handshake
+                if not self._wait(time.monotonic() + wait, stop_when_answered=True) and not self.stop:
                     self.lockstep_timeouts += 1
             else:
                 nxt = t0 + (self.k + 1) * period

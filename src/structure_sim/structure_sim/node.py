@@ -57,6 +57,7 @@ from .plant_loop import PlantLoop
 from .plant_messages import (
     WARN_INTERVAL_S,
     CommandInput,
+    StartHandshake,
     ground_message,
     realtime_status,
     response_message,
@@ -179,6 +180,11 @@ class StructureSimNode(ManagedNode):
         self._waiting = False
         self._running = False
         self._wait_start = time.monotonic()
+        #: lock-step: sample 0 again until this run's answer (StartHandshake; bounded by wait_timeout)
+        self.handshake = StartHandshake(self.param_values["start_repeat_period"], self.wait_timeout)
+        self._repeat_timer: Timer | None = None
+        self._last_sensors: Any = None  # the last structure/sensors message sent (bytes or JointState)
+        self.command_publishers_at_start: int | None = None
         self._start_timer = self.create_timer(0.05, self._try_start)
         period = self.dt if self.clock_mode == "wall" else self.dt / rtf
         self._period = period
@@ -299,8 +305,7 @@ class StructureSimNode(ManagedNode):
 
     # -- run control -----------------------------------------------------------------------------
     def _try_start(self) -> None:
-        missing = start_missing(self, self.pub_sensors, self.wait_for, self.start_gate,
-                                self.commands_in if self.lockstep and self.wait_for > 0 else None)
+        missing = start_missing(self, self.pub_sensors, self.wait_for, self.start_gate)
         waited = time.monotonic() - self._wait_start
         if missing and waited < self.wait_timeout:
             return
@@ -310,11 +315,16 @@ class StructureSimNode(ManagedNode):
         self.destroy_timer(self._start_timer)
         self._running = True
         self._run_t0, self._run_cpu0 = time.monotonic(), time.process_time()
-        self.get_logger().info("run started")
+        self.command_publishers_at_start = self.commands_in.publisher_count()  # a fact, not a condition
+        self.get_logger().info(f"run started ({self.command_publishers_at_start} publisher(s) matched on "
+                               f"{self.commands_in.topic})"
+                               + (f"; lock-step: sample 0 every {self.handshake.period:g} s until this run's "
+                                  "answer" if self.lockstep else ""))
         self._publish_sample()
         if self.lockstep:
-            self._timeout_timer = self.create_timer(self.lockstep_timeout, self._on_lockstep_timeout)
             self._waiting = True
+            self.handshake.begin(self._stamp_k, time.monotonic())
+            self._repeat_timer = self.create_timer(self.handshake.period, self._repeat_start_sample)
         else:
             self._tick_t0, self._ticks_done = time.monotonic(), 0
             self._tick_timer = self.create_timer(self._period, self._on_tick)
@@ -342,13 +352,15 @@ class StructureSimNode(ManagedNode):
             if contract.monitor_due(self.loop.k, self.monitor_every, contract.SENSORS):
                 self.pub_sensors.publish(data)
         elif self.serialized_io:
-            self.pub_sensors.publish(self._sensor_template.encode(sec, nsec, y))
+            self._last_sensors = self._sensor_template.encode(sec, nsec, y)
+            self.pub_sensors.publish(self._last_sensors)
         else:
             msg = JointState()
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
             msg.header.frame_id = "ground"
             msg.name = self.sensor_names
             msg.position = y.tolist()
+            self._last_sensors = msg
             self.pub_sensors.publish(msg)
         if contract.monitor_due(self.loop.k, self.monitor_every, contract.GROUND_ACCELERATION):
             self.pub_ground.publish(ground_message(sec, nsec, ag))
@@ -399,6 +411,33 @@ class StructureSimNode(ManagedNode):
                 f"free-running clock: {behind} sample periods lost to a stall ({self.tick_overruns} in all)",
                 throttle_duration_sec=WARN_INTERVAL_S)
 
+    def _repeat_start_sample(self) -> None:
+        """Lock-step start handshake tick: sample 0 once more (the very message sent: same index, values and
+        stamp; no ``/clock``, ground or monitoring message again), or, ``wait_timeout`` after the start without
+        this run's answer, the run steps without it (counted as a lock-step timeout)."""
+        if not self._running:
+            return
+        what = self.handshake.due(time.monotonic())
+        if what == "repeat":
+            self.pub_sensors.publish(self._last_sensors)
+            return
+        self._end_handshake()
+        if what == "timeout":
+            self.lockstep_timeouts += 1
+            self.get_logger().warning(
+                f"lockstep: no command of this run answered sample 0 within wait_timeout {self.wait_timeout:g} s "
+                f"({self.handshake.repeats} repeats); stepping without it ({self.lockstep_timeouts} timeouts)")
+            self._step_lockstep()
+
+    def _end_handshake(self) -> None:
+        """The start handshake is over: no more repeats; from now on the lock-step timeout applies."""
+        if self._repeat_timer is not None:
+            self._repeat_timer.cancel()
+            self.destroy_timer(self._repeat_timer)
+            self._repeat_timer = None
+        if self._running and self._timeout_timer is None:
+            self._timeout_timer = self.create_timer(self.lockstep_timeout, self._on_lockstep_timeout)
+
     def _on_lockstep_timeout(self) -> None:
         if self._running and self._waiting:
             self.lockstep_timeouts += 1
@@ -422,6 +461,10 @@ class StructureSimNode(ManagedNode):
     def _apply_command(self, stamp: tuple[int, int], names: Any, effort: Any) -> None:
         c = self.loop.counters
         malformed, stale = c.malformed, c.stale
+        hs = self.handshake
+        if stamp == hs.stamp and self.lockstep and hs.answered and self.loop.validate(names, effort) is None:
+            hs.extra(stamp)  # an answer to a copy of sample 0, which was answered and applied once: counted, dropped
+            return
         reason = self.loop.set_command(names, effort, self._stamp_to_k.get(stamp))
         if reason is not None:
             if c.malformed != malformed:
@@ -435,13 +478,15 @@ class StructureSimNode(ManagedNode):
                     throttle_duration_sec=WARN_INTERVAL_S)
             return
         if self.lockstep and self._waiting and stamp == self._stamp_k:
+            if hs.answer(stamp):  # the start handshake's answer: the run steps from now on
+                self._end_handshake()
             self._step_lockstep()
 
 
     def _finish(self) -> None:
         self._running = False
         self._waiting = False
-        for tm in (self._tick_timer, self._timeout_timer):
+        for tm in (self._tick_timer, self._timeout_timer, self._repeat_timer):
             if tm is not None:
                 tm.cancel()
         self._run_wall = time.monotonic() - self._run_t0
@@ -486,6 +531,8 @@ class StructureSimNode(ManagedNode):
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
                 "samples_late": self.samples_late,
+                "start_handshake": {**self.handshake.as_dict(),
+                                    "command_publishers_at_start": self.command_publishers_at_start},
                 "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
                            "disarmed_at_sample": self.gate.events.disarmed_at_sample},
                 **({} if plant_record.evaluation is None else {contract.PLANT_EVALUATION_KEY: plant_record.evaluation})}

@@ -29,8 +29,14 @@ _CLOCK = Param("clock", "wall", "Stamps: 'wall' = ROS time, 'sim' = plant sample
                choices=("wall", "sim"))
 _LOCKSTEP = Param("lockstep", False, "Lock-step: the next sample only after the command answering this one "
                                      "(implies clock 'sim').")
-_WAIT_FOR = Param("wait_for_subscribers", 1, "Subscribers on structure/sensors (and, with lockstep, a command "
-                                             "publisher) before the run starts.", "", 0, 1000)
+_WAIT_FOR = Param("wait_for_subscribers", 1, "Subscribers on structure/sensors before the run starts (command "
+                                             "publishers are not counted: lock-step, the start handshake "
+                                             "waits for this run's answer to sample 0).", "", 0, 1000)
+_START_REPEAT = Param("start_repeat_period", 0.05, "Lock-step start handshake: sample 0 (same index, values and "
+                                                   "stamp) is published again at this interval until the first "
+                                                   "command of this run answering it arrives, then the run steps; "
+                                                   "no answer within wait_timeout: it steps anyway (a lock-step "
+                                                   "timeout). Not a late or missing sample.", "s", 1e-3, 10.0)
 _START_GATE = Param("start_gate", "", "Node (a name in the plant's namespace) whose structure/sensors subscription "
                                      "starts the run, besides the wait_for_subscribers count (hybrid-testbed: its "
                                      "start gate, opened once the nodes are armed); a subscriber of any other node "
@@ -87,9 +93,9 @@ SIM_PARAMETERS: tuple[Param, ...] = (
     _LOCKSTEP,
     Param("lockstep_timeout", 1.0, "Lock-step: wall time to wait for the command before stepping anyway "
                                    "(counted).", "s", 1e-4, 3600.0),
-    _WAIT_FOR, _START_GATE,
-    Param("wait_timeout", 10.0, "Wall time to wait for the subscribers; the run then starts anyway.", "s",
-          0.0, 3600.0),
+    _WAIT_FOR, _START_GATE, _START_REPEAT,
+    Param("wait_timeout", 10.0, "Wall time to wait for the subscribers, and (lock-step) then for the answer to "
+                                "sample 0; the run then starts (steps) anyway.", "s", 0.0, 3600.0),
     Param("exit_on_end", False, "Shut down (exit code 0) when the record ends."),
     _SUMMARY, _TIMEOUT, _RAMP,
     Param("record_file", "", "The plant's full-rate record (.npz, hybrid_common.contract.PLANT_RECORD_FIELDS), "
@@ -123,6 +129,11 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("daq_key_file", "", "File with the DAQ link's shared key (16-1024 bytes): every datagram is "
                               "authenticated with HMAC-SHA256, untagged or forged ones are dropped; '' = none."),
     _CLOCK, _LOCKSTEP, _WAIT_FOR, _START_GATE,
+    Param("start_repeat_period", 0.05, "Lock-step start handshake: the first sensor sample (same index, values "
+                                       "and stamp) is published again at this interval until the first command "
+                                       "of this run answering it is forwarded, or the DAQ moves on (fake-daq "
+                                       "--start-timeout); staleness is not judged meanwhile. Not a late or "
+                                       "missing sample.", "s", 1e-3, 10.0),
     Param("keepalive_period", 0.1, "Keep-alive actuator frame (zero force, ref_seq 'no command') when nothing "
                                    "went out for this long.", "s", 1e-4, 60.0),
     Param("poll_period", 0.001, "Longest wait of the UDP reader thread before it checks staleness (frames are "

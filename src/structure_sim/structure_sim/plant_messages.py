@@ -149,12 +149,12 @@ class CommandInput:
         return None if self.subscription is None else self.subscription.get_publisher_count()
 
 
-def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str, commands: CommandInput | None
-                  ) -> str:
+def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str) -> str:
     """What the run still waits for before it starts ('' = nothing): ``wait_for`` subscribers on ``pub_sensors``
     (``structure/sensors``), among them one of the node ``start_gate`` in ``node``'s namespace (if given: a
-    subscriber of another node, such as a recorder started by hand, is not the go), and, lock-step (``commands``
-    given), a publisher on ``actuators/command``."""
+    subscriber of another node, such as a recorder started by hand, is not the go).  Command publishers are not
+    counted (any node's would do, another run's too): a lock-step plant's start is the handshake of
+    :class:`StartHandshake`, which waits for this run's answer to sample 0."""
     n_sub = pub_sensors.get_subscription_count()
     if n_sub < wait_for:
         return f"{n_sub} of {wait_for} subscriber(s) on {pub_sensors.topic_name}"
@@ -163,6 +163,62 @@ def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str, 
         if not any(i.node_name == start_gate and i.node_namespace == ns
                    for i in node.get_subscriptions_info_by_topic(pub_sensors.topic_name)):
             return f"no subscription of the start gate {start_gate} on {pub_sensors.topic_name}"
-    if commands is not None and (commands.publisher_count() or 0) == 0:
-        return f"no {commands.topic} publisher"
     return ""
+
+
+class StartHandshake:
+    """The lock-step start (ROS-free bookkeeping, once for the sim and the bridge): sample 0 goes out, and again
+    every ``period`` s (the same message: index, values, stamp) until the first command of this run answering it
+    arrives -- whichever side of discovery finished last (the controller's subscription, or the plant's command
+    subscription), sample 0 and its answer get through, and no other run's controller can start the plant (its
+    commands never reach the handler, :class:`CommandInput`).  An answer to sample 0 after the first one (to one
+    of its copies) is counted, ``extra_answers``, and dropped: sample 0 was answered once.  ``timeout`` s
+    (wall) without an answer: :meth:`due` says so and the run steps without it (the caller counts a lock-step
+    timeout).  ``repeats``: copies of sample 0 sent after the first; none is a sample of the run (not late, not
+    missing: the record and the real-time figures have one row for sample 0)."""
+
+    def __init__(self, period: float, timeout: float) -> None:
+        self.period = float(period)
+        self.timeout = float(timeout)
+        self.active = False  # sent, not answered yet
+        self.answered = False  # sample 0 was answered (the run stepped on the answer)
+        self.stamp: tuple[int, int] | None = None  # sample 0's stamp
+        self.repeats = 0
+        self.extra_answers = 0
+        self._t0 = 0.0
+
+    def begin(self, stamp: tuple[int, int], now: float) -> None:
+        """Sample 0 (stamp ``stamp``) went out at ``now`` (monotonic s)."""
+        self.active, self.stamp, self._t0 = True, stamp, now
+
+    def due(self, now: float) -> str:
+        """At a repeat tick: ``'repeat'`` (send sample 0 again, counted), ``'timeout'`` (no answer within
+        ``timeout``: the handshake ends unanswered) or ``''`` (nothing: not waiting)."""
+        if not self.active:
+            return ""
+        if now - self._t0 >= self.timeout:
+            self.active = False
+            return "timeout"
+        self.repeats += 1
+        return "repeat"
+
+    def extra(self, stamp: tuple[int, int]) -> bool:
+        """Whether a well-formed command of this run with ``stamp`` answers a copy of sample 0 after sample 0 was
+        answered (counted, ``extra_answers``: the caller drops it, sample 0's answer was applied once)."""
+        if self.answered and stamp == self.stamp:
+            self.extra_answers += 1
+            return True
+        return False
+
+    def answer(self, stamp: tuple[int, int]) -> bool:
+        """Whether an accepted command of this run with ``stamp`` is the answer to sample 0 that ends the
+        handshake (the caller steps)."""
+        if self.active and stamp == self.stamp:
+            self.active, self.answered = False, True
+            return True
+        return False
+
+    def as_dict(self) -> dict[str, Any]:
+        """The summary's ``start_handshake``."""
+        return {"repeat_period": self.period, "repeats": self.repeats, "answered": self.answered,
+                "extra_answers": self.extra_answers}
