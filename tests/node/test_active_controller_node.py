@@ -173,6 +173,40 @@ def test_commands_match_offline_discrete_controller(harness: Harness, designs: d
 
 
 @pytest.mark.timeout(60)
+def test_start_handshake_repeat_answered_with_the_same_command_state_stepped_once(
+        harness: Harness, designs: dict[str, Controller]) -> None:
+    """A lock-step plant repeats sample 0 until its answer arrives: each copy (same stamp and values, 50 ms apart)
+    is answered with the same command, no floor_forces again, the state advanced once (the next commands are the
+    reference controller's stepped once per distinct sample); counted ``repeats_answered``, not a sample."""
+    ref = Reference(designs["g10"])
+    ys = _samples(20, 7)
+    cmd0, _ = harness.send(list(ys[0]))
+    u0 = ref.step(ys[0])
+    key = Harness._key(cmd0)
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = key
+    msg.header.frame_id = "ground"
+    msg.name, msg.position = list(harness.names), [float(v) for v in ys[0]]
+    for _ in range(2):  # the handshake's copies
+        harness.spin_for(0.05)
+        harness.pub.publish(msg)
+    answers = harness.messages["/actuators/command"]
+    assert harness.spin_until(lambda: sum(Harness._key(m) == key for m in answers) == 3, 5.0), harness.read_log()
+    for m in answers:
+        if Harness._key(m) == key:
+            np.testing.assert_allclose(m.effort, story_forces_braces(u0), rtol=1e-9, atol=1e-12)
+    for y in ys[1:]:
+        cmd, forces = harness.send(list(y))
+        u = ref.step(y)
+        np.testing.assert_allclose(forces.effort, u, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(cmd.effort, story_forces_braces(u), rtol=1e-9, atol=1e-12)
+    assert sum(Harness._key(m) == key for m in harness.messages["/controller/floor_forces"]) == 1
+    st = harness.last_status(lambda v: v.get("count.valid") == "20")
+    assert (st["count.valid"], st["count.repeats_answered"], st["count.repeated_stamp"]) == ("20", "2", "0"), st
+    assert st["samples"] == "20" and st["state"] == "running", st
+
+
+@pytest.mark.timeout(60)
 def test_malformed_messages_zero_force_counted_and_node_survives(harness: Harness,
                                                                  designs: dict[str, Controller]) -> None:
     ref = Reference(designs["g10"])

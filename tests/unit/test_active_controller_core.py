@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 import scipy.signal as ssig
-from active_controller.core import RUNNING, SAFE_HOLD, ControlCore
+from active_controller.core import EVENT_REPEAT, RUNNING, SAFE_HOLD, ControlCore
 from active_controller.discrete_controller import DiscreteController
 from active_controller.plausibility import derive_limits, story_force_capacity
 from active_controller.validation import PlantContext, validate_controller
@@ -366,7 +366,7 @@ def test_start_handshake_repeats_answered_once_and_older_samples_stay_faults(pla
     first = repeated.on_sample(names, ys[0], 0.0, 0.0)
     for _ in range(3):  # the copies, sim clock frozen during the handshake
         r = repeated.on_sample(names, ys[0].copy(), 0.0, 0.0)
-        assert r.ok and "repeat answered" in r.events
+        assert r.ok and EVENT_REPEAT in r.events
         np.testing.assert_array_equal(r.u, first.u)
     assert repeated.counts["repeats_answered"] == 3 and repeated.counts["repeated_stamp"] == 0
     got = [first.u] + [repeated.on_sample(names, ys[k], k * T_SAMPLE, k * T_SAMPLE).u for k in (1, 2, 3)]

@@ -17,6 +17,7 @@ import numpy as np
 SUMMARY_KEYS = ("node", "design_id", "run_id", "samples", "commands", "valid", "latency_us", "cpu_percent",
                 "cpu_window_s",
                 "faults", "stale_episodes", "saturated_samples", "state_resets", "rejected_K", "internal_errors",
+                "repeats_answered",
                 "sample_rate", "measured_rate", "monitor_rate", "mode", "armed_at_input", "disarmed_at_input",
                 "passive_emulation", "plausibility")
 #: Latency histogram range (1 us bins; the last bin collects everything from HIST_US on).

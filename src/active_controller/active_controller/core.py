@@ -32,6 +32,9 @@ SAFE_HOLD = "safe_hold"
 
 # Reasons a sensor sample is refused (keys of ControlCore.counts, together with 'stale' and 'rejected_K').
 FAULT_WRONG_LENGTH = "wrong_length"
+#: The event of an exact repeat of the last answered sample (the lock-step start handshake): answered again with the
+#: same command, not a new sample (the node publishes the command, no monitoring, no sample counted).
+EVENT_REPEAT = "repeat answered"
 FAULT_DUPLICATE_NAME = "duplicate_name"
 FAULT_UNKNOWN_NAME = "unknown_name"
 FAULT_MISSING_NAME = "missing_name"
@@ -369,7 +372,7 @@ class ControlCore:
                 exact = self.last_y is not None and np.array_equal(y, self.last_y)
                 self.counts["repeats_answered" if exact else "repeated_stamp"] += 1
                 return StepResult(True, self.last_u.copy(), "", self._map(self.last_u),
-                                  ["repeat answered" if exact else "repeated stamp"])
+                                  [EVENT_REPEAT if exact else "repeated stamp"])
             assert self._lead_ref is not None  # set with last_stamp by every valid sample
             ahead = stamp - now - self._lead_ref
             if ahead > self.future_stamp_periods * self.T:

@@ -67,6 +67,7 @@ from sensor_msgs.msg import JointState
 from active_controller import node_parameters, node_reports
 from active_controller.accounting import Accounting
 from active_controller.core import (
+    EVENT_REPEAT,
     RUNNING,
     ControlCore,
     StepResult,
@@ -388,6 +389,8 @@ class ActiveControllerNode(ManagedNode):
                 self._publish_command(r, sec, nanosec, factor, self._passive if self.emulator is not None else None)
             finally:
                 self.core.complete()  # the state update, now that the command is out
+            if EVENT_REPEAT in r.events:  # the last sample again (start handshake): its command again, nothing more
+                return
             # own latency: callback entry -> command published (composed: -> handed to the in-process plant)
             done = self._handoff_t if self.local_plant is not None else time.perf_counter()
             self.acct.record(done - t_arrival)

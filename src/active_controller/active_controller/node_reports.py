@@ -64,6 +64,8 @@ def summary(node: ActiveControllerNode) -> dict[str, Any]:
             "faults": {k: c.counts[k] for k in FAULT_REASONS}, "stale_episodes": c.counts["stale"],
             "saturated_samples": c.counts["saturated"], "state_resets": c.counts["state_reset"],
             "rejected_K": c.counts["rejected_K"], "internal_errors": node.counts_internal,
+            # the last sample again, answered with its command (the lock-step start handshake): not in samples
+            "repeats_answered": c.counts["repeats_answered"],
             "sample_rate": 1.0 / c.T,
             "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
             "monitor_rate": node.monitor_rate, "mode": node.mode(),
