@@ -8,6 +8,9 @@ published sample 0 several times (sample 0 "lost" to discovery), and it ignores 
 (its answer "lost").  By hand: sample 0 repeats (same stamp, same values) and nothing steps until this run's
 answer; then every sample is answered on time, each once (extra answers to copies are counted and dropped); the
 record equals an offline simulation with this run's force on every sample.
+
+``testbed-bridge`` in lock-step, the test acting as a lock-step DAQ: the same handshake on the first frame's
+sample; the other run's commands are never forwarded, this run's answer to each frame goes out once.
 """
 
 from __future__ import annotations
@@ -23,8 +26,10 @@ from hybrid_common.actuation import incidence_matrix
 from hybrid_common.contract import COMMAND, SENSORS
 from hybrid_common.model import load_model
 from rclpy.qos import QoSProfile
-from ros_harness import ProcessGroup, TopicObserver, ros_env
+from ros_harness import ProcessGroup, TopicObserver, drain_frames, free_udp_ports, ros_env, udp_socket
 from sensor_msgs.msg import JointState
+from structure_sim.daq_channels import ChannelMap
+from structure_sim.daq_codec import ACTUATOR_FRAME, NO_REF, SENSOR_FRAME, encode
 from structure_sim.ground_motion import make_ground_motion
 from structure_sim.simulation import simulate
 
@@ -141,3 +146,73 @@ def test_lockstep_start_survives_discovery_order_and_ignores_another_run(tmp_pat
     np.testing.assert_allclose(rec["q"], X[:, :5], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(rec["accel_abs"], ACC, rtol=1e-9, atol=1e-9)
     assert "command of another run ignored" in log, log
+
+
+@pytest.mark.timeout(120)
+def test_bridge_lockstep_start_handshake_forwards_only_this_runs_answer_once(tmp_path: Path, ros_domain: int) -> None:
+    cmap = ChannelMap.default(MODEL)
+    daq = udp_socket()
+    (listen_port,) = free_udp_ports(1)
+    n_frames = 10
+    got: list = []
+
+    def frame(seq: int) -> bytes:
+        y = np.full(len(MODEL.sensor_names), 1e-3 * (seq + 1))
+        z = np.zeros(MODEL.n_floors)
+        return encode(SENSOR_FRAME, seq, seq / RATE, cmap.sensors_to_raw(y, 0.0, z, z, z), link=0xABC)
+
+    def answers(seq: int) -> list:
+        return [f for f in got if f.type == ACTUATOR_FRAME and f.ref_seq == seq]
+
+    params = {"model": "lab-5story-si", "sample_rate": RATE, "listen_port": listen_port,
+              "daq_port": daq.getsockname()[1], "lockstep": True, "keepalive_period": 0.05, "stale_periods": 1000.0,
+              "command_timeout": 0.5, "run_id": "run-a", "wait_for_subscribers": 1, "start_gate": "lockstep_gate",
+              "start_repeat_period": 0.05, "summary_file": str(tmp_path / "bridge.json")}
+    nodes: list[TopicObserver] = []
+    try:
+        with ProcessGroup(ros_env(tmp_path, ros_domain), tmp_path) as group:
+            foreign = Controller(ros_domain, "other_run_controller", "run-b", S_FOREIGN)
+            gate = Controller(ros_domain, "lockstep_gate", "run-a", S_OWN, gate=True)
+            nodes += [foreign, gate]
+            proc = group.start("testbed-bridge", params)
+            # the start gate subscribed: keep-alives go out (what starts a DAQ)
+            assert _spin(nodes, 40.0, lambda: got.extend(drain_frames(daq)) or bool(got)), proc.output()
+            assert got[0].ref_seq == NO_REF
+            dest = ("127.0.0.1", listen_port)
+            daq.sendto(frame(0), dest)
+            assert _spin(nodes, 20.0, lambda: len(gate.sensors) >= 6 and foreign.sent >= 4), proc.output()
+            got.extend(drain_frames(daq))
+            assert {_k(m) for m in gate.sensors} == {0} and not answers(0), [(f.ref_seq) for f in got]
+            own = Controller(ros_domain, "own_run_controller", "run-a", S_OWN, ignore=2)
+            nodes.append(own)
+            for seq in range(n_frames):  # a lock-step DAQ: the next frame once this one is answered
+                assert _spin(nodes, 30.0, lambda s=seq: got.extend(drain_frames(daq)) or bool(answers(s))), (
+                    seq, proc.output())
+                if seq + 1 < n_frames:
+                    daq.sendto(frame(seq + 1), dest)
+            _spin(nodes, 0.5)
+            got.extend(drain_frames(daq))
+            rc = proc.stop()
+    finally:
+        daq.close()
+        for n in nodes:
+            n.close()
+    log = proc.output()
+    assert rc == 0, log
+    for seq in range(n_frames):  # each frame answered once, with this run's force
+        (a,) = answers(seq)
+        np.testing.assert_allclose(cmap.actuators_from_raw(a.values), S_OWN)
+    assert all(f.ref_seq in (NO_REF, *range(n_frames)) for f in got if f.type == ACTUATOR_FRAME)
+    assert all(not np.any(cmap.actuators_from_raw(f.values)) for f in got if f.ref_seq == NO_REF)
+    ks = [_k(m) for m in gate.sensors]
+    first = ks.index(1)
+    assert ks[:first] == [0] * first and ks[first:] == list(range(1, n_frames)), ks
+    b = json.loads((tmp_path / "bridge.json").read_text())
+    hs = b["start_handshake"]
+    assert hs["answered"] and hs["lockstep"] and hs["repeats"] >= first - 1, hs
+    assert 0 <= hs["extra_answers"] <= own.answers_to_0 - 1, (hs, own.answers_to_0)
+    c = b["commands"]
+    assert c["accepted"] == n_frames and c["stale"] == 0 and c["malformed"] == 0, c
+    assert 1 <= c["foreign_run"] <= foreign.sent, (c, foreign.sent)
+    assert b["sensor_frames"]["accepted"] == n_frames and b["published"] == n_frames, b
+    assert "lock-step start handshake over: this run's answer forwarded" in log, log
