@@ -198,7 +198,8 @@ def fake_daq_argv(cfg: TestbedConfig, design: Design, model_path: Path, daq_port
     if cfg.daq_key_file:
         argv += ["--key-file", cfg.daq_key_file]
     if cfg.lockstep:
-        argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout))]
+        # frame 0 waits for its answer as long as the sim's start would (wait_timeout 3600 s): the start handshake
+        argv += ["--lockstep", "--lockstep-timeout", repr(float(cfg.lockstep_timeout)), "--start-timeout", "3600"]
     else:
         argv += ["--real-time-factor", repr(float(cfg.real_time_factor))]
     return argv
