@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hybrid_common.cdr import decode_joint_state
 from hybrid_common.design_io import load_design
 from hybrid_testbed.eval_simulation import simulate_closed_loop
 from hybrid_testbed.mcap_reader import read_messages
@@ -74,8 +75,15 @@ def test_two_testbeds_in_two_namespaces_do_not_cross(tmp_path, ros_env, lab_acti
             assert err <= TOL * peak, f"{ns} {key}: max error {err:.3g} vs peak {peak:.3g}"
     np.testing.assert_array_equal(recs["lab1"]["q"], recs["lab2"]["q"])
     np.testing.assert_array_equal(recs["lab1"]["t"], recs["lab2"]["t"])
-    # lab2's recorder recorded lab2's topics only, every sensor sample and command once
+    # lab2's recorder recorded lab2's topics only, every sensor sample and command (once, but for sample 0)
     mcap = read_messages(tmp_path / "lab2.mcap")
     topics = {m.topic for m in mcap.messages}
     assert mcap.complete and {t.split("/")[1] for t in topics} == {"lab2"}, topics
-    assert len(mcap.topic("/lab2/structure/sensors")) == n and len(mcap.topic("/lab2/actuators/command")) == n, topics
+    for topic in ("/lab2/structure/sensors", "/lab2/actuators/command"):
+        msgs = mcap.topic(topic)
+        stamps = [(d.sec, d.nanosec) for d in (decode_joint_state(m.data) for m in msgs)]
+        assert len(set(stamps)) == n, (topic, len(stamps), len(set(stamps)))
+        # beyond one per sample, only the lock-step start handshake's copies of sample 0 (and the answers to them):
+        # the very same message again
+        copies = [m.data for m, st in zip(msgs, stamps) if st == (0, 0)]
+        assert len(msgs) == n - 1 + len(copies) and all(c == copies[0] for c in copies), (topic, len(copies))

@@ -180,9 +180,13 @@ def test_hand_started_recorder_is_complete_or_counts_every_gap(session):
     logs = s.tmp / "run_a" / "logs"
     plant = json.loads((logs / "structure_sim.summary.json").read_text())
     ctrl = json.loads((logs / "active_controller.summary.json").read_text())
-    assert plant["samples"] == N and plant["commands"]["accepted"] == ctrl["commands"] >= N - 1, (plant, ctrl)
-    published = {**{t: N for t in PLANT_TOPICS}, **{t: ctrl["commands"] for t in CONTROLLER_TOPICS}}
-    published["/actuators/command"] += FOREIGN  # the foreign run's commands: a second stream on the topic
+    # the lock-step start handshake: sample 0 again until answered (plant: repeats), each copy the controller got
+    # after the first answered with the same command (controller: repeats_answered), no monitoring for those
+    answered = ctrl["commands"] - ctrl["repeats_answered"]
+    assert plant["samples"] == N and plant["commands"]["accepted"] == answered >= N - 1, (plant, ctrl)
+    published = {**{t: N for t in PLANT_TOPICS}, **{t: answered for t in CONTROLLER_TOPICS}}
+    published["/structure/sensors"] += plant["start_handshake"]["repeats"]
+    published["/actuators/command"] += ctrl["repeats_answered"] + FOREIGN  # the foreign run's: a second stream
     for t, n in published.items():
         c = topics[t]
         assert c["restarts"] == (t == "/actuators/command"), (t, c)  # one stream per publisher

@@ -40,6 +40,17 @@ def _launch(tmp_path: Path, ros_env: dict[str, str], design: Path, duration: flo
             "--pga-g", str(PGA_G), "--out", str(tmp_path / "run"), "--record", str(mcap)]
 
 
+def _once_per_sample(messages: list) -> list:  # noqa: ANN001
+    """``messages`` of one topic with the lock-step start handshake's copies of sample 0 (the very same message
+    again, before sample 1; and the controller's answers to them) collapsed to one."""
+    n0 = 1
+    while n0 < len(messages) and messages[n0].data == messages[0].data:
+        n0 += 1
+    rest = messages[n0:]
+    assert all(m.data != messages[0].data for m in rest)
+    return messages[n0 - 1:]
+
+
 def _response_arrays(messages: list) -> dict[str, np.ndarray]:  # noqa: ANN001
     d = [m.decoded for m in messages]
     return {"t_ns": np.array([_stamp_ns(m) for m in d], dtype=np.int64),
@@ -85,12 +96,12 @@ def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, 
         np.testing.assert_array_equal(got[key], rec[key], err_msg=key)
     assert list(resp[0].decoded.name) == [f"floor_{i}" for i in range(1, 6)]
     # the other evaluation topics too
-    cmds = res.topic("/actuators/command")
+    cmds = _once_per_sample(res.topic("/actuators/command"))
     assert len(cmds) == n
     np.testing.assert_array_equal(np.array([list(m.decoded.effort) for m in cmds]), rec["story_forces"])
     ground = res.topic("/structure/ground_acceleration")
     np.testing.assert_array_equal(np.array([m.decoded.accel.linear.x for m in ground]), rec["ground_accel"])
-    assert len(res.topic("/structure/sensors")) == n
+    assert len(_once_per_sample(res.topic("/structure/sensors"))) == n
     # and the run is the design's closed loop (p reached the plant): offline scipy reference
     ref = offline_closed_loop(lab_hybrid_design, rec["ground_accel"], 1.0 / RATE)
     err = np.max(np.abs(got["q"] - ref["q"]))

@@ -191,22 +191,26 @@ def test_sim_applies_commands_only_while_active_and_ramps_them_out(design, tmp_p
         samples: list[JointState] = []
         obs.subscribe("/structure/sensors", JointState, samples.append)
         cmd_pub = obs.publisher("/actuators/command", JointState)
-        answered = 0
+        answered, seen, last = 0, 0, None  # distinct samples answered; messages handled; the last one's stamp
         deadline = time.monotonic() + 90.0
         while answered < n and time.monotonic() < deadline:
-            if len(samples) <= answered:
+            if len(samples) <= seen:
                 obs.spin_once(0.01)
                 continue
-            if answered == 10:
+            msg = samples[seen]
+            seen += 1
+            repeat = msg.header.stamp == last  # the start handshake's copy of sample 0: answered again, no new sample
+            if not repeat and answered == 10:
                 assert lc.change("activate"), proc.output()
-            if answered == 20:
+            if not repeat and answered == 20:
                 assert lc.change("deactivate"), proc.output()
             cmd = JointState()
-            cmd.header.stamp = samples[answered].header.stamp
+            cmd.header.stamp = msg.header.stamp
             cmd.name = actuators
             cmd.effort = force.tolist()
             cmd_pub.publish(cmd)
-            answered += 1
+            if not repeat:
+                answered, last = answered + 1, msg.header.stamp
         assert answered == n, proc.output()
         assert proc.wait(20.0) == 0, proc.output()  # exit_on_end
     finally:
