@@ -13,6 +13,11 @@ samples' (else counted *stale*); the :class:`~structure_sim.watchdog.CommandWatc
 when no command was accepted for ``command_timeout`` (logged once per episode).  ``summary_file`` (plant summary
 JSON with ``realtime``) and ``record_file`` (full-rate ``.npz``) are written atomically when the record ends and
 at exit.  ``monitor_rate`` decimates ``structure/response`` and ``structure/ground_acceleration``.
+
+Lock-step start: the run starts on its subscribers (command publishers are not counted) and sample 0 goes out
+again every ``start_repeat_period`` until the first command of this run answering it
+(:class:`~structure_sim.plant_messages.StartHandshake`), so the start does not depend on discovery order and no
+other run's controller can start or step the plant.
 """
 
 from __future__ import annotations
