@@ -50,17 +50,17 @@ class Controller(TopicObserver):
     except the first ``ignore`` messages it receives; ``answers_to_0``: how many copies of sample 0 it answered."""
 
     def __init__(self, domain: int, name: str, run_id: str, force: np.ndarray, ignore: int = 0,
-                 gate: bool = False) -> None:
+                 gate: bool = False, skip: frozenset[int] = frozenset()) -> None:
         super().__init__(domain, name, qos=QoSProfile(depth=100))
         self.pub = self.publisher(COMMAND, JointState)
-        self.run_id, self.force, self.ignore = run_id, force, ignore
+        self.run_id, self.force, self.ignore, self.skip = run_id, force, ignore, skip
         self.sent = 0
         self.answers_to_0 = 0
         self.subscribe(SENSORS, JointState, None if gate else self._answer)
         self.sensors = self.messages[SENSORS]
 
     def _answer(self, msg: JointState) -> None:
-        if len(self.sensors) <= self.ignore:
+        if len(self.sensors) <= self.ignore or _k(msg) in self.skip:
             return
         cmd = JointState()
         cmd.header.stamp = msg.header.stamp
@@ -146,6 +146,38 @@ def test_lockstep_start_survives_discovery_order_and_ignores_another_run(tmp_pat
     np.testing.assert_allclose(rec["q"], X[:, :5], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(rec["accel_abs"], ACC, rtol=1e-9, atol=1e-9)
     assert "command of another run ignored" in log, log
+
+
+@pytest.mark.timeout(90)
+def test_lockstep_start_unanswered_steps_after_wait_timeout_counted_once(tmp_path: Path, ros_domain: int) -> None:
+    """This run's controller never answers sample 0: the plant repeats it for ``wait_timeout`` (0.6 s), then
+    steps without it, one lock-step timeout; by hand: zero force over sample 0, this run's force from sample 1."""
+    params = {"model": "lab-5story-si", "sample_rate": RATE, "ground_motion": "sine", "sine_amplitude": 0.5,
+              "sine_frequency": 2.0, "duration": DURATION, "lockstep": True, "lockstep_timeout": 5.0,
+              "wait_timeout": 0.6, "start_repeat_period": 0.05, "exit_on_end": True, "run_id": "run-a",
+              "wait_for_subscribers": 1, "start_gate": "own_run_controller",
+              "summary_file": str(tmp_path / "summary.json"), "record_file": str(tmp_path / "record.npz")}
+    with ProcessGroup(ros_env(tmp_path, ros_domain), tmp_path) as group:
+        own = Controller(ros_domain, "own_run_controller", "run-a", S_OWN, skip=frozenset({0}))
+        try:
+            proc = group.start("structure-sim", params)
+            ok = _spin([own], 60.0, lambda: not proc.alive())
+            rc = proc.stop()
+        finally:
+            own.close()
+    log = proc.output()
+    assert ok and rc == 0, log
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    hs = summary["start_handshake"]
+    # repeats every 50 ms for 0.6 s (11 or 12 by the clock; timer ticks under load may come late: at least a few)
+    assert not hs["answered"] and 3 <= hs["repeats"] <= 12 and hs["extra_answers"] == 0, hs
+    assert summary["lockstep_timeouts"] == 1 and summary["commands"]["accepted"] == N - 1, summary
+    rt = summary["realtime"]
+    assert (rt["samples"], rt["commands_on_time"], rt["commands_missing"]) == (N, N - 1, 1), rt
+    rec = np.load(tmp_path / "record.npz")
+    np.testing.assert_array_equal(rec["command_index"], np.r_[-1, np.arange(1, N)])
+    np.testing.assert_allclose(rec["force"], np.vstack([np.zeros(5), np.tile(S_OWN, (N - 1, 1))]), atol=1e-12)
+    assert "no command of this run answered sample 0 within wait_timeout 0.6 s" in log, log
 
 
 @pytest.mark.timeout(120)
