@@ -157,3 +157,25 @@ def test_a_switch_prepared_in_the_worker_costs_the_hot_path_at_most_one_sample()
         assert held_old > 10 * T and hot_old.wait.max() > 0.5 * took_old * T and late_old >= 1, (held_old, late_old)
     finally:
         preparer.shutdown()
+
+
+@pytest.mark.timeout(120)
+def test_shutdown_ends_the_worker_process_at_once() -> None:
+    """The node's exit does not wait for a low-priority worker to get the CPU: shutdown ends it (its pid gone from
+    the process table within the shutdown itself)."""
+    import os
+
+    preparer = Preparer()
+    try:
+        end = time.monotonic() + 60.0
+        while preparer.state() == "starting" and time.monotonic() < end:
+            time.sleep(0.05)
+        assert preparer.state() == "ready"
+        pids = preparer.worker_pids()
+        assert len(pids) == 1 and os.path.exists(f"/proc/{pids[0]}")
+    finally:
+        t0 = time.monotonic()
+        preparer.shutdown()
+        took = time.monotonic() - t0
+    assert not os.path.exists(f"/proc/{pids[0]}"), "the worker process outlived the shutdown"
+    assert preparer.worker_pids() == [] and preparer.state() == "thread", took

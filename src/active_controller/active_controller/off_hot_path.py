@@ -144,11 +144,26 @@ class Preparer:
             return "thread"
         return "ready" if self._warm is not None and self._warm.done() else "starting"
 
+    def worker_pids(self) -> list[int]:
+        """The worker process's pid (none before it started or after :meth:`shutdown`)."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        return [int(pid) for pid in procs]
+
     def shutdown(self) -> None:
-        """Stop the worker process (no wait)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+        """Stop the worker process at once: it holds nothing worth keeping (a preparation not done is abandoned).
+        Asked only to end, a worker at ``nice`` 19 on a busy machine takes seconds to get the CPU for it, and the
+        node's interpreter waits for it at exit (``concurrent.futures`` joins its pool then)."""
+        if self._pool is None:
+            return
+        procs = list((getattr(self._pool, "_processes", None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                proc.terminate()
+        for proc in procs:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                proc.join(timeout=2.0)
+        self._pool = None
 
 
 def take_and_answer(subscription: Any) -> bool:
