@@ -173,6 +173,40 @@ def test_commands_match_offline_discrete_controller(harness: Harness, designs: d
 
 
 @pytest.mark.timeout(60)
+def test_start_handshake_repeat_answered_with_the_same_command_state_stepped_once(
+        harness: Harness, designs: dict[str, Controller]) -> None:
+    """A lock-step plant repeats sample 0 until its answer arrives: each copy (same stamp and values, 50 ms apart)
+    is answered with the same command, no floor_forces again, the state advanced once (the next commands are the
+    reference controller's stepped once per distinct sample); counted ``repeats_answered``, not a sample."""
+    ref = Reference(designs["g10"])
+    ys = _samples(20, 7)
+    cmd0, _ = harness.send(list(ys[0]))
+    u0 = ref.step(ys[0])
+    key = Harness._key(cmd0)
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = key
+    msg.header.frame_id = "ground"
+    msg.name, msg.position = list(harness.names), [float(v) for v in ys[0]]
+    for _ in range(2):  # the handshake's copies
+        harness.spin_for(0.05)
+        harness.pub.publish(msg)
+    answers = harness.messages["/actuators/command"]
+    assert harness.spin_until(lambda: sum(Harness._key(m) == key for m in answers) == 3, 5.0), harness.read_log()
+    for m in answers:
+        if Harness._key(m) == key:
+            np.testing.assert_allclose(m.effort, story_forces_braces(u0), rtol=1e-9, atol=1e-12)
+    for y in ys[1:]:
+        cmd, forces = harness.send(list(y))
+        u = ref.step(y)
+        np.testing.assert_allclose(forces.effort, u, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(cmd.effort, story_forces_braces(u), rtol=1e-9, atol=1e-12)
+    assert sum(Harness._key(m) == key for m in harness.messages["/controller/floor_forces"]) == 1
+    st = harness.last_status(lambda v: v.get("count.valid") == "20")
+    assert (st["count.valid"], st["count.repeats_answered"], st["count.repeated_stamp"]) == ("20", "2", "0"), st
+    assert st["samples"] == "20" and st["state"] == "running", st
+
+
+@pytest.mark.timeout(60)
 def test_malformed_messages_zero_force_counted_and_node_survives(harness: Harness,
                                                                  designs: dict[str, Controller]) -> None:
     ref = Reference(designs["g10"])
@@ -597,16 +631,24 @@ def test_lab_1e6_and_1e308_samples_leave_the_next_commands_normal(lab_design: tu
 
 
 @pytest.mark.timeout(60)
-def test_future_stamped_sample_does_not_blame_the_good_ones(node: NamespacedHarness) -> None:
-    rng = np.random.default_rng(7)
-    for _ in range(10):
-        node.send(list(0.01 * rng.standard_normal(8)))
-    future = node.send(list(0.01 * rng.standard_normal(8)), stamp_ns=2_000_000_000 * 10**9)
-    assert not np.any(node.commands[future].effort)
-    good = [node.send(list(0.01 * rng.standard_normal(8))) for _ in range(10)]
-    assert all(np.any(node.commands[k].effort) for k in good)
-    st = node.last_status(lambda v: v.get("count.valid") == "20")
-    assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st
+def test_future_stamped_sample_does_not_blame_the_good_ones(design_file: Path, tmp_path: Path,
+                                                            ros_domain: int) -> None:
+    # stale_timeout 1 s: the test sends a sample once the previous one is answered, and on a loaded machine that
+    # can take longer than the default 5 periods; after a stale period any stamp is taken as a plant restart
+    node = NamespacedHarness(design_file, tmp_path, ros_domain, params={"disarm_ramp_s": 0.0, "stale_timeout": 1.0})
+    try:
+        rng = np.random.default_rng(7)
+        for _ in range(10):
+            node.send(list(0.01 * rng.standard_normal(8)))
+        future = node.send(list(0.01 * rng.standard_normal(8)), stamp_ns=2_000_000_000 * 10**9)
+        assert not np.any(node.commands[future].effort)
+        good = [node.send(list(0.01 * rng.standard_normal(8))) for _ in range(10)]
+        assert all(np.any(node.commands[k].effort) for k in good)
+        st = node.last_status(lambda v: v.get("count.valid") == "20")
+        assert st["count.stamp_future"] == "1" and st["count.stamp_backwards"] == "0", st
+        assert st["count.stale"] == "0", st
+    finally:
+        assert node.close() == 0, node.read_log()
 
 
 @pytest.mark.timeout(60)

@@ -17,8 +17,9 @@ import numpy as np
 SUMMARY_KEYS = ("node", "design_id", "run_id", "samples", "commands", "valid", "latency_us", "cpu_percent",
                 "cpu_window_s",
                 "faults", "stale_episodes", "saturated_samples", "state_resets", "rejected_K", "internal_errors",
+                "repeats_answered",
                 "sample_rate", "measured_rate", "monitor_rate", "mode", "armed_at_input", "disarmed_at_input",
-                "passive_emulation", "plausibility")
+                "passive_emulation", "plausibility", "status_published")
 #: Latency histogram range (1 us bins; the last bin collects everything from HIST_US on).
 HIST_US = 100_000
 #: Samples kept for the recent figures of the status topic.
@@ -66,8 +67,8 @@ class Accounting:
         if self.n == 0:
             return None
         lat = self.ring[:min(self.n, RING)] * 1e6
-        return {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
-                "samples": float(len(lat))}
+        p50, p99 = np.percentile(lat, (50, 99))  # one call: one partition of the ring for both
+        return {"p50": float(p50), "p99": float(p99), "max": float(lat.max()), "samples": float(len(lat))}
 
     def cpu(self) -> tuple[float, float]:
         """``(cpu percent of one core, window s)`` since :meth:`start_window` (NaN, 0 before it)."""

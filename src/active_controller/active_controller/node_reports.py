@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from active_controller.core import FAULT_REASONS, MALFORMED_REASONS
 from active_controller.parameters import RATE_MIN_SAMPLES, RATE_TOLERANCE
+from active_controller.plausibility import Limits
 from active_controller.supervision import limits_report
 from hybrid_common import contract
 
@@ -43,10 +44,24 @@ def status_values(node: ActiveControllerNode) -> dict[str, str]:
               "switch_samples": str(node._switch_stats[1])}
     values.update({f"count.{k}": str(v) for k, v in c.counts.items()})
     if c.plausibility is not None:  # the limits in force (model units): value and rate of change per signal
-        lim = c.plausibility.limits
-        values.update({f"limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.value)})
-        values.update({f"rate_limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.rate)})
+        values.update(_limit_texts(c.plausibility.limits))
     return values
+
+
+_LIMIT_TEXTS: dict[int, tuple[Limits, dict[str, str]]] = {}
+
+
+def _limit_texts(lim: Limits) -> dict[str, str]:
+    """The status texts of the limits ``lim`` (kept for the limits object in force: they change only with a
+    switch, and formatting them every second is interpreter time the samples wait for)."""
+    hit = _LIMIT_TEXTS.get(id(lim))
+    if hit is not None and hit[0] is lim:
+        return hit[1]
+    texts = {f"limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.value)}
+    texts.update({f"rate_limit.{n}": f"{v:.6g}" for n, v in zip(lim.names, lim.rate)})
+    _LIMIT_TEXTS.clear()
+    _LIMIT_TEXTS[id(lim)] = (lim, texts)
+    return texts
 
 
 def summary(node: ActiveControllerNode) -> dict[str, Any]:
@@ -64,9 +79,11 @@ def summary(node: ActiveControllerNode) -> dict[str, Any]:
             "faults": {k: c.counts[k] for k in FAULT_REASONS}, "stale_episodes": c.counts["stale"],
             "saturated_samples": c.counts["saturated"], "state_resets": c.counts["state_reset"],
             "rejected_K": c.counts["rejected_K"], "internal_errors": node.counts_internal,
+            # the last sample again, answered with its command (the lock-step start handshake): not in samples
+            "repeats_answered": c.counts["repeats_answered"],
             "sample_rate": 1.0 / c.T,
             "measured_rate": 1.0 / c.measured_period if c.measured_period else None,
-            "monitor_rate": node.monitor_rate, "mode": node.mode(),
+            "monitor_rate": node.monitor_rate, "mode": node.mode(), "status_published": node.status_published,
             # the controller's own input count (from its first sample), not the plant's sample index: the
             # run's armed_at_sample / disarmed_at_sample are the plant interface's (its summary's ``arming``)
             "armed_at_input": node.gate.events.armed_at_sample,

@@ -7,9 +7,16 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import AccelStamped
-from hybrid_common.cdr import CdrError, FloatValues, JointStateDecoder, decode_joint_state
+from hybrid_common.cdr import (
+    CdrError,
+    FloatValues,
+    JointStateDecoder,
+    StatusEntry,
+    decode_joint_state,
+    encode_diagnostic_array,
+)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -48,7 +55,7 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
 
 
 def realtime_status(sec: int, nanosec: int, node: str, figures: dict[str, Any], previous: tuple[int, int],
-                    safe_hold_episodes: int, tick_overruns: int | None) -> tuple[DiagnosticArray, tuple[int, int]]:
+                    safe_hold_episodes: int, tick_overruns: int | None) -> tuple[bytes, tuple[int, int]]:
     """A plant's ``structure/realtime_status`` (:func:`realtime_status_message`) from its ``figures`` so far and
     ``previous`` (samples, commands on time) of its last status: the interval since then added; the message and the
     new ``previous``."""
@@ -59,8 +66,9 @@ def realtime_status(sec: int, nanosec: int, node: str, figures: dict[str, Any], 
             (int(figures["samples"]), int(figures["commands_on_time"])))
 
 
-def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> DiagnosticArray:
-    """``structure/realtime_status``: one ``DiagnosticStatus`` named ``node`` with the key/values of
+def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str, Any]) -> bytes:
+    """``structure/realtime_status`` (a serialized ``DiagnosticArray``, published as it is: no message conversion
+    on the thread that answers the samples): one ``DiagnosticStatus`` named ``node`` with the key/values of
     ``contract.REALTIME_STATUS_KEYS`` from ``figures`` (text: integers as such, ``on_time_fraction`` with every
     digit of the float, ``""`` for ``None``; behind the bridge also ``contract.CONTROL_REALTIME_KEYS``, host-late and
     DAQ-late); level OK when every sample of the interval was on time, else WARN;
@@ -68,18 +76,12 @@ def realtime_status_message(sec: int, nanosec: int, node: str, figures: dict[str
     def text(v: Any) -> str:  # noqa: ANN401 - int, float or None
         return "" if v is None else repr(float(v)) if isinstance(v, float) else str(int(v))
 
-    st = DiagnosticStatus()
-    st.name = node
     ok = figures["interval_on_time"] == figures["interval_samples"]
-    st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
-    st.message = f"on time {100.0 * figures['on_time_fraction']:.3f} % of {figures['samples']} samples"
     keys = contract.REALTIME_STATUS_KEYS + tuple(k for k in contract.CONTROL_REALTIME_KEYS if k in figures)
-    st.values = [KeyValue(key=k, value=text(figures[k])) for k in keys]
-    msg = DiagnosticArray()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-    msg.header.frame_id = FRAME_ID
-    msg.status = [st]
-    return msg
+    status = StatusEntry(ord(DiagnosticStatus.OK if ok else DiagnosticStatus.WARN), node,
+                         f"on time {100.0 * figures['on_time_fraction']:.3f} % of {figures['samples']} samples", "",
+                         [(k, text(figures[k])) for k in keys])
+    return encode_diagnostic_array(sec, nanosec, FRAME_ID, [status])
 
 
 class CommandInput:
@@ -149,12 +151,12 @@ class CommandInput:
         return None if self.subscription is None else self.subscription.get_publisher_count()
 
 
-def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str, commands: CommandInput | None
-                  ) -> str:
+def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str) -> str:
     """What the run still waits for before it starts ('' = nothing): ``wait_for`` subscribers on ``pub_sensors``
     (``structure/sensors``), among them one of the node ``start_gate`` in ``node``'s namespace (if given: a
-    subscriber of another node, such as a recorder started by hand, is not the go), and, lock-step (``commands``
-    given), a publisher on ``actuators/command``."""
+    subscriber of another node, such as a recorder started by hand, is not the go).  Command publishers are not
+    counted (any node's would do, another run's too): a lock-step plant's start is the handshake of
+    :class:`StartHandshake`, which waits for this run's answer to sample 0."""
     n_sub = pub_sensors.get_subscription_count()
     if n_sub < wait_for:
         return f"{n_sub} of {wait_for} subscriber(s) on {pub_sensors.topic_name}"
@@ -163,6 +165,62 @@ def start_missing(node: Node, pub_sensors: Any, wait_for: int, start_gate: str, 
         if not any(i.node_name == start_gate and i.node_namespace == ns
                    for i in node.get_subscriptions_info_by_topic(pub_sensors.topic_name)):
             return f"no subscription of the start gate {start_gate} on {pub_sensors.topic_name}"
-    if commands is not None and (commands.publisher_count() or 0) == 0:
-        return f"no {commands.topic} publisher"
     return ""
+
+
+class StartHandshake:
+    """The lock-step start (ROS-free bookkeeping, once for the sim and the bridge): sample 0 goes out, and again
+    every ``period`` s (the same message: index, values, stamp) until the first command of this run answering it
+    arrives -- whichever side of discovery finished last (the controller's subscription, or the plant's command
+    subscription), sample 0 and its answer get through, and no other run's controller can start the plant (its
+    commands never reach the handler, :class:`CommandInput`).  An answer to sample 0 after the first one (to one
+    of its copies) is counted, ``extra_answers``, and dropped: sample 0 was answered once.  ``timeout`` s
+    (wall) without an answer: :meth:`due` says so and the run steps without it (the caller counts a lock-step
+    timeout).  ``repeats``: copies of sample 0 sent after the first; none is a sample of the run (not late, not
+    missing: the record and the real-time figures have one row for sample 0)."""
+
+    def __init__(self, period: float, timeout: float) -> None:
+        self.period = float(period)
+        self.timeout = float(timeout)
+        self.active = False  # sent, not answered yet
+        self.answered = False  # sample 0 was answered (the run stepped on the answer)
+        self.stamp: tuple[int, int] | None = None  # sample 0's stamp
+        self.repeats = 0
+        self.extra_answers = 0
+        self._t0 = 0.0
+
+    def begin(self, stamp: tuple[int, int], now: float) -> None:
+        """Sample 0 (stamp ``stamp``) went out at ``now`` (monotonic s)."""
+        self.active, self.stamp, self._t0 = True, stamp, now
+
+    def due(self, now: float) -> str:
+        """At a repeat tick: ``'repeat'`` (send sample 0 again, counted), ``'timeout'`` (no answer within
+        ``timeout``: the handshake ends unanswered) or ``''`` (nothing: not waiting)."""
+        if not self.active:
+            return ""
+        if now - self._t0 >= self.timeout:
+            self.active = False
+            return "timeout"
+        self.repeats += 1
+        return "repeat"
+
+    def extra(self, stamp: tuple[int, int]) -> bool:
+        """Whether a well-formed command of this run with ``stamp`` answers a copy of sample 0 after sample 0 was
+        answered (counted, ``extra_answers``: the caller drops it, sample 0's answer was applied once)."""
+        if self.answered and stamp == self.stamp:
+            self.extra_answers += 1
+            return True
+        return False
+
+    def answer(self, stamp: tuple[int, int]) -> bool:
+        """Whether an accepted command of this run with ``stamp`` is the answer to sample 0 that ends the
+        handshake (the caller steps)."""
+        if self.active and stamp == self.stamp:
+            self.active, self.answered = False, True
+            return True
+        return False
+
+    def as_dict(self) -> dict[str, Any]:
+        """The summary's ``start_handshake``."""
+        return {"repeat_period": self.period, "repeats": self.repeats, "answered": self.answered,
+                "extra_answers": self.extra_answers}
