@@ -14,6 +14,8 @@ from hybrid_common.model import load_model
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from hybrid_common import contract
+
 RATE = 200.0
 PLANT = "<plant>"  # the plant's node name, from the plant_node fixture
 CONTRACT = {  # topic: (type, publishing node)
@@ -58,7 +60,9 @@ def test_contract_topics_types_qos_names_and_rate(processes, observer, lab_activ
         infos = [i for i in node.get_publishers_info_by_topic(topic) if i.node_name == pub_node]
         assert len(infos) == 1, (topic, [i.node_name for i in node.get_publishers_info_by_topic(topic)])
         assert infos[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE, topic
-        assert infos[0].qos_profile.durability == DurabilityPolicy.VOLATILE, topic
+        durability = (DurabilityPolicy.TRANSIENT_LOCAL if topic.lstrip("/") in contract.HISTORY_TOPICS
+                      else DurabilityPolicy.VOLATILE)  # the controller's status keeps its history
+        assert infos[0].qos_profile.durability == durability, topic
     for topic, sub_node in SUBSCRIBED.items():
         sub_node = plant_node if sub_node == PLANT else sub_node
         assert sub_node in {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}, topic

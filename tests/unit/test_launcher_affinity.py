@@ -68,7 +68,8 @@ def test_realtime_priority_every_thread_or_reported():
         assert report["realtime_applied"]
         for tid in os.listdir(f"/proc/{proc.pid}/task"):  # independent check: the kernel's policy of each thread
             assert os.sched_getscheduler(int(tid)) == os.SCHED_FIFO, tid
-            assert os.sched_getparam(int(tid)).sched_priority == 1
+            # the hot path one step higher: here (no thread named hybrid_hot_path) the main thread
+            assert os.sched_getparam(int(tid)).sched_priority == (2 if int(tid) == proc.pid else 1), tid
     finally:
         proc.kill()
         proc.wait(timeout=5)

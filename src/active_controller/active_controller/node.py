@@ -220,7 +220,7 @@ class ActiveControllerNode(ManagedNode):
         self.pub_cmd = self.create_publisher(JointState, contract.COMMAND, qos)
         self.pub_tension = self.create_publisher(JointState, contract.TENDON_TENSION, qos)
         self.pub_u = self.create_publisher(JointState, contract.FLOOR_FORCES, qos)
-        self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, qos)
+        self.pub_status = self.create_publisher(DiagnosticArray, contract.CONTROLLER_STATUS, contract.history_qos())
         self.pub_shadow = self.create_publisher(JointState, contract.SHADOW_COMMAND, qos)
         self.emulator: PassiveEmulator | None = None
         self._passive = np.zeros(len(self.actuators.names))

@@ -268,6 +268,19 @@ def qos() -> Any:
     return QoSProfile(depth=QOS_DEPTH)
 
 
+#: Topics whose writer keeps its history for a late-joining reader (transient local, keep-last ``QOS_DEPTH``): the
+#: controller's status is published from its start (1 Hz), before a recorder started with the run may have matched
+#: it; a transient-local reader (``hybrid-record``) then gets the statuses it missed, so none is lost to the record.
+HISTORY_TOPICS = frozenset({CONTROLLER_STATUS})
+
+
+def history_qos() -> Any:
+    """QoS of :data:`HISTORY_TOPICS` (reliable, keep-last ``QOS_DEPTH``, transient local).  A volatile reader
+    (the default :func:`qos`) matches it too and gets only what is published after it matched."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    return QoSProfile(depth=QOS_DEPTH, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 def latched_qos() -> Any:
     """QoS of latched topics (transient local, depth 1)."""
     from rclpy.qos import DurabilityPolicy, QoSProfile

@@ -100,7 +100,7 @@ def make_node() -> Any:
             for name, topic in zip(names, resolved):
                 type_name = TOPIC_TYPES[name]
                 qos = QoSProfile(depth=depth)
-                if name in LATCHED_TOPICS:
+                if name in LATCHED_TOPICS or name in contract.HISTORY_TOPICS:  # the writer's history too
                     qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
                 self.recorder.channel(topic, type_name)
                 cb = self._callback(topic, type_name)
