@@ -127,6 +127,18 @@ def _stamp(msg: object) -> float:
     return float(st.sec) + 1e-9 * float(st.nanosec)
 
 
+def _once_per_sample(sensors: list) -> list:
+    """The sensor messages without the exact copies that follow one (same stamp, same values): a lock-step plant
+    publishes sample 0 again until its answer arrives (the start handshake), and a recording holds every copy.  A
+    message with the same stamp but other values stays (and fails the period check: it is not a copy)."""
+    out: list = []
+    for m in sensors:
+        if out and _stamp(m) == _stamp(out[-1]) and list(m.position) == list(out[-1].position):
+            continue
+        out.append(m)
+    return out
+
+
 def mcap_arrays(path: str | Path, model: BuildingModel) -> dict[str, np.ndarray]:
     """The plant-record arrays of an MCAP of the contract topics (module docstring)."""
     where = f"record {str(path)!r}"
@@ -143,7 +155,7 @@ def mcap_arrays(path: str | Path, model: BuildingModel) -> dict[str, np.ndarray]
     for name in (contract.SENSORS, contract.GROUND_ACCELERATION):
         if found[name] is None:
             raise SourceError(f"{where}: no topic {name!r} in the recording (it has {sorted(topics)})")
-    sensors = [m.decoded for m in res.topic(str(found[contract.SENSORS])) if m.decoded is not None]
+    sensors = _once_per_sample([m.decoded for m in res.topic(str(found[contract.SENSORS])) if m.decoded is not None])
     if len(sensors) < 2:
         raise SourceError(f"{where}: topic {contract.SENSORS!r}: {len(sensors)} messages")
     names = list(sensors[0].name)
