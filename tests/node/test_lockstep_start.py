@@ -150,11 +150,14 @@ def test_lockstep_start_survives_discovery_order_and_ignores_another_run(tmp_pat
 
 @pytest.mark.timeout(90)
 def test_lockstep_start_unanswered_steps_after_wait_timeout_counted_once(tmp_path: Path, ros_domain: int) -> None:
-    """This run's controller never answers sample 0: the plant repeats it for ``wait_timeout`` (0.6 s), then
-    steps without it, one lock-step timeout; by hand: zero force over sample 0, this run's force from sample 1."""
+    """This run's controller never answers sample 0: the plant repeats it for ``wait_timeout`` (3 s), then
+    steps without it, one lock-step timeout; by hand: zero force over sample 0, this run's force from sample 1.
+    ``wait_timeout`` is also how long the plant waits for its start gate: 3 s, so the run starts on the gate (the
+    controller has matched the plant), not on the timeout (with 0.6 s an idle machine's discovery was not done
+    and sample 1 was lost too: a second lock-step timeout)."""
     params = {"model": "lab-5story-si", "sample_rate": RATE, "ground_motion": "sine", "sine_amplitude": 0.5,
               "sine_frequency": 2.0, "duration": DURATION, "lockstep": True, "lockstep_timeout": 5.0,
-              "wait_timeout": 0.6, "start_repeat_period": 0.05, "exit_on_end": True, "run_id": "run-a",
+              "wait_timeout": 3.0, "start_repeat_period": 0.05, "exit_on_end": True, "run_id": "run-a",
               "wait_for_subscribers": 1, "start_gate": "own_run_controller",
               "summary_file": str(tmp_path / "summary.json"), "record_file": str(tmp_path / "record.npz")}
     with ProcessGroup(ros_env(tmp_path, ros_domain), tmp_path) as group:
@@ -167,17 +170,18 @@ def test_lockstep_start_unanswered_steps_after_wait_timeout_counted_once(tmp_pat
             own.close()
     log = proc.output()
     assert ok and rc == 0, log
+    assert "starting after" not in log, log  # started on the gate, not on wait_timeout
     summary = json.loads((tmp_path / "summary.json").read_text())
     hs = summary["start_handshake"]
-    # repeats every 50 ms for 0.6 s (11 or 12 by the clock; timer ticks under load may come late: at least a few)
-    assert not hs["answered"] and 3 <= hs["repeats"] <= 12 and hs["extra_answers"] == 0, hs
+    # repeats every 50 ms for 3 s (59 or 60 by the clock; timer ticks under load may come late: at least a few)
+    assert not hs["answered"] and 3 <= hs["repeats"] <= 60 and hs["extra_answers"] == 0, hs
     assert summary["lockstep_timeouts"] == 1 and summary["commands"]["accepted"] == N - 1, summary
     rt = summary["realtime"]
     assert (rt["samples"], rt["commands_on_time"], rt["commands_missing"]) == (N, N - 1, 1), rt
     rec = np.load(tmp_path / "record.npz")
     np.testing.assert_array_equal(rec["command_index"], np.r_[-1, np.arange(1, N)])
     np.testing.assert_allclose(rec["force"], np.vstack([np.zeros(5), np.tile(S_OWN, (N - 1, 1))]), atol=1e-12)
-    assert "no command of this run answered sample 0 within wait_timeout 0.6 s" in log, log
+    assert "no command of this run answered sample 0 within wait_timeout 3 s" in log, log
 
 
 @pytest.mark.timeout(120)

@@ -157,6 +157,7 @@ def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] 
     clean_stale_shm()
     rclpy.init(args=args)
     nodes: list[NodeT] = []
+    executor: Executor | None = None
     code: int = ExitCode.OK
     coded = tuple(t for types, _ in error_codes for t in types)
     caught_at_startup: tuple[type[BaseException], ...] = (*coded, StartupError, *startup_errors)
@@ -185,6 +186,9 @@ def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] 
                 if on_close is not None:
                     on_close(nodes)
             finally:
+                if executor is not None:  # its callbacks torn down first: rclpy's EventsExecutor aborts the
+                    with contextlib.suppress(Exception):  # process when destroyed with callbacks still registered
+                        executor.shutdown(timeout_sec=1.0)
                 for node in nodes:
                     node.destroy_node()
         rclpy.try_shutdown()
