@@ -69,6 +69,15 @@ def _message(k: int) -> JointState:
     return m
 
 
+def _wait_matched(pub, writer) -> None:  # noqa: ANN001
+    """Until the writer's publisher has matched the inbox's subscription (node ``hybrid_live``), at most 20 s."""
+    end = time.monotonic() + 20
+    while pub.get_subscription_count() < 1 or "hybrid_live" not in {
+            i.node_name for i in writer.get_subscriptions_info_by_topic(TOPIC)}:
+        assert time.monotonic() < end, "the inbox's subscription never matched"
+        time.sleep(0.05)
+
+
 def test_inbox_queues_what_arrives_and_one_drain_takes_it_all(ros_domain: int, monkeypatch) -> None:
     monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain))
     use_localhost_discovery()
@@ -83,11 +92,7 @@ def test_inbox_queues_what_arrives_and_one_drain_takes_it_all(ros_domain: int, m
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(reader)
         assert not list(reader.subscriptions)  # outside the executor's wait set
-        end = time.monotonic() + 20
-        while pub.get_subscription_count() < 1 or "hybrid_live" not in {
-                i.node_name for i in writer.get_subscriptions_info_by_topic(TOPIC)}:
-            assert time.monotonic() < end, "the inbox's subscription never matched"
-            time.sleep(0.05)
+        _wait_matched(pub, writer)
 
         sent = []
         for k in range(N):
@@ -159,11 +164,7 @@ def test_inbox_drained_by_its_thread_while_an_executor_spins_the_node(ros_domain
         pub = writer.create_publisher(JointState, TOPIC, contract.qos())
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(reader)  # its parameter services spin in this (the main) thread
-        end = time.monotonic() + 20
-        while pub.get_subscription_count() < 1 or "hybrid_live" not in {
-                i.node_name for i in writer.get_subscriptions_info_by_topic(TOPIC)}:
-            assert time.monotonic() < end, "the inbox's subscription never matched"
-            time.sleep(0.05)
+        _wait_matched(pub, writer)
         time.sleep(0.3)  # the reader's side matched too
         got: list[tuple[int, bytes]] = []
         drainer = DrainThread(lambda: inbox.drain(lambda _t, batch: got.extend((threading.get_ident(), bytes(d))

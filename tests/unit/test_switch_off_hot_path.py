@@ -120,6 +120,14 @@ def _switch_under_load(prepare: Callable[[], object], lock: threading.Lock, core
     return int(np.sum(hot.wait[k0:k1 + 1] > T)), math.ceil(rate * (k1 - k0 + 1)), k1 - k0, held, hot
 
 
+def _wait_ready(preparer: Preparer) -> None:
+    """Until the worker process is up (its imports done), at most 60 s."""
+    end = time.monotonic() + 60.0
+    while preparer.state() == "starting" and time.monotonic() < end:
+        time.sleep(0.05)
+    assert preparer.state() == "ready"
+
+
 @pytest.mark.timeout(120)
 def test_a_switch_prepared_in_the_worker_costs_the_hot_path_at_most_one_sample() -> None:
     model = load_model("lab-5story-si")
@@ -131,10 +139,7 @@ def test_a_switch_prepared_in_the_worker_costs_the_hot_path_at_most_one_sample()
                     ActuatorMap(model).max_story_force)
     preparer = Preparer()
     try:
-        end = time.monotonic() + 60.0
-        while preparer.state() == "starting" and time.monotonic() < end:
-            time.sleep(0.05)
-        assert preparer.state() == "ready"
+        _wait_ready(preparer)
         lock = threading.Lock()
         core = ControlCore(ctx, K_a, T)
         late, base, took, held, hot = _switch_under_load(lambda: preparer.submit(job).result(timeout=60), lock,
@@ -167,10 +172,7 @@ def test_shutdown_ends_the_worker_process_at_once() -> None:
 
     preparer = Preparer()
     try:
-        end = time.monotonic() + 60.0
-        while preparer.state() == "starting" and time.monotonic() < end:
-            time.sleep(0.05)
-        assert preparer.state() == "ready"
+        _wait_ready(preparer)
         pids = preparer.worker_pids()
         assert len(pids) == 1 and os.path.exists(f"/proc/{pids[0]}")
     finally:
