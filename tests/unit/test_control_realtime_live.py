@@ -95,3 +95,44 @@ def test_live_figures_are_the_by_hand_counts_of_the_rows_counted_and_end_as_the_
     assert {key: f[key] for key in keys} == {key: whole[key] for key in keys}
     assert f["on_time_fraction"] == whole["on_time_fraction"]
     assert f["max_command_age_samples"] == whole["max_command_age_samples"]
+
+
+def test_statuses_counted_beside_the_hot_path_are_the_by_hand_counts_at_the_rows_of_their_request() -> None:
+    """The bridge's reader thread only asks (:class:`RealtimeStatusPublisher`); the record keeps growing while the
+    publisher's thread counts.  Each status carries the by-hand counts of the rows decided when it was asked for,
+    in the order asked, and the last (``final``) those of the whole record."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    from structure_sim.control_record import FIND_WINDOW
+    from structure_sim.realtime_publisher import RealtimeStatusPublisher
+
+    n = CHUNK_ROWS + 2500
+    _rec, a = _record(n, 300, 4)
+    hand = _by_hand(a)
+    got: list[bytes] = []
+    publisher = RealtimeStatusPublisher(ControlRealtimeCounter(DT), "/bridge", got.append)
+    grown = ControlRecord(1, ["x"], ["a"], RATE)
+    asked: list[int] = []  # rows of the record at each request
+    for k in range(n):
+        grown.append(k, k, a["stamp"][k], a["t_arrival"][k], np.zeros(1), np.zeros(1), int(a["mode"][k]))
+        if math.isfinite(a["t_sent"][k]):
+            grown.answer(grown.rows - 1, np.zeros(1), a["t_sent"][k], np.zeros(1))
+        if k % 100 == 8:
+            publisher.request(grown, 0, k, episodes := 0, final=False)
+            asked.append(grown.rows)
+    publisher.request(grown, 0, n, episodes, final=True)
+    assert publisher.flush()
+    publisher.close()
+    assert publisher.published == len(got) == len(asked) + 1 and publisher.errors == 0
+    keys = ("samples", "commands_on_time", "commands_late", "commands_missing", "host_late", "daq_late")
+    counted = 0
+    for i, data in enumerate(got):
+        status = deserialize_message(data, DiagnosticArray).status[0]
+        values = {kv.key: kv.value for kv in status.values}
+        if i < len(asked):  # the rows decided then: their answer and a second of frames after them
+            counted = max(counted, asked[i] - max(round(RATE), FIND_WINDOW))
+        else:
+            counted = n
+        assert {key: int(values[key]) for key in keys} == _upto(hand, counted), i
+    whole = control_realtime(grown.arrays(), DT, 0)
+    assert {key: int(values[key]) for key in keys} == {key: whole[key] for key in keys}

@@ -95,12 +95,12 @@ from .plant_messages import (
     CommandInput,
     StartHandshake,
     ground_message,
-    realtime_status,
     response_message,
     start_missing,
 )
 from .plant_record import ignore_stop_signals
 from .pretest import MODE_CHECK, MODE_TARE, TareLimits
+from .realtime_publisher import RealtimeStatusPublisher
 from .watchdog import CommandWatchdog
 
 
@@ -214,10 +214,11 @@ class TestbedBridgeNode(ManagedNode):
         self._pretest_phase = ""
         # the control PC's real-time figures so far, from its own record (structure/realtime_status)
         self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
-        self.realtime = ControlRealtimeCounter(self.dt)
         self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, 1.0 / self.dt)
-        self._realtime_prev = (0, 0)  # (samples, on time) at the previous status
-        self.realtime_published = 0  # structure/realtime_status messages (the summary's realtime_status_published)
+        #: counts and publishes the statuses the reader thread asks for, beside it (the summary's
+        #: ``realtime_status_published``: its ``published``)
+        self.realtime = RealtimeStatusPublisher(ControlRealtimeCounter(self.dt), self.get_fully_qualified_name(),
+                                                self.pub_realtime.publish)
         self._last_stamp = (0, 0)  # header stamp of the last sensor message published
         self.counts = {"published": 0, "stale": 0, "actuator_frames": 0, "keepalives": 0, "watchdog_frames": 0,
                        "send_errors": 0, "internal_errors": 0, "foreign": 0}
@@ -449,15 +450,10 @@ class TestbedBridgeNode(ManagedNode):
 
     def _publish_realtime(self, sec: int, nsec: int, final: bool = False) -> None:
         """``structure/realtime_status`` from the control PC's record (:class:`ControlRealtimeCounter`: the rows
-        decided so far, about a second behind the newest frame; ``final``: all, the summary's figures)."""
-        record = self.session.record
-        if record is None:
-            return
-        msg, self._realtime_prev = realtime_status(sec, nsec, self.get_fully_qualified_name(),
-                                                   self.realtime.update(record, final), self._realtime_prev,
-                                                   self.watchdog.counters.episodes, None)
-        self.pub_realtime.publish(msg)
-        self.realtime_published += 1
+        decided so far, about a second behind the newest frame; ``final``: all, the summary's figures), asked for
+        here and counted beside the hot path (:mod:`.realtime_publisher`)."""
+        if self.session.record is not None:
+            self.realtime.request(self.session.record, sec, nsec, self.watchdog.counters.episodes, final)
 
     def _publish_pretest(self) -> None:
         """With ``pretest``: the session's phase on ``PRETEST_STATUS`` when it changed (latched)."""
@@ -607,16 +603,18 @@ class TestbedBridgeNode(ManagedNode):
                 "start_handshake": {**self.handshake.as_dict(), "lockstep": self.lockstep,
                                     "command_publishers_at_start": self.command_publishers_at_start},
                 **self.counts, **self.session.summary(), "record_file": self.record_file,
-                "realtime_status_published": self.realtime_published,
+                "realtime_status_published": self.realtime.published,
                 **({"realtime": control_realtime(self.session.record.arrays(), self.dt,
                                                  self.watchdog.counters.episodes)}
                    if self.session.record is not None else {})}
 
     def close(self) -> None:
-        """Stop the reader thread and close the socket (nothing to do before configure)."""
+        """Stop the reader thread, publish the real-time statuses it asked for and close the socket (nothing to do
+        before configure)."""
         if self._waiter is not None:
             self._closing.set()
             self._waiter.join(timeout=1.0)
+        self.realtime.close()
         sock = getattr(self, "sock", None)  # bound in configure
         if sock is not None:
             sock.close()
@@ -627,6 +625,7 @@ def close_at_exit(node: TestbedBridgeNode) -> None:
     if not node.configured:
         node.close()
         return
+    node.realtime.flush()  # the statuses asked for (the run's last among them) published: counted in the summary
     with node.lock:  # the reader thread adds no row while the record is written
         if node.session.record is not None:
             try:

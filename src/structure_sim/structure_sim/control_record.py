@@ -172,10 +172,12 @@ class ControlRealtimeCounter:
                                         "max_command_age_samples": None, "command_age_samples": None,
                                         "host_late": 0, "daq_late": 0}
 
-    def update(self, record: ControlRecord, final: bool = False) -> dict[str, Any]:
+    def update(self, record: ControlRecord, final: bool = False, rows: int | None = None) -> dict[str, Any]:
         """Count the rows now decided (``final``: all of them); the figures so far (``REALTIME_KEYS`` names, plus
-        ``command_age_samples`` of the last counted run row, ``host_late`` and ``daq_late``)."""
-        rows = record.rows
+        ``command_age_samples`` of the last counted run row, ``host_late`` and ``daq_late``).  ``rows``: count as
+        if the record had only its first ``rows`` rows (default: all), as it had when the status was asked for
+        (:mod:`.realtime_publisher`: the rows added since change nothing then)."""
+        rows = record.rows if rows is None else min(int(rows), record.rows)
         r0, r1 = self.counted, rows if final else rows - max(self.half, FIND_WINDOW)
         if r1 <= r0:
             return self.figures
