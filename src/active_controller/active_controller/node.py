@@ -56,6 +56,7 @@ from hybrid_common.controller_params import (
     controller_to_flat,
     design_fingerprint,
 )
+from hybrid_common.deferred_log import FLUSH_PERIOD_S, DeferredLog
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import StartupError
 from hybrid_common.lifecycle import START_NAMES, ManagedNode
@@ -109,6 +110,9 @@ class ActiveControllerNode(ManagedNode):
         subscription; ``actuators/command`` is still published, at the monitoring rate, for observers)."""
         super().__init__(contract.NODE_CONTROLLER)
         self.composed = composed
+        #: the hot path's log lines, written by the executor (rclpy's logger costs a period's slack per call)
+        self.hot_log = DeferredLog(self.get_logger())
+        self.create_timer(FLUSH_PERIOD_S, self.hot_log.flush)
         #: the in-process plant's command input (serialized ``actuators/command``), set by the host
         self.local_plant: Callable[[bytes], None] | None = None
         #: serialises the executor's callbacks with the hot path when that runs on the plant's reader thread
@@ -310,7 +314,7 @@ class ActiveControllerNode(ManagedNode):
         was = self.core.state
         if self.core.check_stale(self._now()):
             if was == RUNNING:
-                self.get_logger().warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
+                self.hot_log.warning(f"safe_hold: {self.core.hold_reason}; commanding zero force")
             if self.core.last_valid_now is not None:
                 r = self.core.zero_command()
                 now = self.get_clock().now().to_msg()
@@ -388,7 +392,7 @@ class ActiveControllerNode(ManagedNode):
         except Exception as exc:  # noqa: BLE001 - never die on a message
             self.counts_internal += 1
             self.core.last_reason = f"internal error: {exc}"
-            self.get_logger().error(f"sensor sample handling failed ({exc}); commanding zero force")
+            self.hot_log.error(f"sensor sample handling failed ({exc}); commanding zero force")
             r = self.core.zero_command()
         factor = self.gate.step()  # 1 armed, 0 in shadow, the ramp while disarming
         if self.emulator is not None:  # the emulated passive story forces of a valid sample (else none)
@@ -447,13 +451,13 @@ class ActiveControllerNode(ManagedNode):
         now = self._now()
         if not r.ok and now - self._last_fault_log > 1.0:
             self._last_fault_log = now
-            self.get_logger().warning(f"faulty sensor sample ({r.reason}); zero force commanded")
+            self.hot_log.warning(f"faulty sensor sample ({r.reason}); zero force commanded")
         for e in r.events:
-            self.get_logger().info(e)
+            self.hot_log.info(e)
         warn = self.core.period_mismatch(RATE_TOLERANCE, RATE_MIN_SAMPLES)
         if warn is not None and now - self._last_period_warning > 5.0:
             self._last_period_warning = now
-            self.get_logger().warning(warn)
+            self.hot_log.warning(warn)
 
     def _publish_command(self, r: StepResult, sec: int, nanosec: int, factor: float = 1.0,
                          passive: np.ndarray | None = None) -> None:
@@ -510,9 +514,10 @@ class ActiveControllerNode(ManagedNode):
         return node_reports.summary(self)
 
     def destroy_node(self) -> None:
-        """Stop the preparing worker process, then destroy the node."""
+        """Stop the preparing worker process, write the hot path's last log lines, then destroy the node."""
         if self._preparer is not None:
             self._preparer.shutdown()
+        self.hot_log.flush()
         super().destroy_node()
 
     def write_summary(self) -> None:

@@ -62,6 +62,7 @@ from hybrid_common.arming import ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ
+from hybrid_common.deferred_log import FLUSH_PERIOD_S, DeferredLog
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.hot_path_thread import mark_hot_path_thread
@@ -119,6 +120,9 @@ class TestbedBridgeNode(ManagedNode):
         rate for observers."""
         super().__init__("testbed_bridge")
         refuse_undeclared_parameters(self)
+        #: the reader thread's log lines, written by the executor (rclpy's logger costs a period's slack per call)
+        self.hot_log = DeferredLog(self.get_logger())
+        self.create_timer(FLUSH_PERIOD_S, self.hot_log.flush)
         self.composed = composed
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
@@ -344,7 +348,7 @@ class TestbedBridgeNode(ManagedNode):
                     continue
                 if (source[0], source[1]) != self.daq_source:
                     self.counts["foreign"] += 1
-                    self.get_logger().warning(
+                    self.hot_log.warning(
                         f"datagrams from {source[0]}:{source[1]} dropped (not the DAQ "
                         f"{self.daq_source[0]}:{self.daq_source[1]}; {self.counts['foreign']} "
                         "foreign)",
@@ -359,7 +363,7 @@ class TestbedBridgeNode(ManagedNode):
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
                 self._seen_faults = faults
-                self.get_logger().warning(
+                self.hot_log.warning(
                     f"DAQ datagrams not used: {json.dumps(self.rx.counters.as_dict())} "
                     f"(last: {self.rx.last_error or 'duplicate/late'})",
                     throttle_duration_sec=WARN_INTERVAL_S)
@@ -368,7 +372,7 @@ class TestbedBridgeNode(ManagedNode):
                     and now - self.last_frame > self.stale_timeout):  # the handshake: the DAQ awaits the answer
                 self.stale = True
                 self.counts["stale"] += 1
-                self.get_logger().warning(
+                self.hot_log.warning(
                     f"DAQ stale: no sensor frame for {now - self.last_frame:.3f} s (> {self.stale_timeout:g} s); "
                     f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
             self.session.poll(now, self.rx.counters)
@@ -378,11 +382,11 @@ class TestbedBridgeNode(ManagedNode):
                 self._send(None, zero=True)
                 self._publish_realtime(*self._last_stamp, final=True)
                 self.exit_requested = True
-                self.get_logger().info(f"run ended ({self.session.end_reason})"
+                self.hot_log.info(f"run ended ({self.session.end_reason})"
                                        + (f": {self.session.refused}" if self.session.refused else ""))
         except Exception as exc:  # noqa: BLE001 - never die on a datagram
             self.counts["internal_errors"] += 1
-            self.get_logger().warning(f"sensor frame handling failed: {exc!r}",
+            self.hot_log.warning(f"sensor frame handling failed: {exc!r}",
                                       throttle_duration_sec=WARN_INTERVAL_S)
 
     def _publish(self, seq: int, daq_t: float, values: tuple[float, ...], t_arrival: float) -> None:
@@ -415,7 +419,7 @@ class TestbedBridgeNode(ManagedNode):
         self.last_daq_t = daq_t
         if self.stale:
             self.stale = False
-            self.get_logger().info("DAQ delivering again: publishing resumed")
+            self.hot_log.info("DAQ delivering again: publishing resumed")
         self.last_frame = time.monotonic()
         if self.pub_clock is not None:
             c = Clock()
@@ -464,7 +468,7 @@ class TestbedBridgeNode(ManagedNode):
         msg = String()
         msg.data = json.dumps(status)
         self.pub_pretest.publish(msg)
-        self.get_logger().info(f"pre-test: {status['phase']}" + (f" ({status['refused']})" if status["refused"]
+        self.hot_log.info(f"pre-test: {status['phase']}" + (f" ({status['refused']})" if status["refused"]
                                                                   else ""))
 
     def _hold_zero(self, seq: int, daq_t: float, mode: int | None) -> None:
@@ -488,7 +492,7 @@ class TestbedBridgeNode(ManagedNode):
             self._send(None, zero=True)
             self.counts["watchdog_frames"] += 1
             self._episodes_logged = self.watchdog.counters.episodes
-            self.get_logger().warning(
+            self.hot_log.warning(
                 f"command watchdog: no new command for more than "
                 f"{self.watchdog.timeout_samples} sensor frames: zero force sent to the DAQ "
                 f"until commands resume ({self.watchdog.counters.episodes} episodes)",
@@ -506,7 +510,7 @@ class TestbedBridgeNode(ManagedNode):
         self.handshake.active = False
         if self._repeat_timer is not None:
             self._repeat_timer.cancel()
-        self.get_logger().info(f"lock-step start handshake over: {why} ({self.handshake.repeats} repeats of the "
+        self.hot_log.info(f"lock-step start handshake over: {why} ({self.handshake.repeats} repeats of the "
                                "first sample)")
 
     # -- ROS -> DAQ ------------------------------------------------------------------------------
@@ -533,7 +537,7 @@ class TestbedBridgeNode(ManagedNode):
             self.loop.story_forces = np.zeros(len(self.actuator_names))
             reason = f"cannot read the command: {exc!r}"
         if reason is not None:  # malformed: zero force goes out
-            self.get_logger().warning(
+            self.hot_log.warning(
                 f"{self.commands_in.topic} ignored (zero force sent, {c.malformed} "
                 f"malformed): {reason}",
                 throttle_duration_sec=WARN_INTERVAL_S)
@@ -541,7 +545,7 @@ class TestbedBridgeNode(ManagedNode):
             return
         if not fresh:  # well formed, but it answers no recent sensor frame: not forwarded
             c.stale += 1
-            self.get_logger().warning(
+            self.hot_log.warning(
                 f"{self.commands_in.topic} not forwarded ({c.stale} stale): it answers "
                 + ("no recent sensor frame" if age is None else f"a sensor frame {age} frames old"),
                 throttle_duration_sec=WARN_INTERVAL_S)
@@ -565,7 +569,7 @@ class TestbedBridgeNode(ManagedNode):
             self.sock.sendto(data, self.daq_addr)
         except OSError as exc:
             self.counts["send_errors"] += 1
-            self.get_logger().warning(
+            self.hot_log.warning(
                 f"cannot send the actuator frame to {self.daq_addr}: {exc}",
                 throttle_duration_sec=WARN_INTERVAL_S)
             return
@@ -615,6 +619,7 @@ class TestbedBridgeNode(ManagedNode):
             self._closing.set()
             self._waiter.join(timeout=1.0)
         self.realtime.close()
+        self.hot_log.flush()
         sock = getattr(self, "sock", None)  # bound in configure
         if sock is not None:
             sock.close()
