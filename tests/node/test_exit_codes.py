@@ -185,3 +185,14 @@ def test_sigint_and_sigterm_once_running_give_the_documented_code(tmp_path: Path
     failures = _run_all([lambda n=name, s=sig: check(n, s) for name in CONSOLE_SCRIPTS
                          for sig in (signal.SIGINT, signal.SIGTERM)])
     assert not failures, "\n\n".join(failures)
+
+
+@pytest.mark.timeout(120)
+def test_the_bridge_refuses_pre_test_checks_in_lock_step(tmp_path: Path, ros_domain: int) -> None:
+    """The checks measure a free-running DAQ (its frame rate, its round trip at rest); a lock-step DAQ steps on
+    the answers.  Asking for both is invalid input, naming the two parameters, before anything is bound."""
+    r = subprocess.run([str(BIN / "testbed-bridge"), "--ros-args", "-p", "lockstep:=true", "-p", "pretest:=true",
+                        "-p", f"listen_port:={free_udp_ports(1)[0]}"], env=ros_env(tmp_path, ros_domain),
+                       cwd=tmp_path, capture_output=True, text=True, timeout=100, stdin=subprocess.DEVNULL)
+    assert r.returncode == ExitCode.INVALID_INPUT, (r.returncode, r.stderr[-1500:])
+    assert "pretest" in r.stderr and "lockstep" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]

@@ -156,6 +156,10 @@ class TestbedBridgeNode(ManagedNode):
             self.clock_mode = "sim"
             if composed:
                 raise StartupError("lockstep: a composed bridge runs free on the DAQ's clock (lockstep:=false)")
+            if param_values["pretest"]:  # the checks measure a free-running DAQ: its rate, its round trip at rest
+                raise StartupError("pretest: the pre-test checks need a free-running DAQ (a lock-step DAQ steps on "
+                                   "the answers: it has no frame rate of its own to check); pretest:=false or "
+                                   "lockstep:=false")
         self.wait_for = param_values["wait_for_subscribers"]
         self.start_gate = str(param_values["start_gate"])
         self.keepalive_period = param_values["keepalive_period"]

@@ -145,7 +145,7 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
                              "per sensor frame used, written at exit; '' = none."),
     Param("pretest", False, "Pre-test checks then tare before the controller gets a sample (structure_sim.pretest): "
                             "zero force answers each frame meanwhile; a failed check ends the run before any force "
-                            "is commanded."),
+                            "is commanded.  Not with lockstep (the checks measure a free-running DAQ)."),
     Param("check_s", 1.0, "Pretest: length of the check phase at rest.", "s", 0.01, 600.0),
     Param("tare_s", 1.0, "Pretest: length of the tare phase at rest (the mean of each channel is the offset "
                          "subtracted from then on).", "s", 0.001, 600.0),
