@@ -493,7 +493,7 @@ class ActiveControllerNode(ManagedNode):
                 and due(k, every, contract.COMMAND)):
             self.pub_cmd.publish(self._last_cmd_data)
         stamp = self._msg_cmd.header.stamp
-        if self.actuators.tendon_names and due(k, every, contract.TENDON_TENSION):
+        if self._msg_tension.name and due(k, every, contract.TENDON_TENSION):  # (tendon_names builds a list)
             self._tension_effort[0][:] = r.actuators.tensions[self.actuators.is_tendon].ravel()
             t = self._msg_tension
             t.header.stamp = stamp
