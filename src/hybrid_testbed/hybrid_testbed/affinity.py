@@ -85,8 +85,9 @@ def pin(pid: int, cores: list[int]) -> str:
 
 def hot_path_tid(pid: int) -> int:
     """The thread of process ``pid`` that answers the samples: the one named
-    :data:`hybrid_common.hot_path_thread.HOT_PATH_THREAD_NAME` (the bridge's DAQ reader), else the main thread (the
-    sim's ticks, a controller's sensor callback and the fake DAQ's clock run on the executor's, the main, thread)."""
+    :data:`hybrid_common.hot_path_thread.HOT_PATH_THREAD_NAME` (the bridge's DAQ reader, the composed sim's sample
+    clock), else the main thread (a sim's ticks in its own process, a controller's sensor callback and the fake DAQ's
+    clock run on the executor's, the main, thread)."""
     for tid in _threads(pid):
         if thread_name(pid, tid) == HOT_PATH_THREAD_NAME:
             return tid

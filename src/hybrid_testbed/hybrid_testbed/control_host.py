@@ -5,7 +5,7 @@ two rclpy processes the DDS round trip alone takes 0.55-0.9 ms here, so the hot 
 boundary.  ros2_control solves the same problem in the same way: its controller manager runs ``read()`` ->
 controllers' ``update()`` -> ``write()`` in one real-time loop of one process, and topics carry only monitoring.
 
-This host builds two ordinary nodes in one process, on one executor:
+This host builds two ordinary nodes in one process, their callbacks on one executor:
 
 * the plant interface: ``testbed_bridge`` (:class:`structure_sim.bridge.TestbedBridgeNode`, the DAQ's UDP frames)
   or ``structure_sim`` (:class:`structure_sim.node.StructureSimNode`, free-running);
@@ -15,9 +15,14 @@ Each is built with ``composed=True`` and the two are linked (:func:`link`).  The
 the plant's sample, serialized as the ``structure/sensors`` CDR, goes to
 :meth:`~active_controller.node.ActiveControllerNode.on_local_sample`.  The command comes back, as the
 ``actuators/command`` CDR, through the plant's ``on_local_command`` before the plant takes its next sample.  This
-is rclcpp's intra-process hand-off, which rclpy lacks, at the level of the serialized message.  The bridge runs it
-on its UDP reader thread, under the bridge's lock, which the controller's executor callbacks share.  The sim runs
-it in its timer callback.
+is rclcpp's intra-process hand-off, which rclpy lacks, at the level of the serialized message.  The hot path runs
+off the executor's thread, on a thread of the plant's named the hot path (:mod:`hybrid_common.hot_path_thread`; the
+launcher gives it a ``SCHED_FIFO`` priority one step above the process's other threads): the bridge's UDP reader
+(a frame as it arrives) or the sim's sample clock (:class:`structure_sim.sample_clock.SampleClockThread`: each
+sample at its absolute deadline ``t0 + k T``, late and lost samples counted as in a sim of its own).  It runs
+under the plant's lock, which :func:`link` makes the controller's: the controller's executor callbacks (its
+``set_parameters`` service on a design push, the status, the stale check) run beside the samples, never in the
+middle of one, and take the lock only for what they read or swap.
 
 Everything else stays as it is when the nodes run apart:
 
@@ -70,9 +75,9 @@ LIFECYCLE_MODES = ("auto", "managed")
 
 
 def link(plant: Any, controller: ActiveControllerNode) -> None:
-    """Connect the hot path in-process: plant samples -> controller, controller commands -> plant.  The bridge's
+    """Connect the hot path in-process: plant samples -> controller, controller commands -> plant.  The plant's
     lock becomes the controller's, so the controller's executor callbacks (stale check, status, parameters) never
-    run while a frame is being answered on the bridge's reader thread."""
+    run while a sample is being answered on the plant's hot-path thread (the bridge's reader, the sim's clock)."""
     if not (getattr(plant, "composed", False) and getattr(controller, "composed", False)):
         raise ValueError("link: both nodes must be built with composed=True")
     lock = getattr(plant, "lock", None)
@@ -93,8 +98,7 @@ def make_nodes(plant: str, lifecycle: str = "auto") -> list[Node]:
     try:
         controller = ActiveControllerNode(composed=True)
     except BaseException:
-        if plant == "bridge":
-            plant_node.close()
+        plant_node.close()
         plant_node.destroy_node()
         raise
     link(plant_node, controller)
@@ -111,9 +115,9 @@ def make_nodes(plant: str, lifecycle: str = "auto") -> list[Node]:
 
 
 def _destroy(nodes: list[Any]) -> None:
-    """Destroy nodes that were made (the bridge's socket and reader thread closed first)."""
+    """Destroy nodes that were made (the bridge's socket and reader thread, the sim's clock thread closed first)."""
     for n in nodes:
-        if isinstance(n, bridge.TestbedBridgeNode):
+        if isinstance(n, bridge.TestbedBridgeNode | node.StructureSimNode):
             n.close()
         n.destroy_node()
 
@@ -128,7 +132,7 @@ def _plant_and_controller(nodes: list[Node]) -> tuple[bridge.TestbedBridgeNode |
 
 
 def _close(nodes: list[Node]) -> None:
-    """The plant first (the bridge's reader thread stops: no frame reaches the controller afterwards), then the
+    """The plant first (its hot-path thread stops: no sample reaches the controller afterwards), then the
     controller's summary."""
     plant_node, controller = _plant_and_controller(nodes)
     if isinstance(plant_node, bridge.TestbedBridgeNode):

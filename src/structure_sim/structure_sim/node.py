@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -69,13 +70,10 @@ from .plant_messages import (
     start_missing,
 )
 from .plant_record import RealtimeCounter, ignore_stop_signals, realtime_summary
+from .sample_clock import FreeRunningClock, SampleClockThread
 
-#: Free-running: the most samples one late timer tick takes at once to catch up with the wall clock.
+#: Free-running: the most samples one late tick takes at once to catch up with the wall clock.
 MAX_CATCH_UP = 5
-
-
-
-
 
 
 class StructureSimNode(ManagedNode):
@@ -89,10 +87,16 @@ class StructureSimNode(ManagedNode):
         """``composed``: the controller runs in this process (:mod:`hybrid_testbed.control_host`): each sample goes
         to :attr:`local_controller` as it is taken and its command comes back through :meth:`on_local_command`
         within that call; no ``actuators/command`` subscription is made and ``structure/sensors`` is published at
-        the monitoring rate for observers.  Free-running only (a lock-step plant steps on each command)."""
+        the monitoring rate for observers.  Free-running only (a lock-step plant steps on each command).  Composed,
+        the sample clock runs on a thread of its own (:class:`~structure_sim.sample_clock.SampleClockThread`, named
+        the hot path), each sample under :attr:`lock`, which the host makes the controller's too."""
         super().__init__("structure_sim")
         refuse_undeclared_parameters(self)
         self.composed = composed
+        #: the plant's state is changed under it: composed, by the sample-clock thread and the executor's callbacks
+        #: (parameters, arming; the controller's, which shares it); re-entered (sample -> controller -> command)
+        self.lock = threading.RLock()
+        self._clock_thread: SampleClockThread | None = None
         #: the in-process controller's sample input (serialized ``structure/sensors``), set by the host
         self.local_controller: Callable[[bytes], None] | None = None
         self.exit_requested = False
@@ -196,12 +200,27 @@ class StructureSimNode(ManagedNode):
         self._period = period
         self._tick_timer: Timer | None = None
         self._timeout_timer: Timer | None = None
-        self._tick_t0, self._ticks_done, self.tick_overruns, self.samples_late = 0.0, 0, 0, 0
+        #: free-running: sample k due at t0 + k period; its late and lost samples (samples_late, tick_overruns)
+        self.clock = FreeRunningClock(period, MAX_CATCH_UP)
+        self.clock_error = ""  # composed: why the sample clock ended the run early ('' if it did not)
         self.get_logger().info(
             f"model {self.model.name} ({self.model.units}, {self.model.n_floors} floors, p from {source}); "
             f"ground motion {self.ground_name}: {self.loop.n_samples} samples at {rate:g} Hz "
             f"(duration {(self.loop.n_samples - 1) * self.dt:g} s, PGA {np.abs(a_g).max():.4g}); clock "
             f"{self.clock_mode}{', lockstep' if self.lockstep else ''}; {self.loop.watchdog.describe()}")
+        if composed:  # last: a failed configure leaves no thread; made now so the launcher finds it by its name
+            self._clock_thread = SampleClockThread(self.clock, self.lock, self._tick_locked, self._clock_failed,
+                                                   self._clock_unmarked)
+
+    @property
+    def tick_overruns(self) -> int:
+        """Free-running sample periods lost to stalls (the clock moved on; :class:`FreeRunningClock`)."""
+        return self.clock.lost
+
+    @property
+    def samples_late(self) -> int:
+        """Free-running samples taken more than a period after they were due."""
+        return self.clock.late
 
     def on_local_command(self, data: bytes) -> None:
         """Composed: the in-process controller's serialized ``actuators/command`` (answers the sample being taken)."""
@@ -210,11 +229,13 @@ class StructureSimNode(ManagedNode):
     # -- lifecycle: arming ------------------------------------------------------------------------
     def arm(self) -> None:
         """Lifecycle activate: commands are applied from the next sample."""
-        self.gate.arm()
+        with self.lock:
+            self.gate.arm()
 
     def disarm(self) -> None:
         """Lifecycle deactivate: the applied force ramps to zero over ``disarm_ramp_s``."""
-        self.gate.disarm()
+        with self.lock:
+            self.gate.disarm()
 
     # -- parameters ------------------------------------------------------------------------------
     def _load_model(self) -> tuple[BuildingModel, np.ndarray, str]:
@@ -266,13 +287,17 @@ class StructureSimNode(ManagedNode):
                 return SetParametersResult(successful=False, reason=reason)
             p[names.index(device)] = v
         if len(dynamic) < len([q for q in params if q.name != "use_sim_time"]):
-            try:
-                self.loop.sim.set_p(p)
+            try:  # the new matrices computed beside the sample clock, swapped in between two samples
+                prepared = self.loop.prepare_p(p)
             except ModelError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-            self.get_logger().info(f"passive devices changed at t = {self.loop.t:g} s: {self.model.p_to_dict(p)}")
-        for name, value in dynamic.items():
-            self._apply_dynamic(name, value)
+            with self.lock:
+                self.loop.install_p(prepared)
+                t = self.loop.t
+            self.get_logger().info(f"passive devices changed at t = {t:g} s: {self.model.p_to_dict(p)}")
+        with self.lock:
+            for name, value in dynamic.items():
+                self._apply_dynamic(name, value)
         return SetParametersResult(successful=True)
 
     def _apply_dynamic(self, name: str, value: Any) -> None:
@@ -319,6 +344,12 @@ class StructureSimNode(ManagedNode):
             self.get_logger().warning(f"starting after {waited:.1f} s with {missing}")
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
+        with self.lock:
+            self._start_run()
+
+    def _start_run(self) -> None:
+        """Sample 0 out, then the run's clock: the lock-step handshake, the sample-clock thread (composed) or the
+        tick timer (under :attr:`lock`)."""
         self._running = True
         self._run_t0, self._run_cpu0 = time.monotonic(), time.process_time()
         self.command_publishers_at_start = self.commands_in.publisher_count()  # a fact, not a condition
@@ -331,8 +362,11 @@ class StructureSimNode(ManagedNode):
             self._waiting = True
             self.handshake.begin(self._stamp_k, time.monotonic())
             self._repeat_timer = self.create_timer(self.handshake.period, self._repeat_start_sample)
+        elif self._clock_thread is not None:
+            self.clock.start(time.monotonic())
+            self._clock_thread.go()
         else:
-            self._tick_t0, self._ticks_done = time.monotonic(), 0
+            self.clock.start(time.monotonic())
             self._tick_timer = self.create_timer(self._period, self._on_tick)
 
     def _now_stamp(self) -> tuple[int, int]:
@@ -394,28 +428,48 @@ class StructureSimNode(ManagedNode):
         self._publish_sample()
 
     def _on_tick(self) -> None:
-        """Free-running: the sample clock is the wall clock, as a DAQ's — sample ``k`` is taken at ``t0 + k T``.
-        A tick that comes late takes the samples that are due (up to ``MAX_CATCH_UP`` at once; those taken more
-        than a period after they were due are counted, ``samples_late``); a longer stall re-anchors the clock and is
-        counted (``tick_overruns``, samples not taken on time)."""
-        if not self._running:
-            return
-        now = time.monotonic()
-        due = int((now - self._tick_t0) / self._period) + 1
-        taken = 0
-        while self._running and self._ticks_done < due and taken < MAX_CATCH_UP:
-            if now - self._tick_t0 - self._ticks_done * self._period > self._period:  # due more than a period ago
-                self.samples_late += 1
-            self._advance()
-            self._ticks_done += 1
-            taken += 1
-        behind = due - self._ticks_done
-        if behind > 0:  # a stall longer than the catch-up: the clock moves on from now
-            self.tick_overruns += behind
-            self._tick_t0 += behind * self._period
+        """Free-running in its own process: the executor's tick timer drives the sample clock (the wall clock, as
+        a DAQ's — sample ``k`` is taken at ``t0 + k T``; :class:`~structure_sim.sample_clock.FreeRunningClock`: a
+        late tick takes the samples due, up to ``MAX_CATCH_UP``, ``samples_late`` counted; a longer stall is
+        counted in ``tick_overruns``)."""
+        if self._running:
+            self._tick_locked()
+
+    def _tick_locked(self) -> bool:
+        """The samples due now (under :attr:`lock` composed: the sample-clock thread's tick); False once the run
+        is over."""
+        behind = self.clock.tick(time.monotonic(), self._take_sample)
+        if behind > 0:
             self.get_logger().warning(
                 f"free-running clock: {behind} sample periods lost to a stall ({self.tick_overruns} in all)",
                 throttle_duration_sec=WARN_INTERVAL_S)
+        return self._running
+
+    def _take_sample(self) -> bool:
+        """One free-running sample: the held command applied over it and the next sample taken (False: the run is
+        over, nothing taken)."""
+        if self._running:
+            self._advance()
+        return self._running
+
+    def _clock_failed(self, exc: BaseException) -> bool:
+        """Composed: a sample of the clock thread raised (under :attr:`lock`).  The process is ending (the context
+        shut down by a signal): the thread ends quietly.  Otherwise the run ends here, logged and recorded
+        (``clock_error`` in the summary, ``complete`` false), the files written and the process asked to exit; the
+        controller, without samples, goes to its safe hold.  Returns False: the thread ends."""
+        if not self.context.ok():
+            return False
+        self.clock_error = repr(exc)
+        self.get_logger().error(f"free-running clock: sample {self.loop.k} failed ({exc!r}); the run ends here")
+        self._running = False
+        self._run_wall = time.monotonic() - self._run_t0
+        self._run_cpu = time.process_time() - self._run_cpu0
+        self.write_files()
+        self.exit_requested = True
+        return False
+
+    def _clock_unmarked(self, why: str) -> None:
+        self.get_logger().info(f"the sample-clock thread is not marked as the hot path ({why})")
 
     def _repeat_start_sample(self) -> None:
         """Lock-step start handshake tick: sample 0 once more (the very message sent: same index, values and
@@ -538,6 +592,7 @@ class StructureSimNode(ManagedNode):
                                              self.loop.watchdog.counters.episodes),
                 "record_file": self.record_file, "sample_rate": 1.0 / self.dt, "tick_overruns": self.tick_overruns,
                 "samples_late": self.samples_late, "realtime_status_published": self.realtime_published,
+                **({"clock_error": self.clock_error} if self.clock_error else {}),
                 "start_handshake": {**self.handshake.as_dict(),
                                     "command_publishers_at_start": self.command_publishers_at_start},
                 "arming": {"mode": self.gate.mode, "armed_at_sample": self.gate.events.armed_at_sample,
@@ -555,12 +610,21 @@ class StructureSimNode(ManagedNode):
             self.get_logger().error(f"cannot write the summary/record file: {exc}")
 
 
+    def close(self) -> None:
+        """Composed: stop the sample-clock thread (it publishes no more: the executor and the node may then be torn
+        down); nothing to do otherwise.  Call it not holding :attr:`lock`."""
+        if self._clock_thread is not None and not self._clock_thread.stop():
+            self.get_logger().warning("the sample-clock thread did not end within 2 s")
+
+
 def close_at_exit(node: StructureSimNode) -> None:
     """At exit: no second signal may interrupt the teardown (a test or launcher stopping a node that is already
-    ending), then the summary and record files."""
+    ending), the sample-clock thread stopped (composed), then the summary and record files."""
     ignore_stop_signals()
+    node.close()
     if node.configured:
-        node.write_files()
+        with node.lock:
+            node.write_files()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -16,8 +16,10 @@ evaluation model ran.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from hybrid_common.actuation import ActuationError, ActuatorMap
@@ -28,6 +30,8 @@ from .evaluation_plant import make_plant, plant_description
 from .plant_record import PlantRecord
 from .simulation import Response
 from .watchdog import CommandWatchdog
+
+_MISSING = object()  # an attribute the plant did not have before set_p (PlantLoop.prepare_p)
 
 
 @dataclass
@@ -94,6 +98,20 @@ class PlantLoop:
     def t(self) -> float:
         """Time of the current sample (s)."""
         return self.sim.t
+
+    def prepare_p(self, p: np.ndarray) -> dict[str, Any]:
+        """What ``set_p(p)`` of the plant would change (its matrices and their sampling; milliseconds of CPU),
+        computed on a shallow copy, so the running plant is untouched: :meth:`install_p` swaps it in between two
+        samples.  Both plants' ``set_p`` rebind their attributes and never change an array in place (the state
+        ``x``, ``k`` is not touched).  Raises as ``set_p`` does (``ModelError``: outside the box)."""
+        trial = copy.copy(self.sim)
+        before = dict(vars(trial))
+        trial.set_p(p)
+        return {name: value for name, value in vars(trial).items() if before.get(name, _MISSING) is not value}
+
+    def install_p(self, prepared: dict[str, Any]) -> None:
+        """Swap in what :meth:`prepare_p` computed (reference assignments only; the state is kept)."""
+        vars(self.sim).update(prepared)
 
     @property
     def floor_forces(self) -> np.ndarray:
