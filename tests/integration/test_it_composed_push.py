@@ -1,8 +1,9 @@
-"""A design push to the composed free-running testbed does not stall the sim (issue 18, item 4).
+"""A design push to the composed free-running testbed costs the sim at most one sample (issue 18, item 4).
 
-``hybrid-control-host --plant sim`` (the sim and the controller on one executor, the sim free-running at 1 kHz on
-its tick timer) gets two pushes mid-run the way ``hybrid-design-node`` makes them (the eight controller matrices,
-every ``p.<device>``, ``design_id`` and the fingerprint in one ``set_parameters_atomically`` call):
+``hybrid-control-host --plant sim`` (the sim and the controller composed, the sim free-running at 1 kHz on its own
+sample-clock thread, the controller's parameter service on the executor beside it) gets two pushes mid-run the way
+``hybrid-design-node`` makes them (the eight controller matrices, every ``p.<device>``, ``design_id`` and the
+fingerprint in one ``set_parameters_atomically`` call):
 
 1. a ``K`` that passes the cheap checks but not the validation (the second design with its output gain 10^4 times:
    the sampled closed loop is unstable);
@@ -12,20 +13,23 @@ Each push is answered at once ("accepted, switching once prepared"); the outcome
 ``switch`` = ``refused`` with the reason, ``count.rejected_K`` one up, the running design and its parameters kept
 (the pushed values set back); then ``switched`` with ``design_id`` the new design's.
 
-The late samples are counted from the run's own data.  For each push the controller's status gives the wall time
-from the push to its outcome (``switch_prepare_s``) and the samples it answered meanwhile (``switch_samples``); the
-sim's summary gives its throughput over the whole run (``plant_real_time_factor``) and the samples it took more than
-a period after they were due (``samples_late``) or lost to a stall (``tick_overruns``).  Before the preparation
-moved off the executor, the tick stopped for the whole preparation (0.1-1 s: no sample at all in it).  Now the
-samples during the preparation come at least at a fifth of the run's own average pace (measured: 38-100 %; the
-worker's CPU competes with the sim on 2 cores): a bound that holds on this loaded machine (other test runs beside:
-the sim itself may not keep 1 kHz), where an absolute bound on late samples would not.  The late samples during
-each preparation (expected minus answered) are printed.
+The late samples are counted from the run's own data: the sim's ``structure/realtime_status`` (10 Hz of sample time,
+stamped with its last sample's wall-clock stamp) carries its clock's ``samples_late`` (taken more than a period
+after they were due) and ``tick_overruns`` (sample periods lost to a stall) so far; the last one, the summary's.
+For each push, the window from the status before the push was sent to the status after its outcome was seen
+(``switch`` on ``controller/status``) gives the late and lost samples during the push.  The bar (issue 18): a push
+costs the hot path at most one sample.  On a loaded 2-core machine (other test runs beside) the sim is late
+outside the pushes too, so the bound is one sample plus :data:`SLACK`, plus three times what the run's own late
+rate outside the windows gives for a window that long.  Before the sample clock left the executor the push's
+``set_parameters`` callback (about 3.4 ms of CPU) stalled the tick: 31 samples late at 1 kHz on an idle machine.
+The preparation's wall time (``switch_prepare_s``) and the samples answered meanwhile (``switch_samples``, from the
+controller's status) are printed.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,16 +45,32 @@ from sensor_msgs.msg import JointState
 MODEL = "lab-5story-si"
 RATE = 1000.0
 DURATION = 8.0
-#: the samples answered while a switch is prepared, at least this fraction of the run's average pace (measured on
-#: this loaded machine: 38-100 %; an executor that waits for the preparation answers none)
-PACE_FRACTION = 0.2
+#: the late samples a push may cost beyond the issue's one, for a loaded 2-core machine (a push's window: 0.1-1 s)
+SLACK = 3
 
 def _status(messages: list) -> dict[str, str]:
     return {kv.key: kv.value for kv in messages[-1].status[0].values} if messages else {}
 
 
+def _clock_counts(messages: list) -> list[tuple[float, int, int]]:
+    """``(stamp s, samples, samples_late + tick_overruns)`` of each ``structure/realtime_status``, by stamp."""
+    out = []
+    for m in messages:
+        v = {kv.key: kv.value for kv in m.status[0].values}
+        out.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, int(v["samples"]),
+                    int(v["samples_late"]) + int(v["tick_overruns"])))
+    return sorted(out)
+
+
+def _window(counts: list[tuple[float, int, int]], t_a: float, t_b: float) -> tuple[int, int]:
+    """``(samples, late or lost)`` from the last status stamped before ``t_a`` to the first stamped after ``t_b``."""
+    before = [c for c in counts if c[0] <= t_a][-1]
+    after = next(c for c in counts if c[0] >= t_b)
+    return after[1] - before[1], after[2] - before[2]
+
+
 @pytest.mark.timeout(120)
-def test_a_push_to_the_composed_free_running_sim_costs_no_stall(tmp_path: Path, ros_env: dict[str, str],
+def test_a_push_to_the_composed_free_running_sim_costs_at_most_one_sample(tmp_path: Path, ros_env: dict[str, str],
                                                                ros_domain: int, lab_active_design: Path) -> None:
     design = load_design(lab_active_design)
     sim_summary, ctrl_summary = tmp_path / "sim.json", tmp_path / "controller.json"
@@ -72,6 +92,7 @@ def test_a_push_to_the_composed_free_running_sim_costs_no_stall(tmp_path: Path, 
                                                         str(params_file)])
         with TopicObserver(ros_domain, "composed_push_tester") as obs:
             status = obs.subscribe("/controller/status", DiagnosticArray)
+            realtime = obs.subscribe("/structure/realtime_status", DiagnosticArray)
             # the switch's worker process up before the run starts (the sim waits for this test's subscription)
             assert obs.spin_until(lambda: not host.alive() or _status(status).get("switch_worker") == "ready",
                                   60.0), host.output()
@@ -81,11 +102,13 @@ def test_a_push_to_the_composed_free_running_sim_costs_no_stall(tmp_path: Path, 
             assert obs.wait_for("/structure/sensors", 5, 20.0), host.output()  # the run started
             obs.spin_for(1.0)
 
+            windows = [time.time()]
             res = obs.set_parameters_atomically("/active_controller",
                                                 design_push_params(MODEL, K_bad, p_b, "push-bad"))
             assert res.successful, res.reason  # answered at once: accepted, switching once prepared
             assert obs.spin_until(lambda: _status(status).get("switch_design_id") == "push-bad"
                                   and _status(status).get("switch") == "refused", 20.0), _status(status)
+            windows.append(time.time())
             st = _status(status)
             assert st["design_id"] == design.design_id and st["count.rejected_K"] == "1", st
             assert st["switch_reason"].startswith("rejected:"), st
@@ -94,10 +117,13 @@ def test_a_push_to_the_composed_free_running_sim_costs_no_stall(tmp_path: Path, 
             assert kept["design_id"] == old["design_id"] == design.design_id
             np.testing.assert_array_equal(kept["Cc"], old["Cc"])  # the refused values set back
 
+            obs.spin_for(0.5)
+            windows.append(time.time())
             res = obs.set_parameters_atomically("/active_controller", design_push_params(MODEL, K_b, p_b, "push-b"))
             assert res.successful, res.reason  # answered at once: accepted, switching once prepared
             assert obs.spin_until(lambda: _status(status).get("switch") == "switched"
                                   and _status(status).get("design_id") == "push-b", 20.0), _status(status)
+            windows.append(time.time())
             st = _status(status)
             assert st["switch_design_id"] == "push-b"
             switches.append((float(st["switch_prepare_s"]), int(st["switch_samples"])))
@@ -106,13 +132,20 @@ def test_a_push_to_the_composed_free_running_sim_costs_no_stall(tmp_path: Path, 
     assert host.returncode == 0, host.output()
     sim = json.loads(sim_summary.read_text())
     assert sim["complete"] and sim["samples"] == sim["record_samples"], sim
-    pace = sim["realtime"]["plant_real_time_factor"] * RATE  # samples per wall second, the run's average
-    print(f"composed free-running {RATE:g} Hz, {sim['samples']} samples at {pace:.0f} per s on average; "
-          f"{sim['samples_late']} samples late by more than a period, {sim['tick_overruns']} lost to stalls")
-    for (prep_s, answered), what in zip(switches, ("refused K", "design b")):
-        print(f"  push ({what}): prepared in {prep_s * 1e3:.0f} ms, {answered} samples answered meanwhile, "
-              f"{max(0, round(prep_s * RATE) - answered)} late")
+    counts = _clock_counts(realtime)
+    # the last status (sent when the record ends) carries the summary's figures
+    assert counts[-1][1:] == (sim["samples"], sim["samples_late"] + sim["tick_overruns"]), (counts[-1], sim)
+    pushes = [_window(counts, windows[i], windows[i + 1]) for i in (0, 2)]
+    n_in, late_in = sum(n for n, _ in pushes), sum(late for _, late in pushes)
+    rate_outside = (counts[-1][2] - late_in) / max(1, sim["samples"] - n_in)  # the machine's load, without a push
+    print(f"composed free-running {RATE:g} Hz, {sim['samples']} samples: {sim['samples_late']} late by more than a "
+          f"period, {sim['tick_overruns']} lost to stalls; outside the pushes {100 * rate_outside:.2f} % late or lost")
+    for (prep_s, answered), (n, late), what in zip(switches, pushes, ("refused K", "design b")):
+        allowed = 1 + SLACK + 3 * rate_outside * n
+        print(f"  push ({what}): prepared in {prep_s * 1e3:.0f} ms, {answered} samples answered meanwhile; "
+              f"{late} of the {n} samples of its window late or lost (allowed {allowed:.1f})")
         if what == "design b":  # a new p: the validation plant, limits and capacity sweep (the refusal can be quick)
             assert prep_s >= 0.02, "the preparation was too quick to tell"
-        assert answered >= PACE_FRACTION * pace * prep_s - 2, (what, prep_s, answered, pace)  # 2: sample rounding
+        assert n >= prep_s * RATE * 0.5, (what, n, prep_s)  # the window spans the preparation: the samples went on
+        assert late <= allowed, (what, late, allowed, n, rate_outside)
     assert json.loads(ctrl_summary.read_text())["design_id"] == "push-b"

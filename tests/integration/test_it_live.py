@@ -275,7 +275,8 @@ def _realtime_status(stamp_ns: int, samples: int, on_time: int, interval_on_time
     values = {"samples": samples, "commands_on_time": on_time, "commands_late": samples - on_time,
               "commands_missing": 0, "on_time_fraction": repr(on_time / samples), "max_command_age_samples": 1,
               "safe_hold_episodes": 0, "command_age_samples": 0 if interval_on_time == 20 else 1,
-              "interval_samples": 20, "interval_on_time": interval_on_time, "tick_overruns": 0}
+              "interval_samples": 20, "interval_on_time": interval_on_time, "tick_overruns": 0,
+              "samples_late": 0}
     st.values = [KeyValue(key=k, value=str(values[k])) for k in contract.REALTIME_STATUS_KEYS]
     msg = DiagnosticArray(status=[st])
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)

@@ -153,7 +153,8 @@ def test_lockstep_closed_loop_matches_core_and_exits(tmp_path, ros_domain):
         assert v == {"samples": str(k + 1), "commands_on_time": str(k + 1), "commands_late": "0",
                      "commands_missing": "0", "on_time_fraction": "1.0", "max_command_age_samples": "0",
                      "safe_hold_episodes": "0", "command_age_samples": "0", "interval_samples": str(k + 1 - prev),
-                     "interval_on_time": str(k + 1 - prev), "tick_overruns": "0"}, (k, v)
+                     "interval_on_time": str(k + 1 - prev), "tick_overruns": "0",
+                     "samples_late": "0"}, (k, v)
         assert level == DiagnosticStatus.OK and rts[0].status[0].name == "/structure_sim"
         prev = k + 1
 

@@ -8,13 +8,14 @@ is prepared beside the hot path (:mod:`active_controller.off_hot_path`), then sw
 
 * controller in its own process: the ``set_parameters`` callback keeps answering the samples waiting on the sensor
   subscription until the preparation is done, and the answer says whether the switch was made;
-* composed with the plant (:mod:`hybrid_testbed.control_host`; the plant's tick timer runs on the same executor):
-  nothing on the executor waits.  The answer is "accepted, switching once prepared"; a timer (every
-  :data:`SWITCH_POLL_S`, only while a switch is prepared) runs :func:`poll_switch` on the executor: it installs the
-  switch once ready, or refuses it and sets the pushed parameters back to the running ones.  ``controller/status``
-  reports the outcome as data (``switch`` = ``preparing``/``switched``/``refused``, ``switch_design_id``,
-  ``switch_reason``; published at once when it is known), and ``design_id`` is the running design's once it runs.
-  While a switch is prepared further changes are refused (retry once it is done).
+* composed with the plant (:mod:`hybrid_testbed.control_host`; the samples are answered on the plant's hot-path
+  thread, under the lock this node then shares, beside the executor): nothing on the executor waits.  The answer
+  is "accepted, switching once prepared"; a timer (every :data:`SWITCH_POLL_S`, only while a switch is prepared)
+  runs :func:`poll_switch` on the executor: it installs the switch once ready, or refuses it and sets the pushed
+  parameters back to the running ones.  ``controller/status`` reports the outcome as data (``switch`` =
+  ``preparing``/``switched``/``refused``, ``switch_design_id``, ``switch_reason``; published at once when it is
+  known), and ``design_id`` is the running design's once it runs.  While a switch is prepared further changes are
+  refused (retry once it is done).
 """
 
 from __future__ import annotations
@@ -171,7 +172,7 @@ def apply_changes(node: ActiveControllerNode, changes: dict[str, Any]) -> tuple[
                            emulator, str(changes.get("design_id", core.design_id)),
                            [node.get_parameter(n) for n in changes if node.has_parameter(n)], time.monotonic(),
                            node._samples)
-    if node._sensor_sub is None:  # composed: nothing on the executor (the plant's tick timer) waits for it
+    if node._sensor_sub is None:  # composed: nothing on the executor waits for it (the plant's thread samples)
         node._pending = switch
         node._switch_state = ("preparing", switch.design_id, "")
         node._switch_timer = node.create_timer(SWITCH_POLL_S, lambda: poll_switch(node))

@@ -217,11 +217,12 @@ REALTIME_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missi
 #: ``on_time_fraction``, ``max_command_age_samples``, ``safe_hold_episodes``), as the plant summary's ``realtime``
 #: gives them at the end, plus ``command_age_samples`` (``k - command_index`` of the last sample: 0 when its own
 #: command was applied in time), ``interval_samples`` and ``interval_on_time`` (the samples since the previous
-#: status and how many of them had their command on time) and ``tick_overruns`` (free-running sample periods lost to
-#: a stall).  Level OK when every sample of the interval was on time, else WARN.
+#: status and how many of them had their command on time), ``tick_overruns`` (free-running sample periods lost to
+#: a stall) and ``samples_late`` (free-running samples taken more than a period after they were due; both so far,
+#: the summary's at the end).  Level OK when every sample of the interval was on time, else WARN.
 REALTIME_STATUS_KEYS = ("samples", "commands_on_time", "commands_late", "commands_missing", "on_time_fraction",
                         "max_command_age_samples", "safe_hold_episodes", "command_age_samples", "interval_samples",
-                        "interval_on_time", "tick_overruns")
+                        "interval_on_time", "tick_overruns", "samples_late")
 
 #: The control PC's own record (``record_file`` parameter of ``testbed_bridge``; ``hybrid-testbed`` writes it as
 #: ``<out>/logs/testbed_bridge.record.npz``): an ``.npz`` written when the bridge exits, one row per sensor frame the

@@ -569,7 +569,7 @@ class StructureSimNode(ManagedNode):
         self.realtime.update(rec.command_index, rec.rows)
         msg, self._realtime_prev = realtime_status(sec, nsec, self.get_fully_qualified_name(), self.realtime.as_dict(),
                                                    self._realtime_prev, self.loop.watchdog.counters.episodes,
-                                                   self.tick_overruns)
+                                                   self.tick_overruns, self.samples_late)
         self.pub_realtime.publish(msg)
         self.realtime_published += 1
 

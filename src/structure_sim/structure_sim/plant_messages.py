@@ -55,13 +55,16 @@ def response_message(sec: int, nanosec: int, floor_names: Sequence[str], q: np.n
 
 
 def realtime_status(sec: int, nanosec: int, node: str, figures: dict[str, Any], previous: tuple[int, int],
-                    safe_hold_episodes: int, tick_overruns: int | None) -> tuple[bytes, tuple[int, int]]:
+                    safe_hold_episodes: int, tick_overruns: int | None,
+                    samples_late: int | None = None) -> tuple[bytes, tuple[int, int]]:
     """A plant's ``structure/realtime_status`` (:func:`realtime_status_message`) from its ``figures`` so far and
     ``previous`` (samples, commands on time) of its last status: the interval since then added; the message and the
-    new ``previous``."""
+    new ``previous``.  ``tick_overruns`` and ``samples_late``: the free-running sim's clock (``None``: not a sim's,
+    sent as ``""``)."""
     n0, on0 = previous
     out = {**figures, "safe_hold_episodes": safe_hold_episodes, "interval_samples": figures["samples"] - n0,
-           "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": tick_overruns}
+           "interval_on_time": figures["commands_on_time"] - on0, "tick_overruns": tick_overruns,
+           "samples_late": samples_late}
     return (realtime_status_message(sec, nanosec, node, out),
             (int(figures["samples"]), int(figures["commands_on_time"])))
 

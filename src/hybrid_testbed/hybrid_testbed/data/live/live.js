@@ -128,7 +128,8 @@ function lights() {
     ["on time so far", `${el("on-time").textContent} (${rt.commands_on_time} of ${rt.samples} samples)`],
     ["late / missing", `${rt.commands_late} / ${rt.commands_missing}`],
     ["command age (last / max)", `${age(rt.command_age_samples)} / ${age(rt.max_command_age_samples)}`],
-    ["safe hold episodes", rt.safe_hold_episodes], ["tick overruns", rt.tick_overruns]];
+    ["safe hold episodes", rt.safe_hold_episodes], ["tick overruns", rt.tick_overruns],
+    ["samples taken late", rt.samples_late]];
   el("realtime-table").innerHTML = rtRows.map(([k, v]) => `<tr><td>${k}</td><td>${v}</td></tr>`).join("");
 }
 
