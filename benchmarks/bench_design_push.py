@@ -14,11 +14,12 @@ lock wait, and the samples late for any reason (answered more than a period afte
 load included) during the switch and in as many samples before it.
 
 ``--composed``: the same push to the composed free-running testbed (``hybrid-control-host --plant sim``: the sim's
-tick timer and the controller on one executor) at each rate, a run without a push beside a run with one (the lab
-building's second design pushed 1.5 s into an 8 s run, as ``hybrid-design-node`` does).  Printed per run, from the
-sim's summary: samples taken more than a period after they were due (``samples_late``) and lost to a stall
-(``tick_overruns``); for the push, from the controller's status, the preparation's wall time and the samples
-answered meanwhile (before issue 18 the executor waited for the preparation: none).
+sample clock on its own thread, the controller's parameter service on the executor beside it) at each rate, a run
+without a push beside a run with one (the lab building's second design pushed 1.5 s into an 8 s run, as
+``hybrid-design-node`` does).  Printed per run, from the sim's summary: samples taken more than a period after they
+were due (``samples_late``) and lost to a stall (``tick_overruns``); for the push, from the controller's status, the
+preparation's wall time and the samples answered meanwhile (before issue 18 the executor waited for the
+preparation: none).
 
 Usage: ``python benchmarks/bench_design_push.py [--rates 200 500 1000] [--composed]``.  Prints figures; not a
 test.

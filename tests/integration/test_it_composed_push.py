@@ -19,9 +19,10 @@ after they were due) and ``tick_overruns`` (sample periods lost to a stall) so f
 For each push, the window from the status before the push was sent to the status after its outcome was seen
 (``switch`` on ``controller/status``) gives the late and lost samples during the push.  The bar (issue 18): a push
 costs the hot path at most one sample.  On a loaded 2-core machine (other test runs beside) the sim is late
-outside the pushes too, so the bound is one sample plus :data:`SLACK`, plus three times what the run's own late
-rate outside the windows gives for a window that long.  Before the sample clock left the executor the push's
-``set_parameters`` callback (about 3.4 ms of CPU) stalled the tick: 31 samples late at 1 kHz on an idle machine.
+outside the pushes too, so the bound is one sample plus :data:`SLACK`, plus :data:`LOAD_FACTOR` times what the run's
+own late rate outside the windows gives for a window that long: on an idle machine about 4, which the sample clock
+on the executor failed (the push's ``set_parameters`` callback, about 3.4 ms of CPU, stalled the tick: 31 samples
+late at 1 kHz); on a loaded one the bound follows the load, and the benchmark has the figures.
 The preparation's wall time (``switch_prepare_s``) and the samples answered meanwhile (``switch_samples``, from the
 controller's status) are printed.
 """
@@ -29,6 +30,8 @@ controller's status) are printed.
 from __future__ import annotations
 
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -38,6 +41,7 @@ import yaml
 from design_push import design_push_params, second_design
 from diagnostic_msgs.msg import DiagnosticArray
 from hybrid_common.design_io import load_design
+from hybrid_common.hot_path_thread import HOT_PATH_THREAD_NAME, thread_name
 from hybrid_common.plant import Controller
 from ros_harness import ProcessGroup, TopicObserver
 from sensor_msgs.msg import JointState
@@ -47,6 +51,10 @@ RATE = 1000.0
 DURATION = 8.0
 #: the late samples a push may cost beyond the issue's one, for a loaded 2-core machine (a push's window: 0.1-1 s)
 SLACK = 3
+#: the late rate a push's window may have, in multiples of the run's own rate outside the windows: on a loaded
+#: machine the preparation's CPU (a nice-19 worker process) and the push's service still compete for the 2 cores
+#: (measured 2.8x at a load average of 10); on an idle machine the rate outside is about 0 and the bound is 4
+LOAD_FACTOR = 5
 
 def _status(messages: list) -> dict[str, str]:
     return {kv.key: kv.value for kv in messages[-1].status[0].values} if messages else {}
@@ -100,6 +108,10 @@ def test_a_push_to_the_composed_free_running_sim_costs_at_most_one_sample(tmp_pa
             old = obs.get_parameters("/active_controller", ["Cc", "design_id"])
             obs.subscribe("/structure/sensors", JointState)
             assert obs.wait_for("/structure/sensors", 5, 20.0), host.output()  # the run started
+            if sys.platform.startswith("linux"):  # the samples on a thread of their own, named the hot path
+                named = [int(t) for t in os.listdir(f"/proc/{host.pid}/task")
+                         if thread_name(host.pid, int(t)) == HOT_PATH_THREAD_NAME]
+                assert len(named) == 1 and named[0] != host.pid, named
             obs.spin_for(1.0)
 
             windows = [time.time()]
@@ -141,7 +153,7 @@ def test_a_push_to_the_composed_free_running_sim_costs_at_most_one_sample(tmp_pa
     print(f"composed free-running {RATE:g} Hz, {sim['samples']} samples: {sim['samples_late']} late by more than a "
           f"period, {sim['tick_overruns']} lost to stalls; outside the pushes {100 * rate_outside:.2f} % late or lost")
     for (prep_s, answered), (n, late), what in zip(switches, pushes, ("refused K", "design b")):
-        allowed = 1 + SLACK + 3 * rate_outside * n
+        allowed = 1 + SLACK + LOAD_FACTOR * rate_outside * n
         print(f"  push ({what}): prepared in {prep_s * 1e3:.0f} ms, {answered} samples answered meanwhile; "
               f"{late} of the {n} samples of its window late or lost (allowed {allowed:.1f})")
         if what == "design b":  # a new p: the validation plant, limits and capacity sweep (the refusal can be quick)

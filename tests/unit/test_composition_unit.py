@@ -229,7 +229,7 @@ def test_link_connects_both_ways_and_shares_the_plant_lock() -> None:
     assert controller.lock is plant.lock
     assert controller.local_plant is plant.on_local_command and plant.local_controller is controller.on_local_sample
     plant2, controller2 = _stand_ins(True, True)
-    del plant2.lock  # a plant without a lock (the sim: one thread): the controller keeps its own
+    del plant2.lock  # a plant without a lock (both plant nodes have one now): the controller keeps its own
     own = controller2.lock
     control_host.link(plant2, controller2)
     assert controller2.lock is own and plant2.local_controller is controller2.on_local_sample

@@ -58,7 +58,7 @@ class FreeRunningClock:
         """Take the samples due at ``now`` (monotonic s): ``take()`` once per sample, up to ``max_catch_up``; it
         returns False when the run is over (nothing more is taken or counted).  Returns the sample periods lost in
         this tick (0 when on time); the clock then moves on from ``now``."""
-        due = int((now - self.t0) / self.period + 1e-9)  # + 1e-9: a tick at the deadline takes its sample
+        due = int((now - self.t0) / self.period + 1e-6)  # + 1e-6: a tick at the deadline takes its sample
         taken = 0
         while self.done < due and taken < self.max_catch_up:
             if now - self.t0 - (self.done + 1) * self.period > self.period:  # due more than a period ago
