@@ -61,17 +61,21 @@ def _status(messages: list) -> dict[str, str]:
 
 
 def _clock_counts(messages: list) -> list[tuple[float, int, int]]:
-    """``(stamp s, samples, samples_late + tick_overruns)`` of each ``structure/realtime_status``, by stamp."""
+    """``(stamp s, sample periods, late or lost)`` of each ``structure/realtime_status``, by stamp: the periods are
+    the samples taken plus the periods lost to stalls (``tick_overruns``), the bad ones the samples taken late
+    (``samples_late``) plus the lost periods."""
     out = []
     for m in messages:
         v = {kv.key: kv.value for kv in m.status[0].values}
-        out.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, int(v["samples"]),
-                    int(v["samples_late"]) + int(v["tick_overruns"])))
+        lost = int(v["tick_overruns"])
+        out.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, int(v["samples"]) + lost,
+                    int(v["samples_late"]) + lost))
     return sorted(out)
 
 
 def _window(counts: list[tuple[float, int, int]], t_a: float, t_b: float) -> tuple[int, int]:
-    """``(samples, late or lost)`` from the last status stamped before ``t_a`` to the first stamped after ``t_b``."""
+    """``(sample periods, late or lost)`` from the last status stamped before ``t_a`` to the first stamped after
+    ``t_b``."""
     before = [c for c in counts if c[0] <= t_a][-1]
     after = next(c for c in counts if c[0] >= t_b)
     return after[1] - before[1], after[2] - before[2]
@@ -146,18 +150,21 @@ def test_a_push_to_the_composed_free_running_sim_costs_at_most_one_sample(tmp_pa
     assert sim["complete"] and sim["samples"] == sim["record_samples"], sim
     counts = _clock_counts(realtime)
     # the last status (sent when the record ends) carries the summary's figures
-    assert counts[-1][1:] == (sim["samples"], sim["samples_late"] + sim["tick_overruns"]), (counts[-1], sim)
+    lost = sim["tick_overruns"]
+    assert counts[-1][1:] == (sim["samples"] + lost, sim["samples_late"] + lost), (counts[-1], sim)
     pushes = [_window(counts, windows[i], windows[i + 1]) for i in (0, 2)]
     n_in, late_in = sum(n for n, _ in pushes), sum(late for _, late in pushes)
-    rate_outside = (counts[-1][2] - late_in) / max(1, sim["samples"] - n_in)  # the machine's load, without a push
+    rate_outside = (counts[-1][2] - late_in) / max(1, counts[-1][1] - n_in)  # the machine's load, without a push
     print(f"composed free-running {RATE:g} Hz, {sim['samples']} samples: {sim['samples_late']} late by more than a "
           f"period, {sim['tick_overruns']} lost to stalls; outside the pushes {100 * rate_outside:.2f} % late or lost")
     for (prep_s, answered), (n, late), what in zip(switches, pushes, ("refused K", "design b")):
         allowed = 1 + SLACK + LOAD_FACTOR * rate_outside * n
         print(f"  push ({what}): prepared in {prep_s * 1e3:.0f} ms, {answered} samples answered meanwhile; "
-              f"{late} of the {n} samples of its window late or lost (allowed {allowed:.1f})")
+              f"{late} of the {n} sample periods of its window late or lost (allowed {allowed:.1f})")
         if what == "design b":  # a new p: the validation plant, limits and capacity sweep (the refusal can be quick)
             assert prep_s >= 0.02, "the preparation was too quick to tell"
-        assert n >= prep_s * RATE * 0.5, (what, n, prep_s)  # the window spans the preparation: the samples went on
+        # the samples went on during the preparation (an executor that waits for it answers none), and the clock
+        # kept the time: the window's periods, taken or counted lost, span the preparation
+        assert answered > 0 and n >= 0.9 * prep_s * RATE - 5, (what, answered, n, prep_s)
         assert late <= allowed, (what, late, allowed, n, rate_outside)
     assert json.loads(ctrl_summary.read_text())["design_id"] == "push-b"
