@@ -160,7 +160,8 @@ def test_a_push_to_the_composed_free_running_sim_costs_at_most_one_sample(tmp_pa
     for (prep_s, answered), (n, late), what in zip(switches, pushes, ("refused K", "design b")):
         allowed = 1 + SLACK + LOAD_FACTOR * rate_outside * n
         print(f"  push ({what}): prepared in {prep_s * 1e3:.0f} ms, {answered} samples answered meanwhile; "
-              f"{late} of the {n} sample periods of its window late or lost (allowed {allowed:.1f})")
+              f"{late} of the {n} sample periods of its window late or lost (allowed {allowed:.1f}"
+              + ("; the machine too loaded to tell the push's cost)" if allowed >= n else ")"))
         if what == "design b":  # a new p: the validation plant, limits and capacity sweep (the refusal can be quick)
             assert prep_s >= 0.02, "the preparation was too quick to tell"
         # the samples went on during the preparation (an executor that waits for it answers none), and the clock

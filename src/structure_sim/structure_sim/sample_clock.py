@@ -10,7 +10,7 @@ period, s).  :class:`FreeRunningClock` is the accounting both ways of driving it
   absolute deadline and taking the samples under the plant's lock, which the controller shares
   (:func:`hybrid_testbed.control_host.link`).  The executor's callbacks (the controller's ``set_parameters``, its
   status, the stale check) then run beside the sample clock instead of in front of it, and never in the middle of
-  a sample: a design push costs the hot path no tick.
+  a sample (they take the lock only to read or swap state).
 
 A tick that comes late takes the samples that are due, up to ``max_catch_up`` at once; those taken more than a
 period after they were due are counted (``late``, the summary's ``samples_late``).  A longer stall re-anchors the
