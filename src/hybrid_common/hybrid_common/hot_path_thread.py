@@ -1,10 +1,10 @@
 """The thread that answers the samples, told apart from the rest of its process (ROS-free).
 
-A control host runs several threads: the one that answers the samples (the bridge's DAQ reader), the executor's
-(timers, services, status publications) and the middleware's.  The launcher gives all of them ``SCHED_FIFO`` on
-the controller's core (:mod:`hybrid_testbed.affinity`).  At one priority a real-time thread is never preempted by
-another of the same priority: a frame that arrives while the executor's thread publishes a status waits for it to
-finish, and then for the interpreter lock.  So:
+A control host runs several threads: the one that answers the samples (the bridge's DAQ reader, the composed
+sim's sample clock), the executor's (timers, services, status publications) and the middleware's.  The launcher
+gives all of them ``SCHED_FIFO`` on the controller's core (:mod:`hybrid_testbed.affinity`).  At one priority a
+real-time thread is never preempted by another of the same priority: a frame that arrives while the executor's
+thread publishes a status waits for it to finish, and then for the interpreter lock.  So:
 
 * :func:`mark_hot_path_thread` names the calling thread ``HOT_PATH_THREAD_NAME`` in the operating system (Linux
   ``prctl(PR_SET_NAME)``; the name shows in ``/proc/PID/task/TID/comm``, ``top -H``, ``ps -L``), where the
