@@ -37,6 +37,7 @@ from hybrid_common.arming import ArmGate, ramp_samples
 from hybrid_common.atomic_files import write_json_atomically
 from hybrid_common.cdr import JointStateTemplate
 from hybrid_common.constants import DEFAULT_SAMPLE_RATE_HZ, G_STD
+from hybrid_common.deferred_log import FLUSH_PERIOD_S, DeferredLog
 from hybrid_common.design_io import resolve_model
 from hybrid_common.errors import StartupError
 from hybrid_common.evaluation_model import load_evaluation_model
@@ -93,6 +94,9 @@ class StructureSimNode(ManagedNode):
         super().__init__("structure_sim")
         refuse_undeclared_parameters(self)
         self.composed = composed
+        #: the sample path's log lines, written by the executor (rclpy's logger costs a period's slack per call)
+        self.hot_log = DeferredLog(self.get_logger())
+        self.create_timer(FLUSH_PERIOD_S, self.hot_log.flush)
         #: the plant's state is changed under it: composed, by the sample-clock thread and the executor's callbacks
         #: (parameters, arming; the controller's, which shares it); re-entered (sample -> controller -> command)
         self.lock = threading.RLock()
@@ -417,7 +421,7 @@ class StructureSimNode(ManagedNode):
         wd = self.loop.watchdog
         if wd.counters.episodes != self._episodes_logged:
             self._episodes_logged = wd.counters.episodes
-            self.get_logger().warning(
+            self.hot_log.warning(
                 f"command watchdog: no new command for more than {wd.timeout_samples} samples at t = "
                 f"{self.loop.t - self.dt:g} s: force {'ramped' if wd.ramp_time > 0 else 'set'} to zero "
                 f"until commands resume ({wd.counters.episodes} episodes)",
@@ -440,7 +444,7 @@ class StructureSimNode(ManagedNode):
         is over."""
         behind = self.clock.tick(time.monotonic(), self._take_sample)
         if behind > 0:
-            self.get_logger().warning(
+            self.hot_log.warning(
                 f"free-running clock: {behind} sample periods lost to a stall ({self.tick_overruns} in all)",
                 throttle_duration_sec=WARN_INTERVAL_S)
         return self._running
@@ -528,12 +532,12 @@ class StructureSimNode(ManagedNode):
         reason = self.loop.set_command(names, effort, self._stamp_to_k.get(stamp))
         if reason is not None:
             if c.malformed != malformed:
-                self.get_logger().warning(
+                self.hot_log.warning(
                     f"{self.commands_in.topic} ignored (force set to zero, {c.malformed} malformed): "
                     f"{reason}",
                     throttle_duration_sec=WARN_INTERVAL_S)
             elif c.stale != stale:
-                self.get_logger().warning(
+                self.hot_log.warning(
                     f"{self.commands_in.topic} not applied ({c.stale} stale): {reason}",
                     throttle_duration_sec=WARN_INTERVAL_S)
             return
@@ -615,6 +619,7 @@ class StructureSimNode(ManagedNode):
         down); nothing to do otherwise.  Call it not holding :attr:`lock`."""
         if self._clock_thread is not None and not self._clock_thread.stop():
             self.get_logger().warning("the sample-clock thread did not end within 2 s")
+        self.hot_log.flush()
 
 
 def close_at_exit(node: StructureSimNode) -> None:
