@@ -35,6 +35,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -177,4 +178,8 @@ def test_a_push_to_the_composed_free_running_sim_costs_at_most_one_sample(tmp_pa
         assert (answered > 0 or prep_s < 0.05) and n >= 0.9 * prep_s * RATE - 5, (what, answered, n, prep_s)
         if quiet:  # the bar, where the machine lets the push's cost be told from its load
             assert late <= allowed, (what, late, allowed, n, rate_outside)
+        else:  # said in pytest's summary, not only in the captured output
+            warnings.warn(f"push ({what}): the one-sample bar not checked: {100 * rate_outside:.2f} % of the "
+                          f"periods outside the pushes were late (> {100 * QUIET_RATE:g} %: a loaded machine)",
+                          stacklevel=1)
     assert json.loads(ctrl_summary.read_text())["design_id"] == "push-b"
