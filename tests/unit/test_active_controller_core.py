@@ -74,6 +74,9 @@ def test_zoh_matches_augmented_matrix_exponential(K10: Controller) -> None:
         np.testing.assert_array_equal(d.Cd, K.Cc)
         np.testing.assert_array_equal(d.Dd, K.Dc)
         assert d.T == T and d.method == "zoh"
+        # scipy's own implementation (the project computes it with scipy.linalg, not scipy.signal).
+        for ours, theirs in zip((d.Ad, d.Bd, d.Cd, d.Dd), ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), T, "zoh")):
+            np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-14)
 
 
 def test_tustin_matches_bilinear_formula(K10: Controller) -> None:
@@ -87,6 +90,9 @@ def test_tustin_matches_bilinear_formula(K10: Controller) -> None:
         np.testing.assert_allclose(d.Bd, inv @ K.Bc * T, rtol=1e-9, atol=1e-11)
         np.testing.assert_allclose(d.Cd, K.Cc @ inv, rtol=1e-9, atol=1e-11)
         np.testing.assert_allclose(d.Dd, K.Dc + K.Cc @ inv @ K.Bc * T / 2, rtol=1e-9, atol=1e-11)
+        for ours, theirs in zip((d.Ad, d.Bd, d.Cd, d.Dd),
+                                ssig.cont2discrete((K.Ac, K.Bc, K.Cc, K.Dc), T, "bilinear")):
+            np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-14)
         # The same transfer function: K(s) at s = (2/T)(z-1)/(z+1) for a point z on the unit circle.
         z = np.exp(1j * 0.3)
         s = 2 / T * (z - 1) / (z + 1)

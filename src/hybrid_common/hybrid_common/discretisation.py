@@ -15,12 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ssig
 
 from .plant import Controller, StandardPlant
 
 DISCRETISATIONS = ("zoh", "tustin")
-_SCIPY_METHOD = {"zoh": "zoh", "tustin": "bilinear"}
+
 
 @dataclass(frozen=True)
 class DiscreteSystem:
@@ -72,10 +71,15 @@ def discretise(K: Controller, T: float, method: str = "zoh") -> DiscreteSystem:
     """Discretise the continuous controller ``K`` at sample period ``T`` (s).
 
     * ``'zoh'``: zero-order hold on the controller input ``y`` (``Ad = expm(Ac T)``,
-      ``Bd = int_0^T expm(Ac s) ds Bc``, ``Cd = Cc``, ``Dd = Dc``), ``scipy.signal.cont2discrete(method='zoh')``.
-    * ``'tustin'``: bilinear transform ``s = (2/T)(z-1)/(z+1)`` (``scipy.signal.cont2discrete(method='bilinear')``):
-      ``Ad = (I - Ac T/2)^-1 (I + Ac T/2)``, ``Bd = (I - Ac T/2)^-1 Bc T``, ``Cd = Cc (I - Ac T/2)^-1``,
-      ``Dd = Dc + Cc (I - Ac T/2)^-1 Bc T/2``.
+      ``Bd = int_0^T expm(Ac s) ds Bc``, ``Cd = Cc``, ``Dd = Dc``), from the augmented-matrix exponential
+      ``expm([[Ac, Bc], [0, 0]] T) = [[Ad, Bd], [0, I]]``.
+    * ``'tustin'``: bilinear transform ``s = (2/T)(z-1)/(z+1)``: with ``E = I - Ac T/2``,
+      ``Ad = E^-1 (I + Ac T/2)``, ``Bd = E^-1 Bc T``, ``Cd = Cc E^-1``, ``Dd = Dc + Cc E^-1 Bc T/2``
+      (linear solves, no explicit inverse).
+
+    Both are the computations ``scipy.signal.cont2discrete`` makes (``'zoh'``; ``'bilinear'`` = ``'gbt'`` with
+    ``alpha = 1/2``), written with :mod:`scipy.linalg` here so that a process discretising a controller does not
+    import :mod:`scipy.signal` (it pulls in scipy.stats, scipy.interpolate, ...: about half of a node's start-up).
     """
     method = check_method(method)
     T = check_period(T)
@@ -84,8 +88,18 @@ def discretise(K: Controller, T: float, method: str = "zoh") -> DiscreteSystem:
     if nc == 0:
         return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, ny)), np.zeros((nu, 0)), np.array(K.Dc, float),
                               T, method, K)
-    Ad, Bd, Cd, Dd, _ = ssig.cont2discrete((Ac, Bc, Cc, Dc), T, method=_SCIPY_METHOD[method])
-    return DiscreteSystem(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), T, method, K)
+    if method == "zoh":
+        M = np.zeros((nc + ny, nc + ny))
+        M[:nc, :nc], M[:nc, nc:] = Ac, Bc
+        E = sla.expm(M * T)
+        Ad, Bd, Cd, Dd = E[:nc, :nc], E[:nc, nc:], Cc, Dc
+    else:
+        ima = np.eye(nc) - (T / 2) * Ac
+        Ad = sla.solve(ima, np.eye(nc) + (T / 2) * Ac)
+        Bd = sla.solve(ima, T * Bc)
+        Cd = sla.solve(ima.T, Cc.T).T
+        Dd = Dc + 0.5 * (Cc @ Bd)
+    return DiscreteSystem(np.array(Ad), np.array(Bd), np.array(Cd), np.array(Dd), T, method, K)
 
 
 def zoh_plant(sp: StandardPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
