@@ -81,16 +81,12 @@ from std_srvs.srv import Trigger
 
 from hybrid_common import contract
 
-from .engine import design_active
 from .engine_options import EngineOptionError
-from .hybrid import design_hybrid
 from .margins import design_margins, margins_line
 from .order import check_passive_order
 from .parameters import DESCRIBING_ROWS, DESIGN_NODE_PARAMETERS, NODE_MODES  # noqa: F401 - NODE_MODES re-exported
-from .passive import design_passive
 from .report import ros_params, summary_dict, write_ros_params
-from .results import DesignError, InfeasibleGammaError
-from .synthesis import SynthesisError
+from .results import DesignError, InfeasibleGammaError, SynthesisError
 
 #: Push status states (``contract.PUSH_STATUS``).
 ACCEPTED, REJECTED, UNAVAILABLE, SKIPPED = "accepted", "rejected", "unavailable", "skipped"
@@ -282,6 +278,11 @@ class HybridDesignNode(ManagedNode):
         log = self.get_logger()
         memory_limit, order, gain_threshold = self._engine_options()
         log.info(f"computing the {mode} design of {model.name} for gamma1 = {gamma1:g} ...")
+        # The engines (cvxpy, scipy.optimize) only here: a node given a design file starts without them.
+        from .engine import design_active
+        from .hybrid import design_hybrid
+        from .passive import design_passive
+
         try:
             if mode == "active":
                 result = design_active(model, gamma1, memory_limit=memory_limit, log=self._log, **order)

@@ -32,7 +32,7 @@ import math
 import time
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -42,10 +42,11 @@ from hybrid_common.plant import DescriptorPlant, standard_plant, structural_matr
 
 from .compression import compress
 from .engine_options import ORDER_BUDGET, ORDER_TOL, REDUCED_ORDER, EngineOptionError
-from .reduction import ReducedStepAResult, modal_plant, solve_step_a_reduced
-from .results import LogFn
+from .results import LogFn, SynthesisError
 from .sizing import SdpSize, analysis_size, check_fits, default_memory_limit, format_seconds, step_a_size_of
-from .synthesis import SynthesisError
+
+if TYPE_CHECKING:
+    from .reduction import ReducedStepAResult
 
 AUTO, FULL = "auto", "full"
 DEFAULT_ORDER_TOL = 0.005  # relative change of the certified bound between orders that stops the automatic choice
@@ -134,6 +135,8 @@ def synthesis_sizes(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray,
     sp = standard_plant(plant, p)
     if reduced_order is None:
         return [step_a_size_of(sp, what)]
+    from .reduction import modal_plant  # cvxpy: imported only when a design is computed
+
     sp_r, _ = compress(standard_plant(modal_plant(plant, model, p, reduced_order), p))
     h, t = sp.hinf, sp.h2
     sizes = [step_a_size_of(sp_r, f"{what} on {reduced_order} modes")]
@@ -243,6 +246,8 @@ def choose_order(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, ga
 def _choose_order(plant: DescriptorPlant, model: BuildingModel, p: np.ndarray, gamma1: float, solver: str,
                   order_tol: float, order_budget: float, memory_limit: float | None, log: LogFn | None, detail: str,
                   start: int) -> OrderChoice:
+    from .reduction import solve_step_a_reduced  # cvxpy: imported only when a design is computed
+
     check_order_options(order_tol, order_budget)
     say = log or (lambda _m: None)
     N = model.n_floors

@@ -22,6 +22,14 @@ class DesignError(RuntimeError):
     """A design could not be computed or failed its own verification."""
 
 
+class SynthesisError(RuntimeError):
+    """The SDP failed or is infeasible; the message names the solver and its status.
+
+    Defined here, without :mod:`cvxpy` (imported by :mod:`hybrid_design.synthesis`, which raises it), so that a
+    process that only reads a design file (``hybrid-design-node`` with ``design_file``) need not import the solver.
+    """
+
+
 class InfeasibleGammaError(DesignError):
     """``gamma1`` is below what any controller reaches; ``gamma1_min`` says what is reachable."""
 

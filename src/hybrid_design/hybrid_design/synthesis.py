@@ -17,14 +17,11 @@ import cvxpy as cp
 import numpy as np
 from hybrid_common.plant import Controller, StandardPlant, closed_loop
 
+from .results import SynthesisError
 from .scaling import scaled_plant, scaling_for
 from .sizing import step_a_size_of
 
 STRICT_MARGIN = 1e-7  # strict LMIs as  LMI <= -margin I  (docs/method.md section 4)
-
-
-class SynthesisError(RuntimeError):
-    """The SDP failed or is infeasible; the message names the solver and its status."""
 
 
 @dataclass(frozen=True)
