@@ -19,18 +19,14 @@ from hybrid_common.design_io import save_design
 from hybrid_common.errors import ExitCode, run_tool
 from hybrid_common.model import ModelError, load_model
 
-from .engine import MODES, design_active
 from .engine_options import GAIN_THRESHOLD, MEMORY_LIMIT, ORDER_BUDGET, ORDER_TOL, REDUCED_ORDER, EngineOptionError
-from .hybrid import design_hybrid
 from .margins import design_margins, margins_line
 from .order import DEFAULT_ORDER_BUDGET_S, DEFAULT_ORDER_TOL, check_order_options, check_passive_order
-from .passive import design_passive
-from .redesign import RedesignError
 from .report import energy_per_input, summary_dict, write_ros_params
-from .results import DesignError, InfeasibleGammaError
+from .results import DesignError, InfeasibleGammaError, RedesignError, SynthesisError
 from .sizing import parse_memory
-from .sweep import sweep_gamma1
-from .synthesis import SynthesisError
+
+MODES = ("active", "passive", "hybrid", "sweep")  # --mode
 
 #: The flag that sets each engine option (:mod:`hybrid_design.engine_options`); errors name the flags.
 OPTION_FLAGS = {MEMORY_LIMIT: "--memory-limit", REDUCED_ORDER: "--reduced-order", GAIN_THRESHOLD: "--gain-threshold",
@@ -131,7 +127,13 @@ def _progress(quiet: bool):  # noqa: ANN202
 
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
+    # the engines (cvxpy, scipy.optimize) imported here, after the model: --help and a bad model start without them
     import cvxpy as cp
+
+    from .engine import design_active
+    from .hybrid import design_hybrid
+    from .passive import design_passive
+    from .sweep import sweep_gamma1
 
     sdp_solvers = [s for s in ("CLARABEL", "SCS", "MOSEK", "CVXOPT", "COPT") if s in cp.installed_solvers()]
     if args.solver.upper() not in sdp_solvers:

@@ -32,8 +32,6 @@ from .sizing import SdpSize, check_fits, default_memory_limit, format_bytes, ste
 from .synthesis import STRICT_MARGIN, SynthesisError, solve_step_a, solver_options
 from .verification import require_verified, verify_design
 
-MODES = ("active", "passive", "hybrid", "sweep")
-
 
 def min_reachable_gamma1(plant: DescriptorPlant, p: np.ndarray, solver: str = "CLARABEL") -> float:
     """Smallest H-infinity level any controller reaches at ``p`` (one SDP: the H-inf LMI with ``t = gamma^2``)."""

@@ -14,9 +14,7 @@ import cvxpy as cp
 import numpy as np
 from hybrid_common.plant import Controller, DescriptorPlant, closed_loop, standard_plant
 
-
-class RedesignError(RuntimeError):
-    """The QP failed, or the redesigned closed loop of T1 differs from the original."""
+from .results import RedesignError
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,11 @@ class SynthesisError(RuntimeError):
     """
 
 
+class RedesignError(RuntimeError):
+    """The QP failed, or the redesigned closed loop of T1 differs from the original (raised by
+    :mod:`hybrid_design.redesign`; defined here, without cvxpy, like :class:`SynthesisError`)."""
+
+
 class InfeasibleGammaError(DesignError):
     """``gamma1`` is below what any controller reaches; ``gamma1_min`` says what is reachable."""
 

@@ -29,10 +29,7 @@ from hybrid_common.constants import DEFAULT_MODEL, DEFAULT_SAMPLE_RATE_HZ
 from hybrid_common.design_io import load_design
 from hybrid_common.errors import ExitCode, run_tool, say_failure
 from hybrid_common.model import BuildingModel, ModelError, load_model
-from hybrid_design.engine import design_active
-from hybrid_design.hybrid import design_hybrid
-from hybrid_design.results import DesignError, InfeasibleGammaError
-from hybrid_design.synthesis import SynthesisError
+from hybrid_design.results import DesignError, InfeasibleGammaError, SynthesisError
 
 from .eval_config import DEFAULT_RECORDS, DEFAULT_SCALES, DesignSpec, EvalConfig, EvaluationError, zero_controller
 from .evaluation import Evaluation, evaluate, format_table, histories
@@ -104,6 +101,8 @@ def _designs(args: argparse.Namespace, log: Any) -> tuple[BuildingModel, list[De
         p, K, gamma1 = d.p, d.controller, d.gamma1
         note = f"from {args.design} ({d.data.get('mode', '?')} design {d.design_id})"
     else:
+        from hybrid_design.hybrid import design_hybrid  # the engines (cvxpy) only when a design is computed
+
         model = load_model(args.model or DEFAULT_MODEL)
         gamma1 = float(args.gamma1)
         log(f"computing the hybrid design at gamma1 = {gamma1:g} ...")
@@ -116,6 +115,8 @@ def _designs(args: argparse.Namespace, log: Any) -> tuple[BuildingModel, list[De
         if not math.isfinite(gamma1) or gamma1 <= 0:
             log("no finite gamma1 in the design file: active-only design skipped")
         else:
+            from hybrid_design.engine import design_active
+
             try:
                 a = design_active(model, gamma1)
                 designs.append(DesignSpec("active", a.p, a.controller, f"design_active(gamma1={gamma1:g}), p = 0"))
