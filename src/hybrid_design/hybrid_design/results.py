@@ -22,6 +22,19 @@ class DesignError(RuntimeError):
     """A design could not be computed or failed its own verification."""
 
 
+class SynthesisError(RuntimeError):
+    """The SDP failed or is infeasible; the message names the solver and its status.
+
+    Defined here, without :mod:`cvxpy` (imported by :mod:`hybrid_design.synthesis`, which raises it), so that a
+    process that only reads a design file (``hybrid-design-node`` with ``design_file``) need not import the solver.
+    """
+
+
+class RedesignError(RuntimeError):
+    """The QP failed, or the redesigned closed loop of T1 differs from the original (raised by
+    :mod:`hybrid_design.redesign`; defined here, without cvxpy, like :class:`SynthesisError`)."""
+
+
 class InfeasibleGammaError(DesignError):
     """``gamma1`` is below what any controller reaches; ``gamma1_min`` says what is reachable."""
 
