@@ -181,3 +181,28 @@ def test_shutdown_ends_the_worker_process_at_once() -> None:
         took = time.monotonic() - t0
     assert not os.path.exists(f"/proc/{pids[0]}"), "the worker process outlived the shutdown"
     assert preparer.worker_pids() == [] and preparer.state() == "thread", took
+
+
+@pytest.mark.timeout(120)
+def test_the_worker_process_ends_with_a_killed_node() -> None:
+    """A node killed with SIGKILL runs no shutdown: its worker ends anyway (the parent-death signal), not left
+    waiting for work (seen: workers of killed controllers still there 45 minutes later)."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import os, signal, sys, time\n"
+              "from active_controller.off_hot_path import Preparer\n"
+              "p = Preparer()\n"
+              "t0 = time.monotonic()\n"
+              "while p.state() != 'ready' and time.monotonic() - t0 < 60: time.sleep(0.05)\n"
+              "print(p.worker_pids()[0], flush=True)\n"
+              "os.kill(os.getpid(), signal.SIGKILL)\n")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=90)
+    assert r.returncode == -9, (r.returncode, r.stderr[-2000:])
+    pid = int(r.stdout.split()[0])
+    deadline = time.monotonic() + 10.0
+    while os.path.exists(f"/proc/{pid}") and time.monotonic() < deadline:
+        time.sleep(0.05)
+    alive = os.path.exists(f"/proc/{pid}") and "Z" not in open(f"/proc/{pid}/stat").read().split()[2]
+    assert not alive, f"the worker {pid} outlived its killed node"

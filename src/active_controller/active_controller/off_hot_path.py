@@ -93,11 +93,28 @@ def _warm_up() -> bool:
     return True
 
 
-def _lower_priority() -> None:
+#: ``prctl`` option (Linux): the signal a process gets when its parent ends
+PR_SET_PDEATHSIG = 1
+
+
+def _end_with_parent(parent_pid: int) -> None:
+    """The worker ends (SIGTERM) when the node's process does, however that ends: a node killed with SIGKILL (a test
+    timing out, the OOM killer) left its worker waiting for work forever.  Linux ``prctl``; elsewhere nothing."""
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != parent_pid:  # the parent ended before the request was made
+        os._exit(0)
+
+
+def _lower_priority(parent_pid: int | None = None) -> None:
     """The worker's initializer: the lowest CPU priority (``nice`` 19), so on a busy machine the hot path's thread
     runs first and the preparation takes the idle time; Ctrl-C (SIGINT to the terminal's process group) is the
-    node's to handle: the worker ends with the node's pool."""
+    node's to handle: the worker ends with the node's pool, or with the node's process (:func:`_end_with_parent`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        _end_with_parent(parent_pid)
     tasks = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") else [0]
     for tid in tasks:  # every thread (Linux: nice is per thread; the BLAS threads started with numpy's import)
         with contextlib.suppress(OSError, AttributeError):
@@ -113,7 +130,7 @@ class Preparer:
         self.fallback_reason = ""
         try:
             self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=_lower_priority)
+                                                initializer=_lower_priority, initargs=(os.getpid(),))
             self._warm = self._pool.submit(_warm_up)  # start the worker now: its imports take a second or more
         except (OSError, RuntimeError, ValueError) as exc:
             self.fallback_reason = f"no worker process ({exc}); preparing in a thread"
