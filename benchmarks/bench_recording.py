@@ -7,35 +7,85 @@ monitoring rate, ``free``, or every one at the sample rate, ``free-full``: ``--m
 ``hybrid-record`` counted in its summary (``logs/hybrid_record.summary.json``, ``docs/topic_contract.md``
 "Recording"):
 messages received and lost (gaps in the publishers' sequence numbers plus those published before it matched), the
-launcher's exit code (1 when anything was lost) and the plant's sample count.
+launcher's exit code (1 when anything was lost) and the plant's sample count; messages received per second of the
+recorder's life and the recorder's CPU (user + system, from ``/proc/<pid>/stat``, sampled every 0.1 s until it ends;
+% of one core over its life).
 
-Usage: ``.venv/bin/python benchmarks/bench_recording.py [--rate 1000] [--duration 20] [--modes free lockstep]``.
-Prints figures; not a test.  Machine load from other processes shows up in the numbers.
+``--before SRC``: each mode is run first with the code of the source tree ``SRC`` (e.g. ``git archive main | tar -x
+-C /tmp/main``: its ``src/*`` packages put first on ``PYTHONPATH``, ahead of this checkout's editable installs),
+then with this checkout's, so a change is compared under the same machine load.
+
+Usage: ``.venv/bin/python benchmarks/bench_recording.py [--rate 1000] [--duration 20] [--modes free lockstep]
+[--before /tmp/main]``.  Prints figures; not a test.  Machine load from other processes shows up in the numbers.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the shared ROS harness
 from ros_harness import BIN, claim_domain, ros_env  # noqa: E402
 
+TICK = os.sysconf("SC_CLK_TCK")
 
-def run(mode: str, rate: float, duration: float, tmp: Path, domain: int) -> dict:
-    """One recorded run; the recorder's per-topic counts, the launcher's exit code and the run's samples."""
-    out, mcap = tmp / mode, tmp / f"{mode}.mcap"
+
+def find_recorder(mcap: Path) -> int | None:
+    """The pid of the ``hybrid-record`` process writing ``mcap`` (its command line names the file), or None."""
+    want = f"output:={mcap}".encode()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                args = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if want in args and any(a.endswith(b"hybrid-record") for a in args) and b"setpriv" not in args[0]:
+                return int(d.name)
+    return None
+
+
+def cpu_and_age(pid: int) -> tuple[float, float] | None:
+    """``(CPU seconds user + system, seconds since the process started)`` of ``pid``, or None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+    except (OSError, IndexError, ValueError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICK, uptime - int(fields[19]) / TICK
+
+
+def run(mode: str, rate: float, duration: float, tmp: Path, domain: int, src: Path | None = None) -> dict:
+    """One recorded run (the code of ``src`` when given); the recorder's per-topic counts and CPU, the launcher's
+    exit code and the run's samples."""
+    tag = f"{mode}-{'before' if src else 'now'}"
+    out, mcap = tmp / tag, tmp / f"{tag}.mcap"
     cmd = [str(BIN / "hybrid-testbed"), "lab-5story-si", "--sample-rate", f"{rate:g}", "--duration", f"{duration:g}",
            "--record", str(mcap), "--json", "--out", str(out)]
     if mode.startswith("free"):
         cmd.append("--no-lockstep")
     if mode == "free-full":  # every monitoring topic at the sample rate (free-running default: decimated)
         cmd += ["--monitor-rate", "0"]
-    p = subprocess.run(cmd, env=ros_env(tmp, domain), capture_output=True, text=True, timeout=120 + 20 * duration)
+    env = ros_env(tmp, domain)
+    if src is not None:  # that tree's packages ahead of this checkout's editable installs (meta path finders)
+        paths = [str(d) for d in sorted((src / "src").iterdir()) if (d / "setup.py").is_file()]
+        env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cpu: tuple[float, float] | None = None
+    pid = None
+    deadline = time.monotonic() + 120 + 20 * duration
+    while proc.poll() is None and time.monotonic() < deadline:  # the recorder's CPU, sampled until it ends
+        pid = pid or find_recorder(mcap)
+        now = cpu_and_age(pid) if pid else None
+        cpu = now or cpu
+        time.sleep(0.1)
+    stdout, stderr = proc.communicate(timeout=60)
+    p = subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr)
     try:
         summary = json.loads((out / "logs" / "hybrid_record.summary.json").read_text())  # the launcher's run logs
     except (OSError, ValueError):
@@ -45,7 +95,7 @@ def run(mode: str, rate: float, duration: float, tmp: Path, domain: int) -> dict
     except (IndexError, ValueError):
         samples = None
     return {"exit": p.returncode, "topics": summary.get("topics", {}), "lost": summary.get("lost"),
-            "samples": samples}
+            "samples": samples, "cpu_s": cpu[0] if cpu else None, "life_s": cpu[1] if cpu else None}
 
 
 def main() -> None:
@@ -54,18 +104,26 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--modes", nargs="+", choices=("free", "free-full", "lockstep"),
                     default=["free", "free-full", "lockstep"])
+    ap.add_argument("--before", type=Path, default=None,
+                    help="a source tree (e.g. main's, exported) whose code runs each mode first")
     args = ap.parse_args()
     with claim_domain() as domain, tempfile.TemporaryDirectory() as d:
         for mode in args.modes:
-            r = run(mode, args.rate, args.duration, Path(d), domain)
-            if "error" in r:
-                print(f"{mode}: exit {r['exit']}, no recorder summary: {r['error']}")
-                continue
-            print(f"{mode} {args.rate:g} Hz, {args.duration:g} s: testbed exit {r['exit']}, plant samples "
-                  f"{r['samples']}, lost in all {r['lost']}")
-            for topic, c in sorted(r["topics"].items()):
-                print(f"  {topic:40s} received {c.get('received', 0):7d}  lost {c.get('lost', 0):5d} "
-                      f"(gaps {c.get('gaps', 0)}, before start {c.get('before_start', 0)})")
+            for src in ([args.before] if args.before else []) + [None]:
+                r = run(mode, args.rate, args.duration, Path(d), domain, src)
+                code = f"code of {src}" if src else "this checkout's code"
+                if "error" in r:
+                    print(f"{mode} ({code}): exit {r['exit']}, no recorder summary: {r['error']}")
+                    continue
+                received = sum(c.get("received", 0) for c in r["topics"].values())
+                cpu = (f"recorder CPU {r['cpu_s']:.1f} s over {r['life_s']:.1f} s = "
+                       f"{100 * r['cpu_s'] / r['life_s']:.0f} % of a core, {received / r['life_s']:.0f} msg/s"
+                       if r["cpu_s"] is not None and r["life_s"] else "recorder CPU not measured")
+                print(f"{mode} {args.rate:g} Hz, {args.duration:g} s ({code}): testbed exit {r['exit']}, plant "
+                      f"samples {r['samples']}, received {received}, lost in all {r['lost']}; {cpu}")
+                for topic, c in sorted(r["topics"].items()):
+                    print(f"  {topic:40s} received {c.get('received', 0):7d}  lost {c.get('lost', 0):5d} "
+                          f"(gaps {c.get('gaps', 0)}, before start {c.get('before_start', 0)})", flush=True)
 
 
 if __name__ == "__main__":

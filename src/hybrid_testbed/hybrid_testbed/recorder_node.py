@@ -20,6 +20,7 @@ Parameters: :data:`hybrid_testbed.parameters.RECORDER_PARAMETERS` (``hybrid-reco
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -42,6 +43,9 @@ TOPIC_TYPES: dict[str, str] = dict(contract.TOPIC_TYPES)
 #: What ``hybrid-record`` records by default: every contract topic (relative names; the launcher waits for the ones its
 #: run publishes, ``hybrid_testbed.run_guards.record_wait_topics``).
 DEFAULT_TOPICS: list[str] = list(DEFAULT_RECORD_TOPICS)
+#: Messages one subscription callback takes beyond the one the executor handed it (what is already waiting), before
+#: the executor serves the other topics.
+DRAIN_MAX = 200
 #: Latched contract topics (subscribed transient local, so the last value published before is recorded too; their
 #: gaps are not losses: ``hybrid_testbed.record_accounting``).
 LATCHED_TOPICS = frozenset({contract.DESIGN_ID, contract.PUSH_STATUS, contract.PRETEST_STATUS})
@@ -103,29 +107,45 @@ def make_node() -> Any:
                 if name in LATCHED_TOPICS or name in contract.HISTORY_TOPICS:  # the writer's history too
                     qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
                 self.recorder.channel(topic, type_name)
-                cb = self._callback(topic, type_name)
-                self.subs.append(self.create_subscription(contract.message_class(type_name), topic, cb, qos,
-                                                          raw=True))
+                taker: list[Any] = []  # the subscription, once made: its callback drains it
+                sub = self.create_subscription(contract.message_class(type_name), topic,
+                                               self._callback(topic, type_name, taker), qos, raw=True)
+                taker.append(sub)
+                self.subs.append(sub)
             self.writer.start()
             self.get_logger().info(f"recording {resolved} to {self.recorder.path}"
                                    + (f" (run {self.run_id})" if self.run_id else ""))
 
-        def _callback(self, topic: str, type_name: str) -> Any:
+        def _callback(self, topic: str, type_name: str, taker: list[Any]) -> Any:
+            """The subscription's callback: the message the executor took, then every one already waiting in the
+            reader's history (at most :data:`DRAIN_MAX`), so one executor wait serves a burst (the executor's own
+            cost per wait, not the recording, is what limits a Python recorder: ``benchmarks/bench_recording.py``)."""
             stamped = has_header(type_name)
             count = self.counts.topics[topic]
             header_time = self.time_source == "header"
             clock = self.get_clock()
             put = self.writer.put
+            warned = [-math.inf]  # when the last gap warning went out (monotonic s): one a second at most
 
-            def cb(data: bytes, info: dict[str, Any]) -> None:
+            def record(data: bytes, info: dict[str, Any]) -> None:
                 missing = count.update(info.get("publication_sequence_number"))
-                if missing:
+                if missing and time.monotonic() - warned[0] >= 1.0:  # the logger's own throttle costs a frame lookup
+                    warned[0] = time.monotonic()
                     self.get_logger().warning(f"{topic}: {missing} messages lost before sequence number "
-                                              f"{count.last_sequence} ({count.gaps} so far)",
-                                              throttle_duration_sec=1.0)
+                                              f"{count.last_sequence} ({count.gaps} so far)")
                 stamp = header_stamp_ns(data) if stamped else None
                 log_time = stamp if header_time and stamp is not None else clock.now().nanoseconds
                 put((topic, type_name, data, log_time, log_time if stamp is None else stamp))
+
+            def cb(data: bytes, info: dict[str, Any]) -> None:
+                record(data, info)
+                sub = taker[0]
+                with sub.handle:
+                    for _ in range(DRAIN_MAX):
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                        if taken is None:
+                            return
+                        record(*taken)
             return cb
 
         def failed(self) -> bool:
