@@ -144,7 +144,9 @@ def test_el_centro_closed_loop_matches_offline_scipy(tmp_path, ros_env, lab_acti
     assert all(c == 0 for c in run["exit_codes"].values()), run
     # lifecycle: configured, then armed before the ground motion (--arm auto): the first command is armed
     assert summary["arm"] == "auto" and summary["armed_at_sample"] == 0, summary
-    assert summary["disarmed_at_sample"] is None, summary
+    # never disarmed during the record; the bridge ends the run itself once the fake DAQ, done, is silent, with one
+    # zero-force frame for the DAQ's sample after its last one (docs/config.md): n
+    assert summary["disarmed_at_sample"] == (n if plant == "bridge" else None), summary
 
     rec = np.load(out / "hybrid_run.npz")
     np.testing.assert_allclose(rec["t"], np.arange(n) / RATE, atol=1e-9)

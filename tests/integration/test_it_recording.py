@@ -114,14 +114,26 @@ def test_record_mcap_matches_launcher_run(tmp_path, ros_env, lab_hybrid_design, 
     ground = res.topic("/structure/ground_acceleration")
     np.testing.assert_array_equal(np.array([m.decoded.accel.linear.x for m in ground]), rec["ground_accel"])
     assert len(_once_per_sample(res.topic("/structure/sensors"))) == n
-    _check_status_topics(res, tmp_path / "run" / "logs", plant, plant_node, n)
+    _check_status_topics(res, mcap, tmp_path / "run" / "logs", plant, plant_node, n)
     # and the run is the design's closed loop (p reached the plant): offline scipy reference
     ref = offline_closed_loop(lab_hybrid_design, rec["ground_accel"], 1.0 / RATE)
     err = np.max(np.abs(got["q"] - ref["q"]))
     assert err <= 1e-6 * np.max(np.abs(ref["q"])), err
 
 
-def _check_status_topics(res, logs: Path, plant: str, plant_node: str, n: int) -> None:  # noqa: ANN001
+def _standard_reader_last_status(mcap: Path) -> dict[str, str]:
+    """The key/values of the last ``/structure/realtime_status`` in ``mcap``, read with the standard readers."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with mcap.open("rb") as f:
+        msgs = [m for _s, _c, _m, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                .iter_decoded_messages(topics=["/structure/realtime_status"])]
+    assert msgs, mcap
+    return _values(msgs[-1])
+
+
+def _check_status_topics(res, mcap: Path, logs: Path, plant: str, plant_node: str, n: int) -> None:  # noqa: ANN001
     """The recorded status topics against their publishers' own accounts (summary files, plant record)."""
     plant_summary = json.loads((logs / f"{plant_node}.summary.json").read_text())
     ctrl_summary = json.loads((logs / "active_controller.summary.json").read_text())
@@ -129,15 +141,22 @@ def _check_status_topics(res, logs: Path, plant: str, plant_node: str, n: int) -
     # every structure/realtime_status the plant interface published, counts so far that add up
     assert len(rt) == plant_summary["realtime_status_published"] >= 1, (len(rt), plant_summary)
     samples = [int(v["samples"]) for v in rt]
-    assert samples == sorted(samples) and samples[-1] <= n, samples
+    assert samples == sorted(samples) and samples[-1] == n, samples
     for v in rt:
         assert int(v["commands_on_time"]) + int(v["commands_late"]) + int(v["commands_missing"]) == int(v["samples"])
+    # the last one, sent when the plant ended the run by itself (the sim at the end of its record; the bridge once the
+    # fake DAQ, done, is silent for daq_end_gap), is the whole record's figures: its summary's.  Read here with the
+    # standard mcap reader (mcap + mcap_ros2), not the project's
+    last = _standard_reader_last_status(mcap)
+    assert last == rt[-1], (last, rt[-1])
+    figures = REALTIME_FIGURES + (("host_late", "daq_late") if plant == "bridge" else ())
+    for key in figures:
+        v = plant_summary["realtime"][key]
+        assert last[key] == ("" if v is None else str(v)), (key, last, plant_summary["realtime"])
+    assert plant_summary["realtime"]["samples"] == n, plant_summary["realtime"]
+    if plant == "bridge":  # it ended the run itself (the DAQ's silence), not the launcher's SIGINT
+        assert plant_summary["end_reason"] == "daq_gap", plant_summary["end_reason"]
     if plant == "sim":
-        # the last one is the figures of the whole record, the summary's (the bridge sends that one only when the
-        # run ends by itself, DAQ mode: here the launcher stops it once the fake DAQ is done; docs/topic_contract.md)
-        for key in REALTIME_FIGURES:
-            v = plant_summary["realtime"][key]
-            assert rt[-1][key] == ("" if v is None else str(v)), (key, rt[-1], plant_summary["realtime"])
         # 10 Hz of sample time: the samples k with k % 20 == 8 at 200 Hz (contract.MONITOR_PHASE), then the final one
         assert samples == [k + 1 for k in range(8, n, 20)] + [n], samples
         # on time: the force over [t_k, t_k+1) is the answer to sample k (the plant's record, counted here)

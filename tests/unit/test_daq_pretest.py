@@ -167,6 +167,18 @@ def test_session_refuses_a_dead_channel_and_a_silent_daq():
     assert s.done and s.end_reason == "daq_gap" and s.gate.events.armed_at_sample == 0
 
 
+def test_session_gap_counted_from_quiet_since_in_lock_step():
+    """Lock-step (the bridge passes the time its answer to the newest frame went out): a slow answer does not count
+    as the DAQ's silence; the gap is measured from the answer on."""
+    rx = ReceiverCounters()
+    s = _session(pretest=False)  # end_gap_s 0.05
+    s.on_frame(0, 0.0, np.zeros(24), np.zeros(24), 5.0, False, rx)  # arrived at 5.0, answered at 5.2
+    s.poll(5.24, rx, quiet_since=5.2)
+    assert not s.done  # 0.24 s after the frame, 0.04 s after the answer
+    s.poll(5.26, rx, quiet_since=5.2)
+    assert s.done and s.end_reason == "daq_gap"
+
+
 def test_session_modes_follow_the_arming_gate_on_the_daq_sample_index():
     """Not armed: shadow rows at zero factor; armed mid-run at DAQ seq 1003 (the DAQ's index, not the frame count);
     a disarm ramp of 4 samples: factors 3/4, 2/4, 1/4, then zero (shadow); the end adds no second disarm sample;

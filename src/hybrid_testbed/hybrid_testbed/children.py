@@ -1,5 +1,6 @@
 """Child processes of ``hybrid-testbed``: a node started through its console script (output to a log file, in its
-own session, SIGTERM if the launcher dies), its stop (SIGINT, then SIGKILL), and the plant's arguments."""
+own session, SIGTERM if the launcher dies), its stop (SIGINT, then SIGKILL) or its own end (:func:`wait_exit`), and
+the plant's arguments."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import signal
 import socket
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +125,15 @@ class Child:
             return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
         except OSError:
             return ""
+
+
+def wait_exit(child: Child, timeout_s: float, spin: Callable[[], object]) -> int | None:
+    """Call ``spin()`` (e.g. one executor turn, 50 ms) until ``child`` exits by itself or ``timeout_s`` passed;
+    its exit code, or None while it runs."""
+    end = time.monotonic() + timeout_s
+    while child.poll() is None and time.monotonic() < end:
+        spin()
+    return child.poll()
 
 
 #: RTPS well-known ports (DDS): domain ``d`` uses ``7400 + 250 d`` plus a few dozen (two per participant, + 11).

@@ -89,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     daq.add_argument("--allow-remote", action=argparse.BooleanOptionalAction, default=None,
                      help="allow non-loopback DAQ / listen addresses (a DAQ on the network)")
     daq.add_argument("--daq-end-gap", type=float, metavar="S", help="the run ends when the DAQ is silent this long "
-                     "(s; default 0.5); --duration also ends it (its run phase, s; 0 = until the DAQ stops)")
+                     "(s; default 0.5; also --plant bridge, after the fake DAQ's record); --duration also ends it "
+                     "(its run phase, s; 0 = until the DAQ stops)")
     daq.add_argument("--daq-key-file", metavar="FILE", help="the DAQ link's shared key (16-1024 bytes; "
                      "docs/daq_protocol.md): every datagram authenticated with HMAC-SHA256 (also --plant bridge)")
     daq.add_argument("--check-s", type=float, metavar="S", help="length of the pre-test check phase at rest (s, 1)")

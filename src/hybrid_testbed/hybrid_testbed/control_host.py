@@ -155,7 +155,7 @@ def main(args: list[str] | None = None) -> int:
                      startup_errors=(StartupError, ModelError, ChannelMapError, GroundMotionError, ValueError,
                                      OSError),
                      done=lambda nodes: _plant_and_controller(nodes)[0].exit_requested,
-                     linger_s=0.3 if plant == "sim" else 0.0, on_close=_close,
+                     linger_s=0.3, on_close=_close,  # the last reliable messages (the final realtime status)
                      events_executor=lambda nodes: _plant_and_controller(nodes)[0].use_events_executor)
 
 

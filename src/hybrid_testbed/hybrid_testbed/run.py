@@ -42,7 +42,14 @@ from .affinity import CpuLatencyRequest, plan_affinity
 from .affinity import apply as apply_affinity
 from .children import Child, ChildFailed, fake_daq_argv, find_exe, free_udp_ports, installed_p, live_argv, ros_argv
 from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, spin_once, wait_operator, wait_pretest
-from .run_guards import OtherTestbedWatch, check_recording, own_nodes_visible, start_gate_params, wait_recording
+from .run_guards import (
+    OtherTestbedWatch,
+    check_recording,
+    own_nodes_visible,
+    start_gate_params,
+    wait_bridge_end,
+    wait_recording,
+)
 from .testbed_config import TestbedConfig
 
 NODE_SIM = contract.NODE_SIM
@@ -197,7 +204,8 @@ class TestbedRun:
             "daq_port": daq_port, **self._gate(), "clock": "sim" if self.sim_clock else "wall",
             "lockstep": bool(cfg.lockstep), "summary_file": str(self.out_file(NODE_BRIDGE, "summary")),
             "monitor_rate": cfg.effective_monitor_rate(), "record_file": str(self.out_file(NODE_BRIDGE, "record")),
-            "autostart": False, "daq_key_file": cfg.daq_key_file}
+            "autostart": False, "daq_key_file": cfg.daq_key_file,
+            "end_gap_s": cfg.daq_end_gap}  # the fake DAQ ends its record: the bridge ends the run (follow_run)
         if cfg.lockstep:  # a lock-step DAQ is silent while it waits: stale only after a lock-step timeout
             params["stale_periods"] = max(5.0, float(cfg.lockstep_timeout) * float(cfg.sample_rate))
         bridge = (self._start_host(executables, "bridge", NODE_BRIDGE, params) if self.composed
@@ -348,16 +356,17 @@ class TestbedRun:
         k = self.children
         for c in list(k.all):
             rc = c.poll()
-            if rc is None or (c is k.source and phase == "run") or (c is k.design_node and rc == 0):
+            if rc is None or (c is k.source and phase in ("run", "end")) or (c is k.design_node and rc == 0) \
+                    or (phase == "end" and c in k.plant):  # the plant ends the run by itself (the bridge)
                 continue
-            if c is k.recorder and phase == "run":
+            if c is k.recorder and phase in ("run", "end"):
                 if not self.recorder_lost:  # the run goes on; the recording ends there (the file stays readable)
                     self.recorder_lost = True
                     self.failures.append(f"hybrid_record exited with code {rc} during the run: the recording "
                                          f"{self.cfg.record} ends there:\n{c.tail()}")
                     self.log(f"warning: hybrid-record exited with code {rc}; the run continues without it")
                 continue
-            if c is k.live and phase == "run":  # watching ends there, the test goes on
+            if c is k.live and phase in ("run", "end"):  # watching ends there, the test goes on
                 k.all.remove(c)
                 self.log(f"warning: hybrid-live exited with code {rc}; the run continues without the live feed")
                 continue
@@ -536,8 +545,10 @@ class TestbedRun:
                 t_sim = obs.sim_time()
                 self.log(f"  t = {t_sim:.2f} / {sim_dur:g} s ({len(obs.response)} samples, "
                          f"{t_sim / (now - self.t_run):.2f} x real time)")
+        if self.bridge_mode and not self.daq_mode:
+            wait_bridge_end(self)
         spin_for(self.executor, 0.5)  # the last reliable messages
-        self.check_children("run")
+        self.check_children("end")
         if source.poll() != 0:
             self.failures.append(f"{source.name} exited with code {source.poll()}:\n{source.tail()}")
 

@@ -9,6 +9,8 @@
   summary says no message of any recorded topic was lost (publication sequence numbers without a gap, none before
   the recorder matched the writer: ``hybrid_testbed.record_accounting``) and the finished file holds, per topic,
   what the recorder says it received.  A shortfall is a failure of the run (exit 1).
+* :func:`wait_bridge_end`: ``--plant bridge`` ends like a sim run: the bridge ends the run by itself once the fake DAQ,
+  done, is silent (its final ``structure/realtime_status`` recorded, its summary written), not by the launcher's stop.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from hybrid_common import contract
 
 from . import facts as run_facts
-from .children import ChildFailed
+from .children import ChildFailed, wait_exit
 from .graph import OBSERVER_NAME, TESTBED_NODES, other_testbed, spin_once
 from .mcap_reader import read_messages, wait_for_messages
 from .message_definitions import RecordingError
@@ -216,6 +218,24 @@ def check_recording(run: TestbedRun) -> None:
              if got.get(t, 0) != c.get("received", 0)}
     if short:
         run.failures.append(f"the recording {run.cfg.record} does not hold what hybrid_record received: {short}")
+
+
+def wait_bridge_end(run: TestbedRun) -> None:
+    """``--plant bridge``: the fake DAQ ended its record; the bridge (or the control host) ends the run by itself
+    once the DAQ is silent for ``daq_end_gap`` (its final ``structure/realtime_status``, its summary, exit 0), as
+    the sim does at the end of its record.  Not within ``lockstep_timeout + daq_end_gap + 10`` s: it is stopped with
+    SIGINT later (its summary complete, its final status missing), and the launcher says so."""
+    bridge, cfg = run.children.plant[-1], run.cfg
+
+    def turn() -> None:
+        spin_once(run.executor, 0.05)
+        run.check_children("end")
+    wait_exit(bridge, cfg.lockstep_timeout + cfg.daq_end_gap + 10.0, turn)
+    if bridge.poll() is None:
+        run.log(f"warning: {bridge.name} did not end the run by itself {cfg.daq_end_gap:g} s after the DAQ's last "
+                "frame; stopping it")
+    elif bridge.poll() != 0:
+        run.failures.append(f"{bridge.name} exited with code {bridge.poll()}:\n{bridge.tail()}")
 
 
 def start_gate_params(composed: bool, record: bool, live: bool = False) -> dict[str, int | str]:

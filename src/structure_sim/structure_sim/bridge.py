@@ -28,7 +28,10 @@ QoS, units, signs and stamps); on the DAQ side it speaks the UDP protocol of
 * with ``pretest``, once it is ready: the check and tare phases at rest (:mod:`.daq_session`, :mod:`.pretest`),
   every frame answered with zero force and none handed to the controller; a failed check ends the run before
   any force is commanded; then the frames go to the controller tared.  The run ends after ``run_s`` or when the
-  DAQ is silent for ``end_gap_s`` (the node then asks to exit, after one "no command" frame);
+  DAQ is silent for ``end_gap_s`` (with or without ``pretest``; lock-step: silent while it owes the next frame,
+  i.e. from the answer to its newest frame on, so a controller slower than ``end_gap_s`` does not end the run, and
+  never during the start handshake): one "no command" frame, the final ``structure/realtime_status`` (the whole
+  record's figures, the summary's ``realtime``), then the node asks to exit;
 * ``record_file``: the control PC's own record (:class:`~.control_record.ControlRecord`, one row per frame used),
   written at exit, and its real-time accounting (``realtime``: host-late, DAQ-late) in the summary;
 * at exit: ``testbed_bridge summary: {...}`` on stdout and, with ``summary_file``, the same JSON written
@@ -228,6 +231,7 @@ class TestbedBridgeNode(ManagedNode):
         self.last_daq_t = 0.0
         self.tx_seq = 0
         self._last_sent = -math.inf
+        self._answered_at: float | None = None  # lock-step: when the answer to the newest frame went out (monotonic)
         self._zero = np.zeros(len(self.actuator_names))
         self._recent: OrderedDict[tuple[int, int], tuple[int, float]] = OrderedDict()
         self._seen_faults = 0
@@ -353,6 +357,7 @@ class TestbedBridgeNode(ManagedNode):
                 if frame is None:
                     continue
                 self._newest_seq = frame.seq  # before publishing: a composed controller answers within it
+                self._answered_at = None
                 self._publish(frame.seq, frame.timestamp, frame.values, t_arrival)
                 self._watch(frame.seq)
             faults = self.rx.counters.dropped
@@ -370,7 +375,10 @@ class TestbedBridgeNode(ManagedNode):
                 self.get_logger().warning(
                     f"DAQ stale: no sensor frame for {now - self.last_frame:.3f} s (> {self.stale_timeout:g} s); "
                     f"not publishing until the DAQ delivers ({self.counts['stale']} stale episodes)")
-            self.session.poll(now, self.rx.counters)
+            if not self.lockstep:
+                self.session.poll(now, self.rx.counters)
+            elif self._answered_at is not None and not self.handshake.active:  # the DAQ owes the next frame
+                self.session.poll(now, self.rx.counters, quiet_since=self._answered_at)
             self._publish_pretest()
             if self.session.done and not self.exit_requested:  # the run is over: zero force, then exit
                 self.session.disarm()
@@ -574,6 +582,8 @@ class TestbedBridgeNode(ManagedNode):
                 throttle_duration_sec=WARN_INTERVAL_S)
             return
         self.counts["keepalives" if keepalive else "actuator_frames"] += 1
+        if ref is not None and ref_seq == self._newest_seq:
+            self._answered_at = self._last_sent
         if ref is not None:
             self.session.on_sent(ref_seq, forces, self._last_sent,
                                  self._zero if zero or keepalive else self.loop.story_forces)
@@ -649,7 +659,7 @@ def main(args: list[str] | None = None) -> int:
     parse_node_command_line(node_argument_parser("testbed-bridge", __doc__.splitlines()[0], BRIDGE_PARAMETERS), args)
     return run_node(TestbedBridgeNode, "testbed_bridge", args,
                     startup_errors=(StartupError, ModelError, ChannelMapError, ValueError, OSError),
-                    done=lambda node: node.exit_requested, on_close=close_at_exit,
+                    done=lambda node: node.exit_requested, linger_s=0.3, on_close=close_at_exit,
                     events_executor=lambda node: node.use_events_executor)
 
 if __name__ == "__main__":

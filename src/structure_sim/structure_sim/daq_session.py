@@ -168,14 +168,17 @@ class DaqSession:
         if self.phase == MODE_CHECK and self._last_seq == ref_seq:
             self._sent[self._sample] = t_sent
 
-    def poll(self, now: float, rx: ReceiverCounters) -> None:
-        """Time-driven ends: a check phase short of frames, or no frame for ``end_gap_s``."""
+    def poll(self, now: float, rx: ReceiverCounters, quiet_since: float | None = None) -> None:
+        """Time-driven ends: a check phase short of frames, or no frame for ``end_gap_s`` since the newest one
+        arrived, or since ``quiet_since`` when given (monotonic s; lock-step: the answer to the newest frame, after
+        which the DAQ owes the next one)."""
         if self.done or not self.started:
             return
+        since = self.last_frame_t if quiet_since is None or self.last_frame_t is None else quiet_since
         if (self.phase == MODE_CHECK and self._t_ready is not None
                 and now - self._t_ready > self.check_deadline_s):
             self._end_check(rx)
-        elif self.end_gap_s > 0 and self.last_frame_t is not None and now - self.last_frame_t > self.end_gap_s:
+        elif self.end_gap_s > 0 and since is not None and now - since > self.end_gap_s:
             if self.phase in (MODE_CHECK, MODE_TARE):
                 self._refuse(f"the DAQ stopped sending during the {'check' if self.phase == MODE_CHECK else 'tare'}"
                              f" phase (no frame for {self.end_gap_s:g} s)")

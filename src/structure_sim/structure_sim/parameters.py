@@ -157,7 +157,8 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
                                           "m/s^2).", "", 0.0, None),
     Param("run_s", 0.0, "Length of the run phase; then the bridge ends the run (exit).", "s", 0.0, None,
           zero_means="no limit"),
-    Param("end_gap_s", 0.0, "No sensor frame for this long once frames came: the bridge ends the run (exit).", "s",
+    Param("end_gap_s", 0.0, "No sensor frame for this long once frames came (lock-step: since the answer to the "
+                            "newest one): the bridge ends the run (final realtime status, exit).", "s",
           0.0, 3600.0, zero_means="never"),
     AUTOSTART,
     DISARM_RAMP,
