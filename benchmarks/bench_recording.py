@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -84,7 +85,13 @@ def run(mode: str, rate: float, duration: float, tmp: Path, domain: int, src: Pa
         now = cpu_and_age(pid) if pid else None
         cpu = now or cpu
         time.sleep(0.1)
-    stdout, stderr = proc.communicate(timeout=60)
+    if proc.poll() is None:  # not done in time: stopped (its summary may still come)
+        proc.send_signal(signal.SIGINT)
+    try:
+        stdout, stderr = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        stdout, stderr = proc.communicate()
     p = subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr)
     try:
         summary = json.loads((out / "logs" / "hybrid_record.summary.json").read_text())  # the launcher's run logs

@@ -138,9 +138,11 @@ def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, si
     pub = None
     n = 40
     try:
+        t_before = time.time_ns()  # log time = receive time (the middleware's, system clock): within the publishing
         pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(n)], env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         pub_out, _ = pub.communicate(timeout=40)
+        t_after = time.time_ns()
         assert pub.returncode == 0 and f"published {n}" in pub_out, pub_out
         end = time.monotonic() + 10
         while time.monotonic() < end:  # flushed while still running: readable before any shutdown
@@ -167,6 +169,8 @@ def test_record_node_writes_contract_topics_and_exits_cleanly(tmp_path: Path, si
     np.testing.assert_allclose([m.decoded.position[0] for m in js], 0.001 * np.arange(n))
     np.testing.assert_allclose([m.decoded.accel.linear.x for m in acc], 0.1 * np.arange(n))
     assert [m.publish_time_ns for m in js] == [1000 * 10**9 + k * 1000 for k in range(n)]
+    log_times = [m.log_time_ns for m in js + acc]
+    assert t_before <= min(log_times) and max(log_times) <= t_after, (t_before, min(log_times), max(log_times), t_after)
 
 
 @pytest.mark.timeout(60)

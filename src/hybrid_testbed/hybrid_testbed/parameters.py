@@ -20,8 +20,9 @@ RECORDER_PARAMETERS: tuple[Param, ...] = (
           low=1, high=1_000_000),
     Param("flush_interval", 0.25, "... or after this many seconds, whichever comes first (a crash loses at most "
           "this much).", "s", low=0.001, high=3600.0),
-    Param("time_source", "receive", "Log time of a message: its receive time on the node's clock, or its "
-          "header.stamp (e.g. for lock-step sim-time runs).", choices=TIME_SOURCES),
+    Param("time_source", "receive", "Log time of a message: its receive time (the middleware's, system clock; "
+          "the node's clock when it runs on sim time), or its header.stamp (e.g. for lock-step sim-time runs).",
+          choices=TIME_SOURCES),
     Param("fsync", False, "Also fsync the file at every flush."),
     Param("queue_depth", 1000, f"Keep-last depth of the subscriptions (the contract's is {contract.QOS_DEPTH}, "
           "hybrid_common.contract.QOS_DEPTH; a deeper reader history lets the middleware buffer while Python falls "

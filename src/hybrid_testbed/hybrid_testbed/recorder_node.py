@@ -7,9 +7,13 @@ topic.  By default every contract topic is recorded (:data:`hybrid_testbed.mcap_
 hot topics, the monitoring ones, ``controller/status`` and ``structure/realtime_status``, the latched ones).
 Subscriptions are ``raw=True`` (the CDR bytes straight from the middleware are written, no decode/encode) with the
 contract QoS (reliable, keep-last ``queue_depth``, volatile; transient local for the latched topics: the design
-node's and the bridge's pre-test phase).  Log time = receive time (``time_source: receive``, the node's clock) or
-the message's ``header.stamp`` (``time_source: header``, e.g. for lock-step sim-time runs); publish time =
-``header.stamp`` (receive time for types without a header).  The file is flushed every ``flush_every`` messages
+node's and the bridge's pre-test phase).  Each callback also takes what is already waiting in its subscription's
+reader (up to :data:`DRAIN_MAX` messages), so one executor wait serves a burst: the SingleThreadedExecutor's cost per
+wait, not the writing, limited a Python recorder (``benchmarks/bench_recording.py``: every message of 6 topics at
+1 kHz kept now, 87 % lost before).  Log time = receive time (``time_source: receive``: the middleware's, on the
+system clock; the node's clock when it runs on sim time) or the message's ``header.stamp`` (``time_source: header``,
+e.g. for lock-step sim-time runs); publish time = ``header.stamp`` (receive time for types without a header).
+The file is flushed every ``flush_every`` messages
 or ``flush_interval`` seconds and is a valid MCAP after every flush (:mod:`hybrid_testbed.recording`), so a
 crash loses at most that much; SIGINT/SIGTERM finish the file (summary + footer) and exit 0.  What was received
 and lost, per topic, from the publication sequence numbers: :mod:`hybrid_testbed.record_accounting`.
@@ -124,6 +128,9 @@ def make_node() -> Any:
             count = self.counts.topics[topic]
             header_time = self.time_source == "header"
             clock = self.get_clock()
+            # the middleware's receive time (system clock, ns) unless the node runs on sim time (use_sim_time, set
+            # at start): as exact as the clock's and without its cost (~10-30 us a call, a third of a message's)
+            middleware_time = not getattr(clock, "ros_time_is_active", False)  # a ROSClock has it
             put = self.writer.put
             warned = [-math.inf]  # when the last gap warning went out (monotonic s): one a second at most
 
@@ -134,7 +141,10 @@ def make_node() -> Any:
                     self.get_logger().warning(f"{topic}: {missing} messages lost before sequence number "
                                               f"{count.last_sequence} ({count.gaps} so far)")
                 stamp = header_stamp_ns(data) if stamped else None
-                log_time = stamp if header_time and stamp is not None else clock.now().nanoseconds
+                if header_time and stamp is not None:
+                    log_time = stamp
+                else:
+                    log_time = (middleware_time and info.get("received_timestamp")) or clock.now().nanoseconds
                 put((topic, type_name, data, log_time, log_time if stamp is None else stamp))
 
             def cb(data: bytes, info: dict[str, Any]) -> None:
