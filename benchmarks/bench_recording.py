@@ -9,7 +9,7 @@ monitoring rate, ``free``, or every one at the sample rate, ``free-full``: ``--m
 messages received and lost (gaps in the publishers' sequence numbers plus those published before it matched), the
 launcher's exit code (1 when anything was lost) and the plant's sample count; messages received per second of the
 recorder's life and the recorder's CPU (user + system, from ``/proc/<pid>/stat``, sampled every 0.1 s until it ends;
-% of one core over its life).
+% of one core over its life) and its peak resident memory (``VmHWM``).
 
 ``--before SRC``: each mode is run first with the code of the source tree ``SRC`` (e.g. ``git archive main | tar -x
 -C /tmp/main``: its ``src/*`` packages put first on ``PYTHONPATH``, ahead of this checkout's editable installs),
@@ -51,14 +51,17 @@ def find_recorder(mcap: Path) -> int | None:
     return None
 
 
-def cpu_and_age(pid: int) -> tuple[float, float] | None:
-    """``(CPU seconds user + system, seconds since the process started)`` of ``pid``, or None once it is gone."""
+def cpu_and_age(pid: int) -> tuple[float, float, float] | None:
+    """``(CPU seconds user + system, seconds since the process started, peak resident MB)`` of ``pid``, or None
+    once it is gone."""
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         uptime = float(Path("/proc/uptime").read_text().split()[0])
-    except (OSError, IndexError, ValueError):
+        hwm = next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                   if line.startswith("VmHWM:"))
+    except (OSError, IndexError, ValueError, StopIteration):
         return None
-    return (int(fields[11]) + int(fields[12])) / TICK, uptime - int(fields[19]) / TICK
+    return (int(fields[11]) + int(fields[12])) / TICK, uptime - int(fields[19]) / TICK, hwm / 1024
 
 
 def run(mode: str, rate: float, duration: float, tmp: Path, domain: int, src: Path | None = None) -> dict:
@@ -77,7 +80,7 @@ def run(mode: str, rate: float, duration: float, tmp: Path, domain: int, src: Pa
         paths = [str(d) for d in sorted((src / "src").iterdir()) if (d / "setup.py").is_file()]
         env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    cpu: tuple[float, float] | None = None
+    cpu: tuple[float, float, float] | None = None
     pid = None
     deadline = time.monotonic() + 120 + 20 * duration
     while proc.poll() is None and time.monotonic() < deadline:  # the recorder's CPU, sampled until it ends
@@ -102,7 +105,8 @@ def run(mode: str, rate: float, duration: float, tmp: Path, domain: int, src: Pa
     except (IndexError, ValueError):
         samples = None
     return {"exit": p.returncode, "topics": summary.get("topics", {}), "lost": summary.get("lost"),
-            "samples": samples, "cpu_s": cpu[0] if cpu else None, "life_s": cpu[1] if cpu else None}
+            "samples": samples, "cpu_s": cpu[0] if cpu else None, "life_s": cpu[1] if cpu else None,
+            "rss_mb": cpu[2] if cpu else None}
 
 
 def main() -> None:
@@ -124,7 +128,8 @@ def main() -> None:
                     continue
                 received = sum(c.get("received", 0) for c in r["topics"].values())
                 cpu = (f"recorder CPU {r['cpu_s']:.1f} s over {r['life_s']:.1f} s = "
-                       f"{100 * r['cpu_s'] / r['life_s']:.0f} % of a core, {received / r['life_s']:.0f} msg/s"
+                       f"{100 * r['cpu_s'] / r['life_s']:.0f} % of a core, {received / r['life_s']:.0f} msg/s, "
+                       f"peak RSS {r['rss_mb']:.0f} MB"
                        if r["cpu_s"] is not None and r["life_s"] else "recorder CPU not measured")
                 print(f"{mode} {args.rate:g} Hz, {args.duration:g} s ({code}): testbed exit {r['exit']}, plant "
                       f"samples {r['samples']}, received {received}, lost in all {r['lost']}; {cpu}")
