@@ -359,7 +359,8 @@ class TestbedBridgeNode(ManagedNode):
                 self._newest_seq = frame.seq  # before publishing: a composed controller answers within it
                 self._answered_at = None
                 self._publish(frame.seq, frame.timestamp, frame.values, t_arrival)
-                self._watch(frame.seq)
+                if not self.session.done:  # after the end (frames of a DAQ streaming on while the node exits): no
+                    self._watch(frame.seq)  # episode, so the summary keeps the final status's figures
             faults = self.rx.counters.dropped
             if faults != self._seen_faults:
                 self._seen_faults = faults
