@@ -78,6 +78,7 @@ from hybrid_common.ros_runtime import (
     run_node,
 )
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -651,6 +652,8 @@ def close_at_exit(node: TestbedBridgeNode) -> None:
             write_json_atomically(node.summary_file, summary, sort_keys=True)
         except OSError as exc:
             print(f"testbed_bridge: cannot write {node.summary_file}: {exc}", file=sys.stderr)
+    if node.exit_requested:  # the run ended by itself: its final realtime status acknowledged by every reader first
+        node.pub_realtime.wait_for_all_acked(Duration(seconds=1.0))
     node.close()
 
 
