@@ -397,11 +397,11 @@ class TestbedBridgeNode(ManagedNode):
                 self._publish_realtime(*self._last_stamp, final=True)
                 self.exit_requested = True
                 self.hot_log.info(f"run ended ({self.session.end_reason})"
-                                       + (f": {self.session.refused}" if self.session.refused else ""))
+                                  + (f": {self.session.refused}" if self.session.refused else ""))
         except Exception as exc:  # noqa: BLE001 - never die on a datagram
             self.counts["internal_errors"] += 1
             self.hot_log.warning(f"sensor frame handling failed: {exc!r}",
-                                      throttle_duration_sec=WARN_INTERVAL_S)
+                                 throttle_duration_sec=WARN_INTERVAL_S)
 
     def _publish(self, seq: int, daq_t: float, values: tuple[float, ...], t_arrival: float) -> None:
         """One new sensor frame (``t_arrival``: when it reached the socket, monotonic s)."""
