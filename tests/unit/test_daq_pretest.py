@@ -320,3 +320,38 @@ def test_examples_load_as_the_readme_shows_them():
     assert set(host) == set(declared)
     for node, section in host.items():
         assert set(section["ros__parameters"]) <= declared[node], node
+
+
+def test_the_checks_import_nothing_on_the_reader_thread(tmp_path) -> None:
+    """The end of the check phase runs on the bridge's reader thread: whatever its checks import must already be
+    imported when the session is made (an import there took about a second and 279 frames of the tare were lost in
+    the socket's buffer).  In a fresh interpreter: a session with the pre-test checks is made, then a whole check
+    phase of frames is fed; no module is imported meanwhile."""
+    import subprocess
+    import sys
+
+    script = f"""
+import sys
+import numpy as np
+from structure_sim.daq_channels import ChannelMap
+from structure_sim.daq_receiver import ReceiverCounters
+from structure_sim.daq_session import DaqSession
+from structure_sim.pretest import TareLimits
+from hybrid_common.model import load_model
+cmap = ChannelMap.default(load_model({MODEL.name!r}))
+s = DaqSession(cmap, 0.002, pretest=True, check_s=0.1, tare_s=0.1, run_s=0.2, end_gap_s=0.05,
+               limits=TareLimits(0.02, 0.05, 0.5), record=None)
+rx = ReceiverCounters()
+s.start(0.0, rx)
+before = set(sys.modules)
+rng = np.random.default_rng(1)
+for k in range(60):
+    phys = rng.normal(0.0, 1e-5, 24)
+    s.on_frame(k, k * 0.002, phys, phys, 1.0 + k * 0.002, False, rx)
+    s.on_sent(k, np.zeros(5), 1.0 + k * 0.002 + 1e-4, np.zeros(5))
+assert s.checks, "the check phase did not end"
+print(sorted(set(sys.modules) - before))
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "[]", r.stdout[-2000:]

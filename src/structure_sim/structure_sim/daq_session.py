@@ -48,6 +48,7 @@ from .pretest import (
     finite_check,
     frame_rate_check,
     gap_check,
+    import_check_libraries,
     noise_check,
     noise_floor,
     refusal,
@@ -87,6 +88,8 @@ class DaqSession:
         #: the gate's force factor of the newest run-phase frame (0 before the run phase and after its end)
         self.factor = 0.0
         self.phase = MODE_CHECK if self.pretest else PHASE_RUN
+        if self.pretest:  # at configure, not on the reader thread at the end of the check phase
+            import_check_libraries()
         self._ramp_end = ""  # the end reason of a run being ramped out (``run_s`` reached while armed)
         self._t_ready: float | None = None
         self._last_seq: int | None = None

@@ -91,6 +91,15 @@ class TareLimits:
         return float(getattr(self, signal_kind(name)))
 
 
+def import_check_libraries() -> None:
+    """Import what the checks compute with (``scipy.stats``, about a second) now: a :class:`DaqSession` with the
+    pre-test checks does so when it is made, at configure.  Imported at the end of the check phase it held the
+    bridge's reader thread for as long, and the DAQ's frames of the tare phase overflowed the socket's buffer (279
+    of 500 lost in a clean-clone suite).  The launcher, which imports this module for the channel-map check, does
+    not pay for it."""
+    import scipy.stats  # noqa: F401
+
+
 def frame_rate_check(sample: np.ndarray, t_arrival: np.ndarray, sample_rate: float) -> Check:
     """``frame_rate`` from the arrival times (s) of the frames with DAQ sample indices ``sample``."""
     if sample.size < MIN_CHECK_FRAMES:
