@@ -270,9 +270,11 @@ def qos() -> Any:
 
 
 #: Topics whose writer keeps its history for a late-joining reader (transient local, keep-last ``QOS_DEPTH``): the
-#: controller's status is published from its start (1 Hz), before a recorder started with the run may have matched
-#: it; a transient-local reader (``hybrid-record``) then gets the statuses it missed, so none is lost to the record.
-HISTORY_TOPICS = frozenset({CONTROLLER_STATUS})
+#: controller's status is published from its start (1 Hz), and the plant's real-time status from its first samples
+#: (10 Hz of sample time: 200 Hz in a lock-step run at 20 x real time), before a recorder started with the run may
+#: have matched them; a transient-local reader (``hybrid-record``) then gets the statuses it missed, so none is lost
+#: to the record (seen: the first 2 real-time statuses of a lock-step run, ``before_start`` 2).
+HISTORY_TOPICS = frozenset({CONTROLLER_STATUS, REALTIME_STATUS})
 
 
 def history_qos() -> Any:

@@ -225,7 +225,8 @@ class TestbedBridgeNode(ManagedNode):
                             if self.session.pretest else None)
         self._pretest_phase = ""
         # the control PC's real-time figures so far, from its own record (structure/realtime_status)
-        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
+        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS,
+                                                  contract.history_qos())  # a late recorder gets the first ones
         self.realtime_every = contract.monitor_every(contract.REALTIME_STATUS_RATE_HZ, 1.0 / self.dt)
         #: counts and publishes the statuses the reader thread asks for, beside it (the summary's
         #: ``realtime_status_published``: its ``published``)

@@ -178,7 +178,8 @@ class StructureSimNode(ManagedNode):
         self.commands_in = CommandInput(self, self.loop.actuator_names, self._on_command, qos, self.serialized_io,
                                         composed, self.run_id)
         # after the hot path's endpoints (sensors out, commands in): discovery announces them first
-        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS, qos)
+        self.pub_realtime = self.create_publisher(DiagnosticArray, contract.REALTIME_STATUS,
+                                                  contract.history_qos())  # a late recorder gets the first ones
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor_every = contract.monitor_every(self.param_values["monitor_rate"], 1.0 / self.dt)
