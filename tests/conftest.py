@@ -18,9 +18,29 @@ from ros_harness import BIN, claim_domain, use_localhost_discovery  # noqa: E402
 
 use_localhost_discovery()
 os.environ.setdefault("MPLBACKEND", "Agg")
+# No launcher of a test cleans Fast DDS's shared memory: the suite's runs start concurrently (two workers), and the
+# clean-up makes a participant starting meanwhile fail (hybrid_common.ros_runtime.clean_stale_shm).  The suite's
+# controlling process cleans once before any test and once after the last (pytest_configure, pytest_unconfigure).
+os.environ["HYBRID_SHM_CLEAN"] = "0"
 # The console scripts (structure-sim, active-controller, ...) live beside the interpreter running the tests.
 if str(BIN) not in os.environ.get("PATH", "").split(os.pathsep):
     os.environ["PATH"] = str(BIN) + os.pathsep + os.environ.get("PATH", "")
+
+
+def _clean_shared_memory_once(config: pytest.Config) -> None:
+    """In the controlling process only (not an xdist worker: none of them runs yet, or any more)."""
+    if not hasattr(config, "workerinput"):
+        from hybrid_common.ros_runtime import clean_stale_shm
+
+        clean_stale_shm()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    _clean_shared_memory_once(config)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    _clean_shared_memory_once(config)
 
 
 #: folder of tests/ -> marker of every test in it (registered in pytest.ini)

@@ -4,8 +4,10 @@ run reports real time and a predicted row equal to the plant's trajectory."""
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -76,6 +78,35 @@ def test_failing_child_gives_nonzero_exit(tmp_path, ros_env, lab_active_design):
     assert r.returncode == 1, r.stderr
     assert "/active_controller: transition 'configure' failed" in r.stderr, r.stderr
     assert "configure failed" in r.stderr and "unstable" in r.stderr, r.stderr
+
+
+@pytest.mark.timeout(90)
+def test_the_launcher_cleans_zombie_shared_memory_before_its_nodes_start(tmp_path, ros_env, lab_active_design):
+    """Not beside another test (its clean-up would race with a participant starting there): a Fast DDS segment
+    whose lock file nobody holds (a killed process's) is gone after a launch, a locked (live) one is kept; the suite's
+    own setting (``HYBRID_SHM_CLEAN=0``) keeps both."""
+    shm = Path("/dev/shm")
+    assert (Path(sys.prefix) / "tools" / "fastdds" / "shm" / "clean.py").is_file(), "Fast DDS's shm clean tool"
+    zombie, live = (shm / f"fastrtps_{secrets.token_hex(8)}" for _ in range(2))
+    fd = -1
+    try:
+        for seg in (zombie, live):
+            seg.write_bytes(b"\0" * 16)
+            Path(f"{seg}_el").write_bytes(b"")
+        fd = os.open(f"{live}_el", os.O_RDWR)
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # what a live Fast DDS process holds
+        args = ["lab-5story-si", "--design", str(lab_active_design), "--sample-rate", "2", "--duration", "1"]
+        r = run_node(EXE, ros_env, args=args, timeout=80)  # the suite's environment: HYBRID_SHM_CLEAN=0
+        assert r.returncode == 1 and zombie.exists() and live.exists(), r.stderr
+        r = run_node(EXE, {**ros_env, "HYBRID_SHM_CLEAN": "1"}, args=args, timeout=80)
+        assert r.returncode == 1, r.stderr  # the controller refuses 2 Hz (test_failing_child_gives_nonzero_exit)
+        assert not zombie.exists() and not Path(f"{zombie}_el").exists(), "the zombie segment was not removed"
+        assert live.exists() and Path(f"{live}_el").exists(), "a live (locked) segment was removed"
+    finally:
+        if fd >= 0:
+            os.close(fd)
+        for f in (live, Path(f"{live}_el"), zombie, Path(f"{zombie}_el")):
+            f.unlink(missing_ok=True)
 
 
 @pytest.mark.parallel  # may run beside another test (pytest.ini): exit codes, no run

@@ -153,8 +153,9 @@ def test_lockstep_start_unanswered_steps_after_wait_timeout_counted_once(tmp_pat
     """This run's controller never answers sample 0: the plant repeats it for ``wait_timeout`` (3 s), then
     steps without it, one lock-step timeout; by hand: zero force over sample 0, this run's force from sample 1.
     ``wait_timeout`` is also how long the plant waits for its start gate: 3 s, so the run starts on the gate (the
-    controller has matched the plant), not on the timeout (with 0.6 s an idle machine's discovery was not done
-    and sample 1 was lost too: a second lock-step timeout)."""
+    controller has matched the plant) or, where discovery takes longer than that (a loaded CI machine: 0 of 1
+    subscribers after 3 s), its repeats of sample 0 give discovery 3 s more (with 0.6 s an idle machine's discovery
+    was not done and sample 1 was lost too: a second lock-step timeout)."""
     params = {"model": "lab-5story-si", "sample_rate": RATE, "ground_motion": "sine", "sine_amplitude": 0.5,
               "sine_frequency": 2.0, "duration": DURATION, "lockstep": True, "lockstep_timeout": 5.0,
               "wait_timeout": 3.0, "start_repeat_period": 0.05, "exit_on_end": True, "run_id": "run-a",
@@ -170,7 +171,6 @@ def test_lockstep_start_unanswered_steps_after_wait_timeout_counted_once(tmp_pat
             own.close()
     log = proc.output()
     assert ok and rc == 0, log
-    assert "starting after" not in log, log  # started on the gate, not on wait_timeout
     summary = json.loads((tmp_path / "summary.json").read_text())
     hs = summary["start_handshake"]
     # repeats every 50 ms for 3 s (59 or 60 by the clock; timer ticks under load may come late: at least a few)

@@ -14,7 +14,7 @@ import io
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -59,15 +59,28 @@ def parse_node_command_line(parser: argparse.ArgumentParser, args: list[str] | N
 NodeT = TypeVar("NodeT", bound=Node)
 
 
-def clean_stale_shm() -> str | None:
+#: Environment variable: ``0`` turns :func:`clean_stale_shm` off (the test suite sets it: its runs start
+#: concurrently, and it cleans once itself before any of them).
+SHM_CLEAN_ENV = "HYBRID_SHM_CLEAN"
+
+
+def clean_stale_shm(env: Mapping[str, str] | None = None) -> str | None:
     """Remove Fast DDS shared-memory files left by killed processes (``/dev/shm/fastrtps_*``), with Fast DDS's
     own clean-up (the ``fastdds shm clean`` tool shipped beside the interpreter: a port or segment whose lock
     file no process holds is a zombie).  Live ports and segments are locked by their owners and are kept.
 
-    Returns the tool's one-paragraph report, or ``None`` when the tool is not installed or not applicable.
+    Only safe while no other Fast DDS process is starting: a port that a starting participant has created but not
+    yet locked looks like a zombie, and the tool, holding its lock file for a moment, makes the participant's own
+    lock fail ("open_and_lock_file failed") or deletes the port under it, and the participants then never discover
+    each other.  So the launcher runs it once before it starts any node, never a node itself; ``env``
+    (:data:`SHM_CLEAN_ENV` ``=0``) turns it off.
+
+    Returns the tool's one-paragraph report, or ``None`` when turned off, the tool is not installed or not
+    applicable.
     """
     tool = Path(sys.prefix) / "tools" / "fastdds" / "shm" / "clean.py"
-    if os.name != "posix" or not tool.is_file() or not Path("/dev/shm").is_dir():
+    if (env is not None and env.get(SHM_CLEAN_ENV, "1") == "0") or os.name != "posix" or not tool.is_file() \
+            or not Path("/dev/shm").is_dir():
         return None
     try:
         spec = importlib.util.spec_from_file_location("_fastdds_shm_clean", tool)
@@ -79,7 +92,7 @@ def clean_stale_shm() -> str | None:
         with contextlib.redirect_stdout(out):
             module.Clean().run()
         return out.getvalue()
-    except Exception:  # never let a clean-up failure stop a node from starting
+    except Exception:  # never let a clean-up failure stop a run from starting
         return None
 
 
@@ -118,8 +131,8 @@ def run_node(make_node: Callable[[], NodeT], name: str, args: list[str] | None =
     """The ``main()`` of every node of the suite; returns the process exit code.
 
     DDS on loopback and shared memory only (the suite's Fast DDS profile,
-    :func:`hybrid_common.dds_profile.configure_process`) unless the caller's environment opens it; Fast DDS's zombie
-    shared-memory files removed (:func:`clean_stale_shm`); ``rclpy.init``; the node on a SingleThreadedExecutor
+    :func:`hybrid_common.dds_profile.configure_process`) unless the caller's environment opens it; ``rclpy.init``
+    (no shared-memory clean-up: :func:`clean_stale_shm`, the launcher's); the node on a SingleThreadedExecutor
     until SIGINT/SIGTERM (exit 0) or ``done(node)`` (then ``linger_s`` more seconds so the last reliable messages
     go out); a :class:`StartupError` or ``startup_errors`` exception is printed as ``name: message`` and
     gives ``startup_code``; ``on_close(node)`` then ``destroy_node`` and ``try_shutdown`` always run.
@@ -154,7 +167,6 @@ def run_nodes(make_nodes: Callable[[], list[NodeT]], name: str, args: list[str] 
     raised after a signal shut the context down (e.g. inside a long start-up computation) is the signal's: exit 0.
     """
     configure_process(os.environ)  # loopback + shared memory only unless the environment opens it (dds_profile)
-    clean_stale_shm()
     rclpy.init(args=args)
     nodes: list[NodeT] = []
     executor: Executor | None = None

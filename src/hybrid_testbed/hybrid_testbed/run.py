@@ -16,6 +16,7 @@ sets a flag (:mod:`hybrid_testbed.graph`), and the run is then cleaned up and ma
 from __future__ import annotations
 
 import math
+import os
 import signal
 import time
 from collections.abc import Callable
@@ -29,6 +30,7 @@ from hybrid_common.arming import DISARM_RAMP_DEFAULT_S
 from hybrid_common.design_io import Design
 from hybrid_common.errors import Interrupted
 from hybrid_common.lifecycle import ACTIVATE, CONFIGURE, DEACTIVATE, LifecycleClient, LifecycleError
+from hybrid_common.ros_runtime import clean_stale_shm
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from structure_sim.pretest import channel_map_check
@@ -45,6 +47,7 @@ from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, sp
 from .run_guards import (
     OtherTestbedWatch,
     check_recording,
+    own_nodes_missing,
     own_nodes_visible,
     start_gate_params,
     wait_bridge_end,
@@ -394,12 +397,13 @@ class TestbedRun:
         :class:`ChildFailed` naming it if another testbed runs in the domain and namespace
         (:class:`hybrid_testbed.run_guards.OtherTestbedWatch`); :meth:`wait_graph` checks again."""
         self.other_watch = OtherTestbedWatch(self)
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline or time.monotonic() - self.t_ros < window:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
             self.other_watch.check(deadline)
             if time.monotonic() - self.t_ros >= window and own_nodes_visible(self):
                 return
+        raise ChildFailed(f"start-up: not in the graph after {self.cfg.startup_timeout:g} s: {own_nodes_missing(self)}")
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
@@ -567,6 +571,7 @@ class TestbedRun:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         if self.daq_mode and self._channel_map_refused():
             return
+        clean_stale_shm(os.environ)  # Fast DDS's zombie shared memory, once, before any node of the run starts
         self.start_children()
         self.start_ros()
         deadline = time.monotonic() + self.cfg.startup_timeout

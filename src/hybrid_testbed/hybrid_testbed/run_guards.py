@@ -38,12 +38,18 @@ def own_nodes(run: TestbedRun) -> dict[str, int]:
     return own
 
 
-def own_nodes_visible(run: TestbedRun) -> bool:
-    """Whether the graph shows (at least) as many nodes of each name of :func:`own_nodes` as the run started, in
-    its namespace (another testbed's of the same name count too: nothing tells them apart)."""
+def own_nodes_missing(run: TestbedRun) -> str:
+    """The nodes of :func:`own_nodes` of which the graph shows fewer in the run's namespace than the run started
+    (``/name``, comma-separated; empty when all are visible; another testbed's of the same name count too: nothing
+    tells them apart)."""
     obs = run._observer()
     names = [n for n, ns in obs.get_node_names_and_namespaces() if ns == obs.get_namespace()]
-    return all(names.count(n) >= k for n, k in own_nodes(run).items())
+    return ", ".join(contract.resolve(run.cfg.namespace, n) for n, k in own_nodes(run).items() if names.count(n) < k)
+
+
+def own_nodes_visible(run: TestbedRun) -> bool:
+    """Whether the graph shows (at least) as many nodes of each name of :func:`own_nodes` as the run started."""
+    return not own_nodes_missing(run)
 
 
 def _testbed_nodes_in_graph(run: TestbedRun) -> str:
