@@ -24,9 +24,11 @@ RECORDER_PARAMETERS: tuple[Param, ...] = (
           "the node's clock when it runs on sim time), or its header.stamp (e.g. for lock-step sim-time runs).",
           choices=TIME_SOURCES),
     Param("fsync", False, "Also fsync the file at every flush."),
-    Param("queue_depth", 1000, f"Keep-last depth of the subscriptions (the contract's is {contract.QOS_DEPTH}, "
+    Param("queue_depth", 10000, f"Keep-last depth of the subscriptions (the contract's is {contract.QOS_DEPTH}, "
           "hybrid_common.contract.QOS_DEPTH; a deeper reader history lets the middleware buffer while Python falls "
-          "behind a fast run; reliability and durability stay the contract's).", "messages", low=1, high=100_000),
+          "behind a fast run: 10 s at 1 kHz, about 3 MB; 2000 lost 16 % at 1 kHz under load 10, "
+          "benchmarks/bench_recording.py; reliability and durability stay the contract's).", "messages",
+          low=1, high=100_000),
     Param("summary_file", "", "JSON written at exit with what was received and lost per topic "
           "(hybrid_testbed.record_accounting.RECORD_SUMMARY_KEYS; '' = <output>.summary.json)."),
     RUN_ID_PARAM,

@@ -314,11 +314,9 @@ class TestbedRun:
         executables = _find_executables(self.cfg, self.use_design_node)
         if self.cfg.record:
             assert executables.record is not None  # _find_executables raises when hybrid-record is missing
-            # a deep reader history, 10 s at 1 kHz (bench_recording.py: 0 lost where 2000 lost 16 % at load 10; +3 MB)
-            self.children.recorder = self._child("hybrid_record", executables.record,
-                                                 {"output": self.cfg.record, "queue_depth": 10000,
-                                                  "summary_file": str(self.out_file(contract.NODE_RECORDER,
-                                                                                    "summary"))})
+            self.children.recorder = self._child("hybrid_record", executables.record,  # its default queue_depth
+                                                 {"output": self.cfg.record, "summary_file": str(
+                                                     self.out_file(contract.NODE_RECORDER, "summary"))})
             self.children.all.append(self.children.recorder)
         if self.cfg.live:  # hybrid-live (docs/live.md): its own process, subscribing over DDS like any observer
             exe, argv, addr = live_argv(self.cfg)
