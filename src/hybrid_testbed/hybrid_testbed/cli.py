@@ -193,12 +193,24 @@ def _prepare_and_run(args: argparse.Namespace, log: Callable[[str], None]) -> tu
     return ReportInput(cfg, design, design_path, gm, ag, res, workdir), tmp
 
 
+def keep_stdout_for_results() -> None:
+    """From now on the process's standard output carries only what Python prints (the table, the ``--json``
+    summary): ``sys.stdout`` writes to a copy of file descriptor 1, and descriptor 1 itself goes to stderr, so what a
+    library writes there at the C level (Fast DDS logs its errors to stdout) cannot break a ``--json`` reader."""
+    sys.stdout.flush()
+    results = os.dup(1)
+    os.dup2(2, 1)
+    sys.stdout = open(results, "w", buffering=1, encoding=sys.stdout.encoding,  # noqa: SIM115 - the process's
+                      errors=sys.stdout.errors, closefd=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``hybrid-testbed``; returns the exit code (:class:`hybrid_common.errors.ExitCode`)."""
     args = build_parser().parse_args(argv)
     if args.list_configs:
         print("\n".join(builtin_configs()))
         return ExitCode.OK
+    keep_stdout_for_results()  # before rclpy starts in this process
     # SIGTERM / SIGHUP leave like Ctrl-C: clean up, exit 128 + signal (ExitCode.SIGINT / SIGTERM)
     with interrupt_on_terminate():
         return _run(args)
