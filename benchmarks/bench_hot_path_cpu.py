@@ -22,11 +22,13 @@ is reported as such, else the largest difference).
 
 The other code is the ``src`` tree of ``--baseline REF`` (``git archive``, into a temporary folder, put first on
 ``PYTHONPATH`` of its child process; the child prints which files it imported).  ``--baseline none``: this
-checkout only.  Each code runs in its own child process, one after the other (``--repeats`` times, alternating),
-with its own ``ROS_DOMAIN_ID`` (``tests/ros_harness.py``) and loopback discovery.
+checkout only.  Each code runs in its own child process, one after the other (``--repeats`` times, alternating:
+on a shared machine the load of other processes changes from one run to the next and moves the CPU figures too,
+by 10-20 %), with its own ``ROS_DOMAIN_ID`` (``tests/ros_harness.py``) and loopback discovery; the figures pooled
+over the runs of each code are printed last.
 
 Usage: ``source scripts/env.sh; .venv/bin/python benchmarks/bench_hot_path_cpu.py [--frames 20000]
-[--warmup 2000] [--rate 1000] [--baseline main] [--repeats 1]``.  Prints figures; not a test.
+[--warmup 2000] [--rate 1000] [--baseline main] [--repeats 3]``.  Prints figures; not a test.
 """
 
 from __future__ import annotations
@@ -217,7 +219,8 @@ def main() -> int:
     ap.add_argument("--warmup", type=int, default=2000, help="frames first, not counted")
     ap.add_argument("--rate", type=float, default=1000.0, help="sample rate (Hz): the pace of the frames")
     ap.add_argument("--baseline", default="main", help="the git ref to compare with, or 'none'")
-    ap.add_argument("--repeats", type=int, default=1, help="runs of each code (alternating)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs of each code, alternating (the machine's load changes between runs)")
     ap.add_argument("--keep", help="a folder to keep each run's arrays in (.npz)")
     ap.add_argument("--profile", help="cProfile the counted frames of this checkout into this file (the figures then "
                     "include the profiler's overhead)")
@@ -249,6 +252,11 @@ def main() -> int:
             for r in runs:
                 print(f"  {name:22s} cpu  {stats(r['cpu'])}   (wall {stats(r['wall'])})")
                 print(f"  {'':22s} {json.dumps(r['info'])}")
+        if opts.repeats > 1:
+            print(f"pooled over the {opts.repeats} runs of each code ({opts.repeats * opts.frames} frames):")
+            for name, runs in results.items():
+                print(f"  {name:22s} cpu  {stats(np.concatenate([r['cpu'] for r in runs]))}   median of the runs' "
+                      f"p50 {np.median([np.percentile(r['cpu'], 50) for r in runs]) / 1e3:.1f}")
         if len(codes) == 2:
             base, new = results[codes[0][0]][0], results[codes[1][0]][0]
             print("outputs, baseline vs this checkout: " + compare(base, new))

@@ -75,7 +75,7 @@ def parse_sample(names: Sequence[str], values: Sequence[float], expected: Sequen
     """
     if len(values) == len(names) and names == expected:  # fast path: the plant's own order (lists), no copies
         y = np.array(values, dtype=float)
-        if np.isfinite(y).all():
+        if np.logical_and.reduce(np.isfinite(y)):  # .all() without its Python wrapper (once per sample)
             return y
     names = list(names)
     vals = np.asarray(list(values), dtype=float) if len(values) else np.zeros(0)
@@ -423,7 +423,7 @@ class ControlCore:
         """The command for an accepted sample ``y``, then the state update with the applied forces."""
         ctrl = self.controller
         u = ctrl.output(y)
-        if not np.isfinite(u).all():
+        if not np.logical_and.reduce(np.isfinite(u)):  # .all(), without its Python wrapper
             ctrl.reset()
             self.last_u = self._zero_u
             return self.fault(FAULT_OVERFLOW, "non-finite command; controller state reset to zero")

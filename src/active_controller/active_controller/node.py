@@ -286,7 +286,7 @@ class ActiveControllerNode(ManagedNode):
 
     def _feedback(self, cmd: Any) -> tuple[np.ndarray, float]:
         """Applied floor forces (control floors, N) of a saturated command, and its overload ratio."""
-        overload = float(np.max(np.abs(cmd.requested) * self._inv_capacity)) if len(cmd.requested) else 0.0
+        overload = float(np.maximum.reduce(np.abs(cmd.requested) * self._inv_capacity)) if len(cmd.requested) else 0.0
         return self.actuators.Tc @ cmd.achieved, overload
 
     # --- parameters -----------------------------------------------------------------------

@@ -31,6 +31,11 @@ class ActuationError(ModelError):
     """The actuators cannot realise the requested floor forces, or an input has the wrong shape/value."""
 
 
+
+#: ``all`` of a boolean array without the ``ndarray.all`` method's Python wrapper (``numpy._core._methods``)
+_ALL_TRUE = np.logical_and.reduce
+
+
 @dataclass(frozen=True)
 class ActuatorCommand:
     """Result of mapping a floor-force request to the actuators.
@@ -101,6 +106,8 @@ class ActuatorMap:
         self._t_pre, self._t_lim, self._t_cos = self.pretension[t], self.limits[t], self.cos[t]
         self._t_two_cos = 2.0 * self._t_cos
         self._no_tensions = np.full((len(names), 2), np.nan)
+        # every actuator a tendon (the lab models): saturate then needs no masks (the same operations, in place)
+        self._all_tendon = bool(t.all())
 
     @property
     def tendon_names(self) -> list[str]:
@@ -118,10 +125,11 @@ class ActuatorMap:
         return np.where(self.is_tendon, self.limits * self.cos, self.limits)
 
     def _vec(self, v: np.ndarray | list[float], n: int, what: str) -> np.ndarray:
-        v = np.asarray(v, dtype=float).reshape(-1)
+        if type(v) is not np.ndarray or v.dtype != np.float64 or v.ndim != 1:  # (the hot path's arrays are)
+            v = np.asarray(v, dtype=float).reshape(-1)
         if v.shape != (n,):
             raise ActuationError(f"{what}: expected {n} values, got {v.shape[0]}")
-        if not np.isfinite(v).all():
+        if not _ALL_TRUE(np.isfinite(v)):
             raise ActuationError(f"{what}: contains NaN or inf")
         return v
 
@@ -137,6 +145,15 @@ class ActuatorMap:
     def saturate(self, s: np.ndarray | list[float]) -> ActuatorCommand:
         """Apply brace limits and the tendon pair model to requested story forces ``s`` (N)."""
         s = self._vec(s, len(self.names), "story forces s")
+        if self._all_tendon:  # the branch below without its masks (every row is a tendon's)
+            half = s / self._t_two_cos
+            tensions = np.empty_like(self._no_tensions)
+            ta, tb = tensions[:, 0], tensions[:, 1]
+            np.minimum(np.maximum(np.add(self._t_pre, half, out=ta), 0.0, out=ta), self._t_lim, out=ta)
+            np.minimum(np.maximum(np.subtract(self._t_pre, half, out=tb), 0.0, out=tb), self._t_lim, out=tb)
+            achieved = np.multiply(ta - tb, self._t_cos, out=half)
+            scale = np.maximum(np.abs(s), 1.0)
+            return ActuatorCommand(s, achieved, tensions, np.abs(achieved - s) > 1e-12 * scale)
         achieved = np.minimum(np.maximum(s, self._neg_limits), self.limits)  # np.clip, without its wrappers
         tensions = self._no_tensions.copy()
         if self._any_tendon:

@@ -543,7 +543,9 @@ class TestbedBridgeNode(ManagedNode):
         age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
         fresh = age is not None and self.watchdog.accepts(age)
         try:
-            names, efforts = list(cmd_names), list(cmd_efforts)
+            # the in-process command's names (the input's list) and efforts (an array view) as they are: no copies
+            names = cmd_names if type(cmd_names) is list else list(cmd_names)
+            efforts = cmd_efforts if type(cmd_efforts) is np.ndarray else list(cmd_efforts)
             reason = self.loop.set_command(names, efforts) if fresh else self.loop.validate(names, efforts)
             if reason is not None and not fresh:
                 self.loop.set_command(names, efforts)  # counts it malformed, holds zero

@@ -107,7 +107,7 @@ def encode(frame_type: int, seq: int, timestamp: float, values: Iterable[float],
     outside uint32 or non-finite numbers (a sender never puts NaN on the wire)."""
     if frame_type not in FRAME_TYPES:
         raise ValueError(f"frame type: must be one of {FRAME_TYPES}, got {frame_type!r}")
-    vals = [float(v) for v in values]
+    vals = list(map(float, values))
     if len(vals) > MAX_CHANNELS:
         raise ValueError(f"values: at most {MAX_CHANNELS} channels, got {len(vals)}")
     if not 0 <= int(seq) < SEQ_MOD:
@@ -117,7 +117,7 @@ def encode(frame_type: int, seq: int, timestamp: float, values: Iterable[float],
         raise ValueError(f"ref_seq: must be a uint32, got {ref_seq!r}")
     if not 0 <= int(link) < SEQ_MOD:
         raise ValueError(f"link: must be a uint32, got {link!r}")
-    if not math.isfinite(timestamp) or not all(math.isfinite(v) for v in vals):
+    if not math.isfinite(timestamp) or not all(map(math.isfinite, vals)):
         raise ValueError("timestamp and values: must be finite")
     body = HEADER.pack(MAGIC, VERSION, frame_type, len(vals), int(link), int(seq), ref, float(timestamp))
     body += struct.pack(f"<{len(vals)}d", *vals)
@@ -162,6 +162,6 @@ def decode(data: bytes, key: bytes | None = None) -> Frame:
     if not math.isfinite(ts):
         raise DecodeError("timestamp", f"non-finite timestamp {ts!r}")
     values = struct.unpack_from(f"<{n}d", buf, HEADER_SIZE)
-    if not all(math.isfinite(v) for v in values):
+    if not all(map(math.isfinite, values)):
         raise DecodeError("value", "non-finite channel value")
     return Frame(ftype, seq, ts, values, ref, link)

@@ -124,7 +124,8 @@ class PlantLoop:
         """``(t_k, y_k, a_g(t_k))``: sample time (s), measured signals (model.sensors order), ground acceleration."""
         return self.sim.t, self.sim.measure(), float(self.ag[self.sim.k])
 
-    def set_command(self, names: Sequence[str], efforts: Sequence[float], command_index: int | None = -1) -> str | None:
+    def set_command(self, names: Sequence[str], efforts: Sequence[float] | np.ndarray,
+                    command_index: int | None = -1) -> str | None:
         """Validate and hold actuator story forces ``efforts`` (N) named ``names``, answering sensor sample
         ``command_index`` (-1: not tracked, offline use without the watchdog; ``None``: no known sample).
 
@@ -153,7 +154,7 @@ class PlantLoop:
                 s[self._index[n]] = float(e)
         assert self.actuators is not None  # _validate refuses every command when the model has no actuators
         s, clipped = self.actuators.clip_physical(s)
-        if clipped.any():
+        if np.logical_or.reduce(clipped):  # .any(), without its Python wrapper (once per command)
             self.counters.clipped += 1
         self.counters.accepted += 1
         self.story_forces = s
@@ -162,16 +163,17 @@ class PlantLoop:
             self.received_k = self.k
         return None
 
-    def validate(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
+    def validate(self, names: Sequence[str], efforts: Sequence[float] | np.ndarray) -> str | None:
         """Why a command is malformed (``None``: well formed); no side effects."""
         return self._validate(names, efforts)
 
-    def _validate(self, names: Sequence[str], efforts: Sequence[float]) -> str | None:
+    def _validate(self, names: Sequence[str], efforts: Sequence[float] | np.ndarray) -> str | None:
         if self.actuators is None:
             return f"the model has no usable actuators ({self.actuator_names})"
         names = list(names)
         if names == self.actuator_names and len(efforts) == len(names):  # model order: only the values to check
-            return None if np.isfinite(np.asarray(efforts, dtype=float)).all() else "effort contains NaN or inf"
+            finite = np.logical_and.reduce(np.isfinite(np.asarray(efforts, dtype=float)))  # .all(), no wrapper
+            return None if finite else "effort contains NaN or inf"
         if len(names) != len(self.actuator_names):
             return f"expected {len(self.actuator_names)} actuator names {self.actuator_names}, got {len(names)}"
         if len(efforts) != len(names):
