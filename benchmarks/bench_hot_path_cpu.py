@@ -96,6 +96,8 @@ def child(opts: argparse.Namespace) -> int:
     datagrams = [encode(SENSOR_FRAME, k, k * b.dt, vals, link=0x1234)
                  for k, vals in enumerate(sensor_frames(b.cmap, total, b.dt))]
     listen = ("127.0.0.1", opts.listen_port)
+    while time.time() < opts.start_at:  # the other code's child set up too (side by side)
+        time.sleep(0.01)
     cpu = np.zeros(total, np.int64)
     wall = np.zeros(total, np.int64)
     forces = np.full((total, b.cmap.n_actuator), np.nan)
@@ -135,7 +137,9 @@ def child(opts: argparse.Namespace) -> int:
     rec = b.session.record.arrays()
     counts = {"bridge_internal_errors": b.counts["internal_errors"], "controller_internal": controller.counts_internal,
               "controller_counts": {k: v for k, v in controller.core.counts.items() if v},
-              "controller_own_cpu_us_per_frame": round(controller._cpu_own_s / total * 1e6, 1),
+              # this branch's estimate from its timed samples; main's, measured on every sample
+              "controller_own_cpu_us_per_frame": round(
+                  getattr(controller, "cpu_own_s", controller._cpu_own_s) / total * 1e6, 1),
               "rows": int(b.session.record.rows), "answered": int(np.sum(refs >= 0))}
     np.savez(opts.out, cpu=cpu[opts.warmup:], wall=wall[opts.warmup:], forces=forces, refs=refs,
              **{f"rec_{f}": rec[f] for f in RECORD_FIELDS})
@@ -146,18 +150,18 @@ def child(opts: argparse.Namespace) -> int:
 
 
 # -- the parent: the design, the parameters, the codes side by side -----------------------------------------------
-def write_params(tmp: Path, design: Path, rate: float, daq_port: int, listen_port: int) -> Path:
+def write_params(tmp: Path, name: str, design: Path, rate: float, daq_port: int, listen_port: int) -> Path:
     bridge = {"design_file": str(design), "sample_rate": rate, "daq_host": "127.0.0.1", "daq_port": daq_port,
               "listen_host": "127.0.0.1", "listen_port": listen_port,
               "channel_map": str(ROOT / "examples/lab_daq.yaml"),
-              "wait_for_subscribers": 0, "pretest": False, "record_file": str(tmp / "bridge.record.npz"),
+              "wait_for_subscribers": 0, "pretest": False, "record_file": str(tmp / f"{name}.record.npz"),
               "monitor_rate": 50.0, "keepalive_period": 60.0}
     # stale_timeout 10 s: a late wake-up of this (loaded) machine does not reset the controller's state, so both
     # codes answer the same samples from the same states and their outputs can be compared
     ctrl = {"design_file": str(design), "sample_rate": rate, "monitor_rate": 50.0, "stale_timeout": 10.0}
     text = "".join(f"/{node}:\n  ros__parameters:\n" + "".join(f"    {k}: {json.dumps(v)}\n" for k, v in p.items())
                    for node, p in (("testbed_bridge", bridge), ("active_controller", ctrl)))
-    path = tmp / "host.yaml"
+    path = tmp / f"{name}.host.yaml"
     path.write_text(text)
     return path
 
@@ -170,21 +174,35 @@ def baseline_tree(ref: str, tmp: Path) -> Path:
     return dest / "src"
 
 
-def run_child(name: str, src: Path | None, tmp: Path, params: Path, opts: argparse.Namespace,
-              ports: tuple[int, int], run: int) -> dict[str, Any]:
+def start_child(name: str, src: Path | None, tmp: Path, design: Path, opts: argparse.Namespace, run: int,
+                start_at: float, ports: list[int]) -> tuple[str, Path, subprocess.Popen, Any]:
+    """A child for one code (its own domain, ``ports`` and parameters), its timed frames from ``start_at``
+    (wall s)."""
     out = tmp / f"{name}_{run}.npz"
-    with claim_domain() as domain:
-        env = ros_env(tmp, domain)
-        if src is not None:
-            env["PYTHONPATH"] = os.pathsep.join([str(src / p) for p in PACKAGES]
-                                                + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        cmd = [sys.executable, __file__, "--child", "--params", str(params), "--out", str(out), "--frames",
-               str(opts.frames), "--warmup", str(opts.warmup), "--daq-port", str(ports[0]), "--listen-port",
-               str(ports[1])] + (["--profile", opts.profile] if opts.profile and src is None else [])
-        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
-    if res.returncode != 0:
-        raise SystemExit(f"{name}: child failed ({res.returncode}):\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
-    info = json.loads(res.stdout.strip().splitlines()[-1])
+    daq_port, listen_port = ports
+    params = write_params(tmp, f"{name}_{run}", design, opts.rate, daq_port, listen_port)
+    domain = claim_domain()
+    env = ros_env(tmp, domain.id)
+    if src is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(src / p) for p in PACKAGES]
+                                            + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    cmd = [sys.executable, __file__, "--child", "--params", str(params), "--out", str(out), "--frames",
+           str(opts.frames), "--warmup", str(opts.warmup), "--daq-port", str(daq_port), "--listen-port",
+           str(listen_port), "--start-at", repr(start_at)] + (
+        ["--profile", opts.profile] if opts.profile and src is None else [])
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return name, out, proc, domain
+
+
+def finish_child(name: str, out: Path, proc: subprocess.Popen, domain: Any, opts: argparse.Namespace
+                 ) -> dict[str, Any]:
+    try:
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        domain.release()
+    if proc.returncode != 0:
+        raise SystemExit(f"{name}: child failed ({proc.returncode}):\n{stdout[-3000:]}\n{stderr[-3000:]}")
+    info = json.loads(stdout.strip().splitlines()[-1])
     data = dict(np.load(out))
     if opts.keep:
         Path(opts.keep).mkdir(parents=True, exist_ok=True)
@@ -221,6 +239,8 @@ def main() -> int:
     ap.add_argument("--baseline", default="main", help="the git ref to compare with, or 'none'")
     ap.add_argument("--repeats", type=int, default=3,
                     help="runs of each code, alternating (the machine's load changes between runs)")
+    ap.add_argument("--one-at-a-time", dest="together", action="store_false",
+                    help="run the two codes one after the other, not side by side")
     ap.add_argument("--keep", help="a folder to keep each run's arrays in (.npz)")
     ap.add_argument("--profile", help="cProfile the counted frames of this checkout into this file (the figures then "
                     "include the profiler's overhead)")
@@ -229,6 +249,7 @@ def main() -> int:
     ap.add_argument("--out", help=argparse.SUPPRESS)
     ap.add_argument("--daq-port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--listen-port", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--start-at", type=float, default=0.0, help=argparse.SUPPRESS)
     opts = ap.parse_args()
     if opts.child:
         return child(opts)
@@ -237,15 +258,23 @@ def main() -> int:
         design = tmp / "design.yaml"
         subprocess.run([str(Path(sys.executable).parent / "hybrid-design"), "--model", MODEL, "--mode", "active",
                         "--gamma1", "5", "--out", str(design)], check=True, capture_output=True)
-        ports = tuple(free_udp_ports(2))
-        params = write_params(tmp, design, opts.rate, ports[0], ports[1])
         codes: list[tuple[str, Path | None]] = [("this checkout", None)]
         if opts.baseline != "none":
             codes.insert(0, (f"baseline {opts.baseline}", baseline_tree(opts.baseline, tmp)))
         results: dict[str, list[dict[str, Any]]] = {name: [] for name, _ in codes}
         for run in range(opts.repeats):
-            for name, src in codes:
-                results[name].append(run_child(name.replace(" ", "_"), src, tmp, params, opts, ports, run))
+            if opts.together:  # side by side: the same load from the rest of the machine for both
+                start_at = time.time() + 10.0  # both set up by then
+                ports = free_udp_ports(2 * len(codes))
+                started = [start_child(name.replace(" ", "_"), src, tmp, design, opts, run, start_at,
+                                       ports[2 * i:2 * i + 2]) for i, (name, src) in enumerate(codes)]
+                for (name, _), child_run in zip(codes, started):
+                    results[name].append(finish_child(*child_run, opts))
+            else:
+                for name, src in codes:
+                    child_run = start_child(name.replace(" ", "_"), src, tmp, design, opts, run, 0.0,
+                                            free_udp_ports(2))
+                    results[name].append(finish_child(*child_run, opts))
         print(f"hot path CPU per frame (us, time.thread_time_ns), {opts.frames} frames after {opts.warmup} warm-up, "
               f"{opts.rate:g} Hz, {MODEL}, examples/lab_daq.yaml, record on:")
         for name, runs in results.items():

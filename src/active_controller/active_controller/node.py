@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import array
 import math
+import random
 import sys
 import threading
 import time
@@ -100,6 +101,10 @@ from active_controller.validation import (
 )
 from hybrid_common import contract
 
+#: Composed: the hot path's own CPU time is measured on this fraction of the samples, drawn at random (an unbiased
+#: estimate whatever the monitoring decimation; ``cpu_percent`` of the summary): one measurement reads the thread's
+#: CPU clock four times, a system call each, 5-10 us on a loaded VM (``benchmarks/bench_hot_path_cpu.py``).
+CPU_SAMPLED_FRACTION = 0.125
 
 class ActiveControllerNode(ManagedNode):
     """The controller node (see module docstring)."""
@@ -120,7 +125,11 @@ class ActiveControllerNode(ManagedNode):
         self._last_cmd_data: bytes | None = None
         self._plant_cpu_s = 0.0
         self._handoff_t = 0.0
-        self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out
+        self._cpu_own_s = 0.0  # composed: CPU time (s) of the hot path on the plant's thread, the plant's share out,
+        self._cpu_timed = 0  # over this many samples (drawn: CPU_SAMPLED_FRACTION) of
+        self._cpu_samples = 0  # these
+        self._cpu_pick = random.Random(0x15).random
+        self._timing = False  # the sample being answered is one of the timed ones
         self._preparer: Preparer | None = None
         self._pending: PendingSwitch | None = None  # composed: the switch being prepared (answered already)
         self._switch_timer: Timer | None = None
@@ -361,13 +370,26 @@ class ActiveControllerNode(ManagedNode):
     def on_local_sample(self, data: bytes) -> None:
         """Composed: one serialized ``structure/sensors`` sample from the in-process plant (its thread holds
         :attr:`lock`); the command goes back through :attr:`local_plant` before this returns.  The CPU time spent
-        here, less the plant's own handling of the command, is the controller's (``cpu_percent``)."""
+        here, less the plant's own handling of the command, is the controller's (``cpu_percent``), measured on a random
+        :data:`CPU_SAMPLED_FRACTION` of the samples (:attr:`cpu_own_s`)."""
         if not self.configured:  # unconfigured: no law to answer with (the plant's watchdog holds zero force)
+            return
+        self._cpu_samples += 1
+        self._timing = self._cpu_pick() < CPU_SAMPLED_FRACTION
+        if not self._timing:
+            self._on_sensors_raw(data)
             return
         t0 = time.thread_time()
         self._plant_cpu_s = 0.0
         self._on_sensors_raw(data)
         self._cpu_own_s += time.thread_time() - t0 - self._plant_cpu_s
+        self._cpu_timed += 1
+
+    @property
+    def cpu_own_s(self) -> float:
+        """Composed: the hot path's own CPU time so far (s), estimated from the timed samples
+        (:data:`CPU_SAMPLED_FRACTION`; 0 before the first)."""
+        return self._cpu_own_s * self._cpu_samples / self._cpu_timed if self._cpu_timed else 0.0
 
     def _on_sensors_raw(self, data: bytes) -> None:
         """The hot path with ``serialized_io``: the sample decoded from CDR (the fast path when the plant sends
@@ -472,9 +494,12 @@ class ActiveControllerNode(ManagedNode):
             data = self._cmd_template.encode(sec, nanosec, forces)
             self._last_cmd_data = data
             self._handoff_t = time.perf_counter()
-            t0 = time.thread_time()
-            self.local_plant(data)
-            self._plant_cpu_s = time.thread_time() - t0
+            if self._timing:  # the plant's share of a timed sample's CPU time
+                t0 = time.thread_time()
+                self.local_plant(data)
+                self._plant_cpu_s = time.thread_time() - t0
+            else:
+                self.local_plant(data)
         elif self.serialized_io:
             self.pub_cmd.publish(self._cmd_template.encode(sec, nanosec, forces))
         else:

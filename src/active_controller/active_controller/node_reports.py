@@ -69,7 +69,7 @@ def summary(node: ActiveControllerNode) -> dict[str, Any]:
     c = node.core
     cpu, window = node.acct.cpu()
     if node.composed and window:  # the process is the plant's too: the hot path's own CPU time
-        cpu = 100.0 * node._cpu_own_s / window
+        cpu = 100.0 * node.cpu_own_s / window
     lat = node.acct.percentiles_us()
     return {"node": node.get_fully_qualified_name(), "design_id": c.design_id, contract.RUN_ID_KEY: node.run_id,
             "samples": node._samples,
