@@ -12,7 +12,9 @@ written out here, element by element or by plain numpy matrix products (no code 
   over) and as a list: the same held force; NaN in either is malformed, zero force held;
 * ``daq_codec``: a frame packed by hand with ``struct`` decodes to its values; a NaN or inf value in a datagram
   (packed by hand, valid CRC) is refused ``value``; ``encode`` refuses a non-finite value and writes the bytes of
-  the hand-packed frame.
+  the hand-packed frame;
+* ``ros_runtime.clock_now_ns`` (the stamps without an ``rclpy`` ``Time``): the system clock off simulation time,
+  the simulation time when on, the steady clock.
 """
 
 from __future__ import annotations
@@ -175,3 +177,29 @@ def test_codec_against_frames_packed_by_hand() -> None:
         assert exc.value.reason == "value"
         with pytest.raises(ValueError, match="must be finite"):
             encode(SENSOR_FRAME, 9, 0.25, np.array(vals))
+
+
+def test_clock_now_ns_reads_what_now_reads() -> None:
+    """``clock_now_ns``: the system clock for a system clock and a ROS clock off simulation time (bracketed by
+    ``time.time_ns`` reads), the simulation time when that is on, the steady clock through ``now()``."""
+    import time
+
+    from hybrid_common.ros_runtime import clock_now_ns
+    from rclpy.clock import Clock, ClockType, ROSClock
+    from rclpy.time import Time
+
+    for clock in (Clock(clock_type=ClockType.SYSTEM_TIME), ROSClock()):
+        before = time.time_ns()
+        got = clock_now_ns(clock)
+        after = time.time_ns()
+        assert before <= got <= after
+        assert abs(clock.now().nanoseconds - got) < 1_000_000_000  # the same clock (not a monotonic one)
+    sim = ROSClock()
+    sim._set_ros_time_is_active(True)  # what rclpy's TimeSource does with use_sim_time
+    sim.set_ros_time_override(Time(seconds=12, nanoseconds=500_000_000, clock_type=ClockType.ROS_TIME))
+    assert clock_now_ns(sim) == 12_500_000_000 == sim.now().nanoseconds
+    steady = Clock(clock_type=ClockType.STEADY_TIME)
+    before = time.monotonic_ns()
+    got = clock_now_ns(steady)
+    after = time.monotonic_ns()
+    assert before <= got <= after

@@ -64,6 +64,7 @@ from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import ModelError, load_model
 from hybrid_common.params import declare_table, run_id_value
 from hybrid_common.ros_runtime import (
+    clock_now_ns,
     node_argument_parser,
     parse_node_command_line,
     refuse_undeclared_parameters,
@@ -313,7 +314,7 @@ class ActiveControllerNode(ManagedNode):
         self._stale_timer = self.create_timer(max(self.core.stale_timeout / 2.0, 0.005), self._check_stale)
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return clock_now_ns(self.get_clock()) * 1e-9
 
     def _check_stale(self) -> None:
         with self.lock:

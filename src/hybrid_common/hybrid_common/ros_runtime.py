@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import rclpy
+from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -26,6 +27,17 @@ from .dds_profile import configure_process
 from .errors import CONSOLE_SCRIPTS, ExitCode, StartupError
 from .params import Param
 
+
+def clock_now_ns(clock: Clock) -> int:
+    """``clock.now().nanoseconds`` without building an ``rclpy.time.Time`` (~4 us a call, twice per sample on the
+    hot path): a ROS clock not on simulation time and a system clock read the system clock (``CLOCK_REALTIME``, as
+    rcl does), here read directly (``time.time_ns``); any other clock (simulation time, steady) through ``now()``."""
+    if isinstance(clock, ROSClock):
+        if not clock.ros_time_is_active:
+            return time.time_ns()
+    elif clock.clock_type == ClockType.SYSTEM_TIME:
+        return time.time_ns()
+    return clock.now().nanoseconds
 
 def node_argument_parser(prog: str, summary: str, parameters: Sequence[Param], epilog: str = "",
                          description: str = "") -> argparse.ArgumentParser:

@@ -73,6 +73,7 @@ from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find, run_id_value
 from hybrid_common.ros_runtime import (
+    clock_now_ns,
     node_argument_parser,
     parse_node_command_line,
     refuse_undeclared_parameters,
@@ -420,7 +421,7 @@ class TestbedBridgeNode(ManagedNode):
         if self.clock_mode == "sim":
             sec, nsec = contract.stamp_parts(daq_t)
         else:
-            ns = self.get_clock().now().nanoseconds
+            ns = clock_now_ns(self.get_clock())
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
         if self.lockstep:
             if self.handshake.stamp is None:
