@@ -13,6 +13,8 @@ written out here, element by element or by plain numpy matrix products (no code 
 * ``daq_codec``: a frame packed by hand with ``struct`` decodes to its values; a NaN or inf value in a datagram
   (packed by hand, valid CRC) is refused ``value``; ``encode`` refuses a non-finite value and writes the bytes of
   the hand-packed frame;
+* ``PlausibilityCheck.check_rate`` (the second check of a sample, its values checked already) against the rate rule
+  written out, and equal to ``check``;
 * ``ros_runtime.clock_now_ns`` (the stamps without an ``rclpy`` ``Time``): the system clock off simulation time,
   the simulation time when on, the steady clock.
 """
@@ -203,3 +205,28 @@ def test_clock_now_ns_reads_what_now_reads() -> None:
     got = clock_now_ns(steady)
     after = time.monotonic_ns()
     assert before <= got <= after
+
+
+def test_plausibility_rate_part_alone() -> None:
+    """``check_rate`` (the core's second check of a sample whose values passed) against the rule written out:
+    ``|y_i - y_prev_i| > rate_i dt + allowance_i`` names the first such signal; and it equals ``check``."""
+    from active_controller.plausibility import FAULT_IMPLAUSIBLE_RATE, Limits, PlausibilityCheck
+
+    rng = np.random.default_rng(151)
+    n = 8
+    lim = Limits(tuple(f"s{i}" for i in range(n)), np.full(n, 10.0), rng.uniform(1.0, 5.0, n),
+                 rng.uniform(0.0, 0.01, n), "test")
+    pc = PlausibilityCheck(lim)
+    faults = 0
+    for _ in range(500):
+        y_prev, y = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        dt = float(rng.uniform(1e-3, 0.5))
+        first = next((i for i in range(n) if abs(y[i] - y_prev[i]) > lim.rate[i] * dt + lim.allowance[i]), None)
+        got = pc.check_rate(y, y_prev, dt)
+        assert got == pc.check(y, y_prev, dt)
+        if first is None:
+            assert got is None
+        else:
+            faults += 1
+            assert got is not None and got[0] == FAULT_IMPLAUSIBLE_RATE and got[1].startswith(f"s{first} changed")
+    assert 50 < faults < 500

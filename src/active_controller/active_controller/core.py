@@ -380,7 +380,8 @@ class ControlCore:
                                   f"receiving clock than any valid sample so far (more than "
                                   f"{self.future_stamp_periods:g} sample periods)")
             if check is not None and self.last_y is not None:
-                bad = check.check(y, self.last_y, max(stamp - self.last_stamp, self.T))
+                # its values passed check.check(y, None, 0.0) above: the rate part is what is left to check
+                bad = check.check_rate(y, self.last_y, max(stamp - self.last_stamp, self.T))
                 if bad is not None:
                     return self.fault(*bad)
         truth = self.truth

@@ -187,6 +187,15 @@ class PlausibilityCheck:
                                                  f"+-{lim.value[i]:.6g}")
         if y_prev is None:
             return None
+        return self._rate_check(yl, y, y_prev, dt)
+
+    def check_rate(self, y: np.ndarray, y_prev: np.ndarray, dt: float) -> tuple[str, str] | None:
+        """The rate part of :meth:`check` alone, for a sample whose values passed it already (``check(y, None,
+        0.0)``): ``check(y, y_prev, dt)`` is then exactly this."""
+        return self._rate_check(y.tolist(), y, y_prev, dt)
+
+    def _rate_check(self, yl: list[float], y: np.ndarray, y_prev: np.ndarray, dt: float) -> tuple[str, str] | None:
+        lim = self.limits
         for i, (v, vp, rate, allowance) in enumerate(zip(yl, y_prev.tolist(), self._rate, self._allowance)):
             if abs(v - vp) > rate * dt + allowance:
                 return FAULT_IMPLAUSIBLE_RATE, (f"{lim.names[i]} changed by {y[i] - y_prev[i]:.6g} in {dt:.6g} s, "

@@ -165,8 +165,9 @@ class Receiver:
             c.duplicated += 1
             return None
         if ahead <= self.max_gap:  # newer: deliver; the skipped numbers are lost (until they turn up late)
-            c.lost += ahead - 1
-            self._missing.update((self.newest + d) % SEQ_MOD for d in range(1, ahead))
+            if ahead > 1:
+                c.lost += ahead - 1
+                self._missing.update((self.newest + d) % SEQ_MOD for d in range(1, ahead))
             if len(self._missing) > 2 * self.window:  # forget ancient gaps (they stay counted as lost)
                 self._missing = {s for s in self._missing if (seq - s) % SEQ_MOD <= self.window}
             self.newest = seq

@@ -100,6 +100,7 @@ class DaqSession:
         self._rx0: tuple[int, int] = (0, 0)
         self._rx_detail = ""
         self.last_frame_t: float | None = None
+        self._newest_row = (-1, -1)  # (seq, record row) of the newest frame recorded
 
     # -- frames ------------------------------------------------------------------------------------
     def start(self, now: float, rx: ReceiverCounters) -> None:
@@ -143,7 +144,7 @@ class DaqSession:
                     else MODE_ARMED if self.factor == 1.0 else MODE_DISARMING)
         values = phys - self.tare
         if self.record is not None:
-            self.record.append(sample, seq, stamp, t_arrival, raw, values, mode)
+            self._newest_row = (seq, self.record.append(sample, seq, stamp, t_arrival, raw, values, mode))
         if self.phase in (MODE_CHECK, MODE_TARE):
             self._frames.add(sample, t_arrival, raw, phys)
         if last_error:
@@ -166,8 +167,9 @@ class DaqSession:
     def on_sent(self, ref_seq: int, force: np.ndarray, t_sent: float, command: np.ndarray) -> None:
         """A command (or the zero force of the check and tare phases) answering the frame ``ref_seq`` left:
         ``force`` sent, made of the controller's ``command`` (story forces before the gate's factor)."""
-        if self.record is not None:
-            self.record.answer(self.record.find(ref_seq), force, t_sent, command)
+        if self.record is not None:  # the newest row (the usual answer) is the newest of its seq: find's answer
+            newest_seq, row = self._newest_row
+            self.record.answer(row if ref_seq == newest_seq else self.record.find(ref_seq), force, t_sent, command)
         if self.phase == MODE_CHECK and self._last_seq == ref_seq:
             self._sent[self._sample] = t_sent
 
