@@ -73,6 +73,7 @@ from hybrid_common.lifecycle import START_NAMES, ManagedNode
 from hybrid_common.model import BuildingModel, ModelError
 from hybrid_common.params import check, declare_table, find, run_id_value
 from hybrid_common.ros_runtime import (
+    clock_now_ns,
     node_argument_parser,
     parse_node_command_line,
     refuse_undeclared_parameters,
@@ -420,7 +421,7 @@ class TestbedBridgeNode(ManagedNode):
         if self.clock_mode == "sim":
             sec, nsec = contract.stamp_parts(daq_t)
         else:
-            ns = self.get_clock().now().nanoseconds
+            ns = clock_now_ns(self.get_clock())
             sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
         if self.lockstep:
             if self.handshake.stamp is None:
@@ -543,7 +544,9 @@ class TestbedBridgeNode(ManagedNode):
         age = None if ref is None or self._newest_seq is None else (self._newest_seq - ref[0]) % SEQ_MOD
         fresh = age is not None and self.watchdog.accepts(age)
         try:
-            names, efforts = list(cmd_names), list(cmd_efforts)
+            # the in-process command's names (the input's list) and efforts (an array view) as they are: no copies
+            names = cmd_names if type(cmd_names) is list else list(cmd_names)
+            efforts = cmd_efforts if type(cmd_efforts) is np.ndarray else list(cmd_efforts)
             reason = self.loop.set_command(names, efforts) if fresh else self.loop.validate(names, efforts)
             if reason is not None and not fresh:
                 self.loop.set_command(names, efforts)  # counts it malformed, holds zero
