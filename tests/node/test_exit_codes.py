@@ -91,7 +91,8 @@ INVALID: dict[str, tuple[list[str], str]] = {
     "hybrid-evaluate": (["--gamma1", "-1", "--scheduler", "serial"], "--gamma1"),
     "hybrid-identify": (["missing.npz", "--model", "lab-5story-si", "--out", "identified.yaml"], "record"),
     "hybrid-record": (["--ros-args", "-p", "flush_every:=0"], "flush_every"),
-    "hybrid-control-host": (["--plant", "sim", "--ros-args", "-p", "sample_rate:=-5.0"], "sample_rate"),
+    # the bridge's configure fails before its real-time publisher exists: the error, not a Traceback from close()
+    "hybrid-control-host": (["--plant", "bridge", "--ros-args", "-p", "keepalive_period:=-1.0"], "keepalive_period"),
     "hybrid-live": (["--rate", "-5"], "--rate"),
 }
 

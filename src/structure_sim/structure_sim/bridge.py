@@ -638,7 +638,9 @@ class TestbedBridgeNode(ManagedNode):
         if self._waiter is not None:
             self._closing.set()
             self._waiter.join(timeout=1.0)
-        self.realtime.close()
+        realtime = getattr(self, "realtime", None)  # made in configure (absent when it failed before)
+        if realtime is not None:
+            realtime.close()
         self.hot_log.flush()
         sock = getattr(self, "sock", None)  # bound in configure
         if sock is not None:
