@@ -47,8 +47,6 @@ from .graph import Observer, clear_stop, graph_ready, request_stop, spin_for, sp
 from .run_guards import (
     OtherTestbedWatch,
     check_recording,
-    own_nodes_missing,
-    own_nodes_visible,
     start_gate_params,
     wait_bridge_end,
     wait_recording,
@@ -390,18 +388,18 @@ class TestbedRun:
         self.executor.add_node(self.observer)
 
     def refuse_other_testbed(self, deadline: float, window: float = DISCOVERY_WINDOW_S) -> None:
-        """Before any node is configured: spin until this launcher's nodes are in the graph and ``window`` s have
-        passed since the observer joined (discovery shows what ran before; the children start meanwhile), and raise
-        :class:`ChildFailed` naming it if another testbed runs in the domain and namespace
-        (:class:`hybrid_testbed.run_guards.OtherTestbedWatch`); :meth:`wait_graph` checks again."""
+        """Before any node is configured: spin until this launcher's nodes are in the graph (else :class:`ChildFailed`
+        at ``deadline``) and ``window`` s have passed since the observer joined (discovery shows what ran before), and
+        :class:`ChildFailed` if another testbed runs in the domain and namespace (``run_guards.OtherTestbedWatch``)."""
         self.other_watch = OtherTestbedWatch(self)
-        while time.monotonic() < deadline or time.monotonic() - self.t_ros < window:
+        while (now := time.monotonic()) < deadline or now - self.t_ros < window:
             spin_once(self.executor, 0.05)
             self.check_children("start-up")
             self.other_watch.check(deadline)
-            if time.monotonic() - self.t_ros >= window and own_nodes_visible(self):
+            if time.monotonic() - self.t_ros >= window and run_guards.own_nodes_visible(self):
                 return
-        raise ChildFailed(f"start-up: not in the graph after {self.cfg.startup_timeout:g} s: {own_nodes_missing(self)}")
+        raise ChildFailed(f"start-up: not in the graph after {self.cfg.startup_timeout:g} s: "
+                          f"{run_guards.own_nodes_missing(self)}")
 
     def wait_graph(self, deadline: float) -> None:
         """Spin until every endpoint of the run is in the graph."""
