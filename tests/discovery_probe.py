@@ -7,8 +7,10 @@ one that started late can still see it).  :func:`trial` starts ``n`` of them at 
 what each saw.
 
 Why: Fast DDS's shared-memory clean-up (``fastdds shm clean``) running anywhere on the machine while participants
-start splits them into groups that never see each other, or hangs one (``benchmarks/bench_discovery.py``): the suite
-no longer runs it but once, in the launcher, before its nodes start (``hybrid_common.ros_runtime.clean_stale_shm``).
+start can split them into groups that never see each other, or hang one (a clean-up every 20 ms: 3 of 250 split off,
+1 hung); the suite no longer runs it but once, in the launcher, before its nodes start
+(``hybrid_common.ros_runtime.clean_stale_shm``; ``benchmarks/bench_discovery.py`` compares that with every
+participant cleaning up just before it starts, as the nodes did).
 """
 
 from __future__ import annotations

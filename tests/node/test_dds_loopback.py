@@ -124,10 +124,10 @@ def test_launcher_warns_on_subnet(tmp_path: Path, ros_domain: int) -> None:
 @pytest.mark.timeout(240)
 def test_participants_started_together_all_discover_each_other(tmp_path: Path) -> None:
     """Five participants started at the same instant, the suite's way, three times in a fresh domain each: every one
-    sees all five within 10 s.  Beside the other test worker's runs (this test runs in the parallel phase): when every
-    node cleaned up Fast DDS's shared memory at its start (machine-wide), participants starting meanwhile split off
-    for good or hung (1-2 % of them with a clean-up running, ``benchmarks/bench_discovery.py``), and a launcher's
-    run was not ready after 60 s."""
+    sees all five within 10 s, beside the other test worker's runs (this test runs in the parallel phase).  When every
+    node cleaned up Fast DDS's shared memory at its start (machine-wide), a launcher's run was once not ready after
+    60 s; a clean-up running in a loop elsewhere split 3 of 250 participants started so off and left one hung (and
+    holding a port every later participant then failed to lock)."""
     for _ in range(3):
         with claim_domain() as domain:
             results = trial(ros_env(tmp_path, domain), n=5, timeout_s=10.0)
