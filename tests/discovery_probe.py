@@ -10,7 +10,9 @@ Why: Fast DDS's shared-memory clean-up (``fastdds shm clean``) running anywhere 
 start can split them into groups that never see each other, or hang one (a clean-up every 20 ms: 3 of 250 split off,
 1 hung); the suite no longer runs it but once, in the launcher, before its nodes start
 (``hybrid_common.ros_runtime.clean_stale_shm``; ``benchmarks/bench_discovery.py`` compares that with every
-participant cleaning up just before it starts, as the nodes did).
+participant cleaning up just before it starts, as the nodes did).  Without any clean-up, five started at the same
+instant beside a running test suite still split now and then (two of six trials in a clean-clone suite: one group
+not receiving the others' node lists): a Fast DDS race this suite does not fix; it is not a test.
 """
 
 from __future__ import annotations

@@ -13,9 +13,8 @@ import re
 from pathlib import Path
 
 import pytest
-from discovery_probe import trial
 from hybrid_common.dds_profile import PROFILE_ENV_VARS, profile_path
-from ros_harness import NodeProcess, TopicObserver, claim_domain, ros_env, run_node
+from ros_harness import NodeProcess, TopicObserver, ros_env, run_node
 from sensor_msgs.msg import JointState
 
 SIM = {"model": "lab-5story-si", "sample_rate": 50.0, "ground_motion": "sine", "duration": 120.0,
@@ -119,17 +118,3 @@ def test_launcher_warns_on_subnet(tmp_path: Path, ros_domain: int) -> None:
     res = run_node("hybrid-testbed", env, args=args, timeout=100)
     assert res.returncode == 2 and "warning" not in res.stderr, res.stderr
 
-
-@pytest.mark.parallel  # may run beside another test (pytest.ini): discovery in domains of its own, no run
-@pytest.mark.timeout(240)
-def test_participants_started_together_all_discover_each_other(tmp_path: Path) -> None:
-    """Five participants started at the same instant, the suite's way, three times in a fresh domain each: every one
-    sees all five within 10 s, beside the other test worker's runs (this test runs in the parallel phase).  When every
-    node cleaned up Fast DDS's shared memory at its start (machine-wide), a launcher's run was once not ready after
-    60 s; a clean-up running in a loop elsewhere split 3 of 250 participants started so off and left one hung (and
-    holding a port every later participant then failed to lock)."""
-    for _ in range(3):
-        with claim_domain() as domain:
-            results = trial(ros_env(tmp_path, domain), n=5, timeout_s=10.0)
-        split = [(r["name"], r["seen"], r.get("error", "")) for r in results if len(r["seen"]) < 5]
-        assert not split, f"domain {domain}: not every participant discovered all five: {split}"
