@@ -27,7 +27,7 @@ if str(BIN) not in os.environ.get("PATH", "").split(os.pathsep):
     os.environ["PATH"] = str(BIN) + os.pathsep + os.environ.get("PATH", "")
 
 
-def _clean_shared_memory_once(config: pytest.Config) -> None:
+def _clean_shared_memory(config: pytest.Config) -> None:
     """In the controlling process only (not an xdist worker: none of them runs yet, or any more)."""
     if not hasattr(config, "workerinput"):
         from hybrid_common.ros_runtime import clean_stale_shm
@@ -36,11 +36,11 @@ def _clean_shared_memory_once(config: pytest.Config) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    _clean_shared_memory_once(config)
+    _clean_shared_memory(config)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
-    _clean_shared_memory_once(config)
+    _clean_shared_memory(config)
 
 
 #: folder of tests/ -> marker of every test in it (registered in pytest.ini)

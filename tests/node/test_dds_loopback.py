@@ -117,4 +117,3 @@ def test_launcher_warns_on_subnet(tmp_path: Path, ros_domain: int) -> None:
     assert "warning: --discovery-range SUBNET" in res.stderr and "every network interface" in res.stderr
     res = run_node("hybrid-testbed", env, args=args, timeout=100)
     assert res.returncode == 2 and "warning" not in res.stderr, res.stderr
-

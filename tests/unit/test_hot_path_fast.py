@@ -1,8 +1,8 @@
 """The hot path's fast code (issue 15: the composed host's CPU per DAQ frame) against straightforward computations
 written out here, element by element or by plain numpy matrix products (no code of the suite's hot path used):
 
-* ``ActuatorMap.saturate`` of an all-tendon model (the mask-free branch) and of a mixed tendon/brace model (the
-  masked one): the tendon pair model and the brace clip by hand, over random story forces inside and beyond the
+* ``ActuatorMap.saturate`` of an all-tendon model (its rows a slice) and of a mixed tendon/brace model (its
+  rows a mask): the tendon pair model and the brace clip by hand, over random story forces inside and beyond the
   limits; bit-identical, since both are the same IEEE operations per element;
 * ``ActuatorMap.saturate`` / ``story_forces`` refuse NaN, inf and wrong sizes as before;
 * the discrete controller run by ``ControlCore`` (``defer_advance``, as the node runs it): ``u = C x + D y``,
@@ -69,11 +69,11 @@ def _story_forces(rng: np.random.Generator, model, n: int) -> np.ndarray:  # noq
 @pytest.mark.parametrize("mixed", [False, True], ids=["all_tendons", "tendons_and_braces"])
 def test_saturate_equals_the_pair_model_by_hand(mixed: bool) -> None:
     model = load_model(MODEL)
-    if mixed:  # stories 2 and 4 with braces: the masked branch
+    if mixed:  # stories 2 and 4 with braces: its tendon rows a mask
         acts = tuple(replace(a, type="brace") if a.story in (2, 4) else a for a in model.actuators)
         model = replace(model, actuators=acts)
     amap = ActuatorMap(model)
-    assert amap._all_tendon is not mixed
+    assert isinstance(amap._t_rows, slice) is not mixed  # the slice (no masks) exactly for all tendons
     rng = np.random.default_rng(15)
     n_sat = 0
     for s in _story_forces(rng, model, 400):

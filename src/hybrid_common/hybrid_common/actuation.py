@@ -31,7 +31,6 @@ class ActuationError(ModelError):
     """The actuators cannot realise the requested floor forces, or an input has the wrong shape/value."""
 
 
-
 #: ``all`` of a boolean array without the ``ndarray.all`` method's Python wrapper (``numpy._core._methods``)
 _ALL_TRUE = np.logical_and.reduce
 
@@ -106,8 +105,8 @@ class ActuatorMap:
         self._t_pre, self._t_lim, self._t_cos = self.pretension[t], self.limits[t], self.cos[t]
         self._t_two_cos = 2.0 * self._t_cos
         self._no_tensions = np.full((len(names), 2), np.nan)
-        # every actuator a tendon (the lab models): saturate then needs no masks (the same operations, in place)
-        self._all_tendon = bool(t.all())
+        # the tendons' rows: a slice when every actuator is one (the lab models), so saturate indexes without masks
+        self._t_rows: slice | np.ndarray = slice(None) if t.all() else t
 
     @property
     def tendon_names(self) -> list[str]:
@@ -145,19 +144,10 @@ class ActuatorMap:
     def saturate(self, s: np.ndarray | list[float]) -> ActuatorCommand:
         """Apply brace limits and the tendon pair model to requested story forces ``s`` (N)."""
         s = self._vec(s, len(self.names), "story forces s")
-        if self._all_tendon:  # the branch below without its masks (every row is a tendon's)
-            half = s / self._t_two_cos
-            tensions = np.empty_like(self._no_tensions)
-            ta, tb = tensions[:, 0], tensions[:, 1]
-            np.minimum(np.maximum(np.add(self._t_pre, half, out=ta), 0.0, out=ta), self._t_lim, out=ta)
-            np.minimum(np.maximum(np.subtract(self._t_pre, half, out=tb), 0.0, out=tb), self._t_lim, out=tb)
-            achieved = np.multiply(ta - tb, self._t_cos, out=half)
-            scale = np.maximum(np.abs(s), 1.0)
-            return ActuatorCommand(s, achieved, tensions, np.abs(achieved - s) > 1e-12 * scale)
         achieved = np.minimum(np.maximum(s, self._neg_limits), self.limits)  # np.clip, without its wrappers
         tensions = self._no_tensions.copy()
         if self._any_tendon:
-            t = self.is_tendon
+            t = self._t_rows
             half = s[t] / self._t_two_cos
             ta = np.minimum(np.maximum(self._t_pre + half, 0.0), self._t_lim)
             tb = np.minimum(np.maximum(self._t_pre - half, 0.0), self._t_lim)
